@@ -1,0 +1,1 @@
+"""Hardware links: robot (ur_rtde), mocap (UDP), haptics (serial), and recorded traces."""

@@ -1,0 +1,328 @@
+"""Mocap sender emulator: streams a simulated tracked body part over UDP, like the Unity bridge.
+
+It speaks the protocol of ``docs/mocap-protocol.md`` through :func:`coboguider.io.mocap.encode_datagram`,
+at a fixed rate (2 kHz by default), from a function of time or a CSV body trace, and can inject
+faults (stop, stall, burst, duplicate, reorder, corrupt, restart, foreign source address).
+
+Run::
+
+    python -m coboguider.io.emulators.mocap_sender --to 127.0.0.1:50555 [--rate 2000] [--csv F]
+
+Positions are in the mocap frame, m; velocities m/s; the timestamp is this process's
+``time.monotonic_ns()`` when the sample is taken.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import random
+import socket
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coboguider.io.mocap import MocapSample, encode_datagram
+
+logger = logging.getLogger(__name__)
+
+Motion = Callable[[float], "tuple[np.ndarray, np.ndarray | None] | None"]
+"""Elapsed time, s -> (position m, velocity m/s or None), mocap frame; None once the motion has ended."""
+
+
+def circle(center_m: Sequence[float] = (0.6, 0.0, 0.3), radius_m: float = 0.2, frequency_hz: float = 0.5) -> Motion:
+    """A hand moving on a horizontal circle, with its exact velocity."""
+    c = np.asarray(center_m, dtype=float)
+    w = 2.0 * math.pi * frequency_hz
+
+    def motion(t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        s, k = math.sin(w * t_s), math.cos(w * t_s)
+        return c + radius_m * np.array([k, s, 0.0]), radius_m * w * np.array([-s, k, 0.0])
+
+    return motion
+
+
+def line(start_m: Sequence[float], velocity_m_s: Sequence[float]) -> Motion:
+    """A hand moving at constant velocity from ``start_m``."""
+    p0, v = np.asarray(start_m, dtype=float), np.asarray(velocity_m_s, dtype=float)
+    return lambda t_s: (p0 + v * t_s, v.copy())
+
+
+class CsvTrace:
+    """A body trace ``timestamp,x,y,z[,vx,vy,vz]`` (s, m, m/s; optional header line), linearly
+    interpolated at the send times; time 0 of the stream is the trace's first timestamp."""
+
+    def __init__(self, path: str | Path, loop: bool = False) -> None:
+        rows = np.atleast_2d(np.genfromtxt(path, delimiter=",", comments="#", dtype=float))
+        if np.isnan(rows[0]).all():  # header line
+            rows = rows[1:]
+        if rows.shape[1] not in (4, 7) or len(rows) < 2 or not np.all(np.isfinite(rows)):
+            raise ValueError(f"{path}: expected >= 2 finite rows of timestamp,x,y,z[,vx,vy,vz]")
+        if np.any(np.diff(rows[:, 0]) <= 0):
+            raise ValueError(f"{path}: timestamps must increase")
+        self.t_s = rows[:, 0] - rows[0, 0]
+        self.columns = rows[:, 1:]
+        self.duration_s = float(self.t_s[-1])
+        self.loop = loop
+
+    def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray | None] | None:
+        if self.loop:
+            t_s %= self.duration_s
+        elif t_s > self.duration_s:
+            return None
+        row = np.array([np.interp(t_s, self.t_s, col) for col in self.columns.T])
+        return row[:3], (row[3:] if len(row) == 6 else None)
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Faults to inject; times are from the start of the stream, s.
+
+    Attributes:
+        stop_after_s: stop sending for good at this time.
+        stall_at_s, stall_for_s: send nothing during [stall_at_s, stall_at_s + stall_for_s);
+            the sequence then continues where it was.
+        burst_at_s, burst_hold_s: hold the samples of [burst_at_s, burst_at_s + burst_hold_s)
+            and send them back-to-back at the end of that window.
+        restart_at_s, restart_silence_s: go silent for ``restart_silence_s``, then restart the
+            sequence at 0 (same socket and port), like a restarted bridge.
+        duplicate_prob: probability that a datagram is sent twice.
+        reorder_prob: probability that a datagram is swapped with the next one.
+        corrupt_prob: probability that one random bit of a datagram is flipped.
+        seed: seed of the fault random generator.
+    """
+
+    stop_after_s: float | None = None
+    stall_at_s: float | None = None
+    stall_for_s: float = 0.0
+    burst_at_s: float | None = None
+    burst_hold_s: float = 0.0
+    restart_at_s: float | None = None
+    restart_silence_s: float = 1.0
+    duplicate_prob: float = 0.0
+    reorder_prob: float = 0.0
+    corrupt_prob: float = 0.0
+    seed: int = 0
+
+
+def _inside(t: float, start: float | None, length: float) -> bool:
+    return start is not None and start <= t < start + length
+
+
+class MocapSender:
+    """Streams one body part over UDP at ``rate_hz``.
+
+    Args:
+        to: receiver (host, port).
+        motion: position (and velocity) as a function of elapsed time, mocap frame.
+        rate_hz: datagrams per second.
+        fmt: ``"binary"`` or ``"json"``.
+        body_id: body-part id on the wire.
+        source: local (host, port) to send from; another loopback address (127.0.0.2) emulates
+            a foreign sender.
+        send_velocity: include the motion's velocity (when it has one).
+        optical: the tracking-quality flag to send.
+        seq_start: first sequence number (wraps at 2**32).
+        duration_s: stop after this time (None: until the motion ends or :meth:`stop`).
+        faults: faults to inject.
+        orientation_xyzw: constant tracker orientation to send.
+    """
+
+    def __init__(
+        self,
+        to: tuple[str, int],
+        motion: Motion | None = None,
+        rate_hz: float = 2000.0,
+        fmt: str = "binary",
+        body_id: int = 0,
+        source: tuple[str, int] = ("127.0.0.1", 0),
+        send_velocity: bool = True,
+        optical: bool = True,
+        seq_start: int = 0,
+        duration_s: float | None = None,
+        faults: Faults = Faults(),
+        orientation_xyzw: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+    ) -> None:
+        if rate_hz <= 0:
+            raise ValueError("rate_hz must be > 0")
+        self.to = to
+        self.motion = motion or circle()
+        self.period_s = 1.0 / rate_hz
+        self.fmt = fmt
+        self.body_id = body_id
+        self.send_velocity = send_velocity
+        self.optical = optical
+        self.sequence = seq_start % 2**32
+        self.duration_s = math.inf if duration_s is None else duration_s
+        self.faults = faults
+        self.orientation_xyzw = np.asarray(orientation_xyzw, dtype=float)
+        self.sent = 0
+        """Datagrams handed to the socket so far (duplicates included)."""
+        self.generated = 0
+        """Distinct samples generated so far."""
+        self._rng = random.Random(faults.seed)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(source)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """The local (host, port) datagrams are sent from."""
+        return self._sock.getsockname()
+
+    def start(self) -> MocapSender:
+        """Run :meth:`run` in a thread."""
+        self._thread = threading.Thread(target=self.run, name="mocap-sender", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop sending (from another thread) and wait for the thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def join(self, timeout_s: float | None = None) -> None:
+        """Wait for a started sender to finish on its own."""
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    def run(self) -> int:
+        """Send until the duration, the motion or a stop fault ends the stream; return datagrams sent."""
+        f = self.faults
+        start_ns = time.monotonic_ns()
+        k = 0  # slot index: slot k is due at k * period after start
+        held: list[bytes] = []  # burst hold
+        swapped: bytes | None = None  # reorder hold
+        restarted = False
+        try:
+            while not self._stop.is_set():
+                due_s = k * self.period_s
+                if due_s >= self.duration_s or (f.stop_after_s is not None and due_s >= f.stop_after_s):
+                    break
+                if _inside(due_s, f.stall_at_s, f.stall_for_s):
+                    k = math.ceil((f.stall_at_s + f.stall_for_s) / self.period_s)
+                    continue
+                if not restarted and _inside(due_s, f.restart_at_s, f.restart_silence_s):
+                    k = math.ceil((f.restart_at_s + f.restart_silence_s) / self.period_s)
+                    self.sequence, restarted = 0, True
+                    continue
+                self._wait_until(start_ns, due_s)
+                now_ns = time.monotonic_ns()
+                data = self._sample(now_ns, (now_ns - start_ns) * 1e-9)
+                if data is None:
+                    break
+                out = [data, data] if self._rng.random() < f.duplicate_prob else [data]
+                if swapped is not None:
+                    out, swapped = out + [swapped], None
+                elif self._rng.random() < f.reorder_prob:
+                    out, swapped = out[1:], out[0]
+                if _inside(due_s, f.burst_at_s, f.burst_hold_s):
+                    held += out
+                else:
+                    self._send(held + out)
+                    held = []
+                k += 1
+            self._send(held + ([swapped] if swapped is not None else []))
+        finally:
+            self._sock.close()
+        logger.info("mocap sender stopped: %d datagrams sent, %d samples", self.sent, self.generated)
+        return self.sent
+
+    def _wait_until(self, start_ns: int, due_s: float) -> None:
+        delay = due_s - (time.monotonic_ns() - start_ns) * 1e-9
+        if delay > 0.01:
+            self._stop.wait(delay)  # long waits (stalls) stay interruptible by stop()
+        elif delay > 0:
+            time.sleep(delay)
+
+    def _sample(self, now_ns: int, elapsed_s: float) -> bytes | None:
+        state = self.motion(elapsed_s)
+        if state is None:
+            return None
+        position, velocity = state
+        sample = MocapSample(self.body_id, "", self.sequence, now_ns, position, self.orientation_xyzw,
+                             velocity if self.send_velocity else None, self.optical)
+        self.sequence = (self.sequence + 1) % 2**32
+        self.generated += 1
+        data = encode_datagram(sample, self.fmt)
+        if self._rng.random() < self.faults.corrupt_prob:
+            buf = bytearray(data)
+            buf[self._rng.randrange(len(buf))] ^= 1 << self._rng.randrange(8)
+            data = bytes(buf)
+        return data
+
+    def _send(self, datagrams: list[bytes]) -> None:
+        for d in datagrams:
+            try:
+                self._sock.sendto(d, self.to)
+                self.sent += 1
+            except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP: keep streaming, like UDP does
+                logger.debug("mocap sender: sendto failed: %s", exc)
+
+
+def _address(text: str, default_port: int = 0) -> tuple[str, int]:
+    host, _, port = text.partition(":")
+    return host, int(port) if port else default_port
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line entry point; prints the number of datagrams sent on exit."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--to", default="127.0.0.1:50555", help="receiver HOST:PORT")
+    ap.add_argument("--from", dest="source", default="127.0.0.1", help="local HOST[:PORT] to send from")
+    ap.add_argument("--rate", type=float, default=2000.0, help="datagrams per second, Hz")
+    ap.add_argument("--format", choices=("binary", "json"), default="binary")
+    ap.add_argument("--body", type=int, default=0, help="body-part id")
+    ap.add_argument("--csv", type=Path, help="body trace timestamp,x,y,z[,vx,vy,vz] (default: a circle)")
+    ap.add_argument("--loop", action="store_true", help="replay the CSV trace forever")
+    ap.add_argument("--line", type=float, nargs=6, metavar=("X", "Y", "Z", "VX", "VY", "VZ"),
+                    help="constant-velocity motion from (X,Y,Z) m at (VX,VY,VZ) m/s instead of a circle")
+    ap.add_argument("--no-velocity", action="store_true", help="omit the velocity field")
+    ap.add_argument("--imu-only", action="store_true", help="send the IMU-only tracking flag")
+    ap.add_argument("--seq-start", type=int, default=0, help="first sequence number")
+    ap.add_argument("--duration", type=float, help="stop after this many seconds")
+    ap.add_argument("--stop-after", type=float, help="fault: stop sending at this time, s")
+    ap.add_argument("--stall", type=float, nargs=2, metavar=("AT", "FOR"), help="fault: silent for FOR s from AT s")
+    ap.add_argument("--burst", type=float, nargs=2, metavar=("AT", "HOLD"),
+                    help="fault: hold samples for HOLD s from AT s, then send them at once")
+    ap.add_argument("--restart", type=float, nargs=2, metavar=("AT", "SILENCE"),
+                    help="fault: at AT s go silent for SILENCE s, then restart the sequence at 0")
+    ap.add_argument("--duplicate", type=float, default=0.0, help="fault: probability of a duplicate")
+    ap.add_argument("--reorder", type=float, default=0.0, help="fault: probability of a swap with the next")
+    ap.add_argument("--corrupt", type=float, default=0.0, help="fault: probability of a flipped bit")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.csv is not None:
+        motion = CsvTrace(args.csv, loop=args.loop)
+    elif args.line is not None:
+        motion = line(args.line[:3], args.line[3:])
+    else:
+        motion = circle()
+    faults = Faults(
+        stop_after_s=args.stop_after,
+        stall_at_s=args.stall[0] if args.stall else None, stall_for_s=args.stall[1] if args.stall else 0.0,
+        burst_at_s=args.burst[0] if args.burst else None, burst_hold_s=args.burst[1] if args.burst else 0.0,
+        restart_at_s=args.restart[0] if args.restart else None,
+        restart_silence_s=args.restart[1] if args.restart else 1.0,
+        duplicate_prob=args.duplicate, reorder_prob=args.reorder, corrupt_prob=args.corrupt, seed=args.seed)
+    sender = MocapSender(_address(args.to, 50555), motion, args.rate, args.format, args.body, _address(args.source),
+                         not args.no_velocity, not args.imu_only, args.seq_start, args.duration, faults)
+    try:
+        sender.run()
+    except KeyboardInterrupt:
+        pass
+    print(f"sent {sender.sent} datagrams, {sender.generated} samples", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

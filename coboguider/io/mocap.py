@@ -1,0 +1,654 @@
+"""Mocap link: tracked body parts over UDP (AntiLatency tracker relayed by a Unity/C# bridge).
+
+The wire format is specified in ``docs/mocap-protocol.md``; this module is its reference
+implementation. Three layers, each usable alone:
+
+- :func:`parse_datagram` / :func:`encode_datagram`: pure functions, one datagram <-> one
+  :class:`MocapSample` (sender frame, sender clock). ``parse_datagram`` never raises: bad
+  input gives a :class:`Rejection` with a :class:`Reason`.
+- :class:`Transform` and :class:`VelocityEstimator`: the rigid mocap -> robot base transform
+  and the least-squares velocity filter used when the sender sends no velocity.
+- :class:`MocapReceiver`: a UDP socket thread that validates, enforces the source allow-list and
+  per-stream sequence order, and hands out :class:`~coboguider.state.BodyState` (robot base
+  frame, local ``time.monotonic`` receive time) both newest-wins (:meth:`MocapReceiver.latest`)
+  and every accepted sample in order (:attr:`MocapReceiver.samples`, ``on_sample``).
+
+Units: metres, seconds, m/s; quaternions are unit, Hamilton, ordered (x, y, z, w).
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import logging
+import math
+import queue
+import socket
+import struct
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from coboguider.state import BodyState
+
+logger = logging.getLogger(__name__)
+
+MAGIC = b"CGMC"
+"""First four bytes of a binary datagram (ASCII ``CGMC``)."""
+VERSION = 1
+"""Protocol version carried by every datagram."""
+FLAG_VELOCITY = 0x01
+"""Flags bit 0: the datagram carries a velocity (vx, vy, vz)."""
+FLAG_OPTICAL = 0x02
+"""Flags bit 1: the pose comes from an optical fix (clear: IMU-only dead reckoning)."""
+MAX_DATAGRAM_BYTES = 1024
+"""Longest datagram accepted in either format, bytes."""
+
+_HEAD = struct.Struct("<4sBBBBIQ7d")  # magic, version, flags, body, reserved, seq, t_ns, p, q
+_VEL = struct.Struct("<3d")
+_CRC = struct.Struct("<I")
+BINARY_SIZE = _HEAD.size + _CRC.size
+"""Binary datagram length without velocity, bytes (80)."""
+BINARY_SIZE_WITH_VELOCITY = BINARY_SIZE + _VEL.size
+"""Binary datagram length with velocity, bytes (104)."""
+
+DEFAULT_BODY_NAMES: Mapping[int, str] = {0: "hand", 1: "forearm", 2: "elbow", 3: "head"}
+"""Body-part id -> name table used when none is configured."""
+
+_JSON_REQUIRED = {"magic", "version", "seq", "t_ns", "body", "pos", "quat", "optical"}
+_JSON_OPTIONAL = {"vel"}
+
+
+class Reason(str, enum.Enum):
+    """Why a datagram was not accepted; the value is the counter key."""
+
+    TRUNCATED = "truncated"
+    OVERSIZED = "oversized"
+    BAD_MAGIC = "bad_magic"
+    BAD_VERSION = "bad_version"
+    BAD_FLAGS = "bad_flags"
+    BAD_CHECKSUM = "bad_checksum"
+    BAD_JSON = "bad_json"
+    BAD_FIELD = "bad_field"
+    UNKNOWN_BODY = "unknown_body"
+    NOT_FINITE = "not_finite"
+    OUT_OF_WORKSPACE = "out_of_workspace"
+    NON_UNIT_QUATERNION = "non_unit_quaternion"
+    ABSURD_VELOCITY = "absurd_velocity"
+    # Stream-level reasons, decided by MocapReceiver, never by parse_datagram:
+    SOURCE_NOT_ALLOWED = "source_not_allowed"
+    DUPLICATE = "duplicate"
+    OUT_OF_ORDER = "out_of_order"
+    TIME_NOT_INCREASING = "time_not_increasing"
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A datagram that was not accepted.
+
+    Attributes:
+        reason: machine-readable reason (also the counter key).
+        detail: short human-readable explanation for the log.
+    """
+
+    reason: Reason
+    detail: str
+
+
+@dataclass(frozen=True)
+class ParseLimits:
+    """Plausibility limits applied by :func:`parse_datagram` (sender frame).
+
+    Attributes:
+        max_position_m: largest accepted distance of the position from the mocap origin, m.
+        max_speed_m_s: largest accepted norm of a sent velocity, m/s.
+        quaternion_tolerance: largest accepted ``| |q| - 1 |``.
+    """
+
+    max_position_m: float = 5.0
+    max_speed_m_s: float = 10.0
+    quaternion_tolerance: float = 1e-3
+
+
+DEFAULT_LIMITS = ParseLimits()
+
+
+@dataclass(frozen=True)
+class MocapSample:
+    """One decoded datagram, in the sender's (mocap) frame and on the sender's clock.
+
+    Attributes:
+        body_id: body-part id on the wire (0..255).
+        body_name: name of that id in the body table.
+        sequence: per-sender, per-body sequence number (uint32, wraps).
+        sender_time_ns: sender timestamp, ns, sender's monotonic clock (uint64).
+        position_m: tracker position, mocap frame, m, shape (3,).
+        orientation_xyzw: unit quaternion (x, y, z, w) of the tracker, mocap frame, shape (4,).
+        velocity_m_s: linear velocity, mocap frame, m/s, shape (3,), or None when not sent.
+        optical: True for an optical fix, False while the tracker runs on its IMU alone.
+    """
+
+    body_id: int
+    body_name: str
+    sequence: int
+    sender_time_ns: int
+    position_m: np.ndarray
+    orientation_xyzw: np.ndarray
+    velocity_m_s: np.ndarray | None = None
+    optical: bool = True
+
+    @property
+    def sender_time_s(self) -> float:
+        """Sender timestamp, s."""
+        return self.sender_time_ns * 1e-9
+
+
+def encode_datagram(sample: MocapSample, fmt: str = "binary") -> bytes:
+    """Encode one sample as a datagram.
+
+    Args:
+        sample: the sample, sender frame and clock.
+        fmt: ``"binary"`` (little-endian, CRC-32 protected) or ``"json"``.
+
+    Raises:
+        ValueError: unknown ``fmt`` or a field out of its wire range.
+    """
+    p = [float(v) for v in sample.position_m]
+    q = [float(v) for v in sample.orientation_xyzw]
+    v = None if sample.velocity_m_s is None else [float(x) for x in sample.velocity_m_s]
+    if fmt == "json":
+        obj = {"magic": MAGIC.decode(), "version": VERSION, "seq": int(sample.sequence),
+               "t_ns": int(sample.sender_time_ns), "body": int(sample.body_id), "pos": p,
+               "quat": q, "optical": bool(sample.optical)}
+        if v is not None:
+            obj["vel"] = v
+        return json.dumps(obj, separators=(",", ":")).encode()
+    if fmt != "binary":
+        raise ValueError(f"unknown mocap datagram format {fmt!r}")
+    flags = (FLAG_VELOCITY if v is not None else 0) | (FLAG_OPTICAL if sample.optical else 0)
+    try:
+        body = _HEAD.pack(MAGIC, VERSION, flags, sample.body_id, 0, sample.sequence,
+                          sample.sender_time_ns, *p, *q)
+        if v is not None:
+            body += _VEL.pack(*v)
+    except struct.error as exc:
+        raise ValueError(f"mocap sample field out of range: {exc}") from exc
+    return body + _CRC.pack(zlib.crc32(body))
+
+
+def parse_datagram(
+    data: bytes,
+    body_names: Mapping[int, str] = DEFAULT_BODY_NAMES,
+    limits: ParseLimits = DEFAULT_LIMITS,
+) -> MocapSample | Rejection:
+    """Decode and validate one datagram; never raises.
+
+    The format is told by the first byte: ``C`` (magic ``CGMC``) binary, ``{`` JSON.
+
+    Args:
+        data: the datagram payload.
+        body_names: body-part id -> name; other ids are rejected.
+        limits: plausibility limits (sender frame).
+
+    Returns:
+        The sample (sender frame and clock), or the reason it was rejected.
+    """
+    if len(data) > MAX_DATAGRAM_BYTES:
+        return Rejection(Reason.OVERSIZED, f"{len(data)} bytes > {MAX_DATAGRAM_BYTES}")
+    if data[:1] == b"{":
+        fields = _json_fields(bytes(data))
+    elif data[:4] == MAGIC:
+        fields = _binary_fields(bytes(data))
+    elif MAGIC.startswith(bytes(data)):
+        return Rejection(Reason.TRUNCATED, f"{len(data)} bytes, no header")
+    else:
+        return Rejection(Reason.BAD_MAGIC, f"starts with {bytes(data[:4])!r}")
+    if isinstance(fields, Rejection):
+        return fields
+    return _validate(*fields, body_names, limits)
+
+
+_Fields = tuple[int, int, int, tuple[float, ...], tuple[float, ...], tuple[float, ...] | None, bool]
+"""Raw fields of a datagram: body id, seq, t_ns, position, quaternion, velocity or None, optical."""
+
+
+def _binary_fields(data: bytes) -> _Fields | Rejection:
+    """Unpack a binary datagram (magic already checked) into raw fields."""
+    if len(data) < 6:
+        return Rejection(Reason.TRUNCATED, f"{len(data)} bytes, no header")
+    if data[4] != VERSION:
+        return Rejection(Reason.BAD_VERSION, f"version {data[4]} != {VERSION}")
+    flags = data[5]
+    if flags & ~(FLAG_VELOCITY | FLAG_OPTICAL):
+        return Rejection(Reason.BAD_FLAGS, f"reserved flag bits set: 0x{flags:02x}")
+    size = BINARY_SIZE_WITH_VELOCITY if flags & FLAG_VELOCITY else BINARY_SIZE
+    if len(data) < size:
+        return Rejection(Reason.TRUNCATED, f"{len(data)} bytes < {size}")
+    if len(data) > size:
+        return Rejection(Reason.OVERSIZED, f"{len(data)} bytes > {size}")
+    (crc,) = _CRC.unpack_from(data, size - _CRC.size)
+    if zlib.crc32(data[: size - _CRC.size]) != crc:
+        return Rejection(Reason.BAD_CHECKSUM, "CRC-32 mismatch")
+    _, _, _, body, reserved, seq, t_ns, *pq = _HEAD.unpack_from(data)
+    if reserved != 0:
+        return Rejection(Reason.BAD_FLAGS, f"reserved byte is {reserved}")
+    vel = _VEL.unpack_from(data, _HEAD.size) if flags & FLAG_VELOCITY else None
+    return body, seq, t_ns, tuple(pq[:3]), tuple(pq[3:]), vel, bool(flags & FLAG_OPTICAL)
+
+
+def _json_fields(data: bytes) -> _Fields | Rejection:
+    """Decode a JSON datagram into raw fields, checking keys and types."""
+    try:
+        obj = json.loads(data.decode("utf-8"))
+    except (ValueError, RecursionError) as exc:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        return Rejection(Reason.BAD_JSON, f"not JSON: {exc}")
+    if not isinstance(obj, dict):
+        return Rejection(Reason.BAD_JSON, "not a JSON object")
+    if obj.get("magic") != MAGIC.decode():
+        return Rejection(Reason.BAD_MAGIC, f"magic {str(obj.get('magic'))[:16]!r}")
+    if not _is_int(obj.get("version")) or obj["version"] != VERSION:
+        return Rejection(Reason.BAD_VERSION, f"version {str(obj.get('version'))[:16]} != {VERSION}")
+    keys = set(obj)
+    if not _JSON_REQUIRED <= keys or not keys <= _JSON_REQUIRED | _JSON_OPTIONAL:
+        missing, extra = sorted(_JSON_REQUIRED - keys), sorted(keys - _JSON_REQUIRED - _JSON_OPTIONAL)
+        return Rejection(Reason.BAD_FIELD, f"missing {missing[:4]}, unknown {[k[:16] for k in extra[:4]]}")
+    for key, hi in (("seq", 2**32), ("t_ns", 2**64), ("body", 256)):
+        if not _is_int(obj[key]) or not 0 <= obj[key] < hi:
+            return Rejection(Reason.BAD_FIELD, f"{key} must be an integer in [0, {hi})")
+    if not isinstance(obj["optical"], bool):
+        return Rejection(Reason.BAD_FIELD, "optical must be true or false")
+    vel = obj.get("vel")
+    vectors = [("pos", obj["pos"], 3), ("quat", obj["quat"], 4)] + ([("vel", vel, 3)] if vel is not None else [])
+    for key, value, n in vectors:
+        if not isinstance(value, list) or len(value) != n or not all(_is_number(x) for x in value):
+            return Rejection(Reason.BAD_FIELD, f"{key} must be a list of {n} numbers")
+    try:
+        floats = [tuple(float(x) for x in value) for _, value, _ in vectors]
+    except OverflowError:  # an integer literal too large for a float
+        return Rejection(Reason.NOT_FINITE, "number too large for a float")
+    return (obj["body"], obj["seq"], obj["t_ns"], floats[0], floats[1],
+            floats[2] if vel is not None else None, obj["optical"])
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _validate(
+    body: int,
+    seq: int,
+    t_ns: int,
+    pos: tuple[float, ...],
+    quat: tuple[float, ...],
+    vel: tuple[float, ...] | None,
+    optical: bool,
+    body_names: Mapping[int, str],
+    limits: ParseLimits,
+) -> MocapSample | Rejection:
+    """Plausibility checks shared by both formats."""
+    name = body_names.get(body)
+    if name is None:
+        return Rejection(Reason.UNKNOWN_BODY, f"body id {body} not configured")
+    values = pos + quat + (vel or ())
+    if not all(math.isfinite(x) for x in values):
+        return Rejection(Reason.NOT_FINITE, "NaN or infinite value")
+    r = math.sqrt(sum(x * x for x in pos))
+    if r > limits.max_position_m:
+        return Rejection(Reason.OUT_OF_WORKSPACE, f"|p| = {r:.3g} m > {limits.max_position_m} m")
+    qn = math.sqrt(sum(x * x for x in quat))
+    if abs(qn - 1.0) > limits.quaternion_tolerance:
+        return Rejection(Reason.NON_UNIT_QUATERNION, f"|q| = {qn:.6g}")
+    if vel is not None:
+        s = math.sqrt(sum(x * x for x in vel))
+        if s > limits.max_speed_m_s:
+            return Rejection(Reason.ABSURD_VELOCITY, f"|v| = {s:.3g} m/s > {limits.max_speed_m_s} m/s")
+    return MocapSample(body, name, seq, t_ns, np.array(pos), np.array(quat) / qn,
+                       None if vel is None else np.array(vel), optical)
+
+
+def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` of quaternions ordered (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ])
+
+
+@dataclass(frozen=True)
+class Transform:
+    """Rigid transform mocap frame -> robot base frame: ``p_base = R @ p_mocap + t``.
+
+    Attributes:
+        rotation: proper rotation matrix R, shape (3, 3).
+        translation_m: translation t (mocap origin in the base frame), m, shape (3,).
+    """
+
+    rotation: np.ndarray
+    translation_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        r = np.asarray(self.rotation, dtype=float)
+        t = np.asarray(self.translation_m, dtype=float)
+        if r.shape != (3, 3) or t.shape != (3,) or not np.all(np.isfinite(r)) or not np.all(np.isfinite(t)):
+            raise ValueError("Transform needs a finite 3x3 rotation and a finite 3-vector translation")
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+            raise ValueError("Transform rotation must be orthonormal with det +1 (a mirror cannot be a rigid transform)")
+        object.__setattr__(self, "rotation", r)
+        object.__setattr__(self, "translation_m", t)
+        object.__setattr__(self, "_quaternion", Rotation.from_matrix(r).as_quat())
+
+    @classmethod
+    def identity(cls) -> Transform:
+        """Mocap frame == base frame."""
+        return cls(np.eye(3), np.zeros(3))
+
+    @classmethod
+    def from_row_major(cls, rotation: Sequence[float], translation_m: Sequence[float]) -> Transform:
+        """From the configuration's 9 row-major rotation entries and a translation, m."""
+        return cls(np.asarray(rotation, dtype=float).reshape(3, 3), np.asarray(translation_m, dtype=float))
+
+    def point(self, p_m: np.ndarray) -> np.ndarray:
+        """A position, mocap frame -> base frame, m."""
+        return self.rotation @ p_m + self.translation_m
+
+    def vector(self, v: np.ndarray) -> np.ndarray:
+        """A free vector (velocity), mocap frame -> base frame."""
+        return self.rotation @ v
+
+    def orientation(self, q_xyzw: np.ndarray) -> np.ndarray:
+        """A tracker orientation quaternion (x, y, z, w), mocap frame -> base frame."""
+        return quaternion_multiply(self._quaternion, q_xyzw)  # type: ignore[attr-defined]
+
+
+class VelocityEstimator:
+    """Velocity of one stream from its positions and sender timestamps.
+
+    The estimate is the least-squares slope of position against sender time over the samples
+    of the last ``window_s`` (at most ``max_samples``). For a constant velocity it is exact; it
+    is a low-pass differentiator with a -3 dB point at ~0.58 / ``window_s`` (29 Hz for the
+    default 20 ms) and a delay of ``window_s / 2`` (10 ms). With 0.1 mm position noise at
+    2 kHz its noise is ~3 mm/s (a raw finite difference: ~0.3 m/s).
+    """
+
+    def __init__(self, window_s: float = 0.02, max_samples: int = 64) -> None:
+        if window_s <= 0 or max_samples < 2:
+            raise ValueError("window_s must be > 0 and max_samples >= 2")
+        self.window_s = window_s
+        self._t = np.full(max_samples, -np.inf)
+        self._p = np.zeros((max_samples, 3))
+        self._next = 0
+
+    def reset(self) -> None:
+        """Forget all samples (after a sender restart or a gap)."""
+        self._t[:] = -np.inf
+
+    def update(self, t_s: float, p: np.ndarray) -> np.ndarray | None:
+        """Add a sample (sender time, s; position, m) and return the velocity, or None
+        while fewer than two samples lie in the window."""
+        self._t[self._next] = t_s
+        self._p[self._next] = p
+        self._next = (self._next + 1) % len(self._t)
+        mask = self._t >= t_s - self.window_s
+        if np.count_nonzero(mask) < 2:
+            return None
+        tau = self._t[mask] - t_s
+        tau -= tau.mean()
+        pm = self._p[mask]
+        return tau @ (pm - pm.mean(axis=0)) / (tau @ tau)
+
+
+@dataclass(frozen=True)
+class ReceivedSample:
+    """One accepted datagram as handed to the consumer queue / callback.
+
+    Attributes:
+        state: the body state, robot base frame, ``t`` = local ``time.monotonic()`` at receipt, s.
+        sample: the decoded datagram as sent (mocap frame, sender clock).
+        source: sender (host, port).
+        velocity_source: ``"sent"``, ``"estimated"``, or ``"none"`` (first sample of a stream
+            without sent velocity: ``state.velocity`` is zero and :meth:`MocapReceiver.latest`
+            is not updated with it).
+    """
+
+    state: BodyState
+    sample: MocapSample
+    source: tuple[str, int]
+    velocity_source: str
+
+
+class _Stream:
+    """Sequence and velocity state of one (source, body id) stream."""
+
+    def __init__(self, velocity_window_s: float) -> None:
+        self.sequence = 0
+        self.sender_time_ns = 0
+        self.last_accept_s = -math.inf
+        self.estimator = VelocityEstimator(velocity_window_s)
+
+
+class _RateLimitedLog:
+    """Logs the first occurrence of each key, then at most once per ``period_s`` with a count."""
+
+    def __init__(self, period_s: float = 1.0) -> None:
+        self.period_s = period_s
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def warning(self, key: str, now_s: float, msg: str, *args: object) -> None:
+        if now_s - self._last.get(key, -math.inf) >= self.period_s:
+            n = self._suppressed.pop(key, 0)
+            logger.warning(msg + (" (%d more since last report)" if n else ""), *args, *((n,) if n else ()))
+            self._last[key] = now_s
+        else:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+
+
+class MocapReceiver:
+    """UDP receiver thread for mocap datagrams (see ``docs/mocap-protocol.md``).
+
+    Every datagram goes through: source allow-list -> :func:`parse_datagram` -> per (source,
+    body) sequence order -> sender-time order -> transform to the base frame -> velocity
+    (sent, else :class:`VelocityEstimator`) -> consumers. Each drop is counted by reason.
+
+    A sequence number that is not newer than the last accepted one of its stream (serial-number
+    arithmetic, so 2**32 - 1 -> 0 is newer) is dropped as ``duplicate`` / ``out_of_order``,
+    unless the stream has accepted nothing for ``restart_silence_s``: then it is taken as a
+    sender restart, the stream state is reset and ``restarts`` is counted.
+
+    Args:
+        bind: local (host, port) to bind; port 0 picks a free port (see :attr:`address`).
+        allowed_sources: accepted senders: a host string (any port) or a (host, port) pair.
+        body_names: body-part id -> name; datagrams with other ids are rejected.
+        transform: mocap frame -> robot base frame.
+        limits: plausibility limits passed to :func:`parse_datagram`.
+        velocity_window_s: window of the velocity estimator, s.
+        restart_silence_s: silence after which an older sequence number means a restart, s.
+        queue_size: capacity of :attr:`samples` (None: no queue); when full, new samples are
+            dropped and counted as ``queue_overflow``.
+        on_sample: called in the receiver thread with every accepted :class:`ReceivedSample`
+            in order; must be quick; exceptions are logged and counted (``callback_error``).
+        clock: local monotonic clock, s.
+    """
+
+    def __init__(
+        self,
+        bind: tuple[str, int] = ("127.0.0.1", 50555),
+        allowed_sources: Iterable[str | tuple[str, int]] = ("127.0.0.1",),
+        body_names: Mapping[int, str] = DEFAULT_BODY_NAMES,
+        transform: Transform | None = None,
+        limits: ParseLimits = DEFAULT_LIMITS,
+        velocity_window_s: float = 0.02,
+        restart_silence_s: float = 0.5,
+        queue_size: int | None = 20000,
+        on_sample: Callable[[ReceivedSample], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        sources = list(allowed_sources)
+        self._allowed_hosts = {s for s in sources if isinstance(s, str)}
+        self._allowed_pairs = {(s[0], int(s[1])) for s in sources if not isinstance(s, str)}
+        if not sources:
+            logger.warning("mocap receiver: empty allow-list, every datagram will be dropped")
+        self.body_names = dict(body_names)
+        self.transform = transform or Transform.identity()
+        self.limits = limits
+        self.velocity_window_s = velocity_window_s
+        self.restart_silence_s = restart_silence_s
+        self.samples: queue.Queue[ReceivedSample] | None = queue.Queue(queue_size) if queue_size else None
+        self.on_sample = on_sample
+        self._clock = clock
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        self._sock.bind(bind)
+        self._sock.settimeout(0.05)
+        self._lock = threading.Lock()
+        self._latest: dict[str, BodyState] = {}
+        self._streams: dict[tuple[tuple[str, int], int], _Stream] = {}
+        self._counters: dict[str, int] = dict.fromkeys(
+            ["accepted", "restarts", "lost", "queue_overflow", "callback_error", "internal_error"]
+            + [r.value for r in Reason], 0)
+        self._log = _RateLimitedLog()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mocap-receiver", daemon=True)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """The bound local (host, port)."""
+        return self._sock.getsockname()
+
+    def start(self) -> MocapReceiver:
+        """Start the receiver thread."""
+        self._thread.start()
+        logger.info("mocap receiver listening on %s:%d", *self.address)
+        return self
+
+    def stop(self) -> None:
+        """Stop the thread and close the socket."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self._sock.close()
+
+    def __enter__(self) -> MocapReceiver:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def latest(self) -> dict[str, BodyState]:
+        """Newest accepted state per body-part name (base frame, ``t`` = local receive time, s)."""
+        with self._lock:
+            return dict(self._latest)
+
+    def counters(self) -> dict[str, int]:
+        """Snapshot of the counters: ``accepted``, one per :class:`Reason` value, ``restarts``,
+        ``lost`` (sequence numbers skipped), ``queue_overflow``, ``callback_error``,
+        ``internal_error``."""
+        with self._lock:
+            return dict(self._counters)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, source = self._sock.recvfrom(65535)
+            except socket.timeout:
+                continue
+            except OSError as exc:
+                if not self._stop.is_set():
+                    logger.error("mocap receiver socket error, receiver stops: %s", exc)
+                return
+            now = self._clock()
+            try:
+                self.handle(data, source, now)
+            except Exception:  # the thread must survive anything; count and log the bug
+                self._count("internal_error")
+                logger.exception("mocap receiver: unexpected error on a datagram from %s", source)
+
+    def handle(self, data: bytes, source: tuple[str, int], now_s: float) -> ReceivedSample | Rejection:
+        """Process one datagram received at local time ``now_s`` from ``source`` (the thread's
+        per-datagram step; also usable without a socket, e.g. to replay a capture)."""
+        if source[0] not in self._allowed_hosts and (source[0], source[1]) not in self._allowed_pairs:
+            return self._reject(Rejection(Reason.SOURCE_NOT_ALLOWED, "not in allow-list"), source, now_s)
+        parsed = parse_datagram(data, self.body_names, self.limits)
+        if isinstance(parsed, Rejection):
+            return self._reject(parsed, source, now_s)
+        key = ((source[0], source[1]), parsed.body_id)
+        stream = self._streams.get(key)
+        if stream is None:
+            stream = self._streams[key] = _Stream(self.velocity_window_s)
+        elif (order := self._order(stream, parsed, source, now_s)) is not None:
+            return self._reject(order, source, now_s)
+        stream.sequence, stream.sender_time_ns, stream.last_accept_s = parsed.sequence, parsed.sender_time_ns, now_s
+        position = self.transform.point(parsed.position_m)
+        if parsed.velocity_m_s is not None:
+            velocity, how = self.transform.vector(parsed.velocity_m_s), "sent"
+        else:
+            v = stream.estimator.update(parsed.sender_time_s, position)
+            velocity, how = (np.zeros(3), "none") if v is None else (v, "estimated")
+        state = BodyState(parsed.body_name, now_s, position, velocity,
+                          self.transform.orientation(parsed.orientation_xyzw), parsed.optical)
+        received = ReceivedSample(state, parsed, (source[0], source[1]), how)
+        with self._lock:
+            self._counters["accepted"] += 1
+            if how != "none":
+                self._latest[parsed.body_name] = state
+        self._deliver(received, now_s)
+        return received
+
+    def _order(self, stream: _Stream, s: MocapSample, source: tuple[str, int], now_s: float) -> Rejection | None:
+        """Check sequence and sender-time order against the stream; handle restarts and gaps."""
+        diff = (s.sequence - stream.sequence) % 2**32
+        if diff == 0 or diff >= 2**31:
+            if now_s - stream.last_accept_s < self.restart_silence_s:
+                reason = Reason.DUPLICATE if diff == 0 else Reason.OUT_OF_ORDER
+                return Rejection(reason, f"body {s.body_name} seq {s.sequence} after {stream.sequence}")
+            logger.warning("mocap sender %s:%d body %s restarted: seq %d after %d, %.3f s silent",
+                           source[0], source[1], s.body_name, s.sequence, stream.sequence,
+                           now_s - stream.last_accept_s)
+            stream.estimator.reset()
+            self._count("restarts")
+            return None
+        if s.sender_time_ns <= stream.sender_time_ns:
+            return Rejection(Reason.TIME_NOT_INCREASING,
+                             f"body {s.body_name} seq {s.sequence}: t_ns {s.sender_time_ns} <= {stream.sender_time_ns}")
+        if diff > 1:
+            self._count("lost", diff - 1)
+        if (s.sender_time_ns - stream.sender_time_ns) * 1e-9 > self.velocity_window_s:
+            stream.estimator.reset()
+        return None
+
+    def _deliver(self, received: ReceivedSample, now_s: float) -> None:
+        if self.samples is not None:
+            try:
+                self.samples.put_nowait(received)
+            except queue.Full:
+                self._count("queue_overflow")
+                self._log.warning("queue_overflow", now_s, "mocap sample queue full, sample dropped")
+        if self.on_sample is not None:
+            try:
+                self.on_sample(received)
+            except Exception:
+                self._count("callback_error")
+                logger.exception("mocap on_sample callback failed")
+
+    def _reject(self, rejection: Rejection, source: tuple[str, int], now_s: float) -> Rejection:
+        self._count(rejection.reason.value)
+        self._log.warning(rejection.reason.value, now_s, "mocap datagram from %s:%d dropped: %s (%s)",
+                          source[0], source[1], rejection.reason.value, rejection.detail)
+        return rejection
+
+    def _count(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self._counters[key] += n

@@ -1,0 +1,705 @@
+"""Recorded traces: read robot and body-part traces for replay, write them while live.
+
+Formats (auto-detected from the header row; see ``docs/trace-formats.md``):
+
+* robot, ur_rtde recorder (``RTDEReceiveInterface.startFileRecording``):
+  ``timestamp,...,actual_q_0..actual_q_5,...,actual_qd_0..actual_qd_5,...``;
+* robot, plain: ``timestamp,q0..q5[,qd0..qd5]``;
+* robot, ROS ``/joint_states`` logger (the real UR3e trace):
+  ``timestamp,q1..q6,qd1..qd6[,tau1..tau6]``;
+* body: ``timestamp[,part],x,y,z[,vx,vy,vz]``.
+
+Other columns are ignored. Units are SI: seconds, radians, rad/s, metres, m/s;
+body positions are in the robot base frame. Joint order is the URDF order
+(shoulder_pan ... wrist_3).
+
+Every problem in a file raises :class:`TraceError` naming file, line and
+column. With ``skip_bad_rows=True`` bad rows are dropped instead and counted per
+reason in the trace's ``skipped`` dict. Unit errors (a column that looks like
+degrees or millimetres) always raise: skipping would drop the whole column.
+Rows repeating the previous row's values are data and are kept; a row whose
+timestamp equals the previous one is a ``duplicate_timestamp`` bad row.
+
+Writers stream rows in blocks, in the ur_rtde recorder layout, with
+shortest-round-trip float text (``repr``), so reading a recording back gives
+the recorded float64 values bit for bit.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TypeVar
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from coboguider.state import BodyState, RobotState
+
+logger = logging.getLogger(__name__)
+
+N_JOINTS = 6
+JOINT_POSITION_LIMIT_RAD = 2.0 * math.pi + 0.1
+"""|q| above this cannot be radians on a UR (joint range is +-2 pi)."""
+JOINT_SPEED_LIMIT_RAD_S = 2.5 * math.pi
+"""|qd| above this cannot be rad/s on a UR (fastest joints: 2 pi rad/s)."""
+BODY_POSITION_LIMIT_M = 10.0
+"""|x| above this is outside any cell: probably millimetres."""
+BODY_SPEED_LIMIT_M_S = 20.0
+"""|v| above this is not a human body part: probably mm/s."""
+WRONG_UNIT_FRACTION = 0.2
+"""A column with at least this fraction of rows out of range has the wrong unit;
+fewer such rows are single ``out_of_range`` bad rows."""
+DEFAULT_VELOCITY_WINDOW_S = 0.05
+"""Savitzky-Golay window used when velocities must be derived, s."""
+
+TIMESTAMP = "timestamp"
+PART = "part"
+BODY_POSITION_COLUMNS = ("x", "y", "z")
+BODY_VELOCITY_COLUMNS = ("vx", "vy", "vz")
+ROBOT_TRACE_HEADER = (
+    (TIMESTAMP,)
+    + tuple(f"actual_q_{i}" for i in range(N_JOINTS))
+    + tuple(f"actual_qd_{i}" for i in range(N_JOINTS))
+)
+BODY_TRACE_HEADER = (TIMESTAMP, PART) + BODY_POSITION_COLUMNS + BODY_VELOCITY_COLUMNS
+
+_ROBOT_FORMATS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "ur_rtde": (ROBOT_TRACE_HEADER[1:7], ROBOT_TRACE_HEADER[7:]),
+    "plain": (
+        tuple(f"q{i}" for i in range(N_JOINTS)),
+        tuple(f"qd{i}" for i in range(N_JOINTS)),
+    ),
+    "joint_states": (
+        tuple(f"q{i + 1}" for i in range(N_JOINTS)),
+        tuple(f"qd{i + 1}" for i in range(N_JOINTS)),
+    ),
+}
+"""Robot formats: name -> (position columns, velocity columns)."""
+
+
+class TraceError(ValueError):
+    """A trace file cannot be used as it is.
+
+    Attributes:
+        path: the file.
+        line: 1-based line in the file (1 is the header), or None.
+        column: column name, or None.
+        reason: short machine-readable reason (the ``skipped`` key).
+    """
+
+    def __init__(self, path: Path, line: int | None, column: str | None, reason: str, detail: str):
+        self.path, self.line, self.column, self.reason = path, line, column, reason
+        where = str(path) + (f":{line}" if line is not None else "")
+        col = f", column '{column}'" if column is not None else ""
+        super().__init__(f"{where}{col}: {detail}")
+
+
+@dataclass(frozen=True)
+class RobotTrace:
+    """A recorded robot joint trace.
+
+    Attributes:
+        t: sample times, s, shape (N,), strictly increasing.
+        q: joint positions, rad, shape (N, 6), URDF order.
+        qd: joint velocities, rad/s, shape (N, 6).
+        source: the file read.
+        derived_velocity: True when qd was not in the file and was derived
+            from q by smoothed differentiation (see :func:`derive_velocity`).
+        skipped: bad rows dropped, per reason (only with ``skip_bad_rows``).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    source: Path
+    derived_velocity: bool
+    skipped: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class BodyTrace:
+    """A recorded trace of one tracked body part.
+
+    Attributes:
+        name: body part name (``part`` column, or the file's stem / mapping key).
+        t: sample times, s, shape (N,), strictly increasing.
+        position: sphere centre in the robot base frame, m, shape (N, 3).
+        velocity: linear velocity in the robot base frame, m/s, shape (N, 3).
+        derived_velocity: True when the velocity was derived from positions.
+        skipped: bad rows dropped, per reason (only with ``skip_bad_rows``).
+        source: the file read.
+    """
+
+    name: str
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    derived_velocity: bool
+    skipped: dict[str, int] = field(default_factory=dict)
+    source: Path = Path()
+
+
+Trace = TypeVar("Trace", RobotTrace, BodyTrace)
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+@dataclass
+class _Table:
+    """Numeric cells of one file, bad rows already removed or reported.
+
+    ``values[:, j]`` is column ``names[j]``; ``lines`` are 1-based file lines and
+    ``ordinals`` the 0-based position of each row among all data rows.
+    """
+
+    path: Path
+    names: tuple[str, ...]
+    values: np.ndarray
+    lines: np.ndarray
+    ordinals: np.ndarray
+    parts: list[str] | None
+    bad: _BadRows
+
+    def column(self, name: str) -> np.ndarray:
+        return self.values[:, self.names.index(name)]
+
+    def select(self, keep: np.ndarray) -> _Table:
+        if keep.all():
+            return self
+        parts = None if self.parts is None else [p for p, k in zip(self.parts, keep) if k]
+        return replace(self, values=self.values[keep], lines=self.lines[keep],
+                       ordinals=self.ordinals[keep], parts=parts)
+
+
+@dataclass
+class _BadRows:
+    """Bad rows found so far: raise on the earliest (strict) or count them (skip)."""
+
+    path: Path
+    skip: bool
+    counts: dict[str, int] = field(default_factory=dict)
+    first: tuple[int, str | None, str, str] | None = None
+
+    def add(self, line: int, column: str | None, reason: str, detail: str) -> None:
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        if self.first is None or line < self.first[0]:
+            self.first = (line, column, reason, detail)
+
+    def check(self) -> dict[str, int]:
+        """Raise the earliest bad row unless skipping; return the per-reason counts."""
+        if self.first is not None and not self.skip:
+            line, column, reason, detail = self.first
+            total = sum(self.counts.values())
+            raise _fail(self.path, line, column, reason,
+                        f"{detail} ({total} bad row(s) in all; skip_bad_rows=True drops them)")
+        if self.counts:
+            logger.warning("%s: skipped bad rows %s", self.path, self.counts)
+        return dict(self.counts)
+
+
+def _fail(path: Path, line: int | None, column: str | None, reason: str, detail: str) -> TraceError:
+    """A TraceError, logged (the caller raises it)."""
+    err = TraceError(path, line, column, reason, detail)
+    logger.error("unusable trace: %s", err)
+    return err
+
+
+def _read_table(path: Path, wanted: Sequence[str], optional: Sequence[str],
+                skip_bad_rows: bool, text_column: str | None = None) -> _Table:
+    """Read the numeric columns ``wanted`` (+ those of ``optional`` present) of a CSV.
+
+    Checks field counts, numbers and finiteness; the caller checks ranges and time.
+    """
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise _fail(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _fail(path, None, None, "not_text", f"not UTF-8 text: {exc}") from exc
+    text = text.replace("\r\n", "\n")
+    all_lines = text.split("\n")
+    terminated = all_lines[-1] == ""
+    if terminated:
+        all_lines.pop()
+    if not all_lines or not all_lines[0].strip():
+        raise _fail(path, 1, None, "empty", "empty file: no header row")
+    header = _split_header(path, all_lines[0])
+    missing = [n for n in wanted if n not in header]
+    if missing:
+        raise _fail(path, 1, missing[0], "missing_column",
+                    f"header lacks column(s) {missing}; found {list(header)}")
+    names = tuple(wanted) + tuple(n for n in optional if n in header)
+    use = [header.index(n) for n in names]
+
+    bad = _BadRows(path, skip_bad_rows)
+    numbers = [i + 1 for i, s in enumerate(all_lines) if i > 0 and s.strip()]
+    rows = [all_lines[n - 1] for n in numbers]
+    if not rows:
+        raise _fail(path, 2, None, "empty", "no data rows after the header")
+    n_fields = len(header)
+    ok = np.ones(len(rows), dtype=bool)
+    for i, (n, r) in enumerate(zip(numbers, rows)):
+        if not terminated and i == len(rows) - 1:
+            ok[i] = False
+            bad.add(n, None, "unterminated_row",
+                    "last row has no line end (torn write of a killed recorder?)")
+        elif r.count(",") != n_fields - 1:
+            ok[i] = False
+            bad.add(n, None, "wrong_field_count", f"{r.count(',') + 1} fields, header has {n_fields}")
+    good_rows = [r for r, k in zip(rows, ok) if k]
+    lines = np.array(numbers)[ok]
+    values, parsed = _parse_numbers(good_rows, use, names, lines, bad)
+    parts = None
+    if text_column is not None and text_column in header:
+        idx = header.index(text_column)
+        parts = [r.split(",")[idx].strip() for r in good_rows]
+    table = _Table(path, names, values, lines, np.flatnonzero(ok), parts, bad).select(parsed)
+    finite = np.isfinite(table.values)
+    for i in np.flatnonzero(~finite.all(axis=1)):
+        j = int(np.flatnonzero(~finite[i])[0])
+        bad.add(int(table.lines[i]), names[j], "non_finite", f"value {table.values[i, j]!r}")
+    return table.select(finite.all(axis=1))
+
+
+def _parse_numbers(rows: list[str], use: list[int], names: Sequence[str],
+                   lines: np.ndarray, bad: _BadRows) -> tuple[np.ndarray, np.ndarray]:
+    """Parse the used columns: np.loadtxt when all cells are numbers, else row by row.
+
+    Returns the values and a mask of rows that parsed; the others are reported
+    to ``bad`` as ``non_numeric``.
+    """
+    parsed = np.ones(len(rows), dtype=bool)
+    if not rows:
+        return np.empty((0, len(use))), parsed
+    try:
+        return np.loadtxt(rows, delimiter=",", usecols=use, comments=None,
+                          dtype=np.float64, ndmin=2), parsed
+    except ValueError:
+        pass
+    out = np.zeros((len(rows), len(use)))
+    for i, row in enumerate(rows):
+        cells = row.split(",")
+        for j, idx in enumerate(use):
+            cell = cells[idx].strip()
+            try:
+                if "_" in cell:
+                    raise ValueError(cell)
+                out[i, j] = float(cell)
+            except ValueError:
+                bad.add(int(lines[i]), names[j], "non_numeric", f"not a number: {cell!r}")
+                parsed[i] = False
+                break
+    return out, parsed
+
+
+def _check_ranges(table: _Table, columns: Sequence[str], limit: float, unit: str,
+                  wrong_unit: str) -> _Table:
+    """Report a column with many |values| > limit as a unit error, a few as bad rows."""
+    present = [c for c in columns if c in table.names]
+    if not present or len(table.values) == 0:
+        return table
+    block = np.abs(np.column_stack([table.column(c) for c in present]))
+    over = block > limit
+    for j, name in enumerate(present):
+        col_over = over[:, j]
+        if col_over.mean() >= WRONG_UNIT_FRACTION:
+            i = int(np.flatnonzero(col_over)[0])
+            raise _fail(table.path, int(table.lines[i]), name, "wrong_unit",
+                        f"{int(col_over.sum())} of {len(col_over)} values exceed {limit:.4g} {unit}"
+                        f" (max {block[:, j].max():.6g}): looks like {wrong_unit}; {unit} required")
+    rows = over.any(axis=1)
+    for i in np.flatnonzero(rows):
+        j = int(np.flatnonzero(over[i])[0])
+        table.bad.add(int(table.lines[i]), present[j], "out_of_range",
+                      f"|{table.values[i, table.names.index(present[j])]:.6g}| > {limit:.4g} {unit}")
+    return table.select(~rows)
+
+
+def _check_time_order(table: _Table) -> _Table:
+    """Drop (or report) rows whose timestamp is not after every earlier kept row's."""
+    t = table.column(TIMESTAMP)
+    before = np.maximum.accumulate(np.concatenate(([-np.inf], t[:-1])))
+    keep = t > before
+    for i in np.flatnonzero(~keep):
+        reason = "duplicate_timestamp" if t[i] == before[i] else "non_increasing_timestamp"
+        detail = (f"timestamp {t[i]!r} equals an earlier row's" if t[i] == before[i]
+                  else f"timestamp {t[i]!r} is before an earlier row's {before[i]!r}")
+        table.bad.add(int(table.lines[i]), TIMESTAMP, reason, detail)
+    return table.select(keep)
+
+
+# --------------------------------------------------------------------------- time and velocity
+
+
+def _time_base(table: _Table, retime: str, rate_hz: float | None) -> np.ndarray:
+    """Sample times, s, from the recorded timestamps or a uniform grid.
+
+    The uniform grid is ``t_0 + k / rate_hz`` where k counts data rows in the
+    file, so a dropped row leaves a one-period hole instead of shifting the rest.
+    """
+    t = table.column(TIMESTAMP)
+    if retime == "recorded":
+        return t.copy()
+    if retime != "uniform":
+        raise ValueError(f"retime must be 'recorded' or 'uniform', not {retime!r}")
+    k = table.ordinals - table.ordinals[0]
+    if rate_hz is None:
+        if len(t) < 2:
+            return t.copy()
+        return t[0] + k * ((t[-1] - t[0]) / k[-1])
+    if not rate_hz > 0:
+        raise ValueError(f"rate_hz must be > 0, not {rate_hz!r}")
+    return t[0] + k / rate_hz
+
+
+def derive_velocity(t_s: np.ndarray, x: np.ndarray, *,
+                    window_s: float = DEFAULT_VELOCITY_WINDOW_S, polyorder: int = 3) -> np.ndarray:
+    """Time derivative of sampled signals by Savitzky-Golay smoothing.
+
+    Args:
+        t_s: strictly increasing sample times, s, shape (N,), N >= 2.
+        x: samples, shape (N, k), any unit u.
+        window_s: smoothing window, s (rounded to an odd number of samples).
+        polyorder: local polynomial order.
+
+    Returns:
+        dx/dt in u/s, shape (N, k). A non-uniform time base is interpolated onto
+        the uniform grid of the same span and count, differentiated there, and
+        interpolated back. Short traces fall back to ``np.gradient``.
+    """
+    n = len(t_s)
+    if n < 2:
+        raise ValueError("need at least 2 samples to derive a velocity")
+    dt = (t_s[-1] - t_s[0]) / (n - 1)
+    steps = np.diff(t_s)
+    uniform = np.ptp(steps) <= 1e-6 * dt
+    grid = t_s if uniform else t_s[0] + dt * np.arange(n)
+    xg = x if uniform else _interp_columns(grid, t_s, x)
+    window = min(int(round(window_s / dt)) | 1, n if n % 2 else n - 1)
+    if window > polyorder:
+        v = savgol_filter(xg, window, polyorder, deriv=1, delta=dt, axis=0, mode="interp")
+    else:
+        v = np.gradient(xg, grid, axis=0)
+    return v if uniform else _interp_columns(t_s, grid, v)
+
+
+def _interp_columns(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.interp(t_new, t, x[:, j]) for j in range(x.shape[1])])
+
+
+def _velocities(table: _Table, t: np.ndarray, pos_cols: Sequence[str],
+                vel_cols: Sequence[str], what: str) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Positions and velocities of a checked table; velocities derived if absent."""
+    pos = np.column_stack([table.column(c) for c in pos_cols])
+    have = [c for c in vel_cols if c in table.names]
+    if have:
+        return pos, np.column_stack([table.column(c) for c in vel_cols]), False
+    if len(t) < 2:
+        raise _fail(table.path, int(table.lines[0]) if len(t) else None, vel_cols[0],
+                    "too_short", f"no {what} velocity columns and fewer than 2 rows to derive them")
+    logger.info("%s: no %s velocity columns: derived from positions", table.path, what)
+    return pos, derive_velocity(t, pos), True
+
+
+def _require_rows(table: _Table, skipped: dict[str, int]) -> None:
+    if len(table.values) == 0:
+        raise _fail(table.path, None, None, "empty", f"no usable rows left (skipped {skipped})")
+
+
+def _velocity_columns(path: Path, header_has: Sequence[str], vel_cols: Sequence[str]) -> list[str]:
+    """Velocity columns to read: all of them or none; a partial set is an error."""
+    present = [c for c in vel_cols if c in header_has]
+    if present and len(present) != len(vel_cols):
+        missing = [c for c in vel_cols if c not in present]
+        raise _fail(path, 1, missing[0], "missing_column",
+                    f"velocity columns incomplete: has {present}, lacks {missing}")
+    return present
+
+
+def _header(path: Path) -> tuple[str, ...]:
+    try:
+        with path.open("r", encoding="utf-8-sig", newline="") as f:
+            first = f.readline()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _fail(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
+    if not first.strip():
+        raise _fail(path, 1, None, "empty", "empty file: no header row")
+    return _split_header(path, first.rstrip("\r\n"))
+
+
+def _split_header(path: Path, line: str) -> tuple[str, ...]:
+    header = tuple(name.strip() for name in line.split(","))
+    dupes = sorted({n for n in header if header.count(n) > 1})
+    if dupes:
+        raise _fail(path, 1, dupes[0], "bad_header", f"header repeats column(s) {dupes}")
+    return header
+
+
+# --------------------------------------------------------------------------- public readers
+
+
+def detect_robot_format(header: Sequence[str]) -> str | None:
+    """Name of the robot format whose position columns are all in ``header``, else None."""
+    for name, (pos, _) in _ROBOT_FORMATS.items():
+        if TIMESTAMP in header and all(c in header for c in pos):
+            return name
+    return None
+
+
+def read_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
+                     rate_hz: float | None = None, skip_bad_rows: bool = False) -> RobotTrace:
+    """Read a robot joint trace (ur_rtde recorder, plain or joint_states CSV).
+
+    Args:
+        path: the CSV file.
+        retime: ``"recorded"`` keeps the file's timestamps (s); ``"uniform"``
+            uses ``t_0 + k / rate_hz`` (k = data row index), for traces whose
+            timestamps are callback times arriving in bursts.
+        rate_hz: sample rate for ``"uniform"``, Hz; None estimates it as
+            (rows - 1) / duration.
+        skip_bad_rows: drop and count bad rows instead of raising.
+
+    Raises:
+        TraceError: naming file, line and column, for any malformed content.
+    """
+    path = Path(path)
+    header = _header(path)
+    fmt = detect_robot_format(header)
+    if fmt is None:
+        best = max(_ROBOT_FORMATS.items(), key=lambda kv: sum(c in header for c in kv[1][0]))
+        wanted = (TIMESTAMP,) + best[1][0]
+        missing = [c for c in wanted if c not in header]
+        raise _fail(path, 1, missing[0], "missing_column",
+                    f"not a robot trace: lacks {missing}; known layouts "
+                    + "; ".join(f"{k}: {TIMESTAMP},{v[0][0]}..{v[0][-1]}" for k, v in _ROBOT_FORMATS.items()))
+    pos_cols, vel_cols = _ROBOT_FORMATS[fmt]
+    vel = _velocity_columns(path, header, vel_cols)
+    logger.debug("%s: robot trace format %s", path, fmt)
+    table = _read_table(path, (TIMESTAMP,) + pos_cols, vel, skip_bad_rows)
+    table = _check_ranges(table, pos_cols, JOINT_POSITION_LIMIT_RAD, "rad", "degrees")
+    table = _check_ranges(table, vel, JOINT_SPEED_LIMIT_RAD_S, "rad/s", "deg/s")
+    table = _check_time_order(table)
+    skipped = table.bad.check()
+    _require_rows(table, skipped)
+    t = _time_base(table, retime, rate_hz)
+    q, qd, derived = _velocities(table, t, pos_cols, vel_cols, "joint")
+    return RobotTrace(t=t, q=q, qd=qd, source=path, derived_velocity=derived, skipped=skipped)
+
+
+def read_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.PathLike], *,
+                     retime: str = "recorded", rate_hz: float | None = None,
+                     skip_bad_rows: bool = False) -> dict[str, BodyTrace]:
+    """Read body-part traces: one file with a ``part`` column, one file per part, or a mapping.
+
+    Args:
+        path_or_mapping: a CSV path (parts from its ``part`` column, or a single
+            part named after the file stem), or a mapping part name -> CSV path
+            (files without a ``part`` column).
+        retime, rate_hz, skip_bad_rows: as in :func:`read_robot_trace`, per part.
+
+    Returns:
+        part name -> trace; positions in m and velocities in m/s, robot base frame.
+
+    Raises:
+        TraceError: naming file, line and column, for any malformed content.
+    """
+    if isinstance(path_or_mapping, Mapping):
+        out: dict[str, BodyTrace] = {}
+        for name, p in path_or_mapping.items():
+            p = Path(p)
+            if PART in _header(p):
+                raise _fail(p, 1, PART, "bad_header",
+                            f"file given for part {name!r} has a '{PART}' column: pass the path alone")
+            out.update(_read_body_file(p, name, retime, rate_hz, skip_bad_rows))
+        return out
+    p = Path(path_or_mapping)
+    return _read_body_file(p, p.stem, retime, rate_hz, skip_bad_rows)
+
+
+def _read_body_file(path: Path, default_name: str, retime: str, rate_hz: float | None,
+                    skip_bad_rows: bool) -> dict[str, BodyTrace]:
+    header = _header(path)
+    vel = _velocity_columns(path, header, BODY_VELOCITY_COLUMNS)
+    table = _read_table(path, (TIMESTAMP,) + BODY_POSITION_COLUMNS, vel, skip_bad_rows,
+                        text_column=PART)
+    table = _check_ranges(table, BODY_POSITION_COLUMNS, BODY_POSITION_LIMIT_M, "m", "millimetres")
+    table = _check_ranges(table, vel, BODY_SPEED_LIMIT_M_S, "m/s", "mm/s")
+    if table.parts is None:
+        groups = {default_name: np.ones(len(table.values), dtype=bool)}
+    else:
+        names = np.array(table.parts, dtype=object)
+        for i in np.flatnonzero(names == ""):
+            table.bad.add(int(table.lines[i]), PART, "missing_part", "empty part name")
+        groups = {str(n): names == n for n in dict.fromkeys(table.parts) if n}
+    ordered = {name: _check_time_order(table.select(sel)) for name, sel in groups.items()}
+    skipped = table.bad.check()
+    if not ordered:
+        raise _fail(path, None, PART, "empty", f"no rows with a part name (skipped {skipped})")
+    out = {}
+    for name, part in ordered.items():
+        _require_rows(part, skipped)
+        t = _time_base(part, retime, rate_hz)
+        pos, vel_arr, derived = _velocities(part, t, BODY_POSITION_COLUMNS,
+                                            BODY_VELOCITY_COLUMNS, f"'{name}'")
+        out[name] = BodyTrace(name=name, t=t, position=pos, velocity=vel_arr,
+                              derived_velocity=derived, skipped=dict(skipped), source=path)
+    return out
+
+
+def resample(trace: Trace, t_new: np.ndarray, *,
+             stale_limit_s: float | None = None) -> tuple[Trace, np.ndarray]:
+    """Linearly interpolate a trace onto new times.
+
+    Args:
+        trace: a :class:`RobotTrace` or :class:`BodyTrace`.
+        t_new: times, s, shape (M,), same clock as ``trace.t``.
+        stale_limit_s: gaps between consecutive samples longer than this, s,
+            count as lost data (None: no gap check).
+
+    Returns:
+        (resampled trace with ``t = t_new``, ``stale`` mask of shape (M,)).
+        ``stale`` is True outside ``[t[0], t[-1]]`` and strictly inside a gap
+        longer than ``stale_limit_s``; the monitor must STOP there. Values there
+        are the interpolated (or edge-held) ones and must not be trusted.
+    """
+    t = trace.t
+    t_new = np.asarray(t_new, dtype=np.float64)
+    stale = (t_new < t[0]) | (t_new > t[-1])
+    if stale_limit_s is not None and len(t) > 1:
+        k = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 2)
+        in_gap = (t[k + 1] - t[k] > stale_limit_s) & (t_new > t[k]) & (t_new < t[k + 1])
+        stale |= in_gap
+    if isinstance(trace, RobotTrace):
+        new = replace(trace, t=t_new, q=_interp_columns(t_new, t, trace.q),
+                      qd=_interp_columns(t_new, t, trace.qd))
+    else:
+        new = replace(trace, t=t_new, position=_interp_columns(t_new, t, trace.position),
+                      velocity=_interp_columns(t_new, t, trace.velocity))
+    return new, stale
+
+
+# --------------------------------------------------------------------------- writers
+
+
+class _BlockWriter:
+    """Append CSV rows to a new file in blocks, each block one ``write`` system call.
+
+    Crash safety: rows reach the OS at every :meth:`flush` (every ``block_rows``
+    rows or ``flush_interval_s``, whichever first); a killed process loses at
+    most the unflushed block, and a kill in the middle of the system call leaves
+    at most one torn last line, which the readers report as ``unterminated_row``.
+    :meth:`close` also fsyncs (survives a power loss). The file must not exist:
+    a recording never overwrites another.
+    """
+
+    def __init__(self, path: str | os.PathLike, header: Sequence[str], *,
+                 block_rows: int = 256, flush_interval_s: float = 0.5):
+        self.path = Path(path)
+        self._file = open(self.path, "xb", buffering=0)
+        self._block_rows = block_rows
+        self._interval_s = flush_interval_s
+        self._pending: list[str] = []
+        self._last_flush = time.monotonic()
+        self._write_all((",".join(header) + "\n").encode())
+
+    def _write_all(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            view = view[self._file.write(view):]
+
+    def _append(self, cells: Sequence[str]) -> None:
+        if self._file.closed:
+            raise ValueError(f"{self.path}: writer is closed")
+        self._pending.append(",".join(cells) + "\n")
+        if (len(self._pending) >= self._block_rows
+                or time.monotonic() - self._last_flush >= self._interval_s):
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand all pending rows to the OS in one write."""
+        if self._pending:
+            self._write_all("".join(self._pending).encode())
+            self._pending.clear()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Flush, fsync and close; calling it again does nothing."""
+        if self._file.closed:
+            return
+        try:
+            self.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _floats(values: Sequence[float] | np.ndarray, n: int, what: str) -> list[str]:
+    """repr() text of exactly n floats (shortest text that parses back bit-exact)."""
+    flat = np.asarray(values, dtype=np.float64).ravel()
+    if flat.size != n:
+        raise ValueError(f"{what} must have {n} values, got {flat.size}")
+    return [repr(v) for v in flat.tolist()]
+
+
+class RobotTraceWriter(_BlockWriter):
+    """Stream robot samples to a CSV in the ur_rtde recorder layout.
+
+    Header ``timestamp,actual_q_0..5,actual_qd_0..5``; values written as
+    received (even NaN: validation is the reader's job, the record stays
+    faithful). See :class:`_BlockWriter` for crash safety.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, block_rows: int = 256,
+                 flush_interval_s: float = 0.5):
+        super().__init__(path, ROBOT_TRACE_HEADER, block_rows=block_rows,
+                         flush_interval_s=flush_interval_s)
+
+    def write(self, t_s: float, q_rad: Sequence[float], qd_rad_s: Sequence[float]) -> None:
+        """Append one sample: time (s), joint positions (rad), joint velocities (rad/s)."""
+        self._append([repr(float(t_s))] + _floats(q_rad, N_JOINTS, "q")
+                     + _floats(qd_rad_s, N_JOINTS, "qd"))
+
+    def write_state(self, state: RobotState) -> None:
+        """Append one :class:`RobotState`."""
+        self.write(state.t, state.q, state.qd)
+
+
+class BodyTraceWriter(_BlockWriter):
+    """Stream body-part samples of all parts to one CSV with a ``part`` column.
+
+    Header ``timestamp,part,x,y,z,vx,vy,vz`` (s, name, m, m/s; robot base
+    frame). See :class:`_BlockWriter` for crash safety.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, block_rows: int = 256,
+                 flush_interval_s: float = 0.5):
+        super().__init__(path, BODY_TRACE_HEADER, block_rows=block_rows,
+                         flush_interval_s=flush_interval_s)
+
+    def write(self, part: str, t_s: float, position_m: Sequence[float],
+              velocity_m_s: Sequence[float]) -> None:
+        """Append one sample of body part ``part``."""
+        if not part or part != part.strip() or any(c in part for c in ",\r\n"):
+            raise ValueError(f"part name {part!r} must be non-empty, without commas, "
+                             "line breaks or surrounding spaces")
+        self._append([repr(float(t_s)), part] + _floats(position_m, 3, "position")
+                     + _floats(velocity_m_s, 3, "velocity"))
+
+    def write_state(self, state: BodyState) -> None:
+        """Append one :class:`BodyState`."""
+        self.write(state.name, state.t, state.position, state.velocity)

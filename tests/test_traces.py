@@ -1,0 +1,576 @@
+"""Trace readers and writers: round trips, the real UR3e trace, every malformed case."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coboguider.io.traces import (
+    BODY_TRACE_HEADER,
+    ROBOT_TRACE_HEADER,
+    BodyTrace,
+    BodyTraceWriter,
+    RobotTrace,
+    RobotTraceWriter,
+    TraceError,
+    derive_velocity,
+    read_body_traces,
+    read_robot_trace,
+    resample,
+)
+from coboguider.state import BodyState, RobotState
+
+REAL_TRACE = Path("/work/shared/data/ur3e_real/trayectoria_011_result.csv")
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _random_floats(rng: np.random.Generator, shape: tuple[int, ...], scale: float) -> np.ndarray:
+    """Floats with full 53-bit mantissas, plus awkward values (tiny, negative zero)."""
+    x = rng.uniform(-scale, scale, shape)
+    x.flat[0] = -0.0
+    x.flat[1] = 5e-324
+    x.flat[2] = 1e-17
+    return x
+
+
+def _write_csv(path: Path, header: str, rows: list[str], end: str = "\n") -> Path:
+    path.write_text(header + "\n" + "".join(r + end for r in rows))
+    return path
+
+
+def _plain_rows(n: int, with_qd: bool = True) -> list[str]:
+    rows = []
+    for i in range(n):
+        t = 0.002 * i
+        q = [0.1 * j + 0.01 * i for j in range(6)]
+        qd = [0.5] * 6
+        rows.append(",".join(f"{v!r}" for v in [t] + q + (qd if with_qd else [])))
+    return rows
+
+
+PLAIN_HEADER = "timestamp," + ",".join(f"q{i}" for i in range(6)) + "," + ",".join(f"qd{i}" for i in range(6))
+
+
+# ---------------------------------------------------------------- round trips
+
+
+def test_robot_writer_reader_round_trip_is_bit_exact(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    n = 1000
+    t = 1749046469.414291 + np.cumsum(rng.uniform(1e-5, 4e-3, n))
+    q = _random_floats(rng, (n, 6), 2 * math.pi)
+    qd = _random_floats(rng, (n, 6), 3.0)
+    path = tmp_path / "robot.csv"
+    with RobotTraceWriter(path, block_rows=64) as w:
+        for i in range(n):
+            if i % 2:
+                w.write(t[i], q[i], qd[i])
+            else:
+                w.write_state(RobotState(t=float(t[i]), q=q[i], qd=qd[i]))
+    assert path.read_text().splitlines()[0] == ",".join(ROBOT_TRACE_HEADER)
+    tr = read_robot_trace(path)
+    assert tr.t.tobytes() == t.tobytes()
+    assert tr.q.tobytes() == q.tobytes()
+    assert tr.qd.tobytes() == qd.tobytes()
+    assert tr.derived_velocity is False and tr.skipped == {} and tr.source == path
+
+
+def test_body_writer_reader_round_trip_is_bit_exact(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    n = 300
+    t = 10.0 + np.cumsum(rng.uniform(1e-3, 1e-2, n))
+    pos = {p: _random_floats(rng, (n, 3), 2.0) for p in ("hand", "elbow")}
+    vel = {p: _random_floats(rng, (n, 3), 1.5) for p in ("hand", "elbow")}
+    path = tmp_path / "bodies.csv"
+    with BodyTraceWriter(path, block_rows=7) as w:
+        for i in range(n):
+            w.write("hand", t[i], pos["hand"][i], vel["hand"][i])
+            w.write_state(BodyState(name="elbow", t=float(t[i]), position=pos["elbow"][i],
+                                    velocity=vel["elbow"][i]))
+    assert path.read_text().splitlines()[0] == ",".join(BODY_TRACE_HEADER)
+    traces = read_body_traces(path)
+    assert list(traces) == ["hand", "elbow"]
+    for name, tr in traces.items():
+        assert isinstance(tr, BodyTrace) and tr.name == name
+        assert tr.t.tobytes() == t.tobytes()
+        assert tr.position.tobytes() == pos[name].tobytes()
+        assert tr.velocity.tobytes() == vel[name].tobytes()
+        assert not tr.derived_velocity
+
+
+def test_plain_format_round_trip(tmp_path: Path) -> None:
+    rows = _plain_rows(50)
+    tr = read_robot_trace(_write_csv(tmp_path / "p.csv", PLAIN_HEADER, rows))
+    expected = np.array([[float(c) for c in r.split(",")] for r in rows])
+    assert tr.t.tobytes() == expected[:, 0].copy().tobytes()
+    assert tr.q.tobytes() == expected[:, 1:7].copy().tobytes()
+    assert tr.qd.tobytes() == expected[:, 7:].copy().tobytes()
+
+
+def test_ur_rtde_recorder_layout_with_extra_columns_and_fixed_6_decimals(tmp_path: Path) -> None:
+    """The layout RTDEReceiveInterface::startFileRecording writes: variables expanded to
+    name_0..name_k, std::fixed << setprecision(6), other variables interleaved, CRLF-free."""
+    n = 40
+    header = (["timestamp"] + [f"target_q_{i}" for i in range(6)] + [f"actual_q_{i}" for i in range(6)]
+              + [f"actual_qd_{i}" for i in range(6)] + ["robot_mode"] + [f"joint_mode_{i}" for i in range(6)])
+    rows = []
+    for k in range(n):
+        t = 1234.5 + 0.002 * k
+        q = [math.sin(0.01 * k + j) for j in range(6)]
+        qd = [0.01 * math.cos(0.01 * k + j) for j in range(6)]
+        cells = ([f"{t:.6f}"] + [f"{v:.6f}" for v in q] + [f"{v:.6f}" for v in q]
+                 + [f"{v:.6f}" for v in qd] + ["7"] + ["253"] * 6)
+        rows.append(",".join(cells))
+    tr = read_robot_trace(_write_csv(tmp_path / "rtde.csv", ",".join(header), rows))
+    cells = np.array([[float(c) for c in r.split(",")] for r in rows])
+    np.testing.assert_array_equal(tr.t, cells[:, 0])
+    np.testing.assert_array_equal(tr.q, cells[:, 7:13])
+    np.testing.assert_array_equal(tr.qd, cells[:, 13:19])
+
+
+def test_crlf_line_endings_read_like_lf(tmp_path: Path) -> None:
+    rows = _plain_rows(10)
+    a = read_robot_trace(_write_csv(tmp_path / "lf.csv", PLAIN_HEADER, rows))
+    crlf = tmp_path / "crlf.csv"
+    crlf.write_bytes((PLAIN_HEADER + "\r\n" + "".join(r + "\r\n" for r in rows)).encode())
+    b = read_robot_trace(crlf)
+    assert a.q.tobytes() == b.q.tobytes() and a.t.tobytes() == b.t.tobytes()
+
+
+# ---------------------------------------------------------------- the real UR3e trace
+
+
+def test_real_ur3e_trace_reads_with_its_own_velocities() -> None:
+    tr = read_robot_trace(REAL_TRACE)
+    assert tr.t.shape == (1860,) and tr.q.shape == (1860, 6) and tr.qd.shape == (1860, 6)
+    assert tr.derived_velocity is False and tr.skipped == {}
+    assert tr.t[0] == 1749046469.414291 and tr.t[-1] == 1749046473.092829
+    np.testing.assert_allclose(tr.q[0], [5.23877, -1.50060, 1.45095, -4.12750, -5.11814, 5.15380], atol=1e-5)
+    np.testing.assert_allclose(np.abs(tr.qd).max(axis=0), [0.321, 0.314, 0.177, 0.515, 0.294, 0.476], atol=2e-3)
+    repeats = np.all(tr.q[1:] == tr.q[:-1], axis=1) & np.all(tr.qd[1:] == tr.qd[:-1], axis=1)
+    assert repeats.sum() == 208  # exact repeats are data: kept
+
+
+def test_real_ur3e_trace_uniform_retime() -> None:
+    tr = read_robot_trace(REAL_TRACE, retime="uniform")
+    period = np.diff(tr.t)
+    assert period.mean() == pytest.approx(1.979e-3, abs=5e-7)
+    assert np.ptp(period) < 1e-6  # uniform up to float64 resolution at 1.7e9 s
+    assert tr.t[0] == 1749046469.414291 and tr.t[-1] == pytest.approx(1749046473.092829, abs=1e-6)
+    at500 = read_robot_trace(REAL_TRACE, retime="uniform", rate_hz=500.0)
+    assert at500.t[-1] - at500.t[0] == pytest.approx(1859 / 500.0, abs=1e-6)
+
+
+def test_real_trace_derived_velocity_matches_recorded_on_uniform_time_base(tmp_path: Path) -> None:
+    real = read_robot_trace(REAL_TRACE, retime="uniform")
+    lines = REAL_TRACE.read_text().splitlines()
+    only_q = tmp_path / "only_q.csv"
+    only_q.write_text("\n".join(",".join(line.split(",")[:7]) for line in lines) + "\n")
+    derived = read_robot_trace(only_q, retime="uniform")
+    assert derived.derived_velocity is True
+    np.testing.assert_array_equal(derived.q, real.q)
+    peak = np.abs(real.qd).max()
+    err = np.abs(derived.qd - real.qd)[25:-25]
+    # measured: RMS 0.010 rad/s (2 % of peak), max 0.069 rad/s where the driver republished
+    # stale rows (position staircase); the recorded qd is the driver's own estimate
+    assert np.sqrt(np.mean(err**2)) < 0.03 * peak
+    assert err.max() < 0.15 * peak
+
+
+def test_reading_300k_rows_is_fast(tmp_path: Path) -> None:
+    n = 300_000
+    t = np.arange(n) / 500.0
+    data = np.column_stack([t] + [np.sin(t + j) for j in range(6)] + [np.cos(t + j) for j in range(6)])
+    path = tmp_path / "big.csv"
+    np.savetxt(path, data, delimiter=",", fmt="%.17g", header=",".join(ROBOT_TRACE_HEADER), comments="")
+    t0 = time.perf_counter()
+    tr = read_robot_trace(path)
+    elapsed = time.perf_counter() - t0
+    assert tr.q.shape == (n, 6) and tr.q.tobytes() == data[:, 1:7].copy().tobytes()
+    assert elapsed < 3.0, f"{elapsed:.2f} s"
+
+
+# ---------------------------------------------------------------- malformed files
+
+
+def _expect(path: Path, line: int | None, column: str | None, reason: str, **kw) -> TraceError:
+    with pytest.raises(TraceError) as info:
+        read_robot_trace(path, **kw)
+    err = info.value
+    assert (err.path, err.line, err.column, err.reason) == (path, line, column, reason), str(err)
+    assert str(path) in str(err)
+    if line is not None:
+        assert f"{path}:{line}" in str(err)
+    if column is not None:
+        assert f"'{column}'" in str(err)
+    return err
+
+
+def _bad(tmp_path: Path, index: int, row: str, n: int = 20) -> Path:
+    rows = _plain_rows(n)
+    rows[index] = row
+    return _write_csv(tmp_path / "bad.csv", PLAIN_HEADER, rows)
+
+
+def _replace_cell(row: str, col: int, value: str) -> str:
+    cells = row.split(",")
+    cells[col] = value
+    return ",".join(cells)
+
+
+def test_empty_file(tmp_path: Path) -> None:
+    (tmp_path / "e.csv").write_text("")
+    _expect(tmp_path / "e.csv", 1, None, "empty")
+
+
+def test_header_only(tmp_path: Path) -> None:
+    _expect(_write_csv(tmp_path / "h.csv", PLAIN_HEADER, []), 2, None, "empty")
+
+
+def test_missing_position_column(tmp_path: Path) -> None:
+    header = PLAIN_HEADER.replace(",q3,", ",qx,")
+    err = _expect(_write_csv(tmp_path / "m.csv", header, _plain_rows(3)), 1, "q3", "missing_column")
+    assert "q3" in str(err)
+
+
+def test_missing_timestamp_column(tmp_path: Path) -> None:
+    _expect(_write_csv(tmp_path / "m.csv", PLAIN_HEADER.replace("timestamp", "time"), _plain_rows(3)),
+            1, "timestamp", "missing_column")
+
+
+def test_incomplete_velocity_columns(tmp_path: Path) -> None:
+    header = PLAIN_HEADER.replace(",qd4", ",other")
+    _expect(_write_csv(tmp_path / "v.csv", header, _plain_rows(3)), 1, "qd4", "missing_column")
+
+
+def test_repeated_header_column(tmp_path: Path) -> None:
+    header = PLAIN_HEADER.replace(",qd5", ",qd4")
+    _expect(_write_csv(tmp_path / "d.csv", header, _plain_rows(3)), 1, "qd4", "bad_header")
+
+
+def test_non_numeric_cell(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    path = _bad(tmp_path, 6, _replace_cell(rows[6], 3, "abc"))
+    err = _expect(path, 8, "q2", "non_numeric")
+    assert "'abc'" in str(err)
+
+
+def test_nan_cell(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    _expect(_bad(tmp_path, 4, _replace_cell(rows[4], 9, "nan")), 6, "qd2", "non_finite")
+
+
+def test_empty_cell(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    _expect(_bad(tmp_path, 2, _replace_cell(rows[2], 0, "")), 4, "timestamp", "non_numeric")
+
+
+def test_wrong_field_count(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    _expect(_bad(tmp_path, 10, rows[10].rsplit(",", 1)[0]), 12, None, "wrong_field_count")
+
+
+def test_unterminated_last_row(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    path = tmp_path / "torn.csv"
+    path.write_text(PLAIN_HEADER + "\n" + "\n".join(rows))
+    _expect(path, 21, None, "unterminated_row")
+    tr = read_robot_trace(path, skip_bad_rows=True)
+    assert len(tr.t) == 19 and tr.skipped == {"unterminated_row": 1}
+
+
+def test_non_monotonic_timestamp(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    _expect(_bad(tmp_path, 9, _replace_cell(rows[9], 0, "0.001")), 11, "timestamp", "non_increasing_timestamp")
+
+
+def test_duplicate_timestamp_with_identical_values(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    rows.insert(5, rows[4])
+    path = _write_csv(tmp_path / "dup.csv", PLAIN_HEADER, rows)
+    _expect(path, 7, "timestamp", "duplicate_timestamp")
+    tr = read_robot_trace(path, skip_bad_rows=True)
+    assert len(tr.t) == 20 and tr.skipped == {"duplicate_timestamp": 1}
+
+
+def test_repeated_values_with_new_timestamp_are_kept(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    rows[5] = _replace_cell(rows[4], 0, "0.0095")
+    tr = read_robot_trace(_write_csv(tmp_path / "rep.csv", PLAIN_HEADER, rows))
+    assert len(tr.t) == 20 and np.array_equal(tr.q[4], tr.q[5])
+
+
+def test_degrees_detected(tmp_path: Path) -> None:
+    rows = [_replace_cell(r, 2, repr(math.degrees(float(r.split(",")[2])))) for r in _plain_rows(30)]
+    err = _expect(_write_csv(tmp_path / "deg.csv", PLAIN_HEADER, rows), 4, "q1", "wrong_unit",
+                  skip_bad_rows=True)
+    assert "degrees" in str(err)
+
+
+def test_degrees_detected_on_real_trace_converted(tmp_path: Path) -> None:
+    lines = REAL_TRACE.read_text().splitlines()
+    out = [lines[0]]
+    for line in lines[1:]:
+        c = line.split(",")
+        out.append(",".join(c[:1] + [repr(math.degrees(float(v))) for v in c[1:7]] + c[7:]))
+    path = tmp_path / "deg.csv"
+    path.write_text("\n".join(out) + "\n")
+    err = _expect(path, 2, "q1", "wrong_unit")
+    assert "looks like degrees" in str(err)
+
+
+def test_degrees_per_second_detected(tmp_path: Path) -> None:
+    rows = [_replace_cell(r, 8, "28.6") for r in _plain_rows(30)]
+    err = _expect(_write_csv(tmp_path / "dps.csv", PLAIN_HEADER, rows), 2, "qd1", "wrong_unit")
+    assert "deg/s" in str(err)
+
+
+def test_single_out_of_range_joint_is_a_bad_row(tmp_path: Path) -> None:
+    rows = _plain_rows(30)
+    path = _bad(tmp_path, 12, _replace_cell(rows[12], 4, "45.0"), n=30)
+    _expect(path, 14, "q3", "out_of_range")
+    tr = read_robot_trace(path, skip_bad_rows=True)
+    assert len(tr.t) == 29 and tr.skipped == {"out_of_range": 1}
+
+
+def test_not_a_robot_trace(tmp_path: Path) -> None:
+    path = _write_csv(tmp_path / "body.csv", "timestamp,x,y,z", ["0,1,2,3"])
+    err = _expect(path, 1, "actual_q_0", "missing_column")
+    assert "actual_q_0" in str(err) and "q1" in str(err)
+
+
+def test_unreadable_file(tmp_path: Path) -> None:
+    _expect(tmp_path / "nope.csv", None, None, "unreadable")
+    binary = tmp_path / "bin.csv"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    _expect(binary, None, None, "unreadable")
+
+
+def test_skip_bad_rows_counts_every_reason(tmp_path: Path) -> None:
+    rows = _plain_rows(40)
+    rows[3] = _replace_cell(rows[3], 1, "x")             # non_numeric
+    rows[7] = _replace_cell(rows[7], 5, "inf")           # non_finite
+    rows[11] = rows[11] + ",1"                           # wrong_field_count
+    rows[15] = _replace_cell(rows[15], 0, "0.0")         # non_increasing_timestamp
+    rows[19] = _replace_cell(rows[19], 0, rows[18].split(",")[0])  # duplicate_timestamp
+    rows[23] = _replace_cell(rows[23], 6, "-99")         # out_of_range
+    path = _write_csv(tmp_path / "many.csv", PLAIN_HEADER, rows)
+    err = _expect(path, 5, "q0", "non_numeric")
+    assert "6 bad row(s)" in str(err)
+    tr = read_robot_trace(path, skip_bad_rows=True)
+    assert tr.skipped == {"non_numeric": 1, "non_finite": 1, "wrong_field_count": 1,
+                          "non_increasing_timestamp": 1, "duplicate_timestamp": 1, "out_of_range": 1}
+    assert len(tr.t) == 34 and np.all(np.diff(tr.t) > 0) and np.all(np.isfinite(tr.q))
+    kept = [r for i, r in enumerate(rows) if i not in (3, 7, 11, 15, 19, 23)]
+    np.testing.assert_array_equal(tr.q, [[float(c) for c in r.split(",")[1:7]] for r in kept])
+
+
+def test_uniform_retime_leaves_a_hole_for_a_skipped_row(tmp_path: Path) -> None:
+    rows = _plain_rows(10)
+    rows[4] = _replace_cell(rows[4], 2, "oops")
+    tr = read_robot_trace(_write_csv(tmp_path / "hole.csv", PLAIN_HEADER, rows),
+                          retime="uniform", rate_hz=100.0, skip_bad_rows=True)
+    np.testing.assert_allclose(tr.t, [0.0, 0.01, 0.02, 0.03, 0.05, 0.06, 0.07, 0.08, 0.09])
+
+
+def test_bad_retime_argument(tmp_path: Path) -> None:
+    path = _write_csv(tmp_path / "p.csv", PLAIN_HEADER, _plain_rows(5))
+    with pytest.raises(ValueError, match="retime"):
+        read_robot_trace(path, retime="bursty")
+    with pytest.raises(ValueError, match="rate_hz"):
+        read_robot_trace(path, retime="uniform", rate_hz=0.0)
+
+
+# ---------------------------------------------------------------- body traces
+
+
+BODY_HEADER = "timestamp,x,y,z"
+
+
+def _body_rows(n: int, scale: float = 1.0, phase: float = 0.0) -> list[str]:
+    t = np.arange(n) / 120.0
+    return [f"{float(ti)!r},{scale * (0.5 + 0.1 * math.sin(ti + phase))!r},{scale * 0.2!r},{scale * 1.1!r}"
+            for ti in t]
+
+
+def test_body_files_per_part_and_mapping_derive_velocity(tmp_path: Path) -> None:
+    hand = _write_csv(tmp_path / "hand.csv", BODY_HEADER, _body_rows(240))
+    elbow = _write_csv(tmp_path / "e.csv", BODY_HEADER, _body_rows(240, phase=1.0))
+    single = read_body_traces(hand)
+    assert list(single) == ["hand"] and single["hand"].derived_velocity
+    both = read_body_traces({"hand": hand, "elbow": elbow})
+    assert set(both) == {"hand", "elbow"}
+    t = both["elbow"].t
+    np.testing.assert_allclose(both["elbow"].velocity[:, 0], 0.1 * np.cos(t + 1.0), atol=1e-4)
+    np.testing.assert_allclose(both["elbow"].velocity[:, 1:], 0.0, atol=1e-9)
+
+
+def test_body_file_with_part_column_in_mapping_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "b.csv"
+    with BodyTraceWriter(path) as w:
+        w.write("hand", 0.0, [0, 0, 0], [0, 0, 0])
+    with pytest.raises(TraceError) as info:
+        read_body_traces({"hand": path})
+    assert info.value.column == "part" and info.value.line == 1
+
+
+def test_body_millimetres_detected(tmp_path: Path) -> None:
+    path = _write_csv(tmp_path / "mm.csv", BODY_HEADER, _body_rows(50, scale=1000.0))
+    with pytest.raises(TraceError) as info:
+        read_body_traces(path, skip_bad_rows=True)
+    err = info.value
+    assert (err.line, err.column, err.reason) == (2, "x", "wrong_unit")
+    assert "millimetres" in str(err) and f"{path}:2" in str(err)
+
+
+def test_body_bad_rows_per_part_time_order(tmp_path: Path) -> None:
+    header = "timestamp,part,x,y,z"
+    rows = ["0.00,hand,0.1,0.2,0.3", "0.00,elbow,0.1,0.2,0.3", "0.01,hand,0.1,0.2,0.3",
+            "0.01,elbow,0.1,0.2,0.3", "0.005,hand,0.1,0.2,0.3", "0.02,hand,0.1,0.2,0.3",
+            "0.02,,0.1,0.2,0.3", "0.02,elbow,0.1,0.2,0.3"]
+    path = _write_csv(tmp_path / "parts.csv", header, rows)
+    with pytest.raises(TraceError) as info:
+        read_body_traces(path)
+    assert (info.value.line, info.value.column, info.value.reason) == (6, "timestamp",
+                                                                       "non_increasing_timestamp")
+    traces = read_body_traces(path, skip_bad_rows=True)
+    np.testing.assert_array_equal(traces["hand"].t, [0.0, 0.01, 0.02])
+    np.testing.assert_array_equal(traces["elbow"].t, [0.0, 0.01, 0.02])
+    assert traces["hand"].skipped == {"non_increasing_timestamp": 1, "missing_part": 1}
+
+
+def test_body_single_row_without_velocity_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(TraceError) as info:
+        read_body_traces(_write_csv(tmp_path / "one.csv", BODY_HEADER, ["0.0,1,2,3"]))
+    assert info.value.reason == "too_short"
+
+
+# ---------------------------------------------------------------- velocity derivation
+
+
+def test_derive_velocity_recovers_sinusoid_derivative() -> None:
+    rng = np.random.default_rng(3)
+    t = np.arange(2500) / 500.0
+    w = 2 * math.pi * 0.8
+    x = np.column_stack([0.5 * np.sin(w * t), 0.2 * np.cos(w * t)])
+    exact = np.column_stack([0.5 * w * np.cos(w * t), -0.2 * w * np.sin(w * t)])
+    clean = derive_velocity(t, x)
+    assert np.abs(clean - exact).max() < 1e-4 * 0.5 * w
+    noisy = derive_velocity(t, x + rng.normal(0, 1e-4, x.shape))  # ~encoder noise
+    assert np.abs(noisy - exact).max() < 0.02 * 0.5 * w
+    jittered = np.sort(t + rng.uniform(-2e-4, 2e-4, t.size))
+    xj = np.column_stack([0.5 * np.sin(w * jittered), 0.2 * np.cos(w * jittered)])
+    exact_j = np.column_stack([0.5 * w * np.cos(w * jittered), -0.2 * w * np.sin(w * jittered)])
+    assert np.abs(derive_velocity(jittered, xj) - exact_j).max() < 0.01 * 0.5 * w
+
+
+def test_derive_velocity_short_traces_fall_back_to_differences() -> None:
+    t = np.array([0.0, 0.1, 0.2])
+    v = derive_velocity(t, np.array([[0.0], [0.2], [0.4]]))
+    np.testing.assert_allclose(v[:, 0], [2.0, 2.0, 2.0])
+    with pytest.raises(ValueError):
+        derive_velocity(t[:1], np.zeros((1, 1)))
+
+
+def test_robot_trace_without_velocity_derives_and_flags(tmp_path: Path) -> None:
+    t = np.arange(1000) / 500.0
+    header = "timestamp," + ",".join(f"q{i}" for i in range(6))
+    rows = [",".join(repr(float(v)) for v in [ti] + [0.3 * math.sin(2 * ti + j) for j in range(6)]) for ti in t]
+    tr = read_robot_trace(_write_csv(tmp_path / "q.csv", header, rows))
+    assert tr.derived_velocity is True
+    exact = np.column_stack([0.6 * np.cos(2 * t + j) for j in range(6)])
+    assert np.abs(tr.qd - exact).max() < 1e-5
+
+
+# ---------------------------------------------------------------- resample
+
+
+def test_resample_interpolates_and_masks_gaps_and_edges(tmp_path: Path) -> None:
+    t = np.array([0.0, 0.01, 0.02, 0.10, 0.11])
+    q = np.outer(t, np.arange(1, 7))
+    trace = RobotTrace(t=t, q=q, qd=np.ones((5, 6)), source=tmp_path / "x.csv", derived_velocity=False)
+    t_new = np.array([-0.005, 0.0, 0.005, 0.02, 0.03, 0.09, 0.10, 0.105, 0.11, 0.12])
+    new, stale = resample(trace, t_new, stale_limit_s=0.05)
+    assert isinstance(new, RobotTrace) and np.array_equal(new.t, t_new)
+    np.testing.assert_allclose(new.q[1:-1], np.outer(t_new[1:-1], np.arange(1, 7)), atol=1e-15)
+    assert stale.tolist() == [True, False, False, False, True, True, False, False, False, True]
+    _, loose = resample(trace, t_new, stale_limit_s=0.1)
+    assert loose.tolist() == [True] + [False] * 8 + [True]
+
+
+def test_resample_body_trace(tmp_path: Path) -> None:
+    path = _write_csv(tmp_path / "hand.csv", "timestamp,x,y,z,vx,vy,vz",
+                      ["0.0,0,0,0,1,0,0", "0.1,0.1,0,0,1,0,0", "0.2,0.2,0,0,1,0,0"])
+    hand = read_body_traces(path)["hand"]
+    new, stale = resample(hand, np.array([0.05, 0.15, 0.25]))
+    np.testing.assert_allclose(new.position[:, 0], [0.05, 0.15, 0.2])
+    assert new.name == "hand" and stale.tolist() == [False, False, True]
+
+
+# ---------------------------------------------------------------- writers: crash safety
+
+
+def test_writer_refuses_to_overwrite_and_validates(tmp_path: Path) -> None:
+    path = tmp_path / "r.csv"
+    with RobotTraceWriter(path) as w:
+        with pytest.raises(ValueError):
+            w.write(0.0, [0.0] * 5, [0.0] * 6)
+    with pytest.raises(FileExistsError):
+        RobotTraceWriter(path)
+    with BodyTraceWriter(tmp_path / "b.csv") as b:
+        for name in ("", "a,b", " hand", "x\n"):
+            with pytest.raises(ValueError):
+                b.write(name, 0.0, [0, 0, 0], [0, 0, 0])
+    w.close()  # idempotent
+    with pytest.raises(ValueError):
+        w.write(1.0, [0.0] * 6, [0.0] * 6)
+
+
+def test_writer_blocks_reach_disk_on_flush_only(tmp_path: Path) -> None:
+    path = tmp_path / "r.csv"
+    w = RobotTraceWriter(path, block_rows=10, flush_interval_s=3600.0)
+    for i in range(9):
+        w.write(i * 0.002, [0.0] * 6, [0.0] * 6)
+    assert len(path.read_text().splitlines()) == 1  # header only: 9 rows pending
+    w.write(9 * 0.002, [0.0] * 6, [0.0] * 6)
+    assert len(path.read_text().splitlines()) == 11
+    w.write(0.1, [0.0] * 6, [0.0] * 6)
+    w.flush()
+    assert len(path.read_text().splitlines()) == 12
+    w.close()
+
+
+_KILLED_RECORDER = """
+import sys, time
+from coboguider.io.traces import RobotTraceWriter
+w = RobotTraceWriter(sys.argv[1], block_rows=50, flush_interval_s=3600.0)
+for i in range(1_000_000):
+    w.write(i / 500.0, [0.001 * i] * 6, [0.5] * 6)
+    if i == 120:
+        print("ready", flush=True)
+        time.sleep(60)
+"""
+
+
+def test_killed_recorder_loses_at_most_the_unflushed_block(tmp_path: Path) -> None:
+    path = tmp_path / "killed.csv"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_RECORDER, str(path)],
+                            stdout=subprocess.PIPE, env=env, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        proc.stdout.close()
+    tr = read_robot_trace(path)
+    assert len(tr.t) == 100  # rows 0..99 flushed in two blocks; 100..120 lost
+    np.testing.assert_array_equal(tr.t, np.arange(100) / 500.0)

@@ -380,7 +380,7 @@ class VelocityEstimator:
     of the last ``window_s`` (at most ``max_samples``). For a constant velocity it is exact; it
     is a low-pass differentiator with a -3 dB point at ~0.58 / ``window_s`` (29 Hz for the
     default 20 ms) and a delay of ``window_s / 2`` (10 ms). With 0.1 mm position noise at
-    2 kHz its noise is ~3 mm/s (a raw finite difference: ~0.3 m/s).
+    2 kHz its noise is ~3 mm/s per axis (a raw finite difference: ~0.3 m/s).
     """
 
     def __init__(self, window_s: float = 0.02, max_samples: int = 64) -> None:

@@ -1,0 +1,567 @@
+"""Mocap link: datagram format, validation, and the UDP receiver against the sender emulator."""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import struct
+import subprocess
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from coboguider.io.emulators.mocap_sender import CsvTrace, Faults, MocapSender, line
+from coboguider.io.mocap import (
+    BINARY_SIZE,
+    BINARY_SIZE_WITH_VELOCITY,
+    MAX_DATAGRAM_BYTES,
+    MocapReceiver,
+    MocapSample,
+    Reason,
+    ReceivedSample,
+    Rejection,
+    Transform,
+    VelocityEstimator,
+    encode_datagram,
+    parse_datagram,
+)
+
+REPO = Path(__file__).resolve().parent.parent
+Q_ID = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def sample(seq: int = 7, t_ns: int = 1_000_000, p=(0.1, -0.2, 0.3), q=Q_ID, v=(0.5, 0.0, -0.25),
+           body: int = 0, optical: bool = True) -> MocapSample:
+    return MocapSample(body, "hand", seq, t_ns, np.array(p, float), np.array(q, float),
+                       None if v is None else np.array(v, float), optical)
+
+
+def raw_binary(version=1, flags=0x03, body=0, reserved=0, seq=7, t_ns=1000, p=(0.1, 0.2, 0.3),
+               q=(0.0, 0.0, 0.0, 1.0), v=(0.0, 0.0, 0.0), magic=b"CGMC") -> bytes:
+    """A binary datagram laid out by hand from the offsets in docs/mocap-protocol.md."""
+    body_bytes = magic + bytes([version, flags, body, reserved]) + struct.pack("<I", seq) + struct.pack("<Q", t_ns)
+    body_bytes += struct.pack("<3d", *p) + struct.pack("<4d", *q)
+    if flags & 0x01:
+        body_bytes += struct.pack("<3d", *v)
+    return body_bytes + struct.pack("<I", zlib.crc32(body_bytes))
+
+
+def raw_json(**changes) -> bytes:
+    obj = {"magic": "CGMC", "version": 1, "seq": 7, "t_ns": 1000, "body": 0, "pos": [0.1, 0.2, 0.3],
+           "quat": [0.0, 0.0, 0.0, 1.0], "optical": True, "vel": [0.0, 0.1, 0.0]}
+    obj.update(changes)
+    return json.dumps({k: v for k, v in obj.items() if v is not ...}).encode()
+
+
+def assert_same(a: MocapSample, b: MocapSample) -> None:
+    assert (a.body_id, a.sequence, a.sender_time_ns, a.optical) == (b.body_id, b.sequence, b.sender_time_ns, b.optical)
+    np.testing.assert_array_equal(a.position_m, b.position_m)
+    np.testing.assert_allclose(a.orientation_xyzw, b.orientation_xyzw, rtol=0, atol=1e-15)
+    assert (a.velocity_m_s is None) == (b.velocity_m_s is None)
+    if a.velocity_m_s is not None:
+        np.testing.assert_array_equal(a.velocity_m_s, b.velocity_m_s)
+
+
+# --- format ---------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("fmt", ["binary", "json"])
+@pytest.mark.parametrize("v", [(0.5, 0.0, -0.25), None])
+@pytest.mark.parametrize("optical", [True, False])
+def test_round_trip(fmt, v, optical):
+    q = Rotation.from_euler("xyz", [0.3, -1.2, 2.5]).as_quat()
+    s = sample(seq=2**32 - 1, t_ns=2**63 + 12345, q=q, v=v, body=2, optical=optical)
+    got = parse_datagram(encode_datagram(s, fmt))
+    assert isinstance(got, MocapSample), got
+    assert got.body_name == "elbow"
+    assert_same(got, s)
+    assert got.sender_time_s == pytest.approx((2**63 + 12345) * 1e-9)
+
+
+def test_binary_layout_matches_doc():
+    data = raw_binary(flags=0x01, seq=0xDEADBEEF, t_ns=5_000_000_001, p=(1.0, -2.0, 0.5), v=(0.1, 0.2, 0.3))
+    assert len(data) == BINARY_SIZE_WITH_VELOCITY == 104
+    assert len(raw_binary(flags=0x02)) == BINARY_SIZE == 80
+    got = parse_datagram(data)
+    assert isinstance(got, MocapSample) and not got.optical
+    assert (got.sequence, got.sender_time_ns) == (0xDEADBEEF, 5_000_000_001)
+    np.testing.assert_array_equal(got.position_m, [1.0, -2.0, 0.5])
+    np.testing.assert_array_equal(got.velocity_m_s, [0.1, 0.2, 0.3])
+    assert encode_datagram(got) == data
+
+
+def test_encode_rejects_out_of_range():
+    with pytest.raises(ValueError):
+        encode_datagram(sample(seq=2**32))
+    with pytest.raises(ValueError):
+        encode_datagram(sample(), "xml")
+
+
+def _bin_reasons():
+    good = raw_binary()
+    return [
+        (b"", Reason.TRUNCATED),
+        (b"CG", Reason.TRUNCATED),
+        (good[:5], Reason.TRUNCATED),
+        (good[:-1], Reason.TRUNCATED),
+        (raw_binary(flags=0x00)[:79], Reason.TRUNCATED),
+        (good + b"\x00", Reason.OVERSIZED),
+        (b"{" + b" " * MAX_DATAGRAM_BYTES, Reason.OVERSIZED),
+        (b"XGMC" + good[4:], Reason.BAD_MAGIC),
+        (raw_binary(version=2), Reason.BAD_VERSION),
+        (raw_binary(flags=0x07), Reason.BAD_FLAGS),
+        (raw_binary(reserved=1), Reason.BAD_FLAGS),
+        (good[:30] + bytes([good[30] ^ 0x10]) + good[31:], Reason.BAD_CHECKSUM),
+        (raw_binary(body=9), Reason.UNKNOWN_BODY),
+        (raw_binary(p=(math.nan, 0.0, 0.0)), Reason.NOT_FINITE),
+        (raw_binary(q=(0.0, 0.0, math.inf, 1.0)), Reason.NOT_FINITE),
+        (raw_binary(v=(0.0, -math.inf, 0.0)), Reason.NOT_FINITE),
+        (raw_binary(p=(3.0, 3.0, 3.0)), Reason.OUT_OF_WORKSPACE),
+        (raw_binary(q=(0.0, 0.0, 0.0, 1.01)), Reason.NON_UNIT_QUATERNION),
+        (raw_binary(q=(0.0, 0.0, 0.0, 0.0)), Reason.NON_UNIT_QUATERNION),
+        (raw_binary(v=(11.0, 0.0, 0.0)), Reason.ABSURD_VELOCITY),
+    ]
+
+
+def _json_reasons():
+    return [
+        (b"{not json", Reason.BAD_JSON),
+        (b'{"a": \xff}', Reason.BAD_JSON),
+        (b"[" * 1000, Reason.BAD_MAGIC),  # not a '{' datagram at all
+        (b"{" + b'"a":{' * 150 + b"}" * 151, Reason.BAD_MAGIC),
+        (b'{"a":' + b"[" * 1015, Reason.BAD_JSON),  # deep nesting, unterminated
+        (raw_json(magic="CGMX"), Reason.BAD_MAGIC),
+        (raw_json(version=2), Reason.BAD_VERSION),
+        (raw_json(version=True), Reason.BAD_VERSION),
+        (raw_json(seq=...), Reason.BAD_FIELD),
+        (raw_json(extra=1), Reason.BAD_FIELD),
+        (raw_json(seq=-1), Reason.BAD_FIELD),
+        (raw_json(seq=2**32), Reason.BAD_FIELD),
+        (raw_json(seq=1.5), Reason.BAD_FIELD),
+        (raw_json(body=True), Reason.BAD_FIELD),
+        (raw_json(optical=1), Reason.BAD_FIELD),
+        (raw_json(pos=[0.1, 0.2]), Reason.BAD_FIELD),
+        (raw_json(quat=[0, 0, "0", 1]), Reason.BAD_FIELD),
+        (raw_json(vel=[0, 0, False]), Reason.BAD_FIELD),
+        (raw_json(body=4), Reason.UNKNOWN_BODY),
+        (raw_json(pos=[math.nan, 0, 0]), Reason.NOT_FINITE),
+        (b'{"magic":"CGMC","version":1,"seq":1,"t_ns":1,"body":0,"pos":[1e999,0,0],"quat":[0,0,0,1],"optical":true}',
+         Reason.NOT_FINITE),
+        (raw_json(pos=[10**400, 0, 0]), Reason.NOT_FINITE),
+        (raw_json(pos=[0, -5.01, 0]), Reason.OUT_OF_WORKSPACE),
+        (raw_json(quat=[0.5, 0.5, 0.5, 0.6]), Reason.NON_UNIT_QUATERNION),
+        (raw_json(vel=[0, 0, -20]), Reason.ABSURD_VELOCITY),
+    ]
+
+
+@pytest.mark.parametrize("data,reason", _bin_reasons() + _json_reasons())
+def test_rejection_reasons(data, reason):
+    got = parse_datagram(data)
+    assert isinstance(got, Rejection), got
+    assert got.reason is reason, got
+    assert got.detail
+
+
+def test_json_vel_may_be_absent_or_null():
+    for data in (raw_json(vel=...), raw_json(vel=None)):
+        got = parse_datagram(data)
+        assert isinstance(got, MocapSample) and got.velocity_m_s is None
+
+
+def test_quaternion_within_tolerance_is_renormalised():
+    got = parse_datagram(raw_binary(q=(0.0, 0.0, 0.0, 1.0005)))
+    assert isinstance(got, MocapSample)
+    assert np.linalg.norm(got.orientation_xyzw) == pytest.approx(1.0, abs=1e-12)
+
+
+def _check_result(got):
+    assert isinstance(got, (MocapSample, Rejection))
+    if isinstance(got, MocapSample):
+        assert np.all(np.isfinite(got.position_m)) and np.linalg.norm(got.position_m) <= 5.0
+        assert abs(np.linalg.norm(got.orientation_xyzw) - 1.0) < 1e-9
+        assert 0 <= got.sequence < 2**32 and 0 <= got.sender_time_ns < 2**64
+    else:
+        assert isinstance(got.reason, Reason)
+
+
+@settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.one_of(st.binary(max_size=1100),
+                 st.binary(max_size=120).map(lambda b: b"CGMC" + b),
+                 st.binary(max_size=120).map(lambda b: b"CGMC\x01" + b)))
+def test_fuzz_random_bytes_never_raise(data):
+    _check_result(parse_datagram(data))
+
+
+_VALID = [encode_datagram(sample(v=v), fmt) for fmt in ("binary", "json") for v in ((0.1, 0, 0), None)]
+
+
+@settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(_VALID), st.lists(st.tuples(st.integers(0, 200), st.integers(0, 255), st.sampled_from(
+    ["set", "insert", "delete", "truncate"])), min_size=1, max_size=4))
+def test_fuzz_mutated_valid_datagrams_never_raise(data, edits):
+    buf = bytearray(data)
+    for pos, value, op in edits:
+        i = pos % (len(buf) + 1)
+        if op == "set" and i < len(buf):
+            buf[i] = value
+        elif op == "insert":
+            buf.insert(i, value)
+        elif op == "delete" and i < len(buf):
+            del buf[i]
+        elif op == "truncate":
+            del buf[i:]
+    got = parse_datagram(bytes(buf))
+    _check_result(got)
+    if data.startswith(b"CGMC") and bytes(buf) != data and isinstance(got, MocapSample):
+        # a changed binary datagram can only pass if the CRC still matches (i.e. it is valid by construction)
+        assert zlib.crc32(bytes(buf[:-4])) == struct.unpack("<I", bytes(buf[-4:]))[0]
+
+
+def test_parse_time_per_datagram():
+    for fmt, budget_us in (("binary", 50.0), ("json", 100.0)):
+        data = encode_datagram(sample(), fmt)
+        n = 5000
+        t0 = time.perf_counter()
+        for _ in range(n):
+            parse_datagram(data)
+        us = (time.perf_counter() - t0) / n * 1e6
+        print(f"parse_datagram {fmt}: {us:.1f} us/datagram")
+        assert us < budget_us
+
+
+# --- transform and velocity filter ----------------------------------------------------------------
+
+def test_transform():
+    rot = Rotation.from_euler("zyx", [0.7, -0.2, 1.1])
+    t = Transform.from_row_major(rot.as_matrix().ravel(), (0.5, -0.1, 0.8))
+    np.testing.assert_allclose(t.point(np.array([1.0, 0.0, 0.0])), rot.apply([1.0, 0, 0]) + [0.5, -0.1, 0.8])
+    np.testing.assert_allclose(t.vector(np.array([0.0, 2.0, 0.0])), rot.apply([0.0, 2.0, 0]))
+    q = Rotation.from_euler("x", 0.4)
+    got = Rotation.from_quat(t.orientation(q.as_quat()))
+    assert (got.inv() * (rot * q)).magnitude() < 1e-12
+    with pytest.raises(ValueError):
+        Transform(np.diag([1.0, 1.0, -1.0]), np.zeros(3))  # a mirror
+    with pytest.raises(ValueError):
+        Transform(np.eye(3) * 1.1, np.zeros(3))
+
+
+def test_velocity_estimator_noise_and_constant_velocity():
+    rng = np.random.default_rng(1)
+    v = np.array([0.8, -0.3, 0.1])
+    est = VelocityEstimator(window_s=0.02)
+    assert est.update(0.0, np.zeros(3)) is None
+    errors = []
+    for k in range(1, 2000):
+        t = k / 2000 + rng.uniform(-50e-6, 50e-6)
+        got = est.update(t, v * t + rng.normal(0, 1e-4, 3))
+        if k > 40:
+            errors.append(np.linalg.norm(got - v))
+    print(f"velocity estimate, 0.1 mm noise at 2 kHz: rms error {np.sqrt(np.mean(np.square(errors))) * 1e3:.1f} mm/s")
+    assert np.sqrt(np.mean(np.square(errors))) < 0.01
+    est.reset()
+    assert est.update(2.0, np.zeros(3)) is None
+
+
+# --- receiver logic on its per-datagram step ------------------------------------------------------
+
+SRC = ("127.0.0.1", 40000)
+
+
+@pytest.fixture
+def rx():
+    r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], restart_silence_s=0.5)
+    yield r
+    r.stop()
+
+
+def feed(r: MocapReceiver, seq: int, now_s: float, t_ns: int | None = None, source=SRC, p=(0.1, 0.2, 0.3)):
+    return r.handle(encode_datagram(sample(seq=seq, t_ns=seq * 500_000 + 1 if t_ns is None else t_ns, p=p)),
+                    source, now_s)
+
+
+def test_sequence_order_duplicates_and_restart(rx):
+    assert isinstance(feed(rx, 10, 0.0), ReceivedSample)
+    assert feed(rx, 10, 0.001).reason is Reason.DUPLICATE
+    assert feed(rx, 9, 0.002).reason is Reason.OUT_OF_ORDER
+    assert isinstance(feed(rx, 13, 0.003), ReceivedSample)
+    assert feed(rx, 14, 0.004, t_ns=13 * 500_000 + 1).reason is Reason.TIME_NOT_INCREASING
+    assert feed(rx, 0, 0.4).reason is Reason.OUT_OF_ORDER  # restart too soon: still dropped
+    got = feed(rx, 0, 0.6, t_ns=5)  # 0.597 s after the last accepted sample: a restart
+    assert isinstance(got, ReceivedSample)
+    assert isinstance(feed(rx, 1, 0.601, t_ns=6), ReceivedSample)
+    c = rx.counters()
+    assert (c["accepted"], c["duplicate"], c["out_of_order"], c["time_not_increasing"], c["restarts"], c["lost"]) == \
+        (4, 1, 2, 1, 1, 2)
+
+
+def test_sequence_wraps(rx):
+    seqs = [2**32 - 2, 2**32 - 1, 0, 1]
+    for i, s in enumerate(seqs):
+        assert isinstance(feed(rx, s, i * 1e-3, t_ns=1000 + i), ReceivedSample)
+    assert feed(rx, 2**32 - 1, 0.01, t_ns=2000).reason is Reason.OUT_OF_ORDER
+
+
+def test_streams_are_per_source_and_body(rx):
+    assert isinstance(feed(rx, 100, 0.0), ReceivedSample)
+    assert isinstance(feed(rx, 5, 0.001, source=("127.0.0.1", 40001)), ReceivedSample)
+    other_body = encode_datagram(sample(seq=5, body=1))
+    assert isinstance(rx.handle(other_body, SRC, 0.002), ReceivedSample)
+    assert set(rx.latest()) == {"hand", "forearm"}
+    assert rx.counters()["accepted"] == 3
+
+
+def test_allow_list_host_and_pair():
+    r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=[("127.0.0.3", 7000)])
+    try:
+        assert isinstance(feed(r, 1, 0.0, source=("127.0.0.3", 7000)), ReceivedSample)
+        assert feed(r, 2, 0.0, source=("127.0.0.3", 7001)).reason is Reason.SOURCE_NOT_ALLOWED
+        assert feed(r, 2, 0.0, source=("127.0.0.1", 7000)).reason is Reason.SOURCE_NOT_ALLOWED
+    finally:
+        r.stop()
+
+
+def test_estimated_velocity_first_sample_not_published(rx):
+    data = [encode_datagram(sample(seq=i, t_ns=i * 500_000, p=(0.1 + 0.5 * i * 5e-4, 0, 0), v=None)) for i in range(3)]
+    first = rx.handle(data[0], SRC, 0.0)
+    assert first.velocity_source == "none" and rx.latest() == {}
+    second = rx.handle(data[1], SRC, 0.0005)
+    assert second.velocity_source == "estimated"
+    np.testing.assert_allclose(rx.latest()["hand"].velocity, [0.5, 0, 0], atol=1e-9)
+
+
+def test_queue_overflow_and_callback_see_everything():
+    seen = []
+
+    def callback(r: ReceivedSample) -> None:
+        seen.append(r.sample.sequence)
+        if r.sample.sequence == 3:
+            raise RuntimeError("consumer bug")
+
+    r = MocapReceiver(bind=("127.0.0.1", 0), queue_size=10, on_sample=callback)
+    try:
+        for i in range(100):
+            feed(r, i, i * 5e-4)
+        c = r.counters()
+        assert c["accepted"] == 100 and c["queue_overflow"] == 90 and c["callback_error"] == 1
+        assert seen == list(range(100))
+        assert [r.samples.get_nowait().sample.sequence for _ in range(10)] == list(range(10))
+    finally:
+        r.stop()
+
+
+# --- real UDP against the sender emulator ---------------------------------------------------------
+
+def drain(r: MocapReceiver) -> list[ReceivedSample]:
+    out = []
+    while not r.samples.empty():
+        out.append(r.samples.get_nowait())
+    return out
+
+
+def settle(r: MocapReceiver, expected: int, timeout_s: float = 2.0) -> None:
+    """Wait until the receiver has handled ``expected`` datagrams (accepted or rejected)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        c = r.counters()
+        if c["accepted"] + c["internal_error"] + sum(c[k.value] for k in Reason) >= expected:
+            return
+        time.sleep(0.01)
+
+
+def test_2khz_stream_from_sender_process():
+    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
+        host, port = r.address
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "coboguider.io.emulators.mocap_sender", "--to", f"{host}:{port}",
+             "--rate", "2000", "--duration", "2.0", "--no-velocity"],
+            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            out, err = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert proc.returncode == 0, err
+        sent = int(out.split()[1])
+        settle(r, sent)
+        got = drain(r)
+    seqs = [g.sample.sequence for g in got]
+    t = np.array([g.state.t for g in got])
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    gaps = np.diff(t)
+    print(f"2 kHz stream: sent {sent}, accepted {len(got)} ({len(got) / sent:.2%}), receive rate {rate:.0f} Hz, "
+          f"max gap {gaps.max() * 1e3:.2f} ms, p99 gap {np.percentile(gaps, 99) * 1e3:.2f} ms")
+    assert sent >= 0.99 * 4000
+    assert len(got) >= 0.99 * sent
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    assert 1900 < rate < 2100
+    assert sum(g.velocity_source != "estimated" for g in got) <= 5  # first sample, and after any > 20 ms gap
+
+
+def test_spoofed_source_is_dropped():
+    near, far = line((0.5, 0.0, 0.3), (0.0, 0.0, 0.0)), line((4.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"]) as r:
+        legit = MocapSender(r.address, near, rate_hz=1000, duration_s=0.5, source=("127.0.0.1", 0)).start()
+        spoof = MocapSender(r.address, far, rate_hz=1000, duration_s=0.5, source=("127.0.0.2", 0),
+                            seq_start=10**6).start()
+        legit.join(5)
+        spoof.join(5)
+        settle(r, legit.sent + spoof.sent)
+        got = drain(r)
+        c = r.counters()
+        latest = r.latest()["hand"]
+    assert c["source_not_allowed"] == spoof.sent > 400
+    assert c["accepted"] == legit.sent == len(got)
+    assert {g.source[0] for g in got} == {"127.0.0.1"}
+    assert max(np.linalg.norm(g.state.position - [0.5, 0.0, 0.3]) for g in got) < 1e-12
+    np.testing.assert_allclose(latest.position, [0.5, 0.0, 0.3])
+
+
+def test_duplicates_and_reordering_are_dropped():
+    faults = Faults(duplicate_prob=0.1, reorder_prob=0.1, seed=3)
+    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
+        s = MocapSender(r.address, line((0.2, 0.0, 0.0), (0.1, 0.0, 0.0)), rate_hz=2000, duration_s=0.5,
+                        faults=faults).start()
+        s.join(5)
+        settle(r, s.sent)
+        got = drain(r)
+        c = r.counters()
+    seqs = [g.sample.sequence for g in got]
+    assert all(b > a for a, b in zip(seqs, seqs[1:]))
+    assert c["duplicate"] > 20 and c["out_of_order"] > 20
+    assert c["accepted"] + c["duplicate"] + c["out_of_order"] == s.sent
+    assert c["accepted"] + c["lost"] == s.generated  # a reordered sample is lost, the rest arrive once
+
+
+def test_replay_from_allowed_address_is_dropped():
+    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        try:
+            stream = [encode_datagram(sample(seq=i, t_ns=10**9 + i * 500_000)) for i in range(200)]
+            for i, d in enumerate(stream + stream[:100]):  # then a replayed capture, same address and port
+                sock.sendto(d, r.address)
+                if i % 50 == 49:
+                    time.sleep(0.005)  # stay within the kernel's receive buffer
+            settle(r, 300)
+        finally:
+            sock.close()
+        c = r.counters()
+    assert (c["accepted"], c["out_of_order"] + c["duplicate"]) == (200, 100)
+
+
+def test_sender_restart_and_wrap_over_udp():
+    faults = Faults(restart_at_s=0.2, restart_silence_s=0.7)
+    with MocapReceiver(bind=("127.0.0.1", 0), restart_silence_s=0.5) as r:
+        s = MocapSender(r.address, line((0.2, 0.0, 0.0), (0.0, 0.1, 0.0)), rate_hz=1000, duration_s=1.1,
+                        seq_start=2**32 - 100, faults=faults).start()
+        s.join(5)
+        settle(r, s.sent)
+        got = drain(r)
+        c = r.counters()
+    assert c["restarts"] == 1 and c["accepted"] == s.sent and c["out_of_order"] == 0
+    seqs = [g.sample.sequence for g in got]
+    assert 2**32 - 1 in seqs and 0 in seqs  # wrapped before the restart, restarted at 0 after it
+
+
+def test_corruption_is_detected():
+    faults = Faults(corrupt_prob=0.3, seed=5)
+    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
+        s = MocapSender(r.address, line((0.2, 0.0, 0.0), (0.2, 0.0, 0.0)), rate_hz=2000, duration_s=0.5,
+                        faults=faults).start()
+        s.join(5)
+        settle(r, s.sent)
+        got = drain(r)
+        c = r.counters()
+    rejected = sum(c[k.value] for k in Reason)
+    assert c["bad_checksum"] > 100 and c["accepted"] + rejected == s.sent
+    for g in got:  # every accepted sample is exactly on the sent line
+        t = (g.sample.sender_time_ns - got[0].sample.sender_time_ns) * 1e-9
+        assert abs(g.state.position[1]) == 0 and abs(g.state.velocity[0] - 0.2) < 1e-9
+        assert g.state.position[0] == pytest.approx(got[0].state.position[0] + 0.2 * t, abs=1e-6)
+
+
+@pytest.mark.parametrize("fmt", ["binary", "json"])
+def test_estimated_velocity_matches_constant_velocity(fmt):
+    v = np.array([0.3, -0.2, 0.15])
+    rot = Rotation.from_euler("z", math.pi / 2)
+    transform = Transform(rot.as_matrix(), np.array([1.0, 0.0, 0.5]))
+    with MocapReceiver(bind=("127.0.0.1", 0), transform=transform) as r:
+        s = MocapSender(r.address, line((0.1, 0.2, 0.0), v), rate_hz=2000, duration_s=0.4, fmt=fmt,
+                        send_velocity=False).start()
+        s.join(5)
+        settle(r, s.sent)
+        got = drain(r)
+    est = np.array([g.state.velocity for g in got[40:]])
+    err = np.linalg.norm(est - rot.apply(v), axis=1)
+    print(f"estimated velocity ({fmt}): max error {err.max() * 1e3:.3f} mm/s over {len(est)} samples")
+    assert err.max() < 0.005
+    last = got[-1]
+    np.testing.assert_allclose(last.state.position, transform.point(last.sample.position_m))
+    np.testing.assert_allclose(last.state.position, rot.apply([0.1, 0.2, 0.0] + v * 0.4) + [1.0, 0.0, 0.5], atol=0.01)
+
+
+def test_stall_and_burst_timing():
+    faults = Faults(stall_at_s=0.1, stall_for_s=0.3, burst_at_s=0.5, burst_hold_s=0.1)
+    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
+        s = MocapSender(r.address, line((0.2, 0.0, 0.0), (0.0, 0.0, 0.1)), rate_hz=1000, duration_s=0.7,
+                        faults=faults).start()
+        s.join(5)
+        settle(r, s.sent)
+        got = drain(r)
+        c = r.counters()
+    t = np.array([g.state.t for g in got])
+    gaps = np.diff(t)
+    assert c["accepted"] == s.sent and c["lost"] == 0
+    assert 0.28 < gaps.max() < 0.4  # the stall
+    burst = np.count_nonzero(gaps < 200e-6)  # nominal spacing is 1 ms
+    assert burst > 50  # ~100 held samples arrive back to back
+
+
+def test_csv_trace(tmp_path):
+    path = tmp_path / "hand.csv"
+    path.write_text("timestamp,x,y,z\n10.0,0.0,0.0,0.0\n10.5,0.5,0.0,0.25\n")
+    trace = CsvTrace(path)
+    assert trace.duration_s == 0.5
+    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
+        s = MocapSender(r.address, trace, rate_hz=1000).start()
+        s.join(5)
+        settle(r, s.sent)
+        got = drain(r)
+    assert 480 <= len(got) == s.sent <= 501
+    for g in got:
+        x, _, z = g.state.position
+        assert z == pytest.approx(x / 2, abs=1e-12)
+        if g.velocity_source == "estimated":
+            np.testing.assert_allclose(g.state.velocity, [1.0, 0.0, 0.5], atol=1e-6)
+    with pytest.raises(ValueError):
+        bad = tmp_path / "bad.csv"
+        bad.write_text("0,1,2\n1,2,3\n")
+        CsvTrace(bad)
+
+
+def test_receiver_survives_garbage_over_udp():
+    rng = np.random.default_rng(7)
+    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for _ in range(300):
+                sock.sendto(rng.bytes(int(rng.integers(0, 2000))), r.address)
+            sock.sendto(b"CGMC" + rng.bytes(100), r.address)
+            sock.sendto(b"{" + rng.bytes(50), r.address)
+            sock.sendto(b"x" * 60000, r.address)
+            sock.sendto(encode_datagram(sample(seq=1)), r.address)
+            settle(r, 304)
+        finally:
+            sock.close()
+        c = r.counters()
+        assert r._thread.is_alive()
+    assert c["accepted"] == 1 and c["internal_error"] == 0
+    assert sum(c[k.value] for k in Reason) == 303

@@ -375,6 +375,16 @@ def settle(r: MocapReceiver, expected: int, timeout_s: float = 2.0) -> None:
         time.sleep(0.01)
 
 
+def run_stream(motion, receiver: dict | None = None, **sender):
+    """Stream ``motion`` from a MocapSender thread to a fresh receiver until the sender ends;
+    return the sender, every accepted sample in order, and the counters."""
+    with MocapReceiver(bind=("127.0.0.1", 0), **(receiver or {})) as r:
+        s = MocapSender(r.address, motion, **sender).start()
+        s.join(5)
+        settle(r, s.sent)
+        return s, drain(r), r.counters()
+
+
 def test_2khz_stream_from_sender_process():
     with MocapReceiver(bind=("127.0.0.1", 0)) as r:
         host, port = r.address
@@ -426,13 +436,7 @@ def test_spoofed_source_is_dropped():
 
 def test_duplicates_and_reordering_are_dropped():
     faults = Faults(duplicate_prob=0.1, reorder_prob=0.1, seed=3)
-    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
-        s = MocapSender(r.address, line((0.2, 0.0, 0.0), (0.1, 0.0, 0.0)), rate_hz=2000, duration_s=0.5,
-                        faults=faults).start()
-        s.join(5)
-        settle(r, s.sent)
-        got = drain(r)
-        c = r.counters()
+    s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.1, 0.0, 0.0)), rate_hz=2000, duration_s=0.5, faults=faults)
     seqs = [g.sample.sequence for g in got]
     assert all(b > a for a, b in zip(seqs, seqs[1:]))
     assert c["duplicate"] > 20 and c["out_of_order"] > 20
@@ -459,13 +463,8 @@ def test_replay_from_allowed_address_is_dropped():
 
 def test_sender_restart_and_wrap_over_udp():
     faults = Faults(restart_at_s=0.2, restart_silence_s=0.7)
-    with MocapReceiver(bind=("127.0.0.1", 0), restart_silence_s=0.5) as r:
-        s = MocapSender(r.address, line((0.2, 0.0, 0.0), (0.0, 0.1, 0.0)), rate_hz=1000, duration_s=1.1,
-                        seq_start=2**32 - 100, faults=faults).start()
-        s.join(5)
-        settle(r, s.sent)
-        got = drain(r)
-        c = r.counters()
+    s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.0, 0.1, 0.0)), rate_hz=1000, duration_s=1.1,
+                           seq_start=2**32 - 100, faults=faults, receiver=dict(restart_silence_s=0.5))
     assert c["restarts"] == 1 and c["accepted"] == s.sent and c["out_of_order"] == 0
     seqs = [g.sample.sequence for g in got]
     assert 2**32 - 1 in seqs and 0 in seqs  # wrapped before the restart, restarted at 0 after it
@@ -473,13 +472,7 @@ def test_sender_restart_and_wrap_over_udp():
 
 def test_corruption_is_detected():
     faults = Faults(corrupt_prob=0.3, seed=5)
-    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
-        s = MocapSender(r.address, line((0.2, 0.0, 0.0), (0.2, 0.0, 0.0)), rate_hz=2000, duration_s=0.5,
-                        faults=faults).start()
-        s.join(5)
-        settle(r, s.sent)
-        got = drain(r)
-        c = r.counters()
+    s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.2, 0.0, 0.0)), rate_hz=2000, duration_s=0.5, faults=faults)
     rejected = sum(c[k.value] for k in Reason)
     assert c["bad_checksum"] > 100 and c["accepted"] + rejected == s.sent
     for g in got:  # every accepted sample is exactly on the sent line
@@ -493,12 +486,8 @@ def test_estimated_velocity_matches_constant_velocity(fmt):
     v = np.array([0.3, -0.2, 0.15])
     rot = Rotation.from_euler("z", math.pi / 2)
     transform = Transform(rot.as_matrix(), np.array([1.0, 0.0, 0.5]))
-    with MocapReceiver(bind=("127.0.0.1", 0), transform=transform) as r:
-        s = MocapSender(r.address, line((0.1, 0.2, 0.0), v), rate_hz=2000, duration_s=0.4, fmt=fmt,
-                        send_velocity=False).start()
-        s.join(5)
-        settle(r, s.sent)
-        got = drain(r)
+    s, got, _ = run_stream(line((0.1, 0.2, 0.0), v), rate_hz=2000, duration_s=0.4, fmt=fmt,
+                           send_velocity=False, receiver=dict(transform=transform))
     est = np.array([g.state.velocity for g in got[40:]])
     err = np.linalg.norm(est - rot.apply(v), axis=1)
     print(f"estimated velocity ({fmt}): max error {err.max() * 1e3:.3f} mm/s over {len(est)} samples")
@@ -510,13 +499,7 @@ def test_estimated_velocity_matches_constant_velocity(fmt):
 
 def test_stall_and_burst_timing():
     faults = Faults(stall_at_s=0.1, stall_for_s=0.3, burst_at_s=0.5, burst_hold_s=0.1)
-    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
-        s = MocapSender(r.address, line((0.2, 0.0, 0.0), (0.0, 0.0, 0.1)), rate_hz=1000, duration_s=0.7,
-                        faults=faults).start()
-        s.join(5)
-        settle(r, s.sent)
-        got = drain(r)
-        c = r.counters()
+    s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.0, 0.0, 0.1)), rate_hz=1000, duration_s=0.7, faults=faults)
     t = np.array([g.state.t for g in got])
     gaps = np.diff(t)
     assert c["accepted"] == s.sent and c["lost"] == 0
@@ -530,11 +513,7 @@ def test_csv_trace(tmp_path):
     path.write_text("timestamp,x,y,z\n10.0,0.0,0.0,0.0\n10.5,0.5,0.0,0.25\n")
     trace = CsvTrace(path)
     assert trace.duration_s == 0.5
-    with MocapReceiver(bind=("127.0.0.1", 0)) as r:
-        s = MocapSender(r.address, trace, rate_hz=1000).start()
-        s.join(5)
-        settle(r, s.sent)
-        got = drain(r)
+    s, got, _ = run_stream(trace, rate_hz=1000)
     assert 480 <= len(got) == s.sent <= 501
     for g in got:
         x, _, z = g.state.position

@@ -345,7 +345,7 @@ class Transform:
         if r.shape != (3, 3) or t.shape != (3,) or not np.all(np.isfinite(r)) or not np.all(np.isfinite(t)):
             raise ValueError("Transform needs a finite 3x3 rotation and a finite 3-vector translation")
         if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
-            raise ValueError("Transform rotation must be orthonormal with det +1 (a mirror cannot be a rigid transform)")
+            raise ValueError("Transform rotation must be orthonormal with det +1 (a mirror is not rigid)")
         object.__setattr__(self, "rotation", r)
         object.__setattr__(self, "translation_m", t)
         object.__setattr__(self, "_quaternion", Rotation.from_matrix(r).as_quat())

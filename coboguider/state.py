@@ -65,11 +65,12 @@ class BodyState:
     optical: bool = True
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Assessment:
     """What the monitor concluded from one robot sample and the body samples.
 
-    The scalar fields describe the *most threatening* (body, link) pair: the one
+    Treat it as immutable (it is a plain slotted dataclass because it is built thousands
+    of times a second). The scalar fields describe the *most threatening* (body, link) pair: the one
     with the smallest margin ``d - d_ha``. Per-pair arrays have shape
     (n_bodies, n_links) in the order of ``body_names`` and ``link_names``.
 

@@ -1,0 +1,370 @@
+"""Cell configuration: safety parameters, robot, tool, tracked body parts and hardware links.
+
+The configuration is a TOML file (see ``models/ur10_cell.toml``, which spells out every
+default with its source). :func:`load_config` validates it strictly: a missing safety key,
+an unknown key, a wrong type, a negative distance, a NaN or an unknown link name is a
+:class:`ConfigError` naming the key. All values are SI (m, s, m/s, rad).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import MISSING, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, get_args, get_origin, get_type_hints
+
+from coboguider.field import IsoSeparation
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+UR10_LINKS = (
+    "base_link",
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+)
+"""Links of the UR10 whose collision meshes are monitored, base to flange."""
+
+TOOL_LINK = "tool"
+"""Name of the optional tool/payload shape in link lists and outputs."""
+
+
+class ConfigError(ValueError):
+    """Invalid configuration; the message names the offending key."""
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Safety parameters. Defaults are the paper's values (Rakhmatulin et al., CoboGuider).
+
+    Attributes:
+        psd_m: protective separation distance ``d_ps``, m (paper sec. V assembly study: 0.25;
+            sec. IV reaction-time experiment: 0.20). Used when ``psd_mode == "constant"``.
+        psd_mode: ``"constant"`` (``psd_m``) or ``"iso"`` (ISO/TS 15066 ``S_p`` from the
+            measured speeds of every link and body and the stopping data in ``iso``).
+        iso: ISO/TS 15066 stopping data, used when ``psd_mode == "iso"``.
+        pdd_m: potentially dangerous distance, m (paper sec. V: 0.4); a study metric only.
+        d_hmax_m: maximum haptic activation distance ``d_hmax``, m (UR10 reach: 1.3).
+        reaction_time_s: the worker's reaction time ``t_r``, s (paper sec. IV: 0.3243 ± 0.0715).
+        k_r, k_h: weights of robot and body velocity in ``v_wRH`` (paper eq. 4: 1 and 1).
+        hand_speed_threshold_m_s: hand speed that counts as an intentional movement, m/s
+            (paper sec. IV: 0.1).
+        hysteresis_m: a level is released only once every distance is this far, m, beyond
+            the boundary that raised it.
+        release_hold_s: ... and has stayed so for this long, s.
+        stale_limit_s: a robot or body sample older than this means STOP, s.
+        imu_only_limit_s: a tracker without optical fix for longer than this means STOP, s.
+        fixed_d_ha_m: when set, a constant activation distance replacing eq. 3, m
+            (the paper's reaction-time experiment used 0.40).
+    """
+
+    psd_m: float = 0.25
+    psd_mode: str = "constant"
+    iso: IsoSeparation = field(default_factory=IsoSeparation)
+    pdd_m: float = 0.4
+    d_hmax_m: float = 1.3
+    reaction_time_s: float = 0.3243
+    k_r: float = 1.0
+    k_h: float = 1.0
+    hand_speed_threshold_m_s: float = 0.1
+    hysteresis_m: float = 0.02
+    release_hold_s: float = 0.2
+    stale_limit_s: float = 0.05
+    imu_only_limit_s: float = 0.2
+    fixed_d_ha_m: float | None = None
+
+
+@dataclass(frozen=True)
+class ToolShape:
+    """A tool or payload on the flange, as a primitive in the ``tool0`` frame.
+
+    Attributes:
+        shape: ``"box"``, ``"cylinder"`` or ``"capsule"`` (axis along the shape's local z).
+        size_m: box: full lengths (x, y, z); cylinder/capsule: (radius, length); m.
+        xyz_m: position of the shape centre in ``tool0``, m.
+        rpy_rad: orientation (roll, pitch, yaw) of the shape in ``tool0``, rad.
+    """
+
+    shape: str
+    size_m: tuple[float, ...]
+    xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The robot and how CoboGuider talks to it.
+
+    Attributes:
+        links: monitored links (subset of :data:`UR10_LINKS`).
+        tool: optional tool/payload shape, monitored as link ``"tool"``.
+        tcp_xyz_m: tool centre point in ``tool0``, m (the paper's TCP-only baseline watches it).
+        tcp_only: monitor the TCP point only, the paper's method, instead of the whole arm.
+        host: robot controller address (ur_rtde).
+        frequency_hz: RTDE output frequency, Hz (125 for CB3, 500 for e-Series).
+        reaction: what a STOP does: ``"stop_j"``, ``"speed_stop"``, ``"protective_stop"`` or
+            ``"observe"`` (never command the robot; for programs run from the pendant).
+        speed_scaling: scale the speed slider with the level.
+        warn_speed_fraction: speed slider while WARN, in [0.01, 1].
+        call_deadline_s: deadline of every blocking robot call, s.
+    """
+
+    links: tuple[str, ...] = UR10_LINKS
+    tool: ToolShape | None = None
+    tcp_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tcp_only: bool = False
+    host: str = "127.0.0.1"
+    frequency_hz: float = 500.0
+    reaction: str = "stop_j"
+    speed_scaling: bool = False
+    warn_speed_fraction: float = 0.3
+    call_deadline_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class BodyPart:
+    """A tracked body part, modelled as a sphere around its tracker.
+
+    Attributes:
+        name: part name, e.g. ``"hand"``.
+        radius_m: sphere radius, m.
+        mocap_id: body id in mocap datagrams.
+    """
+
+    name: str
+    radius_m: float
+    mocap_id: int = 0
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    """Mocap UDP link.
+
+    Attributes:
+        bind_host, bind_port: address the receiver binds to (loopback by default).
+        allowed_sources: sender IP addresses accepted; others are dropped.
+        rotation, translation_m: rigid transform mocap frame -> robot base frame
+            (row-major 3x3 rotation, translation in m).
+    """
+
+    bind_host: str = "127.0.0.1"
+    bind_port: int = 50555
+    allowed_sources: tuple[str, ...] = ("127.0.0.1",)
+    rotation: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    translation_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class HapticConfig:
+    """RecyGlide serial link.
+
+    Attributes:
+        port: serial device path.
+        baudrate: serial baud rate.
+        on_lost: what the robot does while the bracelet is unreachable: ``"slow"`` or ``"stop"``.
+    """
+
+    port: str = "/dev/rfcomm0"
+    baudrate: int = 115200
+    on_lost: str = "slow"
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """The whole cell configuration."""
+
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    bodies: tuple[BodyPart, ...] = (BodyPart("hand", 0.05),)
+    mocap: MocapConfig = field(default_factory=MocapConfig)
+    haptic: HapticConfig = field(default_factory=HapticConfig)
+
+    def with_safety(self, **changes: Any) -> CellConfig:
+        """A copy with some safety parameters changed (validated)."""
+        cfg = replace(self, safety=replace(self.safety, **changes))
+        validate(cfg)
+        return cfg
+
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "models" / "ur10_cell.toml"
+
+_CHOICES = {
+    "safety.psd_mode": ("constant", "iso"),
+    "robot.reaction": ("stop_j", "speed_stop", "protective_stop", "observe"),
+    "robot.tool.shape": ("box", "cylinder", "capsule"),
+    "haptic.on_lost": ("slow", "stop"),
+}
+_REQUIRED_SAFETY = ("psd_m", "pdd_m", "d_hmax_m", "reaction_time_s", "k_r", "k_h", "stale_limit_s")
+
+
+def load_config(path: str | Path | None = None) -> CellConfig:
+    """Load and validate a cell configuration; ``None`` gives the embedded defaults."""
+    if path is None:
+        return CellConfig()
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such configuration file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        return parse_config(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def parse_config(data: dict[str, Any]) -> CellConfig:
+    """Build and validate a :class:`CellConfig` from a parsed TOML table."""
+    _check_keys(data, {"safety", "robot", "body", "mocap", "haptic"}, "")
+    if "safety" not in data:
+        raise ConfigError("missing table [safety]")
+    safety_table = dict(data["safety"])
+    for key in _REQUIRED_SAFETY:
+        if key not in safety_table:
+            raise ConfigError(f"missing key safety.{key}")
+    iso = _build(IsoSeparation, safety_table.pop("iso", {}), "safety.iso")
+    safety = _build(SafetyConfig, safety_table, "safety", iso=iso)
+    robot_table = dict(data.get("robot", {}))
+    tool_table = robot_table.pop("tool", None)
+    tool = None if tool_table is None else _build(ToolShape, tool_table, "robot.tool")
+    robot = _build(RobotConfig, robot_table, "robot", tool=tool)
+    bodies_list = data.get("body", [{"name": "hand", "radius_m": 0.05}])
+    if not isinstance(bodies_list, list) or not bodies_list:
+        raise ConfigError("body: expected at least one [[body]] table")
+    bodies = tuple(_build(BodyPart, b, f"body[{i}]") for i, b in enumerate(bodies_list))
+    cfg = CellConfig(
+        safety=safety,
+        robot=robot,
+        bodies=bodies,
+        mocap=_build(MocapConfig, data.get("mocap", {}), "mocap"),
+        haptic=_build(HapticConfig, data.get("haptic", {}), "haptic"),
+    )
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: CellConfig) -> None:
+    """Check ranges and cross-field rules; raise :class:`ConfigError` naming the key."""
+    s = cfg.safety
+    for name in ("psd_m", "pdd_m", "d_hmax_m", "reaction_time_s", "stale_limit_s", "imu_only_limit_s"):
+        _positive(getattr(s, name), f"safety.{name}")
+    for name in ("k_r", "k_h", "hand_speed_threshold_m_s", "hysteresis_m", "release_hold_s"):
+        _non_negative(getattr(s, name), f"safety.{name}")
+    for f in fields(IsoSeparation):
+        _non_negative(getattr(s.iso, f.name), f"safety.iso.{f.name}")
+    if s.fixed_d_ha_m is not None:
+        _positive(s.fixed_d_ha_m, "safety.fixed_d_ha_m")
+        if s.fixed_d_ha_m < s.psd_m:
+            raise ConfigError("safety.fixed_d_ha_m: must not be smaller than safety.psd_m")
+    if s.d_hmax_m < s.psd_m:
+        raise ConfigError("safety.d_hmax_m: must not be smaller than safety.psd_m")
+    _choice(s.psd_mode, "safety.psd_mode")
+    r = cfg.robot
+    if not r.links and r.tool is None and not r.tcp_only:
+        raise ConfigError("robot.links: no link to monitor")
+    for link in r.links:
+        if link not in UR10_LINKS:
+            raise ConfigError(f"robot.links: unknown link {link!r} (known: {', '.join(UR10_LINKS)})")
+    if len(set(r.links)) != len(r.links):
+        raise ConfigError("robot.links: a link is listed twice")
+    _vector(r.tcp_xyz_m, 3, "robot.tcp_xyz_m")
+    _choice(r.reaction, "robot.reaction")
+    _positive(r.frequency_hz, "robot.frequency_hz")
+    _positive(r.call_deadline_s, "robot.call_deadline_s")
+    if not 0.01 <= r.warn_speed_fraction <= 1.0:
+        raise ConfigError("robot.warn_speed_fraction: must be in [0.01, 1]")
+    if r.tool is not None:
+        _choice(r.tool.shape, "robot.tool.shape")
+        n = 3 if r.tool.shape == "box" else 2
+        _vector(r.tool.size_m, n, "robot.tool.size_m")
+        for v in r.tool.size_m:
+            _positive(v, "robot.tool.size_m")
+        _vector(r.tool.xyz_m, 3, "robot.tool.xyz_m")
+        _vector(r.tool.rpy_rad, 3, "robot.tool.rpy_rad")
+    names = [b.name for b in cfg.bodies]
+    if len(set(names)) != len(names):
+        raise ConfigError("body: a body part name is used twice")
+    for i, b in enumerate(cfg.bodies):
+        if not b.name:
+            raise ConfigError(f"body[{i}].name: must not be empty")
+        _positive(b.radius_m, f"body[{i}].radius_m")
+    _vector(cfg.mocap.rotation, 9, "mocap.rotation")
+    _vector(cfg.mocap.translation_m, 3, "mocap.translation_m")
+    _choice(cfg.haptic.on_lost, "haptic.on_lost")
+
+
+def _build(cls: type, table: Any, where: str, **extra: Any) -> Any:
+    """Instantiate dataclass ``cls`` from a TOML table, checking key names, presence and types."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table")
+    hints = get_type_hints(cls)
+    known = {f.name: f for f in fields(cls) if f.name not in extra}
+    _check_keys(table, set(known), where)
+    for name, f in known.items():
+        if name not in table and f.default is MISSING and f.default_factory is MISSING:
+            raise ConfigError(f"missing key {where}.{name}")
+    values = {key: _coerce(value, hints[key], f"{where}.{key}") for key, value in table.items()}
+    return cls(**values, **extra)
+
+
+def _coerce(value: Any, kind: Any, key: str) -> Any:
+    """Coerce a TOML value to the annotated field type ``kind``."""
+    args = [a for a in get_args(kind) if a is not type(None)]
+    if get_origin(kind) is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        return tuple(_coerce(v, args[0], key) for v in value)
+    if args:  # Optional[X]
+        return _coerce(value, args[0], key)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if kind in (int, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+        if kind is int and value != int(value):
+            raise ConfigError(f"{key}: expected a whole number, got {value!r}")
+        return kind(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported value {value!r}")
+
+
+def _check_keys(table: dict[str, Any], known: set[str], where: str) -> None:
+    for key in table:
+        if key not in known:
+            prefix = f"{where}." if where else ""
+            raise ConfigError(f"unknown key {prefix}{key} (known: {', '.join(sorted(known))})")
+
+
+def _positive(value: float, key: str) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{key}: must be a positive number, got {value!r}")
+
+
+def _non_negative(value: float, key: str) -> None:
+    if not (math.isfinite(value) and value >= 0):
+        raise ConfigError(f"{key}: must be a non-negative number, got {value!r}")
+
+
+def _choice(value: str, key: str) -> None:
+    if value not in _CHOICES[key]:
+        raise ConfigError(f"{key}: must be one of {', '.join(_CHOICES[key])}, got {value!r}")
+
+
+def _vector(value: tuple, n: int, key: str) -> None:
+    if len(value) != n:
+        raise ConfigError(f"{key}: expected {n} numbers, got {len(value)}")

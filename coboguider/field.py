@@ -1,0 +1,125 @@
+"""The Haptic Potential Field equations (paper sec. II) and the ISO/TS 15066 separation distance.
+
+Pure functions on NumPy arrays or floats; every argument is SI (m, s, m/s).
+Directions point from the robot (a link's witness point) towards the body part.
+
+``d_ha`` is a human-side *warning* radius. It is not a certified protective separation
+distance: CoboGuider runs on top of the robot's own certified safety functions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+_ONES_3 = np.ones(3)
+"""Row-wise dot products as ``(a * b) @ _ONES_3``: one fast call instead of a reduction."""
+
+
+def weighted_relative_velocity(v_robot, v_body, k_r: float, k_h: float):
+    """Weighted relative velocity ``v_wRH = k_r * v_r - k_h * v_h`` (paper eq. 4), m/s.
+
+    Args:
+        v_robot: velocity of the robot point (link witness point or TCP), m/s, array (..., 3).
+        v_body: velocity of the body part, m/s, array (..., 3).
+        k_r, k_h: dimensionless weights of the robot and body velocities.
+    """
+    return k_r * v_robot - k_h * v_body
+
+
+def approach_speed(v_robot, v_body, direction, k_r: float, k_h: float):
+    """Approach speed ``V_a``, m/s: the component of ``v_wRH`` along the robot->body direction.
+
+    Positive when the robot moves towards the body, or the body towards the robot.
+
+    Args:
+        v_robot, v_body: as in :func:`weighted_relative_velocity`, shape (..., 3).
+        direction: unit vector from the robot point to the body, shape (..., 3).
+    """
+    return (weighted_relative_velocity(v_robot, v_body, k_r, k_h) * direction) @ _ONES_3
+
+
+def haptic_radius(v_approach, reaction_time_s: float):
+    """HPF inflation radius ``r_h`` (paper eq. 2), m: ``V_a * t_r`` when approaching, else 0.
+
+    Args:
+        v_approach: approach speed ``V_a``, m/s.
+        reaction_time_s: the worker's measured reaction time ``t_r``, s.
+    """
+    return np.maximum(v_approach, 0.0) * reaction_time_s
+
+
+def activation_distance(d_ps, r_h, d_hmax: float):
+    """Haptic activation distance ``d_ha = min(d_hmax, d_ps + r_h)`` (paper eq. 3), m.
+
+    Args:
+        d_ps: protective separation distance, m.
+        r_h: HPF inflation radius, m.
+        d_hmax: maximum activation distance (the robot's reach), m.
+    """
+    return np.minimum(d_hmax, d_ps + r_h)
+
+
+def haptic_intensity(distance: float, d_ps: float, d_ha: float) -> float:
+    """Haptic intensity in [0, 1], graded by how deep the body is in the field.
+
+    0 at or beyond the HPF boundary (``distance >= d_ha``), rising linearly to 1 at the
+    PSD boundary (``distance <= d_ps``). All arguments in m.
+    """
+    if distance >= d_ha:
+        return 0.0
+    if distance <= d_ps:
+        return 1.0
+    return (d_ha - distance) / (d_ha - d_ps)
+
+
+@dataclass(frozen=True)
+class IsoSeparation:
+    """Inputs of the ISO/TS 15066 (eq. 1) protective separation distance.
+
+    ``S_p = S_h + S_r + S_s + C + Z_d + Z_r`` with
+    ``S_h = v_h (T_r + T_s)``, ``S_r = v_r T_r``, ``S_s`` the robot's stopping distance.
+
+    Attributes:
+        human_speed_m_s: assumed speed of the human towards the robot, m/s (ISO 13855: 1.6 m/s),
+            used when larger than the measured approach speed of the body.
+        robot_reaction_time_s: T_r, time for the robot system to react to the stop signal, s.
+        robot_stopping_time_s: T_s, time for the robot to come to rest, s.
+        robot_stopping_distance_m: S_s, distance the robot travels while stopping, m.
+        intrusion_distance_m: C, intrusion distance of a body part past the sensing field, m.
+        human_position_uncertainty_m: Z_d, mocap position uncertainty, m.
+        robot_position_uncertainty_m: Z_r, robot position uncertainty, m.
+    """
+
+    human_speed_m_s: float = 1.6
+    robot_reaction_time_s: float = 0.1
+    robot_stopping_time_s: float = 0.3
+    robot_stopping_distance_m: float = 0.1
+    intrusion_distance_m: float = 0.0
+    human_position_uncertainty_m: float = 0.01
+    robot_position_uncertainty_m: float = 0.001
+
+
+def iso_separation_distance(v_robot_toward, v_body_toward, iso: IsoSeparation):
+    """ISO/TS 15066 protective separation distance ``S_p``, m.
+
+    Args:
+        v_robot_toward: speed of the robot point towards the body, m/s (negative values count as 0).
+        v_body_toward: measured speed of the body towards the robot, m/s (negative values count as 0);
+            the larger of it and ``iso.human_speed_m_s`` is used.
+        iso: stopping data and uncertainties.
+    """
+    v_h = np.maximum(np.maximum(v_body_toward, 0.0), iso.human_speed_m_s)
+    v_r = np.maximum(v_robot_toward, 0.0)
+    s_h = v_h * (iso.robot_reaction_time_s + iso.robot_stopping_time_s)
+    s_r = v_r * iso.robot_reaction_time_s
+    return (
+        s_h
+        + s_r
+        + iso.robot_stopping_distance_m
+        + iso.intrusion_distance_m
+        + iso.human_position_uncertainty_m
+        + iso.robot_position_uncertainty_m
+    )

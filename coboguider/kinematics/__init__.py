@@ -1,0 +1,1 @@
+"""Robot kinematics (Pinocchio) and distance queries (coal)."""

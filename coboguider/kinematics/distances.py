@@ -1,0 +1,236 @@
+"""Distances and witness-point velocities between tracked body parts and the robot.
+
+Two queries with one interface, ``compute(q, qd, centres) -> PairGeometry``:
+
+- :class:`WholeArmQuery`: every monitored link as the convex hull of its collision mesh
+  (the paper's ``conv(P)``; conservative, the hull contains the link), an optional tool
+  primitive, and every body part as a sphere. Pinocchio places the shapes, coal computes
+  the signed distances and witness points, and the velocity of each link's witness point
+  follows from the joint's spatial velocity, ``v_p = v_o + w x p`` in the world frame.
+- :class:`TcpQuery`: the paper's baseline, the distance from each body sphere to the TCP point.
+
+Frames: everything is in the robot base frame (``base_link``, Pinocchio's world).
+Units: m, m/s, rad, rad/s.
+
+The hot path is built around the cost of crossing into C++ from Python: result objects,
+placements and Jacobian buffers are looked up once in ``__init__`` and reused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from coboguider.config import TOOL_LINK, RobotConfig, ToolShape
+from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
+
+_INSIDE_EPS_M = 1e-6
+"""Below this centre-to-witness distance the witness direction is undefined (body inside)."""
+
+
+@dataclass(slots=True)
+class PairGeometry:
+    """Geometry of every (body, link) pair, flattened body-major: pair ``k`` is body
+    ``k // n_links`` and link ``k % n_links``.
+
+    Attributes:
+        distance: signed distance between body sphere and link shape, m (<= 0 overlapping), (n,).
+        witness: closest point on the link, base frame, m, (n, 3).
+        direction: unit vector from the link's witness point to the body centre, (n, 3).
+        velocity: velocity of the link's witness point (a point fixed to the link), base frame,
+            m/s, (n, 3).
+        n_links: number of links, to unflatten: ``distance.reshape(-1, n_links)``.
+    """
+
+    distance: np.ndarray
+    witness: np.ndarray
+    direction: np.ndarray
+    velocity: np.ndarray
+    n_links: int
+
+
+def tool_geometry(tool: ToolShape) -> tuple[coal.ShapeBase, pin.SE3]:
+    """The coal primitive of a tool and its placement in the flange frame ``tool0``."""
+    if tool.shape == "box":
+        shape = coal.Box(*tool.size_m)
+    elif tool.shape == "cylinder":
+        shape = coal.Cylinder(tool.size_m[0], tool.size_m[1])
+    else:
+        shape = coal.Capsule(tool.size_m[0], tool.size_m[1])
+    rotation = pin.rpy.rpyToMatrix(np.asarray(tool.rpy_rad, dtype=float))
+    return shape, pin.SE3(rotation, np.asarray(tool.xyz_m, dtype=float))
+
+
+def hull_geometry(collision: pin.GeometryModel, link: str) -> tuple[coal.ConvexBase, pin.GeometryObject]:
+    """Convex hull (coal ``Convex``) of a link's collision mesh, with its geometry object."""
+    obj = next(g for g in collision.geometryObjects if g.name == f"{link}_0")
+    mesh = obj.geometry
+    mesh.buildConvexHull(True, "Qt")
+    return mesh.convex, obj
+
+
+class WholeArmQuery:
+    """Signed distances body spheres <-> every monitored link hull (and tool), with velocities.
+
+    Args:
+        robot: links to monitor and the optional tool.
+        body_radii_m: radius of each body sphere, m, in the order of the ``centres`` rows.
+    """
+
+    def __init__(self, robot: RobotConfig, body_radii_m: tuple[float, ...]):
+        self.model, collision, _ = load_ur10()
+        self.data = self.model.createData()
+        self.geom_model = pin.GeometryModel()
+        link_joints: list[int] = []
+        self.link_names: tuple[str, ...] = tuple(robot.links) + ((TOOL_LINK,) if robot.tool else ())
+        centroids = []
+        for link in robot.links:
+            hull, obj = hull_geometry(collision, link)
+            self.geom_model.addGeometryObject(
+                pin.GeometryObject(link, obj.parentJoint, obj.parentFrame, obj.placement, hull)
+            )
+            link_joints.append(obj.parentJoint)
+            centroids.append(obj.placement.act(hull.points().mean(axis=0)))
+        if robot.tool is not None:
+            flange = self.model.getFrameId(FLANGE_FRAME)
+            frame = self.model.frames[flange]
+            shape, placement = tool_geometry(robot.tool)
+            tool_placement = frame.placement * placement
+            self.geom_model.addGeometryObject(
+                pin.GeometryObject(TOOL_LINK, frame.parentJoint, flange, tool_placement, shape)
+            )
+            link_joints.append(frame.parentJoint)
+            centroids.append(tool_placement.translation.copy())
+        n_links = len(self.link_names)
+        body_ids = [
+            self.geom_model.addGeometryObject(
+                pin.GeometryObject(f"body_{i}", 0, 0, pin.SE3.Identity(), coal.Sphere(r))
+            )
+            for i, r in enumerate(body_radii_m)
+        ]
+        for b in body_ids:
+            for link_id in range(n_links):
+                self.geom_model.addCollisionPair(pin.CollisionPair(link_id, b))
+        self.geom_data = pin.GeometryData(self.geom_model)
+        self.n_bodies = len(body_ids)
+        self._results = list(self.geom_data.distanceResults)
+        self._body_placements = [self.geom_data.oMg[b] for b in body_ids]
+        self._link_placements = [self.geom_data.oMg[i] for i in range(n_links)]
+        joint_of_pair = np.tile(np.asarray(link_joints), self.n_bodies)
+        # chain[k, p] = 1 when joint k + 1 moves the link of pair p (the base, joint 0, is fixed).
+        self._chain_of_pair = (np.arange(1, self.model.njoints)[:, None] <= joint_of_pair[None, :]) * 1.0
+        self.n_links = n_links
+        self._radius_of_pair = np.repeat(np.asarray(body_radii_m, dtype=float), n_links)
+        self._centroids_local = np.asarray(centroids)
+
+    def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
+        """Geometry of every (body, link) pair.
+
+        Args:
+            q: joint positions, rad, shape (6,).
+            qd: joint velocities, rad/s, shape (6,).
+            centres: body sphere centres, base frame, m, shape (n_bodies, 3).
+        """
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateGeometryPlacements(model, data, self.geom_model, self.geom_data)
+        for placement, centre in zip(self._body_placements, centres):
+            placement.translation = centre
+        pin.computeDistances(self.geom_model, self.geom_data)
+        distance = np.array([result.min_distance for result in self._results])
+        witness = np.array([result.getNearestPoint1() for result in self._results])
+        # Spatial velocity (world frame) of each pair's link: on a serial chain it is the sum
+        # of the world Jacobian's columns of the joints up to the link's, weighted by qd.
+        twist = data.J @ (qd[:, None] * self._chain_of_pair)
+        velocity = twist[:3].T + _cross(twist[3:].T, witness)
+        offset = (centres if self.n_bodies == 1 else np.repeat(centres, self.n_links, axis=0)) - witness
+        # Outside a link the sphere's witness lies on the segment centre -> link witness,
+        # so |centre - witness| = distance + radius; overlapping pairs get their own case.
+        norm = distance + self._radius_of_pair
+        if distance.min() <= 0.0:
+            offset, norm = self._overlap_directions(centres, offset, distance)
+        return PairGeometry(distance, witness, offset / norm[:, None], velocity, self.n_links)
+
+    def _overlap_directions(self, centres, offset, distance):
+        """Directions for overlapping pairs, where coal's witness points are unreliable.
+
+        A centre still outside the link keeps the witness direction; a centre on or inside
+        it points away from the link's centroid (straight up if it sits on the centroid).
+        """
+        offset = offset.copy()
+        norm = np.linalg.norm(offset, axis=1)
+        for k in np.flatnonzero(distance <= 0.0):
+            body, link = divmod(int(k), self.n_links)
+            if norm[k] > _INSIDE_EPS_M and distance[k] > -self._radius_of_pair[k]:
+                continue
+            centroid = self._link_placements[link].act(self._centroids_local[link])
+            away = centres[body] - centroid
+            offset[k] = away if np.linalg.norm(away) > _INSIDE_EPS_M else (0.0, 0.0, 1.0)
+            norm[k] = np.linalg.norm(offset[k])
+        return offset, norm
+
+
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+_CROSS = np.ascontiguousarray(_LEVI_CIVITA.transpose(1, 2, 0).reshape(9, 3))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (n, 3) arrays as one matrix product (np.cross is slow on small arrays)."""
+    return (a[:, :, None] * b[:, None, :]).reshape(len(a), 9) @ _CROSS
+
+
+class TcpQuery:
+    """The paper's baseline: distance from each body sphere to the TCP point.
+
+    ``distance = |c - p_tcp| - r`` (the paper's hand-to-TCP distance less the sphere radius,
+    so both queries compare with the same PSD).
+
+    Args:
+        robot: the TCP offset ``tcp_xyz_m`` in ``tool0``.
+        body_radii_m: radius of each body sphere, m.
+    """
+
+    link_names = ("tcp",)
+
+    def __init__(self, robot: RobotConfig, body_radii_m: tuple[float, ...]):
+        self.model, _, _ = load_ur10()
+        flange = self.model.getFrameId(FLANGE_FRAME)
+        frame = self.model.frames[flange]
+        self.model.addFrame(
+            pin.Frame(
+                "tcp",
+                frame.parentJoint,
+                flange,
+                frame.placement * pin.SE3(np.eye(3), np.asarray(robot.tcp_xyz_m, dtype=float)),
+                pin.FrameType.OP_FRAME,
+            )
+        )
+        self.data = self.model.createData()
+        self._tcp = self.model.getFrameId("tcp")
+        self._radii = np.asarray(body_radii_m, dtype=float)
+        self.n_bodies = len(body_radii_m)
+        self.n_links = 1
+
+    def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
+        """Geometry of every (body, TCP) pair; see :meth:`WholeArmQuery.compute`."""
+        pin.forwardKinematics(self.model, self.data, q, qd)
+        p = pin.updateFramePlacement(self.model, self.data, self._tcp).translation
+        v = pin.getFrameVelocity(self.model, self.data, self._tcp, pin.LOCAL_WORLD_ALIGNED).linear
+        offset = centres - p
+        norm = np.sqrt((offset * offset).sum(axis=1))
+        if norm.min() < _INSIDE_EPS_M:
+            offset[norm < _INSIDE_EPS_M] = (0.0, 0.0, 1.0)
+            norm = np.where(norm < _INSIDE_EPS_M, 1.0, norm)
+        n = self.n_bodies
+        return PairGeometry(
+            norm - self._radii,
+            np.broadcast_to(p, (n, 3)).copy(),
+            offset / norm[:, None],
+            np.broadcast_to(v, (n, 3)).copy(),
+            1,
+        )

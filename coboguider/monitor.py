@@ -1,0 +1,239 @@
+"""The monitor step: robot state + body states -> an :class:`~coboguider.state.Assessment`.
+
+For every (body part, link) pair the monitor takes the signed distance ``d``, the unit
+direction link -> body, the velocity of the link's witness point ``v_r`` and the body's
+velocity ``v_h``, and applies the paper's equations (sec. II):
+
+    V_a  = (k_r v_r - k_h v_h) . direction
+    r_h  = max(V_a, 0) t_r
+    d_ha = min(d_hmax, d_ps + r_h)
+
+A body inside some pair's PSD (``d < d_ps``) is STOP, inside some pair's HPF (``d < d_ha``)
+is WARN, otherwise CLEAR. A level is raised at once and released only when every pair is
+``hysteresis_m`` beyond the boundary for ``release_hold_s`` (no chatter at a boundary).
+
+Fail-safe: a missing, stale, non-finite, out-of-range or wrongly shaped input gives STOP
+with the reason in ``Assessment.reason`` and one log line per change of reason. The step
+never raises on bad input.
+
+This is a human-side warning layer on top of the robot's certified safety functions;
+``d_ha`` is a warning radius, not a certified protective separation distance.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from coboguider.config import CellConfig
+from coboguider.field import (
+    activation_distance,
+    approach_speed,
+    haptic_intensity,
+    haptic_radius,
+    iso_separation_distance,
+)
+from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
+from coboguider.state import Assessment, BodyState, Level, RobotState
+
+log = logging.getLogger(__name__)
+
+MAX_JOINT_POSITION_RAD = 2 * math.pi + 0.1
+"""Joint angles beyond this (as the norm of q / sqrt(6)) are not UR angles (degrees, garbage): STOP."""
+MAX_JOINT_SPEED_RAD_S = 2 * 3.2
+"""Joint speeds beyond twice the UR10's fastest limit (as norm of qd / sqrt(6)) are garbage: STOP."""
+MAX_POSITION_M = 5.0
+"""A body farther than this from the robot base is a tracking error: STOP."""
+MAX_BODY_SPEED_M_S = 10.0
+"""A body faster than this is a tracking error: STOP."""
+_MAX_Q_SQUARED = 6 * MAX_JOINT_POSITION_RAD**2
+_MAX_QD_SQUARED = 6 * MAX_JOINT_SPEED_RAD_S**2
+
+
+class Monitor:
+    """Whole-arm (or TCP-only) Haptic Potential Field monitor.
+
+    Args:
+        config: the cell configuration; ``config.robot.tcp_only`` selects the paper's
+            TCP-only baseline instead of the whole arm.
+        tcp_only: overrides ``config.robot.tcp_only`` when given.
+    """
+
+    def __init__(self, config: CellConfig, tcp_only: bool | None = None):
+        self.config = config
+        self.tcp_only = config.robot.tcp_only if tcp_only is None else tcp_only
+        radii = tuple(b.radius_m for b in config.bodies)
+        query = TcpQuery if self.tcp_only else WholeArmQuery
+        self.query = query(config.robot, radii)
+        self.body_names = tuple(b.name for b in config.bodies)
+        self.link_names = tuple(self.query.link_names)
+        self._iso = config.safety.psd_mode == "iso"
+        self.level = Level.STOP
+        self._release_since: float | None = None
+        self._reason = "starting: no input assessed yet"
+        self._optical_lost_since: dict[str, float] = {}
+        self._nan = np.full((len(self.body_names), len(self.link_names)), np.nan)
+        self._centres = np.empty((len(self.body_names), 3))
+        self._velocities = np.empty((len(self.body_names), 3))
+
+    def step(self, robot: RobotState | None, bodies: Mapping[str, BodyState], now: float) -> Assessment:
+        """Assess one instant.
+
+        Args:
+            robot: newest robot sample (None if there is none).
+            bodies: newest sample of each body part, by name.
+            now: current time on the same clock as the samples' ``t``, s.
+        """
+        problem = self._check_robot(robot, now) or self._check_bodies(bodies, now)
+        if problem:
+            return self._unsafe_input(now, problem)
+        s = self.config.safety
+        geo = self.query.compute(robot.q, robot.qd, self._centres)
+        v_body = self._velocities if len(self.body_names) == 1 else self._velocity_of_pair()
+        v_a = approach_speed(geo.velocity, v_body, geo.direction, s.k_r, s.k_h)
+        distance = geo.distance
+        if self._iso:
+            robot_toward = (geo.velocity * geo.direction).sum(axis=1)
+            body_toward = -(v_body * geo.direction).sum(axis=1)
+            d_ps = iso_separation_distance(robot_toward, body_toward, s.iso)
+            stop_pair = int((distance - d_ps).argmin())
+            stop_margin = float(distance[stop_pair] - d_ps[stop_pair])
+        else:
+            d_ps = s.psd_m
+            stop_pair = int(distance.argmin())
+            stop_margin = float(distance[stop_pair]) - d_ps
+        if s.fixed_d_ha_m is None:
+            d_ha = activation_distance(d_ps, haptic_radius(v_a, s.reaction_time_s), s.d_hmax_m)
+        else:
+            d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * distance
+        warn_margins = distance - d_ha
+        pair = int(warn_margins.argmin())
+        warn_margin = float(warn_margins[pair])
+        if stop_margin < 0.0:
+            raw, pair = Level.STOP, stop_pair
+        elif warn_margin < 0.0:
+            raw = Level.WARN
+        else:
+            raw = Level.CLEAR
+        h = s.hysteresis_m
+        held = Level.STOP if stop_margin < h else Level.WARN if warn_margin < h else Level.CLEAR
+        n_links = geo.n_links
+        body, link = self.body_names[pair // n_links], self.link_names[pair % n_links]
+        if raw == Level.CLEAR:
+            reason = "clear"
+        else:
+            reason = f"{body} inside {link} {'PSD' if raw == Level.STOP else 'HPF'}"
+        level = self._apply_hysteresis(raw, held, now, reason)
+        pair_distance = float(distance[pair])
+        pair_d_ps = float(d_ps[pair]) if self._iso else d_ps
+        pair_d_ha = float(d_ha[pair])
+        if level == Level.STOP:
+            intensity = 1.0
+        else:
+            intensity = haptic_intensity(pair_distance, pair_d_ps, pair_d_ha)
+        return Assessment(
+            t=now,
+            level=level,
+            reason=self._reason,
+            body=body,
+            link=link,
+            distance=pair_distance,
+            d_ps=pair_d_ps,
+            d_ha=pair_d_ha,
+            v_approach=float(v_a[pair]),
+            direction=geo.direction[pair],
+            intensity=intensity,
+            distances=distance.reshape(-1, n_links),
+            d_ha_all=d_ha.reshape(-1, n_links),
+            v_approach_all=v_a.reshape(-1, n_links),
+            body_names=self.body_names,
+            link_names=self.link_names,
+        )
+
+    def _velocity_of_pair(self) -> np.ndarray:
+        """Body velocities repeated for each link, (n_bodies * n_links, 3)."""
+        return np.repeat(self._velocities, len(self.link_names), axis=0)
+
+    def _apply_hysteresis(self, raw: Level, held: Level, now: float, reason: str) -> Level:
+        """Raise the level at once; lower it only after ``release_hold_s`` beyond the band."""
+        if raw >= self.level:
+            self._set(raw, reason)
+            self._release_since = None
+        elif held >= self.level:
+            self._release_since = None
+        elif self._release_since is None:
+            self._release_since = now
+        elif now - self._release_since >= self.config.safety.release_hold_s:
+            self._set(held, reason)
+            self._release_since = None
+        return self.level
+
+    def _set(self, level: Level, reason: str, bad_input: bool = False) -> None:
+        """Change level and reason; log level changes and every new bad-input reason."""
+        if level != self.level or (bad_input and reason != self._reason):
+            log.log(logging.WARNING if level == Level.STOP else logging.INFO, "%s: %s", level.name, reason)
+        self.level, self._reason = level, reason
+
+    def _unsafe_input(self, now: float, reason: str) -> Assessment:
+        self._set(Level.STOP, reason, bad_input=True)
+        self._release_since = None
+        return Assessment(
+            t=now,
+            level=Level.STOP,
+            reason=reason,
+            body="",
+            link="",
+            distance=math.nan,
+            d_ps=math.nan,
+            d_ha=math.nan,
+            v_approach=math.nan,
+            direction=np.zeros(3),
+            intensity=1.0,
+            distances=self._nan,
+            d_ha_all=self._nan,
+            v_approach_all=self._nan,
+            body_names=self.body_names,
+            link_names=self.link_names,
+            inputs_ok=False,
+        )
+
+    def _check_robot(self, robot: RobotState | None, now: float) -> str | None:
+        if robot is None:
+            return "no robot sample"
+        limit = self.config.safety.stale_limit_s
+        age = now - robot.t
+        if not -limit <= age <= limit:
+            return f"robot sample stale: age {age:.3f} s outside ±{limit:.3f} s"
+        q, qd = robot.q, robot.qd
+        if getattr(q, "shape", None) != (6,) or getattr(qd, "shape", None) != (6,):
+            return f"robot sample malformed: q shape {np.shape(q)}, qd shape {np.shape(qd)}, expected (6,)"
+        if not (q @ q <= _MAX_Q_SQUARED and qd @ qd <= _MAX_QD_SQUARED):
+            return f"robot joint state not finite or out of range: q {q} rad, qd {qd} rad/s"
+        return None
+
+    def _check_bodies(self, bodies: Mapping[str, BodyState], now: float) -> str | None:
+        s = self.config.safety
+        for i, name in enumerate(self.body_names):
+            body = bodies.get(name)
+            if body is None:
+                return f"no sample of body part {name!r}"
+            age = now - body.t
+            if not -s.stale_limit_s <= age <= s.stale_limit_s:
+                return f"{name} sample stale: age {age:.3f} s outside ±{s.stale_limit_s:.3f} s"
+            p, v = body.position, body.velocity
+            if getattr(p, "shape", None) != (3,) or getattr(v, "shape", None) != (3,):
+                return f"{name} sample malformed: position shape {np.shape(p)}, velocity shape {np.shape(v)}"
+            if not (p @ p <= MAX_POSITION_M**2 and v @ v <= MAX_BODY_SPEED_M_S**2):
+                return f"{name} state not finite or out of range: position {p} m, velocity {v} m/s"
+            if not body.optical:
+                since = self._optical_lost_since.setdefault(name, body.t)
+                if body.t - since > s.imu_only_limit_s:
+                    return f"{name} tracked by IMU only for {body.t - since:.3f} s > {s.imu_only_limit_s:.3f} s"
+            elif self._optical_lost_since:
+                self._optical_lost_since.pop(name, None)
+            self._centres[i] = p
+            self._velocities[i] = v
+        return None

@@ -1,0 +1,76 @@
+"""Cell configuration: the shipped file equals the embedded defaults; bad files name the key."""
+
+
+from pathlib import Path
+
+import pytest
+
+from coboguider.config import DEFAULT_CONFIG_PATH, CellConfig, ConfigError, load_config, parse_config, tomllib
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+def test_shipped_file_equals_embedded_defaults():
+    assert load_config(DEFAULT_CONFIG_PATH) == CellConfig()
+
+
+def test_defaults_are_the_papers_values():
+    s = CellConfig().safety
+    assert (s.psd_m, s.pdd_m, s.reaction_time_s, s.d_hmax_m, s.k_r, s.k_h) == (0.25, 0.4, 0.3243, 1.3, 1.0, 1.0)
+    assert s.hand_speed_threshold_m_s == 0.1
+
+
+def test_every_shipped_model_loads():
+    files = sorted(MODELS.glob("*.toml"))
+    assert files
+    for path in files:
+        load_config(path)
+
+
+def _table():
+    return tomllib.loads(DEFAULT_CONFIG_PATH.read_text())
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda t: t["safety"].pop("psd_m"), "missing key safety.psd_m"),
+        (lambda t: t["safety"].update(psd_m=-0.1), "safety.psd_m"),
+        (lambda t: t["safety"].update(reaction_time_s=float("nan")), "safety.reaction_time_s"),
+        (lambda t: t["safety"].update(d_hmax_m="far"), "safety.d_hmax_m"),
+        (lambda t: t["safety"].update(psd_n=0.2), "unknown key safety.psd_n"),
+        (lambda t: t["safety"]["iso"].update(robot_stopping_time_s=-1.0), "safety.iso.robot_stopping_time_s"),
+        (lambda t: t["robot"].update(links=["forearm_link", "elbow_link"]), "unknown link 'elbow_link'"),
+        (lambda t: t["robot"].update(reaction="brake"), "robot.reaction"),
+        (lambda t: t["robot"].update(tool={"shape": "cone", "size_m": [0.1, 0.1]}), "robot.tool.shape"),
+        (lambda t: t["robot"].update(tool={"shape": "box", "size_m": [0.1, 0.1]}), "robot.tool.size_m"),
+        (lambda t: t["robot"].update(tool={"size_m": [0.1, 0.1]}), "missing key robot.tool.shape"),
+        (lambda t: t["body"][0].pop("radius_m"), "missing key body[0].radius_m"),
+        (lambda t: t["body"][0].update(radius_m=0.0), "body[0].radius_m"),
+        (lambda t: t.update(body=[]), "body"),
+        (lambda t: t["safety"].update(d_hmax_m=0.1), "safety.d_hmax_m"),
+    ],
+)
+def test_invalid_configuration_names_the_key(edit, message):
+    table = _table()
+    edit(table)
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        parse_config(table)
+
+
+def test_file_errors_name_the_file(tmp_path):
+    bad = tmp_path / "cell.toml"
+    bad.write_text("[safety\npsd_m = 0.2")
+    with pytest.raises(ConfigError, match="cell.toml: not valid TOML"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="no such configuration file"):
+        load_config(tmp_path / "missing.toml")
+
+
+def test_tool_and_several_bodies_parse():
+    table = _table()
+    table["robot"]["tool"] = {"shape": "capsule", "size_m": [0.03, 0.2], "xyz_m": [0, 0, 0.1]}
+    table["body"].append({"name": "elbow", "radius_m": 0.07, "mocap_id": 1})
+    cfg = parse_config(table)
+    assert cfg.robot.tool.size_m == (0.03, 0.2)
+    assert [b.name for b in cfg.bodies] == ["hand", "elbow"]

@@ -1,0 +1,165 @@
+"""Whole-arm distance queries against independent references.
+
+- pybullet's getClosestPoints on the same URDF (an independent engine);
+- coal's exact distance to the original (non-convex) meshes;
+- finite differences of the body-fixed witness point for the velocities.
+"""
+
+import re
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from coboguider.config import UR10_LINKS, RobotConfig, ToolShape
+from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
+from coboguider.kinematics.ur10 import JOINT_NAMES, load_ur10, share_dir, urdf_path
+
+RADIUS = 0.05
+
+
+def random_samples(n, seed, query):
+    """Random configurations and hand centres in the UR10's workspace, hand outside every link."""
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        q = rng.uniform(-np.pi, np.pi, 6)
+        c = rng.uniform([-1.3, -1.3, -0.3], [1.3, 1.3, 1.5], 3)
+        if np.linalg.norm(c) > 1.5:
+            continue
+        geo = query.compute(q, np.zeros(6), c[None])
+        if geo.distance.min() > 0.005:
+            out.append((q, c, geo.distance.copy()))
+    return out
+
+
+@pytest.fixture(scope="module")
+def query():
+    return WholeArmQuery(RobotConfig(), (RADIUS,))
+
+
+def test_joint_order_is_the_controllers():
+    model, _, _ = load_ur10()
+    assert tuple(model.names[1:]) == JOINT_NAMES
+
+
+def test_distances_agree_with_pybullet(query, tmp_path):
+    pybullet = pytest.importorskip("pybullet")
+    text = urdf_path().read_text().replace("package://", str(share_dir()) + "/")
+    urdf = tmp_path / "ur10.urdf"
+    urdf.write_text(text)
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        robot = pybullet.loadURDF(str(urdf), useFixedBase=True, physicsClientId=client)
+        sphere = pybullet.createMultiBody(
+            baseCollisionShapeIndex=pybullet.createCollisionShape(
+                pybullet.GEOM_SPHERE, radius=RADIUS, physicsClientId=client
+            ),
+            physicsClientId=client,
+        )
+        joint_index, link_index = {}, {}
+        for j in range(pybullet.getNumJoints(robot, physicsClientId=client)):
+            info = pybullet.getJointInfo(robot, j, physicsClientId=client)
+            joint_index[info[1].decode()] = j
+            link_index[info[12].decode()] = j
+        samples = random_samples(2000, 1, query)
+        worst = 0.0
+        for q, c, distance in samples:
+            for name, angle in zip(JOINT_NAMES, q):
+                pybullet.resetJointState(robot, joint_index[name], angle, physicsClientId=client)
+            pybullet.resetBasePositionAndOrientation(sphere, c, (0, 0, 0, 1), physicsClientId=client)
+            for k, link in enumerate(UR10_LINKS):
+                points = pybullet.getClosestPoints(
+                    robot, sphere, 3.0, linkIndexA=link_index[link], physicsClientId=client
+                )
+                reference = min(p[8] for p in points)
+                worst = max(worst, abs(reference - distance[k]))
+        print(f"max |coal hull - pybullet| over {len(samples)} samples x 7 links: {worst * 1e3:.3f} mm")
+        assert worst < 0.002
+    finally:
+        pybullet.disconnect(client)
+
+
+def test_hull_distance_never_exceeds_mesh_distance(query):
+    model, collision, _ = load_ur10()
+    data = model.createData()
+    meshes = {g.name[:-2]: g for g in collision.geometryObjects if g.name[:-2] in UR10_LINKS}
+    sphere = coal.Sphere(RADIUS)
+    request, worst_gap = coal.DistanceRequest(), 0.0
+    for q, c, distance in random_samples(300, 2, query):
+        pin.forwardKinematics(model, data, q)
+        for k, link in enumerate(UR10_LINKS):
+            g = meshes[link]
+            placement = data.oMi[g.parentJoint] * g.placement
+            result = coal.DistanceResult()
+            coal.distance(
+                g.geometry,
+                coal.Transform3s(placement.rotation, placement.translation),
+                sphere,
+                coal.Transform3s(np.eye(3), c),
+                request,
+                result,
+            )
+            assert distance[k] <= result.min_distance + 1e-6, (link, q, c)
+            worst_gap = max(worst_gap, result.min_distance - distance[k])
+    print(f"largest mesh - hull distance: {worst_gap * 1e3:.1f} mm (hull is conservative)")
+
+
+def test_body_inside_a_link_has_non_positive_distance(query):
+    q = np.array([0.3, -1.0, 1.2, -0.4, 0.9, 0.1])
+    geo = query.compute(q, np.zeros(6), np.zeros((1, 3)))
+    forearm = UR10_LINKS.index("forearm_link")
+    centroid = query._link_placements[forearm].act(query._centroids_local[forearm])
+    geo = query.compute(q, np.zeros(6), centroid[None])
+    assert geo.distance[forearm] <= 0.0
+    np.testing.assert_allclose(np.linalg.norm(geo.direction, axis=1), 1.0)
+
+
+def test_witness_velocities_match_finite_differences(query):
+    model, _, _ = load_ur10()
+    data = model.createData()
+    rng = np.random.default_rng(3)
+    dt, worst = 1e-6, 0.0
+    for q, c, _ in random_samples(200, 4, query):
+        qd = rng.uniform(-1.5, 1.5, 6)
+        geo = query.compute(q, qd, c[None])
+        pin.forwardKinematics(model, data, q)
+        frames = [data.oMi[j].copy() for j in range(model.njoints)]
+        pin.forwardKinematics(model, data, pin.integrate(model, q, qd * dt))
+        for k in range(len(UR10_LINKS)):
+            joint = query.geom_model.geometryObjects[k].parentJoint
+            local = frames[joint].actInv(geo.witness[k])
+            fd = (data.oMi[joint].act(local) - geo.witness[k]) / dt
+            worst = max(worst, np.linalg.norm(fd - geo.velocity[k]))
+    assert worst < 1e-4
+
+
+def test_tool_is_a_monitored_link():
+    tool = ToolShape("cylinder", (0.04, 0.2), (0.0, 0.0, 0.1))
+    q_with = WholeArmQuery(RobotConfig(tool=tool), (RADIUS,))
+    assert q_with.link_names[-1] == "tool"
+    model, _, _ = load_ur10()
+    data = model.createData()
+    q = np.array([0.0, -1.2, 1.4, -1.6, -1.57, 0.0])
+    pin.framesForwardKinematics(model, data, q)
+    flange = data.oMf[model.getFrameId("tool0")]
+    tip = flange.act(np.array([0.0, 0.0, 0.2 + RADIUS + 0.03]))  # 3 cm beyond the tool's end cap
+    geo = q_with.compute(q, np.zeros(6), tip[None])
+    assert geo.distance[-1] == pytest.approx(0.03, abs=1e-6)
+    assert geo.distance[:-1].min() > geo.distance[-1]
+
+
+def test_tcp_query_is_point_distance_less_radius():
+    tcp = TcpQuery(RobotConfig(tcp_xyz_m=(0.0, 0.0, 0.1)), (RADIUS,))
+    model, _, _ = load_ur10()
+    data = model.createData()
+    q, qd = np.array([0.2, -1.0, 1.0, -1.0, 0.5, 0.0]), np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
+    pin.framesForwardKinematics(model, data, q)
+    p = data.oMf[model.getFrameId("tool0")].act(np.array([0.0, 0.0, 0.1]))
+    c = p + np.array([0.3, 0.4, 0.0])
+    geo = tcp.compute(q, qd, c[None])
+    assert geo.distance[0] == pytest.approx(0.5 - RADIUS)
+    np.testing.assert_allclose(geo.direction[0], [0.6, 0.8, 0.0])
+    # base rotation at 0.3 rad/s: TCP speed = 0.3 * horizontal distance from the base axis
+    assert np.linalg.norm(geo.velocity[0]) == pytest.approx(0.3 * np.linalg.norm(p[:2]), rel=1e-6)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -292,13 +293,23 @@ def test_non_monotonic_timestamp(tmp_path: Path) -> None:
     _expect(_bad(tmp_path, 9, _replace_cell(rows[9], 0, "0.001")), 11, "timestamp", "non_increasing_timestamp")
 
 
-def test_duplicate_timestamp_with_identical_values(tmp_path: Path) -> None:
+def test_same_sample_recorded_twice_is_dropped_and_counted(tmp_path: Path) -> None:
     rows = _plain_rows(20)
     rows.insert(5, rows[4])
+    rows.insert(5, rows[4])
+    tr = read_robot_trace(_write_csv(tmp_path / "dup.csv", PLAIN_HEADER, rows))
+    assert len(tr.t) == 20 and tr.skipped == {"repeated_sample": 2}
+    np.testing.assert_array_equal(tr.t, np.arange(20) * 0.002)
+
+
+def test_duplicate_timestamp_with_other_values(tmp_path: Path) -> None:
+    rows = _plain_rows(20)
+    rows.insert(5, _replace_cell(rows[4], 3, "0.75"))
     path = _write_csv(tmp_path / "dup.csv", PLAIN_HEADER, rows)
     _expect(path, 7, "timestamp", "duplicate_timestamp")
     tr = read_robot_trace(path, skip_bad_rows=True)
     assert len(tr.t) == 20 and tr.skipped == {"duplicate_timestamp": 1}
+    assert tr.q[4, 2] == float(rows[4].split(",")[3])  # the first row of the two is kept
 
 
 def test_repeated_values_with_new_timestamp_are_kept(tmp_path: Path) -> None:
@@ -360,7 +371,7 @@ def test_skip_bad_rows_counts_every_reason(tmp_path: Path) -> None:
     rows[7] = _replace_cell(rows[7], 5, "inf")           # non_finite
     rows[11] = rows[11] + ",1"                           # wrong_field_count
     rows[15] = _replace_cell(rows[15], 0, "0.0")         # non_increasing_timestamp
-    rows[19] = _replace_cell(rows[19], 0, rows[18].split(",")[0])  # duplicate_timestamp
+    rows[19] = _replace_cell(rows[18], 1, "0.5")       # duplicate_timestamp
     rows[23] = _replace_cell(rows[23], 6, "-99")         # out_of_range
     path = _write_csv(tmp_path / "many.csv", PLAIN_HEADER, rows)
     err = _expect(path, 5, "q0", "non_numeric")
@@ -574,3 +585,57 @@ def test_killed_recorder_loses_at_most_the_unflushed_block(tmp_path: Path) -> No
     tr = read_robot_trace(path)
     assert len(tr.t) == 100  # rows 0..99 flushed in two blocks; 100..120 lost
     np.testing.assert_array_equal(tr.t, np.arange(100) / 500.0)
+
+
+# ---------------------------------------------------------------- ur_rtde's own recorder
+
+
+EMULATOR_HOST = "127.0.0.83"  # own loopback address: RTDE's port 30004 is fixed
+
+_UR_RTDE_RECORDING = """
+import sys, time, rtde_receive
+names = ["timestamp", "actual_q", "actual_qd"]
+r = rtde_receive.RTDEReceiveInterface(sys.argv[1], 500.0, names)
+r.startFileRecording(sys.argv[2], names)
+time.sleep(0.6)
+r.stopFileRecording()
+r.disconnect()
+"""
+
+
+@pytest.fixture()
+def ur_emulator():
+    """The project's UR controller emulator, in its own process, on EMULATOR_HOST."""
+    proc = subprocess.Popen([sys.executable, "-m", "coboguider.io.emulators.ur_controller",
+                             "--host", EMULATOR_HOST, "--log-level", "WARNING"],
+                            env=dict(os.environ, PYTHONPATH=str(REPO)))
+    try:
+        deadline = time.monotonic() + 10.0
+        while True:
+            try:
+                socket.create_connection((EMULATOR_HOST, 30004), timeout=0.2).close()
+                break
+            except OSError:
+                assert proc.poll() is None and time.monotonic() < deadline, "emulator did not start"
+                time.sleep(0.05)
+        yield EMULATOR_HOST
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_real_ur_rtde_recorder_file_reads_back(tmp_path: Path, ur_emulator: str) -> None:
+    """RTDEReceiveInterface.startFileRecording against the controller emulator: its header is
+    the one RobotTraceWriter writes, and the reader takes its 6-decimal rows as they are."""
+    path = tmp_path / "ur_rtde.csv"
+    subprocess.run([sys.executable, "-c", _UR_RTDE_RECORDING, ur_emulator, str(path)],
+                   check=True, timeout=30)
+    lines = path.read_text().splitlines()
+    assert lines[0] == ",".join(ROBOT_TRACE_HEADER)
+    tr = read_robot_trace(path)
+    assert set(tr.skipped) <= {"repeated_sample"}  # its recorder thread is not synced to the robot
+    assert len(tr.t) + sum(tr.skipped.values()) == len(lines) - 1 > 100
+    steps = np.diff(tr.t)
+    assert steps.min() > 0.0019 and np.allclose(steps / 0.002, np.round(steps / 0.002), atol=1e-3)
+    assert not tr.derived_velocity and np.abs(tr.qd).max() > 0.1  # the emulated arm moves
+    np.testing.assert_allclose(derive_velocity(tr.t, tr.q), tr.qd, atol=0.02)

@@ -17,8 +17,11 @@ Every problem in a file raises :class:`TraceError` naming file, line and
 column. With ``skip_bad_rows=True`` bad rows are dropped instead and counted per
 reason in the trace's ``skipped`` dict. Unit errors (a column that looks like
 degrees or millimetres) always raise: skipping would drop the whole column.
-Rows repeating the previous row's values are data and are kept; a row whose
-timestamp equals the previous one is a ``duplicate_timestamp`` bad row.
+Rows repeating the previous row's values at a later time are data and are
+kept; a row identical to the previous one, timestamp included, is the same
+sample recorded twice and is dropped (counted as ``repeated_sample``); a row
+whose timestamp equals an earlier one with other values is a
+``duplicate_timestamp`` bad row.
 
 Writers stream rows in blocks, in the ur_rtde recorder layout, with
 shortest-round-trip float text (``repr``), so reading a recording back gives
@@ -180,17 +183,25 @@ class _Table:
 
 @dataclass
 class _BadRows:
-    """Bad rows found so far: raise on the earliest (strict) or count them (skip)."""
+    """Bad rows found so far: raise on the earliest (strict) or count them (skip).
+
+    ``notes`` counts rows dropped in both modes because they carry no new data
+    (``repeated_sample``).
+    """
 
     path: Path
     skip: bool
     counts: dict[str, int] = field(default_factory=dict)
+    notes: dict[str, int] = field(default_factory=dict)
     first: tuple[int, str | None, str, str] | None = None
 
     def add(self, line: int, column: str | None, reason: str, detail: str) -> None:
         self.counts[reason] = self.counts.get(reason, 0) + 1
         if self.first is None or line < self.first[0]:
             self.first = (line, column, reason, detail)
+
+    def note(self, reason: str) -> None:
+        self.notes[reason] = self.notes.get(reason, 0) + 1
 
     def check(self) -> dict[str, int]:
         """Raise the earliest bad row unless skipping; return the per-reason counts."""
@@ -201,7 +212,9 @@ class _BadRows:
                         f"{detail} ({total} bad row(s) in all; skip_bad_rows=True drops them)")
         if self.counts:
             logger.warning("%s: skipped bad rows %s", self.path, self.counts)
-        return dict(self.counts)
+        if self.notes:
+            logger.info("%s: dropped rows without new data %s", self.path, self.notes)
+        return {**self.counts, **self.notes}
 
 
 def _fail(path: Path, line: int | None, column: str | None, reason: str, detail: str) -> TraceError:
@@ -325,15 +338,25 @@ def _check_ranges(table: _Table, columns: Sequence[str], limit: float, unit: str
 
 
 def _check_time_order(table: _Table) -> _Table:
-    """Drop (or report) rows whose timestamp is not after every earlier kept row's."""
+    """Drop (or report) rows whose timestamp is not after every earlier kept row's.
+
+    A row equal to the previous one in every column, timestamp included, is the
+    same sample recorded twice (ur_rtde's recorder thread does that): it is
+    dropped in both modes and counted as ``repeated_sample``.
+    """
     t = table.column(TIMESTAMP)
     before = np.maximum.accumulate(np.concatenate(([-np.inf], t[:-1])))
     keep = t > before
+    same = np.concatenate(([False], np.all(table.values[1:] == table.values[:-1], axis=1)))
     for i in np.flatnonzero(~keep):
-        reason = "duplicate_timestamp" if t[i] == before[i] else "non_increasing_timestamp"
-        detail = (f"timestamp {t[i]!r} equals an earlier row's" if t[i] == before[i]
-                  else f"timestamp {t[i]!r} is before an earlier row's {before[i]!r}")
-        table.bad.add(int(table.lines[i]), TIMESTAMP, reason, detail)
+        if same[i] and t[i] == before[i]:
+            table.bad.note("repeated_sample")
+        elif t[i] == before[i]:
+            table.bad.add(int(table.lines[i]), TIMESTAMP, "duplicate_timestamp",
+                          f"timestamp {t[i]!r} equals an earlier row's, with other values")
+        else:
+            table.bad.add(int(table.lines[i]), TIMESTAMP, "non_increasing_timestamp",
+                          f"timestamp {t[i]!r} is before an earlier row's {before[i]!r}")
     return table.select(keep)
 
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from coboguider.io.traces import (
     BODY_TRACE_HEADER,
@@ -82,6 +84,23 @@ def test_robot_writer_reader_round_trip_is_bit_exact(tmp_path: Path) -> None:
     assert tr.q.tobytes() == q.tobytes()
     assert tr.qd.tobytes() == qd.tobytes()
     assert tr.derived_velocity is False and tr.skipped == {} and tr.source == path
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(1e-9, 10.0), st.lists(st.floats(-6.28, 6.28), min_size=12, max_size=12)),
+                min_size=1, max_size=30))
+def test_robot_round_trip_property(tmp_path_factory: pytest.TempPathFactory, samples) -> None:
+    path = tmp_path_factory.mktemp("prop") / "r.csv"
+    t = np.cumsum([s[0] for s in samples])
+    x = np.array([s[1] for s in samples])
+    with RobotTraceWriter(path, block_rows=4) as w:
+        for ti, xi in zip(t, x):
+            w.write(ti, xi[:6], xi[6:])
+    tr = read_robot_trace(path, skip_bad_rows=True)
+    keep = np.concatenate(([True], np.diff(t) > 0))  # cumsum of tiny steps can round to equal
+    assert tr.t.tobytes() == t[keep].tobytes()
+    assert tr.q.tobytes() == x[keep, :6].copy().tobytes()
+    assert tr.qd.tobytes() == x[keep, 6:].copy().tobytes()
 
 
 def test_body_writer_reader_round_trip_is_bit_exact(tmp_path: Path) -> None:
@@ -286,6 +305,8 @@ def test_unterminated_last_row(tmp_path: Path) -> None:
     _expect(path, 21, None, "unterminated_row")
     tr = read_robot_trace(path, skip_bad_rows=True)
     assert len(tr.t) == 19 and tr.skipped == {"unterminated_row": 1}
+    path.write_text(PLAIN_HEADER + "\n" + "\n".join(rows) + "\n\n  ")  # trailing blank lines
+    assert len(read_robot_trace(path).t) == 20
 
 
 def test_non_monotonic_timestamp(tmp_path: Path) -> None:

@@ -237,11 +237,11 @@ def _read_table(path: Path, wanted: Sequence[str], optional: Sequence[str],
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise _fail(path, None, None, "not_text", f"not UTF-8 text: {exc}") from exc
+        raise _fail(path, None, None, "unreadable", f"not UTF-8 text: {exc}") from exc
     text = text.replace("\r\n", "\n")
     all_lines = text.split("\n")
-    terminated = all_lines[-1] == ""
-    if terminated:
+    terminated = not all_lines[-1].strip()
+    if all_lines[-1] == "":
         all_lines.pop()
     if not all_lines or not all_lines[0].strip():
         raise _fail(path, 1, None, "empty", "empty file: no header row")

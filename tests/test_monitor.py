@@ -1,0 +1,196 @@
+"""The monitor step: levels, whole-arm vs TCP-only, hysteresis, and fail-safe input handling."""
+
+import logging
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from coboguider.config import CellConfig, UR10_LINKS
+from coboguider.kinematics.ur10 import load_ur10
+from coboguider.monitor import Monitor
+from coboguider.state import BodyState, Level, RobotState
+
+Q = np.array([0.0, -0.6, 0.9, -1.8, -1.57, 0.0])  # an arm reaching forward, elbow up
+DT = 0.002
+
+
+def elbow_position(q=Q):
+    model, _, _ = load_ur10()
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    return data.oMi[model.getJointId("elbow_joint")].translation.copy()
+
+
+def run(monitor, centre, q=Q, qd=np.zeros(6), v_body=np.zeros(3), steps=200, t0=0.0):
+    """Step a monitor with a fixed scene for ``steps`` samples; return the last assessment."""
+    for i in range(steps):
+        t = t0 + i * DT
+        a = monitor.step(RobotState(t, q, qd), {"hand": BodyState("hand", t, np.asarray(centre), v_body)}, t)
+    return a
+
+
+def hand_at_distance(monitor, target, q=Q, direction=(0.0, 0.0, 1.0)):
+    """A hand centre above the elbow whose distance to the nearest link is ``target`` m."""
+    elbow, up = elbow_position(q), np.asarray(direction)
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        d = monitor.query.compute(q, np.zeros(6), (elbow + mid * up)[None]).distance.min()
+        lo, hi = (mid, hi) if d < target else (lo, mid)
+    return elbow + lo * up
+
+
+@pytest.fixture
+def monitor():
+    return Monitor(CellConfig())
+
+
+def test_starts_in_stop_and_releases_after_hold(monitor):
+    far = elbow_position() + np.array([0.0, 0.0, 1.0])
+    first = run(monitor, far, steps=1)
+    assert first.level == Level.STOP
+    hold_steps = int(monitor.config.safety.release_hold_s / DT) + 2
+    assert run(monitor, far, steps=hold_steps).level == Level.CLEAR
+
+
+def test_levels_follow_distance(monitor):
+    for target, level in ((0.6, Level.CLEAR), (0.2, Level.STOP)):
+        m = Monitor(CellConfig())
+        a = run(m, hand_at_distance(m, target))
+        assert a.level == level, (target, a)
+        assert a.distance == pytest.approx(target, abs=1e-6)
+
+
+def test_robot_speeding_toward_hand_grows_the_field():
+    m = Monitor(CellConfig())
+    centre = hand_at_distance(m, 0.35)
+    assert run(m, centre).level == Level.CLEAR
+    # shoulder_lift turning so that the elbow rises towards the hand above it
+    m2 = Monitor(CellConfig())
+    qd = np.array([0.0, -1.0, 0.0, 0.0, 0.0, 0.0])
+    a = run(m2, centre, qd=qd, steps=1)
+    assert a.v_approach > 0.3
+    assert a.d_ha == pytest.approx(0.25 + a.v_approach * 0.3243)
+    a = run(m2, centre, qd=qd)
+    assert a.level == Level.WARN and a.link in UR10_LINKS
+    assert 0.0 < a.intensity < 1.0
+
+
+def test_hand_near_elbow_far_from_tcp_whole_arm_stops_tcp_only_clear():
+    whole, tcp = Monitor(CellConfig()), Monitor(CellConfig(), tcp_only=True)
+    centre = hand_at_distance(whole, 0.15)
+    a_whole, a_tcp = run(whole, centre), run(tcp, centre)
+    assert a_whole.level == Level.STOP and a_whole.link in ("upper_arm_link", "forearm_link")
+    assert a_tcp.level == Level.CLEAR and a_tcp.distance > 0.5
+    assert a_tcp.link_names == ("tcp",)
+
+
+def test_body_inside_link_is_stop(monitor):
+    forearm = UR10_LINKS.index("forearm_link")
+    q_ = monitor.query
+    q_.compute(Q, np.zeros(6), np.zeros((1, 3)))
+    centroid = q_._link_placements[forearm].act(q_._centroids_local[forearm])
+    a = run(monitor, centroid)
+    assert a.level == Level.STOP and a.distance <= 0.0 and a.intensity == 1.0
+
+
+def test_hysteresis_does_not_chatter_at_the_psd_boundary():
+    m = Monitor(CellConfig())
+    base = hand_at_distance(m, 0.25)
+    run(m, base + np.array([0.0, 0.0, 1.0]), steps=200, t0=-1.0)
+    assert m.level == Level.CLEAR
+    levels = []
+    for i in range(2000):
+        t = i * DT
+        wobble = 0.005 * np.sin(2 * np.pi * 5 * t)  # 5 mm at 5 Hz across the boundary
+        body = BodyState("hand", t, base + np.array([0.0, 0.0, wobble]), np.zeros(3))
+        levels.append(m.step(RobotState(t, Q, np.zeros(6)), {"hand": body}, t).level)
+    levels = [Level.CLEAR] + levels
+    changes = sum(1 for a, b in zip(levels, levels[1:]) if a != b)
+    assert changes == 1 and levels[-1] == Level.STOP  # one entry, then no chatter
+
+
+def test_release_needs_hysteresis_margin_and_hold():
+    m = Monitor(CellConfig())
+    run(m, hand_at_distance(m, 0.2))
+    assert m.level == Level.STOP
+    just_out = hand_at_distance(m, 0.26)  # beyond PSD but inside the 2 cm band
+    assert run(m, just_out, steps=300, t0=1.0).level == Level.STOP
+    out = hand_at_distance(m, 0.3)
+    assert run(m, out, steps=50, t0=2.0).level == Level.STOP  # 0.1 s < release_hold_s
+    assert run(m, out, steps=200, t0=2.1).level != Level.STOP
+
+
+@pytest.mark.parametrize(
+    "robot, body, why",
+    [
+        (RobotState(0.0, np.full(6, np.nan), np.zeros(6)), None, "not finite"),
+        (RobotState(0.0, Q, np.array([0, 0, np.inf, 0, 0, 0.0])), None, "not finite"),
+        (RobotState(0.0, Q[:5], np.zeros(6)), None, "malformed"),
+        (RobotState(0.0, np.degrees(Q), np.zeros(6)), None, "out of range"),
+        (None, None, "no robot sample"),
+        (RobotState(-1.0, Q, np.zeros(6)), None, "stale"),
+        (RobotState(0.0, Q, np.zeros(6)), BodyState("hand", 0.0, np.array([np.nan, 0, 0]), np.zeros(3)), "hand"),
+        (RobotState(0.0, Q, np.zeros(6)), BodyState("hand", 0.0, np.array([1.0, 0]), np.zeros(3)), "malformed"),
+        (RobotState(0.0, Q, np.zeros(6)), BodyState("hand", 0.0, np.array([900.0, 0, 0]), np.zeros(3)), "range"),
+        (RobotState(0.0, Q, np.zeros(6)), BodyState("hand", -0.2, np.array([1.0, 0, 1]), np.zeros(3)), "stale"),
+        (RobotState(0.0, Q, np.zeros(6)), BodyState("hand", 0.3, np.array([1.0, 0, 1]), np.zeros(3)), "stale"),
+    ],
+)
+def test_bad_input_is_stop_with_a_reason(robot, body, why, caplog):
+    m = Monitor(CellConfig())
+    far = elbow_position() + np.array([0.0, 0.0, 1.0])
+    run(m, far, steps=200)
+    assert m.level == Level.CLEAR
+    body = body or BodyState("hand", 0.0, far, np.zeros(3))
+    with caplog.at_level(logging.WARNING, logger="coboguider.monitor"):
+        a = m.step(robot, {"hand": body}, 0.0)
+    assert a.level == Level.STOP and not a.inputs_ok
+    assert why in a.reason
+    assert any(why in r.getMessage() for r in caplog.records)
+
+
+def test_missing_body_part_is_stop():
+    m = Monitor(CellConfig())
+    run(m, elbow_position() + np.array([0.0, 0.0, 1.0]))
+    a = m.step(RobotState(1.0, Q, np.zeros(6)), {}, 1.0)
+    assert a.level == Level.STOP and "no sample of body part 'hand'" in a.reason
+
+
+def test_imu_only_tracking_too_long_is_stop():
+    m = Monitor(CellConfig())
+    far = elbow_position() + np.array([0.0, 0.0, 1.0])
+    run(m, far)
+    levels = []
+    for i in range(200):
+        t = 1.0 + i * DT
+        body = BodyState("hand", t, far, np.zeros(3), optical=False)
+        levels.append(m.step(RobotState(t, Q, np.zeros(6)), {"hand": body}, t))
+    assert levels[10].level == Level.CLEAR  # short IMU-only spells are tolerated
+    assert levels[-1].level == Level.STOP and "IMU only" in levels[-1].reason
+
+
+def test_several_body_parts_each_checked():
+    from coboguider.config import BodyPart
+
+    cfg = CellConfig(bodies=(BodyPart("hand", 0.05), BodyPart("elbow", 0.08, 1)))
+    m = Monitor(cfg)
+    near = hand_at_distance(Monitor(CellConfig()), 0.15)
+    far = near + np.array([0.0, 0.0, 1.0])
+    for i in range(200):
+        t = i * DT
+        bodies = {"hand": BodyState("hand", t, far, np.zeros(3)), "elbow": BodyState("elbow", t, near, np.zeros(3))}
+        a = m.step(RobotState(t, Q, np.zeros(6)), bodies, t)
+    assert a.level == Level.STOP and a.body == "elbow"
+    assert a.distances.shape == (2, 7)
+    assert a.distances[1].min() == pytest.approx(0.15 - 0.03, abs=1e-6)
+
+
+def test_iso_mode_psd_grows_with_speeds():
+    cfg = CellConfig().with_safety(psd_mode="iso")
+    m = Monitor(cfg)
+    a = run(m, hand_at_distance(m, 0.6))
+    # S_p = 1.6 * 0.4 + 0 + 0.1 + 0.011 = 0.751 m > 0.6 m: STOP on the ISO separation distance
+    assert a.d_ps == pytest.approx(0.751)
+    assert a.level == Level.STOP

@@ -30,11 +30,15 @@ import time
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from coboguider.state import BodyState
+
+if TYPE_CHECKING:
+    from coboguider.config import CellConfig
 
 logger = logging.getLogger(__name__)
 
@@ -522,6 +526,15 @@ class MocapReceiver:
         self._log = _RateLimitedLog()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="mocap-receiver", daemon=True)
+
+    @classmethod
+    def from_config(cls, cfg: CellConfig, **kwargs: Any) -> MocapReceiver:
+        """A receiver set up from the cell configuration (``[mocap]`` and ``[[body]]`` tables);
+        ``kwargs`` are passed on (limits, queue_size, on_sample...)."""
+        m = cfg.mocap
+        return cls(bind=(m.bind_host, m.bind_port), allowed_sources=m.allowed_sources,
+                   body_names={b.mocap_id: b.name for b in cfg.bodies},
+                   transform=Transform.from_row_major(m.rotation, m.translation_m), **kwargs)
 
     @property
     def address(self) -> tuple[str, int]:

@@ -358,10 +358,13 @@ class RecyGlide:
                 except BlockingIOError:
                     pass
             if port.fileno() in ready:
-                waiting = port.in_waiting  # bare OSError (EIO) when the device side is gone
-                buffer += port.read(waiting or 1)
-                buffer = self._read_lines(buffer)
-        self._write(port, ("O",))  # leave the bracelet off
+                buffer = self._read_available(port, buffer)
+        self._write(port, ("O",))  # leave the bracelet off; wait (bounded) for its reply
+        deadline = time.perf_counter() + self.reply_timeout_s
+        while self._in_flight and time.perf_counter() < deadline:
+            if select.select([port.fileno()], [], [], deadline - time.perf_counter())[0]:
+                buffer = self._read_available(port, buffer)
+            self._expire(time.perf_counter())
 
     def _write_due(self, port: serial.Serial, now: float) -> None:
         with self._lock:
@@ -374,21 +377,21 @@ class RecyGlide:
             if self._commands == self._written and not self._resync:
                 self._count("cues_unchanged")
             else:
-                self._write(port, self._commands)
-                self._written = self._commands
-                self._resync = False
-                written_t = time.perf_counter()
-                self._next_cue_t = written_t + self.min_interval_s
+                self._write_cue(port)
                 with self._lock:
                     self._counts["cues_written"] += 1
-                    self._write_latency.append(written_t - sent_t)
-        if self._resync:
+                    self._write_latency.append(self._last_write_t - sent_t)
+        elif self._resync:
             self._count("resends")
-            self._write(port, self._commands)
-            self._written = self._commands
-            self._resync = False
+            self._write_cue(port)
         if now - self._last_write_t >= self.heartbeat_s:
             self._write(port, ("H",))
+
+    def _write_cue(self, port: serial.Serial) -> None:
+        self._write(port, self._commands)
+        self._written = self._commands
+        self._resync = False
+        self._next_cue_t = self._last_write_t + self.min_interval_s
 
     def _write(self, port: serial.Serial, commands: tuple[str, ...]) -> None:
         frames = bytearray()
@@ -411,7 +414,10 @@ class RecyGlide:
             self._count("timeouts")
             self._fail(f"no reply to {name} {seq} within {self.reply_timeout_s:.3f} s")
 
-    def _read_lines(self, buffer: bytearray) -> bytearray:
+    def _read_available(self, port: serial.Serial, buffer: bytearray) -> bytearray:
+        """Read what the port has, handle complete lines, return the incomplete rest."""
+        waiting = port.in_waiting  # bare OSError (EIO) when the device side is gone
+        buffer += port.read(waiting or 1)
         *lines, rest = bytes(buffer).split(b"\n")
         for line in lines:
             self._handle_reply(line)

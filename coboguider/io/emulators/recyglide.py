@@ -7,8 +7,9 @@ command came for ``watchdog_s``), and logs every received line with its time
 (``time.monotonic``, s) in memory and optionally to a JSON-lines file.
 
 For fault tests it can ``disappear()`` (close the pty, remove the symlink) and
-``reappear()`` (new pty, same symlink), or stop answering (``fault = "mute"``) or
-answer ``ERR`` to everything (``fault = "err"``).
+``reappear()`` (new pty, same symlink), lose the radio link while the port stays
+open (``fault = "deaf"``: bytes in both directions are dropped) or answer ``ERR``
+to everything (``fault = "err"``).
 
 Run standalone::
 
@@ -138,7 +139,7 @@ class Received:
         t: receive time, ``time.monotonic()``, s.
         line: the raw line without ``\\n`` (undecodable bytes replaced).
         command: the parsed command, or None if it was rejected.
-        reply: the reply body sent (``OK ...`` / ``ERR ...``), "" when muted.
+        reply: the reply body sent (``OK ...`` / ``ERR ...``).
         state: the device state after the line.
     """
 
@@ -274,9 +275,11 @@ class RecyGlideEmulator:
             ready, _, _ = select.select([self._master], [], [], 0.01)
             if ready:
                 try:
-                    buffer += os.read(self._master, 4096)
+                    data = os.read(self._master, 4096)
                 except (BlockingIOError, OSError):
-                    pass  # EIO while no client has the slave open (we keep our copy, so rare)
+                    data = b""  # EIO while no client has the slave open (we keep our copy, so rare)
+                if self.fault != "deaf":
+                    buffer += data
             *lines, rest = bytes(buffer).split(b"\n")
             for line in lines:
                 if discarding:
@@ -294,7 +297,7 @@ class RecyGlideEmulator:
                 with self._lock:
                     self._state = STATE_OFF
                 self._event(f"watchdog {self.watchdog_s * 1000:.0f} ms: all off")
-                if self.fault != "mute":
+                if self.fault != "deaf":
                     self._reply("EVT WATCHDOG")
 
     def _handle(self, line: bytes) -> bool:
@@ -313,12 +316,9 @@ class RecyGlideEmulator:
             if command is not None:
                 self._state = apply_command(self._state, command)
                 reply = f"OK {command.seq} {self._state.wire()}"
-            if self.fault == "mute":
-                reply = ""
             entry = Received(now, line.decode("ascii", "replace"), command, reply, self._state)
             self._received.append(entry)
-        if reply:
-            self._reply(reply)
+        self._reply(reply)
         self._log({"t": now, "line": entry.line, "reply": reply, "state": asdict(entry.state)})
         return command is not None
 

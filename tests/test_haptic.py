@@ -1,0 +1,463 @@
+"""RecyGlide haptics: cue mapping, wire protocol, and the driver against the emulator on a real pty."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import statistics
+import time
+
+import numpy as np
+import pytest
+import serial
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue, cue_for
+from coboguider.io.emulators.recyglide import (
+    STATE_OFF,
+    CommandError,
+    DeviceState,
+    RecyGlideEmulator,
+    apply_command,
+    parse_command,
+)
+from coboguider.io.haptic import (
+    FrameError,
+    RecyGlide,
+    commands_for,
+    decode_frame,
+    encode_frame,
+    expected_state,
+)
+from coboguider.state import Assessment, Level
+
+WATCHDOG_S = 0.3
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def assessment(level: Level, intensity: float = 0.6, direction=(0.0, -1.0, 0.0)) -> Assessment:
+    empty = np.zeros((1, 1))
+    return Assessment(
+        t=0.0, level=level, reason="test", body="hand", link="forearm_link", distance=0.3,
+        d_ps=0.2, d_ha=0.4, v_approach=0.1, direction=np.asarray(direction, dtype=float),
+        intensity=intensity, distances=empty, d_ha_all=empty, v_approach_all=empty,
+    )
+
+
+def quat_about(axis, angle_rad: float) -> np.ndarray:
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    return np.array([*(axis * math.sin(angle_rad / 2)), math.cos(angle_rad / 2)])
+
+
+def quat_multiply(a, b) -> np.ndarray:
+    """Hamilton product a * b, both (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ])
+
+
+def rotate(q, v) -> np.ndarray:
+    qv = quat_multiply(quat_multiply(q, [*v, 0.0]), [-q[0], -q[1], -q[2], q[3]])
+    return qv[:3]
+
+
+def wait_for(predicate, timeout_s: float, poll_s: float = 0.001) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return predicate()
+
+
+def renders(emulator: RecyGlideEmulator, cue: HapticCue) -> bool:
+    return emulator.state.wire() == expected_state(commands_for(cue))
+
+
+# --------------------------------------------------------------------------- mapping
+def test_threat_from_the_left_drives_the_left_motor():
+    # Link on the base +y side of the hand; tracker aligned with the base: +y is "left".
+    cue = cue_for(assessment(Level.WARN, 0.6, direction=(0.0, -1.0, 0.0)), IDENTITY)
+    assert cue == HapticCue(left=0.6, right=0.0, position=1.0, force=0.6)
+
+
+def test_forearm_rolled_over_swaps_the_sides():
+    rolled = quat_about([1, 0, 0], math.pi)  # palm up: tracker +y now points to base -y
+    cue = cue_for(assessment(Level.WARN, 0.6, direction=(0.0, -1.0, 0.0)), rolled)
+    assert cue.left == pytest.approx(0.0, abs=1e-12)
+    assert cue.right == pytest.approx(0.6)
+    assert cue.position == pytest.approx(-1.0)
+
+
+def test_forearm_yawed_maps_base_x_to_left():
+    yawed = quat_about([0, 0, 1], math.pi / 2)  # tracker +y -> base -x
+    cue = cue_for(assessment(Level.WARN, 0.5, direction=(1.0, 0.0, 0.0)), yawed)  # link at -x
+    assert (cue.left, cue.right) == pytest.approx((0.5, 0.0), abs=1e-12)
+
+
+def test_threat_between_left_and_above_blends_the_motors():
+    direction = -np.array([0.0, 1.0, 1.0]) / math.sqrt(2.0)  # link up-left of the hand
+    cue = cue_for(assessment(Level.WARN, 0.8, direction=direction), IDENTITY)
+    assert cue.left == pytest.approx(0.8)
+    assert cue.right == pytest.approx(0.8 * (1.0 - math.sqrt(0.5)))
+    assert cue.position == pytest.approx(math.sqrt(0.5))
+
+
+def test_threat_from_above_drives_both_motors_equally():
+    cue = cue_for(assessment(Level.WARN, 0.7, direction=(0.0, 0.0, 1.0)), IDENTITY)  # link below
+    assert cue.left == pytest.approx(0.7) and cue.right == pytest.approx(0.7)
+    assert cue.position == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize("intensity", [0.0, 0.1, 0.25, 0.5, 0.9, 1.0])
+def test_intensity_grades_the_cue(intensity):
+    cue = cue_for(assessment(Level.WARN, intensity, direction=(0.0, 1.0, 0.0)), IDENTITY)
+    assert max(cue.left, cue.right) == pytest.approx(intensity)
+    assert cue.force == pytest.approx(intensity)
+    assert cue.right == pytest.approx(intensity) and cue.left == pytest.approx(0.0)
+
+
+def test_bad_intensity_fails_safe(caplog):
+    assert cue_for(assessment(Level.WARN, 1.7), IDENTITY).force == 1.0
+    assert cue_for(assessment(Level.WARN, -0.3), IDENTITY).force == 0.0
+    with caplog.at_level(logging.WARNING, logger="coboguider.haptics"):
+        cue = cue_for(assessment(Level.WARN, float("nan")), IDENTITY)
+    assert cue.force == 1.0 and cue.left == 1.0
+    assert "not finite" in caplog.text
+
+
+def test_stop_level_is_the_stop_pattern_and_clear_is_off():
+    assert cue_for(assessment(Level.STOP, 0.2), IDENTITY) == CUE_STOP
+    assert cue_for(assessment(Level.STOP, 0.2), None).stop
+    assert cue_for(assessment(Level.CLEAR, 0.9), IDENTITY) == CUE_OFF
+    assert commands_for(CUE_STOP) == ("S",)
+    assert commands_for(CUE_OFF) == ("O",)
+
+
+@pytest.mark.parametrize(
+    "orientation",
+    [None, [np.nan, 0, 0, 1], [0, 0, 0, 0], [0, 0, 1], [0, 0, 0, 3.0]],
+)
+def test_unknown_orientation_drives_both_motors(orientation, caplog):
+    with caplog.at_level(logging.WARNING, logger="coboguider.haptics"):
+        cue = cue_for(assessment(Level.WARN, 0.4, direction=(0.0, -1.0, 0.0)), orientation)
+    assert cue == HapticCue(left=0.4, right=0.4, position=0.0, force=0.4)
+    assert ("unusable" in caplog.text) == (orientation is not None)
+
+
+def test_unusable_direction_drives_both_motors():
+    for direction in [(0.0, 0.0, 0.0), (np.nan, 1.0, 0.0)]:
+        cue = cue_for(assessment(Level.WARN, 0.4, direction=direction), IDENTITY)
+        assert cue.left == cue.right == 0.4
+
+
+unit_quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
+    lambda q: np.linalg.norm(q) > 0.1).map(lambda q: np.asarray(q) / np.linalg.norm(q))
+unit_vectors = st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(
+    lambda v: np.linalg.norm(v) > 0.1).map(lambda v: np.asarray(v) / np.linalg.norm(v))
+
+
+@settings(max_examples=200, deadline=None)
+@given(unit_quaternions, unit_quaternions, unit_vectors, st.floats(0, 1))
+def test_cue_is_frame_invariant_and_bounded(q_forearm, q_world, direction, intensity):
+    """Turning the whole scene (forearm and threat) by any rotation changes nothing."""
+    cue = cue_for(assessment(Level.WARN, intensity, direction), q_forearm)
+    turned = cue_for(assessment(Level.WARN, intensity, rotate(q_world, direction)),
+                     quat_multiply(q_world, q_forearm))
+    for a, b in [(cue.left, turned.left), (cue.right, turned.right), (cue.position, turned.position)]:
+        assert a == pytest.approx(b, abs=1e-9)
+    assert 0.0 <= cue.left <= 1.0 and 0.0 <= cue.right <= 1.0 and -1.0 <= cue.position <= 1.0
+    assert max(cue.left, cue.right) == pytest.approx(intensity)
+
+
+# --------------------------------------------------------------------------- protocol
+def test_frame_round_trip_and_rejections():
+    frame = encode_frame("C 12 -0.250 0.800")
+    assert frame == b"$C 12 -0.250 0.800*" + frame[-3:-1] + b"\n"
+    assert decode_frame(frame[:-1]) == "C 12 -0.250 0.800"
+    corrupted = frame[:-1].replace(b"0.800", b"0.900")
+    for line, reason in [
+        (corrupted, "checksum"),
+        (b"C 12 -0.250 0.800*00", "framing"),
+        (frame[:-1] + b"\r", "framing"),
+        (b"$" + b"H 1" * 30 + b"*00", "length"),
+        (b"$H $1*00", "framing"),
+    ]:
+        with pytest.raises(FrameError) as err:
+            decode_frame(line)
+        assert err.value.reason == reason
+
+
+cues = st.builds(
+    HapticCue,
+    left=st.floats(-0.5, 1.5), right=st.floats(-0.5, 1.5),
+    position=st.floats(-2.0, 2.0), force=st.floats(-0.5, 1.5), stop=st.booleans(),
+)
+states = st.sampled_from([STATE_OFF, DeviceState("STOP", 0.0, 1.0, 1.0, 1.0),
+                          DeviceState("CUE", -0.5, 0.2, 0.1, 0.9)])
+
+
+@settings(max_examples=300, deadline=None)
+@given(cues, states)
+def test_driver_commands_render_the_expected_state_on_the_device(cue, state):
+    """The driver's expectation and the device's command semantics agree, from any state."""
+    for seq, body in enumerate(commands_for(cue)):
+        name, _, args = body.partition(" ")
+        state = apply_command(state, parse_command(f"{name} {seq}" + (f" {args}" if args else "")))
+    assert state.wire() == expected_state(commands_for(cue))
+
+
+@pytest.mark.parametrize("body, reason", [
+    ("X 1", "unknown-command"), ("C 1 0.5 0.500", "number"), ("C 1 1.500 0.000", "range"),
+    ("V 2 0.100", "arity"), ("H 70000", "seq"), ("H 01", "seq"), ("H  1", "syntax"),
+    ("H 1 0.000", "arity"), ("V 3 0.100 -0.100", "range"), ("C 4 1e-1 0.000", "number"),
+])
+def test_device_rejects_malformed_commands(body, reason):
+    with pytest.raises(CommandError) as err:
+        parse_command(body)
+    assert err.value.reason == reason
+
+
+# --------------------------------------------------------------------------- emulator on a pty
+@pytest.fixture
+def emulator(tmp_path):
+    emu = RecyGlideEmulator(tmp_path / "recyglide", watchdog_s=WATCHDOG_S, log_path=tmp_path / "rx.jsonl")
+    emu.start()
+    yield emu
+    emu.stop()
+
+
+@pytest.fixture
+def raw_port(emulator):
+    port = serial.Serial(str(emulator.link), 115200, timeout=0.5)
+    yield port
+    port.close()
+
+
+def exchange(port: serial.Serial, line: bytes) -> str:
+    port.write(line)
+    reply = port.readline()
+    assert reply.endswith(b"\n"), f"no reply to {line!r}"
+    return decode_frame(reply[:-1])
+
+
+def test_emulator_answers_malformed_lines_with_err(emulator, raw_port, tmp_path):
+    good = encode_frame("C 7 0.500 0.500")
+    cases = [
+        (b"C 1 0.000 0.000\n", "ERR - framing"),
+        (good.replace(b"0.500 0.500", b"0.500 0.600"), "ERR - checksum"),
+        (encode_frame("Z 2"), "ERR - unknown-command"),
+        (encode_frame("C 3 0.5 0.500"), "ERR 3 number"),
+        (encode_frame("C 4 1.500 0.000"), "ERR 4 range"),
+        (encode_frame("V 5 0.100"), "ERR 5 arity"),
+        (encode_frame("H 70000"), "ERR - seq"),
+        (good[:-1] + b"\r\n", "ERR - framing"),
+        (b"A" * 200 + b"\n", "ERR - length"),
+    ]
+    for line, reply in cases:
+        assert exchange(raw_port, line) == reply
+    assert emulator.state == STATE_OFF, "a rejected command changed the outputs"
+    assert exchange(raw_port, good) == "OK 7 CUE 0.500 0.500 0.000 0.000"
+    assert exchange(raw_port, encode_frame("H 8")) == "OK 8 CUE 0.500 0.500 0.000 0.000"
+    received = emulator.received
+    assert [r.reply.split(" ")[0] for r in received] == ["ERR"] * len(cases) + ["OK", "OK"]
+    assert received[-2].command.values == (0.5, 0.5)
+    logged = [json.loads(s) for s in (tmp_path / "rx.jsonl").read_text().splitlines()]
+    assert [r["reply"] for r in logged if "line" in r] == [r.reply for r in received]
+
+
+def test_device_watchdog_turns_off_without_valid_commands(emulator, raw_port):
+    assert exchange(raw_port, encode_frame("V 1 0.800 0.800")).startswith("OK 1 CUE")
+    start = time.monotonic()
+    raw_port.timeout = 0.05
+    replies = []
+    # Garbage keeps arriving but must not feed the watchdog.
+    while emulator.state.mode == "CUE" and time.monotonic() - start < 3 * WATCHDOG_S:
+        raw_port.write(encode_frame("H 2").replace(b"H", b"Q"))
+        replies.append(raw_port.readline())
+    off_after = time.monotonic() - start
+    assert emulator.state == STATE_OFF
+    assert WATCHDOG_S - 0.02 <= off_after <= WATCHDOG_S + 0.1
+    raw_port.timeout = 0.2
+    replies += raw_port.readlines()
+    bodies = [decode_frame(line[:-1]) for line in replies if line]
+    assert set(bodies) == {"ERR - checksum", "EVT WATCHDOG"}
+    assert bodies.count("EVT WATCHDOG") == 1
+    assert any(text.startswith("watchdog") for _, text in emulator.events)
+
+
+def test_emulator_module_runs_standalone(tmp_path):
+    import subprocess
+    import sys
+    link = tmp_path / "standalone"
+    proc = subprocess.Popen([sys.executable, "-m", "coboguider.io.emulators.recyglide", "--link", str(link)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+    try:
+        path = proc.stdout.readline().strip()
+        assert path.startswith("/dev/pts/") and str(link.resolve()) == path
+        with serial.Serial(str(link), 115200, timeout=1.0) as port:
+            assert exchange(port, encode_frame("S 9")) == "OK 9 STOP 0.000 1.000 1.000 1.000"
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=5) == 0
+    assert not link.exists()
+
+
+# --------------------------------------------------------------------------- driver against the emulator
+@pytest.fixture
+def driver(emulator):
+    glide = RecyGlide(str(emulator.link), reopen_initial_s=0.02, reopen_max_s=0.1)
+    assert wait_for(lambda: glide.healthy, 2.0), glide.last_error
+    yield glide
+    glide.close()
+
+
+def cue_commands(emulator: RecyGlideEmulator) -> list:
+    return [r.command for r in emulator.received if r.command is not None and r.command.name != "H"]
+
+
+def test_cues_arrive_in_order(emulator, driver):
+    sent = [HapticCue(0.1 * i, 0.05 * i, -0.9 + 0.3 * i, 0.1 + 0.1 * i) for i in range(1, 7)]
+    for cue in sent:
+        driver.send(cue)
+        assert wait_for(lambda: renders(emulator, cue), 1.0), emulator.state
+    positions = [c.values[0] for c in cue_commands(emulator) if c.name == "C"]
+    assert positions == pytest.approx([cue.position for cue in sent])
+    seqs = [r.command.seq for r in emulator.received if r.command is not None]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+
+
+def test_newest_cue_wins_a_burst(emulator, driver):
+    n = 300
+    burst = [HapticCue(0.5, 0.5, -1.0 + 2.0 * i / (n - 1), 0.5) for i in range(n)]
+    for cue in burst:
+        driver.send(cue)
+    assert wait_for(lambda: renders(emulator, burst[-1]), 1.0), emulator.state
+    stats = driver.stats()
+    assert stats.cues_sent == n
+    assert stats.cues_superseded + stats.cues_written + stats.cues_unchanged == n
+    assert stats.cues_superseded >= n // 2, stats
+    positions = [c.values[0] for c in cue_commands(emulator) if c.name == "C"]
+    assert positions == sorted(positions) and positions[-1] == 1.0
+    assert len(positions) < n
+
+
+def test_stop_pattern_arrives_and_off_clears_it(emulator, driver):
+    driver.send(HapticCue(0.3, 0.0, 0.6, 0.3))
+    assert wait_for(lambda: emulator.state.mode == "CUE", 1.0)
+    driver.send(CUE_STOP)
+    assert wait_for(lambda: emulator.state.mode == "STOP", 0.5)
+    assert emulator.state.wire() == "STOP 0.000 1.000 1.000 1.000"
+    assert cue_commands(emulator)[-1].name == "S"
+    driver.send(CUE_OFF)
+    assert wait_for(lambda: emulator.state == STATE_OFF, 0.5)
+    assert cue_commands(emulator)[-1].name == "O"
+
+
+def test_heartbeat_keeps_the_device_on(emulator, driver):
+    cue = HapticCue(0.4, 0.4, 0.0, 0.4)
+    driver.send(cue)
+    assert wait_for(lambda: renders(emulator, cue), 1.0)
+    start = time.monotonic()
+    time.sleep(3 * WATCHDOG_S)
+    assert renders(emulator, cue)
+    assert not any(text.startswith("watchdog") for _, text in emulator.events)
+    times = [r.t for r in emulator.received if r.t >= start and r.command is not None]
+    heartbeats = [r for r in emulator.received if r.t >= start and r.command and r.command.name == "H"]
+    assert len(heartbeats) >= int(3 * WATCHDOG_S / driver.heartbeat_s) - 2
+    assert max(np.diff(times)) < WATCHDOG_S / 2
+    assert driver.healthy and driver.stats().timeouts == 0
+
+
+def test_silent_device_times_out_and_driver_restores_the_cue(emulator, driver):
+    cue = HapticCue(0.0, 0.7, -0.5, 0.7)
+    driver.send(cue)
+    assert wait_for(lambda: renders(emulator, cue), 1.0)
+    emulator.fault = "deaf"
+    assert wait_for(lambda: not driver.healthy, driver.stale_s + 0.1)
+    assert wait_for(lambda: emulator.state == STATE_OFF, WATCHDOG_S + 0.2)  # device-side fail-safe
+    assert driver.stats().timeouts >= 1
+    assert "no reply" in driver.last_error
+    emulator.fault = None
+    assert wait_for(lambda: renders(emulator, cue), 1.0), "driver did not re-send the cue"
+    assert wait_for(lambda: driver.healthy, 0.5)
+    assert driver.stats().resends >= 2  # once at connect, once after the device went off
+
+
+def test_err_replies_are_counted_and_make_the_driver_unhealthy(emulator, driver, caplog):
+    emulator.fault = "err"
+    with caplog.at_level(logging.WARNING, logger="coboguider.io.haptic"):
+        assert wait_for(lambda: driver.stats().err_replies >= 2, 1.0)
+        assert wait_for(lambda: not driver.healthy, driver.stale_s + 0.1)
+    assert "device answered ERR" in caplog.text and "busy" in caplog.text
+    emulator.fault = None
+    assert wait_for(lambda: driver.healthy, 0.5)
+
+
+def test_device_disappears_and_returns(emulator, driver):
+    driver.send(HapticCue(0.2, 0.2, 0.0, 0.2))
+    assert wait_for(lambda: emulator.state.mode == "CUE", 1.0)
+    emulator.disappear()
+    gone = time.perf_counter()
+    assert wait_for(lambda: not driver.healthy, 0.2)
+    unhealthy_after_s = time.perf_counter() - gone
+    assert not driver.connected
+    durations = []
+    for i in range(2000):  # send() while the device is gone must not block
+        t0 = time.perf_counter()
+        driver.send(HapticCue(0.9, 0.1, i / 2000.0, 0.9))
+        durations.append(time.perf_counter() - t0)
+    last = HapticCue(0.9, 0.1, 0.75, 0.9)
+    driver.send(last)
+    time.sleep(0.15)  # at least one failed reopen attempt
+    assert "cannot open port" in driver.last_error
+    emulator.reappear()
+    back = time.perf_counter()
+    assert wait_for(lambda: driver.healthy, 1.0), driver.last_error
+    reconnect_s = time.perf_counter() - back
+    assert wait_for(lambda: renders(emulator, last), 0.5), emulator.state
+    stats = driver.stats()
+    assert stats.connects == 2 and stats.port_losses == 1
+    assert max(durations) < 0.01 and statistics.median(durations) < 1e-4
+    print(f"\nunhealthy {unhealthy_after_s * 1e3:.2f} ms after the device vanished; "
+          f"healthy {reconnect_s * 1e3:.1f} ms after it returned; send() while gone: "
+          f"median {statistics.median(durations) * 1e6:.1f} us, max {max(durations) * 1e6:.1f} us")
+
+
+def test_close_turns_the_bracelet_off(emulator):
+    glide = RecyGlide(str(emulator.link))
+    glide.send(HapticCue(0.5, 0.5, 0.0, 0.5))
+    assert wait_for(lambda: emulator.state.mode == "CUE", 1.0)
+    glide.close()  # waits (bounded) for the device to confirm "O"
+    assert emulator.state == STATE_OFF
+    assert cue_commands(emulator)[-1].name == "O"
+
+
+def test_round_trip_numbers(emulator, driver):
+    n = 300
+    end_to_end = []
+    for i in range(n):
+        cue = HapticCue(0.5, 0.5, -1.0 + 2.0 * i / (n - 1), (i % 10) / 10 + 0.05)
+        t0 = time.perf_counter()
+        driver.send(cue)
+        assert wait_for(lambda: renders(emulator, cue), 1.0, poll_s=2e-5)
+        end_to_end.append(time.perf_counter() - t0)
+        time.sleep(driver.min_interval_s)
+    stats = driver.stats()
+    assert stats.write_latency.n >= n and stats.round_trip.n >= 2 * n
+    assert stats.err_replies == 0 and stats.timeouts == 0 and stats.bad_replies == 0
+    assert stats.write_latency.p99_s < 0.02 and stats.round_trip.p99_s < 0.02
+    print(f"\nsend->written median {stats.write_latency.median_s * 1e6:.0f} us, "
+          f"p99 {stats.write_latency.p99_s * 1e6:.0f} us; "
+          f"written->reply median {stats.round_trip.median_s * 1e6:.0f} us, "
+          f"p99 {stats.round_trip.p99_s * 1e6:.0f} us; "
+          f"send->device state median {statistics.median(end_to_end) * 1e6:.0f} us, "
+          f"p99 {np.percentile(end_to_end, 99) * 1e6:.0f} us")

@@ -211,9 +211,9 @@ def test_reading_300k_rows_is_fast(tmp_path: Path) -> None:
     data = np.column_stack([t] + [np.sin(t + j) for j in range(6)] + [np.cos(t + j) for j in range(6)])
     path = tmp_path / "big.csv"
     np.savetxt(path, data, delimiter=",", fmt="%.17g", header=",".join(ROBOT_TRACE_HEADER), comments="")
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: other tests may load the machine
     tr = read_robot_trace(path)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     assert tr.q.shape == (n, 6) and tr.q.tobytes() == data[:, 1:7].copy().tobytes()
     assert elapsed < 3.0, f"{elapsed:.2f} s"
 
@@ -653,8 +653,10 @@ def test_real_ur_rtde_recorder_file_reads_back(tmp_path: Path, ur_emulator: str)
                    check=True, timeout=30)
     lines = path.read_text().splitlines()
     assert lines[0] == ",".join(ROBOT_TRACE_HEADER)
-    tr = read_robot_trace(path)
-    assert set(tr.skipped) <= {"repeated_sample"}  # its recorder thread is not synced to the robot
+    # its recorder thread is not synced to the receive thread and reads each variable under its own
+    # lock: rows repeat, and a torn row pairs a timestamp with the next sample's values
+    tr = read_robot_trace(path, skip_bad_rows=True)
+    assert set(tr.skipped) <= {"repeated_sample", "duplicate_timestamp"}
     assert len(tr.t) + sum(tr.skipped.values()) == len(lines) - 1 > 100
     steps = np.diff(tr.t)
     assert steps.min() > 0.0019 and np.allclose(steps / 0.002, np.round(steps / 0.002), atol=1e-3)

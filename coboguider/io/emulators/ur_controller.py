@@ -696,6 +696,9 @@ class Emulator:
                 sock, _ = listener.accept()
             except OSError:
                 continue
+            if self.dropped:
+                sock.close()
+                continue
             with self.conn_lock:
                 self.connections.append(RTDEConnection(sock, self))
 
@@ -713,6 +716,7 @@ class Emulator:
             self.dropped = True
             listener, self.rtde_listener = self.rtde_listener, None
             if listener is not None:
+                listener.shutdown(socket.SHUT_RDWR)  # wakes the blocked accept()
                 listener.close()
             with self.conn_lock:
                 conns = list(self.connections)

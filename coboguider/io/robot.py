@@ -1,0 +1,410 @@
+"""UR10 link over ur_rtde: read joint state, watch the link, stop the robot.
+
+``URRobot`` wraps ``RTDEReceiveInterface`` (always), ``RTDEControlInterface`` and
+``RTDEIOInterface`` (unless the reaction is ``"observe"``) behind a small API in
+the spirit of ur_rtde's own::
+
+    robot = URRobot(URLinkConfig(host="127.0.0.1", reaction="stop_j"))
+    if robot.connect():
+        state = robot.read()          # RobotState or None (logged why)
+        if not robot.is_alive():
+            robot.stop()
+        robot.close()
+
+Deadlines. ur_rtde calls can block for minutes on a dead link, so every blocking
+call (constructors, ``disconnect``, ``stopJ``, ``speedStop``,
+``triggerProtectiveStop``, ``setSpeedSlider``) runs on its own worker thread and
+is abandoned, with a log line, after its deadline. The pybind11 constructors hold
+the GIL while they block (the caller's thread cannot even run), so before each
+constructor the peer is *probed* in plain Python with a socket timeout: RTDE
+protocol-version request on 30004, and for the control interface the dashboard
+(29999: welcome line + ``PolyscopeVersion``) and a TCP connect to 30003. A peer that
+accepts TCP but never answers fails the probe within its deadline. Getters
+(``getTimestamp``, ``getActualQ``, ``isConnected``...) only copy the last received
+package and are called directly.
+
+Times. ``RobotState.t`` is ``time.monotonic()`` (s) when this link first saw the
+sample (its controller ``timestamp`` advanced, in ``read()`` or ``is_alive()``);
+``read()`` refuses a sample first seen more than ``stale_limit_s`` ago. The controller's own
+timestamp (s since controller start) is ``URRobot.controller_timestamp_s``.
+
+Interfaces whose peer died before they were disconnected are never destroyed:
+ur_rtde's ``RTDEIOInterface`` destructor then aborts the process (SIGABRT), so
+such objects (and any object still blocked in a call) are kept alive for the
+life of the process, with a warning.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from coboguider.state import RobotState
+
+log = logging.getLogger(__name__)
+
+REACTIONS = ("stop_j", "speed_stop", "protective_stop", "observe")
+"""What ``stop()`` sends: ``stopJ``, ``speedStop``, ``triggerProtectiveStop``, or nothing."""
+
+RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT = 30004, 29999, 30003
+MIN_SPEED_FRACTION = 0.01
+"""Lowest speed slider value sent: a slider at exactly 0 followed by another value
+protectively stops real controllers."""
+
+
+@dataclass(frozen=True)
+class URLinkConfig:
+    """Settings of the robot link (SI units).
+
+    Attributes:
+        host: controller address.
+        frequency_hz: RTDE output frequency, Hz; -1 lets ur_rtde pick (125 CB3, 500 e-Series).
+        reaction: one of :data:`REACTIONS`.
+        stale_limit_s: the link is dead when the controller timestamp has not advanced
+            for longer than this, s.
+        deceleration_rad_s2: deceleration of the leading joint for ``stop_j`` / ``speed_stop``, rad/s^2.
+        connect_deadline_s: deadline of each probe and each constructor, s.
+        call_deadline_s: deadline of each command (stop, speed slider), s.
+        disconnect_deadline_s: deadline of each ``disconnect()`` (ur_rtde sleeps 0.5 s in it), s.
+    """
+
+    host: str = "127.0.0.1"
+    frequency_hz: float = -1.0
+    reaction: str = "stop_j"
+    stale_limit_s: float = 0.05
+    deceleration_rad_s2: float = 4.0
+    connect_deadline_s: float = 2.0
+    call_deadline_s: float = 0.5
+    disconnect_deadline_s: float = 1.5
+
+    def __post_init__(self) -> None:
+        if self.reaction not in REACTIONS:
+            raise ValueError(f"reaction {self.reaction!r} is not one of {REACTIONS}")
+
+
+def _keep_forever(obj: Any, why: str) -> None:
+    """Never destroy ``obj`` (not even at interpreter exit): its destructor could abort the process."""
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+    log.warning("keeping %s alive for the life of the process: %s", type(obj).__name__, why)
+
+
+class Guarded:
+    """A ur_rtde object whose blocking calls each run on a worker thread with a deadline.
+
+    A call that overran its deadline may still be blocked inside ur_rtde; further
+    calls are refused until it returns (they would queue behind it).
+    """
+
+    def __init__(self, obj: Any, name: str) -> None:
+        self.obj, self.name = obj, name
+        self._pending: threading.Thread | None = None
+
+    @property
+    def busy(self) -> bool:
+        return self._pending is not None and self._pending.is_alive()
+
+    def call(self, method: str, *args: Any, deadline_s: float) -> tuple[bool, Any]:
+        """``(True, result)`` if ``obj.method(*args)`` returned within ``deadline_s``; else ``(False, None)``."""
+        if self.busy:
+            log.error("%s.%s not sent: an earlier call is still blocked", self.name, method)
+            return False, None
+        ok, result, thread = run_with_deadline(lambda: getattr(self.obj, method)(*args), deadline_s,
+                                               f"{self.name}.{method}")
+        self._pending = thread
+        return ok, result
+
+
+def run_with_deadline(fn: Callable[[], Any], deadline_s: float, what: str) -> tuple[bool, Any, threading.Thread]:
+    """Run ``fn`` on a daemon thread; ``(ok, result, thread)``, ok False if it raised or overran (logged)."""
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["result"] = fn()
+        except Exception as exc:  # ur_rtde raises RuntimeError; anything else is as fatal for the call
+            box["error"] = exc
+
+    thread = threading.Thread(target=target, name=what, daemon=True)
+    start = time.monotonic()
+    thread.start()
+    thread.join(deadline_s)
+    if thread.is_alive():
+        log.error("%s: no return within its %.3f s deadline; abandoned", what, deadline_s)
+        return False, None, thread
+    if "error" in box:
+        log.error("%s failed after %.3f s: %s", what, time.monotonic() - start, box["error"])
+        return False, None, thread
+    return True, box.get("result"), thread
+
+
+def _deadline_socket(host: str, port: int, deadline_s: float) -> socket.socket:
+    sock = socket.create_connection((host, port), timeout=deadline_s)
+    sock.settimeout(deadline_s)
+    return sock
+
+
+def probe_rtde(host: str, deadline_s: float) -> str | None:
+    """Ask ``host``:30004 for RTDE protocol version 2; None if accepted, else why not."""
+    try:
+        with _deadline_socket(host, RTDE_PORT, deadline_s) as sock:
+            sock.sendall(struct.pack(">HBH", 5, ord("V"), 2))
+            reply = b""
+            while len(reply) < 4:
+                chunk = sock.recv(4 - len(reply))
+                if not chunk:
+                    return "RTDE peer closed the connection during the version request"
+                reply += chunk
+    except OSError as exc:
+        return f"RTDE version request to {host}:{RTDE_PORT} failed: {exc or type(exc).__name__}"
+    if reply[2] != ord("V") or reply[3] != 1:
+        return f"RTDE peer refused protocol version 2 (reply {reply!r})"
+    return None
+
+
+def probe_dashboard(host: str, deadline_s: float) -> str | None:
+    """Read the dashboard welcome and ask ``PolyscopeVersion``; None if answered, else why not."""
+    try:
+        with _deadline_socket(host, DASHBOARD_PORT, deadline_s) as sock:
+            f = sock.makefile("rwb", buffering=0)
+            f.readline()
+            f.write(b"PolyscopeVersion\n")
+            version = f.readline().decode(errors="replace").strip()
+    except OSError as exc:
+        return f"dashboard {host}:{DASHBOARD_PORT} did not answer: {exc or type(exc).__name__}"
+    return None if version else "dashboard gave no PolyscopeVersion"
+
+
+def probe_script_port(host: str, deadline_s: float) -> str | None:
+    """TCP connect to the script port 30003; None if it accepts, else why not."""
+    try:
+        with _deadline_socket(host, SCRIPT_PORT, deadline_s):
+            return None
+    except OSError as exc:
+        return f"script port {host}:{SCRIPT_PORT} refused: {exc or type(exc).__name__}"
+
+
+SAFETY_MODE_PROTECTIVE_STOP = 3
+
+
+@dataclass(frozen=True)
+class RobotStatus:
+    """Controller modes from the newest RTDE package (UR's codes).
+
+    Attributes:
+        robot_mode: 7 running, 5 idle, 3 power off...
+        safety_mode: 1 normal, 3 protective stop, 7 system emergency stop...
+        runtime_state: program state: 1 stopped, 2 playing, 4 paused.
+        speed_scaling: actual speed scaling, 0..1.
+        target_speed_fraction: speed slider, 0..1.
+    """
+
+    robot_mode: int
+    safety_mode: int
+    runtime_state: int
+    speed_scaling: float
+    target_speed_fraction: float
+
+    @property
+    def protective_stop(self) -> bool:
+        return self.safety_mode == SAFETY_MODE_PROTECTIVE_STOP
+
+
+class URRobot:
+    """The UR10 seen through ur_rtde, with deadlines and fail-safe reads."""
+
+    def __init__(self, config: URLinkConfig = URLinkConfig()) -> None:
+        self.config = config
+        self._receive: Guarded | None = None
+        self._control: Guarded | None = None
+        self._io: Guarded | None = None
+        self._latest_ts: float | None = None
+        self._progress_t = -math.inf
+        self._read_ts: float | None = None
+        self._last_reason = ""
+
+    @property
+    def controller_timestamp_s(self) -> float | None:
+        """Controller timestamp of the newest sample seen, s since controller start."""
+        return self._latest_ts
+
+    @property
+    def connected(self) -> bool:
+        """True when the interfaces exist (says nothing about the link's health: see :meth:`is_alive`)."""
+        return self._receive is not None
+
+    def connect(self) -> bool:
+        """Probe the controller and construct the interfaces; False (logged) if any part fails."""
+        cfg = self.config
+        probes = [probe_rtde]
+        if cfg.reaction != "observe":
+            probes += [probe_dashboard, probe_script_port]
+        for probe in probes:
+            reason = probe(cfg.host, cfg.connect_deadline_s)
+            if reason:
+                log.error("robot link to %s not opened: %s", cfg.host, reason)
+                return False
+        import rtde_receive  # imported late: only a connecting link needs ur_rtde
+
+        made: list[Guarded] = []
+        parts = [("receive", lambda: rtde_receive.RTDEReceiveInterface(cfg.host, cfg.frequency_hz))]
+        if cfg.reaction != "observe":
+            import rtde_control
+            import rtde_io
+
+            parts += [("control", lambda: rtde_control.RTDEControlInterface(cfg.host, cfg.frequency_hz)),
+                      ("io", lambda: rtde_io.RTDEIOInterface(cfg.host))]
+        for name, make in parts:
+            ok, obj, _ = run_with_deadline(make, cfg.connect_deadline_s, f"RTDE {name} interface to {cfg.host}")
+            if not ok or obj is None:
+                self._retire(made)
+                return False
+            made.append(Guarded(obj, name))
+        self._receive = made[0]
+        self._control, self._io = (made[1], made[2]) if len(made) == 3 else (None, None)
+        self._latest_ts, self._read_ts, self._progress_t = None, None, time.monotonic()
+        log.info("robot link to %s open (reaction %s)", cfg.host, cfg.reaction)
+        return True
+
+    def _refuse(self, reason: str, quiet: bool = False) -> None:
+        """Log why a read gave nothing: WARNING when the reason changes, DEBUG when it repeats."""
+        level = logging.DEBUG if quiet or reason == self._last_reason else logging.WARNING
+        log.log(level, "robot read: %s", reason)
+        if not quiet:
+            self._last_reason = reason
+
+    def _observe(self, rx: Any, now: float) -> float:
+        ts = rx.getTimestamp()
+        if ts != self._latest_ts:
+            self._latest_ts, self._progress_t = ts, now
+        return ts
+
+    def read(self) -> RobotState | None:
+        """Newest joint sample, or None (logged why): no link, lost link, no new sample, bad values."""
+        if self._receive is None:
+            self._refuse("no link (not connected)")
+            return None
+        rx, now = self._receive.obj, time.monotonic()
+        if not rx.isConnected():
+            self._refuse("RTDE link lost (isConnected is False)")
+            return None
+        for _ in range(3):  # q and qd from the same package: the timestamp must not move meanwhile
+            ts = self._observe(rx, now)
+            q, qd = np.array(rx.getActualQ(), dtype=float), np.array(rx.getActualQd(), dtype=float)
+            if rx.getTimestamp() == ts:
+                break
+        else:
+            self._refuse("samples kept changing during the read")
+            return None
+        stuck_s = now - self._progress_t
+        if stuck_s > self.config.stale_limit_s:
+            self._refuse(f"controller timestamp stuck at {ts:.3f} s for {stuck_s:.3f} s "
+                         f"> {self.config.stale_limit_s:.3f} s")
+            return None
+        if self._read_ts is not None and ts <= self._read_ts:
+            self._refuse("no new sample since the last read", quiet=True)
+            return None
+        if q.shape != (6,) or qd.shape != (6,) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            self._refuse(f"malformed sample q={q!r} qd={qd!r}")
+            return None
+        self._read_ts = ts
+        if self._last_reason:
+            log.info("robot read: samples flowing again (after: %s)", self._last_reason)
+            self._last_reason = ""
+        return RobotState(t=self._progress_t, q=q, qd=qd)
+
+    def status(self) -> RobotStatus | None:
+        """Controller modes from the newest package, or None (logged) without a live link."""
+        if self._receive is None or not self._receive.obj.isConnected():
+            log.warning("robot status: no live RTDE link")
+            return None
+        rx = self._receive.obj
+        return RobotStatus(rx.getRobotMode(), rx.getSafetyMode(), rx.getRuntimeState(),
+                           rx.getSpeedScaling(), rx.getTargetSpeedFraction())
+
+    def is_alive(self, now: float | None = None) -> bool:
+        """True while ``isConnected()`` and the controller timestamp advanced within ``stale_limit_s``.
+
+        ``now``: ``time.monotonic()`` seconds (default: the current time).
+        """
+        now = time.monotonic() if now is None else now
+        if self._receive is None or not self._receive.obj.isConnected():
+            return False
+        self._observe(self._receive.obj, now)
+        return now - self._progress_t <= self.config.stale_limit_s
+
+    def stop(self) -> bool:
+        """Send the configured reaction; True if the controller accepted it within the deadline."""
+        cfg = self.config
+        if cfg.reaction == "observe":
+            log.warning("stop requested on an observe-only link: no command sent")
+            return False
+        if self._control is None:
+            log.error("cannot send %s: no control link", cfg.reaction)
+            return False
+        method, args = {"stop_j": ("stopJ", (cfg.deceleration_rad_s2, False)),
+                        "speed_stop": ("speedStop", (cfg.deceleration_rad_s2,)),
+                        "protective_stop": ("triggerProtectiveStop", ())}[cfg.reaction]
+        ok, result = self._control.call(method, *args, deadline_s=cfg.call_deadline_s)
+        if ok and result is False:
+            log.error("%s refused by the controller", method)
+            return False
+        return ok
+
+    def set_speed_fraction(self, fraction: float) -> bool:
+        """Set the speed slider to ``fraction`` clamped to [0.01, 1] (never 0); True if sent in time."""
+        if self.config.reaction == "observe":
+            log.warning("speed fraction %.3f requested on an observe-only link: not sent", fraction)
+            return False
+        if not math.isfinite(fraction):
+            log.error("speed fraction %r is not a number: sending the minimum %.2f", fraction, MIN_SPEED_FRACTION)
+            fraction = MIN_SPEED_FRACTION
+        clamped = min(1.0, max(MIN_SPEED_FRACTION, fraction))
+        if clamped != fraction:
+            log.warning("speed fraction %.3f clamped to %.3f", fraction, clamped)
+        if self._io is None:
+            log.error("cannot set speed fraction: no IO link")
+            return False
+        ok, result = self._io.call("setSpeedSlider", clamped, deadline_s=self.config.call_deadline_s)
+        return ok and result is not False
+
+    def reconnect(self) -> bool:
+        """Drop the current interfaces and connect afresh (ur_rtde's own reconnect ignores the frequency)."""
+        self.close()
+        return self.connect()
+
+    def close(self) -> None:
+        """Disconnect IO, control and receive (IO first and all in parallel, each with a deadline)."""
+        parts = [p for p in (self._io, self._control, self._receive) if p is not None]
+        self._receive = self._control = self._io = None
+        self._retire(parts)
+
+    def _retire(self, parts: list[Guarded]) -> None:
+        idle = [p for p in parts if not p.busy]
+        for p in parts:
+            if p.busy:
+                _keep_forever(p.obj, f"{p.name} still blocked in a call")
+        runs = [(p, threading.Thread(target=self._disconnect, args=(p,), daemon=True)) for p in idle]
+        for _, thread in runs:
+            thread.start()
+        for _, thread in runs:
+            thread.join(self.config.disconnect_deadline_s + 0.5)
+
+    def _disconnect(self, part: Guarded) -> None:
+        ok, _ = part.call("disconnect", deadline_s=self.config.disconnect_deadline_s)
+        if not ok:
+            _keep_forever(part.obj, f"{part.name} could not be disconnected cleanly")
+
+    def __enter__(self) -> "URRobot":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,333 @@
+"""URRobot with the real ur_rtde client against the UR controller emulator (a subprocess).
+
+Each emulator runs on its own loopback address (ports 30004/29999/30003 are fixed).
+Measured numbers are printed (run with ``-s`` to see them).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coboguider.io.robot import URLinkConfig, URRobot
+
+REPO = Path(__file__).resolve().parents[1]
+PORTS = (30004, 29999, 30003)
+
+RAMP_RAD_S = 0.02
+"""The test trajectory's q0 grows at this rate, so q0 tells the playback time."""
+
+
+def trajectory_q(tau_s: np.ndarray) -> np.ndarray:
+    """Test trajectory (rad) at playback times ``tau_s`` (s), shape (n, 6)."""
+    tau = np.atleast_1d(tau_s)
+    return np.stack([-1.0 + RAMP_RAD_S * tau, -1.2 + 0.3 * np.sin(0.5 * tau), 1.5 + 0.2 * np.cos(0.3 * tau),
+                     -1.6 + 0.1 * tau / 60, -1.57 + 0 * tau, 0.4 * np.sin(0.2 * tau)], axis=1)
+
+
+def trajectory_qd(tau_s: np.ndarray) -> np.ndarray:
+    tau = np.atleast_1d(tau_s)
+    return np.stack([RAMP_RAD_S + 0 * tau, 0.15 * np.cos(0.5 * tau), -0.06 * np.sin(0.3 * tau),
+                     0.1 / 60 + 0 * tau, 0 * tau, 0.08 * np.cos(0.2 * tau)], axis=1)
+
+
+def dashboard(host: str, command: str) -> str:
+    """Send one dashboard line, return the answer."""
+    with socket.create_connection((host, 29999), timeout=2.0) as sock:
+        f = sock.makefile("rwb", buffering=0)
+        f.readline()
+        f.write(command.encode() + b"\n")
+        return f.readline().decode().strip()
+
+
+def wait_ports(host: str, proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    for port in PORTS:
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"emulator on {host} exited: {proc.stderr.read().decode()[-2000:]}")
+            try:
+                socket.create_connection((host, port), timeout=0.2).close()
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.02)
+
+
+def start_emulator(host: str, *args: str):
+    proc = subprocess.Popen([sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
+                             "--log-level", "WARNING", *args], cwd=REPO, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        wait_ports(host, proc)
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    return proc
+
+
+def stop_emulator(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(3.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.fixture(scope="module")
+def ramp_emulator(tmp_path_factory):
+    """Emulator playing the test trajectory, on 127.0.0.41."""
+    csv = tmp_path_factory.mktemp("traj") / "ramp.csv"
+    tau = np.arange(0.0, 120.0, 0.01)
+    np.savetxt(csv, np.column_stack([tau, trajectory_q(tau)]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5")
+    proc = start_emulator("127.0.0.41", "--trajectory", str(csv))
+    yield "127.0.0.41"
+    stop_emulator(proc)
+
+
+@pytest.fixture(scope="module")
+def emulator():
+    """Emulator playing the built-in part-supply motion, on 127.0.0.42."""
+    proc = start_emulator("127.0.0.42")
+    yield "127.0.0.42"
+    stop_emulator(proc)
+
+
+@pytest.fixture
+def fault_emulator(request):
+    """A fresh emulator for fault injection, on the address given by the test's parameter."""
+    proc = start_emulator(request.param)
+    yield request.param
+    stop_emulator(proc)
+
+
+def connected(host: str, **kw) -> URRobot:
+    robot = URRobot(URLinkConfig(host=host, **kw))
+    assert robot.connect()
+    return robot
+
+
+def collect(robot: URRobot, duration_s: float) -> list:
+    states, end = [], time.monotonic() + duration_s
+    while time.monotonic() < end:
+        state = robot.read()
+        if state is not None:
+            states.append((robot.controller_timestamp_s, state))
+        time.sleep(0.0002)
+    return states
+
+
+def wait_for(predicate, timeout_s: float, period_s: float = 0.001) -> float:
+    """Seconds until ``predicate()`` holds; fails the test after ``timeout_s``."""
+    start = time.monotonic()
+    while not predicate():
+        assert time.monotonic() - start < timeout_s, "condition not met in time"
+        time.sleep(period_s)
+    return time.monotonic() - start
+
+
+def moving(robot: URRobot) -> bool:
+    state = robot.read()
+    return state is not None and float(np.max(np.abs(state.qd))) > 0.05
+
+
+def still(robot: URRobot) -> bool:
+    state = robot.read()
+    return state is not None and float(np.max(np.abs(state.qd))) < 1e-9
+
+
+# --- streaming -------------------------------------------------------------------
+
+
+def test_stream_matches_trajectory(ramp_emulator):
+    with connected(ramp_emulator, reaction="observe") as robot:
+        states = collect(robot, 1.0)
+    ts = np.array([t for t, _ in states])
+    q = np.array([s.q for _, s in states])
+    qd = np.array([s.qd for _, s in states])
+    local = np.array([s.t for _, s in states])
+    assert np.all(np.diff(ts) > 0) and np.all(np.diff(local) > 0)
+    rate_hz = len(states) / (local[-1] - local[0])
+    spacing_s = float(np.median(np.diff(ts)))
+    print(f"\nstream: {rate_hz:.0f} samples/s read, controller spacing {spacing_s * 1e3:.2f} ms, "
+          f"controller clock / wall clock {(ts[-1] - ts[0]) / (local[-1] - local[0]):.3f}")
+    assert spacing_s == pytest.approx(0.002, abs=1e-6)  # e-Series: 500 Hz
+    assert rate_hz > 300
+    tau = (q[:, 0] + 1.0) / RAMP_RAD_S
+    np.testing.assert_allclose(q, trajectory_q(tau), atol=1e-4)
+    np.testing.assert_allclose(qd, trajectory_qd(tau), atol=2e-3)
+    # Playback runs on the controller clock at speed fraction 1.
+    assert (tau[-1] - tau[0]) / (ts[-1] - ts[0]) == pytest.approx(1.0, abs=0.01)
+
+
+def test_cb3_streams_at_125_hz():
+    proc = start_emulator("127.0.0.46", "--controller-major", "3")
+    try:
+        with connected("127.0.0.46", reaction="observe") as robot:
+            states = collect(robot, 0.4)
+    finally:
+        stop_emulator(proc)
+    assert float(np.median(np.diff([t for t, _ in states]))) == pytest.approx(0.008, abs=1e-6)
+
+
+def test_read_refuses_repeated_sample(ramp_emulator, caplog):
+    with connected(ramp_emulator, reaction="observe") as robot:
+        wait_for(lambda: robot.read() is not None, 1.0)
+        with caplog.at_level(logging.DEBUG, logger="coboguider.io.robot"):
+            assert robot.read() is None  # read again at once: same controller timestamp
+        assert "no new sample" in caplog.text
+
+
+# --- commands ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("reaction", ["stop_j", "speed_stop"])
+def test_stop_brings_joint_velocities_to_zero(emulator, reaction):
+    with connected(emulator, reaction=reaction) as robot:
+        wait_for(lambda: moving(robot), 3.0)
+        t0 = time.monotonic()
+        assert robot.stop()
+        wait_for(lambda: still(robot), 2.0)
+        latency_s = time.monotonic() - t0
+        print(f"\n{reaction}: command -> qd == 0 in {latency_s * 1e3:.0f} ms")
+        assert latency_s < 1.0
+        time.sleep(0.1)
+        assert still(robot) and robot.is_alive()
+        assert dashboard(emulator, "play") == "Starting program"
+        wait_for(lambda: moving(robot), 3.0)
+
+
+def test_protective_stop_shows_as_safety_mode(emulator):
+    with connected(emulator, reaction="protective_stop") as robot:
+        wait_for(lambda: moving(robot), 3.0)
+        assert not robot.status().protective_stop
+        assert robot.stop()
+        wait_for(lambda: robot.status().protective_stop, 1.0)
+        wait_for(lambda: still(robot), 1.0)
+        assert robot.status().speed_scaling == 0.0
+        assert dashboard(emulator, "play") == "Failed to execute: play"  # locked until unlocked
+        assert dashboard(emulator, "safetystatus") == "Safetystatus: PROTECTIVE_STOP"
+        assert dashboard(emulator, "unlock protective stop") == "Protective stop releasing"
+        assert dashboard(emulator, "play") == "Starting program"
+        wait_for(lambda: robot.status().safety_mode == 1 and moving(robot), 3.0)
+
+
+def test_speed_slider_changes_fraction_and_is_clamped(ramp_emulator):
+    with connected(ramp_emulator, reaction="stop_j") as robot:
+        try:
+            for asked, reported in [(0.5, 0.5), (0.0, 0.01), (-3.0, 0.01), (7.0, 1.0), (math.nan, 0.01)]:
+                assert robot.set_speed_fraction(asked)
+                wait_for(lambda: robot.status().target_speed_fraction == pytest.approx(reported), 1.0)
+                assert not robot.status().protective_stop  # a slider at 0 then >0 would trip it
+            assert robot.set_speed_fraction(0.25)
+            wait_for(lambda: robot.status().speed_scaling == pytest.approx(0.25), 1.0)
+            states = collect(robot, 0.3)
+            ts = np.array([t for t, _ in states])
+            q0 = np.array([s.q[0] for _, s in states])
+            assert (q0[-1] - q0[0]) / (ts[-1] - ts[0]) == pytest.approx(0.25 * RAMP_RAD_S, rel=0.02)
+        finally:
+            robot.set_speed_fraction(1.0)
+
+
+def test_observe_link_never_commands(ramp_emulator):
+    with connected(ramp_emulator, reaction="observe") as robot:
+        assert not robot.stop()
+        assert not robot.set_speed_fraction(0.3)
+        wait_for(lambda: moving(robot), 1.0)
+        assert robot.status().target_speed_fraction == 1.0
+
+
+# --- faults -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fault_emulator", ["127.0.0.43"], indirect=True)
+def test_silence_is_detected_within_stale_limit(fault_emulator, caplog):
+    host = fault_emulator
+    with connected(host, reaction="stop_j", stale_limit_s=0.05, call_deadline_s=0.3) as robot:
+        wait_for(lambda: robot.read() is not None and robot.is_alive(), 1.0)
+        assert dashboard(host, "emulator silence").startswith("emulator: silent=True")
+        t0 = time.monotonic()
+        wait_for(lambda: not robot.is_alive(), 1.0)
+        detect_s = time.monotonic() - t0
+        print(f"\nsilence detected after {detect_s * 1e3:.0f} ms (stale limit 50 ms)")
+        assert detect_s <= 0.05 + 0.03
+        time.sleep(0.02)
+        with caplog.at_level(logging.WARNING, logger="coboguider.io.robot"):
+            assert robot.read() is None
+        assert "controller timestamp stuck" in caplog.text
+        # A command on the silent link blocks inside ur_rtde: the deadline returns control.
+        t0 = time.monotonic()
+        assert not robot.stop()
+        blocked_s = time.monotonic() - t0
+        print(f"stopJ on the silent link abandoned after {blocked_s * 1e3:.0f} ms (deadline 300 ms)")
+        assert 0.3 <= blocked_s < 0.5
+        assert dashboard(host, "emulator resume").startswith("emulator: silent=False")
+        assert robot.reconnect()
+        wait_for(lambda: robot.read() is not None and robot.is_alive(), 1.0)
+
+
+@pytest.mark.parametrize("fault_emulator", ["127.0.0.44"], indirect=True)
+def test_dropped_link_detected_and_reconnected(fault_emulator):
+    host = fault_emulator
+    with connected(host, reaction="stop_j", connect_deadline_s=0.5, disconnect_deadline_s=0.7) as robot:
+        wait_for(lambda: robot.read() is not None, 1.0)
+        dashboard(host, "emulator drop")
+        t0 = time.monotonic()
+        wait_for(lambda: not robot.is_alive(), 1.0)
+        print(f"\ndrop detected after {(time.monotonic() - t0) * 1e3:.0f} ms")
+        assert robot.read() is None
+        t0 = time.monotonic()
+        assert not robot.reconnect()  # peer still down: refused, within the deadlines
+        assert time.monotonic() - t0 < 0.7 + 0.5 + 0.5
+        assert not robot.is_alive() and robot.read() is None
+        dashboard(host, "emulator resume")
+        assert robot.reconnect()
+        wait_for(lambda: robot.read() is not None and robot.is_alive(), 1.0)
+        assert robot.stop()
+
+
+def test_deadline_fires_on_mute_peer():
+    """A peer that accepts TCP on all three ports but never answers."""
+    host, conns, listeners = "127.0.0.45", [], []
+    for port in PORTS:
+        s = socket.socket()
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind((host, port))
+        s.listen(8)
+        listeners.append(s)
+
+    def accept(s: socket.socket) -> None:
+        try:
+            while True:
+                conns.append(s.accept()[0])
+        except OSError:
+            return
+
+    for s in listeners:
+        threading.Thread(target=accept, args=(s,), daemon=True).start()
+    try:
+        robot = URRobot(URLinkConfig(host=host, connect_deadline_s=0.3))
+        t0 = time.monotonic()
+        assert not robot.connect()
+        elapsed_s = time.monotonic() - t0
+        print(f"\nmute peer: connect() gave up after {elapsed_s * 1e3:.0f} ms (deadline 300 ms)")
+        assert 0.3 <= elapsed_s < 0.6
+        assert conns  # the peer did accept the TCP connection
+        assert robot.read() is None and not robot.is_alive() and not robot.stop()
+    finally:
+        for s in listeners:
+            s.shutdown(socket.SHUT_RDWR)  # wakes the blocked accept()
+        for s in listeners + conns:
+            s.close()

@@ -5,8 +5,6 @@
 - finite differences of the body-fixed witness point for the velocities.
 """
 
-import re
-
 import coal
 import numpy as np
 import pinocchio as pin
@@ -14,7 +12,7 @@ import pytest
 
 from coboguider.config import UR10_LINKS, RobotConfig, ToolShape
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
-from coboguider.kinematics.ur10 import JOINT_NAMES, load_ur10, share_dir, urdf_path
+from coboguider.kinematics.ur10 import JOINT_NAMES, load_ur10
 
 RADIUS = 0.05
 
@@ -44,41 +42,21 @@ def test_joint_order_is_the_controllers():
     assert tuple(model.names[1:]) == JOINT_NAMES
 
 
-def test_distances_agree_with_pybullet(query, tmp_path):
-    pybullet = pytest.importorskip("pybullet")
-    text = urdf_path().read_text().replace("package://", str(share_dir()) + "/")
-    urdf = tmp_path / "ur10.urdf"
-    urdf.write_text(text)
-    client = pybullet.connect(pybullet.DIRECT)
+def test_distances_agree_with_pybullet(query):
+    from coboguider.kinematics.pybullet_reference import PybulletReference
+
+    reference = PybulletReference(RADIUS)
     try:
-        robot = pybullet.loadURDF(str(urdf), useFixedBase=True, physicsClientId=client)
-        sphere = pybullet.createMultiBody(
-            baseCollisionShapeIndex=pybullet.createCollisionShape(
-                pybullet.GEOM_SPHERE, radius=RADIUS, physicsClientId=client
-            ),
-            physicsClientId=client,
-        )
-        joint_index, link_index = {}, {}
-        for j in range(pybullet.getNumJoints(robot, physicsClientId=client)):
-            info = pybullet.getJointInfo(robot, j, physicsClientId=client)
-            joint_index[info[1].decode()] = j
-            link_index[info[12].decode()] = j
         samples = random_samples(2000, 1, query)
         worst = 0.0
         for q, c, distance in samples:
-            for name, angle in zip(JOINT_NAMES, q):
-                pybullet.resetJointState(robot, joint_index[name], angle, physicsClientId=client)
-            pybullet.resetBasePositionAndOrientation(sphere, c, (0, 0, 0, 1), physicsClientId=client)
+            reference.set_state(q, c)
             for k, link in enumerate(UR10_LINKS):
-                points = pybullet.getClosestPoints(
-                    robot, sphere, 3.0, linkIndexA=link_index[link], physicsClientId=client
-                )
-                reference = min(p[8] for p in points)
-                worst = max(worst, abs(reference - distance[k]))
+                worst = max(worst, abs(reference.distance(link) - distance[k]))
         print(f"max |coal hull - pybullet| over {len(samples)} samples x 7 links: {worst * 1e3:.3f} mm")
         assert worst < 0.002
     finally:
-        pybullet.disconnect(client)
+        reference.close()
 
 
 def test_hull_distance_never_exceeds_mesh_distance(query):

@@ -1,0 +1,65 @@
+"""pybullet on the same UR10 URDF: an independent distance engine for tests and the benchmark.
+
+Optional: needs ``pip install pybullet`` (part of the ``test`` extra). Distances only, no
+velocities. Bullet loads each STL collision mesh as its convex hull, like CoboGuider.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from coboguider.kinematics.ur10 import JOINT_NAMES, share_dir, urdf_path
+
+
+class PybulletReference:
+    """A headless pybullet world with the UR10 and one sphere.
+
+    Args:
+        radius_m: sphere radius, m.
+    """
+
+    def __init__(self, radius_m: float):
+        import pybullet
+
+        self._pb = pybullet
+        self._client = pybullet.connect(pybullet.DIRECT)
+        with tempfile.TemporaryDirectory() as tmp:
+            urdf = Path(tmp) / "ur10.urdf"
+            urdf.write_text(urdf_path().read_text().replace("package://", f"{share_dir()}/"))
+            self._robot = pybullet.loadURDF(str(urdf), useFixedBase=True, physicsClientId=self._client)
+        shape = pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=radius_m, physicsClientId=self._client)
+        self._sphere = pybullet.createMultiBody(baseCollisionShapeIndex=shape, physicsClientId=self._client)
+        joints, self.link_index = {}, {}
+        for j in range(pybullet.getNumJoints(self._robot, physicsClientId=self._client)):
+            info = pybullet.getJointInfo(self._robot, j, physicsClientId=self._client)
+            joints[info[1].decode()] = j
+            self.link_index[info[12].decode()] = j
+        self._joints = [joints[name] for name in JOINT_NAMES]
+
+    def set_state(self, q: np.ndarray, centre: np.ndarray) -> None:
+        """Place the robot at joint angles ``q`` (rad) and the sphere at ``centre`` (m, base frame)."""
+        pb, client = self._pb, self._client
+        for joint, angle in zip(self._joints, q):
+            pb.resetJointState(self._robot, joint, angle, physicsClientId=client)
+        pb.resetBasePositionAndOrientation(self._sphere, centre, (0.0, 0.0, 0.0, 1.0), physicsClientId=client)
+
+    def closest(self, max_distance_m: float = 3.0) -> dict[int, float]:
+        """Smallest distance per robot link index (one query for all links), m."""
+        out: dict[int, float] = {}
+        points = self._pb.getClosestPoints(self._robot, self._sphere, max_distance_m, physicsClientId=self._client)
+        for p in points:
+            out[p[3]] = min(p[8], out.get(p[3], np.inf))
+        return out
+
+    def distance(self, link: str, max_distance_m: float = 3.0) -> float:
+        """Distance between the sphere and one link, m."""
+        points = self._pb.getClosestPoints(
+            self._robot, self._sphere, max_distance_m, linkIndexA=self.link_index[link], physicsClientId=self._client
+        )
+        return min(p[8] for p in points)
+
+    def close(self) -> None:
+        self._pb.disconnect(self._client)

@@ -318,8 +318,9 @@ class RecyGlideEmulator:
                 reply = f"OK {command.seq} {self._state.wire()}"
             entry = Received(now, line.decode("ascii", "replace"), command, reply, self._state)
             self._received.append(entry)
-        self._reply(reply)
+        # Logged before answering: a client holding the reply finds its command in the log.
         self._log({"t": now, "line": entry.line, "reply": reply, "state": asdict(entry.state)})
+        self._reply(reply)
         return command is not None
 
 

@@ -64,6 +64,7 @@ BINARY_SIZE_WITH_VELOCITY = BINARY_SIZE + _VEL.size
 DEFAULT_BODY_NAMES: Mapping[int, str] = {0: "hand", 1: "forearm", 2: "elbow", 3: "head"}
 """Body-part id -> name table used when none is configured."""
 
+_MAX_STREAMS = 256  # (source, body) streams kept before silent ones are forgotten
 _JSON_REQUIRED = {"magic", "version", "seq", "t_ns", "body", "pos", "quat", "optical"}
 _JSON_OPTIONAL = {"vel"}
 
@@ -600,6 +601,9 @@ class MocapReceiver:
         key = ((source[0], source[1]), parsed.body_id)
         stream = self._streams.get(key)
         if stream is None:
+            if len(self._streams) >= _MAX_STREAMS:  # e.g. an allowed host sending from ever new ports
+                self._streams = {k: v for k, v in self._streams.items()
+                                 if now_s - v.last_accept_s < self.restart_silence_s}
             stream = self._streams[key] = _Stream(self.velocity_window_s)
         elif (order := self._order(stream, parsed, source, now_s)) is not None:
             return self._reject(order, source, now_s)

@@ -14,6 +14,68 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _body_args(values: list[str]) -> dict[str, str] | str:
+    """``--body hand=hand.csv`` pairs, or one path of a file with a ``part`` column."""
+    if len(values) == 1 and "=" not in values[0]:
+        return values[0]
+    pairs = {}
+    for value in values:
+        name, sep, path = value.partition("=")
+        if not sep or not name or not path:
+            raise SystemExit(f"coboguider: --body expects NAME=FILE.csv (or one FILE.csv with a part column), got {value!r}")
+        pairs[name] = path
+    return pairs
+
+
+def format_summary(summary: dict) -> str:
+    """Whole-arm and TCP-only metrics side by side."""
+    m = summary["metrics"]
+    rows = [
+        ("minimum distance, m", "min_distance_m", "{:.3f}"),
+        ("time inside PDD, s", "time_in_pdd_s", "{:.2f}"),
+        ("time in WARN, s", "time_warn_s", "{:.2f}"),
+        ("time in STOP, s", "time_stop_s", "{:.2f}"),
+        ("PSD breaches", "psd_breaches", "{}"),
+        ("WARN onsets", "warn_onsets", "{}"),
+        ("missing data, s", "missing_data_s", "{:.2f}"),
+    ]
+    lines = [f"{'':24s} {'whole arm':>12s} {'TCP only':>12s}"]
+    for label, key, fmt in rows:
+        cells = [fmt.format(m[k][key]) if m[k][key] is not None else "-" for k in ("whole_arm", "tcp_only")]
+        lines.append(f"{label:24s} {cells[0]:>12s} {cells[1]:>12s}")
+    lines.append("minimum distance per link, m (whole arm):")
+    for link, value in m["whole_arm"]["min_distance_per_link_m"].items():
+        lines.append(f"  {link:20s} {'-' if value is None else f'{value:.3f}'}")
+    return "\n".join(lines)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from coboguider.config import load_config
+    from coboguider.replay import replay
+
+    config = load_config(args.config)
+    summary = replay(
+        args.robot,
+        _body_args(args.body),
+        config,
+        args.out,
+        tcp_only=args.tcp_only,
+        skip_bad_rows=args.skip_bad_rows,
+        retime=args.retime,
+        rate_hz=args.rate,
+        mocap_frame=args.mocap_frame,
+        progress=not args.quiet,
+    )
+    print(format_summary(summary))
+    for name, info in [("robot", summary["inputs"]["robot"])] + list(summary["inputs"]["bodies"].items()):
+        if info["skipped_rows"]:
+            print(f"warning: {name} trace: skipped rows {info['skipped_rows']}")
+        if info["derived_velocity"]:
+            print(f"note: {name} trace has no velocities; derived by smoothed differentiation")
+    print(f"outputs in {args.out}: assessment.csv, events.csv, summary.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coboguider", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -22,13 +84,36 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--samples", type=int, default=5000, help="random samples per variant")
     bench.add_argument("--seed", type=int, default=0)
     bench.set_defaults(func=_bench)
+    rp = commands.add_parser("replay", help="run the monitor over recorded traces")
+    rp.add_argument("robot", help="robot trace CSV (ur_rtde recorder or timestamp,q0..q5[,qd0..qd5])")
+    rp.add_argument("--body", action="append", required=True, metavar="NAME=FILE",
+                    help="body trace per part (repeatable), or one CSV with a part column")
+    rp.add_argument("--config", help="cell configuration TOML (default: embedded defaults)")
+    rp.add_argument("--tcp-only", action="store_true", help="assessment.csv from the paper's TCP-only method")
+    rp.add_argument("--out", required=True, help="output folder")
+    rp.add_argument("--skip-bad-rows", action="store_true", help="skip and count malformed rows")
+    rp.add_argument("--retime", choices=("recorded", "uniform"), default="recorded",
+                    help="uniform: t = t0 + i/rate (for bursty callback timestamps)")
+    rp.add_argument("--rate", type=float, help="sample rate for --retime uniform, Hz")
+    rp.add_argument("--mocap-frame", action="store_true", help="body traces are in the mocap frame")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rp.set_defaults(func=_replay)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    from coboguider.config import ConfigError
+    from coboguider.io.traces import TraceError
+
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    return args.func(args)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
+    try:
+        return args.func(args)
+    except (ConfigError, TraceError, ValueError, OSError) as exc:
+        print(f"coboguider: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

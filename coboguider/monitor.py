@@ -28,7 +28,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from coboguider.config import CellConfig
+from coboguider.config import CellConfig, SafetyConfig
 from coboguider.field import (
     activation_distance,
     approach_speed,
@@ -36,7 +36,7 @@ from coboguider.field import (
     haptic_radius,
     iso_separation_distance,
 )
-from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
+from coboguider.kinematics.distances import PairGeometry, TcpQuery, WholeArmQuery
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
 log = logging.getLogger(__name__)
@@ -51,6 +51,101 @@ MAX_BODY_SPEED_M_S = 10.0
 """A body faster than this is a tracking error: STOP."""
 _MAX_Q_SQUARED = 6 * MAX_JOINT_POSITION_RAD**2
 _MAX_QD_SQUARED = 6 * MAX_JOINT_SPEED_RAD_S**2
+
+
+def pair_field(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig):
+    """The paper's equations for every (body, link) pair; any leading axes.
+
+    Args:
+        geo: pair geometry (distances, directions, witness-point velocities).
+        v_body: body velocity of each pair, m/s, broadcastable to ``geo.velocity``.
+        safety: the safety parameters.
+
+    Returns:
+        ``(v_approach, d_ps, d_ha)``: approach speeds (m/s), protective separation
+        distances (m; a float in ``"constant"`` mode) and activation distances (m).
+    """
+    s = safety
+    v_a = approach_speed(geo.velocity, v_body, geo.direction, s.k_r, s.k_h)
+    if s.psd_mode == "iso":
+        robot_toward = (geo.velocity * geo.direction).sum(axis=-1)
+        body_toward = -(v_body * geo.direction).sum(axis=-1)
+        d_ps = iso_separation_distance(robot_toward, body_toward, s.iso)
+    else:
+        d_ps = s.psd_m
+    if s.fixed_d_ha_m is None:
+        d_ha = activation_distance(d_ps, haptic_radius(v_a, s.reaction_time_s), s.d_hmax_m)
+    else:
+        d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * v_a
+    return v_a, d_ps, d_ha
+
+
+class LevelFilter:
+    """Hysteresis on the level: raised at once, released only when held clear long enough.
+
+    A level is released when every pair has been ``hysteresis_m`` beyond the boundary that
+    raised it for ``release_hold_s``. It starts at STOP (nothing assessed yet). Logs one
+    line per level change and per new bad-input reason unless ``announce`` is False
+    (offline replays report events in files instead).
+    """
+
+    def __init__(self, safety: SafetyConfig, announce: bool = True):
+        self._announce = announce
+        self._hysteresis_m = safety.hysteresis_m
+        self._hold_s = safety.release_hold_s
+        self.level = Level.STOP
+        self.reason = "starting: no input assessed yet"
+        self._release_since: float | None = None
+
+    def update(self, now: float, stop_margin: float, warn_margin: float, body: str, link: str) -> Level:
+        """New level from the smallest margins to the PSD and HPF boundaries (m, < 0 inside).
+
+        Args:
+            now: time, s.
+            stop_margin: min over pairs of ``d - d_ps``, m.
+            warn_margin: min over pairs of ``d - d_ha``, m.
+            body, link: the pair the margins point at, for the reason.
+        """
+        if stop_margin < 0.0:
+            raw = Level.STOP
+        elif warn_margin < 0.0:
+            raw = Level.WARN
+        else:
+            raw = Level.CLEAR
+        level = self.level
+        if raw >= level:
+            self._release_since = None
+            if raw != Level.CLEAR:
+                self._set(raw, f"{body} inside {link} {'PSD' if raw == Level.STOP else 'HPF'}")
+            else:
+                self._set(raw, "clear")
+            return raw
+        h = self._hysteresis_m
+        held = Level.STOP if stop_margin < h else Level.WARN if warn_margin < h else Level.CLEAR
+        if held >= level:
+            self._release_since = None
+        elif self._release_since is None:
+            self._release_since = now
+        elif now - self._release_since >= self._hold_s:
+            self._release_since = None
+            if held == Level.CLEAR:
+                self._set(held, "clear")
+            else:
+                where = "inside" if warn_margin < 0.0 else "within the hysteresis band of"
+                self._set(held, f"{body} {where} {link} HPF")
+        return self.level
+
+    def force_stop(self, reason: str) -> None:
+        """STOP because the input is bad; the release then needs a full hold again."""
+        self._release_since = None
+        if self._announce and (reason != self.reason or self.level != Level.STOP):
+            log.warning("STOP: %s", reason)
+        self.level, self.reason = Level.STOP, reason
+
+    def _set(self, level: Level, reason: str) -> None:
+        if self._announce and level != self.level:
+            log.log(logging.WARNING if level == Level.STOP else logging.INFO, "%s: %s", level.name, reason)
+        self.level, self.reason = level, reason
 
 
 class Monitor:
@@ -71,13 +166,16 @@ class Monitor:
         self.body_names = tuple(b.name for b in config.bodies)
         self.link_names = tuple(self.query.link_names)
         self._iso = config.safety.psd_mode == "iso"
-        self.level = Level.STOP
-        self._release_since: float | None = None
-        self._reason = "starting: no input assessed yet"
+        self.levels = LevelFilter(config.safety)
         self._optical_lost_since: dict[str, float] = {}
         self._nan = np.full((len(self.body_names), len(self.link_names)), np.nan)
         self._centres = np.empty((len(self.body_names), 3))
         self._velocities = np.empty((len(self.body_names), 3))
+
+    @property
+    def level(self) -> Level:
+        """The current level (after hysteresis)."""
+        return self.levels.level
 
     def step(self, robot: RobotState | None, bodies: Mapping[str, BodyState], now: float) -> Assessment:
         """Assess one instant.
@@ -90,56 +188,28 @@ class Monitor:
         problem = self._check_robot(robot, now) or self._check_bodies(bodies, now)
         if problem:
             return self._unsafe_input(now, problem)
-        s = self.config.safety
         geo = self.query.compute(robot.q, robot.qd, self._centres)
         v_body = self._velocities if len(self.body_names) == 1 else self._velocity_of_pair()
-        v_a = approach_speed(geo.velocity, v_body, geo.direction, s.k_r, s.k_h)
+        v_a, d_ps, d_ha = pair_field(geo, v_body, self.config.safety)
         distance = geo.distance
-        if self._iso:
-            robot_toward = (geo.velocity * geo.direction).sum(axis=1)
-            body_toward = -(v_body * geo.direction).sum(axis=1)
-            d_ps = iso_separation_distance(robot_toward, body_toward, s.iso)
-            stop_pair = int((distance - d_ps).argmin())
-            stop_margin = float(distance[stop_pair] - d_ps[stop_pair])
-        else:
-            d_ps = s.psd_m
-            stop_pair = int(distance.argmin())
-            stop_margin = float(distance[stop_pair]) - d_ps
-        if s.fixed_d_ha_m is None:
-            d_ha = activation_distance(d_ps, haptic_radius(v_a, s.reaction_time_s), s.d_hmax_m)
-        else:
-            d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * distance
+        stop_margins = distance - d_ps
         warn_margins = distance - d_ha
-        pair = int(warn_margins.argmin())
-        warn_margin = float(warn_margins[pair])
-        if stop_margin < 0.0:
-            raw, pair = Level.STOP, stop_pair
-        elif warn_margin < 0.0:
-            raw = Level.WARN
-        else:
-            raw = Level.CLEAR
-        h = s.hysteresis_m
-        held = Level.STOP if stop_margin < h else Level.WARN if warn_margin < h else Level.CLEAR
+        stop_pair = int(stop_margins.argmin())
+        warn_pair = int(warn_margins.argmin())
+        stop_margin, warn_margin = float(stop_margins[stop_pair]), float(warn_margins[warn_pair])
+        pair = stop_pair if stop_margin < 0.0 else warn_pair
         n_links = geo.n_links
-        body, link = self.body_names[pair // n_links], self.link_names[pair % n_links]
-        if raw == Level.CLEAR:
-            reason = "clear"
-        else:
-            reason = f"{body} inside {link} {'PSD' if raw == Level.STOP else 'HPF'}"
-        level = self._apply_hysteresis(raw, held, now, reason)
+        level = self.levels.update(now, stop_margin, warn_margin, self.body_names[pair // n_links], self.link_names[pair % n_links])
         pair_distance = float(distance[pair])
         pair_d_ps = float(d_ps[pair]) if self._iso else d_ps
         pair_d_ha = float(d_ha[pair])
-        if level == Level.STOP:
-            intensity = 1.0
-        else:
-            intensity = haptic_intensity(pair_distance, pair_d_ps, pair_d_ha)
+        intensity = 1.0 if level == Level.STOP else haptic_intensity(pair_distance, pair_d_ps, pair_d_ha)
         return Assessment(
             t=now,
             level=level,
-            reason=self._reason,
-            body=body,
-            link=link,
+            reason=self.levels.reason,
+            body=self.body_names[pair // n_links],
+            link=self.link_names[pair % n_links],
             distance=pair_distance,
             d_ps=pair_d_ps,
             d_ha=pair_d_ha,
@@ -157,29 +227,8 @@ class Monitor:
         """Body velocities repeated for each link, (n_bodies * n_links, 3)."""
         return np.repeat(self._velocities, len(self.link_names), axis=0)
 
-    def _apply_hysteresis(self, raw: Level, held: Level, now: float, reason: str) -> Level:
-        """Raise the level at once; lower it only after ``release_hold_s`` beyond the band."""
-        if raw >= self.level:
-            self._set(raw, reason)
-            self._release_since = None
-        elif held >= self.level:
-            self._release_since = None
-        elif self._release_since is None:
-            self._release_since = now
-        elif now - self._release_since >= self.config.safety.release_hold_s:
-            self._set(held, reason)
-            self._release_since = None
-        return self.level
-
-    def _set(self, level: Level, reason: str, bad_input: bool = False) -> None:
-        """Change level and reason; log level changes and every new bad-input reason."""
-        if level != self.level or (bad_input and reason != self._reason):
-            log.log(logging.WARNING if level == Level.STOP else logging.INFO, "%s: %s", level.name, reason)
-        self.level, self._reason = level, reason
-
     def _unsafe_input(self, now: float, reason: str) -> Assessment:
-        self._set(Level.STOP, reason, bad_input=True)
-        self._release_since = None
+        self.levels.force_stop(reason)
         return Assessment(
             t=now,
             level=Level.STOP,

@@ -127,49 +127,85 @@ class WholeArmQuery:
         self._centroids_local = np.asarray(centroids)
 
     def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
-        """Geometry of every (body, link) pair.
+        """Geometry of every (body, link) pair at one instant.
 
         Args:
             q: joint positions, rad, shape (6,).
             qd: joint velocities, rad/s, shape (6,).
             centres: body sphere centres, base frame, m, shape (n_bodies, 3).
         """
+        self._place_and_query(q, centres)
+        distance = np.array([result.min_distance for result in self._results])
+        witness = np.array([result.getNearestPoint1() for result in self._results])
+        centroids = self._centroids_world() if distance.min() <= 0.0 else None
+        return self._finish(distance, witness, self.data.J, qd, centres, centroids)
+
+    def compute_batch(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
+        """Geometry of every pair at T instants: arrays get a leading axis of length T.
+
+        Args:
+            q, qd: joint positions (rad) and velocities (rad/s), shape (T, 6).
+            centres: body sphere centres, base frame, m, shape (T, n_bodies, 3).
+        """
+        n_samples, n_pairs = len(q), len(self._results)
+        distance = np.empty((n_samples, n_pairs))
+        witness = np.empty((n_samples, n_pairs, 3))
+        jacobian = np.empty((n_samples, 6, self.model.nv))
+        centroids = np.full((n_samples, self.n_links, 3), np.nan)
+        results, data = self._results, self.data
+        for i in range(n_samples):
+            self._place_and_query(q[i], centres[i])
+            distance[i] = [result.min_distance for result in results]
+            witness[i] = [result.getNearestPoint1() for result in results]
+            jacobian[i] = data.J
+            if distance[i].min() <= 0.0:
+                centroids[i] = self._centroids_world()
+        return self._finish(distance, witness, jacobian, qd, centres, centroids)
+
+    def _place_and_query(self, q: np.ndarray, centres: np.ndarray) -> None:
+        """Kinematics, shape placements and coal distances for one instant."""
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         pin.updateGeometryPlacements(model, data, self.geom_model, self.geom_data)
         for placement, centre in zip(self._body_placements, centres):
             placement.translation = centre
         pin.computeDistances(self.geom_model, self.geom_data)
-        distance = np.array([result.min_distance for result in self._results])
-        witness = np.array([result.getNearestPoint1() for result in self._results])
+
+    def _centroids_world(self) -> np.ndarray:
+        """World positions of the link centroids at the current placements, (n_links, 3)."""
+        return np.array([p.act(c) for p, c in zip(self._link_placements, self._centroids_local)])
+
+    def _finish(self, distance, witness, jacobian, qd, centres, centroids) -> PairGeometry:
+        """Velocities and directions from coal's results; works with or without a leading time axis."""
         # Spatial velocity (world frame) of each pair's link: on a serial chain it is the sum
         # of the world Jacobian's columns of the joints up to the link's, weighted by qd.
-        twist = data.J @ (qd[:, None] * self._chain_of_pair)
-        velocity = twist[:3].T + _cross(twist[3:].T, witness)
-        offset = (centres if self.n_bodies == 1 else np.repeat(centres, self.n_links, axis=0)) - witness
+        twist = jacobian @ (qd[..., :, None] * self._chain_of_pair)
+        velocity = twist[..., :3, :].swapaxes(-1, -2) + _cross(twist[..., 3:, :].swapaxes(-1, -2), witness)
+        if self.n_bodies > 1:
+            centres = np.repeat(centres, self.n_links, axis=-2)
+        offset = centres - witness
         # Outside a link the sphere's witness lies on the segment centre -> link witness,
         # so |centre - witness| = distance + radius; overlapping pairs get their own case.
         norm = distance + self._radius_of_pair
         if distance.min() <= 0.0:
-            offset, norm = self._overlap_directions(centres, offset, distance)
-        return PairGeometry(distance, witness, offset / norm[:, None], velocity, self.n_links)
+            offset, norm = self._overlap_directions(offset, witness, distance, centroids)
+        return PairGeometry(distance, witness, offset / norm[..., None], velocity, self.n_links)
 
-    def _overlap_directions(self, centres, offset, distance):
+    def _overlap_directions(self, offset, witness, distance, centroids):
         """Directions for overlapping pairs, where coal's witness points are unreliable.
 
         A centre still outside the link keeps the witness direction; a centre on or inside
-        it points away from the link's centroid (straight up if it sits on the centroid).
+        it (deeper than its radius) points away from the link's centroid (straight up if it
+        sits on the centroid).
         """
         offset = offset.copy()
-        norm = np.linalg.norm(offset, axis=1)
-        for k in np.flatnonzero(distance <= 0.0):
-            body, link = divmod(int(k), self.n_links)
-            if norm[k] > _INSIDE_EPS_M and distance[k] > -self._radius_of_pair[k]:
-                continue
-            centroid = self._link_placements[link].act(self._centroids_local[link])
-            away = centres[body] - centroid
-            offset[k] = away if np.linalg.norm(away) > _INSIDE_EPS_M else (0.0, 0.0, 1.0)
-            norm[k] = np.linalg.norm(offset[k])
+        norm = np.sqrt((offset * offset).sum(axis=-1))
+        inside = (distance <= 0.0) & ((norm <= _INSIDE_EPS_M) | (distance <= -self._radius_of_pair))
+        for index in zip(*np.nonzero(inside)):
+            link = index[-1] % self.n_links
+            away = offset[index] + witness[index] - centroids[index[:-1] + (link,)]
+            offset[index] = away if away @ away > _INSIDE_EPS_M**2 else (0.0, 0.0, 1.0)
+            norm[index] = np.sqrt(offset[index] @ offset[index])
         return offset, norm
 
 
@@ -180,8 +216,8 @@ _CROSS = np.ascontiguousarray(_LEVI_CIVITA.transpose(1, 2, 0).reshape(9, 3))
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (n, 3) arrays as one matrix product (np.cross is slow on small arrays)."""
-    return (a[:, :, None] * b[:, None, :]).reshape(len(a), 9) @ _CROSS
+    """Cross product over the last axis as one matrix product (np.cross is slow on small arrays)."""
+    return (a[..., :, None] * b[..., None, :]).reshape(a.shape[:-1] + (9,)) @ _CROSS
 
 
 class TcpQuery:
@@ -218,19 +254,34 @@ class TcpQuery:
 
     def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
         """Geometry of every (body, TCP) pair; see :meth:`WholeArmQuery.compute`."""
+        p, v = self._tcp_state(q, qd)
+        return self._finish(p, v, centres)
+
+    def compute_batch(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
+        """Geometry at T instants; see :meth:`WholeArmQuery.compute_batch`."""
+        p, v = np.empty((len(q), 3)), np.empty((len(q), 3))
+        for i in range(len(q)):
+            p[i], v[i] = self._tcp_state(q[i], qd[i])
+        return self._finish(p[:, None, :], v[:, None, :], centres)
+
+    def _tcp_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """TCP position (m) and linear velocity (m/s), base frame."""
         pin.forwardKinematics(self.model, self.data, q, qd)
         p = pin.updateFramePlacement(self.model, self.data, self._tcp).translation
         v = pin.getFrameVelocity(self.model, self.data, self._tcp, pin.LOCAL_WORLD_ALIGNED).linear
+        return p, v
+
+    def _finish(self, p: np.ndarray, v: np.ndarray, centres: np.ndarray) -> PairGeometry:
         offset = centres - p
-        norm = np.sqrt((offset * offset).sum(axis=1))
+        norm = np.sqrt((offset * offset).sum(axis=-1))
         if norm.min() < _INSIDE_EPS_M:
             offset[norm < _INSIDE_EPS_M] = (0.0, 0.0, 1.0)
             norm = np.where(norm < _INSIDE_EPS_M, 1.0, norm)
-        n = self.n_bodies
+        shape = offset.shape
         return PairGeometry(
             norm - self._radii,
-            np.broadcast_to(p, (n, 3)).copy(),
-            offset / norm[:, None],
-            np.broadcast_to(v, (n, 3)).copy(),
+            np.broadcast_to(p, shape).copy(),
+            offset / norm[..., None],
+            np.broadcast_to(v, shape).copy(),
             1,
         )

@@ -1,0 +1,408 @@
+"""Offline replay of recorded traces through the monitor: per-sample log, events and metrics.
+
+``replay(robot.csv, {"hand": hand.csv}, config, out_dir)`` runs the whole-arm monitor and the
+paper's TCP-only baseline over the same recording and writes
+
+- ``assessment.csv``: one row per monitor sample (the primary method, whole-arm unless
+  ``tcp_only``): time, level, reason, nearest pair, distance, ``d_ps``, ``d_ha``, ``V_a``,
+  intensity, direction, and the distance and ``d_ha`` of every (body, link) pair;
+- ``events.csv``: episodes of WARN, STOP, PSD breach and missing data, with times;
+- ``summary.json``: every parameter used, the inputs (with SHA-256), and for both methods
+  side by side: minimum distance overall / per link / per body, time inside the PDD, time in
+  WARN and STOP, PSD breaches, missing-data time.
+
+The monitor's time base is a uniform grid at the robot trace's mean rate over its span.
+Robot and body samples are interpolated onto it; a sample falling in a gap longer than
+``stale_limit_s`` (or outside a trace) is missing data: STOP there, reported as an event.
+The math is the live monitor's (:func:`~coboguider.monitor.pair_field`,
+:class:`~coboguider.monitor.LevelFilter`), vectorised over chunks of samples. Output is
+streamed chunk by chunk (memory does not grow with the recording) and is byte-identical
+from run to run.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from coboguider.config import CellConfig
+from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace, resample
+from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
+from coboguider.monitor import LevelFilter, pair_field
+from coboguider.state import Level
+
+CHUNK = 2048
+"""Samples processed per vectorised chunk."""
+
+EVENT_KINDS = ("WARN", "STOP", "PSD_BREACH", "MISSING_DATA")
+
+
+def assessment_header(body_names: tuple[str, ...], link_names: tuple[str, ...]) -> list[str]:
+    """Columns of ``assessment.csv`` (units in the names)."""
+    pairs = [f"{b}_{link}" for b in body_names for link in link_names]
+    return (
+        ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s"]
+        + ["intensity", "dir_x", "dir_y", "dir_z"]
+        + [f"d_{p}_m" for p in pairs]
+        + [f"d_ha_{p}_m" for p in pairs]
+    )
+
+
+@dataclass
+class Episode:
+    """A contiguous interval where some condition held (one row of ``events.csv``)."""
+
+    kind: str
+    t_start_s: float
+    t_end_s: float
+    body: str = ""
+    link: str = ""
+    min_distance_m: float = math.nan
+    reason: str = ""
+
+
+@dataclass
+class MethodMetrics:
+    """Recording metrics of one method (whole-arm or TCP-only). Times in s, distances in m."""
+
+    samples: int = 0
+    valid_samples: int = 0
+    time_in_pdd_s: float = 0.0
+    time_warn_s: float = 0.0
+    time_stop_s: float = 0.0
+    missing_data_s: float = 0.0
+    psd_breaches: int = 0
+    warn_onsets: int = 0
+    stop_onsets: int = 0
+    min_distance_m: float = math.inf
+    min_distance_per_link_m: dict[str, float] = field(default_factory=dict)
+    min_distance_per_body_m: dict[str, float] = field(default_factory=dict)
+
+
+class MethodRun:
+    """One method run over the recording, chunk by chunk: levels, metrics and episodes."""
+
+    def __init__(self, config: CellConfig, tcp_only: bool):
+        radii = tuple(b.radius_m for b in config.bodies)
+        self.query = TcpQuery(config.robot, radii) if tcp_only else WholeArmQuery(config.robot, radii)
+        self.config = config
+        self.body_names = tuple(b.name for b in config.bodies)
+        self.link_names = tuple(self.query.link_names)
+        self.levels = LevelFilter(config.safety, announce=False)
+        self.metrics = MethodMetrics(
+            min_distance_per_link_m={link: math.inf for link in self.link_names},
+            min_distance_per_body_m={b: math.inf for b in self.body_names},
+        )
+        self.episodes: list[Episode] = []
+        self._open: dict[str, Episode] = {}
+
+    def process(self, t, q, qd, centres, v_body, missing: list[str | None], dt: float):
+        """Assess a chunk; returns per-sample columns for ``assessment.csv``."""
+        s = self.config.safety
+        geo = self.query.compute_batch(q, qd, centres)
+        n_links = len(self.link_names)
+        v_pair = np.repeat(v_body, n_links, axis=1)
+        v_a, d_ps, d_ha = pair_field(geo, v_pair, s)
+        distance = geo.distance
+        d_ps = np.broadcast_to(d_ps, distance.shape)
+        rows = np.arange(len(t))
+        stop_margins, warn_margins = distance - d_ps, distance - d_ha
+        stop_pair, warn_pair = stop_margins.argmin(axis=1), warn_margins.argmin(axis=1)
+        stop_margin, warn_margin = stop_margins[rows, stop_pair], warn_margins[rows, warn_pair]
+        pair = np.where(stop_margin < 0.0, stop_pair, warn_pair)
+        near_pair = distance.argmin(axis=1)
+        nearest = distance[rows, near_pair]
+        levels, reasons = np.empty(len(t), dtype=np.int8), []
+        bodies, links = [], []
+        update, force_stop = self.levels.update, self.levels.force_stop
+        for i in range(len(t)):
+            b, link = self.body_names[pair[i] // n_links], self.link_names[pair[i] % n_links]
+            if missing[i] is None:
+                levels[i] = update(t[i], stop_margin[i], warn_margin[i], b, link)
+            else:
+                force_stop(missing[i])
+                levels[i] = Level.STOP
+            reasons.append(self.levels.reason)
+            bodies.append(b)
+            links.append(link)
+        valid = np.array([m is None for m in missing])
+        self._accumulate(t, levels, valid, distance, nearest, near_pair, stop_margin, missing, dt)
+        intensity = np.clip((d_ha[rows, pair] - distance[rows, pair]) / np.maximum(d_ha[rows, pair] - d_ps[rows, pair], 1e-9), 0.0, 1.0)
+        intensity[levels == Level.STOP] = 1.0
+        return {
+            "level": levels,
+            "reason": reasons,
+            "body": bodies,
+            "link": links,
+            "valid": valid,
+            "distance": distance[rows, pair],
+            "d_ps": d_ps[rows, pair],
+            "d_ha": d_ha[rows, pair],
+            "v_approach": v_a[rows, pair],
+            "intensity": intensity,
+            "direction": geo.direction[rows, pair],
+            "distances": distance,
+            "d_ha_all": d_ha,
+        }
+
+    def _accumulate(self, t, levels, valid, distance, nearest, near_pair, stop_margin, missing, dt):
+        m, s, n_links = self.metrics, self.config.safety, len(self.link_names)
+        m.samples += len(t)
+        m.valid_samples += int(valid.sum())
+        m.time_warn_s += dt * int((levels == Level.WARN).sum())
+        m.time_stop_s += dt * int((levels == Level.STOP).sum())
+        m.missing_data_s += dt * int((~valid).sum())
+        m.time_in_pdd_s += dt * int((valid & (nearest < s.pdd_m)).sum())
+        if valid.any():
+            d = distance[valid]
+            m.min_distance_m = min(m.min_distance_m, float(d.min()))
+            per_pair = d.min(axis=0)
+            for k, value in enumerate(per_pair):
+                link, body = self.link_names[k % n_links], self.body_names[k // n_links]
+                m.min_distance_per_link_m[link] = min(m.min_distance_per_link_m[link], float(value))
+                m.min_distance_per_body_m[body] = min(m.min_distance_per_body_m[body], float(value))
+        conditions = {
+            "WARN": levels == Level.WARN,
+            "STOP": levels == Level.STOP,
+            "PSD_BREACH": valid & (stop_margin < 0.0),
+            "MISSING_DATA": ~valid,
+        }
+        nearest = np.where(valid, nearest, np.inf)
+        for kind, active in conditions.items():
+            self._track(kind, t, active, nearest, near_pair, missing)
+
+    def _track(self, kind, t, active, nearest, near_pair, missing):
+        """Open, extend and close the episodes of ``kind`` over a chunk."""
+        if kind in self._open and not active[0]:
+            self.episodes.append(self._open.pop(kind))
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], active.astype(np.int8), [0]))))
+        n_links = len(self.link_names)
+        for a, b in zip(edges[::2], edges[1::2]):
+            episode = self._open.pop(kind, None) if a == 0 else None
+            if episode is None:
+                episode = Episode(kind, float(t[a]), float(t[a]), reason=missing[a] or "")
+                if kind == "WARN":
+                    self.metrics.warn_onsets += 1
+                elif kind == "STOP":
+                    self.metrics.stop_onsets += 1
+                elif kind == "PSD_BREACH":
+                    self.metrics.psd_breaches += 1
+            episode.t_end_s = float(t[b - 1])
+            k = a + int(np.argmin(nearest[a:b]))
+            if math.isfinite(nearest[k]) and not nearest[k] >= episode.min_distance_m:
+                pair = int(near_pair[k])
+                episode.min_distance_m = float(nearest[k])
+                episode.body, episode.link = self.body_names[pair // n_links], self.link_names[pair % n_links]
+            if b == len(t):
+                self._open[kind] = episode
+            else:
+                self.episodes.append(episode)
+
+    def close(self, t_end: float) -> None:
+        """Close the episodes still open at the end of the recording."""
+        for episode in self._open.values():
+            episode.t_end_s = t_end
+            self.episodes.append(episode)
+        self._open.clear()
+        self.episodes.sort(key=lambda e: (e.t_start_s, EVENT_KINDS.index(e.kind)))
+
+
+def monitor_time_base(robot: RobotTrace) -> np.ndarray:
+    """Uniform grid over the robot trace's span at its mean rate, s."""
+    n = len(robot.t)
+    if n < 2:
+        return robot.t.copy()
+    return robot.t[0] + np.arange(n) * ((robot.t[-1] - robot.t[0]) / (n - 1))
+
+
+def _chunks(n: int) -> Iterator[slice]:
+    for start in range(0, n, CHUNK):
+        yield slice(start, min(n, start + CHUNK))
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _jsonable(value):
+    """Finite floats as they are, infinities/NaN as None (JSON has neither)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def load_inputs(robot_path, body_paths, *, retime: str = "recorded", rate_hz: float | None = None,
+                skip_bad_rows: bool = False) -> tuple[RobotTrace, dict[str, BodyTrace]]:
+    """Read the robot trace and the body traces (a path with a ``part`` column, or name -> path)."""
+    robot = read_robot_trace(robot_path, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
+    bodies = read_body_traces(body_paths, retime=retime, rate_hz=None, skip_bad_rows=skip_bad_rows)
+    return robot, bodies
+
+
+def to_base_frame(body: BodyTrace, config: CellConfig) -> BodyTrace:
+    """Apply the configured mocap -> robot base transform to a body trace recorded in the mocap frame."""
+    rotation = np.asarray(config.mocap.rotation, dtype=float).reshape(3, 3)
+    translation = np.asarray(config.mocap.translation_m, dtype=float)
+    return dataclasses.replace(
+        body, position=body.position @ rotation.T + translation, velocity=body.velocity @ rotation.T
+    )
+
+
+def replay(
+    robot_path: str | Path,
+    body_paths: str | Path | Mapping[str, str | Path],
+    config: CellConfig,
+    out_dir: str | Path,
+    *,
+    tcp_only: bool = False,
+    skip_bad_rows: bool = False,
+    retime: str = "recorded",
+    rate_hz: float | None = None,
+    mocap_frame: bool = False,
+    progress: bool = False,
+) -> dict:
+    """Replay a recording through both methods and write the outputs; returns the summary.
+
+    Args:
+        robot_path: robot trace CSV (ur_rtde recorder, plain or joint_states layout).
+        body_paths: body trace CSV with a ``part`` column, or body name -> CSV.
+        config: cell configuration (its body parts must all be in the body traces).
+        out_dir: output folder (created; existing outputs are replaced).
+        tcp_only: write the TCP-only baseline to ``assessment.csv`` instead of the whole arm.
+        skip_bad_rows: skip and count malformed rows instead of failing.
+        retime: ``"recorded"`` or ``"uniform"`` time base of the input traces.
+        rate_hz: sample rate for ``retime="uniform"``.
+        mocap_frame: body traces are in the mocap frame; apply the configured transform.
+        progress: show a progress bar.
+
+    Raises:
+        TraceError: malformed input files (message names file, line and column).
+        ValueError: a configured body part has no trace.
+    """
+    robot, bodies = load_inputs(robot_path, body_paths, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
+    names = tuple(b.name for b in config.bodies)
+    absent = [n for n in names if n not in bodies]
+    if absent:
+        raise ValueError(f"no trace for body part(s) {', '.join(absent)} (traces: {', '.join(sorted(bodies))})")
+    if mocap_frame:
+        bodies = {n: to_base_frame(b, config) for n, b in bodies.items()}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stale = config.safety.stale_limit_s
+    t = monitor_time_base(robot)
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    robot_on_grid, robot_missing = resample(robot, t, stale_limit_s=stale)
+    body_grid = {n: resample(bodies[n], t, stale_limit_s=stale) for n in names}
+    centres = np.stack([body_grid[n][0].position for n in names], axis=1)
+    v_body = np.stack([body_grid[n][0].velocity for n in names], axis=1)
+    missing_reason = [None] * len(t)
+    for n in reversed(names):
+        for i in np.flatnonzero(body_grid[n][1]):
+            missing_reason[i] = f"{n} data missing (gap > {stale:.3f} s or outside its trace)"
+    for i in np.flatnonzero(robot_missing):
+        missing_reason[i] = f"robot data missing (gap > {stale:.3f} s)"
+    runs = {"whole_arm": MethodRun(config, False), "tcp_only": MethodRun(config, True)}
+    primary = runs["tcp_only" if tcp_only else "whole_arm"]
+    header = assessment_header(primary.body_names, primary.link_names)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(t), unit="samples", desc="replay")
+    with open(out / "assessment.csv", "w", newline="") as f:
+        f.write(",".join(header) + "\n")
+        for sl in _chunks(len(t)):
+            q, qd = robot_on_grid.q[sl], robot_on_grid.qd[sl]
+            results = {k: r.process(t[sl], q, qd, centres[sl], v_body[sl], missing_reason[sl], dt) for k, r in runs.items()}
+            _write_rows(f, t[sl], results["tcp_only" if tcp_only else "whole_arm"])
+            if bar is not None:
+                bar.update(sl.stop - sl.start)
+    if bar is not None:
+        bar.close()
+    for r in runs.values():
+        r.close(float(t[-1]))
+    _write_events(out / "events.csv", runs)
+    summary = _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame, t)
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
+    return summary
+
+
+def _write_rows(f, t, r) -> None:
+    """Rows of ``assessment.csv``; floats as repr (exact), values of missing-data samples empty."""
+    numbers = np.column_stack(
+        [r["distance"], r["d_ps"], r["d_ha"], r["v_approach"], r["intensity"], r["direction"], r["distances"], r["d_ha_all"]]
+    )
+    numbers[~r["valid"]] = np.nan
+    numbers[~r["valid"], 4] = 1.0
+    lines, times = [], t.tolist()
+    for i, values in enumerate(numbers.tolist()):
+        cells = ",".join("" if v != v else repr(v) for v in values)
+        pair = f"{r['body'][i]},{r['link'][i]}" if r["valid"][i] else ","
+        lines.append(f"{times[i]!r},{Level(r['level'][i]).name},{_csv_text(r['reason'][i])},{pair},{cells}\n")
+    f.write("".join(lines))
+
+
+def _csv_text(text: str) -> str:
+    """Quote a free-text cell when it needs it (commas, quotes, line breaks)."""
+    if any(c in text for c in ',"\n\r'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def _write_events(path: Path, runs: dict[str, MethodRun]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(["method", "kind", "t_start_s", "t_end_s", "duration_s", "body", "link", "min_distance_m", "reason"])
+        for method, run in runs.items():
+            for e in run.episodes:
+                writer.writerow(
+                    [method, e.kind, repr(e.t_start_s), repr(e.t_end_s), repr(e.t_end_s - e.t_start_s), e.body, e.link,
+                     "" if math.isnan(e.min_distance_m) else repr(e.min_distance_m), e.reason]
+                )
+
+
+def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame, t) -> dict:
+    return {
+        "parameters": dataclasses.asdict(config),
+        "options": {
+            "primary": "tcp_only" if tcp_only else "whole_arm",
+            "retime": retime,
+            "rate_hz": rate_hz,
+            "skip_bad_rows": skip_bad_rows,
+            "mocap_frame": mocap_frame,
+        },
+        "inputs": {
+            "robot": {
+                "file": robot.source.name,
+                "sha256": _sha256(robot.source),
+                "samples": int(len(robot.t)),
+                "derived_velocity": robot.derived_velocity,
+                "skipped_rows": robot.skipped,
+            },
+            "bodies": {
+                name: {
+                    "file": b.source.name,
+                    "sha256": _sha256(b.source),
+                    "samples": int(len(b.t)),
+                    "derived_velocity": b.derived_velocity,
+                    "skipped_rows": b.skipped,
+                }
+                for name, b in sorted(bodies.items())
+            },
+        },
+        "time_base": {"t_start_s": float(t[0]), "t_end_s": float(t[-1]), "samples": int(len(t)),
+                      "period_s": float(t[1] - t[0]) if len(t) > 1 else 0.0},
+        "metrics": {name: dataclasses.asdict(run.metrics) for name, run in runs.items()},
+    }

@@ -172,7 +172,7 @@ def test_cue_is_frame_invariant_and_bounded(q_forearm, q_world, direction, inten
 # --------------------------------------------------------------------------- protocol
 def test_frame_round_trip_and_rejections():
     frame = encode_frame("C 12 -0.250 0.800")
-    assert frame == b"$C 12 -0.250 0.800*" + frame[-3:-1] + b"\n"
+    assert frame == b"$C 12 -0.250 0.800*42\n"  # the example in docs/haptic-protocol.md
     assert decode_frame(frame[:-1]) == "C 12 -0.250 0.800"
     corrupted = frame[:-1].replace(b"0.800", b"0.900")
     for line, reason in [
@@ -367,15 +367,17 @@ def test_heartbeat_keeps_the_device_on(emulator, driver):
     assert driver.healthy and driver.stats().timeouts == 0
 
 
-def test_silent_device_times_out_and_driver_restores_the_cue(emulator, driver):
+def test_silent_device_times_out_and_driver_restores_the_cue(emulator, driver, caplog):
     cue = HapticCue(0.0, 0.7, -0.5, 0.7)
     driver.send(cue)
     assert wait_for(lambda: renders(emulator, cue), 1.0)
     emulator.fault = "deaf"
-    assert wait_for(lambda: not driver.healthy, driver.stale_s + 0.1)
-    assert wait_for(lambda: emulator.state == STATE_OFF, WATCHDOG_S + 0.2)  # device-side fail-safe
-    assert wait_for(lambda: driver.stats().timeouts >= 1, driver.reply_timeout_s)
+    with caplog.at_level(logging.WARNING, logger="coboguider.io.haptic"):
+        assert wait_for(lambda: not driver.healthy, driver.stale_s + 0.1)
+        assert wait_for(lambda: emulator.state == STATE_OFF, WATCHDOG_S + 0.2)  # device-side fail-safe
+        assert wait_for(lambda: driver.stats().timeouts >= 3, 3 * driver.reply_timeout_s)
     assert "no reply" in driver.last_error
+    assert caplog.text.count("no reply") == 1, "one warning per silence, not one per heartbeat"
     emulator.fault = None
     assert wait_for(lambda: renders(emulator, cue), 1.0), "driver did not re-send the cue"
     assert wait_for(lambda: driver.healthy, 0.5)
@@ -420,6 +422,17 @@ def test_device_disappears_and_returns(emulator, driver):
     print(f"\nunhealthy {unhealthy_after_s * 1e3:.2f} ms after the device vanished; "
           f"healthy {reconnect_s * 1e3:.1f} ms after it returned; send() while gone: "
           f"median {statistics.median(durations) * 1e6:.1f} us, max {max(durations) * 1e6:.1f} us")
+
+
+@pytest.mark.parametrize("bad", [None, HapticCue(left="loud"), HapticCue(0.5, float("nan"), 0.0, 0.5)])
+def test_malformed_cue_renders_the_stop_pattern(emulator, driver, bad, caplog):
+    with caplog.at_level(logging.ERROR, logger="coboguider.io.haptic"):
+        driver.send(bad)
+        assert wait_for(lambda: emulator.state.mode == "STOP", 0.5)
+    assert "STOP pattern" in caplog.text
+    good = HapticCue(0.1, 0.2, 0.3, 0.4)
+    driver.send(good)  # the writer thread survived
+    assert wait_for(lambda: renders(emulator, good), 0.5)
 
 
 def test_close_turns_the_bracelet_off(emulator):

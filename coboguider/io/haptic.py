@@ -14,6 +14,7 @@ Times are seconds (``time.perf_counter``).
 from __future__ import annotations
 
 import logging
+import math
 import os
 import re
 import select
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import serial
 
-from coboguider.haptics import CUE_OFF, HapticCue
+from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
 
 logger = logging.getLogger(__name__)
 
@@ -88,17 +89,23 @@ def _clip(value: float, low: float, high: float) -> float:
 def commands_for(cue: HapticCue) -> tuple[str, ...]:
     """Command bodies (without sequence numbers) that render ``cue``.
 
-    A cue with any non-finite value renders the STOP pattern (fail safe).
-    Values are clipped to their protocol ranges.
+    A malformed cue (not a HapticCue, or a non-numeric or non-finite value)
+    renders the STOP pattern (fail safe). Values are clipped to their protocol ranges.
     """
-    values = (cue.left, cue.right, cue.position, cue.force)
-    if cue.stop or not all(np.isfinite(values)):
+    try:
+        left, right, position, force = (float(v) for v in (cue.left, cue.right, cue.position, cue.force))
+        stop = bool(cue.stop)
+    except (AttributeError, TypeError, ValueError):
+        logger.error("malformed haptic cue %r: rendering the STOP pattern", cue)
         return ("S",)
-    left, right, force = (format_unit(_clip(v, 0.0, 1.0)) for v in (cue.left, cue.right, cue.force))
-    if left == right == force == "0.000":
+    if stop or not all(math.isfinite(v) for v in (left, right, position, force)):
+        if not stop:
+            logger.error("non-finite haptic cue %r: rendering the STOP pattern", cue)
+        return ("S",)
+    left_, right_, force_ = (format_unit(_clip(v, 0.0, 1.0)) for v in (left, right, force))
+    if left_ == right_ == force_ == "0.000":
         return ("O",)
-    position = format_unit(_clip(cue.position, -1.0, 1.0))
-    return (f"C {position} {force}", f"V {left} {right}")
+    return (f"C {format_unit(_clip(position, -1.0, 1.0))} {force_}", f"V {left_} {right_}")
 
 
 def expected_state(commands: tuple[str, ...]) -> str:
@@ -235,13 +242,20 @@ class RecyGlide:
         self._last_write_t = 0.0
         self._seq = 0
         self._in_flight: dict[int, tuple[float, str]] = {}
+        self._silent = False
         self._thread = threading.Thread(target=self._run, name=f"RecyGlide({port})", daemon=True)
         self._thread.start()
 
     # ----------------------------------------------------------------- caller side
     def send(self, cue: HapticCue) -> None:
-        """Ask for ``cue``; returns at once. A cue not yet written is superseded."""
+        """Ask for ``cue``; returns at once. A cue not yet written is superseded.
+
+        Anything that is not a HapticCue is logged and replaced by the STOP pattern.
+        """
         now = time.perf_counter()
+        if not isinstance(cue, HapticCue):
+            logger.error("send(%r): not a HapticCue, rendering the STOP pattern", cue)
+            cue = CUE_STOP
         with self._lock:
             self._counts["cues_sent"] += 1
             if self._pending_cue is not None:
@@ -306,10 +320,10 @@ class RecyGlide:
         with self._lock:
             self._counts[name] += n
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, reason: str, level: int = logging.WARNING) -> None:
         with self._lock:
             self._last_error = reason
-        logger.warning("RecyGlide %s: %s", self.port, reason)
+        logger.log(level, "RecyGlide %s: %s", self.port, reason)
 
     def _run(self) -> None:
         backoff = self.reopen_initial_s
@@ -327,6 +341,11 @@ class RecyGlide:
             except (serial.SerialException, OSError) as exc:
                 self._count("port_losses")
                 self._fail(f"port lost: {exc!r}")
+            except Exception as exc:  # a bug must not silently end the writer thread
+                self._count("port_losses")
+                logger.exception("RecyGlide %s: writer failed; reopening the port", self.port)
+                self._fail(f"writer failed: {exc!r}", logging.DEBUG)
+                self._stop.wait(backoff)
             finally:
                 with self._lock:
                     self._connected = False
@@ -412,7 +431,10 @@ class RecyGlide:
         for seq in expired:
             _, name = self._in_flight.pop(seq)
             self._count("timeouts")
-            self._fail(f"no reply to {name} {seq} within {self.reply_timeout_s:.3f} s")
+            # One warning per silence (until the next OK), the rest at debug level.
+            level = logging.DEBUG if self._silent else logging.WARNING
+            self._silent = True
+            self._fail(f"no reply to {name} {seq} within {self.reply_timeout_s:.3f} s", level)
 
     def _read_available(self, port: serial.Serial, buffer: bytearray) -> bytearray:
         """Read what the port has, handle complete lines, return the incomplete rest."""
@@ -455,6 +477,9 @@ class RecyGlide:
         with self._lock:
             self._counts["ok_replies"] += 1
             self._last_ok_t = now
+        if self._silent:
+            logger.info("RecyGlide %s: device answers again", self.port)
+            self._silent = False
         cue_in_flight = any(name != "H" for _, name in self._in_flight.values())
         state = " ".join(fields[2:])
         wanted = expected_state(self._commands)

@@ -442,6 +442,11 @@ def test_close_turns_the_bracelet_off(emulator):
     glide.close()  # waits (bounded) for the device to confirm "O"
     assert emulator.state == STATE_OFF
     assert cue_commands(emulator)[-1].name == "O"
+    n = len(emulator.received)
+    glide.close()
+    glide.send(CUE_STOP)  # after close: ignored, no exception, nothing written
+    time.sleep(0.05)
+    assert len(emulator.received) == n and not glide.connected
 
 
 def test_round_trip_numbers(emulator, driver):

@@ -279,7 +279,7 @@ class RecyGlide:
 
     @property
     def last_error(self) -> str:
-        """Why the driver last failed (open, lost port, ERR, timeout); "" if nothing yet."""
+        """Why the driver last failed (open, lost port, ERR, timeout, device watchdog)."""
         with self._lock:
             return self._last_error
 
@@ -296,7 +296,9 @@ class RecyGlide:
         )
 
     def close(self) -> None:
-        """Turn the bracelet off (best effort), close the port and stop the thread."""
+        """Turn the bracelet off (best effort), close the port and stop the thread. Idempotent."""
+        if self._stop.is_set():
+            return
         self._stop.set()
         self._wake()
         self._thread.join(timeout=2.0)
@@ -310,6 +312,8 @@ class RecyGlide:
         self.close()
 
     def _wake(self) -> None:
+        if self._stop.is_set() and not self._thread.is_alive():
+            return  # closed: the pipe's fds may belong to someone else by now
         try:
             os.write(self._wake_w, b"w")
         except (BlockingIOError, OSError):

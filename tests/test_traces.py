@@ -533,9 +533,10 @@ def test_resample_interpolates_and_masks_gaps_and_edges(tmp_path: Path) -> None:
     new, stale = resample(trace, t_new, stale_limit_s=0.05)
     assert isinstance(new, RobotTrace) and np.array_equal(new.t, t_new)
     np.testing.assert_allclose(new.q[1:-1], np.outer(t_new[1:-1], np.arange(1, 7)), atol=1e-15)
-    assert stale.tolist() == [True, False, False, False, True, True, False, False, False, True]
-    _, loose = resample(trace, t_new, stale_limit_s=0.1)
-    assert loose.tolist() == [True] + [False] * 8 + [True]
+    # the last sample holds until it is older than the stale limit (0.12 is 10 ms after it)
+    assert stale.tolist() == [True, False, False, False, True, True, False, False, False, False]
+    _, tight = resample(trace, t_new, stale_limit_s=0.005)
+    assert tight[-1] and not tight[-2]
 
 
 def test_resample_body_trace(tmp_path: Path) -> None:

@@ -590,13 +590,15 @@ def resample(trace: Trace, t_new: np.ndarray, *,
 
     Returns:
         (resampled trace with ``t = t_new``, ``stale`` mask of shape (M,)).
-        ``stale`` is True outside ``[t[0], t[-1]]`` and strictly inside a gap
-        longer than ``stale_limit_s``; the monitor must STOP there. Values there
+        ``stale`` is True before ``t[0]``, after ``t[-1] + stale_limit_s`` and
+        strictly inside a gap longer than ``stale_limit_s``; the monitor must STOP there. Values there
         are the interpolated (or edge-held) ones and must not be trusted.
     """
     t = trace.t
     t_new = np.asarray(t_new, dtype=np.float64)
-    stale = (t_new < t[0]) | (t_new > t[-1])
+    # Before the first sample there is no data; after the last one the last sample holds
+    # until it is older than the stale limit, as it would live.
+    stale = (t_new < t[0]) | (t_new > t[-1] + (stale_limit_s or 0.0))
     if stale_limit_s is not None and len(t) > 1:
         k = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 2)
         in_gap = (t[k + 1] - t[k] > stale_limit_s) & (t_new > t[k]) & (t_new < t[k + 1])

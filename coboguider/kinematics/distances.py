@@ -27,6 +27,9 @@ import pinocchio as pin
 from coboguider.config import TOOL_LINK, RobotConfig, ToolShape
 from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
 
+_GJK_TOLERANCE = 1e-9
+"""GJK convergence tolerance of every distance query (see WholeArmQuery.__init__)."""
+
 _INSIDE_EPS_M = 1e-6
 """Below this centre-to-witness distance the witness direction is undefined (body inside)."""
 
@@ -115,6 +118,11 @@ class WholeArmQuery:
             for link_id in range(n_links):
                 self.geom_model.addCollisionPair(pin.CollisionPair(link_id, b))
         self.geom_data = pin.GeometryData(self.geom_model)
+        for request in self.geom_data.distanceRequests:
+            # coal's default (1e-6) leaves witness points up to ~1 mm apart between calls on the
+            # same input (distances agree, being second order in the witness error); 1e-9 makes
+            # them repeatable to ~1 µm at no measurable cost.
+            request.gjk_tolerance = _GJK_TOLERANCE
         self.n_bodies = len(body_ids)
         self._results = list(self.geom_data.distanceResults)
         self._body_placements = [self.geom_data.oMg[b] for b in body_ids]

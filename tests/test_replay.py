@@ -1,0 +1,149 @@
+"""Offline replay: agreement with the live monitor, determinism, real traces, gaps and bad files."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coboguider.config import CellConfig
+from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter, read_robot_trace
+from coboguider.monitor import Monitor
+from coboguider.replay import replay
+from coboguider.state import BodyState, Level, RobotState
+
+REAL_TRACE = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur3e_real" / "trayectoria_011_result.csv"
+Q0 = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+
+
+def joint_motion(t):
+    """Shoulder-lift and elbow swinging: the arm sweeps up and down through the hand's place."""
+    w = 2 * np.pi * 0.25
+    q = Q0 + np.outer(np.sin(w * t), [0.0, 0.5, -0.4, 0.0, 0.0, 0.0])
+    qd = np.outer(w * np.cos(w * t), [0.0, 0.5, -0.4, 0.0, 0.0, 0.0])
+    return q, qd
+
+
+def make_recording(folder: Path, duration_s=4.0, rate_hz=500.0, hand=(0.5, 0.2, 1.0), gap=None) -> Path:
+    """robot.csv + bodies.csv: a swinging arm and a hand at a fixed place (optionally a mocap gap)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    t = np.arange(int(duration_s * rate_hz)) / rate_hz
+    q, qd = joint_motion(t)
+    with RobotTraceWriter(folder / "robot.csv") as w:
+        for i in range(len(t)):
+            w.write(t[i], q[i], qd[i])
+    with BodyTraceWriter(folder / "bodies.csv") as w:
+        for ti in t[::2]:
+            if gap is None or not gap[0] <= ti <= gap[1]:
+                w.write("hand", ti, hand, (0.0, 0.0, 0.0))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    return make_recording(tmp_path_factory.mktemp("rec"))
+
+
+def read_assessment(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_replay_matches_the_live_monitor_sample_by_sample(recording, tmp_path):
+    config = CellConfig()
+    replay(recording / "robot.csv", recording / "bodies.csv", config, tmp_path)
+    rows = read_assessment(tmp_path / "assessment.csv")
+    robot = read_robot_trace(recording / "robot.csv")
+    monitor = Monitor(config)
+    hand = np.array([0.5, 0.2, 1.0])
+    levels = set()
+    for i, row in enumerate(rows):
+        t = float(row["t_s"])
+        assert t == pytest.approx(robot.t[i], abs=1e-6)
+        a = monitor.step(RobotState(t, robot.q[i], robot.qd[i]), {"hand": BodyState("hand", t, hand, np.zeros(3))}, t)
+        assert row["level"] == a.level.name, (i, row, a)
+        assert float(row["distance_m"]) == pytest.approx(a.distance, abs=1e-6), (i, row["link"], a.link, row["level"], a.level)
+        assert float(row["d_ha_m"]) == pytest.approx(a.d_ha, abs=1e-6)
+        assert float(row["v_approach_m_s"]) == pytest.approx(a.v_approach, abs=1e-6)
+        assert float(row["intensity"]) == pytest.approx(a.intensity, abs=1e-6)
+        assert row["link"] == a.link
+        levels.add(a.level)
+    assert levels == {Level.CLEAR, Level.WARN, Level.STOP}  # the recording exercises every level
+
+
+def test_replay_is_byte_identical(recording, tmp_path):
+    for name in ("a", "b"):
+        replay(recording / "robot.csv", recording / "bodies.csv", CellConfig(), tmp_path / name)
+    for f in ("assessment.csv", "events.csv", "summary.json"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+
+
+def test_summary_has_both_methods_and_every_parameter(recording, tmp_path):
+    summary = replay(recording / "robot.csv", recording / "bodies.csv", CellConfig(), tmp_path)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["parameters"]["safety"]["psd_m"] == 0.25
+    assert on_disk["parameters"]["safety"]["reaction_time_s"] == 0.3243
+    whole, tcp = summary["metrics"]["whole_arm"], summary["metrics"]["tcp_only"]
+    assert whole["min_distance_m"] < tcp["min_distance_m"]
+    assert whole["min_distance_m"] == pytest.approx(min(whole["min_distance_per_link_m"].values()))
+    rows = read_assessment(tmp_path / "assessment.csv")
+    dt = summary["time_base"]["period_s"]
+    assert whole["time_stop_s"] == pytest.approx(dt * sum(r["level"] == "STOP" for r in rows))
+    assert whole["time_in_pdd_s"] == pytest.approx(dt * sum(float(r["distance_m"]) < 0.4 for r in rows), abs=2 * dt)
+    events = list(csv.DictReader(open(tmp_path / "events.csv")))
+    breaches = [e for e in events if e["method"] == "whole_arm" and e["kind"] == "PSD_BREACH"]
+    assert len(breaches) == whole["psd_breaches"] > 0
+    assert all(float(e["min_distance_m"]) < 0.25 for e in breaches)
+
+
+def test_mocap_gap_is_missing_data_and_stop(tmp_path):
+    rec = make_recording(tmp_path / "rec", hand=(0.9, -0.6, 0.9), gap=(2.0, 2.3))
+    summary = replay(rec / "robot.csv", rec / "bodies.csv", CellConfig(), tmp_path / "out")
+    events = list(csv.DictReader(open(tmp_path / "out" / "events.csv")))
+    missing = [e for e in events if e["kind"] == "MISSING_DATA" and e["method"] == "whole_arm"]
+    assert len(missing) == 1 and "hand data missing" in missing[0]["reason"]
+    assert float(missing[0]["t_start_s"]) == pytest.approx(2.0, abs=0.01)
+    assert float(missing[0]["t_end_s"]) == pytest.approx(2.3, abs=0.01)
+    rows = read_assessment(tmp_path / "out" / "assessment.csv")
+    inside = [r for r in rows if 2.01 < float(r["t_s"]) < 2.29]
+    assert inside and all(r["level"] == "STOP" and r["distance_m"] == "" for r in inside)
+    assert summary["metrics"]["whole_arm"]["missing_data_s"] == pytest.approx(0.3, abs=0.01)
+
+
+def test_real_ur3e_trace_replays(tmp_path):
+    robot = read_robot_trace(REAL_TRACE, retime="uniform", rate_hz=500.0)
+    with BodyTraceWriter(tmp_path / "hand.csv") as w:
+        for t in np.arange(robot.t[0], robot.t[-1] + 0.005, 0.004):
+            w.write("hand", t, (0.6, 0.1, 0.4), (0.0, 0.0, 0.0))
+    summary = replay(REAL_TRACE, tmp_path / "hand.csv", CellConfig(), tmp_path / "out", retime="uniform", rate_hz=500.0)
+    assert summary["time_base"]["samples"] == 1860
+    assert summary["inputs"]["robot"]["derived_velocity"] is False
+    assert summary["metrics"]["whole_arm"]["missing_data_s"] == 0.0
+    # recorded (bursty) timestamps: the 41.5 ms bursts stay under the 50 ms stale limit
+    recorded = replay(REAL_TRACE, tmp_path / "hand.csv", CellConfig(), tmp_path / "rec")
+    assert recorded["metrics"]["whole_arm"]["missing_data_s"] == 0.0
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "coboguider.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_cli_replay_and_bad_files(recording, tmp_path):
+    ok = run_cli("replay", str(recording / "robot.csv"), "--body", str(recording / "bodies.csv"), "--out", str(tmp_path / "o"), "--quiet")
+    assert ok.returncode == 0, ok.stderr
+    assert "whole arm" in ok.stdout and "TCP only" in ok.stdout
+    bad = tmp_path / "bad.csv"
+    text = (recording / "robot.csv").read_text().splitlines()
+    text[5] = text[5].replace(text[5].split(",")[3], "abc", 1)
+    bad.write_text("\n".join(text) + "\n")
+    result = run_cli("replay", str(bad), "--body", str(recording / "bodies.csv"), "--out", str(tmp_path / "x"), "--quiet")
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert "bad.csv:6" in result.stderr and "actual_q_2" in result.stderr
+    skipped = run_cli("replay", str(bad), "--body", str(recording / "bodies.csv"), "--out", str(tmp_path / "y"), "--quiet", "--skip-bad-rows")
+    assert skipped.returncode == 0 and "skipped rows" in skipped.stdout
+    missing = run_cli("replay", str(recording / "robot.csv"), "--body", f"elbow={recording / 'bodies.csv'}", "--out", str(tmp_path / "z"))
+    assert missing.returncode == 2 and "Traceback" not in missing.stderr

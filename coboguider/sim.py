@@ -179,7 +179,6 @@ class RobotProgram:
         """Write one cycle as ``t,q0..q5`` (s, rad), first and last row both home, for the
         controller emulator (``ur_controller --trajectory``), which loops it."""
         t, q = self.sample(rate_hz, self.period_s)
-        q[-1] = q[0]  # the cycle closes exactly (the loop in state() wraps the last sample to 0)
         lines = ["t," + ",".join(f"q{i}" for i in range(6))]
         lines += [",".join(repr(float(x)) for x in (tk, *qk)) for tk, qk in zip(t, q)]
         path = Path(path)
@@ -342,7 +341,10 @@ class HandModel:
 
     :meth:`state` is a pure function of time given what was scheduled so far (reaches through
     :meth:`follow_program`, reactions through :meth:`stimulate`); scheduling only changes the
-    future. It is independent of the monitor: a mocap sender can stream it as it is.
+    future. It is independent of the monitor: a mocap sender can stream it as it is, calling
+    ``follow_program(tau, t)`` with the robot's program time (``follow_program(t, t)`` for a
+    robot assumed never to stop) and ``stimulate(t)`` when the bracelet receives a cue.
+    Schedule from one thread; :meth:`state` may be called from another meanwhile.
 
     Args:
         program: the robot program whose cycle the worker follows.
@@ -449,16 +451,18 @@ class HandModel:
 
     def state(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Hand sphere centre (m) and velocity (m/s), base frame, at ``t_s``."""
-        k = bisect.bisect_right(self._starts, t_s) - 1
-        if k >= 0 and t_s <= self._segments[k].t1_s:
-            p, v, _ = self._segments[k].at(t_s)
+        starts, segments = self._track  # one reference: safe while another thread schedules
+        k = bisect.bisect_right(starts, t_s) - 1
+        if k >= 0 and t_s <= segments[k].t1_s:
+            p, v, _ = segments[k].at(t_s)
             return p, v
         p, v, _ = self.rest(t_s)
         return p, v
 
     def reaching(self, t_s: float) -> bool:
         """True while the hand is out on a reach (going out or holding), not returning."""
-        return any(a.t_start_s <= t_s < min(a.back_start_s, a.withdrawn_at_s or math.inf) for a in self.actions)
+        return any(a.t_start_s <= t_s < (a.back_start_s if a.withdrawn_at_s is None else a.withdrawn_at_s)
+                   for a in self.actions)
 
     @property
     def stimuli(self) -> list[Stimulus]:
@@ -490,8 +494,8 @@ class HandModel:
                 t_free = withdraw + WITHDRAW_S
                 segments.append(quintic(withdraw, WITHDRAW_S, cut.at(withdraw), self.rest(t_free)))
             actions.append(Action(reach, start, t_free, withdraw))
-        self._segments = [s for s in segments if s.duration_s > 0]
-        self._starts = [s.t0_s for s in self._segments]
+        segments = [s for s in segments if s.duration_s > 0]
+        self._track = ([s.t0_s for s in segments], segments)
         self.actions = actions
         """Every reach started so far, as it happened (or is scheduled to happen)."""
         records = []
@@ -637,7 +641,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResu
             robot_out.write_state(robot)
             assessment = monitor.step(robot, {HAND: body}, t)
             if assessment.inputs_ok:
-                min_distance = min(min_distance, assessment.distance)
+                min_distance = min(min_distance, float(assessment.distances.min()))
             if level == Level.CLEAR and assessment.level > Level.CLEAR:
                 stimulus = hand.stimulate(t)
                 log.info("t=%.3f s: %s onset (%s): stimulus, %s", t, assessment.level.name,

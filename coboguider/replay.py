@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import CellConfig
+from coboguider.io.recording import ASSESSMENT_FILE, assessment_header, assessment_row
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace, resample
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.monitor import LevelFilter, pair_field
@@ -43,17 +44,6 @@ CHUNK = 2048
 """Samples processed per vectorised chunk."""
 
 EVENT_KINDS = ("WARN", "STOP", "PSD_BREACH", "MISSING_DATA")
-
-
-def assessment_header(body_names: tuple[str, ...], link_names: tuple[str, ...]) -> list[str]:
-    """Columns of ``assessment.csv`` (units in the names)."""
-    pairs = [f"{b}_{link}" for b in body_names for link in link_names]
-    return (
-        ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s"]
-        + ["intensity", "dir_x", "dir_y", "dir_z"]
-        + [f"d_{p}_m" for p in pairs]
-        + [f"d_ha_{p}_m" for p in pairs]
-    )
 
 
 @dataclass
@@ -321,7 +311,7 @@ def replay(
         from tqdm import tqdm
 
         bar = tqdm(total=len(t), unit="samples", desc="replay")
-    with open(out / "assessment.csv", "w", newline="") as f:
+    with open(out / ASSESSMENT_FILE, "w", newline="") as f:
         f.write(",".join(header) + "\n")
         for sl in _chunks(len(t)):
             q, qd = robot_on_grid.q[sl], robot_on_grid.qd[sl]
@@ -340,25 +330,17 @@ def replay(
 
 
 def _write_rows(f, t, r) -> None:
-    """Rows of ``assessment.csv``; floats as repr (exact), values of missing-data samples empty."""
+    """Rows of ``assessment.csv``; the values of missing-data samples are empty."""
     numbers = np.column_stack(
         [r["distance"], r["d_ps"], r["d_ha"], r["v_approach"], r["intensity"], r["direction"], r["distances"], r["d_ha_all"]]
     )
     numbers[~r["valid"]] = np.nan
     numbers[~r["valid"], 4] = 1.0
-    lines, times = [], t.tolist()
+    lines, times, valid = [], t.tolist(), r["valid"]
     for i, values in enumerate(numbers.tolist()):
-        cells = ",".join("" if v != v else repr(v) for v in values)
-        pair = f"{r['body'][i]},{r['link'][i]}" if r["valid"][i] else ","
-        lines.append(f"{times[i]!r},{Level(r['level'][i]).name},{_csv_text(r['reason'][i])},{pair},{cells}\n")
+        body, link = (r["body"][i], r["link"][i]) if valid[i] else ("", "")
+        lines.append(assessment_row(times[i], Level(r["level"][i]).name, r["reason"][i], body, link, values))
     f.write("".join(lines))
-
-
-def _csv_text(text: str) -> str:
-    """Quote a free-text cell when it needs it (commas, quotes, line breaks)."""
-    if any(c in text for c in ',"\n\r'):
-        return '"' + text.replace('"', '""') + '"'
-    return text
 
 
 def _write_events(path: Path, runs: dict[str, MethodRun]) -> None:

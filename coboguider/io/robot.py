@@ -170,14 +170,23 @@ def probe_rtde(host: str, deadline_s: float) -> str | None:
     return None
 
 
+def dashboard_command(host: str, command: str, deadline_s: float) -> str:
+    """Send one dashboard command (port 29999) and return its answer line.
+
+    Raises:
+        OSError: no answer within ``deadline_s``, or the connection failed.
+    """
+    with _deadline_socket(host, DASHBOARD_PORT, deadline_s) as sock:
+        f = sock.makefile("rwb", buffering=0)
+        f.readline()
+        f.write(command.encode() + b"\n")
+        return f.readline().decode(errors="replace").strip()
+
+
 def probe_dashboard(host: str, deadline_s: float) -> str | None:
     """Read the dashboard welcome and ask ``PolyscopeVersion``; None if answered, else why not."""
     try:
-        with _deadline_socket(host, DASHBOARD_PORT, deadline_s) as sock:
-            f = sock.makefile("rwb", buffering=0)
-            f.readline()
-            f.write(b"PolyscopeVersion\n")
-            version = f.readline().decode(errors="replace").strip()
+        version = dashboard_command(host, "PolyscopeVersion", deadline_s)
     except OSError as exc:
         return f"dashboard {host}:{DASHBOARD_PORT} did not answer: {exc or type(exc).__name__}"
     return None if version else "dashboard gave no PolyscopeVersion"
@@ -375,6 +384,27 @@ class URRobot:
             return False
         ok, result = self._io.call("setSpeedSlider", clamped, deadline_s=self.config.call_deadline_s)
         return ok and result is not False
+
+    def resume(self) -> bool:
+        """Restart the robot program after a stop (dashboard ``unlock protective stop`` if needed, ``play``).
+
+        Only for cells whose risk assessment allows an automatic restart once the separation is
+        restored (speed and separation monitoring); True if the controller accepted ``play``.
+        """
+        if self.config.reaction == "observe":
+            log.warning("resume requested on an observe-only link: no command sent")
+            return False
+        try:
+            if self.config.reaction == "protective_stop":
+                dashboard_command(self.config.host, "unlock protective stop", self.config.call_deadline_s)
+            answer = dashboard_command(self.config.host, "play", self.config.call_deadline_s)
+        except OSError as exc:
+            log.error("resume: dashboard %s did not answer: %s", self.config.host, exc)
+            return False
+        if answer.lower().startswith("failed"):
+            log.error("resume refused by the controller: %s", answer)
+            return False
+        return True
 
     def reconnect(self) -> bool:
         """Drop the current interfaces and connect afresh (ur_rtde's own reconnect ignores the frequency)."""

@@ -1,0 +1,340 @@
+"""Live view: a separate process draws the newest monitor state at <= 30 Hz, dropping frames.
+
+The monitor's loop calls :meth:`LiveViewer.publish` at its own rate. ``publish`` only keeps
+a reference to its arguments (newest wins, nothing is copied, nothing blocks). A copier
+thread in the monitor's process wakes at the drawing rate, writes the newest state into a
+shared-memory block guarded by a sequence counter (a seqlock: the writer never waits), and
+counts the states that were overwritten before being copied (dropped). The drawer process
+reads the newest complete block, turns it into scene properties
+(:meth:`~coboguider.viewer.scene.CellScene.frame`) and sends only what changed to the
+meshcat server, a third process listening on ``host`` (127.0.0.1 by default) only.
+
+Arrays handed to ``publish`` must not be modified in place afterwards (the monitor's
+Assessment and RobotState arrays are fresh each step).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import multiprocessing as mp
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from coboguider.config import TOOL_LINK, CellConfig
+from coboguider.state import Assessment, Level
+from coboguider.viewer.server import Server, start_server
+
+log = logging.getLogger(__name__)
+
+MAX_RATE_HZ = 30.0
+READY_TIMEOUT_S = 60.0
+_SCALARS = ("t", "level", "inputs_ok", "body", "link", "distance", "d_ps", "d_ha", "v_approach",
+            "dir_x", "dir_y", "dir_z")
+
+
+def _layout(n_bodies: int, n_links: int) -> dict[str, slice]:
+    """Slices of the shared block: seq | q | bodies | scalars | distances | d_ha_all."""
+    sizes = (("seq", 1), ("q", 6), ("bodies", 3 * n_bodies), ("scalars", len(_SCALARS)),
+             ("distances", n_bodies * n_links), ("d_ha_all", n_bodies * n_links))
+    out, start = {}, 0
+    for name, n in sizes:
+        out[name] = slice(start, start + n)
+        start += n
+    out["size"] = slice(start, start)
+    return out
+
+
+def monitored_links(config: CellConfig, tcp_only: bool) -> tuple[str, ...]:
+    """Link names in the monitor's order (as :class:`~coboguider.monitor.Monitor` uses them)."""
+    if tcp_only:
+        return ("tcp",)
+    return tuple(config.robot.links) + ((TOOL_LINK,) if config.robot.tool else ())
+
+
+@dataclass(frozen=True)
+class LiveStats:
+    """Counters of a live viewer.
+
+    Attributes:
+        published: states handed to ``publish``.
+        copied: states copied to the drawer's shared block.
+        dropped: states overwritten before being copied, plus copies the drawer never drew.
+        drawn: frames the drawer drew.
+        last_frame_ms: wall time of the drawer's last frame (compute + meshcat calls), ms.
+        max_frame_ms: the longest frame so far, ms.
+        drawer_alive: the drawing process is running.
+    """
+
+    published: int
+    copied: int
+    dropped: int
+    drawn: int
+    last_frame_ms: float
+    max_frame_ms: float
+    drawer_alive: bool
+
+
+class LiveViewer:
+    """Live meshcat view of the cell, fed newest-wins by the monitor.
+
+    Args:
+        config: the cell configuration.
+        host: address the meshcat server listens on (loopback by default).
+        port: its HTTP port; None picks a free one from 7000.
+        max_rate_hz: drawing rate limit, Hz (<= 30).
+        tcp_only: the monitor runs the paper's TCP-only method; None reads the config.
+        show_tcp_field: also draw the TCP-only field in a whole-arm run.
+    """
+
+    def __init__(self, config: CellConfig, host: str = "127.0.0.1", port: int | None = None, *,
+                 max_rate_hz: float = MAX_RATE_HZ, tcp_only: bool | None = None,
+                 show_tcp_field: bool = False):
+        self.config = config
+        self.host, self.port = host, port
+        self.period_s = 1.0 / min(max_rate_hz, MAX_RATE_HZ)
+        self.tcp_only = config.robot.tcp_only if tcp_only is None else tcp_only
+        self.show_tcp_field = show_tcp_field
+        self.body_names = tuple(b.name for b in config.bodies)
+        self.link_names = monitored_links(config, self.tcp_only)
+        self._layout = _layout(len(self.body_names), len(self.link_names))
+        self.url: str | None = None
+        self._server: Server | None = None
+        self._drawer: mp.process.BaseProcess | None = None
+        self._latest: tuple | None = None
+        self._published = 0
+        self._copied_at = 0
+        self._copied = 0
+        self._dropped = 0
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._copier: threading.Thread | None = None
+
+    # ----------------------------------------------------------------- lifecycle
+
+    def start(self) -> str:
+        """Start the server and the drawer, wait until the scene is built; print and return the URL."""
+        ctx = mp.get_context("spawn")
+        self._server = start_server(self.host, self.port)
+        n = self._layout["size"].start
+        self._block = ctx.Array("d", n, lock=False)
+        self._block_view = np.frombuffer(self._block, dtype=np.float64)
+        self._drawer_stats = ctx.Array("d", 3, lock=False)  # drawn, skipped copies, last frame ms
+        self._drawer_max = ctx.Value("d", 0.0, lock=False)
+        self._ready, self._drawer_stop = ctx.Event(), ctx.Event()
+        self._drawer = ctx.Process(
+            target=_draw_loop, name="coboguider-viewer", daemon=True,
+            args=(self.config, self.tcp_only, self.show_tcp_field, self._server.zmq_url, self._block,
+                  self._drawer_stats, self._drawer_max, self._layout, self.period_s,
+                  self._ready, self._drawer_stop))
+        self._drawer.start()
+        if not self._ready.wait(READY_TIMEOUT_S):
+            self.close()
+            raise RuntimeError(f"viewer drawer did not build the scene within {READY_TIMEOUT_S} s")
+        self._copier = threading.Thread(target=self._copy_loop, name="coboguider-viewer-copier", daemon=True)
+        self._copier.start()
+        self.url = self._server.web_url
+        print(f"CoboGuider live view: {self.url}")
+        return self.url
+
+    def close(self) -> None:
+        """Stop the copier, the drawer and the server (idempotent)."""
+        self._stop.set()
+        self._wake.set()
+        if self._copier is not None:
+            self._copier.join(2.0)
+            self._copier = None
+        if self._drawer is not None:
+            self._drawer_stop.set()
+            self._drawer.join(3.0)
+            if self._drawer.is_alive():
+                self._drawer.kill()
+                self._drawer.join(2.0)
+            self._drawer = None
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+
+    def __enter__(self) -> LiveViewer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ----------------------------------------------------------------- the hot path
+
+    def publish(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray], assessment: Assessment) -> None:
+        """Hand the newest state to the viewer: joint positions (rad, (6,)), body centres (base
+        frame, m, by name) and the assessment. Never blocks, never copies; newest wins."""
+        self._latest = (q, body_positions, assessment)
+        self._published += 1
+
+    # ----------------------------------------------------------------- copier
+
+    def stats(self) -> LiveStats:
+        """Current counters (see :class:`LiveStats`)."""
+        s = self._drawer_stats
+        return LiveStats(self._published, self._copied, self._dropped + int(s[1]), int(s[0]), float(s[2]),
+                         float(self._drawer_max.value), self._drawer is not None and self._drawer.is_alive())
+
+    def _copy_loop(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(self.period_s)
+            latest, published = self._latest, self._published
+            if latest is None or published == self._copied_at:
+                continue
+            try:
+                self._write(*latest)
+            except Exception:  # a malformed state must not kill the viewer; it is shown as STOP
+                log.exception("viewer: could not copy a published state; shown as bad input")
+                self._write_bad()
+            self._dropped += published - self._copied_at - 1
+            self._copied_at = published
+            self._copied += 1
+
+    def _write(self, q, body_positions: Mapping[str, np.ndarray], a: Assessment) -> None:
+        lay, block = self._layout, np.empty(self._layout["size"].start)
+        block[lay["q"]] = np.asarray(q, dtype=float).reshape(6)
+        bodies = block[lay["bodies"]].reshape(-1, 3)
+        for i, name in enumerate(self.body_names):
+            p = body_positions.get(name)
+            bodies[i] = np.nan if p is None else np.asarray(p, dtype=float).reshape(3)
+        rows = [list(a.body_names).index(b) if b in a.body_names else -1 for b in self.body_names]
+        cols = [list(a.link_names).index(lk) if lk in a.link_names else -1 for lk in self.link_names]
+        for name, src in (("distances", a.distances), ("d_ha_all", a.d_ha_all)):
+            src = np.asarray(src, dtype=float)
+            out = block[lay[name]].reshape(len(rows), len(cols))
+            for i, r in enumerate(rows):
+                for j, c in enumerate(cols):
+                    out[i, j] = src[r, c] if r >= 0 and c >= 0 else np.nan
+        d = np.asarray(a.direction, dtype=float).reshape(3)
+        block[lay["scalars"]] = (
+            a.t, int(a.level), float(a.inputs_ok),
+            self.body_names.index(a.body) if a.body in self.body_names else -1,
+            self.link_names.index(a.link) if a.link in self.link_names else -1,
+            a.distance, a.d_ps, a.d_ha, a.v_approach, d[0], d[1], d[2])
+        self._commit(block)
+
+    def _write_bad(self) -> None:
+        block = np.full(self._layout["size"].start, np.nan)
+        block[self._layout["scalars"]] = (math.nan, int(Level.STOP), 0.0, -1, -1) + (math.nan,) * 7
+        self._commit(block)
+
+    def _commit(self, block: np.ndarray) -> None:
+        """Seqlock write: odd sequence while writing, even when complete."""
+        view = self._block_view
+        seq = view[0]
+        view[0] = seq + 1
+        view[1:] = block[1:]
+        view[0] = seq + 2
+
+
+def read_block(view: np.ndarray, layout: dict[str, slice], body_names: tuple[str, ...],
+               link_names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, np.ndarray], Assessment]:
+    """Decode a copied shared block into (q, body positions, assessment)."""
+    nb, nl = len(body_names), len(link_names)
+    s = dict(zip(_SCALARS, view[layout["scalars"]]))
+    bodies = view[layout["bodies"]].reshape(nb, 3)
+    bi, li = int(s["body"]) if math.isfinite(s["body"]) else -1, int(s["link"]) if math.isfinite(s["link"]) else -1
+    level = Level(int(s["level"])) if s["level"] in (0, 1, 2) else Level.STOP
+    a = Assessment(
+        t=s["t"], level=level, reason="", body=body_names[bi] if bi >= 0 else "",
+        link=link_names[li] if li >= 0 else "", distance=s["distance"], d_ps=s["d_ps"], d_ha=s["d_ha"],
+        v_approach=s["v_approach"], direction=np.array([s["dir_x"], s["dir_y"], s["dir_z"]]),
+        intensity=math.nan, distances=view[layout["distances"]].reshape(nb, nl),
+        d_ha_all=view[layout["d_ha_all"]].reshape(nb, nl), v_approach_all=np.full((nb, nl), np.nan),
+        body_names=body_names, link_names=link_names, inputs_ok=s["inputs_ok"] == 1.0)
+    return view[layout["q"]].copy(), {n: bodies[i] for i, n in enumerate(body_names)}, a
+
+
+def _draw_loop(config, tcp_only, show_tcp_field, zmq_url, block, stats, frame_max, layout, period_s,
+               ready, stop) -> None:
+    """Drawer process: build the scene, then draw the newest complete block at most every period."""
+    import meshcat
+
+    from coboguider.viewer.scene import CellScene, send_changes
+
+    logging.basicConfig(level=logging.INFO)
+    vis = meshcat.Visualizer(zmq_url=zmq_url)
+    scene = CellScene(config, tcp_only=tcp_only, show_tcp_field=show_tcp_field)
+    scene.build(vis)
+    body_names = tuple(b.name for b in config.bodies)
+    link_names = monitored_links(config, tcp_only)
+    shared = np.frombuffer(block, dtype=np.float64)
+    sent: dict = {}
+    last_seq = 0.0
+    ready.set()
+    while not stop.is_set():
+        t0 = time.perf_counter()
+        seq = shared[0]
+        if seq != last_seq and seq % 2 == 0:
+            copy = shared.copy()
+            if shared[0] == seq:  # not torn
+                stats[1] += max(0.0, (seq - last_seq) / 2 - 1)
+                last_seq = seq
+                try:
+                    send_changes(vis, scene.frame(*read_block(copy, layout, body_names, link_names)), sent)
+                except Exception:
+                    log.exception("viewer: could not draw a frame")
+                ms = (time.perf_counter() - t0) * 1e3
+                stats[0] += 1
+                stats[2] = ms
+                frame_max.value = max(frame_max.value, ms)
+        stop.wait(max(0.0, period_s - (time.perf_counter() - t0)))
+
+
+def bench(n: int = 20000, seed: int = 0) -> dict[str, float]:
+    """Print and return the cost of ``publish()`` and the monitor step with the viewer off and on.
+
+    Runs the real :class:`~coboguider.monitor.Monitor` on random states (UR10 workspace) with a
+    started :class:`LiveViewer` (server and drawer running, no browser needed). Values in µs.
+    """
+    from coboguider.bench import time_calls
+    from coboguider.monitor import Monitor
+    from coboguider.state import BodyState, RobotState
+
+    config = CellConfig()
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-np.pi, np.pi, (n, 6))
+    qd = rng.uniform(-0.5, 0.5, (n, 6))
+    hand = rng.uniform([-1.2, -1.2, -0.2], [1.2, 1.2, 1.4], (n, 3))
+    v = rng.uniform(-0.5, 0.5, (n, 3))
+    robots = [RobotState(i * 0.002, q[i], qd[i]) for i in range(n)]
+    bodies = [{"hand": BodyState("hand", i * 0.002, hand[i], v[i])} for i in range(n)]
+    positions = [{"hand": hand[i]} for i in range(n)]
+    monitor = Monitor(config)
+    last: list[Assessment] = [monitor.step(robots[0], bodies[0], 0.0)]
+
+    def off(i: int) -> None:
+        monitor.step(robots[i], bodies[i], i * 0.002)
+
+    with LiveViewer(config) as viewer:
+        def on(i: int) -> None:
+            a = monitor.step(robots[i], bodies[i], i * 0.002)
+            viewer.publish(q[i], positions[i], a)
+
+        def publish_only(i: int) -> None:
+            viewer.publish(q[i], positions[i], last[0])
+
+        t_off = time_calls("monitor step, viewer off", off, n)
+        t_on = time_calls("monitor step + publish, viewer on", on, n)
+        t_pub = time_calls("publish()", publish_only, n)
+        time.sleep(0.2)
+        stats = viewer.stats()
+    out = {"publish_median_us": t_pub.median_us, "publish_p99_us": t_pub.p99_us,
+           "step_off_median_us": t_off.median_us, "step_off_p99_us": t_off.p99_us,
+           "step_on_median_us": t_on.median_us, "step_on_p99_us": t_on.p99_us,
+           "overhead_pct": 100.0 * (t_on.median_us / t_off.median_us - 1.0),
+           "drawn": stats.drawn, "dropped": stats.dropped, "frame_ms_max": stats.max_frame_ms}
+    print(f"publish():                     median {t_pub.median_us:7.2f} µs   p99 {t_pub.p99_us:7.2f} µs")
+    print(f"monitor step, viewer off:      median {t_off.median_us:7.2f} µs   p99 {t_off.p99_us:7.2f} µs")
+    print(f"monitor step + publish, on:    median {t_on.median_us:7.2f} µs   p99 {t_on.p99_us:7.2f} µs")
+    print(f"overhead of the viewer:        {out['overhead_pct']:+.1f} % (limit +10 %)")
+    print(f"drawer: {stats.drawn} frames drawn, {stats.dropped} states dropped, "
+          f"longest frame {stats.max_frame_ms:.1f} ms")
+    return out

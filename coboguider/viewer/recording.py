@@ -1,0 +1,217 @@
+"""A recording directory: ``robot.csv``, ``bodies.csv`` and ``assessment.csv``.
+
+``robot.csv`` and ``bodies.csv`` are the trace layouts of :mod:`coboguider.io.traces`
+(ur_rtde recorder: ``timestamp,actual_q_0..5,actual_qd_0..5``; bodies:
+``timestamp,part,x,y,z,vx,vy,vz``). ``assessment.csv`` holds one
+:class:`~coboguider.state.Assessment` a row::
+
+    t_s, level, reason, body, link, distance_m, d_ps_m, d_ha_m, v_approach_m_s, intensity,
+    dir_x, dir_y, dir_z, then per pair d_<body>_<link>_m and d_ha_<body>_<link>_m
+
+All three share the monitor's clock (s). Units SI, robot base frame.
+
+Reading is forgiving where a viewer must be: a row with an unknown level is shown as STOP,
+an unparsable number as NaN (a warning is logged for each, with the line number); a
+missing column or an empty file is a :class:`ValueError` naming the file and column.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coboguider.config import TOOL_LINK, UR10_LINKS
+from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace
+from coboguider.state import Assessment, Level
+
+log = logging.getLogger(__name__)
+
+ROBOT_FILE = "robot.csv"
+BODIES_FILE = "bodies.csv"
+ASSESSMENT_FILE = "assessment.csv"
+SCALAR_COLUMNS = (
+    "t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m",
+    "v_approach_m_s", "intensity", "dir_x", "dir_y", "dir_z",
+)
+"""The fixed leading columns of ``assessment.csv``."""
+KNOWN_LINKS = UR10_LINKS + (TOOL_LINK, "tcp")
+"""Link names that can appear in per-pair columns."""
+
+
+def pair_columns(body_names: tuple[str, ...], link_names: tuple[str, ...]) -> tuple[str, ...]:
+    """Per-pair column names, body-major: all ``d_`` columns then all ``d_ha_`` columns."""
+    pairs = [(b, lk) for b in body_names for lk in link_names]
+    return tuple(f"d_{b}_{lk}_m" for b, lk in pairs) + tuple(f"d_ha_{b}_{lk}_m" for b, lk in pairs)
+
+
+def assessment_header(body_names: tuple[str, ...], link_names: tuple[str, ...]) -> tuple[str, ...]:
+    """The full ``assessment.csv`` header for these bodies and links."""
+    return SCALAR_COLUMNS + pair_columns(body_names, link_names)
+
+
+def assessment_row(a: Assessment) -> list[str]:
+    """One ``assessment.csv`` row (``repr`` floats, exact on reading back)."""
+    scalars = [a.t, a.level.name, a.reason, a.body, a.link, a.distance, a.d_ps, a.d_ha,
+               a.v_approach, a.intensity, *np.asarray(a.direction, dtype=float)]
+    cells = [v if isinstance(v, str) else repr(float(v)) for v in scalars]
+    cells += [repr(float(v)) for v in np.asarray(a.distances, dtype=float).ravel()]
+    cells += [repr(float(v)) for v in np.asarray(a.d_ha_all, dtype=float).ravel()]
+    return cells
+
+
+@dataclass(frozen=True)
+class AssessmentTable:
+    """The rows of ``assessment.csv`` as arrays (N rows).
+
+    Attributes:
+        t: assessment times, s, (N,).
+        level: levels, (N,) ints (:class:`Level` values).
+        reason, body, link: text columns, N strings each.
+        distance, d_ps, d_ha, v_approach, intensity: scalars of the threatening pair, (N,);
+            m, m, m, m/s, 1.
+        direction: unit vector link witness -> body, (N, 3).
+        distances, d_ha_all: per pair, m, (N, n_bodies, n_links).
+        body_names, link_names: labels of the pair axes.
+    """
+
+    t: np.ndarray
+    level: np.ndarray
+    reason: tuple[str, ...]
+    body: tuple[str, ...]
+    link: tuple[str, ...]
+    distance: np.ndarray
+    d_ps: np.ndarray
+    d_ha: np.ndarray
+    v_approach: np.ndarray
+    intensity: np.ndarray
+    direction: np.ndarray
+    distances: np.ndarray
+    d_ha_all: np.ndarray
+    body_names: tuple[str, ...]
+    link_names: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def assessment(self, i: int) -> Assessment:
+        """Row ``i`` as an :class:`Assessment` (``inputs_ok`` is False when its distance is NaN)."""
+        shape = self.distances.shape[1:]
+        return Assessment(
+            t=float(self.t[i]), level=Level(int(self.level[i])), reason=self.reason[i],
+            body=self.body[i], link=self.link[i], distance=float(self.distance[i]),
+            d_ps=float(self.d_ps[i]), d_ha=float(self.d_ha[i]),
+            v_approach=float(self.v_approach[i]), direction=self.direction[i],
+            intensity=float(self.intensity[i]), distances=self.distances[i],
+            d_ha_all=self.d_ha_all[i], v_approach_all=np.full(shape, np.nan),
+            body_names=self.body_names, link_names=self.link_names,
+            inputs_ok=math.isfinite(float(self.distance[i])),
+        )
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A whole recording directory, read."""
+
+    path: Path
+    robot: RobotTrace
+    bodies: dict[str, BodyTrace]
+    assessments: AssessmentTable
+
+
+def parse_pair_columns(header: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Body and link names from the per-pair ``d_<body>_<link>_m`` columns, in header order."""
+    bodies: list[str] = []
+    links: list[str] = []
+    for name in header:
+        if not name.startswith("d_") or name.startswith("d_ha_") or not name.endswith("_m"):
+            continue
+        if name in SCALAR_COLUMNS or name == "d_ps_m":
+            continue
+        middle = name[2:-2]
+        link = next((lk for lk in KNOWN_LINKS if middle.endswith("_" + lk)), None)
+        if link is None:
+            continue
+        body = middle[: -len(link) - 1]
+        if body not in bodies:
+            bodies.append(body)
+        if link not in links:
+            links.append(link)
+    return tuple(bodies), tuple(links)
+
+
+def _number(text: str, path: Path, line: int, column: str) -> float:
+    try:
+        return float(text) if text != "" else math.nan
+    except ValueError:
+        log.warning("%s:%d, column %r: %r is not a number, shown as NaN", path, line, column, text)
+        return math.nan
+
+
+def _level(text: str, path: Path, line: int) -> int:
+    try:
+        return int(Level[text])
+    except KeyError:
+        log.warning("%s:%d: unknown level %r, shown as STOP", path, line, text)
+        return int(Level.STOP)
+
+
+def read_assessments(path: str | Path) -> AssessmentTable:
+    """Read ``assessment.csv`` (see the module docstring for the layout and error handling)."""
+    path = Path(path)
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        header = tuple(next(reader, ()))
+        rows = [r for r in reader if r]
+    missing = [c for c in SCALAR_COLUMNS if c not in header]
+    if missing:
+        raise ValueError(f"{path}: not an assessment file, missing column {missing[0]!r}")
+    body_names, link_names = parse_pair_columns(header)
+    wanted = pair_columns(body_names, link_names)
+    absent = [c for c in wanted if c not in header]
+    if absent:
+        raise ValueError(f"{path}: missing per-pair column {absent[0]!r}")
+    if not rows:
+        raise ValueError(f"{path}: no assessment rows")
+    col = {name: i for i, name in enumerate(header)}
+    numeric = ("t_s", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s", "intensity",
+               "dir_x", "dir_y", "dir_z") + wanted
+    values = np.full((len(rows), len(numeric)), np.nan)
+    texts = {name: [] for name in ("reason", "body", "link")}
+    levels = np.empty(len(rows), dtype=int)
+    for k, row in enumerate(rows):
+        line = k + 2
+        if len(row) != len(header):
+            log.warning("%s:%d: %d cells, expected %d; shown as STOP", path, line, len(row), len(header))
+            row = (row + [""] * len(header))[: len(header)]
+            row[col["level"]] = "STOP"
+        for j, name in enumerate(numeric):
+            values[k, j] = _number(row[col[name]], path, line, name)
+        levels[k] = _level(row[col["level"]], path, line)
+        for name in texts:
+            texts[name].append(row[col[name]])
+    shape = (len(rows), len(body_names), len(link_names))
+    n_pairs = len(body_names) * len(link_names)
+    return AssessmentTable(
+        t=values[:, 0], level=levels, reason=tuple(texts["reason"]), body=tuple(texts["body"]),
+        link=tuple(texts["link"]), distance=values[:, 1], d_ps=values[:, 2], d_ha=values[:, 3],
+        v_approach=values[:, 4], intensity=values[:, 5], direction=values[:, 6:9],
+        distances=values[:, 9 : 9 + n_pairs].reshape(shape),
+        d_ha_all=values[:, 9 + n_pairs :].reshape(shape),
+        body_names=body_names, link_names=link_names,
+    )
+
+
+def read_recording(directory: str | Path) -> Recording:
+    """Read the three files of a recording directory."""
+    directory = Path(directory)
+    return Recording(
+        path=directory,
+        robot=read_robot_trace(directory / ROBOT_FILE),
+        bodies=read_body_traces(directory / BODIES_FILE),
+        assessments=read_assessments(directory / ASSESSMENT_FILE),
+    )

@@ -76,6 +76,21 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _demo(args: argparse.Namespace) -> int:
+    from coboguider.demo import demo_config, format_demo, run_demo
+    from coboguider.replay import replay
+
+    print(f"CoboGuider demo: emulated UR10, RecyGlide and mocap for {args.duration:.0f} s (Ctrl-C ends it early)")
+    result = run_demo(args.duration, args.out, seed=args.seed, tcp_only=args.tcp_only)
+    print(format_demo(result))
+    rec = result.recording
+    summary = replay(rec / "robot.csv", rec / "bodies.csv", demo_config(), rec / "replay")
+    print("\nreplay of the recording (both methods on the same data):")
+    print(format_summary(summary))
+    print(f"events: {rec / 'replay' / 'events.csv'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coboguider", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -84,6 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--samples", type=int, default=5000, help="random samples per variant")
     bench.add_argument("--seed", type=int, default=0)
     bench.set_defaults(func=_bench)
+    demo = commands.add_parser("demo", help="the live monitor on an emulated cell (no hardware)")
+    demo.add_argument("--duration", type=float, default=20.0, help="run time, s")
+    demo.add_argument("--out", help="recording folder (default recordings/demo-<time>)")
+    demo.add_argument("--seed", type=int, default=0, help="seed of the simulated worker")
+    demo.add_argument("--tcp-only", action="store_true", help="the paper's TCP-only method")
+    demo.set_defaults(func=_demo)
     rp = commands.add_parser("replay", help="run the monitor over recorded traces")
     rp.add_argument("robot", help="robot trace CSV (ur_rtde recorder or timestamp,q0..q5[,qd0..qd5])")
     rp.add_argument("--body", action="append", required=True, metavar="NAME=FILE",

@@ -1,0 +1,230 @@
+"""``coboguider demo``: the live monitor on an emulated cell, end to end, no hardware.
+
+Everything that talks to hardware is the real code path, against protocol-level emulators:
+
+- the UR10: :mod:`coboguider.io.emulators.ur_controller` in its own process (RTDE, dashboard,
+  script port) playing the simulated part-supply cycle; the real ur_rtde client talks to it;
+- the RecyGlide bracelet: :class:`~coboguider.io.emulators.recyglide.RecyGlideEmulator` on a
+  pseudo-terminal, driven by pyserial;
+- the mocap: :class:`~coboguider.io.emulators.mocap_sender.MocapSender` streaming the simulated
+  worker's hand (:class:`~coboguider.sim.HandModel`) over UDP at 2 kHz. The hand reacts to what
+  the bracelet emulator renders: a cue switched on is a stimulus, so the worker withdraws
+  after the reaction time, as in the paper's study.
+
+The emulated robot stops on a PSD breach (``stopJ``), slows while WARN (speed slider) and is
+restarted from the dashboard when the separation is restored (``auto_resume``, a setting for
+speed and separation monitoring cells only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from coboguider.config import CellConfig
+from coboguider.io.haptic import RecyGlide
+from coboguider.io.mocap import MocapReceiver
+from coboguider.io.recording import Recorder
+from coboguider.io.robot import URLinkConfig, URRobot, probe_rtde
+from coboguider.io.emulators.mocap_sender import MocapSender
+from coboguider.live import LiveLoop, LoopStats, RobotReactions, RobotReader, latency_summary
+from coboguider.sim import HandModel, RobotProgram
+
+log = logging.getLogger(__name__)
+
+DEMO_HOST = "127.0.0.1"
+MOCAP_RATE_HZ = 2000.0
+
+
+@dataclass
+class DemoResult:
+    """What a demo run did and where it left its recording."""
+
+    recording: Path
+    stats: LoopStats
+    latency: dict
+    stops_sent: int
+    resumes_sent: int
+    stimuli: int
+    withdrawals: int
+    mocap_counters: dict
+    haptic_stats: object
+    recorder_dropped: int
+
+
+def demo_config(host: str = DEMO_HOST) -> CellConfig:
+    """The embedded defaults, with the robot reactions a demo shows: stop, slow while WARN."""
+    base = CellConfig()
+    robot = dataclasses.replace(base.robot, host=host, speed_scaling=True, reaction="stop_j")
+    mocap = dataclasses.replace(base.mocap, bind_host=host, bind_port=0, allowed_sources=(host,))
+    return dataclasses.replace(base, robot=robot, mocap=mocap)
+
+
+def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s: float = 20.0) -> subprocess.Popen:
+    """Start the UR controller emulator process and wait until RTDE answers."""
+    log_file = open(log_path, "w")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
+         "--trajectory", str(trajectory), "--frequency", "500", "--log-level", "WARNING"],
+        stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True,
+    )
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"robot emulator exited with code {proc.returncode}; see {log_path}")
+        if probe_rtde(host, 0.5) is None:
+            return proc
+        time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError(f"robot emulator on {host} did not answer within {timeout_s:.0f} s; see {log_path}")
+
+
+class SimulatedWorker:
+    """Drives the hand model: follows the robot program, reacts to the bracelet's cues.
+
+    Args:
+        hand: the hand model streamed by the mocap sender.
+        bracelet: the bracelet emulator (its rendered state is what the worker feels).
+        loop: the live loop (for the robot's newest joint velocities).
+        t0: the mocap sender's time origin (``time.monotonic()`` at its start), s.
+    """
+
+    def __init__(self, hand: HandModel, bracelet, loop: LiveLoop, t0: float, period_s: float = 0.002):
+        self.hand, self.bracelet, self.loop, self.t0, self.period_s = hand, bracelet, loop, t0, period_s
+        self.tau_s = 0.0
+        self.stimuli = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="simulated-worker", daemon=True)
+
+    def start(self) -> SimulatedWorker:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        felt = False
+        last = time.monotonic()
+        while not self._stop.wait(self.period_s):
+            now = time.monotonic()
+            robot = self.loop._robot
+            # The program time advances while the emulated robot moves (it pauses when stopped).
+            if robot is not None and (abs(robot.qd).max() > 1e-3 or self.tau_s == 0.0):
+                self.tau_s += now - last
+            last = now
+            t = now - self.t0
+            self.hand.follow_program(self.tau_s, t)
+            state = self.bracelet.state
+            on = state.mode != "OFF" and (state.mode == "STOP" or state.left > 0 or state.right > 0)
+            if on and not felt:
+                self.hand.stimulate(t)
+                self.stimuli += 1
+            felt = on
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: int = 0,
+             tcp_only: bool = False, viewer=None) -> DemoResult:
+    """Run the emulated cell for ``duration_s``; Ctrl-C ends it early, cleanly."""
+    from coboguider.io.emulators.recyglide import RecyGlideEmulator
+
+    config = demo_config()
+    folder = Path(out_dir) if out_dir else Path("recordings") / time.strftime("demo-%Y%m%d-%H%M%S")
+    folder.mkdir(parents=True, exist_ok=False)
+    program = RobotProgram()
+    trajectory = program.write_trajectory_csv(folder / "program.csv", rate_hz=125.0)
+    cleanup = []
+    interrupted = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    try:
+        emulator = start_robot_emulator(trajectory, config.robot.host, folder / "robot-emulator.log")
+        cleanup.append(lambda: _terminate(emulator))
+        robot = URRobot(URLinkConfig(host=config.robot.host, frequency_hz=config.robot.frequency_hz,
+                                     reaction=config.robot.reaction, stale_limit_s=config.safety.stale_limit_s,
+                                     call_deadline_s=config.robot.call_deadline_s))
+        if not robot.connect():
+            raise RuntimeError(f"could not connect to the robot emulator on {config.robot.host}")
+        cleanup.insert(0, robot.close)  # disconnect before the emulator goes (field notes)
+        bracelet = RecyGlideEmulator()
+        port = bracelet.start()
+        cleanup.insert(0, bracelet.stop)
+        haptic = RecyGlide(port, config.haptic.baudrate)
+        cleanup.insert(0, haptic.close)
+        config = dataclasses.replace(config, haptic=dataclasses.replace(config.haptic, port=port))
+        reactions = RobotReactions(robot, config, auto_resume=True)
+        cleanup.insert(0, reactions.close)
+        loop_recorder = Recorder(folder, [b.name for b in config.bodies], _link_names(config, tcp_only),
+                                 {"kind": "demo", "seed": seed, "duration_s": duration_s, "tcp_only": tcp_only,
+                                  "config": dataclasses.asdict(config), "mocap_rate_hz": MOCAP_RATE_HZ})
+        cleanup.insert(0, loop_recorder.close)
+        loop = LiveLoop(config, haptic=haptic, reactions=reactions, recorder=loop_recorder, viewer=viewer,
+                        tcp_only=tcp_only)
+        receiver = MocapReceiver.from_config(config, on_sample=loop.on_mocap, queue_size=None).start()
+        cleanup.insert(0, receiver.stop)
+        hand = HandModel(program, seed=seed, feedback="haptic")
+        t0 = time.monotonic()
+        sender = MocapSender(receiver.address, motion=hand.state, rate_hz=MOCAP_RATE_HZ).start()
+        cleanup.insert(0, sender.stop)
+        worker = SimulatedWorker(hand, bracelet, loop, t0).start()
+        cleanup.insert(0, worker.stop)
+        reader = RobotReader(robot, loop.put).start()
+        cleanup.insert(0, reader.stop)
+        watcher = threading.Thread(target=lambda: (interrupted.wait(duration_s + 5), loop.stop()), daemon=True)
+        watcher.start()
+        stats = loop.run(duration_s)
+        withdrawals = sum(1 for s in hand.stimuli if s.outcome == "withdrew")
+        return DemoResult(folder, stats, latency_summary(stats.latencies_s), reactions.stops_sent,
+                          reactions.resumes_sent, worker.stimuli, withdrawals, receiver.counters(),
+                          haptic.stats(), loop_recorder.dropped)
+    finally:
+        for step in cleanup:
+            try:
+                step()
+            except Exception as exc:  # teardown must go on whatever one part does
+                log.error("demo teardown: %s", exc)
+        signal.signal(signal.SIGINT, previous)
+
+
+def _link_names(config: CellConfig, tcp_only: bool) -> list[str]:
+    if tcp_only:
+        return ["tcp"]
+    return list(config.robot.links) + (["tool"] if config.robot.tool else [])
+
+
+def _terminate(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5.0)
+
+
+def format_demo(result: DemoResult) -> str:
+    """A readable summary of a demo run."""
+    s = result.stats
+    lines = [
+        f"recording: {result.recording}",
+        f"monitor steps: {s.steps} (robot samples {s.robot_samples}, mocap samples {s.body_samples}, "
+        f"assessed newest-wins skips {s.skipped_newest_wins})",
+        "time per level: " + ", ".join(f"{k} {v}" for k, v in s.levels.items()),
+        f"robot stopped {result.stops_sent} times, resumed {result.resumes_sent} times",
+        f"haptic stimuli felt by the simulated worker: {result.stimuli}, withdrawals: {result.withdrawals}",
+        f"minimum distance: {s.min_distance_m:.3f} m",
+    ]
+    lines += [f"  {link:16s} {d:.3f} m" for link, d in s.min_distance_per_link_m.items()]
+    lat = result.latency
+    lines.append(f"latency sample arrival -> haptic cue: median {lat['median_us']:.0f} µs, p99 {lat['p99_us']:.0f} µs")
+    lines.append(f"mocap: {result.mocap_counters.get('accepted', 0)} accepted, "
+                 f"{sum(v for k, v in result.mocap_counters.items() if k not in ('accepted',))} dropped or counted")
+    if result.recorder_dropped:
+        lines.append(f"WARNING: {result.recorder_dropped} rows could not be recorded")
+    return "\n".join(lines)

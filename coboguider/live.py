@@ -1,0 +1,279 @@
+"""The live monitor on a cell: sources -> monitor -> sinks.
+
+Sources (each on its own thread) put samples on one queue:
+
+- the robot reader polls :class:`~coboguider.io.robot.URRobot` (ur_rtde) and reconnects a
+  lost link;
+- the mocap receiver (:class:`~coboguider.io.mocap.MocapReceiver`) delivers every accepted
+  datagram.
+
+The monitor loop takes every sample from the queue, assesses with the newest robot sample
+and the newest sample of each body part, and hands the assessment to the sinks:
+
+- the haptic bracelet (:class:`~coboguider.io.haptic.RecyGlide`, never blocks);
+- the robot reactions (:class:`RobotReactions`, on their own thread: stop on a PSD breach,
+  speed slider by level, slow or stop while the bracelet is unreachable);
+- the recorder (:class:`~coboguider.io.recording.Recorder`, every robot and body sample and
+  every assessment, in the formats ``coboguider replay`` reads);
+- an optional viewer (newest state only).
+
+When several samples wait in the queue, all are recorded but only the newest state is
+assessed (newest wins); those skipped are counted. Without any sample for ``tick_s`` the
+loop still steps, so silent sources turn into STOP within the stale limit.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coboguider.config import CellConfig
+from coboguider.haptics import cue_for
+from coboguider.monitor import Monitor
+from coboguider.state import Assessment, BodyState, Level, RobotState
+
+log = logging.getLogger(__name__)
+
+
+class RobotReactions:
+    """What the robot does about the level, on a thread of its own (commands have deadlines).
+
+    - STOP onset: ``robot.stop()`` (the configured reaction: stopJ, speedStop, protective stop).
+    - Leaving STOP: ``robot.resume()`` when ``auto_resume`` (cells whose risk assessment allows
+      an automatic restart), else the robot waits for the operator.
+    - ``speed_scaling``: speed slider 1.0 while CLEAR, ``warn_speed_fraction`` while WARN.
+    - Bracelet unreachable: ``on_lost = "slow"`` caps the slider at ``warn_speed_fraction``,
+      ``"stop"`` treats it as STOP.
+    - ``observe`` reaction: nothing is ever sent.
+
+    Args:
+        robot: a connected :class:`~coboguider.io.robot.URRobot` (or anything with ``stop``,
+            ``resume`` and ``set_speed_fraction``).
+        config: the cell configuration.
+        auto_resume: restart the program when the level leaves STOP.
+    """
+
+    def __init__(self, robot, config: CellConfig, auto_resume: bool = False):
+        self.robot, self.config, self.auto_resume = robot, config, auto_resume
+        self.stops_sent = 0
+        self.resumes_sent = 0
+        self._wanted: tuple[Level, bool] | None = None
+        self._applied: tuple[Level, float] = (Level.CLEAR, 1.0)
+        self._event = threading.Event()
+        self._closed = False
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, name="robot-reactions", daemon=True)
+        self._thread.start()
+
+    def update(self, level: Level, bracelet_ok: bool) -> None:
+        """Newest level and bracelet health; returns at once (newest wins)."""
+        with self._lock:
+            changed = self._wanted != (level, bracelet_ok)
+            self._wanted = (level, bracelet_ok)
+        if changed:
+            self._event.set()
+
+    def _target(self, level: Level, bracelet_ok: bool) -> tuple[Level, float]:
+        r, lost = self.config.robot, self.config.haptic.on_lost
+        if not bracelet_ok and lost == "stop":
+            level = Level.STOP
+        fraction = 1.0
+        if r.speed_scaling and level == Level.WARN:
+            fraction = r.warn_speed_fraction
+        if not bracelet_ok and lost == "slow":
+            fraction = min(fraction, r.warn_speed_fraction)
+        return level, fraction
+
+    def _run(self) -> None:
+        if self.config.robot.reaction == "observe":
+            return
+        while not self._closed:
+            self._event.wait(0.1)
+            self._event.clear()
+            with self._lock:
+                wanted = self._wanted
+            if wanted is None:
+                continue
+            level, fraction = self._target(*wanted)
+            applied_level, applied_fraction = self._applied
+            if level == Level.STOP and applied_level != Level.STOP:
+                log.warning("robot: sending %s", self.config.robot.reaction)
+                self.robot.stop()
+                self.stops_sent += 1
+            elif level != Level.STOP and applied_level == Level.STOP and self.auto_resume:
+                log.info("robot: separation restored, resuming the program")
+                self.robot.resume()
+                self.resumes_sent += 1
+            if fraction != applied_fraction and (self.config.robot.speed_scaling or fraction < 1.0 or applied_fraction < 1.0):
+                self.robot.set_speed_fraction(fraction)
+            self._applied = (level, fraction)
+
+    def close(self) -> None:
+        self._closed = True
+        self._event.set()
+        self._thread.join(timeout=5.0)
+
+
+class RobotReader:
+    """Source thread: newest robot samples onto the queue; reconnects a dead link every ``retry_s``."""
+
+    def __init__(self, robot, put: Callable[[tuple], None], poll_s: float = 0.0005, retry_s: float = 1.0):
+        self.robot, self._put, self.poll_s, self.retry_s = robot, put, poll_s, retry_s
+        self.samples = 0
+        self.reconnects = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="robot-reader", daemon=True)
+
+    def start(self) -> RobotReader:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        last_try = time.monotonic()
+        while not self._stop.is_set():
+            state = self.robot.read()
+            if state is not None:
+                self.samples += 1
+                self._put(("robot", state))
+            elif not self.robot.is_alive() and time.monotonic() - last_try >= self.retry_s:
+                last_try = time.monotonic()
+                log.warning("robot link dead: reconnecting")
+                if self.robot.reconnect():
+                    self.reconnects += 1
+                    log.info("robot link back")
+            self._stop.wait(self.poll_s)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
+@dataclass
+class LoopStats:
+    """What the live loop did. Latencies in s (arrival of the sample that triggered the step
+    -> haptic cue handed to the driver)."""
+
+    steps: int = 0
+    robot_samples: int = 0
+    body_samples: int = 0
+    skipped_newest_wins: int = 0
+    levels: dict[str, int] = field(default_factory=lambda: {level.name: 0 for level in Level})
+    latencies_s: list[float] = field(default_factory=list)
+    min_distance_m: float = float("inf")
+    min_distance_per_link_m: dict[str, float] = field(default_factory=dict)
+
+
+class LiveLoop:
+    """The monitor loop: one queue of samples in, assessments out to the sinks.
+
+    Args:
+        config: cell configuration.
+        haptic: bracelet driver (``send(cue)``, ``healthy``) or None.
+        reactions: robot reactions sink or None (observe only, no robot commands).
+        recorder: recorder sink or None.
+        viewer: object with ``publish(q, bodies, assessment)`` or None.
+        tick_s: longest wait for a sample before stepping anyway, s.
+        tcp_only: the paper's TCP-only method instead of the whole arm.
+    """
+
+    def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
+                 recorder=None, viewer=None, tick_s: float = 0.005, tcp_only: bool | None = None,
+                 keep_latencies: int = 200_000):
+        self.config = config
+        self.monitor = Monitor(config, tcp_only=tcp_only)
+        self.haptic, self.reactions, self.recorder, self.viewer = haptic, reactions, recorder, viewer
+        self.tick_s = tick_s
+        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.stats = LoopStats(min_distance_per_link_m={link: float("inf") for link in self.monitor.link_names})
+        self._keep_latencies = keep_latencies
+        self._robot: RobotState | None = None
+        self._bodies: dict[str, BodyState] = {}
+        self._orientation = None
+        self._hand = config.bodies[0].name
+        self._stop = threading.Event()
+        self.last: Assessment | None = None
+
+    def put(self, item: tuple) -> None:
+        """Source side: ``("robot", RobotState)`` or ``("body", BodyState)``; thread safe."""
+        self.queue.put(item)
+
+    def on_mocap(self, received) -> None:
+        """MocapReceiver ``on_sample`` callback."""
+        self.queue.put(("body", received.state))
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def run(self, duration_s: float | None = None) -> LoopStats:
+        """Run until :meth:`stop` or ``duration_s``; returns the statistics."""
+        end = None if duration_s is None else time.monotonic() + duration_s
+        get, stats = self.queue.get, self.stats
+        while not self._stop.is_set() and (end is None or time.monotonic() < end):
+            try:
+                items = [get(timeout=self.tick_s)]
+            except queue.Empty:
+                items = []
+            while True:  # drain: record everything, assess the newest
+                try:
+                    items.append(self.queue.get_nowait())
+                except queue.Empty:
+                    break
+            arrival = None
+            for kind, state in items:
+                if kind == "robot":
+                    self._robot = state
+                    stats.robot_samples += 1
+                    if self.recorder is not None:
+                        self.recorder.put_robot(state)
+                else:
+                    self._bodies[state.name] = state
+                    stats.body_samples += 1
+                    if state.name == self._hand and state.orientation is not None:
+                        self._orientation = state.orientation
+                    if self.recorder is not None:
+                        self.recorder.put_body(state)
+                arrival = state.t if arrival is None else max(arrival, state.t)
+            if len(items) > 1:
+                stats.skipped_newest_wins += len(items) - 1
+            self._step(arrival)
+        return stats
+
+    def _step(self, arrival: float | None) -> None:
+        now = time.monotonic()
+        a = self.monitor.step(self._robot, self._bodies, now)
+        bracelet_ok = True
+        if self.haptic is not None:
+            self.haptic.send(cue_for(a, self._orientation))
+            bracelet_ok = self.haptic.healthy
+        stats = self.stats
+        if arrival is not None and len(stats.latencies_s) < self._keep_latencies:
+            stats.latencies_s.append(time.monotonic() - arrival)
+        if self.reactions is not None:
+            self.reactions.update(a.level, bracelet_ok)
+        if self.recorder is not None:
+            self.recorder.put_assessment(a)
+        if self.viewer is not None and self._robot is not None:
+            self.viewer.publish(self._robot.q, {n: b.position for n, b in self._bodies.items()}, a)
+        stats.steps += 1
+        stats.levels[a.level.name] += 1
+        if a.inputs_ok:
+            stats.min_distance_m = min(stats.min_distance_m, a.distance)
+            per_link = a.distances.min(axis=0)
+            for link, d in zip(self.monitor.link_names, per_link.tolist()):
+                if d < stats.min_distance_per_link_m[link]:
+                    stats.min_distance_per_link_m[link] = d
+        self.last = a
+
+
+def latency_summary(latencies_s: list[float]) -> dict[str, float]:
+    """Median and p99 of the latencies, µs."""
+    if not latencies_s:
+        return {"n": 0, "median_us": float("nan"), "p99_us": float("nan")}
+    x = np.asarray(latencies_s) * 1e6
+    return {"n": len(x), "median_us": float(np.median(x)), "p99_us": float(np.percentile(x, 99))}

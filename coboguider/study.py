@@ -30,6 +30,7 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -38,6 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import CellConfig, ConfigError, load_config
+from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE as BODIES_CSV, ROBOT_FILE as ROBOT_CSV
+from coboguider.io.recording import SESSION_FILE as SESSION_JSON
 from coboguider.io.traces import TraceError, resample
 from coboguider.replay import _jsonable, _sha256, load_inputs, monitor_time_base, replay, to_base_frame
 
@@ -53,7 +56,8 @@ TESTED = ("time_in_pdd_s", "min_distance_m")
 """Metrics compared between conditions with the statistical tests."""
 DESCRIBED = ("time_in_pdd_s", "min_distance_m", "psd_breaches", "time_warn_s", "time_stop_s", "missing_data_s")
 """Per-recording metrics in ``results.csv`` and in the per-condition description."""
-ROBOT_CSV, BODIES_CSV, SESSION_JSON, SUMMARY_JSON = "robot.csv", "bodies.csv", "session.json", "summary.json"
+SUMMARY_JSON = "summary.json"
+REPLAY_SUBDIR = "replay"
 REPLAY_OPTIONS = {"retime": "recorded", "rate_hz": None, "skip_bad_rows": False}
 """Replay options of a study (``mocap_frame`` comes from ``session.json``)."""
 
@@ -158,6 +162,7 @@ class RecordingResult:
         path: the recording folder.
         session: its labels.
         source: ``"summary.json"`` (reused) or ``"replayed"``.
+        replay_dir: where its ``summary.json`` (and the replay's other outputs) are.
         duration_s: span of the monitor's time base, s.
         metrics: ``summary.json`` metrics per method (``whole_arm``, ``tcp_only``).
     """
@@ -165,6 +170,7 @@ class RecordingResult:
     path: Path
     session: Session
     source: str
+    replay_dir: Path
     duration_s: float
     metrics: Mapping[str, Mapping[str, object]]
 
@@ -174,8 +180,18 @@ class RecordingResult:
         return math.nan if v is None else float(v)
 
 
+def replay_dir(recording: Path) -> Path:
+    """Where the replay outputs of a recording go: the folder itself, unless it holds an
+    ``assessment.csv`` with no ``summary.json`` beside it (the live monitor's own log, which a
+    replay must not replace): then its ``replay/`` subfolder."""
+    recording = Path(recording)
+    if (recording / ASSESSMENT_FILE).exists() and not (recording / SUMMARY_JSON).exists():
+        return recording / REPLAY_SUBDIR
+    return recording
+
+
 def analyze_recording(recording: Path, config: CellConfig, *, force_replay: bool = False) -> RecordingResult:
-    """Replay one recording (or reuse its matching ``summary.json``); outputs go into its folder."""
+    """Replay one recording (or reuse its matching ``summary.json``); outputs go to :func:`replay_dir`."""
     recording = Path(recording)
     if not recording.is_dir():
         raise StudyError(f"{recording}: not a recording folder")
@@ -184,7 +200,8 @@ def analyze_recording(recording: Path, config: CellConfig, *, force_replay: bool
         if not (recording / name).is_file():
             raise StudyError(f"{recording}: no {name}")
     summary, source = None, "summary.json"
-    summary_path = recording / SUMMARY_JSON
+    out = replay_dir(recording)
+    summary_path = out / SUMMARY_JSON
     if summary_path.is_file() and not force_replay:
         try:
             summary = json.loads(summary_path.read_text())
@@ -192,17 +209,17 @@ def analyze_recording(recording: Path, config: CellConfig, *, force_replay: bool
         except (json.JSONDecodeError, AttributeError, TypeError) as exc:
             why = f"it is not a replay summary ({exc})"
         if why is not None:
-            log.info("%s: replaying again: %s %s", recording, SUMMARY_JSON, why)
+            log.info("%s: replaying again: %s %s", recording, summary_path, why)
             summary = None
     if summary is None:
         source = "replayed"
         try:
-            summary = replay(recording / ROBOT_CSV, recording / BODIES_CSV, config, recording,
+            summary = replay(recording / ROBOT_CSV, recording / BODIES_CSV, config, out,
                              mocap_frame=session.mocap_frame, **REPLAY_OPTIONS)
         except (TraceError, ValueError) as exc:
             raise StudyError(f"{recording}: cannot replay: {exc}") from None
     tb = summary["time_base"]
-    result = RecordingResult(recording, session, source, float(tb["t_end_s"] - tb["t_start_s"]), summary["metrics"])
+    result = RecordingResult(recording, session, source, out, float(tb["t_end_s"] - tb["t_start_s"]), summary["metrics"])
     if result.metrics["whole_arm"]["valid_samples"] == 0:
         raise StudyError(f"{recording}: no valid sample (every sample is missing data): nothing to analyse")
     return result
@@ -384,15 +401,17 @@ def analyze(recordings: Sequence[str | Path], config: CellConfig, *, force_repla
     return StudyResult(results, stats, config)
 
 
-def result_rows(result: StudyResult) -> list[dict]:
-    """Rows of ``results.csv``: labels, source, duration and the metrics of both methods."""
+def result_rows(result: StudyResult, relative_to: Path | None = None) -> list[dict]:
+    """Rows of ``results.csv``: labels, source, duration and the metrics of both methods
+    (recording paths relative to ``relative_to`` when given)."""
     rows = []
     for r in result.recordings:
-        row = {"recording": str(r.path), "participant": r.session.participant, "condition": r.session.condition,
+        path = os.path.relpath(r.path, relative_to) if relative_to is not None else str(r.path)
+        row = {"recording": path, "participant": r.session.participant, "condition": r.session.condition,
                "source": r.source, "duration_s": r.duration_s}
         for method in METHODS:
             for metric in DESCRIBED:
-                row[f"{method}_{metric}"] = r.value(method, metric)
+                row[f"{method}_{metric}"] = r.metrics[method][metric]
         for link, v in r.metrics["whole_arm"]["min_distance_per_link_m"].items():
             row[f"whole_arm_min_distance_{link}_m"] = math.nan if v is None else v
         rows.append(row)
@@ -454,16 +473,17 @@ def format_report(result: StudyResult) -> str:
 
 
 def write_outputs(result: StudyResult, study_dir: str | Path, *, plots: bool = True) -> list[Path]:
-    """Write ``results.csv``, ``statistics.json``, ``report.txt`` and the PNG figures."""
+    """Write ``results.csv`` (recording paths relative to ``study_dir``), ``statistics.json``,
+    ``report.txt`` and the PNG figures; returns the paths written."""
     out = Path(study_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rows = result_rows(result)
+    rows = result_rows(result, out)
     fields = list(dict.fromkeys(k for row in rows for k in row))
     with open(out / "results.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fields, lineterminator="\n", restval="")
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else
+            writer.writerow({k: ("" if v is None or isinstance(v, float) and math.isnan(v) else
                                  repr(v) if isinstance(v, float) else v) for k, v in row.items()})
     (out / "statistics.json").write_text(json.dumps(_jsonable(result.statistics), indent=1, sort_keys=True) + "\n")
     (out / "report.txt").write_text(format_report(result) + "\n")

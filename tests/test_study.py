@@ -318,3 +318,17 @@ def test_generate_study_labels_and_feedback(tmp_path):
         generate_study(tmp_path / "g", participants=1, seed=3, duration_s=1.0)
     with pytest.raises(StudyError, match="at least 1"):
         generate_study(tmp_path / "h", participants=0)
+
+
+def test_live_assessment_log_is_never_replaced(tmp_path):
+    """A live recording's own assessment.csv (no summary.json beside it) stays; the replay goes to replay/."""
+    rec = make_recording(tmp_path / "live", "P1", "VH", [(1.0, 2.0, 0.30)], duration_s=3.0)
+    (rec / "session.json").write_text(json.dumps({"participant": "P1", "condition": "VH", "started": "now",
+                                                  "config": {"safety": {"psd_m": 0.25}}}))
+    (rec / "assessment.csv").write_text("t_s,level\n0.0,CLEAR\n")
+    result = study.analyze_recording(rec, CONFIG)
+    assert result.replay_dir == rec / "replay" and (rec / "replay" / "summary.json").is_file()
+    assert (rec / "assessment.csv").read_text() == "t_s,level\n0.0,CLEAR\n"
+    assert result.session.extra["started"] == "now"
+    assert result.value("tcp_only", "time_in_pdd_s") == pytest.approx(1.0, abs=1e-9)
+    assert study.analyze_recording(rec, CONFIG).source == "summary.json"

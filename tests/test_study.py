@@ -332,3 +332,14 @@ def test_live_assessment_log_is_never_replaced(tmp_path):
     assert result.session.extra["started"] == "now"
     assert result.value("tcp_only", "time_in_pdd_s") == pytest.approx(1.0, abs=1e-9)
     assert study.analyze_recording(rec, CONFIG).source == "summary.json"
+
+
+def test_add_parser_wires_study_subcommands():
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="coboguider")
+    study.add_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["study", "analyze", "a", "b", "--out", "o"])
+    assert args.func is study.main_analyze and args.recordings == ["a", "b"] and args.out == "o"
+    args = parser.parse_args(["study", "generate", "--out", "g", "--participants", "3", "--seed", "2"])
+    assert args.func is study.main_generate and (args.participants, args.seed, args.duration) == (3, 2, 30.0)

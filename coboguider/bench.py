@@ -118,3 +118,61 @@ def format_report(timings: list[Timing]) -> str:
         lines.append(f"whole-arm step / pybullet distances only: {ratio:6.2f}x (target <= 0.5x)")
     lines.append(f"whole-arm step targets: median <= 25 µs ({whole.median_us:.1f}), p99 <= 80 µs ({whole.p99_us:.1f})")
     return "\n".join(lines)
+
+
+_REPLAY_RUN = """
+import json, resource, sys, time
+from coboguider.config import CellConfig
+from coboguider.kinematics.ur10 import load_ur10
+from coboguider.replay import replay
+load_ur10()
+folder, baseline = sys.argv[1], sys.argv[2] == "1"
+t0 = time.perf_counter()
+s = replay(folder + "/robot.csv", folder + "/bodies.csv", CellConfig(), folder + "/out" + sys.argv[2], baseline=baseline)
+dt = time.perf_counter() - t0
+print(json.dumps({"samples": s["time_base"]["samples"], "seconds": dt,
+                  "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def write_long_trace(folder, duration_s: float, rate_hz: float = 500.0) -> None:
+    """A simulated part-supply recording (open loop) of ``duration_s`` at ``rate_hz``."""
+    from pathlib import Path
+
+    from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+    from coboguider.sim import HandModel, RobotProgram
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    program = RobotProgram()
+    hand = HandModel(program, seed=0, feedback="none")
+    with RobotTraceWriter(folder / "robot.csv") as robot, BodyTraceWriter(folder / "bodies.csv") as bodies:
+        for t in (np.arange(int(duration_s * rate_hz)) / rate_hz).tolist():
+            q, qd = program.state(t)
+            robot.write(t, q, qd)
+            hand.follow_program(t, t)
+            p, v = hand.state(t)
+            bodies.write("hand", t, p, v)
+
+
+def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0)) -> str:
+    """Replay throughput (samples/s, one process = one core) and peak memory for traces of
+    several lengths, with and without the TCP-only baseline run beside the whole arm."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    lines = [f"{'trace':>10s} {'baseline':>9s} {'samples':>9s} {'samples/s':>10s} {'peak RSS MB':>12s}"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for m in minutes:
+            folder = f"{tmp}/{m:g}min"
+            write_long_trace(folder, m * 60.0)
+            for baseline in ("0", "1"):
+                out = subprocess.run([sys.executable, "-c", _REPLAY_RUN, folder, baseline],
+                                     capture_output=True, text=True, check=True)
+                r = json.loads(out.stdout.strip().splitlines()[-1])
+                lines.append(f"{m:>7g} min {'TCP-only' if baseline == '1' else 'none':>9s} {r['samples']:>9d} "
+                             f"{r['samples'] / r['seconds']:>10.0f} {r['max_rss_mb']:>12.0f}")
+    lines.append("whole-arm, 1 body part; target >= 50,000 samples/s per core, memory flat with length")
+    return "\n".join(lines)

@@ -10,6 +10,11 @@ import sys
 def _bench(args: argparse.Namespace) -> int:
     from coboguider.bench import format_report, run_bench
 
+    if args.replay:
+        from coboguider.bench import run_replay_bench
+
+        print(run_replay_bench(tuple(args.minutes)))
+        return 0
     print(format_report(run_bench(n=args.samples, seed=args.seed)))
     return 0
 
@@ -98,6 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="time the monitor step against its baselines")
     bench.add_argument("--samples", type=int, default=5000, help="random samples per variant")
     bench.add_argument("--seed", type=int, default=0)
+    bench.add_argument("--replay", action="store_true", help="replay throughput and memory instead")
+    bench.add_argument("--minutes", type=float, nargs="+", default=[1.0, 10.0], help="trace lengths for --replay")
     bench.set_defaults(func=_bench)
     demo = commands.add_parser("demo", help="the live monitor on an emulated cell (no hardware)")
     demo.add_argument("--duration", type=float, default=20.0, help="run time, s")

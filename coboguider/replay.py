@@ -262,6 +262,7 @@ def replay(
     rate_hz: float | None = None,
     mocap_frame: bool = False,
     progress: bool = False,
+    baseline: bool = True,
 ) -> dict:
     """Replay a recording through both methods and write the outputs; returns the summary.
 
@@ -276,6 +277,7 @@ def replay(
         rate_hz: sample rate for ``retime="uniform"``.
         mocap_frame: body traces are in the mocap frame; apply the configured transform.
         progress: show a progress bar.
+        baseline: also run the other method (TCP-only beside whole-arm) for the summary.
 
     Raises:
         TraceError: malformed input files (message names file, line and column).
@@ -303,8 +305,11 @@ def replay(
             missing_reason[i] = f"{n} data missing (gap > {stale:.3f} s or outside its trace)"
     for i in np.flatnonzero(robot_missing):
         missing_reason[i] = f"robot data missing (gap > {stale:.3f} s)"
+    primary_name = "tcp_only" if tcp_only else "whole_arm"
     runs = {"whole_arm": MethodRun(config, False), "tcp_only": MethodRun(config, True)}
-    primary = runs["tcp_only" if tcp_only else "whole_arm"]
+    if not baseline:
+        runs = {primary_name: runs[primary_name]}
+    primary = runs[primary_name]
     header = assessment_header(primary.body_names, primary.link_names)
     bar = None
     if progress:
@@ -316,7 +321,7 @@ def replay(
         for sl in _chunks(len(t)):
             q, qd = robot_on_grid.q[sl], robot_on_grid.qd[sl]
             results = {k: r.process(t[sl], q, qd, centres[sl], v_body[sl], missing_reason[sl], dt) for k, r in runs.items()}
-            _write_rows(f, t[sl], results["tcp_only" if tcp_only else "whole_arm"])
+            _write_rows(f, t[sl], results[primary_name])
             if bar is not None:
                 bar.update(sl.stop - sl.start)
     if bar is not None:
@@ -337,9 +342,11 @@ def _write_rows(f, t, r) -> None:
     numbers[~r["valid"]] = np.nan
     numbers[~r["valid"], 4] = 1.0
     lines, times, valid = [], t.tolist(), r["valid"]
+    finite = np.isfinite(numbers).all(axis=1).tolist()
+    names = {int(level): level.name for level in Level}
     for i, values in enumerate(numbers.tolist()):
         body, link = (r["body"][i], r["link"][i]) if valid[i] else ("", "")
-        lines.append(assessment_row(times[i], Level(r["level"][i]).name, r["reason"][i], body, link, values))
+        lines.append(assessment_row(times[i], names[r["level"][i]], r["reason"][i], body, link, values, finite[i]))
     f.write("".join(lines))
 
 

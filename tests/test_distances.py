@@ -141,3 +141,15 @@ def test_tcp_query_is_point_distance_less_radius():
     np.testing.assert_allclose(geo.direction[0], [0.6, 0.8, 0.0])
     # base rotation at 0.3 rad/s: TCP speed = 0.3 * horizontal distance from the base axis
     assert np.linalg.norm(geo.velocity[0]) == pytest.approx(0.3 * np.linalg.norm(p[:2]), rel=1e-6)
+
+
+def test_batch_equals_one_at_a_time(query):
+    rng = np.random.default_rng(5)
+    q, qd = rng.uniform(-np.pi, np.pi, (300, 6)), rng.uniform(-1.0, 1.0, (300, 6))
+    centres = rng.uniform(-0.8, 0.8, (300, 1, 3))  # many inside or overlapping links
+    batch = query.compute_batch(q, qd, centres)
+    for i in range(len(q)):
+        one = query.compute(q[i], qd[i], centres[i])
+        for name in ("distance", "witness", "direction", "velocity"):
+            np.testing.assert_allclose(getattr(batch, name)[i], getattr(one, name), atol=1e-9, err_msg=name)
+    assert (batch.distance <= 0).any()

@@ -9,8 +9,9 @@ Layout of a recording folder:
 - ``assessment.csv``: one row per monitor step (see :func:`assessment_header`);
 - ``session.json``: what was recorded and with which configuration.
 
-Times are seconds on the monitor's clock (``time.monotonic()`` in a live run). Floats are
-written with ``repr`` (the shortest text that parses back to the same bits).
+Times are seconds on the monitor's clock (``time.monotonic()`` in a live run). Trace values
+and all times are written with ``repr`` (the shortest text that parses back to the same
+bits), so a recording's inputs replay exactly; assessment values have 6 decimals.
 :class:`Recorder` is the live sink: it writes on its own thread so the monitor never waits
 for the disk, in blocks (a crash loses at most the last unflushed block, see
 :mod:`coboguider.io.traces`).
@@ -44,10 +45,28 @@ def assessment_header(body_names: Sequence[str], link_names: Sequence[str]) -> l
     )
 
 
-def assessment_row(t_s: float, level: str, reason: str, body: str, link: str, numbers: Sequence[float]) -> str:
-    """One line of ``assessment.csv``: floats as ``repr``, NaN as an empty cell, text quoted if needed."""
-    cells = ",".join("" if v != v else repr(v) for v in numbers)
+VALUE_FORMAT = "%.6f"
+"""Numbers in ``assessment.csv``: fixed 6 decimals (µm, µm/s); times keep ``repr`` (exact)."""
+
+
+def assessment_row(t_s: float, level: str, reason: str, body: str, link: str, numbers: Sequence[float],
+                   finite: bool = False) -> str:
+    """One line of ``assessment.csv``: values with :data:`VALUE_FORMAT`, NaN as an empty cell,
+    text quoted if needed. ``finite=True`` promises there is no NaN among ``numbers`` (faster)."""
+    if finite:
+        cells = _row_format(len(numbers)) % tuple(numbers)
+    else:
+        cells = ",".join("" if v != v else VALUE_FORMAT % v for v in numbers)
     return f"{t_s!r},{level},{_csv_text(reason)},{body},{link},{cells}\n"
+
+
+_ROW_FORMATS: dict[int, str] = {}
+
+
+def _row_format(n: int) -> str:
+    if n not in _ROW_FORMATS:
+        _ROW_FORMATS[n] = ",".join([VALUE_FORMAT] * n)
+    return _ROW_FORMATS[n]
 
 
 def assessment_numbers(a: Assessment) -> list[float]:

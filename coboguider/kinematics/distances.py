@@ -155,19 +155,19 @@ class WholeArmQuery:
             q, qd: joint positions (rad) and velocities (rad/s), shape (T, 6).
             centres: body sphere centres, base frame, m, shape (T, n_bodies, 3).
         """
-        n_samples, n_pairs = len(q), len(self._results)
-        distance = np.empty((n_samples, n_pairs))
-        witness = np.empty((n_samples, n_pairs, 3))
-        jacobian = np.empty((n_samples, 6, self.model.nv))
+        n_samples = len(q)
+        distances, witnesses, jacobians = [], [], []
         centroids = np.full((n_samples, self.n_links, 3), np.nan)
-        results, data = self._results, self.data
+        results, data, query = self._results, self.data, self._place_and_query
         for i in range(n_samples):
-            self._place_and_query(q[i], centres[i])
-            distance[i] = [result.min_distance for result in results]
-            witness[i] = [result.getNearestPoint1() for result in results]
-            jacobian[i] = data.J
-            if distance[i].min() <= 0.0:
+            query(q[i], centres[i])
+            d = [result.min_distance for result in results]
+            distances.append(d)
+            witnesses.append([result.getNearestPoint1() for result in results])
+            jacobians.append(data.J.copy())  # data.J is a view on Pinocchio's buffer
+            if min(d) <= 0.0:
                 centroids[i] = self._centroids_world()
+        distance, witness, jacobian = np.array(distances), np.array(witnesses), np.array(jacobians)
         return self._finish(distance, witness, jacobian, qd, centres, centroids)
 
     def _place_and_query(self, q: np.ndarray, centres: np.ndarray) -> None:

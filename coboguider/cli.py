@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--mocap-frame", action="store_true", help="body traces are in the mocap frame")
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
     rp.set_defaults(func=_replay)
+    from coboguider.study import add_parser as add_study_parser
+
+    add_study_parser(commands)
     return parser
 
 

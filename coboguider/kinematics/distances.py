@@ -27,6 +27,8 @@ import pinocchio as pin
 from coboguider.config import TOOL_LINK, RobotConfig, ToolShape
 from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
 
+_ONES_3 = np.ones(3)
+
 _GJK_TOLERANCE = 1e-9
 """GJK convergence tolerance of every distance query (see WholeArmQuery.__init__)."""
 
@@ -281,15 +283,10 @@ class TcpQuery:
 
     def _finish(self, p: np.ndarray, v: np.ndarray, centres: np.ndarray) -> PairGeometry:
         offset = centres - p
-        norm = np.sqrt((offset * offset).sum(axis=-1))
+        norm = np.sqrt((offset * offset) @ _ONES_3)
         if norm.min() < _INSIDE_EPS_M:
             offset[norm < _INSIDE_EPS_M] = (0.0, 0.0, 1.0)
             norm = np.where(norm < _INSIDE_EPS_M, 1.0, norm)
-        shape = offset.shape
-        return PairGeometry(
-            norm - self._radii,
-            np.broadcast_to(p, shape).copy(),
-            offset / norm[..., None],
-            np.broadcast_to(v, shape).copy(),
-            1,
-        )
+        witness, velocity = np.empty(offset.shape), np.empty(offset.shape)
+        witness[...], velocity[...] = p, v
+        return PairGeometry(norm - self._radii, witness, offset / norm[..., None], velocity, 1)

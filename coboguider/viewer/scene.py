@@ -173,11 +173,14 @@ class Capsule:
 
 
 def fit_capsule(points: np.ndarray) -> Capsule:
-    """The capsule around ``points`` along their principal axis, radius the largest distance
-    of a point from that axis, segment as short as covering every point allows."""
+    """The capsule around ``points`` along their principal axis (through the middle of their
+    cross-section), radius the largest distance of a point from that axis, segment as short
+    as covering every point allows."""
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
     axis = vt[0]
+    across = (points - centre) @ vt[1:].T  # the axis passes through the middle of the cross-section
+    centre = centre + 0.5 * (across.min(axis=0) + across.max(axis=0)) @ vt[1:]
     rel = points - centre
     t = rel @ axis
     perp = np.linalg.norm(rel - t[:, None] * axis, axis=1)
@@ -355,6 +358,7 @@ def format_cells(value: float, signed: bool, digits: int = 3) -> str | None:
         return None
     limit = 10 ** (digits - 2) - 0.01
     v = min(max(value, -limit), limit)
+    v = 0.0 if round(v, 2) == 0 else v  # no "-0.00"
     text = f"{abs(v):.2f}".replace(".", "").rjust(digits, "0")
     return (("-" if v < 0 else "+") if signed else "") + text
 

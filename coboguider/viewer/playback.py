@@ -1,0 +1,171 @@
+"""A recording shown in meshcat: played with play/seek, or exported as one self-contained page.
+
+The timeline is ``assessment.csv``'s span, sampled at ``fps`` (30 by default; lowered so that
+a long recording stays within ``max_frames``). At each displayed time the joint positions
+and body centres are linearly interpolated from ``robot.csv`` / ``bodies.csv`` and the
+assessment is the newest row at or before it (what the monitor had decided then).
+
+The frames become a meshcat ``Animation`` (transforms, scales and visibility only: colours
+are switched between pre-coloured copies, which is what survives in an exported page). The
+meshcat controls (top right, "Animations") have play / pause / reset and a time scrubber;
+the page's ``viewer.animator.seek(t_s)`` seeks from script.
+"""
+
+from __future__ import annotations
+
+import html as html_text
+import logging
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import meshcat
+import numpy as np
+
+from coboguider.config import UR10_LINKS, BodyPart, CellConfig, load_config
+from coboguider.viewer.recording import Recording, read_recording
+from coboguider.viewer.scene import CellScene, Keyframes, Props, send_changes
+from coboguider.viewer.server import Server, start_server
+
+log = logging.getLogger(__name__)
+
+DEFAULT_FPS = 30.0
+MAX_FRAMES = 3000
+DEFAULT_RADIUS_M = 0.05
+
+
+def recording_config(recording: Recording, config: CellConfig | None = None) -> tuple[CellConfig, bool]:
+    """The configuration to draw a recording with: ``config`` (or the defaults) with the
+    recording's links and body parts; and whether it is a TCP-only run (link ``"tcp"``)."""
+    config = load_config(None) if config is None else config
+    table = recording.assessments
+    tcp_only = table.link_names == ("tcp",)
+    links = tuple(lk for lk in table.link_names if lk in UR10_LINKS)
+    tool = config.robot.tool if "tool" in table.link_names else None
+    if "tool" in table.link_names and tool is None:
+        log.warning("%s: the recording monitors a tool but the configuration has none: not drawn",
+                    recording.path)
+    radii = {b.name: b.radius_m for b in config.bodies}
+    bodies = []
+    for name in table.body_names:
+        if name not in radii:
+            log.warning("%s: body part %r not in the configuration, drawn with radius %.3f m",
+                        recording.path, name, DEFAULT_RADIUS_M)
+        bodies.append(BodyPart(name, radii.get(name, DEFAULT_RADIUS_M)))
+    robot = replace(config.robot, links=links or config.robot.links, tool=tool, tcp_only=tcp_only)
+    return replace(config, robot=robot, bodies=tuple(bodies) or config.bodies), tcp_only
+
+
+def timeline(recording: Recording, fps: float, max_frames: int = MAX_FRAMES) -> np.ndarray:
+    """Displayed times, s: the assessment span at ``fps``, at most ``max_frames`` of them."""
+    t = recording.assessments.t
+    t = t[np.isfinite(t)]
+    t0, t1 = float(t.min()), float(t.max())
+    n = int(np.floor((t1 - t0) * fps)) + 1
+    return np.linspace(t0, t0 + (n - 1) / fps, n) if n <= max_frames else np.linspace(t0, t1, max_frames)
+
+
+def recording_frames(recording: Recording, scene: CellScene, times: np.ndarray) -> list[Props]:
+    """Scene properties at each displayed time (interpolated robot and bodies, held assessment)."""
+    robot = recording.robot
+    q = np.column_stack([np.interp(times, robot.t, robot.q[:, j]) for j in range(robot.q.shape[1])])
+    bodies = {name: np.column_stack([np.interp(times, b.t, b.position[:, k]) for k in range(3)])
+              for name, b in recording.bodies.items()}
+    table = recording.assessments
+    rows = np.clip(np.searchsorted(table.t, times, side="right") - 1, 0, len(table) - 1)
+    return [scene.frame(q[i], {n: p[i] for n, p in bodies.items()}, table.assessment(int(rows[i])))
+            for i in range(len(times))]
+
+
+def load_animation(vis: meshcat.Visualizer, recording: Recording, *, config: CellConfig | None = None,
+                   fps: float = DEFAULT_FPS, max_frames: int = MAX_FRAMES,
+                   show_tcp_field: bool = False) -> int:
+    """Build the scene in ``vis``, set frame 0 as its state and load the animation (paused).
+    Returns the number of frames."""
+    cfg, tcp_only = recording_config(recording, config)
+    scene = CellScene(cfg, tcp_only=tcp_only, show_tcp_field=show_tcp_field)
+    scene.build(vis)
+    times = timeline(recording, fps, max_frames)
+    frames = recording_frames(recording, scene, times)
+    rate = fps if len(times) < 2 else 1.0 / (times[1] - times[0])
+    keys = Keyframes(vis, rate)
+    for props in frames:
+        keys.add(props)
+    send_changes(vis, frames[0], {})
+    vis.set_animation(keys.finish(), play=False)
+    return len(frames)
+
+
+@dataclass
+class Playback:
+    """A recording loaded in a meshcat server.
+
+    Attributes:
+        url: the page to open.
+        frames: number of animation frames.
+        vis: the visualizer (for more drawing).
+        server: the server process (``close()`` stops it).
+    """
+
+    url: str
+    frames: int
+    vis: meshcat.Visualizer
+    server: Server
+
+    def close(self) -> None:
+        """Stop the server."""
+        self.server.stop()
+
+    def __enter__(self) -> Playback:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def play(recording_dir: str | Path, *, config: CellConfig | None = None, fps: float = DEFAULT_FPS,
+         host: str = "127.0.0.1", port: int | None = None, show_tcp_field: bool = False) -> Playback:
+    """Load a recording in a new meshcat server on ``host``; print and return where to open it.
+    Use the "Animations" controls of the page to play, pause and scrub."""
+    recording = read_recording(recording_dir)
+    server = start_server(host, port)
+    try:
+        vis = meshcat.Visualizer(zmq_url=server.zmq_url)
+        frames = load_animation(vis, recording, config=config, fps=fps, show_tcp_field=show_tcp_field)
+    except BaseException:
+        server.stop()
+        raise
+    print(f"CoboGuider playback of {recording_dir}: {server.web_url} ({frames} frames)")
+    return Playback(server.web_url, frames, vis, server)
+
+
+@dataclass(frozen=True)
+class Export:
+    """An exported page: path, number of frames, size (bytes) and build time (s)."""
+
+    path: Path
+    frames: int
+    size_bytes: int
+    build_s: float
+
+
+def export_html(recording_dir: str | Path, out_html: str | Path, *, config: CellConfig | None = None,
+                fps: float = DEFAULT_FPS, max_frames: int = MAX_FRAMES, show_tcp_field: bool = False) -> Export:
+    """Write a recording as one self-contained HTML page (meshes, scripts and animation inlined;
+    opens from ``file://`` with no server and no network). A temporary meshcat server on the
+    loopback builds the scene and is stopped afterwards."""
+    t0 = time.perf_counter()
+    recording = read_recording(recording_dir)
+    server = start_server("127.0.0.1")
+    try:
+        vis = meshcat.Visualizer(zmq_url=server.zmq_url)
+        frames = load_animation(vis, recording, config=config, fps=fps, max_frames=max_frames,
+                                show_tcp_field=show_tcp_field)
+        html = vis.static_html()
+    finally:
+        server.stop()
+    title = html_text.escape(f"CoboGuider - {Path(recording_dir).name}")
+    html = html.replace("<title>MeshCat</title>", f"<title>{title}</title>", 1)
+    out = Path(out_html)
+    out.write_text(html, encoding="utf-8")
+    return Export(out, frames, out.stat().st_size, time.perf_counter() - t0)

@@ -20,7 +20,8 @@ from coboguider.state import BodyState, Level, RobotState
 from coboguider.viewer import LEVEL_RGB
 from coboguider.viewer.live import LiveViewer
 from coboguider.viewer.playback import export_html
-from coboguider.viewer.recording import assessment_header, assessment_row, read_assessments
+from coboguider.io.recording import assessment_header, assessment_numbers, assessment_row
+from coboguider.viewer.recording import read_assessments
 from coboguider.viewer.scene import (
     HUD_ROWS, CellScene, capsule_deviation_m, convex_mesh, fit_capsule, format_cells, inflated_hull,
     link_fields,
@@ -53,8 +54,7 @@ def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50
     with (RobotTraceWriter(directory / "robot.csv") as robot,
           BodyTraceWriter(directory / "bodies.csv") as bodies,
           (directory / "assessment.csv").open("w", newline="") as f):
-        out = csv.writer(f)
-        out.writerow(assessment_header(("hand",), monitor.link_names))
+        f.write(",".join(assessment_header(("hand",), monitor.link_names)) + "\n")
         for i, ti in enumerate(t):
             q = Q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3]) * math.sin(ti)
             qd = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3]) * math.cos(ti)
@@ -62,8 +62,8 @@ def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50
             v = np.array([vx[i], 0.0, 0.0])
             robot.write(ti, q, qd)
             bodies.write("hand", ti, hand, v)
-            out.writerow(assessment_row(monitor.step(RobotState(ti, q, qd),
-                                                     {"hand": BodyState("hand", ti, hand, v)}, ti)))
+            a = monitor.step(RobotState(ti, q, qd), {"hand": BodyState("hand", ti, hand, v)}, ti)
+            f.write(assessment_row(a.t, a.level.name, a.reason, a.body, a.link, assessment_numbers(a)))
     return directory
 
 

@@ -57,7 +57,7 @@ def assessment_row(t_s: float, level: str, reason: str, body: str, link: str, nu
         cells = _row_format(len(numbers)) % tuple(numbers)
     else:
         cells = ",".join("" if v != v else VALUE_FORMAT % v for v in numbers)
-    return f"{t_s!r},{level},{_csv_text(reason)},{body},{link},{cells}\n"
+    return f"{float(t_s)!r},{level},{_csv_text(reason)},{body},{link},{cells}\n"
 
 
 _ROW_FORMATS: dict[int, str] = {}

@@ -26,18 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import TOOL_LINK, UR10_LINKS
+from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE, ROBOT_FILE, assessment_header
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace
 from coboguider.state import Assessment, Level
 
 log = logging.getLogger(__name__)
 
-ROBOT_FILE = "robot.csv"
-BODIES_FILE = "bodies.csv"
-ASSESSMENT_FILE = "assessment.csv"
-SCALAR_COLUMNS = (
-    "t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m",
-    "v_approach_m_s", "intensity", "dir_x", "dir_y", "dir_z",
-)
+SCALAR_COLUMNS = tuple(assessment_header((), ()))
 """The fixed leading columns of ``assessment.csv``."""
 KNOWN_LINKS = UR10_LINKS + (TOOL_LINK, "tcp")
 """Link names that can appear in per-pair columns."""
@@ -45,23 +40,7 @@ KNOWN_LINKS = UR10_LINKS + (TOOL_LINK, "tcp")
 
 def pair_columns(body_names: tuple[str, ...], link_names: tuple[str, ...]) -> tuple[str, ...]:
     """Per-pair column names, body-major: all ``d_`` columns then all ``d_ha_`` columns."""
-    pairs = [(b, lk) for b in body_names for lk in link_names]
-    return tuple(f"d_{b}_{lk}_m" for b, lk in pairs) + tuple(f"d_ha_{b}_{lk}_m" for b, lk in pairs)
-
-
-def assessment_header(body_names: tuple[str, ...], link_names: tuple[str, ...]) -> tuple[str, ...]:
-    """The full ``assessment.csv`` header for these bodies and links."""
-    return SCALAR_COLUMNS + pair_columns(body_names, link_names)
-
-
-def assessment_row(a: Assessment) -> list[str]:
-    """One ``assessment.csv`` row (``repr`` floats, exact on reading back)."""
-    scalars = [a.t, a.level.name, a.reason, a.body, a.link, a.distance, a.d_ps, a.d_ha,
-               a.v_approach, a.intensity, *np.asarray(a.direction, dtype=float)]
-    cells = [v if isinstance(v, str) else repr(float(v)) for v in scalars]
-    cells += [repr(float(v)) for v in np.asarray(a.distances, dtype=float).ravel()]
-    cells += [repr(float(v)) for v in np.asarray(a.d_ha_all, dtype=float).ravel()]
-    return cells
+    return tuple(assessment_header(body_names, link_names)[len(SCALAR_COLUMNS):])
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ from coboguider.config import CellConfig
 from coboguider.io.haptic import RecyGlide
 from coboguider.io.mocap import MocapReceiver
 from coboguider.io.recording import Recorder
-from coboguider.io.robot import URLinkConfig, URRobot, probe_rtde
+from coboguider.io.robot import URLinkConfig, probe_rtde
+from coboguider.io.robot_process import RobotLinkProcess
 from coboguider.io.emulators.mocap_sender import MocapSender
 from coboguider.live import LiveLoop, LoopStats, RobotReactions, RobotReader, latency_summary
 from coboguider.sim import HandModel, RobotProgram
@@ -147,9 +148,10 @@ def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: 
     try:
         emulator = start_robot_emulator(trajectory, config.robot.host, folder / "robot-emulator.log")
         cleanup.append(lambda: _terminate(emulator))
-        robot = URRobot(URLinkConfig(host=config.robot.host, frequency_hz=config.robot.frequency_hz,
-                                     reaction=config.robot.reaction, stale_limit_s=config.safety.stale_limit_s,
-                                     call_deadline_s=config.robot.call_deadline_s))
+        robot = RobotLinkProcess(URLinkConfig(host=config.robot.host, frequency_hz=config.robot.frequency_hz,
+                                              reaction=config.robot.reaction,
+                                              stale_limit_s=config.safety.stale_limit_s,
+                                              call_deadline_s=config.robot.call_deadline_s))
         if not robot.connect():
             raise RuntimeError(f"could not connect to the robot emulator on {config.robot.host}")
         cleanup.insert(0, robot.close)  # disconnect before the emulator goes (field notes)

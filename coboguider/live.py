@@ -2,8 +2,8 @@
 
 Sources (each on its own thread) put samples on one queue:
 
-- the robot reader polls :class:`~coboguider.io.robot.URRobot` (ur_rtde) and reconnects a
-  lost link;
+- the robot reader takes each sample of :class:`~coboguider.io.robot_process.RobotLinkProcess`
+  (ur_rtde in a child process, which reconnects a lost link);
 - the mocap receiver (:class:`~coboguider.io.mocap.MocapReceiver`) delivers every accepted
   datagram.
 
@@ -121,12 +121,16 @@ class RobotReactions:
 
 
 class RobotReader:
-    """Source thread: newest robot samples onto the queue; reconnects a dead link every ``retry_s``."""
+    """Source thread: each new robot sample onto the queue, as the link delivers it.
 
-    def __init__(self, robot, put: Callable[[tuple], None], poll_s: float = 0.0005, retry_s: float = 1.0):
-        self.robot, self._put, self.poll_s, self.retry_s = robot, put, poll_s, retry_s
+    ``robot`` is a :class:`~coboguider.io.robot_process.RobotLinkProcess`: ``wait`` blocks until
+    its child process sends the next sample, and the child reconnects a dead link itself (so
+    ur_rtde's GIL-holding constructors never freeze this process).
+    """
+
+    def __init__(self, robot, put: Callable[[tuple], None], wait_s: float = 0.1):
+        self.robot, self._put, self.wait_s = robot, put, wait_s
         self.samples = 0
-        self.reconnects = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="robot-reader", daemon=True)
 
@@ -135,19 +139,11 @@ class RobotReader:
         return self
 
     def _run(self) -> None:
-        last_try = time.monotonic()
         while not self._stop.is_set():
-            state = self.robot.read()
+            state = self.robot.wait(self.wait_s)
             if state is not None:
                 self.samples += 1
                 self._put(("robot", state))
-            elif not self.robot.is_alive() and time.monotonic() - last_try >= self.retry_s:
-                last_try = time.monotonic()
-                log.warning("robot link dead: reconnecting")
-                if self.robot.reconnect():
-                    self.reconnects += 1
-                    log.info("robot link back")
-            self._stop.wait(self.poll_s)
 
     def stop(self) -> None:
         self._stop.set()

@@ -238,7 +238,7 @@ class URRobot:
         self._latest_ts: float | None = None
         self._progress_t = -math.inf
         self._read_ts: float | None = None
-        self._last_reason = ""
+        self._last_reason = self._last_kind = ""
 
     @property
     def controller_timestamp_s(self) -> float | None:
@@ -249,6 +249,12 @@ class URRobot:
     def connected(self) -> bool:
         """True when the interfaces exist (says nothing about the link's health: see :meth:`is_alive`)."""
         return self._receive is not None
+
+    @property
+    def link_up(self) -> bool:
+        """True while the receive interface exists and ur_rtde reports its socket open (``isConnected()``;
+        a silent peer still counts as up for 2.5 s: see :meth:`is_alive` for the data's freshness)."""
+        return self._receive is not None and self._receive.obj.isConnected()
 
     def connect(self) -> bool:
         """Probe the controller and construct the interfaces; False (logged) if any part fails."""
@@ -283,12 +289,14 @@ class URRobot:
         log.info("robot link to %s open (reaction %s)", cfg.host, cfg.reaction)
         return True
 
-    def _refuse(self, reason: str, quiet: bool = False) -> None:
-        """Log why a read gave nothing: WARNING when the reason changes, DEBUG when it repeats."""
-        level = logging.DEBUG if quiet or reason == self._last_reason else logging.WARNING
+    def _refuse(self, reason: str, quiet: bool = False, kind: str | None = None) -> None:
+        """Log why a read gave nothing: WARNING when the kind of reason (default: the reason
+        itself) changes, DEBUG when it repeats (a reason carrying live numbers passes a ``kind``)."""
+        kind = reason if kind is None else kind
+        level = logging.DEBUG if quiet or kind == self._last_kind else logging.WARNING
         log.log(level, "robot read: %s", reason)
         if not quiet:
-            self._last_reason = reason
+            self._last_reason, self._last_kind = reason, kind
 
     def _observe(self, rx: Any, now: float) -> float:
         ts = rx.getTimestamp()
@@ -316,7 +324,7 @@ class URRobot:
         stuck_s = now - self._progress_t
         if stuck_s > self.config.stale_limit_s:
             self._refuse(f"controller timestamp stuck at {ts:.3f} s for {stuck_s:.3f} s "
-                         f"> {self.config.stale_limit_s:.3f} s")
+                         f"> {self.config.stale_limit_s:.3f} s", kind="stuck")
             return None
         if self._read_ts is not None and ts <= self._read_ts:
             self._refuse("no new sample since the last read", quiet=True)
@@ -327,7 +335,7 @@ class URRobot:
         self._read_ts = ts
         if self._last_reason:
             log.info("robot read: samples flowing again (after: %s)", self._last_reason)
-            self._last_reason = ""
+            self._last_reason = self._last_kind = ""
         return RobotState(t=self._progress_t, q=q, qd=qd)
 
     def status(self) -> RobotStatus | None:

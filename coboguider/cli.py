@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from pathlib import Path
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -72,12 +73,19 @@ def _replay(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     print(format_summary(summary))
+    if not args.no_plot:
+        from coboguider.plots import plot_distance
+
+        body_file = args.body[0] if len(args.body) == 1 and "=" not in args.body[0] else None
+        plot_distance(None, Path(args.out) / "distance.png", psd_m=config.safety.psd_m, pdd_m=config.safety.pdd_m,
+                      assessment_csv=Path(args.out) / "assessment.csv", bodies_csv=body_file)
     for name, info in [("robot", summary["inputs"]["robot"])] + list(summary["inputs"]["bodies"].items()):
         if info["skipped_rows"]:
             print(f"warning: {name} trace: skipped rows {info['skipped_rows']}")
         if info["derived_velocity"]:
             print(f"note: {name} trace has no velocities; derived by smoothed differentiation")
-    print(f"outputs in {args.out}: assessment.csv, events.csv, summary.json")
+    plot = "" if args.no_plot else ", distance.png"
+    print(f"outputs in {args.out}: assessment.csv, events.csv, summary.json{plot}")
     return 0
 
 
@@ -125,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--rate", type=float, help="sample rate for --retime uniform, Hz")
     rp.add_argument("--mocap-frame", action="store_true", help="body traces are in the mocap frame")
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rp.add_argument("--no-plot", action="store_true", help="do not write distance.png")
     rp.set_defaults(func=_replay)
     from coboguider.study import add_parser as add_study_parser
 

@@ -19,7 +19,8 @@ from matplotlib.colors import ListedColormap  # noqa: E402
 
 from coboguider.state import Level  # noqa: E402
 from coboguider.viewer import LEVEL_RGB  # noqa: E402
-from coboguider.viewer.recording import read_recording  # noqa: E402
+from coboguider.io.traces import read_body_traces  # noqa: E402
+from coboguider.viewer.recording import read_assessments, read_recording  # noqa: E402
 
 FIGSIZE_IN = (10.0, 6.0)
 DPI = 100
@@ -48,11 +49,20 @@ class DistancePlot:
         return left + (t_s - t0) / (t1 - t0) * (right - left)
 
 
-def plot_distance(recording_dir: str | Path, out_png: str | Path, *, psd_m: float, pdd_m: float) -> DistancePlot:
+def plot_distance(recording_dir: str | Path, out_png: str | Path, *, psd_m: float, pdd_m: float,
+                  assessment_csv: str | Path | None = None, bodies_csv: str | Path | None = None) -> DistancePlot:
     """Plot distance to the nearest link (m) over time (s), PSD and PDD lines, level band and
-    body-part speeds (m/s) of a recording; write ``out_png`` (1000 x 600 px)."""
-    rec = read_recording(recording_dir)
-    table = rec.assessments
+    body-part speeds (m/s) of a recording; write ``out_png`` (1000 x 600 px).
+
+    ``assessment_csv`` / ``bodies_csv`` read those files instead of the recording's own (a
+    replay writes its ``assessment.csv`` to another folder); ``recording_dir`` may then be None.
+    """
+    if assessment_csv is None:
+        rec = read_recording(recording_dir)
+        table, bodies = rec.assessments, rec.bodies
+    else:
+        table = read_assessments(assessment_csv)
+        bodies = read_body_traces(bodies_csv) if bodies_csv is not None else {}
     t = table.t
     nearest = np.nanmin(table.distances.reshape(len(t), -1), axis=1, initial=np.inf)
     nearest[~np.isfinite(nearest)] = np.nan
@@ -73,7 +83,7 @@ def plot_distance(recording_dir: str | Path, out_png: str | Path, *, psd_m: floa
                        vmin=-0.5, vmax=len(Level) - 0.5, shading="flat", rasterized=True)
     ax_band.set_yticks([])
     ax_band.set_ylabel("level", rotation=0, ha="right", va="center")
-    for name, body in rec.bodies.items():
+    for name, body in bodies.items():
         ax_v.plot(body.t, np.linalg.norm(body.velocity, axis=1), lw=1.0, label=f"{name} speed")
     ax_v.set_ylabel("speed, m/s")
     ax_v.set_xlabel("time, s")

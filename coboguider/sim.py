@@ -272,7 +272,18 @@ NONE = Feedback("none")
 """No feedback: the worker never reacts."""
 
 WITHDRAW_S = 0.35
-"""Duration of the startled withdrawal back to the assembly point, s."""
+"""Duration of the startled withdrawal, s: the hand jerks up to ``WITHDRAW_M`` away ..."""
+WITHDRAW_M = 0.3
+"""... from where it was towards the assembly point, m (peak speed 1.875 d / T ~ 1.6 m/s) ..."""
+RETURN_SPEED_M_S = 0.5
+"""... then goes calmly on to the assembly point at about this mean speed, m/s."""
+
+
+def withdrawal_waypoint(start_m: np.ndarray, end_m: np.ndarray) -> np.ndarray:
+    """Where the startled jerk ends: ``WITHDRAW_M`` from ``start_m`` towards ``end_m`` (or there)."""
+    offset = np.asarray(end_m) - np.asarray(start_m)
+    distance = float(np.linalg.norm(offset))
+    return np.asarray(end_m) if distance <= WITHDRAW_M else np.asarray(start_m) + offset * (WITHDRAW_M / distance)
 
 
 @dataclass(frozen=True)
@@ -491,8 +502,14 @@ class HandModel:
                 if cut is hold:
                     segments.append(out)
                 segments.append(Quintic(cut.t0_s, withdraw - cut.t0_s, cut.coeffs))
-                t_free = withdraw + WITHDRAW_S
-                segments.append(quintic(withdraw, WITHDRAW_S, cut.at(withdraw), self.rest(t_free)))
+                start_state = cut.at(withdraw)
+                jerk_end = withdraw + WITHDRAW_S
+                waypoint = withdrawal_waypoint(start_state[0], self.assembly_point_m)
+                rest_m = np.linalg.norm(self.assembly_point_m - waypoint)
+                t_free = jerk_end + max(0.2, rest_m / RETURN_SPEED_M_S)
+                at_waypoint = (waypoint, np.zeros(3), np.zeros(3))
+                segments.append(quintic(withdraw, WITHDRAW_S, start_state, at_waypoint))
+                segments.append(quintic(jerk_end, t_free - jerk_end, at_waypoint, self.rest(t_free)))
             actions.append(Action(reach, start, t_free, withdraw))
         segments = [s for s in segments if s.duration_s > 0]
         self._track = ([s.t0_s for s in segments], segments)

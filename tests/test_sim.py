@@ -17,12 +17,14 @@ from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.kinematics.ur10 import load_ur10
 from coboguider.monitor import Monitor
 from coboguider.sim import (
+    WITHDRAW_S,
     ASSEMBLY_POINT_M,
     WAYPOINTS_RAD,
     HandModel,
     RobotProgram,
     SimConfig,
     main,
+    withdrawal_waypoint,
     quintic,
     shelf_geometry,
     simulate,
@@ -184,8 +186,13 @@ def test_hand_state_is_pure_and_its_velocity_analytic(program):
         np.testing.assert_allclose(fd, hand.state(t)[1], atol=1e-4)
     withdrawn = hand.actions[0].withdrawn_at_s
     assert withdrawn == pytest.approx(3.5 + stimulus.delay_s)
-    p_end, v_end = hand.state(withdrawn + 0.36)
+    p_w = hand.state(withdrawn)[0]
+    p_jerk, v_jerk = hand.state(withdrawn + WITHDRAW_S)
+    assert np.linalg.norm(p_jerk - withdrawal_waypoint(p_w, A)) < 1e-9 and np.linalg.norm(v_jerk) < 1e-9
+    p_end, v_end = hand.state(hand.actions[0].t_end_s + 0.01)
     assert np.linalg.norm(p_end - A) < 0.05 and np.linalg.norm(v_end) < 0.3
+    speeds = [np.linalg.norm(hand.state(t)[1]) for t in np.arange(withdrawn, hand.actions[0].t_end_s, 0.005)]
+    assert max(speeds) < 3.0  # a fast human arm movement (it was 5 m/s with one 0.35 s sweep home)
 
 
 # --------------------------------------------------------------------------- closed loop

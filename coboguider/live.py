@@ -245,7 +245,7 @@ class LiveLoop:
         a = self.monitor.step(self._robot, self._bodies, now)
         bracelet_ok = True
         if self.haptic is not None:
-            self.haptic.send(cue_for(a, self._orientation))
+            self.haptic.send(cue_for(a, self._orientation), origin_s=arrival)
             bracelet_ok = self.haptic.healthy
         stats = self.stats
         if arrival is not None and len(stats.latencies_s) < self._keep_latencies:

@@ -136,9 +136,14 @@ class LevelFilter:
         return self.level
 
     def force_stop(self, reason: str) -> None:
-        """STOP because the input is bad; the release then needs a full hold again."""
+        """STOP because the input is bad; the release then needs a full hold again.
+
+        Logged when the level changes or the kind of problem does (the text before the
+        first ``:``), not at every step of one episode (whose numbers change).
+        """
         self._release_since = None
-        if self._announce and (reason != self.reason or self.level != Level.STOP):
+        kind = reason.split(":", 1)[0]
+        if self._announce and (self.level != Level.STOP or kind != self.reason.split(":", 1)[0]):
             log.warning("STOP: %s", reason)
         self.level, self.reason = Level.STOP, reason
 

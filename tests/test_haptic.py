@@ -470,3 +470,22 @@ def test_round_trip_numbers(emulator, driver):
           f"p99 {stats.round_trip.p99_s * 1e6:.0f} us; "
           f"send->device state median {statistics.median(end_to_end) * 1e6:.0f} us, "
           f"p99 {np.percentile(end_to_end, 99) * 1e6:.0f} us")
+
+
+def test_mode_changes_go_at_once_finer_updates_are_rate_limited(emulator):
+    glide = RecyGlide(str(emulator.link), min_interval_s=1.0)
+    try:
+        assert wait_for(lambda: glide.healthy, 2.0), glide.last_error
+        first, finer = HapticCue(0.3, 0.3, 0.0, 0.3), HapticCue(0.6, 0.6, 0.0, 0.6)
+        origin = time.perf_counter()
+        glide.send(first, origin_s=origin)  # OFF -> CUE: a warning starts
+        assert wait_for(lambda: renders(emulator, first), 0.3)
+        glide.send(finer)  # same mode, finer intensity: waits for min_interval_s
+        assert not wait_for(lambda: renders(emulator, finer), 0.3)
+        glide.send(CUE_STOP)  # CUE -> STOP: at once
+        assert wait_for(lambda: emulator.state.mode == "STOP", 0.3)
+        stats = glide.stats()
+        assert stats.onset_latency.n == 2 and stats.onset_latency.max_s < 0.3
+        assert stats.origin_latency.n == 2 and stats.origin_latency.median_s >= 0.0
+    finally:
+        glide.close()

@@ -157,6 +157,10 @@ class RecyGlideStats:
         device_watchdog_events: ``EVT WATCHDOG`` lines from the device.
         connects: successful port opens; ``port_losses``: lost ports.
         write_latency: ``send()`` -> bytes written to the port, s.
+        origin_latency: the ``origin_s`` given to ``send()`` (e.g. a mocap datagram's arrival)
+            -> bytes written, s, for every written cue.
+        onset_latency: the same for cues that change the device mode (off / cue / STOP):
+            these are written at once, never held back by ``min_interval_s``.
         round_trip: frame written -> its reply read, s.
     """
 
@@ -174,7 +178,14 @@ class RecyGlideStats:
     connects: int
     port_losses: int
     write_latency: LatencyStats
+    origin_latency: LatencyStats
+    onset_latency: LatencyStats
     round_trip: LatencyStats
+
+
+def device_mode(commands: tuple[str, ...]) -> str:
+    """The device mode commands from :func:`commands_for` put the bracelet in: STOP, OFF or CUE."""
+    return expected_state(commands).split(" ", 1)[0]
 
 
 class RecyGlide:
@@ -222,6 +233,8 @@ class RecyGlide:
         os.set_blocking(self._wake_w, False)
         self._pending_cue: HapticCue | None = None
         self._pending_t = 0.0
+        self._pending_origin = 0.0
+        self._written_mode = "OFF"
         self._connected = False
         self._last_ok_t: float | None = None
         self._last_error = "not connected yet"
@@ -233,6 +246,8 @@ class RecyGlide:
             0,
         )
         self._write_latency: deque[float] = deque(maxlen=samples)
+        self._origin_latency: deque[float] = deque(maxlen=samples)
+        self._onset_latency: deque[float] = deque(maxlen=samples)
         self._round_trip: deque[float] = deque(maxlen=samples)
         # Writer-thread state (touched only by the thread).
         self._commands: tuple[str, ...] = commands_for(CUE_OFF)
@@ -247,10 +262,14 @@ class RecyGlide:
         self._thread.start()
 
     # ----------------------------------------------------------------- caller side
-    def send(self, cue: HapticCue) -> None:
+    def send(self, cue: HapticCue, origin_s: float | None = None) -> None:
         """Ask for ``cue``; returns at once. A cue not yet written is superseded.
 
-        Anything that is not a HapticCue is logged and replaced by the STOP pattern.
+        Args:
+            cue: what to render. Anything that is not a HapticCue is logged and replaced by
+                the STOP pattern.
+            origin_s: when the input behind this cue arrived (``time.perf_counter()`` /
+                ``time.monotonic()``, the same clock on Linux), for :attr:`RecyGlideStats.origin_latency`.
         """
         now = time.perf_counter()
         if not isinstance(cue, HapticCue):
@@ -262,6 +281,7 @@ class RecyGlide:
                 self._counts["cues_superseded"] += 1
             self._pending_cue = cue
             self._pending_t = now
+            self._pending_origin = now if origin_s is None else origin_s
         self._wake()
 
     @property
@@ -288,10 +308,14 @@ class RecyGlide:
         with self._lock:
             counts = dict(self._counts)
             write_latency = list(self._write_latency)
+            origin_latency = list(self._origin_latency)
+            onset_latency = list(self._onset_latency)
             round_trip = list(self._round_trip)
         return RecyGlideStats(
             **counts,
             write_latency=LatencyStats.of(write_latency),
+            origin_latency=LatencyStats.of(origin_latency),
+            onset_latency=LatencyStats.of(onset_latency),
             round_trip=LatencyStats.of(round_trip),
         )
 
@@ -391,12 +415,17 @@ class RecyGlide:
 
     def _write_due(self, port: serial.Serial, now: float) -> None:
         with self._lock:
-            cue, sent_t = self._pending_cue, self._pending_t
-            take = cue is not None and (cue.stop or now >= self._next_cue_t)
-            if take:
-                self._pending_cue = None
+            cue, sent_t, origin = self._pending_cue, self._pending_t, self._pending_origin
+        commands = None if cue is None else commands_for(cue)
+        mode = None if commands is None else device_mode(commands)
+        # A change of mode (warning starts, STOP, off) goes at once; finer updates of a
+        # running cue at most every min_interval_s.
+        take = commands is not None and (mode != self._written_mode or now >= self._next_cue_t)
         if take:
-            self._commands = commands_for(cue)
+            with self._lock:
+                if self._pending_cue is cue:
+                    self._pending_cue = None
+            self._commands = commands
             if self._commands == self._written and not self._resync:
                 self._count("cues_unchanged")
             else:
@@ -404,6 +433,10 @@ class RecyGlide:
                 with self._lock:
                     self._counts["cues_written"] += 1
                     self._write_latency.append(self._last_write_t - sent_t)
+                    self._origin_latency.append(self._last_write_t - origin)
+                    if mode != self._written_mode:
+                        self._onset_latency.append(self._last_write_t - origin)
+                self._written_mode = mode
         elif self._resync:
             self._count("resends")
             self._write_cue(port)

@@ -84,7 +84,7 @@ RECONNECT_RETRY_S = (0.25, 1.0)
 """Child's reconnect backoff: first retry after, longest wait between retries, s."""
 RESPAWN_BACKOFF_S = (0.2, 5.0)
 """Parent's respawn backoff: first, longest, s."""
-EARLY_S = 0.0006
+EARLY_S = 0.001
 """The child's poll starts this long before the next sample is due, s."""
 MAX_PERIOD_S = 0.01
 """Longest sample period the child's poll waits for without polling (CB3: 8 ms), s."""

@@ -29,13 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coboguider.config import CellConfig
-from coboguider.io.haptic import RecyGlide
-from coboguider.io.mocap import MocapReceiver
-from coboguider.io.recording import Recorder
-from coboguider.io.robot import URLinkConfig, probe_rtde
-from coboguider.io.robot_process import RobotLinkProcess
 from coboguider.io.emulators.mocap_sender import MocapSender
-from coboguider.live import LiveLoop, LoopStats, RobotReactions, RobotReader, latency_summary
+from coboguider.io.robot import probe_rtde
+from coboguider.live import Cell, LiveLoop, LoopStats, latency_summary
 from coboguider.sim import HandModel, RobotProgram
 
 log = logging.getLogger(__name__)
@@ -132,73 +128,93 @@ class SimulatedWorker:
         self._thread.join(timeout=2.0)
 
 
+class EmulatedCell:
+    """The emulators of a cell and a :class:`~coboguider.live.Cell` on top, as a context manager.
+
+    Args:
+        folder: recording folder (new); the emulator log and trajectory go there too.
+        config: cell configuration; robot host, serial port and mocap address are replaced
+            by the emulators'.
+        trajectory: CSV ``t,q0..q5`` the emulated robot plays (default: the simulated
+            part-supply cycle).
+        motion: the mocap sender's motion, elapsed time (s) -> (position m, velocity m/s).
+        tcp_only, auto_resume, viewer: as for :class:`~coboguider.live.Cell`.
+    """
+
+    def __init__(self, folder: str | Path, config: CellConfig | None = None, *, trajectory: Path | None = None,
+                 motion=None, tcp_only: bool = False, auto_resume: bool = True, viewer=None,
+                 mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None):
+        self.folder = Path(folder)
+        self.config = config or demo_config()
+        self.trajectory, self.motion = trajectory, motion
+        self.tcp_only, self.auto_resume, self.viewer = tcp_only, auto_resume, viewer
+        self.mocap_rate_hz = mocap_rate_hz
+        self.session = session or {}
+        self._emulator = None
+        self.bracelet = None
+        self.cell = None
+
+    def __enter__(self) -> EmulatedCell:
+        from coboguider.io.emulators.recyglide import RecyGlideEmulator
+
+        self.folder.mkdir(parents=True, exist_ok=False)
+        if self.trajectory is None:
+            self.trajectory = RobotProgram().write_trajectory_csv(self.folder / "program.csv", rate_hz=125.0)
+        try:
+            self._emulator = start_robot_emulator(self.trajectory, self.config.robot.host,
+                                                  self.folder / "robot-emulator.log")
+            self.bracelet = RecyGlideEmulator()
+            port = self.bracelet.start()
+            config = dataclasses.replace(self.config, haptic=dataclasses.replace(self.config.haptic, port=port))
+            self.config = config
+            self.cell = Cell(config, self.folder, tcp_only=self.tcp_only, auto_resume=self.auto_resume,
+                             viewer=self.viewer, session={"kind": "emulated cell", **self.session}).__enter__()
+            self.t0 = time.monotonic()
+            if self.motion is not None:
+                self.sender = MocapSender(self.cell.receiver.address, motion=self.motion,
+                                          rate_hz=self.mocap_rate_hz).start()
+                self.cell.add_cleanup(self.sender.stop)
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    @property
+    def loop(self) -> LiveLoop:
+        return self.cell.loop
+
+    def __exit__(self, *exc) -> None:
+        if self.cell is not None:
+            self.cell.__exit__()  # the robot link disconnects before its emulator goes (field notes)
+        if self.bracelet is not None:
+            self.bracelet.stop()
+        if self._emulator is not None:
+            _terminate(self._emulator)
+            self._emulator = None
+
+
 def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: int = 0,
              tcp_only: bool = False, viewer=None) -> DemoResult:
-    """Run the emulated cell for ``duration_s``; Ctrl-C ends it early, cleanly."""
-    from coboguider.io.emulators.recyglide import RecyGlideEmulator
-
-    config = demo_config()
+    """Run the emulated cell with the simulated worker for ``duration_s``; Ctrl-C ends it early."""
     folder = Path(out_dir) if out_dir else Path("recordings") / time.strftime("demo-%Y%m%d-%H%M%S")
-    folder.mkdir(parents=True, exist_ok=False)
     program = RobotProgram()
-    trajectory = program.write_trajectory_csv(folder / "program.csv", rate_hz=125.0)
-    cleanup = []
+    hand = HandModel(program, seed=seed, feedback="haptic")
     interrupted = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     try:
-        emulator = start_robot_emulator(trajectory, config.robot.host, folder / "robot-emulator.log")
-        cleanup.append(lambda: _terminate(emulator))
-        robot = RobotLinkProcess(URLinkConfig(host=config.robot.host, frequency_hz=config.robot.frequency_hz,
-                                              reaction=config.robot.reaction,
-                                              stale_limit_s=config.safety.stale_limit_s,
-                                              call_deadline_s=config.robot.call_deadline_s))
-        if not robot.connect():
-            raise RuntimeError(f"could not connect to the robot emulator on {config.robot.host}")
-        cleanup.insert(0, robot.close)  # disconnect before the emulator goes (field notes)
-        bracelet = RecyGlideEmulator()
-        port = bracelet.start()
-        cleanup.insert(0, bracelet.stop)
-        haptic = RecyGlide(port, config.haptic.baudrate)
-        cleanup.insert(0, haptic.close)
-        config = dataclasses.replace(config, haptic=dataclasses.replace(config.haptic, port=port))
-        reactions = RobotReactions(robot, config, auto_resume=True)
-        cleanup.insert(0, reactions.close)
-        loop_recorder = Recorder(folder, [b.name for b in config.bodies], _link_names(config, tcp_only),
-                                 {"kind": "demo", "seed": seed, "duration_s": duration_s, "tcp_only": tcp_only,
-                                  "config": dataclasses.asdict(config), "mocap_rate_hz": MOCAP_RATE_HZ})
-        cleanup.insert(0, loop_recorder.close)
-        loop = LiveLoop(config, haptic=haptic, reactions=reactions, recorder=loop_recorder, viewer=viewer,
-                        tcp_only=tcp_only)
-        receiver = MocapReceiver.from_config(config, on_sample=loop.on_mocap, queue_size=None).start()
-        cleanup.insert(0, receiver.stop)
-        hand = HandModel(program, seed=seed, feedback="haptic")
-        t0 = time.monotonic()
-        sender = MocapSender(receiver.address, motion=hand.state, rate_hz=MOCAP_RATE_HZ).start()
-        cleanup.insert(0, sender.stop)
-        worker = SimulatedWorker(hand, bracelet, loop, t0).start()
-        cleanup.insert(0, worker.stop)
-        reader = RobotReader(robot, loop.put).start()
-        cleanup.insert(0, reader.stop)
-        watcher = threading.Thread(target=lambda: (interrupted.wait(duration_s + 5), loop.stop()), daemon=True)
-        watcher.start()
-        stats = loop.run(duration_s)
-        withdrawals = sum(1 for s in hand.stimuli if s.outcome == "withdrew")
-        return DemoResult(folder, stats, latency_summary(stats.latencies_s), reactions.stops_sent,
-                          reactions.resumes_sent, worker.stimuli, withdrawals, receiver.counters(),
-                          haptic.stats(), loop_recorder.dropped)
+        with EmulatedCell(folder, motion=hand.state, tcp_only=tcp_only, viewer=viewer,
+                          session={"seed": seed, "duration_s": duration_s}) as emulated:
+            cell = emulated.cell
+            worker = SimulatedWorker(hand, emulated.bracelet, cell.loop, emulated.t0).start()
+            cell.add_cleanup(worker.stop)
+            threading.Thread(target=lambda: (interrupted.wait(duration_s + 5), cell.stop()), daemon=True).start()
+            stats = cell.run(duration_s)
+            withdrawals = sum(1 for s in hand.stimuli if s.outcome == "withdrew")
+            return DemoResult(folder, stats, latency_summary(stats.latencies_s), cell.reactions.stops_sent,
+                              cell.reactions.resumes_sent, worker.stimuli, withdrawals, cell.receiver.counters(),
+                              cell.haptic.stats(), cell.recorder.dropped)
     finally:
-        for step in cleanup:
-            try:
-                step()
-            except Exception as exc:  # teardown must go on whatever one part does
-                log.error("demo teardown: %s", exc)
         signal.signal(signal.SIGINT, previous)
-
-
-def _link_names(config: CellConfig, tcp_only: bool) -> list[str]:
-    if tcp_only:
-        return ["tcp"]
-    return list(config.robot.links) + (["tool"] if config.robot.tool else [])
 
 
 def _terminate(proc: subprocess.Popen) -> None:

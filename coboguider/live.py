@@ -273,3 +273,95 @@ def latency_summary(latencies_s: list[float]) -> dict[str, float]:
         return {"n": 0, "median_us": float("nan"), "p99_us": float("nan")}
     x = np.asarray(latencies_s) * 1e6
     return {"n": len(x), "median_us": float(np.median(x)), "p99_us": float(np.percentile(x, 99))}
+
+
+def link_config(config: CellConfig):
+    """The ur_rtde link settings of a cell configuration."""
+    from coboguider.io.robot import URLinkConfig
+
+    r = config.robot
+    return URLinkConfig(host=r.host, frequency_hz=r.frequency_hz, reaction=r.reaction,
+                        stale_limit_s=config.safety.stale_limit_s, call_deadline_s=r.call_deadline_s)
+
+
+def link_names(config: CellConfig, tcp_only: bool) -> list[str]:
+    """Monitored link names, in the order of the assessments' per-pair columns."""
+    if tcp_only:
+        return ["tcp"]
+    return list(config.robot.links) + (["tool"] if config.robot.tool else [])
+
+
+class Cell:
+    """The live stack of one cell, as a context manager: robot link, bracelet, mocap receiver,
+    recorder, robot reactions and the monitor loop, torn down in the right order on exit.
+
+    Args:
+        config: cell configuration (robot host, serial port, UDP address...).
+        folder: recording folder (new).
+        robot: a robot link to use instead of connecting one from ``config`` (it is closed on exit).
+        tcp_only: the paper's TCP-only method.
+        auto_resume: restart the robot program when the level leaves STOP.
+        viewer: optional viewer sink.
+        session: extra metadata for ``session.json``.
+    """
+
+    def __init__(self, config: CellConfig, folder, *, robot=None, tcp_only: bool = False,
+                 auto_resume: bool = False, viewer=None, session: dict | None = None):
+        self.config, self.folder, self.robot = config, folder, robot
+        self.tcp_only, self.auto_resume, self.viewer = tcp_only, auto_resume, viewer
+        self.session = dict(session or {})
+        self._cleanup: list[Callable[[], None]] = []
+
+    def __enter__(self) -> Cell:
+        import dataclasses
+
+        from coboguider.io.haptic import RecyGlide
+        from coboguider.io.mocap import MocapReceiver
+        from coboguider.io.recording import Recorder
+        from coboguider.io.robot_process import RobotLinkProcess
+
+        config = self.config
+        try:
+            if self.robot is None:
+                self.robot = RobotLinkProcess(link_config(config))
+                if not self.robot.connect():
+                    raise RuntimeError(f"could not connect to the robot controller at {config.robot.host}")
+            self._cleanup.insert(0, self.robot.close)  # disconnect before anything else goes
+            self.haptic = RecyGlide(config.haptic.port, config.haptic.baudrate)
+            self._cleanup.insert(0, self.haptic.close)
+            self.reactions = RobotReactions(self.robot, config, auto_resume=self.auto_resume)
+            self._cleanup.insert(0, self.reactions.close)
+            session = {"config": dataclasses.asdict(config), "tcp_only": self.tcp_only,
+                       "started_unix_s": time.time(), **self.session}
+            self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
+                                     link_names(config, self.tcp_only), session)
+            self._cleanup.insert(0, self.recorder.close)
+            self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
+                                 viewer=self.viewer, tcp_only=self.tcp_only)
+            self.receiver = MocapReceiver.from_config(config, on_sample=self.loop.on_mocap, queue_size=None).start()
+            self._cleanup.insert(0, self.receiver.stop)
+            self.reader = RobotReader(self.robot, self.loop.put).start()
+            self._cleanup.insert(0, self.reader.stop)
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def run(self, duration_s: float | None = None) -> LoopStats:
+        """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`."""
+        return self.loop.run(duration_s)
+
+    def stop(self) -> None:
+        self.loop.stop()
+
+    def add_cleanup(self, step: Callable[[], None]) -> None:
+        """Run ``step`` first at teardown (for things started on top of the cell)."""
+        self._cleanup.insert(0, step)
+
+    def __exit__(self, *exc) -> None:
+        for step in self._cleanup:
+            try:
+                step()
+            except Exception as error:  # teardown must go on whatever one part does
+                log.error("cell teardown: %s", error)
+        self._cleanup.clear()

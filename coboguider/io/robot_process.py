@@ -38,6 +38,11 @@ On Linux ``CLOCK_MONOTONIC`` is one system-wide clock (time since boot, the same
 process), so this is the parent's ``time.monotonic()`` clock too. Each child checks it when it
 starts: its first message carries its monotonic time, which must lie between the parent's
 spawn time and that message's receipt; if not, the link is refused for good (logged).
+
+Spawn context: the child imports the parent's main module again, so that module must start
+the link only under ``if __name__ == "__main__":`` (a child that fails to start is respawned
+with the backoff above). Call :meth:`RobotLinkProcess.close` before exiting: at interpreter
+exit multiprocessing only SIGTERMs the child (it then closes cleanly too).
 """
 
 from __future__ import annotations
@@ -55,7 +60,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait as wait_ready
-from queue import Empty, SimpleQueue
+from queue import SimpleQueue
 from typing import Any
 
 import numpy as np
@@ -199,6 +204,8 @@ class _ChildLink:
         period_s, last_ts = math.inf, None  # smallest controller timestamp step seen on this link
         while not self.stop.is_set():
             pause_s = self.poll_s
+            if self._serve_reconnect_requests():
+                period_s, last_ts = math.inf, None
             state = robot.read()
             if state is not None:
                 ts = robot.controller_timestamp_s
@@ -208,8 +215,6 @@ class _ChildLink:
                 last_new, last_ts = time.monotonic(), ts
                 pause_s = max(pause_s, min(period_s, MAX_PERIOD_S) - EARLY_S)
             else:
-                if self._serve_reconnect_requests():
-                    period_s, last_ts = math.inf, None
                 now = time.monotonic()
                 why = ("isConnected() is False" if not robot.link_up else
                        f"no new sample for {now - last_new:.3f} s" if now - last_new > self.reconnect_after_s
@@ -226,10 +231,9 @@ class _ChildLink:
 
     def _serve_reconnect_requests(self) -> bool:
         """Reconnect if the parent asked (answering it); True if it did."""
-        try:
-            _, call_id, _, _, _ = self._reconnect_requests.get_nowait()
-        except Empty:
+        if self._reconnect_requests.empty():
             return False
+        _, call_id, _, _, _ = self._reconnect_requests.get()
         self.event("reply", call_id, True, self._reconnect("reconnect requested by the parent"))
         return True
 
@@ -342,7 +346,8 @@ class RobotLinkProcess:
                 self._child = self._spawn()
                 self._thread = threading.Thread(target=self._watch, name="robot-link-rx", daemon=True)
                 self._thread.start()
-            ok = self._cond.wait_for(lambda: self._results > 0 or self._refused, self.connect_budget_s)
+            ok = self._cond.wait_for(lambda: self._results > 0 or self._refused or self._closing.is_set(),
+                                     self.connect_budget_s)
             if not ok:
                 log.error("robot link child gave no connection result within %.1f s", self.connect_budget_s)
             return self._link_up
@@ -352,6 +357,8 @@ class RobotLinkProcess:
     def close(self) -> None:
         """Ask the child to disconnect (IO first) and exit; kill it if it has not exited in time."""
         self._closing.set()
+        with self._cond:
+            self._cond.notify_all()  # a start() still waiting for the first result gives up
         thread = self._thread
         if thread is None:
             return

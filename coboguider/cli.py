@@ -89,12 +89,28 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _viewer(args: argparse.Namespace, config):
+    """A live meshcat viewer when ``--view`` was given (loopback only unless --view-host)."""
+    if not args.view:
+        return None
+    from coboguider.viewer.live import LiveViewer
+
+    viewer = LiveViewer(config, host=args.view_host, tcp_only=args.tcp_only or None)
+    viewer.start()
+    return viewer
+
+
 def _demo(args: argparse.Namespace) -> int:
     from coboguider.demo import demo_config, format_demo, run_demo
     from coboguider.replay import replay
 
     print(f"CoboGuider demo: emulated UR10, RecyGlide and mocap for {args.duration:.0f} s (Ctrl-C ends it early)")
-    result = run_demo(args.duration, args.out, seed=args.seed, tcp_only=args.tcp_only)
+    viewer = _viewer(args, demo_config())
+    try:
+        result = run_demo(args.duration, args.out, seed=args.seed, tcp_only=args.tcp_only, viewer=viewer)
+    finally:
+        if viewer is not None:
+            viewer.close()
     print(format_demo(result))
     rec = result.recording
     summary = replay(rec / "robot.csv", rec / "bodies.csv", demo_config(), rec / "replay")
@@ -102,6 +118,65 @@ def _demo(args: argparse.Namespace) -> int:
     print(format_summary(summary))
     print(f"events: {rec / 'replay' / 'events.csv'}")
     return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    import signal
+    import time
+
+    from coboguider.config import load_config
+    from coboguider.demo import format_demo, result_of
+    from coboguider.live import Cell
+
+    config = load_config(args.config)
+    folder = Path(args.out) if args.out else Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
+    viewer = _viewer(args, config)
+    try:
+        with Cell(config, folder, tcp_only=args.tcp_only, auto_resume=args.auto_resume, viewer=viewer,
+                  session={"kind": "cell", "config_file": str(args.config)}) as cell:
+            previous = signal.signal(signal.SIGINT, lambda *_: cell.stop())
+            print(f"CoboGuider monitoring {config.robot.host}; recording to {folder}; Ctrl-C stops")
+            try:
+                stats = cell.run(args.duration)
+            finally:
+                signal.signal(signal.SIGINT, previous)
+            print(format_demo(result_of(cell, stats)))
+    finally:
+        if viewer is not None:
+            viewer.close()
+    return 0
+
+
+def _view(args: argparse.Namespace) -> int:
+    from coboguider.config import load_config
+
+    config = load_config(args.config)
+    if args.html:
+        from coboguider.viewer.playback import export_html
+
+        export = export_html(args.recording, args.html, config=config, fps=args.fps)
+        print(f"wrote {export.path} ({export.frames} frames, {export.size_bytes / 1e6:.1f} MB): "
+              "open it from disk, no server or network needed")
+        return 0
+    import time
+
+    from coboguider.viewer.playback import play
+
+    playback = play(args.recording, config=config, fps=args.fps, host=args.view_host)
+    try:
+        print("Ctrl-C to quit")
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        playback.close()
+    return 0
+
+
+def _add_view_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--view", action="store_true", help="show the fields live in meshcat (a browser page)")
+    p.add_argument("--view-host", default="127.0.0.1", help="address meshcat listens on (default loopback only)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,7 +194,24 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", help="recording folder (default recordings/demo-<time>)")
     demo.add_argument("--seed", type=int, default=0, help="seed of the simulated worker")
     demo.add_argument("--tcp-only", action="store_true", help="the paper's TCP-only method")
+    _add_view_options(demo)
     demo.set_defaults(func=_demo)
+    run = commands.add_parser("run", help="the live monitor on a real cell")
+    run.add_argument("--config", required=True, help="cell configuration TOML (robot IP, serial port, UDP port)")
+    run.add_argument("--out", help="recording folder (default recordings/run-<time>)")
+    run.add_argument("--duration", type=float, help="stop after this long, s (default: until Ctrl-C)")
+    run.add_argument("--tcp-only", action="store_true", help="the paper's TCP-only method")
+    run.add_argument("--auto-resume", action="store_true",
+                     help="restart the robot program when the separation is restored (SSM cells only)")
+    _add_view_options(run)
+    run.set_defaults(func=_run)
+    view = commands.add_parser("view", help="play a recording in meshcat, or export it as one HTML page")
+    view.add_argument("recording", help="recording folder (robot.csv, bodies.csv, assessment.csv)")
+    view.add_argument("--html", help="write a self-contained HTML page instead of serving")
+    view.add_argument("--config", help="cell configuration TOML (default: embedded defaults)")
+    view.add_argument("--fps", type=float, default=30.0, help="animation frames per second")
+    view.add_argument("--view-host", default="127.0.0.1", help="address meshcat listens on (default loopback only)")
+    view.set_defaults(func=_view)
     rp = commands.add_parser("replay", help="run the monitor over recorded traces")
     rp.add_argument("robot", help="robot trace CSV (ur_rtde recorder or timestamp,q0..q5[,qd0..qd5])")
     rp.add_argument("--body", action="append", required=True, metavar="NAME=FILE",
@@ -151,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         return args.func(args)
-    except (ConfigError, TraceError, ValueError, OSError) as exc:
+    except (ConfigError, TraceError, ValueError, OSError, RuntimeError) as exc:
         print(f"coboguider: error: {exc}", file=sys.stderr)
         return 2
 

@@ -42,15 +42,16 @@ MOCAP_RATE_HZ = 2000.0
 
 @dataclass
 class DemoResult:
-    """What a demo run did and where it left its recording."""
+    """What a live run (demo or real cell) did and where it left its recording; ``stimuli``
+    and ``withdrawals`` are the simulated worker's (None on a real cell)."""
 
     recording: Path
     stats: LoopStats
     latency: dict
     stops_sent: int
     resumes_sent: int
-    stimuli: int
-    withdrawals: int
+    stimuli: int | None
+    withdrawals: int | None
     mocap_counters: dict
     haptic_stats: object
     recorder_dropped: int
@@ -70,7 +71,7 @@ def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s:
     proc = subprocess.Popen(
         [sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
          "--trajectory", str(trajectory), "--frequency", "500", "--log-level", "WARNING"],
-        stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True,
+        stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent,
     )
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -81,6 +82,14 @@ def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s:
         time.sleep(0.1)
     proc.kill()
     raise RuntimeError(f"robot emulator on {host} did not answer within {timeout_s:.0f} s; see {log_path}")
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the parent dies (Linux), so no emulator is orphaned."""
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class SimulatedWorker:
@@ -210,9 +219,7 @@ def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: 
             threading.Thread(target=lambda: (interrupted.wait(duration_s + 5), cell.stop()), daemon=True).start()
             stats = cell.run(duration_s)
             withdrawals = sum(1 for s in hand.stimuli if s.outcome == "withdrew")
-            return DemoResult(folder, stats, latency_summary(stats.latencies_s), cell.reactions.stops_sent,
-                              cell.reactions.resumes_sent, worker.stimuli, withdrawals, cell.receiver.counters(),
-                              cell.haptic.stats(), cell.recorder.dropped)
+            return result_of(cell, stats, worker.stimuli, withdrawals)
     finally:
         signal.signal(signal.SIGINT, previous)
 
@@ -226,8 +233,15 @@ def _terminate(proc: subprocess.Popen) -> None:
         proc.wait(timeout=5.0)
 
 
+def result_of(cell: Cell, stats: LoopStats, stimuli: int | None = None, withdrawals: int | None = None) -> DemoResult:
+    """Collect what a cell run did."""
+    return DemoResult(Path(cell.folder), stats, latency_summary(stats.latencies_s), cell.reactions.stops_sent,
+                      cell.reactions.resumes_sent, stimuli, withdrawals, cell.receiver.counters(),
+                      cell.haptic.stats(), cell.recorder.dropped)
+
+
 def format_demo(result: DemoResult) -> str:
-    """A readable summary of a demo run."""
+    """A readable summary of a live run."""
     s = result.stats
     lines = [
         f"recording: {result.recording}",
@@ -235,9 +249,11 @@ def format_demo(result: DemoResult) -> str:
         f"assessed newest-wins skips {s.skipped_newest_wins})",
         "time per level: " + ", ".join(f"{k} {v}" for k, v in s.levels.items()),
         f"robot stopped {result.stops_sent} times, resumed {result.resumes_sent} times",
-        f"haptic stimuli felt by the simulated worker: {result.stimuli}, withdrawals: {result.withdrawals}",
         f"minimum distance: {s.min_distance_m:.3f} m",
     ]
+    if result.stimuli is not None:
+        lines.insert(-1, f"haptic stimuli felt by the simulated worker: {result.stimuli}, "
+                         f"withdrawals: {result.withdrawals}")
     lines += [f"  {link:16s} {d:.3f} m" for link, d in s.min_distance_per_link_m.items()]
     lat = result.latency
     lines.append(f"latency sample arrival -> haptic cue: median {lat['median_us']:.0f} µs, p99 {lat['p99_us']:.0f} µs")

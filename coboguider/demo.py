@@ -78,7 +78,10 @@ def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s:
         if proc.poll() is not None:
             raise RuntimeError(f"robot emulator exited with code {proc.returncode}; see {log_path}")
         if probe_rtde(host, 0.5) is None:
-            return proc
+            time.sleep(0.3)  # an emulator that could not bind (address in use) has exited by now
+            if proc.poll() is None:
+                return proc
+            raise RuntimeError(f"robot emulator exited (is another controller on {host}?); see {log_path}")
         time.sleep(0.1)
     proc.kill()
     raise RuntimeError(f"robot emulator on {host} did not answer within {timeout_s:.0f} s; see {log_path}")
@@ -172,8 +175,9 @@ class EmulatedCell:
         try:
             self._emulator = start_robot_emulator(self.trajectory, self.config.robot.host,
                                                   self.folder / "robot-emulator.log")
-            self.bracelet = RecyGlideEmulator()
-            port = self.bracelet.start()
+            self.bracelet = RecyGlideEmulator(link=self.folder / "recyglide")
+            self.bracelet.start()
+            port = str(self.bracelet.link)  # the symlink stays valid when the bracelet comes back
             config = dataclasses.replace(self.config, haptic=dataclasses.replace(self.config.haptic, port=port))
             self.config = config
             self.cell = Cell(config, self.folder, tcp_only=self.tcp_only, auto_resume=self.auto_resume,
@@ -181,7 +185,7 @@ class EmulatedCell:
             self.t0 = time.monotonic()
             if self.motion is not None:
                 self.sender = MocapSender(self.cell.receiver.address, motion=self.motion,
-                                          rate_hz=self.mocap_rate_hz).start()
+                                          rate_hz=self.mocap_rate_hz, source=(config.mocap.allowed_sources[0], 0)).start()
                 self.cell.add_cleanup(self.sender.stop)
         except BaseException:
             self.__exit__()

@@ -1,0 +1,238 @@
+"""The live monitor end to end against protocol-level emulators.
+
+Each test runs an emulated cell (coboguider.demo.EmulatedCell): the UR controller emulator in
+its own process on its own loopback address (the real ur_rtde client in the robot link's child
+process talks to it), the RecyGlide emulator on a pseudo-terminal (pyserial), and a mocap
+sender streaming a scripted hand over UDP at 2 kHz. The monitor loop runs in a thread.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+import threading
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from coboguider.config import CellConfig
+from coboguider.demo import EmulatedCell, demo_config
+from coboguider.io.mocap import MocapSample, encode_datagram
+from coboguider.io.robot import dashboard_command
+from coboguider.kinematics.distances import WholeArmQuery
+from coboguider.kinematics.ur10 import load_ur10
+from coboguider.replay import replay
+from coboguider.state import Level
+
+Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])  # drop_up: TCP ~ (0.75, 0.15, 0.35)
+FAR = np.array([1.2, -1.0, 1.2])
+
+
+class Hand:
+    """A mocap motion whose target can be moved while streaming (position m, zero velocity)."""
+
+    def __init__(self, position=FAR):
+        self.position = np.asarray(position, dtype=float)
+        self.follow = None  # optional: a function returning the position
+
+    def __call__(self, t_s):
+        p = self.follow() if self.follow is not None else self.position
+        return np.array(p, dtype=float), np.zeros(3)
+
+
+def wait_for(predicate, timeout_s, poll_s=0.005):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return predicate()
+
+
+def static_trajectory(path, q=Q_STILL):
+    np.savetxt(path, np.array([np.r_[0.0, q], np.r_[1.0, q]]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5")
+    return path
+
+
+def point_at_distance(q, target_m, direction=(0.0, 0.0, 1.0)):
+    """A hand centre above the elbow of configuration q whose nearest-link distance is target_m."""
+    model, _, _ = load_ur10()
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    elbow = data.oMi[model.getJointId("elbow_joint")].translation.copy()
+    query = WholeArmQuery(CellConfig().robot, (0.05,))
+    lo, hi = 0.0, 1.5
+    for _ in range(50):
+        mid = (lo + hi) / 2
+        d = query.compute(q, np.zeros(6), (elbow + mid * np.asarray(direction))[None]).distance.min()
+        lo, hi = (mid, hi) if d < target_m else (lo, mid)
+    return elbow + lo * np.asarray(direction)
+
+
+class Running:
+    """The emulated cell's monitor loop on a thread."""
+
+    def __init__(self, emulated: EmulatedCell):
+        self.emulated = emulated
+        self.thread = threading.Thread(target=emulated.cell.run, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.emulated.cell.stop()
+        self.thread.join(timeout=10.0)
+
+    @property
+    def level(self):
+        last = self.emulated.loop.last
+        return None if last is None else last.level
+
+
+def cell(tmp_path, host, hand, **config_changes):
+    config = demo_config(host)
+    robot = dataclasses.replace(config.robot, **config_changes.pop("robot", {}))
+    safety = dataclasses.replace(config.safety, **config_changes.pop("safety", {}))
+    config = dataclasses.replace(config, robot=robot, safety=safety, **config_changes)
+    return config
+
+
+def test_psd_breach_stops_the_emulated_robot_and_the_bracelet_shows_stop(tmp_path):
+    hand = Hand()
+    config = cell(tmp_path, "127.0.0.61", hand)
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, auto_resume=False) as emulated, Running(emulated) as run:
+        loop = emulated.loop
+        assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
+        assert wait_for(lambda: np.abs(loop._robot.qd).max() > 0.05, 5.0)  # the robot program is running
+        model, _, _ = load_ur10()
+        data = model.createData()
+
+        def near_elbow():  # 10 cm above the moving elbow: inside the PSD
+            pin.forwardKinematics(model, data, loop._robot.q)
+            return data.oMi[3].translation + np.array([0.0, 0.0, 0.16])
+
+        hand.follow = near_elbow
+        assert wait_for(lambda: run.level == Level.STOP, 2.0)
+        assert "PSD" in loop.last.reason and loop.last.link in ("upper_arm_link", "forearm_link")
+        assert wait_for(lambda: emulated.cell.reactions.stops_sent >= 1, 1.0)
+        assert wait_for(lambda: np.abs(loop._robot.qd).max() < 1e-3, 1.5)  # the emulated joints stopped
+        assert wait_for(lambda: emulated.bracelet.state.mode == "STOP", 1.0)
+
+
+def test_speed_slider_follows_the_level(tmp_path):
+    hand = Hand()
+    config = cell(tmp_path, "127.0.0.62", hand, robot={"speed_scaling": True, "warn_speed_fraction": 0.3},
+                  safety={"fixed_d_ha_m": 0.6})
+    trajectory = static_trajectory(tmp_path / "still.csv")
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+        robot = emulated.cell.robot
+        assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
+        hand.position = point_at_distance(Q_STILL, 0.45)  # between PSD 0.25 m and HAD 0.6 m
+        assert wait_for(lambda: run.level == Level.WARN, 2.0)
+        assert wait_for(lambda: abs(robot.status().target_speed_fraction - 0.3) < 1e-6, 2.0)
+        assert wait_for(lambda: emulated.bracelet.state.mode == "CUE", 1.0)
+        hand.position = FAR
+        assert wait_for(lambda: run.level == Level.CLEAR, 2.0)
+        assert wait_for(lambda: abs(robot.status().target_speed_fraction - 1.0) < 1e-6, 2.0)
+        assert wait_for(lambda: emulated.bracelet.state.mode == "OFF", 1.0)
+
+
+def test_mocap_silence_and_imu_only_are_stop(tmp_path):
+    hand = Hand()
+    config = cell(tmp_path, "127.0.0.63", hand)
+    trajectory = static_trajectory(tmp_path / "still.csv")
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+        assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
+        emulated.sender.optical = False  # the tracker lost its optical fix: IMU only
+        t0 = time.monotonic()
+        assert wait_for(lambda: run.level == Level.STOP, 2.0)
+        assert "IMU only" in emulated.loop.last.reason
+        imu_detected = time.monotonic() - t0
+        assert imu_detected < config.safety.imu_only_limit_s + 0.2, imu_detected
+        emulated.sender.optical = True
+        assert wait_for(lambda: run.level == Level.CLEAR, 3.0)
+        emulated.sender.stop()  # the mocap goes silent
+        t0 = time.monotonic()
+        assert wait_for(lambda: run.level == Level.STOP, 1.0)
+        detected = time.monotonic() - t0
+        assert "hand sample stale" in emulated.loop.last.reason
+        # bound: stale limit + one loop tick + scheduling on a loaded 2-core machine
+        assert detected < config.safety.stale_limit_s + 0.2, detected
+        print(f"IMU-only -> STOP {imu_detected * 1e3:.0f} ms (limit {config.safety.imu_only_limit_s * 1e3:.0f} ms); "
+              f"mocap silent -> STOP {detected * 1e3:.0f} ms (stale limit {config.safety.stale_limit_s * 1e3:.0f} ms)")
+        assert wait_for(lambda: emulated.bracelet.state.mode == "STOP", 1.0)
+
+
+def test_robot_link_lost_is_stop_and_comes_back(tmp_path):
+    hand = Hand()
+    config = cell(tmp_path, "127.0.0.64", hand)
+    trajectory = static_trajectory(tmp_path / "still.csv")
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+        assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
+        dashboard_command("127.0.0.64", "emulator silence", 1.0)  # TCP open, no data
+        assert wait_for(lambda: run.level == Level.STOP, 1.0)
+        assert "robot sample stale" in emulated.loop.last.reason
+        assert wait_for(lambda: emulated.bracelet.state.mode == "STOP", 1.0)  # the worker is alarmed
+        steps = emulated.loop.stats.steps
+        time.sleep(0.3)
+        assert emulated.loop.stats.steps > steps + 20  # the monitor keeps stepping (not frozen)
+        dashboard_command("127.0.0.64", "emulator resume", 1.0)
+        assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
+
+
+def test_bracelet_gone_slows_the_robot_and_it_is_reopened(tmp_path):
+    hand = Hand()
+    config = cell(tmp_path, "127.0.0.65", hand, robot={"warn_speed_fraction": 0.2})
+    trajectory = static_trajectory(tmp_path / "still.csv")
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+        robot, haptic = emulated.cell.robot, emulated.cell.haptic
+        assert wait_for(lambda: run.level == Level.CLEAR and haptic.healthy, 10.0)
+        emulated.bracelet.disappear()
+        assert wait_for(lambda: not haptic.healthy, 1.0)
+        assert wait_for(lambda: abs(robot.status().target_speed_fraction - 0.2) < 1e-6, 2.0)
+        emulated.bracelet.reappear()
+        assert wait_for(lambda: haptic.healthy, 3.0)
+        assert wait_for(lambda: abs(robot.status().target_speed_fraction - 1.0) < 1e-6, 2.0)
+
+
+def test_bad_and_spoofed_datagrams_never_reach_the_monitor(tmp_path):
+    hand = Hand(point_at_distance(Q_STILL, 0.15))  # really inside the PSD
+    config = cell(tmp_path, "127.0.0.66", hand)
+    trajectory = static_trajectory(tmp_path / "still.csv")
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+        target = emulated.cell.receiver.address
+        assert wait_for(lambda: run.level == Level.STOP and "PSD" in emulated.loop.last.reason, 10.0)
+        spoof = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        spoof.bind(("127.0.0.2", 0))  # not on the allow-list
+        garbage = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        far = MocapSample(0, "", 10**9, time.monotonic_ns(), FAR, np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), True)
+        for i in range(500):
+            spoof.sendto(encode_datagram(dataclasses.replace(far, sequence=10**9 + i)), target)
+            garbage.sendto(b"\x00" * (i % 90), target)
+            garbage.sendto(encode_datagram(far)[:-3], target)  # truncated
+        spoof.close()
+        garbage.close()
+        time.sleep(0.3)
+        counters = emulated.cell.receiver.counters()
+        assert sum(v for k, v in counters.items() if k not in ("accepted", "lost", "restarts")) >= 1000
+        assert run.level == Level.STOP and "PSD" in emulated.loop.last.reason  # still the real hand
+
+
+def test_live_recording_keeps_every_sample_and_replays(tmp_path):
+    hand = Hand(point_at_distance(Q_STILL, 0.4))
+    config = cell(tmp_path, "127.0.0.67", hand)
+    trajectory = static_trajectory(tmp_path / "still.csv")
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated:
+        stats = emulated.cell.run(3.0)
+        recorder = emulated.cell.recorder
+    assert recorder.dropped == 0
+    assert recorder.counts["robot"] == stats.robot_samples > 500  # every sample that arrived is recorded
+    assert recorder.counts["body"] == stats.body_samples > 4000
+    assert recorder.counts["assessment"] == stats.steps
+    summary = replay(tmp_path / "rec" / "robot.csv", tmp_path / "rec" / "bodies.csv", config, tmp_path / "replay")
+    whole = summary["metrics"]["whole_arm"]
+    assert whole["min_distance_m"] == pytest.approx(0.4, abs=0.002)
+    assert summary["time_base"]["samples"] == pytest.approx(stats.robot_samples, rel=0.01)

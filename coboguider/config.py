@@ -210,9 +210,11 @@ def load_config(path: str | Path | None = None) -> CellConfig:
         return CellConfig()
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such configuration file") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (TOML must be): {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     try:
@@ -226,6 +228,9 @@ def parse_config(data: dict[str, Any]) -> CellConfig:
     _check_keys(data, {"safety", "robot", "body", "mocap", "haptic"}, "")
     if "safety" not in data:
         raise ConfigError("missing table [safety]")
+    for key in ("safety", "robot"):
+        if not isinstance(data.get(key, {}), dict):
+            raise ConfigError(f"{key}: expected a table")
     safety_table = dict(data["safety"])
     for key in _REQUIRED_SAFETY:
         if key not in safety_table:
@@ -296,6 +301,11 @@ def validate(cfg: CellConfig) -> None:
         if not b.name:
             raise ConfigError(f"body[{i}].name: must not be empty")
         _positive(b.radius_m, f"body[{i}].radius_m")
+        if not 0 <= b.mocap_id <= 255:
+            raise ConfigError(f"body[{i}].mocap_id: must be in [0, 255] (one byte on the wire), got {b.mocap_id}")
+    if not 0 <= cfg.mocap.bind_port <= 65535:
+        raise ConfigError(f"mocap.bind_port: must be in [0, 65535], got {cfg.mocap.bind_port}")
+    _positive(cfg.haptic.baudrate, "haptic.baudrate")
     _vector(cfg.mocap.rotation, 9, "mocap.rotation")
     _vector(cfg.mocap.translation_m, 3, "mocap.translation_m")
     _choice(cfg.haptic.on_lost, "haptic.on_lost")
@@ -331,8 +341,8 @@ def _coerce(value: Any, kind: Any, key: str) -> Any:
     if kind in (int, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{key}: must be finite, got {value!r}")
+        if not (isinstance(value, int) and abs(value) < 2**63 or isinstance(value, float) and math.isfinite(value)):
+            raise ConfigError(f"{key}: must be finite (integers within 64 bits), got {str(value)[:24]}")
         if kind is int and value != int(value):
             raise ConfigError(f"{key}: expected a whole number, got {value!r}")
         return kind(value)

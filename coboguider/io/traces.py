@@ -378,10 +378,16 @@ def _time_base(table: _Table, retime: str, rate_hz: float | None) -> np.ndarray:
     if rate_hz is None:
         if len(t) < 2:
             return t.copy()
-        return t[0] + k * ((t[-1] - t[0]) / k[-1])
-    if not rate_hz > 0:
+        with np.errstate(over="ignore", invalid="ignore"):  # checked below
+            grid = t[0] + k * ((t[-1] - t[0]) / k[-1])
+    elif not rate_hz > 0:
         raise ValueError(f"rate_hz must be > 0, not {rate_hz!r}")
-    return t[0] + k / rate_hz
+    else:
+        grid = t[0] + k / rate_hz
+    if not np.all(np.isfinite(grid)):  # the recorded span overflows a float
+        raise _fail(table.path, None, TIMESTAMP, "non_finite",
+                    f"uniform time base from {t[0]!r} to {t[-1]!r} s is not finite")
+    return grid
 
 
 def derive_velocity(t_s: np.ndarray, x: np.ndarray, *,
@@ -407,7 +413,7 @@ def derive_velocity(t_s: np.ndarray, x: np.ndarray, *,
     uniform = np.ptp(steps) <= 1e-6 * dt
     grid = t_s if uniform else t_s[0] + dt * np.arange(n)
     xg = x if uniform else _interp_columns(grid, t_s, x)
-    window = min(int(round(window_s / dt)) | 1, n if n % 2 else n - 1)
+    window = min(int(round(min(window_s / dt, n))) | 1, n if n % 2 else n - 1)  # dt may be subnormal
     if window > polyorder:
         v = savgol_filter(xg, window, polyorder, deriv=1, delta=dt, axis=0, mode="interp")
     else:
@@ -430,7 +436,12 @@ def _velocities(table: _Table, t: np.ndarray, pos_cols: Sequence[str],
         raise _fail(table.path, int(table.lines[0]) if len(t) else None, vel_cols[0],
                     "too_short", f"no {what} velocity columns and fewer than 2 rows to derive them")
     logger.info("%s: no %s velocity columns: derived from positions", table.path, what)
-    return pos, derive_velocity(t, pos), True
+    with np.errstate(over="ignore", invalid="ignore"):  # checked below
+        vel = derive_velocity(t, pos)
+    if not np.all(np.isfinite(vel)):  # time steps so small (or spans so large) that dx/dt overflows
+        raise _fail(table.path, None, vel_cols[0], "non_finite",
+                    f"{what} velocities derived from the timestamps are not finite: check the time column")
+    return pos, vel, True
 
 
 def _require_rows(table: _Table, skipped: dict[str, int]) -> None:

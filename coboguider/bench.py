@@ -176,3 +176,56 @@ def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0)) -> str:
                              f"{r['samples'] / r['seconds']:>10.0f} {r['max_rss_mb']:>12.0f}")
     lines.append("whole-arm, 1 body part; target >= 50,000 samples/s per core, memory flat with length")
     return "\n".join(lines)
+
+
+def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
+    """Latency of the live loop on the emulated cell: mocap datagram arrival -> haptic command
+    written to the serial port, at 2 kHz mocap (a separate sender process, like the Unity
+    bridge; the bracelet emulator in its own process too) with the robot streaming at 500 Hz. Baseline in the same run: the bracelet driver's
+    own send() -> written time (the serial path without the monitor)."""
+    import subprocess
+    import sys
+    import tempfile
+    import threading
+
+    from coboguider.demo import EmulatedCell, demo_config, _die_with_parent
+    from coboguider.live import latency_summary
+
+    with tempfile.TemporaryDirectory() as tmp:
+        with EmulatedCell(f"{tmp}/rec", demo_config(host), bracelet_process=True) as emulated:
+            cell = emulated.cell
+            address = "%s:%d" % cell.receiver.address
+            sender = subprocess.Popen(
+                [sys.executable, "-m", "coboguider.io.emulators.mocap_sender", "--to", address, "--from", host,
+                 "--rate", "2000", "--duration", str(duration_s + 1.0)],
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
+            stop = threading.Timer(duration_s, cell.stop)
+            stop.start()
+            stats = cell.run(duration_s + 2.0)
+            stop.cancel()
+            sender.wait(timeout=10)
+            haptic = cell.haptic.stats()
+            counters = cell.receiver.counters()
+            step = latency_summary(stats.latencies_s)
+    us = 1e6
+    lines = [
+        f"live loop on the emulated cell, {duration_s:.0f} s, mocap 2 kHz from another process, robot 500 Hz",
+        f"{'path':48s} {'n':>7s} {'median µs':>10s} {'p99 µs':>10s}",
+        f"{'datagram arrival -> cue handed to the driver':48s} {step['n']:>7d} {step['median_us']:>10.0f} "
+        f"{step['p99_us']:>10.0f}",
+        f"{'datagram arrival -> written, every written cue':48s} {haptic.origin_latency.n:>7d} "
+        f"{haptic.origin_latency.median_s * us:>10.0f} {haptic.origin_latency.p99_s * us:>10.0f}",
+        f"{'datagram arrival -> written, mode changes':48s} {haptic.onset_latency.n:>7d} "
+        f"{haptic.onset_latency.median_s * us:>10.0f} {haptic.onset_latency.p99_s * us:>10.0f}",
+        f"{'baseline: driver send() -> written':48s} {haptic.write_latency.n:>7d} "
+        f"{haptic.write_latency.median_s * us:>10.0f} {haptic.write_latency.p99_s * us:>10.0f}",
+        "",
+        f"arrival -> written p99 / driver-only p99: {haptic.origin_latency.p99_s / haptic.write_latency.p99_s:.2f}x "
+        f"(target p99 <= 1000 µs)",
+        f"mocap accepted {counters.get('accepted', 0)}, steps {stats.steps}, "
+        f"assessed newest-wins skips {stats.skipped_newest_wins} "
+        f"({100.0 * stats.skipped_newest_wins / max(stats.body_samples + stats.robot_samples, 1):.1f} % of samples)",
+        f"robot samples {stats.robot_samples} ({stats.robot_samples / duration_s:.0f} /s); finer cue updates are "
+        f"rate-limited to one per {cell.haptic.min_interval_s * 1e3:.0f} ms by design (serial bandwidth)",
+    ]
+    return "\n".join(lines)

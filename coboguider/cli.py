@@ -11,6 +11,16 @@ from pathlib import Path
 def _bench(args: argparse.Namespace) -> int:
     from coboguider.bench import format_report, run_bench
 
+    if args.live:
+        from coboguider.bench import run_live_bench
+
+        print(run_live_bench(args.duration))
+        return 0
+    if args.viewer:
+        from coboguider.viewer.live import bench as viewer_bench
+
+        viewer_bench(n=args.samples)
+        return 0
     if args.replay:
         from coboguider.bench import run_replay_bench
 
@@ -187,6 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--samples", type=int, default=5000, help="random samples per variant")
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--replay", action="store_true", help="replay throughput and memory instead")
+    bench.add_argument("--live", action="store_true", help="live loop latency on the emulated cell instead")
+    bench.add_argument("--viewer", action="store_true", help="monitor step with the live viewer on vs off")
+    bench.add_argument("--duration", type=float, default=20.0, help="seconds of the --live run")
     bench.add_argument("--minutes", type=float, nargs="+", default=[1.0, 10.0], help="trace lengths for --replay")
     bench.set_defaults(func=_bench)
     demo = commands.add_parser("demo", help="the live monitor on an emulated cell (no hardware)")

@@ -151,17 +151,22 @@ class EmulatedCell:
             part-supply cycle).
         motion: the mocap sender's motion, elapsed time (s) -> (position m, velocity m/s).
         tcp_only, auto_resume, viewer: as for :class:`~coboguider.live.Cell`.
+        bracelet_process: run the bracelet emulator in its own process (like a real device: it
+            then competes for no CPU time in the monitor's process) instead of a thread whose
+            rendered state tests can read (``self.bracelet``).
     """
 
     def __init__(self, folder: str | Path, config: CellConfig | None = None, *, trajectory: Path | None = None,
                  motion=None, tcp_only: bool = False, auto_resume: bool = True, viewer=None,
-                 mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None):
+                 mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None, bracelet_process: bool = False):
         self.folder = Path(folder)
         self.config = config or demo_config()
         self.trajectory, self.motion = trajectory, motion
         self.tcp_only, self.auto_resume, self.viewer = tcp_only, auto_resume, viewer
         self.mocap_rate_hz = mocap_rate_hz
         self.session = session or {}
+        self.bracelet_process = bracelet_process
+        self._bracelet_proc = None
         self._emulator = None
         self.bracelet = None
         self.cell = None
@@ -175,9 +180,16 @@ class EmulatedCell:
         try:
             self._emulator = start_robot_emulator(self.trajectory, self.config.robot.host,
                                                   self.folder / "robot-emulator.log")
-            self.bracelet = RecyGlideEmulator(link=self.folder / "recyglide")
-            self.bracelet.start()
-            port = str(self.bracelet.link)  # the symlink stays valid when the bracelet comes back
+            link = self.folder / "recyglide"  # a symlink: stays valid when the bracelet comes back
+            if self.bracelet_process:
+                self._bracelet_proc = subprocess.Popen(
+                    [sys.executable, "-m", "coboguider.io.emulators.recyglide", "--link", str(link)],
+                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
+                self._bracelet_proc.stdout.readline()  # the pty path, once it is served
+            else:
+                self.bracelet = RecyGlideEmulator(link=link)
+                self.bracelet.start()
+            port = str(link)
             config = dataclasses.replace(self.config, haptic=dataclasses.replace(self.config.haptic, port=port))
             self.config = config
             self.cell = Cell(config, self.folder, tcp_only=self.tcp_only, auto_resume=self.auto_resume,
@@ -201,6 +213,8 @@ class EmulatedCell:
             self.cell.__exit__()  # the robot link disconnects before its emulator goes (field notes)
         if self.bracelet is not None:
             self.bracelet.stop()
+        if self._bracelet_proc is not None:
+            _terminate(self._bracelet_proc)
         if self._emulator is not None:
             _terminate(self._emulator)
             self._emulator = None

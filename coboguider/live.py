@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -39,6 +40,9 @@ from coboguider.monitor import Monitor
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
 log = logging.getLogger(__name__)
+
+SWITCH_INTERVAL_S = 0.0002
+"""GIL switch interval of the live process, s (Python's default is 0.005)."""
 
 
 class RobotReactions:
@@ -321,6 +325,11 @@ class Cell:
         from coboguider.io.robot_process import RobotLinkProcess
 
         config = self.config
+        # Hand the GIL over every 0.2 ms instead of Python's 5 ms, so the monitor loop never
+        # waits long behind the recorder or the drivers' threads (measured: p99 latency halves).
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self._cleanup.append(lambda: sys.setswitchinterval(self._switch_interval))
         try:
             if self.robot is None:
                 self.robot = RobotLinkProcess(link_config(config))

@@ -147,3 +147,29 @@ def test_cli_replay_and_bad_files(recording, tmp_path):
     assert skipped.returncode == 0 and "skipped rows" in skipped.stdout
     missing = run_cli("replay", str(recording / "robot.csv"), "--body", f"elbow={recording / 'bodies.csv'}", "--out", str(tmp_path / "z"))
     assert missing.returncode == 2 and "Traceback" not in missing.stderr
+
+
+def test_simulated_recording_reproduces_the_injected_shelf_reach(tmp_path):
+    """The simulator's shelf reach brings the hand to the forearm, far from the TCP: the replay
+    finds it (WARN/STOP onsets inside the reach, nearest link the one injected) and the paper's
+    TCP-only method misses it."""
+    from coboguider.sim import SimConfig, simulate
+
+    config = CellConfig()
+    simulate(config, SimConfig(duration_s=7.0, robot_rate_hz=250.0, mocap_rate_hz=250.0, seed=1), tmp_path / "sim")
+    truth = json.loads((tmp_path / "sim" / "truth.json").read_text())
+    shelf = next(e for e in truth["events"] if e["kind"] == "shelf")
+    replay(tmp_path / "sim" / "robot.csv", tmp_path / "sim" / "bodies.csv", config, tmp_path / "out")
+    events = list(csv.DictReader(open(tmp_path / "out" / "events.csv")))
+
+    def onsets(method):
+        return [e for e in events if e["method"] == method and e["kind"] in ("WARN", "STOP")
+                and shelf["t_start_s"] <= float(e["t_start_s"]) <= shelf["t_end_s"]]
+
+    whole = onsets("whole_arm")
+    assert whole, events
+    assert whole[0]["link"] in ("forearm_link", "upper_arm_link", shelf["expected_nearest_link"])
+    first_warning = float(whole[0]["t_start_s"])
+    stimuli = [s["t_s"] for s in truth["stimuli"] if shelf["t_start_s"] <= s["t_s"] <= shelf["t_end_s"]]
+    assert stimuli and abs(first_warning - stimuli[0]) < 0.01  # the stimulus the simulated worker felt
+    assert not onsets("tcp_only")

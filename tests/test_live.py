@@ -236,3 +236,33 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     whole = summary["metrics"]["whole_arm"]
     assert whole["min_distance_m"] == pytest.approx(0.4, abs=0.002)
     assert summary["time_base"]["samples"] == pytest.approx(stats.robot_samples, rel=0.01)
+
+
+def test_demo_command_ctrl_c_stops_cleanly_and_leaves_nothing(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "demo"
+    proc = subprocess.Popen([sys.executable, "-m", "coboguider.cli", "demo", "--duration", "60", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(lambda: (out / "assessment.csv").exists() and (out / "assessment.csv").stat().st_size > 100_000,
+                        30.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    assert "robot stopped" in stdout and "whole arm" in stdout and "Traceback" not in stderr
+    leftovers = []
+    for pid in filter(str.isdigit, __import__("os").listdir("/proc")):
+        try:
+            cmdline = open(f"/proc/{pid}/cmdline", "rb").read().decode(errors="replace")
+        except OSError:
+            continue
+        if str(out) in cmdline:
+            leftovers.append(cmdline)
+    assert not leftovers
+    assert (out / "robot.csv").stat().st_size > 0 and (out / "replay" / "summary.json").exists()

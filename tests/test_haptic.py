@@ -36,6 +36,7 @@ from coboguider.io.haptic import (
 )
 from coboguider.io.mocap import quaternion_multiply
 from coboguider.state import Assessment, Level
+from support import wait_for
 
 WATCHDOG_S = 0.3
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
@@ -58,15 +59,6 @@ def quat_about(axis, angle_rad: float) -> np.ndarray:
 def rotate(q, v) -> np.ndarray:
     qv = quaternion_multiply(quaternion_multiply(q, [*v, 0.0]), [-q[0], -q[1], -q[2], q[3]])
     return qv[:3]
-
-
-def wait_for(predicate, timeout_s: float, poll_s: float = 0.001) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(poll_s)
-    return predicate()
 
 
 def renders(emulator: RecyGlideEmulator, cue: HapticCue) -> bool:

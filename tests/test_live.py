@@ -25,6 +25,7 @@ from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.ur10 import load_ur10
 from coboguider.replay import replay
 from coboguider.state import Level
+from support import wait_for
 
 Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])  # drop_up: TCP ~ (0.75, 0.15, 0.35)
 FAR = np.array([1.2, -1.0, 1.2])
@@ -40,15 +41,6 @@ class Hand:
     def __call__(self, t_s):
         p = self.follow() if self.follow is not None else self.position
         return np.array(p, dtype=float), np.zeros(3)
-
-
-def wait_for(predicate, timeout_s, poll_s=0.005):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(poll_s)
-    return predicate()
 
 
 def static_trajectory(path, q=Q_STILL):

@@ -90,8 +90,9 @@ PROFILE = settings.get_profile(PROFILE_NAME)
 """Applied per test (never loaded globally: other test files keep their own settings)."""
 MIN_CASES = PROFILE.max_examples
 """Cases each parser must have run."""
-CASE_LIMIT_S = 2.0
-"""Wall-clock bound of one case, s (a SIGALRM interrupts a case that runs longer)."""
+CASE_LIMIT_S = 10.0
+"""Wall-clock bound of one case, s (a SIGALRM interrupts a case that runs longer). Cases take
+well under 10 ms; the margin is for a loaded CI machine (single cases of ~1.7 s were seen)."""
 
 
 # ----------------------------------------------------------------------------- bookkeeping
@@ -1023,7 +1024,7 @@ def test_fuzz_driver_replies(bracelet_pty):
                 time.sleep(0.0001)
             assert +got == +want, (lines, got, want)
 
-    run_fuzz("driver replies", fuzz, tuple(sorted(REPLY_REASONS)))
+    run_fuzz("driver replies", fuzz, tuple(sorted(REPLY_REASONS - {"bad_length"})))  # lines < 64 B here
     stats = driver.stats()
     assert driver.connected and stats.connects == 1 and stats.port_losses == 0, stats
 

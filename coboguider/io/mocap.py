@@ -471,7 +471,9 @@ class MocapReceiver:
     A sequence number that is not newer than the last accepted one of its stream (serial-number
     arithmetic, so 2**32 - 1 -> 0 is newer) is dropped as ``duplicate`` / ``out_of_order``,
     unless the stream has accepted nothing for ``restart_silence_s``: then it is taken as a
-    sender restart, the stream state is reset and ``restarts`` is counted.
+    sender restart, the stream state is reset and ``restarts`` is counted. The same holds for a
+    newer sequence number whose sender time is not newer (``time_not_increasing``): after
+    ``restart_silence_s`` without an accepted sample, the sender's clock is taken as reset.
 
     Args:
         bind: local (host, port) to bind; port 0 picks a free port (see :attr:`address`).
@@ -638,8 +640,17 @@ class MocapReceiver:
             self._count("restarts")
             return None
         if s.sender_time_ns <= stream.sender_time_ns:
-            return Rejection(Reason.TIME_NOT_INCREASING,
-                             f"body {s.body_name} seq {s.sequence}: t_ns {s.sender_time_ns} <= {stream.sender_time_ns}")
+            if now_s - stream.last_accept_s < self.restart_silence_s:
+                return Rejection(Reason.TIME_NOT_INCREASING,
+                                 f"body {s.body_name} seq {s.sequence}: t_ns {s.sender_time_ns} <= {stream.sender_time_ns}")
+            # The sender's clock went back (reset, jump) and stayed so: without this the stream
+            # would be dropped for good, a STOP that never clears.
+            logger.warning("mocap sender %s:%d body %s: clock went back %.3f s and nothing accepted for %.3f s: "
+                           "taken as a restart", source[0], source[1], s.body_name,
+                           (stream.sender_time_ns - s.sender_time_ns) * 1e-9, now_s - stream.last_accept_s)
+            stream.estimator.reset()
+            self._count("restarts")
+            return None
         if diff > 1:
             self._count("lost", diff - 1)
         if (s.sender_time_ns - stream.sender_time_ns) * 1e-9 > self.velocity_window_s:

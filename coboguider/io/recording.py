@@ -26,7 +26,7 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+from coboguider.io.traces import BodyTraceWriter, LineWriter, RobotTraceWriter
 from coboguider.state import Assessment, BodyState, RobotState
 
 log = logging.getLogger(__name__)
@@ -90,7 +90,8 @@ class Recorder:
     """Live sink writing robot, body and assessment rows to a recording folder.
 
     ``put_*`` never block: rows go through a queue to the writer thread. A full queue (the
-    disk stalled) drops the row and counts it in :attr:`dropped`, with a log line.
+    disk stalled) drops the row and counts it in :attr:`dropped`, with a log line; so are
+    rows that could not be written (disk full: the writers' lost blocks).
 
     Args:
         folder: new recording folder (created; must not hold a recording already).
@@ -104,14 +105,19 @@ class Recorder:
         (self.folder / SESSION_FILE).write_text(json.dumps(session, indent=2, sort_keys=True, default=str) + "\n")
         self._robot = RobotTraceWriter(self.folder / ROBOT_FILE)
         self._bodies = BodyTraceWriter(self.folder / BODIES_FILE)
-        self._assessment = open(self.folder / ASSESSMENT_FILE, "x", buffering=1 << 16)
-        self._assessment.write(",".join(assessment_header(body_names, link_names)) + "\n")
+        self._assessment = LineWriter(self.folder / ASSESSMENT_FILE, assessment_header(body_names, link_names))
         self._queue: queue.Queue = queue.Queue(maxsize=200_000)
         self.counts = {"robot": 0, "body": 0, "assessment": 0}
-        self.dropped = 0
+        """Rows handed to the writers, per file (those of lost blocks included)."""
+        self._dropped = 0
         self.error = ""
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
+
+    @property
+    def dropped(self) -> int:
+        """Rows not recorded: queue full, bad values, and rows of blocks the disk refused."""
+        return self._dropped + sum(w.lost_rows for w in (self._robot, self._bodies, self._assessment))
 
     def put_robot(self, state: RobotState) -> None:
         self._put(("robot", state))
@@ -126,9 +132,9 @@ class Recorder:
         try:
             self._queue.put_nowait(item)
         except queue.Full:
-            self.dropped += 1
-            if self.dropped == 1 or self.dropped % 1000 == 0:
-                log.error("recorder queue full (disk too slow?): %d rows dropped", self.dropped)
+            self._dropped += 1
+            if self._dropped == 1 or self._dropped % 1000 == 0:
+                log.error("recorder queue full (disk too slow?): %d rows dropped", self._dropped)
 
     def _run(self) -> None:
         while True:
@@ -142,13 +148,16 @@ class Recorder:
                 elif kind == "body":
                     self._bodies.write_state(value)
                 else:
-                    self._assessment.write(
+                    self._assessment.write_line(
                         assessment_row(value.t, value.level.name, value.reason, value.body, value.link,
                                        assessment_numbers(value))
                     )
                 self.counts[kind] += 1
             except (OSError, ValueError) as exc:
-                self.dropped += 1
+                if isinstance(exc, OSError):  # the row went into a block the disk refused (counted there)
+                    self.counts[kind] += 1
+                else:  # a bad value never reached a block
+                    self._dropped += 1
                 if not self.error:
                     log.error("recording to %s failed: %s; the monitor goes on", self.folder, exc)
                 self.error = str(exc)

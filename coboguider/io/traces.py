@@ -635,6 +635,11 @@ class _BlockWriter:
     at most one torn last line, which the readers report as ``unterminated_row``.
     :meth:`close` also fsyncs (survives a power loss). The file must not exist:
     a recording never overwrites another.
+
+    Write errors (disk full, file too large): the failing block is dropped, its rows
+    that did not reach the file are counted in :attr:`lost_rows`, and the error is
+    raised; pending rows never pile up. A block cut short leaves a torn line, which is
+    ended before the next block so that it stays one bad row.
     """
 
     def __init__(self, path: str | os.PathLike, header: Sequence[str], *,
@@ -645,6 +650,9 @@ class _BlockWriter:
         self._interval_s = flush_interval_s
         self._pending: list[str] = []
         self._last_flush = time.monotonic()
+        self._torn = False
+        self.lost_rows = 0
+        """Rows dropped because their block could not be written."""
         self._write_all((",".join(header) + "\n").encode())
 
     def _write_all(self, data: bytes) -> None:
@@ -661,11 +669,24 @@ class _BlockWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Hand all pending rows to the OS in one write."""
-        if self._pending:
-            self._write_all("".join(self._pending).encode())
-            self._pending.clear()
+        """Hand all pending rows to the OS in one write (see the class doc for errors)."""
         self._last_flush = time.monotonic()
+        if not self._pending:
+            return
+        rows, self._pending = self._pending, []
+        lead = b"\n" if self._torn else b""
+        data = lead + "".join(rows).encode()
+        written = 0
+        try:
+            view = memoryview(data)
+            while view:
+                n = self._file.write(view)
+                view, written = view[n:], written + n
+            self._torn = False
+        except OSError:
+            self.lost_rows += len(rows) - max(0, data[:written].count(b"\n") - len(lead))
+            self._torn = self._torn or written > 0
+            raise
 
     def close(self) -> None:
         """Flush, fsync and close; calling it again does nothing."""
@@ -690,6 +711,15 @@ def _floats(values: Sequence[float] | np.ndarray, n: int, what: str) -> list[str
     if flat.size != n:
         raise ValueError(f"{what} must have {n} values, got {flat.size}")
     return [repr(v) for v in flat.tolist()]
+
+
+class LineWriter(_BlockWriter):
+    """Stream pre-formatted CSV lines (e.g. assessment rows) under a header, with the
+    block flushing and crash safety of :class:`_BlockWriter`."""
+
+    def write_line(self, line: str) -> None:
+        """Append one line (its trailing line break is optional)."""
+        self._append([line[:-1] if line.endswith("\n") else line])
 
 
 class RobotTraceWriter(_BlockWriter):

@@ -1,0 +1,558 @@
+"""Fault injection against the live stack: what the monitor does when its inputs go wrong.
+
+One emulated cell (UR controller emulator process, RecyGlide emulator on a pty, the real
+ur_rtde link in its child process, the real UDP receiver) is shared by the tests of this
+module; each test streams the hand from its own MocapSender (a new source port, so a new
+stream for the receiver), injects one fault, MEASURES the time from the fault to the safe
+reaction and from the end of the fault to the recovery, and checks both against the bounds
+derived in ``docs/faults.md``. Run with ``-s`` to see the measured numbers.
+
+The fault starts right after the last good sample arrived, so the reaction time is measured
+from that sample's arrival (``BodyState.t`` / ``RobotState.t``, local monotonic clock) to the
+first STOP assessment (``Assessment.t``) or to the moment a poll saw the reaction (robot stop
+sent, bracelet showing STOP, speed slider changed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import socket
+import struct
+import subprocess
+import threading
+import time
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+
+from coboguider.demo import EmulatedCell, demo_config
+from coboguider.io.emulators.mocap_sender import Faults, MocapSender
+from coboguider.io.mocap import MocapSample, encode_datagram
+from coboguider.io.robot import dashboard_command
+from coboguider.io.robot_process import RECONNECT_RETRY_S
+from coboguider.io.traces import read_body_traces, read_robot_trace
+from coboguider.state import BodyState, Level, RobotState
+from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, static_trajectory, wait_for
+
+HOST = "127.0.0.81"  # the shared cell; the disk-full cell uses DISK_HOST
+DISK_HOST = "127.0.0.82"
+RATE_HZ = 2000.0
+MARGIN_S = 0.1
+"""Scheduling allowance added to every detection bound: a shared 2-core VM running the whole stack."""
+RECOVERY_MARGIN_S = 0.3
+"""Allowance on recovery bounds: one scheduling hiccup (a stale sample) restarts the release hold."""
+
+CONFIG = demo_config(HOST)
+SAFETY = CONFIG.safety
+TICK_S = 0.005  # LiveLoop's default tick
+STALE_BOUND_S = SAFETY.stale_limit_s + TICK_S + MARGIN_S
+"""Silent input -> STOP: the newest sample ages past the stale limit, seen at the next step."""
+RELEASE_BOUND_S = SAFETY.release_hold_s + TICK_S + RECOVERY_MARGIN_S
+"""Input back -> CLEAR: the level is released after ``release_hold_s`` of clear input."""
+RESULTS: list[tuple[str, str, float, float]] = []
+
+
+def record(fault: str, what: str, measured_s: float, bound_s: float) -> None:
+    RESULTS.append((fault, what, measured_s, bound_s))
+    print(f"\n  {fault:34s} {what:28s} {measured_s * 1e3:8.1f} ms  (bound {bound_s * 1e3:.0f} ms)")
+    assert measured_s <= bound_s, f"{fault}: {what} took {measured_s:.3f} s > {bound_s:.3f} s"
+
+
+def when(predicate, timeout_s: float, poll_s: float = 0.001) -> float:
+    """time.monotonic() at which predicate first held; fails the test on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return time.monotonic()
+        time.sleep(poll_s)
+    pytest.fail(f"condition not met within {timeout_s} s")
+
+
+class Rig:
+    """The shared emulated cell with its monitor loop running."""
+
+    def __init__(self, emulated: EmulatedCell, run: Running, hand: Hand):
+        self.emulated, self.run, self.hand = emulated, run, hand
+        self.cell, self.loop = emulated.cell, emulated.loop
+        self.receiver, self.bracelet, self.haptic = self.cell.receiver, emulated.bracelet, self.cell.haptic
+
+    @property
+    def level(self) -> Level | None:
+        return self.run.level
+
+    def first_stop(self, timeout_s: float = 2.0, reason: str = "", after: float = 0.0):
+        """The first STOP assessment seen (polled every 0.5 ms) whose reason contains ``reason``,
+        assessed at ``after`` or later (a loaded machine can starve a source for > 50 ms at any
+        time: such a STOP before the fault is not the fault's)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            a = self.loop.last
+            if a is not None and a.level == Level.STOP and reason in a.reason and a.t >= after:
+                return a
+            time.sleep(0.0005)
+        pytest.fail(f"no STOP within {timeout_s} s")
+
+    def hand_t(self) -> float:
+        return self.loop._bodies["hand"].t
+
+    def slider(self) -> float:
+        status = self.cell.robot.status()
+        return float("nan") if status is None else status.target_speed_fraction
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("faults")
+    hand = Hand(FAR)
+    with EmulatedCell(folder / "rec", CONFIG, trajectory=static_trajectory(folder / "still.csv"),
+                      auto_resume=True) as emulated, Running(emulated) as run:
+        yield Rig(emulated, run, hand)
+    print("\nfault                              measured                      time       bound")
+    for fault, what, measured, bound in RESULTS:
+        print(f"  {fault:34s} {what:28s} {measured * 1e3:8.1f} ms  (bound {bound * 1e3:.0f} ms)")
+
+
+@pytest.fixture
+def clean(rig):
+    """Hand far away, everything healthy and CLEAR at the start of a test."""
+    rig.hand.position, rig.hand.follow = FAR, None
+    rig.bracelet.fault = None
+    yield rig
+    rig.hand.position, rig.hand.follow = FAR, None
+    rig.bracelet.fault = None
+
+
+@contextmanager
+def streaming(rig: Rig, faults: Faults = Faults(), sender_class=MocapSender, **kwargs):
+    """A mocap sender from the allowed host (new port: a new stream) for the test's duration;
+    yields once the cell is CLEAR on it."""
+    sender = sender_class(rig.receiver.address, motion=rig.hand, rate_hz=RATE_HZ, source=(HOST, 0),
+                          faults=faults, **kwargs)
+    sender.t_start = time.monotonic()  # the faults' time origin (within a millisecond)
+    sender.start()
+    try:
+        assert wait_for(lambda: rig.level == Level.CLEAR and rig.haptic.healthy, 15.0), rig.loop.last
+        yield sender
+    finally:
+        sender.stop()
+
+
+def counter_deltas(rig: Rig, before: dict) -> dict:
+    now = rig.receiver.counters()
+    return {k: now[k] - before[k] for k in now if now[k] != before[k]}
+
+
+# ----------------------------------------------------------------------------- mocap
+
+
+def test_mocap_stops_is_stop_and_a_new_sender_recovers(clean):
+    rig = clean
+    with streaming(rig) as sender:
+        stops = rig.cell.reactions.stops_sent
+        t_fault = time.monotonic()
+        sender.stop()  # the bridge stops sending for good
+        a = rig.first_stop(reason="hand sample stale", after=t_fault)
+        last = rig.hand_t()
+        assert "hand sample stale" in a.reason
+        record("mocap stops", "-> STOP (monitor)", a.t - last, STALE_BOUND_S)
+        t = when(lambda: rig.cell.reactions.stops_sent > stops, 1.0)
+        record("mocap stops", "-> robot stop sent", t - last, STALE_BOUND_S + 0.05)
+        t = when(lambda: rig.bracelet.state.mode == "STOP", 1.0)
+        record("mocap stops", "-> bracelet shows STOP", t - last, STALE_BOUND_S + 0.05)
+    resumes = rig.cell.reactions.resumes_sent
+    with streaming(rig, sender_class=MocapSender):  # a new bridge: waits for CLEAR itself
+        pass
+        assert wait_for(lambda: rig.cell.reactions.resumes_sent > resumes, 1.0)  # auto_resume restarted the program
+
+
+def gap_stop_and_recovery(rig: Rig, sender, at_s: float, fault: str, recovery: str) -> None:
+    """A gap in the hand stream from ``at_s`` (sender time): measure the STOP after the last
+    sample before it, and the CLEAR after the first sample after it."""
+    a = rig.first_stop(3.0, "hand sample stale", sender.t_start + at_s)
+    last = rig.hand_t()
+    record(fault, "-> STOP", a.t - last, STALE_BOUND_S)
+    t = when(lambda: rig.hand_t() > last, 2.0)
+    t_clear = when(lambda: rig.level == Level.CLEAR, 2.0)
+    record(fault, recovery, t_clear - t, RELEASE_BOUND_S)
+
+
+def test_mocap_stall_is_stop_and_recovers_when_it_ends(clean):
+    rig = clean
+    stall_at = 1.0
+    with streaming(rig, Faults(stall_at_s=stall_at, stall_for_s=0.4)) as sender:
+        gap_stop_and_recovery(rig, sender, stall_at, "mocap stall 0.4 s", "end -> CLEAR")
+
+
+def test_mocap_burst_is_stop_then_every_held_sample_is_accepted(clean):
+    rig = clean
+    with streaming(rig, Faults(burst_at_s=1.0, burst_hold_s=0.3)) as sender:
+        before = rig.receiver.counters()
+        body_before = rig.loop.stats.body_samples
+        gap_stop_and_recovery(rig, sender, 1.0, "mocap burst (0.3 s held)", "release -> CLEAR")
+        time.sleep(0.05)
+        d = counter_deltas(rig, before)
+    # the ~600 held datagrams arrive back to back: all accepted (none lost, none out of order)
+    assert d.get("lost", 0) == 0 and d.get("out_of_order", 0) == 0
+    assert d["accepted"] >= 0.3 * RATE_HZ
+    assert rig.loop.stats.body_samples - body_before >= d["accepted"] - 5  # all reached the monitor loop
+
+
+def test_mocap_duplicates_and_reorders_are_dropped_without_a_false_stop(clean):
+    rig = clean
+    with streaming(rig, Faults(duplicate_prob=0.2, reorder_prob=0.2, seed=3)) as sender:
+        before, stops = rig.receiver.counters(), rig.loop.stats.levels["STOP"]
+        sent0 = sender.sent
+        time.sleep(1.5)
+        sender.stop()
+        time.sleep(0.05)
+        d = counter_deltas(rig, before)
+        sent = sender.sent - sent0
+        stop_steps = rig.loop.stats.levels["STOP"] - stops
+    print(f"\n  duplicates/reorders: {sent} sent, counters {d}, STOP steps before the sender stopped: {stop_steps}")
+    assert d["duplicate"] > 100 and d["out_of_order"] > 100
+    # every datagram accounted for (a few in flight when the counters were read)
+    assert abs(d["accepted"] + d["duplicate"] + d["out_of_order"] - sent) <= 5
+    # a swapped pair loses the older sample (counted as lost when the newer one is accepted)
+    assert 0 < d["lost"] <= d["out_of_order"]
+    assert d["accepted"] > 0.7 * sent  # the hand kept coming at > 1.4 kHz
+
+
+def test_mocap_corruption_is_dropped_and_all_corrupt_is_stop(clean):
+    rig = clean
+    rejections = ("bad_checksum", "bad_magic", "bad_version", "bad_flags", "truncated", "oversized", "bad_field",
+                  "unknown_body")
+    with streaming(rig, Faults(corrupt_prob=0.3, seed=5)) as sender:
+        before, stops = rig.receiver.counters(), rig.loop.stats.levels["STOP"]
+        sent0 = sender.sent
+        time.sleep(1.0)
+        d = counter_deltas(rig, before)
+        sent = sender.sent - sent0
+        stop_steps = rig.loop.stats.levels["STOP"] - stops
+    rejected = sum(d.get(k, 0) for k in rejections)
+    print(f"\n  corrupt 30 %: {sent} sent, {rejected} rejected {d}, STOP steps {stop_steps}")
+    assert 0.2 * sent < rejected < 0.4 * sent
+    assert abs(d["accepted"] + rejected - sent) <= 5  # CRC-32 catches every flipped bit
+    with streaming(rig) as good:
+        good.faults = Faults(corrupt_prob=1.0)  # from now on every datagram has a flipped bit
+        good._rng.seed(1)
+        a = rig.first_stop(reason="hand sample stale")
+        record("mocap all datagrams corrupt", "-> STOP", a.t - rig.hand_t(), STALE_BOUND_S)
+        good.faults = Faults()
+        t = when(lambda: rig.level == Level.CLEAR, 2.0)
+        assert t  # and it recovers by itself
+
+
+def test_mocap_restart_is_stop_then_the_new_sequence_is_accepted(clean):
+    rig = clean
+    silence = 0.6  # longer than the receiver's restart_silence_s (0.5)
+    with streaming(rig, Faults(restart_at_s=1.0, restart_silence_s=silence)) as sender:
+        restarts = rig.receiver.counters()["restarts"]
+        gap_stop_and_recovery(rig, sender, 1.0, "mocap bridge restart (0.6 s)", "seq 0 -> CLEAR")
+        assert rig.receiver.counters()["restarts"] == restarts + 1
+
+
+def test_mocap_quick_restart_waits_for_the_restart_silence(clean):
+    """A restart after less than ``restart_silence_s``: the new low sequence numbers look like a
+    replay and are dropped until the stream has been silent that long; STOP meanwhile."""
+    rig = clean
+    silence, receiver_silence = 0.1, rig.receiver.restart_silence_s
+    with streaming(rig, Faults(restart_at_s=1.0, restart_silence_s=silence)) as sender:
+        before = rig.receiver.counters()
+        a = rig.first_stop(3.0, "hand sample stale", sender.t_start + 1.0)
+        last = rig.hand_t()
+        record("mocap quick restart (0.1 s)", "-> STOP", a.t - last, STALE_BOUND_S)
+        t_clear = when(lambda: rig.level == Level.CLEAR, 3.0)
+        record("mocap quick restart (0.1 s)", "last good -> CLEAR", t_clear - last,
+               receiver_silence + RELEASE_BOUND_S)
+        d = counter_deltas(rig, before)
+    assert d["restarts"] == 1 and d["out_of_order"] >= (receiver_silence - silence - 0.05) * RATE_HZ
+
+
+class JumpingClockSender(MocapSender):
+    """A bridge whose clock jumps: every timestamp is shifted by ``offset_ns`` (settable)."""
+
+    offset_ns = 0
+
+    def _sample(self, now_ns, elapsed_s):
+        return super()._sample(now_ns + self.offset_ns, elapsed_s)
+
+
+def test_sender_clock_jumps(clean):
+    """Forward: harmless (the receiver stamps samples with its own clock). Backward: samples are
+    no longer newer than the last one, they are dropped (STOP), and after ``restart_silence_s``
+    the stream is taken as restarted (recovery)."""
+    rig = clean
+    with streaming(rig, sender_class=JumpingClockSender) as sender:
+        before, stops = rig.receiver.counters(), rig.loop.stats.levels["STOP"]
+        sender.offset_ns = 10**10  # +10 s
+        sent0 = sender.sent
+        time.sleep(0.5)
+        d = counter_deltas(rig, before)
+        print(f"\n  clock +10 s: {d}, STOP steps {rig.loop.stats.levels['STOP'] - stops} (scheduling only)")
+        assert set(d) == {"accepted"} and abs(d["accepted"] - (sender.sent - sent0)) <= 5  # every sample taken
+        sender.offset_ns = -(10**10)  # now 10 s behind where it was
+        a = rig.first_stop(after=time.monotonic())
+        last = rig.hand_t()
+        assert "hand sample stale" in a.reason
+        record("sender clock jumps back 20 s", "-> STOP", a.t - last, STALE_BOUND_S)
+        t = when(lambda: rig.level == Level.CLEAR, 3.0)
+        record("sender clock jumps back 20 s", "-> CLEAR (taken as restart)", t - last,
+               rig.receiver.restart_silence_s + RELEASE_BOUND_S)
+        d = counter_deltas(rig, before)
+    assert d["time_not_increasing"] > 0.4 * RATE_HZ and d["restarts"] == 1
+
+
+def test_samples_from_the_future_or_the_past_are_stop(clean):
+    """A source whose monotonic clock is off (or a bug stamping samples): |age| beyond the stale
+    limit is STOP at the first step, either sign."""
+    rig = clean
+    with streaming(rig) as sender:
+        sender.stop()  # from now on the injectors below are the only hand source
+        for offset in (+0.2, -0.2):
+            with injecting(rig, "body", 0.0):
+                assert wait_for(lambda: rig.level == Level.CLEAR, 3.0)
+            t0 = time.monotonic()
+            with injecting(rig, "body", offset):
+                a = rig.first_stop(reason="hand sample stale: age", after=t0)
+            assert f"age {-offset:.3f} s outside" in a.reason, a.reason
+            record(f"hand samples {offset * 1e3:+.0f} ms off", "-> STOP", a.t - t0, TICK_S + MARGIN_S)
+        with injecting(rig, "body", 0.0):  # robot samples 0.2 s ahead while the emulator is silent
+            assert wait_for(lambda: rig.level == Level.CLEAR, 3.0)
+            dashboard_command(HOST, "emulator silence", 1.0)
+            try:
+                assert wait_for(lambda: rig.level == Level.STOP, 1.0)
+                with injecting(rig, "robot", 0.2):
+                    time.sleep(0.3)
+                    reason = rig.loop.last.reason
+                    assert rig.level == Level.STOP and reason.startswith("robot sample stale: age -"), reason
+                    assert float(reason.split("age ")[1].split(" ")[0]) == pytest.approx(-0.2, abs=0.01)
+            finally:
+                dashboard_command(HOST, "emulator resume", 1.0)
+            assert wait_for(lambda: rig.level == Level.CLEAR, 3.0)
+
+
+@contextmanager
+def injecting(rig: Rig, kind: str, offset_s: float):
+    """A source feeding the loop's queue with samples stamped ``offset_s`` off the local clock:
+    the hand (far away) at 1 kHz or the robot (standing still) at 500 Hz."""
+    stop = threading.Event()
+
+    def run():
+        while not stop.is_set():
+            t = time.monotonic() + offset_s
+            if kind == "body":
+                rig.loop.put(("body", BodyState("hand", t, np.array(FAR), np.zeros(3), None, True)))
+            else:
+                rig.loop.put(("robot", RobotState(t, Q_STILL.copy(), np.zeros(6))))
+            time.sleep(0.001 if kind == "body" else 0.002)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+def raw_udp(src: tuple[str, int], dst: tuple[str, int], payload: bytes) -> None:
+    """Send one UDP datagram with a forged source address and port (raw socket, root)."""
+    udp = struct.pack("!HHHH", src[1], dst[1], 8 + len(payload), 0) + payload  # checksum 0: none (IPv4)
+    ip = struct.pack("!BBHHHBBH4s4s", 0x45, 0, 20 + len(udp), 0, 0, 64, socket.IPPROTO_UDP, 0,
+                     socket.inet_aton(src[0]), socket.inet_aton(dst[0]))
+    with socket.socket(socket.AF_INET, socket.SOCK_RAW, socket.IPPROTO_RAW) as s:
+        s.sendto(ip + udp, (dst[0], 0))
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="forging a source address needs a raw socket (root)")
+def test_replayed_far_datagrams_from_the_real_source_are_dropped(clean):
+    """An attacker who captured the stream replays "hand far away" datagrams with the real
+    sender's own address and port: the sequence check drops every one (duplicate / out of
+    order), the monitor keeps seeing the real hand inside the PSD."""
+    rig = clean
+    with streaming(rig) as sender:
+        rig.hand.position = point_at_distance(Q_STILL, 0.15)
+        assert wait_for(lambda: rig.level == Level.STOP and "PSD" in rig.loop.last.reason, 2.0)
+        seq_now = sender.sequence
+        before = rig.receiver.counters()
+        far = MocapSample(0, "", 0, time.monotonic_ns(), FAR, np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), True)
+        for i in range(400):  # captured earlier: sequence numbers already seen
+            raw_udp(sender.address, rig.receiver.address,
+                    encode_datagram(dataclasses.replace(far, sequence=(seq_now - 400 + i) % 2**32)))
+        time.sleep(0.2)
+        d = counter_deltas(rig, before)
+        assert d.get("duplicate", 0) + d.get("out_of_order", 0) >= 400
+        assert rig.level == Level.STOP and "PSD" in rig.loop.last.reason
+        # one forged datagram *ahead* of the stream is accepted (UDP carries no authentication),
+        # but it cannot release the STOP: the level is released only after 0.2 s clear, and the
+        # real stream's samples then look old, the forged sample goes stale -> STOP
+        raw_udp(sender.address, rig.receiver.address,
+                encode_datagram(dataclasses.replace(far, sequence=sender.sequence + 5000, sender_time_ns=2**62)))
+        levels = []
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            levels.append(rig.level)
+            time.sleep(0.001)
+        assert set(levels) == {Level.STOP}
+        assert "PSD" in rig.loop.last.reason  # the real hand is back (stream taken as restarted)
+
+
+def test_spoofed_stream_from_another_port_of_an_allowed_host_cannot_release_a_stop(clean):
+    """The allow-list holds hosts: another port of the allowed host is a second stream and is
+    accepted. Interleaved with the real hand inside the PSD, "far away" samples never release
+    the STOP (raised at once by every real sample, released only after 0.2 s clear). Pin the
+    port with a (host, port) allow-list entry to drop them (see docs/faults.md)."""
+    rig = clean
+    with streaming(rig):
+        rig.hand.position = point_at_distance(Q_STILL, 0.15)
+        assert wait_for(lambda: rig.level == Level.STOP and "PSD" in rig.loop.last.reason, 2.0)
+        spoof = MocapSender(rig.receiver.address, motion=lambda t: (FAR, np.zeros(3)), rate_hz=RATE_HZ,
+                            source=(HOST, 0)).start()
+        try:
+            levels = []
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                levels.append(rig.level)
+                time.sleep(0.001)
+        finally:
+            spoof.stop()
+        assert set(levels) == {Level.STOP}
+
+
+# ----------------------------------------------------------------------------- robot link
+
+
+@pytest.mark.parametrize("fault", ["silence", "drop"])
+def test_robot_link_silent_or_dropped_is_stop_and_recovers(clean, fault):
+    """``silence``: RTDE stays connected, nothing is sent; ``drop``: the sockets close. Either is
+    STOP once the newest robot sample is older than the stale limit; after ``resume`` a silent
+    link streams again at once, a dropped one once the link child has reconnected."""
+    rig = clean
+    name = {"silence": "robot link silent (TCP open)", "drop": "robot link dropped"}[fault]
+    reconnects = rig.cell.robot.stats().reconnects
+    with streaming(rig):
+        t_fault = time.monotonic()
+        dashboard_command(HOST, f"emulator {fault}", 1.0)
+        try:
+            a = rig.first_stop(reason="robot sample stale", after=t_fault)
+            last = rig.loop._robot.t
+            record(name, "-> STOP", a.t - last, STALE_BOUND_S)
+            t = when(lambda: rig.bracelet.state.mode == "STOP", 1.0)
+            record(name, "-> bracelet shows STOP", t - last, STALE_BOUND_S + 0.05)
+            time.sleep(1.0)
+        finally:
+            dashboard_command(HOST, "emulator resume", 1.0)
+        t_resume = time.monotonic()
+        t = when(lambda: rig.level == Level.CLEAR, 10.0)
+        # a dropped link: the child retries with a backoff of at most RECONNECT_RETRY_S[1], and
+        # ur_rtde's reconnect (receive, IO, control: the script upload) takes ~1 s here
+        reconnect_s = RECONNECT_RETRY_S[1] + 1.5 if fault == "drop" else 0.0
+        record(name, "resume -> CLEAR", t - t_resume, reconnect_s + RELEASE_BOUND_S)
+    if fault == "drop":
+        assert rig.cell.robot.stats().reconnects > reconnects
+
+
+# ----------------------------------------------------------------------------- bracelet
+
+SLOW = CONFIG.robot.warn_speed_fraction
+HAPTIC_STALE_S = 0.3  # RecyGlide(stale_s) default: healthy turns False without an OK for this long
+SLIDER_S = 0.05  # reactions thread + speed slider through the link child + next RTDE package
+
+
+def test_bracelet_disappears_slows_the_robot_and_returns(clean):
+    rig = clean
+    with streaming(rig):
+        assert wait_for(lambda: abs(rig.slider() - 1.0) < 1e-6, 2.0)
+        t0 = time.monotonic()
+        rig.bracelet.disappear()
+        t = when(lambda: not rig.haptic.healthy, 1.0)
+        record("bracelet disappears", "-> unhealthy", t - t0, HAPTIC_STALE_S + MARGIN_S)
+        t = when(lambda: abs(rig.slider() - SLOW) < 1e-6, 2.0)
+        record("bracelet disappears", "-> robot slowed", t - t0, HAPTIC_STALE_S + SLIDER_S + MARGIN_S)
+        time.sleep(1.0)  # long enough for the reopen backoff to reach its maximum
+        t0 = time.monotonic()
+        rig.bracelet.reappear()
+        t = when(lambda: rig.haptic.healthy, 3.0)
+        reopen_max = rig.haptic.reopen_max_s
+        record("bracelet disappears", "reappear -> healthy", t - t0, reopen_max + MARGIN_S)
+        t = when(lambda: abs(rig.slider() - 1.0) < 1e-6, 2.0)
+        record("bracelet disappears", "reappear -> full speed", t - t0, reopen_max + SLIDER_S + MARGIN_S)
+
+
+@pytest.mark.parametrize("fault", ["deaf", "err"])
+def test_bracelet_deaf_or_refusing_slows_the_robot(clean, fault):
+    rig = clean
+    with streaming(rig):
+        assert wait_for(lambda: abs(rig.slider() - 1.0) < 1e-6, 2.0)
+        t0 = time.monotonic()
+        rig.bracelet.fault = fault
+        t = when(lambda: not rig.haptic.healthy, 1.0)
+        record(f"bracelet {fault}", "-> unhealthy", t - t0, HAPTIC_STALE_S + MARGIN_S)
+        t = when(lambda: abs(rig.slider() - SLOW) < 1e-6, 2.0)
+        record(f"bracelet {fault}", "-> robot slowed", t - t0, HAPTIC_STALE_S + SLIDER_S + MARGIN_S)
+        t0 = time.monotonic()
+        rig.bracelet.fault = None
+        t = when(lambda: rig.haptic.healthy, 2.0)
+        record(f"bracelet {fault}", "cleared -> healthy", t - t0, rig.haptic.heartbeat_s + MARGIN_S)
+        t = when(lambda: abs(rig.slider() - 1.0) < 1e-6, 2.0)
+        record(f"bracelet {fault}", "cleared -> full speed", t - t0, rig.haptic.heartbeat_s + SLIDER_S + MARGIN_S)
+
+
+# ----------------------------------------------------------------------------- disk full
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 200 kB tmpfs: the recording fills it within a second."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(mount)], check=True)
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="mounting a small tmpfs needs root")
+def test_disk_full_while_recording(tmp_path, small_disk, caplog):
+    """The monitor goes on at full rate, the loss is counted and logged, and what was
+    written before the disk filled reads back."""
+    hand = Hand(point_at_distance(Q_STILL, 0.4))
+    config = demo_config(DISK_HOST)
+    caplog.set_level(logging.ERROR, logger="coboguider.io.recording")
+    with EmulatedCell(small_disk / "rec", config, motion=hand, trajectory=static_trajectory(tmp_path / "s.csv"),
+                      auto_resume=False) as emulated:
+        cell = emulated.cell
+        stats = cell.run(4.0)
+        recorder = cell.recorder
+        steps, body_samples = stats.steps, stats.body_samples
+        latencies = np.array(stats.latencies_s[len(stats.latencies_s) // 2:])  # the second half: disk full
+    print(f"\n  disk full: {steps} steps in 4 s, {body_samples} hand samples, recorder counts {recorder.counts}, "
+          f"dropped {recorder.dropped}; latency p99 while full {np.percentile(latencies, 99) * 1e6:.0f} µs")
+    assert body_samples > 0.8 * RATE_HZ * 4.0  # the monitor kept taking every sample
+    assert steps > 250 * 4.0  # and kept stepping (newest wins: fewer steps than samples under load)
+    assert np.percentile(latencies, 99) < 0.01
+    assert recorder.dropped > 0 and recorder.error
+    assert any("failed" in r.getMessage() for r in caplog.records)
+    robot = read_robot_trace(small_disk / "rec" / "robot.csv", skip_bad_rows=True)
+    hand_trace = read_body_traces(small_disk / "rec" / "bodies.csv", skip_bad_rows=True)["hand"]
+    print(f"  readable after the disk filled: robot {len(robot.t)} rows, hand {len(hand_trace.t)} rows, "
+          f"skipped {robot.skipped} {hand_trace.skipped}")
+    assert len(robot.t) > 10 and len(hand_trace.t) > 100
+    # every row handed to the recorder is either in its file (complete) or counted as dropped
+    complete = {name: complete_rows(small_disk / "rec" / name) for name in ("robot.csv", "bodies.csv", "assessment.csv")}
+    assert complete["robot.csv"] == len(robot.t) and complete["bodies.csv"] == len(hand_trace.t)
+    assert sum(complete.values()) + recorder.dropped == sum(recorder.counts.values())
+    assert recorder.counts["robot"] == stats.robot_samples and recorder.counts["body"] == stats.body_samples
+
+
+def complete_rows(path) -> int:
+    """Data rows ended by a line break with as many cells as the header (a torn row is not)."""
+    import csv
+
+    lines = open(path, newline="").read().split("\n")[:-1]  # the piece after the last break is torn
+    rows = list(csv.reader(lines))
+    return sum(1 for row in rows[1:] if len(row) == len(rows[0]))

@@ -13,7 +13,7 @@ the spirit of ur_rtde's own::
 
 Deadlines. ur_rtde calls can block for minutes on a dead link, so every blocking
 call (constructors, ``disconnect``, ``stopJ``, ``speedStop``,
-``triggerProtectiveStop``, ``setSpeedSlider``) runs on its own worker thread and
+``triggerProtectiveStop``, ``setSpeedSlider``, the asynchronous ``moveJ``) runs on its own worker thread and
 is abandoned, with a log line, after its deadline. The pybind11 constructors hold
 the GIL while they block (the caller's thread cannot even run), so before each
 constructor the peer is *probed* in plain Python with a socket timeout: RTDE
@@ -373,6 +373,39 @@ class URRobot:
         ok, result = self._control.call(method, *args, deadline_s=cfg.call_deadline_s)
         if ok and result is False:
             log.error("%s refused by the controller", method)
+            return False
+        return ok
+
+    def move_j(self, q_rad, speed_rad_s: float, accel_rad_s2: float) -> bool:
+        """Start an asynchronous joint move (ur_rtde ``moveJ(q, speed, acceleration, True)``).
+
+        Returns at once (the controller runs the move; the monitor's ``stop()`` ends it early).
+        ``q_rad``: 6 joint targets, rad; ``speed_rad_s`` / ``accel_rad_s2``: of the leading joint.
+        True if the controller accepted the move within the call deadline; a target that is not 6
+        finite numbers, or a speed or acceleration that is not positive and finite, is refused
+        (logged, nothing sent).
+        """
+        if self.config.reaction == "observe":
+            log.warning("moveJ requested on an observe-only link: not sent")
+            return False
+        try:
+            q = np.asarray(q_rad, dtype=float)
+        except (TypeError, ValueError):
+            q = np.full(0, np.nan)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            log.error("moveJ refused: target %r is not 6 finite joint angles (rad)", q_rad)
+            return False
+        for name, value in (("speed", speed_rad_s), ("acceleration", accel_rad_s2)):
+            if not (math.isfinite(value) and value > 0):
+                log.error("moveJ refused: %s %r is not a positive number", name, value)
+                return False
+        if self._control is None:
+            log.error("cannot send moveJ: no control link")
+            return False
+        ok, result = self._control.call("moveJ", q.tolist(), float(speed_rad_s), float(accel_rad_s2), True,
+                                        deadline_s=self.config.call_deadline_s)
+        if ok and result is False:
+            log.error("moveJ refused by the controller")
             return False
         return ok
 

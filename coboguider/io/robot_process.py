@@ -576,6 +576,16 @@ class RobotLinkProcess:
         """Set the speed slider (clamped to [0.01, 1] by the child's URRobot); True if sent in time."""
         return bool(self._call("set_speed_fraction", float(fraction), allowance_s=self.config.call_deadline_s))
 
+    def move_j(self, q_rad, speed_rad_s: float, accel_rad_s2: float) -> bool:
+        """Start an asynchronous joint move in the child (see ``URRobot.move_j``); True if accepted."""
+        try:
+            args = ([float(x) for x in np.asarray(q_rad, dtype=float).ravel()], float(speed_rad_s), float(accel_rad_s2))
+        except (TypeError, ValueError):
+            log.error("robot move_j not sent: target %r, speed %r, acceleration %r are not numbers",
+                      q_rad, speed_rad_s, accel_rad_s2)
+            return False
+        return bool(self._call("move_j", *args, allowance_s=self.config.call_deadline_s))
+
     def resume(self) -> bool:
         """Restart the robot program from the dashboard (see ``URRobot.resume``); True if accepted."""
         return bool(self._call("resume", allowance_s=2 * self.config.call_deadline_s))

@@ -14,8 +14,8 @@ from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter, read_robot_t
 from coboguider.monitor import Monitor
 from coboguider.replay import replay
 from coboguider.state import BodyState, Level, RobotState
+from support import REAL_TRACE
 
-REAL_TRACE = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur3e_real" / "trayectoria_011_result.csv"
 Q0 = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
 
 

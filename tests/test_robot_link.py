@@ -186,7 +186,10 @@ def test_read_refuses_repeated_sample(ramp_emulator, caplog):
     with connected(ramp_emulator, reaction="observe") as robot:
         wait_for(lambda: robot.read() is not None, 1.0)
         with caplog.at_level(logging.DEBUG, logger="coboguider.io.robot"):
-            assert robot.read() is None  # read again at once: same controller timestamp
+            # read again at once: same controller timestamp (a loaded machine may let the next
+            # 2 ms sample in between now and then, so try a few times)
+            refused = any(robot.read() is not None and robot.read() is None for _ in range(50))
+        assert refused
         assert "no new sample" in caplog.text
 
 

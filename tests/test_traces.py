@@ -31,7 +31,7 @@ from coboguider.io.traces import (
 )
 from coboguider.state import BodyState, RobotState
 
-REAL_TRACE = Path("/work/shared/data/ur3e_real/trayectoria_011_result.csv")
+from support import REAL_TRACE
 REPO = Path(__file__).resolve().parents[1]
 
 

@@ -331,6 +331,12 @@ class TrialResult:
     hand_z_m: float | None = None
     note: str = ""
 
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # a non-finite number is no number (an empty cell)
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                object.__setattr__(self, f.name, None)
+
 
 def _cell(value) -> str:
     if value is None:
@@ -610,7 +616,9 @@ class Protocol:
     """Settings of the reaction-time protocol (SI units).
 
     Attributes:
-        trials: trials per participant (paper: 10).
+        trials: completed trials per participant (paper: 10); a trial spoilt by the cell
+            (outcome in :data:`RETRIED`) is recorded and done again, up to ``retries`` times in all.
+        retries: most spoilt trials done again per run.
         speed_m_s: TCP approach speed, m/s (an upper bound along the whole joint path).
         return_speed_m_s: TCP speed of the return to the start pose, m/s.
         standoff_m: the approach target: TCP this far above the recorded hand position, m
@@ -627,6 +635,7 @@ class Protocol:
     """
 
     trials: int = 10
+    retries: int = 10
     speed_m_s: float = 0.05
     return_speed_m_s: float = 0.2
     standoff_m: float = 0.10
@@ -645,12 +654,16 @@ class Protocol:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if self.trials < 1:
-            raise ValueError(f"trials must be at least 1, got {self.trials}")
+        if self.trials < 1 or self.retries < 0:
+            raise ValueError(f"trials must be at least 1 and retries at least 0, got {self.trials}, {self.retries}")
         if not (math.isfinite(self.standoff_m) and self.standoff_m >= 0):
             raise ValueError(f"standoff_m must be a non-negative number, got {self.standoff_m!r}")
         if not 0.0 <= self.stimulus_intensity <= 1.0:
             raise ValueError(f"stimulus_intensity must be in [0, 1], got {self.stimulus_intensity!r}")
+
+
+RETRIED = frozenset({"input_fault", "not_ready", "robot_refused"})
+"""Outcomes that say nothing about the participant (the cell failed): the trial is done again."""
 
 
 class Observer:
@@ -730,8 +743,11 @@ class Session:
             self.q_start = w.robot.q.copy()
             log.info("start pose %s rad; TCP at %s m", np.round(self.q_start, 4),
                      np.round(self.kinematics.tcp(self.q_start).translation, 3))
-            for i in range(1, self.protocol.trials + 1):
+            done, i = 0, 0
+            while done < self.protocol.trials and i < self.protocol.trials + self.protocol.retries:
+                i += 1
                 result = self._trial(i)
+                done += result.outcome not in RETRIED
                 out.append(dataclasses.asdict(result))
                 self.results.append(result)
                 log.info("trial %d: %s%s", i, result.outcome,
@@ -1193,14 +1209,21 @@ def _finish(folder: Path, trials: list[TrialResult], delays: dict, rows: list[di
 
 def write_plots(per: Sequence[Summary], trials: Sequence[TrialResult], folders: dict[str, Path], out: Path,
                 threshold_m_s: float) -> list[Path]:
-    """``participants.png`` (fig. 4) and ``trial-fastest.png`` / ``trial-slowest.png`` (figs. 5-6)."""
+    """``participants.png`` (fig. 4) and ``trial-fastest.png`` / ``trial-slowest.png`` (figs. 5-6;
+    only for trials whose folder holds the cell's recording)."""
+    from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE
+
     out.mkdir(parents=True, exist_ok=True)
     written = [plot_participants(per, out / "participants.png")]
     timed = [t for t in trials if t.reaction_time_s is not None]
     if timed:
         for name, trial in (("fastest", min(timed, key=lambda t: t.reaction_time_s)),
                             ("slowest", max(timed, key=lambda t: t.reaction_time_s))):
-            written.append(plot_trial(folders[trial.participant], trial, out / f"trial-{name}.png", threshold_m_s))
+            folder = folders[trial.participant]
+            if not ((folder / ASSESSMENT_FILE).exists() and (folder / BODIES_FILE).exists()):
+                log.warning("no recording in %s: no plot of the %s trial", folder, name)
+                continue
+            written.append(plot_trial(folder, trial, out / f"trial-{name}.png", threshold_m_s))
     return written
 
 

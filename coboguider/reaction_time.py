@@ -48,6 +48,7 @@ import math
 import os
 import re
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -1350,13 +1351,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m coboguider.reaction_time", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
     add_parser(commands)
-    args = parser.parse_args(["reaction-time", *(argv if argv is not None else __import__("sys").argv[1:])])
+    args = parser.parse_args(["reaction-time", *(argv if argv is not None else sys.argv[1:])])
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the run like Ctrl-C
     try:
         return args.func(args)
     except (ConfigError, ValueError, OSError, RuntimeError) as exc:
-        print(f"coboguider reaction-time: error: {exc}", file=__import__("sys").stderr)
+        print(f"coboguider reaction-time: error: {exc}", file=sys.stderr)
         return 2
 
 

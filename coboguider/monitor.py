@@ -192,7 +192,7 @@ class Monitor:
         """
         problem = self._check_robot(robot, now) or self._check_bodies(bodies, now)
         if problem:
-            return self._unsafe_input(now, problem)
+            return self._unsafe_input(now, problem, robot, bodies)
         geo = self.query.compute(robot.q, robot.qd, self._centres)
         v_body = self._velocities if len(self.body_names) == 1 else self._velocity_of_pair()
         v_a, d_ps, d_ha = pair_field(geo, v_body, self.config.safety)
@@ -226,14 +226,17 @@ class Monitor:
             v_approach_all=v_a.reshape(-1, n_links),
             body_names=self.body_names,
             link_names=self.link_names,
+            sample_times=(robot.t, *[bodies[n].t for n in self.body_names]),
         )
 
     def _velocity_of_pair(self) -> np.ndarray:
         """Body velocities repeated for each link, (n_bodies * n_links, 3)."""
         return np.repeat(self._velocities, len(self.link_names), axis=0)
 
-    def _unsafe_input(self, now: float, reason: str) -> Assessment:
+    def _unsafe_input(self, now: float, reason: str, robot: RobotState | None,
+                      bodies: Mapping[str, BodyState]) -> Assessment:
         self.levels.force_stop(reason)
+        times = (_time_of(robot), *[_time_of(bodies.get(n)) for n in self.body_names])
         return Assessment(
             t=now,
             level=Level.STOP,
@@ -252,6 +255,7 @@ class Monitor:
             body_names=self.body_names,
             link_names=self.link_names,
             inputs_ok=False,
+            sample_times=times,
         )
 
     def _check_robot(self, robot: RobotState | None, now: float) -> str | None:
@@ -291,3 +295,9 @@ class Monitor:
             self._centres[i] = p
             self._velocities[i] = v
         return None
+
+
+def _time_of(sample) -> float:
+    """A sample's time, s, or NaN when there is none (or it has no usable time)."""
+    t = getattr(sample, "t", math.nan)
+    return float(t) if isinstance(t, (int, float)) else math.nan

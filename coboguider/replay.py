@@ -321,7 +321,7 @@ def replay(
         for sl in _chunks(len(t)):
             q, qd = robot_on_grid.q[sl], robot_on_grid.qd[sl]
             results = {k: r.process(t[sl], q, qd, centres[sl], v_body[sl], missing_reason[sl], dt) for k, r in runs.items()}
-            _write_rows(f, t[sl], results[primary_name])
+            _write_rows(f, t[sl], results[primary_name], len(names))
             if bar is not None:
                 bar.update(sl.stop - sl.start)
     if bar is not None:
@@ -334,8 +334,9 @@ def replay(
     return summary
 
 
-def _write_rows(f, t, r) -> None:
-    """Rows of ``assessment.csv``; the values of missing-data samples are empty."""
+def _write_rows(f, t, r, n_bodies: int) -> None:
+    """Rows of ``assessment.csv``; the values of missing-data samples are empty. The samples
+    used are the traces interpolated at the step time, so their times are the step's."""
     numbers = np.column_stack(
         [r["distance"], r["d_ps"], r["d_ha"], r["v_approach"], r["intensity"], r["direction"], r["distances"], r["d_ha_all"]]
     )
@@ -346,7 +347,8 @@ def _write_rows(f, t, r) -> None:
     names = {int(level): level.name for level in Level}
     for i, values in enumerate(numbers.tolist()):
         body, link = (r["body"][i], r["link"][i]) if valid[i] else ("", "")
-        lines.append(assessment_row(times[i], names[r["level"][i]], r["reason"][i], body, link, values, finite[i]))
+        lines.append(assessment_row(times[i], names[r["level"][i]], r["reason"][i], body, link, values,
+                                    (times[i],) * (1 + n_bodies), finite[i]))
     f.write("".join(lines))
 
 

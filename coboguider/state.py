@@ -94,6 +94,9 @@ class Assessment:
         v_approach_all: approach speed for every pair, m/s.
         body_names, link_names: labels of the array axes.
         inputs_ok: False when the level was forced to STOP by bad/stale input.
+        sample_times: ``t`` of the robot sample and of each body sample (``body_names``
+            order) the assessment used, s; NaN where there was none. They identify the
+            recorded samples behind a live step, so the step can be replayed exactly.
     """
 
     t: float
@@ -113,3 +116,4 @@ class Assessment:
     body_names: tuple[str, ...] = field(default=())
     link_names: tuple[str, ...] = field(default=())
     inputs_ok: bool = True
+    sample_times: tuple[float, ...] = field(default=())

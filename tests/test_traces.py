@@ -445,13 +445,17 @@ def test_body_files_per_part_and_mapping_derive_velocity(tmp_path: Path) -> None
     np.testing.assert_allclose(both["elbow"].velocity[:, 1:], 0.0, atol=1e-9)
 
 
-def test_body_file_with_part_column_in_mapping_is_refused(tmp_path: Path) -> None:
+def test_mapping_to_a_file_with_part_column_takes_that_part(tmp_path: Path) -> None:
     path = tmp_path / "b.csv"
     with BodyTraceWriter(path) as w:
-        w.write("hand", 0.0, [0, 0, 0], [0, 0, 0])
+        for i in range(20):
+            w.write("hand", i * 0.01, [i * 0.01, 0, 0], [1.0, 0, 0])
+            w.write("elbow", i * 0.01, [0, i * 0.01, 0], [0, 1.0, 0])
+    traces = read_body_traces({"hand": path})
+    assert list(traces) == ["hand"] and traces["hand"].position[-1, 0] == pytest.approx(0.19)
     with pytest.raises(TraceError) as info:
-        read_body_traces({"hand": path})
-    assert info.value.column == "part" and info.value.line == 1
+        read_body_traces({"head": path})
+    assert info.value.column == "part" and "no rows of part 'head'" in str(info.value)
 
 
 def test_body_millimetres_detected(tmp_path: Path) -> None:

@@ -63,7 +63,7 @@ def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50
             robot.write(ti, q, qd)
             bodies.write("hand", ti, hand, v)
             a = monitor.step(RobotState(ti, q, qd), {"hand": BodyState("hand", ti, hand, v)}, ti)
-            f.write(assessment_row(a.t, a.level.name, a.reason, a.body, a.link, assessment_numbers(a)))
+            f.write(assessment_row(a.t, a.level.name, a.reason, a.body, a.link, assessment_numbers(a), a.sample_times))
     return directory
 
 
@@ -76,7 +76,8 @@ def test_recording_layout_and_round_trip(recording):
     header = next(csv.reader((recording / "assessment.csv").open()))
     assert header[:13] == ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m",
                            "v_approach_m_s", "intensity", "dir_x", "dir_y", "dir_z"]
-    assert header[13] == "d_hand_base_link_m" and header[13 + 7] == "d_ha_hand_base_link_m"
+    assert header[13:15] == ["robot_t_s", "t_hand_s"]
+    assert header[15] == "d_hand_base_link_m" and header[15 + 7] == "d_ha_hand_base_link_m"
     table = read_assessments(recording / "assessment.csv")
     assert table.body_names == ("hand",) and table.link_names[3] == "forearm_link"
     first_clear = int(np.flatnonzero(table.level == Level.CLEAR)[0])

@@ -35,11 +35,14 @@ ROBOT_FILE, BODIES_FILE, ASSESSMENT_FILE, SESSION_FILE = "robot.csv", "bodies.cs
 
 
 def assessment_header(body_names: Sequence[str], link_names: Sequence[str]) -> list[str]:
-    """Columns of ``assessment.csv`` (units in the names)."""
+    """Columns of ``assessment.csv`` (units in the names): the step's time, level and reason,
+    the most threatening pair and its numbers, the times of the samples it used
+    (``robot_t_s``, ``t_<body>_s``), then every pair's distance and ``d_ha``."""
     pairs = [f"{b}_{link}" for b in body_names for link in link_names]
     return (
         ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s"]
-        + ["intensity", "dir_x", "dir_y", "dir_z"]
+        + ["intensity", "dir_x", "dir_y", "dir_z", "robot_t_s"]
+        + [f"t_{b}_s" for b in body_names]
         + [f"d_{p}_m" for p in pairs]
         + [f"d_ha_{p}_m" for p in pairs]
     )
@@ -50,14 +53,18 @@ VALUE_FORMAT = "%.6f"
 
 
 def assessment_row(t_s: float, level: str, reason: str, body: str, link: str, numbers: Sequence[float],
-                   finite: bool = False) -> str:
+                   sample_times: Sequence[float], finite: bool = False) -> str:
     """One line of ``assessment.csv``: values with :data:`VALUE_FORMAT`, NaN as an empty cell,
-    text quoted if needed. ``finite=True`` promises there is no NaN among ``numbers`` (faster)."""
+    text quoted if needed; times (``t_s``, ``sample_times``) exact. ``numbers`` are the pair's
+    8 values then the per-pair columns; ``finite=True`` promises there is no NaN among them."""
+    head, pairs = numbers[:8], numbers[8:]
     if finite:
-        cells = _row_format(len(numbers)) % tuple(numbers)
+        cells = _row_format(len(head)) % tuple(head), _row_format(len(pairs)) % tuple(pairs)
     else:
-        cells = ",".join("" if v != v else VALUE_FORMAT % v for v in numbers)
-    return f"{float(t_s)!r},{level},{_csv_text(reason)},{body},{link},{cells}\n"
+        cells = (",".join("" if v != v else VALUE_FORMAT % v for v in part) for part in (head, pairs))
+    times = ",".join("" if v != v else repr(float(v)) for v in sample_times)
+    first, second = cells
+    return f"{float(t_s)!r},{level},{_csv_text(reason)},{body},{link},{first},{times},{second}\n"
 
 
 _ROW_FORMATS: dict[int, str] = {}
@@ -150,13 +157,13 @@ class Recorder:
                 else:
                     self._assessment.write_line(
                         assessment_row(value.t, value.level.name, value.reason, value.body, value.link,
-                                       assessment_numbers(value))
+                                       assessment_numbers(value), value.sample_times)
                     )
                 self.counts[kind] += 1
-            except (OSError, ValueError) as exc:
+            except Exception as exc:  # the recorder never dies: count, log once, go on
                 if isinstance(exc, OSError):  # the row went into a block the disk refused (counted there)
                     self.counts[kind] += 1
-                else:  # a bad value never reached a block
+                else:  # a bad value (or a bug) never reached a block
                     self._dropped += 1
                 if not self.error:
                     log.error("recording to %s failed: %s; the monitor goes on", self.folder, exc)

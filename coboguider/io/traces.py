@@ -536,8 +536,8 @@ def read_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.
 
     Args:
         path_or_mapping: a CSV path (parts from its ``part`` column, or a single
-            part named after the file stem), or a mapping part name -> CSV path
-            (files without a ``part`` column).
+            part named after the file stem), or a mapping part name -> CSV path (a file
+            without a ``part`` column, or one whose rows of that part are taken).
         retime, rate_hz, skip_bad_rows: as in :func:`read_robot_trace`, per part.
 
     Returns:
@@ -550,10 +550,14 @@ def read_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.
         out: dict[str, BodyTrace] = {}
         for name, p in path_or_mapping.items():
             p = Path(p)
-            if PART in _header(p):
-                raise _fail(p, 1, PART, "bad_header",
-                            f"file given for part {name!r} has a '{PART}' column: pass the path alone")
-            out.update(_read_body_file(p, name, retime, rate_hz, skip_bad_rows))
+            if PART in _header(p):  # a recording's bodies.csv: take that part from it
+                parts = _read_body_file(p, name, retime, rate_hz, skip_bad_rows)
+                if name not in parts:
+                    raise _fail(p, None, PART, "missing_part",
+                                f"no rows of part {name!r} (parts: {', '.join(sorted(parts)) or 'none'})")
+                out[name] = parts[name]
+            else:
+                out.update(_read_body_file(p, name, retime, rate_hz, skip_bad_rows))
         return out
     p = Path(path_or_mapping)
     return _read_body_file(p, p.stem, retime, rate_hz, skip_bad_rows)

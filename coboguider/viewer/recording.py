@@ -40,7 +40,7 @@ KNOWN_LINKS = UR10_LINKS + (TOOL_LINK, "tcp")
 
 def pair_columns(body_names: tuple[str, ...], link_names: tuple[str, ...]) -> tuple[str, ...]:
     """Per-pair column names, body-major: all ``d_`` columns then all ``d_ha_`` columns."""
-    return tuple(assessment_header(body_names, link_names)[len(SCALAR_COLUMNS):])
+    return tuple(c for c in assessment_header(body_names, link_names)[len(SCALAR_COLUMNS):] if c.startswith("d_"))
 
 
 @dataclass(frozen=True)

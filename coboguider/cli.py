@@ -11,6 +11,11 @@ from pathlib import Path
 def _bench(args: argparse.Namespace) -> int:
     from coboguider.bench import format_report, run_bench
 
+    if args.soak:
+        from coboguider.soak import format_soak, run_soak
+
+        print(format_soak(run_soak(minutes=args.minutes[0])))
+        return 0
     if args.live:
         from coboguider.bench import run_live_bench
 
@@ -199,8 +204,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--replay", action="store_true", help="replay throughput and memory instead")
     bench.add_argument("--live", action="store_true", help="live loop latency on the emulated cell instead")
     bench.add_argument("--viewer", action="store_true", help="monitor step with the live viewer on vs off")
+    bench.add_argument("--soak", action="store_true",
+                       help="soak run of the emulated cell for --minutes (first value; default 10 with --soak)")
     bench.add_argument("--duration", type=float, default=20.0, help="seconds of the --live run")
-    bench.add_argument("--minutes", type=float, nargs="+", default=[1.0, 10.0], help="trace lengths for --replay")
+    bench.add_argument("--minutes", type=float, nargs="+", default=[1.0, 10.0],
+                       help="trace lengths for --replay; soak length for --soak")
     bench.set_defaults(func=_bench)
     demo = commands.add_parser("demo", help="the live monitor on an emulated cell (no hardware)")
     demo.add_argument("--duration", type=float, default=20.0, help="run time, s")

@@ -14,7 +14,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.soak:
         from coboguider.soak import format_soak, run_soak
 
-        print(format_soak(run_soak(minutes=args.minutes[0])))
+        print(format_soak(run_soak(minutes=max(args.minutes))))
         return 0
     if args.live:
         from coboguider.bench import run_live_bench
@@ -72,9 +72,24 @@ def format_summary(summary: dict) -> str:
 
 def _replay(args: argparse.Namespace) -> int:
     from coboguider.config import load_config
-    from coboguider.replay import replay
+    from coboguider.replay import replay, replay_as_recorded
 
     config = load_config(args.config)
+    if args.as_recorded:
+        if args.config is None:  # the recording's own configuration
+            import json
+
+            from coboguider.config import config_from_dict
+
+            config = config_from_dict(json.loads((Path(args.robot) / "session.json").read_text())["config"])
+        comparison = replay_as_recorded(args.robot, config, args.out)
+        print(f"{comparison['steps']} live steps re-run with the samples they used: "
+              f"{comparison['level_mismatches']} level mismatches, largest distance difference "
+              f"{comparison['max_distance_difference_m']:.2e} m, {comparison['samples_not_found']} samples not found")
+        print(f"outputs in {args.out}: assessment.csv, comparison.json")
+        return 0
+    if not args.body:
+        raise SystemExit("coboguider replay: --body is required (or --as-recorded with a recording folder)")
     summary = replay(
         args.robot,
         _body_args(args.body),
@@ -205,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--live", action="store_true", help="live loop latency on the emulated cell instead")
     bench.add_argument("--viewer", action="store_true", help="monitor step with the live viewer on vs off")
     bench.add_argument("--soak", action="store_true",
-                       help="soak run of the emulated cell for --minutes (first value; default 10 with --soak)")
+                       help="soak run of the emulated cell for the longest --minutes (default 10)")
     bench.add_argument("--duration", type=float, default=20.0, help="seconds of the --live run")
     bench.add_argument("--minutes", type=float, nargs="+", default=[1.0, 10.0],
                        help="trace lengths for --replay; soak length for --soak")
@@ -234,10 +249,14 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--view-host", default="127.0.0.1", help="address meshcat listens on (default loopback only)")
     view.set_defaults(func=_view)
     rp = commands.add_parser("replay", help="run the monitor over recorded traces")
-    rp.add_argument("robot", help="robot trace CSV (ur_rtde recorder or timestamp,q0..q5[,qd0..qd5])")
-    rp.add_argument("--body", action="append", required=True, metavar="NAME=FILE",
+    rp.add_argument("robot", help="robot trace CSV (ur_rtde recorder or timestamp,q0..q5[,qd0..qd5]), "
+                                  "or a recording folder with --as-recorded")
+    rp.add_argument("--as-recorded", action="store_true",
+                    help="re-run a live recording's steps exactly (same times, same samples) and compare")
+    rp.add_argument("--body", action="append", metavar="NAME=FILE",
                     help="body trace per part (repeatable), or one CSV with a part column")
-    rp.add_argument("--config", help="cell configuration TOML (default: embedded defaults)")
+    rp.add_argument("--config", help="cell configuration TOML (default: embedded defaults; with --as-recorded "
+                                     "the recording's own, from its session.json)")
     rp.add_argument("--tcp-only", action="store_true", help="assessment.csv from the paper's TCP-only method")
     rp.add_argument("--out", required=True, help="output folder")
     rp.add_argument("--skip-bad-rows", action="store_true", help="skip and count malformed rows")

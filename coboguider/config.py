@@ -256,6 +256,20 @@ def parse_config(data: dict[str, Any]) -> CellConfig:
     return cfg
 
 
+def config_from_dict(data: dict[str, Any]) -> CellConfig:
+    """The inverse of ``dataclasses.asdict(cfg)`` (as in a recording's ``session.json``), validated."""
+    def strip(value):
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items() if v is not None}
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        return value
+
+    table = strip(data)
+    table["body"] = table.pop("bodies", [])
+    return parse_config(table)
+
+
 def validate(cfg: CellConfig) -> None:
     """Check ranges and cross-field rules; raise :class:`ConfigError` naming the key."""
     s = cfg.safety

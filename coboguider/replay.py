@@ -34,7 +34,14 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.io.recording import ASSESSMENT_FILE, assessment_header, assessment_row
+from coboguider.io.recording import (
+    ASSESSMENT_FILE,
+    BODIES_FILE,
+    ROBOT_FILE,
+    assessment_header,
+    assessment_numbers,
+    assessment_row,
+)
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace, resample
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.monitor import LevelFilter, pair_field
@@ -397,3 +404,67 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
                       "period_s": float(t[1] - t[0]) if len(t) > 1 else 0.0},
         "metrics": {name: dataclasses.asdict(run.metrics) for name, run in runs.items()},
     }
+
+
+def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str | Path) -> dict:
+    """Re-run a live recording's monitor steps exactly as they happened.
+
+    Each row of the recording's ``assessment.csv`` names the time of the step and the times of
+    the robot and body samples it used (``robot_t_s``, ``t_<body>_s``). This steps a fresh
+    :class:`~coboguider.monitor.Monitor` at the same times with those same samples (read
+    bit-exact from ``robot.csv`` and ``bodies.csv``) and compares. Use it to check a
+    recording, or to try other settings (``config``) on exactly what the live monitor saw.
+
+    Writes ``out_dir/assessment.csv`` and ``out_dir/comparison.json`` (level mismatches, the
+    largest distance difference); returns the comparison.
+
+    The tracker's optical/IMU-only flag is not in ``bodies.csv``: samples count as optical.
+    """
+    from coboguider.monitor import Monitor
+    from coboguider.state import BodyState, RobotState
+
+    recording, out = Path(recording), Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    robot = read_robot_trace(recording / ROBOT_FILE)
+    bodies = read_body_traces(recording / BODIES_FILE)
+    names = tuple(b.name for b in config.bodies)
+    robot_at = {t: i for i, t in enumerate(robot.t.tolist())}
+    body_at = {n: {t: i for i, t in enumerate(bodies[n].t.tolist())} for n in names if n in bodies}
+    with open(recording / ASSESSMENT_FILE) as f:
+        rows = list(csv.DictReader(f))
+    if rows and "robot_t_s" not in rows[0]:
+        raise ValueError(f"{recording / ASSESSMENT_FILE}: no robot_t_s column (recorded before sample times "
+                         "were kept): replay it with `coboguider replay` on its traces instead")
+    monitor = Monitor(config)
+    mismatches, worst, missing = [], 0.0, 0
+    with open(out / ASSESSMENT_FILE, "w") as f:
+        f.write(",".join(assessment_header(monitor.body_names, monitor.link_names)) + "\n")
+        for row in rows:
+            now = float(row["t_s"])
+            i = robot_at.get(float(row["robot_t_s"])) if row["robot_t_s"] else None
+            state = None if i is None else RobotState(robot.t[i], robot.q[i], robot.qd[i])
+            used = {}
+            for n in names:
+                cell = row.get(f"t_{n}_s", "")
+                j = body_at.get(n, {}).get(float(cell)) if cell else None
+                if j is not None:
+                    b = bodies[n]
+                    used[n] = BodyState(n, b.t[j], b.position[j], b.velocity[j])
+            missing += (row["robot_t_s"] != "" and state is None) + sum(
+                1 for n in names if row.get(f"t_{n}_s") and n not in used)
+            a = monitor.step(state, used, now)
+            f.write(assessment_row(a.t, a.level.name, a.reason, a.body, a.link, assessment_numbers(a), a.sample_times))
+            if a.level.name != row["level"]:
+                mismatches.append({"t_s": now, "recorded": row["level"], "replayed": a.level.name})
+            elif a.inputs_ok and row["distance_m"]:
+                worst = max(worst, abs(a.distance - float(row["distance_m"])))
+    comparison = {
+        "steps": len(rows),
+        "level_mismatches": len(mismatches),
+        "first_mismatches": mismatches[:20],
+        "max_distance_difference_m": worst,
+        "samples_not_found": missing,
+        "parameters": dataclasses.asdict(config),
+    }
+    (out / "comparison.json").write_text(json.dumps(_jsonable(comparison), indent=2, sort_keys=True) + "\n")
+    return comparison

@@ -23,7 +23,7 @@ from coboguider.io.mocap import MocapSample, encode_datagram
 from coboguider.io.robot import dashboard_command
 from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.ur10 import load_ur10
-from coboguider.replay import replay
+from coboguider.replay import replay, replay_as_recorded
 from coboguider.state import Level
 from support import wait_for
 
@@ -224,6 +224,9 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     assert recorder.counts["robot"] == stats.robot_samples > 500  # every sample that arrived is recorded
     assert recorder.counts["body"] == stats.body_samples > 4000
     assert recorder.counts["assessment"] == stats.steps
+    exact = replay_as_recorded(tmp_path / "rec", emulated.config, tmp_path / "exact")
+    assert exact["steps"] == stats.steps and exact["samples_not_found"] == 0
+    assert exact["level_mismatches"] == 0 and exact["max_distance_difference_m"] < 1e-6  # 6-decimal cells
     summary = replay(tmp_path / "rec" / "robot.csv", tmp_path / "rec" / "bodies.csv", config, tmp_path / "replay")
     whole = summary["metrics"]["whole_arm"]
     assert whole["min_distance_m"] == pytest.approx(0.4, abs=0.002)

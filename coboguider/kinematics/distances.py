@@ -147,8 +147,9 @@ class WholeArmQuery:
         self._place_and_query(q, centres)
         distance = np.array([result.min_distance for result in self._results])
         witness = np.array([result.getNearestPoint1() for result in self._results])
-        centroids = self._centroids_world() if distance.min() <= 0.0 else None
-        return self._finish(distance, witness, self.data.J, qd, centres, centroids)
+        overlap = distance.min() <= 0.0
+        centroids = self._centroids_world() if overlap else None
+        return self._finish(distance, witness, self.data.J, qd, centres, centroids, overlap)
 
     def compute_batch(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
         """Geometry of every pair at T instants: arrays get a leading axis of length T.
@@ -170,7 +171,7 @@ class WholeArmQuery:
             if min(d) <= 0.0:
                 centroids[i] = self._centroids_world()
         distance, witness, jacobian = np.array(distances), np.array(witnesses), np.array(jacobians)
-        return self._finish(distance, witness, jacobian, qd, centres, centroids)
+        return self._finish(distance, witness, jacobian, qd, centres, centroids, bool((distance <= 0.0).any()))
 
     def _place_and_query(self, q: np.ndarray, centres: np.ndarray) -> None:
         """Kinematics, shape placements and coal distances for one instant."""
@@ -185,7 +186,7 @@ class WholeArmQuery:
         """World positions of the link centroids at the current placements, (n_links, 3)."""
         return np.array([p.act(c) for p, c in zip(self._link_placements, self._centroids_local)])
 
-    def _finish(self, distance, witness, jacobian, qd, centres, centroids) -> PairGeometry:
+    def _finish(self, distance, witness, jacobian, qd, centres, centroids, overlap: bool) -> PairGeometry:
         """Velocities and directions from coal's results; works with or without a leading time axis."""
         # Spatial velocity (world frame) of each pair's link: on a serial chain it is the sum
         # of the world Jacobian's columns of the joints up to the link's, weighted by qd.
@@ -197,7 +198,7 @@ class WholeArmQuery:
         # Outside a link the sphere's witness lies on the segment centre -> link witness,
         # so |centre - witness| = distance + radius; overlapping pairs get their own case.
         norm = distance + self._radius_of_pair
-        if distance.min() <= 0.0:
+        if overlap:
             offset, norm = self._overlap_directions(offset, witness, distance, centroids)
         return PairGeometry(distance, witness, offset / norm[..., None], velocity, self.n_links)
 

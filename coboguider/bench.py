@@ -207,12 +207,15 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
             haptic = cell.haptic.stats()
             counters = cell.receiver.counters()
             step = latency_summary(stats.latencies_s)
+            sent = latency_summary(stats.sent_latencies_s)
     us = 1e6
     lines = [
         f"live loop on the emulated cell, {duration_s:.0f} s, mocap 2 kHz from another process, robot 500 Hz",
         f"{'path':48s} {'n':>7s} {'median µs':>10s} {'p99 µs':>10s}",
         f"{'datagram arrival -> cue handed to the driver':48s} {step['n']:>7d} {step['median_us']:>10.0f} "
         f"{step['p99_us']:>10.0f}",
+        f"{'datagram sent (sender clock) -> step done':48s} {sent['n']:>7d} {sent['median_us']:>10.0f} "
+        f"{sent['p99_us']:>10.0f}",
         f"{'datagram arrival -> written, every written cue':48s} {haptic.origin_latency.n:>7d} "
         f"{haptic.origin_latency.median_s * us:>10.0f} {haptic.origin_latency.p99_s * us:>10.0f}",
         f"{'datagram arrival -> written, mode changes':48s} {haptic.onset_latency.n:>7d} "

@@ -17,15 +17,17 @@ and the newest sample of each body part, and hands the assessment to the sinks:
   every assessment, in the formats ``coboguider replay`` reads);
 - an optional viewer (newest state only).
 
-When several samples wait in the queue, all are recorded but only the newest state is
-assessed (newest wins); those skipped are counted. Without any sample for ``tick_s`` the
+When several samples wait, all are recorded but only the newest state is assessed (newest
+wins); those skipped are counted. Without any sample for ``tick_s`` the
 loop still steps, so silent sources turn into STOP within the stale limit.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import queue
+import select
 import sys
 import threading
 import time
@@ -165,6 +167,9 @@ class LoopStats:
     skipped_newest_wins: int = 0
     levels: dict[str, int] = field(default_factory=lambda: {level.name: 0 for level in Level})
     latencies_s: list[float] = field(default_factory=list)
+    sent_latencies_s: list[float] = field(default_factory=list)
+    """Mocap sender timestamp -> step done, s: meaningful only for a sender on this host
+    (its timestamps are then on the same monotonic clock), as in the emulated cell."""
     min_distance_m: float = float("inf")
     min_distance_per_link_m: dict[str, float] = field(default_factory=dict)
 
@@ -180,16 +185,24 @@ class LiveLoop:
         viewer: object with ``publish(q, bodies, assessment)`` or None.
         tick_s: longest wait for a sample before stepping anyway, s.
         tcp_only: the paper's TCP-only method instead of the whole arm.
+        mocap: a :class:`~coboguider.io.mocap.MocapReceiver` (not started) whose socket this
+            loop services on its own thread: a datagram is handled and assessed without a
+            thread hand-over (the GIL hand-overs of a receiver thread at 2 kHz cost the loop
+            more than the monitor step itself). Without it, sources use :meth:`on_mocap`.
     """
 
     def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
                  recorder=None, viewer=None, tick_s: float = 0.005, tcp_only: bool | None = None,
-                 keep_latencies: int = 200_000):
+                 keep_latencies: int = 200_000, mocap=None):
         self.config = config
         self.monitor = Monitor(config, tcp_only=tcp_only)
         self.haptic, self.reactions, self.recorder, self.viewer = haptic, reactions, recorder, viewer
         self.tick_s = tick_s
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.mocap = mocap
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
         self.stats = LoopStats(min_distance_per_link_m={link: float("inf") for link in self.monitor.link_names})
         self._keep_latencies = keep_latencies
         self._robot: RobotState | None = None
@@ -202,10 +215,16 @@ class LiveLoop:
     def put(self, item: tuple) -> None:
         """Source side: ``("robot", RobotState)`` or ``("body", BodyState)``; thread safe."""
         self.queue.put(item)
+        try:
+            os.write(self._wake_w, b"x")
+        except BlockingIOError:  # the loop is behind and will drain everything anyway
+            pass
+        except OSError:  # the loop is closed: nobody will assess this sample
+            pass
 
     def on_mocap(self, received) -> None:
-        """MocapReceiver ``on_sample`` callback."""
-        self.queue.put(("body", received.state))
+        """MocapReceiver ``on_sample`` callback (when the receiver runs its own thread)."""
+        self.put(("body", received.state))
 
     def stop(self) -> None:
         self._stop.set()
@@ -213,36 +232,61 @@ class LiveLoop:
     def run(self, duration_s: float | None = None) -> LoopStats:
         """Run until :meth:`stop` or ``duration_s``; returns the statistics."""
         end = None if duration_s is None else time.monotonic() + duration_s
-        get, stats = self.queue.get, self.stats
+        stats = self.stats
+        watched = [self._wake_r] + ([self.mocap.fileno()] if self.mocap is not None else [])
         while not self._stop.is_set() and (end is None or time.monotonic() < end):
-            try:
-                items = [get(timeout=self.tick_s)]
-            except queue.Empty:
-                items = []
-            while True:  # drain: record everything, assess the newest
-                try:
-                    items.append(self.queue.get_nowait())
-                except queue.Empty:
-                    break
-            arrival = None
-            for kind, state in items:
-                if kind == "robot":
-                    self._robot = state
-                    stats.robot_samples += 1
-                    if self.recorder is not None:
-                        self.recorder.put_robot(state)
-                else:
-                    self._bodies[state.name] = state
-                    stats.body_samples += 1
-                    if state.name == self._hand and state.orientation is not None:
-                        self._orientation = state.orientation
-                    if self.recorder is not None:
-                        self.recorder.put_body(state)
-                arrival = state.t if arrival is None else max(arrival, state.t)
-            if len(items) > 1:
-                stats.skipped_newest_wins += len(items) - 1
-            self._step(arrival)
+            self._iterate(watched)
         return stats
+
+    def close(self) -> None:
+        """Release the wake-up pipe (after the sources have stopped)."""
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def _iterate(self, watched: list[int]) -> None:
+        """Wait for samples (at most ``tick_s``), take all of them, assess the newest."""
+        stats = self.stats
+        ready, _, _ = select.select(watched, [], [], self.tick_s)
+        if self._wake_r in ready:
+            try:
+                os.read(self._wake_r, 65536)
+            except BlockingIOError:
+                pass
+        items = []
+        while True:  # drain: record everything, assess the newest
+            try:
+                items.append(self.queue.get_nowait())
+            except queue.Empty:
+                break
+        sent = None
+        if self.mocap is not None:
+            received = self.mocap.receive_pending()
+            items += [("body", r.state) for r in received]
+            if received:
+                sent = max(r.sample.sender_time_ns for r in received) * 1e-9
+        arrival = None
+        for kind, state in items:
+            if kind == "robot":
+                self._robot = state
+                stats.robot_samples += 1
+                if self.recorder is not None:
+                    self.recorder.put_robot(state)
+            else:
+                self._bodies[state.name] = state
+                stats.body_samples += 1
+                if state.name == self._hand and state.orientation is not None:
+                    self._orientation = state.orientation
+                if self.recorder is not None:
+                    self.recorder.put_body(state)
+            arrival = state.t if arrival is None else max(arrival, state.t)
+        if len(items) > 1:
+            stats.skipped_newest_wins += len(items) - 1
+        self._step(arrival)
+        if sent is not None and len(stats.sent_latencies_s) < self._keep_latencies:
+            stats.sent_latencies_s.append(time.monotonic() - sent)
 
     def _step(self, arrival: float | None) -> None:
         now = time.monotonic()
@@ -345,10 +389,11 @@ class Cell:
             self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
                                      link_names(config, self.tcp_only), session)
             self._cleanup.insert(0, self.recorder.close)
-            self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
-                                 viewer=self.viewer, tcp_only=self.tcp_only)
-            self.receiver = MocapReceiver.from_config(config, on_sample=self.loop.on_mocap, queue_size=None).start()
+            self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
             self._cleanup.insert(0, self.receiver.stop)
+            self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
+                                 viewer=self.viewer, tcp_only=self.tcp_only, mocap=self.receiver)
+            self._cleanup.insert(0, self.loop.close)
             self.reader = RobotReader(self.robot, self.loop.put).start()
             self._cleanup.insert(0, self.reader.stop)
         except BaseException:

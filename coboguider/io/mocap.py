@@ -550,6 +550,37 @@ class MocapReceiver:
         logger.info("mocap receiver listening on %s:%d", *self.address)
         return self
 
+    def fileno(self) -> int:
+        """The UDP socket's descriptor, for ``select`` by a caller that receives on its own
+        thread with :meth:`receive_pending` instead of :meth:`start`."""
+        return self._sock.fileno()
+
+    def receive_pending(self) -> list[ReceivedSample]:
+        """Receive and handle every datagram already waiting, without blocking; the accepted
+        samples in order. For a caller that services the socket itself: a receiver that was not
+        :meth:`start`-ed (its socket is then switched to non-blocking)."""
+        if self._thread.is_alive():
+            raise RuntimeError("receive_pending() on a receiver that runs its own thread")
+        if self._sock.gettimeout() != 0.0:
+            self._sock.setblocking(False)
+        accepted: list[ReceivedSample] = []
+        while True:
+            try:
+                data, source = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return accepted
+            except OSError as exc:
+                logger.error("mocap receiver socket error: %s", exc)
+                return accepted
+            try:
+                result = self.handle(data, source, self._clock())
+            except Exception:  # the caller must survive anything; count and log the bug
+                self._count("internal_error")
+                logger.exception("mocap receiver: unexpected error on a datagram from %s", source)
+                continue
+            if isinstance(result, ReceivedSample):
+                accepted.append(result)
+
     def stop(self) -> None:
         """Stop the thread and close the socket."""
         self._stop.set()

@@ -127,11 +127,12 @@ class RobotReactions:
 
 
 class RobotReader:
-    """Source thread: each new robot sample onto the queue, as the link delivers it.
+    """Source thread: every robot sample onto the queue, as the link delivers it.
 
-    ``robot`` is a :class:`~coboguider.io.robot_process.RobotLinkProcess`: ``wait`` blocks until
-    its child process sends the next sample, and the child reconnects a dead link itself (so
-    ur_rtde's GIL-holding constructors never freeze this process).
+    ``robot`` is a :class:`~coboguider.io.robot_process.RobotLinkProcess`: ``wait_all`` blocks
+    until its child process sends the next sample and returns every sample since the last
+    call (none is lost for the recorder when this thread is late); the child reconnects a
+    dead link itself, so ur_rtde's GIL-holding constructors never freeze this process.
     """
 
     def __init__(self, robot, put: Callable[[tuple], None], wait_s: float = 0.1):
@@ -146,8 +147,7 @@ class RobotReader:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            state = self.robot.wait(self.wait_s)
-            if state is not None:
+            for state in self.robot.wait_all(self.wait_s):  # every sample, so all are recorded
                 self.samples += 1
                 self._put(("robot", state))
 

@@ -209,12 +209,9 @@ def test_short_soak_loses_nothing_and_memory_stays_flat(tmp_path):
         print(f"  {w.t_s:5.1f} s RSS {w.rss_mib:6.1f} MiB, loop p99 {w.loop_p99_us:.0f} µs, "
               f"driver origin p99 {w.origin_p99_us:.0f} µs")
     print(f"  mocap {result.mocap}\n  robot {result.robot}")
-    # Every mocap datagram and every robot sample the loop took is in the recording. The link hands
-    # the reader only its newest sample (newest wins): samples it superseded on a loaded machine are
-    # counted ("robot link -> loop") and documented as a limitation in docs/faults.md.
-    assert {k: v for k, v in result.lost.items() if k != "robot link -> loop"} == dict.fromkeys(
-        [k for k in result.lost if k != "robot link -> loop"], 0), result.lost
-    assert 0 <= result.lost["robot link -> loop"] < 0.5 * result.robot["link"]
+    # Every mocap datagram and every robot sample the link received is in the recording (the
+    # reader takes every unread sample from the link, however late it is).
+    assert all(v == 0 for v in result.lost.values()), result.lost
     assert result.recorder_dropped == 0
     assert result.mocap["sent"] > 0.9 * MOCAP_HZ * 20 and result.robot["rows"] > 0.8 * ROBOT_HZ * 20
     assert result.rss_growth_mib < 10.0

@@ -353,3 +353,17 @@ def test_child_ends_when_its_parent_is_killed(ramp_emulator, tmp_path):
         parent.wait()
     exit_s = wait_for(lambda: not running(int(pid)), 5.0, period_s=0.01)
     print(f"\nparent SIGKILLed: its orphaned child disconnected and exited within {exit_s:.2f} s")
+
+
+def test_wait_all_returns_every_sample_to_a_late_caller(ramp_emulator):
+    link = streaming(URLinkConfig(host=ramp_emulator, reaction="observe"))
+    try:
+        link.wait_all(0.1)  # start from now
+        time.sleep(0.3)  # a caller that is late (a loaded machine)
+        samples = link.wait_all(0.1)
+        t = np.array([s.t for s in samples])
+        assert len(samples) > 0.3 * 300  # most of the 500 Hz stream is there, not just the newest
+        assert np.all(np.diff(t) > 0)
+        assert link.wait_all(0.0) == []  # and nothing is returned twice
+    finally:
+        link.close()

@@ -260,6 +260,10 @@ def _child_main(config: URLinkConfig, reconnect_after_s: float, poll_s: float,
 # --- parent side --------------------------------------------------------------------------
 
 
+UNREAD_SAMPLES = 10_000
+"""Samples kept for :meth:`RobotLinkProcess.wait_all` (20 s at 500 Hz)."""
+
+
 @dataclass
 class LinkStats:
     """What the process link did.
@@ -328,6 +332,7 @@ class RobotLinkProcess:
         self._newest: RobotState | None = None
         self._newest_ts: float | None = None
         self._fresh = False
+        self._unread: deque[tuple[RobotState, float]] = deque(maxlen=UNREAD_SAMPLES)
         self._stale_logged = False
         self._controller_ts: float | None = None
         self._results = 0
@@ -468,6 +473,7 @@ class RobotLinkProcess:
             state = RobotState(t=t, q=values[:6].copy(), qd=values[6:].copy())
             with self._cond:
                 self._newest, self._newest_ts, self._fresh = state, ts, True
+                self._unread.append((state, ts))
                 self._stats.samples += 1
                 self._latencies.append(now - t)
                 self._cond.notify_all()
@@ -551,6 +557,25 @@ class RobotLinkProcess:
                 if state is not None or now >= end:
                     return state
                 self._cond.wait(end - now)
+
+    def wait_all(self, timeout_s: float) -> list[RobotState]:
+        """Every sample received since the last call, oldest first (for the recorder: none is
+        skipped when the caller is late); blocks until there is one or ``timeout_s`` passes.
+
+        Unlike :meth:`read` it also returns stale samples: their times tell the monitor.
+        At most ``UNREAD_SAMPLES`` are kept for a caller that does not come back."""
+        end = time.monotonic() + timeout_s
+        with self._cond:
+            while not self._unread:
+                now = time.monotonic()
+                if now >= end:
+                    return []
+                self._cond.wait(end - now)
+            samples = list(self._unread)
+            self._unread.clear()
+            self._fresh = False
+            self._controller_ts = samples[-1][1]
+        return [state for state, _ in samples]
 
     def is_alive(self, now: float | None = None) -> bool:
         """True while a child runs and its newest sample is at most ``stale_limit_s`` old.

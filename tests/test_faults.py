@@ -317,7 +317,8 @@ def test_samples_from_the_future_or_the_past_are_stop(clean):
             t0 = time.monotonic()
             with injecting(rig, "body", offset):
                 a = rig.first_stop(reason="hand sample stale: age", after=t0)
-            assert f"age {-offset:.3f} s outside" in a.reason, a.reason
+            age = float(a.reason.split("age ", 1)[1].split(" s", 1)[0])
+            assert abs(age + offset) < 0.02, a.reason  # the sample's offset (less the time it took to get here)
             record(f"hand samples {offset * 1e3:+.0f} ms off", "-> STOP", a.t - t0, TICK_S + MARGIN_S)
         with injecting(rig, "body", 0.0):  # robot samples 0.2 s ahead while the emulator is silent
             assert wait_for(lambda: rig.level == Level.CLEAR, 3.0)

@@ -117,7 +117,6 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
         cell, loop = emulated.cell, emulated.loop
         result = SoakResult(minutes, str(folder), rss_mib())
         runner = threading.Thread(target=cell.run, name="soak-monitor", daemon=True)
-        link0, reader0 = cell.robot.stats().samples, cell.reader.samples  # the link streamed before the reader
         start = time.monotonic()
         runner.start()
         end = start + 60.0 * minutes
@@ -137,6 +136,7 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
         # Sources first, then let the loop drain its queue, then the loop.
         emulated.sender.stop()
         cell.reader.stop()
+        link = cell.robot.stats()  # what the reader has not taken now arrived after it stopped
         time.sleep(0.2)
         cell.stop()
         runner.join(timeout=10.0)
@@ -145,7 +145,8 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
         result.mocap = {"sent": emulated.sender.sent, "accepted": counters["accepted"],
                         "loop": stats.body_samples, "recorded": cell.recorder.counts["body"],
                         "rejected": {k: v for k, v in counters.items() if v and k != "accepted"}}
-        result.robot = {"link": cell.robot.stats().samples - link0 + reader0, "reader": cell.reader.samples,
+        result.robot = {"link": link.samples - link.unread, "overflowed": link.overflowed,
+                        "reader": cell.reader.samples,
                         "loop": stats.robot_samples, "recorded": cell.recorder.counts["robot"]}
         result.levels = dict(stats.levels)
     result.recorder_dropped = cell.recorder.dropped
@@ -155,6 +156,7 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
     result.lost = {"mocap sent -> accepted": m["sent"] - m["accepted"],
                    "mocap accepted -> loop": m["accepted"] - m["loop"],
                    "mocap loop -> bodies.csv": m["loop"] - m["rows"],
+                   "robot link overflow": r["overflowed"],
                    "robot link -> loop": r["link"] - r["loop"],
                    "robot loop -> robot.csv": r["loop"] - r["rows"]}
     return result

@@ -275,6 +275,8 @@ class LinkStats:
         child_pid: pid of the current child, None while none runs.
         latencies_s: for the newest samples, parent receipt - ``RobotState.t`` (the child's first
             sight of the sample), s.
+        unread: samples waiting for :meth:`RobotLinkProcess.wait_all`.
+        overflowed: samples dropped because nobody called ``wait_all`` for ``UNREAD_SAMPLES``.
     """
 
     samples: int = 0
@@ -282,6 +284,8 @@ class LinkStats:
     respawns: int = 0
     child_pid: int | None = None
     latencies_s: list[float] = field(default_factory=list)
+    unread: int = 0
+    overflowed: int = 0
 
 
 class _Reply:
@@ -333,6 +337,7 @@ class RobotLinkProcess:
         self._newest_ts: float | None = None
         self._fresh = False
         self._unread: deque[tuple[RobotState, float]] = deque(maxlen=UNREAD_SAMPLES)
+        self._overflowed = 0
         self._stale_logged = False
         self._controller_ts: float | None = None
         self._results = 0
@@ -473,6 +478,8 @@ class RobotLinkProcess:
             state = RobotState(t=t, q=values[:6].copy(), qd=values[6:].copy())
             with self._cond:
                 self._newest, self._newest_ts, self._fresh = state, ts, True
+                if len(self._unread) == self._unread.maxlen:
+                    self._overflowed += 1
                 self._unread.append((state, ts))
                 self._stats.samples += 1
                 self._latencies.append(now - t)
@@ -590,7 +597,8 @@ class RobotLinkProcess:
         """Counters and the newest per-sample latencies."""
         with self._cond:
             s = self._stats
-            return LinkStats(s.samples, s.reconnects, s.respawns, s.child_pid, list(self._latencies))
+            return LinkStats(s.samples, s.reconnects, s.respawns, s.child_pid, list(self._latencies),
+                             len(self._unread), self._overflowed)
 
     # -- commands
     def stop(self) -> bool:

@@ -8,6 +8,7 @@ sender streaming a scripted hand over UDP at 2 kHz. The monitor loop runs in a t
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import socket
 import threading
@@ -84,17 +85,25 @@ class Running:
         return None if last is None else last.level
 
 
-def cell(tmp_path, host, hand, **config_changes):
+def cell(host, robot=None, safety=None):
+    """The demo configuration on ``host`` with some robot / safety settings changed."""
     config = demo_config(host)
-    robot = dataclasses.replace(config.robot, **config_changes.pop("robot", {}))
-    safety = dataclasses.replace(config.safety, **config_changes.pop("safety", {}))
-    config = dataclasses.replace(config, robot=robot, safety=safety, **config_changes)
-    return config
+    return dataclasses.replace(config, robot=dataclasses.replace(config.robot, **(robot or {})),
+                               safety=dataclasses.replace(config.safety, **(safety or {})))
+
+
+@contextlib.contextmanager
+def still_cell(tmp_path, host, hand, **changes):
+    """An emulated cell whose robot holds still at Q_STILL, its loop running: (emulated, run)."""
+    trajectory = static_trajectory(tmp_path / "still.csv")
+    with EmulatedCell(tmp_path / "rec", cell(host, **changes), motion=hand, trajectory=trajectory) as emulated:
+        with Running(emulated) as run:
+            yield emulated, run
 
 
 def test_psd_breach_stops_the_emulated_robot_and_the_bracelet_shows_stop(tmp_path):
     hand = Hand()
-    config = cell(tmp_path, "127.0.0.61", hand)
+    config = cell("127.0.0.61")
     with EmulatedCell(tmp_path / "rec", config, motion=hand, auto_resume=False) as emulated, Running(emulated) as run:
         loop = emulated.loop
         assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
@@ -116,10 +125,8 @@ def test_psd_breach_stops_the_emulated_robot_and_the_bracelet_shows_stop(tmp_pat
 
 def test_speed_slider_follows_the_level(tmp_path):
     hand = Hand()
-    config = cell(tmp_path, "127.0.0.62", hand, robot={"speed_scaling": True, "warn_speed_fraction": 0.3},
-                  safety={"fixed_d_ha_m": 0.6})
-    trajectory = static_trajectory(tmp_path / "still.csv")
-    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+    changes = {"robot": {"speed_scaling": True, "warn_speed_fraction": 0.3}, "safety": {"fixed_d_ha_m": 0.6}}
+    with still_cell(tmp_path, "127.0.0.62", hand, **changes) as (emulated, run):
         robot = emulated.cell.robot
         assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
         hand.position = point_at_distance(Q_STILL, 0.45)  # between PSD 0.25 m and HAD 0.6 m
@@ -134,9 +141,8 @@ def test_speed_slider_follows_the_level(tmp_path):
 
 def test_mocap_silence_and_imu_only_are_stop(tmp_path):
     hand = Hand()
-    config = cell(tmp_path, "127.0.0.63", hand)
-    trajectory = static_trajectory(tmp_path / "still.csv")
-    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+    with still_cell(tmp_path, "127.0.0.63", hand) as (emulated, run):
+        config = emulated.config
         assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
         emulated.sender.optical = False  # the tracker lost its optical fix: IMU only
         t0 = time.monotonic()
@@ -160,9 +166,8 @@ def test_mocap_silence_and_imu_only_are_stop(tmp_path):
 
 def test_robot_link_lost_is_stop_and_comes_back(tmp_path):
     hand = Hand()
-    config = cell(tmp_path, "127.0.0.64", hand)
-    trajectory = static_trajectory(tmp_path / "still.csv")
-    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+    with still_cell(tmp_path, "127.0.0.64", hand) as (emulated, run):
+        config = emulated.config
         assert wait_for(lambda: run.level == Level.CLEAR, 10.0)
         dashboard_command("127.0.0.64", "emulator silence", 1.0)  # TCP open, no data
         assert wait_for(lambda: run.level == Level.STOP, 1.0)
@@ -177,9 +182,8 @@ def test_robot_link_lost_is_stop_and_comes_back(tmp_path):
 
 def test_bracelet_gone_slows_the_robot_and_it_is_reopened(tmp_path):
     hand = Hand()
-    config = cell(tmp_path, "127.0.0.65", hand, robot={"warn_speed_fraction": 0.2})
-    trajectory = static_trajectory(tmp_path / "still.csv")
-    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+    with still_cell(tmp_path, "127.0.0.65", hand, robot={"warn_speed_fraction": 0.2}) as (emulated, run):
+        config = emulated.config
         robot, haptic = emulated.cell.robot, emulated.cell.haptic
         assert wait_for(lambda: run.level == Level.CLEAR and haptic.healthy, 10.0)
         emulated.bracelet.disappear()
@@ -192,9 +196,8 @@ def test_bracelet_gone_slows_the_robot_and_it_is_reopened(tmp_path):
 
 def test_bad_and_spoofed_datagrams_never_reach_the_monitor(tmp_path):
     hand = Hand(point_at_distance(Q_STILL, 0.15))  # really inside the PSD
-    config = cell(tmp_path, "127.0.0.66", hand)
-    trajectory = static_trajectory(tmp_path / "still.csv")
-    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated, Running(emulated) as run:
+    with still_cell(tmp_path, "127.0.0.66", hand) as (emulated, run):
+        config = emulated.config
         target = emulated.cell.receiver.address
         assert wait_for(lambda: run.level == Level.STOP and "PSD" in emulated.loop.last.reason, 10.0)
         spoof = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -215,7 +218,7 @@ def test_bad_and_spoofed_datagrams_never_reach_the_monitor(tmp_path):
 
 def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     hand = Hand(point_at_distance(Q_STILL, 0.4))
-    config = cell(tmp_path, "127.0.0.67", hand)
+    config = cell("127.0.0.67")
     trajectory = static_trajectory(tmp_path / "still.csv")
     with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=trajectory) as emulated:
         stats = emulated.cell.run(3.0)

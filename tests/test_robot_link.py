@@ -86,15 +86,20 @@ def stop_emulator(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
-@pytest.fixture(scope="module")
-def ramp_emulator(tmp_path_factory):
-    """Emulator playing the test trajectory, on 127.0.0.41."""
+def ramp_emulator_on(tmp_path_factory, host: str):
+    """Generator for a fixture: an emulator playing the ramp test trajectory on ``host``."""
     csv = tmp_path_factory.mktemp("traj") / "ramp.csv"
     tau = np.arange(0.0, 120.0, 0.01)
     np.savetxt(csv, np.column_stack([tau, trajectory_q(tau)]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5")
-    proc = start_emulator("127.0.0.41", "--trajectory", str(csv))
-    yield "127.0.0.41"
+    proc = start_emulator(host, "--trajectory", str(csv))
+    yield host
     stop_emulator(proc)
+
+
+@pytest.fixture(scope="module")
+def ramp_emulator(tmp_path_factory):
+    """Emulator playing the test trajectory, on 127.0.0.41."""
+    yield from ramp_emulator_on(tmp_path_factory, "127.0.0.41")
 
 
 @pytest.fixture(scope="module")

@@ -25,8 +25,8 @@ import pytest
 from coboguider.io.robot import RobotStatus, URLinkConfig, URRobot
 from coboguider.io.robot_process import RobotLinkProcess
 from coboguider.live import RobotReader
-from test_robot_link import (RAMP_RAD_S, dashboard, fault_emulator, start_emulator, stop_emulator,  # noqa: F401
-                             trajectory_q, wait_for)
+from test_robot_link import (RAMP_RAD_S, dashboard, fault_emulator, ramp_emulator_on, start_emulator,  # noqa: F401
+                             stop_emulator, trajectory_q, wait_for)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -39,12 +39,7 @@ def no_child_left():
 @pytest.fixture(scope="module")
 def ramp_emulator(tmp_path_factory):
     """Emulator playing the ramp test trajectory of test_robot_link, on 127.0.0.51."""
-    csv = tmp_path_factory.mktemp("traj") / "ramp.csv"
-    tau = np.arange(0.0, 120.0, 0.01)
-    np.savetxt(csv, np.column_stack([tau, trajectory_q(tau)]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5")
-    proc = start_emulator("127.0.0.51", "--trajectory", str(csv))
-    yield "127.0.0.51"
-    stop_emulator(proc)
+    yield from ramp_emulator_on(tmp_path_factory, "127.0.0.51")
 
 
 def cpu_s(pid: int) -> float:

@@ -116,7 +116,7 @@ class RobotReactions:
                 log.info("robot: separation restored, resuming the program")
                 self.robot.resume()
                 self.resumes_sent += 1
-            if fraction != applied_fraction and (self.config.robot.speed_scaling or fraction < 1.0 or applied_fraction < 1.0):
+            if fraction != applied_fraction:
                 self.robot.set_speed_fraction(fraction)
             self._applied = (level, fraction)
 
@@ -172,6 +172,7 @@ class LoopStats:
     (its timestamps are then on the same monotonic clock), as in the emulated cell."""
     min_distance_m: float = float("inf")
     min_distance_per_link_m: dict[str, float] = field(default_factory=dict)
+    """Per link, over every body part; filled in when the loop ends."""
 
 
 class LiveLoop:
@@ -204,6 +205,7 @@ class LiveLoop:
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
         self.stats = LoopStats(min_distance_per_link_m={link: float("inf") for link in self.monitor.link_names})
+        self._link_min = np.full(len(self.monitor.link_names), np.inf)
         self._keep_latencies = keep_latencies
         self._robot: RobotState | None = None
         self._bodies: dict[str, BodyState] = {}
@@ -236,6 +238,7 @@ class LiveLoop:
         watched = [self._wake_r] + ([self.mocap.fileno()] if self.mocap is not None else [])
         while not self._stop.is_set() and (end is None or time.monotonic() < end):
             self._iterate(watched)
+        stats.min_distance_per_link_m = dict(zip(self.monitor.link_names, self._link_min.tolist()))
         return stats
 
     def close(self) -> None:
@@ -308,10 +311,7 @@ class LiveLoop:
         stats.levels[a.level.name] += 1
         if a.inputs_ok:
             stats.min_distance_m = min(stats.min_distance_m, a.distance)
-            per_link = a.distances.min(axis=0)
-            for link, d in zip(self.monitor.link_names, per_link.tolist()):
-                if d < stats.min_distance_per_link_m[link]:
-                    stats.min_distance_per_link_m[link] = d
+            np.minimum(self._link_min, a.distances.min(axis=0), out=self._link_min)
         self.last = a
 
 

@@ -193,8 +193,11 @@ def test_read_refuses_repeated_sample(ramp_emulator, caplog):
         with caplog.at_level(logging.DEBUG, logger="coboguider.io.robot"):
             # read again at once: same controller timestamp (a loaded machine may let the next
             # 2 ms sample in between now and then, so try a few times)
-            refused = any(robot.read() is not None and robot.read() is None for _ in range(50))
-        assert refused
+            refused, deadline = 0, time.monotonic() + 1.0
+            while refused < 5 and time.monotonic() < deadline:
+                if robot.read() is not None:  # a new sample: an immediate second read must refuse
+                    refused += robot.read() is None
+        assert refused == 5
         assert "no new sample" in caplog.text
 
 

@@ -181,6 +181,11 @@ def _view(args: argparse.Namespace) -> int:
     from coboguider.config import load_config
 
     config = load_config(args.config)
+    if not (Path(args.recording) / "assessment.csv").exists():
+        raise ValueError(f"{args.recording} has no assessment.csv: replay its traces into it first "
+                         f"(coboguider replay {Path(args.recording) / 'robot.csv'} --body "
+                         f"{Path(args.recording) / 'bodies.csv'} --out {Path(args.recording) / 'replay'}), "
+                         f"then view {Path(args.recording) / 'replay'}")
     if args.html:
         from coboguider.viewer.playback import export_html
 
@@ -242,7 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_view_options(run)
     run.set_defaults(func=_run)
     view = commands.add_parser("view", help="play a recording in meshcat, or export it as one HTML page")
-    view.add_argument("recording", help="recording folder (robot.csv, bodies.csv, assessment.csv)")
+    view.add_argument("recording", help="recording folder (robot.csv, bodies.csv, assessment.csv), or a "
+                                        "replay's output folder inside one")
     view.add_argument("--html", help="write a self-contained HTML page instead of serving")
     view.add_argument("--config", help="cell configuration TOML (default: embedded defaults)")
     view.add_argument("--fps", type=float, default=30.0, help="animation frames per second")

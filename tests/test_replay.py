@@ -173,3 +173,17 @@ def test_simulated_recording_reproduces_the_injected_shelf_reach(tmp_path):
     stimuli = [s["t_s"] for s in truth["stimuli"] if shelf["t_start_s"] <= s["t_s"] <= shelf["t_end_s"]]
     assert stimuli and abs(first_warning - stimuli[0]) < 0.01  # the stimulus the simulated worker felt
     assert not onsets("tcp_only")
+
+
+def test_a_replay_written_inside_a_recording_is_viewable(recording, tmp_path):
+    import shutil
+
+    from coboguider.viewer.recording import read_recording
+
+    rec = tmp_path / "rec"
+    shutil.copytree(recording, rec)
+    replay(rec / "robot.csv", rec / "bodies.csv", CellConfig(), rec / "replay")
+    loaded = read_recording(rec / "replay")  # assessment from the replay, traces from the recording
+    assert len(loaded.assessments) == len(loaded.robot.t) and "hand" in loaded.bodies
+    with pytest.raises(ValueError, match="no robot.csv"):
+        read_recording(tmp_path / "elsewhere")

@@ -185,12 +185,25 @@ def read_assessments(path: str | Path) -> AssessmentTable:
     )
 
 
-def read_recording(directory: str | Path) -> Recording:
-    """Read the three files of a recording directory."""
+def traces_folder(directory: str | Path) -> Path:
+    """Where a recording's ``robot.csv`` / ``bodies.csv`` are: the folder itself, or, for a replay's
+    output written inside a recording (``REC/replay``, as the demo does), its parent."""
     directory = Path(directory)
+    for candidate in (directory, directory.parent):
+        if (candidate / ROBOT_FILE).exists() and (candidate / BODIES_FILE).exists():
+            return candidate
+    raise ValueError(f"{directory}: no {ROBOT_FILE} and {BODIES_FILE} beside its {ASSESSMENT_FILE} "
+                     "(nor in its parent folder)")
+
+
+def read_recording(directory: str | Path) -> Recording:
+    """Read a recording: ``assessment.csv`` from ``directory``, the traces from
+    :func:`traces_folder` (the same folder, or its parent for a replay written inside it)."""
+    directory = Path(directory)
+    traces = traces_folder(directory)
     return Recording(
         path=directory,
-        robot=read_robot_trace(directory / ROBOT_FILE),
-        bodies=read_body_traces(directory / BODIES_FILE),
+        robot=read_robot_trace(traces / ROBOT_FILE),
+        bodies=read_body_traces(traces / BODIES_FILE),
         assessments=read_assessments(directory / ASSESSMENT_FILE),
     )

@@ -189,7 +189,7 @@ class LiveLoop:
         mocap: a :class:`~coboguider.io.mocap.MocapReceiver` (not started) whose socket this
             loop services on its own thread: a datagram is handled and assessed without a
             thread hand-over (the GIL hand-overs of a receiver thread at 2 kHz cost the loop
-            more than the monitor step itself). Without it, sources use :meth:`on_mocap`.
+            more than the monitor step itself). Without it, body samples come through :meth:`put`.
     """
 
     def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
@@ -223,10 +223,6 @@ class LiveLoop:
             pass
         except OSError:  # the loop is closed: nobody will assess this sample
             pass
-
-    def on_mocap(self, received) -> None:
-        """MocapReceiver ``on_sample`` callback (when the receiver runs its own thread)."""
-        self.put(("body", received.state))
 
     def stop(self) -> None:
         self._stop.set()

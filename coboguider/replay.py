@@ -44,8 +44,8 @@ from coboguider.io.recording import (
 )
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace, resample
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
-from coboguider.monitor import LevelFilter, pair_field
-from coboguider.state import Level
+from coboguider.monitor import LevelFilter, Monitor, pair_field
+from coboguider.state import BodyState, Level, RobotState
 
 CHUNK = 2048
 """Samples processed per vectorised chunk."""
@@ -420,8 +420,6 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
 
     The tracker's optical/IMU-only flag is not in ``bodies.csv``: samples count as optical.
     """
-    from coboguider.monitor import Monitor
-    from coboguider.state import BodyState, RobotState
 
     recording, out = Path(recording), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

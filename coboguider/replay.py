@@ -38,9 +38,9 @@ from coboguider.io.recording import (
     ASSESSMENT_FILE,
     BODIES_FILE,
     ROBOT_FILE,
+    assessment_block,
     assessment_header,
-    assessment_numbers,
-    assessment_row,
+    assessment_rows,
 )
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace, resample
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
@@ -347,16 +347,15 @@ def _write_rows(f, t, r, n_bodies: int) -> None:
     numbers = np.column_stack(
         [r["distance"], r["d_ps"], r["d_ha"], r["v_approach"], r["intensity"], r["direction"], r["distances"], r["d_ha_all"]]
     )
-    numbers[~r["valid"]] = np.nan
-    numbers[~r["valid"], 4] = 1.0
-    lines, times, valid = [], t.tolist(), r["valid"]
-    finite = np.isfinite(numbers).all(axis=1).tolist()
+    valid = r["valid"]
+    numbers[~valid] = np.nan
+    numbers[~valid, 4] = 1.0
     names = {int(level): level.name for level in Level}
-    for i, values in enumerate(numbers.tolist()):
-        body, link = (r["body"][i], r["link"][i]) if valid[i] else ("", "")
-        lines.append(assessment_row(times[i], names[r["level"][i]], r["reason"][i], body, link, values,
-                                    (times[i],) * (1 + n_bodies), finite[i]))
-    f.write("".join(lines))
+    levels = [names[level] for level in r["level"].tolist()]
+    bodies = [b if ok else "" for b, ok in zip(r["body"], valid.tolist())]
+    links = [link if ok else "" for link, ok in zip(r["link"], valid.tolist())]
+    sample_times = np.repeat(t[:, None], 1 + n_bodies, axis=1)
+    f.write(assessment_rows(t, levels, r["reason"], bodies, links, numbers, sample_times))
 
 
 def _write_events(path: Path, runs: dict[str, MethodRun]) -> None:
@@ -434,7 +433,7 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
         raise ValueError(f"{recording / ASSESSMENT_FILE}: no robot_t_s column (recorded before sample times "
                          "were kept): replay it with `coboguider replay` on its traces instead")
     monitor = Monitor(config)
-    mismatches, worst, missing = [], 0.0, 0
+    mismatches, worst, missing, block = [], 0.0, 0, []
     with open(out / ASSESSMENT_FILE, "w") as f:
         f.write(",".join(assessment_header(monitor.body_names, monitor.link_names)) + "\n")
         for row in rows:
@@ -451,11 +450,15 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
             missing += (row["robot_t_s"] != "" and state is None) + sum(
                 1 for n in names if row.get(f"t_{n}_s") and n not in used)
             a = monitor.step(state, used, now)
-            f.write(assessment_row(a.t, a.level.name, a.reason, a.body, a.link, assessment_numbers(a), a.sample_times))
+            block.append(a)
+            if len(block) == CHUNK:
+                f.write(assessment_block(block))
+                block.clear()
             if a.level.name != row["level"]:
                 mismatches.append({"t_s": now, "recorded": row["level"], "replayed": a.level.name})
             elif a.inputs_ok and row["distance_m"]:
                 worst = max(worst, abs(a.distance - float(row["distance_m"])))
+        f.write(assessment_block(block))
     comparison = {
         "steps": len(rows),
         "level_mismatches": len(mismatches),

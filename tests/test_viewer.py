@@ -20,7 +20,7 @@ from coboguider.state import BodyState, Level, RobotState
 from coboguider.viewer import LEVEL_RGB
 from coboguider.viewer.live import LiveViewer
 from coboguider.viewer.playback import export_html
-from coboguider.io.recording import assessment_header, assessment_numbers, assessment_row
+from coboguider.io.recording import assessment_block, assessment_header
 from coboguider.viewer.recording import read_assessments
 from coboguider.viewer.scene import (
     HUD_ROWS, CellScene, capsule_deviation_m, convex_mesh, fit_capsule, format_cells, inflated_hull,
@@ -63,7 +63,7 @@ def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50
             robot.write(ti, q, qd)
             bodies.write("hand", ti, hand, v)
             a = monitor.step(RobotState(ti, q, qd), {"hand": BodyState("hand", ti, hand, v)}, ti)
-            f.write(assessment_row(a.t, a.level.name, a.reason, a.body, a.link, assessment_numbers(a), a.sample_times))
+            f.write(assessment_block([a]))
     return directory
 
 

@@ -26,12 +26,18 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
+from coboguider.io.csv_text import fixed_point_rows, quoted
 from coboguider.io.traces import BodyTraceWriter, LineWriter, RobotTraceWriter
 from coboguider.state import Assessment, BodyState, RobotState
 
 log = logging.getLogger(__name__)
 
 ROBOT_FILE, BODIES_FILE, ASSESSMENT_FILE, SESSION_FILE = "robot.csv", "bodies.csv", "assessment.csv", "session.json"
+
+_BLOCK_ROWS = 512
+"""Most queued rows the recorder's thread takes at once."""
 
 
 def assessment_header(body_names: Sequence[str], link_names: Sequence[str]) -> list[str]:
@@ -48,32 +54,41 @@ def assessment_header(body_names: Sequence[str], link_names: Sequence[str]) -> l
     )
 
 
-VALUE_FORMAT = "%.6f"
+VALUE_DECIMALS = 6
 """Numbers in ``assessment.csv``: fixed 6 decimals (µm, µm/s); times keep ``repr`` (exact)."""
 
 
-def assessment_row(t_s: float, level: str, reason: str, body: str, link: str, numbers: Sequence[float],
-                   sample_times: Sequence[float], finite: bool = False) -> str:
-    """One line of ``assessment.csv``: values with :data:`VALUE_FORMAT`, NaN as an empty cell,
-    text quoted if needed; times (``t_s``, ``sample_times``) exact. ``numbers`` are the pair's
-    8 values then the per-pair columns; ``finite=True`` promises there is no NaN among them."""
-    head, pairs = numbers[:8], numbers[8:]
-    if finite:
-        cells = _row_format(len(head)) % tuple(head), _row_format(len(pairs)) % tuple(pairs)
-    else:
-        cells = (",".join("" if v != v else VALUE_FORMAT % v for v in part) for part in (head, pairs))
-    times = ",".join("" if v != v else repr(float(v)) for v in sample_times)
-    first, second = cells
-    return f"{float(t_s)!r},{level},{_csv_text(reason)},{body},{link},{first},{times},{second}\n"
+def assessment_rows(t_s: np.ndarray, levels: Sequence[str], reasons: Sequence[str], bodies: Sequence[str],
+                    links: Sequence[str], numbers: np.ndarray, sample_times: np.ndarray) -> str:
+    """Lines of ``assessment.csv`` for a block of steps, in :func:`assessment_header` order.
+
+    Args:
+        t_s: step times, s, shape (n,).
+        levels, reasons, bodies, links: text cells, n each (quoted if needed).
+        numbers: the pair's 8 values then the per-pair columns, shape (n, 8 + 2 * pairs);
+            :data:`VALUE_DECIMALS` decimals, NaN as an empty cell.
+        sample_times: times of the samples each step used (robot, then each body), s,
+            shape (n, 1 + bodies); exact (``repr``), NaN as an empty cell.
+    """
+    t_s = np.asarray(t_s, dtype=np.float64)
+    if len(t_s) == 0:
+        return ""
+    head, pairs = fixed_point_rows(numbers[:, :8], VALUE_DECIMALS), fixed_point_rows(numbers[:, 8:], VALUE_DECIMALS)
+    times = _exact_cells(t_s, t_s, None)
+    sample_times = np.asarray(sample_times, dtype=np.float64)
+    used = [_exact_cells(column, t_s, times) for column in sample_times.T]
+    used_rows = [",".join(cells) for cells in zip(*used)] if used else [""] * len(t_s)
+    return "".join(
+        f"{t},{level},{quoted(reason)},{body},{link},{h},{u},{p}\n"
+        for t, level, reason, body, link, h, u, p in zip(times, levels, reasons, bodies, links, head, used_rows, pairs)
+    )
 
 
-_ROW_FORMATS: dict[int, str] = {}
-
-
-def _row_format(n: int) -> str:
-    if n not in _ROW_FORMATS:
-        _ROW_FORMATS[n] = ",".join([VALUE_FORMAT] * n)
-    return _ROW_FORMATS[n]
+def _exact_cells(values: np.ndarray, t_s: np.ndarray, t_text: list[str] | None) -> list[str]:
+    """Shortest round-trip text of each value, NaN as empty; reuses the step times' text where equal."""
+    if t_text is not None and np.array_equal(values, t_s):
+        return t_text
+    return ["" if v != v else repr(v) for v in values.tolist()]
 
 
 def assessment_numbers(a: Assessment) -> list[float]:
@@ -86,11 +101,19 @@ def assessment_numbers(a: Assessment) -> list[float]:
     )
 
 
-def _csv_text(text: str) -> str:
-    """Quote a free-text cell when it needs it (commas, quotes, line breaks)."""
-    if any(c in text for c in ',"\n\r'):
-        return '"' + text.replace('"', '""') + '"'
-    return text
+def assessment_block(assessments: Sequence[Assessment]) -> str:
+    """The ``assessment.csv`` lines of a block of :class:`Assessment` objects."""
+    if not assessments:
+        return ""
+    return assessment_rows(
+        np.array([a.t for a in assessments]),
+        [a.level.name for a in assessments],
+        [a.reason for a in assessments],
+        [a.body for a in assessments],
+        [a.link for a in assessments],
+        np.array([assessment_numbers(a) for a in assessments], dtype=np.float64),
+        np.array([a.sample_times for a in assessments], dtype=np.float64),
+    )
 
 
 class Recorder:
@@ -144,30 +167,47 @@ class Recorder:
                 log.error("recorder queue full (disk too slow?): %d rows dropped", self._dropped)
 
     def _run(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                break
-            kind, value = item
-            try:
-                if kind == "robot":
-                    self._robot.write_state(value)
-                elif kind == "body":
-                    self._bodies.write_state(value)
+        """Write queued rows; assessments in blocks (formatting a block costs a fraction per row)."""
+        done = False
+        while not done:
+            items = [self._queue.get()]
+            while len(items) < _BLOCK_ROWS:
+                try:
+                    items.append(self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            assessments = []
+            for item in items:
+                if item is None:
+                    done = True
+                    break
+                kind, value = item
+                if kind == "assessment":
+                    assessments.append(value)
                 else:
-                    self._assessment.write_line(
-                        assessment_row(value.t, value.level.name, value.reason, value.body, value.link,
-                                       assessment_numbers(value), value.sample_times)
-                    )
-                self.counts[kind] += 1
-            except Exception as exc:  # the recorder never dies: count, log once, go on
-                if isinstance(exc, OSError):  # the row went into a block the disk refused (counted there)
-                    self.counts[kind] += 1
-                else:  # a bad value (or a bug) never reached a block
-                    self._dropped += 1
-                if not self.error:
-                    log.error("recording to %s failed: %s; the monitor goes on", self.folder, exc)
-                self.error = str(exc)
+                    self._write(kind, value)
+            if assessments:
+                self._write("assessment", assessments)
+
+    def _write(self, kind: str, value) -> None:
+        """Write one robot or body sample, or a list of assessments; never raises."""
+        rows = len(value) if kind == "assessment" else 1
+        try:
+            if kind == "robot":
+                self._robot.write_state(value)
+            elif kind == "body":
+                self._bodies.write_state(value)
+            else:
+                self._assessment.write_lines(assessment_block(value), rows)
+            self.counts[kind] += rows
+        except Exception as exc:  # the recorder never dies: count, log once, go on
+            if isinstance(exc, OSError):  # the rows went into a block the disk refused (counted there)
+                self.counts[kind] += rows
+            else:  # a bad value (or a bug) never reached a block
+                self._dropped += rows
+            if not self.error:
+                log.error("recording to %s failed: %s; the monitor goes on", self.folder, exc)
+            self.error = str(exc)
 
     def close(self) -> None:
         """Write what is queued, flush and close the files."""

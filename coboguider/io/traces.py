@@ -653,6 +653,7 @@ class _BlockWriter:
         self._block_rows = block_rows
         self._interval_s = flush_interval_s
         self._pending: list[str] = []
+        self._pending_rows = 0
         self._last_flush = time.monotonic()
         self._torn = False
         self.lost_rows = 0
@@ -665,10 +666,15 @@ class _BlockWriter:
             view = view[self._file.write(view):]
 
     def _append(self, cells: Sequence[str]) -> None:
+        self._append_lines(",".join(cells) + "\n", 1)
+
+    def _append_lines(self, text: str, rows: int) -> None:
+        """Queue ``rows`` complete lines (``text`` ends with a line break)."""
         if self._file.closed:
             raise ValueError(f"{self.path}: writer is closed")
-        self._pending.append(",".join(cells) + "\n")
-        if (len(self._pending) >= self._block_rows
+        self._pending.append(text)
+        self._pending_rows += rows
+        if (self._pending_rows >= self._block_rows
                 or time.monotonic() - self._last_flush >= self._interval_s):
             self.flush()
 
@@ -678,6 +684,7 @@ class _BlockWriter:
         if not self._pending:
             return
         rows, self._pending = self._pending, []
+        n_rows, self._pending_rows = self._pending_rows, 0
         lead = b"\n" if self._torn else b""
         data = lead + "".join(rows).encode()
         written = 0
@@ -688,7 +695,7 @@ class _BlockWriter:
                 view, written = view[n:], written + n
             self._torn = False
         except OSError:
-            self.lost_rows += len(rows) - max(0, data[:written].count(b"\n") - len(lead))
+            self.lost_rows += n_rows - max(0, data[:written].count(b"\n") - len(lead))
             self._torn = self._torn or written > 0
             raise
 
@@ -721,9 +728,10 @@ class LineWriter(_BlockWriter):
     """Stream pre-formatted CSV lines (e.g. assessment rows) under a header, with the
     block flushing and crash safety of :class:`_BlockWriter`."""
 
-    def write_line(self, line: str) -> None:
-        """Append one line (its trailing line break is optional)."""
-        self._append([line[:-1] if line.endswith("\n") else line])
+    def write_lines(self, text: str, rows: int) -> None:
+        """Append ``rows`` complete lines (``text`` ends with a line break, or is empty)."""
+        if rows:
+            self._append_lines(text, rows)
 
 
 class RobotTraceWriter(_BlockWriter):

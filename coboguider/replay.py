@@ -42,7 +42,14 @@ from coboguider.io.recording import (
     assessment_header,
     assessment_rows,
 )
-from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace, resample
+from coboguider.io.traces import (
+    Resampler,
+    TraceSource,
+    open_body_traces,
+    open_robot_trace,
+    read_body_traces,
+    read_robot_trace,
+)
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.monitor import LevelFilter, Monitor, pair_field
 from coboguider.state import BodyState, Level, RobotState
@@ -212,21 +219,69 @@ class MethodRun:
         self.episodes.sort(key=lambda e: (e.t_start_s, EVENT_KINDS.index(e.kind)))
 
 
-def monitor_time_base(robot: RobotTrace) -> np.ndarray:
-    """Uniform grid over the robot trace's span at its mean rate, s."""
-    n = len(robot.t)
-    if n < 2:
-        return robot.t.copy()
-    return robot.t[0] + np.arange(n) * ((robot.t[-1] - robot.t[0]) / (n - 1))
+@dataclass
+class GridChunk:
+    """Robot and body samples interpolated onto a chunk of the monitor's time base.
+
+    Attributes:
+        t: step times, s, (T,).
+        q, qd: joint positions (rad) and velocities (rad/s), (T, 6).
+        centres, v_body: body sphere centres (m) and velocities (m/s), robot base frame, (T, n_bodies, 3).
+        missing: per step, None or why its data is missing (the monitor STOPs there).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    centres: np.ndarray
+    v_body: np.ndarray
+    missing: list[str | None]
 
 
-def _chunks(n: int) -> Iterator[slice]:
-    for start in range(0, n, CHUNK):
-        yield slice(start, min(n, start + CHUNK))
+def time_base(robot: TraceSource) -> tuple[float, float, int]:
+    """The monitor's time base: a uniform grid over the robot trace's span at its mean rate,
+    as (first time s, period s, samples); the period is 0 for a single sample."""
+    n = robot.samples
+    return robot.t_first_s, (robot.t_last_s - robot.t_first_s) / (n - 1) if n > 1 else 0.0, n
+
+
+def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: CellConfig, *,
+                 mocap_frame: bool = False, chunk: int = CHUNK) -> Iterator[GridChunk]:
+    """The inputs on the monitor's time base, ``chunk`` steps at a time (memory does not grow
+    with the recording). A step in a gap longer than ``stale_limit_s`` of a trace, or outside
+    it, is missing data.
+
+    Args:
+        robot, bodies: the traces (every configured body part must be in ``bodies``).
+        mocap_frame: body traces are in the mocap frame; apply the configured transform.
+    """
+    names = tuple(b.name for b in config.bodies)
+    stale = config.safety.stale_limit_s
+    t0, period, n = time_base(robot)
+    robot_at = Resampler(robot, stale)
+    body_at = {name: Resampler(bodies[name], stale) for name in names}
+    rotation = np.asarray(config.mocap.rotation, dtype=float).reshape(3, 3)
+    translation = np.asarray(config.mocap.translation_m, dtype=float)
+    for start in range(0, n, chunk):
+        t = t0 + np.arange(start, min(n, start + chunk)) * period
+        q, qd, robot_missing = robot_at.at(t)
+        positions, velocities, missing = [], [], [None] * len(t)
+        for name in reversed(names):
+            x, v, gap = body_at[name].at(t)
+            if mocap_frame:
+                x, v = x @ rotation.T + translation, v @ rotation.T
+            positions.insert(0, x)
+            velocities.insert(0, v)
+            for i in np.flatnonzero(gap):
+                missing[i] = f"{name} data missing (gap > {stale:.3f} s or outside its trace)"
+        for i in np.flatnonzero(robot_missing):
+            missing[i] = f"robot data missing (gap > {stale:.3f} s)"
+        yield GridChunk(t, q, qd, np.stack(positions, axis=1), np.stack(velocities, axis=1), missing)
 
 
 def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def _jsonable(value):
@@ -240,21 +295,16 @@ def _jsonable(value):
     return value
 
 
-def load_inputs(robot_path, body_paths, *, retime: str = "recorded", rate_hz: float | None = None,
-                skip_bad_rows: bool = False) -> tuple[RobotTrace, dict[str, BodyTrace]]:
-    """Read the robot trace and the body traces (a path with a ``part`` column, or name -> path)."""
-    robot = read_robot_trace(robot_path, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
-    bodies = read_body_traces(body_paths, retime=retime, rate_hz=None, skip_bad_rows=skip_bad_rows)
+def open_inputs(robot_path, body_paths, *, retime: str = "recorded", rate_hz: float | None = None,
+                skip_bad_rows: bool = False) -> tuple[TraceSource, dict[str, TraceSource]]:
+    """Check the robot trace and the body traces (a path with a ``part`` column, or name -> path)
+    and open them for chunked reading; raises :class:`~coboguider.io.traces.TraceError` for
+    anything malformed, before any output is written."""
+    robot = open_robot_trace(robot_path, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
+    bodies = open_body_traces(body_paths, retime=retime, rate_hz=None, skip_bad_rows=skip_bad_rows)
+    for source in (robot, *bodies.values()):
+        source.verify()
     return robot, bodies
-
-
-def to_base_frame(body: BodyTrace, config: CellConfig) -> BodyTrace:
-    """Apply the configured mocap -> robot base transform to a body trace recorded in the mocap frame."""
-    rotation = np.asarray(config.mocap.rotation, dtype=float).reshape(3, 3)
-    translation = np.asarray(config.mocap.translation_m, dtype=float)
-    return dataclasses.replace(
-        body, position=body.position @ rotation.T + translation, velocity=body.velocity @ rotation.T
-    )
 
 
 def replay(
@@ -290,28 +340,14 @@ def replay(
         TraceError: malformed input files (message names file, line and column).
         ValueError: a configured body part has no trace.
     """
-    robot, bodies = load_inputs(robot_path, body_paths, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
+    robot, bodies = open_inputs(robot_path, body_paths, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
     names = tuple(b.name for b in config.bodies)
     absent = [n for n in names if n not in bodies]
     if absent:
         raise ValueError(f"no trace for body part(s) {', '.join(absent)} (traces: {', '.join(sorted(bodies))})")
-    if mocap_frame:
-        bodies = {n: to_base_frame(b, config) for n, b in bodies.items()}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    stale = config.safety.stale_limit_s
-    t = monitor_time_base(robot)
-    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
-    robot_on_grid, robot_missing = resample(robot, t, stale_limit_s=stale)
-    body_grid = {n: resample(bodies[n], t, stale_limit_s=stale) for n in names}
-    centres = np.stack([body_grid[n][0].position for n in names], axis=1)
-    v_body = np.stack([body_grid[n][0].velocity for n in names], axis=1)
-    missing_reason = [None] * len(t)
-    for n in reversed(names):
-        for i in np.flatnonzero(body_grid[n][1]):
-            missing_reason[i] = f"{n} data missing (gap > {stale:.3f} s or outside its trace)"
-    for i in np.flatnonzero(robot_missing):
-        missing_reason[i] = f"robot data missing (gap > {stale:.3f} s)"
+    t0, dt, n = time_base(robot)
     primary_name = "tcp_only" if tcp_only else "whole_arm"
     runs = {"whole_arm": MethodRun(config, False), "tcp_only": MethodRun(config, True)}
     if not baseline:
@@ -322,21 +358,23 @@ def replay(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(t), unit="samples", desc="replay")
+        bar = tqdm(total=n, unit="samples", desc="replay")
+    t_end = t0
     with open(out / ASSESSMENT_FILE, "w", newline="") as f:
         f.write(",".join(header) + "\n")
-        for sl in _chunks(len(t)):
-            q, qd = robot_on_grid.q[sl], robot_on_grid.qd[sl]
-            results = {k: r.process(t[sl], q, qd, centres[sl], v_body[sl], missing_reason[sl], dt) for k, r in runs.items()}
-            _write_rows(f, t[sl], results[primary_name], len(names))
+        for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame):
+            results = {k: r.process(c.t, c.q, c.qd, c.centres, c.v_body, c.missing, dt) for k, r in runs.items()}
+            _write_rows(f, c.t, results[primary_name], len(names))
+            t_end = float(c.t[-1])
             if bar is not None:
-                bar.update(sl.stop - sl.start)
+                bar.update(len(c.t))
     if bar is not None:
         bar.close()
     for r in runs.values():
-        r.close(float(t[-1]))
+        r.close(t_end)
     _write_events(out / "events.csv", runs)
-    summary = _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame, t)
+    summary = _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame,
+                       (t0, dt, n))
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
     return summary
 
@@ -370,7 +408,8 @@ def _write_events(path: Path, runs: dict[str, MethodRun]) -> None:
                 )
 
 
-def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame, t) -> dict:
+def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame, grid) -> dict:
+    t0, period, n = grid
     return {
         "parameters": dataclasses.asdict(config),
         "options": {
@@ -384,7 +423,7 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
             "robot": {
                 "file": robot.source.name,
                 "sha256": _sha256(robot.source),
-                "samples": int(len(robot.t)),
+                "samples": robot.samples,
                 "derived_velocity": robot.derived_velocity,
                 "skipped_rows": robot.skipped,
             },
@@ -392,15 +431,14 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
                 name: {
                     "file": b.source.name,
                     "sha256": _sha256(b.source),
-                    "samples": int(len(b.t)),
+                    "samples": b.samples,
                     "derived_velocity": b.derived_velocity,
                     "skipped_rows": b.skipped,
                 }
                 for name, b in sorted(bodies.items())
             },
         },
-        "time_base": {"t_start_s": float(t[0]), "t_end_s": float(t[-1]), "samples": int(len(t)),
-                      "period_s": float(t[1] - t[0]) if len(t) > 1 else 0.0},
+        "time_base": {"t_start_s": t0, "t_end_s": t0 + (n - 1) * period, "samples": n, "period_s": period},
         "metrics": {name: dataclasses.asdict(run.metrics) for name, run in runs.items()},
     }
 

@@ -41,8 +41,8 @@ import numpy as np
 from coboguider.config import CellConfig, ConfigError, load_config
 from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE as BODIES_CSV, ROBOT_FILE as ROBOT_CSV
 from coboguider.io.recording import SESSION_FILE as SESSION_JSON
-from coboguider.io.traces import TraceError, resample
-from coboguider.replay import _jsonable, _sha256, load_inputs, monitor_time_base, replay, to_base_frame
+from coboguider.io.traces import TraceError
+from coboguider.replay import _jsonable, _sha256, on_time_base, open_inputs, replay
 
 log = logging.getLogger(__name__)
 
@@ -506,24 +506,16 @@ def distance_traces(recording: Path, config: CellConfig, mocap_frame: bool = Fal
     from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 
     recording = Path(recording)
-    robot, bodies = load_inputs(recording / ROBOT_CSV, recording / BODIES_CSV)
-    names = [b.name for b in config.bodies]
-    if mocap_frame:
-        bodies = {n: to_base_frame(b, config) for n, b in bodies.items()}
-    t = monitor_time_base(robot)
-    stale = config.safety.stale_limit_s
-    on_grid, missing = resample(robot, t, stale_limit_s=stale)
-    centres = []
-    for n in names:
-        trace, gap = resample(bodies[n], t, stale_limit_s=stale)
-        centres.append(trace.position)
-        missing = missing | gap
-    centres = np.stack(centres, axis=1)
+    robot, bodies = open_inputs(recording / ROBOT_CSV, recording / BODIES_CSV)
     radii = tuple(b.radius_m for b in config.bodies)
-    out = []
-    for query in (WholeArmQuery(config.robot, radii), TcpQuery(config.robot, radii)):
-        d = query.compute_batch(on_grid.q, on_grid.qd, centres).distance.min(axis=1)
-        out.append(np.where(missing, np.nan, d))
+    queries = (WholeArmQuery(config.robot, radii), TcpQuery(config.robot, radii))
+    t, out = [], ([], [])
+    for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame):
+        missing = np.array([m is not None for m in c.missing])
+        t.append(c.t)
+        for query, d in zip(queries, out):
+            d.append(np.where(missing, np.nan, query.compute_batch(c.q, c.qd, c.centres).distance.min(axis=1)))
+    t, out = np.concatenate(t), [np.concatenate(d) for d in out]
     return t, out[0], out[1]
 
 

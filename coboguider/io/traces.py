@@ -30,14 +30,16 @@ the recorded float64 values bit for bit.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import os
+import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TypeVar
+from typing import BinaryIO, TypeVar
 
 import numpy as np
 from scipy.signal import savgol_filter
@@ -151,15 +153,89 @@ class BodyTrace:
 Trace = TypeVar("Trace", RobotTrace, BodyTrace)
 
 
+# --------------------------------------------------------------------------- time and velocity
+
+
+def derive_velocity(t_s: np.ndarray, x: np.ndarray, *,
+                    window_s: float = DEFAULT_VELOCITY_WINDOW_S, polyorder: int = 3) -> np.ndarray:
+    """Time derivative of sampled signals by Savitzky-Golay smoothing.
+
+    Args:
+        t_s: strictly increasing sample times, s, shape (N,), N >= 2.
+        x: samples, shape (N, k), any unit u.
+        window_s: smoothing window, s (rounded to an odd number of samples).
+        polyorder: local polynomial order.
+
+    Returns:
+        dx/dt in u/s, shape (N, k). A non-uniform time base is interpolated onto
+        the uniform grid of the same span and count, differentiated there, and
+        interpolated back. Short traces fall back to ``np.gradient``.
+    """
+    n = len(t_s)
+    if n < 2:
+        raise ValueError("need at least 2 samples to derive a velocity")
+    dt = (t_s[-1] - t_s[0]) / (n - 1)
+    steps = np.diff(t_s)
+    uniform = np.ptp(steps) <= 1e-6 * dt
+    grid = t_s if uniform else t_s[0] + dt * np.arange(n)
+    xg = x if uniform else _interp_columns(grid, t_s, x)
+    window = min(int(round(min(window_s / dt, n))) | 1, n if n % 2 else n - 1)  # dt may be subnormal
+    if window > polyorder:
+        v = savgol_filter(xg, window, polyorder, deriv=1, delta=dt, axis=0, mode="interp")
+    else:
+        v = np.gradient(xg, grid, axis=0)
+    return v if uniform else _interp_columns(t_s, grid, v)
+
+
+def _interp_columns(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.interp(t_new, t, x[:, j]) for j in range(x.shape[1])])
+
+
+def _velocity_columns(path: Path, header_has: Sequence[str], vel_cols: Sequence[str]) -> list[str]:
+    """Velocity columns to read: all of them or none; a partial set is an error."""
+    present = [c for c in vel_cols if c in header_has]
+    if present and len(present) != len(vel_cols):
+        missing = [c for c in vel_cols if c not in present]
+        raise _fail(path, 1, missing[0], "missing_column",
+                    f"velocity columns incomplete: has {present}, lacks {missing}")
+    return present
+
+
+def _header(path: Path) -> tuple[str, ...]:
+    try:
+        with path.open("r", encoding="utf-8-sig", newline="") as f:
+            first = f.readline()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _fail(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
+    if not first.strip():
+        raise _fail(path, 1, None, "empty", "empty file: no header row")
+    return _split_header(path, first.rstrip("\r\n"))
+
+
+def _split_header(path: Path, line: str) -> tuple[str, ...]:
+    header = tuple(name.strip() for name in line.split(","))
+    dupes = sorted({n for n in header if header.count(n) > 1})
+    if dupes:
+        raise _fail(path, 1, dupes[0], "bad_header", f"header repeats column(s) {dupes}")
+    return header
+
+
 # --------------------------------------------------------------------------- parsing
+
+
+_READ_BYTES = 1 << 20
+"""Bytes read at a time: the readers' memory is bounded by this, not by the trace length."""
+
+_SPOOL_ROWS = 8192
+"""Rows per chunk handed out by :meth:`TraceSource.chunks`."""
 
 
 @dataclass
 class _Table:
-    """Numeric cells of one file, bad rows already removed or reported.
+    """Numeric cells of one block of rows, bad rows already removed or reported.
 
     ``values[:, j]`` is column ``names[j]``; ``lines`` are 1-based file lines and
-    ``ordinals`` the 0-based position of each row among all data rows.
+    ``ordinals`` the 0-based position of each row among all data rows of the file.
     """
 
     path: Path
@@ -224,63 +300,49 @@ def _fail(path: Path, line: int | None, column: str | None, reason: str, detail:
     return err
 
 
-def _read_table(path: Path, wanted: Sequence[str], optional: Sequence[str],
-                skip_bad_rows: bool, text_column: str | None = None) -> _Table:
-    """Read the numeric columns ``wanted`` (+ those of ``optional`` present) of a CSV.
-
-    Checks field counts, numbers and finiteness; the caller checks ranges and time.
-    """
+def _text_blocks(path: Path) -> Iterator[tuple[int, list[str], bool]]:
+    """The file's lines, a block at a time: (1-based number of the block's first line, lines
+    without line ends, last block?). The last line of the last block is the text after the
+    final line break ("" when the file ends with one)."""
     try:
-        raw = path.read_bytes()
+        f = path.open("rb")
     except OSError as exc:
         raise _fail(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise _fail(path, None, None, "unreadable", f"not UTF-8 text: {exc}") from exc
-    text = text.replace("\r\n", "\n")
-    all_lines = text.split("\n")
-    terminated = not all_lines[-1].strip()
-    if all_lines[-1] == "":
-        all_lines.pop()
-    if not all_lines or not all_lines[0].strip():
-        raise _fail(path, 1, None, "empty", "empty file: no header row")
-    header = _split_header(path, all_lines[0])
-    missing = [n for n in wanted if n not in header]
-    if missing:
-        raise _fail(path, 1, missing[0], "missing_column",
-                    f"header lacks column(s) {missing}; found {list(header)}")
-    names = tuple(wanted) + tuple(n for n in optional if n in header)
-    use = [header.index(n) for n in names]
+    with f:
+        line, rest, encoding = 1, b"", "utf-8-sig"
+        while True:
+            try:
+                data = f.read(_READ_BYTES)
+            except OSError as exc:
+                raise _fail(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
+            end = not data
+            data = rest + data
+            cut = len(data) if end else data.rfind(b"\n") + 1
+            if cut == 0 and not end:  # no line end in this block yet
+                rest = data
+                continue
+            block, rest = data[:cut], data[cut:]
+            try:
+                text = block.decode(encoding)
+            except UnicodeDecodeError as exc:
+                bad = next(i for i, raw in enumerate(block.split(b"\n")) if not _decodes(raw))
+                raise _fail(path, None, None, "unreadable", f"not UTF-8 text (line {line + bad}): {exc}") from exc
+            encoding = "utf-8"
+            lines = text.replace("\r\n", "\n").split("\n")
+            if not end:
+                lines.pop()  # the block ends with a line break
+            yield line, lines, end
+            line += len(lines)
+            if end:
+                return
 
-    bad = _BadRows(path, skip_bad_rows)
-    numbers = [i + 1 for i, s in enumerate(all_lines) if i > 0 and s.strip()]
-    rows = [all_lines[n - 1] for n in numbers]
-    if not rows:
-        raise _fail(path, 2, None, "empty", "no data rows after the header")
-    n_fields = len(header)
-    ok = np.ones(len(rows), dtype=bool)
-    for i, (n, r) in enumerate(zip(numbers, rows)):
-        if not terminated and i == len(rows) - 1:
-            ok[i] = False
-            bad.add(n, None, "unterminated_row",
-                    "last row has no line end (torn write of a killed recorder?)")
-        elif r.count(",") != n_fields - 1:
-            ok[i] = False
-            bad.add(n, None, "wrong_field_count", f"{r.count(',') + 1} fields, header has {n_fields}")
-    good_rows = [r for r, k in zip(rows, ok) if k]
-    lines = np.array(numbers)[ok]
-    values, parsed = _parse_numbers(good_rows, use, names, lines, bad)
-    parts = None
-    if text_column is not None and text_column in header:
-        idx = header.index(text_column)
-        parts = [r.split(",")[idx].strip() for r in good_rows]
-    table = _Table(path, names, values, lines, np.flatnonzero(ok), parts, bad).select(parsed)
-    finite = np.isfinite(table.values)
-    for i in np.flatnonzero(~finite.all(axis=1)):
-        j = int(np.flatnonzero(~finite[i])[0])
-        bad.add(int(table.lines[i]), names[j], "non_finite", f"value {table.values[i, j]!r}")
-    return table.select(finite.all(axis=1))
+
+def _decodes(raw: bytes) -> bool:
+    try:
+        raw.decode("utf-8")
+        return True
+    except UnicodeDecodeError:
+        return False
 
 
 def _parse_numbers(rows: list[str], use: list[int], names: Sequence[str],
@@ -314,168 +376,306 @@ def _parse_numbers(rows: list[str], use: list[int], names: Sequence[str],
     return out, parsed
 
 
-def _check_ranges(table: _Table, columns: Sequence[str], limit: float, unit: str,
-                  wrong_unit: str) -> _Table:
-    """Report a column with many |values| > limit as a unit error, a few as bad rows."""
-    present = [c for c in columns if c in table.names]
-    if not present or len(table.values) == 0:
-        return table
-    block = np.abs(np.column_stack([table.column(c) for c in present]))
-    over = block > limit
-    for j, name in enumerate(present):
-        col_over = over[:, j]
-        if col_over.mean() >= WRONG_UNIT_FRACTION:
-            i = int(np.flatnonzero(col_over)[0])
-            raise _fail(table.path, int(table.lines[i]), name, "wrong_unit",
-                        f"{int(col_over.sum())} of {len(col_over)} values exceed {limit:.4g} {unit}"
-                        f" (max {block[:, j].max():.6g}): looks like {wrong_unit}; {unit} required")
-    rows = over.any(axis=1)
-    for i in np.flatnonzero(rows):
-        j = int(np.flatnonzero(over[i])[0])
-        table.bad.add(int(table.lines[i]), present[j], "out_of_range",
-                      f"|{table.values[i, table.names.index(present[j])]:.6g}| > {limit:.4g} {unit}")
-    return table.select(~rows)
+@dataclass
+class _RangeCheck:
+    """|value| <= limit for some columns: a few rows over it are bad rows, a column with
+    :data:`WRONG_UNIT_FRACTION` of its rows over it has the wrong unit (decided on the whole file)."""
+
+    columns: tuple[str, ...]
+    limit: float
+    unit: str
+    wrong_unit: str
+    rows: int = 0
+    over: dict[str, int] = field(default_factory=dict)
+    first_over: dict[str, int] = field(default_factory=dict)
+    largest: dict[str, float] = field(default_factory=dict)
+
+    def apply(self, table: _Table) -> _Table:
+        """Count this block's rows, report those over the limit as bad rows, return the others."""
+        present = [c for c in self.columns if c in table.names]
+        if not present or len(table.values) == 0:
+            return table
+        block = np.abs(np.column_stack([table.column(c) for c in present]))
+        over = block > self.limit
+        self.rows += len(block)
+        for j, name in enumerate(present):
+            if over[:, j].any():
+                self.over[name] = self.over.get(name, 0) + int(over[:, j].sum())
+                self.first_over.setdefault(name, int(table.lines[np.flatnonzero(over[:, j])[0]]))
+            self.largest[name] = max(self.largest.get(name, 0.0), float(block[:, j].max()))
+        rows = over.any(axis=1)
+        for i in np.flatnonzero(rows):
+            j = int(np.flatnonzero(over[i])[0])
+            table.bad.add(int(table.lines[i]), present[j], "out_of_range",
+                          f"|{table.values[i, table.names.index(present[j])]:.6g}| > {self.limit:.4g} {self.unit}")
+        return table.select(~rows)
+
+    def check_unit(self, path: Path) -> None:
+        """Raise for the first column whose share of rows over the limit says: wrong unit."""
+        for name in self.columns:
+            count = self.over.get(name, 0)
+            if self.rows and count / self.rows >= WRONG_UNIT_FRACTION:
+                raise _fail(path, self.first_over[name], name, "wrong_unit",
+                            f"{count} of {self.rows} values exceed {self.limit:.4g} {self.unit}"
+                            f" (max {self.largest[name]:.6g}): looks like {self.wrong_unit}; {self.unit} required")
 
 
-def _check_time_order(table: _Table) -> _Table:
-    """Drop (or report) rows whose timestamp is not after every earlier kept row's.
+@dataclass
+class _PartScan:
+    """Rows kept of one part (or of a file without parts), spooled to a temporary file as
+    float64 rows ``[timestamp, ordinal, columns...]``."""
 
-    A row equal to the previous one in every column, timestamp included, is the
-    same sample recorded twice (ur_rtde's recorder thread does that): it is
-    dropped in both modes and counted as ``repeated_sample``.
-    """
-    t = table.column(TIMESTAMP)
-    before = np.maximum.accumulate(np.concatenate(([-np.inf], t[:-1])))
-    keep = t > before
-    same = np.concatenate(([False], np.all(table.values[1:] == table.values[:-1], axis=1)))
-    for i in np.flatnonzero(~keep):
-        if same[i] and t[i] == before[i]:
-            table.bad.note("repeated_sample")
-        elif t[i] == before[i]:
-            table.bad.add(int(table.lines[i]), TIMESTAMP, "duplicate_timestamp",
-                          f"timestamp {t[i]!r} equals an earlier row's, with other values")
+    spool: BinaryIO
+    rows: int = 0
+    first_line: int = 0
+    first: np.ndarray | None = None
+    last: np.ndarray | None = None
+    max_t: float = -math.inf
+    previous: np.ndarray | None = None
+
+    def order_and_keep(self, table: _Table) -> None:
+        """Drop (or report) rows whose timestamp is not after every earlier row's; spool the rest.
+
+        A row equal to the previous one in every column, timestamp included, is the
+        same sample recorded twice (ur_rtde's recorder thread does that): it is
+        dropped in both modes and counted as ``repeated_sample``.
+        """
+        if len(table.values) == 0:
+            return
+        t, values = table.column(TIMESTAMP), table.values
+        before = np.maximum.accumulate(np.concatenate(([self.max_t], t[:-1])))
+        keep = t > before
+        if self.previous is None:  # the file's first row of this part
+            same = np.concatenate(([False], np.all(values[1:] == values[:-1], axis=1)))
         else:
-            table.bad.add(int(table.lines[i]), TIMESTAMP, "non_increasing_timestamp",
-                          f"timestamp {t[i]!r} is before an earlier row's {before[i]!r}")
-    return table.select(keep)
+            same = np.all(values == np.concatenate(([self.previous], values[:-1])), axis=1)
+        for i in np.flatnonzero(~keep):
+            if same[i] and t[i] == before[i]:
+                table.bad.note("repeated_sample")
+            elif t[i] == before[i]:
+                table.bad.add(int(table.lines[i]), TIMESTAMP, "duplicate_timestamp",
+                              f"timestamp {t[i]!r} equals an earlier row's, with other values")
+            else:
+                table.bad.add(int(table.lines[i]), TIMESTAMP, "non_increasing_timestamp",
+                              f"timestamp {t[i]!r} is before an earlier row's {before[i]!r}")
+        self.max_t = max(self.max_t, float(t.max()))
+        self.previous = values[-1].copy()
+        kept = np.column_stack([t[keep], table.ordinals[keep], values[keep][:, 1:]])
+        if len(kept):
+            self.spool.write(kept.tobytes())
+            self.rows += len(kept)
+            if self.first is None:
+                self.first, self.first_line = kept[0], int(table.lines[keep][0])
+            self.last = kept[-1]
 
 
-# --------------------------------------------------------------------------- time and velocity
-
-
-def _time_base(table: _Table, retime: str, rate_hz: float | None) -> np.ndarray:
-    """Sample times, s, from the recorded timestamps or a uniform grid.
-
-    The uniform grid is ``t_0 + k / rate_hz`` where k counts data rows in the
-    file, so a dropped row leaves a one-period hole instead of shifting the rest.
-    """
-    t = table.column(TIMESTAMP)
-    if retime == "recorded":
-        return t.copy()
-    if retime != "uniform":
-        raise ValueError(f"retime must be 'recorded' or 'uniform', not {retime!r}")
-    k = table.ordinals - table.ordinals[0]
-    if rate_hz is None:
-        if len(t) < 2:
-            return t.copy()
-        with np.errstate(over="ignore", invalid="ignore"):  # checked below
-            grid = t[0] + k * ((t[-1] - t[0]) / k[-1])
-    elif not rate_hz > 0:
-        raise ValueError(f"rate_hz must be > 0, not {rate_hz!r}")
-    else:
-        grid = t[0] + k / rate_hz
-    if not np.all(np.isfinite(grid)):  # the recorded span overflows a float
-        raise _fail(table.path, None, TIMESTAMP, "non_finite",
-                    f"uniform time base from {t[0]!r} to {t[-1]!r} s is not finite")
-    return grid
-
-
-def derive_velocity(t_s: np.ndarray, x: np.ndarray, *,
-                    window_s: float = DEFAULT_VELOCITY_WINDOW_S, polyorder: int = 3) -> np.ndarray:
-    """Time derivative of sampled signals by Savitzky-Golay smoothing.
+def _scan(path: Path, wanted: Sequence[str], optional: Sequence[str], checks: Sequence[_RangeCheck],
+          skip_bad_rows: bool, default_name: str, by_part: bool) -> tuple[tuple[str, ...], dict[str, _PartScan], dict[str, int]]:
+    """Pass over a CSV a block at a time: validate every row, spool the kept ones per part.
 
     Args:
-        t_s: strictly increasing sample times, s, shape (N,), N >= 2.
-        x: samples, shape (N, k), any unit u.
-        window_s: smoothing window, s (rounded to an odd number of samples).
-        polyorder: local polynomial order.
+        wanted, optional: numeric columns that must be / may be there (``wanted[0]`` is the timestamp).
+        checks: range checks, applied in order.
+        default_name: the part name of the rows of a file without a ``part`` column.
+        by_part: rows belong to the part named in their ``part`` column, if there is one.
 
     Returns:
-        dx/dt in u/s, shape (N, k). A non-uniform time base is interpolated onto
-        the uniform grid of the same span and count, differentiated there, and
-        interpolated back. Short traces fall back to ``np.gradient``.
+        (column names spooled after timestamp and ordinal, part name -> scan, skipped counts).
     """
-    n = len(t_s)
-    if n < 2:
-        raise ValueError("need at least 2 samples to derive a velocity")
-    dt = (t_s[-1] - t_s[0]) / (n - 1)
-    steps = np.diff(t_s)
-    uniform = np.ptp(steps) <= 1e-6 * dt
-    grid = t_s if uniform else t_s[0] + dt * np.arange(n)
-    xg = x if uniform else _interp_columns(grid, t_s, x)
-    window = min(int(round(min(window_s / dt, n))) | 1, n if n % 2 else n - 1)  # dt may be subnormal
-    if window > polyorder:
-        v = savgol_filter(xg, window, polyorder, deriv=1, delta=dt, axis=0, mode="interp")
-    else:
-        v = np.gradient(xg, grid, axis=0)
-    return v if uniform else _interp_columns(t_s, grid, v)
-
-
-def _interp_columns(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    return np.column_stack([np.interp(t_new, t, x[:, j]) for j in range(x.shape[1])])
-
-
-def _velocities(table: _Table, t: np.ndarray, pos_cols: Sequence[str],
-                vel_cols: Sequence[str], what: str) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Positions and velocities of a checked table; velocities derived if absent."""
-    pos = np.column_stack([table.column(c) for c in pos_cols])
-    have = [c for c in vel_cols if c in table.names]
-    if have:
-        return pos, np.column_stack([table.column(c) for c in vel_cols]), False
-    if len(t) < 2:
-        raise _fail(table.path, int(table.lines[0]) if len(t) else None, vel_cols[0],
-                    "too_short", f"no {what} velocity columns and fewer than 2 rows to derive them")
-    logger.info("%s: no %s velocity columns: derived from positions", table.path, what)
-    with np.errstate(over="ignore", invalid="ignore"):  # checked below
-        vel = derive_velocity(t, pos)
-    if not np.all(np.isfinite(vel)):  # time steps so small (or spans so large) that dx/dt overflows
-        raise _fail(table.path, None, vel_cols[0], "non_finite",
-                    f"{what} velocities derived from the timestamps are not finite: check the time column")
-    return pos, vel, True
-
-
-def _require_rows(table: _Table, skipped: dict[str, int]) -> None:
-    if len(table.values) == 0:
-        raise _fail(table.path, None, None, "empty", f"no usable rows left (skipped {skipped})")
-
-
-def _velocity_columns(path: Path, header_has: Sequence[str], vel_cols: Sequence[str]) -> list[str]:
-    """Velocity columns to read: all of them or none; a partial set is an error."""
-    present = [c for c in vel_cols if c in header_has]
-    if present and len(present) != len(vel_cols):
-        missing = [c for c in vel_cols if c not in present]
-        raise _fail(path, 1, missing[0], "missing_column",
-                    f"velocity columns incomplete: has {present}, lacks {missing}")
-    return present
-
-
-def _header(path: Path) -> tuple[str, ...]:
-    try:
-        with path.open("r", encoding="utf-8-sig", newline="") as f:
-            first = f.readline()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise _fail(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
-    if not first.strip():
+    blocks = _text_blocks(path)
+    line, lines, end = next(blocks)
+    if not lines[0].strip():
         raise _fail(path, 1, None, "empty", "empty file: no header row")
-    return _split_header(path, first.rstrip("\r\n"))
+    header = _split_header(path, lines[0])
+    missing = [n for n in wanted if n not in header]
+    if missing:
+        raise _fail(path, 1, missing[0], "missing_column",
+                    f"header lacks column(s) {missing}; found {list(header)}")
+    names = tuple(wanted) + tuple(n for n in optional if n in header)
+    use = [header.index(n) for n in names]
+    part_index = header.index(PART) if by_part and PART in header else None
+    bad = _BadRows(path, skip_bad_rows)
+    parts: dict[str, _PartScan] = {}
+    if part_index is None:
+        parts[default_name] = _PartScan(tempfile.TemporaryFile())
+    ordinal = 0
+    first = [(line + 1, lines[1:], end)]
+    for line, lines, end in itertools.chain(first, blocks):
+        numbers = [line + i for i, s in enumerate(lines) if s.strip()]
+        rows = [lines[n - line] for n in numbers]
+        ok = np.ones(len(rows), dtype=bool)
+        for i, (n, r) in enumerate(zip(numbers, rows)):
+            if end and n == line + len(lines) - 1:
+                ok[i] = False
+                bad.add(n, None, "unterminated_row", "last row has no line end (torn write of a killed recorder?)")
+            elif r.count(",") != len(header) - 1:
+                ok[i] = False
+                bad.add(n, None, "wrong_field_count", f"{r.count(',') + 1} fields, header has {len(header)}")
+        ordinals = ordinal + np.flatnonzero(ok)
+        ordinal += len(rows)
+        good, good_lines = [r for r, k in zip(rows, ok) if k], np.array(numbers, dtype=int)[ok]
+        values, parsed = _parse_numbers(good, use, names, good_lines, bad)
+        cells = None if part_index is None else [r.split(",")[part_index].strip() for r in good]
+        table = _Table(path, names, values, good_lines, ordinals, cells, bad).select(parsed)
+        finite = np.isfinite(table.values)
+        for i in np.flatnonzero(~finite.all(axis=1)):
+            j = int(np.flatnonzero(~finite[i])[0])
+            bad.add(int(table.lines[i]), names[j], "non_finite", f"value {table.values[i, j]!r}")
+        table = table.select(finite.all(axis=1))
+        for check in checks:
+            table = check.apply(table)
+        if table.parts is None:
+            parts[default_name].order_and_keep(table)
+            continue
+        labels = np.array(table.parts, dtype=object)
+        for i in np.flatnonzero(labels == ""):
+            bad.add(int(table.lines[i]), PART, "missing_part", "empty part name")
+        for name in dict.fromkeys(table.parts):
+            if name:
+                if name not in parts:
+                    parts[name] = _PartScan(tempfile.TemporaryFile())
+                parts[name].order_and_keep(table.select(labels == name))
+    if ordinal == 0:
+        raise _fail(path, 2, None, "empty", "no data rows after the header")
+    for check in checks:
+        check.check_unit(path)
+    skipped = bad.check()
+    if not parts:
+        raise _fail(path, None, PART, "empty", f"no rows with a part name (skipped {skipped})")
+    for scan in parts.values():
+        scan.spool.flush()  # chunks() reads it with os.pread
+        if scan.rows == 0:
+            raise _fail(path, None, None, "empty", f"no usable rows left (skipped {skipped})")
+    return names[1:], parts, skipped
 
 
-def _split_header(path: Path, line: str) -> tuple[str, ...]:
-    header = tuple(name.strip() for name in line.split(","))
-    dupes = sorted({n for n in header if header.count(n) > 1})
-    if dupes:
-        raise _fail(path, 1, dupes[0], "bad_header", f"header repeats column(s) {dupes}")
-    return header
+@dataclass
+class TraceSource:
+    """A checked trace, read a chunk at a time: memory does not grow with the trace's length.
+
+    The reader (:func:`open_robot_trace`, :func:`open_body_traces`) has gone through the whole
+    file once and raised for anything malformed; the samples kept wait in a temporary file.
+
+    Attributes:
+        kind: ``"robot"`` (positions = joint angles, rad; velocities rad/s) or ``"body"``
+            (sphere centre, m, and velocity, m/s, robot base frame unless said otherwise).
+        name: the body part's name, or ``"robot"``.
+        source: the file read.
+        samples: number of samples.
+        t_first_s, t_last_s: time of the first and last sample, s (recorded or uniform time base).
+        derived_velocity: True when the velocities were not in the file and are derived from
+            the positions by smoothed differentiation (see :func:`derive_velocity`).
+        skipped: bad rows dropped, per reason (only with ``skip_bad_rows``).
+    """
+
+    kind: str
+    name: str
+    source: Path
+    samples: int
+    t_first_s: float
+    t_last_s: float
+    derived_velocity: bool
+    skipped: dict[str, int]
+    _scan: _PartScan
+    _n_positions: int
+    _width: int
+    _velocity_name: str
+    _time_step: tuple[float, float] | None
+    """Uniform time base: (first ordinal, step s) or (first ordinal, -rate Hz); None: recorded."""
+
+    def chunks(self, rows: int = _SPOOL_ROWS) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Consecutive blocks of ``rows`` samples: (t s (N,), positions (N, k), velocities (N, k))."""
+        blocks = self._spooled(rows)
+        if not self.derived_velocity:
+            yield from blocks
+            return
+        previous, current = None, next(blocks)
+        while current is not None:  # each block with its neighbours: the smoothing sees across borders
+            following = next(blocks, None)
+            window = [b for b in (previous, current, following) if b is not None]
+            t, x = np.concatenate([b[0] for b in window]), np.concatenate([b[1] for b in window])
+            with np.errstate(over="ignore", invalid="ignore"):  # checked below
+                v = derive_velocity(t, x)
+            if not np.all(np.isfinite(v)):  # time steps so small (or spans so large) that dx/dt overflows
+                raise _fail(self.source, None, self._velocity_name, "non_finite",
+                            f"{self.name} velocities derived from the timestamps are not finite: "
+                            "check the time column")
+            start = 0 if previous is None else len(previous[0])
+            yield current[0], current[1], v[start:start + len(current[0])]
+            previous, current = current, following
+
+    def verify(self) -> None:
+        """Raise now what only reading finds (derived velocities that overflow), so that a
+        consumer streaming the chunks does not fail half-way; reads the trace once if derived."""
+        if self.derived_velocity:
+            for _ in self.chunks():
+                pass
+
+    def _spooled(self, rows: int) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+        """The spooled samples, ``rows`` at a time: (time base, positions, velocities or None)."""
+        fd, row_bytes, k = self._scan.spool.fileno(), self._width * 8, self._n_positions
+        for start in range(0, self.samples, rows):
+            size = min(rows, self.samples - start) * row_bytes
+            data = os.pread(fd, size, start * row_bytes)
+            while len(data) < size:  # a short read: go on where it stopped
+                more = os.pread(fd, size - len(data), start * row_bytes + len(data))
+                if not more:
+                    raise OSError(f"the temporary copy of {self.source} ended early")
+                data += more
+            block = np.frombuffer(data, dtype=np.float64).reshape(-1, self._width)
+            yield self._times(block[:, 0], block[:, 1]), block[:, 2:2 + k], (
+                None if self.derived_velocity else block[:, 2 + k:])
+
+    def _times(self, t: np.ndarray, ordinal: np.ndarray) -> np.ndarray:
+        if self._time_step is None:
+            return t
+        first, step = self._time_step
+        return self.t_first_s + ((ordinal - first) / -step if step < 0 else (ordinal - first) * step)
+
+    def read(self) -> RobotTrace | BodyTrace:
+        """The whole trace in memory."""
+        t, x, v = (np.concatenate(columns) for columns in zip(*self.chunks()))
+        if self.kind == "robot":
+            return RobotTrace(t=t, q=x, qd=v, source=self.source, derived_velocity=self.derived_velocity,
+                              skipped=self.skipped)
+        return BodyTrace(name=self.name, t=t, position=x, velocity=v, derived_velocity=self.derived_velocity,
+                         skipped=dict(self.skipped), source=self.source)
+
+
+def _source(kind: str, name: str, path: Path, scan: _PartScan, spooled: Sequence[str], n_positions: int,
+            velocity_columns: Sequence[str], skipped: dict[str, int], retime: str,
+            rate_hz: float | None) -> TraceSource:
+    """The :class:`TraceSource` of a scanned part, with its time base and velocity checks."""
+    has_velocity = len(spooled) > n_positions
+    if not has_velocity and scan.rows < 2:
+        raise _fail(path, scan.first_line, velocity_columns[0], "too_short",
+                    f"no {'joint' if kind == 'robot' else repr(name)} velocity columns and fewer than 2 rows "
+                    "to derive them")
+    if not has_velocity:
+        logger.info("%s: no %s velocity columns: derived from positions", path, name)
+    t_first, t_last = float(scan.first[0]), float(scan.last[0])
+    step = None
+    if retime == "uniform":
+        k_last = float(scan.last[1] - scan.first[1])
+        if rate_hz is not None:
+            step, t_last = (float(scan.first[1]), -rate_hz), t_first + k_last / rate_hz
+        elif scan.rows >= 2:
+            with np.errstate(over="ignore", invalid="ignore"):  # checked below
+                per_row = (t_last - t_first) / k_last
+            step, t_last = (float(scan.first[1]), per_row), t_first + k_last * per_row
+        if not math.isfinite(t_last):  # the recorded span overflows a float
+            raise _fail(path, None, TIMESTAMP, "non_finite",
+                        f"uniform time base from {t_first!r} s is not finite")
+    return TraceSource(kind=kind, name=name, source=path, samples=scan.rows, t_first_s=t_first, t_last_s=t_last,
+                       derived_velocity=not has_velocity, skipped=skipped, _scan=scan, _n_positions=n_positions,
+                       _width=2 + len(spooled), _velocity_name=velocity_columns[0], _time_step=step)
+
+
+def _check_time_options(retime: str, rate_hz: float | None) -> None:
+    if retime not in ("recorded", "uniform"):
+        raise ValueError(f"retime must be 'recorded' or 'uniform', not {retime!r}")
+    if rate_hz is not None and not rate_hz > 0:
+        raise ValueError(f"rate_hz must be > 0, not {rate_hz!r}")
 
 
 # --------------------------------------------------------------------------- public readers
@@ -489,15 +689,16 @@ def detect_robot_format(header: Sequence[str]) -> str | None:
     return None
 
 
-def read_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
-                     rate_hz: float | None = None, skip_bad_rows: bool = False) -> RobotTrace:
-    """Read a robot joint trace (ur_rtde recorder, plain or joint_states CSV).
+def open_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
+                     rate_hz: float | None = None, skip_bad_rows: bool = False) -> TraceSource:
+    """Check a robot joint trace (ur_rtde recorder, plain or joint_states CSV) for chunked reading.
 
     Args:
         path: the CSV file.
         retime: ``"recorded"`` keeps the file's timestamps (s); ``"uniform"``
             uses ``t_0 + k / rate_hz`` (k = data row index), for traces whose
-            timestamps are callback times arriving in bursts.
+            timestamps are callback times arriving in bursts. A dropped row leaves a
+            one-period hole instead of shifting the rest.
         rate_hz: sample rate for ``"uniform"``, Hz; None estimates it as
             (rows - 1) / duration.
         skip_bad_rows: drop and count bad rows instead of raising.
@@ -505,6 +706,7 @@ def read_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
     Raises:
         TraceError: naming file, line and column, for any malformed content.
     """
+    _check_time_options(retime, rate_hz)
     path = Path(path)
     header = _header(path)
     fmt = detect_robot_format(header)
@@ -518,79 +720,72 @@ def read_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
     pos_cols, vel_cols = _ROBOT_FORMATS[fmt]
     vel = _velocity_columns(path, header, vel_cols)
     logger.debug("%s: robot trace format %s", path, fmt)
-    table = _read_table(path, (TIMESTAMP,) + pos_cols, vel, skip_bad_rows)
-    table = _check_ranges(table, pos_cols, JOINT_POSITION_LIMIT_RAD, "rad", "degrees")
-    table = _check_ranges(table, vel, JOINT_SPEED_LIMIT_RAD_S, "rad/s", "deg/s")
-    table = _check_time_order(table)
-    skipped = table.bad.check()
-    _require_rows(table, skipped)
-    t = _time_base(table, retime, rate_hz)
-    q, qd, derived = _velocities(table, t, pos_cols, vel_cols, "joint")
-    return RobotTrace(t=t, q=q, qd=qd, source=path, derived_velocity=derived, skipped=skipped)
+    checks = (_RangeCheck(pos_cols, JOINT_POSITION_LIMIT_RAD, "rad", "degrees"),
+              _RangeCheck(tuple(vel), JOINT_SPEED_LIMIT_RAD_S, "rad/s", "deg/s"))
+    spooled, parts, skipped = _scan(path, (TIMESTAMP,) + pos_cols, vel, checks, skip_bad_rows, "robot", False)
+    return _source("robot", "robot", path, parts["robot"], spooled, N_JOINTS, vel_cols, skipped, retime, rate_hz)
 
 
-def read_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.PathLike], *,
+def read_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
+                     rate_hz: float | None = None, skip_bad_rows: bool = False) -> RobotTrace:
+    """The whole robot trace in memory; see :func:`open_robot_trace` (for long traces, prefer it)."""
+    return open_robot_trace(path, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows).read()
+
+
+def open_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.PathLike], *,
                      retime: str = "recorded", rate_hz: float | None = None,
-                     skip_bad_rows: bool = False) -> dict[str, BodyTrace]:
-    """Read body-part traces: one file with a ``part`` column, one file per part, or a mapping.
+                     skip_bad_rows: bool = False) -> dict[str, TraceSource]:
+    """Check body-part traces for chunked reading: one file with a ``part`` column, one file
+    per part, or a mapping.
 
     Args:
         path_or_mapping: a CSV path (parts from its ``part`` column, or a single
             part named after the file stem), or a mapping part name -> CSV path (a file
             without a ``part`` column, or one whose rows of that part are taken).
-        retime, rate_hz, skip_bad_rows: as in :func:`read_robot_trace`, per part.
+        retime, rate_hz, skip_bad_rows: as in :func:`open_robot_trace`, per part.
 
     Returns:
-        part name -> trace; positions in m and velocities in m/s, robot base frame.
+        part name -> source; positions in m and velocities in m/s, robot base frame.
 
     Raises:
         TraceError: naming file, line and column, for any malformed content.
     """
+    _check_time_options(retime, rate_hz)
     if isinstance(path_or_mapping, Mapping):
-        out: dict[str, BodyTrace] = {}
+        out: dict[str, TraceSource] = {}
         for name, p in path_or_mapping.items():
             p = Path(p)
             if PART in _header(p):  # a recording's bodies.csv: take that part from it
-                parts = _read_body_file(p, name, retime, rate_hz, skip_bad_rows)
+                parts = _open_body_file(p, name, retime, rate_hz, skip_bad_rows)
                 if name not in parts:
                     raise _fail(p, None, PART, "missing_part",
                                 f"no rows of part {name!r} (parts: {', '.join(sorted(parts)) or 'none'})")
                 out[name] = parts[name]
             else:
-                out.update(_read_body_file(p, name, retime, rate_hz, skip_bad_rows))
+                out.update(_open_body_file(p, name, retime, rate_hz, skip_bad_rows))
         return out
     p = Path(path_or_mapping)
-    return _read_body_file(p, p.stem, retime, rate_hz, skip_bad_rows)
+    return _open_body_file(p, p.stem, retime, rate_hz, skip_bad_rows)
 
 
-def _read_body_file(path: Path, default_name: str, retime: str, rate_hz: float | None,
-                    skip_bad_rows: bool) -> dict[str, BodyTrace]:
+def read_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.PathLike], *,
+                     retime: str = "recorded", rate_hz: float | None = None,
+                     skip_bad_rows: bool = False) -> dict[str, BodyTrace]:
+    """The whole body-part traces in memory; see :func:`open_body_traces`."""
+    sources = open_body_traces(path_or_mapping, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
+    return {name: source.read() for name, source in sources.items()}
+
+
+def _open_body_file(path: Path, default_name: str, retime: str, rate_hz: float | None,
+                    skip_bad_rows: bool) -> dict[str, TraceSource]:
     header = _header(path)
     vel = _velocity_columns(path, header, BODY_VELOCITY_COLUMNS)
-    table = _read_table(path, (TIMESTAMP,) + BODY_POSITION_COLUMNS, vel, skip_bad_rows,
-                        text_column=PART)
-    table = _check_ranges(table, BODY_POSITION_COLUMNS, BODY_POSITION_LIMIT_M, "m", "millimetres")
-    table = _check_ranges(table, vel, BODY_SPEED_LIMIT_M_S, "m/s", "mm/s")
-    if table.parts is None:
-        groups = {default_name: np.ones(len(table.values), dtype=bool)}
-    else:
-        names = np.array(table.parts, dtype=object)
-        for i in np.flatnonzero(names == ""):
-            table.bad.add(int(table.lines[i]), PART, "missing_part", "empty part name")
-        groups = {str(n): names == n for n in dict.fromkeys(table.parts) if n}
-    ordered = {name: _check_time_order(table.select(sel)) for name, sel in groups.items()}
-    skipped = table.bad.check()
-    if not ordered:
-        raise _fail(path, None, PART, "empty", f"no rows with a part name (skipped {skipped})")
-    out = {}
-    for name, part in ordered.items():
-        _require_rows(part, skipped)
-        t = _time_base(part, retime, rate_hz)
-        pos, vel_arr, derived = _velocities(part, t, BODY_POSITION_COLUMNS,
-                                            BODY_VELOCITY_COLUMNS, f"'{name}'")
-        out[name] = BodyTrace(name=name, t=t, position=pos, velocity=vel_arr,
-                              derived_velocity=derived, skipped=dict(skipped), source=path)
-    return out
+    checks = (_RangeCheck(BODY_POSITION_COLUMNS, BODY_POSITION_LIMIT_M, "m", "millimetres"),
+              _RangeCheck(tuple(vel), BODY_SPEED_LIMIT_M_S, "m/s", "mm/s"))
+    spooled, parts, skipped = _scan(path, (TIMESTAMP,) + BODY_POSITION_COLUMNS, vel, checks, skip_bad_rows,
+                                    default_name, True)
+    return {name: _source("body", name, path, scan, spooled, 3, BODY_VELOCITY_COLUMNS, skipped, retime, rate_hz)
+            for name, scan in parts.items()}
 
 
 def resample(trace: Trace, t_new: np.ndarray, *,
@@ -609,8 +804,16 @@ def resample(trace: Trace, t_new: np.ndarray, *,
         strictly inside a gap longer than ``stale_limit_s``; the monitor must STOP there. Values there
         are the interpolated (or edge-held) ones and must not be trusted.
     """
-    t = trace.t
-    t_new = np.asarray(t_new, dtype=np.float64)
+    robot = isinstance(trace, RobotTrace)
+    x, v = (trace.q, trace.qd) if robot else (trace.position, trace.velocity)
+    x, v, stale = _interpolate(trace.t, x, v, np.asarray(t_new, dtype=np.float64), stale_limit_s)
+    new = replace(trace, t=t_new, q=x, qd=v) if robot else replace(trace, t=t_new, position=x, velocity=v)
+    return new, stale
+
+
+def _interpolate(t: np.ndarray, x: np.ndarray, v: np.ndarray, t_new: np.ndarray,
+                 stale_limit_s: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions and velocities at ``t_new`` and the stale mask (see :func:`resample`)."""
     # Before the first sample there is no data; after the last one the last sample holds
     # until it is older than the stale limit, as it would live.
     stale = (t_new < t[0]) | (t_new > t[-1] + (stale_limit_s or 0.0))
@@ -618,13 +821,41 @@ def resample(trace: Trace, t_new: np.ndarray, *,
         k = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 2)
         in_gap = (t[k + 1] - t[k] > stale_limit_s) & (t_new > t[k]) & (t_new < t[k + 1])
         stale |= in_gap
-    if isinstance(trace, RobotTrace):
-        new = replace(trace, t=t_new, q=_interp_columns(t_new, t, trace.q),
-                      qd=_interp_columns(t_new, t, trace.qd))
-    else:
-        new = replace(trace, t=t_new, position=_interp_columns(t_new, t, trace.position),
-                      velocity=_interp_columns(t_new, t, trace.velocity))
-    return new, stale
+    return _interp_columns(t_new, t, x), _interp_columns(t_new, t, v), stale
+
+
+class Resampler:
+    """:func:`resample` of a :class:`TraceSource` onto increasing times, a chunk at a time,
+    holding only the samples around them (the same values and stale mask as on the whole trace).
+
+    Args:
+        source: the trace.
+        stale_limit_s: as in :func:`resample`.
+    """
+
+    def __init__(self, source: TraceSource, stale_limit_s: float | None):
+        self._chunks = source.chunks()
+        self._stale_limit_s = stale_limit_s
+        k = source._n_positions
+        self._t, self._x, self._v = np.empty(0), np.empty((0, k)), np.empty((0, k))
+        self._exhausted = False
+
+    def at(self, t_new: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(positions, velocities, stale mask) at ``t_new`` (s, increasing, not before the
+        first time of the previous call)."""
+        t_new = np.asarray(t_new, dtype=np.float64)
+        while not self._exhausted and (len(self._t) == 0 or self._t[-1] < t_new[-1]):
+            chunk = next(self._chunks, None)
+            if chunk is None:
+                self._exhausted = True
+                break
+            self._t, self._x, self._v = (np.concatenate((old, new)) for old, new in
+                                         zip((self._t, self._x, self._v), chunk))
+        # Keep the last sample at or before t_new[0]: the buffer's edges are then the trace's
+        # edges wherever the edges matter, so the result is the whole trace's.
+        first = max(int(np.searchsorted(self._t, t_new[0], side="right")) - 1, 0)
+        self._t, self._x, self._v = self._t[first:], self._x[first:], self._v[first:]
+        return _interpolate(self._t, self._x, self._v, t_new, self._stale_limit_s)
 
 
 # --------------------------------------------------------------------------- writers

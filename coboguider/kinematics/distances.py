@@ -158,20 +158,22 @@ class WholeArmQuery:
             q, qd: joint positions (rad) and velocities (rad/s), shape (T, 6).
             centres: body sphere centres, base frame, m, shape (T, n_bodies, 3).
         """
-        n_samples = len(q)
+        n_samples, n_pairs = len(q), len(self._results)
         distances, witnesses, jacobians = [], [], []
-        centroids = np.full((n_samples, self.n_links, 3), np.nan)
         results, data, query = self._results, self.data, self._place_and_query
-        for i in range(n_samples):
+        for i in range(n_samples):  # the C++ calls and the reads of their results, nothing else
             query(q[i], centres[i])
-            d = [result.min_distance for result in results]
-            distances.append(d)
-            witnesses.append([result.getNearestPoint1() for result in results])
+            distances += [result.min_distance for result in results]
+            witnesses += [result.getNearestPoint1() for result in results]
             jacobians.append(data.J.copy())  # data.J is a view on Pinocchio's buffer
-            if min(d) <= 0.0:
-                centroids[i] = self._centroids_world()
-        distance, witness, jacobian = np.array(distances), np.array(witnesses), np.array(jacobians)
-        return self._finish(distance, witness, jacobian, qd, centres, centroids, bool((distance <= 0.0).any()))
+        distance = np.array(distances).reshape(n_samples, n_pairs)
+        witness = np.concatenate(witnesses).reshape(n_samples, n_pairs, 3)
+        overlap = distance.min(axis=1) <= 0.0
+        centroids = np.full((n_samples, self.n_links, 3), np.nan)
+        for i in np.flatnonzero(overlap):  # rare: place the links again for their centroids
+            query(q[i], centres[i])
+            centroids[i] = self._centroids_world()
+        return self._finish(distance, witness, np.array(jacobians), qd, centres, centroids, bool(overlap.any()))
 
     def _place_and_query(self, q: np.ndarray, centres: np.ndarray) -> None:
         """Kinematics, shape placements and coal distances for one instant."""

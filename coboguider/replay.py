@@ -124,19 +124,19 @@ class MethodRun:
         pair = np.where(stop_margin < 0.0, stop_pair, warn_pair)
         near_pair = distance.argmin(axis=1)
         nearest = distance[rows, near_pair]
-        levels, reasons = np.empty(len(t), dtype=np.int8), []
-        bodies, links = [], []
-        update, force_stop = self.levels.update, self.levels.force_stop
-        for i in range(len(t)):
-            b, link = self.body_names[pair[i] // n_links], self.link_names[pair[i] % n_links]
-            if missing[i] is None:
-                levels[i] = update(t[i], stop_margin[i], warn_margin[i], b, link)
+        levels, reasons = [], []
+        update, force_stop, state = self.levels.update, self.levels.force_stop, self.levels
+        bodies = [self.body_names[k] for k in (pair // n_links).tolist()]
+        links = [self.link_names[k] for k in (pair % n_links).tolist()]
+        for now, stop, warn, b, link, why in zip(t.tolist(), stop_margin.tolist(), warn_margin.tolist(), bodies,
+                                                 links, missing):
+            if why is None:
+                levels.append(update(now, stop, warn, b, link))
             else:
-                force_stop(missing[i])
-                levels[i] = Level.STOP
-            reasons.append(self.levels.reason)
-            bodies.append(b)
-            links.append(link)
+                force_stop(why)
+                levels.append(Level.STOP)
+            reasons.append(state.reason)
+        levels = np.array(levels, dtype=np.int8)
         valid = np.array([m is None for m in missing])
         self._accumulate(t, levels, valid, distance, nearest, near_pair, stop_margin, missing, dt)
         intensity = np.clip((d_ha[rows, pair] - distance[rows, pair]) / np.maximum(d_ha[rows, pair] - d_ps[rows, pair], 1e-9), 0.0, 1.0)

@@ -667,3 +667,80 @@ def test_real_ur_rtde_recorder_file_reads_back(tmp_path: Path, ur_emulator: str)
     assert steps.min() > 0.0019 and np.allclose(steps / 0.002, np.round(steps / 0.002), atol=1e-3)
     assert not tr.derived_velocity and np.abs(tr.qd).max() > 0.1  # the emulated arm moves
     np.testing.assert_allclose(derive_velocity(tr.t, tr.q), tr.qd, atol=0.02)
+
+
+# ---------------------------------------------------------------- streaming (long traces)
+
+
+def _long_plain_trace(path: Path, n: int, with_qd: bool = True, bad: dict[int, str] | None = None) -> Path:
+    """A plain robot trace of n rows (several read blocks long); ``bad`` replaces rows by index."""
+    t = np.arange(n) * 0.002
+    q = 0.3 * np.sin(np.outer(t, np.arange(1, 7)) * 0.7)
+    qd = 0.3 * 0.7 * np.arange(1, 7) * np.cos(np.outer(t, np.arange(1, 7)) * 0.7)
+    t, q, qd = t.tolist(), q.tolist(), qd.tolist()
+    rows = [",".join(map(repr, [t[i], *q[i], *(qd[i] if with_qd else [])])) for i in range(n)]
+    for i, row in (bad or {}).items():
+        rows[i] = row
+    header = PLAIN_HEADER if with_qd else "timestamp," + ",".join(f"q{i}" for i in range(6))
+    return _write_csv(path, header, rows)
+
+
+def test_long_trace_errors_name_lines_past_the_first_read_block(tmp_path: Path) -> None:
+    n = 30_000  # ~6 MB: the reader goes through it in 1 MiB blocks
+    path = _long_plain_trace(tmp_path / "long.csv", n, bad={20_000: "40.0,nan,0,0,0,0,0,0,0,0,0,0,0",
+                                                            25_000: "50.0,0,0"})
+    assert path.stat().st_size > 4 * 2**20
+    with pytest.raises(TraceError) as info:
+        read_robot_trace(path)
+    assert (info.value.line, info.value.column, info.value.reason) == (20_002, "q0", "non_finite")
+    trace = read_robot_trace(path, skip_bad_rows=True)
+    assert trace.skipped == {"non_finite": 1, "wrong_field_count": 1} and len(trace.t) == n - 2
+    assert np.all(np.diff(trace.t) > 0) and trace.t[-1] == (n - 1) * 0.002
+
+
+def test_wrong_unit_is_decided_on_the_whole_file(tmp_path: Path) -> None:
+    """Degrees in the last 30 % of a long file: the share counts over every block, not one."""
+    n = 30_000
+    bad = {i: ",".join(map(repr, [i * 0.002, 90.0, 0, 0, 0, 0, 0] + [0.0] * 6)) for i in range(21_000, n)}
+    with pytest.raises(TraceError) as info:
+        read_robot_trace(_long_plain_trace(tmp_path / "deg.csv", n, bad=bad), skip_bad_rows=True)
+    assert (info.value.reason, info.value.line, info.value.column) == ("wrong_unit", 21_002, "q0")
+    few = {i: bad[i] for i in range(21_000, 22_000)}  # 3 %: single bad rows
+    trace = read_robot_trace(_long_plain_trace(tmp_path / "few.csv", n, bad=few), skip_bad_rows=True)
+    assert trace.skipped == {"out_of_range": 1000}
+
+
+def test_chunks_and_resampler_give_the_whole_trace_results(tmp_path: Path) -> None:
+    from coboguider.io.traces import Resampler, open_robot_trace
+
+    n = 5000
+    rows = _long_plain_trace(tmp_path / "r.csv", n).read_text().splitlines()
+    del rows[2001:2101]  # a 0.2 s hole: stale inside it
+    path = tmp_path / "hole.csv"
+    path.write_text("\n".join(rows) + "\n")
+    source = open_robot_trace(path)
+    whole = source.read()
+    chunked = [np.concatenate(c) for c in zip(*source.chunks(rows=333))]
+    for got, want in zip(chunked, (whole.t, whole.q, whole.qd)):
+        assert np.array_equal(got, want)
+    grid = np.linspace(-0.01, whole.t[-1] + 0.2, 7919)  # starts before, ends after the trace
+    expected, stale = resample(whole, grid, stale_limit_s=0.05)
+    at = Resampler(open_robot_trace(path), 0.05, rows=257)
+    parts = [at.at(grid[a:a + 500]) for a in range(0, len(grid), 500)]
+    q, qd, gap = (np.concatenate(p) for p in zip(*parts))
+    assert np.array_equal(q, expected.q) and np.array_equal(qd, expected.qd) and np.array_equal(gap, stale)
+    assert gap[0] and gap[-1] and gap[np.searchsorted(grid, 4.1)] and not gap[np.searchsorted(grid, 1.0)]
+
+
+def test_derived_velocities_do_not_change_at_chunk_borders(tmp_path: Path) -> None:
+    from coboguider.io.traces import open_robot_trace
+
+    path = _long_plain_trace(tmp_path / "q.csv", 6000, with_qd=False)
+    source = open_robot_trace(path)
+    assert source.derived_velocity
+    whole = derive_velocity(*(np.concatenate(c) for c in zip(*((t, q) for t, q, _ in source.chunks(rows=6000)))))
+    for rows in (101, 1000, 4096):
+        chunked = np.concatenate([v for _, _, v in source.chunks(rows=rows)])
+        np.testing.assert_allclose(chunked, whole, rtol=0, atol=1e-12)
+    exact = 0.3 * 0.7 * np.arange(1, 7) * np.cos(np.outer(np.arange(6000) * 0.002, np.arange(1, 7)) * 0.7)
+    assert np.abs(whole - exact).max() < 1e-3

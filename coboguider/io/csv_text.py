@@ -68,6 +68,6 @@ def fixed_point_rows(values: np.ndarray, decimals: int = 6) -> list[str]:
 
 def quoted(text: str) -> str:
     """A free-text cell, quoted when it needs it (commas, quotes, line breaks)."""
-    if any(c in text for c in ',"\n\r'):
+    if "," in text or '"' in text or "\n" in text or "\r" in text:
         return '"' + text.replace('"', '""') + '"'
     return text

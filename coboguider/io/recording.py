@@ -78,8 +78,9 @@ def assessment_rows(t_s: np.ndarray, levels: Sequence[str], reasons: Sequence[st
     sample_times = np.asarray(sample_times, dtype=np.float64)
     used = [_exact_cells(column, t_s, times) for column in sample_times.T]
     used_rows = [",".join(cells) for cells in zip(*used)] if used else [""] * len(t_s)
+    cell = {text: quoted(text) for text in set(reasons)}  # a few reasons repeat over many rows
     return "".join(
-        f"{t},{level},{quoted(reason)},{body},{link},{h},{u},{p}\n"
+        f"{t},{level},{cell[reason]},{body},{link},{h},{u},{p}\n"
         for t, level, reason, body, link, h, u, p in zip(times, levels, reasons, bodies, links, head, used_rows, pairs)
     )
 

@@ -831,10 +831,11 @@ class Resampler:
     Args:
         source: the trace.
         stale_limit_s: as in :func:`resample`.
+        rows: samples read from the source at a time.
     """
 
-    def __init__(self, source: TraceSource, stale_limit_s: float | None):
-        self._chunks = source.chunks()
+    def __init__(self, source: TraceSource, stale_limit_s: float | None, rows: int = _SPOOL_ROWS):
+        self._chunks = source.chunks(rows)
         self._stale_limit_s = stale_limit_s
         k = source._n_positions
         self._t, self._x, self._v = np.empty(0), np.empty((0, k)), np.empty((0, k))

@@ -101,14 +101,9 @@ def _replay(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
         mocap_frame=args.mocap_frame,
         progress=not args.quiet,
+        plot=not args.no_plot,
     )
     print(format_summary(summary))
-    if not args.no_plot:
-        from coboguider.plots import plot_distance
-
-        body_file = args.body[0] if len(args.body) == 1 and "=" not in args.body[0] else None
-        plot_distance(None, Path(args.out) / "distance.png", psd_m=config.safety.psd_m, pdd_m=config.safety.pdd_m,
-                      assessment_csv=Path(args.out) / "assessment.csv", bodies_csv=body_file)
     for name, info in [("robot", summary["inputs"]["robot"])] + list(summary["inputs"]["bodies"].items()):
         if info["skipped_rows"]:
             print(f"warning: {name} trace: skipped rows {info['skipped_rows']}")

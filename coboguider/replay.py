@@ -320,6 +320,7 @@ def replay(
     mocap_frame: bool = False,
     progress: bool = False,
     baseline: bool = True,
+    plot: bool = False,
 ) -> dict:
     """Replay a recording through both methods and write the outputs; returns the summary.
 
@@ -335,6 +336,8 @@ def replay(
         mocap_frame: body traces are in the mocap frame; apply the configured transform.
         progress: show a progress bar.
         baseline: also run the other method (TCP-only beside whole-arm) for the summary.
+        plot: also write ``distance.png`` (the primary method; long runs in at most 4000
+            buckets, each showing its closest distance, highest level and largest speeds).
 
     Raises:
         TraceError: malformed input files (message names file, line and column).
@@ -359,12 +362,21 @@ def replay(
         from tqdm import tqdm
 
         bar = tqdm(total=n, unit="samples", desc="replay")
+    envelope = None
+    if plot:
+        from coboguider.plots import SeriesEnvelope
+
+        envelope = SeriesEnvelope(t0, dt, n, names)
     t_end = t0
     with open(out / ASSESSMENT_FILE, "w", newline="") as f:
         f.write(",".join(header) + "\n")
         for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame):
             results = {k: r.process(c.t, c.q, c.qd, c.centres, c.v_body, c.missing, dt) for k, r in runs.items()}
             _write_rows(f, c.t, results[primary_name], len(names))
+            if envelope is not None:
+                r = results[primary_name]
+                envelope.add(np.where(r["valid"], r["distances"].min(axis=1), np.nan), r["level"],
+                             np.linalg.norm(c.v_body, axis=2))
             t_end = float(c.t[-1])
             if bar is not None:
                 bar.update(len(c.t))
@@ -373,6 +385,10 @@ def replay(
     for r in runs.values():
         r.close(t_end)
     _write_events(out / "events.csv", runs)
+    if envelope is not None:
+        from coboguider.plots import plot_series
+
+        plot_series(envelope.series(), out / "distance.png", psd_m=config.safety.psd_m, pdd_m=config.safety.pdd_m)
     summary = _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame,
                        (t0, dt, n))
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")

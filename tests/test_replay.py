@@ -187,3 +187,26 @@ def test_a_replay_written_inside_a_recording_is_viewable(recording, tmp_path):
     assert len(loaded.assessments) == len(loaded.robot.t) and "hand" in loaded.bodies
     with pytest.raises(ValueError, match="no robot.csv"):
         read_recording(tmp_path / "elsewhere")
+
+
+def test_long_replay_plot_keeps_every_close_call_and_stop(recording, tmp_path):
+    """distance.png of a replay is drawn from buckets kept while streaming: a bucket shows its
+    closest distance and highest level, so the plot never hides a STOP."""
+    from PIL import Image
+
+    from coboguider.plots import SeriesEnvelope
+    from coboguider.viewer import LEVEL_RGB
+
+    envelope = SeriesEnvelope(0.0, 0.01, 10, ("hand",), points=4)  # 3 steps per bucket
+    envelope.add(np.array([0.5, 0.2, np.nan, 0.9]), np.array([0, 2, 2, 0]), np.array([[0.1], [0.3], [0.2], [0.0]]))
+    envelope.add(np.array([0.6, 0.7, 0.4, 0.8, 0.3, 1.0]), np.zeros(6, dtype=int), np.full((6, 1), 0.05))
+    series = envelope.series()
+    assert np.allclose(series.t, [0.0, 0.03, 0.06, 0.09]) and np.allclose(series.nearest, [0.2, 0.6, 0.3, 1.0])
+    assert series.level.tolist() == [2, 0, 0, 0] and np.allclose(series.speeds["hand"][1], [0.3, 0.05, 0.05, 0.05])
+
+    summary = replay(recording / "robot.csv", recording / "bodies.csv", CellConfig(), tmp_path, plot=True)
+    image = np.asarray(Image.open(tmp_path / "distance.png").convert("RGB"), dtype=int)
+    assert image.shape == (600, 1000, 3)
+    assert summary["metrics"]["whole_arm"]["stop_onsets"] > 0
+    red = np.all(np.abs(image - LEVEL_RGB[Level.STOP]) <= 3, axis=2)
+    assert red.sum() > 100  # the STOP episodes show in the level band

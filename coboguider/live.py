@@ -1,16 +1,18 @@
 """The live monitor on a cell: sources -> monitor -> sinks.
 
-Sources (each on its own thread) put samples on one queue:
+The monitor loop waits in one ``select()`` on its sources and serves them on its own thread
+(no thread hand-over between a sample and its assessment):
 
-- the robot reader takes each sample of :class:`~coboguider.io.robot_process.RobotLinkProcess`
-  (ur_rtde in a child process, which reconnects a lost link);
-- the mocap receiver (:class:`~coboguider.io.mocap.MocapReceiver`) delivers every accepted
-  datagram.
+- the robot link (:class:`~coboguider.io.robot_process.RobotLinkProcess`: ur_rtde in a child
+  process, which reconnects a lost link): every sample since the last step (``take_all``);
+- the mocap socket (:class:`~coboguider.io.mocap.MocapReceiver`): every datagram waiting;
+- a queue for anything else (:meth:`LiveLoop.put`, thread safe).
 
-The monitor loop takes every sample from the queue, assesses with the newest robot sample
-and the newest sample of each body part, and hands the assessment to the sinks:
+It assesses with the newest robot sample and the newest sample of each body part, and hands
+the assessment to the sinks:
 
-- the haptic bracelet (:class:`~coboguider.io.haptic.RecyGlide`, never blocks);
+- the haptic bracelet (:class:`~coboguider.io.haptic.RecyGlide`: a due cue is written to the
+  port from this thread, non-blocking);
 - the robot reactions (:class:`RobotReactions`, on their own thread: stop on a PSD breach,
   speed slider by level, slow or stop while the bracelet is unreachable);
 - the recorder (:class:`~coboguider.io.recording.Recorder`, every robot and body sample and
@@ -18,8 +20,9 @@ and the newest sample of each body part, and hands the assessment to the sinks:
 - an optional viewer (newest state only).
 
 When several samples wait, all are recorded but only the newest state is assessed (newest
-wins); those skipped are counted. Without any sample for ``tick_s`` the
-loop still steps, so silent sources turn into STOP within the stale limit.
+wins); those skipped are counted. Samples and the assessment go to the recorder after the
+cue is written, so its writer thread wakes outside the latency path. Without any sample for
+``tick_s`` the loop still steps, so silent sources turn into STOP within the stale limit.
 """
 
 from __future__ import annotations
@@ -45,6 +48,21 @@ log = logging.getLogger(__name__)
 
 SWITCH_INTERVAL_S = 0.0002
 """GIL switch interval of the live process, s (Python's default is 0.005)."""
+
+
+def make_realtime(priority: int, thread_ids: list[int]) -> bool:
+    """Put threads of this process (native ids, 0: the caller) under ``SCHED_FIFO`` at
+    ``priority`` (1..99), reset to normal scheduling in any process or thread they start later.
+    False, with a log line, where not permitted (the monitor then runs as before)."""
+    policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+    try:
+        for tid in thread_ids:
+            os.sched_setscheduler(tid, policy, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        log.warning("real-time priority %d not permitted (%s): the monitor runs with normal scheduling",
+                    priority, exc)
+        return False
+    return True
 
 
 class RobotReactions:
@@ -126,36 +144,6 @@ class RobotReactions:
         self._thread.join(timeout=5.0)
 
 
-class RobotReader:
-    """Source thread: every robot sample onto the queue, as the link delivers it.
-
-    ``robot`` is a :class:`~coboguider.io.robot_process.RobotLinkProcess`: ``wait_all`` blocks
-    until its child process sends the next sample and returns every sample since the last
-    call (none is lost for the recorder when this thread is late); the child reconnects a
-    dead link itself, so ur_rtde's GIL-holding constructors never freeze this process.
-    """
-
-    def __init__(self, robot, put: Callable[[tuple], None], wait_s: float = 0.1):
-        self.robot, self._put, self.wait_s = robot, put, wait_s
-        self.samples = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="robot-reader", daemon=True)
-
-    def start(self) -> RobotReader:
-        self._thread.start()
-        return self
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            for state in self.robot.wait_all(self.wait_s):  # every sample, so all are recorded
-                self.samples += 1
-                self._put(("robot", state))
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-
-
 @dataclass
 class LoopStats:
     """What the live loop did. Latencies in s (arrival of the sample that triggered the step
@@ -168,6 +156,10 @@ class LoopStats:
     levels: dict[str, int] = field(default_factory=lambda: {level.name: 0 for level in Level})
     latencies_s: list[float] = field(default_factory=list)
     sent_latencies_s: list[float] = field(default_factory=list)
+    written_latencies_s: dict[str, list[float]] = field(default_factory=lambda: {"body": [], "robot": []})
+    """Arrival of the sample that triggered the step -> its cue written to the serial port by
+    the step itself, s, by the kind of that sample: ``"body"`` (a mocap datagram, kernel
+    arrival time) or ``"robot"`` (first sight of the sample in the robot link's child)."""
     """Mocap sender timestamp -> step done, s: meaningful only for a sender on this host
     (its timestamps are then on the same monotonic clock), as in the emulated cell."""
     min_distance_m: float = float("inf")
@@ -190,17 +182,20 @@ class LiveLoop:
             loop services on its own thread: a datagram is handled and assessed without a
             thread hand-over (the GIL hand-overs of a receiver thread at 2 kHz cost the loop
             more than the monitor step itself). Without it, body samples come through :meth:`put`.
+        robot: a robot link with ``fileno()`` (readable while samples wait) and ``take_all()``
+            (:class:`~coboguider.io.robot_process.RobotLinkProcess`), served the same way.
+            Without it, robot samples come through :meth:`put`.
     """
 
     def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
                  recorder=None, viewer=None, tick_s: float = 0.005, tcp_only: bool | None = None,
-                 keep_latencies: int = 200_000, mocap=None):
+                 keep_latencies: int = 200_000, mocap=None, robot=None):
         self.config = config
         self.monitor = Monitor(config, tcp_only=tcp_only)
         self.haptic, self.reactions, self.recorder, self.viewer = haptic, reactions, recorder, viewer
         self.tick_s = tick_s
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
-        self.mocap = mocap
+        self.mocap, self.robot_link = mocap, robot
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
@@ -231,7 +226,7 @@ class LiveLoop:
         """Run until :meth:`stop` or ``duration_s``; returns the statistics."""
         end = None if duration_s is None else time.monotonic() + duration_s
         stats = self.stats
-        watched = [self._wake_r] + ([self.mocap.fileno()] if self.mocap is not None else [])
+        watched = [self._wake_r] + [source.fileno() for source in (self.mocap, self.robot_link) if source is not None]
         while not self._stop.is_set() and (end is None or time.monotonic() < end):
             self._iterate(watched)
         stats.min_distance_per_link_m = dict(zip(self.monitor.link_names, self._link_min.tolist()))
@@ -260,43 +255,53 @@ class LiveLoop:
                 items.append(self.queue.get_nowait())
             except queue.Empty:
                 break
+        if self.robot_link is not None and self.robot_link.fileno() in ready:
+            items += [("robot", state) for state in self.robot_link.take_all()]
         sent = None
         if self.mocap is not None:
             received = self.mocap.receive_pending()
             items += [("body", r.state) for r in received]
             if received:
                 sent = max(r.sample.sender_time_ns for r in received) * 1e-9
-        arrival = None
+        arrival, trigger = None, None
         for kind, state in items:
             if kind == "robot":
                 self._robot = state
                 stats.robot_samples += 1
-                if self.recorder is not None:
-                    self.recorder.put_robot(state)
             else:
                 self._bodies[state.name] = state
                 stats.body_samples += 1
                 if state.name == self._hand and state.orientation is not None:
                     self._orientation = state.orientation
-                if self.recorder is not None:
-                    self.recorder.put_body(state)
-            arrival = state.t if arrival is None else max(arrival, state.t)
+            if arrival is None or state.t > arrival:
+                arrival, trigger = state.t, kind
         if len(items) > 1:
             stats.skipped_newest_wins += len(items) - 1
-        self._step(arrival)
+        self._step(arrival, trigger)
+        if self.recorder is not None:  # after the cue: the recorder's thread wakes off the latency path
+            for kind, state in items:
+                if kind == "robot":
+                    self.recorder.put_robot(state)
+                else:
+                    self.recorder.put_body(state)
         if sent is not None and len(stats.sent_latencies_s) < self._keep_latencies:
             stats.sent_latencies_s.append(time.monotonic() - sent)
 
-    def _step(self, arrival: float | None) -> None:
+    def _step(self, arrival: float | None, trigger: str | None) -> None:
+        """Assess, cue, react, record; ``arrival`` (s) and ``trigger`` (``"body"``/``"robot"``)
+        of the newest sample taken, None when stepping on the tick."""
         now = time.monotonic()
         a = self.monitor.step(self._robot, self._bodies, now)
-        bracelet_ok = True
+        bracelet_ok, written = True, False
         if self.haptic is not None:
-            self.haptic.send(cue_for(a, self._orientation), origin_s=arrival)
+            written = self.haptic.send(cue_for(a, self._orientation), origin_s=arrival)
             bracelet_ok = self.haptic.healthy
         stats = self.stats
         if arrival is not None and len(stats.latencies_s) < self._keep_latencies:
-            stats.latencies_s.append(time.monotonic() - arrival)
+            done = time.monotonic()
+            stats.latencies_s.append(done - arrival)
+            if written:
+                stats.written_latencies_s[trigger].append(done - arrival)
         if self.reactions is not None:
             self.reactions.update(a.level, bracelet_ok)
         if self.recorder is not None:
@@ -347,12 +352,18 @@ class Cell:
         auto_resume: restart the robot program when the level leaves STOP.
         viewer: optional viewer sink.
         session: extra metadata for ``session.json``.
+        realtime_priority: ``SCHED_FIFO`` priority (1..99) for the monitor process's threads
+            while :meth:`run` runs (the loop one above the others), or None (normal
+            scheduling, the default: measured in docs/latency.md, it cuts the driver's tail
+            but starves the emulators sharing this 2-core machine).
     """
 
     def __init__(self, config: CellConfig, folder, *, robot=None, tcp_only: bool = False,
-                 auto_resume: bool = False, viewer=None, session: dict | None = None):
+                 auto_resume: bool = False, viewer=None, session: dict | None = None,
+                 realtime_priority: int | None = None):
         self.config, self.folder, self.robot = config, folder, robot
         self.tcp_only, self.auto_resume, self.viewer = tcp_only, auto_resume, viewer
+        self.realtime_priority = realtime_priority
         self.session = dict(session or {})
         self._cleanup: list[Callable[[], None]] = []
 
@@ -388,10 +399,8 @@ class Cell:
             self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
             self._cleanup.insert(0, self.receiver.stop)
             self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
-                                 viewer=self.viewer, tcp_only=self.tcp_only, mocap=self.receiver)
+                                 viewer=self.viewer, tcp_only=self.tcp_only, mocap=self.receiver, robot=self.robot)
             self._cleanup.insert(0, self.loop.close)
-            self.reader = RobotReader(self.robot, self.loop.put).start()
-            self._cleanup.insert(0, self.reader.stop)
         except BaseException:
             self.__exit__()
             raise
@@ -399,7 +408,20 @@ class Cell:
 
     def run(self, duration_s: float | None = None) -> LoopStats:
         """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`."""
-        return self.loop.run(duration_s)
+        if self.realtime_priority is None:
+            return self.loop.run(duration_s)
+        me = threading.current_thread()
+        helpers = [t.native_id for t in threading.enumerate() if t is not me and t.native_id]
+        if make_realtime(self.realtime_priority, helpers) and make_realtime(self.realtime_priority + 1, [0]):
+            log.info("monitor threads under SCHED_FIFO %d (loop %d)", self.realtime_priority, self.realtime_priority + 1)
+        try:
+            return self.loop.run(duration_s)
+        finally:
+            for tid in [0] + helpers:
+                try:
+                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:  # that thread has ended
+                    pass
 
     def stop(self) -> None:
         self.loop.stop()

@@ -4,14 +4,14 @@ stable latency.
 The emulated cell of ``coboguider demo`` (UR controller emulator at 500 Hz, bracelet emulator
 in its own process, mocap sender at 2 kHz with a hand circling through the robot's fields)
 runs for ``minutes``. Every ``report_s`` it logs the monitor process's RSS and, for the window
-since the last report, the median / p99 of sample arrival -> haptic cue handed to the driver
+since the last report, the median / p99 of sample arrival -> step done (cue written or held back)
 (LiveLoop), plus the bracelet driver's origin / onset latencies (last 10 000 cues). At the end
 it stops the sources first, lets the loop drain, and checks that every sample arrived, was
 taken by the loop and is in the recording:
 
 - mocap: datagrams sent == accepted by the receiver == body samples of the loop == rows of
   ``bodies.csv``;
-- robot: samples from the link child (since the reader started) == samples of the loop ==
+- robot: samples the link child sent, less those still unread at the end == samples of the loop ==
   rows of ``robot.csv``.
 
 Run::
@@ -133,20 +133,18 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
                 progress(f"{w.t_s:7.1f} s  RSS {w.rss_mib:6.1f} MiB  loop median {w.loop_median_us:5.0f} µs "
                          f"p99 {w.loop_p99_us:6.0f} µs  origin p99 {w.origin_p99_us:6.0f} µs  onset p99 "
                          f"{w.onset_p99_us:6.0f} µs  ({w.body_samples} mocap, {w.robot_samples} robot samples)")
-        # Sources first, then let the loop drain its queue, then the loop.
+        # The mocap sender first, let the loop drain the socket, then the loop.
         emulated.sender.stop()
-        cell.reader.stop()
-        link = cell.robot.stats()  # what the reader has not taken now arrived after it stopped
         time.sleep(0.2)
         cell.stop()
         runner.join(timeout=10.0)
+        link = cell.robot.stats()  # what the loop has not taken arrived after it stopped
         counters = cell.receiver.counters()
         stats = loop.stats
         result.mocap = {"sent": emulated.sender.sent, "accepted": counters["accepted"],
                         "loop": stats.body_samples, "recorded": cell.recorder.counts["body"],
                         "rejected": {k: v for k, v in counters.items() if v and k != "accepted"}}
         result.robot = {"link": link.samples - link.unread, "overflowed": link.overflowed,
-                        "reader": cell.reader.samples,
                         "loop": stats.robot_samples, "recorded": cell.recorder.counts["robot"]}
         result.levels = dict(stats.levels)
     result.recorder_dropped = cell.recorder.dropped

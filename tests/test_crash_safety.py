@@ -210,7 +210,7 @@ def test_short_soak_loses_nothing_and_memory_stays_flat(tmp_path):
               f"driver origin p99 {w.origin_p99_us:.0f} µs")
     print(f"  mocap {result.mocap}\n  robot {result.robot}")
     # Every mocap datagram and every robot sample the link received is in the recording (the
-    # reader takes every unread sample from the link, however late it is).
+    # loop takes every unread sample from the link, however late it is).
     assert all(v == 0 for v in result.lost.values()), result.lost
     assert result.recorder_dropped == 0
     assert result.mocap["sent"] > 0.9 * MOCAP_HZ * 20 and result.robot["rows"] > 0.8 * ROBOT_HZ * 20

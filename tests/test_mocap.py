@@ -571,3 +571,34 @@ def test_receiver_survives_garbage_over_udp():
         assert r._thread.is_alive()
     assert c["accepted"] == 1 and c["internal_error"] == 0
     assert sum(c[k.value] for k in Reason) == 303
+
+
+def test_arrival_is_the_kernels_receive_time_not_the_read_time():
+    """A datagram that waits in the socket keeps its arrival time: the wait counts as latency."""
+    r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], queue_size=None)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        before = time.monotonic()
+        tx.sendto(encode_datagram(sample(seq=1)), r.address)
+        after_send = time.monotonic()
+        time.sleep(0.05)  # the reader is late
+        read = time.monotonic()
+        (got,) = r.receive_pending()
+        assert before - 1e-4 <= got.state.t <= after_send + 1e-3, (before, got.state.t, read)
+        assert read - got.state.t >= 0.045
+    finally:
+        tx.close()
+        r.stop()
+
+
+def test_an_injected_clock_is_used_as_given():
+    r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], queue_size=None, clock=lambda: 42.0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        tx.sendto(encode_datagram(sample(seq=1)), r.address)
+        time.sleep(0.01)
+        (got,) = r.receive_pending()
+        assert got.state.t == 42.0
+    finally:
+        tx.close()
+        r.stop()

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
-import queue
+import select
 import signal
 import subprocess
 import sys
@@ -24,7 +24,6 @@ import pytest
 
 from coboguider.io.robot import RobotStatus, URLinkConfig, URRobot
 from coboguider.io.robot_process import RobotLinkProcess
-from coboguider.live import RobotReader
 from test_robot_link import (RAMP_RAD_S, dashboard, fault_emulator, ramp_emulator_on, start_emulator,  # noqa: F401
                              stop_emulator, trajectory_q, wait_for)
 
@@ -141,14 +140,15 @@ def test_samples_stream_match_and_share_the_parent_clock(ramp_emulator):
         assert np.median(latency) < 0.002
         # Controller -> child: the sample's age when first seen, above the best case in the run.
         age = (t - ts) - np.min(t - ts)
-        # RobotReader (the live loop's source thread) puts each new sample on its queue.
-        samples: queue.SimpleQueue = queue.SimpleQueue()
-        reader = RobotReader(link, samples.put).start()
-        time.sleep(0.3)
-        reader.stop()
-        queued = [samples.get_nowait()[1] for _ in range(samples.qsize())]
-        assert len(queued) == reader.samples > 100
-        assert np.all(np.diff([s.t for s in queued]) > 0)
+        # The live loop's way: select() on fileno(), then take_all() what waits.
+        link.take_all()
+        taken, end = [], time.monotonic() + 0.3
+        while (left := end - time.monotonic()) > 0:
+            if select.select([link.fileno()], [], [], left)[0]:
+                batch = link.take_all()
+                assert batch, "fileno() was readable with nothing to take"
+                taken += batch
+        assert len(taken) > 100 and np.all(np.diff([s.t for s in taken]) > 0)
     print(f"\nprocess link: {len(rows) / wall_s:.0f} samples/s; child -> parent latency median "
           f"{np.median(latency) * 1e6:.0f} µs, p99 {np.percentile(latency, 99) * 1e6:.0f} µs; sample age at the "
           f"child above the best case median {np.median(age) * 1e6:.0f} µs, p99 {np.percentile(age, 99) * 1e6:.0f} µs; "

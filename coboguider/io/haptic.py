@@ -3,11 +3,13 @@
 Wire protocol: see ``docs/haptic-protocol.md``. Every frame is one ASCII line
 ``$<body>*<HH>\\n`` where ``HH`` is the XOR of the body's bytes in upper-case hex.
 
-The driver never blocks its caller: :meth:`RecyGlide.send` stores the newest cue
-and wakes a writer thread, which owns the port. That thread writes cues (newest
-wins), heartbeats, reads replies, counts ERR replies and timeouts, re-sends the
-cue whenever the device reports a different state (device watchdog fired,
-reconnect), detects a lost port and reopens it with exponential backoff.
+The driver never blocks its caller: :meth:`RecyGlide.send` writes a cue that is
+due straight to the port with one non-blocking write (no thread hand-over between
+the monitor and the wire) and keeps the newest one that is not due yet (newest
+wins). A port thread opens the port, writes held-back cues when their time comes,
+heartbeats, reads replies, counts ERR replies and timeouts, re-sends the cue
+whenever the device reports a different state (device watchdog fired, reconnect),
+detects a lost port and reopens it with exponential backoff.
 Times are seconds (``time.perf_counter``).
 """
 
@@ -21,6 +23,7 @@ import select
 import threading
 import time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,15 +151,16 @@ class RecyGlideStats:
     Attributes:
         cues_sent: calls to ``send``.
         cues_superseded: cues replaced by a newer one before being written.
-        cues_unchanged: cues taken by the writer but equal on the wire to the last one.
+        cues_unchanged: cues due but equal on the wire to the last one (not written again).
         cues_written: cues written to the port.
         frames_written: all frames written (cues, heartbeats, re-sends).
+        partial_writes: writes the kernel took only part of (the rest went first next time).
         ok_replies, err_replies, bad_replies: replies received (bad: not a valid frame).
         timeouts: frames with no reply within ``reply_timeout_s``.
         resends: times the current cue was written again (reconnect, device state differs).
         device_watchdog_events: ``EVT WATCHDOG`` lines from the device.
         connects: successful port opens; ``port_losses``: lost ports.
-        write_latency: ``send()`` -> bytes written to the port, s.
+        write_latency: ``send()`` -> the cue's last byte written to the port, s.
         origin_latency: the ``origin_s`` given to ``send()`` (e.g. a mocap datagram's arrival)
             -> bytes written, s, for every written cue.
         onset_latency: the same for cues that change the device mode (off / cue / STOP):
@@ -169,6 +173,7 @@ class RecyGlideStats:
     cues_unchanged: int
     cues_written: int
     frames_written: int
+    partial_writes: int
     ok_replies: int
     err_replies: int
     bad_replies: int
@@ -191,15 +196,34 @@ def device_mode(commands: tuple[str, ...]) -> str:
 class RecyGlide:
     """Non-blocking RecyGlide driver; the port is opened in the background.
 
+    Two threads touch the wire, under one lock held only for non-blocking work:
+
+    - the caller's (:meth:`send`): a cue that is due (a mode change, or ``min_interval_s``
+      passed) is written at once from there, with one non-blocking ``os.write`` on the port's
+      file descriptor (pyserial opens it ``O_NONBLOCK``; its own ``write`` with
+      ``write_timeout=0`` spins on ``EAGAIN``). A write error marks the port lost and wakes
+      the port thread; ``send`` itself never waits, never opens, never logs under the lock.
+      A cue held back by ``min_interval_s`` is written by the first ``send`` after it is due
+      (with the newest cue then: the freshest data, no hand-over).
+    - the port thread: opens and reopens the port, reads replies, heartbeats and re-sends,
+      finishes partial writes, and writes a held-back cue itself when no ``send`` came within
+      ``hold_grace_s`` after it was due (a caller that went quiet).
+
+    A partial write (the kernel took only part of the bytes) keeps the unwritten rest, which is
+    written first, before any new frame; while a rest waits, the newest cue stays pending
+    (newest wins). A rest not written within ``write_timeout_s`` loses the port.
+
     Args:
         port: serial device path (``/dev/rfcomm0``, a pty or its symlink).
         baudrate: serial baud rate.
         heartbeat_s: a heartbeat ``H`` is written when nothing was written for this long.
         reply_timeout_s: a frame without a reply after this long counts as a timeout.
         stale_s: ``healthy`` turns False when no ``OK`` came for this long.
-        min_interval_s: cues are written at most this often (STOP cues always at once).
+        min_interval_s: cues are written at most this often (mode changes always at once).
+        hold_grace_s: how long after a held-back cue is due the port thread leaves it to the
+            next ``send`` (the live loop calls ``send`` at least every 5 ms), s.
         reopen_initial_s, reopen_max_s: backoff between reopen attempts (doubling).
-        write_timeout_s: pyserial write timeout; a write that stalls longer loses the port.
+        write_timeout_s: a write whose rest is still unwritten after this long loses the port.
         samples: how many latency samples are kept for the statistics.
     """
 
@@ -212,6 +236,7 @@ class RecyGlide:
         reply_timeout_s: float = 0.2,
         stale_s: float = 0.3,
         min_interval_s: float = 0.01,
+        hold_grace_s: float = 0.005,
         reopen_initial_s: float = 0.05,
         reopen_max_s: float = 1.0,
         write_timeout_s: float = 0.1,
@@ -223,6 +248,7 @@ class RecyGlide:
         self.reply_timeout_s = reply_timeout_s
         self.stale_s = stale_s
         self.min_interval_s = min_interval_s
+        self.hold_grace_s = hold_grace_s
         self.reopen_initial_s = reopen_initial_s
         self.reopen_max_s = reopen_max_s
         self.write_timeout_s = write_timeout_s
@@ -231,16 +257,9 @@ class RecyGlide:
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
-        self._pending_cue: HapticCue | None = None
-        self._pending_t = 0.0
-        self._pending_origin = 0.0
-        self._written_mode = "OFF"
-        self._connected = False
-        self._last_ok_t: float | None = None
-        self._last_error = "not connected yet"
         self._counts = dict.fromkeys(
             (
-                "cues_sent cues_superseded cues_unchanged cues_written frames_written ok_replies "
+                "cues_sent cues_superseded cues_unchanged cues_written frames_written partial_writes ok_replies "
                 "err_replies bad_replies timeouts resends device_watchdog_events connects port_losses"
             ).split(),
             0,
@@ -249,21 +268,38 @@ class RecyGlide:
         self._origin_latency: deque[float] = deque(maxlen=samples)
         self._onset_latency: deque[float] = deque(maxlen=samples)
         self._round_trip: deque[float] = deque(maxlen=samples)
-        # Writer-thread state (touched only by the thread).
+        # Wire state: under self._lock (the caller's thread and the port thread both write).
+        self._pending: tuple[tuple[str, ...], float, float] | None = None
+        """Newest cue not yet written: its commands, send() time, origin time (s)."""
+        self._fd: int | None = None
+        """The open port's file descriptor while writes may go to it; None when closed or lost."""
+        self._lost = ""
+        self._connected = False
+        self._last_ok_t: float | None = None
+        self._last_error = "not connected yet"
+        self._notes: list[tuple[int, str]] = []
+        """Log lines made under the lock, emitted after it is released."""
         self._commands: tuple[str, ...] = commands_for(CUE_OFF)
         self._written: tuple[str, ...] | None = None
+        self._written_mode = "OFF"
         self._resync = True
         self._next_cue_t = 0.0
         self._last_write_t = 0.0
         self._seq = 0
         self._in_flight: dict[int, tuple[float, str]] = {}
+        self._unsent = b""
+        self._unsent_since = 0.0
+        self._unsent_cues: list[tuple[float, float, bool]] = []
+        """(send() time, origin, mode change) of cues whose frames are in the unwritten rest."""
         self._silent = False
         self._thread = threading.Thread(target=self._run, name=f"RecyGlide({port})", daemon=True)
         self._thread.start()
 
     # ----------------------------------------------------------------- caller side
-    def send(self, cue: HapticCue, origin_s: float | None = None) -> None:
-        """Ask for ``cue``; returns at once. A cue not yet written is superseded.
+    def send(self, cue: HapticCue, origin_s: float | None = None) -> bool:
+        """Ask for ``cue``; never blocks. Written at once when due (a mode change, or
+        ``min_interval_s`` after the last cue), else held back and superseded by a newer one.
+        True when this call wrote the cue's last byte to the port.
 
         Args:
             cue: what to render. Anything that is not a HapticCue is logged and replaced by
@@ -275,14 +311,21 @@ class RecyGlide:
         if not isinstance(cue, HapticCue):
             logger.error("send(%r): not a HapticCue, rendering the STOP pattern", cue)
             cue = CUE_STOP
-        with self._lock:
+        commands = commands_for(cue)
+        with self._wire():
             self._counts["cues_sent"] += 1
-            if self._pending_cue is not None:
+            superseding = self._pending is not None
+            if superseding:
                 self._counts["cues_superseded"] += 1
-            self._pending_cue = cue
-            self._pending_t = now
-            self._pending_origin = now if origin_s is None else origin_s
-        self._wake()
+            self._pending = (commands, now, now if origin_s is None else origin_s)
+            written = self._counts["cues_written"]
+            if self._fd is not None and not self._stop.is_set():
+                self._write_due(now)
+            written = self._counts["cues_written"] > written and not self._unsent
+            held_back = self._pending is not None and not superseding
+        if held_back:  # the port thread writes it if no send() does (hold_grace_s after it is due)
+            self._wake()
+        return written
 
     @property
     def connected(self) -> bool:
@@ -343,23 +386,157 @@ class RecyGlide:
         except (BlockingIOError, OSError):
             pass  # pipe full (a wake-up is already pending) or closed
 
-    # ----------------------------------------------------------------- writer thread
-    def _count(self, name: str, n: int = 1) -> None:
-        with self._lock:
-            self._counts[name] += n
+    @contextmanager
+    def _wire(self):
+        """Hold the lock; log what was noted under it once it is released (a slow log sink
+        must never hold up ``send``)."""
+        self._lock.acquire()
+        try:
+            yield
+        finally:
+            notes, self._notes = self._notes, []
+            self._lock.release()
+            for level, text in notes:
+                logger.log(level, "RecyGlide %s: %s", self.port, text)
 
+    # ----------------------------------------------------------------- wire (lock held)
     def _fail(self, reason: str, level: int = logging.WARNING) -> None:
-        with self._lock:
-            self._last_error = reason
-        logger.log(level, "RecyGlide %s: %s", self.port, reason)
+        self._last_error = reason
+        self._notes.append((level, reason))
 
+    def _write_due(self, now: float, grace_s: float = 0.0) -> None:
+        """Write what is due: the rest of a partial write first, then the pending cue (a change
+        of mode at once, finer updates of a running cue at most every ``min_interval_s``, and
+        ``grace_s`` later), a re-send, a heartbeat. Lock held."""
+        if self._fd is None or (self._unsent and not self._flush()):
+            return
+        pending = self._pending
+        mode = None if pending is None else device_mode(pending[0])
+        if pending is not None and (mode != self._written_mode or now >= self._next_cue_t + grace_s):
+            commands, sent_t, origin = pending
+            self._pending = None
+            self._commands = commands
+            if commands == self._written and not self._resync:
+                self._counts["cues_unchanged"] += 1
+            else:
+                self._counts["cues_written"] += 1
+                self._write_cue((sent_t, origin, mode != self._written_mode))
+            self._written_mode = mode
+        elif self._resync:
+            self._counts["resends"] += 1
+            self._write_cue(None)
+        if self._fd is not None and now - self._last_write_t >= self.heartbeat_s:
+            self._write(("H",), None)
+
+    def _write_cue(self, cue: tuple[float, float, bool] | None) -> None:
+        self._write(self._commands, cue)
+        self._written = self._commands
+        self._resync = False
+        self._next_cue_t = time.perf_counter() + self.min_interval_s
+
+    def _write(self, commands: tuple[str, ...], cue: tuple[float, float, bool] | None) -> None:
+        """Frame ``commands`` with sequence numbers and write them (non-blocking); ``cue`` is the
+        (send() time, origin, mode change) recorded as latencies once its bytes are all written."""
+        if self._fd is None:
+            return
+        frames = bytearray()
+        now = time.perf_counter()
+        for command in commands:
+            name, _, args = command.partition(" ")
+            self._in_flight[self._seq] = (now, name)
+            frames += encode_frame(f"{name} {self._seq}" + (f" {args}" if args else ""))
+            self._seq = (self._seq + 1) % SEQ_MODULO
+        if not self._unsent:
+            self._unsent_since = now
+        self._unsent += frames
+        if cue is not None:
+            self._unsent_cues.append(cue)
+        self._counts["frames_written"] += len(commands)
+        self._flush()
+
+    def _flush(self) -> bool:
+        """Write the unwritten bytes without blocking; True when none are left."""
+        try:
+            n = os.write(self._fd, self._unsent)
+        except BlockingIOError:
+            n = 0
+        except OSError as exc:
+            self._port_gone(f"write failed: {exc!r}")
+            return False
+        self._unsent = self._unsent[n:]
+        if self._unsent:
+            self._counts["partial_writes"] += 1
+            return False
+        self._last_write_t = now = time.perf_counter()
+        for sent_t, origin, mode_change in self._unsent_cues:
+            self._write_latency.append(now - sent_t)
+            self._origin_latency.append(now - origin)
+            if mode_change:
+                self._onset_latency.append(now - origin)
+        self._unsent_cues.clear()
+        return True
+
+    def _port_gone(self, reason: str) -> None:
+        """A write found the port gone: no more writes; the port thread closes and reopens it."""
+        self._lost = reason
+        self._fd = None
+        self._connected = False
+        self._wake()
+
+    def _expire(self, now: float) -> None:
+        expired = [seq for seq, (t, _) in self._in_flight.items() if now - t > self.reply_timeout_s]
+        for seq in expired:
+            _, name = self._in_flight.pop(seq)
+            self._counts["timeouts"] += 1
+            # One warning per silence (until the next OK), the rest at debug level.
+            level = logging.DEBUG if self._silent else logging.WARNING
+            self._silent = True
+            self._fail(f"no reply to {name} {seq} within {self.reply_timeout_s:.3f} s", level)
+
+    def _handle_reply(self, line: bytes, now: float) -> None:
+        try:
+            fields = decode_frame(line).split(" ")
+        except FrameError as exc:
+            self._counts["bad_replies"] += 1
+            self._fail(f"bad reply {line!r}: {exc.reason}")
+            return
+        if fields == ["EVT", "WATCHDOG"]:
+            self._counts["device_watchdog_events"] += 1
+            self._fail("device watchdog fired: bracelet turned itself off; re-sending cue")
+            self._resync = True
+            return
+        if len(fields) < 3 or fields[0] not in ("OK", "ERR"):
+            self._counts["bad_replies"] += 1
+            self._fail(f"unexpected reply {line!r}")
+            return
+        sent = self._in_flight.pop(int(fields[1]), None) if fields[1].isdigit() else None
+        if sent is not None:
+            self._round_trip.append(now - sent[0])
+        if fields[0] == "ERR":
+            self._counts["err_replies"] += 1
+            self._fail(f"device answered ERR {' '.join(fields[1:])}")
+            return
+        self._counts["ok_replies"] += 1
+        self._last_ok_t = now
+        if self._silent:
+            self._notes.append((logging.INFO, "device answers again"))
+            self._silent = False
+        cue_in_flight = any(name != "H" for _, name in self._in_flight.values())
+        state = " ".join(fields[2:])
+        wanted = expected_state(self._commands)
+        if not cue_in_flight and state != wanted:
+            self._notes.append((logging.INFO, f"device state {state!r}, wanted {wanted!r}: re-sending"))
+            self._resync = True
+
+    # ----------------------------------------------------------------- port thread
     def _run(self) -> None:
         backoff = self.reopen_initial_s
         while not self._stop.is_set():
             try:
-                port = serial.Serial(self.port, self.baudrate, timeout=0, write_timeout=self.write_timeout_s)
+                port = serial.Serial(self.port, self.baudrate, timeout=0)
             except (serial.SerialException, OSError) as exc:
-                self._fail(f"cannot open port: {exc}; retry in {backoff:.2f} s")
+                with self._wire():
+                    self._fail(f"cannot open port: {exc}; retry in {backoff:.2f} s")
                 self._stop.wait(backoff)
                 backoff = min(2.0 * backoff, self.reopen_max_s)
                 continue
@@ -367,159 +544,79 @@ class RecyGlide:
             try:
                 self._serve(port)
             except (serial.SerialException, OSError) as exc:
-                self._count("port_losses")
-                self._fail(f"port lost: {exc!r}")
-            except Exception as exc:  # a bug must not silently end the writer thread
-                self._count("port_losses")
-                logger.exception("RecyGlide %s: writer failed; reopening the port", self.port)
-                self._fail(f"writer failed: {exc!r}", logging.DEBUG)
+                with self._wire():
+                    self._counts["port_losses"] += 1
+                    self._fail(f"port lost: {exc!r}")
+            except Exception as exc:  # a bug must not silently end the port thread
+                logger.exception("RecyGlide %s: port thread failed; reopening the port", self.port)
+                with self._wire():
+                    self._counts["port_losses"] += 1
+                    self._fail(f"port thread failed: {exc!r}", logging.DEBUG)
                 self._stop.wait(backoff)
             finally:
-                with self._lock:
+                with self._wire():  # no write may reach the fd once it is closed (and reused)
+                    self._fd = None
                     self._connected = False
                     self._last_ok_t = None
                 port.close()
 
     def _serve(self, port: serial.Serial) -> None:
         port.reset_input_buffer()
-        self._in_flight.clear()
-        self._written = None
-        self._resync = True
-        with self._lock:
+        fd = port.fileno()
+        with self._wire():
+            self._in_flight.clear()
+            self._written = None
+            self._resync = True
+            self._unsent, self._lost = b"", ""
+            self._unsent_cues.clear()
+            self._fd = fd
             self._connected = True
             self._counts["connects"] += 1
-        logger.info("RecyGlide %s: port open", self.port)
+            self._notes.append((logging.INFO, "port open"))
         buffer = bytearray()
         while not self._stop.is_set():
             now = time.perf_counter()
-            self._write_due(port, now)
-            self._expire(now)
-            timeout = max(0.0, min(self._last_write_t + self.heartbeat_s - now, 0.05))
-            with self._lock:
-                if self._pending_cue is not None and not self._pending_cue.stop:
-                    timeout = max(0.0, min(timeout, self._next_cue_t - now))
-            ready, _, _ = select.select([port.fileno(), self._wake_r], [], [], timeout)
+            with self._wire():
+                self._write_due(now, self.hold_grace_s)
+                self._expire(now)
+                if self._lost:
+                    raise serial.SerialException(self._lost)
+                if self._unsent and now - self._unsent_since > self.write_timeout_s:
+                    raise serial.SerialTimeoutException(f"write stalled for more than {self.write_timeout_s} s")
+                timeout = max(0.0, min(self._last_write_t + self.heartbeat_s - now, 0.05))
+                if self._pending is not None:
+                    timeout = max(0.0, min(timeout, self._next_cue_t + self.hold_grace_s - now))
+                if self._unsent:
+                    timeout = max(0.0, min(timeout, self._unsent_since + self.write_timeout_s - now))
+                writable = [fd] if self._unsent else []
+            ready, _, _ = select.select([fd, self._wake_r], writable, [], timeout)
             if self._wake_r in ready:
                 try:
                     os.read(self._wake_r, 4096)
                 except BlockingIOError:
                     pass
-            if port.fileno() in ready:
+            if fd in ready:
                 buffer = self._read_available(port, buffer)
-        self._write(port, ("O",))  # leave the bracelet off; wait (bounded) for its reply
+        with self._wire():  # leave the bracelet off; wait (bounded) for its reply
+            self._write(("O",), None)
         deadline = time.perf_counter() + self.reply_timeout_s
         while self._in_flight and time.perf_counter() < deadline:
-            if select.select([port.fileno()], [], [], deadline - time.perf_counter())[0]:
+            if select.select([fd], [], [], deadline - time.perf_counter())[0]:
                 buffer = self._read_available(port, buffer)
-            self._expire(time.perf_counter())
-
-    def _write_due(self, port: serial.Serial, now: float) -> None:
-        with self._lock:
-            cue, sent_t, origin = self._pending_cue, self._pending_t, self._pending_origin
-        commands = None if cue is None else commands_for(cue)
-        mode = None if commands is None else device_mode(commands)
-        # A change of mode (warning starts, STOP, off) goes at once; finer updates of a
-        # running cue at most every min_interval_s.
-        take = commands is not None and (mode != self._written_mode or now >= self._next_cue_t)
-        if take:
-            with self._lock:
-                if self._pending_cue is cue:
-                    self._pending_cue = None
-            self._commands = commands
-            if self._commands == self._written and not self._resync:
-                self._count("cues_unchanged")
-            else:
-                self._write_cue(port)
-                with self._lock:
-                    self._counts["cues_written"] += 1
-                    self._write_latency.append(self._last_write_t - sent_t)
-                    self._origin_latency.append(self._last_write_t - origin)
-                    if mode != self._written_mode:
-                        self._onset_latency.append(self._last_write_t - origin)
-                self._written_mode = mode
-        elif self._resync:
-            self._count("resends")
-            self._write_cue(port)
-        if now - self._last_write_t >= self.heartbeat_s:
-            self._write(port, ("H",))
-
-    def _write_cue(self, port: serial.Serial) -> None:
-        self._write(port, self._commands)
-        self._written = self._commands
-        self._resync = False
-        self._next_cue_t = self._last_write_t + self.min_interval_s
-
-    def _write(self, port: serial.Serial, commands: tuple[str, ...]) -> None:
-        frames = bytearray()
-        seqs = []
-        for command in commands:
-            name, _, args = command.partition(" ")
-            seqs.append((self._seq, name))
-            frames += encode_frame(f"{name} {self._seq}" + (f" {args}" if args else ""))
-            self._seq = (self._seq + 1) % SEQ_MODULO
-        port.write(frames)
-        self._last_write_t = time.perf_counter()
-        for seq, name in seqs:
-            self._in_flight[seq] = (self._last_write_t, name)
-        self._count("frames_written", len(commands))
-
-    def _expire(self, now: float) -> None:
-        expired = [seq for seq, (t, _) in self._in_flight.items() if now - t > self.reply_timeout_s]
-        for seq in expired:
-            _, name = self._in_flight.pop(seq)
-            self._count("timeouts")
-            # One warning per silence (until the next OK), the rest at debug level.
-            level = logging.DEBUG if self._silent else logging.WARNING
-            self._silent = True
-            self._fail(f"no reply to {name} {seq} within {self.reply_timeout_s:.3f} s", level)
+            with self._wire():
+                self._expire(time.perf_counter())
 
     def _read_available(self, port: serial.Serial, buffer: bytearray) -> bytearray:
         """Read what the port has, handle complete lines, return the incomplete rest."""
         waiting = port.in_waiting  # bare OSError (EIO) when the device side is gone
         buffer += port.read(waiting or 1)
         *lines, rest = bytes(buffer).split(b"\n")
-        for line in lines:
-            self._handle_reply(line)
-        if len(rest) >= MAX_FRAME_BYTES:
-            self._count("bad_replies")
-            self._fail(f"reply longer than {MAX_FRAME_BYTES} bytes without newline: discarded")
-            return bytearray()
-        return bytearray(rest)
-
-    def _handle_reply(self, line: bytes) -> None:
         now = time.perf_counter()
-        try:
-            fields = decode_frame(line).split(" ")
-        except FrameError as exc:
-            self._count("bad_replies")
-            self._fail(f"bad reply {line!r}: {exc.reason}")
-            return
-        if fields == ["EVT", "WATCHDOG"]:
-            self._count("device_watchdog_events")
-            self._fail("device watchdog fired: bracelet turned itself off; re-sending cue")
-            self._resync = True
-            return
-        if len(fields) < 3 or fields[0] not in ("OK", "ERR"):
-            self._count("bad_replies")
-            self._fail(f"unexpected reply {line!r}")
-            return
-        sent = self._in_flight.pop(int(fields[1]), None) if fields[1].isdigit() else None
-        if sent is not None:
-            with self._lock:
-                self._round_trip.append(now - sent[0])
-        if fields[0] == "ERR":
-            self._count("err_replies")
-            self._fail(f"device answered ERR {' '.join(fields[1:])}")
-            return
-        with self._lock:
-            self._counts["ok_replies"] += 1
-            self._last_ok_t = now
-        if self._silent:
-            logger.info("RecyGlide %s: device answers again", self.port)
-            self._silent = False
-        cue_in_flight = any(name != "H" for _, name in self._in_flight.values())
-        state = " ".join(fields[2:])
-        wanted = expected_state(self._commands)
-        if not cue_in_flight and state != wanted:
-            logger.info("RecyGlide %s: device state %r, wanted %r: re-sending", self.port, state, wanted)
-            self._resync = True
+        with self._wire():
+            for line in lines:
+                self._handle_reply(line, now)
+            if len(rest) >= MAX_FRAME_BYTES:
+                self._counts["bad_replies"] += 1
+                self._fail(f"reply longer than {MAX_FRAME_BYTES} bytes without newline: discarded")
+                return bytearray()
+        return bytearray(rest)

@@ -10,7 +10,8 @@ implementation. Three layers, each usable alone:
   and the least-squares velocity filter used when the sender sends no velocity.
 - :class:`MocapReceiver`: a UDP socket thread that validates, enforces the source allow-list and
   per-stream sequence order, and hands out :class:`~coboguider.state.BodyState` (robot base
-  frame, local ``time.monotonic`` receive time) both newest-wins (:meth:`MocapReceiver.latest`)
+  frame, local ``time.monotonic`` receive time: the kernel's timestamp of the datagram's
+  arrival where available, see :meth:`MocapReceiver.receive_pending`) both newest-wins (:meth:`MocapReceiver.latest`)
   and every accepted sample in order (:attr:`MocapReceiver.samples`, ``on_sample``).
 
 Units: metres, seconds, m/s; quaternions are unit, Hamilton, ordered (x, y, z, w).
@@ -461,6 +462,35 @@ class _RateLimitedLog:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
 
 
+SO_TIMESTAMPNS = 35
+"""Linux socket option: a receive timestamp (``struct timespec``, wall clock) per datagram;
+Python's socket module does not name it. Ancillary messages carry it as ``SCM_TIMESTAMPNS``
+(the same number)."""
+_TIMESPEC = struct.Struct("@qq")
+_STAMP_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
+
+
+def _enable_kernel_timestamps(sock: socket.socket) -> bool:
+    """Ask the kernel to timestamp every datagram's arrival; False (logged) where it cannot."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+        return True
+    except OSError as exc:
+        logger.warning("mocap receiver: no kernel receive timestamps (%s): arrival = time read", exc)
+        return False
+
+
+def _kernel_arrival_s(ancillary: list, offset_ns: int, read_s: float) -> float:
+    """Arrival on the monotonic clock, s: the kernel's wall-clock stamp plus ``offset_ns``
+    (monotonic - wall, ns); ``read_s`` (the time the datagram was read) if there is no stamp.
+    Never later than ``read_s``."""
+    for level, kind, payload in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack_from(payload)
+            return min((sec * 1_000_000_000 + nsec + offset_ns) * 1e-9, read_s)
+    return read_s
+
+
 class MocapReceiver:
     """UDP receiver thread for mocap datagrams (see ``docs/mocap-protocol.md``).
 
@@ -520,6 +550,7 @@ class MocapReceiver:
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self._sock.bind(bind)
         self._sock.settimeout(0.05)
+        self._kernel_stamps = clock is time.monotonic and _enable_kernel_timestamps(self._sock)
         self._lock = threading.Lock()
         self._latest: dict[str, BodyState] = {}
         self._streams: dict[tuple[tuple[str, int], int], _Stream] = {}
@@ -558,22 +589,31 @@ class MocapReceiver:
     def receive_pending(self) -> list[ReceivedSample]:
         """Receive and handle every datagram already waiting, without blocking; the accepted
         samples in order. For a caller that services the socket itself: a receiver that was not
-        :meth:`start`-ed (its socket is then switched to non-blocking)."""
+        :meth:`start`-ed (its socket is then switched to non-blocking).
+
+        Arrival times (``BodyState.t``) are the kernel's receive timestamps (``SO_TIMESTAMPNS``,
+        wall clock, moved onto ``time.monotonic`` with the offset read at this call), so the
+        time a datagram waited in the socket for this caller counts as latency; with another
+        ``clock`` or without kernel timestamps, the clock when the datagram is read."""
         if self._thread.is_alive():
             raise RuntimeError("receive_pending() on a receiver that runs its own thread")
         if self._sock.gettimeout() != 0.0:
             self._sock.setblocking(False)
         accepted: list[ReceivedSample] = []
+        offset_ns = time.monotonic_ns() - time.time_ns() if self._kernel_stamps else 0
         while True:
             try:
-                data, source = self._sock.recvfrom(65535)
+                data, ancillary, _, source = self._sock.recvmsg(65535, _STAMP_SPACE)
             except (BlockingIOError, InterruptedError):
                 return accepted
             except OSError as exc:
                 logger.error("mocap receiver socket error: %s", exc)
                 return accepted
+            now_s = self._clock()
+            if self._kernel_stamps:
+                now_s = _kernel_arrival_s(ancillary, offset_ns, now_s)
             try:
-                result = self.handle(data, source, self._clock())
+                result = self.handle(data, source, now_s)
             except Exception:  # the caller must survive anything; count and log the bug
                 self._count("internal_error")
                 logger.exception("mocap receiver: unexpected error on a datagram from %s", source)

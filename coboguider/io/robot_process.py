@@ -337,6 +337,9 @@ class RobotLinkProcess:
         self._newest_ts: float | None = None
         self._fresh = False
         self._unread: deque[tuple[RobotState, float]] = deque(maxlen=UNREAD_SAMPLES)
+        self._ready_r, self._ready_w = os.pipe()  # readable while unread samples wait (for select)
+        os.set_blocking(self._ready_r, False)
+        os.set_blocking(self._ready_w, False)
         self._overflowed = 0
         self._stale_logged = False
         self._controller_ts: float | None = None
@@ -370,11 +373,17 @@ class RobotLinkProcess:
         with self._cond:
             self._cond.notify_all()  # a start() still waiting for the first result gives up
         thread = self._thread
-        if thread is None:
-            return
-        thread.join(self.config.disconnect_deadline_s + 5.0)
-        if thread.is_alive():
-            log.error("robot link receiver thread did not end")
+        if thread is not None:
+            thread.join(self.config.disconnect_deadline_s + 5.0)
+            if thread.is_alive():
+                log.error("robot link receiver thread did not end")
+                return  # it may still signal on the pipe
+        for fd in (self._ready_r, self._ready_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._ready_r = self._ready_w = -1
 
     def __enter__(self) -> "RobotLinkProcess":
         return self
@@ -480,6 +489,8 @@ class RobotLinkProcess:
                 self._newest, self._newest_ts, self._fresh = state, ts, True
                 if len(self._unread) == self._unread.maxlen:
                     self._overflowed += 1
+                elif not self._unread:
+                    os.write(self._ready_w, b"s")  # one byte per batch: the taker drains it with the batch
                 self._unread.append((state, ts))
                 self._stats.samples += 1
                 self._latencies.append(now - t)
@@ -578,10 +589,29 @@ class RobotLinkProcess:
                 if now >= end:
                     return []
                 self._cond.wait(end - now)
-            samples = list(self._unread)
-            self._unread.clear()
-            self._fresh = False
-            self._controller_ts = samples[-1][1]
+            return self._take_unread()
+
+    def fileno(self) -> int:
+        """A file descriptor that is readable while samples wait for :meth:`take_all`: a loop
+        can ``select()`` on it beside its other inputs, with no thread hand-over."""
+        return self._ready_r
+
+    def take_all(self) -> list[RobotState]:
+        """Every sample received since the last call, oldest first, without blocking (as
+        :meth:`wait_all` with no wait); empty when none waits."""
+        with self._cond:
+            return self._take_unread() if self._unread else []
+
+    def _take_unread(self) -> list[RobotState]:
+        """Under the lock, samples waiting: take them all and clear the ready signal."""
+        try:
+            os.read(self._ready_r, 4096)
+        except BlockingIOError:
+            pass
+        samples = list(self._unread)
+        self._unread.clear()
+        self._fresh = False
+        self._controller_ts = samples[-1][1]
         return [state for state, _ in samples]
 
     def is_alive(self, now: float | None = None) -> bool:

@@ -122,17 +122,39 @@ def format_report(timings: list[Timing]) -> str:
 
 _REPLAY_RUN = """
 import json, resource, sys, time
+import numpy as np
 from coboguider.config import CellConfig
 from coboguider.kinematics.ur10 import load_ur10
 from coboguider.replay import replay
-load_ur10()
-folder, baseline = sys.argv[1], sys.argv[2] == "1"
+load_ur10()  # start-up (imports, the robot model) is not counted
+folder, mode = sys.argv[1], sys.argv[2]
 t0 = time.perf_counter()
-s = replay(folder + "/robot.csv", folder + "/bodies.csv", CellConfig(), folder + "/out" + sys.argv[2], baseline=baseline)
+if mode == "floor":  # the C++ calls of the whole-arm query alone, on the same joint trace
+    import pinocchio as pin
+    from coboguider.io.traces import open_robot_trace
+    from coboguider.kinematics.distances import WholeArmQuery
+    query = WholeArmQuery(CellConfig().robot, (0.05,))
+    centre = np.array([[0.5, 0.2, 1.0]])
+    q = np.concatenate([c[1] for c in open_robot_trace(folder + "/robot.csv").chunks()])
+    t0 = time.perf_counter()
+    for row in q:
+        query._place_and_query(row, centre)
+    samples = len(q)
+else:
+    s = replay(folder + "/robot.csv", folder + "/bodies.csv", CellConfig(), folder + "/out-" + mode,
+               baseline=mode == "baseline")
+    samples = s["time_base"]["samples"]
 dt = time.perf_counter() - t0
-print(json.dumps({"samples": s["time_base"]["samples"], "seconds": dt,
+print(json.dumps({"samples": samples, "seconds": dt,
                   "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
+
+_REPLAY_MODES = {
+    "whole-arm": "whole_arm",
+    "+ TCP-only baseline (default)": "baseline",
+    "C++ floor: pin + coal calls only": "floor",
+}
+"""Rows of the replay benchmark: label -> mode of :data:`_REPLAY_RUN`."""
 
 
 def write_long_trace(folder, duration_s: float, rate_hz: float = 500.0) -> None:
@@ -155,40 +177,58 @@ def write_long_trace(folder, duration_s: float, rate_hz: float = 500.0) -> None:
             bodies.write("hand", t, p, v)
 
 
-def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0)) -> str:
-    """Replay throughput (samples/s, one process = one core) and peak memory for traces of
-    several lengths, with and without the TCP-only baseline run beside the whole arm."""
+def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0), repeats: int = 3) -> str:
+    """Replay throughput (samples/s, one process = one core) and peak memory on simulated traces
+    of several lengths (whole-arm, 1 body part), each run in a fresh process ``repeats`` times
+    (best kept), with two baselines from the same run: the TCP-only method replayed beside it
+    (what ``coboguider replay`` does by default) and the floor, the Pinocchio + coal calls of
+    the whole-arm query alone on the same joint trace (nothing read, assessed or written)."""
     import json
     import subprocess
     import sys
     import tempfile
 
-    lines = [f"{'trace':>10s} {'baseline':>9s} {'samples':>9s} {'samples/s':>10s} {'peak RSS MB':>12s}"]
+    lines = [f"{'trace':>8s}  {'run':34s} {'samples':>8s} {'samples/s':>10s} {'peak RSS MB':>12s}"]
+    best: dict[tuple[float, str], dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for m in minutes:
             folder = f"{tmp}/{m:g}min"
             write_long_trace(folder, m * 60.0)
-            for baseline in ("0", "1"):
-                out = subprocess.run([sys.executable, "-c", _REPLAY_RUN, folder, baseline],
-                                     capture_output=True, text=True, check=True)
-                r = json.loads(out.stdout.strip().splitlines()[-1])
-                lines.append(f"{m:>7g} min {'TCP-only' if baseline == '1' else 'none':>9s} {r['samples']:>9d} "
-                             f"{r['samples'] / r['seconds']:>10.0f} {r['max_rss_mb']:>12.0f}")
-    lines.append("whole-arm, 1 body part; target >= 50,000 samples/s per core, memory flat with length")
+            for label, mode in _REPLAY_MODES.items():
+                for _ in range(repeats):
+                    out = subprocess.run([sys.executable, "-c", _REPLAY_RUN, folder, mode],
+                                         capture_output=True, text=True, check=True)
+                    r = json.loads(out.stdout.strip().splitlines()[-1])
+                    r["rate"] = r["samples"] / r["seconds"]
+                    if (m, mode) not in best or r["rate"] > best[m, mode]["rate"]:
+                        best[m, mode] = r
+                r = best[m, mode]
+                lines.append(f"{m:>4g} min  {label:34s} {r['samples']:>8d} {r['rate']:>10.0f} {r['max_rss_mb']:>12.0f}")
+    longest, shortest = max(minutes), min(minutes)
+    whole, floor, both = (best[longest, mode] for mode in ("whole_arm", "floor", "baseline"))
+    lines += [
+        "",
+        f"whole-arm replay / C++ floor ({longest:g} min):        {whole['rate'] / floor['rate']:.2f}x",
+        f"with the TCP-only baseline / without:            {both['rate'] / whole['rate']:.2f}x",
+        f"peak RSS {longest:g} min / {shortest:g} min (whole-arm):          "
+        f"{whole['max_rss_mb'] / best[shortest, 'whole_arm']['max_rss_mb']:.2f}x",
+        "target: whole-arm, 1 body part >= 50,000 samples/s per core; memory flat with trace length",
+    ]
     return "\n".join(lines)
 
 
 def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
-    """Latency of the live loop on the emulated cell: mocap datagram arrival -> haptic command
-    written to the serial port, at 2 kHz mocap (a separate sender process, like the Unity
-    bridge; the bracelet emulator in its own process too) with the robot streaming at 500 Hz. Baseline in the same run: the bracelet driver's
-    own send() -> written time (the serial path without the monitor)."""
+    """Latency of the live loop on the emulated cell: mocap datagram arrival (the kernel's
+    receive timestamp) -> haptic command written to the serial port, at 2 kHz mocap (a separate
+    sender process, like the Unity bridge; the bracelet emulator in its own process too) with
+    the robot streaming at 500 Hz. Baseline in the same run: the bracelet driver's own
+    send() -> written time (the serial path without the monitor)."""
     import subprocess
     import sys
     import tempfile
     import threading
 
-    from coboguider.demo import EmulatedCell, demo_config, _die_with_parent
+    from coboguider.demo import EmulatedCell, _die_with_parent, demo_config
     from coboguider.live import latency_summary
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -206,29 +246,30 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
             sender.wait(timeout=10)
             haptic = cell.haptic.stats()
             counters = cell.receiver.counters()
-            step = latency_summary(stats.latencies_s)
-            sent = latency_summary(stats.sent_latencies_s)
+            rows = [("datagram arrival -> cue written by its step", latency_summary(stats.written_latencies_s["body"])),
+                    ("robot sample -> cue written by its step", latency_summary(stats.written_latencies_s["robot"])),
+                    ("newest sample arrival -> step done (all steps)", latency_summary(stats.latencies_s)),
+                    ("datagram sent (sender clock) -> step done", latency_summary(stats.sent_latencies_s))]
     us = 1e6
-    lines = [
-        f"live loop on the emulated cell, {duration_s:.0f} s, mocap 2 kHz from another process, robot 500 Hz",
-        f"{'path':48s} {'n':>7s} {'median µs':>10s} {'p99 µs':>10s}",
-        f"{'datagram arrival -> cue handed to the driver':48s} {step['n']:>7d} {step['median_us']:>10.0f} "
-        f"{step['p99_us']:>10.0f}",
-        f"{'datagram sent (sender clock) -> step done':48s} {sent['n']:>7d} {sent['median_us']:>10.0f} "
-        f"{sent['p99_us']:>10.0f}",
-        f"{'datagram arrival -> written, every written cue':48s} {haptic.origin_latency.n:>7d} "
-        f"{haptic.origin_latency.median_s * us:>10.0f} {haptic.origin_latency.p99_s * us:>10.0f}",
-        f"{'datagram arrival -> written, mode changes':48s} {haptic.onset_latency.n:>7d} "
-        f"{haptic.onset_latency.median_s * us:>10.0f} {haptic.onset_latency.p99_s * us:>10.0f}",
-        f"{'baseline: driver send() -> written':48s} {haptic.write_latency.n:>7d} "
-        f"{haptic.write_latency.median_s * us:>10.0f} {haptic.write_latency.p99_s * us:>10.0f}",
+    lines = [f"live loop on the emulated cell, {duration_s:.0f} s, mocap 2 kHz from another process, robot 500 Hz",
+             f"{'path':48s} {'n':>7s} {'median µs':>10s} {'p99 µs':>10s}"]
+    lines += [f"{name:48s} {r['n']:>7d} {r['median_us']:>10.0f} {r['p99_us']:>10.0f}" for name, r in rows]
+    for name, lat in (("newest sample -> written, every written cue", haptic.origin_latency),
+                      ("newest sample -> written, mode changes", haptic.onset_latency),
+                      ("baseline: driver send() -> written", haptic.write_latency)):
+        lines.append(f"{name:48s} {lat.n:>7d} {lat.median_s * us:>10.0f} {lat.p99_s * us:>10.0f}")
+    target = rows[0][1]
+    accepted = counters.get("accepted", 0)
+    lines += [
         "",
-        f"arrival -> written p99 / driver-only p99: {haptic.origin_latency.p99_s / haptic.write_latency.p99_s:.2f}x "
-        f"(target p99 <= 1000 µs)",
-        f"mocap accepted {counters.get('accepted', 0)}, steps {stats.steps}, "
-        f"assessed newest-wins skips {stats.skipped_newest_wins} "
+        f"datagram arrival -> written p99 / driver-only p99: {target['p99_us'] / (haptic.write_latency.p99_s * us):.2f}x "
+        f"(target p99 <= 1000 µs: {target['p99_us']:.0f} µs); every written cue p99 / driver-only p99: "
+        f"{haptic.origin_latency.p99_s / haptic.write_latency.p99_s:.2f}x",
+        f"mocap accepted {accepted}, taken and recorded by the loop {stats.body_samples} "
+        f"({100.0 * stats.body_samples / max(accepted, 1):.1f} %); steps {stats.steps}, newest-wins: "
+        f"{stats.skipped_newest_wins} samples assessed only through a newer one "
         f"({100.0 * stats.skipped_newest_wins / max(stats.body_samples + stats.robot_samples, 1):.1f} % of samples)",
-        f"robot samples {stats.robot_samples} ({stats.robot_samples / duration_s:.0f} /s); finer cue updates are "
+        f"robot samples {stats.robot_samples} ({stats.robot_samples / duration_s:.0f} /s of 500); finer cue updates are "
         f"rate-limited to one per {cell.haptic.min_interval_s * 1e3:.0f} ms by design (serial bandwidth)",
     ]
     return "\n".join(lines)

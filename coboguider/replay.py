@@ -352,9 +352,8 @@ def replay(
     out.mkdir(parents=True, exist_ok=True)
     t0, dt, n = time_base(robot)
     primary_name = "tcp_only" if tcp_only else "whole_arm"
-    runs = {"whole_arm": MethodRun(config, False), "tcp_only": MethodRun(config, True)}
-    if not baseline:
-        runs = {primary_name: runs[primary_name]}
+    methods = ("whole_arm", "tcp_only") if baseline else (primary_name,)
+    runs = {method: MethodRun(config, method == "tcp_only") for method in methods}
     primary = runs[primary_name]
     header = assessment_header(primary.body_names, primary.link_names)
     bar = None

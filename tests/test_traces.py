@@ -744,3 +744,11 @@ def test_derived_velocities_do_not_change_at_chunk_borders(tmp_path: Path) -> No
         np.testing.assert_allclose(chunked, whole, rtol=0, atol=1e-12)
     exact = 0.3 * 0.7 * np.arange(1, 7) * np.cos(np.outer(np.arange(6000) * 0.002, np.arange(1, 7)) * 0.7)
     assert np.abs(whole - exact).max() < 1e-3
+
+
+def test_header_without_line_end_is_an_empty_trace(tmp_path: Path) -> None:
+    path = tmp_path / "h.csv"
+    path.write_bytes(b"\xef\xbb\xbftimestamp,q0,q1,q2,q3,q4,q5")  # found by the fuzzer: used to raise IndexError
+    with pytest.raises(TraceError) as info:
+        read_robot_trace(path)
+    assert (info.value.reason, info.value.line) == ("empty", 2)

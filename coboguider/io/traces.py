@@ -328,7 +328,7 @@ def _text_blocks(path: Path) -> Iterator[tuple[int, list[str], bool]]:
                 bad = next(i for i, raw in enumerate(block.split(b"\n")) if not _decodes(raw))
                 raise _fail(path, None, None, "unreadable", f"not UTF-8 text (line {line + bad}): {exc}") from exc
             encoding = "utf-8"
-            lines = text.replace("\r\n", "\n").split("\n")
+            lines = (text.replace("\r\n", "\n") if "\r" in text else text).split("\n")
             if not end:
                 lines.pop()  # the block ends with a line break
             yield line, lines, end
@@ -469,6 +469,34 @@ class _PartScan:
             self.last = kept[-1]
 
 
+def _classify_lines(lines: list[str], first_line: int, end: bool, n_fields: int,
+                    bad: _BadRows) -> tuple[np.ndarray, np.ndarray]:
+    """Which lines of a block are data rows (not blank) and which of those can be parsed.
+
+    Returns:
+        (positions of the rows in ``lines``, mask of the rows with the header's field count;
+        the others are reported to ``bad``: ``wrong_field_count``, or ``unterminated_row``
+        for a last row without a line end).
+    """
+    commas = np.fromiter(map(str.count, lines, itertools.repeat(",")), dtype=np.int64, count=len(lines))
+    odd = np.flatnonzero(commas != n_fields - 1).tolist()
+    torn = len(lines) - 1 if end and lines and lines[-1].strip() else None
+    if torn is not None and torn not in odd:
+        odd.append(torn)
+    blank = {i for i in odd if not lines[i].strip()}
+    rows_at = np.arange(len(lines)) if not blank else np.array([i for i in range(len(lines)) if i not in blank],
+                                                              dtype=np.int64)
+    ok = np.ones(len(rows_at), dtype=bool)
+    for i in sorted(set(odd) - blank):
+        ok[np.searchsorted(rows_at, i)] = False
+        if i == torn:
+            bad.add(first_line + i, None, "unterminated_row",
+                    "last row has no line end (torn write of a killed recorder?)")
+        else:
+            bad.add(first_line + i, None, "wrong_field_count", f"{commas[i] + 1} fields, header has {n_fields}")
+    return rows_at, ok
+
+
 def _scan(path: Path, wanted: Sequence[str], optional: Sequence[str], checks: Sequence[_RangeCheck],
           skip_bad_rows: bool, default_name: str, by_part: bool) -> tuple[tuple[str, ...], dict[str, _PartScan], dict[str, int]]:
     """Pass over a CSV a block at a time: validate every row, spool the kept ones per part.
@@ -501,21 +529,14 @@ def _scan(path: Path, wanted: Sequence[str], optional: Sequence[str], checks: Se
     ordinal = 0
     first = [(line + 1, lines[1:], end)]
     for line, lines, end in itertools.chain(first, blocks):
-        numbers = [line + i for i, s in enumerate(lines) if s.strip()]
-        rows = [lines[n - line] for n in numbers]
-        ok = np.ones(len(rows), dtype=bool)
-        for i, (n, r) in enumerate(zip(numbers, rows)):
-            if end and n == line + len(lines) - 1:
-                ok[i] = False
-                bad.add(n, None, "unterminated_row", "last row has no line end (torn write of a killed recorder?)")
-            elif r.count(",") != len(header) - 1:
-                ok[i] = False
-                bad.add(n, None, "wrong_field_count", f"{r.count(',') + 1} fields, header has {len(header)}")
+        rows_at, ok = _classify_lines(lines, line, end, len(header), bad)
+        numbers = line + rows_at
         ordinals = ordinal + np.flatnonzero(ok)
-        ordinal += len(rows)
-        good, good_lines = [r for r, k in zip(rows, ok) if k], np.array(numbers, dtype=int)[ok]
+        ordinal += len(rows_at)
+        good = lines if len(rows_at) == len(lines) and ok.all() else [lines[i] for i in rows_at[ok].tolist()]
+        good_lines = numbers[ok]
         values, parsed = _parse_numbers(good, use, names, good_lines, bad)
-        cells = None if part_index is None else [r.split(",")[part_index].strip() for r in good]
+        cells = None if part_index is None else [r.split(",", part_index + 1)[part_index].strip() for r in good]
         table = _Table(path, names, values, good_lines, ordinals, cells, bad).select(parsed)
         finite = np.isfinite(table.values)
         for i in np.flatnonzero(~finite.all(axis=1)):

@@ -601,8 +601,9 @@ class TraceSource:
     _n_positions: int
     _width: int
     _velocity_name: str
-    _time_step: tuple[float, float] | None
-    """Uniform time base: (first ordinal, step s) or (first ordinal, -rate Hz); None: recorded."""
+    _uniform: tuple[float, float] | None
+    """Uniform time base ``t_first_s + (ordinal - first ordinal) * period``: (first ordinal,
+    period s); None: the recorded timestamps."""
 
     def chunks(self, rows: int = _SPOOL_ROWS) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Consecutive blocks of ``rows`` samples: (t s (N,), positions (N, k), velocities (N, k))."""
@@ -648,10 +649,10 @@ class TraceSource:
                 None if self.derived_velocity else block[:, 2 + k:])
 
     def _times(self, t: np.ndarray, ordinal: np.ndarray) -> np.ndarray:
-        if self._time_step is None:
+        if self._uniform is None:
             return t
-        first, step = self._time_step
-        return self.t_first_s + ((ordinal - first) / -step if step < 0 else (ordinal - first) * step)
+        first, period = self._uniform
+        return self.t_first_s + (ordinal - first) * period
 
     def read(self) -> RobotTrace | BodyTrace:
         """The whole trace in memory."""
@@ -675,21 +676,17 @@ def _source(kind: str, name: str, path: Path, scan: _PartScan, spooled: Sequence
     if not has_velocity:
         logger.info("%s: no %s velocity columns: derived from positions", path, name)
     t_first, t_last = float(scan.first[0]), float(scan.last[0])
-    step = None
-    if retime == "uniform":
+    uniform = None
+    if retime == "uniform" and (rate_hz is not None or scan.rows >= 2):
         k_last = float(scan.last[1] - scan.first[1])
-        if rate_hz is not None:
-            step, t_last = (float(scan.first[1]), -rate_hz), t_first + k_last / rate_hz
-        elif scan.rows >= 2:
-            with np.errstate(over="ignore", invalid="ignore"):  # checked below
-                per_row = (t_last - t_first) / k_last
-            step, t_last = (float(scan.first[1]), per_row), t_first + k_last * per_row
+        period = 1.0 / rate_hz if rate_hz is not None else (t_last - t_first) / k_last  # may be inf: checked below
+        uniform, t_last = (float(scan.first[1]), period), t_first + k_last * period
         if not math.isfinite(t_last):  # the recorded span overflows a float
             raise _fail(path, None, TIMESTAMP, "non_finite",
                         f"uniform time base from {t_first!r} s is not finite")
     return TraceSource(kind=kind, name=name, source=path, samples=scan.rows, t_first_s=t_first, t_last_s=t_last,
                        derived_velocity=not has_velocity, skipped=skipped, _scan=scan, _n_positions=n_positions,
-                       _width=2 + len(spooled), _velocity_name=velocity_columns[0], _time_step=step)
+                       _width=2 + len(spooled), _velocity_name=velocity_columns[0], _uniform=uniform)
 
 
 def _check_time_options(retime: str, rate_hz: float | None) -> None:

@@ -218,16 +218,17 @@ def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0), repeats: int = 3)
 
 
 def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
-    """Latency of the live loop on the emulated cell: mocap datagram arrival -> haptic command
-    written to the serial port, at 2 kHz mocap (a separate sender process, like the Unity
-    bridge; the bracelet emulator in its own process too) with the robot streaming at 500 Hz. Baseline in the same run: the bracelet driver's
-    own send() -> written time (the serial path without the monitor)."""
+    """Latency of the live loop on the emulated cell: mocap datagram arrival (the kernel's
+    receive timestamp) -> haptic command written to the serial port, at 2 kHz mocap (a separate
+    sender process, like the Unity bridge; the bracelet emulator in its own process too) with
+    the robot streaming at 500 Hz. Baseline in the same run: the bracelet driver's own
+    send() -> written time (the serial path without the monitor)."""
     import subprocess
     import sys
     import tempfile
     import threading
 
-    from coboguider.demo import EmulatedCell, demo_config, _die_with_parent
+    from coboguider.demo import EmulatedCell, _die_with_parent, demo_config
     from coboguider.live import latency_summary
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -245,29 +246,30 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
             sender.wait(timeout=10)
             haptic = cell.haptic.stats()
             counters = cell.receiver.counters()
-            step = latency_summary(stats.latencies_s)
-            sent = latency_summary(stats.sent_latencies_s)
+            rows = [("datagram arrival -> cue written by its step", latency_summary(stats.written_latencies_s["body"])),
+                    ("robot sample -> cue written by its step", latency_summary(stats.written_latencies_s["robot"])),
+                    ("newest sample arrival -> step done (all steps)", latency_summary(stats.latencies_s)),
+                    ("datagram sent (sender clock) -> step done", latency_summary(stats.sent_latencies_s))]
     us = 1e6
-    lines = [
-        f"live loop on the emulated cell, {duration_s:.0f} s, mocap 2 kHz from another process, robot 500 Hz",
-        f"{'path':48s} {'n':>7s} {'median µs':>10s} {'p99 µs':>10s}",
-        f"{'datagram arrival -> cue handed to the driver':48s} {step['n']:>7d} {step['median_us']:>10.0f} "
-        f"{step['p99_us']:>10.0f}",
-        f"{'datagram sent (sender clock) -> step done':48s} {sent['n']:>7d} {sent['median_us']:>10.0f} "
-        f"{sent['p99_us']:>10.0f}",
-        f"{'datagram arrival -> written, every written cue':48s} {haptic.origin_latency.n:>7d} "
-        f"{haptic.origin_latency.median_s * us:>10.0f} {haptic.origin_latency.p99_s * us:>10.0f}",
-        f"{'datagram arrival -> written, mode changes':48s} {haptic.onset_latency.n:>7d} "
-        f"{haptic.onset_latency.median_s * us:>10.0f} {haptic.onset_latency.p99_s * us:>10.0f}",
-        f"{'baseline: driver send() -> written':48s} {haptic.write_latency.n:>7d} "
-        f"{haptic.write_latency.median_s * us:>10.0f} {haptic.write_latency.p99_s * us:>10.0f}",
+    lines = [f"live loop on the emulated cell, {duration_s:.0f} s, mocap 2 kHz from another process, robot 500 Hz",
+             f"{'path':48s} {'n':>7s} {'median µs':>10s} {'p99 µs':>10s}"]
+    lines += [f"{name:48s} {r['n']:>7d} {r['median_us']:>10.0f} {r['p99_us']:>10.0f}" for name, r in rows]
+    for name, lat in (("newest sample -> written, every written cue", haptic.origin_latency),
+                      ("newest sample -> written, mode changes", haptic.onset_latency),
+                      ("baseline: driver send() -> written", haptic.write_latency)):
+        lines.append(f"{name:48s} {lat.n:>7d} {lat.median_s * us:>10.0f} {lat.p99_s * us:>10.0f}")
+    target = rows[0][1]
+    accepted = counters.get("accepted", 0)
+    lines += [
         "",
-        f"arrival -> written p99 / driver-only p99: {haptic.origin_latency.p99_s / haptic.write_latency.p99_s:.2f}x "
-        f"(target p99 <= 1000 µs)",
-        f"mocap accepted {counters.get('accepted', 0)}, steps {stats.steps}, "
-        f"assessed newest-wins skips {stats.skipped_newest_wins} "
+        f"datagram arrival -> written p99 / driver-only p99: {target['p99_us'] / (haptic.write_latency.p99_s * us):.2f}x "
+        f"(target p99 <= 1000 µs: {target['p99_us']:.0f} µs); every written cue p99 / driver-only p99: "
+        f"{haptic.origin_latency.p99_s / haptic.write_latency.p99_s:.2f}x",
+        f"mocap accepted {accepted}, taken and recorded by the loop {stats.body_samples} "
+        f"({100.0 * stats.body_samples / max(accepted, 1):.1f} %); steps {stats.steps}, newest-wins: "
+        f"{stats.skipped_newest_wins} samples assessed only through a newer one "
         f"({100.0 * stats.skipped_newest_wins / max(stats.body_samples + stats.robot_samples, 1):.1f} % of samples)",
-        f"robot samples {stats.robot_samples} ({stats.robot_samples / duration_s:.0f} /s); finer cue updates are "
+        f"robot samples {stats.robot_samples} ({stats.robot_samples / duration_s:.0f} /s of 500); finer cue updates are "
         f"rate-limited to one per {cell.haptic.min_interval_s * 1e3:.0f} ms by design (serial bandwidth)",
     ]
     return "\n".join(lines)

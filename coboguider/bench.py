@@ -217,59 +217,93 @@ def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0), repeats: int = 3)
     return "\n".join(lines)
 
 
-def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
-    """Latency of the live loop on the emulated cell: mocap datagram arrival (the kernel's
-    receive timestamp) -> haptic command written to the serial port, at 2 kHz mocap (a separate
-    sender process, like the Unity bridge; the bracelet emulator in its own process too) with
-    the robot streaming at 500 Hz. Baseline in the same run: the bracelet driver's own
-    send() -> written time (the serial path without the monitor)."""
+def _live_run(duration_s: float, host: str, dedicated_cpu: int | None) -> dict:
+    """One run of the emulated cell with a 2 kHz mocap sender; the loop's and the driver's
+    latency statistics. ``dedicated_cpu``: the monitor's threads on that CPU with a polling loop,
+    everything else (emulators, sender, robot link child) on the other CPUs."""
+    import dataclasses
+    import os
     import subprocess
     import sys
     import tempfile
     import threading
 
+    from coboguider.config import LiveConfig
     from coboguider.demo import EmulatedCell, _die_with_parent, demo_config
     from coboguider.live import latency_summary
 
-    with tempfile.TemporaryDirectory() as tmp:
-        with EmulatedCell(f"{tmp}/rec", demo_config(host), bracelet_process=True) as emulated:
-            cell = emulated.cell
-            address = "%s:%d" % cell.receiver.address
-            sender = subprocess.Popen(
-                [sys.executable, "-m", "coboguider.io.emulators.mocap_sender", "--to", address, "--from", host,
-                 "--rate", "2000", "--duration", str(duration_s + 1.0)],
-                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
-            stop = threading.Timer(duration_s, cell.stop)
-            stop.start()
-            stats = cell.run(duration_s + 2.0)
-            stop.cancel()
-            sender.wait(timeout=10)
-            haptic = cell.haptic.stats()
-            counters = cell.receiver.counters()
-            rows = [("datagram arrival -> cue written by its step", latency_summary(stats.written_latencies_s["body"])),
-                    ("robot sample -> cue written by its step", latency_summary(stats.written_latencies_s["robot"])),
-                    ("newest sample arrival -> step done (all steps)", latency_summary(stats.latencies_s)),
-                    ("datagram sent (sender clock) -> step done", latency_summary(stats.sent_latencies_s))]
+    config = demo_config(host)
+    affinity = os.sched_getaffinity(0)
+    if dedicated_cpu is not None:
+        config = dataclasses.replace(config, live=LiveConfig(cpus=(dedicated_cpu,), busy_poll=True))
+        os.sched_setaffinity(0, affinity - {dedicated_cpu})  # the processes started from here on
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            with EmulatedCell(f"{tmp}/rec", config, bracelet_process=True) as emulated:
+                cell = emulated.cell
+                sender = subprocess.Popen(
+                    [sys.executable, "-m", "coboguider.io.emulators.mocap_sender", "--to",
+                     "%s:%d" % cell.receiver.address, "--from", host, "--rate", "2000",
+                     "--duration", str(duration_s + 1.0)],
+                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
+                stop = threading.Timer(duration_s, cell.stop)
+                stop.start()
+                stats = cell.run(duration_s + 2.0)
+                stop.cancel()
+                sender.wait(timeout=10)
+                haptic, counters = cell.haptic.stats(), cell.receiver.counters()
+    finally:
+        os.sched_setaffinity(0, affinity)
     us = 1e6
-    lines = [f"live loop on the emulated cell, {duration_s:.0f} s, mocap 2 kHz from another process, robot 500 Hz",
-             f"{'path':48s} {'n':>7s} {'median µs':>10s} {'p99 µs':>10s}"]
-    lines += [f"{name:48s} {r['n']:>7d} {r['median_us']:>10.0f} {r['p99_us']:>10.0f}" for name, r in rows]
-    for name, lat in (("newest sample -> written, every written cue", haptic.origin_latency),
-                      ("newest sample -> written, mode changes", haptic.onset_latency),
-                      ("baseline: driver send() -> written", haptic.write_latency)):
-        lines.append(f"{name:48s} {lat.n:>7d} {lat.median_s * us:>10.0f} {lat.p99_s * us:>10.0f}")
-    target = rows[0][1]
-    accepted = counters.get("accepted", 0)
-    lines += [
-        "",
-        f"datagram arrival -> written p99 / driver-only p99: {target['p99_us'] / (haptic.write_latency.p99_s * us):.2f}x "
-        f"(target p99 <= 1000 µs: {target['p99_us']:.0f} µs); every written cue p99 / driver-only p99: "
-        f"{haptic.origin_latency.p99_s / haptic.write_latency.p99_s:.2f}x",
-        f"mocap accepted {accepted}, taken and recorded by the loop {stats.body_samples} "
-        f"({100.0 * stats.body_samples / max(accepted, 1):.1f} %); steps {stats.steps}, newest-wins: "
-        f"{stats.skipped_newest_wins} samples assessed only through a newer one "
-        f"({100.0 * stats.skipped_newest_wins / max(stats.body_samples + stats.robot_samples, 1):.1f} % of samples)",
-        f"robot samples {stats.robot_samples} ({stats.robot_samples / duration_s:.0f} /s of 500); finer cue updates are "
-        f"rate-limited to one per {cell.haptic.min_interval_s * 1e3:.0f} ms by design (serial bandwidth)",
-    ]
+    return {
+        "datagram arrival -> cue written by its step": latency_summary(stats.written_latencies_s["body"]),
+        "robot sample -> cue written by its step": latency_summary(stats.written_latencies_s["robot"]),
+        "newest sample arrival -> step done (all steps)": latency_summary(stats.latencies_s),
+        "datagram sent (sender clock) -> step done": latency_summary(stats.sent_latencies_s),
+        **{name: {"n": lat.n, "median_us": lat.median_s * us, "p99_us": lat.p99_s * us}
+           for name, lat in (("newest sample -> written, every written cue", haptic.origin_latency),
+                             ("baseline: driver send() -> written", haptic.write_latency))},
+        "accepted": counters.get("accepted", 0), "taken": stats.body_samples, "steps": stats.steps,
+        "newest_wins": stats.skipped_newest_wins, "robot_per_s": stats.robot_samples / duration_s,
+        "samples": stats.body_samples + stats.robot_samples,
+    }
+
+
+def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
+    """Latency of the live loop on the emulated cell: mocap datagram arrival (the kernel's
+    receive timestamp) -> haptic command written to the serial port, at 2 kHz mocap (a separate
+    sender process, like the Unity bridge; the bracelet emulator in its own process too) with
+    the robot streaming at 500 Hz. Two layouts of the same machine: every process on any CPU,
+    and the monitor on a CPU of its own with a polling loop (``[live] cpus, busy_poll``; the
+    emulated hardware on the others), when there are two CPUs or more. Baseline in the same
+    run: the bracelet driver's own send() -> written time (the serial path without the monitor)."""
+    import os
+
+    cpus = sorted(os.sched_getaffinity(0))
+    layouts = {"shared CPUs": None}
+    if len(cpus) >= 2:
+        layouts[f"monitor on CPU {cpus[-1]}, polling"] = cpus[-1]
+    runs = {name: _live_run(duration_s, host, cpu) for name, cpu in layouts.items()}
+    names = list(runs)
+    lines = [f"live loop on the emulated cell, {duration_s:.0f} s per layout, mocap 2 kHz from another process, "
+             "robot 500 Hz; median / p99 µs (n)"]
+    lines.append(f"{'path':48s}" + "".join(f" {name:>30s}" for name in names))
+    paths = [k for k, v in runs[names[0]].items() if isinstance(v, dict)]
+    for path in paths:
+        cells = [f"{r[path]['median_us']:.0f} / {r[path]['p99_us']:.0f} ({r[path]['n']})" for r in runs.values()]
+        lines.append(f"{path:48s}" + "".join(f" {c:>30s}" for c in cells))
+    lines.append("")
+    for name, r in runs.items():
+        target, driver = r["datagram arrival -> cue written by its step"], r["baseline: driver send() -> written"]
+        lines += [
+            f"{name}: datagram arrival -> cue written p99 {target['p99_us']:.0f} µs (target <= 1000), "
+            f"{target['p99_us'] / driver['p99_us']:.2f}x the driver-only p99; all steps p99 "
+            f"{r['newest sample arrival -> step done (all steps)']['p99_us']:.0f} µs",
+            f"  mocap accepted {r['accepted']}, taken and recorded by the loop {r['taken']} "
+            f"({100.0 * r['taken'] / max(r['accepted'], 1):.1f} %); steps {r['steps']}, newest-wins: "
+            f"{r['newest_wins']} samples assessed only through a newer one "
+            f"({100.0 * r['newest_wins'] / max(r['samples'], 1):.1f} %); robot {r['robot_per_s']:.0f} samples/s of 500",
+        ]
+    lines.append("finer cue updates are rate-limited to one per 10 ms by design (serial bandwidth): few cues are "
+                 "written, so their p99 is near their maximum; run longer (--duration) for a steadier tail")
     return "\n".join(lines)

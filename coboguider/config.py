@@ -177,6 +177,23 @@ class HapticConfig:
 
 
 @dataclass(frozen=True)
+class LiveConfig:
+    """How the live monitor runs on its computer (see docs/latency.md).
+
+    Attributes:
+        cpus: CPU numbers the monitor process's threads run on while monitoring; empty: any.
+            A core the other programs (and the robot link's child process) do not use keeps
+            the loop's caches warm and its wake-ups prompt.
+        busy_poll: the loop polls its inputs instead of sleeping between samples, using one
+            core fully. Only with a core of its own (``cpus``): on a virtual machine, waking a
+            sleeping core costs more than the monitor step.
+    """
+
+    cpus: tuple[int, ...] = ()
+    busy_poll: bool = False
+
+
+@dataclass(frozen=True)
 class CellConfig:
     """The whole cell configuration."""
 
@@ -185,6 +202,7 @@ class CellConfig:
     bodies: tuple[BodyPart, ...] = (BodyPart("hand", 0.05),)
     mocap: MocapConfig = field(default_factory=MocapConfig)
     haptic: HapticConfig = field(default_factory=HapticConfig)
+    live: LiveConfig = field(default_factory=LiveConfig)
 
     def with_safety(self, **changes: Any) -> CellConfig:
         """A copy with some safety parameters changed (validated)."""
@@ -225,7 +243,7 @@ def load_config(path: str | Path | None = None) -> CellConfig:
 
 def parse_config(data: dict[str, Any]) -> CellConfig:
     """Build and validate a :class:`CellConfig` from a parsed TOML table."""
-    _check_keys(data, {"safety", "robot", "body", "mocap", "haptic"}, "")
+    _check_keys(data, {"safety", "robot", "body", "mocap", "haptic", "live"}, "")
     if "safety" not in data:
         raise ConfigError("missing table [safety]")
     for key in ("safety", "robot"):
@@ -251,6 +269,7 @@ def parse_config(data: dict[str, Any]) -> CellConfig:
         bodies=bodies,
         mocap=_build(MocapConfig, data.get("mocap", {}), "mocap"),
         haptic=_build(HapticConfig, data.get("haptic", {}), "haptic"),
+        live=_build(LiveConfig, data.get("live", {}), "live"),
     )
     validate(cfg)
     return cfg
@@ -323,6 +342,10 @@ def validate(cfg: CellConfig) -> None:
     _vector(cfg.mocap.rotation, 9, "mocap.rotation")
     _vector(cfg.mocap.translation_m, 3, "mocap.translation_m")
     _choice(cfg.haptic.on_lost, "haptic.on_lost")
+    if len(set(cfg.live.cpus)) != len(cfg.live.cpus) or any(c < 0 for c in cfg.live.cpus):
+        raise ConfigError(f"live.cpus: CPU numbers must be >= 0, each listed once, got {list(cfg.live.cpus)}")
+    if cfg.live.busy_poll and not cfg.live.cpus:
+        raise ConfigError("live.busy_poll: needs live.cpus (a busy loop must have a core of its own)")
 
 
 def _build(cls: type, table: Any, where: str, **extra: Any) -> Any:

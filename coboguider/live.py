@@ -27,6 +27,7 @@ cue is written, so its writer thread wakes outside the latency path. Without any
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import queue
@@ -34,7 +35,7 @@ import select
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,6 +64,33 @@ def make_realtime(priority: int, thread_ids: list[int]) -> bool:
                     priority, exc)
         return False
     return True
+
+
+@contextlib.contextmanager
+def on_cpus(cpus: tuple[int, ...]) -> Iterator[None]:
+    """Run every thread of this process on ``cpus`` (none: leave them) inside the block, and
+    put them back where they were after it. Where that is not possible (CPUs absent, not
+    permitted) a log line says so and the monitor runs where it is."""
+    if not cpus:
+        yield
+        return
+    threads = [int(t) for t in os.listdir(f"/proc/{os.getpid()}/task")]
+    before = {}
+    try:
+        for tid in threads:
+            before[tid] = os.sched_getaffinity(tid)
+            os.sched_setaffinity(tid, set(cpus))
+        log.info("monitor threads on CPU %s", ",".join(map(str, cpus)))
+    except OSError as exc:
+        log.warning("cannot run the monitor on CPU %s (%s): it runs on any CPU", list(cpus), exc)
+    try:
+        yield
+    finally:
+        for tid, mask in before.items():
+            try:
+                os.sched_setaffinity(tid, mask)
+            except OSError:  # that thread has ended
+                pass
 
 
 class RobotReactions:
@@ -177,6 +205,8 @@ class LiveLoop:
         recorder: recorder sink or None.
         viewer: object with ``publish(q, bodies, assessment)`` or None.
         tick_s: longest wait for a sample before stepping anyway, s.
+        busy_poll: poll the inputs without sleeping in between (``config.live.busy_poll``;
+            for a loop with a core of its own).
         tcp_only: the paper's TCP-only method instead of the whole arm.
         mocap: a :class:`~coboguider.io.mocap.MocapReceiver` (not started) whose socket this
             loop services on its own thread: a datagram is handled and assessed without a
@@ -188,12 +218,14 @@ class LiveLoop:
     """
 
     def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
-                 recorder=None, viewer=None, tick_s: float = 0.005, tcp_only: bool | None = None,
+                 recorder=None, viewer=None, tick_s: float = 0.005, busy_poll: bool = False,
+                 tcp_only: bool | None = None,
                  keep_latencies: int = 200_000, mocap=None, robot=None):
         self.config = config
         self.monitor = Monitor(config, tcp_only=tcp_only)
         self.haptic, self.reactions, self.recorder, self.viewer = haptic, reactions, recorder, viewer
         self.tick_s = tick_s
+        self.busy_poll = busy_poll
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.mocap, self.robot_link = mocap, robot
         self._wake_r, self._wake_w = os.pipe()
@@ -243,7 +275,7 @@ class LiveLoop:
     def _iterate(self, watched: list[int]) -> None:
         """Wait for samples (at most ``tick_s``), take all of them, assess the newest."""
         stats = self.stats
-        ready, _, _ = select.select(watched, [], [], self.tick_s)
+        ready = self._wait(watched)
         if self._wake_r in ready:
             try:
                 os.read(self._wake_r, 65536)
@@ -286,6 +318,16 @@ class LiveLoop:
                     self.recorder.put_body(state)
         if sent is not None and len(stats.sent_latencies_s) < self._keep_latencies:
             stats.sent_latencies_s.append(time.monotonic() - sent)
+
+    def _wait(self, watched: list[int]) -> list[int]:
+        """The inputs ready within ``tick_s``: one sleeping ``select``, or polling ones."""
+        if not self.busy_poll:
+            return select.select(watched, [], [], self.tick_s)[0]
+        end = time.monotonic() + self.tick_s
+        while True:
+            ready = select.select(watched, [], [], 0.0)[0]
+            if ready or time.monotonic() >= end:
+                return ready
 
     def _step(self, arrival: float | None, trigger: str | None) -> None:
         """Assess, cue, react, record; ``arrival`` (s) and ``trigger`` (``"body"``/``"robot"``)
@@ -399,7 +441,8 @@ class Cell:
             self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
             self._cleanup.insert(0, self.receiver.stop)
             self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
-                                 viewer=self.viewer, tcp_only=self.tcp_only, mocap=self.receiver, robot=self.robot)
+                                 viewer=self.viewer, tcp_only=self.tcp_only, mocap=self.receiver, robot=self.robot,
+                                 busy_poll=config.live.busy_poll)
             self._cleanup.insert(0, self.loop.close)
         except BaseException:
             self.__exit__()
@@ -407,21 +450,25 @@ class Cell:
         return self
 
     def run(self, duration_s: float | None = None) -> LoopStats:
-        """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`."""
-        if self.realtime_priority is None:
-            return self.loop.run(duration_s)
-        me = threading.current_thread()
-        helpers = [t.native_id for t in threading.enumerate() if t is not me and t.native_id]
-        if make_realtime(self.realtime_priority, helpers) and make_realtime(self.realtime_priority + 1, [0]):
-            log.info("monitor threads under SCHED_FIFO %d (loop %d)", self.realtime_priority, self.realtime_priority + 1)
-        try:
-            return self.loop.run(duration_s)
-        finally:
-            for tid in [0] + helpers:
-                try:
-                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-                except OSError:  # that thread has ended
-                    pass
+        """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`; the
+        process's threads on ``config.live.cpus`` meanwhile (child processes started before,
+        like the robot link's, stay where they were)."""
+        with on_cpus(self.config.live.cpus):
+            if self.realtime_priority is None:
+                return self.loop.run(duration_s)
+            me = threading.current_thread()
+            helpers = [t.native_id for t in threading.enumerate() if t is not me and t.native_id]
+            if make_realtime(self.realtime_priority, helpers) and make_realtime(self.realtime_priority + 1, [0]):
+                log.info("monitor threads under SCHED_FIFO %d (loop %d)", self.realtime_priority,
+                         self.realtime_priority + 1)
+            try:
+                return self.loop.run(duration_s)
+            finally:
+                for tid in [0] + helpers:
+                    try:
+                        os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                    except OSError:  # that thread has ended
+                        pass
 
     def stop(self) -> None:
         self.loop.stop()

@@ -49,6 +49,11 @@ def _table():
         (lambda t: t["body"][0].update(radius_m=0.0), "body[0].radius_m"),
         (lambda t: t.update(body=[]), "body"),
         (lambda t: t["safety"].update(d_hmax_m=0.1), "safety.d_hmax_m"),
+        (lambda t: t["live"].update(busy_poll=True), "live.busy_poll: needs live.cpus"),
+        (lambda t: t["live"].update(cpus=[1, 1]), "live.cpus"),
+        (lambda t: t["live"].update(cpus=[-1]), "live.cpus"),
+        (lambda t: t["live"].update(cpus=1), "live.cpus: expected a list"),
+        (lambda t: t["live"].update(poll=True), "unknown key live.poll"),
     ],
 )
 def test_invalid_configuration_names_the_key(edit, message):

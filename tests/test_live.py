@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from coboguider.config import CellConfig
+from coboguider.config import CellConfig, LiveConfig
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.io.mocap import MocapSample, encode_datagram
 from coboguider.io.robot import dashboard_command
@@ -234,6 +234,56 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     whole = summary["metrics"]["whole_arm"]
     assert whole["min_distance_m"] == pytest.approx(0.4, abs=0.002)
     assert summary["time_base"]["samples"] == pytest.approx(stats.robot_samples, rel=0.01)
+
+
+def test_monitor_on_a_cpu_of_its_own_with_a_polling_loop(tmp_path):
+    """``[live] cpus, busy_poll``: while the loop runs every thread of the monitor process is on
+    that CPU (children started before stay where they were), the loop polls without missing a
+    sample, and afterwards the threads are back where they were."""
+    import os
+    import threading
+
+    cpus = sorted(os.sched_getaffinity(0))
+    mine = cpus[-1]
+    config = dataclasses.replace(cell("127.0.0.68"), live=LiveConfig(cpus=(mine,), busy_poll=True))
+    hand = Hand(point_at_distance(Q_STILL, 0.4))
+    seen = {}
+
+    def sleeps() -> int:
+        """How often this thread has given up its CPU by itself (blocked, e.g. in select)."""
+        with open(f"/proc/self/task/{threading.get_native_id()}/status") as f:
+            return int(next(line for line in f if line.startswith("voluntary_ctxt_switches")).split()[1])
+
+    def look() -> None:
+        time.sleep(1.0)
+        seen["threads"] = {int(t): os.sched_getaffinity(int(t)) for t in os.listdir(f"/proc/{os.getpid()}/task")}
+        seen["robot link child"] = os.sched_getaffinity(emulated.cell.robot.stats().child_pid)
+        seen["cpu"] = time.thread_time()
+
+    others = set(cpus) - {mine} or {mine}
+    os.sched_setaffinity(0, others)  # the emulators and the robot link child start there
+    try:
+        with EmulatedCell(tmp_path / "rec", config, motion=hand,
+                          trajectory=static_trajectory(tmp_path / "still.csv")) as emulated:
+            watcher = threading.Thread(target=look)
+            watcher.start()
+            start = sleeps()
+            stats = emulated.cell.run(2.0)
+            polling_sleeps = sleeps() - start
+            watcher.join()
+            emulated.cell.loop.busy_poll = False  # the same loop sleeping between samples
+            start = sleeps()
+            emulated.cell.run(2.0)
+            sleeping_sleeps = sleeps() - start
+            recorder = emulated.cell.recorder
+            after = os.sched_getaffinity(0)
+    finally:
+        os.sched_setaffinity(0, set(cpus))
+    assert all(mask == {mine} for mask in seen["threads"].values()), seen["threads"]
+    assert seen["robot link child"] == others and after == others  # put back after the run
+    print(f"\n  voluntary context switches of the loop thread in 2 s: polling {polling_sleeps}, sleeping {sleeping_sleeps}")
+    assert polling_sleeps < 0.5 * sleeping_sleeps, (polling_sleeps, sleeping_sleeps)  # it polled
+    assert stats.steps > 5000 and recorder.dropped == 0 and recorder.counts["body"] == stats.body_samples > 6000  # both runs
 
 
 def test_demo_command_ctrl_c_stops_cleanly_and_leaves_nothing(tmp_path):

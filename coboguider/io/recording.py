@@ -19,9 +19,9 @@ for the disk, in blocks (a crash loses at most the last unflushed block, see
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
-import queue
 import threading
 from collections.abc import Sequence
 from pathlib import Path
@@ -38,6 +38,12 @@ ROBOT_FILE, BODIES_FILE, ASSESSMENT_FILE, SESSION_FILE = "robot.csv", "bodies.cs
 
 _BLOCK_ROWS = 512
 """Most queued rows the recorder's thread takes at once."""
+
+DRAIN_INTERVAL_S = 0.02
+"""How often the recorder's thread writes what is queued, s (rows wait at most this long)."""
+
+QUEUE_ROWS = 200_000
+"""Rows the recorder holds at most (~80 s at 2.5 kHz) before it drops new ones (disk stalled)."""
 
 
 def assessment_header(body_names: Sequence[str], link_names: Sequence[str]) -> list[str]:
@@ -120,9 +126,11 @@ def assessment_block(assessments: Sequence[Assessment]) -> str:
 class Recorder:
     """Live sink writing robot, body and assessment rows to a recording folder.
 
-    ``put_*`` never block: rows go through a queue to the writer thread. A full queue (the
-    disk stalled) drops the row and counts it in :attr:`dropped`, with a log line; so are
-    rows that could not be written (disk full: the writers' lost blocks).
+    ``put_*`` never block and never wake anything: rows are appended to a queue that the
+    writer thread drains every :data:`DRAIN_INTERVAL_S` (a thread woken for every row takes
+    the interpreter away from the monitor loop at the worst moment, right after each sample).
+    A full queue (the disk stalled) drops the row and counts it in :attr:`dropped`, with a
+    log line; so are rows that could not be written (disk full: the writers' lost blocks).
 
     Args:
         folder: new recording folder (created; must not hold a recording already).
@@ -137,7 +145,8 @@ class Recorder:
         self._robot = RobotTraceWriter(self.folder / ROBOT_FILE)
         self._bodies = BodyTraceWriter(self.folder / BODIES_FILE)
         self._assessment = LineWriter(self.folder / ASSESSMENT_FILE, assessment_header(body_names, link_names))
-        self._queue: queue.Queue = queue.Queue(maxsize=200_000)
+        self._queue: collections.deque = collections.deque()
+        self._closing = threading.Event()
         self.counts = {"robot": 0, "body": 0, "assessment": 0}
         """Rows handed to the writers, per file (those of lost blocks included)."""
         self._dropped = 0
@@ -160,35 +169,30 @@ class Recorder:
         self._put(("assessment", a))
 
     def _put(self, item) -> None:
-        try:
-            self._queue.put_nowait(item)
-        except queue.Full:
-            self._dropped += 1
-            if self._dropped == 1 or self._dropped % 1000 == 0:
-                log.error("recorder queue full (disk too slow?): %d rows dropped", self._dropped)
+        if len(self._queue) < QUEUE_ROWS:
+            self._queue.append(item)  # atomic, wakes nobody
+            return
+        self._dropped += 1
+        if self._dropped == 1 or self._dropped % 1000 == 0:
+            log.error("recorder queue full (disk too slow?): %d rows dropped", self._dropped)
 
     def _run(self) -> None:
-        """Write queued rows; assessments in blocks (formatting a block costs a fraction per row)."""
-        done = False
-        while not done:
-            items = [self._queue.get()]
-            while len(items) < _BLOCK_ROWS:
-                try:
-                    items.append(self._queue.get_nowait())
-                except queue.Empty:
-                    break
-            assessments = []
-            for item in items:
-                if item is None:
-                    done = True
-                    break
-                kind, value = item
-                if kind == "assessment":
-                    assessments.append(value)
-                else:
-                    self._write(kind, value)
-            if assessments:
-                self._write("assessment", assessments)
+        """Every :data:`DRAIN_INTERVAL_S`, write what is queued; assessments in blocks
+        (formatting a block costs a fraction per row). On close, the rest."""
+        while True:
+            closing = self._closing.wait(DRAIN_INTERVAL_S)
+            while self._queue:
+                assessments = []
+                for _ in range(min(len(self._queue), _BLOCK_ROWS)):
+                    kind, value = self._queue.popleft()
+                    if kind == "assessment":
+                        assessments.append(value)
+                    else:
+                        self._write(kind, value)
+                if assessments:
+                    self._write("assessment", assessments)
+            if closing:
+                return
 
     def _write(self, kind: str, value) -> None:
         """Write one robot or body sample, or a list of assessments; never raises."""
@@ -212,7 +216,7 @@ class Recorder:
 
     def close(self) -> None:
         """Write what is queued, flush and close the files."""
-        self._queue.put(None)
+        self._closing.set()
         self._thread.join(timeout=30.0)
         for writer in (self._robot, self._bodies, self._assessment):
             try:

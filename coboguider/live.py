@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import logging.handlers
 import os
 import queue
 import select
@@ -64,6 +65,32 @@ def make_realtime(priority: int, thread_ids: list[int]) -> bool:
                     priority, exc)
         return False
     return True
+
+
+@contextlib.contextmanager
+def logging_off_the_loop() -> Iterator[None]:
+    """Inside the block, log records go through a queue to a thread that writes them: a log
+    line (a level change, a robot command) then costs the monitor loop a few µs instead of a
+    write to a terminal or journal at the very moment its cue is due. Flushed on exit."""
+    root = logging.getLogger()
+    handlers = list(root.handlers)
+    if not handlers:
+        yield
+        return
+    records: queue.SimpleQueue = queue.SimpleQueue()
+    listener = logging.handlers.QueueListener(records, *handlers, respect_handler_level=True)
+    enqueue = logging.handlers.QueueHandler(records)
+    for handler in handlers:
+        root.removeHandler(handler)
+    root.addHandler(enqueue)
+    listener.start()
+    try:
+        yield
+    finally:
+        root.removeHandler(enqueue)
+        listener.stop()
+        for handler in handlers:
+            root.addHandler(handler)
 
 
 @contextlib.contextmanager
@@ -452,8 +479,8 @@ class Cell:
     def run(self, duration_s: float | None = None) -> LoopStats:
         """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`; the
         process's threads on ``config.live.cpus`` meanwhile (child processes started before,
-        like the robot link's, stay where they were)."""
-        with on_cpus(self.config.live.cpus):
+        like the robot link's, stay where they were), log lines written by a thread of their own."""
+        with on_cpus(self.config.live.cpus), logging_off_the_loop():
             if self.realtime_priority is None:
                 return self.loop.run(duration_s)
             me = threading.current_thread()

@@ -551,6 +551,7 @@ class MocapReceiver:
         self._sock.bind(bind)
         self._sock.settimeout(0.05)
         self._kernel_stamps = clock is time.monotonic and _enable_kernel_timestamps(self._sock)
+        self._last_arrival_s = -math.inf  # arrival of the newest datagram read, s (monotonic clock)
         self._lock = threading.Lock()
         self._latest: dict[str, BodyState] = {}
         self._streams: dict[tuple[tuple[str, int], int], _Stream] = {}
@@ -611,7 +612,10 @@ class MocapReceiver:
                 return accepted
             now_s = self._clock()
             if self._kernel_stamps:
-                now_s = _kernel_arrival_s(ancillary, offset_ns, now_s)
+                # The stamps come in socket order; moving them off the wall clock must keep
+                # them so even when that clock is stepped (NTP) between two calls.
+                now_s = max(_kernel_arrival_s(ancillary, offset_ns, now_s), math.nextafter(self._last_arrival_s, math.inf))
+                self._last_arrival_s = now_s
             try:
                 result = self.handle(data, source, now_s)
             except Exception:  # the caller must survive anything; count and log the bug

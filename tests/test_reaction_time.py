@@ -23,7 +23,7 @@ import pytest
 from coboguider.config import load_config
 from coboguider.io.robot import URLinkConfig, URRobot, probe_rtde
 from coboguider.reaction_time import (
-    DEFAULT_CONFIG, DEMO_SEED_Q, RETRIED, TRIAL_COLUMNS, ArmKinematics, DemoHand, Protocol, Stopwatch, TrialResult,
+    DEFAULT_CONFIG, DEMO_SEED_Q, RETRIED, TRIAL_COLUMNS, ArmKinematics, DemoHand, Protocol, Stopwatch,
     add_parser, main, read_trials, run_demo, summaries, threshold_time, write_config,
 )
 from coboguider.sim import Feedback

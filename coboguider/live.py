@@ -28,6 +28,7 @@ cue is written, so its writer thread wakes outside the latency path. Without any
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import logging.handlers
 import os
@@ -47,6 +48,9 @@ from coboguider.monitor import Monitor
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
 log = logging.getLogger(__name__)
+
+IDLE_ROWS = 8
+"""Recording rows a polling loop writes per idle poll (a sample arriving meanwhile waits ~0.1 ms)."""
 
 SWITCH_INTERVAL_S = 0.0002
 """GIL switch interval of the live process, s (Python's default is 0.005)."""
@@ -234,6 +238,8 @@ class LiveLoop:
         tick_s: longest wait for a sample before stepping anyway, s.
         busy_poll: poll the inputs without sleeping in between (``config.live.busy_poll``;
             for a loop with a core of its own).
+        on_idle: called in the idle polls of a polling loop: work that would otherwise need a
+            thread competing with the loop for the interpreter (the cell writes its recording).
         tcp_only: the paper's TCP-only method instead of the whole arm.
         mocap: a :class:`~coboguider.io.mocap.MocapReceiver` (not started) whose socket this
             loop services on its own thread: a datagram is handled and assessed without a
@@ -246,13 +252,14 @@ class LiveLoop:
 
     def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
                  recorder=None, viewer=None, tick_s: float = 0.005, busy_poll: bool = False,
-                 tcp_only: bool | None = None,
+                 on_idle: Callable[[], None] | None = None, tcp_only: bool | None = None,
                  keep_latencies: int = 200_000, mocap=None, robot=None):
         self.config = config
         self.monitor = Monitor(config, tcp_only=tcp_only)
         self.haptic, self.reactions, self.recorder, self.viewer = haptic, reactions, recorder, viewer
         self.tick_s = tick_s
         self.busy_poll = busy_poll
+        self.on_idle = on_idle
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.mocap, self.robot_link = mocap, robot
         self._wake_r, self._wake_w = os.pipe()
@@ -355,6 +362,8 @@ class LiveLoop:
             ready = select.select(watched, [], [], 0.0)[0]
             if ready or time.monotonic() >= end:
                 return ready
+            if self.on_idle is not None:
+                self.on_idle()
 
     def _step(self, arrival: float | None, trigger: str | None) -> None:
         """Assess, cue, react, record; ``arrival`` (s) and ``trigger`` (``"body"``/``"robot"``)
@@ -462,14 +471,16 @@ class Cell:
             self._cleanup.insert(0, self.reactions.close)
             session = {"config": dataclasses.asdict(config), "tcp_only": self.tcp_only,
                        "started_unix_s": time.time(), **self.session}
+            polling = config.live.busy_poll  # a polling loop writes the recording in its idle polls
             self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
-                                     link_names(config, self.tcp_only), session)
+                                     link_names(config, self.tcp_only), session, thread=not polling)
             self._cleanup.insert(0, self.recorder.close)
             self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
             self._cleanup.insert(0, self.receiver.stop)
             self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
                                  viewer=self.viewer, tcp_only=self.tcp_only, mocap=self.receiver, robot=self.robot,
-                                 busy_poll=config.live.busy_poll)
+                                 busy_poll=polling,
+                                 on_idle=functools.partial(self.recorder.drain, IDLE_ROWS) if polling else None)
             self._cleanup.insert(0, self.loop.close)
         except BaseException:
             self.__exit__()

@@ -46,3 +46,4 @@ def test_shapes_and_arguments():
 def test_quoted_cells():
     assert quoted("plain") == "plain"
     assert quoted('a, "b"') == '"a, ""b"""'
+

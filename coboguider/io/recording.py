@@ -132,13 +132,19 @@ class Recorder:
     A full queue (the disk stalled) drops the row and counts it in :attr:`dropped`, with a
     log line; so are rows that could not be written (disk full: the writers' lost blocks).
 
+    With ``thread=False`` there is no writer thread: the owner calls :meth:`drain` (the live
+    loop does, in the idle polls of a polling loop, so that no other thread competes with it
+    for the interpreter).
+
     Args:
         folder: new recording folder (created; must not hold a recording already).
         body_names, link_names: labels of the assessment's per-pair columns.
         session: metadata written to ``session.json`` (configuration, start time...).
+        thread: write on a thread of its own.
     """
 
-    def __init__(self, folder: str | Path, body_names: Sequence[str], link_names: Sequence[str], session: dict):
+    def __init__(self, folder: str | Path, body_names: Sequence[str], link_names: Sequence[str], session: dict,
+                 thread: bool = True):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         (self.folder / SESSION_FILE).write_text(json.dumps(session, indent=2, sort_keys=True, default=str) + "\n")
@@ -151,8 +157,9 @@ class Recorder:
         """Rows handed to the writers, per file (those of lost blocks included)."""
         self._dropped = 0
         self.error = ""
-        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
-        self._thread.start()
+        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True) if thread else None
+        if self._thread is not None:
+            self._thread.start()
 
     @property
     def dropped(self) -> int:
@@ -176,21 +183,32 @@ class Recorder:
         if self._dropped == 1 or self._dropped % 1000 == 0:
             log.error("recorder queue full (disk too slow?): %d rows dropped", self._dropped)
 
+    @property
+    def queued(self) -> int:
+        """Rows waiting to be written."""
+        return len(self._queue)
+
+    def drain(self, max_rows: int | None = None) -> None:
+        """Write up to ``max_rows`` queued rows now (None: all), assessments in blocks
+        (formatting a block costs a fraction per row)."""
+        left = len(self._queue) if max_rows is None else min(max_rows, len(self._queue))
+        while left > 0:
+            assessments = []
+            for _ in range(min(left, _BLOCK_ROWS)):
+                kind, value = self._queue.popleft()
+                if kind == "assessment":
+                    assessments.append(value)
+                else:
+                    self._write(kind, value)
+            left -= _BLOCK_ROWS
+            if assessments:
+                self._write("assessment", assessments)
+
     def _run(self) -> None:
-        """Every :data:`DRAIN_INTERVAL_S`, write what is queued; assessments in blocks
-        (formatting a block costs a fraction per row). On close, the rest."""
+        """Every :data:`DRAIN_INTERVAL_S`, write what is queued; on close, the rest."""
         while True:
             closing = self._closing.wait(DRAIN_INTERVAL_S)
-            while self._queue:
-                assessments = []
-                for _ in range(min(len(self._queue), _BLOCK_ROWS)):
-                    kind, value = self._queue.popleft()
-                    if kind == "assessment":
-                        assessments.append(value)
-                    else:
-                        self._write(kind, value)
-                if assessments:
-                    self._write("assessment", assessments)
+            self.drain()
             if closing:
                 return
 
@@ -217,7 +235,10 @@ class Recorder:
     def close(self) -> None:
         """Write what is queued, flush and close the files."""
         self._closing.set()
-        self._thread.join(timeout=30.0)
+        if self._thread is not None:
+            self._thread.join(timeout=30.0)
+        else:
+            self.drain()
         for writer in (self._robot, self._bodies, self._assessment):
             try:
                 writer.close()

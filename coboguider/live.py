@@ -56,21 +56,6 @@ SWITCH_INTERVAL_S = 0.0002
 """GIL switch interval of the live process, s (Python's default is 0.005)."""
 
 
-def make_realtime(priority: int, thread_ids: list[int]) -> bool:
-    """Put threads of this process (native ids, 0: the caller) under ``SCHED_FIFO`` at
-    ``priority`` (1..99), reset to normal scheduling in any process or thread they start later.
-    False, with a log line, where not permitted (the monitor then runs as before)."""
-    policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
-    try:
-        for tid in thread_ids:
-            os.sched_setscheduler(tid, policy, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        log.warning("real-time priority %d not permitted (%s): the monitor runs with normal scheduling",
-                    priority, exc)
-        return False
-    return True
-
-
 @contextlib.contextmanager
 def logging_off_the_loop() -> Iterator[None]:
     """Inside the block, log records go through a queue to a thread that writes them: a log
@@ -430,18 +415,12 @@ class Cell:
         auto_resume: restart the robot program when the level leaves STOP.
         viewer: optional viewer sink.
         session: extra metadata for ``session.json``.
-        realtime_priority: ``SCHED_FIFO`` priority (1..99) for the monitor process's threads
-            while :meth:`run` runs (the loop one above the others), or None (normal
-            scheduling, the default: measured in docs/latency.md, it cuts the driver's tail
-            but starves the emulators sharing this 2-core machine).
     """
 
     def __init__(self, config: CellConfig, folder, *, robot=None, tcp_only: bool = False,
-                 auto_resume: bool = False, viewer=None, session: dict | None = None,
-                 realtime_priority: int | None = None):
+                 auto_resume: bool = False, viewer=None, session: dict | None = None):
         self.config, self.folder, self.robot = config, folder, robot
         self.tcp_only, self.auto_resume, self.viewer = tcp_only, auto_resume, viewer
-        self.realtime_priority = realtime_priority
         self.session = dict(session or {})
         self._cleanup: list[Callable[[], None]] = []
 
@@ -492,21 +471,7 @@ class Cell:
         process's threads on ``config.live.cpus`` meanwhile (child processes started before,
         like the robot link's, stay where they were), log lines written by a thread of their own."""
         with on_cpus(self.config.live.cpus), logging_off_the_loop():
-            if self.realtime_priority is None:
-                return self.loop.run(duration_s)
-            me = threading.current_thread()
-            helpers = [t.native_id for t in threading.enumerate() if t is not me and t.native_id]
-            if make_realtime(self.realtime_priority, helpers) and make_realtime(self.realtime_priority + 1, [0]):
-                log.info("monitor threads under SCHED_FIFO %d (loop %d)", self.realtime_priority,
-                         self.realtime_priority + 1)
-            try:
-                return self.loop.run(duration_s)
-            finally:
-                for tid in [0] + helpers:
-                    try:
-                        os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-                    except OSError:  # that thread has ended
-                        pass
+            return self.loop.run(duration_s)
 
     def stop(self) -> None:
         self.loop.stop()

@@ -1,6 +1,9 @@
 """Small helpers shared by the tests."""
 
+import contextlib
+import os
 import time
+import tty
 
 
 def wait_for(predicate, timeout_s: float, poll_s: float = 0.001) -> bool:
@@ -11,6 +14,20 @@ def wait_for(predicate, timeout_s: float, poll_s: float = 0.001) -> bool:
             return True
         time.sleep(poll_s)
     return predicate()
+
+
+@contextlib.contextmanager
+def raw_pty():
+    """A pseudo-terminal in raw mode: (master fd, non-blocking, playing the device; slave path)."""
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    try:
+        yield master, os.ttyname(slave)
+    finally:
+        os.close(master)
+        os.close(slave)
 
 
 def _shared_folder():

@@ -24,7 +24,6 @@ import select
 import signal
 import struct
 import time
-import tty
 import zlib
 from collections import Counter
 from collections.abc import Callable
@@ -76,6 +75,7 @@ from coboguider.io.traces import (
     read_body_traces,
     read_robot_trace,
 )
+from support import raw_pty, wait_for
 
 # ----------------------------------------------------------------------------- profiles
 
@@ -970,19 +970,11 @@ def reply_lines(draw) -> bytes:
 @pytest.fixture
 def bracelet_pty():
     """A pty whose master plays the bracelet (protocol level) and a RecyGlide driver on its slave."""
-    master, slave = os.openpty()
-    tty.setraw(master)
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    driver = RecyGlide(os.ttyname(slave))
-    deadline = time.monotonic() + 5.0
-    while not driver.connected and time.monotonic() < deadline:
-        time.sleep(0.005)
-    assert driver.connected
-    yield master, driver
-    driver.close()
-    os.close(master)
-    os.close(slave)
+    with raw_pty() as (master, port):
+        driver = RecyGlide(port)
+        assert wait_for(lambda: driver.connected, 5.0)
+        yield master, driver
+        driver.close()
 
 
 def _drain(fd: int) -> None:

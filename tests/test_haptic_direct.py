@@ -9,24 +9,18 @@ from __future__ import annotations
 import os
 import select
 import time
-import tty
 
 import pytest
 
 from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
 from coboguider.io.haptic import RecyGlide, decode_frame
-from support import wait_for
+from support import raw_pty, wait_for
 
 
-@pytest.fixture
-def raw_pty():
-    master, slave = os.openpty()
-    tty.setraw(master)
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    yield master, os.ttyname(slave)
-    os.close(master)
-    os.close(slave)
+@pytest.fixture(name="raw_pty")
+def raw_pty_fixture():
+    with raw_pty() as pty:
+        yield pty
 
 
 def readable(fd: int) -> bool:

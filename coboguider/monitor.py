@@ -142,8 +142,8 @@ class LevelFilter:
         first ``:``), not at every step of one episode (whose numbers change).
         """
         self._release_since = None
-        kind = reason.split(":", 1)[0]
-        if self._announce and (self.level != Level.STOP or kind != self.reason.split(":", 1)[0]):
+        if self._announce and (self.level != Level.STOP
+                               or reason.split(":", 1)[0] != self.reason.split(":", 1)[0]):
             log.warning("STOP: %s", reason)
         self.level, self.reason = Level.STOP, reason
 

@@ -1,0 +1,356 @@
+"""The emulated controller's servers: RTDE (30004), dashboard (29999), script port (30003)."""
+
+from __future__ import annotations
+
+import logging
+import re
+import select
+import socket
+import struct
+import threading
+import time
+
+from coboguider.io.emulators.ur_controller.controller import (
+    ROBOT_MODE_IDLE, ROBOT_MODE_POWER_OFF, ROBOT_MODE_RUNNING, RUNTIME_PAUSED, RUNTIME_PLAYING,
+    SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, Controller)
+from coboguider.io.emulators.ur_controller.wire import (
+    DASHBOARD_PORT, INPUT_TYPES, MSG_CONTROL_VERSION, MSG_DATA, MSG_PAUSE, MSG_PROTOCOL_VERSION,
+    MSG_SETUP_INPUTS, MSG_SETUP_OUTPUTS, MSG_START, OUTPUT_TYPES, RTDE_PORT, SCRIPT_PORT, pack_message,
+    recipe_format)
+
+log = logging.getLogger(__name__)
+
+def _listen(host: str, port: int) -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.bind((host, port))
+    s.listen(8)
+    return s
+
+
+def _recv_exact(sock: socket.socket, n: int) -> bytes:
+    buf = b""
+    while len(buf) < n:
+        chunk = sock.recv(n - len(buf))
+        if not chunk:
+            raise ConnectionError("peer closed")
+        buf += chunk
+    return buf
+
+
+class RTDEConnection:
+    """One RTDE client connection: answers requests, streams the output recipe after ``S``."""
+
+    def __init__(self, sock: socket.socket, server: "Emulator") -> None:
+        self.sock, self.server, self.c = sock, server, server.controller
+        self.send_lock = threading.Lock()
+        self.output: tuple[list[str], struct.Struct, int, int] | None = None  # names, fmt, id, decimation
+        self.inputs: dict[int, tuple[list[str], struct.Struct]] = {}
+        self.streaming = False
+        self.closed = False
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        threading.Thread(target=self._serve, daemon=True).start()
+        threading.Thread(target=self._stream, daemon=True).start()
+
+    def send(self, data: bytes) -> None:
+        if self.server.silent:
+            return
+        with self.send_lock:
+            self.sock.sendall(data)
+
+    def close(self) -> None:
+        self.closed = True
+        try:
+            self.sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        self.sock.close()
+
+    def _serve(self) -> None:
+        try:
+            while not self.closed:
+                size, msg_type = struct.unpack(">HB", _recv_exact(self.sock, 3))
+                self._handle(msg_type, _recv_exact(self.sock, size - 3))
+        except (ConnectionError, OSError, struct.error) as exc:
+            log.info("RTDE connection ended: %s", exc)
+        finally:
+            self.close()
+            self.server.forget(self)
+
+    def _handle(self, msg_type: int, payload: bytes) -> None:
+        c = self.c
+        if msg_type == MSG_PROTOCOL_VERSION:
+            version = struct.unpack(">H", payload)[0]
+            self.send(pack_message(msg_type, struct.pack(">B", int(version in (1, 2)))))
+        elif msg_type == MSG_CONTROL_VERSION:
+            major = self.server.controller_major
+            version = (5, 11, 1, 108318) if major > 3 else (3, 15, 7, 106331)
+            self.send(pack_message(msg_type, struct.pack(">IIII", major, *version[1:])))
+        elif msg_type == MSG_SETUP_OUTPUTS:
+            frequency = struct.unpack(">d", payload[:8])[0]
+            names = [n for n in payload[8:].decode().split(",") if n]
+            types = [OUTPUT_TYPES.get(n, "NOT_FOUND") for n in names]
+            recipe_id = 0
+            if "NOT_FOUND" in types:
+                log.warning("output recipe asks for unknown fields: %s",
+                            [n for n, t in zip(names, types) if t == "NOT_FOUND"])
+            else:
+                recipe_id = 1
+                decimation = max(1, round(c.frequency_hz / min(max(frequency, 1.0), c.frequency_hz)))
+                self.output = (names, recipe_format(types), recipe_id, decimation)
+                log.info("output recipe %.0f Hz (every %d ticks): %d fields", frequency, decimation, len(names))
+            self.send(pack_message(msg_type, struct.pack(">B", recipe_id) + ",".join(types).encode()))
+        elif msg_type == MSG_SETUP_INPUTS:
+            names = [n for n in payload.decode().split(",") if n]
+            log.debug("input recipe %d: %s", len(self.inputs) + 1, names)
+            types = [INPUT_TYPES.get(n, "NOT_FOUND") for n in names]
+            recipe_id = 0
+            if "NOT_FOUND" not in types:
+                recipe_id = len(self.inputs) + 1
+                self.inputs[recipe_id] = (names, recipe_format(types))
+            else:
+                log.warning("input recipe asks for unknown fields: %s", names)
+            self.send(pack_message(msg_type, struct.pack(">B", recipe_id) + ",".join(types).encode()))
+        elif msg_type == MSG_START:
+            self.streaming = self.output is not None
+            self.send(pack_message(msg_type, struct.pack(">B", int(self.streaming))))
+        elif msg_type == MSG_PAUSE:
+            self.streaming = False
+            self.send(pack_message(msg_type, struct.pack(">B", 1)))
+        elif msg_type == MSG_DATA:
+            recipe = self.inputs.get(payload[0])
+            if recipe is None:
+                log.warning("data package for unknown input recipe %d", payload[0])
+                return
+            names, fmt = recipe
+            values = dict(zip(names, fmt.unpack(payload[1:1 + fmt.size])))
+            with c.lock:
+                c.on_inputs(values)
+        else:
+            log.warning("unhandled RTDE message type %r", chr(msg_type))
+
+    def _stream(self) -> None:
+        c = self.c
+        with c.lock:
+            next_tick = c.ticks + 1
+        while not self.closed:
+            with c.lock:
+                while c.ticks < next_tick and not self.closed:
+                    c.tick.wait(0.1)
+                if self.closed:
+                    return
+                if not self.streaming or self.output is None:
+                    next_tick = c.ticks + 1
+                    continue
+                names, fmt, recipe_id, decimation = self.output
+                next_tick = (c.ticks // decimation + 1) * decimation
+                values = []
+                for name in names:
+                    v = c.field_value(name)
+                    values.extend(v) if isinstance(v, list) else values.append(v)
+            try:
+                self.send(pack_message(MSG_DATA, struct.pack(">B", recipe_id) + fmt.pack(*values)))
+            except OSError:
+                return
+
+
+class Emulator:
+    """The three servers and the control loop of one emulated controller."""
+
+    def __init__(self, host: str, controller: Controller, controller_major: int) -> None:
+        self.host, self.controller, self.controller_major = host, controller, controller_major
+        self.silent = False
+        self.dropped = False
+        self.connections: list[RTDEConnection] = []
+        self.conn_lock = threading.Lock()
+        self.rtde_listener: socket.socket | None = _listen(host, RTDE_PORT)
+        self.dashboard_listener = _listen(host, DASHBOARD_PORT)
+        self.script_listener = _listen(host, SCRIPT_PORT)
+
+    def forget(self, conn: RTDEConnection) -> None:
+        with self.conn_lock:
+            if conn in self.connections:
+                self.connections.remove(conn)
+
+    def run(self) -> None:
+        threading.Thread(target=self._accept_rtde, daemon=True).start()
+        threading.Thread(target=self._accept, args=(self.dashboard_listener, self._dashboard), daemon=True).start()
+        threading.Thread(target=self._accept, args=(self.script_listener, self._script), daemon=True).start()
+        log.info("UR controller emulator on %s (RTDE %d, dashboard %d, script %d), %.0f Hz",
+                 self.host, RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT, self.controller.frequency_hz)
+        self._control_loop()
+
+    def _control_loop(self) -> None:
+        c = self.controller
+        dt = 1.0 / c.frequency_hz
+        next_t = time.monotonic()
+        while True:
+            next_t += dt
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.1:
+                log.warning("control loop %.3f s late: resynchronising", -delay)
+                next_t = time.monotonic()
+            with c.lock:
+                c.step(dt)
+                c.ticks += 1
+                c.tick.notify_all()
+
+    def _accept_rtde(self) -> None:
+        while True:
+            listener = self.rtde_listener
+            if listener is None:
+                time.sleep(0.01)
+                continue
+            try:
+                sock, _ = listener.accept()
+            except OSError:
+                continue
+            if self.dropped:
+                sock.close()
+                continue
+            with self.conn_lock:
+                self.connections.append(RTDEConnection(sock, self))
+
+    @staticmethod
+    def _accept(listener: socket.socket, handler) -> None:
+        while True:
+            sock, _ = listener.accept()
+            threading.Thread(target=handler, args=(sock,), daemon=True).start()
+
+    # -- fault injection
+    def fault(self, what: str) -> str:
+        if what == "silence":
+            self.silent = True
+        elif what == "drop":
+            self.dropped = True
+            listener, self.rtde_listener = self.rtde_listener, None
+            if listener is not None:
+                listener.shutdown(socket.SHUT_RDWR)  # wakes the blocked accept()
+                listener.close()
+            with self.conn_lock:
+                conns = list(self.connections)
+            for conn in conns:
+                conn.close()
+        elif what == "resume":
+            self.silent = False
+            if self.dropped:
+                self.rtde_listener = _listen(self.host, RTDE_PORT)
+                self.dropped = False
+        elif what != "status":
+            return f"emulator: unknown fault '{what}' (silence, drop, resume, status)"
+        with self.controller.lock:
+            c = self.controller
+            return (f"emulator: silent={self.silent} dropped={self.dropped} motion={c.motion.kind} "
+                    f"safety_mode={c.safety_mode} slider={c.slider:.3f} script={c.script_running} "
+                    f"t={c.timestamp_s:.3f}")
+
+    # -- dashboard
+    def _dashboard(self, sock: socket.socket) -> None:
+        f = sock.makefile("rwb", buffering=0)
+        try:
+            f.write(b"Connected: Universal Robots Dashboard Server\n")
+            for raw in f:
+                line = raw.decode(errors="replace").strip()
+                reply = self.dashboard_reply(line)
+                log.debug("dashboard %r -> %r", line, reply)
+                f.write(reply.encode() + b"\n")
+                if line == "quit":
+                    break
+        except OSError as exc:
+            log.info("dashboard connection ended: %s", exc)
+        finally:
+            sock.close()
+
+    def dashboard_reply(self, line: str) -> str:
+        """Answer one dashboard command line like a PolyScope 5 (or 3) dashboard server."""
+        c = self.controller
+        cmd = line.lower()
+        if cmd.startswith("emulator"):
+            reply = self.fault(cmd[len("emulator"):].strip())
+            log.warning("dashboard %r -> %s", line, reply)
+            return reply
+        with c.lock:
+            if cmd == "polyscopeversion":
+                return "URSoftware 5.11.1.108318 (Mar 22 2021)" if self.controller_major > 3 \
+                    else "URSoftware 3.15.7.106331 (Nov 27 2021)"
+            if cmd == "get serial number":
+                return "20185500042"
+            if cmd == "get robot model":
+                return "UR10"
+            if cmd == "is in remote control":
+                return "true"
+            if cmd == "robotmode":
+                return "Robotmode: " + {3: "POWER_OFF", 5: "IDLE", 7: "RUNNING"}[c.robot_mode]
+            if cmd == "safetystatus":
+                return "Safetystatus: " + ("NORMAL" if c.safety_mode == SAFETY_NORMAL else "PROTECTIVE_STOP")
+            if cmd == "safetymode":
+                return "Safetymode: " + ("NORMAL" if c.safety_mode == SAFETY_NORMAL else "PROTECTIVE_STOP")
+            if cmd == "power on":
+                c.robot_mode = max(c.robot_mode, ROBOT_MODE_IDLE)
+                return "Powering on"
+            if cmd == "power off":
+                c.robot_mode = ROBOT_MODE_POWER_OFF
+                return "Powering off"
+            if cmd == "brake release":
+                if c.robot_mode == ROBOT_MODE_POWER_OFF:
+                    return "Brake release failed: robot is powered off"
+                c.robot_mode = ROBOT_MODE_RUNNING
+                return "Brake releasing"
+            if cmd == "unlock protective stop":
+                if c.safety_mode != SAFETY_PROTECTIVE_STOP:
+                    return "Cannot unlock protective stop until 5s after occurrence. Always inspect cause of protective stop before unlocking"
+                c.safety_mode = SAFETY_NORMAL
+                c.script_paused = c.script_running
+                return "Protective stop releasing"
+            if cmd == "close safety popup":
+                return "closing safety popup"
+            if cmd == "play":
+                return "Starting program" if c.play() else "Failed to execute: play"
+            if cmd == "pause":
+                c.stop(2.0)
+                c.script_paused = c.script_running
+                return "Pausing program"
+            if cmd == "stop":
+                if c.motion.kind != "playback":
+                    c.stop(2.0)
+                c.script_running = False
+                return "Stopped"
+            if cmd == "running":
+                return f"Program running: {str(c.runtime_state == RUNTIME_PLAYING).lower()}"
+            if cmd == "programstate":
+                return {RUNTIME_PLAYING: "PLAYING", RUNTIME_PAUSED: "PAUSED"}.get(c.runtime_state, "STOPPED") \
+                    + " rtde_control"
+            if cmd == "quit":
+                return "Disconnected"
+        return f"could not understand: '{line}'"
+
+    # -- script port
+    def _script(self, sock: socket.socket) -> None:
+        buf = b""
+        try:
+            while True:
+                ready, _, _ = select.select([sock], [], [], 0.2)
+                if ready:
+                    chunk = sock.recv(65536)
+                    if not chunk:
+                        break
+                    buf += chunk
+                if buf and (buf.rstrip().endswith(b"\nend") or not ready):
+                    self._run_script(buf.decode(errors="replace"))
+                    buf = b""
+        except OSError as exc:
+            log.info("script connection ended: %s", exc)
+        finally:
+            sock.close()
+
+    def _run_script(self, text: str) -> None:
+        log.debug("script of %d bytes received", len(text))
+        if "def rtde_control():" not in text:
+            log.warning("script of %d bytes is not the rtde_control script: ignored", len(text))
+            return
+        offsets = [re.search(rf"global reg_offset_{kind}\s*=\s*(\d+)", text) for kind in ("int", "float")]
+        with self.controller.lock:
+            self.controller.start_script(*(int(m.group(1)) if m else 0 for m in offsets))
+

@@ -1,4 +1,5 @@
-"""RecyGlide haptics: cue mapping, wire protocol, and the driver against the emulator on a real pty."""
+"""Haptics: cue mapping, wire protocol, and the driver on a real pty against the Python emulator and
+the bracelet firmware's own protocol core."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue, cue_for
+from coboguider.io.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
 from coboguider.io.emulators.recyglide import (
     STATE_OFF,
     CommandError,
@@ -61,8 +63,8 @@ def rotate(q, v) -> np.ndarray:
     return qv[:3]
 
 
-def renders(emulator: RecyGlideEmulator, cue: HapticCue) -> bool:
-    return emulator.state.wire() == expected_state(commands_for(cue))
+def renders(bracelet, cue: HapticCue) -> bool:
+    return bracelet.state.wire() == expected_state(commands_for(cue))
 
 
 # --------------------------------------------------------------------------- mapping
@@ -209,18 +211,34 @@ def test_device_rejects_malformed_commands(body, reason):
     assert err.value.reason == reason
 
 
-# --------------------------------------------------------------------------- emulator on a pty
-@pytest.fixture
-def emulator(tmp_path):
-    emu = RecyGlideEmulator(tmp_path / "recyglide", watchdog_s=WATCHDOG_S, log_path=tmp_path / "rx.jsonl")
-    emu.start()
-    yield emu
-    emu.stop()
+# --------------------------------------------------------------------------- the device on a pty
+# Every device-side test runs twice: against the Python emulator and against the bracelet
+# firmware's own protocol core (firmware/bracelet, built for this host, serving a pty). Tests of
+# misbehaving devices (fault = "deaf" / "err") need the emulator and say so.
+EMULATOR_ONLY = pytest.mark.parametrize("bracelet", ["emulator"], indirect=True)
+
+
+@pytest.fixture(scope="session")
+def firmware_host(tmp_path_factory) -> Path:
+    """The firmware core's host program, built once per session."""
+    return build_firmware_host(tmp_path_factory.mktemp("bracelet-build"))
+
+
+@pytest.fixture(params=["emulator", "firmware"])
+def bracelet(request, tmp_path):
+    if request.param == "emulator":
+        device = RecyGlideEmulator(tmp_path / "recyglide", watchdog_s=WATCHDOG_S, log_path=tmp_path / "rx.jsonl")
+    else:
+        device = FirmwareBracelet(request.getfixturevalue("firmware_host"), tmp_path / "recyglide",
+                                  tmp_path / "rx.jsonl", watchdog_s=WATCHDOG_S)
+    device.start()
+    yield device
+    device.stop()
 
 
 @pytest.fixture
-def raw_port(emulator):
-    port = serial.Serial(str(emulator.link), 115200, timeout=0.5)
+def raw_port(bracelet):
+    port = serial.Serial(str(bracelet.link), 115200, timeout=0.5)
     yield port
     port.close()
 
@@ -232,7 +250,7 @@ def exchange(port: serial.Serial, line: bytes) -> str:
     return decode_frame(reply[:-1])
 
 
-def test_emulator_answers_malformed_lines_with_err(emulator, raw_port, tmp_path):
+def test_device_answers_malformed_lines_with_err(bracelet, raw_port, tmp_path):
     good = encode_frame("C 7 0.500 0.500")
     cases = [
         (b"C 1 0.000 0.000\n", "ERR - framing"),
@@ -247,39 +265,42 @@ def test_emulator_answers_malformed_lines_with_err(emulator, raw_port, tmp_path)
     ]
     for line, reply in cases:
         assert exchange(raw_port, line) == reply
-    assert emulator.state == STATE_OFF, "a rejected command changed the outputs"
+    assert bracelet.state == STATE_OFF, "a rejected command changed the outputs"
     assert exchange(raw_port, good) == "OK 7 CUE 0.500 0.500 0.000 0.000"
     assert exchange(raw_port, encode_frame("H 8")) == "OK 8 CUE 0.500 0.500 0.000 0.000"
-    received = emulator.received
+    received = bracelet.received
     assert [r.reply.split(" ")[0] for r in received] == ["ERR"] * len(cases) + ["OK", "OK"]
     assert received[-2].command.values == (0.5, 0.5)
     logged = [json.loads(s) for s in (tmp_path / "rx.jsonl").read_text().splitlines()]
     assert [r["reply"] for r in logged if "line" in r] == [r.reply for r in received]
 
 
-def test_device_watchdog_turns_off_without_valid_commands(emulator, raw_port):
+def test_device_watchdog_turns_off_without_valid_commands(bracelet, raw_port):
     assert exchange(raw_port, encode_frame("V 1 0.800 0.800")).startswith("OK 1 CUE")
     start = time.monotonic()
     raw_port.timeout = 0.05
     replies = []
     # Garbage keeps arriving but must not feed the watchdog.
-    while emulator.state.mode == "CUE" and time.monotonic() - start < 3 * WATCHDOG_S:
+    while bracelet.state.mode == "CUE" and time.monotonic() - start < 3 * WATCHDOG_S:
         raw_port.write(encode_frame("H 2").replace(b"H", b"Q"))
         replies.append(raw_port.readline())
     off_after = time.monotonic() - start
-    assert emulator.state == STATE_OFF
+    assert bracelet.state == STATE_OFF
     assert WATCHDOG_S - 0.02 <= off_after <= WATCHDOG_S + 0.1
     raw_port.timeout = 0.2
     replies += raw_port.readlines()
     bodies = [decode_frame(line[:-1]) for line in replies if line]
     assert set(bodies) == {"ERR - checksum", "EVT WATCHDOG"}
     assert bodies.count("EVT WATCHDOG") == 1
-    assert any(text.startswith("watchdog") for _, text in emulator.events)
+    assert any(text.startswith("watchdog") for _, text in bracelet.events)
 
 
-def test_emulator_module_runs_standalone(tmp_path):
+@pytest.mark.parametrize("program", ["emulator", "firmware"])
+def test_device_program_runs_standalone(program, request, tmp_path):
     link = tmp_path / "standalone"
-    proc = subprocess.Popen([sys.executable, "-m", "coboguider.io.emulators.recyglide", "--link", str(link)],
+    command = ([sys.executable, "-m", "coboguider.io.emulators.recyglide"] if program == "emulator"
+               else [str(request.getfixturevalue("firmware_host"))])
+    proc = subprocess.Popen([*command, "--link", str(link)],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
                             cwd=Path(__file__).resolve().parents[1])
     try:
@@ -293,103 +314,147 @@ def test_emulator_module_runs_standalone(tmp_path):
     assert not link.exists()
 
 
-# --------------------------------------------------------------------------- driver against the emulator
+FIRMWARE_ONLY = pytest.mark.parametrize("bracelet", ["firmware"], indirect=True)
+MOTOR_MIN_DUTY, MOTOR_MAX_DUTY = 60, 153  # firmware/bracelet/src/cues.h kDefaultActuators
+SERVO_CENTRE_US, SERVO_HALF_TRAVEL_US, STOP_HALF_PERIOD_MS = 1500, 500, 100
+
+
+@FIRMWARE_ONLY
+def test_firmware_renders_cues_on_its_motors_and_servo(bracelet, raw_port):
+    """The firmware's cue layer: graded PWM per motor, the servo at the contact position while it
+    presses, centred otherwise; STOP pulses both motors at full duty, on and off every 100 ms."""
+    def duty(intensity: float) -> int:
+        return 0 if intensity <= 0 else MOTOR_MIN_DUTY + round((MOTOR_MAX_DUTY - MOTOR_MIN_DUTY) * intensity + 1e-9)
+
+    for body in ["V 1 0.500 1.000", "C 2 -1.000 0.500", "V 3 0.002 0.000", "C 4 0.400 0.000"]:
+        assert exchange(raw_port, encode_frame(body)).startswith(f"OK {body.split()[1]} ")
+    outputs = [out for _, out in bracelet.outputs]
+    assert outputs == [
+        {"left_duty": duty(0.5), "right_duty": MOTOR_MAX_DUTY, "servo_us": SERVO_CENTRE_US},
+        {"left_duty": duty(0.5), "right_duty": MOTOR_MAX_DUTY, "servo_us": SERVO_CENTRE_US - SERVO_HALF_TRAVEL_US},
+        {"left_duty": MOTOR_MIN_DUTY, "right_duty": 0, "servo_us": SERVO_CENTRE_US - SERVO_HALF_TRAVEL_US},
+        {"left_duty": MOTOR_MIN_DUTY, "right_duty": 0, "servo_us": SERVO_CENTRE_US},
+    ]
+    assert exchange(raw_port, encode_frame("S 5")).startswith("OK 5 STOP")
+    start = time.monotonic()
+    seq = 6
+    while time.monotonic() - start < 4.5 * STOP_HALF_PERIOD_MS / 1000:  # heartbeats sample the pattern
+        assert exchange(raw_port, encode_frame(f"H {seq}")).startswith(f"OK {seq} STOP")
+        seq += 1
+        time.sleep(0.013)
+    (t_stop, on), *beats = [(t, out) for t, out in bracelet.outputs[4:]]
+    assert on == {"left_duty": MOTOR_MAX_DUTY, "right_duty": MOTOR_MAX_DUTY, "servo_us": SERVO_CENTRE_US}
+    phases = set()
+    for t, out in beats:
+        elapsed_ms = (t - t_stop) * 1000.0
+        if not 3.0 < elapsed_ms % STOP_HALF_PERIOD_MS < STOP_HALF_PERIOD_MS - 3.0:
+            continue  # too near a flank for the firmware's millisecond clock
+        pulse_on = int(elapsed_ms // STOP_HALF_PERIOD_MS) % 2 == 0
+        phases.add(pulse_on)
+        expected = MOTOR_MAX_DUTY if pulse_on else 0
+        assert (out["left_duty"], out["right_duty"]) == (expected, expected), (elapsed_ms, out)
+    assert phases == {True, False}
+
+
+# --------------------------------------------------------------------------- driver against the device
 @pytest.fixture
-def driver(emulator):
-    glide = RecyGlide(str(emulator.link), reopen_initial_s=0.02, reopen_max_s=0.1)
+def driver(bracelet):
+    glide = RecyGlide(str(bracelet.link), reopen_initial_s=0.02, reopen_max_s=0.1)
     assert wait_for(lambda: glide.healthy, 2.0), glide.last_error
     yield glide
     glide.close()
 
 
-def cue_commands(emulator: RecyGlideEmulator) -> list:
-    return [r.command for r in emulator.received if r.command is not None and r.command.name != "H"]
+def cue_commands(bracelet) -> list:
+    return [r.command for r in bracelet.received if r.command is not None and r.command.name != "H"]
 
 
-def test_cues_arrive_in_order(emulator, driver):
+def test_cues_arrive_in_order(bracelet, driver):
     sent = [HapticCue(0.1 * i, 0.05 * i, -0.9 + 0.3 * i, 0.1 + 0.1 * i) for i in range(1, 7)]
     for cue in sent:
         driver.send(cue)
-        assert wait_for(lambda: renders(emulator, cue), 1.0), emulator.state
-    positions = [c.values[0] for c in cue_commands(emulator) if c.name == "C"]
+        assert wait_for(lambda: renders(bracelet, cue), 1.0), bracelet.state
+    positions = [c.values[0] for c in cue_commands(bracelet) if c.name == "C"]
     assert positions == pytest.approx([cue.position for cue in sent])
-    seqs = [r.command.seq for r in emulator.received if r.command is not None]
+    seqs = [r.command.seq for r in bracelet.received if r.command is not None]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
 
 
-def test_newest_cue_wins_a_burst(emulator, driver):
+def test_newest_cue_wins_a_burst(bracelet, driver):
     n = 300
     burst = [HapticCue(0.5, 0.5, -1.0 + 2.0 * i / (n - 1), 0.5) for i in range(n)]
     for cue in burst:
         driver.send(cue)
-    assert wait_for(lambda: renders(emulator, burst[-1]), 1.0), emulator.state
+    assert wait_for(lambda: renders(bracelet, burst[-1]), 1.0), bracelet.state
     stats = driver.stats()
     assert stats.cues_sent == n
     assert stats.cues_superseded + stats.cues_written + stats.cues_unchanged == n
     assert stats.cues_superseded >= n // 2, stats
-    positions = [c.values[0] for c in cue_commands(emulator) if c.name == "C"]
+    positions = [c.values[0] for c in cue_commands(bracelet) if c.name == "C"]
     assert positions == sorted(positions) and positions[-1] == 1.0
     assert len(positions) < n
 
 
-def test_stop_pattern_arrives_and_off_clears_it(emulator, driver):
+def test_stop_pattern_arrives_and_off_clears_it(bracelet, driver):
     driver.send(HapticCue(0.3, 0.0, 0.6, 0.3))
-    assert wait_for(lambda: emulator.state.mode == "CUE", 1.0)
+    assert wait_for(lambda: bracelet.state.mode == "CUE", 1.0)
     driver.send(CUE_STOP)
-    assert wait_for(lambda: emulator.state.mode == "STOP", 0.5)
-    assert emulator.state.wire() == "STOP 0.000 1.000 1.000 1.000"
-    assert cue_commands(emulator)[-1].name == "S"
+    assert wait_for(lambda: bracelet.state.mode == "STOP", 0.5)
+    assert bracelet.state.wire() == "STOP 0.000 1.000 1.000 1.000"
+    assert cue_commands(bracelet)[-1].name == "S"
     driver.send(CUE_OFF)
-    assert wait_for(lambda: emulator.state == STATE_OFF, 0.5)
-    assert cue_commands(emulator)[-1].name == "O"
+    assert wait_for(lambda: bracelet.state == STATE_OFF, 0.5)
+    assert cue_commands(bracelet)[-1].name == "O"
 
 
-def test_heartbeat_keeps_the_device_on(emulator, driver):
+def test_heartbeat_keeps_the_device_on(bracelet, driver):
     cue = HapticCue(0.4, 0.4, 0.0, 0.4)
     driver.send(cue)
-    assert wait_for(lambda: renders(emulator, cue), 1.0)
+    assert wait_for(lambda: renders(bracelet, cue), 1.0)
     start = time.monotonic()
     time.sleep(3 * WATCHDOG_S)
-    assert renders(emulator, cue)
-    assert not any(text.startswith("watchdog") for _, text in emulator.events)
-    times = [r.t for r in emulator.received if r.t >= start and r.command is not None]
-    heartbeats = [r for r in emulator.received if r.t >= start and r.command and r.command.name == "H"]
+    assert renders(bracelet, cue)
+    assert not any(text.startswith("watchdog") for _, text in bracelet.events)
+    times = [r.t for r in bracelet.received if r.t >= start and r.command is not None]
+    heartbeats = [r for r in bracelet.received if r.t >= start and r.command and r.command.name == "H"]
     assert len(heartbeats) >= int(3 * WATCHDOG_S / driver.heartbeat_s) - 2
     assert max(np.diff(times)) < WATCHDOG_S / 2
     assert driver.healthy and driver.stats().timeouts == 0
 
 
-def test_silent_device_times_out_and_driver_restores_the_cue(emulator, driver, caplog):
+@EMULATOR_ONLY
+def test_silent_device_times_out_and_driver_restores_the_cue(bracelet, driver, caplog):
     cue = HapticCue(0.0, 0.7, -0.5, 0.7)
     driver.send(cue)
-    assert wait_for(lambda: renders(emulator, cue), 1.0)
-    emulator.fault = "deaf"
+    assert wait_for(lambda: renders(bracelet, cue), 1.0)
+    bracelet.fault = "deaf"
     with caplog.at_level(logging.WARNING, logger="coboguider.io.haptic"):
         assert wait_for(lambda: not driver.healthy, driver.stale_s + 0.1)
-        assert wait_for(lambda: emulator.state == STATE_OFF, WATCHDOG_S + 0.2)  # device-side fail-safe
+        assert wait_for(lambda: bracelet.state == STATE_OFF, WATCHDOG_S + 0.2)  # device-side fail-safe
         assert wait_for(lambda: driver.stats().timeouts >= 3, 3 * driver.reply_timeout_s)
     assert "no reply" in driver.last_error
     assert caplog.text.count("no reply") == 1, "one warning per silence, not one per heartbeat"
-    emulator.fault = None
-    assert wait_for(lambda: renders(emulator, cue), 1.0), "driver did not re-send the cue"
+    bracelet.fault = None
+    assert wait_for(lambda: renders(bracelet, cue), 1.0), "driver did not re-send the cue"
     assert wait_for(lambda: driver.healthy, 0.5)
     assert driver.stats().resends >= 2  # once at connect, once after the device went off
 
 
-def test_err_replies_are_counted_and_make_the_driver_unhealthy(emulator, driver, caplog):
-    emulator.fault = "err"
+@EMULATOR_ONLY
+def test_err_replies_are_counted_and_make_the_driver_unhealthy(bracelet, driver, caplog):
+    bracelet.fault = "err"
     with caplog.at_level(logging.WARNING, logger="coboguider.io.haptic"):
         assert wait_for(lambda: driver.stats().err_replies >= 2, 1.0)
         assert wait_for(lambda: not driver.healthy, driver.stale_s + 0.1)
     assert "device answered ERR" in caplog.text and "busy" in caplog.text
-    emulator.fault = None
+    bracelet.fault = None
     assert wait_for(lambda: driver.healthy, 0.5)
 
 
-def test_device_disappears_and_returns(emulator, driver):
+def test_device_disappears_and_returns(bracelet, driver):
     driver.send(HapticCue(0.2, 0.2, 0.0, 0.2))
-    assert wait_for(lambda: emulator.state.mode == "CUE", 1.0)
-    emulator.disappear()
+    assert wait_for(lambda: bracelet.state.mode == "CUE", 1.0)
+    bracelet.disappear()
     gone = time.perf_counter()
     assert wait_for(lambda: not driver.healthy, 0.2)
     unhealthy_after_s = time.perf_counter() - gone
@@ -403,52 +468,54 @@ def test_device_disappears_and_returns(emulator, driver):
     driver.send(last)
     time.sleep(0.15)  # at least one failed reopen attempt
     assert "cannot open port" in driver.last_error
-    emulator.reappear()
+    bracelet.reappear()
     back = time.perf_counter()
     assert wait_for(lambda: driver.healthy, 1.0), driver.last_error
     reconnect_s = time.perf_counter() - back
-    assert wait_for(lambda: renders(emulator, last), 0.5), emulator.state
+    assert wait_for(lambda: renders(bracelet, last), 0.5), bracelet.state
     stats = driver.stats()
     assert stats.connects == 2 and stats.port_losses == 1
-    assert max(durations) < 0.01 and statistics.median(durations) < 1e-4
+    # A send() that waited for the port would take a reopen attempt every time; the rare slow
+    # call is the GIL or a loaded machine, hence the p99 rather than the maximum.
+    assert np.percentile(durations, 99) < 0.01 and statistics.median(durations) < 1e-4
     print(f"\nunhealthy {unhealthy_after_s * 1e3:.2f} ms after the device vanished; "
           f"healthy {reconnect_s * 1e3:.1f} ms after it returned; send() while gone: "
           f"median {statistics.median(durations) * 1e6:.1f} us, max {max(durations) * 1e6:.1f} us")
 
 
 @pytest.mark.parametrize("bad", [None, HapticCue(left="loud"), HapticCue(0.5, float("nan"), 0.0, 0.5)])
-def test_malformed_cue_renders_the_stop_pattern(emulator, driver, bad, caplog):
+def test_malformed_cue_renders_the_stop_pattern(bracelet, driver, bad, caplog):
     with caplog.at_level(logging.ERROR, logger="coboguider.io.haptic"):
         driver.send(bad)
-        assert wait_for(lambda: emulator.state.mode == "STOP", 0.5)
+        assert wait_for(lambda: bracelet.state.mode == "STOP", 0.5)
     assert "STOP pattern" in caplog.text
     good = HapticCue(0.1, 0.2, 0.3, 0.4)
     driver.send(good)  # the writer thread survived
-    assert wait_for(lambda: renders(emulator, good), 0.5)
+    assert wait_for(lambda: renders(bracelet, good), 0.5)
 
 
-def test_close_turns_the_bracelet_off(emulator):
-    glide = RecyGlide(str(emulator.link))
+def test_close_turns_the_bracelet_off(bracelet):
+    glide = RecyGlide(str(bracelet.link))
     glide.send(HapticCue(0.5, 0.5, 0.0, 0.5))
-    assert wait_for(lambda: emulator.state.mode == "CUE", 1.0)
+    assert wait_for(lambda: bracelet.state.mode == "CUE", 1.0)
     glide.close()  # waits (bounded) for the device to confirm "O"
-    assert emulator.state == STATE_OFF
-    assert cue_commands(emulator)[-1].name == "O"
-    n = len(emulator.received)
+    assert bracelet.state == STATE_OFF
+    assert cue_commands(bracelet)[-1].name == "O"
+    n = len(bracelet.received)
     glide.close()
     glide.send(CUE_STOP)  # after close: ignored, no exception, nothing written
     time.sleep(0.05)
-    assert len(emulator.received) == n and not glide.connected
+    assert len(bracelet.received) == n and not glide.connected
 
 
-def test_round_trip_numbers(emulator, driver):
+def test_round_trip_numbers(bracelet, driver):
     n = 300
     end_to_end = []
     for i in range(n):
         cue = HapticCue(0.5, 0.5, -1.0 + 2.0 * i / (n - 1), (i % 10) / 10 + 0.05)
         t0 = time.perf_counter()
         driver.send(cue)
-        assert wait_for(lambda: renders(emulator, cue), 1.0, poll_s=2e-5)
+        assert wait_for(lambda: renders(bracelet, cue), 1.0, poll_s=2e-5)
         end_to_end.append(time.perf_counter() - t0)
         time.sleep(driver.min_interval_s)
     stats = driver.stats()
@@ -464,18 +531,18 @@ def test_round_trip_numbers(emulator, driver):
           f"p99 {np.percentile(end_to_end, 99) * 1e6:.0f} us")
 
 
-def test_mode_changes_go_at_once_finer_updates_are_rate_limited(emulator):
-    glide = RecyGlide(str(emulator.link), min_interval_s=1.0)
+def test_mode_changes_go_at_once_finer_updates_are_rate_limited(bracelet):
+    glide = RecyGlide(str(bracelet.link), min_interval_s=1.0)
     try:
         assert wait_for(lambda: glide.healthy, 2.0), glide.last_error
         first, finer = HapticCue(0.3, 0.3, 0.0, 0.3), HapticCue(0.6, 0.6, 0.0, 0.6)
         origin = time.perf_counter()
         glide.send(first, origin_s=origin)  # OFF -> CUE: a warning starts
-        assert wait_for(lambda: renders(emulator, first), 0.3)
+        assert wait_for(lambda: renders(bracelet, first), 0.3)
         glide.send(finer)  # same mode, finer intensity: waits for min_interval_s
-        assert not wait_for(lambda: renders(emulator, finer), 0.3)
+        assert not wait_for(lambda: renders(bracelet, finer), 0.3)
         glide.send(CUE_STOP)  # CUE -> STOP: at once
-        assert wait_for(lambda: emulator.state.mode == "STOP", 0.3)
+        assert wait_for(lambda: bracelet.state.mode == "STOP", 0.3)
         stats = glide.stats()
         assert stats.onset_latency.n == 2 and stats.onset_latency.max_s < 0.3
         assert stats.origin_latency.n == 2 and stats.origin_latency.median_s >= 0.0

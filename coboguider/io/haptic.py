@@ -1,6 +1,8 @@
-"""RecyGlide haptic bracelet driver over serial (Bluetooth SPP) with pyserial.
+"""Haptic bracelet driver over serial (Bluetooth SPP or USB) with pyserial.
 
-Wire protocol: see ``docs/haptic-protocol.md``. Every frame is one ASCII line
+Wire protocol: CoboGuider's own haptic protocol, ``docs/haptic-protocol.md`` (spoken by the
+bracelet firmware in ``firmware/bracelet`` and by the emulator; the RecyGlide of the paper, after
+which the driver class is named, does not publish its firmware command set). Every frame is one ASCII line
 ``$<body>*<HH>\\n`` where ``HH`` is the XOR of the body's bytes in upper-case hex.
 
 The driver never blocks its caller: :meth:`RecyGlide.send` writes a cue that is

@@ -1,4 +1,6 @@
-"""RecyGlide bracelet emulator on a pseudo-terminal (protocol level, see docs/haptic-protocol.md).
+"""Haptic bracelet emulator on a pseudo-terminal, speaking CoboGuider's haptic protocol
+(docs/haptic-protocol.md; the protocol is CoboGuider's own, not the RecyGlide's unpublished firmware
+command set: the module is named after the paper's bracelet it stands in for).
 
 The emulator owns the master side of a pty; clients open the slave path (or a
 symlink to it) with pyserial as a real device. It parses frames strictly, answers
@@ -18,6 +20,7 @@ Run standalone::
 
 from __future__ import annotations
 
+import abc
 import argparse
 import json
 import logging
@@ -30,6 +33,7 @@ import time
 import tty
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import IO
 
 from coboguider.io.haptic import MAX_FRAME_BYTES, FrameError, decode_frame, encode_frame, format_unit
 
@@ -150,8 +154,41 @@ class Received:
     state: DeviceState
 
 
-class RecyGlideEmulator:
-    """A RecyGlide on a pty, served by a thread.
+class PtyBracelet(abc.ABC):
+    """A device speaking the haptic protocol on a pty: its life cycle (``start`` a pty at the
+    link, ``disappear`` like a bracelet out of range, ``reappear``, ``stop``) and its log file."""
+
+    _log_file: IO[str] | None = None
+
+    @abc.abstractmethod
+    def start(self) -> str:
+        """Serve on a new pty (symlinked at the link); returns the slave path."""
+
+    @abc.abstractmethod
+    def disappear(self) -> None:
+        """Stop serving, close the pty, remove the symlink."""
+
+    def reappear(self) -> str:
+        """Come back with a new pty (at the same symlink); outputs start off."""
+        return self.start()
+
+    def stop(self) -> None:
+        """Disappear for good and close the log file."""
+        self.disappear()
+        if self._log_file is not None:
+            self._log_file.close()
+            self._log_file = None
+
+    def __enter__(self) -> PtyBracelet:
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+class RecyGlideEmulator(PtyBracelet):
+    """A bracelet speaking the haptic protocol on a pty, served by a thread.
 
     Args:
         link: optional path to symlink to the pty's slave device (replaced atomically).
@@ -210,24 +247,6 @@ class RecyGlideEmulator:
         os.close(self._master)
         os.close(self._slave)
         self._event("gone")
-
-    def reappear(self) -> str:
-        """Come back with a new pty (at the same symlink); outputs start off."""
-        return self.start()
-
-    def stop(self) -> None:
-        """Disappear for good and close the log file."""
-        self.disappear()
-        if self._log_file is not None:
-            self._log_file.close()
-            self._log_file = None
-
-    def __enter__(self) -> RecyGlideEmulator:
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     # ------------------------------------------------------------------ inspection
     @property

@@ -12,9 +12,10 @@ import math
 import sys
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 from coboguider.field import IsoSeparation
+from coboguider.kinematics.ur_models import MODELS, ModelName, URModel, ur_model
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -103,12 +104,15 @@ class RobotConfig:
     """The robot and how CoboGuider talks to it.
 
     Attributes:
+        model: the robot model, ``"ur10"`` (CB3) or ``"ur10e"`` (e-Series): kinematics,
+            collision shapes, joint limits and default RTDE rate (:mod:`coboguider.kinematics.ur_models`).
         links: monitored links (subset of :data:`UR10_LINKS`).
         tool: optional tool/payload shape, monitored as link ``"tool"``.
         tcp_xyz_m: tool centre point in ``tool0``, m (the paper's TCP-only baseline watches it).
         tcp_only: monitor the TCP point only, the paper's method, instead of the whole arm.
         host: robot controller address (ur_rtde).
-        frequency_hz: RTDE output frequency, Hz (125 for CB3, 500 for e-Series).
+        frequency_hz: RTDE output frequency, Hz; unset: the model's rate (125 CB3, 500 e-Series).
+            A CB3 streams at most 125 Hz: more is a configuration error.
         reaction: what a STOP does: ``"stop_j"``, ``"speed_stop"``, ``"protective_stop"`` or
             ``"observe"`` (never command the robot; for programs run from the pendant).
         speed_scaling: scale the speed slider with the level.
@@ -116,16 +120,27 @@ class RobotConfig:
         call_deadline_s: deadline of every blocking robot call, s.
     """
 
+    model: ModelName = "ur10e"
     links: tuple[str, ...] = UR10_LINKS
     tool: ToolShape | None = None
     tcp_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tcp_only: bool = False
     host: str = "127.0.0.1"
-    frequency_hz: float = 500.0
+    frequency_hz: float | None = None
     reaction: str = "stop_j"
     speed_scaling: bool = False
     warn_speed_fraction: float = 0.3
     call_deadline_s: float = 0.5
+
+    @property
+    def ur_model(self) -> URModel:
+        """The published data of :attr:`model`."""
+        return ur_model(self.model)
+
+    @property
+    def rtde_frequency_hz(self) -> float:
+        """The RTDE rate to ask for, Hz: :attr:`frequency_hz`, or the model's rate when unset."""
+        return self.ur_model.rtde_frequency_hz if self.frequency_hz is None else self.frequency_hz
 
 
 @dataclass(frozen=True)
@@ -306,6 +321,8 @@ def validate(cfg: CellConfig) -> None:
         raise ConfigError("safety.d_hmax_m: must not be smaller than safety.psd_m")
     _choice(s.psd_mode, "safety.psd_mode")
     r = cfg.robot
+    if r.model not in MODELS:
+        raise ConfigError(f"robot.model: must be one of {', '.join(MODELS)}, got {r.model!r}")
     if not r.links and r.tool is None and not r.tcp_only:
         raise ConfigError("robot.links: no link to monitor")
     for link in r.links:
@@ -315,7 +332,13 @@ def validate(cfg: CellConfig) -> None:
         raise ConfigError("robot.links: a link is listed twice")
     _vector(r.tcp_xyz_m, 3, "robot.tcp_xyz_m")
     _choice(r.reaction, "robot.reaction")
-    _positive(r.frequency_hz, "robot.frequency_hz")
+    if r.frequency_hz is not None:
+        _positive(r.frequency_hz, "robot.frequency_hz")
+        if r.frequency_hz > r.ur_model.rtde_frequency_hz:
+            raise ConfigError(
+                f"robot.frequency_hz: a {r.ur_model.label} controller streams RTDE at up to "
+                f"{r.ur_model.rtde_frequency_hz:g} Hz, got {r.frequency_hz:g} (wrong robot.model?)"
+            )
     _positive(r.call_deadline_s, "robot.call_deadline_s")
     if not 0.01 <= r.warn_speed_fraction <= 1.0:
         raise ConfigError("robot.warn_speed_fraction: must be in [0.01, 1]")
@@ -369,6 +392,10 @@ def _coerce(value: Any, kind: Any, key: str) -> Any:
         if not isinstance(value, list):
             raise ConfigError(f"{key}: expected a list, got {value!r}")
         return tuple(_coerce(v, args[0], key) for v in value)
+    if get_origin(kind) is Literal:
+        if value not in args:
+            raise ConfigError(f"{key}: must be one of {', '.join(map(str, args))}, got {value!r}")
+        return value
     if args:  # Optional[X]
         return _coerce(value, args[0], key)
     if kind is bool:

@@ -392,7 +392,7 @@ def link_config(config: CellConfig):
     from coboguider.io.robot import URLinkConfig
 
     r = config.robot
-    return URLinkConfig(host=r.host, frequency_hz=r.frequency_hz, reaction=r.reaction,
+    return URLinkConfig(host=r.host, frequency_hz=r.rtde_frequency_hz, reaction=r.reaction,
                         stale_limit_s=config.safety.stale_limit_s, call_deadline_s=r.call_deadline_s)
 
 

@@ -54,6 +54,9 @@ def _table():
         (lambda t: t["live"].update(cpus=[-1]), "live.cpus"),
         (lambda t: t["live"].update(cpus=1), "live.cpus: expected a list"),
         (lambda t: t["live"].update(poll=True), "unknown key live.poll"),
+        (lambda t: t["robot"].update(model="ur5"), "robot.model: must be one of ur10, ur10e, got 'ur5'"),
+        (lambda t: t["robot"].update(model="ur10", frequency_hz=500.0),
+         "robot.frequency_hz: a UR10 \\(CB3\\) controller streams RTDE at up to 125 Hz, got 500"),
     ],
 )
 def test_invalid_configuration_names_the_key(edit, message):
@@ -79,3 +82,13 @@ def test_tool_and_several_bodies_parse():
     cfg = parse_config(table)
     assert cfg.robot.tool.size_m == (0.03, 0.2)
     assert [b.name for b in cfg.bodies] == ["hand", "elbow"]
+
+
+def test_robot_model_sets_the_default_rtde_rate():
+    table = _table()
+    assert parse_config(table).robot.rtde_frequency_hz == 500.0  # the default UR10e
+    table["robot"].update(model="ur10")
+    cb3 = parse_config(table).robot
+    assert (cb3.model, cb3.rtde_frequency_hz, cb3.ur_model.controller_major) == ("ur10", 125.0, 3)
+    table["robot"].update(frequency_hz=100.0)
+    assert parse_config(table).robot.rtde_frequency_hz == 100.0

@@ -178,13 +178,37 @@ def test_stream_matches_trajectory(ramp_emulator):
 
 
 def test_cb3_streams_at_125_hz():
-    proc = start_emulator("127.0.0.46", "--controller-major", "3")
+    proc = start_emulator("127.0.0.46", "--model", "ur10")
     try:
         with connected("127.0.0.46", reaction="observe") as robot:
             states = collect(robot, 0.4)
     finally:
         stop_emulator(proc)
     assert float(np.median(np.diff([t for t, _ in states]))) == pytest.approx(0.008, abs=1e-6)
+
+
+@pytest.mark.parametrize("model, host", [("ur10", "127.0.0.121"), ("ur10e", "127.0.0.122")])
+def test_emulator_reports_the_models_calibrated_tcp_pose(model, host, tmp_path):
+    import rtde_receive
+
+    from coboguider.kinematics.ur_models import MODELS, dh_flange_pose
+
+    q = np.array([0.3, -1.2, 1.4, -1.0, -1.5, 0.2])
+    still = tmp_path / "still.csv"
+    np.savetxt(still, [[0.0, *q], [1.0, *q]], delimiter=",", header="t,q0,q1,q2,q3,q4,q5")
+    proc = start_emulator(host, "--model", model, "--trajectory", str(still))
+    try:
+        receive = rtde_receive.RTDEReceiveInterface(host)
+        reported_q, pose = np.array(receive.getActualQ()), np.array(receive.getActualTCPPose())
+        receive.disconnect()
+    finally:
+        stop_emulator(proc)
+    np.testing.assert_allclose(reported_q, q, atol=1e-9)
+    nominal = dh_flange_pose(MODELS[model].dh, q)[:3, 3]
+    # the emulated factory calibration: a few mm from nominal DH, as on a real controller
+    assert 1e-4 < np.linalg.norm(pose[:3] - nominal) < 0.003
+    other = dh_flange_pose(MODELS["ur10e" if model == "ur10" else "ur10"].dh, q)[:3, 3]
+    assert np.linalg.norm(pose[:3] - other) > 0.02
 
 
 def test_read_refuses_repeated_sample(ramp_emulator, caplog):

@@ -1,9 +1,13 @@
-"""Protocol-level emulator of a UR10 controller for the real ``ur_rtde`` client.
+"""Protocol-level emulator of a UR10 (CB3) or UR10e controller for the real ``ur_rtde`` client.
 
 Run it as its own process (ur_rtde's constructors hold the GIL while they block)::
 
     python -m coboguider.io.emulators.ur_controller --host 127.0.0.1 \
-        [--frequency 500] [--trajectory FILE.csv] [--controller-major 5]
+        [--model ur10e] [--frequency 500] [--trajectory FILE.csv] [--tcp X Y Z]
+
+``--model ur10`` plays a CB3 (PolyScope 3, 125 Hz), ``ur10e`` an e-Series (PolyScope 5,
+500 Hz). ``actual_TCP_pose`` / ``target_TCP_pose`` come from the model's DH kinematics with an
+emulated factory calibration (``kinematics.FACTORY_CALIBRATION``), in the controller's ``base``.
 
 It serves, on ``--host``:
 
@@ -44,10 +48,13 @@ from __future__ import annotations
 import argparse
 import logging
 
+import numpy as np
+
 from coboguider.io.emulators.ur_controller.controller import Controller
 from coboguider.io.emulators.ur_controller.kinematics import (
-    UR10_SPEED_LIMITS_RAD_S, JointTrajectory, default_trajectory, load_trajectory_csv)
+    UR10_SPEED_LIMITS_RAD_S, JointTrajectory, calibrated_dh, default_trajectory, load_trajectory_csv)
 from coboguider.io.emulators.ur_controller.servers import Emulator
+from coboguider.kinematics.ur_models import MODELS, UR10E, ur_model
 
 __all__ = ["Controller", "Emulator", "JointTrajectory", "UR10_SPEED_LIMITS_RAD_S", "default_trajectory",
            "load_trajectory_csv", "main"]
@@ -59,11 +66,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frequency", type=float, default=None,
                         help="controller frequency, Hz (default 500 e-Series, 125 CB3)")
     parser.add_argument("--trajectory", help="CSV t,q0..q5 (s, rad) played in a loop")
-    parser.add_argument("--controller-major", type=int, default=5, help="controller major version (3 = CB3)")
+    parser.add_argument("--model", choices=sorted(MODELS), default=UR10E.name,
+                        help="robot model: ur10 (CB3, PolyScope 3, 125 Hz) or ur10e (e-Series, PolyScope 5, 500 Hz)")
+    parser.add_argument("--tcp", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
+                        help="TCP in the flange frame, m, as set on the pendant (default the flange)")
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    frequency = args.frequency or (500.0 if args.controller_major > 3 else 125.0)
+    model = ur_model(args.model)
+    frequency = args.frequency or model.rtde_frequency_hz
     trajectory = load_trajectory_csv(args.trajectory) if args.trajectory else default_trajectory()
-    Emulator(args.host, Controller(trajectory, frequency), args.controller_major).run()
+    controller = Controller(trajectory, frequency, dh=calibrated_dh(model), tcp_m=np.asarray(args.tcp))
+    Emulator(args.host, controller, model.controller_major).run()
 

@@ -9,8 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coboguider.io.emulators.ur_controller.kinematics import (
-    UR10_SPEED_LIMITS_RAD_S, JointTrajectory, tcp_pose, trapezoid, trapezoid_position)
+    UR10_SPEED_LIMITS_RAD_S, JointTrajectory, calibrated_dh, tcp_pose, trapezoid, trapezoid_position)
 from coboguider.io.emulators.ur_controller.wire import OUTPUT_TYPES
+from coboguider.kinematics.ur_models import DH, UR10E
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +47,8 @@ class Controller:
 
     trajectory: JointTrajectory
     frequency_hz: float
+    dh: DH = field(default_factory=lambda: calibrated_dh(UR10E))
+    tcp_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     lock: threading.RLock = field(default_factory=threading.RLock)
     tick: threading.Condition = field(init=False)
     ticks: int = 0
@@ -67,6 +70,7 @@ class Controller:
     reg_offset_float: int = 0
     inputs: dict = field(default_factory=dict)
     outputs: dict = field(default_factory=dict)
+    pose_of_q: tuple[bytes, list[float]] = field(default=(b"", []), init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.tick = threading.Condition(self.lock)
@@ -84,6 +88,14 @@ class Controller:
             return RUNTIME_STOPPED
         return RUNTIME_PAUSED if self.script_paused or self.safety_mode != SAFETY_NORMAL else RUNTIME_PLAYING
 
+    def tcp_pose(self) -> list[float]:
+        """``actual_TCP_pose`` at the current ``q`` (computed once per position: every client and
+        both TCP fields of a tick share it)."""
+        key = self.q.tobytes()
+        if self.pose_of_q[0] != key:
+            self.pose_of_q = (key, tcp_pose(self.dh, self.q, self.tcp_m))
+        return self.pose_of_q[1]
+
     def field_value(self, name: str):
         """Value of output field ``name`` in UR's documented type."""
         if name == "timestamp":
@@ -93,7 +105,7 @@ class Controller:
         if name in ("actual_qd", "target_qd"):
             return list(self.qd)
         if name in ("actual_TCP_pose", "target_TCP_pose"):
-            return tcp_pose(self.q)
+            return self.tcp_pose()
         if name == "robot_mode":
             return self.robot_mode
         if name in ("safety_mode", "safety_status"):

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+import pinocchio as pin
+
+from coboguider.kinematics.ur_models import DH, URModel, dh_flange_pose
 
 UR10_SPEED_LIMITS_RAD_S = np.array([2.094, 2.094, 3.142, 3.142, 3.142, 3.142])
 """UR10 joint speed limits, rad/s (120 deg/s base/shoulder, 180 deg/s the others)."""
@@ -73,24 +76,36 @@ def default_trajectory() -> JointTrajectory:
     return JointTrajectory(t, q)
 
 
-_UR10_DH = (  # d, a, alpha (m, m, rad)
-    (0.1273, 0.0, math.pi / 2), (0.0, -0.612, 0.0), (0.0, -0.5723, 0.0),
-    (0.163941, 0.0, math.pi / 2), (0.1157, 0.0, -math.pi / 2), (0.0922, 0.0, 0.0))
+FACTORY_CALIBRATION = {  # per DH row: delta d (m), delta a (m), delta theta (rad)
+    "d_m": (0.0004, 0.0, 0.0, -0.0006, 0.0005, -0.0003),
+    "a_m": (0.0, 0.0008, -0.0007, 0.0, 0.0, 0.0),
+    "theta_offset_rad": (0.0006, -0.0009, 0.0011, -0.0008, 0.0007, 0.0),
+}
+"""The emulated robot's factory calibration: offsets from UR's nominal DH parameters.
+
+Each real controller's kinematics is calibrated at the factory and ``actual_TCP_pose`` uses the
+calibrated values, so it differs from nominal forward kinematics by a few millimetres (here up
+to ~3 mm over the workspace), as a real controller's does."""
 
 
-def tcp_pose(q: np.ndarray) -> list[float]:
-    """UR10 flange pose in the base frame from the DH model: x, y, z (m), rotation vector (rad)."""
-    T = np.eye(4)
-    for qi, (d, a, alpha) in zip(q, _UR10_DH):
-        ct, st, ca, sa = math.cos(qi), math.sin(qi), math.cos(alpha), math.sin(alpha)
-        T = T @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
-                          [0, sa, ca, d], [0, 0, 0, 1]])
-    R = T[:3, :3]
-    angle = math.acos(max(-1.0, min(1.0, (np.trace(R) - 1) / 2)))
-    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    n = np.linalg.norm(axis)
-    rotvec = axis / n * angle if n > 1e-9 else np.zeros(3)
-    return [*T[:3, 3], *rotvec]
+def calibrated_dh(model: URModel) -> DH:
+    """The nominal DH parameters of ``model`` with :data:`FACTORY_CALIBRATION` added."""
+    nominal = model.dh
+    return replace(nominal, **{key: tuple(np.add(getattr(nominal, key), delta))
+                               for key, delta in FACTORY_CALIBRATION.items()})
+
+
+def tcp_pose(dh: DH, q: np.ndarray, tcp_m: np.ndarray) -> list[float]:
+    """The TCP pose in ``base`` as RTDE's ``actual_TCP_pose``: x, y, z (m), rotation vector (rad).
+
+    Args:
+        dh: the controller's (calibrated) DH parameters.
+        q: joint positions, rad.
+        tcp_m: the TCP in the flange frame, m (the pendant's TCP setting).
+    """
+    flange = dh_flange_pose(dh, q)
+    rotation = flange[:3, :3]
+    return [*(rotation @ tcp_m + flange[:3, 3]), *pin.log3(rotation)]
 
 
 def trapezoid(distance: float, v_max: float, a_max: float) -> tuple[float, float, float]:

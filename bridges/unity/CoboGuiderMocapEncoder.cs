@@ -1,0 +1,257 @@
+// CoboGuider mocap datagrams (docs/mocap-protocol.md): encoder and UDP sender, shared by the Unity
+// script (CoboGuiderMocapSender.cs) and the console sender (bridges/console). Plain C# 6 and .NET
+// base classes only, so the same file compiles in Unity and with Mono's mcs.
+//
+// Units: metres, metres per second, nanoseconds of the sender's monotonic clock. Positions,
+// orientations and velocities are in the right-handed mocap frame (see UnityToMocap).
+using System;
+using System.Collections.Generic;
+using System.Diagnostics;
+using System.Globalization;
+using System.IO;
+using System.Net;
+using System.Net.Sockets;
+using System.Security.Cryptography;
+using System.Text;
+
+namespace CoboGuider
+{
+    /// One sample of one tracked body part.
+    public struct MocapPose
+    {
+        public byte Body;          // body-part id (0 hand, 1 forearm, 2 elbow, 3 head by default)
+        public uint Seq;           // per (socket, body) counter, wraps at 2^32
+        public ulong TimeNs;       // when the tracker sampled the pose, ns, sender monotonic clock
+        public double[] Position;  // x, y, z, m, mocap frame
+        public double[] Rotation;  // unit quaternion x, y, z, w, mocap frame
+        public double[] Velocity;  // vx, vy, vz, m/s, mocap frame; null: not sent
+        public bool Optical;       // optical fix (false: IMU-only dead reckoning)
+    }
+
+    /// A signing key: its id (carried in every datagram) and its 32 secret bytes.
+    public sealed class MocapKey
+    {
+        public readonly byte Id;
+        public readonly byte[] Secret;
+
+        public MocapKey(byte id, byte[] secret)
+        {
+            if (secret.Length != 32) throw new ArgumentException("a mocap key has 32 bytes");
+            Id = id;
+            Secret = secret;
+        }
+
+        /// The keys of a key file: "<key_id> <64 hex chars>" per line, '#' comments, blank lines.
+        public static List<MocapKey> ReadFile(string path)
+        {
+            var keys = new List<MocapKey>();
+            int number = 0;
+            foreach (var raw in File.ReadAllLines(path, Encoding.UTF8))
+            {
+                number++;
+                var line = raw.Trim();
+                if (line.Length == 0 || line.StartsWith("#")) continue;
+                var fields = line.Split((char[])null, StringSplitOptions.RemoveEmptyEntries);
+                int id;
+                if (fields.Length != 2 || !int.TryParse(fields[0], NumberStyles.None, CultureInfo.InvariantCulture, out id)
+                    || id > 255 || fields[1].Length != 64)
+                    throw new FormatException(path + ":" + number + ": expected '<key_id 0..255> <64 hex chars>'");
+                var secret = new byte[32];
+                for (int i = 0; i < 32; i++)
+                    secret[i] = byte.Parse(fields[1].Substring(2 * i, 2), NumberStyles.HexNumber, CultureInfo.InvariantCulture);
+                keys.Add(new MocapKey((byte)id, secret));
+            }
+            if (keys.Count == 0) throw new FormatException(path + ": no key");
+            return keys;
+        }
+    }
+
+    public static class MocapEncoder
+    {
+        public const byte VersionUnsigned = 1;  // CRC-32 protected
+        public const byte VersionSigned = 2;    // HMAC-SHA256 tag (first 16 bytes)
+        public const int TagBytes = 16;
+        const byte FlagVelocity = 0x01;
+        const byte FlagOptical = 0x02;
+        static readonly uint[] CrcTable = BuildCrcTable();
+
+        /// The binary datagram: version 2 signed with key, or version 1 (CRC-32) when key is null.
+        public static byte[] EncodeBinary(MocapPose pose, MocapKey key)
+        {
+            var body = Header(pose, key);
+            var trailer = key == null ? LittleEndian(Crc32(body)) : Tag(key, body);
+            var datagram = new byte[body.Length + trailer.Length];
+            Buffer.BlockCopy(body, 0, datagram, 0, body.Length);
+            Buffer.BlockCopy(trailer, 0, datagram, body.Length, trailer.Length);
+            return datagram;
+        }
+
+        /// The JSON datagram (UTF-8): version 2 with "key_id" and "mac", or version 1 when key is null.
+        public static byte[] EncodeJson(MocapPose pose, MocapKey key)
+        {
+            var s = new StringBuilder(256);
+            s.Append("{\"magic\":\"CGMC\",\"version\":").Append(key == null ? VersionUnsigned : VersionSigned);
+            if (key != null) s.Append(",\"key_id\":").Append(key.Id.ToString(CultureInfo.InvariantCulture));
+            s.Append(",\"seq\":").Append(pose.Seq.ToString(CultureInfo.InvariantCulture));
+            s.Append(",\"t_ns\":").Append(pose.TimeNs.ToString(CultureInfo.InvariantCulture));
+            s.Append(",\"body\":").Append(pose.Body.ToString(CultureInfo.InvariantCulture));
+            s.Append(",\"pos\":"); AppendArray(s, pose.Position);
+            s.Append(",\"quat\":"); AppendArray(s, pose.Rotation);
+            s.Append(",\"optical\":").Append(pose.Optical ? "true" : "false");
+            if (pose.Velocity != null) { s.Append(",\"vel\":"); AppendArray(s, pose.Velocity); }
+            if (key != null) s.Append(",\"mac\":\"").Append(Hex(Tag(key, Header(pose, key)))).Append('"');
+            return Encoding.UTF8.GetBytes(s.Append('}').ToString());
+        }
+
+        /// A number as JSON with round-trip precision, culture independent ("R": 0.1 stays 0.1).
+        public static string JsonNumber(double x)
+        {
+            if (double.IsNaN(x) || double.IsInfinity(x)) return x.ToString(CultureInfo.InvariantCulture);  // rejected by the receiver
+            var text = x.ToString("R", CultureInfo.InvariantCulture);
+            // .NET Framework's and Mono's "R" can miss by one unit in the last place; G17 never does.
+            if (double.Parse(text, NumberStyles.Float, CultureInfo.InvariantCulture) != x)
+                text = x.ToString("G17", CultureInfo.InvariantCulture);
+            return text.Contains("E") || text.Contains(".") ? text : text + ".0";
+        }
+
+        /// Nanoseconds of a monotonic clock (never wall-clock time, which jumps).
+        public static ulong MonotonicNs()
+        {
+            return (ulong)(Stopwatch.GetTimestamp() * (1000000000.0 / Stopwatch.Frequency));
+        }
+
+        /// Unity is left-handed (x right, y up, z forward): swap y and z to get a right-handed frame.
+        public static void UnityToMocap(double[] unityPosition, double[] unityRotation, out double[] position, out double[] rotation)
+        {
+            position = new[] { unityPosition[0], unityPosition[2], unityPosition[1] };
+            rotation = new[] { -unityRotation[0], -unityRotation[2], -unityRotation[1], unityRotation[3] };
+        }
+
+        /// CRC-32 (IEEE 802.3 / zlib): CRC of the ASCII bytes "123456789" is 0xCBF43926.
+        public static uint Crc32(byte[] data)
+        {
+            uint c = 0xFFFFFFFFu;
+            foreach (var b in data) c = CrcTable[(c ^ b) & 0xFF] ^ (c >> 8);
+            return c ^ 0xFFFFFFFFu;
+        }
+
+        // Everything before the CRC or tag: magic, version, flags, body, reserved/key id, seq, t_ns, p, q[, v].
+        static byte[] Header(MocapPose pose, MocapKey key)
+        {
+            var ms = new MemoryStream(112);
+            var w = new BinaryWriter(ms);  // little-endian on every platform
+            w.Write(new byte[] { 0x43, 0x47, 0x4D, 0x43 });
+            w.Write(key == null ? VersionUnsigned : VersionSigned);
+            w.Write((byte)((pose.Velocity != null ? FlagVelocity : 0) | (pose.Optical ? FlagOptical : 0)));
+            w.Write(pose.Body);
+            w.Write(key == null ? (byte)0 : key.Id);
+            w.Write(pose.Seq);
+            w.Write(pose.TimeNs);
+            foreach (var x in pose.Position) w.Write(x);
+            foreach (var x in pose.Rotation) w.Write(x);
+            if (pose.Velocity != null) foreach (var x in pose.Velocity) w.Write(x);
+            w.Flush();
+            return ms.ToArray();
+        }
+
+        static byte[] Tag(MocapKey key, byte[] signed)
+        {
+            using (var hmac = new HMACSHA256(key.Secret))
+            {
+                var tag = new byte[TagBytes];
+                Buffer.BlockCopy(hmac.ComputeHash(signed), 0, tag, 0, TagBytes);
+                return tag;
+            }
+        }
+
+        static byte[] LittleEndian(uint value)
+        {
+            var b = BitConverter.GetBytes(value);
+            if (!BitConverter.IsLittleEndian) Array.Reverse(b);
+            return b;
+        }
+
+        static string Hex(byte[] bytes)
+        {
+            var s = new StringBuilder(2 * bytes.Length);
+            foreach (var b in bytes) s.Append(b.ToString("x2", CultureInfo.InvariantCulture));
+            return s.ToString();
+        }
+
+        static void AppendArray(StringBuilder s, double[] values)
+        {
+            s.Append('[');
+            for (int i = 0; i < values.Length; i++) s.Append(i > 0 ? "," : "").Append(JsonNumber(values[i]));
+            s.Append(']');
+        }
+
+        static uint[] BuildCrcTable()
+        {
+            var t = new uint[256];
+            for (uint i = 0; i < 256; i++)
+            {
+                uint c = i;
+                for (int k = 0; k < 8; k++) c = (c & 1) != 0 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+                t[i] = c;
+            }
+            return t;
+        }
+    }
+
+    /// Sends poses from one UDP socket (kept for the whole run), one sequence counter per body.
+    public sealed class MocapSender : IDisposable
+    {
+        readonly UdpClient udp;
+        readonly IPEndPoint target;
+        readonly Dictionary<byte, uint> nextSeq = new Dictionary<byte, uint>();
+        public readonly bool Json;
+        public readonly MocapKey Key;  // null: unsigned version 1
+
+        /// localPort 0 picks a free port; keep the sender (and so the port) for the whole run.
+        public MocapSender(string host, int port, bool json, MocapKey key, int localPort = 0, uint firstSeq = 0)
+        {
+            udp = new UdpClient(new IPEndPoint(IPAddress.Any, localPort));
+            target = new IPEndPoint(IPAddress.Parse(host), port);
+            Json = json;
+            Key = key;
+            FirstSeq = firstSeq;
+        }
+
+        public uint FirstSeq { get; private set; }
+
+        /// Number the pose (its body's next sequence number), encode and send it; the numbered pose.
+        public MocapPose Send(MocapPose pose)
+        {
+            pose = Number(pose);
+            SendRaw(Encode(pose));
+            return pose;
+        }
+
+        /// The pose with its body's next sequence number (counted as used).
+        public MocapPose Number(MocapPose pose)
+        {
+            uint seq;
+            if (!nextSeq.TryGetValue(pose.Body, out seq)) seq = FirstSeq;
+            pose.Seq = seq;
+            nextSeq[pose.Body] = unchecked(seq + 1);
+            return pose;
+        }
+
+        /// The datagram of a numbered pose in this sender's format and version.
+        public byte[] Encode(MocapPose pose)
+        {
+            return Json ? MocapEncoder.EncodeJson(pose, Key) : MocapEncoder.EncodeBinary(pose, Key);
+        }
+
+        /// Send bytes as they are (for bring-up and fault tests).
+        public void SendRaw(byte[] datagram)
+        {
+            udp.Send(datagram, datagram.Length, target);
+        }
+
+        public void Dispose()
+        {
+            udp.Close();
+        }
+    }
+}

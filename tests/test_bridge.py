@@ -1,0 +1,151 @@
+"""The C# mocap bridge (bridges/): the console sender, compiled with Mono's mcs and run with mono,
+against the real receiver on a real UDP socket; the signed (version 2) datagrams it writes checked
+against the agreed wire format on a plain socket."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+import math
+import socket
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coboguider.io.mocap import MocapReceiver, Reason
+from support import wait_for
+
+BRIDGES = Path(__file__).resolve().parents[1] / "bridges"
+SOURCES = [BRIDGES / "console" / "CoboGuiderMocapConsole.cs", BRIDGES / "unity" / "CoboGuiderMocapEncoder.cs"]
+KEY_ID, KEY = 7, bytes(range(32))
+
+
+@pytest.fixture(scope="session")
+def console_sender(tmp_path_factory) -> Path:
+    """The console sender, compiled once per session."""
+    exe = tmp_path_factory.mktemp("bridge-build") / "CoboGuiderMocapConsole.exe"
+    subprocess.run(["mcs", "-warnaserror", f"-out:{exe}", *map(str, SOURCES)], check=True,
+                   capture_output=True, text=True)
+    return exe
+
+
+@pytest.fixture
+def key_file(tmp_path) -> Path:
+    path = tmp_path / "cell.key"
+    path.write_text(f"# test key\n\n{KEY_ID} {KEY.hex()}\n")
+    path.chmod(0o600)
+    return path
+
+
+def run_sender(exe: Path, port: int, *args: str) -> list[list[str]]:
+    """Run the console sender to 127.0.0.1:port; the lines it printed, split in fields."""
+    done = subprocess.run(["mono", str(exe), "--to", f"127.0.0.1:{port}", *args], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    return [line.split() for line in done.stdout.splitlines()]
+
+
+def received_samples(receiver: MocapReceiver, n: int) -> list:
+    """The first n accepted samples, in order."""
+    out = []
+    assert wait_for(lambda: receiver.samples.qsize() >= n, 5.0), receiver.counters()
+    while len(out) < n:
+        out.append(receiver.samples.get_nowait())
+    return out
+
+
+@pytest.mark.parametrize("fmt", ["binary", "json"])
+@pytest.mark.parametrize("velocity", [True, False])
+def test_console_sender_datagrams_arrive_as_sent(console_sender, fmt, velocity):
+    count = 40
+    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"]) as receiver:
+        printed = run_sender(console_sender, receiver.address[1], "--unsigned", "--format", fmt,
+                             "--count", str(count), "--rate", "400", "--body", "1", "--seq-start", "4294967290",
+                             "--line", "0.5", "-0.25", "0.1", "0.2", "0.1", "-0.05",
+                             *([] if velocity else ["--no-velocity"]))
+        got = received_samples(receiver, count)
+        counters = receiver.counters()
+    assert [p[0] for p in printed] == ["sent"] * count
+    assert counters["accepted"] == count and handled(counters) == count, counters
+    for fields, rx in zip(printed, got):
+        seq, t_ns, *position = fields[1:]
+        assert rx.sample.sequence == int(seq) and rx.sample.sender_time_ns == int(t_ns)
+        assert rx.sample.position_m.tolist() == [float(x) for x in position]  # bit for bit
+        assert rx.sample.body_name == "forearm" and rx.sample.optical
+        if velocity:
+            assert rx.sample.velocity_m_s.tolist() == [0.2, 0.1, -0.05]
+    seqs = [rx.sample.sequence for rx in got]
+    assert seqs[:6] == [4294967290 + i for i in range(6)] and seqs[6:8] == [0, 1]  # wraps at 2^32
+    times = [rx.sample.sender_time_ns for rx in got]
+    assert all(b > a for a, b in zip(times, times[1:]))
+    x = np.array([rx.sample.position_m[0] for rx in got])
+    t = (np.array(times) - times[0]) * 1e-9
+    assert np.allclose(x, 0.5 + 0.2 * t + (x[0] - 0.5), atol=1e-9)  # moving along the line, 0.2 m/s in x
+
+
+@pytest.mark.parametrize("fmt, corrupt, reason", [
+    ("binary", "payload", "bad_checksum"),
+    ("binary", "nan", "not_finite"),
+    ("json", "nan", "not_finite"),
+    ("binary", "quaternion", "non_unit_quaternion"),
+    ("json", "far", "out_of_workspace"),
+    ("binary", "body", "unknown_body"),
+    ("json", "speed", "absurd_velocity"),
+])
+def test_a_malformed_datagram_it_is_told_to_send_is_rejected_for_the_right_reason(console_sender, fmt, corrupt,
+                                                                                    reason):
+    count = 12
+    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"]) as receiver:
+        printed = run_sender(console_sender, receiver.address[1], "--unsigned", "--format", fmt,
+                             "--count", str(count), "--rate", "400", "--corrupt", corrupt, "--corrupt-at", "5")
+        assert wait_for(lambda: handled(receiver.counters()) >= count, 5.0), receiver.counters()
+        counters = receiver.counters()
+    assert printed[5][0] == "corrupt" and printed[5][2] == corrupt
+    assert counters["accepted"] == count - 1, counters
+    assert {r.value: counters[r.value] for r in Reason if counters[r.value]} == {reason: 1}
+    # The rejected datagram leaves a gap in its body's stream (a wrong body id is another stream).
+    assert counters["lost"] == (0 if corrupt == "body" else 1)
+
+
+def handled(counters: dict[str, int]) -> int:
+    """Datagrams accepted or rejected so far."""
+    return counters["accepted"] + sum(counters[r.value] for r in Reason)
+
+
+def test_signed_datagrams_follow_the_agreed_version_2_layout(console_sender, key_file):
+    """Binary and JSON version 2 from the console sender, checked on a plain UDP socket against
+    the agreed wire format: key id in byte 7, a 16-byte HMAC-SHA256 tag over everything before it."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(5.0)
+        port = sock.getsockname()[1]
+        binary = run_sender(console_sender, port, "--key-file", str(key_file), "--count", "3", "--rate", "400",
+                            "--line", "0.5", "-0.25", "0.1", "0.2", "0.1", "-0.05", "--imu-only")
+        datagrams = [sock.recv(2048) for _ in binary]
+        as_json = run_sender(console_sender, port, "--key-file", str(key_file), "--key-id", str(KEY_ID),
+                             "--format", "json", "--count", "2", "--rate", "400", "--no-velocity")
+        documents = [sock.recv(2048) for _ in as_json]
+    for fields, d in zip(binary, datagrams):
+        assert len(d) == 116
+        magic, version, flags, body, key_id, seq, t_ns = struct.unpack_from("<4sBBBBIQ", d)
+        assert (magic, version, flags, body, key_id) == (b"CGMC", 2, 0x01, 0, KEY_ID)
+        assert (seq, t_ns) == (int(fields[1]), int(fields[2]))
+        assert list(struct.unpack_from("<3d", d, 20)) == [float(x) for x in fields[3:]]
+        assert d[-16:] == hmac.new(KEY, d[:-16], hashlib.sha256).digest()[:16]
+    for fields, raw in zip(as_json, documents):
+        doc = json.loads(raw)
+        assert doc["version"] == 2 and doc["key_id"] == KEY_ID and "vel" not in doc and doc["optical"] is True
+        signed = struct.pack("<4sBBBBIQ7d", b"CGMC", 2, 0x02, doc["body"], KEY_ID, doc["seq"], doc["t_ns"],
+                             *doc["pos"], *doc["quat"])
+        assert doc["mac"] == hmac.new(KEY, signed, hashlib.sha256).hexdigest()[:32]
+        assert [doc["seq"], doc["t_ns"], *doc["pos"]] == [int(fields[1]), int(fields[2]), *map(float, fields[3:])]
+    assert all(math.isfinite(x) for d in documents for x in json.loads(d)["pos"])
+
+
+def test_the_sender_refuses_to_guess_between_signed_and_unsigned(console_sender):
+    done = subprocess.run(["mono", str(console_sender), "--count", "1"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "--key-file" in done.stderr and done.stdout == ""

@@ -470,6 +470,27 @@ _TIMESPEC = struct.Struct("@qq")
 _STAMP_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
 
 
+SO_MEMINFO = 55
+"""Linux socket option: the socket's memory counters (``SK_MEMINFO_*``, one u32 each); Python's
+socket module does not name it. ``SK_MEMINFO_RMEM_ALLOC`` (index 0) is the bytes waiting in the
+receive queue, ``SK_MEMINFO_DROPS`` (index 8) the datagrams the kernel dropped at this socket
+(receive buffer full): the counter ``SO_RXQ_OVFL`` reports, readable at any time."""
+_MEMINFO = struct.Struct("@9I")
+
+
+def _socket_meminfo(sock: socket.socket) -> tuple[int, int] | None:
+    """(bytes queued, datagrams dropped by the kernel) of ``sock``; None where Linux's
+    ``SO_MEMINFO`` is not available (or the socket is closed)."""
+    try:
+        info = sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, _MEMINFO.size)
+    except OSError:
+        return None
+    if len(info) < _MEMINFO.size:
+        return None
+    fields = _MEMINFO.unpack_from(info)
+    return fields[0], fields[8]
+
+
 def _enable_kernel_timestamps(sock: socket.socket) -> bool:
     """Ask the kernel to timestamp every datagram's arrival; False (logged) where it cannot."""
     try:
@@ -556,7 +577,7 @@ class MocapReceiver:
         self._latest: dict[str, BodyState] = {}
         self._streams: dict[tuple[tuple[str, int], int], _Stream] = {}
         self._counters: dict[str, int] = dict.fromkeys(
-            ["accepted", "restarts", "lost", "queue_overflow", "callback_error", "internal_error"]
+            ["accepted", "restarts", "lost", "queue_overflow", "callback_error", "internal_error", "kernel_dropped"]
             + [r.value for r in Reason], 0)
         self._log = _RateLimitedLog()
         self._stop = threading.Event()
@@ -646,9 +667,21 @@ class MocapReceiver:
     def counters(self) -> dict[str, int]:
         """Snapshot of the counters: ``accepted``, one per :class:`Reason` value, ``restarts``,
         ``lost`` (sequence numbers skipped), ``queue_overflow``, ``callback_error``,
-        ``internal_error``."""
+        ``internal_error``, ``kernel_dropped`` (datagrams the kernel dropped before this receiver
+        could read them: the socket's receive buffer was full). Every datagram that reached the
+        socket is ``accepted``, counted under one :class:`Reason`, ``internal_error`` or
+        ``kernel_dropped``."""
+        meminfo = _socket_meminfo(self._sock)
         with self._lock:
+            if meminfo is not None:
+                self._counters["kernel_dropped"] = meminfo[1]
             return dict(self._counters)
+
+    @property
+    def queued_bytes(self) -> int:
+        """Bytes of datagrams waiting in the socket's receive queue (0 where unknown)."""
+        meminfo = _socket_meminfo(self._sock)
+        return 0 if meminfo is None else meminfo[0]
 
     def _run(self) -> None:
         while not self._stop.is_set():

@@ -35,7 +35,7 @@ from coboguider.io.robot import dashboard_command
 from coboguider.io.robot_process import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.state import BodyState, Level, RobotState
-from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, static_trajectory, wait_for
+from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, speed_fraction, static_trajectory, wait_for
 
 HOST = "127.0.0.81"  # the shared cell; the disk-full cell uses DISK_HOST
 DISK_HOST = "127.0.0.82"
@@ -140,8 +140,7 @@ class Rig:
         return self.loop._bodies["hand"].t
 
     def slider(self) -> float:
-        status = self.cell.robot.status()
-        return float("nan") if status is None else status.target_speed_fraction
+        return speed_fraction(self.cell.robot)
 
 
 @pytest.fixture(scope="module")
@@ -332,9 +331,8 @@ def test_sender_clock_jumps(clean):
         print(f"\n  clock +10 s: {d}, STOP steps {rig.loop.stats.levels['STOP'] - stops} (scheduling only)")
         assert set(d) <= {"accepted", "kernel_dropped"}  # nothing rejected: every sample taken
         sender.offset_ns = -(10**10)  # now 10 s behind where it was
-        a = rig.first_stop(after=time.monotonic())
+        a = rig.first_stop(reason="hand sample stale", after=time.monotonic())
         last = rig.hand_t()
-        assert "hand sample stale" in a.reason
         record("sender clock jumps back 20 s", "-> STOP", a.t - last, STALE_BOUND_S)
         t = when(lambda: rig.level == Level.CLEAR)
         record("sender clock jumps back 20 s", "-> CLEAR (taken as restart)", t - last,

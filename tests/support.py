@@ -16,6 +16,15 @@ def wait_for(predicate, timeout_s: float, poll_s: float = 0.001) -> bool:
     return predicate()
 
 
+def datagrams_accounted(counters: dict) -> int:
+    """Datagrams a MocapReceiver's counters account for: every datagram that reached its socket
+    adds to exactly one of ``accepted``, a rejection reason, ``internal_error`` or
+    ``kernel_dropped`` (the other counters, ``lost``, ``restarts``..., count events, not datagrams)."""
+    from coboguider.io.mocap import Reason
+
+    return sum(counters.get(k, 0) for k in ("accepted", "internal_error", "kernel_dropped", *(r.value for r in Reason)))
+
+
 @contextlib.contextmanager
 def raw_pty():
     """A pseudo-terminal in raw mode: (master fd, non-blocking, playing the device; slave path)."""

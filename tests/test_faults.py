@@ -30,11 +30,12 @@ import pytest
 
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.io.emulators.mocap_sender import Faults, MocapSender
-from coboguider.io.mocap import MocapSample, Reason, encode_datagram
+from coboguider.io.mocap import MocapSample, encode_datagram
 from coboguider.io.robot import dashboard_command
 from coboguider.io.robot_process import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.state import BodyState, Level, RobotState
+from support import datagrams_accounted
 from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, speed_fraction, static_trajectory, wait_for
 
 HOST = "127.0.0.81"  # the shared cell; the disk-full cell uses DISK_HOST
@@ -65,8 +66,6 @@ STALE_BOUND_S = SAFETY.stale_limit_s + TICK_S + MARGIN_S
 RELEASE_BOUND_S = SAFETY.release_hold_s + TICK_S + RECOVERY_MARGIN_S
 """Input back -> CLEAR: the level is released after ``release_hold_s`` of clear input."""
 RESULTS: list[tuple[str, str, float, float]] = []
-DISPOSITIONS = ("accepted", "internal_error", "kernel_dropped", *(r.value for r in Reason))
-"""The receiver counters of which every datagram that reached its socket adds to exactly one."""
 
 
 def record(fault: str, what: str, measured_s: float, bound_s: float) -> None:
@@ -133,7 +132,7 @@ class Rig:
         sender.stop()
         counters, _ = self.settled(timeout_s)
         d = {k: counters[k] - self.counters0[k] for k in counters if counters[k] != self.counters0[k]}
-        assert sum(d.get(k, 0) for k in DISPOSITIONS) == sender.sent, (sender.sent, d)
+        assert datagrams_accounted(d) == sender.sent, (sender.sent, d)
         return d
 
     def hand_t(self) -> float:
@@ -304,8 +303,9 @@ def test_mocap_quick_restart_waits_for_the_restart_silence(clean):
         d = rig.accounted(sender)
     # not before the receiver's restart silence (a lower bound: load can only make it later)
     assert t_clear - last >= receiver_silence
-    # every datagram of the new sequence sent within that silence is dropped as out of order
-    assert d["accepted"] + d["out_of_order"] + d.get("kernel_dropped", 0) == sender.sent
+    # the new sequence sent within that silence is dropped as out of order (or as a duplicate
+    # where it reaches the old stream's last number), nothing for another reason
+    assert set(d) <= {"accepted", "out_of_order", "duplicate", "lost", "restarts", "kernel_dropped"}, d
     assert d["restarts"] == 1 and d["out_of_order"] > 0
 
 

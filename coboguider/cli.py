@@ -21,6 +21,11 @@ def _bench(args: argparse.Namespace) -> int:
 
         print(run_live_bench(args.duration))
         return 0
+    if args.haptic:
+        from coboguider.bench_haptic import run_haptic_bench
+
+        print(run_haptic_bench())
+        return 0
     if args.viewer:
         from coboguider.viewer.live import bench as viewer_bench
 
@@ -219,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--replay", action="store_true", help="replay throughput and memory instead")
     bench.add_argument("--live", action="store_true", help="live loop latency on the emulated cell instead")
     bench.add_argument("--viewer", action="store_true", help="monitor step with the live viewer on vs off")
+    bench.add_argument("--haptic", action="store_true",
+                       help="bracelet firmware core vs Python emulator: round trips over a pty")
     bench.add_argument("--soak", action="store_true",
                        help="soak run of the emulated cell for the longest --minutes (default 10)")
     bench.add_argument("--duration", type=float, default=20.0, help="seconds of the --live run")

@@ -29,14 +29,8 @@ from coboguider.io.emulators.recyglide import (
     apply_command,
     parse_command,
 )
-from coboguider.io.haptic import (
-    FrameError,
-    RecyGlide,
-    commands_for,
-    decode_frame,
-    encode_frame,
-    expected_state,
-)
+from coboguider.io.haptic import RecyGlide
+from coboguider.io.haptic_protocol import FrameError, commands_for, decode_frame, encode_frame, expected_state
 from coboguider.io.mocap import quaternion_multiply
 from coboguider.state import Assessment, Level
 from support import wait_for

@@ -7,13 +7,17 @@ deliberately not read) by the test, so what reached the wire, and when, is obser
 from __future__ import annotations
 
 import os
+import re
 import select
+import threading
 import time
+from pathlib import Path
 
 import pytest
 
 from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
-from coboguider.io.haptic import RecyGlide, decode_frame
+from coboguider.io.haptic import RecyGlide
+from coboguider.io.haptic_protocol import decode_frame
 from support import raw_pty, wait_for
 
 
@@ -133,3 +137,54 @@ def test_a_stalled_port_is_lost_and_reopened(raw_pty):
         assert wait_for(lambda: driver.stats().connects == 2, 2.0), driver.last_error
     finally:
         driver.close()
+
+
+def docs_example(title: str) -> dict:
+    """The first python block after the heading ``title`` in docs/adding-a-device.md, executed."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "adding-a-device.md").read_text()
+    block = re.search(r"```python\n(.*?)```", text[text.index(title):], re.S).group(1)
+    namespace: dict = {}
+    exec(compile(block, "docs/adding-a-device.md", "exec"), namespace)
+    return namespace
+
+
+def test_another_bracelet_is_one_command_set(raw_pty):
+    """The docs' TwoMotorBand drives the real driver against a band played on the pty: cues
+    become its commands, its acks keep the driver healthy, STOP is both motors at full power."""
+    master, port = raw_pty
+    band = docs_example("## Another bracelet")["TwoMotorBand"]()
+    state = {"duty": "0 0", "lines": []}
+    done = threading.Event()
+
+    def play_the_band() -> None:
+        pending = b""
+        while not done.is_set():
+            if not readable(master):
+                time.sleep(0.001)
+                continue
+            *lines, pending = (pending + drain(master)).split(b"\n")
+            for line in lines:
+                command, seq = line.decode().rsplit(" #", 1)
+                state["lines"].append(command)
+                if command.startswith("M "):
+                    state["duty"] = command[2:]
+                os.write(master, f"ack #{seq} {state['duty']}\n".encode())
+
+    player = threading.Thread(target=play_the_band, daemon=True)
+    player.start()
+    driver = RecyGlide(port, command_set=band)
+    try:
+        assert wait_for(lambda: driver.healthy, 5.0), driver.last_error
+        driver.send(HapticCue(left=0.5, right=0.0, position=1.0, force=0.5))
+        assert wait_for(lambda: state["duty"] == "128 0", 1.0), state
+        driver.send(CUE_STOP)
+        assert wait_for(lambda: state["duty"] == "255 255", 1.0), state
+        assert wait_for(lambda: "P" in state["lines"], 1.0)  # heartbeats are the band's ping
+        stats = driver.stats()
+        assert stats.bad_replies == 0 and stats.err_replies == 0 and stats.ok_replies >= 3
+        assert driver.healthy
+    finally:
+        driver.close()
+        done.set()
+        player.join(timeout=2.0)
+    assert state["duty"] == "0 0"  # close() writes the command set's rendering of CUE_OFF

@@ -18,9 +18,7 @@ Times are seconds (``time.perf_counter``).
 from __future__ import annotations
 
 import logging
-import math
 import os
-import re
 import select
 import threading
 import time
@@ -32,97 +30,9 @@ import numpy as np
 import serial
 
 from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
+from coboguider.io.haptic_protocol import COBOGUIDER_COMMANDS, HapticCommandSet
 
 logger = logging.getLogger(__name__)
-
-MAX_FRAME_BYTES = 64
-"""Longest frame on the wire, ``$`` to ``\\n`` included."""
-SEQ_MODULO = 65536
-"""Sequence numbers run 0..65535 and wrap."""
-_FRAME_RE = re.compile(rb"\$([ -)+-~]+)\*([0-9A-F]{2})")
-
-
-class FrameError(ValueError):
-    """A line that is not a valid frame; ``reason`` is the protocol's ERR token."""
-
-    def __init__(self, reason: str):
-        super().__init__(reason)
-        self.reason = reason
-
-
-def checksum(body: str) -> str:
-    """XOR of the body's ASCII bytes as two upper-case hex digits."""
-    value = 0
-    for byte in body.encode("ascii"):
-        value ^= byte
-    return f"{value:02X}"
-
-
-def encode_frame(body: str) -> bytes:
-    """``$<body>*<HH>\\n`` as bytes."""
-    return f"${body}*{checksum(body)}\n".encode("ascii")
-
-
-def decode_frame(line: bytes) -> str:
-    """The body of one received line (without its ``\\n``).
-
-    Raises:
-        FrameError: ``length`` (longer than ``MAX_FRAME_BYTES``), ``framing``
-            (not ``$<printable ASCII without $ and *>*<HH>``) or ``checksum``.
-    """
-    if len(line) + 1 > MAX_FRAME_BYTES:
-        raise FrameError("length")
-    match = _FRAME_RE.fullmatch(line)
-    if match is None or b"$" in match.group(1):
-        raise FrameError("framing")
-    body = match.group(1).decode("ascii")
-    if checksum(body) != match.group(2).decode("ascii"):
-        raise FrameError("checksum")
-    return body
-
-
-def format_unit(value: float) -> str:
-    """A protocol number: fixed three decimals, never ``-0.000``."""
-    text = f"{value:.3f}"
-    return "0.000" if text == "-0.000" else text
-
-
-def _clip(value: float, low: float, high: float) -> float:
-    return min(max(value, low), high)
-
-
-def commands_for(cue: HapticCue) -> tuple[str, ...]:
-    """Command bodies (without sequence numbers) that render ``cue``.
-
-    A malformed cue (not a HapticCue, or a non-numeric or non-finite value)
-    renders the STOP pattern (fail safe). Values are clipped to their protocol ranges.
-    """
-    try:
-        left, right, position, force = (float(v) for v in (cue.left, cue.right, cue.position, cue.force))
-        stop = bool(cue.stop)
-    except (AttributeError, TypeError, ValueError):
-        logger.error("malformed haptic cue %r: rendering the STOP pattern", cue)
-        return ("S",)
-    if stop or not all(math.isfinite(v) for v in (left, right, position, force)):
-        if not stop:
-            logger.error("non-finite haptic cue %r: rendering the STOP pattern", cue)
-        return ("S",)
-    left_, right_, force_ = (format_unit(_clip(v, 0.0, 1.0)) for v in (left, right, force))
-    if left_ == right_ == force_ == "0.000":
-        return ("O",)
-    return (f"C {format_unit(_clip(position, -1.0, 1.0))} {force_}", f"V {left_} {right_}")
-
-
-def expected_state(commands: tuple[str, ...]) -> str:
-    """The device state (as in its ``OK`` replies) after ``commands`` from ``commands_for``."""
-    if commands == ("S",):
-        return "STOP 0.000 1.000 1.000 1.000"
-    if commands == ("O",):
-        return "OFF 0.000 0.000 0.000 0.000"
-    _, position, force = commands[0].split(" ")
-    _, left, right = commands[1].split(" ")
-    return f"CUE {position} {force} {left} {right}"
-
 
 @dataclass(frozen=True)
 class LatencyStats:
@@ -190,11 +100,6 @@ class RecyGlideStats:
     round_trip: LatencyStats
 
 
-def device_mode(commands: tuple[str, ...]) -> str:
-    """The device mode commands from :func:`commands_for` put the bracelet in: STOP, OFF or CUE."""
-    return expected_state(commands).split(" ", 1)[0]
-
-
 class RecyGlide:
     """Non-blocking RecyGlide driver; the port is opened in the background.
 
@@ -227,6 +132,8 @@ class RecyGlide:
         reopen_initial_s, reopen_max_s: backoff between reopen attempts (doubling).
         write_timeout_s: a write whose rest is still unwritten after this long loses the port.
         samples: how many latency samples are kept for the statistics.
+        command_set: the bracelet's command set (framing, cue -> commands, replies); default
+            CoboGuider's haptic protocol.
     """
 
     def __init__(
@@ -243,7 +150,10 @@ class RecyGlide:
         reopen_max_s: float = 1.0,
         write_timeout_s: float = 0.1,
         samples: int = 10000,
+        command_set: HapticCommandSet = COBOGUIDER_COMMANDS,
     ):
+        self.command_set = command_set
+        self._heartbeat_names = {command.split(" ", 1)[0] for command in command_set.heartbeat}
         self.port = port
         self.baudrate = baudrate
         self.heartbeat_s = heartbeat_s
@@ -281,7 +191,7 @@ class RecyGlide:
         self._last_error = "not connected yet"
         self._notes: list[tuple[int, str]] = []
         """Log lines made under the lock, emitted after it is released."""
-        self._commands: tuple[str, ...] = commands_for(CUE_OFF)
+        self._commands: tuple[str, ...] = command_set.commands_for(CUE_OFF)
         self._written: tuple[str, ...] | None = None
         self._written_mode = "OFF"
         self._resync = True
@@ -313,7 +223,7 @@ class RecyGlide:
         if not isinstance(cue, HapticCue):
             logger.error("send(%r): not a HapticCue, rendering the STOP pattern", cue)
             cue = CUE_STOP
-        commands = commands_for(cue)
+        commands = self.command_set.commands_for(cue)
         with self._wire():
             self._counts["cues_sent"] += 1
             superseding = self._pending is not None
@@ -413,7 +323,7 @@ class RecyGlide:
         if self._fd is None or (self._unsent and not self._flush()):
             return
         pending = self._pending
-        mode = None if pending is None else device_mode(pending[0])
+        mode = None if pending is None else self.command_set.mode(pending[0])
         if pending is not None and (mode != self._written_mode or now >= self._next_cue_t + grace_s):
             commands, sent_t, origin = pending
             self._pending = None
@@ -428,7 +338,7 @@ class RecyGlide:
             self._counts["resends"] += 1
             self._write_cue(None)
         if self._fd is not None and now - self._last_write_t >= self.heartbeat_s:
-            self._write(("H",), None)
+            self._write(self.command_set.heartbeat, None)
 
     def _write_cue(self, cue: tuple[float, float, bool] | None) -> None:
         self._write(self._commands, cue)
@@ -444,10 +354,9 @@ class RecyGlide:
         frames = bytearray()
         now = time.perf_counter()
         for command in commands:
-            name, _, args = command.partition(" ")
-            self._in_flight[self._seq] = (now, name)
-            frames += encode_frame(f"{name} {self._seq}" + (f" {args}" if args else ""))
-            self._seq = (self._seq + 1) % SEQ_MODULO
+            self._in_flight[self._seq] = (now, command.split(" ", 1)[0])
+            frames += self.command_set.frame(command, self._seq)
+            self._seq = (self._seq + 1) % self.command_set.seq_modulo
         if not self._unsent:
             self._unsent_since = now
         self._unsent += frames
@@ -496,36 +405,31 @@ class RecyGlide:
             self._fail(f"no reply to {name} {seq} within {self.reply_timeout_s:.3f} s", level)
 
     def _handle_reply(self, line: bytes, now: float) -> None:
-        try:
-            fields = decode_frame(line).split(" ")
-        except FrameError as exc:
+        reply = self.command_set.parse_reply(line)
+        if reply.kind == "bad":
             self._counts["bad_replies"] += 1
-            self._fail(f"bad reply {line!r}: {exc.reason}")
+            self._fail(reply.text)
             return
-        if fields == ["EVT", "WATCHDOG"]:
+        if reply.kind == "watchdog":
             self._counts["device_watchdog_events"] += 1
             self._fail("device watchdog fired: bracelet turned itself off; re-sending cue")
             self._resync = True
             return
-        if len(fields) < 3 or fields[0] not in ("OK", "ERR"):
-            self._counts["bad_replies"] += 1
-            self._fail(f"unexpected reply {line!r}")
-            return
-        sent = self._in_flight.pop(int(fields[1]), None) if fields[1].isdigit() else None
+        sent = self._in_flight.pop(reply.seq, None) if reply.seq is not None else None
         if sent is not None:
             self._round_trip.append(now - sent[0])
-        if fields[0] == "ERR":
+        if reply.kind == "err":
             self._counts["err_replies"] += 1
-            self._fail(f"device answered ERR {' '.join(fields[1:])}")
+            self._fail(f"device answered ERR {'-' if reply.seq is None else reply.seq} {reply.text}")
             return
         self._counts["ok_replies"] += 1
         self._last_ok_t = now
         if self._silent:
             self._notes.append((logging.INFO, "device answers again"))
             self._silent = False
-        cue_in_flight = any(name != "H" for _, name in self._in_flight.values())
-        state = " ".join(fields[2:])
-        wanted = expected_state(self._commands)
+        cue_in_flight = any(name not in self._heartbeat_names for _, name in self._in_flight.values())
+        state = reply.text
+        wanted = self.command_set.expected_state(self._commands)
         if not cue_in_flight and state != wanted:
             self._notes.append((logging.INFO, f"device state {state!r}, wanted {wanted!r}: re-sending"))
             self._resync = True
@@ -600,7 +504,7 @@ class RecyGlide:
             if fd in ready:
                 buffer = self._read_available(port, buffer)
         with self._wire():  # leave the bracelet off; wait (bounded) for its reply
-            self._write(("O",), None)
+            self._write(self.command_set.commands_for(CUE_OFF), None)
         deadline = time.perf_counter() + self.reply_timeout_s
         while self._in_flight and time.perf_counter() < deadline:
             if select.select([fd], [], [], deadline - time.perf_counter())[0]:
@@ -617,8 +521,8 @@ class RecyGlide:
         with self._wire():
             for line in lines:
                 self._handle_reply(line, now)
-            if len(rest) >= MAX_FRAME_BYTES:
+            if len(rest) >= self.command_set.max_line_bytes:
                 self._counts["bad_replies"] += 1
-                self._fail(f"reply longer than {MAX_FRAME_BYTES} bytes without newline: discarded")
+                self._fail(f"reply longer than {self.command_set.max_line_bytes} bytes without newline: discarded")
                 return bytearray()
         return bytearray(rest)

@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import IO
 
-from coboguider.io.haptic import MAX_FRAME_BYTES, FrameError, decode_frame, encode_frame, format_unit
+from coboguider.io.haptic_protocol import MAX_FRAME_BYTES, FrameError, decode_frame, encode_frame, format_unit
 
 logger = logging.getLogger(__name__)
 

@@ -1,0 +1,94 @@
+"""``coboguider bench --haptic``: the bracelet firmware's protocol core against the Python emulator.
+
+Both devices serve a pseudo-terminal; the firmware core is built for this host from
+``firmware/bracelet`` (needs the repository checkout, ``make`` and ``g++``). Two measurements, in
+alternating rounds so both devices see the same machine load:
+
+- request -> reply: one ``H`` heartbeat frame written with pyserial, its reply read (the device's
+  own latency plus the pty), s;
+- the real driver (:class:`~coboguider.io.haptic.RecyGlide`): frame written -> its reply read,
+  while cues are sent as fast as the device answers.
+
+Prints median and p99 per device and the ratio firmware / emulator.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import serial
+
+from coboguider.haptics import HapticCue
+from coboguider.io.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
+from coboguider.io.emulators.recyglide import PtyBracelet, RecyGlideEmulator
+from coboguider.io.haptic import RecyGlide
+from coboguider.io.haptic_protocol import encode_frame
+
+
+def _exchanges(device: PtyBracelet, n: int) -> list[float]:
+    """Seconds from writing an H frame to reading its reply, n times."""
+    times = []
+    with serial.Serial(str(device.link), 115200, timeout=1.0) as port:
+        for seq in range(n):
+            frame = encode_frame(f"H {seq}")
+            t0 = time.perf_counter()
+            port.write(frame)
+            reply = port.readline()
+            times.append(time.perf_counter() - t0)
+            if not reply.startswith(b"$OK"):
+                raise RuntimeError(f"{type(device).__name__}: reply {reply!r} to {frame!r}")
+    return times
+
+
+def _driver_round_trips(device: PtyBracelet, n: int) -> tuple[float, float]:
+    """The driver's frame written -> reply read median and p99, s, over n cues."""
+    with RecyGlide(str(device.link), min_interval_s=0.0) as driver:
+        deadline = time.monotonic() + 5.0
+        while not driver.healthy and time.monotonic() < deadline:
+            time.sleep(0.001)
+        for i in range(n):
+            ok = driver.stats().ok_replies
+            driver.send(HapticCue(0.5, 0.5, -1.0 + 2.0 * (i % 100) / 99, 0.5))
+            while driver.stats().ok_replies < ok + 2 and time.monotonic() < deadline + 60.0:
+                time.sleep(0.0001)
+        stats = driver.stats().round_trip
+    return stats.median_s, stats.p99_s
+
+
+def run_haptic_bench(n: int = 2000, rounds: int = 4) -> str:
+    """The report: request -> reply and driver round trips, emulator vs firmware core."""
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        program = build_firmware_host(folder / "build")
+        devices = {
+            "emulator (Python)": RecyGlideEmulator(folder / "emulator"),
+            "firmware core (C++)": FirmwareBracelet(program, folder / "firmware", folder / "firmware.jsonl"),
+        }
+        exchanges: dict[str, list[float]] = {name: [] for name in devices}
+        driver: dict[str, tuple[float, float]] = {}
+        try:
+            for device in devices.values():
+                device.start()
+            for _ in range(rounds):
+                for name, device in devices.items():
+                    exchanges[name] += _exchanges(device, n // rounds)
+            for name, device in devices.items():
+                driver[name] = _driver_round_trips(device, n // 4)
+        finally:
+            for device in devices.values():
+                device.stop()
+    lines = [f"haptic device round trips over a pty ({n} requests, {rounds} alternating rounds)",
+             f"{'device':22s} {'H -> reply median':>18s} {'p99':>9s} {'driver median':>14s} {'p99':>9s}"]
+    for name in devices:
+        t = np.asarray(exchanges[name]) * 1e6
+        lines.append(f"{name:22s} {np.median(t):15.0f} us {np.percentile(t, 99):6.0f} us "
+                     f"{driver[name][0] * 1e6:11.0f} us {driver[name][1] * 1e6:6.0f} us")
+    emu, fw = (np.asarray(exchanges[name]) for name in devices)
+    (emu_med, emu_p99), (fw_med, fw_p99) = driver.values()
+    lines.append(f"ratio firmware / emulator: H -> reply median {np.median(fw) / np.median(emu):.2f}, "
+                 f"p99 {np.percentile(fw, 99) / np.percentile(emu, 99):.2f}; driver median "
+                 f"{fw_med / emu_med:.2f}, p99 {fw_p99 / emu_p99:.2f}")
+    return "\n".join(lines)

@@ -5,6 +5,7 @@
 // protocol says lives in src/ (portable C++, also built for the host and tested against the
 // Python driver); this file only moves bytes and writes pins. Wiring and parts: docs/bracelet.md.
 #include <Arduino.h>
+#include <avr/wdt.h>
 
 #include "src/cues.h"
 #include "src/protocol.h"
@@ -38,9 +39,14 @@ void setup() {
   write_outputs(bracelet::render(device.state(), 0, bracelet::kDefaultActuators));
   setup_servo_timer();
   Serial.begin(kBaud);
+  // The chip's own watchdog: firmware that stops running its loop resets the board within
+  // 250 ms, and a reset leaves every pin an input: both motors off. (Needs Optiboot, the Uno's
+  // and the new Nano bootloader; the old Nano bootloader loops on a watchdog reset.)
+  wdt_enable(WDTO_250MS);
 }
 
 void loop() {
+  wdt_reset();
   const uint32_t now = millis();
   while (Serial.available() > 0) {
     if (device.receive(static_cast<uint8_t>(Serial.read()), now)) {

@@ -4,8 +4,8 @@ Both devices serve a pseudo-terminal; the firmware core is built for this host f
 ``firmware/bracelet`` (needs the repository checkout, ``make`` and ``g++``). Two measurements, in
 alternating rounds so both devices see the same machine load:
 
-- request -> reply: one ``H`` heartbeat frame written with pyserial, its reply read (the device's
-  own latency plus the pty), s;
+- request -> reply: one ``H`` heartbeat frame written on the raw pty, its whole reply read (the
+  device's own latency plus the pty), s;
 - the real driver (:class:`~coboguider.io.haptic.RecyGlide`): frame written -> its reply read,
   while cues are sent as fast as the device answers.
 
@@ -14,12 +14,14 @@ Prints median and p99 per device and the ratio firmware / emulator.
 
 from __future__ import annotations
 
+import os
+import select
 import tempfile
 import time
+import tty
 from pathlib import Path
 
 import numpy as np
-import serial
 
 from coboguider.haptics import HapticCue
 from coboguider.io.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
@@ -29,17 +31,25 @@ from coboguider.io.haptic_protocol import encode_frame
 
 
 def _exchanges(device: PtyBracelet, n: int) -> list[float]:
-    """Seconds from writing an H frame to reading its reply, n times."""
+    """Seconds from writing an H frame to reading its whole reply, n times (raw fd, no pyserial)."""
+    fd = os.open(str(device.link), os.O_RDWR | os.O_NOCTTY)
+    tty.setraw(fd)
     times = []
-    with serial.Serial(str(device.link), 115200, timeout=1.0) as port:
+    try:
         for seq in range(n):
             frame = encode_frame(f"H {seq}")
+            reply = b""
             t0 = time.perf_counter()
-            port.write(frame)
-            reply = port.readline()
+            os.write(fd, frame)
+            while not reply.endswith(b"\n"):
+                if not select.select([fd], [], [], 1.0)[0]:
+                    raise RuntimeError(f"{type(device).__name__}: no reply to {frame!r}")
+                reply += os.read(fd, 256)
             times.append(time.perf_counter() - t0)
             if not reply.startswith(b"$OK"):
                 raise RuntimeError(f"{type(device).__name__}: reply {reply!r} to {frame!r}")
+    finally:
+        os.close(fd)
     return times
 
 

@@ -8,6 +8,7 @@ import hashlib
 import hmac
 import json
 import math
+import re
 import socket
 import struct
 import subprocess
@@ -149,3 +150,30 @@ def test_signed_datagrams_follow_the_agreed_version_2_layout(console_sender, key
 def test_the_sender_refuses_to_guess_between_signed_and_unsigned(console_sender):
     done = subprocess.run(["mono", str(console_sender), "--count", "1"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "--key-file" in done.stderr and done.stdout == ""
+
+
+def test_another_tracker_format_is_one_function():
+    """The docs' text-pose format in a real receiver: converted to SI units and the receiver's
+    order checks still apply; malformed text is rejected with a reason."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "adding-a-device.md").read_text()
+    block = re.search(r"```python\n(.*?)```", text[text.index("## Another tracker"):], re.S).group(1)
+    namespace: dict = {}
+    exec(compile(block, "docs/adding-a-device.md", "exec"), namespace)
+    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"],
+                       stream_format=namespace["parse_text_pose"]) as receiver, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        for line in [b"hand 10 2000000 500.0 -250.0 1000.0 1.0 0.0 0.0 0.0",
+                     b"hand 11 2000500 501.0 -250.0 1000.0 0.0 0.0 0.0 1.0",
+                     b"hand 11 2000600 502.0 -250.0 1000.0 1.0 0.0 0.0 0.0",  # the same frame again
+                     b"hand twelve 2001000 0 0 0 1 0 0 0",
+                     b"knee 12 2001000 0 0 0 1 0 0 0"]:
+            sock.sendto(line, receiver.address)
+        assert wait_for(lambda: handled(receiver.counters()) >= 5, 5.0), receiver.counters()
+        counters = receiver.counters()
+        got = received_samples(receiver, 2)
+    assert counters["accepted"] == 2 and counters["duplicate"] == 1
+    assert counters["bad_field"] == 1 and counters["unknown_body"] == 1
+    first, second = (rx.sample for rx in got)
+    assert first.position_m.tolist() == [0.5, -0.25, 1.0] and first.sender_time_ns == 2_000_000_000
+    assert first.orientation_xyzw.tolist() == [0.0, 0.0, 0.0, 1.0]
+    assert second.orientation_xyzw.tolist() == [0.0, 0.0, 1.0, 0.0] and second.sequence == 11

@@ -31,7 +31,7 @@ import time
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -216,7 +216,17 @@ def parse_datagram(
         return Rejection(Reason.BAD_MAGIC, f"starts with {bytes(data[:4])!r}")
     if isinstance(fields, Rejection):
         return fields
-    return _validate(*fields, body_names, limits)
+    return validate_fields(*fields, body_names, limits)
+
+
+class MocapFormat(Protocol):
+    """A tracker's stream format: one datagram -> one sample (sender frame, SI units, sender clock)
+    or the reason it is rejected; never raises. CoboGuider's own is :func:`parse_datagram`; another
+    tracker's format is one new module with such a function, ending in :func:`validate_fields`
+    (docs/adding-a-device.md), given to ``MocapReceiver(stream_format=...)``."""
+
+    def __call__(self, data: bytes, body_names: Mapping[int, str], limits: ParseLimits) -> MocapSample | Rejection:
+        """Decode and validate ``data``."""
 
 
 _Fields = tuple[int, int, int, tuple[float, ...], tuple[float, ...], tuple[float, ...] | None, bool]
@@ -289,7 +299,7 @@ def _is_number(x: object) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _validate(
+def validate_fields(
     body: int,
     seq: int,
     t_ns: int,
@@ -300,7 +310,10 @@ def _validate(
     body_names: Mapping[int, str],
     limits: ParseLimits,
 ) -> MocapSample | Rejection:
-    """Plausibility checks shared by both formats."""
+    """The plausibility checks every format passes through: body id in the table, finite numbers,
+    position within ``limits.max_position_m`` of the mocap origin (m), unit quaternion (x, y, z, w;
+    renormalised), velocity (m/s) below ``limits.max_speed_m_s``. Public for other stream formats
+    (:class:`MocapFormat`)."""
     name = body_names.get(body)
     if name is None:
         return Rejection(Reason.UNKNOWN_BODY, f"body id {body} not configured")
@@ -539,6 +552,7 @@ class MocapReceiver:
         on_sample: called in the receiver thread with every accepted :class:`ReceivedSample`
             in order; must be quick; exceptions are logged and counted (``callback_error``).
         clock: local monotonic clock, s.
+        stream_format: decodes and validates one datagram (default: CoboGuider's datagrams).
     """
 
     def __init__(
@@ -553,6 +567,7 @@ class MocapReceiver:
         queue_size: int | None = 20000,
         on_sample: Callable[[ReceivedSample], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        stream_format: MocapFormat = parse_datagram,
     ) -> None:
         sources = list(allowed_sources)
         self._allowed_hosts = {s for s in sources if isinstance(s, str)}
@@ -567,6 +582,7 @@ class MocapReceiver:
         self.samples: queue.Queue[ReceivedSample] | None = queue.Queue(queue_size) if queue_size else None
         self.on_sample = on_sample
         self._clock = clock
+        self.stream_format = stream_format
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self._sock.bind(bind)
@@ -705,7 +721,7 @@ class MocapReceiver:
         per-datagram step; also usable without a socket, e.g. to replay a capture)."""
         if source[0] not in self._allowed_hosts and (source[0], source[1]) not in self._allowed_pairs:
             return self._reject(Rejection(Reason.SOURCE_NOT_ALLOWED, "not in allow-list"), source, now_s)
-        parsed = parse_datagram(data, self.body_names, self.limits)
+        parsed = self.stream_format(data, self.body_names, self.limits)
         if isinstance(parsed, Rejection):
             return self._reject(parsed, source, now_s)
         key = ((source[0], source[1]), parsed.body_id)

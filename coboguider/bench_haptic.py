@@ -29,6 +29,8 @@ from coboguider.io.emulators.recyglide import PtyBracelet, RecyGlideEmulator
 from coboguider.io.haptic import RecyGlide
 from coboguider.io.haptic_protocol import encode_frame
 
+IDLE_WATCHDOG_S = 60.0
+
 
 def _exchanges(device: PtyBracelet, n: int) -> list[float]:
     """Seconds from writing an H frame to reading its whole reply, n times (raw fd, no pyserial)."""
@@ -73,9 +75,11 @@ def run_haptic_bench(n: int = 2000, rounds: int = 4) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         program = build_firmware_host(folder / "build")
+        # A long device watchdog: a device idle while the other is measured must not fire it.
         devices = {
-            "emulator (Python)": RecyGlideEmulator(folder / "emulator"),
-            "firmware core (C++)": FirmwareBracelet(program, folder / "firmware", folder / "firmware.jsonl"),
+            "emulator (Python)": RecyGlideEmulator(folder / "emulator", watchdog_s=IDLE_WATCHDOG_S),
+            "firmware core (C++)": FirmwareBracelet(program, folder / "firmware", folder / "firmware.jsonl",
+                                                    watchdog_s=IDLE_WATCHDOG_S),
         }
         exchanges: dict[str, list[float]] = {name: [] for name in devices}
         driver: dict[str, tuple[float, float]] = {}

@@ -178,7 +178,7 @@ class MocapConfig:
 
 @dataclass(frozen=True)
 class HapticConfig:
-    """RecyGlide serial link.
+    """Serial link to the haptic bracelet (CoboGuider's haptic protocol, docs/haptic-protocol.md).
 
     Attributes:
         port: serial device path.

@@ -1,8 +1,9 @@
-"""Map an :class:`~coboguider.state.Assessment` to a RecyGlide haptic cue.
+"""Map an :class:`~coboguider.state.Assessment` to a haptic cue for the bracelet.
 
-The RecyGlide bracelet is worn on the forearm with the mocap tracker. It has two
-coin vibration motors, one on each side of the forearm, and a contact point moved
-across the forearm by an inverse five-bar linkage. The cue tells the worker *how
+The bracelet (the paper's RecyGlide, or the one in docs/bracelet.md) is worn on the
+forearm with the mocap tracker. It has two coin vibration motors, one on each side of
+the forearm, and a contact point moved across the forearm (the RecyGlide: an inverse
+five-bar linkage; docs/bracelet.md: an optional hobby servo). The cue tells the worker *how
 close* the threat is (intensity, graded by depth in the Haptic Potential Field)
 and *from which side* it comes (which motor / which end of the contact range).
 

@@ -344,7 +344,7 @@ class RecyGlideEmulator(PtyBracelet):
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="RecyGlide bracelet emulator on a pty.")
+    parser = argparse.ArgumentParser(description="Haptic bracelet emulator (CoboGuider's haptic protocol) on a pty.")
     parser.add_argument("--link", help="symlink this path to the pty")
     parser.add_argument("--watchdog-ms", type=float, default=500.0, help="device watchdog, ms")
     parser.add_argument("--log", help="JSON-lines log of every received line")

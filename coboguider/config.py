@@ -37,6 +37,10 @@ TOOL_LINK = "tool"
 """Name of the optional tool/payload shape in link lists and outputs."""
 
 
+Reaction = Literal["safeguard_output", "pause", "slider", "stop_j", "speed_stop", "protective_stop", "observe"]
+"""What a STOP makes CoboGuider send to the robot (docs/cell-setup.md; ``coboguider.io.robot``)."""
+
+
 class ConfigError(ValueError):
     """Invalid configuration; the message names the offending key."""
 
@@ -113,9 +117,23 @@ class RobotConfig:
         host: robot controller address (ur_rtde).
         frequency_hz: RTDE output frequency, Hz; unset: the model's rate (125 CB3, 500 e-Series).
             A CB3 streams at most 125 Hz: more is a configuration error.
-        reaction: what a STOP does: ``"stop_j"``, ``"speed_stop"``, ``"protective_stop"`` or
-            ``"observe"`` (never command the robot; for programs run from the pendant).
-        speed_scaling: scale the speed slider with the level.
+        reaction: what a STOP sends (:data:`Reaction`): ``"safeguard_output"`` (recommended: a
+            digital output wired to a safeguard-stop input), ``"pause"`` (dashboard pause),
+            ``"slider"`` (speed slider to 0.01), the script reactions ``"stop_j"``,
+            ``"speed_stop"``, ``"protective_stop"`` (only with ``external_control_urcap`` or
+            where CoboGuider drives the robot itself), or ``"observe"`` (nothing is sent).
+        escalation: reactions tried in turn when a stop is not confirmed (robot not at rest
+            within ``stopping_time_s`` after ``stop_retries`` more attempts).
+        safeguard_output: standard digital output (0-7) wired to the safeguard-stop input.
+        external_control_urcap: the cell's program embeds ur_rtde's External Control URCap (the
+            script reactions then act through it).
+        stopping_time_s: a stop is confirmed when the robot is at rest within this time after
+            it was sent, s (from the UR10's stopping-time data for the cell's payload and speed).
+        stop_retries: attempts of a reaction beyond the first before escalating.
+        rest_speed_rad_s: the robot is at rest when every joint is slower than this, rad/s.
+        slider_release_s: the speed slider goes back up only once CLEAR has held this long, s.
+        speed_scaling: scale the speed slider with the level (``warn_speed_fraction`` while
+            WARN and STOP).
         warn_speed_fraction: speed slider while WARN, in [0.01, 1].
         call_deadline_s: deadline of every blocking robot call, s.
     """
@@ -127,7 +145,14 @@ class RobotConfig:
     tcp_only: bool = False
     host: str = "127.0.0.1"
     frequency_hz: float | None = None
-    reaction: str = "stop_j"
+    reaction: Reaction = "safeguard_output"
+    escalation: tuple[Reaction, ...] = ("pause",)
+    safeguard_output: int = 0
+    external_control_urcap: bool = False
+    stopping_time_s: float = 0.5
+    stop_retries: int = 1
+    rest_speed_rad_s: float = 0.01
+    slider_release_s: float = 0.5
     speed_scaling: bool = False
     warn_speed_fraction: float = 0.3
     call_deadline_s: float = 0.5
@@ -230,7 +255,6 @@ DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "models" / "ur10_
 
 _CHOICES = {
     "safety.psd_mode": ("constant", "iso"),
-    "robot.reaction": ("stop_j", "speed_stop", "protective_stop", "observe"),
     "robot.tool.shape": ("box", "cylinder", "capsule"),
     "haptic.on_lost": ("slow", "stop"),
 }
@@ -331,7 +355,6 @@ def validate(cfg: CellConfig) -> None:
     if len(set(r.links)) != len(r.links):
         raise ConfigError("robot.links: a link is listed twice")
     _vector(r.tcp_xyz_m, 3, "robot.tcp_xyz_m")
-    _choice(r.reaction, "robot.reaction")
     if r.frequency_hz is not None:
         _positive(r.frequency_hz, "robot.frequency_hz")
         if r.frequency_hz > r.ur_model.rtde_frequency_hz:
@@ -339,6 +362,17 @@ def validate(cfg: CellConfig) -> None:
                 f"robot.frequency_hz: a {r.ur_model.label} controller streams RTDE at up to "
                 f"{r.ur_model.rtde_frequency_hz:g} Hz, got {r.frequency_hz:g} (wrong robot.model?)"
             )
+    for i, mode in enumerate((r.reaction, *r.escalation)):
+        _literal(mode, Reaction, "robot.reaction" if i == 0 else "robot.escalation")
+    if "observe" in r.escalation or len(set(r.escalation)) != len(r.escalation) or r.reaction in r.escalation:
+        raise ConfigError("robot.escalation: reactions other than observe and robot.reaction, each listed once")
+    if not 0 <= r.safeguard_output <= 7:
+        raise ConfigError(f"robot.safeguard_output: a standard digital output 0-7, got {r.safeguard_output}")
+    for name in ("stopping_time_s", "rest_speed_rad_s"):
+        _positive(getattr(r, name), f"robot.{name}")
+    _non_negative(r.slider_release_s, "robot.slider_release_s")
+    if r.stop_retries < 0:
+        raise ConfigError(f"robot.stop_retries: must be >= 0, got {r.stop_retries}")
     _positive(r.call_deadline_s, "robot.call_deadline_s")
     if not 0.01 <= r.warn_speed_fraction <= 1.0:
         raise ConfigError("robot.warn_speed_fraction: must be in [0.01, 1]")
@@ -393,8 +427,7 @@ def _coerce(value: Any, kind: Any, key: str) -> Any:
             raise ConfigError(f"{key}: expected a list, got {value!r}")
         return tuple(_coerce(v, args[0], key) for v in value)
     if get_origin(kind) is Literal:
-        if value not in args:
-            raise ConfigError(f"{key}: must be one of {', '.join(map(str, args))}, got {value!r}")
+        _literal(value, kind, key)
         return value
     if args:  # Optional[X]
         return _coerce(value, args[0], key)
@@ -432,6 +465,11 @@ def _positive(value: float, key: str) -> None:
 def _non_negative(value: float, key: str) -> None:
     if not (math.isfinite(value) and value >= 0):
         raise ConfigError(f"{key}: must be a non-negative number, got {value!r}")
+
+
+def _literal(value: Any, kind: Any, key: str) -> None:
+    if value not in get_args(kind):
+        raise ConfigError(f"{key}: must be one of {', '.join(map(str, get_args(kind)))}, got {value!r}")
 
 
 def _choice(value: str, key: str) -> None:

@@ -11,9 +11,12 @@ Everything that talks to hardware is the real code path, against protocol-level 
   the bracelet emulator renders: a cue switched on is a stimulus, so the worker withdraws
   after the reaction time, as in the paper's study.
 
-The emulated robot stops on a PSD breach (``stopJ``), slows while WARN (speed slider) and is
-restarted from the dashboard when the separation is restored (``auto_resume``, a setting for
-speed and separation monitoring cells only).
+The demo uses the recommended reaction (docs/cell-setup.md): the emulated cell runs its own
+program, and a PSD breach drives a digital output low that is wired to the controller's
+safeguard-stop input (``safeguard_output``); the robot's safety system stops it, and its
+program continues where it was once the output is high again (automatic reset). The speed
+slider slows the robot while WARN. Every stop is confirmed from the joint speeds and
+escalated to a dashboard ``pause`` if the robot is not at rest in time.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from pathlib import Path
 
 from coboguider.config import CellConfig
 from coboguider.io.emulators.mocap_sender import MocapSender
-from coboguider.io.robot import probe_rtde
+from coboguider.io.ur_probes import probe_rtde
 from coboguider.live import Cell, LiveLoop, LoopStats, latency_summary
 from coboguider.sim import HandModel, RobotProgram
 
@@ -58,19 +61,30 @@ class DemoResult:
 
 
 def demo_config(host: str = DEMO_HOST) -> CellConfig:
-    """The embedded defaults, with the robot reactions a demo shows: stop, slow while WARN."""
+    """The embedded defaults (the recommended safeguard-output reaction), slowing while WARN."""
     base = CellConfig()
-    robot = dataclasses.replace(base.robot, host=host, speed_scaling=True, reaction="stop_j")
+    robot = dataclasses.replace(base.robot, host=host, speed_scaling=True)
     mocap = dataclasses.replace(base.mocap, bind_host=host, bind_port=0, allowed_sources=(host,))
     return dataclasses.replace(base, robot=robot, mocap=mocap)
 
 
-def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s: float = 20.0) -> subprocess.Popen:
-    """Start the UR controller emulator process and wait until RTDE answers."""
+def emulator_args(config: CellConfig, drives_robot: bool = False) -> list[str]:
+    """Emulator options for the cell of ``config``: its robot model, the safeguard-stop input
+    wired to the configured output when a reaction uses it (as the integrator wires the cell),
+    and no program running when CoboGuider drives the robot itself."""
+    r = config.robot
+    wired = "safeguard_output" in (r.reaction, *r.escalation)
+    return (["--model", r.model] + (["--safeguard-output", str(r.safeguard_output)] if wired else [])
+            + (["--program", "stopped"] if drives_robot else []))
+
+
+def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s: float = 20.0,
+                         extra: list[str] | None = None) -> subprocess.Popen:
+    """Start the UR controller emulator process (``extra``: more of its options) and wait until RTDE answers."""
     log_file = open(log_path, "w")
     proc = subprocess.Popen(
         [sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
-         "--trajectory", str(trajectory), "--frequency", "500", "--log-level", "WARNING"],
+         "--trajectory", str(trajectory), "--frequency", "500", "--log-level", "WARNING", *(extra or [])],
         stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent,
     )
     deadline = time.monotonic() + timeout_s
@@ -150,19 +164,20 @@ class EmulatedCell:
         trajectory: CSV ``t,q0..q5`` the emulated robot plays (default: the simulated
             part-supply cycle).
         motion: the mocap sender's motion, elapsed time (s) -> (position m, velocity m/s).
-        tcp_only, auto_resume, viewer: as for :class:`~coboguider.live.Cell`.
+        tcp_only, auto_resume, drives_robot, viewer: as for :class:`~coboguider.live.Cell`.
         bracelet_process: run the bracelet emulator in its own process (like a real device: it
             then competes for no CPU time in the monitor's process) instead of a thread whose
             rendered state tests can read (``self.bracelet``).
     """
 
     def __init__(self, folder: str | Path, config: CellConfig | None = None, *, trajectory: Path | None = None,
-                 motion=None, tcp_only: bool = False, auto_resume: bool = True, viewer=None,
-                 mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None, bracelet_process: bool = False):
+                 motion=None, tcp_only: bool = False, auto_resume: bool = True, drives_robot: bool = False,
+                 viewer=None, mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None,
+                 bracelet_process: bool = False):
         self.folder = Path(folder)
         self.config = config or demo_config()
         self.trajectory, self.motion = trajectory, motion
-        self.tcp_only, self.auto_resume, self.viewer = tcp_only, auto_resume, viewer
+        self.tcp_only, self.auto_resume, self.drives_robot, self.viewer = tcp_only, auto_resume, drives_robot, viewer
         self.mocap_rate_hz = mocap_rate_hz
         self.session = session or {}
         self.bracelet_process = bracelet_process
@@ -179,7 +194,8 @@ class EmulatedCell:
             self.trajectory = RobotProgram().write_trajectory_csv(self.folder / "program.csv", rate_hz=125.0)
         try:
             self._emulator = start_robot_emulator(self.trajectory, self.config.robot.host,
-                                                  self.folder / "robot-emulator.log")
+                                                  self.folder / "robot-emulator.log",
+                                                  extra=emulator_args(self.config, self.drives_robot))
             link = self.folder / "recyglide"  # a symlink: stays valid when the bracelet comes back
             if self.bracelet_process:
                 self._bracelet_proc = subprocess.Popen(
@@ -193,7 +209,7 @@ class EmulatedCell:
             config = dataclasses.replace(self.config, haptic=dataclasses.replace(self.config.haptic, port=port))
             self.config = config
             self.cell = Cell(config, self.folder, tcp_only=self.tcp_only, auto_resume=self.auto_resume,
-                             viewer=self.viewer, session={"kind": "emulated cell", **self.session}).__enter__()
+                             drives_robot=self.drives_robot, viewer=self.viewer, session={"kind": "emulated cell", **self.session}).__enter__()
             self.t0 = time.monotonic()
             if self.motion is not None:
                 self.sender = MocapSender(self.cell.receiver.address, motion=self.motion,

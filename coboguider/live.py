@@ -13,8 +13,9 @@ the assessment to the sinks:
 
 - the haptic bracelet (:class:`~coboguider.io.haptic.RecyGlide`: a due cue is written to the
   port from this thread, non-blocking);
-- the robot reactions (:class:`RobotReactions`, on their own thread: stop on a PSD breach,
-  speed slider by level, slow or stop while the bracelet is unreachable);
+- the robot reactions (:class:`~coboguider.reactions.RobotReactions`, on their own thread: the
+  configured stop on a PSD breach, confirmed and escalated, speed slider by level, slow or
+  stop while the bracelet is unreachable);
 - the recorder (:class:`~coboguider.io.recording.Recorder`, every robot and body sample and
   every assessment, in the formats ``coboguider replay`` reads);
 - an optional viewer (newest state only).
@@ -45,6 +46,7 @@ import numpy as np
 from coboguider.config import CellConfig
 from coboguider.haptics import cue_for
 from coboguider.monitor import Monitor
+from coboguider.reactions import RobotReactions
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
 log = logging.getLogger(__name__)
@@ -107,85 +109,6 @@ def on_cpus(cpus: tuple[int, ...]) -> Iterator[None]:
                 os.sched_setaffinity(tid, mask)
             except OSError:  # that thread has ended
                 pass
-
-
-class RobotReactions:
-    """What the robot does about the level, on a thread of its own (commands have deadlines).
-
-    - STOP onset: ``robot.stop()`` (the configured reaction: stopJ, speedStop, protective stop).
-    - Leaving STOP: ``robot.resume()`` when ``auto_resume`` (cells whose risk assessment allows
-      an automatic restart), else the robot waits for the operator.
-    - ``speed_scaling``: speed slider 1.0 while CLEAR, ``warn_speed_fraction`` while WARN.
-    - Bracelet unreachable: ``on_lost = "slow"`` caps the slider at ``warn_speed_fraction``,
-      ``"stop"`` treats it as STOP.
-    - ``observe`` reaction: nothing is ever sent.
-
-    Args:
-        robot: a connected :class:`~coboguider.io.robot.URRobot` (or anything with ``stop``,
-            ``resume`` and ``set_speed_fraction``).
-        config: the cell configuration.
-        auto_resume: restart the program when the level leaves STOP.
-    """
-
-    def __init__(self, robot, config: CellConfig, auto_resume: bool = False):
-        self.robot, self.config, self.auto_resume = robot, config, auto_resume
-        self.stops_sent = 0
-        self.resumes_sent = 0
-        self._wanted: tuple[Level, bool] | None = None
-        self._applied: tuple[Level, float] = (Level.CLEAR, 1.0)
-        self._event = threading.Event()
-        self._closed = False
-        self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._run, name="robot-reactions", daemon=True)
-        self._thread.start()
-
-    def update(self, level: Level, bracelet_ok: bool) -> None:
-        """Newest level and bracelet health; returns at once (newest wins)."""
-        with self._lock:
-            changed = self._wanted != (level, bracelet_ok)
-            self._wanted = (level, bracelet_ok)
-        if changed:
-            self._event.set()
-
-    def _target(self, level: Level, bracelet_ok: bool) -> tuple[Level, float]:
-        r, lost = self.config.robot, self.config.haptic.on_lost
-        if not bracelet_ok and lost == "stop":
-            level = Level.STOP
-        fraction = 1.0
-        if r.speed_scaling and level == Level.WARN:
-            fraction = r.warn_speed_fraction
-        if not bracelet_ok and lost == "slow":
-            fraction = min(fraction, r.warn_speed_fraction)
-        return level, fraction
-
-    def _run(self) -> None:
-        if self.config.robot.reaction == "observe":
-            return
-        while not self._closed:
-            self._event.wait(0.1)
-            self._event.clear()
-            with self._lock:
-                wanted = self._wanted
-            if wanted is None:
-                continue
-            level, fraction = self._target(*wanted)
-            applied_level, applied_fraction = self._applied
-            if level == Level.STOP and applied_level != Level.STOP:
-                log.warning("robot: sending %s", self.config.robot.reaction)
-                self.robot.stop()
-                self.stops_sent += 1
-            elif level != Level.STOP and applied_level == Level.STOP and self.auto_resume:
-                log.info("robot: separation restored, resuming the program")
-                self.robot.resume()
-                self.resumes_sent += 1
-            if fraction != applied_fraction:
-                self.robot.set_speed_fraction(fraction)
-            self._applied = (level, fraction)
-
-    def close(self) -> None:
-        self._closed = True
-        self._event.set()
-        self._thread.join(timeout=5.0)
 
 
 @dataclass
@@ -366,7 +289,7 @@ class LiveLoop:
             if written:
                 stats.written_latencies_s[trigger].append(done - arrival)
         if self.reactions is not None:
-            self.reactions.update(a.level, bracelet_ok)
+            self.reactions.update(a.level, bracelet_ok, self._robot, a.t)
         if self.recorder is not None:
             self.recorder.put_assessment(a)
         if self.viewer is not None and self._robot is not None:
@@ -387,13 +310,43 @@ def latency_summary(latencies_s: list[float]) -> dict[str, float]:
     return {"n": len(x), "median_us": float(np.median(x)), "p99_us": float(np.percentile(x, 99))}
 
 
-def link_config(config: CellConfig):
-    """The ur_rtde link settings of a cell configuration."""
+def link_config(config: CellConfig, drives_robot: bool = False):
+    """The ur_rtde link settings of a cell configuration (``drives_robot``: CoboGuider moves the
+    robot itself, as in the reaction-time protocol).
+
+    Raises:
+        ValueError: a script reaction on a cell whose program does not embed the URCap (one line).
+    """
     from coboguider.io.robot import URLinkConfig
 
     r = config.robot
-    return URLinkConfig(host=r.host, frequency_hz=r.rtde_frequency_hz, reaction=r.reaction,
-                        stale_limit_s=config.safety.stale_limit_s, call_deadline_s=r.call_deadline_s)
+    return URLinkConfig(host=r.host, frequency_hz=r.rtde_frequency_hz, reaction=r.reaction, escalation=r.escalation,
+                        safeguard_output=r.safeguard_output, external_control_urcap=r.external_control_urcap,
+                        drives_robot=drives_robot, model=r.model, stale_limit_s=config.safety.stale_limit_s,
+                        call_deadline_s=r.call_deadline_s)
+
+
+class RobotRefused(RuntimeError):
+    """The cell's controller or configuration must not be used: one line says why (nothing was sent)."""
+
+
+def check_robot(config: CellConfig, drives_robot: bool = False):
+    """The link settings, once the configuration and the controller are fit to use; asks the
+    controller questions only (model, software version) and sends it nothing.
+
+    Raises:
+        RobotRefused: why not, in one line.
+    """
+    from coboguider.io.ur_probes import Expected, preflight
+
+    try:
+        link = link_config(config, drives_robot)
+    except ValueError as exc:
+        raise RobotRefused(str(exc)) from None
+    why = preflight(Expected(link.host, link.frequency_hz, link.model, link.connect_deadline_s))
+    if why:
+        raise RobotRefused(why)
+    return link
 
 
 def link_names(config: CellConfig, tcp_only: bool) -> list[str]:
@@ -412,14 +365,17 @@ class Cell:
         folder: recording folder (new).
         robot: a robot link to use instead of connecting one from ``config`` (it is closed on exit).
         tcp_only: the paper's TCP-only method.
-        auto_resume: restart the robot program when the level leaves STOP.
+        auto_resume: continue a program CoboGuider paused (or unlock its protective stop) when
+            the level leaves STOP.
+        drives_robot: CoboGuider moves the robot itself (the reaction-time protocol): the script
+            reactions are allowed without the External Control URCap.
         viewer: optional viewer sink.
         session: extra metadata for ``session.json``.
     """
 
     def __init__(self, config: CellConfig, folder, *, robot=None, tcp_only: bool = False,
-                 auto_resume: bool = False, viewer=None, session: dict | None = None):
-        self.config, self.folder, self.robot = config, folder, robot
+                 auto_resume: bool = False, drives_robot: bool = False, viewer=None, session: dict | None = None):
+        self.config, self.folder, self.robot, self.drives_robot = config, folder, robot, drives_robot
         self.tcp_only, self.auto_resume, self.viewer = tcp_only, auto_resume, viewer
         self.session = dict(session or {})
         self._cleanup: list[Callable[[], None]] = []
@@ -440,13 +396,13 @@ class Cell:
         self._cleanup.append(lambda: sys.setswitchinterval(self._switch_interval))
         try:
             if self.robot is None:
-                self.robot = RobotLinkProcess(link_config(config))
+                self.robot = RobotLinkProcess(check_robot(config, self.drives_robot))
                 if not self.robot.connect():
                     raise RuntimeError(f"could not connect to the robot controller at {config.robot.host}")
             self._cleanup.insert(0, self.robot.close)  # disconnect before anything else goes
             self.haptic = RecyGlide(config.haptic.port, config.haptic.baudrate)
             self._cleanup.insert(0, self.haptic.close)
-            self.reactions = RobotReactions(self.robot, config, auto_resume=self.auto_resume)
+            self.reactions = RobotReactions(self.robot, config, auto_resume=self.auto_resume, folder=self.folder)
             self._cleanup.insert(0, self.reactions.close)
             session = {"config": dataclasses.asdict(config), "tcp_only": self.tcp_only,
                        "started_unix_s": time.time(), **self.session}

@@ -61,6 +61,7 @@ import pinocchio as pin
 
 from coboguider.config import CellConfig, ConfigError, load_config
 from coboguider.haptics import HapticCue
+from coboguider.io.durable_csv import DurableCsv
 from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
 from coboguider.sim import HAPTIC, Feedback, quintic
 from coboguider.state import Assessment, BodyState, Level, RobotState
@@ -337,38 +338,6 @@ class TrialResult:
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 object.__setattr__(self, f.name, None)
-
-
-def _cell(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return "" if not math.isfinite(value) else repr(value)
-    return str(value)
-
-
-class DurableCsv:
-    """A CSV file to which each row is appended, flushed and fsynced at once (an interrupted run
-    keeps every row written). The header is written when the file is new."""
-
-    def __init__(self, path: str | Path, columns: Sequence[str]):
-        self.path, self.columns = Path(path), tuple(columns)
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        self._file = open(self.path, "a", newline="", encoding="utf-8")
-        self._writer = csv.writer(self._file, lineterminator="\n")
-        if new:
-            self._write(self.columns)
-
-    def _write(self, cells: Sequence) -> None:
-        self._writer.writerow([_cell(c) for c in cells])
-        self._file.flush()
-        os.fsync(self._file.fileno())
-
-    def append(self, row: dict) -> None:
-        self._write([row.get(c) for c in self.columns])
-
-    def close(self) -> None:
-        self._file.close()
 
 
 def read_trials(path: str | Path) -> list[TrialResult]:
@@ -1165,7 +1134,7 @@ def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: s
                "protocol": dataclasses.asdict(protocol), "feedback": dataclasses.asdict(feedback)}
     try:
         with EmulatedCell(folder, config, trajectory=trajectory, motion=hand, tcp_only=tcp_only,
-                          auto_resume=False, session=session) as emulated:
+                          auto_resume=False, drives_robot=True, session=session) as emulated:
             participant_sim = DemoParticipant(hand, emulated.bracelet, folder).start()
             emulated.cell.add_cleanup(participant_sim.stop)
             trials = Session(emulated.cell, protocol, participant, participant_sim).run()
@@ -1191,7 +1160,7 @@ def run_cell(config: CellConfig, protocol: Protocol, participant: str, folder: s
     if folder.exists():
         raise ValueError(f"{folder} exists: a run never writes into an old folder")
     session = {"kind": "reaction-time", "participant": participant, "protocol": dataclasses.asdict(protocol)}
-    with Cell(config, folder, tcp_only=tcp_only, auto_resume=False, session=session) as cell:
+    with Cell(config, folder, tcp_only=tcp_only, auto_resume=False, drives_robot=True, session=session) as cell:
         trials = Session(cell, protocol, participant).run()
         delays = cell_delays(cell)
     return _finish(folder, trials, delays, [], config, plots)

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -19,6 +21,7 @@ import numpy as np
 import pytest
 
 from coboguider.io.robot import URLinkConfig, URRobot
+from coboguider.io.ur_probes import Expected, preflight
 
 REPO = Path(__file__).resolve().parents[1]
 PORTS = (30004, 29999, 30003)
@@ -114,6 +117,15 @@ def emulator():
 def fault_emulator(request):
     """A fresh emulator for fault injection, on the address given by the test's parameter."""
     proc = start_emulator(request.param)
+    yield request.param
+    stop_emulator(proc)
+
+
+@pytest.fixture
+def idle_emulator(request):
+    """A fresh emulator whose program is not running (CoboGuider drives the robot), on the
+    address given by the test's parameter."""
+    proc = start_emulator(request.param, "--program", "stopped")
     yield request.param
     stop_emulator(proc)
 
@@ -225,42 +237,110 @@ def test_read_refuses_repeated_sample(ramp_emulator, caplog):
         assert "no new sample" in caplog.text
 
 
-# --- commands ---------------------------------------------------------------------
+# --- start-up checks: nothing is sent to a controller that must not be used ----------
 
 
-@pytest.mark.parametrize("reaction", ["stop_j", "speed_stop"])
-def test_stop_brings_joint_velocities_to_zero(emulator, reaction):
-    with connected(emulator, reaction=reaction) as robot:
+def commands_received(host: str) -> int:
+    """How many state-changing requests the emulated controller has received."""
+    return int(re.search(r"commands=(\d+)", dashboard(host, "emulator status")).group(1))
+
+
+def test_cb3_refuses_500_hz_and_the_link_says_so_in_one_line(caplog):
+    host = "127.0.0.47"
+    proc = start_emulator(host, "--model", "ur10")
+    try:
+        with socket.create_connection((host, 30004), timeout=2.0) as sock:  # what the controller answers
+            sock.sendall(struct.pack(">HBH", 5, ord("V"), 2) + struct.pack(">HBd", 3 + 8 + 8, ord("O"), 500.0)
+                         + b"actual_q")
+            reply = sock.recv(64)
+        assert reply[:3] == struct.pack(">HB", 4, ord("V")) and reply[3] == 1
+        assert reply[4 + 2] == ord("O") and reply[4 + 3] == 0  # recipe id 0: setup failed
+        why = preflight(Expected(host, 500.0, "ur10", 1.0))
+        assert why is not None and "\n" not in why
+        assert "robot.frequency_hz = 500" in why and "CB-Series" in why and "125 Hz" in why
+        with caplog.at_level(logging.ERROR, logger="coboguider.io.robot"):
+            assert not URRobot(URLinkConfig(host=host, frequency_hz=500.0, reaction="safeguard_output")).connect()
+        assert "125 Hz" in caplog.text
+        assert preflight(Expected(host, 125.0, "ur10", 1.0)) is None
+        assert commands_received(host) == 0
+    finally:
+        stop_emulator(proc)
+
+
+def test_wrong_robot_model_is_refused_naming_both(emulator):
+    why = preflight(Expected(emulator, 500.0, "ur10", 1.0))
+    assert why == ("robot.model = ur10, but the controller at 127.0.0.42 is a ur10e "
+                   "(get robot model: UR10, URSoftware 5.11.1.108318 (Mar 22 2021))")
+    assert preflight(Expected(emulator, 500.0, "ur10e", 1.0)) is None
+    assert dashboard(emulator, "get robot model") == "UR10"  # the series is in the software version
+
+
+def test_script_reactions_are_refused_on_a_cell_program():
+    for reaction in ("stop_j", "speed_stop", "protective_stop"):
+        with pytest.raises(ValueError, match=f"robot reaction {reaction} needs ur_rtde's control script"):
+            URLinkConfig(reaction=reaction)
+    with pytest.raises(ValueError, match="protective_stop needs"):
+        URLinkConfig(reaction="safeguard_output", escalation=("pause", "protective_stop"))
+    assert URLinkConfig(reaction="stop_j", external_control_urcap=True).uses_script
+    assert URLinkConfig(reaction="stop_j", drives_robot=True).uses_script
+    assert not URLinkConfig(reaction="safeguard_output", escalation=("pause", "slider")).uses_script
+
+
+# --- reactions that leave the cell's program in charge ----------------------------
+
+
+def program_counter(host: str) -> float:
+    """The loaded program's counter, s (time along its motion at full speed)."""
+    return float(re.search(r"tau=([0-9.]+)", dashboard(host, "emulator status")).group(1))
+
+
+def test_safeguard_output_stops_the_robot_and_the_program_continues_where_it_was(tmp_path_factory):
+    host = "127.0.0.48"
+    proc = start_emulator(host, "--safeguard-output", "3")
+    try:
+        with connected(host, reaction="safeguard_output", safeguard_output=3) as robot:
+            assert dashboard(host, "safetystatus") == "Safetystatus: SAFEGUARD_STOP"  # outputs are low at boot
+            assert robot.release()
+            wait_for(lambda: moving(robot), 2.0)
+            assert dashboard(host, "programState") == "PLAYING cell.urp"
+            t0 = time.monotonic()
+            assert robot.stop()
+            wait_for(lambda: still(robot), 1.0)
+            print(f"\nsafeguard output: command -> at rest in {(time.monotonic() - t0) * 1e3:.0f} ms")
+            assert dashboard(host, "safetystatus") == "Safetystatus: SAFEGUARD_STOP"
+            assert robot.status().speed_scaling == 0.0 and robot.status().safety_mode == 5
+            assert dashboard(host, "programState") == "PLAYING cell.urp"  # never stopped: held by safety
+            held = program_counter(host)
+            time.sleep(0.2)
+            assert program_counter(host) == held
+            assert robot.release()
+            wait_for(lambda: moving(robot), 2.0)
+            assert held < program_counter(host) < held + 2.0  # continued from where it was
+    finally:
+        stop_emulator(proc)
+
+
+def test_pause_is_released_only_for_a_program_we_paused(emulator):
+    with connected(emulator, reaction="pause") as robot:
         wait_for(lambda: moving(robot), 3.0)
-        t0 = time.monotonic()
+        assert not robot.release()  # nothing paused by us: no play
         assert robot.stop()
-        wait_for(lambda: still(robot), 2.0)
-        latency_s = time.monotonic() - t0
-        print(f"\n{reaction}: command -> qd == 0 in {latency_s * 1e3:.0f} ms")
-        assert latency_s < 1.0
-        time.sleep(0.1)
-        assert still(robot) and robot.is_alive()
-        assert dashboard(emulator, "play") == "Starting program"
-        wait_for(lambda: moving(robot), 3.0)
-
-
-def test_protective_stop_shows_as_safety_mode(emulator):
-    with connected(emulator, reaction="protective_stop") as robot:
-        wait_for(lambda: moving(robot), 3.0)
-        assert not robot.status().protective_stop
-        assert robot.stop()
-        wait_for(lambda: robot.status().protective_stop, 1.0)
+        assert dashboard(emulator, "programState") == "PAUSED cell.urp"
         wait_for(lambda: still(robot), 1.0)
-        assert robot.status().speed_scaling == 0.0
-        assert dashboard(emulator, "play") == "Failed to execute: play"  # locked until unlocked
-        assert dashboard(emulator, "safetystatus") == "Safetystatus: PROTECTIVE_STOP"
-        assert dashboard(emulator, "unlock protective stop") == "Protective stop releasing"
-        assert dashboard(emulator, "play") == "Starting program"
-        wait_for(lambda: robot.status().safety_mode == 1 and moving(robot), 3.0)
+        held = program_counter(emulator)
+        assert robot.release()
+        wait_for(lambda: moving(robot), 2.0)
+        assert held <= program_counter(emulator) < held + 2.0 and dashboard(emulator, "programState").startswith(
+            "PLAYING")
+        assert robot.stop() and dashboard(emulator, "stop") == "Stopped"  # the operator stops the program
+        assert not robot.release()  # never play a stopped program (it would restart from its first line)
+        assert dashboard(emulator, "programState") == "STOPPED cell.urp"
+        assert dashboard(emulator, "play") == "Starting program"  # the operator restarts it: from the beginning
+        assert program_counter(emulator) < 0.1
 
 
-def test_speed_slider_changes_fraction_and_is_clamped(ramp_emulator):
-    with connected(ramp_emulator, reaction="stop_j") as robot:
+def test_slider_reaction_scales_the_program_in_time(ramp_emulator):
+    with connected(ramp_emulator, reaction="slider") as robot:
         try:
             for asked, reported in [(0.5, 0.5), (0.0, 0.01), (-3.0, 0.01), (7.0, 1.0), (math.nan, 0.01)]:
                 assert robot.set_speed_fraction(asked)
@@ -272,25 +352,87 @@ def test_speed_slider_changes_fraction_and_is_clamped(ramp_emulator):
             ts = np.array([t for t, _ in states])
             q0 = np.array([s.q[0] for _, s in states])
             assert (q0[-1] - q0[0]) / (ts[-1] - ts[0]) == pytest.approx(0.25 * RAMP_RAD_S, rel=0.02)
+            assert robot.stop()
+            wait_for(lambda: robot.status().target_speed_fraction == pytest.approx(0.01), 1.0)
         finally:
             robot.set_speed_fraction(1.0)
 
 
 def test_observe_link_never_commands(ramp_emulator):
+    before = commands_received(ramp_emulator)
     with connected(ramp_emulator, reaction="observe") as robot:
         assert not robot.stop()
         assert not robot.set_speed_fraction(0.3)
         wait_for(lambda: moving(robot), 1.0)
         assert robot.status().target_speed_fraction == 1.0
+    assert commands_received(ramp_emulator) == before
+
+
+# --- script reactions: only where CoboGuider drives the robot ---------------------
+
+
+@pytest.mark.parametrize("fault_emulator", ["127.0.0.49"], indirect=True)
+def test_control_script_stops_the_cell_program_and_its_stops_act_on_its_own_motion(fault_emulator):
+    host = fault_emulator
+    assert dashboard(host, "programState") == "PLAYING cell.urp"
+    # ur_rtde finds a program running: "A script was running on the controller, killing it!"
+    with connected(host, reaction="stop_j", escalation=("speed_stop",), drives_robot=True,
+                   connect_deadline_s=10.0) as robot:
+        assert dashboard(host, "programState") == "PLAYING <unnamed>"  # the script replaced the program
+        wait_for(lambda: still(robot), 2.0)  # ... which stopped
+        start = collect(robot, 0.05)[-1][1].q
+        assert robot.move_j(start + np.array([0.8, 0, 0, 0, 0, 0]), 0.5, 1.0)
+        wait_for(lambda: moving(robot), 1.0)
+        assert robot.stop("speed_stop")  # speedStop ends a speedJ only: the moveJ goes on
+        time.sleep(0.1)
+        assert moving(robot)
+        t0 = time.monotonic()
+        assert robot.stop("stop_j")  # asynchronous: returns before the robot is at rest
+        returned_s = time.monotonic() - t0
+        wait_for(lambda: still(robot), 1.0)
+        print(f"\nstopJ returned after {returned_s * 1e3:.0f} ms, at rest after {(time.monotonic() - t0) * 1e3:.0f} ms")
+    assert dashboard(host, "programState") == "PLAYING <unnamed>"  # the script outlives the link; the
+    assert dashboard(host, "stop") == "Stopped"  # cell's program does not come back: the operator restarts it,
+    assert dashboard(host, "play") == "Starting program"
+    assert program_counter(host) < 0.1  # from its beginning
+
+
+@pytest.mark.parametrize("idle_emulator", ["127.0.0.50"], indirect=True)
+def test_protective_stop_can_be_unlocked_only_after_5_s(idle_emulator):
+    host = idle_emulator
+    with connected(host, reaction="protective_stop", drives_robot=True) as robot:
+        assert not robot.status().protective_stop
+        assert robot.stop()
+        wait_for(lambda: robot.status().protective_stop, 1.0)
+        wait_for(lambda: robot.status().speed_scaling == 0.0, 1.0)
+        assert dashboard(host, "play") == "Failed to execute: play"
+        assert dashboard(host, "safetystatus") == "Safetystatus: PROTECTIVE_STOP"
+        assert dashboard(host, "unlock protective stop").startswith("Cannot unlock protective stop until 5s")
+        time.sleep(5.0)
+        assert dashboard(host, "unlock protective stop") == "Protective stop releasing"
+        wait_for(lambda: robot.status().safety_mode == 1, 1.0)
+
+
+@pytest.mark.parametrize("idle_emulator", ["127.0.0.40"], indirect=True)
+def test_unknown_script_command_is_a_runtime_error(idle_emulator):
+    import rtde_control
+
+    control = rtde_control.RTDEControlInterface(idle_emulator)
+    try:
+        assert control.moveL([0.5, 0.1, 0.4, 0.0, 3.14, 0.0], 0.1, 0.1) is False  # not implemented here
+        assert not control.isProgramRunning()
+        assert dashboard(idle_emulator, "programState") == "STOPPED cell.urp"
+    finally:
+        control.disconnect()
 
 
 # --- faults -----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("fault_emulator", ["127.0.0.43"], indirect=True)
-def test_silence_is_detected_within_stale_limit(fault_emulator, caplog):
-    host = fault_emulator
-    with connected(host, reaction="stop_j", stale_limit_s=0.05, call_deadline_s=0.3) as robot:
+@pytest.mark.parametrize("idle_emulator", ["127.0.0.43"], indirect=True)
+def test_silence_is_detected_within_stale_limit(idle_emulator, caplog):
+    host = idle_emulator
+    with connected(host, reaction="stop_j", drives_robot=True, stale_limit_s=0.05, call_deadline_s=0.3) as robot:
         wait_for(lambda: robot.read() is not None and robot.is_alive(), 1.0)
         assert dashboard(host, "emulator silence").startswith("emulator: silent=True")
         t0 = time.monotonic()
@@ -313,10 +455,11 @@ def test_silence_is_detected_within_stale_limit(fault_emulator, caplog):
         wait_for(lambda: robot.read() is not None and robot.is_alive(), 1.0)
 
 
-@pytest.mark.parametrize("fault_emulator", ["127.0.0.44"], indirect=True)
-def test_dropped_link_detected_and_reconnected(fault_emulator):
-    host = fault_emulator
-    with connected(host, reaction="stop_j", connect_deadline_s=0.5, disconnect_deadline_s=0.7) as robot:
+@pytest.mark.parametrize("idle_emulator", ["127.0.0.44"], indirect=True)
+def test_dropped_link_detected_and_reconnected(idle_emulator):
+    host = idle_emulator
+    with connected(host, reaction="stop_j", drives_robot=True, connect_deadline_s=0.5,
+                   disconnect_deadline_s=0.7) as robot:
         wait_for(lambda: robot.read() is not None, 1.0)
         dashboard(host, "emulator drop")
         t0 = time.monotonic()
@@ -353,7 +496,7 @@ def test_deadline_fires_on_mute_peer():
     for s in listeners:
         threading.Thread(target=accept, args=(s,), daemon=True).start()
     try:
-        robot = URRobot(URLinkConfig(host=host, connect_deadline_s=0.3))
+        robot = URRobot(URLinkConfig(host=host, reaction="stop_j", drives_robot=True, connect_deadline_s=0.3))
         t0 = time.monotonic()
         assert not robot.connect()
         elapsed_s = time.monotonic() - t0

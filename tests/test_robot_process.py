@@ -24,7 +24,8 @@ import pytest
 
 from coboguider.io.robot import RobotStatus, URLinkConfig, URRobot
 from coboguider.io.robot_process import RobotLinkProcess
-from test_robot_link import (RAMP_RAD_S, dashboard, fault_emulator, ramp_emulator_on, start_emulator,  # noqa: F401
+from test_robot_link import (RAMP_RAD_S, dashboard, fault_emulator, idle_emulator, ramp_emulator_on,  # noqa: F401
+                             start_emulator,
                              stop_emulator, trajectory_q, wait_for)
 
 
@@ -86,7 +87,7 @@ def streaming(config: URLinkConfig, **kw) -> RobotLinkProcess:
     return link
 
 
-FAULT_CONFIG = dict(reaction="stop_j", stale_limit_s=0.05, connect_deadline_s=0.3, disconnect_deadline_s=0.5,
+FAULT_CONFIG = dict(reaction="slider", stale_limit_s=0.05, connect_deadline_s=0.3, disconnect_deadline_s=0.5,
                     call_deadline_s=0.3)
 
 
@@ -157,31 +158,32 @@ def test_samples_stream_match_and_share_the_parent_clock(ramp_emulator):
 
 
 @pytest.mark.parametrize("fault_emulator", ["127.0.0.52"], indirect=True)
-def test_commands_stop_slow_resume(fault_emulator):
+def test_commands_stop_slow_release(fault_emulator):
     host = fault_emulator
-    with streaming(URLinkConfig(host=host, reaction="stop_j")) as link:
+    with streaming(URLinkConfig(host=host, reaction="pause")) as link:
         wait_for(lambda: moving(link), 3.0)
         t0 = time.monotonic()
         assert link.stop()
         wait_for(lambda: still(link), 2.0)
-        print(f"\nstop_j through the child: command -> qd == 0 in {(time.monotonic() - t0) * 1e3:.0f} ms")
+        print(f"\npause through the child: command -> qd == 0 in {(time.monotonic() - t0) * 1e3:.0f} ms")
         status = link.status()
-        assert isinstance(status, RobotStatus) and not status.protective_stop
+        assert isinstance(status, RobotStatus) and not status.protective_stop and status.runtime_state == 4
         assert link.set_speed_fraction(0.4)
         wait_for(lambda: link.status().target_speed_fraction == pytest.approx(0.4), 1.0)
         assert link.set_speed_fraction(0.0)  # clamped by the child's URRobot, never 0
         wait_for(lambda: link.status().target_speed_fraction == pytest.approx(0.01), 1.0)
         assert link.set_speed_fraction(1.0)
-        assert link.resume()
+        assert link.release()
         wait_for(lambda: moving(link), 3.0)
+        assert dashboard(host, "programState") == "PLAYING cell.urp"
         assert "Safetystatus: NORMAL" == dashboard(host, "safetystatus")
 
 
-@pytest.mark.parametrize("fault_emulator", ["127.0.0.53"], indirect=True)
-def test_parent_threads_run_while_the_child_reconnects(fault_emulator):
-    host, ticker = fault_emulator, Ticker()
+@pytest.mark.parametrize("idle_emulator", ["127.0.0.53"], indirect=True)
+def test_parent_threads_run_while_the_child_reconnects(idle_emulator):
+    host, ticker = idle_emulator, Ticker()
     try:
-        robot = URRobot(URLinkConfig(host=host, reaction="stop_j"))
+        robot = URRobot(URLinkConfig(host=host, reaction="stop_j", drives_robot=True))
         assert robot.connect()
         wait_for(lambda: robot.read() is not None, 1.0)
         cpu0, t0, n = time.process_time(), time.monotonic(), 0
@@ -195,7 +197,7 @@ def test_parent_threads_run_while_the_child_reconnects(fault_emulator):
         inproc_s, inproc_gap_s = time.monotonic() - t0, ticker.gap_s
         robot.close()
 
-        with RobotLinkProcess(URLinkConfig(host=host, reaction="stop_j")) as link:
+        with RobotLinkProcess(URLinkConfig(host=host, reaction="stop_j", drives_robot=True)) as link:
             ticker.reset()
             assert link.connect()
             start_gap_s = ticker.gap_s
@@ -258,7 +260,7 @@ def test_dropped_link_reconnects_when_controller_returns(fault_emulator, caplog)
             dashboard(host, "emulator resume")
             back_s = wait_for(lambda: flowing(link), 5.0)
         assert link.stats().reconnects >= 1
-        assert link.stop()  # the control interface came back too
+        assert link.stop()  # the IO interface came back too
     print(f"\ndrop: stale after {detect_s * 1e3:.0f} ms; samples again {back_s:.2f} s after the controller returned")
 
 
@@ -293,7 +295,7 @@ def test_killed_or_frozen_child_is_replaced(fault_emulator, caplog):
 
 
 def test_close_leaves_no_process_and_commands_fail_fast(ramp_emulator, caplog):
-    link = RobotLinkProcess(URLinkConfig(host=ramp_emulator, reaction="stop_j"))
+    link = RobotLinkProcess(URLinkConfig(host=ramp_emulator, reaction="slider"))
     assert link.connect()
     pid = link.stats().child_pid
     with caplog.at_level(logging.INFO, logger="coboguider.io.robot_process"):

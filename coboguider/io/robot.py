@@ -1,15 +1,32 @@
 """UR10 link over ur_rtde: read joint state, watch the link, stop the robot.
 
-``URRobot`` wraps ``RTDEReceiveInterface`` (always), ``RTDEControlInterface`` and
-``RTDEIOInterface`` (unless the reaction is ``"observe"``) behind a small API in
-the spirit of ur_rtde's own::
+``URRobot`` wraps ``RTDEReceiveInterface`` (always), ``RTDEIOInterface`` (unless the reaction
+is ``"observe"``) and ``RTDEControlInterface`` (only for the script reactions) behind a small
+API in the spirit of ur_rtde's own::
 
-    robot = URRobot(URLinkConfig(host="127.0.0.1", reaction="stop_j"))
+    robot = URRobot(URLinkConfig(host="127.0.0.1", reaction="safeguard_output"))
     if robot.connect():
         state = robot.read()          # RobotState or None (logged why)
         if not robot.is_alive():
-            robot.stop()
+            robot.stop()              # the configured reaction (or stop("pause")...)
+        robot.release()               # undo it when the level leaves STOP
         robot.close()
+
+Reactions (:data:`REACTIONS`; docs/cell-setup.md says what each needs on the cell). The cell's
+own program stays in charge in the first three, which send no script:
+
+- ``safeguard_output``: a standard digital output wired to a safeguard-stop safety input,
+  driven low to stop (``RTDEIOInterface.setStandardDigitalOut``), high to release;
+- ``pause``: dashboard ``pause``; the release sends ``play`` only when CoboGuider paused the
+  program and the dashboard says it is PAUSED (never to a stopped program);
+- ``slider``: speed slider to its minimum 0.01 (never 0);
+- ``stop_j``, ``speed_stop``, ``protective_stop``: ur_rtde's control script (``stopJ``
+  asynchronous, ``speedStop``, ``triggerProtectiveStop``). ``RTDEControlInterface`` uploads that
+  script, and a script replaces the program the cell runs: these are refused unless CoboGuider
+  drives the robot itself (``drives_robot``, the reaction-time protocol) or the program embeds
+  ur_rtde's External Control URCap (``external_control_urcap``: the interface is built with
+  ur_rtde's ``FLAG_USE_EXT_UR_CAP`` and uploads nothing);
+- ``observe``: nothing is sent.
 
 Deadlines. ur_rtde calls can block for minutes on a dead link, so every blocking
 call (constructors, ``disconnect``, ``stopJ``, ``speedStop``,
@@ -39,8 +56,6 @@ from __future__ import annotations
 import ctypes
 import logging
 import math
-import socket
-import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -48,14 +63,17 @@ from typing import Any, Callable
 
 import numpy as np
 
+from coboguider.io.ur_probes import (
+    Expected, dashboard_command, preflight, probe_dashboard, probe_rtde, probe_script_port)
 from coboguider.state import RobotState
 
 log = logging.getLogger(__name__)
 
-REACTIONS = ("stop_j", "speed_stop", "protective_stop", "observe")
-"""What ``stop()`` sends: ``stopJ``, ``speedStop``, ``triggerProtectiveStop``, or nothing."""
+SCRIPT_REACTIONS = ("stop_j", "speed_stop", "protective_stop")
+"""Reactions sent through ur_rtde's control script."""
+REACTIONS = ("safeguard_output", "pause", "slider", *SCRIPT_REACTIONS, "observe")
+"""What ``stop()`` can send (see the module docstring)."""
 
-RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT = 30004, 29999, 30003
 MIN_SPEED_FRACTION = 0.01
 """Lowest speed slider value sent: a slider at exactly 0 followed by another value
 protectively stops real controllers."""
@@ -69,6 +87,13 @@ class URLinkConfig:
         host: controller address.
         frequency_hz: RTDE output frequency, Hz; -1 lets ur_rtde pick (125 CB3, 500 e-Series).
         reaction: one of :data:`REACTIONS`.
+        escalation: further reactions a stop may escalate to (see ``coboguider.reactions``).
+        safeguard_output: standard digital output (0-7) wired to the safeguard-stop input.
+        external_control_urcap: the cell's program embeds ur_rtde's External Control URCap.
+        drives_robot: CoboGuider moves the robot itself (the reaction-time protocol): a control
+            interface is opened (its script replaces the cell's program).
+        model: the configured robot model (``"ur10"``, ``"ur10e"``), checked at connection;
+            None: not checked.
         stale_limit_s: the link is dead when the controller timestamp has not advanced
             for longer than this, s.
         deceleration_rad_s2: deceleration of the leading joint for ``stop_j`` / ``speed_stop``, rad/s^2.
@@ -79,7 +104,12 @@ class URLinkConfig:
 
     host: str = "127.0.0.1"
     frequency_hz: float = -1.0
-    reaction: str = "stop_j"
+    reaction: str = "safeguard_output"
+    escalation: tuple[str, ...] = ()
+    safeguard_output: int = 0
+    external_control_urcap: bool = False
+    drives_robot: bool = False
+    model: str | None = None
     stale_limit_s: float = 0.05
     deceleration_rad_s2: float = 4.0
     connect_deadline_s: float = 2.0
@@ -87,8 +117,32 @@ class URLinkConfig:
     disconnect_deadline_s: float = 1.5
 
     def __post_init__(self) -> None:
-        if self.reaction not in REACTIONS:
-            raise ValueError(f"reaction {self.reaction!r} is not one of {REACTIONS}")
+        for mode in self.modes:
+            if mode not in REACTIONS:
+                raise ValueError(f"reaction {mode!r} is not one of {REACTIONS}")
+        why = script_refusal(self.modes, self.external_control_urcap, self.drives_robot)
+        if why:
+            raise ValueError(why)
+
+    @property
+    def modes(self) -> tuple[str, ...]:
+        """The reaction, then its escalation chain."""
+        return (self.reaction, *self.escalation)
+
+    @property
+    def uses_script(self) -> bool:
+        """True when a control interface (ur_rtde's control script) is needed."""
+        return self.drives_robot or any(m in SCRIPT_REACTIONS for m in self.modes)
+
+
+def script_refusal(modes: tuple[str, ...], external_control_urcap: bool, drives_robot: bool) -> str | None:
+    """Why these reactions must not be used on a cell that runs its own program, or None."""
+    script = [m for m in modes if m in SCRIPT_REACTIONS]
+    if not script or external_control_urcap or drives_robot:
+        return None
+    return (f"robot reaction {script[0]} needs ur_rtde's control script, and uploading it stops the program the "
+            f"cell runs: use safeguard_output, pause or slider, or set robot.external_control_urcap = true if the "
+            f"program embeds ur_rtde's External Control URCap")
 
 
 def _keep_forever(obj: Any, why: str) -> None:
@@ -146,61 +200,6 @@ def run_with_deadline(fn: Callable[[], Any], deadline_s: float, what: str) -> tu
     return True, box.get("result"), thread
 
 
-def _deadline_socket(host: str, port: int, deadline_s: float) -> socket.socket:
-    sock = socket.create_connection((host, port), timeout=deadline_s)
-    sock.settimeout(deadline_s)
-    return sock
-
-
-def probe_rtde(host: str, deadline_s: float) -> str | None:
-    """Ask ``host``:30004 for RTDE protocol version 2; None if accepted, else why not."""
-    try:
-        with _deadline_socket(host, RTDE_PORT, deadline_s) as sock:
-            sock.sendall(struct.pack(">HBH", 5, ord("V"), 2))
-            reply = b""
-            while len(reply) < 4:
-                chunk = sock.recv(4 - len(reply))
-                if not chunk:
-                    return "RTDE peer closed the connection during the version request"
-                reply += chunk
-    except OSError as exc:
-        return f"RTDE version request to {host}:{RTDE_PORT} failed: {exc or type(exc).__name__}"
-    if reply[2] != ord("V") or reply[3] != 1:
-        return f"RTDE peer refused protocol version 2 (reply {reply!r})"
-    return None
-
-
-def dashboard_command(host: str, command: str, deadline_s: float) -> str:
-    """Send one dashboard command (port 29999) and return its answer line.
-
-    Raises:
-        OSError: no answer within ``deadline_s``, or the connection failed.
-    """
-    with _deadline_socket(host, DASHBOARD_PORT, deadline_s) as sock:
-        f = sock.makefile("rwb", buffering=0)
-        f.readline()
-        f.write(command.encode() + b"\n")
-        return f.readline().decode(errors="replace").strip()
-
-
-def probe_dashboard(host: str, deadline_s: float) -> str | None:
-    """Read the dashboard welcome and ask ``PolyscopeVersion``; None if answered, else why not."""
-    try:
-        version = dashboard_command(host, "PolyscopeVersion", deadline_s)
-    except OSError as exc:
-        return f"dashboard {host}:{DASHBOARD_PORT} did not answer: {exc or type(exc).__name__}"
-    return None if version else "dashboard gave no PolyscopeVersion"
-
-
-def probe_script_port(host: str, deadline_s: float) -> str | None:
-    """TCP connect to the script port 30003; None if it accepts, else why not."""
-    try:
-        with _deadline_socket(host, SCRIPT_PORT, deadline_s):
-            return None
-    except OSError as exc:
-        return f"script port {host}:{SCRIPT_PORT} refused: {exc or type(exc).__name__}"
-
-
 SAFETY_MODE_PROTECTIVE_STOP = 3
 
 
@@ -239,6 +238,7 @@ class URRobot:
         self._progress_t = -math.inf
         self._read_ts: float | None = None
         self._last_reason = self._last_kind = ""
+        self._paused_by_us = False
 
     @property
     def controller_timestamp_s(self) -> float | None:
@@ -257,36 +257,42 @@ class URRobot:
         return self._receive is not None and self._receive.obj.isConnected()
 
     def connect(self) -> bool:
-        """Probe the controller and construct the interfaces; False (logged) if any part fails."""
+        """Check and probe the controller and construct the interfaces; False (logged) if any part
+        fails or the controller is not the configured one (:func:`~coboguider.io.ur_probes.preflight`)."""
         cfg = self.config
-        probes = [probe_rtde]
-        if cfg.reaction != "observe":
+        reason = preflight(Expected(cfg.host, cfg.frequency_hz, cfg.model, cfg.connect_deadline_s))
+        probes = [probe_dashboard] if cfg.reaction == "pause" or "pause" in cfg.escalation else []
+        if cfg.uses_script and not cfg.external_control_urcap:
             probes += [probe_dashboard, probe_script_port]
         for probe in probes:
-            reason = probe(cfg.host, cfg.connect_deadline_s)
-            if reason:
-                log.error("robot link to %s not opened: %s", cfg.host, reason)
-                return False
+            reason = reason or probe(cfg.host, cfg.connect_deadline_s)
+        if reason:
+            log.error("robot link to %s not opened: %s", cfg.host, reason)
+            return False
         import rtde_receive  # imported late: only a connecting link needs ur_rtde
 
         made: list[Guarded] = []
         parts = [("receive", lambda: rtde_receive.RTDEReceiveInterface(cfg.host, cfg.frequency_hz))]
         if cfg.reaction != "observe":
-            import rtde_control
             import rtde_io
 
-            parts += [("control", lambda: rtde_control.RTDEControlInterface(cfg.host, cfg.frequency_hz)),
-                      ("io", lambda: rtde_io.RTDEIOInterface(cfg.host))]
+            parts.append(("io", lambda: rtde_io.RTDEIOInterface(cfg.host)))
+        if cfg.uses_script:
+            import rtde_control
+
+            flags = int(rtde_control.RTDEControlInterface.FLAG_USE_EXT_UR_CAP if cfg.external_control_urcap else
+                        rtde_control.RTDEControlInterface.FLAG_UPLOAD_SCRIPT)
+            parts.append(("control", lambda: rtde_control.RTDEControlInterface(cfg.host, cfg.frequency_hz, flags)))
         for name, make in parts:
             ok, obj, _ = run_with_deadline(make, cfg.connect_deadline_s, f"RTDE {name} interface to {cfg.host}")
             if not ok or obj is None:
                 self._retire(made)
                 return False
             made.append(Guarded(obj, name))
-        self._receive = made[0]
-        self._control, self._io = (made[1], made[2]) if len(made) == 3 else (None, None)
+        named = {g.name: g for g in made}
+        self._receive, self._io, self._control = named["receive"], named.get("io"), named.get("control")
         self._latest_ts, self._read_ts, self._progress_t = None, None, time.monotonic()
-        log.info("robot link to %s open (reaction %s)", cfg.host, cfg.reaction)
+        log.info("robot link to %s open (reaction %s)", cfg.host, " -> ".join(cfg.modes))
         return True
 
     def _refuse(self, reason: str, quiet: bool = False, kind: str | None = None) -> None:
@@ -358,23 +364,82 @@ class URRobot:
         self._observe(self._receive.obj, now)
         return now - self._progress_t <= self.config.stale_limit_s
 
-    def stop(self) -> bool:
-        """Send the configured reaction; True if the controller accepted it within the deadline."""
-        cfg = self.config
-        if cfg.reaction == "observe":
+    def stop(self, mode: str | None = None) -> bool:
+        """Send a stop (``mode``, default the configured reaction); True if the controller
+        accepted it within the deadline (that the robot is at rest is confirmed from its samples)."""
+        cfg, mode = self.config, mode or self.config.reaction
+        if mode == "observe":
             log.warning("stop requested on an observe-only link: no command sent")
             return False
+        if mode == "safeguard_output":
+            return self._io_call("setStandardDigitalOut", cfg.safeguard_output, False)
+        if mode == "slider":
+            return self._io_call("setSpeedSlider", MIN_SPEED_FRACTION)
+        if mode == "pause":
+            self._paused_by_us = self._dashboard("pause", "Pausing program") or self._paused_by_us
+            return self._paused_by_us
         if self._control is None:
-            log.error("cannot send %s: no control link", cfg.reaction)
+            log.error("cannot send %s: no control link", mode)
             return False
-        method, args = {"stop_j": ("stopJ", (cfg.deceleration_rad_s2, False)),
+        method, args = {"stop_j": ("stopJ", (cfg.deceleration_rad_s2, True)),
                         "speed_stop": ("speedStop", (cfg.deceleration_rad_s2,)),
-                        "protective_stop": ("triggerProtectiveStop", ())}[cfg.reaction]
+                        "protective_stop": ("triggerProtectiveStop", ())}[mode]
         ok, result = self._control.call(method, *args, deadline_s=cfg.call_deadline_s)
         if ok and result is False:
             log.error("%s refused by the controller", method)
             return False
         return ok
+
+    def release(self, mode: str | None = None) -> bool:
+        """Undo a stop of ``mode`` (default the configured reaction); True if done (or nothing to do).
+
+        ``safeguard_output``: the output goes high (whether the program then continues is the
+        cell's safety configuration: automatic or manual reset). ``pause``: ``play``, only if
+        CoboGuider paused the program and the dashboard says it is PAUSED. ``protective_stop``:
+        ``unlock protective stop``, then ``play`` if the program is PAUSED. Others: nothing.
+        """
+        cfg, mode = self.config, mode or self.config.reaction
+        if mode == "safeguard_output":
+            return self._io_call("setStandardDigitalOut", cfg.safeguard_output, True)
+        if mode == "pause":
+            if not self._paused_by_us:
+                log.warning("robot release: the program was not paused by CoboGuider: play not sent")
+                return False
+            self._paused_by_us = False
+            return self._play_if_paused()
+        if mode == "protective_stop":
+            return self._dashboard("unlock protective stop", "Protective stop releasing") and self._play_if_paused()
+        return True
+
+    def _play_if_paused(self) -> bool:
+        try:
+            state = dashboard_command(self.config.host, "programState", self.config.call_deadline_s)
+        except OSError as exc:
+            log.error("robot release: dashboard %s did not answer programState: %s", self.config.host, exc)
+            return False
+        if not state.startswith("PAUSED"):
+            log.warning("robot release: program state %r, not PAUSED: play not sent", state)
+            return False
+        return self._dashboard("play", "Starting program")
+
+    def _dashboard(self, command: str, expected: str) -> bool:
+        """One dashboard command with the call deadline; True if answered ``expected``."""
+        try:
+            answer = dashboard_command(self.config.host, command, self.config.call_deadline_s)
+        except OSError as exc:
+            log.error("robot %s: dashboard %s did not answer: %s", command, self.config.host, exc)
+            return False
+        if answer != expected:
+            log.error("robot %s refused by the controller: %s", command, answer)
+            return False
+        return True
+
+    def _io_call(self, method: str, *args: Any) -> bool:
+        if self._io is None:
+            log.error("cannot send %s: no IO link", method)
+            return False
+        ok, result = self._io.call(method, *args, deadline_s=self.config.call_deadline_s)
+        return ok and result is not False
 
     def move_j(self, q_rad, speed_rad_s: float, accel_rad_s2: float) -> bool:
         """Start an asynchronous joint move (ur_rtde ``moveJ(q, speed, acceleration, True)``).
@@ -420,32 +485,7 @@ class URRobot:
         clamped = min(1.0, max(MIN_SPEED_FRACTION, fraction))
         if clamped != fraction:
             log.warning("speed fraction %.3f clamped to %.3f", fraction, clamped)
-        if self._io is None:
-            log.error("cannot set speed fraction: no IO link")
-            return False
-        ok, result = self._io.call("setSpeedSlider", clamped, deadline_s=self.config.call_deadline_s)
-        return ok and result is not False
-
-    def resume(self) -> bool:
-        """Restart the robot program after a stop (dashboard ``unlock protective stop`` if needed, ``play``).
-
-        Only for cells whose risk assessment allows an automatic restart once the separation is
-        restored (speed and separation monitoring); True if the controller accepted ``play``.
-        """
-        if self.config.reaction == "observe":
-            log.warning("resume requested on an observe-only link: no command sent")
-            return False
-        try:
-            if self.config.reaction == "protective_stop":
-                dashboard_command(self.config.host, "unlock protective stop", self.config.call_deadline_s)
-            answer = dashboard_command(self.config.host, "play", self.config.call_deadline_s)
-        except OSError as exc:
-            log.error("resume: dashboard %s did not answer: %s", self.config.host, exc)
-            return False
-        if answer.lower().startswith("failed"):
-            log.error("resume refused by the controller: %s", answer)
-            return False
-        return True
+        return self._io_call("setSpeedSlider", clamped)
 
     def reconnect(self) -> bool:
         """Drop the current interfaces and connect afresh (ur_rtde's own reconnect ignores the frequency)."""

@@ -7,7 +7,7 @@ the mocap receiver, the bracelet writer, the recorder. :class:`RobotLinkProcess`
 :class:`~coboguider.io.robot.URRobot` in a child process (multiprocessing, spawn context) and
 gives the parent the same small API::
 
-    link = RobotLinkProcess(URLinkConfig(host="127.0.0.1", reaction="stop_j"))
+    link = RobotLinkProcess(URLinkConfig(host="127.0.0.1", reaction="safeguard_output"))
     if link.connect():              # child started and reported its first connection result
         state = link.wait(0.1)      # next new RobotState, or None after 0.1 s
         if not link.is_alive():
@@ -20,7 +20,7 @@ is False or no new sample came for ``reconnect_after_s`` (retrying with a backof
 doubling to 1 s); a shorter staleness is the monitor's business (it STOPs). Commands from the
 parent run on a thread of the child, one at a time, each with URRobot's own deadlines; a
 command that starts later than :data:`START_MARGIN_S` after the parent sent it is dropped with
-a log line, never executed late (a late ``resume`` or speed slider 1.0 would not be safe). Its
+a log line, never executed late (a late ``release`` or speed slider 1.0 would not be safe). Its
 log records go to the parent's loggers of the same names, prefixed ``robot link child <pid>:``
 (at the parent's root level when the child started, never below INFO). It ignores SIGINT (the
 parent decides when it ends); ``close()``, SIGTERM or the parent's end of the pipe closing (the
@@ -631,9 +631,17 @@ class RobotLinkProcess:
                              len(self._unread), self._overflowed)
 
     # -- commands
-    def stop(self) -> bool:
-        """Send the configured reaction (in the child); True if the controller accepted it in time."""
-        return bool(self._call("stop", allowance_s=self.config.call_deadline_s))
+    def stop(self, mode: str | None = None) -> bool:
+        """Send a stop (in the child; see ``URRobot.stop``); True if the controller accepted it in time."""
+        return bool(self._call("stop", mode, allowance_s=self._allowance(mode)))
+
+    def release(self, mode: str | None = None) -> bool:
+        """Undo a stop (in the child; see ``URRobot.release``); True if done in time."""
+        return bool(self._call("release", mode, allowance_s=self._allowance(mode)))
+
+    def _allowance(self, mode: str | None) -> float:
+        """Time a stop or release may take in the child, s: dashboard releases ask twice."""
+        return (3 if (mode or self.config.reaction) in ("pause", "protective_stop") else 1) * self.config.call_deadline_s
 
     def set_speed_fraction(self, fraction: float) -> bool:
         """Set the speed slider (clamped to [0.01, 1] by the child's URRobot); True if sent in time."""
@@ -648,10 +656,6 @@ class RobotLinkProcess:
                       q_rad, speed_rad_s, accel_rad_s2)
             return False
         return bool(self._call("move_j", *args, allowance_s=self.config.call_deadline_s))
-
-    def resume(self) -> bool:
-        """Restart the robot program from the dashboard (see ``URRobot.resume``); True if accepted."""
-        return bool(self._call("resume", allowance_s=2 * self.config.call_deadline_s))
 
     def status(self) -> RobotStatus | None:
         """Controller modes from the newest package, or None (logged) without a live link."""

@@ -3,7 +3,8 @@
 Run it as its own process (ur_rtde's constructors hold the GIL while they block)::
 
     python -m coboguider.io.emulators.ur_controller --host 127.0.0.1 \
-        [--model ur10e] [--frequency 500] [--trajectory FILE.csv] [--tcp X Y Z]
+        [--model ur10e] [--frequency 500] [--trajectory FILE.csv] [--tcp X Y Z] \
+        [--safeguard-output 0] [--program playing|stopped]
 
 ``--model ur10`` plays a CB3 (PolyScope 3, 125 Hz), ``ur10e`` an e-Series (PolyScope 5,
 500 Hz). ``actual_TCP_pose`` / ``target_TCP_pose`` come from the model's DH kinematics with an
@@ -11,46 +12,52 @@ emulated factory calibration (``kinematics.FACTORY_CALIBRATION``), in the contro
 
 It serves, on ``--host``:
 
-* RTDE on TCP 30004: handshake ``V`` / ``v`` / ``O`` / ``I`` / ``S`` / ``P`` and ``U``
-  data packages streamed at each output recipe's frequency (clamped to the
-  controller frequency), with UR's documented field types.
-* The dashboard on TCP 29999: ``PolyscopeVersion``, ``get serial number``,
-  ``robotmode``, ``safetystatus``, ``power on|off``, ``brake release``, ``play``,
-  ``pause``, ``stop``, ``unlock protective stop``... plus fault-injection
-  commands: ``emulator silence`` (RTDE sockets stay open, nothing is sent),
-  ``emulator drop`` (RTDE sockets and the 30004 listener are closed),
-  ``emulator resume`` (back to normal), ``emulator status``.
-* The script port TCP 30003: the uploaded ``rtde_control`` URScript is
-  recognised and its register handshake is run by this process: command id in
-  ``input_int_register_0``, arguments in ``input_double_register_*``, state in
-  ``output_int_register_0`` (1 ready, 2 done).
+* RTDE on TCP 30004 (:mod:`.servers`): handshake ``V`` / ``v`` / ``O`` / ``I`` / ``S`` / ``P``
+  and ``U`` data packages streamed at each output recipe's frequency, with UR's documented
+  field types (:mod:`.wire`); a CB-Series controller refuses recipes above 125 Hz.
+* The dashboard on TCP 29999 (:mod:`.dashboard`): UR's reply strings, plus fault injection:
+  ``emulator silence`` (RTDE sockets stay open, nothing is sent), ``emulator drop`` (RTDE
+  sockets and the 30004 listener are closed), ``emulator resume``, ``emulator status``
+  (program state and counter, outputs, and how many commands the controller received).
+* The script port TCP 30003 (:mod:`.script`): a script replaces the loaded program;
+  ur_rtde's ``rtde_control`` script is run by its register handshake.
 
-Kinematics (joint space, SI units: s, rad, rad/s, rad/s^2): the robot plays a
-joint trajectory (CSV ``t,q0..q5``, looping; a return segment closes an open
-trajectory) at a playback rate scaled by the speed slider, unless commanded.
-``moveJ``, ``speedJ``, ``servoJ``, ``stopJ``, ``speedStop``, ``servoStop`` and
-``triggerProtectiveStop`` act on the model. A stop during playback decelerates
-*along the path* and pauses playback; any other stop decelerates each joint.
-Playback resumes only on dashboard ``play`` (after ``unlock protective stop``
-for a protective stop): the arm first returns to the paused path point with a
-joint move if a command moved it away. A slider step from exactly 0 to a
-non-zero value triggers a protective stop, as on real controllers.
+The robot (:mod:`.controller`) runs the cell's loaded program ``cell.urp`` (the trajectory, CSV
+``t,q0..q5``, looping; a return segment closes an open one) from start-up, as a cell whose
+program was started on the teach pendant (``--program stopped``: loaded, not started). The speed slider and every stop time-scale it (the
+program counter advances at ``speed_scaling``); ``play`` after ``pause`` continues, after
+``stop`` (or after a script replaced the program) starts from its beginning. A safeguard-stop
+safety input can be wired to a standard digital output (``--safeguard-output``, active low,
+automatic reset). A slider step from exactly 0 to a non-zero value triggers a protective stop.
 
-Program state: ``runtime_state`` / the program-running status bit describe the
-uploaded rtde_control script only; the trajectory playback stands for the
-cell's own motion and is not a program. Dashboard ``stop`` ends the script and
-stops script-commanded motion but not playback; ``pause`` pauses both.
+Known differences from a real controller (none of them changes what CoboGuider is tested for):
+
+* Kinematics are joint space with trapezoidal ramps at fixed decelerations (8 rad/s^2 for a
+  safety stop, 4 rad/s^2 for a pause or stop of the program); no dynamics, payload or joint
+  limits beyond speed clipping, no stopping-time or stopping-distance limits of the safety system.
+* Scripts other than ur_rtde's ``rtde_control`` are not interpreted: they stop the program
+  (as any script does) and end at once; secondary programs (``sec``) are ignored. Of the
+  ``rtde_control`` commands only moveJ, speedJ, servoJ, speedStop, servoStop, stopJ, stopL,
+  triggerProtectiveStop and the script's own stop are implemented (others: runtime error).
+* The External Control URCap is not emulated: the loaded program has no URCap node, so a
+  client using ur_rtde's URCap flag waits for a script request that never comes.
+* ``programState`` names the loaded program ``cell.urp`` and an uploaded script ``<unnamed>``;
+  pausing / stopping (RTDE runtime states 3 and 0) answer PAUSED / STOPPED.
+* Only the one safeguard input is modelled (no emergency stop, reduced mode, three-position
+  enabling, safeguard reset input); a protective stop can be unlocked 5 s after it occurred.
+* The CB-Series refusal of fast RTDE recipes is a failed setup reply (recipe id 0), as for
+  an unknown field; ``get robot model`` answers ``UR10`` for both series (as UR's does: the
+  series follows from ``PolyscopeVersion``).
 """
 
 from __future__ import annotations
-
 
 import argparse
 import logging
 
 import numpy as np
 
-from coboguider.io.emulators.ur_controller.controller import Controller
+from coboguider.io.emulators.ur_controller.controller import RUNTIME_PLAYING, RUNTIME_STOPPED, Controller, Program
 from coboguider.io.emulators.ur_controller.kinematics import (
     UR10_SPEED_LIMITS_RAD_S, JointTrajectory, calibrated_dh, default_trajectory, load_trajectory_csv)
 from coboguider.io.emulators.ur_controller.servers import Emulator
@@ -70,12 +77,18 @@ def main(argv: list[str] | None = None) -> None:
                         help="robot model: ur10 (CB3, PolyScope 3, 125 Hz) or ur10e (e-Series, PolyScope 5, 500 Hz)")
     parser.add_argument("--tcp", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
                         help="TCP in the flange frame, m, as set on the pendant (default the flange)")
+    parser.add_argument("--safeguard-output", type=int, default=None, choices=range(8), metavar="N",
+                        help="standard digital output 0-7 wired to a safeguard-stop input (active low)")
+    parser.add_argument("--program", choices=("playing", "stopped"), default="playing",
+                        help="the loaded program at start-up: playing (started on the pendant) or stopped")
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     model = ur_model(args.model)
     frequency = args.frequency or model.rtde_frequency_hz
     trajectory = load_trajectory_csv(args.trajectory) if args.trajectory else default_trajectory()
-    controller = Controller(trajectory, frequency, dh=calibrated_dh(model), tcp_m=np.asarray(args.tcp))
+    program = Program(state=RUNTIME_PLAYING if args.program == "playing" else RUNTIME_STOPPED)
+    controller = Controller(trajectory, frequency, safeguard_output=args.safeguard_output, program=program,
+                            dh=calibrated_dh(model), tcp_m=np.asarray(args.tcp))
     Emulator(args.host, controller, model.controller_major).run()
 

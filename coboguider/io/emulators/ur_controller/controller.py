@@ -1,9 +1,30 @@
-"""The emulated controller's state and its motion model (SI units: s, rad, rad/s, rad/s^2)."""
+"""The emulated controller's state and motion model (SI units: s, rad, rad/s, rad/s^2).
+
+Who moves the arm, as on a real controller:
+
+- the *loaded program* (``cell.urp``, the program the cell runs, made on the teach pendant): the
+  joint trajectory played with a program counter :attr:`Program.tau_s` (time along the program's
+  motion at full speed, s). It is PLAYING when the emulator starts (started on the pendant).
+- an *uploaded script* (script port 30003): a script replaces the program (the program stops);
+  ur_rtde's ``rtde_control`` script is run by :mod:`.script`.
+
+Speed scaling (RTDE ``speed_scaling``) time-scales the motion, as UR's trajectory limiter does:
+the program counter advances at ``speed_scaling`` program seconds per second. It follows the
+speed slider (``target_speed_fraction``) and falls to 0, with a decelerating ramp, for a pause,
+a stop and every safety stop (protective stop, safeguard stop).
+
+Safety: a safeguard-stop safety input wired to a standard digital output (``safeguard_output``)
+is active low, as UR's safety inputs are (an open circuit stops the robot): while that output is
+low the safety status is SAFEGUARD_STOP; with automatic reset (the default safety
+configuration) the program continues where it was once the output is high again. Codes are
+UR's (RTDE guide: ``safety_mode``/``safety_status``, ``safety_status_bits``, ``runtime_state``).
+"""
 
 from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,19 +37,40 @@ from coboguider.kinematics.ur_models import DH, UR10E
 log = logging.getLogger(__name__)
 
 ROBOT_MODE_POWER_OFF, ROBOT_MODE_IDLE, ROBOT_MODE_RUNNING = 3, 5, 7
-SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP = 1, 3
-RUNTIME_STOPPED, RUNTIME_PLAYING, RUNTIME_PAUSED = 1, 2, 4
-REALTIME_COMMANDS = {6, 9, 10, 11, 24, 25, 26, 27, 38, 58, 66, 67, 68, 69, 70, 71}
-CMD_MOVEJ, CMD_SPEEDJ, CMD_SERVOJ, CMD_SPEED_STOP, CMD_SERVO_STOP = 1, 9, 11, 15, 16
-CMD_PROTECTIVE_STOP, CMD_STOPL, CMD_STOPJ, CMD_STOP_SCRIPT = 31, 33, 34, 255
-PROTECTIVE_STOP_DECEL_RAD_S2 = 8.0
+SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, SAFETY_SAFEGUARD_STOP = 1, 3, 5
+SAFETY_NAMES = {SAFETY_NORMAL: "NORMAL", SAFETY_PROTECTIVE_STOP: "PROTECTIVE_STOP",
+                SAFETY_SAFEGUARD_STOP: "SAFEGUARD_STOP"}
+RUNTIME_STOPPING, RUNTIME_STOPPED, RUNTIME_PLAYING, RUNTIME_PAUSING, RUNTIME_PAUSED = 0, 1, 2, 3, 4
+"""RTDE ``runtime_state`` codes (RTDE guide)."""
+SAFETY_BIT_NORMAL, SAFETY_BIT_PROTECTIVE, SAFETY_BIT_SAFEGUARD, SAFETY_BIT_STOPPED = 0, 2, 4, 10
+"""Bits of RTDE ``safety_status_bits``: normal mode, protective stopped, safeguard stopped,
+stopped due to safety."""
+
+SAFETY_STOP_DECEL_RAD_S2 = 8.0
+"""Deceleration of the leading joint in a safety stop (protective or safeguard), rad/s^2."""
+PROGRAM_STOP_DECEL_RAD_S2 = 4.0
+"""... for a pause or stop of the program, rad/s^2."""
+PROGRAM_ACCEL_RAD_S2 = 2.0
+"""... when the motion speeds up again (play after pause, safeguard released), rad/s^2."""
+PROTECTIVE_UNLOCK_DELAY_S = 5.0
+"""A protective stop can be unlocked only this long after it occurred (dashboard manual), s."""
+
+
+@dataclass
+class Program:
+    """The loaded program: its name, ``runtime_state`` code and program counter ``tau_s`` (s)."""
+
+    name: str = "cell.urp"
+    state: int = RUNTIME_PLAYING
+    tau_s: float = 0.0
 
 
 @dataclass
 class Motion:
-    """Current motion command. ``kind``: playback, movej, speedj, servoj, stop, hold."""
+    """Current motion. ``kind``: program (follow the loaded program), movej, speedj, servoj,
+    stop (decelerate each joint), hold."""
 
-    kind: str = "playback"
+    kind: str = "program"
     decel_rad_s2: float = 0.0
     target: np.ndarray | None = None
     start_q: np.ndarray | None = None
@@ -37,16 +79,23 @@ class Motion:
     elapsed_s: float = 0.0
     accel_rad_s2: float = 0.0
     lookahead_s: float = 0.1
-    then_playback: bool = False
-    sync_cmd: bool = False
+    then_program: bool = False
+    on_done: Callable[[], None] | None = None
 
 
 @dataclass
 class Controller:
-    """Shared state of the emulated controller; every method is called with ``lock`` held."""
+    """Shared state of the emulated controller; every method is called with ``lock`` held.
+
+    Attributes:
+        safeguard_output: standard digital output wired to a safeguard-stop safety input
+            (active low), or None when nothing is wired.
+        dh: the (calibrated) DH parameters of the emulated arm; tcp_m: TCP in the flange frame, m.
+    """
 
     trajectory: JointTrajectory
     frequency_hz: float
+    safeguard_output: int | None = None
     dh: DH = field(default_factory=lambda: calibrated_dh(UR10E))
     tcp_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     lock: threading.RLock = field(default_factory=threading.RLock)
@@ -55,38 +104,34 @@ class Controller:
     timestamp_s: float = 0.0
     q: np.ndarray = field(init=False)
     qd: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    tau_s: float = 0.0
-    rate: float = 1.0
-    rate_target: float = 1.0
-    rate_accel: float = 1.0
+    program: Program = field(default_factory=Program)
     motion: Motion = field(default_factory=Motion)
+    scaling: float = 1.0
     slider: float = 1.0
     robot_mode: int = ROBOT_MODE_RUNNING
     safety_mode: int = SAFETY_NORMAL
+    protective_stop_t: float = -np.inf
+    digital_outputs: int = 0
     script_running: bool = False
     script_paused: bool = False
-    script_executing: bool = False
-    reg_offset_int: int = 0
-    reg_offset_float: int = 0
     inputs: dict = field(default_factory=dict)
     outputs: dict = field(default_factory=dict)
     pose_of_q: tuple[bytes, list[float]] = field(default=(b"", []), init=False, repr=False)
+    commands_received: int = 0
+    """Requests that could change the robot's state (dashboard commands, scripts, RTDE inputs)."""
 
     def __post_init__(self) -> None:
         self.tick = threading.Condition(self.lock)
         self.q = self.trajectory.sample(0.0)[0].copy()
+        self._update_safety()
 
     # -- reported state
     @property
-    def speed_scaling(self) -> float:
-        return 0.0 if self.safety_mode != SAFETY_NORMAL else self.slider
-
-    @property
     def runtime_state(self) -> int:
-        """State of the URScript program (the rtde_control script); trajectory playback is not a program."""
-        if not self.script_running:
-            return RUNTIME_STOPPED
-        return RUNTIME_PAUSED if self.script_paused or self.safety_mode != SAFETY_NORMAL else RUNTIME_PLAYING
+        """``runtime_state`` of what runs: the uploaded script, else the loaded program."""
+        if self.script_running:
+            return RUNTIME_PAUSED if self.script_paused else RUNTIME_PLAYING
+        return self.program.state
 
     def tcp_pose(self) -> list[float]:
         """``actual_TCP_pose`` at the current ``q`` (computed once per position: every client and
@@ -116,14 +161,17 @@ class Controller:
             return self.runtime_state
         if name == "robot_status_bits":
             power = self.robot_mode >= ROBOT_MODE_IDLE
-            running = self.script_running and self.runtime_state == RUNTIME_PLAYING
-            return int(power) | (int(running) << 1)
+            return int(power) | (int(self.runtime_state == RUNTIME_PLAYING) << 1)
         if name == "safety_status_bits":
-            return 1 if self.safety_mode == SAFETY_NORMAL else (1 << 2) | (1 << 10)
+            bit = {SAFETY_NORMAL: SAFETY_BIT_NORMAL, SAFETY_PROTECTIVE_STOP: SAFETY_BIT_PROTECTIVE,
+                   SAFETY_SAFEGUARD_STOP: SAFETY_BIT_SAFEGUARD}[self.safety_mode]
+            return (1 << bit) | (0 if self.safety_mode == SAFETY_NORMAL else 1 << SAFETY_BIT_STOPPED)
         if name == "speed_scaling":
-            return self.speed_scaling
+            return self.scaling
         if name == "target_speed_fraction":
             return self.slider
+        if name == "actual_digital_output_bits":
+            return self.digital_outputs
         if name in ("actual_main_voltage", "actual_robot_voltage"):
             return 48.0
         if name == "joint_temperatures":
@@ -134,43 +182,7 @@ class Controller:
         kind = OUTPUT_TYPES[name]
         return [0.0] * (6 if "6" in kind else 3) if kind.startswith("VECTOR") else 0
 
-    # -- script register handshake
-    def _in_int(self, i: int) -> int:
-        return int(self.inputs.get(f"input_int_register_{i + self.reg_offset_int}", 0))
-
-    def _in_float(self, i: int) -> float:
-        return float(self.inputs.get(f"input_double_register_{i + self.reg_offset_float}", 0.0))
-
-    def _signal(self, value: int) -> None:
-        self.outputs[f"output_int_register_{self.reg_offset_int}"] = value
-
-    def start_script(self, reg_offset_int: int, reg_offset_float: int) -> None:
-        self.reg_offset_int, self.reg_offset_float = reg_offset_int, reg_offset_float
-        self.script_running, self.script_paused, self.script_executing = True, False, False
-        self.outputs[f"output_int_register_{2 + reg_offset_int}"] = 0
-        self._signal(1)
-        log.info("rtde_control script running (register offsets int %d, float %d)", reg_offset_int, reg_offset_float)
-
-    def on_inputs(self, values: dict) -> None:
-        """Apply one input package (RTDEControlInterface / RTDEIOInterface recipes)."""
-        if values.get("speed_slider_mask") == 1 and "speed_slider_fraction" in values:
-            self.set_slider(float(values["speed_slider_fraction"]))
-        self.inputs.update({k: v for k, v in values.items() if "register" in k})
-        if not self.script_running or self.script_paused:
-            return
-        cmd = self._in_int(0)
-        if cmd in REALTIME_COMMANDS:
-            self.run_command(cmd)
-            self._signal(1)
-        elif cmd == 0:
-            if self.script_executing and not self.motion.sync_cmd:
-                self.script_executing = False
-                self._signal(1)
-        elif not self.script_executing:
-            self.script_executing = True
-            if self.run_command(cmd):
-                self._signal(2)
-
+    # -- inputs from RTDE clients (RTDEIOInterface recipes)
     def set_slider(self, fraction: float) -> None:
         fraction = min(1.0, max(0.0, fraction))
         if self.slider == 0.0 and fraction > 0.0:
@@ -178,106 +190,163 @@ class Controller:
             self.protective_stop()
         self.slider = fraction
 
-    def run_command(self, cmd: int) -> bool:
-        """Execute script command ``cmd``; True when it is done now, False when done later."""
-        q6 = np.array([self._in_float(i) for i in range(6)])
-        if cmd == CMD_MOVEJ:
-            async_ = self._in_int(1) == 1
-            self.start_movej(q6, self._in_float(6), self._in_float(7), sync_cmd=not async_)
-            return async_
-        if cmd == CMD_SPEEDJ:
-            self.motion = Motion("speedj", target=np.clip(q6, -UR10_SPEED_LIMITS_RAD_S, UR10_SPEED_LIMITS_RAD_S),
-                                 accel_rad_s2=max(self._in_float(6), 1e-3))
-        elif cmd == CMD_SERVOJ:
-            self.motion = Motion("servoj", target=q6, lookahead_s=max(self._in_float(9), 1.0 / self.frequency_hz))
-        elif cmd in (CMD_SPEED_STOP, CMD_SERVO_STOP, CMD_STOPJ, CMD_STOPL):
-            self.stop(max(self._in_float(0), 0.1))
-        elif cmd == CMD_PROTECTIVE_STOP:
-            self.protective_stop()
-        elif cmd == CMD_STOP_SCRIPT:
-            self.script_running = self.script_executing = False
-            log.info("rtde_control script stopped by the client")
-            return False
-        else:
-            log.warning("script command %d has no effect in this emulator (acknowledged)", cmd)
-        return True
+    def set_digital_outputs(self, mask: int, bits: int) -> None:
+        """Standard digital outputs 0..7: those in ``mask`` take their value from ``bits``."""
+        self.digital_outputs = (self.digital_outputs & ~mask) | (bits & mask)
+        self._update_safety()
 
-    # -- motion
-    def start_movej(self, target: np.ndarray, v: float, a: float, sync_cmd: bool = False,
-                    then_playback: bool = False) -> None:
-        distance = float(np.max(np.abs(target - self.q)))
-        v = max(v, 1e-3) * max(self.speed_scaling, 1e-3)
-        self.motion = Motion("movej", target=target.copy(), start_q=self.q.copy(), distance=distance,
-                             profile=trapezoid(distance, v, max(a, 1e-3)), sync_cmd=sync_cmd,
-                             then_playback=then_playback)
+    def _update_safety(self) -> None:
+        """The safeguard-stop input follows its wired output (active low, automatic reset)."""
+        if self.safeguard_output is None or self.safety_mode == SAFETY_PROTECTIVE_STOP:
+            return
+        low = not (self.digital_outputs >> self.safeguard_output) & 1
+        if low and self.safety_mode == SAFETY_NORMAL:
+            log.warning("safeguard stop: digital output %d is low", self.safeguard_output)
+            self.safety_mode = SAFETY_SAFEGUARD_STOP
+            self._stop_unscaled_motion(SAFETY_STOP_DECEL_RAD_S2)
+        elif not low and self.safety_mode == SAFETY_SAFEGUARD_STOP:
+            log.warning("safeguard stop reset (automatic): digital output %d is high", self.safeguard_output)
+            self.safety_mode = SAFETY_NORMAL
 
-    def stop(self, decel_rad_s2: float) -> None:
-        if self.motion.kind == "playback":
-            self.rate_target, self.rate_accel = 0.0, decel_rad_s2
-        elif self.motion.kind != "hold":
+    def _stop_unscaled_motion(self, decel_rad_s2: float) -> None:
+        """Motions that speed scaling does not ramp (speedj, servoj) decelerate at once."""
+        if self.motion.kind in ("speedj", "servoj"):
             self.motion = Motion("stop", decel_rad_s2=decel_rad_s2)
 
     def protective_stop(self) -> None:
+        """Protective stop: motion ramps down; what runs (script or program) is paused."""
         self.safety_mode = SAFETY_PROTECTIVE_STOP
-        self.stop(PROTECTIVE_STOP_DECEL_RAD_S2)
+        self.protective_stop_t = self.timestamp_s
+        if self.script_running:
+            self.script_paused = True
+            self.motion = Motion("stop", decel_rad_s2=SAFETY_STOP_DECEL_RAD_S2)
+        elif self.program.state in (RUNTIME_PLAYING, RUNTIME_PAUSING):
+            self.program.state = RUNTIME_PAUSED
+        self._stop_unscaled_motion(SAFETY_STOP_DECEL_RAD_S2)
         log.warning("protective stop")
 
-    def play(self) -> bool:
-        """Dashboard ``play``: resume playback (returning to the paused path point first)."""
-        if self.safety_mode != SAFETY_NORMAL or self.robot_mode != ROBOT_MODE_RUNNING:
+    def unlock_protective_stop(self) -> bool:
+        """Dashboard ``unlock protective stop``: False until 5 s after the stop occurred."""
+        if self.timestamp_s - self.protective_stop_t < PROTECTIVE_UNLOCK_DELAY_S:
             return False
-        self.script_paused = False
-        path_q = self.trajectory.sample(self.tau_s)[0]
-        if self.motion.kind == "playback":
-            self.rate_target, self.rate_accel = 1.0, 1.5
-        elif np.max(np.abs(path_q - self.q)) > 1e-4:
-            self.start_movej(path_q, 0.5, 1.0, then_playback=True)
-        else:
-            self._to_playback()
+        self.safety_mode = SAFETY_NORMAL
+        self._update_safety()
         return True
 
-    def _to_playback(self) -> None:
-        self.motion = Motion("playback")
-        self.rate, self.rate_target, self.rate_accel = 0.0, 1.0, 1.5
+    # -- the loaded program (dashboard play / pause / stop)
+    def play(self) -> bool:
+        """Dashboard ``play``: continue what is paused (a script, or the loaded program), start the
+        loaded program from its beginning when it is stopped. False when the robot cannot run."""
+        if self.safety_mode != SAFETY_NORMAL or self.robot_mode != ROBOT_MODE_RUNNING:
+            return False
+        if self.script_running:
+            self.script_paused = False
+            return True
+        p = self.program
+        if p.state in (RUNTIME_PAUSED, RUNTIME_PAUSING):
+            p.state = RUNTIME_PLAYING
+            log.info("program %s continues at %.3f s", p.name, p.tau_s)
+        elif p.state in (RUNTIME_STOPPED, RUNTIME_STOPPING):
+            p.state, p.tau_s = RUNTIME_PLAYING, 0.0
+            log.info("program %s starts from its beginning", p.name)
+            start = self.trajectory.sample(0.0)[0]
+            if np.max(np.abs(start - self.q)) > 1e-4:
+                self.start_movej(start, 0.5, 1.0, then_program=True)
+            else:
+                self.motion = Motion("program")
+        return True
+
+    def pause(self) -> bool:
+        if self.script_running and not self.script_paused:
+            self.script_paused = True
+            self._stop_unscaled_motion(PROGRAM_STOP_DECEL_RAD_S2)
+            return True
+        if self.program.state == RUNTIME_PLAYING:
+            self.program.state = RUNTIME_PAUSING
+            return True
+        return False
+
+    def stop_program(self) -> bool:
+        if self.script_running:
+            self.end_script("stopped from the dashboard")
+            self.motion = Motion("stop", decel_rad_s2=PROGRAM_STOP_DECEL_RAD_S2)
+            return True
+        if self.program.state in (RUNTIME_PLAYING, RUNTIME_PAUSING, RUNTIME_PAUSED):
+            self.program.state = RUNTIME_STOPPING
+            return True
+        return False
+
+    # -- scripts
+    def start_script(self) -> None:
+        """A script arrived on the script port: it replaces the loaded program, which stops."""
+        if self.program.state != RUNTIME_STOPPED:
+            log.warning("script received: program %s stopped at %.3f s", self.program.name, self.program.tau_s)
+        self.program.state = RUNTIME_STOPPED
+        self.motion = Motion("stop", decel_rad_s2=PROGRAM_STOP_DECEL_RAD_S2)
+        self.script_running, self.script_paused = True, False
+
+    def end_script(self, why: str) -> None:
+        self.script_running = self.script_paused = False
+        log.info("script ended: %s", why)
+
+    def start_movej(self, target: np.ndarray, v: float, a: float, then_program: bool = False,
+                    on_done: Callable[[], None] | None = None) -> None:
+        distance = float(np.max(np.abs(target - self.q)))
+        self.motion = Motion("movej", target=target.copy(), start_q=self.q.copy(), distance=distance,
+                             profile=trapezoid(distance, max(v, 1e-3), max(a, 1e-3)), then_program=then_program,
+                             on_done=on_done)
+
+    def stop_joints(self, decel_rad_s2: float) -> None:
+        """Decelerate every joint (a script's stopj); no effect when already holding."""
+        if self.motion.kind != "hold":
+            self.motion = Motion("stop", decel_rad_s2=decel_rad_s2)
+
+    # -- time step
+    def _target_scaling(self) -> float:
+        if self.safety_mode != SAFETY_NORMAL or self.robot_mode != ROBOT_MODE_RUNNING or self.script_paused:
+            return 0.0
+        if self.motion.kind == "program" or self.motion.then_program:
+            return self.slider if self.program.state == RUNTIME_PLAYING else 0.0
+        return self.slider
+
+    def _ramp_scaling(self, dt: float, peak_rad_s: float) -> None:
+        target = self._target_scaling()
+        if target < self.scaling:
+            decel = SAFETY_STOP_DECEL_RAD_S2 if self.safety_mode != SAFETY_NORMAL else PROGRAM_STOP_DECEL_RAD_S2
+            self.scaling = max(target, self.scaling - decel * dt / max(peak_rad_s, 1e-6))
+        else:
+            self.scaling = min(target, self.scaling + PROGRAM_ACCEL_RAD_S2 * dt / max(peak_rad_s, 1e-6))
 
     def step(self, dt: float) -> None:
         """Advance the model by ``dt`` seconds."""
         self.timestamp_s += dt
         m = self.motion
-        if self.robot_mode != ROBOT_MODE_RUNNING and m.kind not in ("hold", "stop"):
-            self.stop(PROTECTIVE_STOP_DECEL_RAD_S2)
-            m = self.motion
-        if m.kind == "playback":
-            slope = self.trajectory.sample(self.tau_s)[1] * self.speed_scaling
-            peak = max(float(np.max(np.abs(slope))), 1e-6)
-            delta = self.rate_accel * dt / peak
-            self.rate = min(self.rate_target, self.rate + delta) if self.rate < self.rate_target \
-                else max(self.rate_target, self.rate - delta)
-            self.tau_s += self.rate * self.speed_scaling * dt
-            q_new = self.trajectory.sample(self.tau_s)[0]
-            self.qd = (q_new - self.q) / dt
-            self.q = q_new
-            if self.rate == 0.0 and self.rate_target == 0.0:
-                self.motion = Motion("hold")
+        if m.kind == "program":
+            slope = self.trajectory.sample(self.program.tau_s)[1]
+            self._ramp_scaling(dt, float(np.max(np.abs(slope))))
+            self.program.tau_s += self.scaling * dt
+            q_new = self.trajectory.sample(self.program.tau_s)[0]
+            self.qd, self.q = (q_new - self.q) / dt, q_new
+            if self.scaling == 0.0:
                 self.qd = np.zeros(6)
+                p = self.program
+                p.state = {RUNTIME_PAUSING: RUNTIME_PAUSED, RUNTIME_STOPPING: RUNTIME_STOPPED}.get(p.state, p.state)
+                if p.state == RUNTIME_STOPPED:
+                    self.motion = Motion("hold")
             return
         if m.kind == "movej":
-            m.elapsed_s += dt
+            self._ramp_scaling(dt, m.profile[0])
+            m.elapsed_s += self.scaling * dt
             s, _ = trapezoid_position(m.elapsed_s, m.distance, *m.profile)
-            frac = s / m.distance if m.distance > 0 else 1.0
-            q_new = m.start_q + frac * (m.target - m.start_q)
-            self.qd = (q_new - self.q) / dt
-            self.q = q_new
+            q_new = m.start_q + (s / m.distance if m.distance > 0 else 1.0) * (m.target - m.start_q)
+            self.qd, self.q = (q_new - self.q) / dt, q_new
             if m.elapsed_s >= m.profile[2]:
                 self.qd = np.zeros(6)
-                if m.then_playback:
-                    self._to_playback()
-                else:
-                    self.motion = Motion("hold")
-                if m.sync_cmd and self.script_running:
-                    self._signal(2 if self._in_int(0) != 0 else 1)
-                    self.script_executing = self._in_int(0) != 0
+                self.motion = Motion("program") if m.then_program else Motion("hold")
+                if m.on_done is not None:
+                    m.on_done()
             return
+        self._ramp_scaling(dt, 1.0)
         if m.kind == "speedj":
             self.qd = self.qd + np.clip(m.target - self.qd, -m.accel_rad_s2 * dt, m.accel_rad_s2 * dt)
         elif m.kind == "servoj":
@@ -289,4 +358,3 @@ class Controller:
         else:
             self.qd = np.zeros(6)
         self.q = self.q + self.qd * dt
-

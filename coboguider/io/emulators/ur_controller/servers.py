@@ -1,24 +1,32 @@
-"""The emulated controller's servers: RTDE (30004), dashboard (29999), script port (30003)."""
+"""The emulated controller's servers: RTDE (30004), dashboard (29999), script port (30003).
+
+RTDE follows UR's "Real-Time Data Exchange (RTDE) Guide": an output recipe's frequency may be
+1 to 125 Hz on a CB-Series controller (major version 3) and 1 to 500 Hz on an e-Series; a setup
+request outside that range fails (recipe id 0 in the reply), as one asking for an unknown field.
+"""
 
 from __future__ import annotations
 
 import logging
-import re
 import select
 import socket
 import struct
 import threading
 import time
 
-from coboguider.io.emulators.ur_controller.controller import (
-    ROBOT_MODE_IDLE, ROBOT_MODE_POWER_OFF, ROBOT_MODE_RUNNING, RUNTIME_PAUSED, RUNTIME_PLAYING,
-    SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, Controller)
+from coboguider.io.emulators.ur_controller.controller import Controller
+from coboguider.io.emulators.ur_controller.dashboard import CONTROLLER_VERSIONS, WELCOME, dashboard_reply
+from coboguider.io.emulators.ur_controller.script import RtdeControlScript
 from coboguider.io.emulators.ur_controller.wire import (
     DASHBOARD_PORT, INPUT_TYPES, MSG_CONTROL_VERSION, MSG_DATA, MSG_PAUSE, MSG_PROTOCOL_VERSION,
     MSG_SETUP_INPUTS, MSG_SETUP_OUTPUTS, MSG_START, OUTPUT_TYPES, RTDE_PORT, SCRIPT_PORT, pack_message,
     recipe_format)
 
 log = logging.getLogger(__name__)
+
+MAX_RTDE_HZ = {3: 125.0, 5: 500.0}
+"""Highest RTDE output frequency of each controller generation, Hz (RTDE guide)."""
+
 
 def _listen(host: str, port: int) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -83,20 +91,23 @@ class RTDEConnection:
             version = struct.unpack(">H", payload)[0]
             self.send(pack_message(msg_type, struct.pack(">B", int(version in (1, 2)))))
         elif msg_type == MSG_CONTROL_VERSION:
-            major = self.server.controller_major
-            version = (5, 11, 1, 108318) if major > 3 else (3, 15, 7, 106331)
-            self.send(pack_message(msg_type, struct.pack(">IIII", major, *version[1:])))
+            version = CONTROLLER_VERSIONS[self.server.generation]
+            self.send(pack_message(msg_type, struct.pack(">IIII", self.server.controller_major, *version[1:])))
         elif msg_type == MSG_SETUP_OUTPUTS:
             frequency = struct.unpack(">d", payload[:8])[0]
             names = [n for n in payload[8:].decode().split(",") if n]
             types = [OUTPUT_TYPES.get(n, "NOT_FOUND") for n in names]
             recipe_id = 0
+            limit_hz = MAX_RTDE_HZ[self.server.generation]
             if "NOT_FOUND" in types:
                 log.warning("output recipe asks for unknown fields: %s",
                             [n for n, t in zip(names, types) if t == "NOT_FOUND"])
+            elif not 1.0 <= frequency <= limit_hz:
+                log.error("output recipe at %.0f Hz refused: this controller's RTDE runs at 1 to %.0f Hz",
+                          frequency, limit_hz)
             else:
                 recipe_id = 1
-                decimation = max(1, round(c.frequency_hz / min(max(frequency, 1.0), c.frequency_hz)))
+                decimation = max(1, round(c.frequency_hz / min(frequency, c.frequency_hz)))
                 self.output = (names, recipe_format(types), recipe_id, decimation)
                 log.info("output recipe %.0f Hz (every %d ticks): %d fields", frequency, decimation, len(names))
             self.send(pack_message(msg_type, struct.pack(">B", recipe_id) + ",".join(types).encode()))
@@ -125,7 +136,7 @@ class RTDEConnection:
             names, fmt = recipe
             values = dict(zip(names, fmt.unpack(payload[1:1 + fmt.size])))
             with c.lock:
-                c.on_inputs(values)
+                self.server.on_inputs(values)
         else:
             log.warning("unhandled RTDE message type %r", chr(msg_type))
 
@@ -155,10 +166,18 @@ class RTDEConnection:
 
 
 class Emulator:
-    """The three servers and the control loop of one emulated controller."""
+    """The three servers and the control loop of one emulated controller.
+
+    Args:
+        host: address to bind.
+        controller: the controller model.
+        controller_major: software major version (3 CB-Series, 5 e-Series).
+    """
 
     def __init__(self, host: str, controller: Controller, controller_major: int) -> None:
         self.host, self.controller, self.controller_major = host, controller, controller_major
+        self.generation = 5 if controller_major > 3 else 3
+        self.script = RtdeControlScript(controller)
         self.silent = False
         self.dropped = False
         self.connections: list[RTDEConnection] = []
@@ -171,6 +190,20 @@ class Emulator:
         with self.conn_lock:
             if conn in self.connections:
                 self.connections.remove(conn)
+
+    def on_inputs(self, values: dict) -> None:
+        """Apply one RTDE input package (RTDEIOInterface / RTDEControlInterface recipes; lock held)."""
+        c = self.controller
+        if values.get("speed_slider_mask") == 1 and "speed_slider_fraction" in values:
+            c.commands_received += 1
+            c.set_slider(float(values["speed_slider_fraction"]))
+        if values.get("standard_digital_output_mask"):
+            c.commands_received += 1
+            c.set_digital_outputs(int(values["standard_digital_output_mask"]), int(values["standard_digital_output"]))
+        registers = {k: v for k, v in values.items() if "register" in k}
+        if registers:
+            c.inputs.update(registers)
+            self.script.on_registers()
 
     def run(self) -> None:
         threading.Thread(target=self._accept_rtde, daemon=True).start()
@@ -244,13 +277,14 @@ class Emulator:
             c = self.controller
             return (f"emulator: silent={self.silent} dropped={self.dropped} motion={c.motion.kind} "
                     f"safety_mode={c.safety_mode} slider={c.slider:.3f} script={c.script_running} "
-                    f"t={c.timestamp_s:.3f}")
+                    f"program={c.program.state} tau={c.program.tau_s:.4f} outputs={c.digital_outputs} "
+                    f"commands={c.commands_received} t={c.timestamp_s:.3f}")
 
     # -- dashboard
     def _dashboard(self, sock: socket.socket) -> None:
         f = sock.makefile("rwb", buffering=0)
         try:
-            f.write(b"Connected: Universal Robots Dashboard Server\n")
+            f.write(WELCOME.encode() + b"\n")
             for raw in f:
                 line = raw.decode(errors="replace").strip()
                 reply = self.dashboard_reply(line)
@@ -264,67 +298,14 @@ class Emulator:
             sock.close()
 
     def dashboard_reply(self, line: str) -> str:
-        """Answer one dashboard command line like a PolyScope 5 (or 3) dashboard server."""
-        c = self.controller
+        """Answer one dashboard command line (``emulator ...`` lines inject faults)."""
         cmd = line.lower()
         if cmd.startswith("emulator"):
             reply = self.fault(cmd[len("emulator"):].strip())
             log.warning("dashboard %r -> %s", line, reply)
             return reply
-        with c.lock:
-            if cmd == "polyscopeversion":
-                return "URSoftware 5.11.1.108318 (Mar 22 2021)" if self.controller_major > 3 \
-                    else "URSoftware 3.15.7.106331 (Nov 27 2021)"
-            if cmd == "get serial number":
-                return "20185500042"
-            if cmd == "get robot model":
-                return "UR10"
-            if cmd == "is in remote control":
-                return "true"
-            if cmd == "robotmode":
-                return "Robotmode: " + {3: "POWER_OFF", 5: "IDLE", 7: "RUNNING"}[c.robot_mode]
-            if cmd == "safetystatus":
-                return "Safetystatus: " + ("NORMAL" if c.safety_mode == SAFETY_NORMAL else "PROTECTIVE_STOP")
-            if cmd == "safetymode":
-                return "Safetymode: " + ("NORMAL" if c.safety_mode == SAFETY_NORMAL else "PROTECTIVE_STOP")
-            if cmd == "power on":
-                c.robot_mode = max(c.robot_mode, ROBOT_MODE_IDLE)
-                return "Powering on"
-            if cmd == "power off":
-                c.robot_mode = ROBOT_MODE_POWER_OFF
-                return "Powering off"
-            if cmd == "brake release":
-                if c.robot_mode == ROBOT_MODE_POWER_OFF:
-                    return "Brake release failed: robot is powered off"
-                c.robot_mode = ROBOT_MODE_RUNNING
-                return "Brake releasing"
-            if cmd == "unlock protective stop":
-                if c.safety_mode != SAFETY_PROTECTIVE_STOP:
-                    return "Cannot unlock protective stop until 5s after occurrence. Always inspect cause of protective stop before unlocking"
-                c.safety_mode = SAFETY_NORMAL
-                c.script_paused = c.script_running
-                return "Protective stop releasing"
-            if cmd == "close safety popup":
-                return "closing safety popup"
-            if cmd == "play":
-                return "Starting program" if c.play() else "Failed to execute: play"
-            if cmd == "pause":
-                c.stop(2.0)
-                c.script_paused = c.script_running
-                return "Pausing program"
-            if cmd == "stop":
-                if c.motion.kind != "playback":
-                    c.stop(2.0)
-                c.script_running = False
-                return "Stopped"
-            if cmd == "running":
-                return f"Program running: {str(c.runtime_state == RUNTIME_PLAYING).lower()}"
-            if cmd == "programstate":
-                return {RUNTIME_PLAYING: "PLAYING", RUNTIME_PAUSED: "PAUSED"}.get(c.runtime_state, "STOPPED") \
-                    + " rtde_control"
-            if cmd == "quit":
-                return "Disconnected"
-        return f"could not understand: '{line}'"
+        with self.controller.lock:
+            return dashboard_reply(self.controller, line, self.controller_major)
 
     # -- script port
     def _script(self, sock: socket.socket) -> None:
@@ -347,10 +328,5 @@ class Emulator:
 
     def _run_script(self, text: str) -> None:
         log.debug("script of %d bytes received", len(text))
-        if "def rtde_control():" not in text:
-            log.warning("script of %d bytes is not the rtde_control script: ignored", len(text))
-            return
-        offsets = [re.search(rf"global reg_offset_{kind}\s*=\s*(\d+)", text) for kind in ("int", "float")]
         with self.controller.lock:
-            self.controller.start_script(*(int(m.group(1)) if m else 0 for m in offsets))
-
+            self.script.receive(text)

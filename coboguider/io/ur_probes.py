@@ -1,0 +1,149 @@
+"""Plain-socket questions to a UR controller, each with a deadline, and the start-up check.
+
+ur_rtde's constructors hold the GIL and have no timeout, so before them the controller is
+asked in plain Python (socket timeouts): the RTDE protocol and controller version (30004),
+the dashboard (29999: ``PolyscopeVersion``, ``get robot model``), the script port (30003).
+Nothing here changes the robot's state: these are questions only.
+
+:func:`preflight` refuses, in one line naming the setting, what would harm the cell or
+cannot work: an RTDE rate the controller does not offer (a CB-Series controller, software 3.x,
+runs RTDE at 125 Hz at most) and a robot model that is not the configured one. A UR's
+``get robot model`` names the model without its series (``UR10`` for a UR10 and a UR10e); the
+series follows from the software version (3.x CB-Series, 5.x e-Series), as in the Universal
+Robots Client Library's ``robotSeriesFromTypeAndVersion``.
+"""
+
+from __future__ import annotations
+
+import re
+import socket
+import struct
+from dataclasses import dataclass
+
+RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT = 30004, 29999, 30003
+CB3_MAX_RTDE_HZ = 125.0
+"""Highest RTDE output rate of a CB-Series controller, Hz (UR's RTDE guide)."""
+
+
+def _deadline_socket(host: str, port: int, deadline_s: float) -> socket.socket:
+    sock = socket.create_connection((host, port), timeout=deadline_s)
+    sock.settimeout(deadline_s)
+    return sock
+
+
+def _recv_exact(sock: socket.socket, n: int) -> bytes | None:
+    data = b""
+    while len(data) < n:
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            return None
+        data += chunk
+    return data
+
+
+def rtde_controller_version(host: str, deadline_s: float) -> tuple[tuple[int, ...] | None, str | None]:
+    """Ask ``host``:30004 for RTDE protocol 2, then the controller version.
+
+    Returns ``(version, None)`` (major, minor, bugfix, build) or ``(None, why not)``.
+    """
+    try:
+        with _deadline_socket(host, RTDE_PORT, deadline_s) as sock:
+            sock.sendall(struct.pack(">HBH", 5, ord("V"), 2))
+            reply = _recv_exact(sock, 4)
+            if reply is None:
+                return None, "RTDE peer closed the connection during the version request"
+            if reply[2] != ord("V") or reply[3] != 1:
+                return None, f"RTDE peer refused protocol version 2 (reply {reply!r})"
+            sock.sendall(struct.pack(">HB", 3, ord("v")))
+            reply = _recv_exact(sock, 19)
+            if reply is None or reply[2] != ord("v"):
+                return None, f"RTDE peer gave no controller version (reply {reply!r})"
+            return struct.unpack(">IIII", reply[3:19]), None
+    except OSError as exc:
+        return None, f"RTDE version request to {host}:{RTDE_PORT} failed: {exc or type(exc).__name__}"
+
+
+def probe_rtde(host: str, deadline_s: float) -> str | None:
+    """None if ``host``:30004 speaks RTDE protocol 2 and tells its version, else why not."""
+    return rtde_controller_version(host, deadline_s)[1]
+
+
+def dashboard_command(host: str, command: str, deadline_s: float) -> str:
+    """Send one dashboard command (port 29999) and return its answer line.
+
+    Raises:
+        OSError: no answer within ``deadline_s``, or the connection failed.
+    """
+    with _deadline_socket(host, DASHBOARD_PORT, deadline_s) as sock:
+        f = sock.makefile("rwb", buffering=0)
+        f.readline()
+        f.write(command.encode() + b"\n")
+        return f.readline().decode(errors="replace").strip()
+
+
+def probe_dashboard(host: str, deadline_s: float) -> str | None:
+    """Read the dashboard welcome and ask ``PolyscopeVersion``; None if answered, else why not."""
+    try:
+        version = dashboard_command(host, "PolyscopeVersion", deadline_s)
+    except OSError as exc:
+        return f"dashboard {host}:{DASHBOARD_PORT} did not answer: {exc or type(exc).__name__}"
+    return None if version else "dashboard gave no PolyscopeVersion"
+
+
+def probe_script_port(host: str, deadline_s: float) -> str | None:
+    """TCP connect to the script port 30003; None if it accepts, else why not."""
+    try:
+        with _deadline_socket(host, SCRIPT_PORT, deadline_s):
+            return None
+    except OSError as exc:
+        return f"script port {host}:{SCRIPT_PORT} refused: {exc or type(exc).__name__}"
+
+
+def robot_model(host: str, deadline_s: float) -> tuple[str | None, str]:
+    """The controller's robot model as CoboGuider names it (``"ur10"``, ``"ur10e"``...) and the
+    dashboard's own words for it; ``(None, why not)`` when the dashboard cannot tell."""
+    try:
+        model = dashboard_command(host, "get robot model", deadline_s)
+        version = dashboard_command(host, "PolyscopeVersion", deadline_s)
+    except OSError as exc:
+        return None, f"dashboard {host}:{DASHBOARD_PORT} did not answer: {exc or type(exc).__name__}"
+    major = re.match(r"URSoftware (\d+)\.", version)
+    if not re.fullmatch(r"UR\d+", model) or major is None:
+        return None, f"dashboard answered get robot model {model!r}, PolyscopeVersion {version!r}"
+    series = "e" if int(major.group(1)) >= 5 else ""
+    return model.lower() + series, f"get robot model: {model}, {version}"
+
+
+@dataclass(frozen=True)
+class Expected:
+    """What the configuration expects of the controller.
+
+    Attributes:
+        host: controller address.
+        frequency_hz: RTDE rate asked for, Hz (-1: ur_rtde's default for the controller).
+        model: configured robot model (``"ur10"``, ``"ur10e"``), None: not checked.
+        deadline_s: deadline of each question, s.
+    """
+
+    host: str
+    frequency_hz: float
+    model: str | None
+    deadline_s: float
+
+
+def preflight(expected: Expected) -> str | None:
+    """None when the controller is the configured one and offers the configured RTDE rate, else
+    one line saying what differs and which setting to change. Asks questions only."""
+    version, why = rtde_controller_version(expected.host, expected.deadline_s)
+    if version is None:
+        return why
+    if version[0] <= 3 and expected.frequency_hz > CB3_MAX_RTDE_HZ:
+        return (f"robot.frequency_hz = {expected.frequency_hz:g}: the controller at {expected.host} runs software "
+                f"{'.'.join(map(str, version[:3]))} (CB-Series), whose RTDE runs at most {CB3_MAX_RTDE_HZ:g} Hz")
+    if expected.model is not None:
+        model, words = robot_model(expected.host, expected.deadline_s)
+        if model is None:
+            return f"cannot check robot.model = {expected.model}: {words}"
+        if model != expected.model:
+            return f"robot.model = {expected.model}, but the controller at {expected.host} is a {model} ({words})"
+    return None

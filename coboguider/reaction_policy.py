@@ -1,0 +1,200 @@
+"""The robot reaction policy: level, bracelet health and stop confirmation -> robot commands.
+
+A pure function (:func:`react`) of the newest inputs and the previous :class:`ReactionState`;
+:class:`coboguider.reactions.RobotReactions` carries its commands out and feeds back whether
+the robot is at rest and whether a command failed. Times are ``time.monotonic()`` seconds.
+
+Rules:
+
+- *Effective level*: the monitor's level; STOP while the bracelet is unreachable and
+  ``on_lost = "stop"``.
+- *STOP onset*: the first reaction of the chain (``reaction``, then ``escalation``) is sent.
+- *Confirmation*: the stop is confirmed once the robot is at rest (every joint slower than
+  ``rest_speed_rad_s``, from a fresh sample). If it is not at rest ``stopping_time_s`` after
+  a command was sent, or the command failed, the same reaction is sent again up to
+  ``stop_retries`` times, then the next reaction of the chain; when the chain is used up the
+  stop is *unconfirmed* (logged and recorded; the commands stay in force).
+- *Leaving STOP*: every reaction sent in the episode is released, last first (the
+  safeguard output back high; ``play`` for a program CoboGuider paused, with ``auto_resume``;
+  an unlock of its protective stop, with ``auto_resume``).
+- *Speed slider*: ``warn_speed_fraction`` while WARN or STOP (with ``speed_scaling``) and while
+  the bracelet is unreachable (``on_lost = "slow"``); 0.01 while a ``slider`` stop is in
+  force. It is never raised while the level is not CLEAR, and goes back up only once CLEAR
+  (with the bracelet reachable) has held for ``slider_release_s``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from coboguider.config import CellConfig
+from coboguider.io.robot import MIN_SPEED_FRACTION
+from coboguider.state import Level
+
+
+@dataclass(frozen=True)
+class ReactionSettings:
+    """The policy's parameters (SI units).
+
+    Attributes:
+        chain: the reaction, then the escalation chain.
+        stop_retries: attempts of a reaction beyond the first before escalating.
+        stopping_time_s: the robot must be at rest this long after a command was sent, s.
+        slider_release_s: CLEAR must hold this long before the slider goes back up, s.
+        speed_scaling: slow down (``warn_speed_fraction``) while WARN or STOP.
+        warn_speed_fraction: speed slider while WARN, in [0.01, 1].
+        bracelet_lost: ``"slow"`` or ``"stop"`` while the bracelet is unreachable.
+        auto_resume: release pauses and protective stops when the level leaves STOP.
+    """
+
+    chain: tuple[str, ...]
+    stop_retries: int = 1
+    stopping_time_s: float = 0.5
+    slider_release_s: float = 0.5
+    speed_scaling: bool = False
+    warn_speed_fraction: float = 0.3
+    bracelet_lost: str = "slow"
+    auto_resume: bool = False
+
+    @classmethod
+    def of(cls, config: CellConfig, auto_resume: bool) -> ReactionSettings:
+        r = config.robot
+        return cls((r.reaction, *r.escalation), r.stop_retries, r.stopping_time_s, r.slider_release_s,
+                   r.speed_scaling, r.warn_speed_fraction, config.haptic.on_lost, auto_resume)
+
+
+@dataclass(frozen=True)
+class StopEpisode:
+    """A STOP in force. Times in s.
+
+    Attributes:
+        onset_t: when the level became STOP.
+        step: index in the chain of the reaction last sent.
+        attempt: attempts of that reaction so far (1 = the first).
+        sent_t: when it was sent.
+        sent: reactions sent in this episode, in order (each once).
+        confirmed_t: when the robot was seen at rest, or None.
+        unconfirmed: the chain is used up without the robot at rest.
+    """
+
+    onset_t: float
+    step: int
+    attempt: int
+    sent_t: float
+    sent: tuple[str, ...]
+    confirmed_t: float | None = None
+    unconfirmed: bool = False
+
+
+@dataclass(frozen=True)
+class ReactionState:
+    """What the policy remembers between two calls.
+
+    Attributes:
+        stop: the STOP in force, or None.
+        slider: speed slider last commanded, in [0.01, 1].
+        clear_since_t: since when the effective level has been CLEAR with the bracelet reachable
+            (s), or None.
+    """
+
+    stop: StopEpisode | None = None
+    slider: float = 1.0
+    clear_since_t: float | None = None
+
+
+@dataclass(frozen=True)
+class Command:
+    """One thing to do or to note.
+
+    Attributes:
+        kind: ``"stop"`` / ``"release"`` (send, ``mode`` says which reaction), ``"slider"``
+            (``value``), or the notes ``"confirmed"`` / ``"unconfirmed"`` (nothing to send).
+        mode: the reaction concerned.
+        value: slider fraction, or for the notes the time since the STOP onset, s.
+        note: why (for the log and the record).
+    """
+
+    kind: str
+    mode: str = ""
+    value: float = 0.0
+    note: str = ""
+
+
+def effective_level(level: Level, bracelet_ok: bool, s: ReactionSettings) -> Level:
+    """The level the robot reacts to: STOP while the bracelet is lost and ``bracelet_lost == "stop"``."""
+    return Level.STOP if not bracelet_ok and s.bracelet_lost == "stop" else level
+
+
+def react(state: ReactionState, level: Level, bracelet_ok: bool, at_rest: bool, failed: bool, now: float,
+          s: ReactionSettings) -> tuple[ReactionState, list[Command]]:
+    """The next state and the commands to carry out, in order.
+
+    Args:
+        state: the previous state.
+        level: the monitor's newest level.
+        bracelet_ok: the bracelet is reachable.
+        at_rest: the newest robot sample is fresh and every joint is below the rest speed.
+        failed: the last stop command sent was refused or not answered in time.
+        now: the current time, s.
+        s: the settings.
+    """
+    level = effective_level(level, bracelet_ok, s)
+    commands: list[Command] = []
+    stop = state.stop
+    if level == Level.STOP:
+        stop = _keep_stopping(stop, at_rest, failed, now, s, commands)
+    elif stop is not None:
+        commands += [Command("release", mode, note="level left STOP") for mode in reversed(stop.sent)
+                     if mode == "safeguard_output" or (s.auto_resume and mode in ("pause", "protective_stop"))]
+        stop = None
+    calm = level == Level.CLEAR and bracelet_ok
+    clear_since = (state.clear_since_t if state.clear_since_t is not None else now) if calm else None
+    slider = _slider(state.slider, level, bracelet_ok, stop, clear_since, now, s)
+    slider_stop = any(c.kind == "stop" and c.mode == "slider" for c in commands)  # it sets the slider itself
+    if slider != state.slider and not slider_stop:
+        commands.append(Command("slider", value=slider, note=level.name))
+    return ReactionState(stop, slider, clear_since), commands
+
+
+def _keep_stopping(stop: StopEpisode | None, at_rest: bool, failed: bool, now: float, s: ReactionSettings,
+                   commands: list[Command]) -> StopEpisode:
+    if stop is None:
+        mode = s.chain[0]
+        commands.append(Command("stop", mode, note="STOP onset"))
+        return StopEpisode(now, 0, 1, now, (mode,))
+    if stop.confirmed_t is not None or stop.unconfirmed:
+        return stop
+    if at_rest:
+        commands.append(Command("confirmed", s.chain[stop.step], now - stop.onset_t, "robot at rest"))
+        return dataclasses.replace(stop, confirmed_t=now)
+    late = now - stop.sent_t > s.stopping_time_s
+    if not (failed or late):
+        return stop
+    why = "command failed" if failed else f"not at rest {s.stopping_time_s:g} s after the command"
+    if stop.attempt <= s.stop_retries:
+        mode = s.chain[stop.step]
+        commands.append(Command("stop", mode, note=f"retry {stop.attempt}: {why}"))
+        return dataclasses.replace(stop, attempt=stop.attempt + 1, sent_t=now)
+    if stop.step + 1 < len(s.chain):
+        mode = s.chain[stop.step + 1]
+        commands.append(Command("stop", mode, note=f"escalation from {s.chain[stop.step]}: {why}"))
+        sent = stop.sent + (mode,) if mode not in stop.sent else stop.sent
+        return dataclasses.replace(stop, step=stop.step + 1, attempt=1, sent_t=now, sent=sent)
+    commands.append(Command("unconfirmed", s.chain[stop.step], now - stop.onset_t,
+                            f"chain {' -> '.join(s.chain)} used up: {why}"))
+    return dataclasses.replace(stop, unconfirmed=True)
+
+
+def _slider(current: float, level: Level, bracelet_ok: bool, stop: StopEpisode | None, clear_since: float | None,
+            now: float, s: ReactionSettings) -> float:
+    cap = 1.0
+    if s.speed_scaling and level != Level.CLEAR:
+        cap = s.warn_speed_fraction
+    if not bracelet_ok and s.bracelet_lost == "slow":
+        cap = min(cap, s.warn_speed_fraction)
+    if stop is not None and "slider" in stop.sent:
+        cap = MIN_SPEED_FRACTION
+    if clear_since is not None and now - clear_since >= s.slider_release_s:
+        return cap
+    return min(current, cap)

@@ -1,0 +1,200 @@
+"""The robot reactions sink: carries out :mod:`coboguider.reaction_policy` on a thread of its own.
+
+The monitor loop hands it the newest level, bracelet health and robot sample
+(:meth:`RobotReactions.update`, returns at once). Its thread runs the pure policy and sends its
+commands through the robot link (each call has its own deadline, so the thread never blocks
+without one; a failed stop is fed back to the policy, which retries and escalates; a failed
+slider command is decided again at the next look), watches the robot's joint speeds until it
+is at rest, and writes every command, confirmation and outcome to ``robot_commands.csv`` in the
+recording folder and to the log. A failed release is logged and not retried: the robot stays
+stopped (the safe side) until the next STOP episode ends.
+
+When the sink closes (the monitor ends) a safeguard output is driven low. In ``observe``
+mode nothing is sent: each command it would have sent is logged and recorded
+(``sent`` empty), and stops are not escalated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coboguider.config import CellConfig
+from coboguider.io.durable_csv import DurableCsv
+from coboguider.reaction_policy import Command, ReactionSettings, ReactionState, react
+from coboguider.state import Level, RobotState
+
+log = logging.getLogger(__name__)
+
+COMMANDS_FILE = "robot_commands.csv"
+COLUMNS = ("t_s", "level", "kind", "mode", "value", "sent", "call_s", "since_onset_s", "runtime_state",
+           "safety_mode", "speed_scaling", "note")
+"""Columns of ``robot_commands.csv``: time (s, monotonic), level, command or note, reaction,
+slider value or time since the STOP onset (s), accepted by the controller (empty: observe),
+duration of the call (s), time since the STOP onset (s), controller status at the notes."""
+
+WATCH_PERIOD_S = 0.005
+"""How often the thread looks at the robot while a stop waits for confirmation or the slider
+for its release, s."""
+IDLE_PERIOD_S = 0.1
+"""... otherwise (it is woken at once by a level change), s."""
+
+
+@dataclass
+class StopTiming:
+    """One STOP episode, times in s (``time.monotonic()``).
+
+    Attributes:
+        onset_t: the monitor's first STOP assessment.
+        command_t: the first stop command accepted by the controller (None: none was).
+        at_rest_t: the first robot sample at rest after the onset (None: never, unconfirmed).
+        modes: the reactions sent.
+    """
+
+    onset_t: float
+    command_t: float | None = None
+    at_rest_t: float | None = None
+    modes: tuple[str, ...] = ()
+
+
+class RobotReactions:
+    """What the robot does about the level (see :mod:`coboguider.reaction_policy`).
+
+    Args:
+        robot: a connected robot link (``stop(mode)``, ``release(mode)``, ``set_speed_fraction``,
+            ``status()``): :class:`~coboguider.io.robot_process.RobotLinkProcess` or
+            :class:`~coboguider.io.robot.URRobot`.
+        config: the cell configuration.
+        auto_resume: release pauses and protective stops when the level leaves STOP.
+        folder: recording folder for ``robot_commands.csv`` (None: log only).
+    """
+
+    def __init__(self, robot, config: CellConfig, auto_resume: bool = False, folder: str | Path | None = None):
+        self.robot, self.config = robot, config
+        self.settings = ReactionSettings.of(config, auto_resume)
+        self.observe = config.robot.reaction == "observe"
+        self.stops_sent = 0
+        self.resumes_sent = 0
+        self.episodes: list[StopTiming] = []
+        self._rest_speed, self._stale_s = config.robot.rest_speed_rad_s, config.safety.stale_limit_s
+        self._record = None
+        if folder is not None:
+            Path(folder).mkdir(parents=True, exist_ok=True)
+            self._record = DurableCsv(Path(folder) / COMMANDS_FILE, COLUMNS)
+        self._lock = threading.Lock()
+        self._inputs: tuple[Level, bool, float] | None = None  # level, bracelet ok, since when (s)
+        self._robot: RobotState | None = None
+        self._event = threading.Event()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="robot-reactions", daemon=True)
+        self._thread.start()
+
+    def update(self, level: Level, bracelet_ok: bool, robot: RobotState | None = None, t: float | None = None) -> None:
+        """Newest level and bracelet health (at monitor time ``t``, s) and robot sample; returns
+        at once (newest wins; the thread is woken only when the level or the bracelet changes)."""
+        t = time.monotonic() if t is None else t
+        with self._lock:
+            old = self._inputs
+            changed = old is None or old[:2] != (level, bracelet_ok)
+            if changed:
+                self._inputs = (level, bracelet_ok, t)
+            if robot is not None:
+                self._robot = robot
+        if changed:
+            self._event.set()
+
+    def _at_rest(self, now: float) -> RobotState | None:
+        """The newest robot sample if it is fresh and every joint is below the rest speed."""
+        r = self._robot
+        if r is None or now - r.t > self._stale_s or float(np.max(np.abs(r.qd))) >= self._rest_speed:
+            return None
+        return r
+
+    def _run(self) -> None:
+        state, failed, slider_failed = ReactionState(), False, False
+        while not self._closed:
+            watching = state.stop is not None and state.stop.confirmed_t is None and not state.stop.unconfirmed
+            releasing = state.clear_since_t is not None and state.slider < 1.0
+            self._event.wait(WATCH_PERIOD_S if watching or releasing or slider_failed else IDLE_PERIOD_S)
+            self._event.clear()
+            with self._lock:
+                inputs = self._inputs
+            if inputs is None or self._closed:
+                continue
+            level, bracelet_ok, level_t = inputs
+            now = time.monotonic()
+            rest = self._at_rest(now)
+            before = state
+            state, commands = react(state, level, bracelet_ok, rest is not None and not self.observe, failed, now,
+                                    self.settings)
+            if state.stop is not None and before.stop is None:
+                self.episodes.append(StopTiming(onset_t=min(level_t, now)))
+            failed = slider_failed = False
+            for command in commands:
+                ok = self._carry_out(command, level, rest)
+                failed |= not ok and command.kind == "stop"
+                slider_failed |= not ok and command.kind == "slider"
+            if slider_failed:  # the policy decides again at the next look (the slider is as before)
+                state = dataclasses.replace(state, slider=before.slider)
+
+    def _carry_out(self, c: Command, level: Level, rest: RobotState | None) -> bool:
+        """Send (or, observing, only log) one command and record it; False if it failed."""
+        episode = self.episodes[-1] if self.episodes else None
+        since = None if episode is None else time.monotonic() - episode.onset_t
+        row = {"t_s": time.monotonic(), "level": level.name, "kind": c.kind, "mode": c.mode, "note": c.note,
+               "since_onset_s": since if c.kind in ("stop", "confirmed", "unconfirmed") else None}
+        ok = True
+        if c.kind in ("confirmed", "unconfirmed"):
+            if episode is not None and rest is not None:
+                episode.at_rest_t = rest.t
+            status = self.robot.status()
+            if status is not None:
+                row.update(runtime_state=status.runtime_state, safety_mode=status.safety_mode,
+                           speed_scaling=status.speed_scaling)
+            row["value"] = c.value
+            (log.info if c.kind == "confirmed" else log.error)(
+                "robot stop %s %.3f s after the STOP onset (%s: %s)", c.kind, c.value, c.mode, c.note)
+        elif self.observe:
+            row["value"] = c.value if c.kind == "slider" else None
+            log.warning("observe: would send %s %s%s (%s)", c.kind, c.mode,
+                        f" {c.value:.2f}" if c.kind == "slider" else "", c.note)
+        else:
+            t0 = time.monotonic()
+            if c.kind == "stop":
+                log.warning("robot: sending %s (%s)", c.mode, c.note)
+                ok = self.robot.stop(c.mode)
+                self.stops_sent += 1
+                if ok and episode is not None:
+                    episode.command_t = episode.command_t or time.monotonic()
+                    episode.modes += () if c.mode in episode.modes else (c.mode,)
+            elif c.kind == "release":
+                log.info("robot: releasing %s (%s)", c.mode, c.note)
+                ok = self.robot.release(c.mode)
+                self.resumes_sent += ok
+            else:
+                ok = self.robot.set_speed_fraction(c.value)
+                row["value"] = c.value
+            row.update(sent=int(bool(ok)), call_s=time.monotonic() - t0)
+            if not ok:
+                log.error("robot %s %s not done (see above)", c.kind, c.mode)
+        if self._record is not None:
+            self._record.append(row)
+        return bool(ok)
+
+    def close(self) -> None:
+        """End the thread; with a safeguard output, drive it low (the monitor going away is a STOP:
+        the robot stays stopped until CoboGuider runs again)."""
+        self._closed = True
+        self._event.set()
+        self._thread.join(timeout=5.0)
+        if not self.observe and "safeguard_output" in self.settings.chain:
+            log.warning("monitor ending: safeguard output low, the robot stays stopped until CoboGuider runs again")
+            self._carry_out(Command("stop", "safeguard_output", note="monitor ending"), Level.STOP, None)
+        if self._record is not None and not self._thread.is_alive():
+            self._record.close()

@@ -1,0 +1,97 @@
+"""The robot reaction policy (coboguider.reaction_policy): a pure function, stepped by hand."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from coboguider.reaction_policy import ReactionSettings, ReactionState, react
+from coboguider.state import Level
+
+CLEAR, WARN, STOP = Level.CLEAR, Level.WARN, Level.STOP
+
+
+def run(steps, settings, state=ReactionState()):
+    """Feed (t, level, bracelet_ok, at_rest, failed) steps; every command as (t, kind, mode, value)."""
+    out = []
+    for t, level, ok, rest, failed in steps:
+        state, commands = react(state, level, ok, rest, failed, t, settings)
+        out += [(t, c.kind, c.mode, round(c.value, 6)) for c in commands]
+    return state, out
+
+
+SAFEGUARD = ReactionSettings(("safeguard_output", "pause"), stop_retries=1, stopping_time_s=0.5,
+                             slider_release_s=0.5, speed_scaling=True, warn_speed_fraction=0.3, auto_resume=True)
+
+
+def test_episode_stop_confirmed_release_and_slider_restored_only_after_clear_holds():
+    state, out = run([(0.0, CLEAR, True, False, False), (1.0, WARN, True, False, False),
+                      (2.0, STOP, True, False, False), (2.2, STOP, True, True, False), (2.3, STOP, True, True, False),
+                      (3.0, CLEAR, True, True, False), (3.4, CLEAR, True, True, False),
+                      (3.5, CLEAR, True, True, False)], SAFEGUARD)
+    assert out == [(1.0, "slider", "", 0.3), (2.0, "stop", "safeguard_output", 0.0),
+                   (2.2, "confirmed", "safeguard_output", 0.2), (3.0, "release", "safeguard_output", 0.0),
+                   (3.5, "slider", "", 1.0)]
+    assert state.stop is None and state.slider == 1.0
+
+
+def test_slider_never_raised_while_warn_or_stop():
+    _, out = run([(0.0, WARN, True, False, False), (0.1, STOP, True, True, False), (0.2, WARN, True, False, False),
+                  (5.0, WARN, True, False, False), (6.0, CLEAR, True, False, False), (6.4, WARN, True, False, False),
+                  (7.0, CLEAR, True, False, False), (7.6, CLEAR, True, False, False)], SAFEGUARD)
+    sliders = [(t, v) for t, kind, _, v in out if kind == "slider"]
+    assert sliders == [(0.0, 0.3), (7.6, 1.0)]  # the WARN at 6.4 s restarted the release hold
+
+
+def test_unconfirmed_stop_is_retried_then_escalated_then_reported():
+    steps = [(round(0.1 * i, 3), STOP, True, False, False) for i in range(25)]
+    state, out = run(steps, dataclasses.replace(SAFEGUARD, stopping_time_s=0.45))
+    kinds = [(t, kind, mode) for t, kind, mode, _ in out if kind != "slider"]
+    assert kinds == [(0.0, "stop", "safeguard_output"),
+                     (0.5, "stop", "safeguard_output"),  # retry: not at rest 0.45 s after the command
+                     (1.0, "stop", "pause"),  # escalation
+                     (1.5, "stop", "pause"),
+                     (2.0, "unconfirmed", "pause")]
+    assert state.stop.unconfirmed and state.stop.sent == ("safeguard_output", "pause")
+    _, out = run([(3.0, CLEAR, True, True, False)], SAFEGUARD, state)
+    assert [(kind, mode) for _, kind, mode, _ in out] == [("release", "pause"), ("release", "safeguard_output")]
+
+
+def test_a_failed_command_escalates_at_once():
+    settings = ReactionSettings(("pause", "slider"), stop_retries=0, stopping_time_s=0.5)
+    _, out = run([(0.0, STOP, True, False, False), (0.01, STOP, True, False, True), (0.02, STOP, True, True, False)],
+                 settings)
+    assert out == [(0.0, "stop", "pause", 0.0), (0.01, "stop", "slider", 0.0), (0.02, "confirmed", "slider", 0.02)]
+
+
+def test_slider_stop_holds_the_minimum_and_is_not_sent_twice():
+    settings = ReactionSettings(("slider",), stopping_time_s=0.5, slider_release_s=0.5, speed_scaling=True)
+    state, out = run([(0.0, WARN, True, False, False), (1.0, STOP, True, False, False)], settings)
+    assert out == [(0.0, "slider", "", 0.3), (1.0, "stop", "slider", 0.0)]
+    assert state.slider == 0.01
+    _, out = run([(1.1, STOP, True, True, False), (2.0, CLEAR, True, True, False), (2.5, CLEAR, True, True, False)],
+                 settings, state)
+    assert out == [(1.1, "confirmed", "slider", 0.1), (2.5, "slider", "", 1.0)]  # nothing to release for a slider
+
+
+def test_pause_is_released_only_with_auto_resume():
+    for auto, released in ((False, []), (True, [("release", "pause")])):
+        settings = ReactionSettings(("pause",), auto_resume=auto)
+        _, out = run([(0.0, STOP, True, True, False), (0.1, CLEAR, True, True, False)], settings)
+        assert [(kind, mode) for _, kind, mode, _ in out if kind == "release"] == released
+
+
+def test_bracelet_lost_slows_or_stops():
+    slow = ReactionSettings(("safeguard_output",), bracelet_lost="slow", warn_speed_fraction=0.2)
+    _, out = run([(0.0, CLEAR, False, False, False), (1.0, CLEAR, True, False, False),
+                  (1.6, CLEAR, True, False, False)], slow)
+    assert out == [(0.0, "slider", "", 0.2), (1.6, "slider", "", 1.0)]
+    stop = ReactionSettings(("safeguard_output",), bracelet_lost="stop")
+    _, out = run([(0.0, CLEAR, False, False, False)], stop)
+    assert out == [(0.0, "stop", "safeguard_output", 0.0)]
+
+
+def test_settings_from_the_configuration():
+    from coboguider.config import CellConfig
+
+    s = ReactionSettings.of(CellConfig(), auto_resume=True)
+    assert s.chain == ("safeguard_output", "pause") and s.auto_resume and s.stopping_time_s == 0.5

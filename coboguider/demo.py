@@ -84,7 +84,7 @@ def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s:
     log_file = open(log_path, "w")
     proc = subprocess.Popen(
         [sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
-         "--trajectory", str(trajectory), "--frequency", "500", "--log-level", "WARNING", *(extra or [])],
+         "--trajectory", str(trajectory), "--log-level", "WARNING", *(extra or [])],
         stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent,
     )
     deadline = time.monotonic() + timeout_s

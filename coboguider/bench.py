@@ -307,3 +307,96 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
     lines.append("finer cue updates are rate-limited to one per 10 ms by design (serial bandwidth): few cues are "
                  "written, so their p99 is near their maximum; run longer (--duration) for a steadier tail")
     return "\n".join(lines)
+
+
+STOP_BENCH_MODES = ("safeguard_output", "pause", "slider")
+"""Reactions timed by :func:`run_stop_bench` (those that leave the cell's program in charge)."""
+
+
+def _sweep_program(path, q0, amplitude_rad: float = 0.3, period_s: float = 8.0):
+    """A program that sweeps the base joint (peak speed ``2 pi amplitude / period``, rad/s)."""
+    import numpy as np
+
+    t = np.linspace(0.0, period_s, 401)
+    q = np.tile(np.asarray(q0, dtype=float), (len(t), 1))
+    q[:, 0] += amplitude_rad * np.sin(2 * np.pi * t / period_s)
+    np.savetxt(path, np.column_stack([t, q]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5", comments="")
+    return path
+
+
+def _stop_run(mode: str, episodes: int, host: str, inside_s: float = 1.5, outside_s: float = 2.5) -> dict:
+    """``episodes`` STOP episodes of one reaction on the emulated cell (a hand entering the PSD
+    above the moving elbow, then leaving); each episode's times and the link round trip."""
+    import dataclasses
+    import tempfile
+    import threading
+    import time
+
+    import numpy as np
+    import pinocchio as pin
+
+    from coboguider.demo import EmulatedCell, demo_config
+    from coboguider.kinematics.ur10 import load_ur10
+    from coboguider.live import latency_summary
+
+    q0 = (-0.019, -1.351, 1.867, -2.087, -1.571, -1.589)
+    base = demo_config(host)
+    config = dataclasses.replace(base, robot=dataclasses.replace(base.robot, reaction=mode, escalation=()))
+    model, _, _ = load_ur10()
+    data = model.createData()
+    box: dict = {}
+    period_s = inside_s + outside_s
+
+    def hand(t_s: float):
+        loop = box.get("loop")
+        if loop is None or loop._robot is None or t_s < 3.0 or (t_s - 3.0) % period_s > inside_s:
+            return np.array([1.2, -1.0, 1.2]), np.zeros(3)
+        pin.forwardKinematics(model, data, loop._robot.q)
+        return data.oMi[3].translation + np.array([0.0, 0.0, 0.16]), np.zeros(3)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        with EmulatedCell(f"{tmp}/rec", config, motion=hand, trajectory=_sweep_program(f"{tmp}/sweep.csv", q0)) as em:
+            box["loop"] = em.loop
+            cell = em.cell
+            threading.Timer(3.0 + episodes * period_s, cell.stop).start()
+            round_trips = []
+
+            def ask():
+                while not box.get("done"):
+                    t0 = time.monotonic()
+                    cell.robot.status()
+                    round_trips.append(time.monotonic() - t0)
+                    time.sleep(0.05)
+
+            asker = threading.Thread(target=ask, daemon=True)
+            asker.start()
+            cell.run(3.0 + episodes * period_s + 5.0)
+            box["done"] = True
+            asker.join(1.0)
+            timed = [e for e in cell.reactions.episodes if e.onset_t > em.t0 + 2.5 and e.command_t is not None]
+    command = [e.command_t - e.onset_t for e in timed]
+    rest = [e.at_rest_t - e.onset_t for e in timed if e.at_rest_t is not None]
+    return {"command": latency_summary(command), "rest": latency_summary(rest),
+            "unconfirmed": len(timed) - len(rest), "episodes": len(timed),
+            "round_trip": latency_summary(round_trips)}
+
+
+def run_stop_bench(episodes: int = 10, host: str = "127.0.0.1") -> str:
+    """STOP onset (the monitor's first STOP assessment) -> stop command accepted by the
+    controller, and -> robot at rest (the first robot sample below the rest speed), per reaction,
+    on the emulated cell whose program sweeps the base at 0.24 rad/s. Baseline in the same run:
+    a status request's round trip through the robot link (parent -> child -> reply)."""
+    runs = {mode: _stop_run(mode, episodes, host) for mode in STOP_BENCH_MODES}
+    ms = 1e-3
+    lines = [f"STOP onset -> stop command accepted / -> robot at rest (emulated), {episodes} episodes per reaction; "
+             "median / p99 ms (n)"]
+    for mode, r in runs.items():
+        c, s, b = r["command"], r["rest"], r["round_trip"]
+        lines.append(f"  {mode:18s} command {c['median_us'] * ms:6.1f} / {c['p99_us'] * ms:6.1f} ({c['n']})   "
+                     f"at rest {s['median_us'] * ms:6.0f} / {s['p99_us'] * ms:6.0f} ({s['n']}, "
+                     f"{r['unconfirmed']} unconfirmed)   link round trip {b['median_us'] * ms:.1f} / "
+                     f"{b['p99_us'] * ms:.1f} ms: command p99 {c['p99_us'] / b['p99_us']:.1f}x")
+    lines.append("at rest includes the controller's own ramp: safety stop 8 rad/s^2, pause 4 rad/s^2, "
+                 "slider 1 % of the program's speed (emulated; a real UR10's stopping time depends on speed, "
+                 "extension and payload)")
+    return "\n".join(lines)

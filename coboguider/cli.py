@@ -17,9 +17,10 @@ def _bench(args: argparse.Namespace) -> int:
         print(format_soak(run_soak(minutes=max(args.minutes))))
         return 0
     if args.live:
-        from coboguider.bench import run_live_bench
+        from coboguider.bench import run_live_bench, run_stop_bench
 
         print(run_live_bench(args.duration))
+        print(run_stop_bench())
         return 0
     if args.haptic:
         from coboguider.bench_haptic import run_haptic_bench
@@ -245,7 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, help="stop after this long, s (default: until Ctrl-C)")
     run.add_argument("--tcp-only", action="store_true", help="the paper's TCP-only method")
     run.add_argument("--auto-resume", action="store_true",
-                     help="restart the robot program when the separation is restored (SSM cells only)")
+                     help="when the separation is restored, continue a program CoboGuider paused or unlock "
+                          "its protective stop (SSM cells only; a safeguard output is always released)")
     _add_view_options(run)
     run.set_defaults(func=_run)
     view = commands.add_parser("view", help="play a recording in meshcat, or export it as one HTML page")

@@ -168,12 +168,14 @@ class EmulatedCell:
         bracelet_process: run the bracelet emulator in its own process (like a real device: it
             then competes for no CPU time in the monitor's process) instead of a thread whose
             rendered state tests can read (``self.bracelet``).
+        emulator_options: the robot emulator's options (model, wiring...) instead of those
+            :func:`emulator_args` derives from the configuration (a miswired cell, say).
     """
 
     def __init__(self, folder: str | Path, config: CellConfig | None = None, *, trajectory: Path | None = None,
                  motion=None, tcp_only: bool = False, auto_resume: bool = True, drives_robot: bool = False,
                  viewer=None, mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None,
-                 bracelet_process: bool = False):
+                 bracelet_process: bool = False, emulator_options: list[str] | None = None):
         self.folder = Path(folder)
         self.config = config or demo_config()
         self.trajectory, self.motion = trajectory, motion
@@ -181,6 +183,7 @@ class EmulatedCell:
         self.mocap_rate_hz = mocap_rate_hz
         self.session = session or {}
         self.bracelet_process = bracelet_process
+        self.emulator_options = emulator_options
         self._bracelet_proc = None
         self._emulator = None
         self.bracelet = None
@@ -195,7 +198,8 @@ class EmulatedCell:
         try:
             self._emulator = start_robot_emulator(self.trajectory, self.config.robot.host,
                                                   self.folder / "robot-emulator.log",
-                                                  extra=emulator_args(self.config, self.drives_robot))
+                                                  extra=self.emulator_options if self.emulator_options is not None
+                                                  else emulator_args(self.config, self.drives_robot))
             link = self.folder / "recyglide"  # a symlink: stays valid when the bracelet comes back
             if self.bracelet_process:
                 self._bracelet_proc = subprocess.Popen(

@@ -29,14 +29,13 @@ own program stays in charge in the first three, which send no script:
 - ``observe``: nothing is sent.
 
 Deadlines. ur_rtde calls can block for minutes on a dead link, so every blocking
-call (constructors, ``disconnect``, ``stopJ``, ``speedStop``,
-``triggerProtectiveStop``, ``setSpeedSlider``, the asynchronous ``moveJ``) runs on its own worker thread and
-is abandoned, with a log line, after its deadline. The pybind11 constructors hold
-the GIL while they block (the caller's thread cannot even run), so before each
-constructor the peer is *probed* in plain Python with a socket timeout: RTDE
-protocol-version request on 30004, and for the control interface the dashboard
-(29999: welcome line + ``PolyscopeVersion``) and a TCP connect to 30003. A peer that
-accepts TCP but never answers fails the probe within its deadline. Getters
+call (constructors, ``disconnect``, ``stopJ``, ``speedStop``, ``triggerProtectiveStop``,
+``setSpeedSlider``, ``setStandardDigitalOut``, the asynchronous ``moveJ``) runs on its own
+worker thread and is abandoned, with a log line, after its deadline; dashboard commands use
+socket timeouts. The pybind11 constructors hold the GIL while they block (the caller's thread
+cannot even run), so before them the controller is checked and probed in plain Python with
+socket timeouts (:mod:`coboguider.io.ur_probes`: its model and RTDE version, the dashboard, the
+script port). A peer that accepts TCP but never answers fails the probe within its deadline. Getters
 (``getTimestamp``, ``getActualQ``, ``isConnected``...) only copy the last received
 package and are called directly.
 
@@ -261,9 +260,9 @@ class URRobot:
         fails or the controller is not the configured one (:func:`~coboguider.io.ur_probes.preflight`)."""
         cfg = self.config
         reason = preflight(Expected(cfg.host, cfg.frequency_hz, cfg.model, cfg.connect_deadline_s))
-        probes = [probe_dashboard] if cfg.reaction == "pause" or "pause" in cfg.escalation else []
+        probes = [probe_dashboard] if "pause" in cfg.modes or cfg.uses_script else []
         if cfg.uses_script and not cfg.external_control_urcap:
-            probes += [probe_dashboard, probe_script_port]
+            probes.append(probe_script_port)
         for probe in probes:
             reason = reason or probe(cfg.host, cfg.connect_deadline_s)
         if reason:

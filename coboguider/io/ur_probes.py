@@ -134,16 +134,16 @@ class Expected:
 def preflight(expected: Expected) -> str | None:
     """None when the controller is the configured one and offers the configured RTDE rate, else
     one line saying what differs and which setting to change. Asks questions only."""
-    version, why = rtde_controller_version(expected.host, expected.deadline_s)
-    if version is None:
-        return why
-    if version[0] <= 3 and expected.frequency_hz > CB3_MAX_RTDE_HZ:
-        return (f"robot.frequency_hz = {expected.frequency_hz:g}: the controller at {expected.host} runs software "
-                f"{'.'.join(map(str, version[:3]))} (CB-Series), whose RTDE runs at most {CB3_MAX_RTDE_HZ:g} Hz")
     if expected.model is not None:
         model, words = robot_model(expected.host, expected.deadline_s)
         if model is None:
             return f"cannot check robot.model = {expected.model}: {words}"
         if model != expected.model:
             return f"robot.model = {expected.model}, but the controller at {expected.host} is a {model} ({words})"
+    version, why = rtde_controller_version(expected.host, expected.deadline_s)
+    if version is None:
+        return why
+    if version[0] <= 3 and expected.frequency_hz > CB3_MAX_RTDE_HZ:
+        return (f"robot.frequency_hz = {expected.frequency_hz:g}: the controller at {expected.host} runs software "
+                f"{'.'.join(map(str, version[:3]))} (CB-Series), whose RTDE runs at most {CB3_MAX_RTDE_HZ:g} Hz")
     return None

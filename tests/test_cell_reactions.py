@@ -1,0 +1,234 @@
+"""The live monitor beside the cell's own program: each reaction mode through a CLEAR -> WARN ->
+STOP -> CLEAR episode, stop escalation, and the start-up refusals.
+
+Emulated cell (coboguider.demo.EmulatedCell) with the real ur_rtde client; the emulated
+controller plays the cell's program (a slow base sweep that keeps the arm's shape) and reports
+its program counter on ``emulator status``. The hand follows the moving elbow: 0.45 m above it
+is WARN (constant HAD 0.6 m), 0.16 m above it is inside the PSD (STOP). Loopback addresses
+127.0.0.91-.99 are this file's.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+import threading
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from coboguider.cli import main as cli_main
+from coboguider.config import DEFAULT_CONFIG_PATH
+from coboguider.demo import EmulatedCell, start_robot_emulator
+from coboguider.io.ur_probes import dashboard_command
+from coboguider.kinematics.ur10 import load_ur10
+from coboguider.reactions import COMMANDS_FILE
+from coboguider.state import Level
+from support import wait_for
+from test_live import FAR, Q_STILL, Hand, Running, cell
+
+SWEEP_RAD, SWEEP_PERIOD_S = 0.3, 8.0
+"""The program: the base joint sweeps +-0.3 rad in 8 s (peak 0.24 rad/s), the rest holds Q_STILL."""
+
+
+def sweep_trajectory(path):
+    t = np.linspace(0.0, SWEEP_PERIOD_S, 401)
+    q = np.tile(Q_STILL, (len(t), 1))
+    q[:, 0] += SWEEP_RAD * np.sin(2 * np.pi * t / SWEEP_PERIOD_S)
+    np.savetxt(path, np.column_stack([t, q]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5", comments="")
+    return path
+
+
+def status(host: str) -> dict[str, str]:
+    """The emulated controller's ``emulator status`` as a dict of its fields."""
+    return dict(re.findall(r"(\w+)=(\S+)", dashboard_command(host, "emulator status", 1.0)))
+
+
+class Watch:
+    """Polls the controller during an episode: program state and counter, slider, with the level."""
+
+    def __init__(self, emulated: EmulatedCell, run: Running):
+        self.emulated, self.run, self.rows = emulated, run, []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        host = self.emulated.config.robot.host
+        while not self._stop.wait(0.02):
+            level = self.run.level
+            s = status(host)
+            self.rows.append((time.monotonic(), level, dashboard_command(host, "programState", 1.0),
+                              float(s["tau"]), float(s["slider"])))
+
+    def stop(self) -> list:
+        self._stop.set()
+        self._thread.join(5.0)
+        return self.rows
+
+
+def commands(folder) -> list[dict]:
+    with open(folder / COMMANDS_FILE, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def episode(tmp_path, host: str, reaction: str, **robot):
+    """Run CLEAR -> WARN -> STOP -> CLEAR with the program running; what was seen."""
+    config = cell(host, robot={"reaction": reaction, "escalation": (), "speed_scaling": True,
+                               "warn_speed_fraction": 0.3, "stopping_time_s": 0.5, **robot},
+                  safety={"fixed_d_ha_m": 0.6})
+    hand = Hand()
+    model, _, _ = load_ur10()
+    data = model.createData()
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=sweep_trajectory(tmp_path / "sweep.csv")) \
+            as emulated, Running(emulated) as run:
+        loop = emulated.loop
+
+        def above_elbow(height_m):
+            def position():
+                pin.forwardKinematics(model, data, loop._robot.q)
+                return data.oMi[3].translation + np.array([0.0, 0.0, height_m])
+            return position
+
+        assert wait_for(lambda: run.level == Level.CLEAR, 15.0)
+        assert wait_for(lambda: float(status(host)["tau"]) > 0.3, 5.0)  # the cell's program runs
+        watch = Watch(emulated, run)
+        time.sleep(0.3)
+        hand.follow = above_elbow(0.45)
+        assert wait_for(lambda: run.level == Level.WARN, 3.0)
+        time.sleep(0.6)
+        hand.follow = above_elbow(0.16)
+        assert wait_for(lambda: run.level == Level.STOP, 3.0)
+        time.sleep(1.2)
+        hand.follow = None
+        hand.position = FAR
+        assert wait_for(lambda: run.level == Level.CLEAR, 3.0)
+        time.sleep(1.5)
+        rows = watch.stop()
+        episodes = list(emulated.cell.reactions.episodes)
+    return rows, episodes, commands(tmp_path / "rec")
+
+
+def check_program_kept_running(rows):
+    """The program was never stopped or restarted: always the cell's program, never STOPPED, its
+    counter never went back; it advanced after the episode."""
+    assert all(r[2].endswith("cell.urp") and not r[2].startswith("STOPPED") for r in rows), {r[2] for r in rows}
+    taus = [r[3] for r in rows]
+    assert all(b >= a for a, b in zip(taus, taus[1:])), "the program counter went back"
+    assert taus[-1] > taus[0]
+
+
+def check_slider_never_above_warn(rows, cmds, warn=0.3):
+    """While WARN or STOP: no slider command above the WARN value was sent, and once the level had
+    held for 0.2 s the controller's slider was at most the WARN value."""
+    assert all(float(c["value"]) <= warn + 1e-9 for c in cmds if c["kind"] == "slider" and c["level"] in ("WARN", "STOP"))
+    since, last = None, None
+    for t, level, _, _, slider in rows:
+        if level in (Level.WARN, Level.STOP):
+            since = t if last not in (Level.WARN, Level.STOP) else since
+            if t - since > 0.2:
+                assert slider <= warn + 1e-9, (level, slider)
+        last = level
+
+
+def check_at_rest_in_time(episodes, cmds, stopping_time_s=0.5):
+    stop = [e for e in episodes if e.command_t is not None and e.modes][-1]  # the episode's STOP (not start-up)
+    assert stop.at_rest_t is not None and stop.at_rest_t - stop.onset_t <= stopping_time_s
+    confirmed = [c for c in cmds if c["kind"] == "confirmed"]
+    assert confirmed and float(confirmed[-1]["since_onset_s"]) <= stopping_time_s + 0.1
+    print(f"\n  STOP onset -> command accepted {1e3 * (stop.command_t - stop.onset_t):.1f} ms, "
+          f"-> at rest {1e3 * (stop.at_rest_t - stop.onset_t):.0f} ms ({', '.join(stop.modes)})")
+
+
+def test_safeguard_output_episode(tmp_path):
+    rows, episodes, cmds = episode(tmp_path, "127.0.0.91", "safeguard_output")
+    check_program_kept_running(rows)
+    check_slider_never_above_warn(rows, cmds)
+    check_at_rest_in_time(episodes, cmds)
+    stopped = [r for r in rows if r[1] == Level.STOP]
+    assert stopped and all(r[2] == "PLAYING cell.urp" for r in stopped)  # held by the safety system, not paused
+    assert [c["mode"] for c in cmds if c["kind"] == "release"][-1] == "safeguard_output"
+
+
+def test_pause_episode(tmp_path):
+    rows, episodes, cmds = episode(tmp_path, "127.0.0.92", "pause")
+    check_program_kept_running(rows)
+    check_slider_never_above_warn(rows, cmds)
+    check_at_rest_in_time(episodes, cmds)
+    assert any(r[2] == "PAUSED cell.urp" for r in rows if r[1] == Level.STOP)
+    assert rows[-1][2] == "PLAYING cell.urp"  # play sent: the program paused by us continues
+
+
+def test_slider_episode(tmp_path):
+    rows, episodes, cmds = episode(tmp_path, "127.0.0.93", "slider")
+    check_program_kept_running(rows)
+    check_slider_never_above_warn(rows, cmds)
+    check_at_rest_in_time(episodes, cmds)  # 1 % of a 0.24 rad/s sweep is below the rest speed
+    assert min(r[4] for r in rows if r[1] == Level.STOP) == pytest.approx(0.01)
+    assert rows[-1][4] == 1.0  # restored once CLEAR had held for the release time
+
+
+def test_observe_episode_sends_nothing_and_records_what_it_would_have_sent(tmp_path):
+    rows, episodes, cmds = episode(tmp_path, "127.0.0.94", "observe")
+    check_program_kept_running(rows)
+    assert all(r[4] == 1.0 for r in rows)  # no slider sent
+    assert {c["kind"] for c in cmds} >= {"stop", "slider"} and all(c["sent"] == "" for c in cmds)
+    moving = [r[3] for r in rows if r[1] == Level.STOP]
+    assert moving[-1] > moving[0]  # the robot was never stopped
+
+
+def test_ignored_stop_is_retried_then_escalated(tmp_path):
+    """The safeguard output is configured but not wired (the controller ignores it): the stop is
+    retried after the stopping time, then escalated to a dashboard pause, which stops the robot."""
+    config = cell("127.0.0.95", robot={"reaction": "safeguard_output", "escalation": ("pause",),
+                                       "stopping_time_s": 0.5, "stop_retries": 1})
+    hand = Hand()
+    with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=sweep_trajectory(tmp_path / "sweep.csv"),
+                      emulator_options=["--model", "ur10e"]) as emulated, Running(emulated) as run:
+        assert wait_for(lambda: run.level == Level.CLEAR, 15.0)
+        assert wait_for(lambda: float(status("127.0.0.95")["tau"]) > 0.3, 5.0)
+        model, _, _ = load_ur10()
+        data = model.createData()
+
+        def near_elbow():
+            pin.forwardKinematics(model, data, emulated.loop._robot.q)
+            return data.oMi[3].translation + np.array([0.0, 0.0, 0.16])
+
+        hand.follow = near_elbow
+        assert wait_for(lambda: run.level == Level.STOP, 3.0)
+        assert wait_for(lambda: dashboard_command("127.0.0.95", "programState", 1.0) == "PAUSED cell.urp", 5.0)
+        episodes = list(emulated.cell.reactions.episodes)
+    rows = [c for c in commands(tmp_path / "rec") if c["kind"] in ("stop", "confirmed", "unconfirmed")]
+    last = [i for i, c in enumerate(rows) if c["note"] == "STOP onset"][-1]
+    steps = [(c["kind"], c["mode"], float(c["since_onset_s"])) for c in rows[last:]]
+    print("\n  " + "; ".join(f"{k} {m} at {t * 1e3:.0f} ms" for k, m, t in steps))
+    assert [(k, m) for k, m, _ in steps][:4] == [("stop", "safeguard_output"), ("stop", "safeguard_output"),
+                                                  ("stop", "pause"), ("confirmed", "pause")]
+    assert steps[1][2] >= 0.5 and steps[2][2] - steps[1][2] >= 0.5  # each attempt waited the stopping time
+    assert episodes[-1].at_rest_t is not None and episodes[-1].modes == ("safeguard_output", "pause")
+
+
+@pytest.mark.parametrize("model, reaction, message", [
+    ("ur10e", "stop_j", "robot reaction stop_j needs ur_rtde's control script, and uploading it stops the program"),
+    ("ur10", "safeguard_output", "robot.model = ur10e, but the controller at 127.0.0.96 is a ur10 (get robot model: UR10"),
+])
+def test_refused_start_up_says_why_in_one_line_and_sends_nothing(tmp_path, capsys, model, reaction, message):
+    """A script reaction on a cell program without the URCap, a controller of another model (a
+    CB3 at 500 Hz is refused the same way: tests/test_robot_link.py)."""
+    host = "127.0.0.96"
+    proc = start_robot_emulator(sweep_trajectory(tmp_path / "sweep.csv"), host, tmp_path / "emulator.log",
+                                extra=["--model", model])
+    try:
+        cfg = tmp_path / "cell.toml"
+        cfg.write_text(DEFAULT_CONFIG_PATH.read_text().replace('host = "127.0.0.1"', f'host = "{host}"')
+                       .replace('reaction = "safeguard_output"', f'reaction = "{reaction}"'))
+        assert cli_main(["run", "--config", str(cfg), "--out", str(tmp_path / "rec"), "--duration", "1"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+        s = status(host)
+        assert s["commands"] == "0" and s["script"] == "False" and s["program"] == "2"  # nothing sent, still playing
+    finally:
+        proc.terminate()
+        proc.wait(5.0)

@@ -20,7 +20,7 @@ Rules:
 - *Speed slider*: ``warn_speed_fraction`` while WARN or STOP (with ``speed_scaling``) and while
   the bracelet is unreachable (``on_lost = "slow"``); 0.01 while a ``slider`` stop is in
   force. It is never raised while the level is not CLEAR, and goes back up only once CLEAR
-  (with the bracelet reachable) has held for ``slider_release_s``.
+  has held for ``slider_release_s`` (at once when the bracelet returns to a level CLEAR that long).
 """
 
 from __future__ import annotations
@@ -94,8 +94,7 @@ class ReactionState:
     Attributes:
         stop: the STOP in force, or None.
         slider: speed slider last commanded, in [0.01, 1].
-        clear_since_t: since when the effective level has been CLEAR with the bracelet reachable
-            (s), or None.
+        clear_since_t: since when the effective level has been CLEAR (s), or None.
     """
 
     stop: StopEpisode | None = None
@@ -148,8 +147,7 @@ def react(state: ReactionState, level: Level, bracelet_ok: bool, at_rest: bool, 
         commands += [Command("release", mode, note="level left STOP") for mode in reversed(stop.sent)
                      if mode == "safeguard_output" or (s.auto_resume and mode in ("pause", "protective_stop"))]
         stop = None
-    calm = level == Level.CLEAR and bracelet_ok
-    clear_since = (state.clear_since_t if state.clear_since_t is not None else now) if calm else None
+    clear_since = (state.clear_since_t if state.clear_since_t is not None else now) if level == Level.CLEAR else None
     slider = _slider(state.slider, level, bracelet_ok, stop, clear_since, now, s)
     slider_stop = any(c.kind == "stop" and c.mode == "slider" for c in commands)  # it sets the slider itself
     if slider != state.slider and not slider_stop:

@@ -82,9 +82,9 @@ def test_pause_is_released_only_with_auto_resume():
 
 def test_bracelet_lost_slows_or_stops():
     slow = ReactionSettings(("safeguard_output",), bracelet_lost="slow", warn_speed_fraction=0.2)
-    _, out = run([(0.0, CLEAR, False, False, False), (1.0, CLEAR, True, False, False),
-                  (1.6, CLEAR, True, False, False)], slow)
-    assert out == [(0.0, "slider", "", 0.2), (1.6, "slider", "", 1.0)]
+    _, out = run([(0.0, CLEAR, False, False, False), (0.2, CLEAR, True, False, False),
+                  (0.6, CLEAR, True, False, False)], slow)
+    assert out == [(0.0, "slider", "", 0.2), (0.6, "slider", "", 1.0)]  # CLEAR held 0.5 s
     stop = ReactionSettings(("safeguard_output",), bracelet_lost="stop")
     _, out = run([(0.0, CLEAR, False, False, False)], stop)
     assert out == [(0.0, "stop", "safeguard_output", 0.0)]

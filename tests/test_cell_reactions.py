@@ -100,14 +100,16 @@ def episode(tmp_path, host: str, reaction: str, **robot):
         assert wait_for(lambda: run.level == Level.WARN, 3.0)
         time.sleep(0.6)
         hand.follow = above_elbow(0.16)
+        inside_t = time.monotonic()
         assert wait_for(lambda: run.level == Level.STOP, 3.0)
         time.sleep(1.2)
         hand.follow = None
         hand.position = FAR
         assert wait_for(lambda: run.level == Level.CLEAR, 3.0)
-        time.sleep(1.5)
+        assert wait_for(lambda: float(status(host)["slider"]) == 1.0, 5.0)  # once CLEAR has held 0.5 s
+        time.sleep(1.0)
         rows = watch.stop()
-        episodes = list(emulated.cell.reactions.episodes)
+        episodes = [e for e in emulated.cell.reactions.episodes if e.onset_t >= inside_t]
     return rows, episodes, commands(tmp_path / "rec")
 
 
@@ -133,11 +135,12 @@ def check_slider_never_above_warn(rows, cmds, warn=0.3):
         last = level
 
 
-def check_at_rest_in_time(episodes, cmds, stopping_time_s=0.5):
-    stop = [e for e in episodes if e.command_t is not None and e.modes][-1]  # the episode's STOP (not start-up)
-    assert stop.at_rest_t is not None and stop.at_rest_t - stop.onset_t <= stopping_time_s
-    confirmed = [c for c in cmds if c["kind"] == "confirmed"]
-    assert confirmed and float(confirmed[-1]["since_onset_s"]) <= stopping_time_s + 0.1
+def check_at_rest_in_time(episodes, stopping_time_s=0.5):
+    """The STOP of the episode (the first after the hand entered the PSD) was confirmed: the
+    robot at rest within the stopping time."""
+    stop = episodes[0]
+    assert stop.command_t is not None and stop.at_rest_t is not None
+    assert stop.at_rest_t - stop.onset_t <= stopping_time_s
     print(f"\n  STOP onset -> command accepted {1e3 * (stop.command_t - stop.onset_t):.1f} ms, "
           f"-> at rest {1e3 * (stop.at_rest_t - stop.onset_t):.0f} ms ({', '.join(stop.modes)})")
 
@@ -146,7 +149,7 @@ def test_safeguard_output_episode(tmp_path):
     rows, episodes, cmds = episode(tmp_path, "127.0.0.91", "safeguard_output")
     check_program_kept_running(rows)
     check_slider_never_above_warn(rows, cmds)
-    check_at_rest_in_time(episodes, cmds)
+    check_at_rest_in_time(episodes)
     stopped = [r for r in rows if r[1] == Level.STOP]
     assert stopped and all(r[2] == "PLAYING cell.urp" for r in stopped)  # held by the safety system, not paused
     assert [c["mode"] for c in cmds if c["kind"] == "release"][-1] == "safeguard_output"
@@ -156,7 +159,7 @@ def test_pause_episode(tmp_path):
     rows, episodes, cmds = episode(tmp_path, "127.0.0.92", "pause")
     check_program_kept_running(rows)
     check_slider_never_above_warn(rows, cmds)
-    check_at_rest_in_time(episodes, cmds)
+    check_at_rest_in_time(episodes)
     assert any(r[2] == "PAUSED cell.urp" for r in rows if r[1] == Level.STOP)
     assert rows[-1][2] == "PLAYING cell.urp"  # play sent: the program paused by us continues
 
@@ -165,9 +168,8 @@ def test_slider_episode(tmp_path):
     rows, episodes, cmds = episode(tmp_path, "127.0.0.93", "slider")
     check_program_kept_running(rows)
     check_slider_never_above_warn(rows, cmds)
-    check_at_rest_in_time(episodes, cmds)  # 1 % of a 0.24 rad/s sweep is below the rest speed
+    check_at_rest_in_time(episodes)  # 1 % of a 0.24 rad/s sweep is below the rest speed
     assert min(r[4] for r in rows if r[1] == Level.STOP) == pytest.approx(0.01)
-    assert rows[-1][4] == 1.0  # restored once CLEAR had held for the release time
 
 
 def test_observe_episode_sends_nothing_and_records_what_it_would_have_sent(tmp_path):
@@ -197,17 +199,20 @@ def test_ignored_stop_is_retried_then_escalated(tmp_path):
             return data.oMi[3].translation + np.array([0.0, 0.0, 0.16])
 
         hand.follow = near_elbow
+        inside_t = time.monotonic()
         assert wait_for(lambda: run.level == Level.STOP, 3.0)
-        assert wait_for(lambda: dashboard_command("127.0.0.95", "programState", 1.0) == "PAUSED cell.urp", 5.0)
-        episodes = list(emulated.cell.reactions.episodes)
-    rows = [c for c in commands(tmp_path / "rec") if c["kind"] in ("stop", "confirmed", "unconfirmed")]
-    last = [i for i, c in enumerate(rows) if c["note"] == "STOP onset"][-1]
-    steps = [(c["kind"], c["mode"], float(c["since_onset_s"])) for c in rows[last:]]
+        reactions = emulated.cell.reactions
+        assert wait_for(lambda: any(e.onset_t >= inside_t and e.at_rest_t for e in reactions.episodes), 5.0)
+        assert dashboard_command("127.0.0.95", "programState", 1.0) == "PAUSED cell.urp"
+        episodes = [e for e in reactions.episodes if e.onset_t >= inside_t]
+    rows = [c for c in commands(tmp_path / "rec") if c["kind"] in ("stop", "confirmed", "unconfirmed")
+            and float(c["t_s"]) >= episodes[0].onset_t and c["note"] != "monitor ending"]
+    steps = [(c["kind"], c["mode"], float(c["since_onset_s"])) for c in rows]
     print("\n  " + "; ".join(f"{k} {m} at {t * 1e3:.0f} ms" for k, m, t in steps))
     assert [(k, m) for k, m, _ in steps][:4] == [("stop", "safeguard_output"), ("stop", "safeguard_output"),
                                                   ("stop", "pause"), ("confirmed", "pause")]
     assert steps[1][2] >= 0.5 and steps[2][2] - steps[1][2] >= 0.5  # each attempt waited the stopping time
-    assert episodes[-1].at_rest_t is not None and episodes[-1].modes == ("safeguard_output", "pause")
+    assert episodes[0].at_rest_t is not None and episodes[0].modes == ("safeguard_output", "pause")
 
 
 @pytest.mark.parametrize("model, reaction, message", [

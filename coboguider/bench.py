@@ -244,7 +244,7 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None) -> dict:
                 sender = subprocess.Popen(
                     [sys.executable, "-m", "coboguider.io.emulators.mocap_sender", "--to",
                      "%s:%d" % cell.receiver.address, "--from", host, "--rate", "2000",
-                     "--duration", str(duration_s + 1.0)],
+                     "--duration", str(duration_s + 1.0), "--key-file", emulated.config.mocap.key_file],
                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
                 stop = threading.Timer(duration_s, cell.stop)
                 stop.start()

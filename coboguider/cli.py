@@ -178,6 +178,23 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _keygen(args: argparse.Namespace) -> int:
+    from coboguider.io.mocap_keys import add_key, new_key_ring, write_key_file
+
+    if args.add:
+        ring = add_key(args.path, args.key_id)
+        print(f"{args.path}: key {args.key_id} added beside {[k for k in ring.key_ids if k != args.key_id]}; "
+              f"give the bridge --key-id {args.key_id}, then remove the old key's line")
+        return 0
+    try:
+        write_key_file(args.path, new_key_ring(args.key_id))
+    except FileExistsError:
+        raise ValueError(f"{args.path} exists; not overwritten (use --add for a change-over)") from None
+    print(f"{args.path}: key {args.key_id} written (mode 0600); set [mocap] key_file to it and give the "
+          "bridge the same file")
+    return 0
+
+
 def _view(args: argparse.Namespace) -> int:
     from coboguider.config import load_config
 
@@ -216,6 +233,8 @@ def _add_view_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from coboguider.io.mocap_keys import DEFAULT_KEY_ID
+
     parser = argparse.ArgumentParser(prog="coboguider", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -250,6 +269,13 @@ def build_parser() -> argparse.ArgumentParser:
                           "its protective stop (SSM cells only; a safeguard output is always released)")
     _add_view_options(run)
     run.set_defaults(func=_run)
+    keygen = commands.add_parser("keygen", help="write a mocap key file (mode 0600) that signs the datagrams")
+    keygen.add_argument("path", help="key file to write (refused if it exists, unless --add)")
+    keygen.add_argument("--key-id", type=int, choices=range(256), default=DEFAULT_KEY_ID, metavar="N",
+                        help=f"id of the key, 0..255 (default {DEFAULT_KEY_ID})")
+    keygen.add_argument("--add", action="store_true",
+                        help="add a new key to an existing one-key file (a change-over: both accepted)")
+    keygen.set_defaults(func=_keygen)
     view = commands.add_parser("view", help="play a recording in meshcat, or export it as one HTML page")
     view.add_argument("recording", help="recording folder (robot.csv, bodies.csv, assessment.csv), or a "
                                         "replay's output folder inside one")

@@ -190,6 +190,11 @@ class MocapConfig:
     Attributes:
         bind_host, bind_port: address the receiver binds to (loopback by default).
         allowed_sources: sender IP addresses accepted; others are dropped.
+        key_file: path of the key file whose keys sign the datagrams (``coboguider keygen``;
+            mode 0600; see docs/mocap-protocol.md). Required unless ``allow_unsigned``.
+        allow_unsigned: also accept unsigned (version 1) datagrams. On purpose only: anybody
+            who can send to the port can then move the tracked body parts; every summary,
+            recording and the viewer say so.
         rotation, translation_m: rigid transform mocap frame -> robot base frame
             (row-major 3x3 rotation, translation in m).
     """
@@ -197,6 +202,8 @@ class MocapConfig:
     bind_host: str = "127.0.0.1"
     bind_port: int = 50555
     allowed_sources: tuple[str, ...] = ("127.0.0.1",)
+    key_file: str = ""
+    allow_unsigned: bool = False
     rotation: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     translation_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 

@@ -7,7 +7,8 @@ Everything that talks to hardware is the real code path, against protocol-level 
 - the RecyGlide bracelet: :class:`~coboguider.io.emulators.recyglide.RecyGlideEmulator` on a
   pseudo-terminal, driven by pyserial;
 - the mocap: :class:`~coboguider.io.emulators.mocap_sender.MocapSender` streaming the simulated
-  worker's hand (:class:`~coboguider.sim.HandModel`) over UDP at 2 kHz. The hand reacts to what
+  worker's hand (:class:`~coboguider.sim.HandModel`) over UDP at 2 kHz, signed with a throw-away
+  key made for the run (``mocap.key`` in the recording folder). The hand reacts to what
   the bracelet emulator renders: a cue switched on is a stimulus, so the worker withdraws
   after the reaction time, as in the paper's study.
 
@@ -33,6 +34,7 @@ from pathlib import Path
 
 from coboguider.config import CellConfig
 from coboguider.io.emulators.mocap_sender import MocapSender
+from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.ur_probes import probe_rtde
 from coboguider.live import Cell, LiveLoop, LoopStats, latency_summary
 from coboguider.sim import HandModel, RobotProgram
@@ -58,6 +60,7 @@ class DemoResult:
     mocap_counters: dict
     haptic_stats: object
     recorder_dropped: int
+    mocap_authentication: str
 
 
 def demo_config(host: str = DEMO_HOST) -> CellConfig:
@@ -160,7 +163,9 @@ class EmulatedCell:
     Args:
         folder: recording folder (new); the emulator log and trajectory go there too.
         config: cell configuration; robot host, serial port and mocap address are replaced
-            by the emulators'.
+            by the emulators'. Without ``mocap.key_file`` (and without ``allow_unsigned``) a
+            throw-away key file is written to ``folder/mocap.key``; the sender signs with the
+            key file's first key (:attr:`mocap_key`, None when unsigned).
         trajectory: CSV ``t,q0..q5`` the emulated robot plays (default: the simulated
             part-supply cycle).
         motion: the mocap sender's motion, elapsed time (s) -> (position m, velocity m/s).
@@ -188,6 +193,7 @@ class EmulatedCell:
         self._emulator = None
         self.bracelet = None
         self.cell = None
+        self.mocap_key: SigningKey | None = None
 
     def __enter__(self) -> EmulatedCell:
         from coboguider.io.emulators.recyglide import RecyGlideEmulator
@@ -211,13 +217,15 @@ class EmulatedCell:
                 self.bracelet.start()
             port = str(link)
             config = dataclasses.replace(self.config, haptic=dataclasses.replace(self.config.haptic, port=port))
+            config, self.mocap_key = _signed(config, self.folder / "mocap.key")
             self.config = config
             self.cell = Cell(config, self.folder, tcp_only=self.tcp_only, auto_resume=self.auto_resume,
                              drives_robot=self.drives_robot, viewer=self.viewer, session={"kind": "emulated cell", **self.session}).__enter__()
             self.t0 = time.monotonic()
             if self.motion is not None:
                 self.sender = MocapSender(self.cell.receiver.address, motion=self.motion,
-                                          rate_hz=self.mocap_rate_hz, source=(config.mocap.allowed_sources[0], 0)).start()
+                                          rate_hz=self.mocap_rate_hz, source=(config.mocap.allowed_sources[0], 0),
+                                          key=self.mocap_key).start()
                 self.cell.add_cleanup(self.sender.stop)
         except BaseException:
             self.__exit__()
@@ -238,6 +246,17 @@ class EmulatedCell:
         if self._emulator is not None:
             _terminate(self._emulator)
             self._emulator = None
+
+
+def _signed(config: CellConfig, throw_away: Path) -> tuple[CellConfig, SigningKey | None]:
+    """The configuration with a key file (a new throw-away one at ``throw_away`` unless it names
+    one or allows unsigned datagrams) and the key a sender signs with (None: unsigned)."""
+    m = config.mocap
+    if not m.key_file and not m.allow_unsigned:
+        write_key_file(throw_away, new_key_ring())
+        config = dataclasses.replace(config, mocap=dataclasses.replace(m, key_file=str(throw_away)))
+    key_file = config.mocap.key_file
+    return config, (load_key_file(key_file).signing_key() if key_file else None)
 
 
 def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: int = 0,
@@ -275,7 +294,7 @@ def result_of(cell: Cell, stats: LoopStats, stimuli: int | None = None, withdraw
     """Collect what a cell run did."""
     return DemoResult(Path(cell.folder), stats, latency_summary(stats.latencies_s), cell.reactions.stops_sent,
                       cell.reactions.resumes_sent, stimuli, withdrawals, cell.receiver.counters(),
-                      cell.haptic.stats(), cell.recorder.dropped)
+                      cell.haptic.stats(), cell.recorder.dropped, cell.receiver.authentication)
 
 
 def format_demo(result: DemoResult) -> str:
@@ -296,7 +315,10 @@ def format_demo(result: DemoResult) -> str:
     lat = result.latency
     lines.append(f"latency sample arrival -> haptic cue: median {lat['median_us']:.0f} µs, p99 {lat['p99_us']:.0f} µs")
     lines.append(f"mocap: {result.mocap_counters.get('accepted', 0)} accepted, "
-                 f"{sum(v for k, v in result.mocap_counters.items() if k not in ('accepted',))} dropped or counted")
+                 f"{sum(v for k, v in result.mocap_counters.items() if k not in ('accepted',))} dropped or counted; "
+                 f"{result.mocap_authentication}")
+    if result.mocap_authentication.startswith("UNSIGNED"):
+        lines.append("WARNING: the mocap accepted unsigned datagrams: any host on its network could move the hand")
     if result.recorder_dropped:
         lines.append(f"WARNING: {result.recorder_dropped} rows could not be recorded")
     return "\n".join(lines)

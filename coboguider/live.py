@@ -404,14 +404,15 @@ class Cell:
             self._cleanup.insert(0, self.haptic.close)
             self.reactions = RobotReactions(self.robot, config, auto_resume=self.auto_resume, folder=self.folder)
             self._cleanup.insert(0, self.reactions.close)
+            self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
+            self._cleanup.insert(0, self.receiver.stop)
             session = {"config": dataclasses.asdict(config), "tcp_only": self.tcp_only,
+                       "mocap_authentication": self.receiver.authentication,
                        "started_unix_s": time.time(), **self.session}
             polling = config.live.busy_poll  # a polling loop writes the recording in its idle polls
             self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
                                      link_names(config, self.tcp_only), session, thread=not polling)
             self._cleanup.insert(0, self.recorder.close)
-            self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
-            self._cleanup.insert(0, self.receiver.stop)
             self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
                                  viewer=self.viewer, tcp_only=self.tcp_only, mocap=self.receiver, robot=self.robot,
                                  busy_poll=polling,

@@ -281,6 +281,8 @@ class Monitor:
             age = now - body.t
             if not -s.stale_limit_s <= age <= s.stale_limit_s:
                 return f"{name} sample stale: age {age:.3f} s outside ±{s.stale_limit_s:.3f} s"
+            if body.conflict:
+                return f"conflicting mocap streams for {name}: {body.conflict}"
             p, v = body.position, body.velocity
             if getattr(p, "shape", None) != (3,) or getattr(v, "shape", None) != (3,):
                 return f"{name} sample malformed: position shape {np.shape(p)}, velocity shape {np.shape(v)}"

@@ -55,6 +55,8 @@ class BodyState:
             robot base frame; used to tell the haptic device which side of the
             forearm faces the threat.
         optical: False while the tracker runs on its IMU alone (no optical fix).
+        conflict: empty, or the two streams that both sent this body part within the stale
+            limit (two bridges, or an old stream still arriving after a restart): STOP.
     """
 
     name: str
@@ -63,6 +65,7 @@ class BodyState:
     velocity: np.ndarray
     orientation: np.ndarray | None = None
     optical: bool = True
+    conflict: str = ""
 
 
 @dataclass(slots=True)

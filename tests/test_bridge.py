@@ -63,7 +63,7 @@ def received_samples(receiver: MocapReceiver, n: int) -> list:
 @pytest.mark.parametrize("velocity", [True, False])
 def test_console_sender_datagrams_arrive_as_sent(console_sender, fmt, velocity):
     count = 40
-    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"]) as receiver:
+    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], allow_unsigned=True) as receiver:
         printed = run_sender(console_sender, receiver.address[1], "--unsigned", "--format", fmt,
                              "--count", str(count), "--rate", "400", "--body", "1", "--seq-start", "4294967290",
                              "--line", "0.5", "-0.25", "0.1", "0.2", "0.1", "-0.05",
@@ -100,7 +100,7 @@ def test_console_sender_datagrams_arrive_as_sent(console_sender, fmt, velocity):
 def test_a_malformed_datagram_it_is_told_to_send_is_rejected_for_the_right_reason(console_sender, fmt, corrupt,
                                                                                     reason):
     count = 12
-    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"]) as receiver:
+    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], allow_unsigned=True) as receiver:
         printed = run_sender(console_sender, receiver.address[1], "--unsigned", "--format", fmt,
                              "--count", str(count), "--rate", "400", "--corrupt", corrupt, "--corrupt-at", "5")
         assert wait_for(lambda: handled(receiver.counters()) >= count, 5.0), receiver.counters()
@@ -159,7 +159,7 @@ def test_another_tracker_format_is_one_function():
     block = re.search(r"```python\n(.*?)```", text[text.index("## Another tracker"):], re.S).group(1)
     namespace: dict = {}
     exec(compile(block, "docs/adding-a-device.md", "exec"), namespace)
-    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"],
+    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], allow_unsigned=True,
                        stream_format=namespace["parse_text_pose"]) as receiver, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         for line in [b"hand 10 2000000 500.0 -250.0 1000.0 1.0 0.0 0.0 0.0",

@@ -1,6 +1,7 @@
 """Fuzz every parser of outside input with hypothesis (see docs/fuzzing.md).
 
-Parsers: mocap datagrams (binary, JSON), trace CSVs (robot, body), the TOML cell configuration,
+Parsers: mocap datagrams (binary, JSON; and forged, replayed, retired-key and altered signed
+datagrams against the receiver: none may change what the monitor sees), trace CSVs (robot, body), the TOML cell configuration,
 RecyGlide frames and replies (driver side, through a real pty) and the emulator's command parser.
 Each case must end in an accepted value that satisfies the parser's promises, or in the parser's
 documented rejection (``Rejection`` / ``TraceError`` / ``ConfigError`` / ``FrameError`` /
@@ -14,6 +15,7 @@ parser), ``long`` (random seed, 100,000 cases per parser) and ``quick`` (300, wh
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -62,12 +64,17 @@ from coboguider.io.mocap import (
     DEFAULT_LIMITS,
     MAGIC,
     MAX_DATAGRAM_BYTES,
+    UNSIGNED_SIZE,
+    UNSIGNED_SIZE_WITH_VELOCITY,
+    MocapReceiver,
     MocapSample,
     Reason,
+    ReceivedSample,
     Rejection,
     encode_datagram,
     parse_datagram,
 )
+from coboguider.io.mocap_keys import KeyRing, SigningKey, datagram_tag
 from coboguider.io.traces import (
     BODY_POSITION_LIMIT_M,
     JOINT_POSITION_LIMIT_RAD,
@@ -184,11 +191,16 @@ SPECIAL_FLOATS = [math.nan, -math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-32
 
 # ----------------------------------------------------------------------------- (1) mocap datagrams
 
-STREAM_REASONS = {Reason.SOURCE_NOT_ALLOWED, Reason.DUPLICATE, Reason.OUT_OF_ORDER, Reason.TIME_NOT_INCREASING}
+STREAM_REASONS = {Reason.SOURCE_NOT_ALLOWED, Reason.DUPLICATE, Reason.OUT_OF_ORDER, Reason.TIME_NOT_INCREASING,
+                  Reason.REPLAYED}
 DATAGRAM_REASONS = frozenset(r.value for r in Reason if r not in STREAM_REASONS)
 _HEAD = struct.Struct("<4sBBBBIQ7d")
-_FIELDS = ["magic", "version", "flags", "body", "reserved", "seq", "t_ns",
+_FIELDS = ["magic", "version", "flags", "body", "key_id", "seq", "t_ns",
            "px", "py", "pz", "qx", "qy", "qz", "qw", "vx", "vy", "vz"]
+FUZZ_KEY = SigningKey(1, bytes(range(32)))
+"""The key the fuzzed signed datagrams are signed with (fixed: the ci profile is derandomized)."""
+FUZZ_KEYS = KeyRing({FUZZ_KEY.key_id: FUZZ_KEY.secret})
+_SIZES = {2: (BINARY_SIZE, BINARY_SIZE_WITH_VELOCITY), 1: (UNSIGNED_SIZE, UNSIGNED_SIZE_WITH_VELOCITY)}
 
 
 @dataclass(frozen=True)
@@ -270,10 +282,11 @@ def random_sample(rng: random.Random) -> MocapSample:
         velocity_m_s=None if rng.random() < 0.5 else np.array([rng.uniform(-5.0, 5.0) for _ in range(3)]))
 
 
-def _pack(values: list) -> bytes:
-    """Binary datagram from raw field values (no range checks), with a matching CRC."""
+def _pack(values: list, signed: bool) -> bytes:
+    """Binary datagram from raw field values (no range checks), with a matching tag (signed,
+    FUZZ_KEY: an authentic sender of bad values) or CRC."""
     body = _HEAD.pack(*values[:14]) + struct.pack(f"<{len(values) - 14}d", *values[14:])
-    return body + struct.pack("<I", zlib.crc32(body))
+    return body + (datagram_tag(FUZZ_KEY.secret, body) if signed else struct.pack("<I", zlib.crc32(body)))
 
 
 _BINARY_OPS = ["flip", "truncate", "extend", "field", "field", "version", "crc"]
@@ -281,18 +294,20 @@ _BINARY_OPS = ["flip", "truncate", "extend", "field", "field", "version", "crc"]
 
 @st.composite
 def binary_datagrams(draw) -> bytes:
-    """Random bytes, or a valid binary datagram mutated one or a few ways: bit flips, truncation,
-    extension, a field replaced (NaN/inf/huge/random bits, bytes and integers; CRC recomputed so
-    validation is reached), a wrong version, a bad CRC."""
+    """Random bytes, or a valid binary datagram (signed or unsigned) mutated one or a few ways:
+    bit flips, truncation, extension, a field replaced (NaN/inf/huge/random bits, bytes and
+    integers; tag or CRC recomputed so validation is reached), a wrong version, a bad tag or CRC."""
     rng = rng_of(draw)
     kind = draw(pick("random", "magic+random", "mutated", "mutated", "mutated", "valid"))
     if kind == "random":
         return rng.randbytes(rng.randrange(MAX_DATAGRAM_BYTES + 8))
     if kind == "magic+random":
         return MAGIC + rng.randbytes(rng.randrange(BINARY_SIZE_WITH_VELOCITY + 8))
-    data = encode_datagram(random_sample(rng))
+    signed = rng.random() < 0.5
+    data = encode_datagram(random_sample(rng), key=FUZZ_KEY if signed else None)
     if kind == "valid":
         return data
+    trailer = 16 if signed else 4
     for op in draw(picks(*_BINARY_OPS, min_size=1, max_size=3)):
         if op == "flip":
             for bit in rng.sample(range(8 * len(data)), min(len(data), rng.randint(1, 4))):
@@ -301,23 +316,23 @@ def binary_datagrams(draw) -> bytes:
             data = data[: rng.randrange(max(1, len(data)))]
         elif op == "extend":
             data = data + rng.randbytes(rng.randint(1, 40))
-        elif op == "crc" and len(data) >= 4:
-            data = data[:-4] + rng.randbytes(4)
-        elif len(data) in (BINARY_SIZE, BINARY_SIZE_WITH_VELOCITY):
-            n_vel = (len(data) - BINARY_SIZE) // 8
+        elif op == "crc" and len(data) >= trailer:
+            data = data[:-trailer] + rng.randbytes(trailer)
+        elif len(data) in _SIZES[2 if signed else 1]:
+            n_vel = (len(data) - _SIZES[2 if signed else 1][0]) // 8
             values = list(_HEAD.unpack_from(data)) + list(struct.unpack_from(f"<{n_vel}d", data, _HEAD.size))
             i = 1 if op == "version" else rng.randrange(len(values))
             if i == 0:
                 values[i] = rng.randbytes(4)
             elif i == 1 and op == "version":
-                values[i] = rng.choice([0, 2, 255, rng.randint(2, 255)])
+                values[i] = rng.choice([0, 1, 2, 3, 255, rng.randint(3, 255)])
             elif i <= 4:
                 values[i] = rng.randrange(256)
             elif i <= 6:
                 values[i] = rng.getrandbits(32 if i == 5 else 64)
             else:
                 values[i] = rand_float(rng)
-            data = _pack(values)
+            data = _pack(values, signed)
     return data
 
 
@@ -330,7 +345,7 @@ def json_datagrams(draw) -> bytes:
     """A valid JSON datagram with keys changed (wrong types, huge numbers, NaN), dropped or added
     (unicode keys), values deeply nested, or its text truncated, edited or made of invalid UTF-8."""
     rng = rng_of(draw)
-    obj = json.loads(encode_datagram(random_sample(rng), "json"))
+    obj = json.loads(encode_datagram(random_sample(rng), "json", FUZZ_KEY if rng.random() < 0.5 else None))
     for op in draw(picks(*_JSON_OPS, max_size=3)):
         key = rng.choice(sorted(obj)) if obj else "pos"
         if op == "type":
@@ -374,7 +389,7 @@ def json_datagrams(draw) -> bytes:
 def check_datagram(parser: str, data: bytes) -> None:
     """One case: parse_datagram returns a valid sample or a rejection with a datagram reason."""
     with Case(parser) as case:
-        result = parse_datagram(data)
+        result = parse_datagram(data, keys=FUZZ_KEYS, allow_unsigned=True)
         if isinstance(result, Rejection):
             assert isinstance(result.reason, Reason) and result.detail, result
             case.reject(result.reason.value, DATAGRAM_REASONS)
@@ -388,7 +403,7 @@ def check_datagram(parser: str, data: bytes) -> None:
         assert q.shape == (4,) and abs(np.linalg.norm(q) - 1.0) < 1e-9
         assert v is None or (np.all(np.isfinite(v)) and np.linalg.norm(v) <= DEFAULT_LIMITS.max_speed_m_s)
         if data[:1] != b"{":
-            assert len(data) == (BINARY_SIZE if v is None else BINARY_SIZE_WITH_VELOCITY)
+            assert len(data) == _SIZES[data[4]][v is not None] and result.key_id == (1 if data[4] == 2 else None)
 
 
 def test_fuzz_mocap_binary():
@@ -400,7 +415,8 @@ def test_fuzz_mocap_binary():
     def fuzz(data: bytes) -> None:
         check_datagram("mocap binary", data)
 
-    run_fuzz("mocap binary", fuzz, ("truncated", "oversized", "bad_magic", "bad_version", "bad_checksum", "not_finite"))
+    run_fuzz("mocap binary", fuzz, ("truncated", "oversized", "bad_magic", "bad_version", "bad_checksum", "bad_mac",
+                                    "unknown_key", "not_finite"))
 
 
 def test_fuzz_mocap_json():
@@ -411,16 +427,136 @@ def test_fuzz_mocap_json():
     def fuzz(data: bytes) -> None:
         check_datagram("mocap json", data)
 
-    run_fuzz("mocap json", fuzz, ("bad_json", "bad_field", "not_finite", "oversized", "bad_version"))
+    run_fuzz("mocap json", fuzz, ("bad_json", "bad_field", "not_finite", "oversized", "bad_version", "bad_mac"))
 
 
 def test_mocap_regressions():
     """Inputs that once mattered, kept as plain cases (one exact expectation each)."""
     deep = b'{"magic":"CGMC","version":1,"pos":' + b"[" * 490 + b"]" * 490 + b"}"
-    assert parse_datagram(deep).reason is Reason.BAD_FIELD
-    assert parse_datagram(deep[:-100]).reason is Reason.BAD_JSON
+    assert parse_datagram(deep, allow_unsigned=True).reason is Reason.BAD_FIELD
+    assert parse_datagram(deep[:-100], allow_unsigned=True).reason is Reason.BAD_JSON
     huge = encode_datagram(MocapSample(0, "", 1, 1, np.zeros(3), np.array([0, 0, 0, 1.0])), "json")
-    assert parse_datagram(huge.replace(b'"pos":[0.0', b'"pos":[' + b"9" * 400)).reason is Reason.NOT_FINITE
+    assert parse_datagram(huge.replace(b'"pos":[0.0', b'"pos":[' + b"9" * 400), allow_unsigned=True).reason \
+        is Reason.NOT_FINITE
+    signed_nan = encode_datagram(MocapSample(0, "", 1, 1, np.array([math.nan, 0, 0]), np.array([0, 0, 0, 1.0])),
+                                 "json", FUZZ_KEY)  # authentic, and still validated
+    assert parse_datagram(signed_nan, keys=FUZZ_KEYS).reason is Reason.NOT_FINITE
+
+
+RETIRED_KEY = SigningKey(0, bytes(range(100, 132)))
+"""A key the cell used before (its line is gone from the key file)."""
+_ATTACKS = {
+    "forged": {"bad_mac"},  # an allowed address, a key guessed (same id, other secret)
+    "no code": {"unsigned", "truncated", "bad_mac"},  # unsigned, tag cut off, JSON without "mac"
+    "replayed": {"replayed", "duplicate"},  # a captured datagram, from any port of the allowed host
+    "retired key": {"unknown_key"},
+    "byte flipped": {"bad_mac", "bad_magic", "bad_version", "unsigned", "bad_flags", "truncated", "oversized",
+                     "unknown_key", "bad_json", "bad_field"},
+}
+
+
+class AttackedReceiver:
+    """A receiver of the cell's key (FUZZ_KEY) fed by the genuine hand stream of the cell's
+    bridge (port 40000); every genuine datagram is also captured by the attacker."""
+
+    BRIDGE = ("127.0.0.1", 40000)
+
+    def __init__(self, captured: int = 64) -> None:
+        self.delivered: list[ReceivedSample] = []
+        self.receiver = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], keys=FUZZ_KEYS,
+                                      queue_size=None, on_sample=self.delivered.append)
+        self.rng = random.Random(5)
+        self.captured: list[bytes] = []
+        self.now_s = 0.0
+        self.next_t_ns = 10**12  # sender time of the next genuine datagram, ns
+        for _ in range(captured):
+            self.genuine()
+
+    def genuine(self) -> ReceivedSample | Rejection:
+        """The bridge's next datagram (binary or JSON), t_ns = ``next_t_ns``."""
+        sample = dataclasses.replace(random_sample(self.rng), body_id=0, sender_time_ns=self.next_t_ns)
+        self.captured.append(encode_datagram(sample, self.rng.choice(["binary", "json"]), FUZZ_KEY))
+        self.next_t_ns += 500_000
+        self.now_s += 0.1  # past the conflict silence of any other feed
+        return self.receiver.handle(self.captured[-1], self.BRIDGE, self.now_s)
+
+    def close(self) -> None:
+        self.receiver.stop()
+
+
+@st.composite
+def attacks(draw, rx: AttackedReceiver) -> tuple[str, bytes, bytes]:
+    """One attack: (kind, datagram, the genuine datagram it was made from or b"")."""
+    rng = rng_of(draw)
+    kind = draw(pick(*_ATTACKS))
+    fmt = draw(pick("binary", "json"))
+    fresh = dataclasses.replace(random_sample(rng), body_id=0, sender_time_ns=rx.next_t_ns + rng.randrange(10**9))
+    if kind == "forged":
+        return kind, encode_datagram(fresh, fmt, SigningKey(FUZZ_KEY.key_id, rng.randbytes(32))), b""
+    if kind == "no code":
+        how = rng.randrange(3)
+        if how == 0:
+            return kind, encode_datagram(fresh, fmt), b""  # a valid unsigned datagram
+        if how == 1:
+            return kind, encode_datagram(fresh, "binary", FUZZ_KEY)[:-16], b""
+        obj = json.loads(encode_datagram(fresh, "json", FUZZ_KEY))
+        del obj["mac"]
+        return kind, json.dumps(obj).encode(), b""
+    if kind == "replayed":
+        return kind, rx.captured[-1] if rng.random() < 0.2 else rng.choice(rx.captured), b""
+    if kind == "retired key":
+        return kind, encode_datagram(fresh, fmt, RETIRED_KEY), b""
+    original = encode_datagram(fresh, fmt, FUZZ_KEY)
+    data = bytearray(original)
+    data[rng.randrange(len(data))] ^= rng.randint(1, 255)
+    return kind, bytes(data), original
+
+
+def test_fuzz_attacks_on_signed_mocap_never_reach_the_monitor():
+    """A forged datagram from an allowed address (wrong or missing code), a replayed capture,
+    one signed with a retired key, a fresh valid one with one byte changed: each is rejected
+    with its reason and changes nothing the monitor sees (``latest()``, the samples delivered);
+    nor does it move the stream on: the bridge's next datagram, only just newer than the last
+    accepted one, is still accepted. (A changed JSON text that still means the very same
+    numbers, e.g. ``1e-05`` -> ``1E-05``, is the same datagram and may pass.)"""
+    rx = AttackedReceiver()
+    receiver = rx.receiver
+    try:
+        @FUZZ
+        @given(st.data())
+        def fuzz(data) -> None:
+            kind, payload, original = data.draw(attacks(rx))
+            port = data.draw(ints(1, 65535))
+            with Case("mocap attacks") as case:
+                latest, delivered = receiver.latest(), len(rx.delivered)
+                result = receiver.handle(payload, ("127.0.0.1", port), rx.now_s + 0.05)
+                if isinstance(result, ReceivedSample):
+                    case.accept()
+                    assert kind == "byte flipped" and payload[:1] == b"{", (kind, payload)
+                    same = parse_datagram(original, keys=FUZZ_KEYS)
+                    got = result.sample
+                    assert (got.sequence, got.sender_time_ns, got.optical) == (same.sequence, same.sender_time_ns,
+                                                                               same.optical)
+                    assert np.array_equal(got.position_m, same.position_m) and np.array_equal(
+                        got.orientation_xyzw, same.orientation_xyzw)
+                    rx.next_t_ns = got.sender_time_ns + 1
+                else:
+                    assert isinstance(result, Rejection) and result.detail
+                    case.reject(result.reason.value, _ATTACKS[kind])
+                    now = receiver.latest()
+                    assert now.keys() == latest.keys() and all(now[k] is v for k, v in latest.items())
+                    assert len(rx.delivered) == delivered
+                assert isinstance(rx.genuine(), ReceivedSample)
+
+        fuzz()
+    finally:
+        rx.close()
+    tally = TALLIES["mocap attacks"]
+    assert tally.cases >= MIN_CASES
+    if MIN_CASES >= 10_000:
+        for reason in ("bad_mac", "unsigned", "truncated", "replayed", "duplicate", "unknown_key", "bad_magic",
+                       "bad_version", "bad_flags", "bad_json"):
+            assert tally.reasons[reason] > 0, (reason, tally.reasons)
 
 
 # ----------------------------------------------------------------------------- (2) trace CSVs

@@ -21,6 +21,7 @@ import pytest
 from coboguider.config import CellConfig, LiveConfig
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.io.mocap import MocapSample, Reason, encode_datagram
+from coboguider.io.mocap_keys import new_key_ring
 from coboguider.io.robot import dashboard_command
 from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.ur10 import load_ur10
@@ -225,20 +226,31 @@ def test_bad_and_spoofed_datagrams_never_reach_the_monitor(tmp_path):
         spoof.bind(("127.0.0.2", 0))  # not on the allow-list
         garbage = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         far = MocapSample(0, "", 10**9, time.monotonic_ns(), FAR, np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), True)
+        forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        forger.bind((config.mocap.allowed_sources[0], 0))  # an allowed address, without the key
+        wrong_key, real_key = new_key_ring(emulated.mocap_key.key_id).signing_key(), emulated.mocap_key
         for i in range(500):
-            spoof.sendto(encode_datagram(dataclasses.replace(far, sequence=10**9 + i)), target)
+            spoof.sendto(encode_datagram(dataclasses.replace(far, sequence=10**9 + i), key=real_key), target)
             garbage.sendto(b"\x00" * (i % 90), target)
-            garbage.sendto(encode_datagram(far)[:-3], target)  # truncated
-        spoof.close()
-        garbage.close()
+            garbage.sendto(encode_datagram(far, key=real_key)[:-3], target)  # truncated
+            forger.sendto(encode_datagram(dataclasses.replace(far, sequence=i, sender_time_ns=2**62 + i),
+                                          key=wrong_key), target)
+            forger.sendto(encode_datagram(dataclasses.replace(far, sequence=i), key=None), target)  # unsigned
+            forger.sendto(encode_datagram(dataclasses.replace(far, sequence=i, sender_time_ns=i + 1),  # old
+                                          key=real_key), target)
+        for sock in (spoof, garbage, forger):
+            sock.close()
 
         def dropped() -> dict:
             now = emulated.cell.receiver.counters()
             return {k: now[k] - before[k] for k in (*(r.value for r in Reason), "kernel_dropped") if now[k] != before[k]}
 
-        # every one of the 1500 is dropped with a reason (500 by source) or by the kernel
-        assert wait_for(lambda: sum(dropped().values()) >= 1500, DEADLINE_S), dropped()
-        assert dropped().get("source_not_allowed", 0) + dropped().get("kernel_dropped", 0) >= 500, dropped()
+        # every one of the 3000 is dropped with a reason or by the kernel
+        assert wait_for(lambda: sum(dropped().values()) >= 3000, DEADLINE_S), dropped()
+        d = dropped()
+        for reason in ("source_not_allowed", "bad_mac", "unsigned", "replayed"):  # forged, unsigned, captured
+            assert d.get(reason, 0) + d.get("kernel_dropped", 0) >= 500, d
+        assert emulated.cell.receiver.counters()["conflicting"] == before["conflicting"]
         assert run.level == Level.STOP and np.array_equal(emulated.cell.receiver.latest()["hand"].position, real)
 
 

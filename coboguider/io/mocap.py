@@ -5,11 +5,13 @@ implementation. Three layers, each usable alone:
 
 - :func:`parse_datagram` / :func:`encode_datagram`: pure functions, one datagram <-> one
   :class:`MocapSample` (sender frame, sender clock). ``parse_datagram`` never raises: bad
-  input gives a :class:`Rejection` with a :class:`Reason`.
+  input gives a :class:`Rejection` with a :class:`Reason`. Version 2 datagrams are signed
+  (HMAC-SHA256 tag, :mod:`coboguider.io.mocap_keys`); version 1 (CRC-32 only) is accepted only
+  when asked for (``allow_unsigned``).
 - :class:`Transform` and :class:`VelocityEstimator`: the rigid mocap -> robot base transform
   and the least-squares velocity filter used when the sender sends no velocity.
-- :class:`MocapReceiver`: a UDP socket thread that validates, enforces the source allow-list and
-  per-stream sequence order, and hands out :class:`~coboguider.state.BodyState` (robot base
+- :class:`MocapReceiver`: a UDP socket thread that validates, enforces the source allow-list,
+  per-stream freshness (no replays) and one stream per body part, and hands out :class:`~coboguider.state.BodyState` (robot base
   frame, local ``time.monotonic`` receive time: the kernel's timestamp of the datagram's
   arrival where available, see :meth:`MocapReceiver.receive_pending`) both newest-wins (:meth:`MocapReceiver.latest`)
   and every accepted sample in order (:attr:`MocapReceiver.samples`, ``on_sample``).
@@ -20,6 +22,7 @@ Units: metres, seconds, m/s; quaternions are unit, Hamilton, ordered (x, y, z, w
 from __future__ import annotations
 
 import enum
+import functools
 import json
 import logging
 import math
@@ -36,6 +39,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from coboguider.config import ConfigError
+from coboguider.io.mocap_keys import TAG_BYTES, KeyRing, SigningKey, datagram_tag, load_key_file, tag_matches
 from coboguider.state import BodyState
 
 if TYPE_CHECKING:
@@ -45,8 +50,10 @@ logger = logging.getLogger(__name__)
 
 MAGIC = b"CGMC"
 """First four bytes of a binary datagram (ASCII ``CGMC``)."""
-VERSION = 1
-"""Protocol version carried by every datagram."""
+VERSION = 2
+"""Protocol version of a signed datagram (the tag of :mod:`coboguider.io.mocap_keys` instead of a CRC)."""
+VERSION_UNSIGNED = 1
+"""Protocol version of an unsigned datagram (CRC-32 only): accepted only with ``allow_unsigned``."""
 FLAG_VELOCITY = 0x01
 """Flags bit 0: the datagram carries a velocity (vx, vy, vz)."""
 FLAG_OPTICAL = 0x02
@@ -54,13 +61,17 @@ FLAG_OPTICAL = 0x02
 MAX_DATAGRAM_BYTES = 1024
 """Longest datagram accepted in either format, bytes."""
 
-_HEAD = struct.Struct("<4sBBBBIQ7d")  # magic, version, flags, body, reserved, seq, t_ns, p, q
+_HEAD = struct.Struct("<4sBBBBIQ7d")  # magic, version, flags, body, key id (v1: reserved), seq, t_ns, p, q
 _VEL = struct.Struct("<3d")
 _CRC = struct.Struct("<I")
-BINARY_SIZE = _HEAD.size + _CRC.size
-"""Binary datagram length without velocity, bytes (80)."""
+BINARY_SIZE = _HEAD.size + TAG_BYTES
+"""Signed binary datagram length without velocity, bytes (92)."""
 BINARY_SIZE_WITH_VELOCITY = BINARY_SIZE + _VEL.size
-"""Binary datagram length with velocity, bytes (104)."""
+"""Signed binary datagram length with velocity, bytes (116)."""
+UNSIGNED_SIZE = _HEAD.size + _CRC.size
+"""Unsigned (version 1) binary datagram length without velocity, bytes (80)."""
+UNSIGNED_SIZE_WITH_VELOCITY = UNSIGNED_SIZE + _VEL.size
+"""Unsigned (version 1) binary datagram length with velocity, bytes (104)."""
 
 DEFAULT_BODY_NAMES: Mapping[int, str] = {0: "hand", 1: "forearm", 2: "elbow", 3: "head"}
 """Body-part id -> name table used when none is configured."""
@@ -68,6 +79,7 @@ DEFAULT_BODY_NAMES: Mapping[int, str] = {0: "hand", 1: "forearm", 2: "elbow", 3:
 _MAX_STREAMS = 256  # (source, body) streams kept before silent ones are forgotten
 _JSON_REQUIRED = {"magic", "version", "seq", "t_ns", "body", "pos", "quat", "optical"}
 _JSON_OPTIONAL = {"vel"}
+_JSON_SIGNED = {"key_id", "mac"}
 
 
 class Reason(str, enum.Enum):
@@ -79,6 +91,9 @@ class Reason(str, enum.Enum):
     BAD_VERSION = "bad_version"
     BAD_FLAGS = "bad_flags"
     BAD_CHECKSUM = "bad_checksum"
+    UNSIGNED = "unsigned"
+    UNKNOWN_KEY = "unknown_key"
+    BAD_MAC = "bad_mac"
     BAD_JSON = "bad_json"
     BAD_FIELD = "bad_field"
     UNKNOWN_BODY = "unknown_body"
@@ -91,6 +106,7 @@ class Reason(str, enum.Enum):
     DUPLICATE = "duplicate"
     OUT_OF_ORDER = "out_of_order"
     TIME_NOT_INCREASING = "time_not_increasing"
+    REPLAYED = "replayed"
 
 
 @dataclass(frozen=True)
@@ -137,6 +153,7 @@ class MocapSample:
         orientation_xyzw: unit quaternion (x, y, z, w) of the tracker, mocap frame, shape (4,).
         velocity_m_s: linear velocity, mocap frame, m/s, shape (3,), or None when not sent.
         optical: True for an optical fix, False while the tracker runs on its IMU alone.
+        key_id: id of the key whose tag verified (None: an unsigned, version 1 datagram).
     """
 
     body_id: int
@@ -147,6 +164,7 @@ class MocapSample:
     orientation_xyzw: np.ndarray
     velocity_m_s: np.ndarray | None = None
     optical: bool = True
+    key_id: int | None = None
 
     @property
     def sender_time_s(self) -> float:
@@ -154,52 +172,65 @@ class MocapSample:
         return self.sender_time_ns * 1e-9
 
 
-def encode_datagram(sample: MocapSample, fmt: str = "binary") -> bytes:
+def encode_datagram(sample: MocapSample, fmt: str = "binary", key: SigningKey | None = None) -> bytes:
     """Encode one sample as a datagram.
 
     Args:
-        sample: the sample, sender frame and clock.
-        fmt: ``"binary"`` (little-endian, CRC-32 protected) or ``"json"``.
+        sample: the sample, sender frame and clock (its ``key_id`` is not used: ``key`` is).
+        fmt: ``"binary"`` (little-endian) or ``"json"``.
+        key: the key to sign with: a version 2 datagram ending with its tag. None: an unsigned
+            version 1 datagram (CRC-32 in binary), which receivers take only with ``allow_unsigned``.
 
     Raises:
         ValueError: unknown ``fmt`` or a field out of its wire range.
     """
+    if fmt not in ("binary", "json"):
+        raise ValueError(f"unknown mocap datagram format {fmt!r}")
     p = [float(v) for v in sample.position_m]
     q = [float(v) for v in sample.orientation_xyzw]
     v = None if sample.velocity_m_s is None else [float(x) for x in sample.velocity_m_s]
-    if fmt == "json":
-        obj = {"magic": MAGIC.decode(), "version": VERSION, "seq": int(sample.sequence),
-               "t_ns": int(sample.sender_time_ns), "body": int(sample.body_id), "pos": p,
-               "quat": q, "optical": bool(sample.optical)}
-        if v is not None:
-            obj["vel"] = v
-        return json.dumps(obj, separators=(",", ":")).encode()
-    if fmt != "binary":
-        raise ValueError(f"unknown mocap datagram format {fmt!r}")
+    version = VERSION_UNSIGNED if key is None else VERSION
     flags = (FLAG_VELOCITY if v is not None else 0) | (FLAG_OPTICAL if sample.optical else 0)
     try:
-        body = _HEAD.pack(MAGIC, VERSION, flags, sample.body_id, 0, sample.sequence,
-                          sample.sender_time_ns, *p, *q)
+        signed = _HEAD.pack(MAGIC, version, flags, sample.body_id, 0 if key is None else key.key_id,
+                            sample.sequence, sample.sender_time_ns, *p, *q)
         if v is not None:
-            body += _VEL.pack(*v)
+            signed += _VEL.pack(*v)
     except struct.error as exc:
         raise ValueError(f"mocap sample field out of range: {exc}") from exc
-    return body + _CRC.pack(zlib.crc32(body))
+    if fmt == "json":
+        obj: dict[str, Any] = {"magic": MAGIC.decode(), "version": version}
+        if key is not None:
+            obj["key_id"] = key.key_id
+        obj.update({"seq": int(sample.sequence), "t_ns": int(sample.sender_time_ns), "body": int(sample.body_id),
+                    "pos": p, "quat": q, "optical": bool(sample.optical)})
+        if v is not None:
+            obj["vel"] = v
+        if key is not None:
+            obj["mac"] = datagram_tag(key.secret, signed).hex()
+        return json.dumps(obj, separators=(",", ":")).encode()
+    return signed + (_CRC.pack(zlib.crc32(signed)) if key is None else datagram_tag(key.secret, signed))
 
 
 def parse_datagram(
     data: bytes,
     body_names: Mapping[int, str] = DEFAULT_BODY_NAMES,
     limits: ParseLimits = DEFAULT_LIMITS,
+    keys: KeyRing | None = None,
+    allow_unsigned: bool = False,
 ) -> MocapSample | Rejection:
-    """Decode and validate one datagram; never raises.
+    """Decode, authenticate and validate one datagram; never raises.
 
-    The format is told by the first byte: ``C`` (magic ``CGMC``) binary, ``{`` JSON.
+    The format is told by the first byte: ``C`` (magic ``CGMC``) binary, ``{`` JSON. A signed
+    (version 2) datagram's tag is checked before any of its values is looked at.
 
     Args:
         data: the datagram payload.
         body_names: body-part id -> name; other ids are rejected.
         limits: plausibility limits (sender frame).
+        keys: the keys signed datagrams are checked with (None: none; every signed one is
+            ``unknown_key``).
+        allow_unsigned: accept unsigned (version 1) datagrams; otherwise they are ``unsigned``.
 
     Returns:
         The sample (sender frame and clock), or the reason it was rejected.
@@ -207,16 +238,16 @@ def parse_datagram(
     if len(data) > MAX_DATAGRAM_BYTES:
         return Rejection(Reason.OVERSIZED, f"{len(data)} bytes > {MAX_DATAGRAM_BYTES}")
     if data[:1] == b"{":
-        fields = _json_fields(bytes(data))
+        fields = _json_fields(bytes(data), keys, allow_unsigned)
     elif data[:4] == MAGIC:
-        fields = _binary_fields(bytes(data))
+        fields = _binary_fields(bytes(data), keys, allow_unsigned)
     elif MAGIC.startswith(bytes(data)):
         return Rejection(Reason.TRUNCATED, f"{len(data)} bytes, no header")
     else:
         return Rejection(Reason.BAD_MAGIC, f"starts with {bytes(data[:4])!r}")
     if isinstance(fields, Rejection):
         return fields
-    return validate_fields(*fields, body_names, limits)
+    return validate_fields(*fields[:7], body_names, limits, key_id=fields[7])
 
 
 class MocapFormat(Protocol):
@@ -229,36 +260,60 @@ class MocapFormat(Protocol):
         """Decode and validate ``data``."""
 
 
-_Fields = tuple[int, int, int, tuple[float, ...], tuple[float, ...], tuple[float, ...] | None, bool]
-"""Raw fields of a datagram: body id, seq, t_ns, position, quaternion, velocity or None, optical."""
+_Fields = tuple[int, int, int, tuple[float, ...], tuple[float, ...], tuple[float, ...] | None, bool, "int | None"]
+"""Raw fields of a datagram: body id, seq, t_ns, position, quaternion, velocity or None, optical,
+id of the key that verified it (None: unsigned)."""
 
 
-def _binary_fields(data: bytes) -> _Fields | Rejection:
-    """Unpack a binary datagram (magic already checked) into raw fields."""
-    if len(data) < 6:
+def _unsigned_refused(version: int) -> Rejection:
+    return Rejection(Reason.UNSIGNED, f"unsigned version {version} datagram and [mocap] allow_unsigned is off")
+
+
+def _verify(keys: KeyRing | None, key_id: int, signed: bytes, tag: bytes) -> Rejection | None:
+    """None when ``tag`` is the tag of ``signed`` under key ``key_id`` of ``keys``."""
+    secret = None if keys is None else keys.keys.get(key_id)
+    if secret is None:
+        return Rejection(Reason.UNKNOWN_KEY, f"key id {key_id} is not in the key file")
+    if not tag_matches(secret, signed, tag):
+        return Rejection(Reason.BAD_MAC, f"tag does not verify with key {key_id}")
+    return None
+
+
+def _binary_fields(data: bytes, keys: KeyRing | None, allow_unsigned: bool) -> _Fields | Rejection:
+    """Check and unpack a binary datagram (magic already checked) into raw fields."""
+    if len(data) < 8:
         return Rejection(Reason.TRUNCATED, f"{len(data)} bytes, no header")
-    if data[4] != VERSION:
-        return Rejection(Reason.BAD_VERSION, f"version {data[4]} != {VERSION}")
+    version = data[4]
+    if version == VERSION_UNSIGNED and not allow_unsigned:
+        return _unsigned_refused(version)
+    if version not in (VERSION, VERSION_UNSIGNED):
+        return Rejection(Reason.BAD_VERSION, f"version {version} is neither {VERSION} nor {VERSION_UNSIGNED}")
     flags = data[5]
     if flags & ~(FLAG_VELOCITY | FLAG_OPTICAL):
         return Rejection(Reason.BAD_FLAGS, f"reserved flag bits set: 0x{flags:02x}")
-    size = BINARY_SIZE_WITH_VELOCITY if flags & FLAG_VELOCITY else BINARY_SIZE
+    trailer = TAG_BYTES if version == VERSION else _CRC.size
+    size = _HEAD.size + (_VEL.size if flags & FLAG_VELOCITY else 0) + trailer
     if len(data) < size:
         return Rejection(Reason.TRUNCATED, f"{len(data)} bytes < {size}")
     if len(data) > size:
         return Rejection(Reason.OVERSIZED, f"{len(data)} bytes > {size}")
-    (crc,) = _CRC.unpack_from(data, size - _CRC.size)
-    if zlib.crc32(data[: size - _CRC.size]) != crc:
+    signed, key_id = data[: size - trailer], data[7]
+    if version == VERSION:
+        rejection = _verify(keys, key_id, signed, data[size - trailer:])
+        if rejection is not None:
+            return rejection
+    elif zlib.crc32(signed) != _CRC.unpack_from(data, size - trailer)[0]:
         return Rejection(Reason.BAD_CHECKSUM, "CRC-32 mismatch")
-    _, _, _, body, reserved, seq, t_ns, *pq = _HEAD.unpack_from(data)
-    if reserved != 0:
-        return Rejection(Reason.BAD_FLAGS, f"reserved byte is {reserved}")
+    elif key_id != 0:
+        return Rejection(Reason.BAD_FLAGS, f"reserved byte is {key_id}")
+    _, _, _, body, _, seq, t_ns, *pq = _HEAD.unpack_from(data)
     vel = _VEL.unpack_from(data, _HEAD.size) if flags & FLAG_VELOCITY else None
-    return body, seq, t_ns, tuple(pq[:3]), tuple(pq[3:]), vel, bool(flags & FLAG_OPTICAL)
+    return (body, seq, t_ns, tuple(pq[:3]), tuple(pq[3:]), vel, bool(flags & FLAG_OPTICAL),
+            key_id if version == VERSION else None)
 
 
-def _json_fields(data: bytes) -> _Fields | Rejection:
-    """Decode a JSON datagram into raw fields, checking keys and types."""
+def _json_fields(data: bytes, keys: KeyRing | None, allow_unsigned: bool) -> _Fields | Rejection:
+    """Decode a JSON datagram into raw fields, checking keys, types and (version 2) its mac."""
     try:
         obj = json.loads(data.decode("utf-8"))
     except (ValueError, RecursionError) as exc:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
@@ -267,13 +322,20 @@ def _json_fields(data: bytes) -> _Fields | Rejection:
         return Rejection(Reason.BAD_JSON, "not a JSON object")
     if obj.get("magic") != MAGIC.decode():
         return Rejection(Reason.BAD_MAGIC, f"magic {str(obj.get('magic'))[:16]!r}")
-    if not _is_int(obj.get("version")) or obj["version"] != VERSION:
-        return Rejection(Reason.BAD_VERSION, f"version {str(obj.get('version'))[:16]} != {VERSION}")
-    keys = set(obj)
-    if not _JSON_REQUIRED <= keys or not keys <= _JSON_REQUIRED | _JSON_OPTIONAL:
-        missing, extra = sorted(_JSON_REQUIRED - keys), sorted(keys - _JSON_REQUIRED - _JSON_OPTIONAL)
+    version = obj.get("version")
+    if version == VERSION_UNSIGNED and _is_int(version) and not allow_unsigned:
+        return _unsigned_refused(version)
+    if not _is_int(version) or version not in (VERSION, VERSION_UNSIGNED):
+        return Rejection(Reason.BAD_VERSION, f"version {str(version)[:16]} is neither {VERSION} nor {VERSION_UNSIGNED}")
+    signed = version == VERSION
+    if signed and "mac" not in obj:
+        return Rejection(Reason.BAD_MAC, "no mac")
+    required = _JSON_REQUIRED | (_JSON_SIGNED if signed else set())
+    keys_given = set(obj)
+    if not required <= keys_given or not keys_given <= required | _JSON_OPTIONAL:
+        missing, extra = sorted(required - keys_given), sorted(keys_given - required - _JSON_OPTIONAL)
         return Rejection(Reason.BAD_FIELD, f"missing {missing[:4]}, unknown {[k[:16] for k in extra[:4]]}")
-    for key, hi in (("seq", 2**32), ("t_ns", 2**64), ("body", 256)):
+    for key, hi in (("seq", 2**32), ("t_ns", 2**64), ("body", 256)) + ((("key_id", 256),) if signed else ()):
         if not _is_int(obj[key]) or not 0 <= obj[key] < hi:
             return Rejection(Reason.BAD_FIELD, f"{key} must be an integer in [0, {hi})")
     if not isinstance(obj["optical"], bool):
@@ -287,8 +349,19 @@ def _json_fields(data: bytes) -> _Fields | Rejection:
         floats = [tuple(float(x) for x in value) for _, value, _ in vectors]
     except OverflowError:  # an integer literal too large for a float
         return Rejection(Reason.NOT_FINITE, "number too large for a float")
-    return (obj["body"], obj["seq"], obj["t_ns"], floats[0], floats[1],
-            floats[2] if vel is not None else None, obj["optical"])
+    velocity = floats[2] if vel is not None else None
+    if signed:
+        mac = obj["mac"]
+        if not isinstance(mac, str) or len(mac) != 2 * TAG_BYTES or mac.strip("0123456789abcdef"):
+            return Rejection(Reason.BAD_MAC, f"mac must be {2 * TAG_BYTES} lowercase hex digits")
+        flags = (FLAG_VELOCITY if velocity is not None else 0) | (FLAG_OPTICAL if obj["optical"] else 0)
+        binary = _HEAD.pack(MAGIC, VERSION, flags, obj["body"], obj["key_id"], obj["seq"], obj["t_ns"],
+                            *floats[0], *floats[1]) + (_VEL.pack(*velocity) if velocity is not None else b"")
+        rejection = _verify(keys, obj["key_id"], binary, bytes.fromhex(mac))
+        if rejection is not None:
+            return rejection
+    return (obj["body"], obj["seq"], obj["t_ns"], floats[0], floats[1], velocity, obj["optical"],
+            obj["key_id"] if signed else None)
 
 
 def _is_int(x: object) -> bool:
@@ -309,11 +382,13 @@ def validate_fields(
     optical: bool,
     body_names: Mapping[int, str],
     limits: ParseLimits,
+    key_id: int | None = None,
 ) -> MocapSample | Rejection:
     """The plausibility checks every format passes through: body id in the table, finite numbers,
     position within ``limits.max_position_m`` of the mocap origin (m), unit quaternion (x, y, z, w;
     renormalised), velocity (m/s) below ``limits.max_speed_m_s``. Public for other stream formats
-    (:class:`MocapFormat`)."""
+    (:class:`MocapFormat`); ``key_id``: the id of the key whose tag the format verified (None:
+    unsigned, accepted by a receiver only with ``allow_unsigned``)."""
     name = body_names.get(body)
     if name is None:
         return Rejection(Reason.UNKNOWN_BODY, f"body id {body} not configured")
@@ -331,7 +406,7 @@ def validate_fields(
         if s > limits.max_speed_m_s:
             return Rejection(Reason.ABSURD_VELOCITY, f"|v| = {s:.3g} m/s > {limits.max_speed_m_s} m/s")
     return MocapSample(body, name, seq, t_ns, np.array(pos), np.array(quat) / qn,
-                       None if vel is None else np.array(vel), optical)
+                       None if vel is None else np.array(vel), optical, key_id)
 
 
 def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -458,6 +533,11 @@ class _Stream:
         self.estimator = VelocityEstimator(velocity_window_s)
 
 
+def _feed_name(feed: tuple[int | None, str, int]) -> str:
+    key_id, host, port = feed
+    return f"{'unsigned' if key_id is None else f'key {key_id}'} from {host}:{port}"
+
+
 class _RateLimitedLog:
     """Logs the first occurrence of each key, then at most once per ``period_s`` with a count."""
 
@@ -528,16 +608,33 @@ def _kernel_arrival_s(ancillary: list, offset_ns: int, read_s: float) -> float:
 class MocapReceiver:
     """UDP receiver thread for mocap datagrams (see ``docs/mocap-protocol.md``).
 
-    Every datagram goes through: source allow-list -> :func:`parse_datagram` -> per (source,
-    body) sequence order -> sender-time order -> transform to the base frame -> velocity
-    (sent, else :class:`VelocityEstimator`) -> consumers. Each drop is counted by reason.
+    Every datagram goes through: source allow-list -> :func:`parse_datagram` (tag checked with
+    ``keys``) -> freshness of its stream -> transform to the base frame -> velocity (sent, else
+    :class:`VelocityEstimator`) -> conflict check -> consumers. Each drop is counted by reason.
 
-    A sequence number that is not newer than the last accepted one of its stream (serial-number
+    Signed datagrams: a stream is what the key vouches for, (key id, body id), wherever the
+    datagrams come from. A datagram is fresh only if its signed sender time ``t_ns`` is later
+    than that of every datagram accepted on its stream since the receiver started: an identical
+    one is ``duplicate``, any other not newer one ``replayed`` (a capture played back from any
+    address or port, or a datagram the network delayed past a newer one). There is no
+    silence after which older times are taken again. A sequence number that goes back while
+    ``t_ns`` goes on is a bridge restart (counted in ``restarts``, the velocity estimate starts
+    afresh), accepted at once.
+
+    Unsigned datagrams (``allow_unsigned``), one stream per (source address and port, body): a
+    sequence number that is not newer than the last accepted one of its stream (serial-number
     arithmetic, so 2**32 - 1 -> 0 is newer) is dropped as ``duplicate`` / ``out_of_order``,
     unless the stream has accepted nothing for ``restart_silence_s``: then it is taken as a
     sender restart, the stream state is reset and ``restarts`` is counted. The same holds for a
     newer sequence number whose sender time is not newer (``time_not_increasing``): after
     ``restart_silence_s`` without an accepted sample, the sender's clock is taken as reset.
+
+    Conflicting streams: every accepted sample comes from a feed, (key id or unsigned, source
+    address, source port). When another feed of the same body part had a sample accepted
+    less than ``conflict_silence_s`` before, the sample's :attr:`BodyState.conflict` names both
+    (the monitor then says STOP) and ``conflicting`` is counted: a second bridge, or an old
+    stream still arriving after a bridge restarted from a new port. It clears once one of them
+    has been silent (nothing accepted) for ``conflict_silence_s``.
 
     Args:
         bind: local (host, port) to bind; port 0 picks a free port (see :attr:`address`).
@@ -546,13 +643,24 @@ class MocapReceiver:
         transform: mocap frame -> robot base frame.
         limits: plausibility limits passed to :func:`parse_datagram`.
         velocity_window_s: window of the velocity estimator, s.
-        restart_silence_s: silence after which an older sequence number means a restart, s.
+        restart_silence_s: silence after which an older sequence number of an unsigned stream
+            means a restart, s.
+        keys: the keys signed datagrams are checked with (see :mod:`coboguider.io.mocap_keys`).
+        allow_unsigned: also accept unsigned (version 1) datagrams; on purpose only: anybody
+            who can send to the port can then move the tracked body parts.
+        conflict_silence_s: how long a feed must have been silent before another feed of the
+            same body part is no conflict, s (the monitor's stale limit).
         queue_size: capacity of :attr:`samples` (None: no queue); when full, new samples are
             dropped and counted as ``queue_overflow``.
         on_sample: called in the receiver thread with every accepted :class:`ReceivedSample`
             in order; must be quick; exceptions are logged and counted (``callback_error``).
         clock: local monotonic clock, s.
-        stream_format: decodes and validates one datagram (default: CoboGuider's datagrams).
+        stream_format: decodes and validates one datagram (default: CoboGuider's datagrams,
+            :func:`parse_datagram` with ``keys`` and ``allow_unsigned``). A sample it gives
+            without a ``key_id`` is unsigned: accepted only with ``allow_unsigned``.
+
+    Raises:
+        ValueError: neither ``keys`` nor ``allow_unsigned`` (the receiver would accept nothing).
     """
 
     def __init__(
@@ -567,8 +675,16 @@ class MocapReceiver:
         queue_size: int | None = 20000,
         on_sample: Callable[[ReceivedSample], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
-        stream_format: MocapFormat = parse_datagram,
+        keys: KeyRing | None = None,
+        allow_unsigned: bool = False,
+        conflict_silence_s: float = 0.05,
+        stream_format: MocapFormat | None = None,
     ) -> None:
+        if keys is None and not allow_unsigned:
+            raise ValueError("MocapReceiver needs keys (a key file) or allow_unsigned=True")
+        self.keys = keys
+        self.allow_unsigned = allow_unsigned
+        self.conflict_silence_s = conflict_silence_s
         sources = list(allowed_sources)
         self._allowed_hosts = {s for s in sources if isinstance(s, str)}
         self._allowed_pairs = {(s[0], int(s[1])) for s in sources if not isinstance(s, str)}
@@ -582,7 +698,8 @@ class MocapReceiver:
         self.samples: queue.Queue[ReceivedSample] | None = queue.Queue(queue_size) if queue_size else None
         self.on_sample = on_sample
         self._clock = clock
-        self.stream_format = stream_format
+        self.stream_format = stream_format or functools.partial(parse_datagram, keys=keys,
+                                                                allow_unsigned=allow_unsigned)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self._sock.bind(bind)
@@ -591,9 +708,12 @@ class MocapReceiver:
         self._last_arrival_s = -math.inf  # arrival of the newest datagram read, s (monotonic clock)
         self._lock = threading.Lock()
         self._latest: dict[str, BodyState] = {}
-        self._streams: dict[tuple[tuple[str, int], int], _Stream] = {}
+        self._streams: dict[tuple[tuple[str, int], int], _Stream] = {}  # unsigned: (source, body id)
+        self._signed_streams: dict[tuple[int, int], _Stream] = {}  # (key id, body id)
+        self._feeds: dict[int, dict[tuple[int | None, str, int], float]] = {}  # body id -> feed -> last accept, s
         self._counters: dict[str, int] = dict.fromkeys(
-            ["accepted", "restarts", "lost", "queue_overflow", "callback_error", "internal_error", "kernel_dropped"]
+            ["accepted", "restarts", "lost", "conflicting", "queue_overflow", "callback_error", "internal_error",
+             "kernel_dropped"]
             + [r.value for r in Reason], 0)
         self._log = _RateLimitedLog()
         self._stop = threading.Event()
@@ -601,12 +721,33 @@ class MocapReceiver:
 
     @classmethod
     def from_config(cls, cfg: CellConfig, **kwargs: Any) -> MocapReceiver:
-        """A receiver set up from the cell configuration (``[mocap]`` and ``[[body]]`` tables);
-        ``kwargs`` are passed on (limits, queue_size, on_sample...)."""
+        """A receiver set up from the cell configuration (``[mocap]`` and ``[[body]]`` tables;
+        the key file is read here); ``kwargs`` are passed on (limits, queue_size, on_sample...).
+
+        Raises:
+            ConfigError: no key file and no ``allow_unsigned``, or a key file that cannot be used.
+        """
         m = cfg.mocap
+        if not m.key_file and not m.allow_unsigned:
+            raise ConfigError("mocap.key_file: not set; make a key with 'coboguider keygen PATH' and name it here "
+                              "(or set mocap.allow_unsigned = true to accept unsigned datagrams on purpose)")
+        keys = load_key_file(m.key_file) if m.key_file else None
+        if m.allow_unsigned:
+            logger.warning("mocap receiver accepts UNSIGNED datagrams (mocap.allow_unsigned): any host that can "
+                           "send to %s:%d can move the tracked body parts", m.bind_host, m.bind_port)
         return cls(bind=(m.bind_host, m.bind_port), allowed_sources=m.allowed_sources,
                    body_names={b.mocap_id: b.name for b in cfg.bodies},
-                   transform=Transform.from_row_major(m.rotation, m.translation_m), **kwargs)
+                   transform=Transform.from_row_major(m.rotation, m.translation_m), keys=keys,
+                   allow_unsigned=m.allow_unsigned, conflict_silence_s=cfg.safety.stale_limit_s, **kwargs)
+
+    @property
+    def authentication(self) -> str:
+        """What the receiver accepts, for summaries and recordings: ``"signed (key ids 1, 2)"``,
+        or a text starting with ``UNSIGNED`` when ``allow_unsigned`` is on."""
+        ids = "none" if self.keys is None else ", ".join(map(str, self.keys.key_ids))
+        if self.allow_unsigned:
+            return f"UNSIGNED datagrams accepted (mocap.allow_unsigned; signed too, key ids {ids})"
+        return f"signed datagrams only (key ids {ids})"
 
     @property
     def address(self) -> tuple[str, int]:
@@ -682,7 +823,8 @@ class MocapReceiver:
 
     def counters(self) -> dict[str, int]:
         """Snapshot of the counters: ``accepted``, one per :class:`Reason` value, ``restarts``,
-        ``lost`` (sequence numbers skipped), ``queue_overflow``, ``callback_error``,
+        ``lost`` (sequence numbers skipped), ``conflicting`` (accepted samples that conflict with
+        another stream), ``queue_overflow``, ``callback_error``,
         ``internal_error``, ``kernel_dropped`` (datagrams the kernel dropped before this receiver
         could read them: the socket's receive buffer was full). Every datagram that reached the
         socket is ``accepted``, counted under one :class:`Reason`, ``internal_error`` or
@@ -722,17 +864,26 @@ class MocapReceiver:
         if source[0] not in self._allowed_hosts and (source[0], source[1]) not in self._allowed_pairs:
             return self._reject(Rejection(Reason.SOURCE_NOT_ALLOWED, "not in allow-list"), source, now_s)
         parsed = self.stream_format(data, self.body_names, self.limits)
+        if not isinstance(parsed, Rejection) and parsed.key_id is None and not self.allow_unsigned:
+            parsed = Rejection(Reason.UNSIGNED, "an unsigned sample and allow_unsigned is off")
         if isinstance(parsed, Rejection):
             return self._reject(parsed, source, now_s)
-        key = ((source[0], source[1]), parsed.body_id)
-        stream = self._streams.get(key)
-        if stream is None:
-            if len(self._streams) >= _MAX_STREAMS:  # e.g. an allowed host sending from ever new ports
-                self._streams = {k: v for k, v in self._streams.items()
-                                 if now_s - v.last_accept_s < self.restart_silence_s}
-            stream = self._streams[key] = _Stream(self.velocity_window_s)
-        elif (order := self._order(stream, parsed, source, now_s)) is not None:
-            return self._reject(order, source, now_s)
+        if parsed.key_id is not None:  # bounded: key ids x configured bodies, never forgotten
+            stream = self._signed_streams.get((parsed.key_id, parsed.body_id))
+            if stream is None:
+                stream = self._signed_streams[(parsed.key_id, parsed.body_id)] = _Stream(self.velocity_window_s)
+            elif (stale := self._freshness(stream, parsed, source)) is not None:
+                return self._reject(stale, source, now_s)
+        else:
+            key = ((source[0], source[1]), parsed.body_id)
+            stream = self._streams.get(key)
+            if stream is None:
+                if len(self._streams) >= _MAX_STREAMS:  # e.g. an allowed host sending from ever new ports
+                    self._streams = {k: v for k, v in self._streams.items()
+                                     if now_s - v.last_accept_s < self.restart_silence_s}
+                stream = self._streams[key] = _Stream(self.velocity_window_s)
+            elif (order := self._order(stream, parsed, source, now_s)) is not None:
+                return self._reject(order, source, now_s)
         stream.sequence, stream.sender_time_ns, stream.last_accept_s = parsed.sequence, parsed.sender_time_ns, now_s
         position = self.transform.point(parsed.position_m)
         if parsed.velocity_m_s is not None:
@@ -740,15 +891,55 @@ class MocapReceiver:
         else:
             v = stream.estimator.update(parsed.sender_time_s, position)
             velocity, how = (np.zeros(3), "none") if v is None else (v, "estimated")
+        conflict = self._conflict(parsed, source, now_s)
         state = BodyState(parsed.body_name, now_s, position, velocity,
-                          self.transform.orientation(parsed.orientation_xyzw), parsed.optical)
+                          self.transform.orientation(parsed.orientation_xyzw), parsed.optical, conflict)
         received = ReceivedSample(state, parsed, (source[0], source[1]), how)
         with self._lock:
             self._counters["accepted"] += 1
+            if conflict:
+                self._counters["conflicting"] += 1
             if how != "none":
                 self._latest[parsed.body_name] = state
         self._deliver(received, now_s)
         return received
+
+    def _freshness(self, stream: _Stream, s: MocapSample, source: tuple[str, int]) -> Rejection | None:
+        """Check a signed sample's sender time against its (key, body) stream; restarts and gaps."""
+        if s.sender_time_ns <= stream.sender_time_ns:
+            reason = (Reason.DUPLICATE if (s.sender_time_ns, s.sequence) == (stream.sender_time_ns, stream.sequence)
+                      else Reason.REPLAYED)
+            return Rejection(reason, f"key {s.key_id} body {s.body_name} seq {s.sequence}: t_ns {s.sender_time_ns} "
+                                     f"not after {stream.sender_time_ns} (seq {stream.sequence}) accepted")
+        diff = (s.sequence - stream.sequence) % 2**32
+        if diff == 0 or diff >= 2**31:
+            logger.warning("mocap bridge restarted (key %d body %s, from %s:%d): seq %d after %d, its clock went on "
+                           "by %.3f s", s.key_id, s.body_name, source[0], source[1], s.sequence, stream.sequence,
+                           (s.sender_time_ns - stream.sender_time_ns) * 1e-9)
+            stream.estimator.reset()
+            self._count("restarts")
+        elif diff > 1:
+            self._count("lost", diff - 1)
+        if (s.sender_time_ns - stream.sender_time_ns) * 1e-9 > self.velocity_window_s:
+            stream.estimator.reset()
+        return None
+
+    def _conflict(self, s: MocapSample, source: tuple[str, int], now_s: float) -> str:
+        """Record the sample's feed; "" or a text naming it and the other feeds of its body part
+        that had a sample accepted less than ``conflict_silence_s`` ago."""
+        feeds = self._feeds.setdefault(s.body_id, {})
+        feed = (s.key_id, source[0], source[1])
+        for other, last_s in list(feeds.items()):
+            if now_s - last_s >= self.conflict_silence_s:
+                del feeds[other]
+        feeds.pop(feed, None)
+        others = [f"{_feed_name(other)} {(now_s - last_s) * 1e3:.0f} ms ago" for other, last_s in feeds.items()]
+        feeds[feed] = now_s
+        if not others:
+            return ""
+        conflict = f"{_feed_name(feed)} and {', '.join(others)}"
+        self._log.warning("conflicting", now_s, "mocap: two streams for body %s: %s", s.body_name, conflict)
+        return conflict
 
     def _order(self, stream: _Stream, s: MocapSample, source: tuple[str, int], now_s: float) -> Rejection | None:
         """Check sequence and sender-time order against the stream; handle restarts and gaps."""

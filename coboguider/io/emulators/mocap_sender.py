@@ -1,12 +1,13 @@
 """Mocap sender emulator: streams a simulated tracked body part over UDP, like the Unity bridge.
 
 It speaks the protocol of ``docs/mocap-protocol.md`` through :func:`coboguider.io.mocap.encode_datagram`,
-at a fixed rate (2 kHz by default), from a function of time or a CSV body trace, and can inject
-faults (stop, stall, burst, duplicate, reorder, corrupt, restart, foreign source address).
+at a fixed rate (2 kHz by default), from a function of time or a CSV body trace, signed with a key
+of the cell's key file (unsigned only when asked), and can inject faults (stop, stall, burst,
+duplicate, reorder, corrupt, restart, foreign source address).
 
 Run::
 
-    python -m coboguider.io.emulators.mocap_sender --to 127.0.0.1:50555 [--rate 2000] [--csv F]
+    python -m coboguider.io.emulators.mocap_sender --to 127.0.0.1:50555 --key-file K [--rate 2000] [--csv F]
 
 Positions are in the mocap frame, m; velocities m/s; the timestamp is this process's
 ``time.monotonic_ns()`` when the sample is taken.
@@ -27,7 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
+from coboguider.config import ConfigError
 from coboguider.io.mocap import MocapSample, encode_datagram
+from coboguider.io.mocap_keys import SigningKey, load_key_file
 
 logger = logging.getLogger(__name__)
 
@@ -90,7 +93,7 @@ class Faults:
         burst_at_s, burst_hold_s: hold the samples of [burst_at_s, burst_at_s + burst_hold_s)
             and send them back-to-back at the end of that window.
         restart_at_s, restart_silence_s: go silent for ``restart_silence_s``, then restart the
-            sequence at 0 (same socket and port), like a restarted bridge.
+            sequence at 0 (same socket and port; the clock goes on), like a restarted bridge.
         duplicate_prob: probability that a datagram is sent twice.
         reorder_prob: probability that a datagram is swapped with the next one.
         corrupt_prob: probability that one random bit of a datagram is flipped.
@@ -131,6 +134,8 @@ class MocapSender:
         duration_s: stop after this time (None: until the motion ends or :meth:`stop`).
         faults: faults to inject.
         orientation_xyzw: constant tracker orientation to send.
+        key: the key to sign with (None: unsigned version 1 datagrams, which a receiver takes
+            only with ``allow_unsigned``).
     """
 
     def __init__(
@@ -147,6 +152,7 @@ class MocapSender:
         duration_s: float | None = None,
         faults: Faults = Faults(),
         orientation_xyzw: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+        key: SigningKey | None = None,
     ) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be > 0")
@@ -161,6 +167,7 @@ class MocapSender:
         self.duration_s = math.inf if duration_s is None else duration_s
         self.faults = faults
         self.orientation_xyzw = np.asarray(orientation_xyzw, dtype=float)
+        self.key = key
         self.sent = 0
         """Datagrams handed to the socket so far (duplicates included)."""
         self.generated = 0
@@ -251,7 +258,7 @@ class MocapSender:
                              velocity if self.send_velocity else None, self.optical)
         self.sequence = (self.sequence + 1) % 2**32
         self.generated += 1
-        data = encode_datagram(sample, self.fmt)
+        data = encode_datagram(sample, self.fmt, self.key)
         if self._rng.random() < self.faults.corrupt_prob:
             buf = bytearray(data)
             buf[self._rng.randrange(len(buf))] ^= 1 << self._rng.randrange(8)
@@ -278,6 +285,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--to", default="127.0.0.1:50555", help="receiver HOST:PORT")
     ap.add_argument("--from", dest="source", default="127.0.0.1", help="local HOST[:PORT] to send from")
+    ap.add_argument("--key-file", type=Path, help="key file to sign with (coboguider keygen); required unless --unsigned")
+    ap.add_argument("--key-id", type=int, help="id of the key to sign with (default: the file's first key)")
+    ap.add_argument("--unsigned", action="store_true", help="send unsigned version 1 datagrams (no key)")
     ap.add_argument("--rate", type=float, default=2000.0, help="datagrams per second, Hz")
     ap.add_argument("--format", choices=("binary", "json"), default="binary")
     ap.add_argument("--body", type=int, default=0, help="body-part id")
@@ -301,6 +311,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if (args.key_file is None) == (not args.unsigned):
+        ap.error("give one of --key-file (signed datagrams) or --unsigned")
+    try:
+        key = None if args.unsigned else load_key_file(args.key_file).signing_key(args.key_id)
+    except ConfigError as exc:
+        ap.error(str(exc))
     if args.csv is not None:
         motion = CsvTrace(args.csv, loop=args.loop)
     elif args.line is not None:
@@ -315,7 +331,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         restart_silence_s=args.restart[1] if args.restart else 1.0,
         duplicate_prob=args.duplicate, reorder_prob=args.reorder, corrupt_prob=args.corrupt, seed=args.seed)
     sender = MocapSender(_address(args.to, 50555), motion, args.rate, args.format, args.body, _address(args.source),
-                         not args.no_velocity, not args.imu_only, args.seq_start, args.duration, faults)
+                         not args.no_velocity, not args.imu_only, args.seq_start, args.duration, faults, key=key)
     try:
         sender.run()
     except KeyboardInterrupt:

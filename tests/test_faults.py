@@ -2,8 +2,8 @@
 
 One emulated cell (UR controller emulator process, RecyGlide emulator on a pty, the real
 ur_rtde link in its child process, the real UDP receiver) is shared by the tests of this
-module; each test streams the hand from its own MocapSender (a new source port, so a new
-stream for the receiver), injects one fault, MEASURES the time from the fault to the safe
+module; each test streams the hand from its own MocapSender (a new source port; signed with the
+cell's throw-away key, so the same (key, body) stream, continued by the shared monotonic clock), injects one fault, MEASURES the time from the fault to the safe
 reaction and from the end of the fault to the recovery, and checks both against the bounds
 derived in ``docs/faults.md``. Run with ``-s`` to see the measured numbers.
 
@@ -31,6 +31,7 @@ import pytest
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.io.emulators.mocap_sender import Faults, MocapSender
 from coboguider.io.mocap import MocapSample, encode_datagram
+from coboguider.io.mocap_keys import SigningKey
 from coboguider.io.robot import dashboard_command
 from coboguider.io.robot_process import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
@@ -166,10 +167,11 @@ def clean(rig):
 
 @contextmanager
 def streaming(rig: Rig, faults: Faults = Faults(), sender_class=MocapSender, **kwargs):
-    """A mocap sender from the allowed host (new port: a new stream) for the test's duration;
-    yields once the cell is CLEAR on it."""
+    """A mocap sender from the allowed host (a new port), signed with the cell's key (the same
+    (key, body) stream, continued by the shared monotonic clock), for the test's duration; yields
+    once the cell is CLEAR on it."""
     sender = sender_class(rig.receiver.address, motion=rig.hand, rate_hz=RATE_HZ, source=(HOST, 0),
-                          faults=faults, **kwargs)
+                          faults=faults, **{"key": rig.emulated.mocap_key, **kwargs})
     rig.counters0, rig.body_samples0 = rig.settled()  # counting tests count from here (Rig.accounted)
     sender.t_start = time.monotonic()  # the faults' time origin (within a millisecond)
     sender.start()
@@ -247,18 +249,19 @@ def test_mocap_duplicates_and_reorders_are_dropped_without_a_false_stop(clean):
         stop_steps = rig.loop.stats.levels["STOP"] - stops
         d = rig.accounted(sender)  # every datagram: accepted + dropped with a reason + kernel-dropped
     print(f"\n  duplicates/reorders: {sender.sent} sent, counters {d}, STOP steps before the sender stopped: {stop_steps}")
-    assert d["duplicate"] > 100 and d["out_of_order"] > 100
-    assert d["accepted"] + d["duplicate"] + d["out_of_order"] + d.get("kernel_dropped", 0) == sender.sent
+    # signed: the late half of a swapped pair is not newer than the one accepted: "replayed"
+    assert d["duplicate"] > 100 and d["replayed"] > 100
+    assert d["accepted"] + d["duplicate"] + d["replayed"] + d.get("kernel_dropped", 0) == sender.sent
     # a swapped pair loses the older sample (counted as lost when the newer one is accepted)
-    assert 0 < d["lost"] <= d["out_of_order"]
+    assert 0 < d["lost"] <= d["replayed"]
     # the faults' share, not a rate: 20 % duplicates and 20 % swaps leave over 70 % accepted
     assert d["accepted"] > 0.7 * sender.sent
 
 
 def test_mocap_corruption_is_dropped_and_all_corrupt_is_stop(clean):
     rig = clean
-    rejections = ("bad_checksum", "bad_magic", "bad_version", "bad_flags", "truncated", "oversized", "bad_field",
-                  "unknown_body")
+    rejections = ("bad_mac", "unknown_key", "unsigned", "bad_magic", "bad_version", "bad_flags", "truncated",
+                  "oversized", "bad_field", "unknown_body")
     with streaming(rig, Faults(corrupt_prob=0.3, seed=5)) as sender:
         stops = rig.loop.stats.levels["STOP"]
         time.sleep(1.0)
@@ -267,8 +270,8 @@ def test_mocap_corruption_is_dropped_and_all_corrupt_is_stop(clean):
     rejected = sum(d.get(k, 0) for k in rejections)
     print(f"\n  corrupt 30 %: {sender.sent} sent, {rejected} rejected {d}, STOP steps {stop_steps}")
     assert 0.2 * sender.sent < rejected < 0.4 * sender.sent
-    # CRC-32 catches every flipped bit: no corrupt datagram is accepted or dropped for another reason
-    assert d["accepted"] + rejected + d.get("kernel_dropped", 0) == sender.sent
+    # the tag catches every flipped bit: no corrupt datagram is accepted or dropped for another reason
+    assert d["accepted"] + rejected + d.get("kernel_dropped", 0) == sender.sent and d["bad_mac"] > 0.1 * sender.sent
     with streaming(rig) as good:
         good.faults = Faults(corrupt_prob=1.0)  # from now on every datagram has a flipped bit
         good._rng.seed(1)
@@ -288,25 +291,22 @@ def test_mocap_restart_is_stop_then_the_new_sequence_is_accepted(clean):
         assert rig.receiver.counters()["restarts"] == restarts + 1
 
 
-def test_mocap_quick_restart_waits_for_the_restart_silence(clean):
-    """A restart after less than ``restart_silence_s``: the new low sequence numbers look like a
-    replay and are dropped until the stream has been silent that long; STOP meanwhile."""
+def test_mocap_quick_restart_is_accepted_at_once(clean):
+    """A signed bridge restarting after 0.1 s: new sequence numbers, its clock going on: its first
+    new datagram is accepted (no restart silence to wait for); STOP only while it was silent."""
     rig = clean
-    silence, receiver_silence = 0.1, rig.receiver.restart_silence_s
-    with streaming(rig, Faults(restart_at_s=1.0, restart_silence_s=silence)) as sender:
+    with streaming(rig, Faults(restart_at_s=1.0, restart_silence_s=0.1)) as sender:
+        restarts = rig.receiver.counters()["restarts"]
         a = rig.first_stop(DEADLINE_S, "hand sample stale", sender.t_start + 1.0)
         last = rig.hand_t()
         record("mocap quick restart (0.1 s)", "-> STOP", a.t - last, STALE_BOUND_S)
+        t_back = when(lambda: rig.hand_t() > last)
         t_clear = when(lambda: rig.level == Level.CLEAR)
-        record("mocap quick restart (0.1 s)", "last good -> CLEAR", t_clear - last,
-               receiver_silence + RELEASE_BOUND_S)
+        record("mocap quick restart (0.1 s)", "first new datagram -> CLEAR", t_clear - t_back, RELEASE_BOUND_S)
+        assert rig.receiver.counters()["restarts"] == restarts + 1
         d = rig.accounted(sender)
-    # not before the receiver's restart silence (a lower bound: load can only make it later)
-    assert t_clear - last >= receiver_silence
-    # the new sequence sent within that silence is dropped as out of order (or as a duplicate
-    # where it reaches the old stream's last number), nothing for another reason
-    assert set(d) <= {"accepted", "out_of_order", "duplicate", "lost", "restarts", "kernel_dropped"}, d
-    assert d["restarts"] == 1 and d["out_of_order"] > 0
+    # nothing dropped but by the kernel: the new sequence is not taken for a replay
+    assert d["accepted"] + d.get("kernel_dropped", 0) == sender.sent, d
 
 
 class JumpingClockSender(MocapSender):
@@ -319,29 +319,38 @@ class JumpingClockSender(MocapSender):
 
 
 def test_sender_clock_jumps(clean):
-    """Forward: harmless (the receiver stamps samples with its own clock). Backward: samples are
-    no longer newer than the last one, they are dropped (STOP), and after ``restart_silence_s``
-    the stream is taken as restarted (recovery)."""
+    """Forward: harmless (the receiver stamps samples with its own clock). Backward: the signed
+    times are older than ones already accepted, which is what a replay looks like: dropped as
+    ``replayed`` (STOP) however long it lasts, until the clock is past the newest accepted time
+    again (a reboot of the bridge's computer: see docs/mocap-protocol.md)."""
     rig = clean
+    jump_ns = 5 * 10**8
     with streaming(rig, sender_class=JumpingClockSender) as sender:
-        stops = rig.loop.stats.levels["STOP"]
-        sender.offset_ns = 10**10  # +10 s
+        stops, before = rig.loop.stats.levels["STOP"], rig.receiver.counters()
+        sender.offset_ns = jump_ns  # +0.5 s
         time.sleep(0.5)
-        d = counter_deltas(rig, rig.counters0)
-        print(f"\n  clock +10 s: {d}, STOP steps {rig.loop.stats.levels['STOP'] - stops} (scheduling only)")
+        d = counter_deltas(rig, before)
+        print(f"\n  clock +0.5 s: {d}, STOP steps {rig.loop.stats.levels['STOP'] - stops} (scheduling only)")
         assert set(d) <= {"accepted", "kernel_dropped"}  # nothing rejected: every sample taken
-        sender.offset_ns = -(10**10)  # now 10 s behind where it was
+        sender.offset_ns = -jump_ns  # now 1 s behind where it was
         a = rig.first_stop(reason="hand sample stale", after=time.monotonic())
         last = rig.hand_t()
-        record("sender clock jumps back 20 s", "-> STOP", a.t - last, STALE_BOUND_S)
+        record("sender clock jumps back 1 s", "-> STOP", a.t - last, STALE_BOUND_S)
+        levels = []
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            levels.append(rig.level)
+            time.sleep(0.001)
+        assert set(levels) == {Level.STOP}  # no silence makes older times acceptable again
+        sender.offset_ns = 0  # back on time: still 0.5 s behind the newest accepted time
+        t0 = time.monotonic()
         t = when(lambda: rig.level == Level.CLEAR)
-        record("sender clock jumps back 20 s", "-> CLEAR (taken as restart)", t - last,
-               rig.receiver.restart_silence_s + RELEASE_BOUND_S)
+        record("sender clock back on time", "-> CLEAR (past the newest)", t - t0, jump_ns * 1e-9 + RELEASE_BOUND_S)
         d = rig.accounted(sender)
-    # Exactly: every datagram is accepted, or dropped because its time went back (those sent
-    # within restart_silence_s of the last accepted one), or dropped by the kernel; one restart.
-    assert d["accepted"] + d["time_not_increasing"] + d.get("kernel_dropped", 0) == sender.sent
-    assert d["time_not_increasing"] > 0 and d["restarts"] == 1
+    # Exactly: every datagram is accepted, or dropped because its time is not after the newest
+    # accepted one, or dropped by the kernel; never taken as a restart.
+    assert d["accepted"] + d["replayed"] + d.get("kernel_dropped", 0) == sender.sent
+    assert d["replayed"] > 0 and d.get("time_not_increasing", 0) == 0
 
 
 def test_samples_from_the_future_or_the_past_are_stop(clean):
@@ -417,8 +426,9 @@ def raw_udp(src: tuple[str, int], dst: tuple[str, int], payload: bytes) -> None:
 @pytest.mark.skipif(os.geteuid() != 0, reason="forging a source address needs a raw socket (root)")
 def test_replayed_far_datagrams_from_the_real_source_are_dropped(clean):
     """An attacker who captured the stream replays "hand far away" datagrams with the real
-    sender's own address and port: the sequence check drops every one (duplicate / out of
-    order), the monitor keeps seeing the real hand inside the PSD."""
+    sender's own address and port: not newer than what was accepted, every one is dropped as
+    replayed; one forged far ahead in time (without the key) is dropped as bad_mac and does not
+    move the stream on; the monitor keeps seeing the real hand inside the PSD."""
     rig = clean
     with streaming(rig) as sender:
         rig.hand.position = point_at_distance(Q_STILL, 0.15)
@@ -426,42 +436,48 @@ def test_replayed_far_datagrams_from_the_real_source_are_dropped(clean):
         seq_now = sender.sequence
         before = rig.receiver.counters()
         real = rig.receiver.latest()["hand"].position.copy()  # the hand stands still
-        far = MocapSample(0, "", 0, time.monotonic_ns(), FAR, np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), True)
-        for i in range(400):  # captured earlier: sequence numbers already seen
+        captured_ns, key = time.monotonic_ns() - 10**8, rig.emulated.mocap_key  # captured 0.1 s ago
+        far = MocapSample(0, "", 0, captured_ns, FAR, np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), True)
+        for i in range(400):  # captured earlier: sequence numbers and times already seen
             raw_udp(sender.address, rig.receiver.address,
-                    encode_datagram(dataclasses.replace(far, sequence=(seq_now - 400 + i) % 2**32)))
+                    encode_datagram(dataclasses.replace(far, sequence=(seq_now - 400 + i) % 2**32,
+                                                        sender_time_ns=captured_ns + i * 250_000), key=key))
+
         def replays_dropped() -> int:
             d = counter_deltas(rig, before)
-            return d.get("duplicate", 0) + d.get("out_of_order", 0)
+            return d.get("replayed", 0) + d.get("duplicate", 0)
 
         assert wait_for(lambda: replays_dropped() >= 400, DEADLINE_S), counter_deltas(rig, before)
         # the monitor still sees the real hand (a starved robot emulator may make the reason
         # "robot sample stale" meanwhile: STOP either way)
         assert rig.level == Level.STOP and np.array_equal(rig.receiver.latest()["hand"].position, real)
-        # one forged datagram *ahead* of the stream is accepted (UDP carries no authentication),
-        # but it cannot release the STOP: the level is released only after 0.2 s clear, and the
-        # real stream's samples then look old, the forged sample goes stale -> STOP
+        # forged *ahead* of the stream: without the key its tag does not verify, and it does not
+        # move the stream's newest time on (the real hand's next samples are still accepted)
+        guess = SigningKey(key.key_id, bytes(32))
         raw_udp(sender.address, rig.receiver.address,
-                encode_datagram(dataclasses.replace(far, sequence=sender.sequence + 5000, sender_time_ns=2**62)))
+                encode_datagram(dataclasses.replace(far, sequence=sender.sequence + 5000, sender_time_ns=2**62),
+                                key=guess))
         levels = []
         end = time.monotonic() + 1.5
         while time.monotonic() < end:
             levels.append(rig.level)
             time.sleep(0.001)
         assert set(levels) == {Level.STOP}
-        # the real hand is back (stream taken as restarted)
-        assert wait_for(lambda: "PSD" in rig.loop.last.reason, DEADLINE_S), rig.loop.last.reason
+        assert wait_for(lambda: "PSD" in rig.loop.last.reason, DEADLINE_S), rig.loop.last.reason  # the real hand
+        assert wait_for(lambda: counter_deltas(rig, before).get("bad_mac", 0) == 1, DEADLINE_S)
+        assert np.array_equal(rig.receiver.latest()["hand"].position, real)
 
 
-def test_spoofed_stream_from_another_port_of_an_allowed_host_cannot_release_a_stop(clean):
-    """The allow-list holds hosts: another port of the allowed host is a second stream and is
-    accepted. Interleaved with the real hand inside the PSD, "far away" samples never release
-    the STOP (raised at once by every real sample, released only after 0.2 s clear). Pin the
-    port with a (host, port) allow-list entry to drop them (see docs/faults.md)."""
+def test_unsigned_stream_from_another_port_of_an_allowed_host_is_dropped(clean):
+    """A stream without the key from another port of the allowed host (which a source address
+    check alone would take): every datagram is ``unsigned``, the real hand inside the PSD keeps
+    the STOP."""
     rig = clean
     with streaming(rig):
         rig.hand.position = point_at_distance(Q_STILL, 0.15)
         assert wait_for(lambda: rig.level == Level.STOP and "PSD" in rig.loop.last.reason, DEADLINE_S)
+        real = rig.receiver.latest()["hand"].position.copy()  # the hand stands still
+        before = rig.receiver.counters()
         spoof = MocapSender(rig.receiver.address, motion=lambda t: (FAR, np.zeros(3)), rate_hz=RATE_HZ,
                             source=(HOST, 0)).start()
         try:
@@ -473,6 +489,38 @@ def test_spoofed_stream_from_another_port_of_an_allowed_host_cannot_release_a_st
         finally:
             spoof.stop()
         assert set(levels) == {Level.STOP}
+        assert wait_for(lambda: counter_deltas(rig, before).get("unsigned", 0) + counter_deltas(rig, before).get(
+            "kernel_dropped", 0) >= spoof.sent, DEADLINE_S), counter_deltas(rig, before)
+        assert np.array_equal(rig.receiver.latest()["hand"].position, real)
+        assert counter_deltas(rig, before).get("conflicting", 0) == 0
+
+
+def test_a_second_bridge_is_stop_until_one_has_been_silent_for_the_stale_limit(clean):
+    """Two valid streams for the hand (a forgotten second bridge with the cell's key, on another
+    port): STOP with the reason from its first accepted datagram, whatever either says (here both
+    say "far away"); once it stops, CLEAR after the stale limit and the release hold."""
+    rig = clean
+    with streaming(rig):
+        before = rig.receiver.counters()
+        t_start = time.monotonic()
+        second = MocapSender(rig.receiver.address, motion=lambda t: (FAR, np.zeros(3)), rate_hz=RATE_HZ,
+                             source=(HOST, 0), key=rig.emulated.mocap_key).start()
+        try:
+            a = rig.first_stop(DEADLINE_S, "conflicting mocap streams for hand", t_start)
+            record("second bridge starts", "-> STOP (conflict)", a.t - t_start, TICK_S + MARGIN_S)
+            assert f"{HOST}:{second.address[1]}" in a.reason, a.reason
+            levels = []
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                levels.append(rig.level)
+                time.sleep(0.001)
+            assert set(levels) == {Level.STOP}  # as long as both send
+        finally:
+            second.stop()
+        t_silent = time.monotonic()
+        t = when(lambda: rig.level == Level.CLEAR)
+        record("second bridge stops", "-> CLEAR", t - t_silent, SAFETY.stale_limit_s + RELEASE_BOUND_S)
+        assert counter_deltas(rig, before)["conflicting"] > 0
 
 
 # ----------------------------------------------------------------------------- robot link

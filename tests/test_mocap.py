@@ -27,6 +27,7 @@ from coboguider.io.mocap import (
     BINARY_SIZE,
     BINARY_SIZE_WITH_VELOCITY,
     MAX_DATAGRAM_BYTES,
+    MAX_PENDING,
     UNSIGNED_SIZE,
     UNSIGNED_SIZE_WITH_VELOCITY,
     MocapReceiver,
@@ -886,6 +887,23 @@ def test_an_injected_clock_is_used_as_given():
         time.sleep(0.01)
         (got,) = r.receive_pending()
         assert got.state.t == 42.0
+    finally:
+        tx.close()
+        r.stop()
+
+
+def test_receive_pending_returns_after_a_bounded_number_of_datagrams():
+    """A flood (two bridges, an attacker) cannot keep the loop from stepping the monitor."""
+    r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], queue_size=None, keys=KEYS)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        n = MAX_PENDING + 40
+        for i in range(n):
+            tx.sendto(encode_datagram(sample(seq=i, t_ns=1000 + i), key=KEY), r.address)
+        time.sleep(0.05)
+        first = r.receive_pending()
+        rest = r.receive_pending()
+        assert len(first) == MAX_PENDING and len(first) + len(rest) == n
     finally:
         tx.close()
         r.stop()

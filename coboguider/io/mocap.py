@@ -60,6 +60,9 @@ FLAG_OPTICAL = 0x02
 """Flags bit 1: the pose comes from an optical fix (clear: IMU-only dead reckoning)."""
 MAX_DATAGRAM_BYTES = 1024
 """Longest datagram accepted in either format, bytes."""
+MAX_PENDING = 256
+"""Datagrams one :meth:`MocapReceiver.receive_pending` call handles at most (the rest wait in the
+socket for the next call): a flood cannot keep the caller's loop from stepping the monitor."""
 
 _HEAD = struct.Struct("<4sBBBBIQ7d")  # magic, version, flags, body, key id (v1: reserved), seq, t_ns, p, q
 _VEL = struct.Struct("<3d")
@@ -766,8 +769,10 @@ class MocapReceiver:
         return self._sock.fileno()
 
     def receive_pending(self) -> list[ReceivedSample]:
-        """Receive and handle every datagram already waiting, without blocking; the accepted
-        samples in order. For a caller that services the socket itself: a receiver that was not
+        """Receive and handle the datagrams already waiting (at most :data:`MAX_PENDING`, so a
+        caller that steps the monitor between calls steps it however fast datagrams come),
+        without blocking; the accepted samples in order. For a caller that services the socket
+        itself: a receiver that was not
         :meth:`start`-ed (its socket is then switched to non-blocking).
 
         Arrival times (``BodyState.t``) are the kernel's receive timestamps (``SO_TIMESTAMPNS``,
@@ -780,7 +785,7 @@ class MocapReceiver:
             self._sock.setblocking(False)
         accepted: list[ReceivedSample] = []
         offset_ns = time.monotonic_ns() - time.time_ns() if self._kernel_stamps else 0
-        while True:
+        for _ in range(MAX_PENDING):
             try:
                 data, ancillary, _, source = self._sock.recvmsg(65535, _STAMP_SPACE)
             except (BlockingIOError, InterruptedError):
@@ -802,6 +807,7 @@ class MocapReceiver:
                 continue
             if isinstance(result, ReceivedSample):
                 accepted.append(result)
+        return accepted
 
     def stop(self) -> None:
         """Stop the thread and close the socket."""
@@ -872,7 +878,7 @@ class MocapReceiver:
             stream = self._signed_streams.get((parsed.key_id, parsed.body_id))
             if stream is None:
                 stream = self._signed_streams[(parsed.key_id, parsed.body_id)] = _Stream(self.velocity_window_s)
-            elif (stale := self._freshness(stream, parsed, source)) is not None:
+            elif (stale := self._freshness(stream, parsed, source, now_s)) is not None:
                 return self._reject(stale, source, now_s)
         else:
             key = ((source[0], source[1]), parsed.body_id)
@@ -904,7 +910,7 @@ class MocapReceiver:
         self._deliver(received, now_s)
         return received
 
-    def _freshness(self, stream: _Stream, s: MocapSample, source: tuple[str, int]) -> Rejection | None:
+    def _freshness(self, stream: _Stream, s: MocapSample, source: tuple[str, int], now_s: float) -> Rejection | None:
         """Check a signed sample's sender time against its (key, body) stream; restarts and gaps."""
         if s.sender_time_ns <= stream.sender_time_ns:
             reason = (Reason.DUPLICATE if (s.sender_time_ns, s.sequence) == (stream.sender_time_ns, stream.sequence)
@@ -913,9 +919,10 @@ class MocapReceiver:
                                      f"not after {stream.sender_time_ns} (seq {stream.sequence}) accepted")
         diff = (s.sequence - stream.sequence) % 2**32
         if diff == 0 or diff >= 2**31:
-            logger.warning("mocap bridge restarted (key %d body %s, from %s:%d): seq %d after %d, its clock went on "
-                           "by %.3f s", s.key_id, s.body_name, source[0], source[1], s.sequence, stream.sequence,
-                           (s.sender_time_ns - stream.sender_time_ns) * 1e-9)
+            # rate-limited: two bridges interleaving on one stream look like a restart per datagram
+            self._log.warning("restarts", now_s, "mocap bridge restarted (key %d body %s, from %s:%d): seq %d after "
+                              "%d, its clock went on by %.3f s", s.key_id, s.body_name, source[0], source[1],
+                              s.sequence, stream.sequence, (s.sender_time_ns - stream.sender_time_ns) * 1e-9)
             stream.estimator.reset()
             self._count("restarts")
         elif diff > 1:

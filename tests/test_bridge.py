@@ -1,6 +1,6 @@
 """The C# mocap bridge (bridges/): the console sender, compiled with Mono's mcs and run with mono,
-against the real receiver on a real UDP socket; the signed (version 2) datagrams it writes checked
-against the agreed wire format on a plain socket."""
+against the real receiver on a real UDP socket, signing (version 2) with a key file made by
+``coboguider keygen``; its datagrams also checked byte by byte against the wire format."""
 
 from __future__ import annotations
 
@@ -12,17 +12,19 @@ import re
 import socket
 import struct
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from coboguider.io.mocap import MocapReceiver, Reason
+from coboguider.io.mocap_keys import load_key_file, new_key_ring, write_key_file
 from support import wait_for
 
 BRIDGES = Path(__file__).resolve().parents[1] / "bridges"
 SOURCES = [BRIDGES / "console" / "CoboGuiderMocapConsole.cs", BRIDGES / "unity" / "CoboGuiderMocapEncoder.cs"]
-KEY_ID, KEY = 7, bytes(range(32))
+KEY_ID = 7
 
 
 @pytest.fixture(scope="session")
@@ -34,12 +36,18 @@ def console_sender(tmp_path_factory) -> Path:
     return exe
 
 
-@pytest.fixture
-def key_file(tmp_path) -> Path:
-    path = tmp_path / "cell.key"
-    path.write_text(f"# test key\n\n{KEY_ID} {KEY.hex()}\n")
-    path.chmod(0o600)
+@pytest.fixture(scope="session")
+def key_file(tmp_path_factory) -> Path:
+    """A key file (key id 7) written by ``coboguider keygen``: receiver and bridge share it."""
+    path = tmp_path_factory.mktemp("keys") / "cell.key"
+    subprocess.run([sys.executable, "-m", "coboguider.cli", "keygen", str(path), "--key-id", str(KEY_ID)],
+                   check=True, capture_output=True, cwd=Path(__file__).resolve().parents[1])
     return path
+
+
+def signed_receiver(key_file: Path, **kwargs) -> MocapReceiver:
+    return MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], keys=load_key_file(key_file),
+                         **kwargs)
 
 
 def run_sender(exe: Path, port: int, *args: str) -> list[list[str]]:
@@ -61,10 +69,10 @@ def received_samples(receiver: MocapReceiver, n: int) -> list:
 
 @pytest.mark.parametrize("fmt", ["binary", "json"])
 @pytest.mark.parametrize("velocity", [True, False])
-def test_console_sender_datagrams_arrive_as_sent(console_sender, fmt, velocity):
+def test_console_sender_datagrams_arrive_as_sent(console_sender, key_file, fmt, velocity):
     count = 40
-    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], allow_unsigned=True) as receiver:
-        printed = run_sender(console_sender, receiver.address[1], "--unsigned", "--format", fmt,
+    with signed_receiver(key_file) as receiver:
+        printed = run_sender(console_sender, receiver.address[1], "--key-file", str(key_file), "--format", fmt,
                              "--count", str(count), "--rate", "400", "--body", "1", "--seq-start", "4294967290",
                              "--line", "0.5", "-0.25", "0.1", "0.2", "0.1", "-0.05",
                              *([] if velocity else ["--no-velocity"]))
@@ -76,7 +84,7 @@ def test_console_sender_datagrams_arrive_as_sent(console_sender, fmt, velocity):
         seq, t_ns, *position = fields[1:]
         assert rx.sample.sequence == int(seq) and rx.sample.sender_time_ns == int(t_ns)
         assert rx.sample.position_m.tolist() == [float(x) for x in position]  # bit for bit
-        assert rx.sample.body_name == "forearm" and rx.sample.optical
+        assert rx.sample.body_name == "forearm" and rx.sample.optical and rx.sample.key_id == KEY_ID
         if velocity:
             assert rx.sample.velocity_m_s.tolist() == [0.2, 0.1, -0.05]
     seqs = [rx.sample.sequence for rx in got]
@@ -89,19 +97,20 @@ def test_console_sender_datagrams_arrive_as_sent(console_sender, fmt, velocity):
 
 
 @pytest.mark.parametrize("fmt, corrupt, reason", [
-    ("binary", "payload", "bad_checksum"),
+    ("binary", "payload", "bad_mac"),
+    ("json", "payload", "bad_mac"),
     ("binary", "nan", "not_finite"),
-    ("json", "nan", "not_finite"),
+    ("json", "quaternion", "non_unit_quaternion"),
     ("binary", "quaternion", "non_unit_quaternion"),
     ("json", "far", "out_of_workspace"),
     ("binary", "body", "unknown_body"),
     ("json", "speed", "absurd_velocity"),
 ])
-def test_a_malformed_datagram_it_is_told_to_send_is_rejected_for_the_right_reason(console_sender, fmt, corrupt,
-                                                                                    reason):
+def test_a_malformed_datagram_it_is_told_to_send_is_rejected_for_the_right_reason(console_sender, key_file, fmt,
+                                                                                    corrupt, reason):
     count = 12
-    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], allow_unsigned=True) as receiver:
-        printed = run_sender(console_sender, receiver.address[1], "--unsigned", "--format", fmt,
+    with signed_receiver(key_file) as receiver:
+        printed = run_sender(console_sender, receiver.address[1], "--key-file", str(key_file), "--format", fmt,
                              "--count", str(count), "--rate", "400", "--corrupt", corrupt, "--corrupt-at", "5")
         assert wait_for(lambda: handled(receiver.counters()) >= count, 5.0), receiver.counters()
         counters = receiver.counters()
@@ -117,9 +126,42 @@ def handled(counters: dict[str, int]) -> int:
     return counters["accepted"] + sum(counters[r.value] for r in Reason)
 
 
+def test_unsigned_datagrams_are_accepted_only_with_the_receivers_unsigned_switch(console_sender, key_file):
+    """--unsigned (version 1, CRC-32): rejected as unsigned by a receiver with keys alone, accepted
+    as sent when its explicit allow_unsigned switch is on."""
+    count = 10
+    for allow_unsigned in (False, True):
+        with signed_receiver(key_file, allow_unsigned=allow_unsigned) as receiver:
+            printed = run_sender(console_sender, receiver.address[1], "--unsigned", "--count", str(count),
+                                 "--rate", "400")
+            assert wait_for(lambda: handled(receiver.counters()) >= count, 5.0), receiver.counters()
+            counters = receiver.counters()
+            got = received_samples(receiver, count) if allow_unsigned else []
+        if allow_unsigned:
+            assert counters["accepted"] == count
+            assert [(rx.sample.sequence, rx.sample.sender_time_ns, rx.sample.key_id) for rx in got] == [
+                (int(p[1]), int(p[2]), None) for p in printed]
+        else:
+            assert counters["accepted"] == 0 and counters["unsigned"] == count, counters
+
+
+def test_a_bridge_with_the_wrong_key_is_rejected(console_sender, key_file, tmp_path):
+    """Signed with another secret under the same id: bad_mac; with an id the receiver lacks: unknown_key."""
+    for key_id, reason in ((KEY_ID, "bad_mac"), (KEY_ID + 1, "unknown_key")):
+        other = tmp_path / f"other-{key_id}.key"
+        write_key_file(other, new_key_ring(key_id))
+        with signed_receiver(key_file) as receiver:
+            run_sender(console_sender, receiver.address[1], "--key-file", str(other), "--count", "5", "--rate", "400")
+            assert wait_for(lambda: handled(receiver.counters()) >= 5, 5.0), receiver.counters()
+            counters = receiver.counters()
+        assert counters["accepted"] == 0 and counters[reason] == 5, counters
+
+
 def test_signed_datagrams_follow_the_agreed_version_2_layout(console_sender, key_file):
     """Binary and JSON version 2 from the console sender, checked on a plain UDP socket against
-    the agreed wire format: key id in byte 7, a 16-byte HMAC-SHA256 tag over everything before it."""
+    the wire format with Python's own hmac: key id in byte 7, a 16-byte HMAC-SHA256 tag over
+    everything before it; JSON's mac over the binary encoding of the same values."""
+    key = load_key_file(key_file).keys[KEY_ID]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(5.0)
@@ -136,13 +178,13 @@ def test_signed_datagrams_follow_the_agreed_version_2_layout(console_sender, key
         assert (magic, version, flags, body, key_id) == (b"CGMC", 2, 0x01, 0, KEY_ID)
         assert (seq, t_ns) == (int(fields[1]), int(fields[2]))
         assert list(struct.unpack_from("<3d", d, 20)) == [float(x) for x in fields[3:]]
-        assert d[-16:] == hmac.new(KEY, d[:-16], hashlib.sha256).digest()[:16]
+        assert d[-16:] == hmac.new(key, d[:-16], hashlib.sha256).digest()[:16]
     for fields, raw in zip(as_json, documents):
         doc = json.loads(raw)
         assert doc["version"] == 2 and doc["key_id"] == KEY_ID and "vel" not in doc and doc["optical"] is True
         signed = struct.pack("<4sBBBBIQ7d", b"CGMC", 2, 0x02, doc["body"], KEY_ID, doc["seq"], doc["t_ns"],
                              *doc["pos"], *doc["quat"])
-        assert doc["mac"] == hmac.new(KEY, signed, hashlib.sha256).hexdigest()[:32]
+        assert doc["mac"] == hmac.new(key, signed, hashlib.sha256).hexdigest()[:32]
         assert [doc["seq"], doc["t_ns"], *doc["pos"]] == [int(fields[1]), int(fields[2]), *map(float, fields[3:])]
     assert all(math.isfinite(x) for d in documents for x in json.loads(d)["pos"])
 

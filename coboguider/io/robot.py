@@ -52,16 +52,17 @@ life of the process, with a warning.
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, get_args
 
 import numpy as np
 
+from coboguider.config import Reaction
+from coboguider.io.deadline_calls import Guarded, keep_forever, run_with_deadline
 from coboguider.io.ur_probes import (
     Expected, dashboard_command, preflight, probe_dashboard, probe_rtde, probe_script_port)
 from coboguider.state import RobotState
@@ -70,7 +71,7 @@ log = logging.getLogger(__name__)
 
 SCRIPT_REACTIONS = ("stop_j", "speed_stop", "protective_stop")
 """Reactions sent through ur_rtde's control script."""
-REACTIONS = ("safeguard_output", "pause", "slider", *SCRIPT_REACTIONS, "observe")
+REACTIONS: tuple[str, ...] = get_args(Reaction)
 """What ``stop()`` can send (see the module docstring)."""
 
 MIN_SPEED_FRACTION = 0.01
@@ -142,61 +143,6 @@ def script_refusal(modes: tuple[str, ...], external_control_urcap: bool, drives_
     return (f"robot reaction {script[0]} needs ur_rtde's control script, and uploading it stops the program the "
             f"cell runs: use safeguard_output, pause or slider, or set robot.external_control_urcap = true if the "
             f"program embeds ur_rtde's External Control URCap")
-
-
-def _keep_forever(obj: Any, why: str) -> None:
-    """Never destroy ``obj`` (not even at interpreter exit): its destructor could abort the process."""
-    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
-    log.warning("keeping %s alive for the life of the process: %s", type(obj).__name__, why)
-
-
-class Guarded:
-    """A ur_rtde object whose blocking calls each run on a worker thread with a deadline.
-
-    A call that overran its deadline may still be blocked inside ur_rtde; further
-    calls are refused until it returns (they would queue behind it).
-    """
-
-    def __init__(self, obj: Any, name: str) -> None:
-        self.obj, self.name = obj, name
-        self._pending: threading.Thread | None = None
-
-    @property
-    def busy(self) -> bool:
-        return self._pending is not None and self._pending.is_alive()
-
-    def call(self, method: str, *args: Any, deadline_s: float) -> tuple[bool, Any]:
-        """``(True, result)`` if ``obj.method(*args)`` returned within ``deadline_s``; else ``(False, None)``."""
-        if self.busy:
-            log.error("%s.%s not sent: an earlier call is still blocked", self.name, method)
-            return False, None
-        ok, result, thread = run_with_deadline(lambda: getattr(self.obj, method)(*args), deadline_s,
-                                               f"{self.name}.{method}")
-        self._pending = thread
-        return ok, result
-
-
-def run_with_deadline(fn: Callable[[], Any], deadline_s: float, what: str) -> tuple[bool, Any, threading.Thread]:
-    """Run ``fn`` on a daemon thread; ``(ok, result, thread)``, ok False if it raised or overran (logged)."""
-    box: dict[str, Any] = {}
-
-    def target() -> None:
-        try:
-            box["result"] = fn()
-        except Exception as exc:  # ur_rtde raises RuntimeError; anything else is as fatal for the call
-            box["error"] = exc
-
-    thread = threading.Thread(target=target, name=what, daemon=True)
-    start = time.monotonic()
-    thread.start()
-    thread.join(deadline_s)
-    if thread.is_alive():
-        log.error("%s: no return within its %.3f s deadline; abandoned", what, deadline_s)
-        return False, None, thread
-    if "error" in box:
-        log.error("%s failed after %.3f s: %s", what, time.monotonic() - start, box["error"])
-        return False, None, thread
-    return True, box.get("result"), thread
 
 
 SAFETY_MODE_PROTECTIVE_STOP = 3
@@ -501,7 +447,7 @@ class URRobot:
         idle = [p for p in parts if not p.busy]
         for p in parts:
             if p.busy:
-                _keep_forever(p.obj, f"{p.name} still blocked in a call")
+                keep_forever(p.obj, f"{p.name} still blocked in a call")
         runs = [(p, threading.Thread(target=self._disconnect, args=(p,), daemon=True)) for p in idle]
         for _, thread in runs:
             thread.start()
@@ -511,7 +457,7 @@ class URRobot:
     def _disconnect(self, part: Guarded) -> None:
         ok, _ = part.call("disconnect", deadline_s=self.config.disconnect_deadline_s)
         if not ok:
-            _keep_forever(part.obj, f"{part.name} could not be disconnected cleanly")
+            keep_forever(part.obj, f"{part.name} could not be disconnected cleanly")
 
     def __enter__(self) -> "URRobot":
         return self

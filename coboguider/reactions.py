@@ -11,7 +11,7 @@ stopped (the safe side) until the next STOP episode ends.
 
 When the sink closes (the monitor ends) a safeguard output is driven low. In ``observe``
 mode nothing is sent: each command it would have sent is logged and recorded
-(``sent`` empty), and stops are not escalated.
+(``sent`` empty); its stops are neither retried nor escalated.
 """
 
 from __future__ import annotations
@@ -79,6 +79,8 @@ class RobotReactions:
         self.robot, self.config = robot, config
         self.settings = ReactionSettings.of(config, auto_resume)
         self.observe = config.robot.reaction == "observe"
+        if self.observe:  # one decision per STOP, neither retried nor escalated
+            self.settings = dataclasses.replace(self.settings, chain=("observe",), stop_retries=0)
         self.stops_sent = 0
         self.resumes_sent = 0
         self.episodes: list[StopTiming] = []

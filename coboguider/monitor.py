@@ -96,6 +96,9 @@ class LevelFilter:
         self.level = Level.STOP
         self.reason = "starting: no input assessed yet"
         self._release_since: float | None = None
+        self._by_proximity = False
+        """The level was raised by a body inside a boundary (not by bad input or start-up): a
+        held level then says so in its reason."""
 
     def update(self, now: float, stop_margin: float, warn_margin: float, body: str, link: str) -> Level:
         """New level from the smallest margins to the PSD and HPF boundaries (m, < 0 inside).
@@ -117,6 +120,7 @@ class LevelFilter:
             self._release_since = None
             if raw != Level.CLEAR:
                 self._set(raw, f"{body} inside {link} {'PSD' if raw == Level.STOP else 'HPF'}")
+                self._by_proximity = True
             else:
                 self._set(raw, "clear")
             return raw
@@ -133,6 +137,11 @@ class LevelFilter:
             else:
                 where = "inside" if warn_margin < 0.0 else "within the hysteresis band of"
                 self._set(held, f"{body} {where} {link} HPF")
+            return self.level
+        if self._by_proximity:
+            zone = "PSD" if level == Level.STOP else "HPF"
+            self.reason = (f"held {level.name}: {body} left {link} {zone}; released once "
+                           f"{self._hysteresis_m:g} m beyond it for {self._hold_s:g} s")
         return self.level
 
     def force_stop(self, reason: str) -> None:
@@ -142,6 +151,7 @@ class LevelFilter:
         first ``:``), not at every step of one episode (whose numbers change).
         """
         self._release_since = None
+        self._by_proximity = False
         if self._announce and (self.level != Level.STOP
                                or reason.split(":", 1)[0] != self.reason.split(":", 1)[0]):
             log.warning("STOP: %s", reason)

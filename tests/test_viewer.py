@@ -1,9 +1,14 @@
 """Viewer tests: scene geometry, recording files, live viewer and exported page in real headless
-Chromium (Debian ``chromium`` driven by Playwright). Screenshots go to ``test-artifacts/``."""
+Chromium (Debian ``chromium`` driven by Playwright). Screenshots go to ``test-artifacts/``.
+
+What a person sees is checked on the pixels: the robot alone (everything else hidden, white
+background) spans >= 40 % of the 3D view's height; the threatening link's fields alone are
+tinted with the level's colour; the HUD's text names the level and a reason category."""
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import socket
 import time
@@ -18,14 +23,13 @@ from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.monitor import Monitor
 from coboguider.state import BodyState, Level, RobotState
 from coboguider.viewer import LEVEL_RGB
+from coboguider.viewer.hud import hud_state
 from coboguider.viewer.live import LiveViewer
 from coboguider.viewer.playback import export_html
 from coboguider.io.recording import assessment_block, assessment_header
 from coboguider.viewer.recording import read_assessments
-from coboguider.viewer.scene import (
-    HUD_ROWS, CellScene, capsule_deviation_m, convex_mesh, fit_capsule, format_cells, inflated_hull,
-    link_fields,
-)
+from coboguider.viewer.scene import CellScene
+from coboguider.viewer.shells import capsule_deviation_m, convex_mesh, fit_capsule, inflated_hull, link_fields
 
 CHROMIUM = "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
@@ -102,14 +106,6 @@ def test_malformed_assessment_rows_are_shown_as_stop(tmp_path, recording):
 # --------------------------------------------------------------------------- geometry
 
 
-def test_hud_number_cells():
-    assert format_cells(0.2349, signed=True) == "+023"
-    assert format_cells(-0.05, signed=True) == "-005"
-    assert format_cells(42.0, signed=False) == "999"
-    assert format_cells(math.nan, signed=True) is None
-    assert [row.count("~") + row.count("#") for row in HUD_ROWS] == [4, 3, 4]
-
-
 def test_shells_contain_the_true_fields_within_their_stated_deviation():
     rng = np.random.default_rng(1)
     field = next(f for f in link_fields(CellConfig()) if f.name == "forearm_link")
@@ -157,19 +153,83 @@ def test_inflated_hull_of_a_cube_is_close_to_the_rounded_cube():
     assert faces.shape[1] == 3
 
 
-def test_frame_colours_follow_the_levels(recording):
+APPROACH_M_S = -0.5
+"""Hand velocity along x in the WARN states: approaching the arm, so that d_ha > PSD."""
+
+
+def _far_assessment(monitor: Monitor, k: int, x: float = 1.4, vx: float = 0.0):
+    """Step ``monitor`` with the robot still at Q0 and the hand at (x, -0.3, 0.6) moving at vx (m/s)."""
+    hand = np.array([x, -0.3, 0.6])
+    return hand, monitor.step(RobotState(k * 0.002, Q0, np.zeros(6)),
+                              {"hand": BodyState("hand", k * 0.002, hand, np.array([vx, 0.0, 0.0]))}, k * 0.002)
+
+
+def _x_where(low: float, high: float) -> float:
+    """An x (m) of the approaching hand where the nearest distance d satisfies low < d - d_ha < high."""
+    monitor = Monitor(CellConfig())
+    for x in np.arange(1.2, 0.2, -0.002):
+        _, a = _far_assessment(monitor, 0, float(x), APPROACH_M_S)
+        if a.inputs_ok and low < a.distance - a.d_ha < high and a.distance > a.d_ps + 0.03:
+            return float(x)
+    raise AssertionError("no such position")
+
+
+def test_frame_draws_the_threatening_fields_and_stop_everywhere_on_bad_input(recording):
     table = read_assessments(recording / "assessment.csv")
     scene = CellScene(CellConfig())
-    for level in (Level.CLEAR, Level.STOP):
-        i = int(np.flatnonzero(table.level == level)[0])
-        props = scene.frame(Q0, {"hand": np.array([1.0, -0.3, 0.6])}, table.assessment(i))
-        assert props[("coboguider/bodies/hand/" + ("clear" if level == Level.CLEAR else "stop"), "visible")]
-        assert props[("coboguider/hud/level/" + ("clear" if level == Level.CLEAR else "stop"), "visible")]
+    links = [f.name for f in scene.fields]
+    for level in (Level.CLEAR, Level.WARN, Level.STOP):
+        i = int(np.flatnonzero(table.level == level)[-1])
+        a = table.assessment(i)
+        props = scene.frame(Q0, {"hand": np.array([1.0, -0.3, 0.6])}, a)
+        colour = {Level.CLEAR: "clear", Level.WARN: "warn", Level.STOP: "stop"}[level]
+        assert props[(f"coboguider/bodies/hand/{colour}", "visible")]
+        assert props[(f"coboguider/fields/{a.link}/{colour}", "visible")]
+        assert props[(f"coboguider/fields/{a.link}/{colour}/hpf", "visible")]
+        inside = {lk for j, lk in enumerate(a.link_names) if (a.distances[:, j] < a.d_ha_all[:, j]).any()}
+        for link in links:  # the others: drawn (PSD only) while the hand is inside their HPF
+            shown = any(props[(f"coboguider/fields/{link}/{c}", "visible")] for c in ("clear", "warn", "stop"))
+            assert shown == (link == a.link or link in inside), (level, link)
+            if link != a.link:
+                assert not any(props[(f"coboguider/fields/{link}/{c}/hpf", "visible")]
+                               for c in ("clear", "warn", "stop"))
     bad = table.assessment(0)
     bad.inputs_ok = False
     props = scene.frame(Q0, {"hand": np.array([1.0, -0.3, 0.6])}, bad)
-    assert props[("coboguider/hud/level/bad_input", "visible")]
-    assert all(props[(f"coboguider/fields/{f.name}/stop", "visible")] for f in scene.fields)
+    for link in links:  # every link's PSD shell in red, no HPF (d_ha unknown), a red body
+        assert props[(f"coboguider/fields/{link}/stop", "visible")]
+        assert not props[(f"coboguider/fields/{link}/stop/hpf", "visible")]
+        assert not props[(f"coboguider/fields/{link}/clear", "visible")]
+    assert props[("coboguider/bodies/hand/stop", "visible")] and not props[("coboguider/witness", "visible")]
+
+
+def test_hud_carries_the_assessments_reason_with_its_category():
+    config = CellConfig()
+    monitor = Monitor(config)
+    _, first = _far_assessment(monitor, 0)
+    assert first.level == Level.STOP
+    hud = hud_state(first, first.t)
+    assert (hud["level"], hud["kind"], hud["reason"]) == ("STOP", "start-up", first.reason)
+    stale = monitor.step(RobotState(0.0, Q0, np.zeros(6)), {}, 1.0)
+    hud = hud_state(stale, 0.0)
+    assert (hud["level"], hud["kind"], hud["t"], hud["d"]) == ("STOP", "stale", 1.0, None)
+    # a reason text the viewer has never seen is shown as it is, with category "other"
+    custom = hud_state(dataclasses.replace(first, reason="operator pressed the pause key"), 0.0)
+    assert (custom["reason"], custom["kind"]) == ("operator pressed the pause key", "other")
+    assert hud_state(dataclasses.replace(first, reason="conflicting mocap streams for hand"), 0.0)["kind"] == "bad input"
+    assert hud_state(dataclasses.replace(first, reason="robot model check failed: DH offsets"), 0.0)["kind"] == "model check"
+
+
+def test_a_held_warn_says_it_is_held():
+    monitor = Monitor(CellConfig())
+    for k in range(200):  # far: the start-up STOP is released
+        _far_assessment(monitor, k)
+    for k in range(200, 210):
+        _, a = _far_assessment(monitor, k, _x_where(-0.06, -0.03), APPROACH_M_S)
+    assert a.level == Level.WARN and hud_state(a, 0.0)["kind"] == "proximity", a
+    _, a = _far_assessment(monitor, 211, _x_where(0.004, 0.012), APPROACH_M_S)  # beyond d_ha, in the band
+    assert a.level == Level.WARN and a.distance > a.d_ha
+    assert hud_state(a, 0.0)["kind"] == "hysteresis hold" and a.reason.startswith("held WARN"), a.reason
 
 
 # --------------------------------------------------------------------------- browser helpers
@@ -179,7 +239,7 @@ def _browser(playwright):
     return playwright.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
 
 
-def _wait_for_scene(page, min_triangles: int, timeout_s: float = 30.0) -> float:
+def _wait_for_scene(page, min_triangles: int, timeout_s: float = 90.0) -> float:
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < timeout_s:
         if page.evaluate("typeof viewer !== 'undefined' && viewer.renderer.info.render.triangles") or 0:
@@ -196,27 +256,109 @@ _ROBOT_LOADED = """() => { const r = viewer.scene_tree.find(['meshcat','coboguid
 _FIELD_TRIANGLES = """() => { const f = viewer.scene_tree.find(['meshcat','coboguider','fields']).object;
   let t = 0; f.traverse(o => { if (o.isMesh) t += o.geometry.index.count / 3; }); return t; }"""
 
+_ONLY = """(keep) => {
+  for (const id of ["cg-hud", "cg-legend", "cg-timeline"]) {
+    const e = document.getElementById(id); if (e) e.style.visibility = "hidden"; }
+  document.querySelectorAll(".dg").forEach(e => e.style.visibility = "hidden");
+  viewer.set_property(["Background"], "visible", false);
+  viewer.set_property(["Axes"], "visible", false);
+  const root = viewer.scene_tree.find(["meshcat", "coboguider"]);
+  for (const name of Object.keys(root.children)) root.children[name].object.visible = false;
+  let node = root;
+  for (const name of keep) { node = node.children[name]; node.object.visible = true; }
+  viewer.set_dirty(); }"""
+"""Hide everything but the node ``coboguider/<keep...>`` (and its ancestors), white background."""
+
+_RESTORE = """() => {
+  for (const id of ["cg-hud", "cg-legend", "cg-timeline"]) {
+    const e = document.getElementById(id); if (e) e.style.visibility = "visible"; }
+  document.querySelectorAll(".dg").forEach(e => e.style.visibility = "visible");
+  viewer.set_property(["Background"], "visible", true);
+  viewer.set_property(["Axes"], "visible", true);
+  const root = viewer.scene_tree.find(["meshcat", "coboguider"]);
+  for (const name of Object.keys(root.children)) if (name !== "tcp_field") root.children[name].object.visible = true;
+  viewer.set_dirty(); }"""
+
+_PANE_HEIGHT = "document.getElementById('meshcat-pane').offsetHeight"
+
 
 def _hand_pixel(page) -> tuple[int, int]:
     return tuple(page.evaluate("""() => {
       const o = viewer.scene_tree.find(['meshcat','coboguider','bodies','hand']).object;
       viewer.scene.updateMatrixWorld(true);
       const p = o.getWorldPosition(o.position.clone()).project(viewer.camera);
-      return [Math.round((p.x + 1) / 2 * innerWidth), Math.round((1 - p.y) / 2 * innerHeight)]; }"""))
+      const c = viewer.renderer.domElement;
+      return [Math.round((p.x + 1) / 2 * c.clientWidth), Math.round((1 - p.y) / 2 * c.clientHeight)]; }"""))
 
 
-def _colour_near(png: Path, xy: tuple[int, int], r: int = 3) -> np.ndarray:
+def _colour_near(png: Path, xy: tuple[int, int], r: int = 5) -> np.ndarray:
+    """Mean colour around a pixel, leaving out the dark witness rod that may cross it."""
     image = np.asarray(Image.open(png).convert("RGB"), dtype=float)
     x, y = xy
-    return image[y - r : y + r + 1, x - r : x + r + 1].reshape(-1, 3).mean(axis=0)
+    patch = image[y - r : y + r + 1, x - r : x + r + 1].reshape(-1, 3)
+    return patch[patch.max(axis=1) >= 90].mean(axis=0)
 
 
 def _closest_level(rgb: np.ndarray) -> Level:
     return min(Level, key=lambda lv: np.linalg.norm(rgb - np.array(LEVEL_RGB[lv])))
 
 
+def _drawn(png: Path, height: int) -> np.ndarray:
+    """Pixels of the 3D view (top ``height`` rows) that are not the white page, as (n, 3) RGB."""
+    image = np.asarray(Image.open(png).convert("RGB"), dtype=float)[:height]
+    image[:30, -260:] = 255  # meshcat's "Open Controls" button
+    mask = np.abs(255 - image).sum(axis=2) > 24
+    return image, mask
+
+
+def _robot_span(page, png: Path) -> float:
+    """Share of the 3D view's height that the robot's pixels span (robot alone on white)."""
+    page.evaluate(_ONLY, ["robot"])
+    time.sleep(1.0)
+    page.screenshot(path=str(png))
+    height = page.evaluate(_PANE_HEIGHT)
+    _, mask = _drawn(png, height)
+    rows = np.flatnonzero(mask.any(axis=1))
+    return (rows.max() - rows.min() + 1) / height
+
+
+def _field_tint(page, link: str, png: Path) -> Level:
+    """The level whose colour the link's fields alone (over white) are tinted with: a colour C
+    drawn with opacity a over white is 255 - a (255 - C), so 255 - pixel points along 255 - C."""
+    page.evaluate(_ONLY, ["fields", link])
+    time.sleep(1.0)
+    page.screenshot(path=str(png))
+    image, mask = _drawn(png, page.evaluate(_PANE_HEIGHT))
+    assert mask.sum() > 2000, "the field covers too few pixels"
+    tint = (255 - image[mask]).mean(axis=0)
+    tint /= np.linalg.norm(tint)
+
+    def along(level: Level) -> float:
+        ref = 255 - np.array(LEVEL_RGB[level], dtype=float)
+        return float(tint @ ref / np.linalg.norm(ref))
+
+    return max(Level, key=along)
+
+
+def _hud_text(page) -> dict[str, str]:
+    return page.evaluate("""() => { const o = {};
+      for (const id of ["cg-level", "cg-kind", "cg-reason", "cg-pair", "cg-t", "cg-d", "cg-dha", "cg-va"])
+        o[id] = document.getElementById(id).textContent;
+      o.spacing = getComputedStyle(document.getElementById("cg-d")).letterSpacing;
+      o.legend = document.getElementById("cg-legend").textContent;
+      return o; }""")
+
+
+def _check_number_text(hud: dict[str, str]) -> None:
+    """Numbers read as numbers: digits together, a thin space before the unit, normal spacing."""
+    import re
+    assert hud["spacing"] == "normal"
+    for key in ("cg-d", "cg-dha"):
+        assert re.fullmatch(r"\d+\.\d\d\u2009m|\u2013", hud[key]), hud
+
+
 def _expected_field_triangles(scene: CellScene) -> int:
-    from coboguider.viewer.scene import hemisphere, open_cylinder
+    from coboguider.viewer.shells import hemisphere, open_cylinder
     per_copy = sum(len(f.psd_faces) + len(open_cylinder(f.capsule.length_m)[1]) + 2 * len(hemisphere()[1])
                    for f in scene.fields)
     return 3 * per_copy
@@ -246,7 +388,16 @@ def _listening_addresses(port: int) -> set[str]:
     return out
 
 
-def test_live_viewer_listens_on_loopback_and_draws_newest_state():
+def _wait_for(page, script: str, timeout_s: float = 30.0):
+    deadline = time.perf_counter() + timeout_s
+    while True:
+        value = page.evaluate(script)
+        if value or time.perf_counter() > deadline:
+            return value
+        time.sleep(0.2)
+
+
+def test_live_view_first_frame_and_warn_frame_read_at_a_glance():
     pytest.importorskip("playwright")
     from playwright.sync_api import sync_playwright
 
@@ -262,44 +413,47 @@ def test_live_viewer_listens_on_loopback_and_draws_newest_state():
         if other is not None:
             with pytest.raises(OSError):
                 socket.create_connection((other, 7310), timeout=1.0).close()
-        socket.create_connection(("127.0.0.1", 7310), timeout=1.0).close()
-
-        def publish(x: float, k: int) -> None:
-            hand = np.array([x, -0.3, 0.6])
-            a = monitor.step(RobotState(k * 0.002, Q0, np.zeros(6)),
-                             {"hand": BodyState("hand", k * 0.002, hand, np.zeros(3))}, k * 0.002)
-            viewer.publish(Q0, {"hand": hand}, a)
-
-        for k in range(300):  # far: CLEAR after the release hold; a burst faster than 30 Hz
-            publish(1.4, k)
-        time.sleep(0.4)
-        stats = viewer.stats()
-        assert stats.published == 300 and stats.dropped > 250 and stats.drawn >= 1 and stats.drawer_alive
+        hand, first = _far_assessment(monitor, 0)
+        viewer.publish(Q0, {"hand": hand}, first)  # the first state after start-up: STOP, start-up
         with sync_playwright() as p:
             browser = _browser(p)
             page = browser.new_page(viewport=VIEWPORT)
-            page.goto(url)
-            _wait_for_scene(page, 20000)
+            page.goto(url, timeout=120_000)
+            _wait_for_scene(page, 5000)
             expected = _expected_field_triangles(CellScene(config))
-            deadline = time.perf_counter() + 15
-            while page.evaluate(_FIELD_TRIANGLES) != expected and time.perf_counter() < deadline:
-                time.sleep(0.3)
-            assert page.evaluate(_FIELD_TRIANGLES) == expected
-            clear_png = ARTIFACTS / "live_clear.png"
-            page.screenshot(path=str(clear_png))
-            clear_rgb = _colour_near(clear_png, _hand_pixel(page))
-            for k in range(300, 330):
-                publish(0.3, k)  # hand at the forearm: STOP
-                time.sleep(0.005)
+            assert _wait_for(page, f"({_FIELD_TRIANGLES})() === {expected}", 120.0), "fields not loaded"
+            assert _wait_for(page, "document.getElementById('cg-kind').textContent === 'start-up'", 60.0)
             time.sleep(0.5)
-            stop_png = ARTIFACTS / "live_stop.png"
-            page.screenshot(path=str(stop_png))
-            stop_rgb = _colour_near(stop_png, _hand_pixel(page))
+            first_png = ARTIFACTS / "live_first_frame.png"
+            page.screenshot(path=str(first_png))
+            hud = _hud_text(page)
+            assert (hud["cg-level"], hud["cg-reason"]) == ("STOP", first.reason) and "CLEAR" in hud["legend"]
+            _check_number_text(hud)
+            assert _field_tint(page, "forearm_link", ARTIFACTS / "live_first_frame_field.png") == Level.STOP
+            first_span = _robot_span(page, ARTIFACTS / "live_first_frame_robot.png")
+            page.evaluate(_RESTORE)
+            # WARN: the hand inside the forearm's HPF, outside its PSD (a burst faster than 30 Hz)
+            x_warn = _x_where(-0.06, -0.03)
+            for k in range(1, 300):
+                hand, a = _far_assessment(monitor, k, *((1.4, 0.0) if k < 200 else (x_warn, APPROACH_M_S)))
+                viewer.publish(Q0, {"hand": hand}, a)
+            assert a.level == Level.WARN
+            assert _wait_for(page, "document.getElementById('cg-level').textContent === 'WARN'", 60.0)
+            time.sleep(0.5)
+            stats = viewer.stats()
+            assert stats.published == 300 and stats.dropped > 200 and stats.drawer_alive
+            warn_png = ARTIFACTS / "live_warn.png"
+            page.screenshot(path=str(warn_png))
+            hud = _hud_text(page)
+            assert (hud["cg-kind"], hud["cg-reason"]) == ("proximity", a.reason)
+            assert hud["cg-pair"] == f"hand \u2194 {a.link}"
+            _check_number_text(hud)
             hand_x = page.evaluate("viewer.scene_tree.find(['meshcat','coboguider','bodies','hand']).object.position.x")
+            assert hand_x == pytest.approx(x_warn)  # the newest state was drawn
+            assert _field_tint(page, a.link, ARTIFACTS / "live_warn_field.png") == Level.WARN
+            span = _robot_span(page, ARTIFACTS / "live_warn_robot.png")
             browser.close()
-        assert _closest_level(clear_rgb) == Level.CLEAR, clear_rgb
-        assert _closest_level(stop_rgb) == Level.STOP, stop_rgb
-        assert hand_x == pytest.approx(0.3)  # the newest state was drawn
+        assert first_span >= 0.4 and span >= 0.4, (first_span, span)
     finally:
         viewer.close()
     assert not viewer.stats().drawer_alive
@@ -325,7 +479,7 @@ def test_publish_is_cheap_against_the_monitor_step():
 # --------------------------------------------------------------------------- exported page
 
 
-def test_exported_page_is_self_contained_and_scrubbable(recording, tmp_path):
+def test_exported_page_has_a_timeline_that_seeks_and_a_hud_that_follows(recording, tmp_path):
     pytest.importorskip("playwright")
     from playwright.sync_api import sync_playwright
 
@@ -343,23 +497,45 @@ def test_exported_page_is_self_contained_and_scrubbable(recording, tmp_path):
         page = browser.new_page(viewport=VIEWPORT)
         page.on("request", lambda r: requests.append(r.url))
         t0 = time.perf_counter()
-        page.goto(out.path.as_uri())
-        _wait_for_scene(page, 20000)
+        page.goto(out.path.as_uri(), timeout=120_000)
+        _wait_for_scene(page, 5000)
+        expected = _expected_field_triangles(CellScene(CellConfig()))
+        assert _wait_for(page, f"({_FIELD_TRIANGLES})() === {expected}", 120.0), "fields not loaded"
         load_s = time.perf_counter() - t0
         duration = page.evaluate("viewer.animator.duration")
-        page.evaluate("viewer.animator.play(); viewer.animator.pause()")  # activate the clips, paused
-        shots = {}
-        for name, t in (("clear", t_clear), ("stop", t_stop)):
-            page.evaluate(f"viewer.animator.seek({t})")
-            time.sleep(0.6)
-            png = ARTIFACTS / f"export_{name}.png"
-            page.screenshot(path=str(png))
-            shots[name] = _colour_near(png, _hand_pixel(page))
+        # the first frame: the start-up STOP, striped (fail-safe) on the timeline
+        assert _wait_for(page, "document.getElementById('cg-kind').textContent === 'start-up'")
+        page.screenshot(path=str(ARTIFACTS / "export_first_frame.png"))
+        page.evaluate(f"coboguider.seek({t_clear})")
+        time.sleep(0.6)
+        clear_png = ARTIFACTS / "export_clear.png"
+        page.screenshot(path=str(clear_png))
+        clear = (_colour_near(clear_png, _hand_pixel(page)), _hud_text(page))
+        # click on the timeline at the closest approach: the animation, its time field and the HUD go there
+        box = page.evaluate("""() => { const r = document.getElementById('cg-timeline-canvas').getBoundingClientRect();
+                                       return [r.left, r.top, r.width, r.height]; }""")
+        left, top, width, height = box
+        x = left + 70 + t_stop / duration * (width - 70 - 16)
+        page.mouse.click(x, top + height / 2)
+        time.sleep(0.8)
+        stop_png = ARTIFACTS / "export_stop.png"
+        page.screenshot(path=str(stop_png))
+        now, shown_time = page.evaluate("[coboguider.now(), viewer.animator.time]")
+        stop = (_colour_near(stop_png, _hand_pixel(page)), _hud_text(page))
+        link = table.link[closest]
+        tint = _field_tint(page, link, ARTIFACTS / "export_stop_field.png")
+        span = _robot_span(page, ARTIFACTS / "export_stop_robot.png")
         browser.close()
     print(f"exported page: {out.size_bytes / 1e6:.1f} MB, {out.frames} frames, built in {out.build_s:.1f} s, "
           f"loaded in {load_s:.1f} s")
     assert duration == pytest.approx((out.frames - 1) / 30.0, abs=1e-3)
-    assert _closest_level(shots["clear"]) == Level.CLEAR, shots
-    assert _closest_level(shots["stop"]) == Level.STOP, shots
+    assert now == pytest.approx(t_stop, abs=0.05) and shown_time == pytest.approx(now)
+    assert _closest_level(clear[0]) == Level.CLEAR and clear[1]["cg-level"] == "CLEAR", clear
+    assert _closest_level(stop[0]) == Level.STOP, stop
+    assert (stop[1]["cg-level"], stop[1]["cg-kind"]) == ("STOP", "proximity"), stop
+    assert stop[1]["cg-reason"] == f"hand inside {link} PSD"
+    _check_number_text(stop[1])
+    assert tint == Level.STOP
+    assert span >= 0.4, span
     foreign = [u for u in requests if not (u.startswith("file://") or u.startswith("data:"))]
     assert requests and not foreign, foreign

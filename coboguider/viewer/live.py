@@ -27,6 +27,7 @@ import numpy as np
 
 from coboguider.config import TOOL_LINK, CellConfig
 from coboguider.state import Assessment, Level
+from coboguider.viewer.page import live_page
 from coboguider.viewer.server import Server, start_server
 
 log = logging.getLogger(__name__)
@@ -37,10 +38,14 @@ _SCALARS = ("t", "level", "inputs_ok", "body", "link", "distance", "d_ps", "d_ha
             "dir_x", "dir_y", "dir_z")
 
 
+REASON_BYTES = 256
+"""Room for the assessment's reason in the shared block (UTF-8, longer texts are cut)."""
+
+
 def _layout(n_bodies: int, n_links: int) -> dict[str, slice]:
-    """Slices of the shared block: seq | q | bodies | scalars | distances | d_ha_all."""
+    """Slices of the shared block: seq | q | bodies | scalars | distances | d_ha_all | reason."""
     sizes = (("seq", 1), ("q", 6), ("bodies", 3 * n_bodies), ("scalars", len(_SCALARS)),
-             ("distances", n_bodies * n_links), ("d_ha_all", n_bodies * n_links))
+             ("distances", n_bodies * n_links), ("d_ha_all", n_bodies * n_links), ("reason", REASON_BYTES // 8))
     out, start = {}, 0
     for name, n in sizes:
         out[name] = slice(start, start + n)
@@ -119,7 +124,7 @@ class LiveViewer:
     def start(self) -> str:
         """Start the server and the drawer, wait until the scene is built; print and return the URL."""
         ctx = mp.get_context("spawn")
-        self._server = start_server(self.host, self.port)
+        self._server = start_server(self.host, self.port, page=live_page())
         n = self._layout["size"].start
         self._block = ctx.Array("d", n, lock=False)
         self._block_view = np.frombuffer(self._block, dtype=np.float64)
@@ -212,6 +217,7 @@ class LiveViewer:
             for i, r in enumerate(rows):
                 for j, c in enumerate(cols):
                     out[i, j] = src[r, c] if r >= 0 and c >= 0 else np.nan
+        block[lay["reason"]] = _encode_reason(str(a.reason))
         d = np.asarray(a.direction, dtype=float).reshape(3)
         block[lay["scalars"]] = (
             a.t, int(a.level), float(a.inputs_ok),
@@ -223,6 +229,7 @@ class LiveViewer:
     def _write_bad(self) -> None:
         block = np.full(self._layout["size"].start, np.nan)
         block[self._layout["scalars"]] = (math.nan, int(Level.STOP), 0.0, -1, -1) + (math.nan,) * 7
+        block[self._layout["reason"]] = _encode_reason("bad input: the viewer could not read the state")
         self._commit(block)
 
     def _commit(self, block: np.ndarray) -> None:
@@ -234,6 +241,16 @@ class LiveViewer:
         view[0] = seq + 2
 
 
+def _encode_reason(text: str) -> np.ndarray:
+    """A reason as the float64 slots of the shared block (its UTF-8 bytes, zero-padded)."""
+    raw = text.encode("utf-8")[: REASON_BYTES - 1].ljust(REASON_BYTES, b"\0")
+    return np.frombuffer(raw, dtype=np.float64)
+
+
+def _decode_reason(slots: np.ndarray) -> str:
+    return slots.tobytes().rstrip(b"\0").decode("utf-8", "ignore")
+
+
 def read_block(view: np.ndarray, layout: dict[str, slice], body_names: tuple[str, ...],
                link_names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, np.ndarray], Assessment]:
     """Decode a copied shared block into (q, body positions, assessment)."""
@@ -243,7 +260,7 @@ def read_block(view: np.ndarray, layout: dict[str, slice], body_names: tuple[str
     bi, li = int(s["body"]) if math.isfinite(s["body"]) else -1, int(s["link"]) if math.isfinite(s["link"]) else -1
     level = Level(int(s["level"])) if s["level"] in (0, 1, 2) else Level.STOP
     a = Assessment(
-        t=s["t"], level=level, reason="", body=body_names[bi] if bi >= 0 else "",
+        t=s["t"], level=level, reason=_decode_reason(view[layout["reason"]]), body=body_names[bi] if bi >= 0 else "",
         link=link_names[li] if li >= 0 else "", distance=s["distance"], d_ps=s["d_ps"], d_ha=s["d_ha"],
         v_approach=s["v_approach"], direction=np.array([s["dir_x"], s["dir_y"], s["dir_z"]]),
         intensity=math.nan, distances=view[layout["distances"]].reshape(nb, nl),
@@ -257,7 +274,8 @@ def _draw_loop(config, tcp_only, show_tcp_field, zmq_url, block, stats, frame_ma
     """Drawer process: build the scene, then draw the newest complete block at most every period."""
     import meshcat
 
-    from coboguider.viewer.scene import CellScene, send_changes
+    from coboguider.viewer.hud import hud_state
+    from coboguider.viewer.scene import ROOT, CellScene, send_changes
 
     logging.basicConfig(level=logging.INFO)
     vis = meshcat.Visualizer(zmq_url=zmq_url)
@@ -268,6 +286,7 @@ def _draw_loop(config, tcp_only, show_tcp_field, zmq_url, block, stats, frame_ma
     shared = np.frombuffer(block, dtype=np.float64)
     sent: dict = {}
     last_seq = 0.0
+    t_first = math.nan
     ready.set()
     while not stop.is_set():
         t0 = time.perf_counter()
@@ -278,7 +297,11 @@ def _draw_loop(config, tcp_only, show_tcp_field, zmq_url, block, stats, frame_ma
                 stats[1] += max(0.0, (seq - last_seq) / 2 - 1)
                 last_seq = seq
                 try:
-                    send_changes(vis, scene.frame(*read_block(copy, layout, body_names, link_names)), sent)
+                    q, bodies, a = read_block(copy, layout, body_names, link_names)
+                    t_first = a.t if math.isnan(t_first) else t_first
+                    props = scene.frame(q, bodies, a)
+                    props[(f"{ROOT}/hud", "hud")] = hud_state(a, t_first)
+                    send_changes(vis, props, sent)
                 except Exception:
                     log.exception("viewer: could not draw a frame")
                 ms = (time.perf_counter() - t0) * 1e3

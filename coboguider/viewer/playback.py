@@ -7,13 +7,14 @@ assessment is the newest row at or before it (what the monitor had decided then)
 
 The frames become a meshcat ``Animation`` (transforms, scales and visibility only: colours
 are switched between pre-coloured copies, which is what survives in an exported page). The
-meshcat controls (top right, "Animations") have play / pause / reset and a time scrubber;
-the page's ``viewer.animator.seek(t_s)`` seeks from script.
+page (:mod:`coboguider.viewer.page`) adds the HUD of each frame and a timeline under the
+scene (nearest distance, ``d_ha``, PSD, level) whose cursor follows the playback; a click
+on it seeks there. The meshcat controls (top right, "Animations") play, pause and scrub;
+``coboguider.seek(t_s)`` (s from the start) seeks from script.
 """
 
 from __future__ import annotations
 
-import html as html_text
 import logging
 import time
 from dataclasses import dataclass, replace
@@ -23,6 +24,8 @@ import meshcat
 import numpy as np
 
 from coboguider.config import UR10_LINKS, BodyPart, CellConfig, load_config
+from coboguider.viewer.hud import hud_state
+from coboguider.viewer.page import Timeline, meshcat_index, timeline as page_timeline, with_overlay
 from coboguider.viewer.recording import Recording, read_recording
 from coboguider.viewer.scene import CellScene, Keyframes, Props, send_changes
 from coboguider.viewer.server import Server, start_server
@@ -65,6 +68,12 @@ def timeline(recording: Recording, fps: float, max_frames: int = MAX_FRAMES) -> 
     return np.linspace(t0, t0 + (n - 1) / fps, n) if n <= max_frames else np.linspace(t0, t1, max_frames)
 
 
+def frame_rows(recording: Recording, times: np.ndarray) -> np.ndarray:
+    """The assessment row shown at each displayed time: the newest at or before it."""
+    table = recording.assessments
+    return np.clip(np.searchsorted(table.t, times, side="right") - 1, 0, len(table) - 1)
+
+
 def recording_frames(recording: Recording, scene: CellScene, times: np.ndarray) -> list[Props]:
     """Scene properties at each displayed time (interpolated robot and bodies, held assessment)."""
     robot = recording.robot
@@ -72,9 +81,23 @@ def recording_frames(recording: Recording, scene: CellScene, times: np.ndarray) 
     bodies = {name: np.column_stack([np.interp(times, b.t, b.position[:, k]) for k in range(3)])
               for name, b in recording.bodies.items()}
     table = recording.assessments
-    rows = np.clip(np.searchsorted(table.t, times, side="right") - 1, 0, len(table) - 1)
+    rows = frame_rows(recording, times)
     return [scene.frame(q[i], {n: p[i] for n, p in bodies.items()}, table.assessment(int(rows[i])))
             for i in range(len(times))]
+
+
+def recording_timeline(recording: Recording, times: np.ndarray) -> Timeline:
+    """The page's timeline and HUDs at the displayed times (time from the first frame, s)."""
+    table = recording.assessments
+    rows = frame_rows(recording, times)
+    flat = table.distances.reshape(len(table), -1)[rows]
+    finite = np.isfinite(flat).any(axis=1)
+    nearest = np.full(len(rows), np.nan)
+    nearest[finite] = np.nanmin(flat[finite], axis=1)
+    t0 = float(times[0])
+    huds = [hud_state(table.assessment(int(r)), t0) for r in rows]
+    return page_timeline(times, t0, nearest, table.d_ha[rows], table.d_ps[rows], table.level[rows],
+                         [table.reason[int(r)] for r in rows], huds)
 
 
 def load_animation(vis: meshcat.Visualizer, recording: Recording, *, config: CellConfig | None = None,
@@ -128,7 +151,9 @@ def play(recording_dir: str | Path, *, config: CellConfig | None = None, fps: fl
     """Load a recording in a new meshcat server on ``host``; print and return where to open it.
     Use the "Animations" controls of the page to play, pause and scrub."""
     recording = read_recording(recording_dir)
-    server = start_server(host, port)
+    page = with_overlay(meshcat_index(), recording_timeline(recording, timeline(recording, fps)),
+                        title=f"CoboGuider - {Path(recording_dir).name}")
+    server = start_server(host, port, page=page)
     try:
         vis = meshcat.Visualizer(zmq_url=server.zmq_url)
         frames = load_animation(vis, recording, config=config, fps=fps, show_tcp_field=show_tcp_field)
@@ -164,8 +189,8 @@ def export_html(recording_dir: str | Path, out_html: str | Path, *, config: Cell
         html = vis.static_html()
     finally:
         server.stop()
-    title = html_text.escape(f"CoboGuider - {Path(recording_dir).name}")
-    html = html.replace("<title>MeshCat</title>", f"<title>{title}</title>", 1)
+    html = with_overlay(html, recording_timeline(recording, timeline(recording, fps, max_frames)),
+                        title=f"CoboGuider - {Path(recording_dir).name}")
     out = Path(out_html)
     out.write_text(html, encoding="utf-8")
     return Export(out, frames, out.stat().st_size, time.perf_counter() - t0)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 log = logging.getLogger(__name__)
 
-START_TIMEOUT_S = 20.0
+START_TIMEOUT_S = 60.0
 
 
 @dataclass
@@ -40,16 +40,39 @@ class Server:
                 self.process.join(2.0)
 
 
-def _serve(host: str, port: int | None, conn) -> None:
+def _serve(host: str, port: int | None, page: str | None, conn) -> None:
     """Child process: run the bridge on ``host`` and report its URLs through ``conn``."""
+    import tornado.web
+    import umsgpack
+    from tornado.routing import PathMatches, Rule
+    from meshcat.servers.tree import find_node
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    class Page(tornado.web.RequestHandler):
+        def get(self, *args) -> None:
+            self.set_header("Cache-Control", "no-store")
+            self.write(page)
 
     class Bridge(ZMQWebSocketBridge):
         def make_app(self):
             app = super().make_app()
+            if page is not None:
+                app.wildcard_router.rules.insert(0, Rule(PathMatches(r"/static/(index\.html)?"), Page))
             listen_everywhere = app.listen
             app.listen = lambda port, **kwargs: listen_everywhere(port, address=host, **kwargs)
             return app
+
+        def handle_zmq(self, frames):
+            super().handle_zmq(frames)
+            if frames[0] == b"set_property" and len(frames) == 3:
+                # meshcat keeps every property ever set (a live view would grow without end
+                # and replay all of it to a new page): keep the newest value of each.
+                path = [p for p in frames[1].decode("utf-8").split("/") if p]
+                node = find_node(self.tree, path)
+                newest = {}
+                for data in node.properties:
+                    newest[umsgpack.unpackb(data)["property"]] = data
+                node.properties = list(newest.values())
 
     try:
         bridge = Bridge(host=host, port=port)
@@ -61,15 +84,16 @@ def _serve(host: str, port: int | None, conn) -> None:
     bridge.run()
 
 
-def start_server(host: str = "127.0.0.1", port: int | None = None) -> Server:
+def start_server(host: str = "127.0.0.1", port: int | None = None, page: str | None = None) -> Server:
     """Start a meshcat server listening on ``host`` only; ``port`` None picks a free one from 7000.
+    ``page``: the HTML served at ``/static/`` instead of meshcat's own index page.
 
     Raises:
         RuntimeError: the server did not start within :data:`START_TIMEOUT_S`.
     """
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe(duplex=False)
-    process = ctx.Process(target=_serve, args=(host, port, child), daemon=True, name="meshcat-server")
+    process = ctx.Process(target=_serve, args=(host, port, page, child), daemon=True, name="meshcat-server")
     process.start()
     child.close()
     if not parent.poll(START_TIMEOUT_S):

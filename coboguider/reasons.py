@@ -1,0 +1,62 @@
+"""What kind of reason an assessment carries: proximity, start-up, stale input, bad input...
+
+The monitor writes a human-readable reason on every assessment (``Assessment.reason``, the
+``reason`` column of ``assessment.csv``). Viewers, plots and summaries show that text as it is
+and add a short category from :func:`reason_kind`, so that a reason added later (a new input
+check, a model check) shows up without changes there: an unknown text is ``OTHER``, a STOP
+whose reason is not proximity is a fail-safe STOP (:func:`is_fail_safe`).
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+
+class ReasonKind(Enum):
+    """Category of a reason; ``value`` is the short label shown to a user."""
+
+    NONE = ""
+    """Nothing to explain (CLEAR)."""
+    PROXIMITY = "proximity"
+    """A body part is inside a link's PSD or HPF."""
+    HOLD = "hysteresis hold"
+    """The level is held after the body left the boundary (hysteresis band, release hold)."""
+    START_UP = "start-up"
+    """No input assessed yet, or not yet valid for the release hold."""
+    STALE = "stale"
+    """A sample is late, missing or the link carrying it is lost."""
+    BAD_INPUT = "bad input"
+    """A sample is malformed, out of range or from a source that is not trusted."""
+    MODEL_CHECK = "model check"
+    """The robot model does not match the controller."""
+    OTHER = "other"
+    """Any other reason (shown as it is)."""
+
+
+_KEYWORDS: tuple[tuple[ReasonKind, tuple[str, ...]], ...] = (
+    (ReasonKind.START_UP, ("starting",)),
+    (ReasonKind.HOLD, ("held ", "hysteresis")),
+    (ReasonKind.MODEL_CHECK, ("model check",)),
+    (ReasonKind.STALE, ("stale", "no robot sample", "no sample of", "data missing", "imu only", "link lost",
+                        "not connected", "never arrived")),
+    (ReasonKind.BAD_INPUT, ("malformed", "not finite", "out of range", "conflicting", "unsigned", "bad input",
+                            "invalid")),
+    (ReasonKind.PROXIMITY, (" psd", " hpf")),
+)
+"""Lower-case fragments of each category, tried in this order (first match wins)."""
+
+
+def reason_kind(reason: str) -> ReasonKind:
+    """The category of a reason text (case-insensitive keywords; ``"clear"`` or empty: NONE)."""
+    text = reason.strip().lower()
+    if text in ("", "clear"):
+        return ReasonKind.NONE
+    for kind, words in _KEYWORDS:
+        if any(w in text for w in words):
+            return kind
+    return ReasonKind.OTHER
+
+
+def is_fail_safe(reason: str) -> bool:
+    """True when a STOP with this reason is a fail-safe STOP (input or start-up), not proximity."""
+    return reason_kind(reason) not in (ReasonKind.PROXIMITY, ReasonKind.HOLD, ReasonKind.NONE)

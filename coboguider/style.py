@@ -1,0 +1,87 @@
+"""One look for every figure and view the project draws: colours, line styles, sizes.
+
+Plain data (no matplotlib import), so that the viewer's page and the plots share it:
+:data:`LEVEL_RGB` for the levels, :data:`LINES` for the curves that appear in several
+figures (nearest distance, TCP-only distance, ``d_ha``, PSD, PDD), :data:`FAIL_SAFE_HATCH`
+for STOPs caused by input or start-up rather than proximity. :func:`use_matplotlib_style`
+applies the sizes to matplotlib.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from coboguider.state import Level
+
+LEVEL_RGB: dict[Level, tuple[int, int, int]] = {
+    Level.CLEAR: (44, 160, 44),
+    Level.WARN: (255, 176, 0),
+    Level.STOP: (214, 39, 40),
+}
+"""Display colour of each level, 8-bit RGB: CLEAR green, WARN amber, STOP red."""
+
+
+@dataclass(frozen=True)
+class Line:
+    """How one kind of curve is drawn everywhere.
+
+    Attributes:
+        label: legend text.
+        colour: ``#rrggbb``.
+        dash: on/off lengths in points; () solid.
+        width_pt: line width, points.
+    """
+
+    label: str
+    colour: str
+    dash: tuple[float, ...]
+    width_pt: float
+
+    @property
+    def matplotlib_dashes(self) -> str | tuple[int, tuple[float, ...]]:
+        """The dash pattern as a matplotlib ``linestyle``."""
+        return "-" if not self.dash else (0, self.dash)
+
+
+LINES: dict[str, Line] = {
+    "distance": Line("nearest distance, whole arm", "#1a1a1a", (), 1.6),
+    "tcp_distance": Line("distance to the TCP (paper's method)", "#1f77b4", (2.0, 2.0), 1.2),
+    "d_ha": Line("d_ha (HPF boundary)", "#b87800", (6.0, 2.0, 1.5, 2.0), 1.3),
+    "psd": Line("PSD (stop boundary)", "#d62728", (5.0, 3.0), 1.3),
+    "pdd": Line("PDD", "#7f7f7f", (1.0, 2.0), 1.3),
+}
+"""Curves shared by the replay plot, the study and reaction-time figures and the viewer's timeline."""
+
+FAIL_SAFE_HATCH = "////"
+"""matplotlib hatch of a fail-safe STOP (input or start-up) over the STOP colour."""
+FONT_PT = 10.0
+TITLE_PT = 12.0
+DPI = 100
+
+
+def level_hex(level: Level) -> int:
+    """The level's colour as a 0xRRGGBB integer (meshcat materials)."""
+    r, g, b = LEVEL_RGB[level]
+    return (r << 16) | (g << 8) | b
+
+
+def level_css(level: Level) -> str:
+    """The level's colour as ``#rrggbb``."""
+    return f"#{level_hex(level):06x}"
+
+
+def level_rgb01(level: Level) -> tuple[float, float, float]:
+    """The level's colour as matplotlib RGB in [0, 1]."""
+    return tuple(c / 255 for c in LEVEL_RGB[level])
+
+
+def use_matplotlib_style() -> None:
+    """Apply the shared sizes to matplotlib (fonts, grid, layout that keeps titles inside)."""
+    import matplotlib
+
+    matplotlib.rcParams.update({
+        "font.size": FONT_PT, "axes.titlesize": TITLE_PT, "axes.labelsize": FONT_PT,
+        "legend.fontsize": FONT_PT - 1, "xtick.labelsize": FONT_PT - 1, "ytick.labelsize": FONT_PT - 1,
+        "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": DPI, "savefig.dpi": DPI,
+        "figure.constrained_layout.use": True, "legend.framealpha": 0.9,
+    })

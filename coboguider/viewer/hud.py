@@ -1,0 +1,46 @@
+"""What the viewer's text panel (HUD) shows at one instant, as plain data for the page's script.
+
+The HUD shows the level word, the assessment's own reason text with its category
+(:func:`coboguider.reasons.reason_kind`: proximity, start-up, stale, bad input, hysteresis
+hold, model check, other), the threatening pair, the time and the pair's numbers. The reason
+is never recomputed here: a reason the monitor adds later shows up as it is.
+"""
+
+from __future__ import annotations
+
+import math
+
+from coboguider.reasons import ReasonKind, reason_kind
+from coboguider.state import Assessment, Level
+
+
+def _number(value: float) -> float | None:
+    """A finite float, or None (JSON has no NaN)."""
+    return float(value) if math.isfinite(value) else None
+
+
+def hud_state(a: Assessment, t0_s: float) -> dict[str, object]:
+    """The HUD's content for assessment ``a``; ``t`` is seconds since ``t0_s``.
+
+    Keys: ``t`` (s), ``level`` (word), ``kind`` (reason category), ``reason`` (the
+    assessment's text), ``body``, ``link``, ``d``, ``d_ps``, ``d_ha`` (m) and ``v_a`` (m/s),
+    None where not finite, and ``ok`` (inputs valid). Bad input shows STOP whatever the level.
+    """
+    ok = bool(a.inputs_ok) and math.isfinite(a.distance)
+    level = a.level if ok else Level.STOP
+    kind = reason_kind(a.reason)
+    if not ok and kind in (ReasonKind.NONE, ReasonKind.PROXIMITY, ReasonKind.HOLD):
+        kind = ReasonKind.BAD_INPUT
+    return {
+        "t": _number(a.t - t0_s),
+        "level": level.name,
+        "kind": kind.value,
+        "reason": a.reason if a.reason else ("bad input" if not ok else ""),
+        "body": a.body if ok else "",
+        "link": a.link if ok else "",
+        "d": _number(a.distance) if ok else None,
+        "d_ps": _number(a.d_ps) if ok else None,
+        "d_ha": _number(a.d_ha) if ok else None,
+        "v_a": _number(a.v_approach) if ok else None,
+        "ok": ok,
+    }

@@ -313,13 +313,15 @@ STOP_BENCH_MODES = ("safeguard_output", "pause", "slider")
 """Reactions timed by :func:`run_stop_bench` (those that leave the cell's program in charge)."""
 
 
-def _sweep_program(path, q0, amplitude_rad: float = 0.3, period_s: float = 8.0):
-    """A program that sweeps the base joint (peak speed ``2 pi amplitude / period``, rad/s)."""
+def sweep_program(path, q0, amplitude_rad: float = 0.3, period_s: float = 8.0):
+    """A program (CSV ``t,q0..q5``) that sweeps the base joint +-``amplitude_rad`` around ``q0``
+    (rad) at the constant speed ``4 amplitude / period`` (rad/s): a triangle, whose turns are
+    no slow-down that could pass for a stop."""
     import numpy as np
 
-    t = np.linspace(0.0, period_s, 401)
+    t = np.linspace(0.0, period_s, 5)
     q = np.tile(np.asarray(q0, dtype=float), (len(t), 1))
-    q[:, 0] += amplitude_rad * np.sin(2 * np.pi * t / period_s)
+    q[:, 0] += amplitude_rad * np.array([0.0, 1.0, 0.0, -1.0, 0.0])
     np.savetxt(path, np.column_stack([t, q]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5", comments="")
     return path
 
@@ -355,7 +357,7 @@ def _stop_run(mode: str, episodes: int, host: str, inside_s: float = 1.5, outsid
         return data.oMi[3].translation + np.array([0.0, 0.0, 0.16]), np.zeros(3)
 
     with tempfile.TemporaryDirectory() as tmp:
-        with EmulatedCell(f"{tmp}/rec", config, motion=hand, trajectory=_sweep_program(f"{tmp}/sweep.csv", q0)) as em:
+        with EmulatedCell(f"{tmp}/rec", config, motion=hand, trajectory=sweep_program(f"{tmp}/sweep.csv", q0)) as em:
             box["loop"] = em.loop
             cell = em.cell
             threading.Timer(3.0 + episodes * period_s, cell.stop).start()
@@ -384,7 +386,7 @@ def _stop_run(mode: str, episodes: int, host: str, inside_s: float = 1.5, outsid
 def run_stop_bench(episodes: int = 10, host: str = "127.0.0.1") -> str:
     """STOP onset (the monitor's first STOP assessment) -> stop command accepted by the
     controller, and -> robot at rest (the first robot sample below the rest speed), per reaction,
-    on the emulated cell whose program sweeps the base at 0.24 rad/s. Baseline in the same run:
+    on the emulated cell whose program sweeps the base at 0.15 rad/s. Baseline in the same run:
     a status request's round trip through the robot link (parent -> child -> reply)."""
     runs = {mode: _stop_run(mode, episodes, host) for mode in STOP_BENCH_MODES}
     ms = 1e-3

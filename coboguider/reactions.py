@@ -44,6 +44,9 @@ WATCH_PERIOD_S = 0.005
 for its release, s."""
 IDLE_PERIOD_S = 0.1
 """... otherwise (it is woken at once by a level change), s."""
+REST_HOLD_S = 0.1
+"""The robot is at rest once every joint has stayed below the rest speed this long (a program's
+turning point, where the joints slow down for a moment, is not a stop), s."""
 
 
 @dataclass
@@ -92,6 +95,7 @@ class RobotReactions:
         self._lock = threading.Lock()
         self._inputs: tuple[Level, bool, float] | None = None  # level, bracelet ok, since when (s)
         self._robot: RobotState | None = None
+        self._rest_start: RobotState | None = None
         self._event = threading.Event()
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="robot-reactions", daemon=True)
@@ -112,11 +116,15 @@ class RobotReactions:
             self._event.set()
 
     def _at_rest(self, now: float) -> RobotState | None:
-        """The newest robot sample if it is fresh and every joint is below the rest speed."""
+        """The first sample of the robot's current rest, once the newest sample is fresh and every
+        joint has stayed below the rest speed for :data:`REST_HOLD_S` (as seen at each look)."""
         r = self._robot
         if r is None or now - r.t > self._stale_s or float(np.max(np.abs(r.qd))) >= self._rest_speed:
+            self._rest_start = None
             return None
-        return r
+        if self._rest_start is None or r.t < self._rest_start.t:
+            self._rest_start = r
+        return self._rest_start if r.t - self._rest_start.t >= REST_HOLD_S else None
 
     def _run(self) -> None:
         state, failed, slider_failed = ReactionState(), False, False
@@ -154,7 +162,7 @@ class RobotReactions:
         ok = True
         if c.kind in ("confirmed", "unconfirmed"):
             if episode is not None and rest is not None:
-                episode.at_rest_t = rest.t
+                episode.at_rest_t = max(rest.t, episode.onset_t)  # at rest since before the onset: 0
             status = self.robot.status()
             if status is not None:
                 row.update(runtime_state=status.runtime_state, safety_mode=status.safety_mode,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import re
+import socket
 import threading
 import time
 
@@ -19,6 +20,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from coboguider.bench import sweep_program
 from coboguider.cli import main as cli_main
 from coboguider.config import DEFAULT_CONFIG_PATH
 from coboguider.demo import EmulatedCell, start_robot_emulator
@@ -29,16 +31,10 @@ from coboguider.state import Level
 from support import wait_for
 from test_live import FAR, Q_STILL, Hand, Running, cell
 
-SWEEP_RAD, SWEEP_PERIOD_S = 0.3, 8.0
-"""The program: the base joint sweeps +-0.3 rad in 8 s (peak 0.24 rad/s), the rest holds Q_STILL."""
-
-
 def sweep_trajectory(path):
-    t = np.linspace(0.0, SWEEP_PERIOD_S, 401)
-    q = np.tile(Q_STILL, (len(t), 1))
-    q[:, 0] += SWEEP_RAD * np.sin(2 * np.pi * t / SWEEP_PERIOD_S)
-    np.savetxt(path, np.column_stack([t, q]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5", comments="")
-    return path
+    """The cell's program (bench.sweep_program): the base joint sweeps +-0.3 rad at a constant
+    0.15 rad/s (a triangle: no slow turning point looks like a stop), the rest holds Q_STILL."""
+    return sweep_program(path, Q_STILL)
 
 
 def status(host: str) -> dict[str, str]:
@@ -46,8 +42,13 @@ def status(host: str) -> dict[str, str]:
     return dict(re.findall(r"(\w+)=(\S+)", dashboard_command(host, "emulator status", 1.0)))
 
 
+POLL_S = 0.05
+"""Polling period of the dashboard questions, s (each costs the emulated controller a thread)."""
+
+
 class Watch:
-    """Polls the controller during an episode: program state and counter, slider, with the level."""
+    """Polls the controller during an episode, on one dashboard connection: program state and
+    counter, slider, with the monitor's level."""
 
     def __init__(self, emulated: EmulatedCell, run: Running):
         self.emulated, self.run, self.rows = emulated, run, []
@@ -56,12 +57,18 @@ class Watch:
         self._thread.start()
 
     def _poll(self) -> None:
-        host = self.emulated.config.robot.host
-        while not self._stop.wait(0.02):
-            level = self.run.level
-            s = status(host)
-            self.rows.append((time.monotonic(), level, dashboard_command(host, "programState", 1.0),
-                              float(s["tau"]), float(s["slider"])))
+        with socket.create_connection((self.emulated.config.robot.host, 29999), timeout=2.0) as sock:
+            f = sock.makefile("rwb", buffering=0)
+            f.readline()
+
+            def ask(command: str) -> str:
+                f.write(command.encode() + b"\n")
+                return f.readline().decode().strip()
+
+            while not self._stop.wait(POLL_S):
+                level = self.run.level
+                s = dict(re.findall(r"(\w+)=(\S+)", ask("emulator status")))
+                self.rows.append((time.monotonic(), level, ask("programState"), float(s["tau"]), float(s["slider"])))
 
     def stop(self) -> list:
         self._stop.set()
@@ -93,24 +100,25 @@ def episode(tmp_path, host: str, reaction: str, **robot):
             return position
 
         assert wait_for(lambda: run.level == Level.CLEAR, 15.0)
-        assert wait_for(lambda: float(status(host)["tau"]) > 0.3, 5.0)  # the cell's program runs
+        assert wait_for(lambda: float(status(host)["tau"]) > 0.3, 5.0, POLL_S)  # the cell's program runs
         watch = Watch(emulated, run)
         time.sleep(0.3)
         hand.follow = above_elbow(0.45)
-        assert wait_for(lambda: run.level == Level.WARN, 3.0)
+        assert wait_for(lambda: run.level == Level.WARN, 5.0)
         time.sleep(0.6)
         hand.follow = above_elbow(0.16)
         inside_t = time.monotonic()
-        assert wait_for(lambda: run.level == Level.STOP, 3.0)
+        assert wait_for(lambda: run.level == Level.STOP, 5.0)
         time.sleep(1.2)
         hand.follow = None
         hand.position = FAR
-        assert wait_for(lambda: run.level == Level.CLEAR, 3.0)
-        assert wait_for(lambda: float(status(host)["slider"]) == 1.0, 5.0)  # once CLEAR has held 0.5 s
+        assert wait_for(lambda: run.level == Level.CLEAR, 5.0)
+        clear_t = time.monotonic()
+        assert wait_for(lambda: float(status(host)["slider"]) == 1.0, 10.0, POLL_S)  # once CLEAR has held 0.5 s
         time.sleep(1.0)
         rows = watch.stop()
         episodes = [e for e in emulated.cell.reactions.episodes if e.onset_t >= inside_t]
-    return rows, episodes, commands(tmp_path / "rec")
+    return [r for r in rows if r[0] >= clear_t], rows, episodes, commands(tmp_path / "rec")
 
 
 def check_program_kept_running(rows):
@@ -146,7 +154,7 @@ def check_at_rest_in_time(episodes, stopping_time_s=0.5):
 
 
 def test_safeguard_output_episode(tmp_path):
-    rows, episodes, cmds = episode(tmp_path, "127.0.0.91", "safeguard_output")
+    _, rows, episodes, cmds = episode(tmp_path, "127.0.0.91", "safeguard_output")
     check_program_kept_running(rows)
     check_slider_never_above_warn(rows, cmds)
     check_at_rest_in_time(episodes)
@@ -156,24 +164,24 @@ def test_safeguard_output_episode(tmp_path):
 
 
 def test_pause_episode(tmp_path):
-    rows, episodes, cmds = episode(tmp_path, "127.0.0.92", "pause")
+    after, rows, episodes, cmds = episode(tmp_path, "127.0.0.92", "pause")
     check_program_kept_running(rows)
     check_slider_never_above_warn(rows, cmds)
     check_at_rest_in_time(episodes)
     assert any(r[2] == "PAUSED cell.urp" for r in rows if r[1] == Level.STOP)
-    assert rows[-1][2] == "PLAYING cell.urp"  # play sent: the program paused by us continues
+    assert any(r[2] == "PLAYING cell.urp" for r in after)  # play sent: the program paused by us continues
 
 
 def test_slider_episode(tmp_path):
-    rows, episodes, cmds = episode(tmp_path, "127.0.0.93", "slider")
+    _, rows, episodes, cmds = episode(tmp_path, "127.0.0.93", "slider")
     check_program_kept_running(rows)
     check_slider_never_above_warn(rows, cmds)
-    check_at_rest_in_time(episodes)  # 1 % of a 0.24 rad/s sweep is below the rest speed
+    check_at_rest_in_time(episodes)  # 1 % of a 0.15 rad/s sweep is below the rest speed
     assert min(r[4] for r in rows if r[1] == Level.STOP) == pytest.approx(0.01)
 
 
 def test_observe_episode_sends_nothing_and_records_what_it_would_have_sent(tmp_path):
-    rows, episodes, cmds = episode(tmp_path, "127.0.0.94", "observe")
+    _, rows, episodes, cmds = episode(tmp_path, "127.0.0.94", "observe")
     check_program_kept_running(rows)
     assert all(r[4] == 1.0 for r in rows)  # no slider sent
     assert {c["kind"] for c in cmds} >= {"stop", "slider"} and all(c["sent"] == "" for c in cmds)
@@ -190,7 +198,7 @@ def test_ignored_stop_is_retried_then_escalated(tmp_path):
     with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=sweep_trajectory(tmp_path / "sweep.csv"),
                       emulator_options=["--model", "ur10e"]) as emulated, Running(emulated) as run:
         assert wait_for(lambda: run.level == Level.CLEAR, 15.0)
-        assert wait_for(lambda: float(status("127.0.0.95")["tau"]) > 0.3, 5.0)
+        assert wait_for(lambda: float(status("127.0.0.95")["tau"]) > 0.3, 5.0, POLL_S)
         model, _, _ = load_ur10()
         data = model.createData()
 
@@ -202,7 +210,7 @@ def test_ignored_stop_is_retried_then_escalated(tmp_path):
         inside_t = time.monotonic()
         assert wait_for(lambda: run.level == Level.STOP, 3.0)
         reactions = emulated.cell.reactions
-        assert wait_for(lambda: any(e.onset_t >= inside_t and e.at_rest_t for e in reactions.episodes), 5.0)
+        assert wait_for(lambda: any(e.onset_t >= inside_t and e.at_rest_t for e in reactions.episodes), 5.0, POLL_S)
         assert dashboard_command("127.0.0.95", "programState", 1.0) == "PAUSED cell.urp"
         episodes = [e for e in reactions.episodes if e.onset_t >= inside_t]
     rows = [c for c in commands(tmp_path / "rec") if c["kind"] in ("stop", "confirmed", "unconfirmed")

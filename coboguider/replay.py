@@ -138,7 +138,7 @@ class MethodRun:
             reasons.append(state.reason)
         levels = np.array(levels, dtype=np.int8)
         valid = np.array([m is None for m in missing])
-        self._accumulate(t, levels, valid, distance, nearest, near_pair, stop_margin, missing, dt)
+        self._accumulate(t, levels, valid, distance, nearest, near_pair, stop_margin, missing, reasons, dt)
         intensity = np.clip((d_ha[rows, pair] - distance[rows, pair]) / np.maximum(d_ha[rows, pair] - d_ps[rows, pair], 1e-9), 0.0, 1.0)
         intensity[levels == Level.STOP] = 1.0
         return {
@@ -157,7 +157,7 @@ class MethodRun:
             "d_ha_all": d_ha,
         }
 
-    def _accumulate(self, t, levels, valid, distance, nearest, near_pair, stop_margin, missing, dt):
+    def _accumulate(self, t, levels, valid, distance, nearest, near_pair, stop_margin, missing, reasons, dt):
         m, s, n_links = self.metrics, self.config.safety, len(self.link_names)
         m.samples += len(t)
         m.valid_samples += int(valid.sum())
@@ -181,10 +181,11 @@ class MethodRun:
         }
         nearest = np.where(valid, nearest, np.inf)
         for kind, active in conditions.items():
-            self._track(kind, t, active, nearest, near_pair, missing)
+            self._track(kind, t, active, nearest, near_pair, missing, reasons)
 
-    def _track(self, kind, t, active, nearest, near_pair, missing):
-        """Open, extend and close the episodes of ``kind`` over a chunk."""
+    def _track(self, kind, t, active, nearest, near_pair, missing, reasons):
+        """Open, extend and close the episodes of ``kind`` over a chunk; an episode's reason is
+        the missing data's, else the level's reason at its start."""
         if kind in self._open and not active[0]:
             self.episodes.append(self._open.pop(kind))
         edges = np.flatnonzero(np.diff(np.concatenate(([0], active.astype(np.int8), [0]))))
@@ -192,7 +193,7 @@ class MethodRun:
         for a, b in zip(edges[::2], edges[1::2]):
             episode = self._open.pop(kind, None) if a == 0 else None
             if episode is None:
-                episode = Episode(kind, float(t[a]), float(t[a]), reason=missing[a] or "")
+                episode = Episode(kind, float(t[a]), float(t[a]), reason=missing[a] or reasons[a])
                 if kind == "WARN":
                     self.metrics.warn_onsets += 1
                 elif kind == "STOP":
@@ -363,7 +364,7 @@ def replay(
         bar = tqdm(total=n, unit="samples", desc="replay")
     envelope = None
     if plot:
-        from coboguider.plots import SeriesEnvelope
+        from coboguider.plots import SeriesEnvelope, fail_safe_stops
 
         envelope = SeriesEnvelope(t0, dt, n, names)
     t_end = t0
@@ -374,8 +375,12 @@ def replay(
             _write_rows(f, c.t, results[primary_name], len(names))
             if envelope is not None:
                 r = results[primary_name]
+                other = results.get("tcp_only") if primary_name == "whole_arm" else None
                 envelope.add(np.where(r["valid"], r["distances"].min(axis=1), np.nan), r["level"],
-                             np.linalg.norm(c.v_body, axis=2))
+                             np.linalg.norm(c.v_body, axis=2), d_ha_m=np.where(r["valid"], r["d_ha"], np.nan),
+                             fail_safe=fail_safe_stops(r["level"], r["reason"]),
+                             tcp_nearest_m=None if other is None else
+                             np.where(other["valid"], other["distances"].min(axis=1), np.nan))
             t_end = float(c.t[-1])
             if bar is not None:
                 bar.update(len(c.t))

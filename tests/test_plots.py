@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from PIL import Image
 from test_viewer import make_recording
 
@@ -29,3 +30,38 @@ def test_distance_plot_band_shows_the_levels(tmp_path):
         checked.add(level)
     assert checked == {Level.CLEAR, Level.STOP}
     assert not np.array_equal(image[y, 5], image[y, int(out.x_of(float(table.t[0])) + 5)])  # band is inside
+
+
+def test_plot_tells_fail_safe_stops_from_proximity_stops_and_starts_at_zero(tmp_path):
+    rec = make_recording(tmp_path / "session")
+    table = read_assessments(rec / "assessment.csv")
+    out = plot_distance(rec, tmp_path / "distance.png", psd_m=0.25, pdd_m=0.4)
+    assert out.t_range_s[0] == 0.0 and out.t0_s == float(table.t[0])
+    assert {"STOP, proximity", "STOP, fail-safe (input / start-up)", "CLEAR", "WARN"} <= set(out.legend)
+    assert any(label.startswith("d_ha") for label in out.legend) and any("PSD" in label for label in out.legend)
+    image = np.asarray(Image.open(out.path).convert("RGB"), dtype=int)
+    _, top, _, bottom = out.band_px
+    rows = slice(int(top) + 2, int(bottom) - 1)
+    start_up = np.flatnonzero([r.startswith("starting") for r in table.reason])
+    proximity = np.flatnonzero([r.endswith("PSD") and lv == Level.STOP for r, lv in zip(table.reason, table.level)])
+    assert len(start_up) >= 5 and len(proximity) >= 5
+
+    def strip(i0: int, i1: int) -> np.ndarray:
+        x0, x1 = int(out.x_of(float(table.t[i0]))) + 2, int(out.x_of(float(table.t[i1]))) - 2
+        return image[rows, x0:x1].reshape(-1, 3)
+
+    red = np.array(LEVEL_RGB[Level.STOP])
+    fail_safe, near = strip(start_up[0], start_up[-1]), strip(proximity[0], proximity[-1])
+    assert (np.abs(near - red).max(axis=1) <= 3).mean() > 0.95  # proximity STOP: plain red
+    assert (np.abs(fail_safe - red).max(axis=1) <= 3).mean() < 0.8  # fail-safe STOP: striped
+    assert (fail_safe.min(axis=1) > 200).mean() > 0.1  # the white stripes
+
+
+def test_a_still_hand_draws_a_readable_speed_axis(tmp_path):
+    from coboguider.plots import DistanceSeries, plot_series
+
+    t = np.arange(100) * 0.01
+    series = DistanceSeries(t + 1.75e9, np.full(100, 0.8), np.zeros(100, dtype=int), {"hand": (t + 1.75e9, np.zeros(100))})
+    out = plot_series(series, tmp_path / "still.png", psd_m=0.25, pdd_m=0.4)
+    assert out.t_range_s[0] == 0.0 and out.t_range_s[1] == pytest.approx(1.0)
+    assert "STOP, fail-safe (input / start-up)" in out.legend

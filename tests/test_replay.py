@@ -97,6 +97,10 @@ def test_summary_has_both_methods_and_every_parameter(recording, tmp_path):
     breaches = [e for e in events if e["method"] == "whole_arm" and e["kind"] == "PSD_BREACH"]
     assert len(breaches) == whole["psd_breaches"] > 0
     assert all(float(e["min_distance_m"]) < 0.25 for e in breaches)
+    assert events and all(e["reason"] for e in events), [e for e in events if not e["reason"]]
+    first_stop = next(e for e in events if e["kind"] == "STOP" and e["method"] == "whole_arm")
+    assert first_stop["reason"].startswith("starting")  # the start-up STOP says so
+    assert all("PSD" in e["reason"] for e in breaches)
 
 
 def test_mocap_gap_is_missing_data_and_stop(tmp_path):

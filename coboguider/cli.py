@@ -229,15 +229,37 @@ def _view(args: argparse.Namespace) -> int:
 
 def _add_view_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--view", action="store_true", help="show the fields live in meshcat (a browser page)")
-    p.add_argument("--view-host", default="127.0.0.1", help="address meshcat listens on (default loopback only)")
+    p.add_argument("--view-host", default="127.0.0.1", help="address meshcat listens on (loopback only by default)")
+
+
+class DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Adds "(default: X)" to an option's help unless it has no default (None, an off flag) or
+    its help already says what the default is."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
+class CommandParser(argparse.ArgumentParser):
+    """An argument parser whose ``--help`` shows every option's default (its subcommands' too)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", DefaultsFormatter)
+        super().__init__(*args, **kwargs)
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from coboguider import __version__
     from coboguider.io.mocap_keys import DEFAULT_KEY_ID
 
-    parser = argparse.ArgumentParser(prog="coboguider", description=__doc__)
+    parser = CommandParser(prog="coboguider", description="CoboGuider: a whole-arm Haptic Potential Field "
+                           "safety monitor for human-robot collaboration (a warning layer on top of the "
+                           "robot's certified safety functions, not one of them).")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    commands = parser.add_subparsers(dest="command", required=True)
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=CommandParser)
     bench = commands.add_parser("bench", help="time the monitor step against its baselines")
     bench.add_argument("--samples", type=int, default=5000, help="random samples per variant")
     bench.add_argument("--seed", type=int, default=0)
@@ -282,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--html", help="write a self-contained HTML page instead of serving")
     view.add_argument("--config", help="cell configuration TOML (default: embedded defaults)")
     view.add_argument("--fps", type=float, default=30.0, help="animation frames per second")
-    view.add_argument("--view-host", default="127.0.0.1", help="address meshcat listens on (default loopback only)")
+    view.add_argument("--view-host", default="127.0.0.1", help="address meshcat listens on (loopback only by default)")
     view.set_defaults(func=_view)
     rp = commands.add_parser("replay", help="run the monitor over recorded traces")
     rp.add_argument("robot", help="robot trace CSV (ur_rtde recorder or timestamp,q0..q5[,qd0..qd5]), "

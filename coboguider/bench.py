@@ -124,9 +124,9 @@ _REPLAY_RUN = """
 import json, resource, sys, time
 import numpy as np
 from coboguider.config import CellConfig
-from coboguider.kinematics.ur10 import load_ur10
+from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay
-load_ur10()  # start-up (imports, the robot model) is not counted
+load_robot(CellConfig().robot.model)  # start-up (imports, the robot model) is not counted
 folder, mode = sys.argv[1], sys.argv[2]
 t0 = time.perf_counter()
 if mode == "floor":  # the C++ calls of the whole-arm query alone, on the same joint trace
@@ -134,7 +134,7 @@ if mode == "floor":  # the C++ calls of the whole-arm query alone, on the same j
     from coboguider.io.traces import open_robot_trace
     from coboguider.kinematics.distances import WholeArmQuery
     query = WholeArmQuery(CellConfig().robot, (0.05,))
-    centre = np.array([[0.5, 0.2, 1.0]])
+    centre = np.array([[-0.5, -0.2, 1.0]])
     q = np.concatenate([c[1] for c in open_robot_trace(folder + "/robot.csv").chunks()])
     t0 = time.perf_counter()
     for row in q:

@@ -59,10 +59,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from coboguider.config import CellConfig, ConfigError, load_config
+from coboguider.config import CellConfig, ConfigError, RobotConfig, load_config
 from coboguider.haptics import HapticCue
 from coboguider.io.durable_csv import DurableCsv
-from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
+from coboguider.kinematics.robot_models import load_robot
+from coboguider.kinematics.ur10 import FLANGE_FRAME
 from coboguider.sim import HAPTIC, Feedback, quintic
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
@@ -100,14 +101,15 @@ class IKResult:
 
 
 class ArmKinematics:
-    """UR10 forward and inverse kinematics of the TCP (``tcp_xyz_m`` in ``tool0``), Pinocchio.
+    """Forward and inverse kinematics of the TCP (``tcp_xyz_m`` in ``tool0``), Pinocchio, in ``base``.
 
     Args:
         tcp_xyz_m: tool centre point in the flange frame ``tool0``, m.
+        model: the robot model (``[robot] model``).
     """
 
-    def __init__(self, tcp_xyz_m: Sequence[float] = (0.0, 0.0, 0.0)):
-        model, _, _ = load_ur10()
+    def __init__(self, tcp_xyz_m: Sequence[float] = (0.0, 0.0, 0.0), model: str = RobotConfig.model):
+        model, _, _ = load_robot(model)
         flange = model.getFrameId(FLANGE_FRAME)
         parent = model.frames[flange]
         placement = parent.placement * pin.SE3(np.eye(3), np.asarray(tcp_xyz_m, dtype=float))
@@ -684,7 +686,7 @@ class Session:
         self.observer = observer or Observer()
         config: CellConfig = cell.config
         self.safety = config.safety
-        self.kinematics = ArmKinematics(config.robot.tcp_xyz_m)
+        self.kinematics = ArmKinematics(config.robot.tcp_xyz_m, config.robot.model)
         loop = cell.loop
         self.watch = Stopwatch(loop.recorder, config.bodies[0].name, config.safety.hand_speed_threshold_m_s)
         loop.recorder = self.watch
@@ -902,7 +904,7 @@ class DemoHand:
     def __init__(self, rest_m: Sequence[float], feedback: Feedback = HAPTIC, seed: int = 0,
                  threshold_m_s: float = 0.1, tremor_m: float = 0.002, tremor_hz: float = 3.0,
                  jitter_m: float = 0.03, withdraw_m: float = 0.3, withdraw_s: float = 0.35,
-                 direction: Sequence[float] = (1.0, 0.0, 0.0), come_back_s: float = 1.0):
+                 direction: Sequence[float] = (-1.0, 0.0, 0.0), come_back_s: float = 1.0):
         self.rest_m = np.asarray(rest_m, dtype=float)
         self.feedback, self.threshold_m_s = feedback, threshold_m_s
         self._rng = np.random.default_rng(seed)
@@ -1104,7 +1106,7 @@ def demo_config(config: CellConfig, host: str) -> CellConfig:
     return dataclasses.replace(config, robot=robot, mocap=mocap)
 
 
-DEMO_HAND_M = (0.70, 0.10, 0.10)
+DEMO_HAND_M = (-0.70, -0.10, 0.10)
 """Where the simulated hand rests, base frame, m (in front of the robot, above the bench)."""
 DEMO_START_ABOVE_M = 0.62
 """The demo robot's start pose: TCP this far above the resting hand, tool down, m."""
@@ -1120,7 +1122,7 @@ def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: s
 
     folder = Path(folder)
     config = demo_config(config, host)
-    kin = ArmKinematics(config.robot.tcp_xyz_m)
+    kin = ArmKinematics(config.robot.tcp_xyz_m, config.robot.model)
     start = kin.solve(np.asarray(DEMO_HAND_M) + [0.0, 0.0, DEMO_START_ABOVE_M], np.asarray(DEMO_SEED_Q))
     if not start.success:
         raise RuntimeError(f"no IK solution for the demo start pose (error {start.position_error_m:.4f} m)")

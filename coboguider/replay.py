@@ -37,10 +37,13 @@ from coboguider.config import CellConfig
 from coboguider.io.recording import (
     ASSESSMENT_FILE,
     BODIES_FILE,
+    FRAME,
     ROBOT_FILE,
     assessment_block,
     assessment_header,
     assessment_rows,
+    recording_frame,
+    to_base,
 )
 from coboguider.io.traces import (
     Resampler,
@@ -247,7 +250,7 @@ def time_base(robot: TraceSource) -> tuple[float, float, int]:
 
 
 def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: CellConfig, *,
-                 mocap_frame: bool = False, chunk: int = CHUNK) -> Iterator[GridChunk]:
+                 mocap_frame: bool = False, body_frame: str = FRAME, chunk: int = CHUNK) -> Iterator[GridChunk]:
     """The inputs on the monitor's time base, ``chunk`` steps at a time (memory does not grow
     with the recording). A step in a gap longer than ``stale_limit_s`` of a trace, or outside
     it, is missing data.
@@ -255,8 +258,11 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
     Args:
         robot, bodies: the traces (every configured body part must be in ``bodies``).
         mocap_frame: body traces are in the mocap frame; apply the configured transform.
+        body_frame: otherwise the frame of the body traces (``base_link`` for old recordings:
+            converted to ``base``).
     """
     names = tuple(b.name for b in config.bodies)
+    axes = to_base(body_frame)
     stale = config.safety.stale_limit_s
     t0, period, n = time_base(robot)
     robot_at = Resampler(robot, stale)
@@ -271,6 +277,8 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
             x, v, gap = body_at[name].at(t)
             if mocap_frame:
                 x, v = x @ rotation.T + translation, v @ rotation.T
+            elif body_frame != FRAME:
+                x, v = x * axes, v * axes
             positions.insert(0, x)
             velocities.insert(0, v)
             for i in np.flatnonzero(gap):
@@ -368,9 +376,10 @@ def replay(
 
         envelope = SeriesEnvelope(t0, dt, n, names)
     t_end = t0
+    body_frame = recording_frame(next(iter(bodies.values())).source.parent)
     with open(out / ASSESSMENT_FILE, "w", newline="") as f:
         f.write(",".join(header) + "\n")
-        for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame):
+        for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame, body_frame=body_frame):
             results = {k: r.process(c.t, c.q, c.qd, c.centres, c.v_body, c.missing, dt) for k, r in runs.items()}
             _write_rows(f, c.t, results[primary_name], len(names))
             if envelope is not None:
@@ -395,6 +404,7 @@ def replay(
         plot_series(envelope.series(), out / "distance.png", psd_m=config.safety.psd_m, pdd_m=config.safety.pdd_m)
     summary = _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame,
                        (t0, dt, n))
+    summary["frame"] = _frame_note("mocap (configured transform applied)" if mocap_frame else body_frame)
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
     return summary
 
@@ -463,6 +473,13 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
     }
 
 
+def _frame_note(frame: str) -> str:
+    """What the outputs say about the frame of the body positions they were given."""
+    if frame == FRAME or frame.startswith("mocap"):
+        return frame
+    return f"{frame} (an old recording made before frames were stated): converted to {FRAME}"
+
+
 def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str | Path) -> dict:
     """Re-run a live recording's monitor steps exactly as they happened.
 
@@ -482,6 +499,8 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
     out.mkdir(parents=True, exist_ok=True)
     robot = read_robot_trace(recording / ROBOT_FILE)
     bodies = read_body_traces(recording / BODIES_FILE)
+    frame = recording_frame(recording)
+    axes = to_base(frame)
     names = tuple(b.name for b in config.bodies)
     robot_at = {t: i for i, t in enumerate(robot.t.tolist())}
     body_at = {n: {t: i for i, t in enumerate(bodies[n].t.tolist())} for n in names if n in bodies}
@@ -504,7 +523,7 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
                 j = body_at.get(n, {}).get(float(cell)) if cell else None
                 if j is not None:
                     b = bodies[n]
-                    used[n] = BodyState(n, b.t[j], b.position[j], b.velocity[j])
+                    used[n] = BodyState(n, b.t[j], b.position[j] * axes, b.velocity[j] * axes)
             missing += (row["robot_t_s"] != "" and state is None) + sum(
                 1 for n in names if row.get(f"t_{n}_s") and n not in used)
             a = monitor.step(state, used, now)
@@ -523,6 +542,7 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
         "first_mismatches": mismatches[:20],
         "max_distance_difference_m": worst,
         "samples_not_found": missing,
+        "frame": _frame_note(frame),
         "parameters": dataclasses.asdict(config),
     }
     (out / "comparison.json").write_text(json.dumps(_jsonable(comparison), indent=2, sort_keys=True) + "\n")

@@ -18,7 +18,7 @@ Run::
 
     python -m coboguider.sim --out DIR [--duration 20] [--seed 0] [--feedback haptic]
 
-Units: SI (m, s, rad, m/s, rad/s); positions in the robot base frame (``base_link``).
+Units: SI (m, s, rad, m/s, rad/s); positions in the controller's ``base`` frame.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ import pinocchio as pin
 from coboguider.config import CellConfig, RobotConfig, load_config
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
-from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
+from coboguider.kinematics.robot_models import load_robot
+from coboguider.kinematics.ur10 import FLANGE_FRAME
 from coboguider.monitor import Monitor
 from coboguider.state import BodyState, Level, RobotState
 
@@ -49,11 +50,11 @@ HAND = "hand"
 """Body part name of the simulated hand (the cell configuration must track exactly this part)."""
 
 WAYPOINTS_RAD: dict[str, tuple[float, ...]] = {
-    "home": (-0.373, -2.013, 2.168, -1.725, -1.571, -1.944),  # TCP ~ (0.45, 0.00, 0.50) m
-    "tray_up": (1.22, -1.363, 1.882, -2.09, -1.571, -0.351),  # TCP ~ (0.10, 0.75, 0.35) m
-    "tray": (1.22, -1.137, 2.015, -2.449, -1.571, -0.351),  # TCP ~ (0.10, 0.75, 0.15) m
-    "drop_up": (-0.019, -1.351, 1.867, -2.087, -1.571, -1.589),  # TCP ~ (0.75, 0.15, 0.35) m
-    "drop": (-0.019, -1.085, 2.007, -2.493, -1.571, -1.589),  # TCP ~ (0.75, 0.15, 0.12) m
+    "home": (-0.373, -2.013, 2.168, -1.725, -1.571, -1.944),  # TCP ~ (-0.45, 0.00, 0.50) m
+    "tray_up": (1.22, -1.363, 1.882, -2.09, -1.571, -0.351),  # TCP ~ (-0.10, -0.75, 0.35) m
+    "tray": (1.22, -1.137, 2.015, -2.449, -1.571, -0.351),  # TCP ~ (-0.10, -0.75, 0.15) m
+    "drop_up": (-0.019, -1.351, 1.867, -2.087, -1.571, -1.589),  # TCP ~ (-0.75, -0.15, 0.35) m
+    "drop": (-0.019, -1.085, 2.007, -2.493, -1.571, -1.589),  # TCP ~ (-0.75, -0.15, 0.12) m
 }
 """Taught joint waypoints, rad (URDF joint order), found by IK for a tool pointing down."""
 
@@ -71,9 +72,9 @@ CYCLE: tuple[tuple[str, str, str, float], ...] = (
 )
 """The part-supply cycle: (segment name, from waypoint, to waypoint, duration s); 9 s in all."""
 
-ASSEMBLY_POINT_M = (0.85, -0.25, 0.05)
+ASSEMBLY_POINT_M = (-0.85, 0.25, 0.05)
 """Where the worker's hand assembles on the bench, base frame, m."""
-DROP_POINT_M = (0.75, 0.15, 0.05)
+DROP_POINT_M = (-0.75, -0.15, 0.05)
 """Where the worker picks a delivered part up (on the bench under the drop pose), m."""
 SHELF_OFFSET_M = (0.0, 0.0, 0.30)
 """The overhead shelf point: this far from the elbow at the middle of the transfer, m."""
@@ -138,10 +139,11 @@ class RobotProgram:
         waypoints_rad: waypoint name -> joint positions, rad.
         cycle: (segment, from, to, duration s) rows; a row with from == to is a dwell.
             The cycle must end where it starts.
+        model: the robot model (``[robot] model``) whose kinematics place the arm.
     """
 
     def __init__(self, waypoints_rad: dict[str, Sequence[float]] = WAYPOINTS_RAD,
-                 cycle: Sequence[tuple[str, str, str, float]] = CYCLE):
+                 cycle: Sequence[tuple[str, str, str, float]] = CYCLE, model: str = RobotConfig.model):
         if cycle[0][1] != cycle[-1][2]:
             raise ValueError(f"cycle must end where it starts: {cycle[0][1]!r} != {cycle[-1][2]!r}")
         self.waypoints_rad = {k: np.asarray(v, dtype=float) for k, v in waypoints_rad.items()}
@@ -155,7 +157,7 @@ class RobotProgram:
         self.period_s = t
         """Cycle length, s."""
         self._starts = [s.t0_s for s in self._segments]
-        self._model, _, _ = load_ur10()
+        self._model, _, _ = load_robot(model)
         self._data = self._model.createData()
 
     def segment(self, name: str) -> tuple[float, float]:
@@ -627,7 +629,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResu
     truth_path = out / "truth.json"
     if truth_path.exists():
         raise FileExistsError(f"{truth_path} exists: a recording is never overwritten")
-    program = RobotProgram()
+    program = RobotProgram(model=config.robot.model)
     hand = HandModel(program, sim.seed, sim.feedback_model(), sim.impatient_probability, sim.shelf_every)
     shelf = shelf_geometry(program, config.robot, config.bodies[0].radius_m)
     monitor = Monitor(config)

@@ -111,7 +111,7 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
              report_s: float = 60.0, progress: Callable[[str], None] | None = print) -> SoakResult:
     """Run the emulated cell for ``minutes`` and measure (see the module doc)."""
     folder = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="coboguider-soak-")) / "rec"
-    hand = circle(center_m=(0.7, 0.1, 0.4), radius_m=0.35, frequency_hz=0.1)  # through CLEAR, WARN, STOP
+    hand = circle(center_m=(-0.7, -0.1, 0.4), radius_m=0.35, frequency_hz=0.1)  # through CLEAR, WARN, STOP
     with EmulatedCell(folder, demo_config(host), motion=hand, auto_resume=True, bracelet_process=True,
                       session={"kind": "soak", "minutes": minutes}) as emulated:
         cell, loop = emulated.cell, emulated.loop

@@ -1,7 +1,7 @@
 """State that flows through CoboGuider: sources -> monitor -> sinks.
 
 All quantities are SI: metres, seconds, radians. Positions and velocities are
-expressed in the robot base frame (``base_link`` of the UR10 URDF) unless a
+expressed in the controller's ``base`` frame (z up, as on the pendant) unless a
 name says otherwise. Times are seconds on the monitor's clock (``time.monotonic``
 in a live run, the trace's own time base in a replay).
 """

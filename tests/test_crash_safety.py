@@ -42,7 +42,7 @@ from coboguider.demo import EmulatedCell, demo_config
 from coboguider.io.emulators.mocap_sender import circle
 
 folder, host = sys.argv[1], sys.argv[2]
-with EmulatedCell(folder, demo_config(host), motion=circle((0.7, 0.1, 0.4), 0.35, 0.2)) as emulated:
+with EmulatedCell(folder, demo_config(host), motion=circle((-0.7, -0.1, 0.4), 0.35, 0.2)) as emulated:
     print("ready", flush=True)
     emulated.cell.run(60.0)
 """

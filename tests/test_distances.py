@@ -1,6 +1,6 @@
 """Whole-arm distance queries against independent references.
 
-- pybullet's getClosestPoints on the same URDF (an independent engine);
+- pybullet's getClosestPoints on the same URDF (an independent engine), placed in ``base``;
 - coal's exact distance to the original (non-convex) meshes;
 - finite differences of the body-fixed witness point for the velocities.
 """
@@ -12,9 +12,12 @@ import pytest
 
 from coboguider.config import UR10_LINKS, RobotConfig, ToolShape
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
-from coboguider.kinematics.ur10 import JOINT_NAMES, load_ur10
+from coboguider.kinematics.robot_models import BASE_LINK_IN_BASE, load_robot
+from coboguider.kinematics.ur10 import JOINT_NAMES, load_urdf
 
 RADIUS = 0.05
+ROBOT = RobotConfig(model="ur10")
+"""The model whose meshes the URDF (and so pybullet) has."""
 
 
 def random_samples(n, seed, query):
@@ -34,11 +37,11 @@ def random_samples(n, seed, query):
 
 @pytest.fixture(scope="module")
 def query():
-    return WholeArmQuery(RobotConfig(), (RADIUS,))
+    return WholeArmQuery(ROBOT, (RADIUS,))
 
 
 def test_joint_order_is_the_controllers():
-    model, _, _ = load_ur10()
+    model, _, _ = load_urdf()
     assert tuple(model.names[1:]) == JOINT_NAMES
 
 
@@ -60,7 +63,7 @@ def test_distances_agree_with_pybullet(query):
 
 
 def test_hull_distance_never_exceeds_mesh_distance(query):
-    model, collision, _ = load_ur10()
+    model, collision, _ = load_urdf()  # the meshes themselves, world = base_link
     data = model.createData()
     meshes = {g.name[:-2]: g for g in collision.geometryObjects if g.name[:-2] in UR10_LINKS}
     sphere = coal.Sphere(RADIUS)
@@ -69,7 +72,7 @@ def test_hull_distance_never_exceeds_mesh_distance(query):
         pin.forwardKinematics(model, data, q)
         for k, link in enumerate(UR10_LINKS):
             g = meshes[link]
-            placement = data.oMi[g.parentJoint] * g.placement
+            placement = BASE_LINK_IN_BASE * data.oMi[g.parentJoint] * g.placement
             result = coal.DistanceResult()
             coal.distance(
                 g.geometry,
@@ -95,7 +98,7 @@ def test_body_inside_a_link_has_non_positive_distance(query):
 
 
 def test_witness_velocities_match_finite_differences(query):
-    model, _, _ = load_ur10()
+    model, _, _ = load_robot(ROBOT.model)
     data = model.createData()
     rng = np.random.default_rng(3)
     dt, worst = 1e-6, 0.0
@@ -115,9 +118,9 @@ def test_witness_velocities_match_finite_differences(query):
 
 def test_tool_is_a_monitored_link():
     tool = ToolShape("cylinder", (0.04, 0.2), (0.0, 0.0, 0.1))
-    q_with = WholeArmQuery(RobotConfig(tool=tool), (RADIUS,))
+    q_with = WholeArmQuery(RobotConfig(model="ur10", tool=tool), (RADIUS,))
     assert q_with.link_names[-1] == "tool"
-    model, _, _ = load_ur10()
+    model, _, _ = load_robot(ROBOT.model)
     data = model.createData()
     q = np.array([0.0, -1.2, 1.4, -1.6, -1.57, 0.0])
     pin.framesForwardKinematics(model, data, q)
@@ -129,8 +132,8 @@ def test_tool_is_a_monitored_link():
 
 
 def test_tcp_query_is_point_distance_less_radius():
-    tcp = TcpQuery(RobotConfig(tcp_xyz_m=(0.0, 0.0, 0.1)), (RADIUS,))
-    model, _, _ = load_ur10()
+    tcp = TcpQuery(RobotConfig(model="ur10", tcp_xyz_m=(0.0, 0.0, 0.1)), (RADIUS,))
+    model, _, _ = load_robot(ROBOT.model)
     data = model.createData()
     q, qd = np.array([0.2, -1.0, 1.0, -1.0, 0.5, 0.0]), np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
     pin.framesForwardKinematics(model, data, q)

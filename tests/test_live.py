@@ -24,7 +24,7 @@ from coboguider.io.mocap import MocapSample, Reason, encode_datagram
 from coboguider.io.mocap_keys import new_key_ring
 from coboguider.io.robot import dashboard_command
 from coboguider.kinematics.distances import WholeArmQuery
-from coboguider.kinematics.ur10 import load_ur10
+from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay, replay_as_recorded
 from coboguider.state import Level
 from support import wait_for
@@ -67,7 +67,7 @@ def static_trajectory(path, q=Q_STILL):
 
 def point_at_distance(q, target_m, direction=(0.0, 0.0, 1.0)):
     """A hand centre above the elbow of configuration q whose nearest-link distance is target_m."""
-    model, _, _ = load_ur10()
+    model, _, _ = load_robot(CellConfig().robot.model)
     data = model.createData()
     pin.forwardKinematics(model, data, q)
     elbow = data.oMi[model.getJointId("elbow_joint")].translation.copy()
@@ -126,7 +126,7 @@ def test_psd_breach_stops_the_emulated_robot_and_the_bracelet_shows_stop(tmp_pat
         loop = emulated.loop
         assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
         assert wait_for(lambda: np.abs(loop._robot.qd).max() > 0.05, DEADLINE_S)  # the robot program is running
-        model, _, _ = load_ur10()
+        model, _, _ = load_robot(CellConfig().robot.model)
         data = model.createData()
 
         def near_elbow():  # 10 cm above the moving elbow: inside the PSD

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from coboguider.config import CellConfig, UR10_LINKS
-from coboguider.kinematics.ur10 import load_ur10
+from coboguider.kinematics.robot_models import load_robot
 from coboguider.monitor import Monitor
 from coboguider.state import BodyState, Level, RobotState
 
@@ -16,7 +16,7 @@ DT = 0.002
 
 
 def elbow_position(q=Q):
-    model, _, _ = load_ur10()
+    model, _, _ = load_robot(CellConfig().robot.model)
     data = model.createData()
     pin.forwardKinematics(model, data, q)
     return data.oMi[model.getJointId("elbow_joint")].translation.copy()

@@ -27,7 +27,7 @@ def joint_motion(t):
     return q, qd
 
 
-def make_recording(folder: Path, duration_s=4.0, rate_hz=500.0, hand=(0.5, 0.2, 1.0), gap=None) -> Path:
+def make_recording(folder: Path, duration_s=4.0, rate_hz=500.0, hand=(-0.5, -0.2, 1.0), gap=None) -> Path:
     """robot.csv + bodies.csv: a swinging arm and a hand at a fixed place (optionally a mocap gap)."""
     folder.mkdir(parents=True, exist_ok=True)
     t = np.arange(int(duration_s * rate_hz)) / rate_hz
@@ -58,7 +58,7 @@ def test_replay_matches_the_live_monitor_sample_by_sample(recording, tmp_path):
     rows = read_assessment(tmp_path / "assessment.csv")
     robot = read_robot_trace(recording / "robot.csv")
     monitor = Monitor(config)
-    hand = np.array([0.5, 0.2, 1.0])
+    hand = np.array([-0.5, -0.2, 1.0])
     levels = set()
     for i, row in enumerate(rows):
         t = float(row["t_s"])
@@ -104,7 +104,7 @@ def test_summary_has_both_methods_and_every_parameter(recording, tmp_path):
 
 
 def test_mocap_gap_is_missing_data_and_stop(tmp_path):
-    rec = make_recording(tmp_path / "rec", hand=(0.9, -0.6, 0.9), gap=(2.0, 2.3))
+    rec = make_recording(tmp_path / "rec", hand=(-0.9, 0.6, 0.9), gap=(2.0, 2.3))
     summary = replay(rec / "robot.csv", rec / "bodies.csv", CellConfig(), tmp_path / "out")
     events = list(csv.DictReader(open(tmp_path / "out" / "events.csv")))
     missing = [e for e in events if e["kind"] == "MISSING_DATA" and e["method"] == "whole_arm"]
@@ -214,3 +214,17 @@ def test_long_replay_plot_keeps_every_close_call_and_stop(recording, tmp_path):
     assert summary["metrics"]["whole_arm"]["stop_onsets"] > 0
     red = np.all(np.abs(image - LEVEL_RGB[Level.STOP]) <= 3, axis=2)
     assert red.sum() > 100  # the STOP episodes show in the level band
+
+
+def test_an_old_recording_in_base_link_replays_converted_to_base(tmp_path):
+    old = make_recording(tmp_path / "old", duration_s=1.0, hand=(0.5, 0.2, 1.0))  # base_link: (-0.5, -0.2, 1) in base
+    (old / "session.json").write_text(json.dumps({"kind": "cell"}))  # no "frame": made before frames were stated
+    new = make_recording(tmp_path / "new", duration_s=1.0, hand=(-0.5, -0.2, 1.0))
+    (new / "session.json").write_text(json.dumps({"kind": "cell", "frame": "base"}))
+    config = CellConfig()
+    old_summary = replay(old / "robot.csv", old / "bodies.csv", config, tmp_path / "old-out", baseline=False)
+    new_summary = replay(new / "robot.csv", new / "bodies.csv", config, tmp_path / "new-out", baseline=False)
+    assert old_summary["frame"].startswith("base_link (an old recording") and "converted to base" in old_summary["frame"]
+    assert new_summary["frame"] == "base"
+    assert old_summary["metrics"] == new_summary["metrics"]
+    assert (tmp_path / "old-out" / "assessment.csv").read_text() == (tmp_path / "new-out" / "assessment.csv").read_text()

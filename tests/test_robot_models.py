@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from coboguider.kinematics.robot_models import E_SERIES_MARGIN_M, load_robot
-from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
+from coboguider.kinematics.ur10 import FLANGE_FRAME, load_urdf
 from coboguider.kinematics.ur_models import MODELS, dh_flange_pose
 
 # UR's published DH tables ("DH parameters for calculations of kinematics and dynamics"),
@@ -73,7 +73,7 @@ def test_world_is_base_and_base_link_is_turned_by_pi():
     np.testing.assert_allclose(base.homogeneous, np.eye(4), atol=1e-12)
     np.testing.assert_allclose(base_link.rotation, np.diag([-1.0, -1.0, 1.0]), atol=1e-12)
     # The URDF as shipped: the same flange in base_link is (-x, -y, z) of the one in base.
-    urdf, _, _ = load_ur10()
+    urdf, _, _ = load_urdf()
     urdf_data = urdf.createData()
     q = np.array([0.4, -1.0, 1.2, -0.5, 0.8, 0.1])
     pin.framesForwardKinematics(urdf, urdf_data, q)

@@ -14,7 +14,7 @@ import pytest
 from coboguider.config import BodyPart, CellConfig, RobotConfig
 from coboguider.io.emulators.ur_controller import UR10_SPEED_LIMITS_RAD_S, load_trajectory_csv
 from coboguider.io.traces import read_body_traces, read_robot_trace
-from coboguider.kinematics.ur10 import load_ur10
+from coboguider.kinematics.robot_models import load_robot
 from coboguider.monitor import Monitor
 from coboguider.sim import (
     WITHDRAW_S,
@@ -100,11 +100,11 @@ def test_quintic_meets_its_boundary_conditions():
 
 
 def test_program_visits_the_waypoints_with_the_tool_down(program):
-    model, _, _ = load_ur10()
+    model, _, _ = load_robot("ur10")  # the waypoints were taught on a UR10 (CB3)
     data = model.createData()
     tool = model.getFrameId("tool0")
-    expected_tcp = {"home": (0.45, 0.0, 0.5), "tray_up": (0.1, 0.75, 0.35), "tray": (0.1, 0.75, 0.15),
-                    "drop_up": (0.75, 0.15, 0.35), "drop": (0.75, 0.15, 0.12)}
+    expected_tcp = {"home": (-0.45, 0.0, 0.5), "tray_up": (-0.1, -0.75, 0.35), "tray": (-0.1, -0.75, 0.15),
+                    "drop_up": (-0.75, -0.15, 0.35), "drop": (-0.75, -0.15, 0.12)}
     reached = {"home": "to_tray_up", "tray": "grip", "drop": "release", "tray_up": "transfer",
                "drop_up": "descend_drop"}
     for name, segment in reached.items():
@@ -135,7 +135,7 @@ def test_trajectory_csv_plays_in_the_controller_emulator(program, tmp_path):
 
 
 def test_shelf_reach_is_near_the_elbow_and_far_from_the_tcp(program):
-    model, _, _ = load_ur10()
+    model, _, _ = load_robot(CellConfig().robot.model)
     data = model.createData()
     t0, t1 = program.segment("transfer")
     pin.forwardKinematics(model, data, program.state((t0 + t1) / 2)[0])

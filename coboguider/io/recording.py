@@ -4,10 +4,12 @@ Layout of a recording folder:
 
 - ``robot.csv``: robot samples in the ur_rtde recorder layout (``timestamp``, ``actual_q_0..5``,
   ``actual_qd_0..5``; s, rad, rad/s);
-- ``bodies.csv``: body-part samples (``timestamp, part, x, y, z, vx, vy, vz``; s, m, m/s, robot
-  base frame);
+- ``bodies.csv``: body-part samples (``timestamp, part, x, y, z, vx, vy, vz``; s, m, m/s, the
+  controller's ``base`` frame);
 - ``assessment.csv``: one row per monitor step (see :func:`assessment_header`);
-- ``session.json``: what was recorded and with which configuration.
+- ``session.json``: what was recorded and with which configuration, and the frame of its
+  positions (``"frame": "base"``; recordings without it were made in the URDF's ``base_link``,
+  see :func:`recording_frame`).
 
 Times are seconds on the monitor's clock (``time.monotonic()`` in a live run). Trace values
 and all times are written with ``repr`` (the shortest text that parses back to the same
@@ -30,11 +32,17 @@ import numpy as np
 
 from coboguider.io.csv_text import fixed_point_rows, quoted
 from coboguider.io.traces import BodyTraceWriter, LineWriter, RobotTraceWriter
+from coboguider.kinematics.ur_models import BASE_LINK_AXES_IN_BASE
 from coboguider.state import Assessment, BodyState, RobotState
 
 log = logging.getLogger(__name__)
 
 ROBOT_FILE, BODIES_FILE, ASSESSMENT_FILE, SESSION_FILE = "robot.csv", "bodies.csv", "assessment.csv", "session.json"
+
+FRAME = "base"
+"""The frame of every position a recording holds (written to ``session.json``)."""
+LEGACY_FRAME = "base_link"
+"""The frame of recordings made before ``session.json`` stated one (x and y mirrored)."""
 
 _BLOCK_ROWS = 512
 """Most queued rows the recorder's thread takes at once."""
@@ -147,6 +155,7 @@ class Recorder:
                  thread: bool = True):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
+        session = {**session, "frame": FRAME}
         (self.folder / SESSION_FILE).write_text(json.dumps(session, indent=2, sort_keys=True, default=str) + "\n")
         self._robot = RobotTraceWriter(self.folder / ROBOT_FILE)
         self._bodies = BodyTraceWriter(self.folder / BODIES_FILE)
@@ -246,3 +255,26 @@ class Recorder:
                 log.error("closing %s: %s", self.folder, exc)
         if self.dropped:
             log.warning("recording %s: %d rows were not recorded (%s)", self.folder, self.dropped, self.error or "queue full")
+
+
+def recording_frame(folder: str | Path) -> str:
+    """The frame of the positions in a folder's traces: ``session.json``'s ``frame``;
+    :data:`LEGACY_FRAME` for a recording whose ``session.json`` states none (made before frames
+    were stated); :data:`FRAME` for a folder of plain traces (no ``session.json``)."""
+    path = Path(folder) / SESSION_FILE
+    if not path.exists():
+        return FRAME
+    try:
+        session = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: unreadable session file ({exc}): cannot tell the recording's frame") from None
+    return str(session.get("frame", LEGACY_FRAME)) if isinstance(session, dict) else LEGACY_FRAME
+
+
+def to_base(frame: str) -> np.ndarray:
+    """Per-axis factors that bring vectors given in ``frame`` (``base`` or ``base_link``) into ``base``."""
+    if frame == FRAME:
+        return np.ones(3)
+    if frame == LEGACY_FRAME:
+        return BASE_LINK_AXES_IN_BASE
+    raise ValueError(f"unknown recording frame {frame!r} (known: {FRAME}, {LEGACY_FRAME})")

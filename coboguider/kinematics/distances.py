@@ -9,7 +9,8 @@ Two queries with one interface, ``compute(q, qd, centres) -> PairGeometry``:
   follows from the joint's spatial velocity, ``v_p = v_o + w x p`` in the world frame.
 - :class:`TcpQuery`: the paper's baseline, the distance from each body sphere to the TCP point.
 
-Frames: everything is in the robot base frame (``base_link``, Pinocchio's world).
+Frames: everything is in the controller's ``base`` frame (Pinocchio's world, see
+:mod:`coboguider.kinematics.robot_models`).
 Units: m, m/s, rad, rad/s.
 
 The hot path is built around the cost of crossing into C++ from Python: result objects,
@@ -25,7 +26,8 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import TOOL_LINK, RobotConfig, ToolShape
-from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
+from coboguider.kinematics.robot_models import load_robot
+from coboguider.kinematics.ur10 import FLANGE_FRAME
 
 _ONES_3 = np.ones(3)
 
@@ -70,11 +72,10 @@ def tool_geometry(tool: ToolShape) -> tuple[coal.ShapeBase, pin.SE3]:
 
 
 def hull_geometry(collision: pin.GeometryModel, link: str) -> tuple[coal.ConvexBase, pin.GeometryObject]:
-    """Convex hull (coal ``Convex``) of a link's collision mesh, with its geometry object."""
+    """The convex shape (coal ``Convex``) of a link in a :func:`load_robot` collision model,
+    with its geometry object."""
     obj = next(g for g in collision.geometryObjects if g.name == f"{link}_0")
-    mesh = obj.geometry
-    mesh.buildConvexHull(True, "Qt")
-    return mesh.convex, obj
+    return obj.geometry, obj
 
 
 class WholeArmQuery:
@@ -86,7 +87,7 @@ class WholeArmQuery:
     """
 
     def __init__(self, robot: RobotConfig, body_radii_m: tuple[float, ...]):
-        self.model, collision, _ = load_ur10()
+        self.model, collision, _ = load_robot(robot.model)
         self.data = self.model.createData()
         self.geom_model = pin.GeometryModel()
         link_joints: list[int] = []
@@ -247,7 +248,7 @@ class TcpQuery:
     link_names = ("tcp",)
 
     def __init__(self, robot: RobotConfig, body_radii_m: tuple[float, ...]):
-        self.model, _, _ = load_ur10()
+        self.model, _, _ = load_robot(robot.model)
         flange = self.model.getFrameId(FLANGE_FRAME)
         frame = self.model.frames[flange]
         self.model.addFrame(

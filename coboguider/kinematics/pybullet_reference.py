@@ -1,7 +1,9 @@
 """pybullet on the same UR10 URDF: an independent distance engine for tests and the benchmark.
 
 Optional: needs ``pip install pybullet`` (part of the ``test`` extra). Distances only, no
-velocities. Bullet loads each STL collision mesh as its convex hull, like CoboGuider.
+velocities. Bullet loads each STL collision mesh as its convex hull, like CoboGuider's ``ur10``
+model. The URDF's ``base_link`` is placed turned by pi about z, so pybullet's world is the
+controller's ``base``, like CoboGuider's.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from coboguider.kinematics.ur10 import JOINT_NAMES, share_dir, urdf_path
 
 
 class PybulletReference:
-    """A headless pybullet world with the UR10 and one sphere.
+    """A headless pybullet world with the UR10 (in ``base``) and one sphere.
 
     Args:
         radius_m: sphere radius, m.
@@ -29,7 +31,8 @@ class PybulletReference:
         with tempfile.TemporaryDirectory() as tmp:
             urdf = Path(tmp) / "ur10.urdf"
             urdf.write_text(urdf_path().read_text().replace("package://", f"{share_dir()}/"))
-            self._robot = pybullet.loadURDF(str(urdf), useFixedBase=True, physicsClientId=self._client)
+            self._robot = pybullet.loadURDF(str(urdf), baseOrientation=(0.0, 0.0, 1.0, 0.0),  # pi about z
+                                            useFixedBase=True, physicsClientId=self._client)
         shape = pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=radius_m, physicsClientId=self._client)
         self._sphere = pybullet.createMultiBody(baseCollisionShapeIndex=shape, physicsClientId=self._client)
         joints, self.link_index = {}, {}
@@ -40,7 +43,7 @@ class PybulletReference:
         self._joints = [joints[name] for name in JOINT_NAMES]
 
     def set_state(self, q: np.ndarray, centre: np.ndarray) -> None:
-        """Place the robot at joint angles ``q`` (rad) and the sphere at ``centre`` (m, base frame)."""
+        """Place the robot at joint angles ``q`` (rad) and the sphere at ``centre`` (m, ``base``)."""
         pb, client = self._pb, self._client
         for joint, angle in zip(self._joints, q):
             pb.resetJointState(self._robot, joint, angle, physicsClientId=client)

@@ -19,7 +19,6 @@ Units: m, rad.
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 from itertools import product
 
@@ -28,13 +27,13 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import UR10_LINKS
-from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
-from coboguider.kinematics.ur_models import UR10, URModel, ur_model
+from coboguider.kinematics.ur10 import FLANGE_FRAME, load_urdf
+from coboguider.kinematics.ur_models import BASE_LINK_AXES_IN_BASE, UR10, URModel, ur_model
 
 E_SERIES_MARGIN_M = 0.01
 """Growth of every e-Series stand-in hull beyond the swept UR10 hull, m."""
 
-BASE_LINK_IN_BASE = pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, math.pi), np.zeros(3))
+BASE_LINK_IN_BASE = pin.SE3(np.diag(BASE_LINK_AXES_IN_BASE), np.zeros(3))
 """Placement of the URDF's ``base_link`` in the controller's ``base``: pi about z (x, y mirrored)."""
 
 _SHOULDER_PAN, _ELBOW, _WRIST_1, _WRIST_2, _WRIST_3 = 1, 3, 4, 5, 6
@@ -54,7 +53,7 @@ def load_robot(name: str) -> tuple[pin.Model, pin.GeometryModel, pin.GeometryMod
 @lru_cache(maxsize=None)
 def _build(name: str) -> tuple[pin.Model, pin.GeometryModel, pin.GeometryModel]:
     spec = ur_model(name)
-    model, urdf_collision, visual = load_ur10()
+    model, urdf_collision, visual = load_urdf()
     _turn_world_to_base(model, urdf_collision, visual)
     displacement = _set_lengths(model, spec)
     collision = pin.GeometryModel()

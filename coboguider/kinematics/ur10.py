@@ -1,8 +1,9 @@
-"""The UR10 as Pinocchio models, loaded from the URDF that ``example-robot-data`` ships.
+"""The URDF of the UR10 that ``example-robot-data`` ships, loaded as Pinocchio models.
 
 Joint order (the URDF's, which is also the order of ur_rtde's ``actual_q``):
-shoulder_pan, shoulder_lift, elbow, wrist_1, wrist_2, wrist_3. Angles in rad, the robot
-base frame is ``base_link`` (z up, the mounting plane at z = 0).
+shoulder_pan, shoulder_lift, elbow, wrist_1, wrist_2, wrist_3. Angles in rad. The URDF's world
+is its ``base_link`` (the controller's ``base`` turned by pi about z): use
+:func:`coboguider.kinematics.robot_models.load_robot`, whose world is ``base``, everywhere else.
 """
 
 from __future__ import annotations
@@ -25,10 +26,6 @@ JOINT_NAMES = (
 
 FLANGE_FRAME = "tool0"
 """Frame of the tool flange; tool shapes and the TCP are given in it."""
-
-REACH_M = 1.3
-"""UR10 maximum reach, m (datasheet)."""
-
 
 def share_dir() -> Path:
     """The ``cmeel.prefix/share`` folder holding example-robot-data (found on disk, no network)."""
@@ -55,7 +52,8 @@ def _load() -> tuple[pin.Model, pin.GeometryModel, pin.GeometryModel]:
     return model, collision, visual
 
 
-def load_ur10() -> tuple[pin.Model, pin.GeometryModel, pin.GeometryModel]:
-    """Fresh copies of the UR10 kinematic, collision and visual models (joint order checked)."""
+def load_urdf() -> tuple[pin.Model, pin.GeometryModel, pin.GeometryModel]:
+    """Fresh copies of the URDF's kinematic, collision and visual models, world = ``base_link``
+    (joint order checked)."""
     model, collision, visual = _load()
     return pin.Model(model), collision.copy(), visual.copy()

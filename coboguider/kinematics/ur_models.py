@@ -22,6 +22,10 @@ from typing import Literal
 
 import numpy as np
 
+BASE_LINK_AXES_IN_BASE = np.array([-1.0, -1.0, 1.0])
+"""The URDF's ``base_link`` is ``base`` turned by pi about z: a vector given in ``base_link``
+is ``BASE_LINK_AXES_IN_BASE * v`` in ``base`` (x and y mirrored)."""
+
 ModelName = Literal["ur10", "ur10e"]
 """The ``[robot] model`` values."""
 

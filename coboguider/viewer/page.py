@@ -29,10 +29,10 @@ from coboguider.reasons import is_fail_safe
 from coboguider.state import Level
 from coboguider.style import LINES, level_css
 
-CAMERA_TARGET_M = (0.4, 0.15, 0.45)
+CAMERA_TARGET_M = (-0.4, -0.15, 0.45)
 """Point the camera looks at, base frame, m: between the UR10 and the worker's side."""
-CAMERA_POSITION_M = (1.58, -1.25, 1.2)
-"""Camera position, base frame, m: on the worker's side (+x, -y), 2.0 m from the target and
+CAMERA_POSITION_M = (-1.58, 1.25, 1.2)
+"""Camera position, base frame, m: on the worker's side (-x, +y), 2.0 m from the target and
 22 degrees above it, so that the arm fills about half the view's height."""
 CAMERA_FOV_DEG = 42.0
 """Vertical field of view, degrees."""

@@ -41,7 +41,8 @@ from meshcat.animation import Animation
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
 from coboguider.config import CellConfig
-from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
+from coboguider.kinematics.robot_models import load_robot
+from coboguider.kinematics.ur10 import FLANGE_FRAME
 from coboguider.reasons import is_fail_safe
 from coboguider.state import Assessment, Level
 from coboguider.viewer import level_hex
@@ -101,7 +102,7 @@ class CellScene:
         self.config = config
         self.tcp_only = config.robot.tcp_only if tcp_only is None else tcp_only
         self.show_tcp_field = show_tcp_field or self.tcp_only
-        self.model, _, self.visual = load_ur10()
+        self.model, _, self.visual = load_robot(config.robot.model)
         self.visual_data = pin.GeometryData(self.visual)
         self.fields = () if self.tcp_only else link_fields(config)
         self.link_names = ("tcp",) if self.tcp_only else tuple(f.name for f in self.fields)

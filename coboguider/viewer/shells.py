@@ -21,7 +21,8 @@ from scipy.spatial import ConvexHull
 
 from coboguider.config import TOOL_LINK, CellConfig, ToolShape
 from coboguider.kinematics.distances import hull_geometry, tool_geometry
-from coboguider.kinematics.ur10 import FLANGE_FRAME, load_ur10
+from coboguider.kinematics.robot_models import load_robot
+from coboguider.kinematics.ur10 import FLANGE_FRAME
 
 BALL_SUBDIVISIONS = 2
 """Icosphere subdivisions of the polyhedral ball used to grow hulls (162 directions)."""
@@ -279,7 +280,7 @@ class LinkField:
 
 def link_fields(config: CellConfig) -> tuple[LinkField, ...]:
     """The display geometry of every monitored link and the tool (hulls as the monitor's)."""
-    model, collision, _ = load_ur10()
+    model, collision, _ = load_robot(config.robot.model)
     out = []
     psd = config.safety.psd_m
     for link in config.robot.links:

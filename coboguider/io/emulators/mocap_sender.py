@@ -38,7 +38,7 @@ Motion = Callable[[float], "tuple[np.ndarray, np.ndarray | None] | None"]
 """Elapsed time, s -> (position m, velocity m/s or None), mocap frame; None once the motion has ended."""
 
 
-def circle(center_m: Sequence[float] = (0.6, 0.0, 0.3), radius_m: float = 0.2, frequency_hz: float = 0.5) -> Motion:
+def circle(center_m: Sequence[float] = (-0.6, 0.0, 0.3), radius_m: float = 0.2, frequency_hz: float = 0.5) -> Motion:
     """A hand moving on a horizontal circle, with its exact velocity."""
     c = np.asarray(center_m, dtype=float)
     w = 2.0 * math.pi * frequency_hz

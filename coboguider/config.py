@@ -114,6 +114,10 @@ class RobotConfig:
         tool: optional tool/payload shape, monitored as link ``"tool"``.
         tcp_xyz_m: tool centre point in ``tool0``, m (the paper's TCP-only baseline watches it).
         tcp_only: monitor the TCP point only, the paper's method, instead of the whole arm.
+        model_check_limit_m: the controller's ``actual_TCP_pose`` and the monitor's forward
+            kinematics of the same ``q`` with ``tcp_xyz_m`` may disagree by this much, m; beyond
+            it the model, the TCP or the base is wrong: STOP (a factory calibration accounts
+            for a few mm).
         host: robot controller address (ur_rtde).
         frequency_hz: RTDE output frequency, Hz; unset: the model's rate (125 CB3, 500 e-Series).
             A CB3 streams at most 125 Hz: more is a configuration error.
@@ -143,6 +147,7 @@ class RobotConfig:
     tool: ToolShape | None = None
     tcp_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tcp_only: bool = False
+    model_check_limit_m: float = 0.005
     host: str = "127.0.0.1"
     frequency_hz: float | None = None
     reaction: Reaction = "safeguard_output"
@@ -381,6 +386,7 @@ def validate(cfg: CellConfig) -> None:
     if r.stop_retries < 0:
         raise ConfigError(f"robot.stop_retries: must be >= 0, got {r.stop_retries}")
     _positive(r.call_deadline_s, "robot.call_deadline_s")
+    _positive(r.model_check_limit_m, "robot.model_check_limit_m")
     if not 0.01 <= r.warn_speed_fraction <= 1.0:
         raise ConfigError("robot.warn_speed_fraction: must be in [0.01, 1]")
     if r.tool is not None:

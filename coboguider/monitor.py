@@ -37,20 +37,21 @@ from coboguider.field import (
     iso_separation_distance,
 )
 from coboguider.kinematics.distances import PairGeometry, TcpQuery, WholeArmQuery
+from coboguider.kinematics.model_check import ModelCheck
+from coboguider.kinematics.ur10 import JOINT_NAMES
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
 log = logging.getLogger(__name__)
 
-MAX_JOINT_POSITION_RAD = 2 * math.pi + 0.1
-"""Joint angles beyond this (as the norm of q / sqrt(6)) are not UR angles (degrees, garbage): STOP."""
-MAX_JOINT_SPEED_RAD_S = 2 * 3.2
-"""Joint speeds beyond twice the UR10's fastest limit (as norm of qd / sqrt(6)) are garbage: STOP."""
+JOINT_POSITION_TOLERANCE_RAD = 0.01
+"""A joint angle beyond the model's range by more than this is not a UR angle (degrees, garbage): STOP."""
+JOINT_SPEED_TOLERANCE = 1.1
+"""A joint speed beyond this factor of the model's limit is not a real speed (noise on a real
+controller's ``actual_qd`` stays well within 10 %): STOP."""
 MAX_POSITION_M = 5.0
 """A body farther than this from the robot base is a tracking error: STOP."""
 MAX_BODY_SPEED_M_S = 10.0
 """A body faster than this is a tracking error: STOP."""
-_MAX_Q_SQUARED = 6 * MAX_JOINT_POSITION_RAD**2
-_MAX_QD_SQUARED = 6 * MAX_JOINT_SPEED_RAD_S**2
 
 
 def pair_field(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig):
@@ -186,6 +187,10 @@ class Monitor:
         self._nan = np.full((len(self.body_names), len(self.link_names)), np.nan)
         self._centres = np.empty((len(self.body_names), 3))
         self._velocities = np.empty((len(self.body_names), 3))
+        model = config.robot.ur_model
+        self._q_limit = np.asarray(model.joint_position_limit_rad) + JOINT_POSITION_TOLERANCE_RAD
+        self._qd_limit = np.asarray(model.joint_speed_limit_rad_s) * JOINT_SPEED_TOLERANCE
+        self.model_check = ModelCheck(config.robot)
 
     @property
     def level(self) -> Level:
@@ -278,9 +283,22 @@ class Monitor:
         q, qd = robot.q, robot.qd
         if getattr(q, "shape", None) != (6,) or getattr(qd, "shape", None) != (6,):
             return f"robot sample malformed: q shape {np.shape(q)}, qd shape {np.shape(qd)}, expected (6,)"
-        if not (q @ q <= _MAX_Q_SQUARED and qd @ qd <= _MAX_QD_SQUARED):
-            return f"robot joint state not finite or out of range: q {q} rad, qd {qd} rad/s"
+        if not ((np.abs(q) <= self._q_limit).all() and (np.abs(qd) <= self._qd_limit).all()):
+            return self._out_of_range(q, qd)
+        if robot.tcp_pose is not None:
+            return self.model_check.reason(q, robot.tcp_pose)
         return None
+
+    def _out_of_range(self, q: np.ndarray, qd: np.ndarray) -> str:
+        """Which joint is beyond the model's range or speed (or not finite)."""
+        model = self.config.robot.ur_model
+        for i, name in enumerate(JOINT_NAMES):
+            if not abs(q[i]) <= self._q_limit[i]:
+                return (f"robot joint {name} at {q[i]:.3f} rad: not finite or beyond the {model.label}'s "
+                        f"range ±{model.joint_position_limit_rad[i]:.3f} rad")
+        i = int(np.argmax(~(np.abs(qd) <= self._qd_limit)))
+        return (f"robot joint {JOINT_NAMES[i]} at {qd[i]:.3f} rad/s: not finite or beyond the {model.label}'s "
+                f"speed limit {model.joint_speed_limit_rad_s[i]:.3f} rad/s")
 
     def _check_bodies(self, bodies: Mapping[str, BodyState], now: float) -> str | None:
         s = self.config.safety

@@ -36,7 +36,7 @@ class ReasonKind(Enum):
 _KEYWORDS: tuple[tuple[ReasonKind, tuple[str, ...]], ...] = (
     (ReasonKind.START_UP, ("starting",)),
     (ReasonKind.HOLD, ("held ", "hysteresis")),
-    (ReasonKind.MODEL_CHECK, ("model check",)),
+    (ReasonKind.MODEL_CHECK, ("model check", "model disagrees with the controller")),
     (ReasonKind.STALE, ("stale", "no robot sample", "no sample of", "data missing", "imu only", "link lost",
                         "not connected", "never arrived")),
     (ReasonKind.BAD_INPUT, ("malformed", "not finite", "out of range", "conflicting", "unsigned", "bad input",

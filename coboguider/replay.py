@@ -54,6 +54,7 @@ from coboguider.io.traces import (
     read_robot_trace,
 )
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
+from coboguider.kinematics.model_check import TraceCheck, check_robot_trace
 from coboguider.monitor import LevelFilter, Monitor, pair_field
 from coboguider.state import BodyState, Level, RobotState
 
@@ -377,9 +378,12 @@ def replay(
         envelope = SeriesEnvelope(t0, dt, n, names)
     t_end = t0
     body_frame = recording_frame(next(iter(bodies.values())).source.parent)
+    trace_check = check_robot_trace(robot.source, config.robot)
     with open(out / ASSESSMENT_FILE, "w", newline="") as f:
         f.write(",".join(header) + "\n")
         for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame, body_frame=body_frame):
+            if trace_check is not None and len(trace_check.beyond_t_s):
+                _stop_where_the_model_disagrees(c, trace_check, dt)
             results = {k: r.process(c.t, c.q, c.qd, c.centres, c.v_body, c.missing, dt) for k, r in runs.items()}
             _write_rows(f, c.t, results[primary_name], len(names))
             if envelope is not None:
@@ -405,6 +409,8 @@ def replay(
     summary = _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_rows, mocap_frame,
                        (t0, dt, n))
     summary["frame"] = _frame_note("mocap (configured transform applied)" if mocap_frame else body_frame)
+    summary["model_check"] = ({"samples": 0, "reason": "the robot trace has no actual_TCP_pose columns"}
+                              if trace_check is None else trace_check.summary())
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
     return summary
 
@@ -471,6 +477,15 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
         "time_base": {"t_start_s": t0, "t_end_s": t0 + (n - 1) * period, "samples": n, "period_s": period},
         "metrics": {name: dataclasses.asdict(run.metrics) for name, run in runs.items()},
     }
+
+
+def _stop_where_the_model_disagrees(c: GridChunk, check: TraceCheck, period_s: float) -> None:
+    """STOP (with the model check's reason) at the steps within one period of a recorded
+    sample whose ``actual_TCP_pose`` disagrees with the model beyond the limit."""
+    first = np.searchsorted(check.beyond_t_s, c.t - period_s, side="left")
+    last = np.searchsorted(check.beyond_t_s, c.t + period_s, side="right")
+    for i in np.flatnonzero(last > first):
+        c.missing[i] = c.missing[i] or check.reason
 
 
 def _frame_note(frame: str) -> str:

@@ -35,11 +35,15 @@ class RobotState:
         q: joint positions, rad, shape (6,), URDF order shoulder_pan,
             shoulder_lift, elbow, wrist_1, wrist_2, wrist_3.
         qd: joint velocities, rad/s, shape (6,), same order.
+        tcp_pose: the controller's own TCP pose (RTDE ``actual_TCP_pose``, from its calibrated
+            kinematics): x, y, z (m) and rotation vector (rad) in ``base``, shape (6,); None
+            when the source has none. The monitor checks its model against it.
     """
 
     t: float
     q: np.ndarray
     qd: np.ndarray
+    tcp_pose: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

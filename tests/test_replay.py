@@ -218,7 +218,7 @@ def test_long_replay_plot_keeps_every_close_call_and_stop(recording, tmp_path):
 
 def test_an_old_recording_in_base_link_replays_converted_to_base(tmp_path):
     old = make_recording(tmp_path / "old", duration_s=1.0, hand=(0.5, 0.2, 1.0))  # base_link: (-0.5, -0.2, 1) in base
-    (old / "session.json").write_text(json.dumps({"kind": "cell"}))  # no "frame": made before frames were stated
+    (old / "session.json").write_text(json.dumps({"kind": "cell", "config": {}}))  # a live recording without "frame"
     new = make_recording(tmp_path / "new", duration_s=1.0, hand=(-0.5, -0.2, 1.0))
     (new / "session.json").write_text(json.dumps({"kind": "cell", "frame": "base"}))
     config = CellConfig()

@@ -324,7 +324,7 @@ def test_live_assessment_log_is_never_replaced(tmp_path):
     """A live recording's own assessment.csv (no summary.json beside it) stays; the replay goes to replay/."""
     rec = make_recording(tmp_path / "live", "P1", "VH", [(1.0, 2.0, 0.30)], duration_s=3.0)
     (rec / "session.json").write_text(json.dumps({"participant": "P1", "condition": "VH", "started": "now",
-                                                  "config": {"safety": {"psd_m": 0.25}}}))
+                                                  "config": {"safety": {"psd_m": 0.25}}, "frame": "base"}))
     (rec / "assessment.csv").write_text("t_s,level\n0.0,CLEAR\n")
     result = study.analyze_recording(rec, CONFIG)
     assert result.replay_dir == rec / "replay" and (rec / "replay" / "summary.json").is_file()

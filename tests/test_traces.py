@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from coboguider.io.traces import (
     BODY_TRACE_HEADER,
     ROBOT_TRACE_HEADER,
+    TCP_POSE_COLUMNS,
     BodyTrace,
     BodyTraceWriter,
     RobotTrace,
@@ -78,7 +79,7 @@ def test_robot_writer_reader_round_trip_is_bit_exact(tmp_path: Path) -> None:
                 w.write(t[i], q[i], qd[i])
             else:
                 w.write_state(RobotState(t=float(t[i]), q=q[i], qd=qd[i]))
-    assert path.read_text().splitlines()[0] == ",".join(ROBOT_TRACE_HEADER)
+    assert path.read_text().splitlines()[0] == ",".join(ROBOT_TRACE_HEADER + TCP_POSE_COLUMNS)
     tr = read_robot_trace(path)
     assert tr.t.tobytes() == t.tobytes()
     assert tr.q.tobytes() == q.tobytes()

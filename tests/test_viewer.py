@@ -45,7 +45,8 @@ VIEWPORT = {"width": 1280, "height": 720}
 
 def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50.0) -> Path:
     """A small recording: the real Monitor over a slow joint motion and a hand that approaches
-    the forearm (rests 0.5 s, then x from 1.4 m to 0.25 m and back at y = -0.3, z = 0.6) — CLEAR, WARN, STOP, CLEAR."""
+    the forearm (rests 0.5 s, then x from -1.4 m to -0.25 m and back at y = 0.3, z = 0.6; ``base``) — CLEAR, WARN,
+    STOP, CLEAR."""
     directory.mkdir(parents=True, exist_ok=True)
     config = CellConfig()
     monitor = Monitor(config)
@@ -62,8 +63,8 @@ def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50
         for i, ti in enumerate(t):
             q = Q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3]) * math.sin(ti)
             qd = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3]) * math.cos(ti)
-            hand = np.array([x[i], -0.3, 0.6])
-            v = np.array([vx[i], 0.0, 0.0])
+            hand = np.array([-x[i], 0.3, 0.6])
+            v = np.array([-vx[i], 0.0, 0.0])
             robot.write(ti, q, qd)
             bodies.write("hand", ti, hand, v)
             a = monitor.step(RobotState(ti, q, qd), {"hand": BodyState("hand", ti, hand, v)}, ti)
@@ -181,7 +182,7 @@ def test_frame_draws_the_threatening_fields_and_stop_everywhere_on_bad_input(rec
     for level in (Level.CLEAR, Level.WARN, Level.STOP):
         i = int(np.flatnonzero(table.level == level)[-1])
         a = table.assessment(i)
-        props = scene.frame(Q0, {"hand": np.array([1.0, -0.3, 0.6])}, a)
+        props = scene.frame(Q0, {"hand": np.array([-1.0, 0.3, 0.6])}, a)
         colour = {Level.CLEAR: "clear", Level.WARN: "warn", Level.STOP: "stop"}[level]
         assert props[(f"coboguider/bodies/hand/{colour}", "visible")]
         assert props[(f"coboguider/fields/{a.link}/{colour}", "visible")]
@@ -195,7 +196,7 @@ def test_frame_draws_the_threatening_fields_and_stop_everywhere_on_bad_input(rec
                                for c in ("clear", "warn", "stop"))
     bad = table.assessment(0)
     bad.inputs_ok = False
-    props = scene.frame(Q0, {"hand": np.array([1.0, -0.3, 0.6])}, bad)
+    props = scene.frame(Q0, {"hand": np.array([-1.0, 0.3, 0.6])}, bad)
     for link in links:  # every link's PSD shell in red, no HPF (d_ha unknown), a red body
         assert props[(f"coboguider/fields/{link}/stop", "visible")]
         assert not props[(f"coboguider/fields/{link}/stop/hpf", "visible")]
@@ -464,7 +465,7 @@ def test_publish_is_cheap_against_the_monitor_step():
 
     config = CellConfig()
     monitor = Monitor(config)
-    hand = np.array([0.8, -0.3, 0.6])
+    hand = np.array([-0.8, 0.3, 0.6])
     a = monitor.step(RobotState(0.0, Q0, np.zeros(6)), {"hand": BodyState("hand", 0.0, hand, np.zeros(3))}, 0.0)
     with LiveViewer(config, port=7320) as viewer:
         publish = time_calls("publish", lambda i: viewer.publish(Q0, {"hand": hand}, a), 5000)

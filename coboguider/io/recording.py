@@ -259,8 +259,9 @@ class Recorder:
 
 def recording_frame(folder: str | Path) -> str:
     """The frame of the positions in a folder's traces: ``session.json``'s ``frame``;
-    :data:`LEGACY_FRAME` for a recording whose ``session.json`` states none (made before frames
-    were stated); :data:`FRAME` for a folder of plain traces (no ``session.json``)."""
+    :data:`LEGACY_FRAME` for a live recording (its ``session.json`` holds the ``config``) that
+    states none (made before frames were stated); :data:`FRAME` otherwise (plain traces, or a
+    folder labelled by hand for a study)."""
     path = Path(folder) / SESSION_FILE
     if not path.exists():
         return FRAME
@@ -268,7 +269,9 @@ def recording_frame(folder: str | Path) -> str:
         session = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise ValueError(f"{path}: unreadable session file ({exc}): cannot tell the recording's frame") from None
-    return str(session.get("frame", LEGACY_FRAME)) if isinstance(session, dict) else LEGACY_FRAME
+    if not isinstance(session, dict):
+        raise ValueError(f"{path}: not a JSON object: cannot tell the recording's frame")
+    return str(session.get("frame", LEGACY_FRAME if "config" in session else FRAME))
 
 
 def to_base(frame: str) -> np.ndarray:

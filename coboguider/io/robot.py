@@ -267,6 +267,7 @@ class URRobot:
         for _ in range(3):  # q and qd from the same package: the timestamp must not move meanwhile
             ts = self._observe(rx, now)
             q, qd = np.array(rx.getActualQ(), dtype=float), np.array(rx.getActualQd(), dtype=float)
+            tcp = np.array(rx.getActualTCPPose(), dtype=float)
             if rx.getTimestamp() == ts:
                 break
         else:
@@ -280,14 +281,15 @@ class URRobot:
         if self._read_ts is not None and ts <= self._read_ts:
             self._refuse("no new sample since the last read", quiet=True)
             return None
-        if q.shape != (6,) or qd.shape != (6,) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            self._refuse(f"malformed sample q={q!r} qd={qd!r}")
+        if q.shape != (6,) or qd.shape != (6,) or tcp.shape != (6,) or not (
+                np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            self._refuse(f"malformed sample q={q!r} qd={qd!r} actual_TCP_pose={tcp!r}")
             return None
         self._read_ts = ts
         if self._last_reason:
             log.info("robot read: samples flowing again (after: %s)", self._last_reason)
             self._last_reason = self._last_kind = ""
-        return RobotState(t=self._progress_t, q=q, qd=qd)
+        return RobotState(t=self._progress_t, q=q, qd=qd, tcp_pose=tcp)
 
     def status(self) -> RobotStatus | None:
         """Controller modes from the newest package, or None (logged) without a live link."""

@@ -15,7 +15,7 @@ gives the parent the same small API::
     link.close()
 
 Child. It owns the URRobot, polls ``read()`` every ``poll_s`` and sends each new sample to the
-parent (one 113-byte message on a pipe). It reconnects the link itself when ``isConnected()``
+parent (one 161-byte message on a pipe). It reconnects the link itself when ``isConnected()``
 is False or no new sample came for ``reconnect_after_s`` (retrying with a backoff of 0.25 s
 doubling to 1 s); a shorter staleness is the monitor's business (it STOPs). Commands from the
 parent run on a thread of the child, one at a time, each with URRobot's own deadlines; a
@@ -70,8 +70,9 @@ from coboguider.state import RobotState
 
 log = logging.getLogger(__name__)
 
-SAMPLE = struct.Struct("<c14d")
-"""Sample message: tag ``b"S"``, t (s, monotonic), controller timestamp (s), q (6, rad), qd (6, rad/s)."""
+SAMPLE = struct.Struct("<c20d")
+"""Sample message: tag ``b"S"``, t (s, monotonic), controller timestamp (s), q (6, rad), qd (6, rad/s),
+actual_TCP_pose (6: m, rad)."""
 HEARTBEAT, EVENT = b"H", b"E"
 """Heartbeat message; event message tag (a pickled tuple follows)."""
 
@@ -209,7 +210,7 @@ class _ChildLink:
             state = robot.read()
             if state is not None:
                 ts = robot.controller_timestamp_s
-                send(pack(b"S", state.t, ts, *state.q, *state.qd))
+                send(pack(b"S", state.t, ts, *state.q, *state.qd, *state.tcp_pose))
                 if last_ts is not None and ts > last_ts:
                     period_s = min(period_s, ts - last_ts)
                 last_new, last_ts = time.monotonic(), ts
@@ -483,8 +484,8 @@ class RobotLinkProcess:
         tag = data[:1]
         if tag == b"S":
             t, ts = SAMPLE.unpack_from(data)[1:3]
-            values = np.frombuffer(data, dtype="<f8", count=12, offset=17)
-            state = RobotState(t=t, q=values[:6].copy(), qd=values[6:].copy())
+            values = np.frombuffer(data, dtype="<f8", count=18, offset=17)
+            state = RobotState(t=t, q=values[:6].copy(), qd=values[6:12].copy(), tcp_pose=values[12:].copy())
             with self._cond:
                 self._newest, self._newest_ts, self._fresh = state, ts, True
                 if len(self._unread) == self._unread.maxlen:

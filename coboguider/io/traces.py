@@ -72,6 +72,9 @@ ROBOT_TRACE_HEADER = (
     + tuple(f"actual_q_{i}" for i in range(N_JOINTS))
     + tuple(f"actual_qd_{i}" for i in range(N_JOINTS))
 )
+TCP_POSE_COLUMNS = tuple(f"actual_TCP_pose_{i}" for i in range(6))
+"""The ur_rtde recorder's ``actual_TCP_pose`` columns (x, y, z m; rotation vector rad; ``base``):
+written by :class:`RobotTraceWriter`, read by the model check of a replay."""
 BODY_TRACE_HEADER = (TIMESTAMP, PART) + BODY_POSITION_COLUMNS + BODY_VELOCITY_COLUMNS
 
 _ROBOT_FORMATS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -984,27 +987,34 @@ class LineWriter(_BlockWriter):
             self._append_lines(text, rows)
 
 
+_NO_POSE = (math.nan,) * 6
+
+
 class RobotTraceWriter(_BlockWriter):
     """Stream robot samples to a CSV in the ur_rtde recorder layout.
 
-    Header ``timestamp,actual_q_0..5,actual_qd_0..5``; values written as
-    received (even NaN: validation is the reader's job, the record stays
-    faithful). See :class:`_BlockWriter` for crash safety.
+    Header ``timestamp,actual_q_0..5,actual_qd_0..5,actual_TCP_pose_0..5``; values
+    written as received (even NaN: validation is the reader's job, the record stays
+    faithful; a sample without a TCP pose has NaN there). See :class:`_BlockWriter`
+    for crash safety.
     """
 
     def __init__(self, path: str | os.PathLike, *, block_rows: int = 256,
                  flush_interval_s: float = 0.5):
-        super().__init__(path, ROBOT_TRACE_HEADER, block_rows=block_rows,
+        super().__init__(path, ROBOT_TRACE_HEADER + TCP_POSE_COLUMNS, block_rows=block_rows,
                          flush_interval_s=flush_interval_s)
 
-    def write(self, t_s: float, q_rad: Sequence[float], qd_rad_s: Sequence[float]) -> None:
-        """Append one sample: time (s), joint positions (rad), joint velocities (rad/s)."""
+    def write(self, t_s: float, q_rad: Sequence[float], qd_rad_s: Sequence[float],
+              tcp_pose: Sequence[float] | None = None) -> None:
+        """Append one sample: time (s), joint positions (rad), joint velocities (rad/s) and the
+        controller's TCP pose (m, rad; NaN when None)."""
         self._append([repr(float(t_s))] + _floats(q_rad, N_JOINTS, "q")
-                     + _floats(qd_rad_s, N_JOINTS, "qd"))
+                     + _floats(qd_rad_s, N_JOINTS, "qd")
+                     + _floats(_NO_POSE if tcp_pose is None else tcp_pose, 6, "tcp_pose"))
 
     def write_state(self, state: RobotState) -> None:
         """Append one :class:`RobotState`."""
-        self.write(state.t, state.q, state.qd)
+        self.write(state.t, state.q, state.qd, state.tcp_pose)
 
 
 class BodyTraceWriter(_BlockWriter):

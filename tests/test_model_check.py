@@ -1,0 +1,146 @@
+"""The model check: the monitor's kinematics against the controller's own actual_TCP_pose.
+
+Live: the real ur_rtde client reads the emulated controller (a subprocess playing a model with
+a factory calibration); the monitor STOPs with the reason for a wrong model, TCP or base.
+Replay: the same on the actual_TCP_pose columns of a recorded robot trace.
+"""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from coboguider.config import CellConfig, RobotConfig
+from coboguider.io.emulators.ur_controller.kinematics import calibrated_dh, tcp_pose
+from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+from coboguider.kinematics.model_check import ModelCheck
+from coboguider.kinematics.ur_models import MODELS
+from coboguider.monitor import Monitor
+from coboguider.replay import replay
+from coboguider.state import BodyState, Level, RobotState
+from test_robot_link import connected, start_emulator, stop_emulator
+
+Q = np.array([0.3, -1.2, 1.4, -1.0, -1.5, 0.2])
+FAR = np.array([0.0, 0.0, 2.5])  # a hand far above the robot: only bad input can STOP (inputs_ok False)
+DEFAULT = CellConfig()
+
+
+def with_robot(**changes) -> CellConfig:
+    return dataclasses.replace(DEFAULT, robot=dataclasses.replace(DEFAULT.robot, **changes))
+
+
+def controller_pose(model: str, q: np.ndarray, tcp=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """What a factory-calibrated controller of ``model`` reports as actual_TCP_pose."""
+    return np.array(tcp_pose(calibrated_dh(MODELS[model]), q, np.asarray(tcp, dtype=float)))
+
+
+def step(config: CellConfig, q: np.ndarray, pose: np.ndarray, centre=FAR):
+    monitor = Monitor(config)
+    hand = {"hand": BodyState("hand", 0.0, np.asarray(centre, dtype=float), np.zeros(3))}
+    return monitor.step(RobotState(0.0, q, np.zeros(6), tcp_pose=pose), hand, 0.0)
+
+
+def test_the_right_model_agrees_within_the_factory_calibration():
+    check = ModelCheck(RobotConfig(model="ur10e"))
+    gaps = [check.disagreement_m(q, controller_pose("ur10e", q))
+            for q in np.random.default_rng(5).uniform(-np.pi, np.pi, (500, 6))]
+    print(f"\nmodel vs calibrated controller: median {np.median(gaps) * 1e3:.2f} mm, max {max(gaps) * 1e3:.2f} mm")
+    assert 0.0005 < max(gaps) < DEFAULT.robot.model_check_limit_m  # a real calibration's few mm, not zero
+
+
+@pytest.mark.parametrize("config, pose, least_mm", [
+    (with_robot(model="ur10"), controller_pose("ur10e", Q), 20),                 # wrong model
+    (with_robot(tcp_xyz_m=(0.0, 0.0, 0.1)), controller_pose("ur10e", Q), 95),    # wrong TCP offset
+    (DEFAULT, controller_pose("ur10e", Q) * (-1, -1, 1, 1, 1, 1), 200),         # base turned by pi
+])
+def test_a_wrong_model_tcp_or_base_stops_with_the_reason(config, pose, least_mm):
+    assert step(DEFAULT, Q, controller_pose("ur10e", Q)).inputs_ok  # the right model passes
+    a = step(config, Q, pose)
+    assert a.level == Level.STOP and not a.inputs_ok
+    assert a.reason.startswith("robot model disagrees with the controller by ")
+    assert a.reason.split(" mm:")[0].endswith(tuple(str(n) for n in range(10)))
+    assert int(a.reason.split("by ")[1].split(" mm")[0]) >= least_mm
+    assert "wrong model, TCP or base?" in a.reason
+
+
+def test_a_non_finite_tcp_pose_stops():
+    pose = controller_pose("ur10e", Q)
+    pose[1] = np.nan
+    assert step(DEFAULT, Q, pose).level == Level.STOP
+
+
+def test_each_joint_is_checked_against_the_models_limits():
+    pose = controller_pose("ur10e", Q)
+    q = Q.copy()
+    q[2] = 7.0  # beyond +-2 pi
+    a = step(DEFAULT, q, pose)
+    assert a.level == Level.STOP and "elbow_joint at 7.000 rad" in a.reason
+    monitor, hand = Monitor(DEFAULT), {"hand": BodyState("hand", 0.0, FAR, np.zeros(3))}
+    fast_wrist = np.array([0.0, 0.0, 0.0, 0.0, 3.1, 0.0])  # wrists may turn 180 deg/s
+    assert monitor.step(RobotState(0.0, Q, fast_wrist), hand, 0.0).inputs_ok
+    fast_base = np.array([2.5, 0.0, 0.0, 0.0, 0.0, 0.0])  # the base may not: 120 deg/s
+    a = monitor.step(RobotState(0.0, Q, fast_base), hand, 0.0)
+    assert a.level == Level.STOP and "shoulder_pan_joint at 2.500 rad/s" in a.reason
+
+
+@pytest.mark.parametrize("emulated, configured, tcp, host, passes", [
+    ("ur10e", with_robot(), (0.0, 0.0, 0.0), "127.0.0.123", True),
+    ("ur10e", with_robot(model="ur10", frequency_hz=125.0), (0.0, 0.0, 0.0), "127.0.0.124", False),
+    ("ur10e", with_robot(), (0.0, 0.0, 0.12), "127.0.0.125", False),   # the pendant has a TCP we lack
+])
+def test_live_model_check_against_the_emulated_controller(emulated, configured, tcp, host, passes):
+    proc = start_emulator(host, "--model", emulated, "--tcp", *map(str, tcp))
+    try:
+        with connected(host, reaction="observe") as robot:
+            state = None
+            while state is None:
+                state = robot.read()
+    finally:
+        stop_emulator(proc)
+    assert state.tcp_pose is not None and state.tcp_pose.shape == (6,)
+    monitor = Monitor(configured)
+    a = monitor.step(state, {"hand": BodyState("hand", state.t, FAR, np.zeros(3))}, state.t)
+    if passes:
+        assert a.inputs_ok, a.reason
+        # a point 0.1 m above the controller's own TCP is 0.1 m from the flange in the monitor
+        tcp_only = Monitor(dataclasses.replace(configured, robot=dataclasses.replace(configured.robot, tcp_only=True)))
+        above = state.tcp_pose[:3] + (0.0, 0.0, 0.1)
+        b = tcp_only.step(state, {"hand": BodyState("hand", state.t, above, np.zeros(3))}, state.t)
+        radius = configured.bodies[0].radius_m
+        assert b.distance + radius == pytest.approx(0.1, abs=0.003)  # the calibration's few mm
+    else:
+        assert a.level == Level.STOP and "robot model disagrees with the controller" in a.reason
+
+
+def write_trace(folder, model, tcp=(0.0, 0.0, 0.0), rate_hz=125.0, duration_s=1.0):
+    """robot.csv with the calibrated controller's actual_TCP_pose, and a far hand."""
+    folder.mkdir(parents=True, exist_ok=True)
+    t = np.arange(int(rate_hz * duration_s)) / rate_hz
+    with RobotTraceWriter(folder / "robot.csv") as w:
+        for ti in t:
+            q = Q + np.array([0.2, -0.1, 0.1, 0.0, 0.0, 0.0]) * np.sin(ti)
+            w.write(ti, q, np.zeros(6), controller_pose(model, q, tcp))
+    with BodyTraceWriter(folder / "bodies.csv") as w:
+        for ti in t:
+            w.write("hand", ti, FAR, (0.0, 0.0, 0.0))
+    return folder
+
+
+@pytest.mark.parametrize("config, trace_model, passes", [
+    (DEFAULT, "ur10e", True),
+    (with_robot(model="ur10"), "ur10e", False),
+])
+def test_replay_checks_the_recorded_tcp_pose(tmp_path, config, trace_model, passes):
+    rec = write_trace(tmp_path / "rec", trace_model)
+    summary = replay(rec / "robot.csv", rec / "bodies.csv", config, tmp_path / "out", baseline=False)
+    check = json.loads((tmp_path / "out" / "summary.json").read_text())["model_check"]
+    assert check["samples"] == 125 and check["max_disagreement_m"] == summary["model_check"]["max_disagreement_m"]
+    levels = (tmp_path / "out" / "assessment.csv").read_text()
+    if passes:
+        assert 0.0 < check["max_disagreement_m"] < config.robot.model_check_limit_m and check["reason"] == ""
+        assert "disagrees" not in levels
+    else:
+        assert check["max_disagreement_m"] > 0.02 and check["samples_beyond_limit"] == 125
+        assert check["reason"].startswith("robot model disagrees with the controller by ")
+        assert summary["metrics"]["whole_arm"]["time_stop_s"] > 0.9

@@ -56,6 +56,32 @@ def line(start_m: Sequence[float], velocity_m_s: Sequence[float]) -> Motion:
     return lambda t_s: (p0 + v * t_s, v.copy())
 
 
+def in_mocap_frame(motion: Motion, rotation: np.ndarray, translation_m: Sequence[float], noise_m: float = 0.0,
+                   seed: int = 0) -> Motion:
+    """``motion`` (given in ``base``) as an uncalibrated tracker sees it: in a mocap frame with
+    ``base = rotation @ mocap + translation_m`` (the transform a calibration must find, hidden
+    from it), with Gaussian noise of ``noise_m`` (m, per axis) on every position.
+
+    Args:
+        motion: positions (and velocities) in ``base``.
+        rotation: rotation matrix mocap -> ``base``, (3, 3).
+        translation_m: translation mocap -> ``base``, m.
+        noise_m: standard deviation of the position noise, m.
+        seed: seed of the noise.
+    """
+    r, t, rng = np.asarray(rotation, dtype=float), np.asarray(translation_m, dtype=float), np.random.default_rng(seed)
+
+    def seen(t_s: float):
+        state = motion(t_s)
+        if state is None:
+            return None
+        position, velocity = state
+        noisy = r.T @ (np.asarray(position) - t) + rng.normal(0.0, noise_m, 3)
+        return noisy, None if velocity is None else r.T @ np.asarray(velocity)
+
+    return seen
+
+
 class CsvTrace:
     """A body trace ``timestamp,x,y,z[,vx,vy,vz]`` (s, m, m/s; optional header line), linearly
     interpolated at the send times; time 0 of the stream is the trace's first timestamp."""
@@ -309,6 +335,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--reorder", type=float, default=0.0, help="fault: probability of a swap with the next")
     ap.add_argument("--corrupt", type=float, default=0.0, help="fault: probability of a flipped bit")
     ap.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
+    ap.add_argument("--hidden-transform", type=float, nargs=6, metavar=("ROLL", "PITCH", "YAW", "X", "Y", "Z"),
+                    help="report the motion (given in base) in a mocap frame with base = R @ mocap + t "
+                         "(R from roll, pitch, yaw in deg; t in m): what a calibration must find")
+    ap.add_argument("--noise", type=float, default=0.0, help="position noise (standard deviation per axis), m")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if (args.key_file is None) == (not args.unsigned):
@@ -323,6 +353,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         motion = line(args.line[:3], args.line[3:])
     else:
         motion = circle()
+    if args.hidden_transform is not None or args.noise > 0.0:
+        from scipy.spatial.transform import Rotation  # only here: scipy takes seconds to import
+
+        transform = args.hidden_transform or (0.0,) * 6
+        rotation = Rotation.from_euler("xyz", transform[:3], degrees=True).as_matrix()
+        motion = in_mocap_frame(motion, rotation, transform[3:], args.noise, args.seed)
     faults = Faults(
         stop_after_s=args.stop_after,
         stall_at_s=args.stall[0] if args.stall else None, stall_for_s=args.stall[1] if args.stall else 0.0,

@@ -338,13 +338,13 @@ def _stop_run(mode: str, episodes: int, host: str, inside_s: float = 1.5, outsid
     import pinocchio as pin
 
     from coboguider.demo import EmulatedCell, demo_config
-    from coboguider.kinematics.ur10 import load_ur10
+    from coboguider.kinematics.robot_models import load_robot
     from coboguider.live import latency_summary
 
     q0 = (-0.019, -1.351, 1.867, -2.087, -1.571, -1.589)
     base = demo_config(host)
     config = dataclasses.replace(base, robot=dataclasses.replace(base.robot, reaction=mode, escalation=()))
-    model, _, _ = load_ur10()
+    model, _, _ = load_robot(config.robot.model)
     data = model.createData()
     box: dict = {}
     period_s = inside_s + outside_s
@@ -352,7 +352,7 @@ def _stop_run(mode: str, episodes: int, host: str, inside_s: float = 1.5, outsid
     def hand(t_s: float):
         loop = box.get("loop")
         if loop is None or loop._robot is None or t_s < 3.0 or (t_s - 3.0) % period_s > inside_s:
-            return np.array([1.2, -1.0, 1.2]), np.zeros(3)
+            return np.array([-1.2, 1.0, 1.2]), np.zeros(3)
         pin.forwardKinematics(model, data, loop._robot.q)
         return data.oMi[3].translation + np.array([0.0, 0.0, 0.16]), np.zeros(3)
 

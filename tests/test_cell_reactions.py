@@ -25,7 +25,7 @@ from coboguider.cli import main as cli_main
 from coboguider.config import DEFAULT_CONFIG_PATH
 from coboguider.demo import EmulatedCell, start_robot_emulator
 from coboguider.io.ur_probes import dashboard_command
-from coboguider.kinematics.ur10 import load_ur10
+from coboguider.kinematics.robot_models import load_robot
 from coboguider.reactions import COMMANDS_FILE
 from coboguider.state import Level
 from support import wait_for
@@ -87,7 +87,7 @@ def episode(tmp_path, host: str, reaction: str, **robot):
                                "warn_speed_fraction": 0.3, "stopping_time_s": 0.5, **robot},
                   safety={"fixed_d_ha_m": 0.6})
     hand = Hand()
-    model, _, _ = load_ur10()
+    model, _, _ = load_robot(config.robot.model)
     data = model.createData()
     with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=sweep_trajectory(tmp_path / "sweep.csv")) \
             as emulated, Running(emulated) as run:
@@ -199,7 +199,7 @@ def test_ignored_stop_is_retried_then_escalated(tmp_path):
                       emulator_options=["--model", "ur10e"]) as emulated, Running(emulated) as run:
         assert wait_for(lambda: run.level == Level.CLEAR, 15.0)
         assert wait_for(lambda: float(status("127.0.0.95")["tau"]) > 0.3, 5.0, POLL_S)
-        model, _, _ = load_ur10()
+        model, _, _ = load_robot(config.robot.model)
         data = model.createData()
 
         def near_elbow():

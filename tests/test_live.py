@@ -29,8 +29,8 @@ from coboguider.replay import replay, replay_as_recorded
 from coboguider.state import Level
 from support import wait_for
 
-Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])  # drop_up: TCP ~ (0.75, 0.15, 0.35)
-FAR = np.array([1.2, -1.0, 1.2])
+Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])  # drop_up: TCP ~ (-0.75, -0.15, 0.35)
+FAR = np.array([-1.2, 1.0, 1.2])
 DEADLINE_S = 15.0
 """How long a test waits for a condition that must come (a poll: it returns as soon as it holds).
 On a busy machine the emulators are scheduled late, and a stale-input STOP that causes restarts

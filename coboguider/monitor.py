@@ -294,11 +294,11 @@ class Monitor:
         model = self.config.robot.ur_model
         for i, name in enumerate(JOINT_NAMES):
             if not abs(q[i]) <= self._q_limit[i]:
-                return (f"robot joint {name} at {q[i]:.3f} rad: not finite or beyond the {model.label}'s "
-                        f"range ±{model.joint_position_limit_rad[i]:.3f} rad")
+                return (f"robot joint {name} at {q[i]:.3f} rad: out of range (not finite or beyond the "
+                        f"{model.label}'s ±{model.joint_position_limit_rad[i]:.3f} rad)")
         i = int(np.argmax(~(np.abs(qd) <= self._qd_limit)))
-        return (f"robot joint {JOINT_NAMES[i]} at {qd[i]:.3f} rad/s: not finite or beyond the {model.label}'s "
-                f"speed limit {model.joint_speed_limit_rad_s[i]:.3f} rad/s")
+        return (f"robot joint {JOINT_NAMES[i]} at {qd[i]:.3f} rad/s: out of range (not finite or beyond the "
+                f"{model.label}'s speed limit {model.joint_speed_limit_rad_s[i]:.3f} rad/s)")
 
     def _check_bodies(self, bodies: Mapping[str, BodyState], now: float) -> str | None:
         s = self.config.safety

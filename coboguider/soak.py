@@ -143,7 +143,8 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
         stats = loop.stats
         result.mocap = {"sent": emulated.sender.sent, "accepted": counters["accepted"],
                         "loop": stats.body_samples, "recorded": cell.recorder.counts["body"],
-                        "rejected": {k: v for k, v in counters.items() if v and k != "accepted"}}
+                        "rejected": {k: v for k, v in counters.items() if v and k != "accepted"},
+                        "authentication": cell.receiver.authentication}
         result.robot = {"link": link.samples - link.unread, "overflowed": link.overflowed,
                         "loop": stats.robot_samples, "recorded": cell.recorder.counts["robot"]}
         result.levels = dict(stats.levels)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import socket
 import threading
 import time
@@ -265,6 +266,10 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     assert recorder.counts["robot"] == stats.robot_samples > 0  # every sample that arrived is recorded
     assert recorder.counts["body"] == stats.body_samples > 0
     assert recorder.counts["assessment"] == stats.steps
+    counters = emulated.cell.receiver.counters()  # signed by default (a throw-away key), nothing rejected
+    assert not {k: counters[k] for k in (*(r.value for r in Reason), "conflicting") if counters[k]}, counters
+    session = json.loads((tmp_path / "rec" / "session.json").read_text())
+    assert session["mocap_authentication"] == "signed datagrams only (key ids 1)"
     exact = replay_as_recorded(tmp_path / "rec", emulated.config, tmp_path / "exact")
     assert exact["steps"] == stats.steps and exact["samples_not_found"] == 0
     assert exact["level_mismatches"] == 0 and exact["max_distance_difference_m"] < 1e-6  # 6-decimal cells

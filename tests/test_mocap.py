@@ -897,13 +897,13 @@ def test_receive_pending_returns_after_a_bounded_number_of_datagrams():
     r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], queue_size=None, keys=KEYS)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        n = MAX_PENDING + 40
+        n = 300
         for i in range(n):
             tx.sendto(encode_datagram(sample(seq=i, t_ns=1000 + i), key=KEY), r.address)
-        time.sleep(0.05)
-        first = r.receive_pending()
+        assert wait_for(lambda: r.queued_bytes >= n * BINARY_SIZE_WITH_VELOCITY, 5.0)
+        first = r.receive_pending(max_datagrams=256)
         rest = r.receive_pending()
-        assert len(first) == MAX_PENDING and len(first) + len(rest) == n
+        assert len(first) == 256 and len(rest) == n - 256 and MAX_PENDING > 4000
     finally:
         tx.close()
         r.stop()

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
+import shutil
 import socket
 import time
 from pathlib import Path
@@ -540,3 +542,18 @@ def test_exported_page_has_a_timeline_that_seeks_and_a_hud_that_follows(recordin
     assert span >= 0.4, span
     foreign = [u for u in requests if not (u.startswith("file://") or u.startswith("data:"))]
     assert requests and not foreign, foreign
+
+
+def test_hud_says_when_the_mocap_accepts_unsigned_datagrams(recording, tmp_path):
+    from coboguider.viewer.playback import recorded_unsigned
+    from coboguider.viewer.recording import read_recording
+
+    a = read_recording(recording).assessments.assessment(0)
+    assert hud_state(a, 0.0, True)["mocap_unsigned"] and not hud_state(a, 0.0)["mocap_unsigned"]
+    assert not recorded_unsigned(read_recording(recording))  # no session.json: nothing claimed
+    unsigned = tmp_path / "unsigned"
+    shutil.copytree(recording, unsigned)
+    (unsigned / "session.json").write_text(json.dumps({"mocap_authentication": "UNSIGNED datagrams accepted"}))
+    assert recorded_unsigned(read_recording(unsigned))
+    (unsigned / "session.json").write_text(json.dumps({"mocap_authentication": "signed datagrams only (key ids 1)"}))
+    assert not recorded_unsigned(read_recording(unsigned))

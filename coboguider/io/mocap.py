@@ -60,9 +60,11 @@ FLAG_OPTICAL = 0x02
 """Flags bit 1: the pose comes from an optical fix (clear: IMU-only dead reckoning)."""
 MAX_DATAGRAM_BYTES = 1024
 """Longest datagram accepted in either format, bytes."""
-MAX_PENDING = 256
-"""Datagrams one :meth:`MocapReceiver.receive_pending` call handles at most (the rest wait in the
-socket for the next call): a flood cannot keep the caller's loop from stepping the monitor."""
+MAX_PENDING = 8192
+"""Datagrams one :meth:`MocapReceiver.receive_pending` call handles at most by default (the rest
+wait in the socket for the next call): a flood faster than the receiver cannot keep the caller's
+loop from stepping the monitor. More than the socket's receive buffer holds (~4000 datagrams), so
+a loop catching up after a stall still takes the whole backlog in one call."""
 
 _HEAD = struct.Struct("<4sBBBBIQ7d")  # magic, version, flags, body, key id (v1: reserved), seq, t_ns, p, q
 _VEL = struct.Struct("<3d")
@@ -768,8 +770,8 @@ class MocapReceiver:
         thread with :meth:`receive_pending` instead of :meth:`start`."""
         return self._sock.fileno()
 
-    def receive_pending(self) -> list[ReceivedSample]:
-        """Receive and handle the datagrams already waiting (at most :data:`MAX_PENDING`, so a
+    def receive_pending(self, max_datagrams: int = MAX_PENDING) -> list[ReceivedSample]:
+        """Receive and handle the datagrams already waiting (at most ``max_datagrams``, so a
         caller that steps the monitor between calls steps it however fast datagrams come),
         without blocking; the accepted samples in order. For a caller that services the socket
         itself: a receiver that was not
@@ -785,7 +787,7 @@ class MocapReceiver:
             self._sock.setblocking(False)
         accepted: list[ReceivedSample] = []
         offset_ns = time.monotonic_ns() - time.time_ns() if self._kernel_stamps else 0
-        for _ in range(MAX_PENDING):
+        for _ in range(max_datagrams):
             try:
                 data, ancillary, _, source = self._sock.recvmsg(65535, _STAMP_SPACE)
             except (BlockingIOError, InterruptedError):

@@ -19,12 +19,13 @@ def _number(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
-def hud_state(a: Assessment, t0_s: float) -> dict[str, object]:
+def hud_state(a: Assessment, t0_s: float, mocap_unsigned: bool = False) -> dict[str, object]:
     """The HUD's content for assessment ``a``; ``t`` is seconds since ``t0_s``.
 
     Keys: ``t`` (s), ``level`` (word), ``kind`` (reason category), ``reason`` (the
     assessment's text), ``body``, ``link``, ``d``, ``d_ps``, ``d_ha`` (m) and ``v_a`` (m/s),
-    None where not finite, and ``ok`` (inputs valid). Bad input shows STOP whatever the level.
+    None where not finite, ``ok`` (inputs valid), ``mocap_unsigned`` (the monitor accepts
+    unsigned mocap datagrams, ``[mocap] allow_unsigned``). Bad input shows STOP whatever the level.
     """
     ok = bool(a.inputs_ok) and math.isfinite(a.distance)
     level = a.level if ok else Level.STOP
@@ -43,4 +44,5 @@ def hud_state(a: Assessment, t0_s: float) -> dict[str, object]:
         "d_ha": _number(a.d_ha) if ok else None,
         "v_a": _number(a.v_approach) if ok else None,
         "ok": ok,
+        "mocap_unsigned": mocap_unsigned,
     }

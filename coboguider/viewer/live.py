@@ -300,7 +300,7 @@ def _draw_loop(config, tcp_only, show_tcp_field, zmq_url, block, stats, frame_ma
                     q, bodies, a = read_block(copy, layout, body_names, link_names)
                     t_first = a.t if math.isnan(t_first) else t_first
                     props = scene.frame(q, bodies, a)
-                    props[(f"{ROOT}/hud", "hud")] = hud_state(a, t_first)
+                    props[(f"{ROOT}/hud", "hud")] = hud_state(a, t_first, scene.config.mocap.allow_unsigned)
                     send_changes(vis, props, sent)
                 except Exception:
                     log.exception("viewer: could not draw a frame")

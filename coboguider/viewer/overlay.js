@@ -54,7 +54,7 @@
     level.style.color = h.level === "WARN" ? "#202020" : "#ffffff";
     $("cg-kind").textContent = h.kind ? h.kind : "";
     $("cg-kind").style.display = h.kind ? "" : "none";
-    $("cg-reason").textContent = h.reason || "";
+    $("cg-reason").textContent = (h.mocap_unsigned ? "mocap UNSIGNED (allow_unsigned) \u00b7 " : "") + (h.reason || "");
     $("cg-pair").textContent = h.body && h.link ? h.body + " \u2194 " + h.link : "no pair assessed";
     $("cg-t").textContent = h.t === null ? "–" : h.t.toFixed(2) + "\u2009s";
     $("cg-d").textContent = fmt(h.d, "m", false);

@@ -15,6 +15,7 @@ on it seeks there. The meshcat controls (top right, "Animations") play, pause an
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from dataclasses import dataclass, replace
@@ -86,6 +87,18 @@ def recording_frames(recording: Recording, scene: CellScene, times: np.ndarray) 
             for i in range(len(times))]
 
 
+def recorded_unsigned(recording: Recording) -> bool:
+    """Whether the recorded run accepted unsigned mocap datagrams: its ``session.json`` (in the
+    recording, or beside a replay written inside one) says ``mocap_authentication: UNSIGNED...``."""
+    for folder in (recording.path, recording.path.parent):
+        try:
+            session = json.loads((folder / "session.json").read_text())
+        except (OSError, ValueError):
+            continue
+        return str(session.get("mocap_authentication", "")).startswith("UNSIGNED")
+    return False
+
+
 def recording_timeline(recording: Recording, times: np.ndarray) -> Timeline:
     """The page's timeline and HUDs at the displayed times (time from the first frame, s)."""
     table = recording.assessments
@@ -95,7 +108,8 @@ def recording_timeline(recording: Recording, times: np.ndarray) -> Timeline:
     nearest = np.full(len(rows), np.nan)
     nearest[finite] = np.nanmin(flat[finite], axis=1)
     t0 = float(times[0])
-    huds = [hud_state(table.assessment(int(r)), t0) for r in rows]
+    unsigned = recorded_unsigned(recording)
+    huds = [hud_state(table.assessment(int(r)), t0, unsigned) for r in rows]
     return page_timeline(times, t0, nearest, table.d_ha[rows], table.d_ps[rows], table.level[rows],
                          [table.reason[int(r)] for r in rows], huds)
 

@@ -331,6 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     from coboguider.reaction_time import add_parser as add_reaction_time_parser
 
     add_reaction_time_parser(commands)
+    from coboguider.calibration import add_parser as add_calibration_parser
+
+    add_calibration_parser(commands)
     return parser
 
 

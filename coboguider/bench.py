@@ -217,10 +217,11 @@ def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0), repeats: int = 3)
     return "\n".join(lines)
 
 
-def _live_run(duration_s: float, host: str, dedicated_cpu: int | None) -> dict:
+def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: bool = True) -> dict:
     """One run of the emulated cell with a 2 kHz mocap sender; the loop's and the driver's
     latency statistics. ``dedicated_cpu``: the monitor's threads on that CPU with a polling loop,
-    everything else (emulators, sender, robot link child) on the other CPUs."""
+    everything else (emulators, sender, robot link child) on the other CPUs. ``signed``: the
+    sender signs with a throw-away key (else unsigned datagrams, ``allow_unsigned``)."""
     import dataclasses
     import os
     import subprocess
@@ -233,6 +234,8 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None) -> dict:
     from coboguider.live import latency_summary
 
     config = demo_config(host)
+    if not signed:
+        config = dataclasses.replace(config, mocap=dataclasses.replace(config.mocap, allow_unsigned=True))
     affinity = os.sched_getaffinity(0)
     if dedicated_cpu is not None:
         config = dataclasses.replace(config, live=LiveConfig(cpus=(dedicated_cpu,), busy_poll=True))
@@ -244,7 +247,8 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None) -> dict:
                 sender = subprocess.Popen(
                     [sys.executable, "-m", "coboguider.io.emulators.mocap_sender", "--to",
                      "%s:%d" % cell.receiver.address, "--from", host, "--rate", "2000",
-                     "--duration", str(duration_s + 1.0), "--key-file", emulated.config.mocap.key_file],
+                     "--duration", str(duration_s + 1.0),
+                     *(["--key-file", emulated.config.mocap.key_file] if signed else ["--unsigned"])],
                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
                 stop = threading.Timer(duration_s, cell.stop)
                 stop.start()
@@ -275,15 +279,18 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
     sender process, like the Unity bridge; the bracelet emulator in its own process too) with
     the robot streaming at 500 Hz. Two layouts of the same machine: every process on any CPU,
     and the monitor on a CPU of its own with a polling loop (``[live] cpus, busy_poll``; the
-    emulated hardware on the others), when there are two CPUs or more. Baseline in the same
-    run: the bracelet driver's own send() -> written time (the serial path without the monitor)."""
+    emulated hardware on the others), when there are two CPUs or more; the shared layout also
+    with unsigned datagrams (what signing costs end to end). Baselines in the same run: the
+    bracelet driver's own send() -> written time (the serial path without the monitor), and the
+    unsigned run."""
     import os
 
     cpus = sorted(os.sched_getaffinity(0))
     layouts = {"shared CPUs": None}
     if len(cpus) >= 2:
         layouts[f"monitor on CPU {cpus[-1]}, polling"] = cpus[-1]
-    runs = {name: _live_run(duration_s, host, cpu) for name, cpu in layouts.items()}
+    runs = {f"{name}, signed": _live_run(duration_s, host, cpu) for name, cpu in layouts.items()}
+    runs["shared CPUs, unsigned"] = _live_run(duration_s, host, None, signed=False)
     names = list(runs)
     lines = [f"live loop on the emulated cell, {duration_s:.0f} s per layout, mocap 2 kHz from another process, "
              "robot 500 Hz; median / p99 µs (n)"]
@@ -304,6 +311,11 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
             f"{r['newest_wins']} samples assessed only through a newer one "
             f"({100.0 * r['newest_wins'] / max(r['samples'], 1):.1f} %); robot {r['robot_per_s']:.0f} samples/s of 500",
         ]
+    signed, unsigned = runs["shared CPUs, signed"], runs["shared CPUs, unsigned"]
+    for path in ("datagram arrival -> cue written by its step", "newest sample arrival -> step done (all steps)"):
+        lines.append(f"signed / unsigned (shared CPUs), {path}: median "
+                     f"{signed[path]['median_us'] / unsigned[path]['median_us']:.2f}x, "
+                     f"p99 {signed[path]['p99_us'] / unsigned[path]['p99_us']:.2f}x")
     lines.append("finer cue updates are rate-limited to one per 10 ms by design (serial bandwidth): few cues are "
                  "written, so their p99 is near their maximum; run longer (--duration) for a steadier tail")
     return "\n".join(lines)

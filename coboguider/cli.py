@@ -22,6 +22,11 @@ def _bench(args: argparse.Namespace) -> int:
         print(run_live_bench(args.duration))
         print(run_stop_bench())
         return 0
+    if args.mocap:
+        from coboguider.bench_mocap import format_mocap_report, run_mocap_bench
+
+        print(format_mocap_report(run_mocap_bench()))
+        return 0
     if args.haptic:
         from coboguider.bench_haptic import run_haptic_bench
 
@@ -266,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--replay", action="store_true", help="replay throughput and memory instead")
     bench.add_argument("--live", action="store_true", help="live loop latency on the emulated cell instead")
     bench.add_argument("--viewer", action="store_true", help="monitor step with the live viewer on vs off")
+    bench.add_argument("--mocap", action="store_true",
+                       help="mocap datagram cost: tag check, parse and receiver step, signed vs unsigned")
     bench.add_argument("--haptic", action="store_true",
                        help="bracelet firmware core vs Python emulator: round trips over a pty")
     bench.add_argument("--soak", action="store_true",

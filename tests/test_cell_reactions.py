@@ -107,8 +107,8 @@ def episode(tmp_path, host: str, reaction: str, **robot):
         assert wait_for(lambda: run.level == Level.WARN, 5.0)
         time.sleep(0.6)
         hand.follow = above_elbow(0.16)
-        inside_t = time.monotonic()
         assert wait_for(lambda: run.level == Level.STOP, 5.0)
+        stop_t = time.monotonic()
         time.sleep(1.2)
         hand.follow = None
         hand.position = FAR
@@ -117,7 +117,8 @@ def episode(tmp_path, host: str, reaction: str, **robot):
         assert wait_for(lambda: float(status(host)["slider"]) == 1.0, 10.0, POLL_S)  # once CLEAR has held 0.5 s
         time.sleep(1.0)
         rows = watch.stop()
-        episodes = [e for e in emulated.cell.reactions.episodes if e.onset_t >= inside_t]
+        episodes = [e for e in emulated.cell.reactions.episodes if e.onset_t <= stop_t][-1:]  # the STOP in force
+        episodes += [e for e in emulated.cell.reactions.episodes if e.onset_t > stop_t]
     return [r for r in rows if r[0] >= clear_t], rows, episodes, commands(tmp_path / "rec")
 
 
@@ -144,8 +145,8 @@ def check_slider_never_above_warn(rows, cmds, warn=0.3):
 
 
 def check_at_rest_in_time(episodes, stopping_time_s=0.5):
-    """The STOP of the episode (the first after the hand entered the PSD) was confirmed: the
-    robot at rest within the stopping time."""
+    """The STOP of the episode (in force when the hand inside the PSD was seen as STOP) was
+    confirmed: the robot at rest within the stopping time."""
     stop = episodes[0]
     assert stop.command_t is not None and stop.at_rest_t is not None
     assert stop.at_rest_t - stop.onset_t <= stopping_time_s

@@ -149,10 +149,10 @@ def _demo(args: argparse.Namespace) -> int:
             viewer.close()
     print(format_demo(result))
     rec = result.recording
-    summary = replay(rec / "robot.csv", rec / "bodies.csv", demo_config(), rec / "replay")
+    summary = replay(rec / "robot.csv", rec / "bodies.csv", demo_config(), rec / "replay", plot=True)
     print("\nreplay of the recording (both methods on the same data):")
     print(format_summary(summary))
-    print(f"events: {rec / 'replay' / 'events.csv'}")
+    print(f"events: {rec / 'replay' / 'events.csv'}; plot: {rec / 'replay' / 'distance.png'}")
     return 0
 
 
@@ -180,6 +180,10 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         if viewer is not None:
             viewer.close()
+    missing = [what for what, n in (("robot", stats.robot_samples), ("body (mocap)", stats.body_samples)) if n == 0]
+    if missing:
+        print(f"coboguider run: no {' and no '.join(missing)} data ever arrived", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import signal
 import subprocess
 import sys
@@ -37,6 +38,7 @@ from coboguider.io.emulators.mocap_sender import MocapSender
 from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.ur_probes import probe_rtde
 from coboguider.live import Cell, LiveLoop, LoopStats, latency_summary
+from coboguider.reasons import format_stop_onsets, stop_onsets
 from coboguider.sim import HandModel, RobotProgram
 
 log = logging.getLogger(__name__)
@@ -297,6 +299,18 @@ def result_of(cell: Cell, stats: LoopStats, stimuli: int | None = None, withdraw
                       cell.haptic.stats(), cell.recorder.dropped, cell.receiver.authentication)
 
 
+def recorded_stops(recording: Path) -> str:
+    """The recording's STOP onsets split into proximity and fail-safe, with counts per reason."""
+    from coboguider.io.recording import ASSESSMENT_FILE
+    from coboguider.viewer.recording import read_assessments
+
+    try:
+        table = read_assessments(Path(recording) / ASSESSMENT_FILE)
+    except (OSError, ValueError) as exc:
+        return f"STOPs by reason: not available ({exc})"
+    return format_stop_onsets(stop_onsets(table.level, table.reason))
+
+
 def format_demo(result: DemoResult) -> str:
     """A readable summary of a live run."""
     s = result.stats
@@ -306,8 +320,13 @@ def format_demo(result: DemoResult) -> str:
         f"assessed newest-wins skips {s.skipped_newest_wins})",
         "time per level: " + ", ".join(f"{k} {v}" for k, v in s.levels.items()),
         f"robot stopped {result.stops_sent} times, resumed {result.resumes_sent} times",
-        f"minimum distance: {s.min_distance_m:.3f} m",
+        recorded_stops(result.recording),
+        f"minimum distance: {s.min_distance_m:.3f} m" if math.isfinite(s.min_distance_m)
+        else "minimum distance: none (no step had valid robot and body data)",
     ]
+    for what, count in (("robot", s.robot_samples), ("body (mocap)", s.body_samples)):
+        if count == 0:
+            lines.append(f"WARNING: no {what} data ever arrived: every step was a fail-safe STOP")
     if result.stimuli is not None:
         lines.insert(-1, f"haptic stimuli felt by the simulated worker: {result.stimuli}, "
                          f"withdrawals: {result.withdrawals}")

@@ -60,3 +60,42 @@ def reason_kind(reason: str) -> ReasonKind:
 def is_fail_safe(reason: str) -> bool:
     """True when a STOP with this reason is a fail-safe STOP (input or start-up), not proximity."""
     return reason_kind(reason) not in (ReasonKind.PROXIMITY, ReasonKind.HOLD, ReasonKind.NONE)
+
+
+def reason_key(reason: str) -> str:
+    """A reason without its numbers: the text before the first ``:`` (``"robot sample stale"``)."""
+    return reason.split(":", 1)[0].strip()
+
+
+def stop_onsets(levels, reasons) -> dict[tuple[ReasonKind, str], int]:
+    """How many times the level entered STOP, by (category, :func:`reason_key`) of the reason
+    at entry. ``levels`` are :class:`~coboguider.state.Level` values (a sequence), ``reasons``
+    their texts. A recording's first row counts as an entry when it is STOP (start-up)."""
+    from coboguider.state import Level
+
+    counts: dict[tuple[ReasonKind, str], int] = {}
+    previous = None
+    for level, reason in zip(levels, reasons):
+        if level == Level.STOP and previous != Level.STOP:
+            key = (reason_kind(reason), reason_key(reason))
+            counts[key] = counts.get(key, 0) + 1
+        previous = level
+    return counts
+
+
+def format_stop_onsets(counts: dict[tuple[ReasonKind, str], int]) -> str:
+    """``"STOPs: 2 proximity (hand inside forearm_link PSD 2), 3 fail-safe (start-up 1: starting; ...)"``."""
+    proximity = {k: n for k, n in counts.items() if k[0] in (ReasonKind.PROXIMITY, ReasonKind.HOLD)}
+    fail_safe = {k: n for k, n in counts.items() if k not in proximity}
+
+    def detail(part: dict) -> str:
+        return "; ".join(f"{kind.value} {n}: {text}" if kind not in (ReasonKind.PROXIMITY, ReasonKind.HOLD)
+                         else f"{text} {n}" for (kind, text), n in sorted(part.items(), key=lambda kv: -kv[1]))
+
+    out = f"STOPs: {sum(proximity.values())} proximity"
+    if proximity:
+        out += f" ({detail(proximity)})"
+    out += f", {sum(fail_safe.values())} fail-safe"
+    if fail_safe:
+        out += f" ({detail(fail_safe)})"
+    return out

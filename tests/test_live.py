@@ -348,6 +348,7 @@ def test_demo_command_ctrl_c_stops_cleanly_and_leaves_nothing(tmp_path):
             proc.kill()
     assert proc.returncode == 0, stderr
     assert "robot stopped" in stdout and "whole arm" in stdout and "Traceback" not in stderr
+    assert "STOPs: " in stdout and " fail-safe" in stdout, stdout  # proximity and fail-safe STOPs apart
     leftovers = []
     for pid in filter(str.isdigit, __import__("os").listdir("/proc")):
         try:
@@ -358,3 +359,4 @@ def test_demo_command_ctrl_c_stops_cleanly_and_leaves_nothing(tmp_path):
             leftovers.append(cmdline)
     assert not leftovers
     assert (out / "robot.csv").stat().st_size > 0 and (out / "replay" / "summary.json").exists()
+    assert (out / "replay" / "distance.png").exists()

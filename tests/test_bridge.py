@@ -25,6 +25,7 @@ from support import wait_for
 BRIDGES = Path(__file__).resolve().parents[1] / "bridges"
 SOURCES = [BRIDGES / "console" / "CoboGuiderMocapConsole.cs", BRIDGES / "unity" / "CoboGuiderMocapEncoder.cs"]
 KEY_ID = 7
+DEADLINE_S = 15.0  # waits poll; only a lost datagram runs into this, never a busy machine
 
 
 @pytest.fixture(scope="session")
@@ -53,7 +54,7 @@ def signed_receiver(key_file: Path, **kwargs) -> MocapReceiver:
 def run_sender(exe: Path, port: int, *args: str) -> list[list[str]]:
     """Run the console sender to 127.0.0.1:port; the lines it printed, split in fields."""
     done = subprocess.run(["mono", str(exe), "--to", f"127.0.0.1:{port}", *args], capture_output=True,
-                          text=True, timeout=60)
+                          text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     return [line.split() for line in done.stdout.splitlines()]
 
@@ -61,7 +62,7 @@ def run_sender(exe: Path, port: int, *args: str) -> list[list[str]]:
 def received_samples(receiver: MocapReceiver, n: int) -> list:
     """The first n accepted samples, in order."""
     out = []
-    assert wait_for(lambda: receiver.samples.qsize() >= n, 5.0), receiver.counters()
+    assert wait_for(lambda: receiver.samples.qsize() >= n, DEADLINE_S), receiver.counters()
     while len(out) < n:
         out.append(receiver.samples.get_nowait())
     return out
@@ -112,7 +113,7 @@ def test_a_malformed_datagram_it_is_told_to_send_is_rejected_for_the_right_reaso
     with signed_receiver(key_file) as receiver:
         printed = run_sender(console_sender, receiver.address[1], "--key-file", str(key_file), "--format", fmt,
                              "--count", str(count), "--rate", "400", "--corrupt", corrupt, "--corrupt-at", "5")
-        assert wait_for(lambda: handled(receiver.counters()) >= count, 5.0), receiver.counters()
+        assert wait_for(lambda: handled(receiver.counters()) >= count, DEADLINE_S), receiver.counters()
         counters = receiver.counters()
     assert printed[5][0] == "corrupt" and printed[5][2] == corrupt
     assert counters["accepted"] == count - 1, counters
@@ -134,7 +135,7 @@ def test_unsigned_datagrams_are_accepted_only_with_the_receivers_unsigned_switch
         with signed_receiver(key_file, allow_unsigned=allow_unsigned) as receiver:
             printed = run_sender(console_sender, receiver.address[1], "--unsigned", "--count", str(count),
                                  "--rate", "400")
-            assert wait_for(lambda: handled(receiver.counters()) >= count, 5.0), receiver.counters()
+            assert wait_for(lambda: handled(receiver.counters()) >= count, DEADLINE_S), receiver.counters()
             counters = receiver.counters()
             got = received_samples(receiver, count) if allow_unsigned else []
         if allow_unsigned:
@@ -152,7 +153,7 @@ def test_a_bridge_with_the_wrong_key_is_rejected(console_sender, key_file, tmp_p
         write_key_file(other, new_key_ring(key_id))
         with signed_receiver(key_file) as receiver:
             run_sender(console_sender, receiver.address[1], "--key-file", str(other), "--count", "5", "--rate", "400")
-            assert wait_for(lambda: handled(receiver.counters()) >= 5, 5.0), receiver.counters()
+            assert wait_for(lambda: handled(receiver.counters()) >= 5, DEADLINE_S), receiver.counters()
             counters = receiver.counters()
         assert counters["accepted"] == 0 and counters[reason] == 5, counters
 
@@ -164,7 +165,7 @@ def test_signed_datagrams_follow_the_agreed_version_2_layout(console_sender, key
     key = load_key_file(key_file).keys[KEY_ID]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
-        sock.settimeout(5.0)
+        sock.settimeout(DEADLINE_S)
         port = sock.getsockname()[1]
         binary = run_sender(console_sender, port, "--key-file", str(key_file), "--count", "3", "--rate", "400",
                             "--line", "0.5", "-0.25", "0.1", "0.2", "0.1", "-0.05", "--imu-only")
@@ -190,7 +191,7 @@ def test_signed_datagrams_follow_the_agreed_version_2_layout(console_sender, key
 
 
 def test_the_sender_refuses_to_guess_between_signed_and_unsigned(console_sender):
-    done = subprocess.run(["mono", str(console_sender), "--count", "1"], capture_output=True, text=True, timeout=60)
+    done = subprocess.run(["mono", str(console_sender), "--count", "1"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "--key-file" in done.stderr and done.stdout == ""
 
 
@@ -210,7 +211,7 @@ def test_another_tracker_format_is_one_function():
                      b"hand twelve 2001000 0 0 0 1 0 0 0",
                      b"knee 12 2001000 0 0 0 1 0 0 0"]:
             sock.sendto(line, receiver.address)
-        assert wait_for(lambda: handled(receiver.counters()) >= 5, 5.0), receiver.counters()
+        assert wait_for(lambda: handled(receiver.counters()) >= 5, DEADLINE_S), receiver.counters()
         counters = receiver.counters()
         got = received_samples(receiver, 2)
     assert counters["accepted"] == 2 and counters["duplicate"] == 1

@@ -254,7 +254,7 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
                 stop.start()
                 stats = cell.run(duration_s + 2.0)
                 stop.cancel()
-                sender.wait(timeout=10)
+                sender.wait(timeout=60)  # a loaded machine starts the sender process late
                 haptic, counters = cell.haptic.stats(), cell.receiver.counters()
     finally:
         os.sched_setaffinity(0, affinity)

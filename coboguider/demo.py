@@ -83,7 +83,7 @@ def emulator_args(config: CellConfig, drives_robot: bool = False) -> list[str]:
             + (["--program", "stopped"] if drives_robot else []))
 
 
-def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s: float = 20.0,
+def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s: float = 60.0,
                          extra: list[str] | None = None) -> subprocess.Popen:
     """Start the UR controller emulator process (``extra``: more of its options) and wait until RTDE answers."""
     log_file = open(log_path, "w")

@@ -16,6 +16,13 @@ def wait_for(predicate, timeout_s: float, poll_s: float = 0.001) -> bool:
     return predicate()
 
 
+def speed_fraction(robot) -> float:
+    """The speed slider a robot link reports; NaN while it cannot say (``status()`` is None: no
+    live link, or the link child missed the call's deadline on a busy machine)."""
+    status = robot.status()
+    return float("nan") if status is None else status.target_speed_fraction
+
+
 def datagrams_accounted(counters: dict) -> int:
     """Datagrams a MocapReceiver's counters account for: every datagram that reached its socket
     adds to exactly one of ``accepted``, a rejection reason, ``internal_error`` or

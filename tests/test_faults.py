@@ -36,8 +36,8 @@ from coboguider.io.robot import dashboard_command
 from coboguider.io.robot_process import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.state import BodyState, Level, RobotState
-from support import datagrams_accounted
-from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, speed_fraction, static_trajectory, wait_for
+from support import datagrams_accounted, speed_fraction
+from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, static_trajectory, wait_for
 
 HOST = "127.0.0.81"  # the shared cell; the disk-full cell uses DISK_HOST
 DISK_HOST = "127.0.0.82"

@@ -28,7 +28,7 @@ from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay, replay_as_recorded
 from coboguider.state import Level
-from support import wait_for
+from support import speed_fraction, wait_for
 
 Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])  # drop_up: TCP ~ (-0.75, -0.15, 0.35)
 FAR = np.array([-1.2, 1.0, 1.2])
@@ -52,13 +52,6 @@ class Hand:
     def __call__(self, t_s):
         p = self.follow() if self.follow is not None else self.position
         return np.array(p, dtype=float), np.zeros(3)
-
-
-def speed_fraction(robot) -> float:
-    """The speed slider the controller reports; NaN while the link child cannot say (its call
-    has a deadline, which a busy machine can miss)."""
-    status = robot.status()
-    return float("nan") if status is None else status.target_speed_fraction
 
 
 def static_trajectory(path, q=Q_STILL):

@@ -90,6 +90,10 @@ RECONNECT_RETRY_S = (0.25, 1.0)
 """Child's reconnect backoff: first retry after, longest wait between retries, s."""
 RESPAWN_BACKOFF_S = (0.2, 5.0)
 """Parent's respawn backoff: first, longest, s."""
+START_UP_S = 20.0
+"""Longest a new child may take to send its first message before it counts as frozen, s: a
+fresh interpreter importing numpy and ur_rtde takes about a second on an idle machine and
+several on a busy one; until then the link is down (the monitor STOPs), so waiting is safe."""
 EARLY_S = 0.001
 """The child's poll starts this long before the next sample is due, s."""
 MAX_PERIOD_S = 0.01
@@ -302,6 +306,8 @@ class _Child:
                  spawned_t: float) -> None:
         self.proc, self.commands, self.events = proc, commands, events
         self.spawned_t = self.last_message_t = spawned_t
+        self.heard = False
+        """True once the child sent its first message (it has started)."""
         self.unanswered = 0
         self.close_deadline_t: float | None = None
 
@@ -314,10 +320,12 @@ class RobotLinkProcess:
         reconnect_after_s: the child reconnects when no new sample came for this long, s.
         poll_s: the child's pause between two ``read()`` calls, s.
         connect_budget_s: longest :meth:`connect` waits for the child's first connection result,
-            and deadline of :meth:`reconnect`, s (default: 3 s to start Python + 6 connect deadlines:
-            three probes and three constructors).
-        hang_limit_s: a child silent (no sample, no heartbeat) for this long is killed, s
-            (default: 3 connect deadlines + 1 s; a constructor holds the child's GIL ~1 s).
+            and deadline of :meth:`reconnect`, s (default: :data:`START_UP_S` to start Python + 6
+            connect deadlines: three probes and three constructors; a controller that refuses
+            answers long before).
+        hang_limit_s: a child silent (no sample, no heartbeat) for this long once it has
+            started is killed, s (default: 3 connect deadlines + 1 s; a constructor holds the
+            child's GIL ~1 s). Before its first message a child has :data:`START_UP_S`.
         keep_latencies: how many of the newest per-sample latencies :meth:`stats` returns.
     """
 
@@ -325,7 +333,7 @@ class RobotLinkProcess:
                  poll_s: float = 0.0002, connect_budget_s: float | None = None,
                  hang_limit_s: float | None = None, keep_latencies: int = 10_000) -> None:
         self.config, self.reconnect_after_s, self.poll_s = config, reconnect_after_s, poll_s
-        self.connect_budget_s = 3.0 + 6 * config.connect_deadline_s if connect_budget_s is None else connect_budget_s
+        self.connect_budget_s = START_UP_S + 6 * config.connect_deadline_s if connect_budget_s is None else connect_budget_s
         self.hang_limit_s = 3 * config.connect_deadline_s + 1.0 if hang_limit_s is None else hang_limit_s
         self._ctx = multiprocessing.get_context("spawn")
         self._cond = threading.Condition()
@@ -423,7 +431,7 @@ class RobotLinkProcess:
                 except (EOFError, OSError):
                     data = None
                 if data is not None:
-                    child.last_message_t = now
+                    child.last_message_t, child.heard = now, True
                     if self._handle(child, data, now):
                         backoff_s = RESPAWN_BACKOFF_S[0]
                     continue
@@ -450,9 +458,10 @@ class RobotLinkProcess:
             log.error("robot link child (pid %d) did not exit in time after close: killing it", child.proc.pid)
             child.proc.kill()
             child.close_deadline_t = math.inf
-        elif now - child.last_message_t > self.hang_limit_s and child.close_deadline_t is None:
+        elif now - child.last_message_t > (limit_s := self.hang_limit_s if child.heard else START_UP_S) \
+                and child.close_deadline_t is None:
             log.error("robot link child (pid %d) sent nothing for %.1f s > %.1f s (frozen): killing it",
-                      child.proc.pid, now - child.last_message_t, self.hang_limit_s)
+                      child.proc.pid, now - child.last_message_t, limit_s)
             child.proc.kill()
             child.last_message_t = math.inf
 

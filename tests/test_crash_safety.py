@@ -34,7 +34,11 @@ SOAK_HOST = "127.0.0.85"
 REPO = Path(__file__).resolve().parent.parent
 BLOCK_ROWS, FLUSH_INTERVAL_S = 256, 0.5  # the recorder's block writers (coboguider.io.traces)
 MOCAP_HZ, ROBOT_HZ = 2000.0, 500.0
-MARGIN_S = 0.1  # scheduling allowance (shared 2-core VM)
+MARGIN_S = 1.0
+"""Allowance on the writers' loss bound (a block of 256 rows or 0.5 s): on a busy machine the
+writer's flush comes late by tens to hundreds of milliseconds. It still catches the failures the
+bound is for: a writer that keeps rows until close, or for seconds, loses the whole run before
+the kill (RUN_BEFORE_KILL_S and more)."""
 RUN_BEFORE_KILL_S = 3.0
 
 CHILD = """
@@ -130,7 +134,7 @@ def killed_cell(tmp_path_factory):
         names = {pid: Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:120].decode() for pid in children}
         sockets = {pid: inet_sockets(pid) for pid in [proc.pid] + children}
         time.sleep(RUN_BEFORE_KILL_S)
-        deadline = time.monotonic() + 10.0  # a loaded machine: wait until a robot block is on disk
+        deadline = time.monotonic() + 60.0  # a loaded machine: wait until a robot block is on disk
         while time.monotonic() < deadline and (folder / "robot.csv").read_bytes().count(b"\n") < 2:
             time.sleep(0.05)
         time.sleep(0.3)

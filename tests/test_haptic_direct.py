@@ -50,7 +50,7 @@ def bodies(data: bytes) -> list[str]:
 
 def connected_driver(port: str, **kwargs) -> RecyGlide:
     driver = RecyGlide(port, heartbeat_s=10.0, **kwargs)
-    assert wait_for(lambda: driver.connected, 5.0), driver.last_error
+    assert wait_for(lambda: driver.connected, 10.0), driver.last_error
     return driver
 
 
@@ -68,7 +68,7 @@ def test_a_due_cue_is_on_the_wire_when_send_returns(raw_pty):
     master, port = raw_pty
     driver = connected_driver(port, min_interval_s=0.2, hold_grace_s=10.0)
     try:
-        assert wait_for(lambda: readable(master), 1.0)  # the resync at connect
+        assert wait_for(lambda: readable(master), 10.0)  # the resync at connect
         time.sleep(0.05)
         drain(master)
         cue = HapticCue(0.4, 0.2, 0.1, 0.3)
@@ -94,7 +94,7 @@ def test_a_held_back_cue_is_written_by_the_port_thread_when_no_send_comes(raw_pt
     try:
         assert driver.send(HapticCue(0.4, 0.2, 0.1, 0.3))
         assert not driver.send(HapticCue(0.7, 0.2, 0.1, 0.3))
-        assert wait_for(lambda: b"0.700" in drain(master), 1.0)
+        assert wait_for(lambda: b"0.700" in drain(master), 10.0)
     finally:
         driver.close()
 
@@ -109,15 +109,17 @@ def test_partial_writes_never_tear_a_frame(raw_pty):
         stats = driver.stats()
         assert stats.cues_superseded > 0  # while the rest waits, cues stay pending (newest wins)
         wire = b""
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline and (driver.stats().partial_writes == stats.partial_writes
                                                or not wire.endswith(b"\n")):
             wire += drain(master)
             driver.send(CUE_STOP if sent % 2 else CUE_OFF)  # the rest goes first, then new frames
             sent += 1
             time.sleep(0.001)
-        time.sleep(0.05)
-        wire += drain(master)
+        # what the driver still writes: until the wire ends on a whole frame and stays quiet
+        # (a rest the port thread finishes late on a busy machine is waited for, not torn)
+        while time.monotonic() < deadline and (not wire.endswith(b"\n") or select.select([master], [], [], 0.05)[0]):
+            wire += drain(master)
         frames = bodies(wire)
         seqs = [int(b.split(" ")[1]) for b in frames]
         assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "a frame was lost or duplicated"
@@ -131,10 +133,10 @@ def test_a_stalled_port_is_lost_and_reopened(raw_pty):
     driver = connected_driver(port, write_timeout_s=0.05, reopen_initial_s=0.01)
     try:
         fill_until_partial(driver)
-        assert wait_for(lambda: driver.stats().port_losses == 1, 1.0), driver.last_error
+        assert wait_for(lambda: driver.stats().port_losses == 1, 10.0), driver.last_error
         assert "write stalled" in driver.last_error
         drain(master)
-        assert wait_for(lambda: driver.stats().connects == 2, 2.0), driver.last_error
+        assert wait_for(lambda: driver.stats().connects == 2, 10.0), driver.last_error
     finally:
         driver.close()
 
@@ -174,15 +176,15 @@ def test_another_bracelet_is_one_command_set(raw_pty):
     player.start()
     driver = RecyGlide(port, command_set=band)
     try:
-        assert wait_for(lambda: driver.healthy, 5.0), driver.last_error
+        assert wait_for(lambda: driver.healthy, 10.0), driver.last_error
         driver.send(HapticCue(left=0.5, right=0.0, position=1.0, force=0.5))
-        assert wait_for(lambda: state["duty"] == "128 0", 1.0), state
+        assert wait_for(lambda: state["duty"] == "128 0", 10.0), state
         driver.send(CUE_STOP)
-        assert wait_for(lambda: state["duty"] == "255 255", 1.0), state
-        assert wait_for(lambda: "P" in state["lines"], 1.0)  # heartbeats are the band's ping
+        assert wait_for(lambda: state["duty"] == "255 255", 10.0), state
+        assert wait_for(lambda: "P" in state["lines"], 10.0)  # heartbeats are the band's ping
         stats = driver.stats()
         assert stats.bad_replies == 0 and stats.err_replies == 0 and stats.ok_replies >= 3
-        assert driver.healthy
+        assert wait_for(lambda: driver.healthy, 10.0)  # (an OK within stale_s: a busy machine may lag)
     finally:
         driver.close()
         done.set()

@@ -22,9 +22,11 @@ This is a human-side warning layer on top of the robot's certified safety functi
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -54,6 +56,62 @@ MAX_BODY_SPEED_M_S = 10.0
 """A body faster than this is a tracking error: STOP."""
 
 
+@dataclass(slots=True)
+class PairApproach:
+    """How fast every (body, link) pair closes in: the part of the field that depends on the
+    pair geometry and the weights ``k_r``, ``k_h`` only, not on the other safety parameters.
+
+    Attributes:
+        v_approach: approach speed ``V_a`` of every pair, m/s (> 0 approaching).
+        robot_toward: speed of the link's witness point towards the body, m/s (the ISO
+            ``S_r`` input); None when not computed.
+        body_toward: speed of the body towards the link's witness point, m/s (the ISO
+            ``S_h`` input); None when not computed.
+    """
+
+    v_approach: np.ndarray
+    robot_toward: np.ndarray | None = None
+    body_toward: np.ndarray | None = None
+
+
+def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *,
+                  iso_speeds: bool) -> PairApproach:
+    """Approach speeds of every (body, link) pair; any leading axes.
+
+    Args:
+        geo: pair geometry (distances, directions, witness-point velocities).
+        v_body: body velocity of each pair, m/s, broadcastable to ``geo.velocity``.
+        safety: the safety parameters (only ``k_r`` and ``k_h`` are used).
+        iso_speeds: also the robot's and the body's speeds towards each other (needed
+            for ``psd_mode = "iso"``).
+    """
+    v_a = approach_speed(geo.velocity, v_body, geo.direction, safety.k_r, safety.k_h)
+    if not iso_speeds:
+        return PairApproach(v_a)
+    robot_toward = (geo.velocity * geo.direction).sum(axis=-1)
+    body_toward = -(v_body * geo.direction).sum(axis=-1)
+    return PairApproach(v_a, robot_toward, body_toward)
+
+
+def pair_limits(approach: PairApproach, safety: SafetyConfig):
+    """The protective separation and activation distances of every pair (paper eq. 2-3).
+
+    Returns:
+        ``(d_ps, d_ha)``: protective separation distances (m; a float in ``"constant"``
+        mode) and activation distances (m), the shape of ``approach.v_approach``.
+    """
+    s, v_a = safety, approach.v_approach
+    if s.psd_mode == "iso":
+        d_ps = iso_separation_distance(approach.robot_toward, approach.body_toward, s.iso)
+    else:
+        d_ps = s.psd_m
+    if s.fixed_d_ha_m is None:
+        d_ha = activation_distance(d_ps, haptic_radius(v_a, s.reaction_time_s), s.d_hmax_m)
+    else:
+        d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * v_a
+    return d_ps, d_ha
+
+
 def pair_field(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig):
     """The paper's equations for every (body, link) pair; any leading axes.
 
@@ -66,19 +124,9 @@ def pair_field(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig):
         ``(v_approach, d_ps, d_ha)``: approach speeds (m/s), protective separation
         distances (m; a float in ``"constant"`` mode) and activation distances (m).
     """
-    s = safety
-    v_a = approach_speed(geo.velocity, v_body, geo.direction, s.k_r, s.k_h)
-    if s.psd_mode == "iso":
-        robot_toward = (geo.velocity * geo.direction).sum(axis=-1)
-        body_toward = -(v_body * geo.direction).sum(axis=-1)
-        d_ps = iso_separation_distance(robot_toward, body_toward, s.iso)
-    else:
-        d_ps = s.psd_m
-    if s.fixed_d_ha_m is None:
-        d_ha = activation_distance(d_ps, haptic_radius(v_a, s.reaction_time_s), s.d_hmax_m)
-    else:
-        d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * v_a
-    return v_a, d_ps, d_ha
+    approach = pair_approach(geo, v_body, safety, iso_speeds=safety.psd_mode == "iso")
+    d_ps, d_ha = pair_limits(approach, safety)
+    return approach.v_approach, d_ps, d_ha
 
 
 class LevelFilter:
@@ -144,6 +192,69 @@ class LevelFilter:
             self.reason = (f"held {level.name}: {body} left {link} {zone}; released once "
                            f"{self._hysteresis_m:g} m beyond it for {self._hold_s:g} s")
         return self.level
+
+    def update_block(self, t: np.ndarray, stop_margin: np.ndarray, warn_margin: np.ndarray,
+                     missing: Sequence[str | None], pair_of: Callable[[int], tuple[str, str]],
+                     visit: np.ndarray | None = None) -> tuple[np.ndarray, list[str | None]]:
+        """The levels of a block of samples, exactly as :meth:`update` (and :meth:`force_stop`
+        for a sample whose input is missing) called at every sample would give them.
+
+        :meth:`update` and :meth:`force_stop` are called only at the samples that can change
+        the filter's state (level, release start); the samples in between keep the level.
+        A sample leaves a settled state (no release pending) at level ``L`` unchanged when
+        its raw level is ``L``, or below ``L`` while the hysteresis still holds ``L``; during
+        a release it changes the state only when the hysteresis holds ``L`` again or the
+        hold time is over. Visiting a sample that leaves the state unchanged changes nothing
+        but the reason, so ``visit`` adds samples whose reason is wanted.
+
+        Args:
+            t: sample times, s, increasing, (T,).
+            stop_margin, warn_margin: as in :meth:`update`, m, (T,).
+            missing: per sample None, or why its input is missing (STOP).
+            pair_of: sample index -> (body, link) the margins point at, for the reasons.
+            visit: samples to visit in any case, bool (T,).
+
+        Returns:
+            the level after each sample, int8 :class:`~coboguider.state.Level` values, (T,), and
+            the reason after each visited sample (None at the others). A reason that depends on
+            earlier samples ("held ...") may differ from :meth:`update`'s at every sample; one
+            set by the sample itself (a rise, a release, missing input) is the same.
+        """
+        n, h = len(t), self._hysteresis_m
+        bad = np.array([m is not None for m in missing], dtype=bool)
+        raw = np.where(stop_margin < 0.0, Level.STOP, np.where(warn_margin < 0.0, Level.WARN, Level.CLEAR))
+        held = np.where(stop_margin < h, Level.STOP, np.where(warn_margin < h, Level.WARN, Level.CLEAR))
+        raw[bad] = held[bad] = Level.STOP  # force_stop changes the state as a raw STOP does
+        index = np.arange(n)
+
+        def next_true(mask: np.ndarray) -> np.ndarray:
+            """For each sample, the first index at or after it where ``mask`` holds (n: none)."""
+            return np.minimum.accumulate(np.where(mask, index, n)[::-1])[::-1]
+
+        forced = np.zeros(n, dtype=bool) if visit is None else np.asarray(visit, dtype=bool)
+        settled_change = {L: next_true(forced | ~((raw == L) | ((raw < L) & (held >= L)))) for L in Level}
+        release_cancel = {L: next_true(forced | (held >= L)) for L in (Level.WARN, Level.STOP)}
+        times = t.tolist()
+        out = np.empty(n, dtype=np.int8)
+        reasons: list[str | None] = [None] * n
+        i = 0
+        while i < n:
+            level, since = self.level, self._release_since
+            if since is None:
+                j = int(settled_change[level][i])
+            else:
+                hold_over = bisect.bisect_left(times, True, lo=i, key=lambda now: now - since >= self._hold_s)
+                j = min(int(release_cancel[level][i]), hold_over)
+            out[i:j] = level
+            if j >= n:
+                break
+            if bad[j]:
+                self.force_stop(missing[j])
+            else:
+                self.update(times[j], float(stop_margin[j]), float(warn_margin[j]), *pair_of(j))
+            out[j], reasons[j] = self.level, self.reason
+            i = j + 1
+        return out, reasons
 
     def force_stop(self, reason: str) -> None:
         """STOP because the input is bad; the release then needs a full hold again.

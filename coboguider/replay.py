@@ -55,7 +55,7 @@ from coboguider.io.traces import (
 )
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.kinematics.model_check import TraceCheck, check_robot_trace
-from coboguider.monitor import LevelFilter, Monitor, pair_field
+from coboguider.monitor import LevelFilter, Monitor, PairApproach, pair_approach, pair_limits
 from coboguider.state import BodyState, Level, RobotState
 
 CHUNK = 2048
@@ -95,15 +95,56 @@ class MethodMetrics:
     min_distance_per_body_m: dict[str, float] = field(default_factory=dict)
 
 
-class MethodRun:
-    """One method run over the recording, chunk by chunk: levels, metrics and episodes."""
+@dataclass
+class BlockGeometry:
+    """The geometry stage's result for one method over a block of samples: what its decision
+    needs, computed once and independent of the safety parameters except ``k_r`` and ``k_h``
+    (which weight ``V_a``). Pairs are flattened body-major, as in
+    :class:`~coboguider.kinematics.distances.PairGeometry`.
+
+    Attributes:
+        t: step times, s, (T,).
+        missing: per step, None or why its data is missing (the monitor STOPs there).
+        distance: signed distance of every pair, m, (T, n_pairs).
+        approach: ``V_a`` and the speeds towards each other (ISO inputs) of every pair, m/s.
+        direction: unit vector link witness point -> body of every pair, base frame, (T, n_pairs, 3);
+            None when not kept (only the per-sample log uses it).
+    """
+
+    t: np.ndarray
+    missing: list[str | None]
+    distance: np.ndarray
+    approach: PairApproach
+    direction: np.ndarray | None = None
+
+
+class MethodGeometry:
+    """The geometry stage of one method (whole-arm or TCP-only): its distance query over the
+    monitor's time base, with no safety parameter but ``k_r``, ``k_h``."""
 
     def __init__(self, config: CellConfig, tcp_only: bool):
         radii = tuple(b.radius_m for b in config.bodies)
         self.query = TcpQuery(config.robot, radii) if tcp_only else WholeArmQuery(config.robot, radii)
-        self.config = config
+        self.safety = config.safety
         self.body_names = tuple(b.name for b in config.bodies)
         self.link_names = tuple(self.query.link_names)
+
+    def compute(self, c: GridChunk) -> BlockGeometry:
+        """The pair geometry of a chunk of the time base."""
+        geo = self.query.compute_batch(c.q, c.qd, c.centres)
+        v_pair = np.repeat(c.v_body, len(self.link_names), axis=1)
+        approach = pair_approach(geo, v_pair, self.safety, iso_speeds=True)
+        return BlockGeometry(c.t, c.missing, geo.distance, approach, geo.direction)
+
+
+class MethodRun:
+    """The decision stage of one method over the recording, block by block: levels, metrics
+    and episodes from the kept :class:`BlockGeometry` and the safety parameters."""
+
+    def __init__(self, config: CellConfig, body_names: tuple[str, ...], link_names: tuple[str, ...]):
+        self.config = config
+        self.body_names = body_names
+        self.link_names = link_names
         self.levels = LevelFilter(config.safety, announce=False)
         self.metrics = MethodMetrics(
             min_distance_per_link_m={link: math.inf for link in self.link_names},
@@ -112,28 +153,17 @@ class MethodRun:
         self.episodes: list[Episode] = []
         self._open: dict[str, Episode] = {}
 
-    def process(self, t, q, qd, centres, v_body, missing: list[str | None], dt: float):
-        """Assess a chunk; returns per-sample columns for ``assessment.csv``."""
-        s = self.config.safety
-        geo = self.query.compute_batch(q, qd, centres)
+    def process(self, g: BlockGeometry, dt: float) -> dict:
+        """Assess a block sample by sample (with the reasons); returns per-sample columns for
+        ``assessment.csv``."""
+        d = _Decision(g, self.config.safety)
         n_links = len(self.link_names)
-        v_pair = np.repeat(v_body, n_links, axis=1)
-        v_a, d_ps, d_ha = pair_field(geo, v_pair, s)
-        distance = geo.distance
-        d_ps = np.broadcast_to(d_ps, distance.shape)
-        rows = np.arange(len(t))
-        stop_margins, warn_margins = distance - d_ps, distance - d_ha
-        stop_pair, warn_pair = stop_margins.argmin(axis=1), warn_margins.argmin(axis=1)
-        stop_margin, warn_margin = stop_margins[rows, stop_pair], warn_margins[rows, warn_pair]
-        pair = np.where(stop_margin < 0.0, stop_pair, warn_pair)
-        near_pair = distance.argmin(axis=1)
-        nearest = distance[rows, near_pair]
         levels, reasons = [], []
         update, force_stop, state = self.levels.update, self.levels.force_stop, self.levels
-        bodies = [self.body_names[k] for k in (pair // n_links).tolist()]
-        links = [self.link_names[k] for k in (pair % n_links).tolist()]
-        for now, stop, warn, b, link, why in zip(t.tolist(), stop_margin.tolist(), warn_margin.tolist(), bodies,
-                                                 links, missing):
+        bodies = [self.body_names[k] for k in (d.pair // n_links).tolist()]
+        links = [self.link_names[k] for k in (d.pair % n_links).tolist()]
+        for now, stop, warn, b, link, why in zip(g.t.tolist(), d.stop_margin.tolist(), d.warn_margin.tolist(),
+                                                 bodies, links, g.missing):
             if why is None:
                 levels.append(update(now, stop, warn, b, link))
             else:
@@ -141,8 +171,9 @@ class MethodRun:
                 levels.append(Level.STOP)
             reasons.append(state.reason)
         levels = np.array(levels, dtype=np.int8)
-        valid = np.array([m is None for m in missing])
-        self._accumulate(t, levels, valid, distance, nearest, near_pair, stop_margin, missing, reasons, dt)
+        valid = np.array([m is None for m in g.missing])
+        self._accumulate(g.t, levels, valid, g.distance, d.nearest, d.near_pair, d.stop_margin, g.missing, reasons, dt)
+        distance, d_ps, d_ha, rows, pair = g.distance, d.d_ps, d.d_ha, d.rows, d.pair
         intensity = np.clip((d_ha[rows, pair] - distance[rows, pair]) / np.maximum(d_ha[rows, pair] - d_ps[rows, pair], 1e-9), 0.0, 1.0)
         intensity[levels == Level.STOP] = 1.0
         return {
@@ -154,12 +185,31 @@ class MethodRun:
             "distance": distance[rows, pair],
             "d_ps": d_ps[rows, pair],
             "d_ha": d_ha[rows, pair],
-            "v_approach": v_a[rows, pair],
+            "v_approach": g.approach.v_approach[rows, pair],
             "intensity": intensity,
-            "direction": geo.direction[rows, pair],
+            "direction": g.direction[rows, pair],
             "distances": distance,
             "d_ha_all": d_ha,
         }
+
+    def assess(self, g: BlockGeometry, dt: float) -> None:
+        """Assess a block for the metrics and episodes only: the same levels as :meth:`process`,
+        from :meth:`LevelFilter.update_block`, vectorised over samples. The reasons are those of
+        the samples where an episode may start (a level changes, a PSD breach begins), which
+        depend on that sample alone."""
+        d = _Decision(g, self.config.safety)
+        n_links = len(self.link_names)
+
+        def pair_of(i: int) -> tuple[str, str]:
+            k = int(d.pair[i])
+            return self.body_names[k // n_links], self.link_names[k % n_links]
+
+        valid = np.array([m is None for m in g.missing])
+        breach = valid & (d.stop_margin < 0.0)
+        starts = breach & ~np.concatenate(([False], breach[:-1]))
+        starts[:1] = True  # an episode open from the previous block, or a new one
+        levels, reasons = self.levels.update_block(g.t, d.stop_margin, d.warn_margin, g.missing, pair_of, starts)
+        self._accumulate(g.t, levels, valid, g.distance, d.nearest, d.near_pair, d.stop_margin, g.missing, reasons, dt)
 
     def _accumulate(self, t, levels, valid, distance, nearest, near_pair, stop_margin, missing, reasons, dt):
         m, s, n_links = self.metrics, self.config.safety, len(self.link_names)
@@ -222,6 +272,23 @@ class MethodRun:
             self.episodes.append(episode)
         self._open.clear()
         self.episodes.sort(key=lambda e: (e.t_start_s, EVENT_KINDS.index(e.kind)))
+
+
+class _Decision:
+    """The margins of a block: per sample, the smallest margins to the PSD and HPF boundaries
+    (m, < 0 inside), the pair they point at, and the nearest pair."""
+
+    def __init__(self, g: BlockGeometry, safety):
+        distance = g.distance
+        d_ps, d_ha = pair_limits(g.approach, safety)
+        self.d_ps, self.d_ha = np.broadcast_to(d_ps, distance.shape), d_ha
+        self.rows = rows = np.arange(len(g.t))
+        stop_margins, warn_margins = distance - self.d_ps, distance - d_ha
+        stop_pair, warn_pair = stop_margins.argmin(axis=1), warn_margins.argmin(axis=1)
+        self.stop_margin, self.warn_margin = stop_margins[rows, stop_pair], warn_margins[rows, warn_pair]
+        self.pair = np.where(self.stop_margin < 0.0, stop_pair, warn_pair)
+        self.near_pair = distance.argmin(axis=1)
+        self.nearest = distance[rows, self.near_pair]
 
 
 @dataclass
@@ -317,6 +384,19 @@ def open_inputs(robot_path, body_paths, *, retime: str = "recorded", rate_hz: fl
     return robot, bodies
 
 
+def monitor_inputs(robot: TraceSource, bodies: Mapping[str, TraceSource], config: CellConfig,
+                   trace_check: TraceCheck | None, *, mocap_frame: bool = False) -> Iterator[GridChunk]:
+    """What the monitor is given in a replay: :func:`on_time_base` in the recording's body frame,
+    with STOP (missing data) where the robot model disagrees with the recorded TCP
+    (``trace_check``, from :func:`~coboguider.kinematics.model_check.check_robot_trace`)."""
+    body_frame = recording_frame(next(iter(bodies.values())).source.parent)
+    period = time_base(robot)[1]
+    for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame, body_frame=body_frame):
+        if trace_check is not None and len(trace_check.beyond_t_s):
+            _stop_where_the_model_disagrees(c, trace_check, period)
+        yield c
+
+
 def replay(
     robot_path: str | Path,
     body_paths: str | Path | Mapping[str, str | Path],
@@ -363,7 +443,8 @@ def replay(
     t0, dt, n = time_base(robot)
     primary_name = "tcp_only" if tcp_only else "whole_arm"
     methods = ("whole_arm", "tcp_only") if baseline else (primary_name,)
-    runs = {method: MethodRun(config, method == "tcp_only") for method in methods}
+    stages = {method: MethodGeometry(config, method == "tcp_only") for method in methods}
+    runs = {method: MethodRun(config, g.body_names, g.link_names) for method, g in stages.items()}
     primary = runs[primary_name]
     header = assessment_header(primary.body_names, primary.link_names)
     bar = None
@@ -377,14 +458,11 @@ def replay(
 
         envelope = SeriesEnvelope(t0, dt, n, names)
     t_end = t0
-    body_frame = recording_frame(next(iter(bodies.values())).source.parent)
     trace_check = check_robot_trace(robot.source, config.robot)
     with open(out / ASSESSMENT_FILE, "w", newline="") as f:
         f.write(",".join(header) + "\n")
-        for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame, body_frame=body_frame):
-            if trace_check is not None and len(trace_check.beyond_t_s):
-                _stop_where_the_model_disagrees(c, trace_check, dt)
-            results = {k: r.process(c.t, c.q, c.qd, c.centres, c.v_body, c.missing, dt) for k, r in runs.items()}
+        for c in monitor_inputs(robot, bodies, config, trace_check, mocap_frame=mocap_frame):
+            results = {k: r.process(stages[k].compute(c), dt) for k, r in runs.items()}
             _write_rows(f, c.t, results[primary_name], len(names))
             if envelope is not None:
                 r = results[primary_name]

@@ -259,6 +259,16 @@ class CommandParser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
 
+def add_trace_options(p: argparse.ArgumentParser) -> None:
+    """How recorded traces are read (``replay``, ``audit``): bad rows, time base, frame, progress bar."""
+    p.add_argument("--skip-bad-rows", action="store_true", help="skip and count malformed rows")
+    p.add_argument("--retime", choices=("recorded", "uniform"), default="recorded",
+                   help="uniform: t = t0 + i/rate (for bursty callback timestamps)")
+    p.add_argument("--rate", type=float, help="sample rate for --retime uniform, Hz")
+    p.add_argument("--mocap-frame", action="store_true", help="body traces are in the mocap frame")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from coboguider import __version__
     from coboguider.io.mocap_keys import DEFAULT_KEY_ID
@@ -328,12 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "the recording's own, from its session.json)")
     rp.add_argument("--tcp-only", action="store_true", help="assessment.csv from the paper's TCP-only method")
     rp.add_argument("--out", required=True, help="output folder")
-    rp.add_argument("--skip-bad-rows", action="store_true", help="skip and count malformed rows")
-    rp.add_argument("--retime", choices=("recorded", "uniform"), default="recorded",
-                    help="uniform: t = t0 + i/rate (for bursty callback timestamps)")
-    rp.add_argument("--rate", type=float, help="sample rate for --retime uniform, Hz")
-    rp.add_argument("--mocap-frame", action="store_true", help="body traces are in the mocap frame")
-    rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_trace_options(rp)
     rp.add_argument("--no-plot", action="store_true", help="do not write distance.png")
     rp.set_defaults(func=_replay)
     from coboguider.study import add_parser as add_study_parser
@@ -345,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     from coboguider.calibration import add_parser as add_calibration_parser
 
     add_calibration_parser(commands)
+    from coboguider.audit.command import add_parser as add_audit_parser
+
+    add_audit_parser(commands)
     return parser
 
 

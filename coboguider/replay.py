@@ -356,7 +356,8 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
         yield GridChunk(t, q, qd, np.stack(positions, axis=1), np.stack(velocities, axis=1), missing)
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file, hex."""
     with open(path, "rb") as f:
         return hashlib.file_digest(f, "sha256").hexdigest()
 
@@ -536,7 +537,7 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
         "inputs": {
             "robot": {
                 "file": robot.source.name,
-                "sha256": _sha256(robot.source),
+                "sha256": file_sha256(robot.source),
                 "samples": robot.samples,
                 "derived_velocity": robot.derived_velocity,
                 "skipped_rows": robot.skipped,
@@ -544,7 +545,7 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
             "bodies": {
                 name: {
                     "file": b.source.name,
-                    "sha256": _sha256(b.source),
+                    "sha256": file_sha256(b.source),
                     "samples": b.samples,
                     "derived_velocity": b.derived_velocity,
                     "skipped_rows": b.skipped,

@@ -42,7 +42,7 @@ from coboguider.config import CellConfig, ConfigError, load_config
 from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE as BODIES_CSV, ROBOT_FILE as ROBOT_CSV
 from coboguider.io.recording import SESSION_FILE as SESSION_JSON
 from coboguider.io.traces import TraceError
-from coboguider.replay import _jsonable, _sha256, on_time_base, open_inputs, replay
+from coboguider.replay import _jsonable, file_sha256, on_time_base, open_inputs, replay
 
 log = logging.getLogger(__name__)
 
@@ -147,7 +147,7 @@ def summary_mismatch(summary: dict, recording: Path, config: CellConfig, session
         (name, info, BODIES_CSV) for name, info in inputs.get("bodies", {}).items()]
     for name, info, filename in files:
         path = recording / filename
-        if info.get("file") != filename or not path.is_file() or info.get("sha256") != _sha256(path):
+        if info.get("file") != filename or not path.is_file() or info.get("sha256") != file_sha256(path):
             return f"the {name} input changed since (or is not {filename})"
     if "metrics" not in summary or not all(m in summary["metrics"] for m in METHODS):
         return "it has no metrics of both methods"

@@ -37,6 +37,11 @@ def _bench(args: argparse.Namespace) -> int:
 
         viewer_bench(n=args.samples)
         return 0
+    if args.audit:
+        from coboguider.audit.bench import run_audit_bench
+
+        print(run_audit_bench(minutes=min(args.minutes)))
+        return 0
     if args.replay:
         from coboguider.bench import run_replay_bench
 
@@ -283,6 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--samples", type=int, default=5000, help="random samples per variant")
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--replay", action="store_true", help="replay throughput and memory instead")
+    bench.add_argument("--audit", action="store_true",
+                       help="audit throughput on 1 and 2 workers and a sweep point's cost, against replay "
+                            "(2 recordings of the shortest --minutes)")
     bench.add_argument("--live", action="store_true", help="live loop latency on the emulated cell instead")
     bench.add_argument("--viewer", action="store_true", help="monitor step with the live viewer on vs off")
     bench.add_argument("--mocap", action="store_true",

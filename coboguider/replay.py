@@ -14,8 +14,12 @@ paper's TCP-only baseline over the same recording and writes
 The monitor's time base is a uniform grid at the robot trace's mean rate over its span.
 Robot and body samples are interpolated onto it; a sample falling in a gap longer than
 ``stale_limit_s`` (or outside a trace) is missing data: STOP there, reported as an event.
-The math is the live monitor's (:func:`~coboguider.monitor.pair_field`,
-:class:`~coboguider.monitor.LevelFilter`), vectorised over chunks of samples. Output is
+The math is the live monitor's (:func:`~coboguider.monitor.pair_approach`,
+:func:`~coboguider.monitor.pair_limits`, :class:`~coboguider.monitor.LevelFilter`), vectorised
+over chunks of samples, in two stages: :class:`MethodGeometry` (pair distances and approach
+speeds, which depend on no safety parameter but ``k_r``, ``k_h``) and :class:`MethodRun` (the
+decision over that geometry: levels, episodes, metrics); ``coboguider audit`` keeps the first
+and runs the second for many parameter sets. Output is
 streamed chunk by chunk (memory does not grow with the recording) and is byte-identical
 from run to run.
 """

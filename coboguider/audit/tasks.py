@@ -203,6 +203,8 @@ def prepare(recording: Recording, settings: AuditSettings) -> Prepared | Failure
     tmp = manifest.with_name(f".{MANIFEST}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(kept, indent=1, sort_keys=True) + "\n")
     os.replace(tmp, manifest)
+    for stale in sorted(recording.store.glob("geometry-*.parquet"))[len(chunks):]:  # a longer earlier version
+        stale.unlink(missing_ok=True)
     return _prepared(recording, kept, reused=False)
 
 

@@ -390,11 +390,12 @@ def open_inputs(robot_path, body_paths, *, retime: str = "recorded", rate_hz: fl
 
 
 def monitor_inputs(robot: TraceSource, bodies: Mapping[str, TraceSource], config: CellConfig,
-                   trace_check: TraceCheck | None, *, mocap_frame: bool = False) -> Iterator[GridChunk]:
-    """What the monitor is given in a replay: :func:`on_time_base` in the recording's body frame,
-    with STOP (missing data) where the robot model disagrees with the recorded TCP
-    (``trace_check``, from :func:`~coboguider.kinematics.model_check.check_robot_trace`)."""
-    body_frame = recording_frame(next(iter(bodies.values())).source.parent)
+                   trace_check: TraceCheck | None, body_frame: str, *,
+                   mocap_frame: bool = False) -> Iterator[GridChunk]:
+    """What the monitor is given in a replay: :func:`on_time_base` in the recording's body frame
+    (``body_frame``, from :func:`~coboguider.io.recording.recording_frame`), with STOP (missing
+    data) where the robot model disagrees with the recorded TCP (``trace_check``, from
+    :func:`~coboguider.kinematics.model_check.check_robot_trace`)."""
     period = time_base(robot)[1]
     for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame, body_frame=body_frame):
         if trace_check is not None and len(trace_check.beyond_t_s):
@@ -463,10 +464,11 @@ def replay(
 
         envelope = SeriesEnvelope(t0, dt, n, names)
     t_end = t0
+    body_frame = recording_frame(next(iter(bodies.values())).source.parent)
     trace_check = check_robot_trace(robot.source, config.robot)
     with open(out / ASSESSMENT_FILE, "w", newline="") as f:
         f.write(",".join(header) + "\n")
-        for c in monitor_inputs(robot, bodies, config, trace_check, mocap_frame=mocap_frame):
+        for c in monitor_inputs(robot, bodies, config, trace_check, body_frame, mocap_frame=mocap_frame):
             results = {k: r.process(stages[k].compute(c), dt) for k, r in runs.items()}
             _write_rows(f, c.t, results[primary_name], len(names))
             if envelope is not None:

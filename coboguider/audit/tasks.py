@@ -29,7 +29,7 @@ from coboguider.audit.store import (
 )
 from coboguider.audit.sweep import ParameterSet
 from coboguider.config import CellConfig
-from coboguider.io.recording import BODIES_FILE, ROBOT_FILE
+from coboguider.io.recording import BODIES_FILE, ROBOT_FILE, recording_frame
 from coboguider.io.traces import TraceError
 from coboguider.kinematics.model_check import check_robot_trace
 from coboguider.replay import (
@@ -178,7 +178,7 @@ def prepare(recording: Recording, settings: AuditSettings) -> Prepared | Failure
                                        f"{recording.folder / BODIES_FILE} (traces: {', '.join(sorted(bodies))})")
     chunks, pending = [], []
     blocks = monitor_inputs(robot, bodies, config, check_robot_trace(robot.source, config.robot),
-                            mocap_frame=settings.mocap_frame)
+                            recording_frame(recording.folder), mocap_frame=settings.mocap_frame)
     for block in blocks:
         pending.append(block)
         if len(pending) == settings.chunk_blocks:

@@ -98,8 +98,11 @@ def test_summary_has_both_methods_and_every_parameter(recording, tmp_path):
     assert len(breaches) == whole["psd_breaches"] > 0
     assert all(float(e["min_distance_m"]) < 0.25 for e in breaches)
     assert events and all(e["reason"] for e in events), [e for e in events if not e["reason"]]
-    first_stop = next(e for e in events if e["kind"] == "STOP" and e["method"] == "whole_arm")
-    assert first_stop["reason"].startswith("starting")  # the start-up STOP says so
+    # The start-up STOP says so where nothing is near (the TCP-only view); where the hand is
+    # inside a link's PSD from the first sample, the proximity reason is the one reported.
+    first_stop = {m: next(e for e in events if e["kind"] == "STOP" and e["method"] == m) for m in ("whole_arm", "tcp_only")}
+    assert first_stop["tcp_only"]["reason"].startswith("starting")
+    assert float(first_stop["whole_arm"]["min_distance_m"]) < 0.25 and "PSD" in first_stop["whole_arm"]["reason"]
     assert all("PSD" in e["reason"] for e in breaches)
 
 

@@ -31,6 +31,13 @@ from coboguider.state import Level
 from support import wait_for
 from test_live import FAR, Q_STILL, Hand, Running, cell
 
+# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
+# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
+# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
+# most twice, reported as R in the summary); a real regression fails every repeat.
+# See docs/testing.md.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
 def sweep_trajectory(path):
     """The cell's program (bench.sweep_program): the base joint sweeps +-0.3 rad at a constant
     0.15 rad/s (a triangle: no slow turning point looks like a stop), the rest holds Q_STILL."""

@@ -5,6 +5,15 @@ import os
 import time
 import tty
 
+import pytest
+
+WHOLE_CELL = pytest.mark.flaky(reruns=2, reruns_delay=1)
+"""Mark of the modules that drive the emulated cell end to end (controller, mocap sender and
+bracelet in processes of their own) against the monitor's 50 ms stale limit. A machine busy
+elsewhere can starve one of those processes for longer, and the monitor rightly answers with a
+fail-safe STOP the test did not ask for; such a test is run again, at most twice (listed as R in
+the summary). A real regression fails every repeat. See docs/testing.md."""
+
 
 def wait_for(predicate, timeout_s: float, poll_s: float = 0.001) -> bool:
     """Poll ``predicate`` until it holds or ``timeout_s`` passes; its final value."""

@@ -20,14 +20,9 @@ import pytest
 
 from coboguider.io.mocap import MocapReceiver, Reason
 from coboguider.io.mocap_keys import load_key_file, new_key_ring, write_key_file
-from support import wait_for
+from support import WHOLE_CELL, wait_for
 
-# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
-# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
-# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
-# most twice, reported as R in the summary); a real regression fails every repeat.
-# See docs/testing.md.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 BRIDGES = Path(__file__).resolve().parents[1] / "bridges"
 SOURCES = [BRIDGES / "console" / "CoboGuiderMocapConsole.cs", BRIDGES / "unity" / "CoboGuiderMocapEncoder.cs"]

@@ -28,15 +28,10 @@ from coboguider.io.ur_probes import dashboard_command
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.reactions import COMMANDS_FILE
 from coboguider.state import Level
-from support import wait_for
+from support import WHOLE_CELL, wait_for
 from test_live import FAR, Q_STILL, Hand, Running, cell
 
-# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
-# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
-# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
-# most twice, reported as R in the summary); a real regression fails every repeat.
-# See docs/testing.md.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 def sweep_trajectory(path):
     """The cell's program (bench.sweep_program): the base joint sweeps +-0.3 rad at a constant

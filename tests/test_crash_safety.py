@@ -28,13 +28,9 @@ from coboguider.config import CellConfig, load_config
 from coboguider.io.mocap import Reason
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.soak import run_soak
+from support import WHOLE_CELL
 
-# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
-# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
-# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
-# most twice, reported as R in the summary); a real regression fails every repeat.
-# See docs/testing.md.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 HOST = "127.0.0.84"
 SOAK_HOST = "127.0.0.85"

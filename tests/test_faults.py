@@ -36,15 +36,10 @@ from coboguider.io.robot import dashboard_command
 from coboguider.io.robot_process import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.state import BodyState, Level, RobotState
-from support import datagrams_accounted, speed_fraction
+from support import WHOLE_CELL, datagrams_accounted, speed_fraction
 from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, static_trajectory, wait_for
 
-# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
-# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
-# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
-# most twice, reported as R in the summary); a real regression fails every repeat.
-# See docs/testing.md.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 HOST = "127.0.0.81"  # the shared cell; the disk-full cell uses DISK_HOST
 DISK_HOST = "127.0.0.82"

@@ -28,14 +28,9 @@ from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay, replay_as_recorded
 from coboguider.state import Level
-from support import speed_fraction, wait_for
+from support import WHOLE_CELL, speed_fraction, wait_for
 
-# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
-# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
-# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
-# most twice, reported as R in the summary); a real regression fails every repeat.
-# See docs/testing.md.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])  # drop_up: TCP ~ (-0.75, -0.15, 0.35)
 FAR = np.array([-1.2, 1.0, 1.2])

@@ -28,13 +28,9 @@ from coboguider.reaction_time import (
 )
 from coboguider.sim import Feedback
 from coboguider.state import Assessment, BodyState, Level
+from support import WHOLE_CELL
 
-# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
-# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
-# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
-# most twice, reported as R in the summary); a real regression fails every repeat.
-# See docs/testing.md.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 ROOT = Path(__file__).resolve().parent.parent
 FAST = Protocol(trials=6, retries=6, speed_m_s=0.15, return_speed_m_s=0.3, reaction_timeout_s=2.0)

@@ -22,14 +22,9 @@ import pytest
 
 from coboguider.io.robot import URLinkConfig, URRobot
 from coboguider.io.ur_probes import Expected, preflight
-from support import speed_fraction
+from support import WHOLE_CELL, speed_fraction
 
-# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
-# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
-# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
-# most twice, reported as R in the summary); a real regression fails every repeat.
-# See docs/testing.md.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 REPO = Path(__file__).resolve().parents[1]
 PORTS = (30004, 29999, 30003)

@@ -24,16 +24,11 @@ import pytest
 
 from coboguider.io.robot import RobotStatus, URLinkConfig, URRobot
 from coboguider.io.robot_process import RobotLinkProcess
-from support import speed_fraction
+from support import WHOLE_CELL, speed_fraction
 from test_robot_link import (BLOCK_S, RAMP_RAD_S, dashboard, fault_emulator, idle_emulator,  # noqa: F401
                              ramp_emulator_on, start_emulator, stop_emulator, trajectory_q, wait_for)
 
-# Drives the emulated cell (separate controller, sender and bracelet processes) against the 50 ms
-# stale limit: a machine busy elsewhere can starve one of them for longer, which the monitor
-# rightly answers with a fail-safe STOP that the test did not ask for. Such a run is repeated (at
-# most twice, reported as R in the summary); a real regression fails every repeat.
-# See docs/testing.md.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -505,7 +505,10 @@ def test_a_second_bridge_is_stop_until_one_has_been_silent_for_the_stale_limit(c
     with streaming(rig):
         before = rig.receiver.counters()
         t_start = time.monotonic()
-        second = MocapSender(rig.receiver.address, motion=lambda t: (FAR, np.zeros(3)), rate_hz=RATE_HZ,
+        # 200 Hz: any rate is a conflict (a sample every 5 ms, well inside the stale limit); a second
+        # 2 kHz sender thread in this process starved the monitor's robot reader of the GIL, so the
+        # STOP's reason was the robot's stale sample, not the conflict under test.
+        second = MocapSender(rig.receiver.address, motion=lambda t: (FAR, np.zeros(3)), rate_hz=200.0,
                              source=(HOST, 0), key=rig.emulated.mocap_key).start()
         try:
             a = rig.first_stop(DEADLINE_S, "conflicting mocap streams for hand", t_start)

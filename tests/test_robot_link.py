@@ -258,9 +258,16 @@ def test_read_refuses_repeated_sample(ramp_emulator, caplog):
 # --- start-up checks: nothing is sent to a controller that must not be used ----------
 
 
+def emulator_status(host: str, field: str) -> float:
+    """One number of the emulated controller's ``emulator status`` line, e.g. ``commands`` (the
+    state-changing requests it has received) or ``tau`` (the loaded program's counter, s: time
+    along its motion at full speed)."""
+    return float(re.search(rf"\b{field}=([0-9.]+)", dashboard(host, "emulator status")).group(1))
+
+
 def commands_received(host: str) -> int:
     """How many state-changing requests the emulated controller has received."""
-    return int(re.search(r"commands=(\d+)", dashboard(host, "emulator status")).group(1))
+    return int(emulator_status(host, "commands"))
 
 
 def test_cb3_refuses_500_hz_and_the_link_says_so_in_one_line(caplog):
@@ -309,7 +316,7 @@ def test_script_reactions_are_refused_on_a_cell_program():
 
 def program_counter(host: str) -> float:
     """The loaded program's counter, s (time along its motion at full speed)."""
-    return float(re.search(r"tau=([0-9.]+)", dashboard(host, "emulator status")).group(1))
+    return emulator_status(host, "tau")
 
 
 def test_safeguard_output_stops_the_robot_and_the_program_continues_where_it_was(tmp_path_factory):

@@ -34,7 +34,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.io.emulators.mocap_sender import circle

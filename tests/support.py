@@ -2,10 +2,19 @@
 
 import contextlib
 import os
+import socket
+import subprocess
+import sys
+import tempfile
 import time
 import tty
+from pathlib import Path
 
 import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PORTS = (30004, 29999, 30003)
+"""The emulated controller's ports: RTDE, dashboard, real-time interface."""
 
 WHOLE_CELL = pytest.mark.flaky(reruns=2, reruns_delay=1)
 """Mark of the modules that drive the emulated cell end to end (controller, mocap sender and
@@ -67,3 +76,49 @@ def _shared_folder():
 
 REAL_TRACE = _shared_folder() / "data" / "ur3e_real" / "trayectoria_011_result.csv"
 """The real UR3e joint trace of shared/data (see its README)."""
+
+
+def wait_ports(host: str, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    """Wait until the emulator on ``host`` listens on every port (start-up takes seconds on a busy machine)."""
+    deadline = time.monotonic() + timeout_s
+    for port in PORTS:
+        while True:
+            if proc.poll() is not None:
+                proc.stderr.seek(0)
+                raise RuntimeError(f"emulator on {host} exited: {proc.stderr.read().decode()[-2000:]}")
+            try:
+                socket.create_connection((host, port), timeout=0.2).close()
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.02)
+
+
+def start_emulator(host: str, *args: str) -> subprocess.Popen:
+    """The project's UR controller emulator in a process of its own on ``host``, once it listens.
+
+    Its log goes to a temporary file, never a pipe: a pipe nobody reads fills up and would
+    freeze the emulator halfway through a test."""
+    log = tempfile.TemporaryFile()
+    proc = subprocess.Popen([sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
+                             "--log-level", "WARNING", *args], cwd=REPO, stdout=subprocess.DEVNULL,
+                            stderr=log, env=dict(os.environ, PYTHONPATH=str(REPO)))
+    proc.stderr = log
+    try:
+        wait_ports(host, proc)
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    return proc
+
+
+def stop_emulator(proc: subprocess.Popen) -> None:
+    """Terminate the emulator (kill it if it does not exit within 3 s)."""
+    proc.terminate()
+    try:
+        proc.wait(3.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

@@ -182,7 +182,6 @@ def test_mocap_silence_and_imu_only_are_stop(tmp_path):
 def test_robot_link_lost_is_stop_and_comes_back(tmp_path):
     hand = Hand()
     with still_cell(tmp_path, "127.0.0.64", hand) as (emulated, run):
-        config = emulated.config
         assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
         dashboard_command("127.0.0.64", "emulator silence", 1.0)  # TCP open, no data
         assert wait_for(lambda: run.level == Level.STOP and "robot sample stale" in emulated.loop.last.reason,
@@ -199,7 +198,6 @@ def test_robot_link_lost_is_stop_and_comes_back(tmp_path):
 def test_bracelet_gone_slows_the_robot_and_it_is_reopened(tmp_path):
     hand = Hand()
     with still_cell(tmp_path, "127.0.0.65", hand, robot={"warn_speed_fraction": 0.2}) as (emulated, run):
-        config = emulated.config
         robot, haptic = emulated.cell.robot, emulated.cell.haptic
         assert wait_for(lambda: run.level == Level.CLEAR and haptic.healthy, DEADLINE_S)
         emulated.bracelet.disappear()

@@ -11,23 +11,18 @@ import math
 import re
 import socket
 import struct
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from coboguider.io.robot import URLinkConfig, URRobot
 from coboguider.io.ur_probes import Expected, preflight
-from support import WHOLE_CELL, speed_fraction
+from support import PORTS, WHOLE_CELL, speed_fraction, start_emulator, stop_emulator
 
 pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
-REPO = Path(__file__).resolve().parents[1]
-PORTS = (30004, 29999, 30003)
 
 RAMP_RAD_S = 0.02
 """The test trajectory's q0 grows at this rate, so q0 tells the playback time."""
@@ -59,44 +54,6 @@ def dashboard(host: str, command: str) -> str:
         f.readline()
         f.write(command.encode() + b"\n")
         return f.readline().decode().strip()
-
-
-def wait_ports(host: str, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
-    """Wait until the emulator on ``host`` listens on every port (start-up takes seconds on a busy machine)."""
-    deadline = time.monotonic() + timeout_s
-    for port in PORTS:
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError(f"emulator on {host} exited: {proc.stderr.read().decode()[-2000:]}")
-            try:
-                socket.create_connection((host, port), timeout=0.2).close()
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.02)
-
-
-def start_emulator(host: str, *args: str):
-    proc = subprocess.Popen([sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
-                             "--log-level", "WARNING", *args], cwd=REPO, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
-    try:
-        wait_ports(host, proc)
-    except BaseException:
-        proc.kill()
-        proc.wait()
-        raise
-    return proc
-
-
-def stop_emulator(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(3.0)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
 
 
 def ramp_emulator_on(tmp_path_factory, host: str):
@@ -265,6 +222,19 @@ def emulator_status(host: str, field: str) -> float:
     return float(re.search(rf"\b{field}=([0-9.]+)", dashboard(host, "emulator status")).group(1))
 
 
+def read_package(sock: socket.socket) -> bytes:
+    """One whole RTDE package (size header included) from a TCP stream."""
+    def exactly(n: int) -> bytes:
+        buf = b""
+        while len(buf) < n:
+            chunk = sock.recv(n - len(buf))
+            assert chunk, "controller closed the connection"
+            buf += chunk
+        return buf
+    header = exactly(3)
+    return header + exactly(struct.unpack(">H", header[:2])[0] - 3)
+
+
 def commands_received(host: str) -> int:
     """How many state-changing requests the emulated controller has received."""
     return int(emulator_status(host, "commands"))
@@ -277,9 +247,9 @@ def test_cb3_refuses_500_hz_and_the_link_says_so_in_one_line(caplog):
         with socket.create_connection((host, 30004), timeout=2.0) as sock:  # what the controller answers
             sock.sendall(struct.pack(">HBH", 5, ord("V"), 2) + struct.pack(">HBd", 3 + 8 + 8, ord("O"), 500.0)
                          + b"actual_q")
-            reply = sock.recv(64)
-        assert reply[:3] == struct.pack(">HB", 4, ord("V")) and reply[3] == 1
-        assert reply[4 + 2] == ord("O") and reply[4 + 3] == 0  # recipe id 0: setup failed
+            version, setup = read_package(sock), read_package(sock)  # TCP: a reply may come in pieces
+        assert version == struct.pack(">HB", 4, ord("V")) + b"\x01"
+        assert setup[2] == ord("O") and setup[3] == 0  # recipe id 0: setup failed
         why = preflight(Expected(host, 500.0, "ur10", 1.0))
         assert why is not None and "\n" not in why
         assert "robot.frequency_hz = 500" in why and "CB-Series" in why and "125 Hz" in why

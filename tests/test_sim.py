@@ -201,7 +201,7 @@ def test_hand_state_is_pure_and_its_velocity_analytic(program):
 def test_same_seed_gives_byte_identical_files(tmp_path):
     sim = SimConfig(duration_s=6.0, robot_rate_hz=RATE_HZ, mocap_rate_hz=250.0, seed=5)
     a = simulate(CellConfig(), sim, tmp_path / "a")
-    b = simulate(CellConfig(), sim, tmp_path / "b")
+    simulate(CellConfig(), sim, tmp_path / "b")
     for name in ("robot.csv", "bodies.csv", "truth.json"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
     assert a.n_body_samples == 2 * (a.n_robot_samples - 1) + 1

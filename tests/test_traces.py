@@ -5,10 +5,8 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +30,7 @@ from coboguider.io.traces import (
 )
 from coboguider.state import BodyState, RobotState
 
-from support import REAL_TRACE
+from support import REAL_TRACE, start_emulator, stop_emulator
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -206,17 +204,18 @@ def test_real_trace_derived_velocity_matches_recorded_on_uniform_time_base(tmp_p
     assert err.max() < 0.15 * peak
 
 
-def test_reading_300k_rows_is_fast(tmp_path: Path) -> None:
+def test_reading_300k_rows_is_exact(tmp_path: Path) -> None:
+    """A 10-minute 500 Hz trace reads back bit for bit. How fast it reads is ``coboguider bench
+    --replay``'s job (samples/s against the C++ floor, same run), not a test's."""
     n = 300_000
     t = np.arange(n) / 500.0
     data = np.column_stack([t] + [np.sin(t + j) for j in range(6)] + [np.cos(t + j) for j in range(6)])
     path = tmp_path / "big.csv"
     np.savetxt(path, data, delimiter=",", fmt="%.17g", header=",".join(ROBOT_TRACE_HEADER), comments="")
-    t0 = time.process_time()  # CPU time: other tests may load the machine
     tr = read_robot_trace(path)
-    elapsed = time.process_time() - t0
     assert tr.q.shape == (n, 6) and tr.q.tobytes() == data[:, 1:7].copy().tobytes()
-    assert elapsed < 3.0, f"{elapsed:.2f} s"
+    assert tr.qd.tobytes() == data[:, 7:13].copy().tobytes()
+    assert tr.t.tobytes() == data[:, 0].copy().tobytes()
 
 
 # ---------------------------------------------------------------- malformed files
@@ -633,22 +632,11 @@ r.disconnect()
 @pytest.fixture()
 def ur_emulator():
     """The project's UR controller emulator, in its own process, on EMULATOR_HOST."""
-    proc = subprocess.Popen([sys.executable, "-m", "coboguider.io.emulators.ur_controller",
-                             "--host", EMULATOR_HOST, "--log-level", "WARNING"],
-                            env=dict(os.environ, PYTHONPATH=str(REPO)))
+    proc = start_emulator(EMULATOR_HOST)
     try:
-        deadline = time.monotonic() + 10.0
-        while True:
-            try:
-                socket.create_connection((EMULATOR_HOST, 30004), timeout=0.2).close()
-                break
-            except OSError:
-                assert proc.poll() is None and time.monotonic() < deadline, "emulator did not start"
-                time.sleep(0.05)
         yield EMULATOR_HOST
     finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+        stop_emulator(proc)
 
 
 def test_real_ur_rtde_recorder_file_reads_back(tmp_path: Path, ur_emulator: str) -> None:

@@ -64,7 +64,7 @@ import numpy as np
 from coboguider.config import Reaction
 from coboguider.io.deadline_calls import Guarded, keep_forever, run_with_deadline
 from coboguider.io.ur_probes import (
-    Expected, dashboard_command, preflight, probe_dashboard, probe_rtde, probe_script_port)
+    Expected, dashboard_command, preflight, probe_dashboard, probe_script_port)
 from coboguider.state import RobotState
 
 log = logging.getLogger(__name__)

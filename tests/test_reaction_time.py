@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 from coboguider.config import load_config
-from coboguider.io.robot import URLinkConfig, URRobot, probe_rtde
+from coboguider.io.robot import URLinkConfig, URRobot
+from coboguider.io.ur_probes import probe_rtde
 from coboguider.reaction_time import (
     DEFAULT_CONFIG, DEMO_SEED_Q, RETRIED, TRIAL_COLUMNS, ArmKinematics, DemoHand, Protocol, Stopwatch,
     add_parser, main, read_trials, run_demo, summaries, threshold_time, write_config,

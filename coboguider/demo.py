@@ -7,7 +7,7 @@ Everything that talks to hardware is the real code path, against protocol-level 
 - the RecyGlide bracelet: :class:`~coboguider.io.emulators.recyglide.RecyGlideEmulator` on a
   pseudo-terminal, driven by pyserial;
 - the mocap: :class:`~coboguider.io.emulators.mocap_sender.MocapSender` streaming the simulated
-  worker's hand (:class:`~coboguider.sim.HandModel`) over UDP at 2 kHz, signed with a throw-away
+  worker's hand (:class:`~coboguider.sim.HandModel`) over UDP at 500 Hz (:data:`MOCAP_RATE_HZ`), signed with a throw-away
   key made for the run (``mocap.key`` in the recording folder). The hand reacts to what
   the bracelet emulator renders: a cue switched on is a stimulus, so the worker withdraws
   after the reaction time, as in the paper's study.
@@ -44,7 +44,12 @@ from coboguider.sim import HandModel, RobotProgram
 log = logging.getLogger(__name__)
 
 DEMO_HOST = "127.0.0.1"
-MOCAP_RATE_HZ = 2000.0
+MOCAP_RATE_HZ = 500.0
+"""Rate of the emulated mocap, Hz. The paper's tracker streams at 2 kHz, from its own machine; this
+sender runs in the monitor's process, where 2 kHz of signing, sending, receiving and checking
+takes the GIL from the monitor loop it feeds (measured on a 2-core VM: robot samples assessed up
+to 1 s late, the reaction-time demo ending most trials as input faults). The monitor at 2 kHz is
+measured with a sender in a process of its own (``coboguider bench --live``, tests/test_mocap.py)."""
 
 
 @dataclass

@@ -229,7 +229,7 @@ class LiveLoop:
                 items.append(self.queue.get_nowait())
             except queue.Empty:
                 break
-        if self.robot_link is not None and self.robot_link.fileno() in ready:
+        if self.robot_link is not None:  # readable or not at the select: the newest sample is assessed
             items += [("robot", state) for state in self.robot_link.take_all()]
         sent = None
         if self.mocap is not None:

@@ -651,7 +651,7 @@ class Observer:
         """The robot is back at its start pose."""
 
 
-def _wait(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.002) -> bool:
+def _wait(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.01) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if predicate():
@@ -788,7 +788,7 @@ class Session:
                     break
             elif now > approach_end:
                 break
-            self.watch.done.wait(0.002)
+            self.watch.done.wait(0.01)
         by_monitor = events.stop_t is not None and (events.reaction_t is None or events.stop_t <= events.reaction_t)
         if not by_monitor:
             self.robot.stop()  # end the approach (a later STOP of the monitor is harmless)
@@ -986,14 +986,15 @@ def rendered(state) -> bool:
 class DemoParticipant(Observer):
     """Feels the bracelet emulator for the :class:`DemoHand` (a thread polling its rendered state
     every ``period_s``; the render time is the emulator's receive time of the command that turned
-    the cue on) during trials only, from the start of the approach to the trial's end (cues while
+    the cue on, so the poll's lateness, far below the shortest reaction drawn, costs no accuracy;
+    a faster poll only takes CPU time from the monitor sharing this process) during trials only, from the start of the approach to the trial's end (cues while
     the cell starts or the robot returns are not the protocol's stimulus), and writes
     ``simulated.csv`` (the truth behind each trial, and the system delays)."""
 
     COLUMNS = ("trial", "simulated_outcome", "simulated_delay_s", "measured_s", "system_delay_s",
                "bracelet_delay_s", "sampling_delay_s", "mocap_delay_s", "render_t_s", "cross_t_s", "sample_t_s")
 
-    def __init__(self, hand: DemoHand, bracelet, folder: str | Path, period_s: float = 0.0005):
+    def __init__(self, hand: DemoHand, bracelet, folder: str | Path, period_s: float = 0.005):
         self.hand, self.bracelet, self.period_s = hand, bracelet, period_s
         self.out = DurableCsv(Path(folder) / SIMULATED_FILE, self.COLUMNS)
         self.rows: list[dict] = []

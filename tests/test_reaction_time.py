@@ -232,10 +232,6 @@ def test_move_j_refuses_bad_targets_without_sending(caplog):
 # --------------------------------------------------------------------------- the protocol, end to end
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known regression of 2026-12-17, to fix first: while CoboGuider drives the emulated robot "
-    "(stop_j through the link child) robot samples arrive 0.17-0.7 s late, so most trials end as "
-    "input_fault (robot sample stale) and too few are measured; see the closing note of that day"))
 def test_demo_protocol_recovers_the_simulated_reaction_times(tmp_path):
     config = load_config(DEFAULT_CONFIG)
     config = config.with_safety(stale_limit_s=0.15)  # a loaded 2-core test machine; 0.05 s on the cell

@@ -25,7 +25,7 @@ from matplotlib.patches import Patch  # noqa: E402
 from coboguider.io.traces import read_body_traces  # noqa: E402
 from coboguider.reasons import is_fail_safe  # noqa: E402
 from coboguider.state import Level  # noqa: E402
-from coboguider.style import FAIL_SAFE_HATCH, LINES, level_rgb01, use_matplotlib_style  # noqa: E402
+from coboguider.style import FAIL_SAFE_HATCH, level_rgb01, line_style, use_matplotlib_style  # noqa: E402
 from coboguider.viewer.recording import read_assessments, read_recording  # noqa: E402
 
 FIGSIZE_IN = (10.0, 6.0)
@@ -164,8 +164,7 @@ def plot_distance(recording_dir: str | Path, out_png: str | Path, *, psd_m: floa
 
 
 def _line(ax, t, y, name: str, label: str | None = None) -> None:
-    line = LINES[name]
-    ax.plot(t, y, color=line.colour, ls=line.matplotlib_dashes, lw=line.width_pt, label=label or line.label)
+    ax.plot(t, y, **line_style(name, label))
 
 
 def plot_series(series: DistanceSeries, out_png: str | Path, *, psd_m: float, pdd_m: float) -> DistancePlot:

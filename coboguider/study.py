@@ -43,6 +43,7 @@ from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE as BODIES_CSV, 
 from coboguider.io.recording import SESSION_FILE as SESSION_JSON
 from coboguider.io.traces import TraceError
 from coboguider.replay import _jsonable, file_sha256, on_time_base, open_inputs, replay
+from coboguider.style import line_style, use_matplotlib_style
 
 log = logging.getLogger(__name__)
 
@@ -523,37 +524,58 @@ def distance_traces(recording: Path, config: CellConfig, mocap_frame: bool = Fal
 
 
 def plot_study(result: StudyResult, out_dir: Path) -> list[Path]:
-    """Figures like the paper's: ``distance_V.png`` and ``distance_VH.png`` (figs. 9-10: distance
-    over time of every recording, whole arm and TCP only, with the PDD and PSD lines) and
-    ``conditions.png`` (fig. 8: time inside the PDD and minimum distance per condition,
-    boxes with each participant's values joined across conditions)."""
+    """Figures like the paper's: ``distance_V.png`` and ``distance_VH.png`` (figs. 9-10, see
+    :func:`distance_figure`) and ``conditions.png`` (fig. 8, see :func:`conditions_figure`)."""
+    import matplotlib.pyplot as plt
+
+    figures = [(f"distance_{c}.png", distance_figure(result, c)) for c in CONDITIONS]
+    figures.append(("conditions.png", conditions_figure(result)))
+    written = []
+    for name, fig in figures:
+        fig.savefig(out_dir / name)
+        plt.close(fig)
+        written.append(out_dir / name)
+    return written
+
+
+def distance_figure(result: StudyResult, condition: str):
+    """Distance hand - robot (m) over time from each recording's start (s) of every recording of
+    ``condition``, whole arm (top) and TCP only (bottom), with the PDD and PSD lines in the shared
+    style (:mod:`coboguider.style`); the legend outside the axes."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    use_matplotlib_style()
     s = result.config.safety
-    written = []
-    for condition in CONDITIONS:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True)
-        for r in (r for r in result.recordings if r.session.condition == condition):
-            t, whole, tcp = distance_traces(r.path, result.config, r.session.mocap_frame)
-            for ax, d in zip(axes, (whole, tcp)):
-                ax.plot(t - t[0], d, lw=0.9, label=r.session.participant)
-        for ax, title in zip(axes, ("whole arm (nearest link)", "TCP only (the paper's method)")):
-            ax.axhline(s.pdd_m, color="red", ls="--", lw=1, label=f"PDD {s.pdd_m} m")
-            ax.axhline(s.psd_m, color="black", ls=":", lw=1, label=f"PSD {s.psd_m} m")
-            ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
-            ax.set_ylabel("distance hand - robot, m")
-            ax.set_title(f"{condition} ({FEEDBACK[condition]} feedback): {title}", fontsize=10)
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7, ncol=4, loc="upper right")
-        axes[1].set_xlabel("time, s")
-        path = out_dir / f"distance_{condition}.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        written.append(path)
-    fig, axes = plt.subplots(2, 2, figsize=(8, 7), constrained_layout=True)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for r in (r for r in result.recordings if r.session.condition == condition):
+        t, whole, tcp = distance_traces(r.path, result.config, r.session.mocap_frame)
+        for ax, d in zip(axes, (whole, tcp)):
+            ax.plot(t - t[0], d, lw=0.9, label=r.session.participant)
+    for ax, title in zip(axes, ("whole arm (nearest link)", "TCP only (the paper's method)")):
+        ax.axhline(s.pdd_m, **line_style("pdd", f"PDD {s.pdd_m:.2f} m"))
+        ax.axhline(s.psd_m, **line_style("psd", f"PSD {s.psd_m:.2f} m (stop boundary)"))
+        ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+        ax.set_ylabel("distance hand - robot, m")
+        ax.set_title(f"{condition} ({FEEDBACK[condition]} feedback): {title}")
+    axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    axes[1].set_xlabel("time from the start of the recording, s")
+    return fig
+
+
+def conditions_figure(result: StudyResult):
+    """Time inside the PDD (s) and minimum distance (m) per condition and method: boxes, each
+    participant's values joined across conditions, the PSD line on the distance panels."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    use_matplotlib_style()
+    s = result.config.safety
+    fig, axes = plt.subplots(2, 2, figsize=(9, 7))
     for row, method in enumerate(METHODS):
         for col, (metric, label) in enumerate((("time_in_pdd_s", "time inside PDD, s"),
                                                ("min_distance_m", "minimum distance, m"))):
@@ -564,14 +586,11 @@ def plot_study(result: StudyResult, out_dir: Path) -> list[Path]:
                 xs = [k + 1 for k, c in enumerate(CONDITIONS) if c in by]
                 ax.plot(xs, [by[CONDITIONS[x - 1]] for x in xs], "o-", color="grey", alpha=0.6, ms=4)
             if metric == "min_distance_m":
-                ax.axhline(s.psd_m, color="black", ls=":", lw=1)
+                ax.axhline(s.psd_m, **line_style("psd", f"PSD {s.psd_m:.2f} m"))
+                ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
             ax.set_ylabel(label)
-            ax.set_title(method.replace("_", " "), fontsize=10)
-            ax.grid(alpha=0.3)
-    path = out_dir / "conditions.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return written + [path]
+            ax.set_title(method.replace("_", " "))
+    return fig
 
 
 # --------------------------------------------------------------------------- generation

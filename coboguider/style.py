@@ -4,7 +4,7 @@ Plain data (no matplotlib import), so that the viewer's page and the plots share
 :data:`LEVEL_RGB` for the levels, :data:`LINES` for the curves that appear in several
 figures (nearest distance, TCP-only distance, ``d_ha``, PSD, PDD), :data:`FAIL_SAFE_HATCH`
 for STOPs caused by input or start-up rather than proximity. :func:`use_matplotlib_style`
-applies the sizes to matplotlib.
+applies the sizes to matplotlib; :func:`line_style` gives a curve's matplotlib arguments.
 """
 
 from __future__ import annotations
@@ -49,8 +49,19 @@ LINES: dict[str, Line] = {
     "d_ha": Line("d_ha (HPF boundary)", "#b87800", (6.0, 2.0, 1.5, 2.0), 1.3),
     "psd": Line("PSD (stop boundary)", "#d62728", (5.0, 3.0), 1.3),
     "pdd": Line("PDD", "#7f7f7f", (1.0, 2.0), 1.3),
+    "reference": Line("reference", "#555555", (4.0, 2.0), 1.0),
 }
-"""Curves shared by the replay plot, the study and reaction-time figures and the viewer's timeline."""
+"""Curves shared by the replay plot, the study and reaction-time figures and the viewer's timeline
+(``reference``: a fixed value to compare with, e.g. the paper's mean or the hand-speed threshold)."""
+
+
+
+def line_style(name: str, label: str | None = None) -> dict:
+    """matplotlib keyword arguments (``color``, ``ls``, ``lw``, ``label``) of curve ``name`` of
+    :data:`LINES`, e.g. ``ax.axhline(psd_m, **line_style("psd", "PSD 0.25 m"))``."""
+    line = LINES[name]
+    return {"color": line.colour, "ls": line.matplotlib_dashes, "lw": line.width_pt, "label": label or line.label}
+
 
 FAIL_SAFE_HATCH = "////"
 """matplotlib hatch of a fail-safe STOP (input or start-up) over the STOP colour."""

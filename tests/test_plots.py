@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
+from matplotlib.colors import same_color
+from matplotlib.container import BarContainer
 import numpy as np
 import pytest
 from PIL import Image
 from test_viewer import make_recording
 
 from coboguider.plots import plot_distance
+from coboguider.reaction_time import TrialResult, participants_figure, summarize, trial_figure
+from coboguider.style import line_style
 from coboguider.state import Level
 from coboguider.viewer import LEVEL_RGB
 from coboguider.viewer.recording import read_assessments
@@ -65,3 +70,61 @@ def test_a_still_hand_draws_a_readable_speed_axis(tmp_path):
     out = plot_series(series, tmp_path / "still.png", psd_m=0.25, pdd_m=0.4)
     assert out.t_range_s[0] == 0.0 and out.t_range_s[1] == pytest.approx(1.0)
     assert "STOP, fail-safe (input / start-up)" in out.legend
+
+
+# ------------------------------------------------------------- the study's and reaction-time figures
+
+
+def _inside(inner, outer) -> bool:
+    return inner.x0 >= outer.x0 - 0.5 and inner.x1 <= outer.x1 + 0.5 and inner.y0 >= outer.y0 - 0.5 \
+        and inner.y1 <= outer.y1 + 0.5
+
+
+def _lines_styled(fig, name: str) -> list:
+    """The figure's lines drawn as curve ``name`` of the shared style (colour, width, dashed or not)."""
+    want = line_style(name)
+    solid = want["ls"] == "-"
+    return [line for ax in fig.axes for line in ax.get_lines()
+            if same_color(line.get_color(), want["color"]) and line.get_linewidth() == want["lw"]
+            and (line.get_linestyle() == "-") == solid]
+
+
+@pytest.mark.parametrize("participants", [1, 9])
+def test_reaction_time_bars_keep_the_title_inside_and_the_legend_off_the_error_bars(participants):
+    per = [summarize([TrialResult(f"P{k}", i, "reacted", reaction_time_s=0.25 + 0.02 * k + 0.05 * (i % 3))
+                      for i in range(6)], f"P{k}") for k in range(participants)]
+    fig = participants_figure(per)
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    assert _inside(ax.title.get_window_extent(), fig.bbox), "title clipped"
+    legend = ax.get_legend().get_window_extent()
+    assert _inside(legend, fig.bbox)
+    bars = next(c for c in ax.containers if isinstance(c, BarContainer))
+    caps = [cap.get_window_extent() for cap in bars.errorbar.lines[1]]  # the top and bottom of each error bar
+    data = [bar.get_window_extent() for bar in bars.patches] + caps
+    assert data and not any(legend.overlaps(box) for box in data), "legend covers a bar or its error bar"
+    assert ax.get_ylim()[1] > max(s.mean_s + s.sd_s for s in per)  # the error bars fit the axes
+    assert _lines_styled(fig, "reference")  # the paper's mean
+    plt.close(fig)
+
+
+def test_trial_and_replay_figures_draw_psd_and_d_ha_alike(tmp_path):
+    rec = make_recording(tmp_path / "session")
+    table = read_assessments(rec / "assessment.csv")
+    onset = float(table.t[len(table.t) // 2])
+    trial = TrialResult("P1", 1, "reacted", reaction_time_s=0.3, onset_t_s=onset, reaction_t_s=onset + 0.3,
+                        d_ha_m=0.4, d_ps_m=0.2)
+    fig = trial_figure(rec, trial)
+    fig.canvas.draw()
+    assert _inside(fig.axes[0].title.get_window_extent(), fig.bbox)
+    for ax in fig.axes:
+        assert _inside(ax.get_legend().get_window_extent(), fig.bbox)
+        assert not ax.get_legend().get_window_extent().overlaps(ax.get_window_extent())  # outside the data
+    psd, d_ha = _lines_styled(fig, "psd"), _lines_styled(fig, "d_ha")
+    assert [line.get_ydata()[0] for line in psd] == [0.2] and [line.get_ydata()[0] for line in d_ha] == [0.4]
+    plt.close(fig)
+    replay_fig = plt.figure()  # the replay plot's PSD, drawn by plot_distance's own helper
+    ax = replay_fig.add_subplot()
+    ax.plot([0, 1], [0.25, 0.25], **line_style("psd"))
+    assert _lines_styled(replay_fig, "psd") and not _lines_styled(replay_fig, "pdd")
+    plt.close(replay_fig)

@@ -65,7 +65,9 @@ def _body_args(values: list[str]) -> dict[str, str] | str:
 
 
 def format_summary(summary: dict) -> str:
-    """Whole-arm and TCP-only metrics side by side."""
+    """Whole-arm and TCP-only metrics side by side, then each method's STOPs by reason."""
+    from coboguider.reasons import ReasonKind, format_stop_onsets
+
     m = summary["metrics"]
     rows = [
         ("minimum distance, m", "min_distance_m", "{:.3f}"),
@@ -83,6 +85,13 @@ def format_summary(summary: dict) -> str:
     lines.append("minimum distance per link, m (whole arm):")
     for link, value in m["whole_arm"]["min_distance_per_link_m"].items():
         lines.append(f"  {link:20s} {'-' if value is None else f'{value:.3f}'}")
+    for method, label in (("whole_arm", "whole arm"), ("tcp_only", "TCP only")):
+        if method in summary.get("stops", {}):
+            by_reason = summary["stops"][method]["by_reason"]
+            counts = {(ReasonKind(key.split(": ", 1)[0]), key.split(": ", 1)[1]): n for key, n in by_reason.items()}
+            lines.append(f"{label}: {format_stop_onsets(counts)}")
+    if m["whole_arm"]["valid_samples"] == 0:
+        lines.append("no sample had data from every input (all missing): no distance was measured")
     return "\n".join(lines)
 
 
@@ -97,7 +106,11 @@ def _replay(args: argparse.Namespace) -> int:
 
             from coboguider.config import config_from_dict
 
-            config = config_from_dict(json.loads((Path(args.robot) / "session.json").read_text())["config"])
+            session = Path(args.robot) / "session.json"
+            if not session.is_file():
+                raise ValueError(f"{args.robot} is not a recording folder (no session.json): --as-recorded "
+                                 f"re-runs a recording that coboguider run or demo made")
+            config = config_from_dict(json.loads(session.read_text())["config"])
         comparison = replay_as_recorded(args.robot, config, args.out)
         print(f"{comparison['steps']} live steps re-run with the samples they used: "
               f"{comparison['level_mismatches']} level mismatches, largest distance difference "

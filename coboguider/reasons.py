@@ -73,20 +73,32 @@ def stop_onsets(levels, reasons) -> dict[tuple[ReasonKind, str], int]:
     their texts. A recording's first row counts as an entry when it is STOP (start-up)."""
     from coboguider.state import Level
 
-    counts: dict[tuple[ReasonKind, str], int] = {}
-    previous = None
+    entries, previous = [], None
     for level, reason in zip(levels, reasons):
         if level == Level.STOP and previous != Level.STOP:
-            key = (reason_kind(reason), reason_key(reason))
-            counts[key] = counts.get(key, 0) + 1
+            entries.append(reason)
         previous = level
+    return count_reasons(entries)
+
+
+def count_reasons(reasons) -> dict[tuple[ReasonKind, str], int]:
+    """How many of ``reasons`` (texts, e.g. one per STOP) fall under each (category, :func:`reason_key`)."""
+    counts: dict[tuple[ReasonKind, str], int] = {}
+    for reason in reasons:
+        key = (reason_kind(reason), reason_key(reason))
+        counts[key] = counts.get(key, 0) + 1
     return counts
+
+
+def split_stops(counts: dict[tuple[ReasonKind, str], int]) -> tuple[dict, dict]:
+    """``counts`` (:func:`count_reasons`) split into (proximity, fail-safe) STOPs."""
+    proximity = {k: n for k, n in counts.items() if k[0] in (ReasonKind.PROXIMITY, ReasonKind.HOLD)}
+    return proximity, {k: n for k, n in counts.items() if k not in proximity}
 
 
 def format_stop_onsets(counts: dict[tuple[ReasonKind, str], int]) -> str:
     """``"STOPs: 2 proximity (hand inside forearm_link PSD 2), 3 fail-safe (start-up 1: starting; ...)"``."""
-    proximity = {k: n for k, n in counts.items() if k[0] in (ReasonKind.PROXIMITY, ReasonKind.HOLD)}
-    fail_safe = {k: n for k, n in counts.items() if k not in proximity}
+    proximity, fail_safe = split_stops(counts)
 
     def detail(part: dict) -> str:
         return "; ".join(f"{kind.value} {n}: {text}" if kind not in (ReasonKind.PROXIMITY, ReasonKind.HOLD)

@@ -60,6 +60,7 @@ from coboguider.io.traces import (
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.kinematics.model_check import TraceCheck, check_robot_trace
 from coboguider.monitor import LevelFilter, Monitor, PairApproach, pair_approach, pair_limits
+from coboguider.reasons import count_reasons, split_stops
 from coboguider.state import BodyState, Level, RobotState
 
 CHUNK = 2048
@@ -561,7 +562,17 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
         },
         "time_base": {"t_start_s": t0, "t_end_s": t0 + (n - 1) * period, "samples": n, "period_s": period},
         "metrics": {name: dataclasses.asdict(run.metrics) for name, run in runs.items()},
+        "stops": {name: _stops_by_reason(run) for name, run in runs.items()},
     }
+
+
+def _stops_by_reason(run: MethodRun) -> dict:
+    """A method's STOP episodes: how many for proximity, how many fail-safe (missing data,
+    start-up, model check...), and per reason (``"<category>: <reason>"``)."""
+    counts = count_reasons(e.reason for e in run.episodes if e.kind == "STOP")
+    proximity, fail_safe = split_stops(counts)
+    return {"proximity": sum(proximity.values()), "fail_safe": sum(fail_safe.values()),
+            "by_reason": {f"{kind.value}: {text}": n for (kind, text), n in sorted(counts.items(), key=lambda kv: -kv[1])}}
 
 
 def _stop_where_the_model_disagrees(c: GridChunk, check: TraceCheck, period_s: float) -> None:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 
 import pytest
 
@@ -51,3 +53,39 @@ def test_stops_are_counted_by_reason_proximity_apart_from_fail_safe():
     text = format_stop_onsets(counts)
     assert text == ("STOPs: 1 proximity (hand inside forearm_link PSD 1), 3 fail-safe "
                     "(stale 2: robot sample stale; start-up 1: starting)"), text
+
+
+ROBOT_HEADER = "timestamp," + ",".join(f"actual_q_{j}" for j in range(6)) + "," + ",".join(
+    f"actual_qd_{j}" for j in range(6))
+
+
+def test_a_bad_trace_is_reported_once_as_numbers_and_the_flag_to_type(tmp_path):
+    robot = tmp_path / "robot.csv"
+    robot.write_text(ROBOT_HEADER + "\n0," + ",".join(["0"] * 12) + "\n0.002,nan," + ",".join(["0"] * 11) + "\n")
+    bodies = tmp_path / "bodies.csv"
+    bodies.write_text("timestamp,part,x,y,z,vx,vy,vz\n0,hand,0.5,0,0.5,0,0,0\n0.002,hand,0.5,0,0.5,0,0,0\n")
+    done = subprocess.run([sys.executable, "-c", "import sys; from coboguider.cli import main; sys.exit(main())",
+                           "replay", str(robot), "--body", str(bodies), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    err = done.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("coboguider: error: "), done.stderr  # once, not logged as well
+    assert "robot.csv:3, column 'actual_q_0': value nan" in err[0] and "--skip-bad-rows" in err[0]
+    assert "np.float64" not in err[0] and "skip_bad_rows=" not in err[0]
+
+
+def test_replay_summary_counts_its_stops_by_reason(tmp_path):
+    from coboguider.cli import format_summary
+    from coboguider.config import CellConfig
+    from coboguider.replay import replay
+    from coboguider.sim import SimConfig, simulate
+
+    simulate(CellConfig(), SimConfig(duration_s=20.0, seed=0), tmp_path / "sim")
+    summary = replay(tmp_path / "sim" / "robot.csv", {"hand": tmp_path / "sim" / "bodies.csv"}, CellConfig(),
+                     tmp_path / "out", plot=False)
+    stops = summary["stops"]["whole_arm"]
+    assert stops["proximity"] + stops["fail_safe"] == summary["metrics"]["whole_arm"]["stop_onsets"]
+    assert stops["by_reason"]["start-up: starting"] == 1 and stops["fail_safe"] >= 1  # the start-up STOP
+    text = format_summary(summary)
+    assert f"whole arm: STOPs: {stops['proximity']} proximity" in text and "start-up 1: starting" in text
+    assert "TCP only: STOPs:" in text and "no sample had data" not in text

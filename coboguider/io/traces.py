@@ -288,7 +288,7 @@ class _BadRows:
             line, column, reason, detail = self.first
             total = sum(self.counts.values())
             raise _fail(self.path, line, column, reason,
-                        f"{detail} ({total} bad row(s) in all; skip_bad_rows=True drops them)")
+                        f"{detail} ({total} bad row(s) in all; replay --skip-bad-rows drops them)")
         if self.counts:
             logger.warning("%s: skipped bad rows %s", self.path, self.counts)
         if self.notes:
@@ -297,10 +297,8 @@ class _BadRows:
 
 
 def _fail(path: Path, line: int | None, column: str | None, reason: str, detail: str) -> TraceError:
-    """A TraceError, logged (the caller raises it)."""
-    err = TraceError(path, line, column, reason, detail)
-    logger.error("unusable trace: %s", err)
-    return err
+    """A TraceError (the caller raises it; whoever catches it reports it, once)."""
+    return TraceError(path, line, column, reason, detail)
 
 
 def _text_blocks(path: Path) -> Iterator[tuple[int, list[str], bool]]:
@@ -457,10 +455,10 @@ class _PartScan:
                 table.bad.note("repeated_sample")
             elif t[i] == before[i]:
                 table.bad.add(int(table.lines[i]), TIMESTAMP, "duplicate_timestamp",
-                              f"timestamp {t[i]!r} equals an earlier row's, with other values")
+                              f"timestamp {float(t[i])!r} s equals an earlier row's, with other values")
             else:
                 table.bad.add(int(table.lines[i]), TIMESTAMP, "non_increasing_timestamp",
-                              f"timestamp {t[i]!r} is before an earlier row's {before[i]!r}")
+                              f"timestamp {float(t[i])!r} s is before an earlier row's {float(before[i])!r} s")
         self.max_t = max(self.max_t, float(t.max()))
         self.previous = values[-1].copy()
         kept = np.column_stack([t[keep], table.ordinals[keep], values[keep][:, 1:]])
@@ -544,7 +542,7 @@ def _scan(path: Path, wanted: Sequence[str], optional: Sequence[str], checks: Se
         finite = np.isfinite(table.values)
         for i in np.flatnonzero(~finite.all(axis=1)):
             j = int(np.flatnonzero(~finite[i])[0])
-            bad.add(int(table.lines[i]), names[j], "non_finite", f"value {table.values[i, j]!r}")
+            bad.add(int(table.lines[i]), names[j], "non_finite", f"value {float(table.values[i, j])!r}")
         table = table.select(finite.all(axis=1))
         for check in checks:
             table = check.apply(table)

@@ -8,6 +8,9 @@ velocity ``v_h``, and applies the paper's equations (sec. II):
     r_h  = max(V_a, 0) t_r
     d_ha = min(d_hmax, d_ps + r_h)
 
+The robot's joints are first extrapolated to the newest body sample's time (``q + qd·Δt``,
+:mod:`coboguider.time_alignment`), so both are assessed at one instant.
+
 A body inside some pair's PSD (``d < d_ps``) is STOP, inside some pair's HPF (``d < d_ha``)
 is WARN, otherwise CLEAR. A level is raised at once and released only when every pair is
 ``hysteresis_m`` beyond the boundary for ``release_hold_s`` (no chatter at a boundary).
@@ -42,6 +45,7 @@ from coboguider.kinematics.distances import PairGeometry, TcpQuery, WholeArmQuer
 from coboguider.kinematics.model_check import ModelCheck
 from coboguider.kinematics.ur10 import JOINT_NAMES
 from coboguider.state import Assessment, BodyState, Level, RobotState
+from coboguider.time_alignment import align_robot, alignment_bound_m
 
 log = logging.getLogger(__name__)
 
@@ -93,8 +97,11 @@ def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *
     return PairApproach(v_a, robot_toward, body_toward)
 
 
-def pair_limits(approach: PairApproach, safety: SafetyConfig):
+def pair_limits(approach: PairApproach, safety: SafetyConfig, extra_robot_uncertainty_m: float = 0.0):
     """The protective separation and activation distances of every pair (paper eq. 2-3).
+
+    ``extra_robot_uncertainty_m`` (m) is added to ``Z_r`` in ``"iso"`` mode (e.g. the bound of
+    pairing the samples in time, :func:`coboguider.time_alignment.alignment_bound_m`).
 
     Returns:
         ``(d_ps, d_ha)``: protective separation distances (m; a float in ``"constant"``
@@ -102,7 +109,7 @@ def pair_limits(approach: PairApproach, safety: SafetyConfig):
     """
     s, v_a = safety, approach.v_approach
     if s.psd_mode == "iso":
-        d_ps = iso_separation_distance(approach.robot_toward, approach.body_toward, s.iso)
+        d_ps = iso_separation_distance(approach.robot_toward, approach.body_toward, s.iso) + extra_robot_uncertainty_m
     else:
         d_ps = s.psd_m
     if s.fixed_d_ha_m is None:
@@ -112,20 +119,21 @@ def pair_limits(approach: PairApproach, safety: SafetyConfig):
     return d_ps, d_ha
 
 
-def pair_field(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig):
+def pair_field(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, extra_robot_uncertainty_m: float = 0.0):
     """The paper's equations for every (body, link) pair; any leading axes.
 
     Args:
         geo: pair geometry (distances, directions, witness-point velocities).
         v_body: body velocity of each pair, m/s, broadcastable to ``geo.velocity``.
         safety: the safety parameters.
+        extra_robot_uncertainty_m: added to ``Z_r`` in ``"iso"`` mode, m (see :func:`pair_limits`).
 
     Returns:
         ``(v_approach, d_ps, d_ha)``: approach speeds (m/s), protective separation
         distances (m; a float in ``"constant"`` mode) and activation distances (m).
     """
     approach = pair_approach(geo, v_body, safety, iso_speeds=safety.psd_mode == "iso")
-    d_ps, d_ha = pair_limits(approach, safety)
+    d_ps, d_ha = pair_limits(approach, safety, extra_robot_uncertainty_m)
     return approach.v_approach, d_ps, d_ha
 
 
@@ -302,6 +310,7 @@ class Monitor:
         self._q_limit = np.asarray(model.joint_position_limit_rad) + JOINT_POSITION_TOLERANCE_RAD
         self._qd_limit = np.asarray(model.joint_speed_limit_rad_s) * JOINT_SPEED_TOLERANCE
         self.model_check = ModelCheck(config.robot)
+        self._reach_m = model.reach_m
 
     @property
     def level(self) -> Level:
@@ -319,9 +328,12 @@ class Monitor:
         problem = self._check_robot(robot, now) or self._check_bodies(bodies, now)
         if problem:
             return self._unsafe_input(now, problem, robot, bodies)
-        geo = self.query.compute(robot.q, robot.qd, self._centres)
+        safety = self.config.safety
+        body_t = max(bodies[n].t for n in self.body_names)
+        q, dt = align_robot(robot.q, robot.qd, robot.t, body_t, safety.stale_limit_s)
+        geo = self.query.compute(q, robot.qd, self._centres)
         v_body = self._velocities if len(self.body_names) == 1 else self._velocity_of_pair()
-        v_a, d_ps, d_ha = pair_field(geo, v_body, self.config.safety)
+        v_a, d_ps, d_ha = pair_field(geo, v_body, safety, alignment_bound_m(dt, self._reach_m) if self._iso else 0.0)
         distance = geo.distance
         stop_margins = distance - d_ps
         warn_margins = distance - d_ha

@@ -1,5 +1,6 @@
 """The monitor step: levels, whole-arm vs TCP-only, hysteresis, and fail-safe input handling."""
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -8,8 +9,10 @@ import pytest
 
 from coboguider.config import CellConfig, UR10_LINKS
 from coboguider.kinematics.robot_models import load_robot
+from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.monitor import Monitor
 from coboguider.state import BodyState, Level, RobotState
+from coboguider.time_alignment import alignment_bound_m
 
 Q = np.array([0.0, -0.6, 0.9, -1.8, -1.57, 0.0])  # an arm reaching forward, elbow up
 DT = 0.002
@@ -234,3 +237,47 @@ def test_update_block_gives_the_levels_of_update_at_every_sample(hysteresis_m, h
                 assert reason == expected_reasons[i], i
         changes += int(np.count_nonzero(np.diff(got)))
     assert changes > 100  # the margins did cross the boundaries, the hysteresis and the hold
+
+
+# ------------------------------------------------------------- robot and body paired in time
+
+
+def test_a_robot_sample_20_ms_older_than_the_hand_is_extrapolated_to_the_hands_time():
+    """The arm turns on its base joint with the flange at 1 m/s; the hand's sample is 20 ms newer
+    than the robot's. The monitor's distance is the one at the hand's time (within 3 mm), not at
+    the robot sample's time (about 20 mm off)."""
+    config = CellConfig()
+    model, _, _ = load_robot(config.robot.model)
+    data, tool = model.createData(), model.getFrameId("tool0")
+    q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])
+    pin.computeJointJacobians(model, data, q0)
+    pin.updateFramePlacements(model, data)
+    qd = np.zeros(6)
+    qd[0] = 1.0 / np.linalg.norm(pin.getFrameJacobian(model, data, tool, pin.LOCAL_WORLD_ALIGNED)[:3, 0])
+    t_robot, t_body = 10.0, 10.02
+    q_then = q0 + qd * (t_body - t_robot)  # constant joint speed: the arm at the hand's time
+    pin.computeJointJacobians(model, data, q_then)
+    pin.updateFramePlacements(model, data)
+    ahead = pin.getFrameJacobian(model, data, tool, pin.LOCAL_WORLD_ALIGNED)[:3, 0]
+    hand = data.oMf[tool].translation + 0.25 * ahead / np.linalg.norm(ahead)  # ahead of the flange, in its path
+    query = WholeArmQuery(config.robot, (config.bodies[0].radius_m,))
+    truth = query.compute(q_then, qd, hand[None, :]).distance.min()
+    at_robot_time = query.compute(q0, qd, hand[None, :]).distance.min()
+    a = Monitor(config).step(RobotState(t_robot, q0, qd), {"hand": BodyState("hand", t_body, hand, np.zeros(3))},
+                             t_body)
+    assert a.inputs_ok
+    assert abs(a.distances.min() - truth) < 0.003, (a.distances.min(), truth)
+    assert abs(at_robot_time - truth) > 0.01  # the pairing matters: unaligned, the test would fail
+
+
+def test_the_iso_separation_grows_by_the_alignment_bound():
+    config = CellConfig()
+    iso = dataclasses.replace(config, safety=dataclasses.replace(config.safety, psd_mode="iso"))
+    q, qd = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0]), np.zeros(6)
+    hand = np.array([0.6, 0.3, 0.6])
+    d_ps = {}
+    for dt in (0.0, 0.02):
+        a = Monitor(iso).step(RobotState(1.0, q, qd), {"hand": BodyState("hand", 1.0 + dt, hand, np.zeros(3))},
+                              1.0 + dt)
+        d_ps[dt] = a.d_ps
+    assert d_ps[0.02] - d_ps[0.0] == pytest.approx(alignment_bound_m(0.02, config.robot.ur_model.reach_m))

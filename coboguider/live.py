@@ -38,6 +38,7 @@ import select
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -47,6 +48,7 @@ from coboguider.config import CellConfig
 from coboguider.haptics import cue_for
 from coboguider.monitor import Monitor
 from coboguider.reactions import RobotReactions
+from coboguider.reasons import reason_key
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
 log = logging.getLogger(__name__)
@@ -111,6 +113,10 @@ def on_cpus(cpus: tuple[int, ...]) -> Iterator[None]:
                 pass
 
 
+CHANGES_KEPT = 10_000
+"""Level and reason changes :class:`LoopStats` keeps (the newest)."""
+
+
 @dataclass
 class LoopStats:
     """What the live loop did. Latencies in s (arrival of the sample that triggered the step
@@ -132,6 +138,10 @@ class LoopStats:
     min_distance_m: float = float("inf")
     min_distance_per_link_m: dict[str, float] = field(default_factory=dict)
     """Per link, over every body part; filled in when the loop ends."""
+    changes: deque = field(default_factory=lambda: deque(maxlen=CHANGES_KEPT))
+    """The newest changes of level or of reason (its text before any ``:``, numbers left out),
+    oldest first: ``(t s, Level, reason)`` of the step where each began (at most
+    :data:`CHANGES_KEPT`). A STOP shorter than a poll of :attr:`LiveLoop.last` is here too."""
 
 
 class LiveLoop:
@@ -182,6 +192,7 @@ class LiveLoop:
         self._hand = config.bodies[0].name
         self._stop = threading.Event()
         self.last: Assessment | None = None
+        self._last_change: tuple[Level, str] | None = None
 
     def put(self, item: tuple) -> None:
         """Source side: ``("robot", RobotState)`` or ``("body", BodyState)``; thread safe."""
@@ -300,6 +311,10 @@ class LiveLoop:
             stats.min_distance_m = min(stats.min_distance_m, a.distance)
             np.minimum(self._link_min, a.distances.min(axis=0), out=self._link_min)
         self.last = a
+        change = (a.level, reason_key(a.reason))
+        if change != self._last_change:
+            self._last_change = change
+            stats.changes.append((a.t, a.level, a.reason))
 
 
 def latency_summary(latencies_s: list[float]) -> dict[str, float]:

@@ -24,6 +24,7 @@ import subprocess
 import threading
 import time
 from contextlib import contextmanager
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -89,6 +90,14 @@ def when(predicate, timeout_s: float = DEADLINE_S, poll_s: float = 0.001) -> flo
     pytest.fail(f"condition not met within {timeout_s} s")
 
 
+class Change(NamedTuple):
+    """One entry of the loop's log of level and reason changes (``LoopStats.changes``)."""
+
+    t: float
+    level: Level
+    reason: str
+
+
 class Rig:
     """The shared emulated cell with its monitor loop running."""
 
@@ -103,17 +112,18 @@ class Rig:
     def level(self) -> Level | None:
         return self.run.level
 
-    def first_stop(self, timeout_s: float = DEADLINE_S, reason: str = "", after: float = 0.0):
-        """The first STOP assessment seen (polled every 0.5 ms) whose reason contains ``reason``,
-        assessed at ``after`` or later (a loaded machine can starve a source for > 50 ms at any
-        time: such a STOP before the fault is not the fault's)."""
+    def first_stop(self, timeout_s: float = DEADLINE_S, reason: str = "", after: float = 0.0) -> Change:
+        """The first STOP whose reason contains ``reason``, begun at ``after`` or later (a loaded
+        machine can starve a source for > 50 ms at any time: such a STOP before the fault is not
+        the fault's). Read from the loop's own log of level and reason changes, so a STOP shorter
+        than this thread's polls (the GIL is shared with the loop and the sender) is not missed."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            a = self.loop.last
-            if a is not None and a.level == Level.STOP and reason in a.reason and a.t >= after:
-                return a
-            time.sleep(0.0005)
-        pytest.fail(f"no STOP within {timeout_s} s")
+            for t, level, why in list(self.loop.stats.changes):
+                if level == Level.STOP and reason in why and t >= after:
+                    return Change(t, level, why)
+            time.sleep(0.005)
+        pytest.fail(f"no STOP with {reason!r} within {timeout_s} s")
 
     def settled(self, timeout_s: float = 10.0) -> tuple[dict, int]:
         """The receiver's counters and the loop's body-sample count once no datagram is in flight:

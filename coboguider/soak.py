@@ -2,7 +2,8 @@
 stable latency.
 
 The emulated cell of ``coboguider demo`` (UR controller emulator at 500 Hz, bracelet emulator
-in its own process, mocap sender at 2 kHz with a hand circling through the robot's fields)
+in its own process, mocap sender at the paper's 2 kHz (:data:`MOCAP_RATE_HZ`, not the demo's
+500 Hz: a soak is for the rate a real cell streams) with a hand circling through the robot's fields)
 runs for ``minutes``. Every ``report_s`` it logs the monitor process's RSS and, for the window
 since the last report, the median / p99 of sample arrival -> step done (cue written or held back)
 (LiveLoop), plus the bracelet driver's origin / onset latencies (last 10 000 cues). At the end
@@ -40,6 +41,9 @@ from coboguider.io.emulators.mocap_sender import circle
 from coboguider.live import latency_summary
 
 log = logging.getLogger(__name__)
+
+MOCAP_RATE_HZ = 2000.0
+"""The soak's mocap rate, Hz: the paper's tracker (AntiLatency, 2 kHz)."""
 
 SOAK_HOST = "127.0.0.86"
 
@@ -112,7 +116,7 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
     folder = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="coboguider-soak-")) / "rec"
     hand = circle(center_m=(-0.7, -0.1, 0.4), radius_m=0.35, frequency_hz=0.1)  # through CLEAR, WARN, STOP
     with EmulatedCell(folder, demo_config(host), motion=hand, auto_resume=True, bracelet_process=True,
-                      session={"kind": "soak", "minutes": minutes}) as emulated:
+                      mocap_rate_hz=MOCAP_RATE_HZ, session={"kind": "soak", "minutes": minutes}) as emulated:
         cell, loop = emulated.cell, emulated.loop
         result = SoakResult(minutes, str(folder), rss_mib())
         runner = threading.Thread(target=cell.run, name="soak-monitor", daemon=True)

@@ -27,6 +27,8 @@ import pytest
 from coboguider.config import CellConfig, load_config
 from coboguider.io.mocap import Reason
 from coboguider.io.traces import read_body_traces, read_robot_trace
+from coboguider.demo import MOCAP_RATE_HZ as DEMO_MOCAP_HZ
+from coboguider.soak import MOCAP_RATE_HZ as MOCAP_HZ
 from coboguider.soak import run_soak
 from support import WHOLE_CELL
 
@@ -36,7 +38,7 @@ HOST = "127.0.0.84"
 SOAK_HOST = "127.0.0.85"
 REPO = Path(__file__).resolve().parent.parent
 BLOCK_ROWS, FLUSH_INTERVAL_S = 256, 0.5  # the recorder's block writers (coboguider.io.traces)
-MOCAP_HZ, ROBOT_HZ = 2000.0, 500.0
+ROBOT_HZ = 500.0
 MARGIN_S = 1.0
 """Allowance on the writers' loss bound (a block of 256 rows or 0.5 s): on a busy machine the
 writer's flush comes late by tens to hundreds of milliseconds. It still catches the failures the
@@ -190,8 +192,8 @@ def test_kill_9_leaves_a_recording_that_replays_up_to_the_last_block(killed_cell
     assert set(robot.skipped) <= {"unterminated_row"} and set(hand.skipped) <= {"unterminated_row"}
     assert sum(robot.skipped.values()) <= 1 and sum(hand.skipped.values()) <= 1  # at most the torn last line
     bounds = {"robot": min(BLOCK_ROWS / ROBOT_HZ, FLUSH_INTERVAL_S + 1 / ROBOT_HZ),
-              "hand": min(BLOCK_ROWS / MOCAP_HZ, FLUSH_INTERVAL_S + 1 / MOCAP_HZ)}
-    for name, trace, rate in (("robot", robot, ROBOT_HZ), ("hand", hand, MOCAP_HZ)):
+              "hand": min(BLOCK_ROWS / DEMO_MOCAP_HZ, FLUSH_INTERVAL_S + 1 / DEMO_MOCAP_HZ)}  # the demo's cell
+    for name, trace, rate in (("robot", robot, ROBOT_HZ), ("hand", hand, DEMO_MOCAP_HZ)):
         lost_s = t_kill - trace.t[-1]
         print(f"  {name}: {len(trace.t)} rows readable, last {lost_s * 1e3:.0f} ms before the kill "
               f"(~{lost_s * rate:.0f} samples; bound {bounds[name] * 1e3:.0f} ms + {MARGIN_S * 1e3:.0f} ms)")

@@ -58,7 +58,7 @@ from coboguider.io.traces import (
     read_robot_trace,
 )
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
-from coboguider.kinematics.model_check import TraceCheck, check_robot_trace
+from coboguider.kinematics.model_check import TraceCheck, check_robot_trace, recorded_tcp_poses
 from coboguider.monitor import LevelFilter, Monitor, PairApproach, pair_approach, pair_limits
 from coboguider.reasons import count_reasons, split_stops
 from coboguider.state import BodyState, Level, RobotState
@@ -603,12 +603,16 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
     Writes ``out_dir/assessment.csv`` and ``out_dir/comparison.json`` (level mismatches, the
     largest distance difference); returns the comparison.
 
-    The tracker's optical/IMU-only flag is not in ``bodies.csv``: samples count as optical.
+    The recorded ``actual_TCP_pose`` (when ``robot.csv`` has it) goes with each robot sample, so
+    the model check runs again as it did live (with ``config``'s model, TCP and limit). The
+    tracker's optical/IMU-only flag is not in ``bodies.csv``: samples count as optical.
     """
 
     recording, out = Path(recording), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     robot = read_robot_trace(recording / ROBOT_FILE)
+    poses = recorded_tcp_poses(recording / ROBOT_FILE)  # the live model check's input, when recorded
+    tcp_at = {} if poses is None else {t: tcp for t, _, tcp in poses}
     bodies = read_body_traces(recording / BODIES_FILE)
     frame = recording_frame(recording)
     axes = to_base(frame)
@@ -627,7 +631,7 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
         for row in rows:
             now = float(row["t_s"])
             i = robot_at.get(float(row["robot_t_s"])) if row["robot_t_s"] else None
-            state = None if i is None else RobotState(robot.t[i], robot.q[i], robot.qd[i])
+            state = None if i is None else RobotState(robot.t[i], robot.q[i], robot.qd[i], tcp_at.get(robot.t[i]))
             used = {}
             for n in names:
                 cell = row.get(f"t_{n}_s", "")

@@ -9,6 +9,7 @@ sender streaming a scripted hand over UDP at 2 kHz. The monitor loop runs in a t
 from __future__ import annotations
 
 import contextlib
+import csv
 import dataclasses
 import json
 import socket
@@ -266,6 +267,15 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     exact = replay_as_recorded(tmp_path / "rec", emulated.config, tmp_path / "exact")
     assert exact["steps"] == stats.steps and exact["samples_not_found"] == 0
     assert exact["level_mismatches"] == 0 and exact["max_distance_difference_m"] < 1e-6  # 6-decimal cells
+    # the recorded actual_TCP_pose goes through the model check again: a wrong model stops every step
+    wrong = dataclasses.replace(emulated.config, robot=dataclasses.replace(emulated.config.robot, model="ur10",
+                                                                            frequency_hz=125.0))
+    mismatch = replay_as_recorded(tmp_path / "rec", wrong, tmp_path / "wrong")
+    with open(tmp_path / "wrong" / "assessment.csv") as f:
+        reasons = [row["reason"] for row in csv.DictReader(f)]
+    assert mismatch["level_mismatches"] > 0 and len(reasons) == stats.steps
+    assert all(r.startswith("robot model disagrees with the controller") for r in reasons if r.startswith("robot"))
+    assert sum(r.startswith("robot model disagrees") for r in reasons) > 0.9 * len(reasons)
     summary = replay(tmp_path / "rec" / "robot.csv", tmp_path / "rec" / "bodies.csv", config, tmp_path / "replay")
     whole = summary["metrics"]["whole_arm"]
     assert whole["min_distance_m"] == pytest.approx(0.4, abs=0.002)

@@ -90,30 +90,43 @@ class TraceCheck:
                 "samples_beyond_limit": len(self.beyond_t_s), "reason": self.reason}
 
 
+def recorded_tcp_poses(path: str | Path):
+    """``(t s, q rad (6,), actual_TCP_pose (6,))`` of every row of a robot trace in the ur_rtde
+    recorder layout with finite values, streamed; None when it has no ``actual_TCP_pose`` columns."""
+    f = open(path, newline="")
+    rows = csv.reader(f)
+    header = next(rows, [])
+    if not set(TCP_POSE_COLUMNS) <= set(header):
+        f.close()
+        return None
+    index = [header.index(n) for n in ("timestamp", *(f"actual_q_{i}" for i in range(6)), *TCP_POSE_COLUMNS)]
+
+    def poses():
+        with f:
+            for row in rows:
+                try:
+                    values = np.array([float(row[i]) for i in index])
+                except (ValueError, IndexError):
+                    continue
+                if np.all(np.isfinite(values)):
+                    yield float(values[0]), values[1:7], values[7:]
+    return poses()
+
+
 def check_robot_trace(path: str | Path, robot: RobotConfig) -> TraceCheck | None:
     """Run the model check on every row of a robot trace in the ur_rtde recorder layout that has
     ``actual_TCP_pose`` columns; None when it has none. Streams the file (memory stays flat)."""
-    with open(path, newline="") as f:
-        rows = csv.reader(f)
-        header = next(rows, [])
-        if not set(TCP_POSE_COLUMNS) <= set(header):
-            return None
-        names = ("timestamp", *(f"actual_q_{i}" for i in range(6)), *TCP_POSE_COLUMNS)
-        index = [header.index(n) for n in names]
-        check = ModelCheck(robot)
-        samples, worst, worst_t, beyond = 0, -1.0, math.nan, []
-        for row in rows:
-            try:
-                values = np.array([float(row[i]) for i in index])
-            except (ValueError, IndexError):
-                continue
-            if not np.all(np.isfinite(values)):
-                continue
-            d = check.disagreement_m(values[1:7], values[7:])
-            samples += 1
-            if d > worst:
-                worst, worst_t = d, float(values[0])
-            if d > check.limit_m:
-                beyond.append(values[0])
+    rows = recorded_tcp_poses(path)
+    if rows is None:
+        return None
+    check = ModelCheck(robot)
+    samples, worst, worst_t, beyond = 0, -1.0, math.nan, []
+    for t, q, tcp in rows:
+        d = check.disagreement_m(q, tcp)
+        samples += 1
+        if d > worst:
+            worst, worst_t = d, t
+        if d > check.limit_m:
+            beyond.append(t)
     reason = check.message(worst) if worst > check.limit_m else ""
     return TraceCheck(samples, worst if samples else math.nan, worst_t, check.limit_m, np.array(beyond), reason)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from coboguider.calibration import CSV_COLUMNS, CalibrationError, calibrate
+from coboguider.calibration import CSV_COLUMNS, CalibrationError, calibrate, transform_error
+from coboguider.calibration_collect import EMULATED_POSES_Q, PoseCollector, run_emulated
 from coboguider.cli import main as cli_main
 from coboguider.config import DEFAULT_CONFIG_PATH, load_config
 from coboguider.io.emulators.mocap_sender import in_mocap_frame
@@ -81,3 +82,36 @@ def test_cli_writes_the_transform_and_raises_z_d(tmp_path, capsys):
     np.savetxt(collinear, np.column_stack([line, line]), delimiter=",", header=",".join(CSV_COLUMNS), comments="")
     assert cli_main(["calibrate", "--csv", str(collinear), "--config", str(config)]) == 2
     assert "nearly collinear" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------- collecting on the (emulated) cell
+
+
+def test_pose_collector_takes_still_poses_only_and_each_once():
+    c = PoseCollector(hold_s=1.0, still_m=0.004, min_separation_m=0.1)
+    rng = np.random.default_rng(0)
+    taken = []
+    t = 0.0
+    for target in ([0.5, 0.0, 0.3], [0.5, 0.0, 0.3], [0.8, 0.2, 0.3]):  # the second is the same pose again
+        for k in range(300):  # 1.5 s moving towards the pose, then 1.5 s still at it (100 Hz)
+            moving = k < 150
+            tcp = np.array(target) + (np.array([0.2, 0.0, 0.0]) * (150 - k) / 150 if moving else 0.0)
+            taken += [c.add_tcp(t, tcp), c.add_tracker(t, tcp + [1.0, 2.0, 3.0] + rng.normal(0, 0.001, 3))]
+            t += 0.01
+    pairs = [p for p in taken if p is not None]
+    assert len(pairs) == 2 and len(c.pairs) == 2  # the repeated pose is not taken twice
+    for (tcp, tracker), target in zip(pairs, ([0.5, 0.0, 0.3], [0.8, 0.2, 0.3])):
+        assert np.linalg.norm(tcp - target) < 0.0005  # the still window, not the approach (0.2 m away)
+        assert np.linalg.norm(tracker - tcp - [1.0, 2.0, 3.0]) < 0.001
+
+
+def test_calibrate_emulated_recovers_the_hidden_transform(tmp_path):
+    """Against the UR emulator (a program that visits 6 poses) and a tracker that reports its
+    TCP through a hidden transform with 1 mm noise: within 2 mm and 0.2 deg."""
+    result, rotation, translation, _ = run_emulated(tmp_path, noise_m=0.001, seed=3, host="127.0.0.131")
+    angle_deg, offset_m = transform_error(result, rotation, translation)
+    print(f"\nemulated calibration: {len(result.residuals_m)} poses, RMS {result.rms_m * 1e3:.2f} mm, "
+          f"rotation off {angle_deg:.3f} deg, translation off {offset_m * 1e3:.2f} mm")
+    assert len(result.residuals_m) == len(EMULATED_POSES_Q)
+    assert angle_deg < 0.2 and offset_m < 0.002
+    assert result.leave_one_out_m.max() < 0.005

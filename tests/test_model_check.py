@@ -113,26 +113,29 @@ def test_live_model_check_against_the_emulated_controller(emulated, configured, 
         assert a.level == Level.STOP and "robot model disagrees with the controller" in a.reason
 
 
-def write_trace(folder, model, tcp=(0.0, 0.0, 0.0), rate_hz=125.0, duration_s=1.0):
-    """robot.csv with the calibrated controller's actual_TCP_pose, and a far hand."""
+def write_trace(folder, model, tcp=(0.0, 0.0, 0.0), rate_hz=125.0, duration_s=1.0, axes=(1, 1, 1, 1, 1, 1)):
+    """robot.csv with the calibrated controller's actual_TCP_pose (its components times ``axes``:
+    (-1, -1, 1, ...) is a pose in the URDF's base_link, turned by pi), and a far hand."""
     folder.mkdir(parents=True, exist_ok=True)
     t = np.arange(int(rate_hz * duration_s)) / rate_hz
     with RobotTraceWriter(folder / "robot.csv") as w:
         for ti in t:
             q = Q + np.array([0.2, -0.1, 0.1, 0.0, 0.0, 0.0]) * np.sin(ti)
-            w.write(ti, q, np.zeros(6), controller_pose(model, q, tcp))
+            w.write(ti, q, np.zeros(6), controller_pose(model, q, tcp) * np.asarray(axes))
     with BodyTraceWriter(folder / "bodies.csv") as w:
         for ti in t:
             w.write("hand", ti, FAR, (0.0, 0.0, 0.0))
     return folder
 
 
-@pytest.mark.parametrize("config, trace_model, passes", [
-    (DEFAULT, "ur10e", True),
-    (with_robot(model="ur10"), "ur10e", False),
-])
-def test_replay_checks_the_recorded_tcp_pose(tmp_path, config, trace_model, passes):
-    rec = write_trace(tmp_path / "rec", trace_model)
+@pytest.mark.parametrize("config, trace_model, tcp, axes, passes", [
+    (DEFAULT, "ur10e", (0.0, 0.0, 0.0), (1, 1, 1, 1, 1, 1), True),
+    (with_robot(model="ur10"), "ur10e", (0.0, 0.0, 0.0), (1, 1, 1, 1, 1, 1), False),   # wrong model
+    (DEFAULT, "ur10e", (0.0, 0.0, 0.12), (1, 1, 1, 1, 1, 1), False),                   # a TCP we lack
+    (DEFAULT, "ur10e", (0.0, 0.0, 0.0), (-1, -1, 1, 1, 1, 1), False),                  # base turned by pi
+], ids=["right", "wrong-model", "wrong-tcp", "wrong-base"])
+def test_replay_checks_the_recorded_tcp_pose(tmp_path, config, trace_model, tcp, axes, passes):
+    rec = write_trace(tmp_path / "rec", trace_model, tcp, axes=axes)
     summary = replay(rec / "robot.csv", rec / "bodies.csv", config, tmp_path / "out", baseline=False)
     check = json.loads((tmp_path / "out" / "summary.json").read_text())["model_check"]
     assert check["samples"] == 125 and check["max_disagreement_m"] == summary["model_check"]["max_disagreement_m"]

@@ -122,6 +122,9 @@ class Rig:
             for t, level, why in list(self.loop.stats.changes):
                 if level == Level.STOP and reason in why and t >= after:
                     return Change(t, level, why)
+            a = self.loop.last  # a STOP for this reason that began before ``after`` and still holds
+            if a is not None and a.level == Level.STOP and reason in a.reason and a.t >= after:
+                return Change(a.t, a.level, a.reason)
             time.sleep(0.005)
         pytest.fail(f"no STOP with {reason!r} within {timeout_s} s")
 

@@ -28,7 +28,7 @@ from coboguider.io.ur_probes import dashboard_command
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.reactions import COMMANDS_FILE
 from coboguider.state import Level
-from support import WHOLE_CELL, wait_for
+from support import EMULATOR_COMMAND_S, WHOLE_CELL, wait_for
 from test_live import FAR, Q_STILL, Hand, Running, cell
 
 pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
@@ -41,7 +41,7 @@ def sweep_trajectory(path):
 
 def status(host: str) -> dict[str, str]:
     """The emulated controller's ``emulator status`` as a dict of its fields."""
-    return dict(re.findall(r"(\w+)=(\S+)", dashboard_command(host, "emulator status", 1.0)))
+    return dict(re.findall(r"(\w+)=(\S+)", dashboard_command(host, "emulator status", EMULATOR_COMMAND_S)))
 
 
 POLL_S = 0.05

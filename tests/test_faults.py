@@ -37,14 +37,17 @@ from coboguider.io.robot import dashboard_command
 from coboguider.io.robot_process import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.state import BodyState, Level, RobotState
-from support import WHOLE_CELL, datagrams_accounted, speed_fraction
+from support import EMULATOR_COMMAND_S, WHOLE_CELL, datagrams_accounted, speed_fraction
 from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, static_trajectory, wait_for
 
 pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 HOST = "127.0.0.81"  # the shared cell; the disk-full cell uses DISK_HOST
 DISK_HOST = "127.0.0.82"
-RATE_HZ = 2000.0
+RATE_HZ = 1000.0
+"""The test's mocap senders, Hz. They run in this process, beside the monitor loop, and share its GIL:
+at the paper's 2 kHz they starved the loop into stale STOPs on a 2-core machine (docs/testing.md); the
+receiver at 2 kHz is tested with a sender process in tests/test_mocap.py."""
 MARGIN_S = 0.1
 """Scheduling allowance in every documented detection bound (docs/faults.md): a shared 2-core VM
 running the whole stack."""
@@ -248,7 +251,7 @@ def test_mocap_burst_is_stop_then_every_held_sample_is_accepted(clean):
     with streaming(rig, Faults(burst_at_s=1.0, burst_hold_s=0.3)) as sender:
         gap_stop_and_recovery(rig, sender, 1.0, "mocap burst (0.3 s held)", "release -> CLEAR")
         d = rig.accounted(sender)
-    # the 600 held datagrams (the sender's slots in 0.3 s) arrive back to back: every datagram
+    # the held datagrams (the sender's slots in 0.3 s) arrive back to back: every datagram
     # accepted (none lost, none out of order, none dropped by the kernel)
     assert d["accepted"] == sender.sent and sender.sent >= 0.3 * RATE_HZ
     assert d.get("lost", 0) == 0
@@ -390,7 +393,7 @@ def test_samples_from_the_future_or_the_past_are_stop(clean):
             record(f"hand samples {offset * 1e3:+.0f} ms off", "-> STOP", a.t - t0, TICK_S + MARGIN_S)
         with injecting(rig, "body", 0.0):  # robot samples 0.2 s ahead while the emulator is silent
             assert wait_for(lambda: rig.level == Level.CLEAR, DEADLINE_S)
-            dashboard_command(HOST, "emulator silence", 1.0)
+            dashboard_command(HOST, "emulator silence", EMULATOR_COMMAND_S)
             try:
                 assert wait_for(lambda: rig.level == Level.STOP, DEADLINE_S)
                 with injecting(rig, "robot", 0.2):
@@ -401,7 +404,7 @@ def test_samples_from_the_future_or_the_past_are_stop(clean):
                     age = float(reason.split("age ")[1].split(" ")[0])
                     assert -0.2 - 1e-3 <= age < -SAFETY.stale_limit_s, reason  # 0.2 s ahead, less the delivery
             finally:
-                dashboard_command(HOST, "emulator resume", 1.0)
+                dashboard_command(HOST, "emulator resume", EMULATOR_COMMAND_S)
             assert wait_for(lambda: rig.level == Level.CLEAR, DEADLINE_S)
 
 
@@ -554,7 +557,7 @@ def test_robot_link_silent_or_dropped_is_stop_and_recovers(clean, fault):
     reconnects = rig.cell.robot.stats().reconnects
     with streaming(rig):
         t_fault = time.monotonic()
-        dashboard_command(HOST, f"emulator {fault}", 1.0)
+        dashboard_command(HOST, f"emulator {fault}", EMULATOR_COMMAND_S)
         try:
             a = rig.first_stop(reason="robot sample stale", after=t_fault)
             last = rig.loop._robot.t
@@ -563,7 +566,7 @@ def test_robot_link_silent_or_dropped_is_stop_and_recovers(clean, fault):
             record(name, "-> bracelet shows STOP", t - last, STALE_BOUND_S + 0.05)
             time.sleep(1.0)
         finally:
-            dashboard_command(HOST, "emulator resume", 1.0)
+            dashboard_command(HOST, "emulator resume", EMULATOR_COMMAND_S)
         t_resume = time.monotonic()
         t = when(lambda: rig.level == Level.CLEAR)
         # a dropped link: the child retries with a backoff of at most RECONNECT_RETRY_S[1], and

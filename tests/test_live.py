@@ -29,7 +29,7 @@ from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay, replay_as_recorded
 from coboguider.state import Level
-from support import WHOLE_CELL, speed_fraction, wait_for
+from support import EMULATOR_COMMAND_S, WHOLE_CELL, speed_fraction, wait_for
 
 pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
@@ -184,7 +184,7 @@ def test_robot_link_lost_is_stop_and_comes_back(tmp_path):
     hand = Hand()
     with still_cell(tmp_path, "127.0.0.64", hand) as (emulated, run):
         assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
-        dashboard_command("127.0.0.64", "emulator silence", 1.0)  # TCP open, no data
+        dashboard_command("127.0.0.64", "emulator silence", EMULATOR_COMMAND_S)  # TCP open, no data
         assert wait_for(lambda: run.level == Level.STOP and "robot sample stale" in emulated.loop.last.reason,
                         DEADLINE_S)
         assert wait_for(lambda: emulated.bracelet.state.mode == "STOP", DEADLINE_S)  # the worker is alarmed
@@ -192,7 +192,7 @@ def test_robot_link_lost_is_stop_and_comes_back(tmp_path):
         # the monitor keeps stepping on the hand samples alone (not frozen waiting for the robot)
         assert wait_for(lambda: emulated.loop.stats.steps > steps + 20, DEADLINE_S)
         assert "robot sample stale" in emulated.loop.last.reason  # still silent: every step is STOP
-        dashboard_command("127.0.0.64", "emulator resume", 1.0)
+        dashboard_command("127.0.0.64", "emulator resume", EMULATOR_COMMAND_S)
         assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
 
 

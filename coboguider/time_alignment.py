@@ -34,7 +34,7 @@ def align_robot(q_rad: np.ndarray, qd_rad_s: np.ndarray, robot_t_s: float, body_
         ``(q, dt)``: the joint positions at ``robot_t_s + dt`` (rad) and ``dt`` (s), the body's
         time minus the robot's, clipped to ``±max_dt_s``.
     """
-    dt = float(np.clip(body_t_s - robot_t_s, -max_dt_s, max_dt_s))
+    dt = min(max(float(body_t_s - robot_t_s), -max_dt_s), max_dt_s)  # not np.clip: ~10x slower on a scalar
     return q_rad + qd_rad_s * dt, dt
 
 

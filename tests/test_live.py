@@ -12,6 +12,7 @@ import contextlib
 import csv
 import dataclasses
 import json
+import math
 import socket
 import threading
 import time
@@ -273,9 +274,11 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     mismatch = replay_as_recorded(tmp_path / "rec", wrong, tmp_path / "wrong")
     with open(tmp_path / "wrong" / "assessment.csv") as f:
         reasons = [row["reason"] for row in csv.DictReader(f)]
-    assert mismatch["level_mismatches"] > 0 and len(reasons) == stats.steps
-    assert all(r.startswith("robot model disagrees with the controller") for r in reasons if r.startswith("robot"))
-    assert sum(r.startswith("robot model disagrees") for r in reasons) > 0.9 * len(reasons)
+    with open(tmp_path / "rec" / "assessment.csv") as f:  # the live steps that assessed a distance
+        assessed = [i for i, row in enumerate(csv.DictReader(f)) if math.isfinite(float(row["distance_m"] or "nan"))]
+    assert mismatch["level_mismatches"] > 0 and len(reasons) == stats.steps and assessed
+    # every step whose inputs were good live (a loaded machine makes some stale) now stops on the model
+    assert all(reasons[i].startswith("robot model disagrees with the controller by ") for i in assessed)
     summary = replay(tmp_path / "rec" / "robot.csv", tmp_path / "rec" / "bodies.csv", config, tmp_path / "replay")
     whole = summary["metrics"]["whole_arm"]
     assert whole["min_distance_m"] == pytest.approx(0.4, abs=0.002)

@@ -80,23 +80,31 @@ class PoseCollector:
         return mean
 
 
+def raw_receiver(config):
+    """A mocap receiver of the cell of ``config`` that reports positions in the mocap frame (the
+    configured transform not applied), served by the caller (``receive_pending``)."""
+    from coboguider.io.mocap import MocapReceiver
+
+    raw = dataclasses.replace(config.mocap, rotation=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+                              translation_m=(0.0, 0.0, 0.0))
+    return MocapReceiver.from_config(dataclasses.replace(config, mocap=raw), queue_size=None)
+
+
 def collect(config, poses: int, timeout_s: float, collector: PoseCollector | None = None,
-            body: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+            body: str | None = None, receiver=None) -> tuple[np.ndarray, np.ndarray]:
     """Pairs from the live cell of ``config`` (robot read only: nothing is sent to it): the TCP
     from RTDE ``actual_TCP_pose`` and the tracker of ``body`` (default the first body part) in the
-    mocap frame (the configured transform is not applied). Returns ``(tcp, tracker)``, (n, 3) each.
+    mocap frame, from ``receiver`` (default :func:`raw_receiver`; stopped at the end). Returns
+    ``(tcp, tracker)``, (n, 3) each.
 
     Raises:
         RuntimeError: no robot link, or fewer than ``poses`` pairs within ``timeout_s``.
     """
-    from coboguider.io.mocap import MocapReceiver
     from coboguider.io.robot import URRobot
     from coboguider.live import link_config
 
     collector = collector or PoseCollector()
-    raw = dataclasses.replace(config.mocap, rotation=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
-                              translation_m=(0.0, 0.0, 0.0))
-    receiver = MocapReceiver.from_config(dataclasses.replace(config, mocap=raw), queue_size=None)
+    receiver = receiver or raw_receiver(config)
     name = body or config.bodies[0].name
     robot = URRobot(dataclasses.replace(link_config(config), reaction="observe", escalation=()))
     if not robot.connect():
@@ -193,11 +201,10 @@ def run_emulated(folder: Path, noise_m: float = 0.001, seed: int = 0, host: str 
             return last["tcp"], None
 
         tracker = in_mocap_frame(tcp_now, rotation, translation, noise_m, seed + 1)
-        receiver_address = (host, _free_udp_port(host))
-        config = dataclasses.replace(config, mocap=dataclasses.replace(config.mocap, bind_port=receiver_address[1]))
-        sender = MocapSender(receiver_address, motion=tracker, rate_hz=100.0, source=(host, 0), key=key,
+        receiver = raw_receiver(config)
+        sender = MocapSender(receiver.address, motion=tracker, rate_hz=100.0, source=(host, 0), key=key,
                              send_velocity=False).start()
-        tcp, tracked = collect(config, len(EMULATED_POSES_Q), timeout_s)
+        tcp, tracked = collect(config, len(EMULATED_POSES_Q), timeout_s, receiver=receiver)
     finally:
         if sender is not None:
             sender.stop()
@@ -206,10 +213,3 @@ def run_emulated(folder: Path, noise_m: float = 0.001, seed: int = 0, host: str 
         emulator.wait(10.0)
     return calibrate(tcp, tracked), rotation, translation, config
 
-
-def _free_udp_port(host: str) -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]

@@ -66,8 +66,6 @@ def _body_args(values: list[str]) -> dict[str, str] | str:
 
 def format_summary(summary: dict) -> str:
     """Whole-arm and TCP-only metrics side by side, then each method's STOPs by reason."""
-    from coboguider.reasons import ReasonKind, format_stop_onsets
-
     m = summary["metrics"]
     rows = [
         ("minimum distance, m", "min_distance_m", "{:.3f}"),
@@ -87,9 +85,7 @@ def format_summary(summary: dict) -> str:
         lines.append(f"  {link:20s} {'-' if value is None else f'{value:.3f}'}")
     for method, label in (("whole_arm", "whole arm"), ("tcp_only", "TCP only")):
         if method in summary.get("stops", {}):
-            by_reason = summary["stops"][method]["by_reason"]
-            counts = {(ReasonKind(key.split(": ", 1)[0]), key.split(": ", 1)[1]): n for key, n in by_reason.items()}
-            lines.append(f"{label}: {format_stop_onsets(counts)}")
+            lines.append(f"{label}: {summary['stops'][method]['text']}")
     if m["whole_arm"]["valid_samples"] == 0:
         lines.append("no sample had data from every input (all missing): no distance was measured")
     return "\n".join(lines)

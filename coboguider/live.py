@@ -41,6 +41,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -117,6 +118,15 @@ CHANGES_KEPT = 10_000
 """Level and reason changes :class:`LoopStats` keeps (the newest)."""
 
 
+class LevelChange(NamedTuple):
+    """The step where the level or the reason (its text before any ``:``) changed."""
+
+    t: float
+    """Time of the step, s (``time.monotonic``)."""
+    level: Level
+    reason: str
+
+
 @dataclass
 class LoopStats:
     """What the live loop did. Latencies in s (arrival of the sample that triggered the step
@@ -138,10 +148,9 @@ class LoopStats:
     min_distance_m: float = float("inf")
     min_distance_per_link_m: dict[str, float] = field(default_factory=dict)
     """Per link, over every body part; filled in when the loop ends."""
-    changes: deque = field(default_factory=lambda: deque(maxlen=CHANGES_KEPT))
-    """The newest changes of level or of reason (its text before any ``:``, numbers left out),
-    oldest first: ``(t s, Level, reason)`` of the step where each began (at most
-    :data:`CHANGES_KEPT`). A STOP shorter than a poll of :attr:`LiveLoop.last` is here too."""
+    changes: deque[LevelChange] = field(default_factory=lambda: deque(maxlen=CHANGES_KEPT))
+    """The newest changes of level or of reason (numbers left out), oldest first, at most
+    :data:`CHANGES_KEPT`. A STOP shorter than a poll of :attr:`LiveLoop.last` is here too."""
 
 
 class LiveLoop:
@@ -314,7 +323,7 @@ class LiveLoop:
         change = (a.level, reason_key(a.reason))
         if change != self._last_change:
             self._last_change = change
-            stats.changes.append((a.t, a.level, a.reason))
+            stats.changes.append(LevelChange(a.t, a.level, a.reason))
 
 
 def latency_summary(latencies_s: list[float]) -> dict[str, float]:

@@ -60,7 +60,7 @@ from coboguider.io.traces import (
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.kinematics.model_check import TraceCheck, check_robot_trace, recorded_tcp_poses
 from coboguider.monitor import LevelFilter, Monitor, PairApproach, pair_approach, pair_limits
-from coboguider.reasons import count_reasons, split_stops
+from coboguider.reasons import count_reasons, format_stop_onsets, split_stops
 from coboguider.state import BodyState, Level, RobotState
 
 CHUNK = 2048
@@ -568,11 +568,12 @@ def _summary(config, robot, bodies, runs, tcp_only, retime, rate_hz, skip_bad_ro
 
 def _stops_by_reason(run: MethodRun) -> dict:
     """A method's STOP episodes: how many for proximity, how many fail-safe (missing data,
-    start-up, model check...), and per reason (``"<category>: <reason>"``)."""
+    start-up, model check...), per reason (``"<category>: <reason>"``), and as one line."""
     counts = count_reasons(e.reason for e in run.episodes if e.kind == "STOP")
     proximity, fail_safe = split_stops(counts)
     return {"proximity": sum(proximity.values()), "fail_safe": sum(fail_safe.values()),
-            "by_reason": {f"{kind.value}: {text}": n for (kind, text), n in sorted(counts.items(), key=lambda kv: -kv[1])}}
+            "by_reason": {f"{kind.value}: {text}": n for (kind, text), n in sorted(counts.items(), key=lambda kv: -kv[1])},
+            "text": format_stop_onsets(counts)}
 
 
 def _stop_where_the_model_disagrees(c: GridChunk, check: TraceCheck, period_s: float) -> None:

@@ -24,7 +24,6 @@ import subprocess
 import threading
 import time
 from contextlib import contextmanager
-from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -36,6 +35,7 @@ from coboguider.io.mocap_keys import SigningKey
 from coboguider.io.robot import dashboard_command
 from coboguider.io.robot_process import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
+from coboguider.live import LevelChange
 from coboguider.state import BodyState, Level, RobotState
 from support import EMULATOR_COMMAND_S, WHOLE_CELL, datagrams_accounted, speed_fraction
 from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, static_trajectory, wait_for
@@ -93,14 +93,6 @@ def when(predicate, timeout_s: float = DEADLINE_S, poll_s: float = 0.001) -> flo
     pytest.fail(f"condition not met within {timeout_s} s")
 
 
-class Change(NamedTuple):
-    """One entry of the loop's log of level and reason changes (``LoopStats.changes``)."""
-
-    t: float
-    level: Level
-    reason: str
-
-
 class Rig:
     """The shared emulated cell with its monitor loop running."""
 
@@ -115,19 +107,19 @@ class Rig:
     def level(self) -> Level | None:
         return self.run.level
 
-    def first_stop(self, timeout_s: float = DEADLINE_S, reason: str = "", after: float = 0.0) -> Change:
+    def first_stop(self, timeout_s: float = DEADLINE_S, reason: str = "", after: float = 0.0) -> LevelChange:
         """The first STOP whose reason contains ``reason``, begun at ``after`` or later (a loaded
         machine can starve a source for > 50 ms at any time: such a STOP before the fault is not
         the fault's). Read from the loop's own log of level and reason changes, so a STOP shorter
         than this thread's polls (the GIL is shared with the loop and the sender) is not missed."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            for t, level, why in list(self.loop.stats.changes):
-                if level == Level.STOP and reason in why and t >= after:
-                    return Change(t, level, why)
+            for change in list(self.loop.stats.changes):
+                if change.level == Level.STOP and reason in change.reason and change.t >= after:
+                    return change
             a = self.loop.last  # a STOP for this reason that began before ``after`` and still holds
             if a is not None and a.level == Level.STOP and reason in a.reason and a.t >= after:
-                return Change(a.t, a.level, a.reason)
+                return LevelChange(a.t, a.level, a.reason)
             time.sleep(0.005)
         pytest.fail(f"no STOP with {reason!r} within {timeout_s} s")
 

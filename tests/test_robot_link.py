@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from coboguider.io.robot import URLinkConfig, URRobot
-from coboguider.io.ur_probes import Expected, preflight
+from coboguider.io.ur_probes import Expected, preflight, read_package
 from support import PORTS, WHOLE_CELL, speed_fraction, start_emulator, stop_emulator
 
 pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
@@ -220,19 +220,6 @@ def emulator_status(host: str, field: str) -> float:
     state-changing requests it has received) or ``tau`` (the loaded program's counter, s: time
     along its motion at full speed)."""
     return float(re.search(rf"\b{field}=([0-9.]+)", dashboard(host, "emulator status")).group(1))
-
-
-def read_package(sock: socket.socket) -> bytes:
-    """One whole RTDE package (size header included) from a TCP stream."""
-    def exactly(n: int) -> bytes:
-        buf = b""
-        while len(buf) < n:
-            chunk = sock.recv(n - len(buf))
-            assert chunk, "controller closed the connection"
-            buf += chunk
-        return buf
-    header = exactly(3)
-    return header + exactly(struct.unpack(">H", header[:2])[0] - 3)
 
 
 def commands_received(host: str) -> int:

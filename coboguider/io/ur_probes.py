@@ -41,6 +41,16 @@ def _recv_exact(sock: socket.socket, n: int) -> bytes | None:
     return data
 
 
+def read_package(sock: socket.socket) -> bytes | None:
+    """One whole RTDE package from a TCP stream (its size header included; a reply may arrive in
+    pieces), or None if the peer closed the connection first."""
+    header = _recv_exact(sock, 3)
+    if header is None:
+        return None
+    rest = _recv_exact(sock, max(0, struct.unpack(">H", header[:2])[0] - 3))
+    return None if rest is None else header + rest
+
+
 def rtde_controller_version(host: str, deadline_s: float) -> tuple[tuple[int, ...] | None, str | None]:
     """Ask ``host``:30004 for RTDE protocol 2, then the controller version.
 
@@ -49,14 +59,14 @@ def rtde_controller_version(host: str, deadline_s: float) -> tuple[tuple[int, ..
     try:
         with _deadline_socket(host, RTDE_PORT, deadline_s) as sock:
             sock.sendall(struct.pack(">HBH", 5, ord("V"), 2))
-            reply = _recv_exact(sock, 4)
+            reply = read_package(sock)
             if reply is None:
                 return None, "RTDE peer closed the connection during the version request"
-            if reply[2] != ord("V") or reply[3] != 1:
+            if len(reply) != 4 or reply[2] != ord("V") or reply[3] != 1:
                 return None, f"RTDE peer refused protocol version 2 (reply {reply!r})"
             sock.sendall(struct.pack(">HB", 3, ord("v")))
-            reply = _recv_exact(sock, 19)
-            if reply is None or reply[2] != ord("v"):
+            reply = read_package(sock)
+            if reply is None or len(reply) < 19 or reply[2] != ord("v"):
                 return None, f"RTDE peer gave no controller version (reply {reply!r})"
             return struct.unpack(">IIII", reply[3:19]), None
     except OSError as exc:

@@ -76,7 +76,7 @@ def run_bench(n: int = 5000, seed: int = 0) -> list[Timing]:
     ]
     one = CellConfig(robot=RobotConfig(tool=BENCH_TOOL))
     four = CellConfig(robot=RobotConfig(tool=BENCH_TOOL), bodies=tuple(BodyPart(b, 0.05, k) for k, b in enumerate(names)))
-    tcp, whole, whole4 = Monitor(one, tcp_only=True), Monitor(one), Monitor(four)
+    tcp, whole, whole4 = Monitor(one.with_robot(tcp_only=True)), Monitor(one), Monitor(four)
     geo = whole.query
     timings = [
         time_calls("TCP-only step (paper)", lambda i: tcp.step(robot[i], bodies[i], 0.0), n),
@@ -230,7 +230,8 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
     import threading
 
     from coboguider.config import LiveConfig
-    from coboguider.demo import EmulatedCell, _die_with_parent, demo_config
+    from coboguider.demo import EmulatedCell, demo_config
+    from coboguider.processes import die_with_parent
     from coboguider.live import latency_summary
 
     config = demo_config(host)
@@ -238,7 +239,7 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
         config = dataclasses.replace(config, mocap=dataclasses.replace(config.mocap, allow_unsigned=True))
     affinity = os.sched_getaffinity(0)
     if dedicated_cpu is not None:
-        config = dataclasses.replace(config, live=LiveConfig(cpus=(dedicated_cpu,), busy_poll=True))
+        config = dataclasses.replace(config, live=LiveConfig(cpus=(dedicated_cpu,), busy_poll=True, rt_priority=0))
         os.sched_setaffinity(0, affinity - {dedicated_cpu})  # the processes started from here on
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -249,7 +250,7 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
                      "%s:%d" % cell.receiver.address, "--from", host, "--rate", "2000",
                      "--duration", str(duration_s + 1.0),
                      *(["--key-file", emulated.config.mocap.key_file] if signed else ["--unsigned"])],
-                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
+                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=die_with_parent)
                 stop = threading.Timer(duration_s, cell.stop)
                 stop.start()
                 stats = cell.run(duration_s + 2.0)
@@ -363,9 +364,9 @@ def _stop_run(mode: str, episodes: int, host: str, inside_s: float = 1.5, outsid
 
     def hand(t_s: float):
         loop = box.get("loop")
-        if loop is None or loop._robot is None or t_s < 3.0 or (t_s - 3.0) % period_s > inside_s:
+        if loop is None or loop.robot is None or t_s < 3.0 or (t_s - 3.0) % period_s > inside_s:
             return np.array([-1.2, 1.0, 1.2]), np.zeros(3)
-        pin.forwardKinematics(model, data, loop._robot.q)
+        pin.forwardKinematics(model, data, loop.robot.q)
         return data.oMi[3].translation + np.array([0.0, 0.0, 0.16]), np.zeros(3)
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -177,12 +177,12 @@ def run_emulated(folder: Path, noise_m: float = 0.001, seed: int = 0, host: str 
     ``(calibration, hidden rotation, hidden translation m, the cell configuration used)`` (the hidden
     transform as :func:`hidden_transform` gives it: what the calibration should recover)."""
     from coboguider.calibration import calibrate
-    from coboguider.demo import _signed, demo_config, start_robot_emulator
+    from coboguider.demo import demo_config, start_robot_emulator, with_mocap_key
     from coboguider.io.emulators.mocap_sender import MocapSender, in_mocap_frame
     from coboguider.io.robot import URLinkConfig, URRobot
 
     folder.mkdir(parents=True, exist_ok=True)
-    config, key = _signed(demo_config(host), folder / "mocap.key")
+    config, key = with_mocap_key(demo_config(host), folder / "mocap.key")
     rotation, translation = hidden_transform(seed)
     emulator = start_robot_emulator(emulated_program(folder / "poses.csv"), host, folder / "robot-emulator.log",
                                     extra=["--model", config.robot.model])

@@ -95,7 +95,7 @@ def _replay(args: argparse.Namespace) -> int:
     from coboguider.config import load_config
     from coboguider.replay import replay, replay_as_recorded
 
-    config = load_config(args.config)
+    config = _with_flags(load_config(args.config), args)
     if args.as_recorded:
         if args.config is None:  # the recording's own configuration
             import json
@@ -120,7 +120,6 @@ def _replay(args: argparse.Namespace) -> int:
         _body_args(args.body),
         config,
         args.out,
-        tcp_only=args.tcp_only,
         skip_bad_rows=args.skip_bad_rows,
         retime=args.retime,
         rate_hz=args.rate,
@@ -139,13 +138,19 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _with_flags(config, args: argparse.Namespace):
+    """The configuration with the command line's switches applied (``--tcp-only``): the
+    configuration stays the only switch the monitor, the recorder and the viewer read."""
+    return config.with_robot(tcp_only=True) if getattr(args, "tcp_only", False) else config
+
+
 def _viewer(args: argparse.Namespace, config):
     """A live meshcat viewer when ``--view`` was given (loopback only unless --view-host)."""
     if not args.view:
         return None
     from coboguider.viewer.live import LiveViewer
 
-    viewer = LiveViewer(config, host=args.view_host, tcp_only=args.tcp_only or None)
+    viewer = LiveViewer(config, host=args.view_host)
     viewer.start()
     return viewer
 
@@ -155,9 +160,10 @@ def _demo(args: argparse.Namespace) -> int:
     from coboguider.replay import replay
 
     print(f"CoboGuider demo: emulated UR10, RecyGlide and mocap for {args.duration:.0f} s (Ctrl-C ends it early)")
-    viewer = _viewer(args, demo_config())
+    config = _with_flags(demo_config(), args)
+    viewer = _viewer(args, config)
     try:
-        result = run_demo(args.duration, args.out, seed=args.seed, tcp_only=args.tcp_only, viewer=viewer)
+        result = run_demo(args.duration, args.out, seed=args.seed, config=config, viewer=viewer)
     finally:
         if viewer is not None:
             viewer.close()
@@ -178,11 +184,11 @@ def _run(args: argparse.Namespace) -> int:
     from coboguider.demo import format_demo, result_of
     from coboguider.live import Cell
 
-    config = load_config(args.config)
+    config = _with_flags(load_config(args.config), args)
     folder = Path(args.out) if args.out else Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
     viewer = _viewer(args, config)
     try:
-        with Cell(config, folder, tcp_only=args.tcp_only, auto_resume=args.auto_resume, viewer=viewer,
+        with Cell(config, folder, auto_resume=args.auto_resume, viewer=viewer,
                   session={"kind": "cell", "config_file": str(args.config)}) as cell:
             previous = signal.signal(signal.SIGINT, lambda *_: cell.stop())
             print(f"CoboGuider monitoring {config.robot.host}; recording to {folder}; Ctrl-C stops")

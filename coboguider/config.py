@@ -16,6 +16,7 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 from coboguider.field import IsoSeparation
 from coboguider.kinematics.ur_models import MODELS, ModelName, URModel, ur_model
+from coboguider.processes import RT_PRIORITY_MAX
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -35,6 +36,8 @@ UR10_LINKS = (
 
 TOOL_LINK = "tool"
 """Name of the optional tool/payload shape in link lists and outputs."""
+TCP_LINK = "tcp"
+"""Name of the TCP point, the only "link" of the paper's TCP-only method, in link lists and outputs."""
 
 
 Reaction = Literal["safeguard_output", "pause", "slider", "stop_j", "speed_stop", "protective_stop", "observe"]
@@ -168,6 +171,17 @@ class RobotConfig:
         return ur_model(self.model)
 
     @property
+    def arm_links(self) -> tuple[str, ...]:
+        """The whole-arm method's shapes, in the monitor's order: :attr:`links`, then ``"tool"``."""
+        return tuple(self.links) + ((TOOL_LINK,) if self.tool else ())
+
+    @property
+    def monitored_links(self) -> tuple[str, ...]:
+        """What the monitor watches, in the order of its per-pair columns: ``("tcp",)`` for the
+        TCP-only method (:attr:`tcp_only`), else :attr:`arm_links`."""
+        return (TCP_LINK,) if self.tcp_only else self.arm_links
+
+    @property
     def rtde_frequency_hz(self) -> float:
         """The RTDE rate to ask for, Hz: :attr:`frequency_hz`, or the model's rate when unset."""
         return self.ur_model.rtde_frequency_hz if self.frequency_hz is None else self.frequency_hz
@@ -238,11 +252,18 @@ class LiveConfig:
             the loop's caches warm and its wake-ups prompt.
         busy_poll: the loop polls its inputs instead of sleeping between samples, using one
             core fully. Only with a core of its own (``cpus``): on a virtual machine, waking a
-            sleeping core costs more than the monitor step.
+            sleeping core costs more than the monitor step. Not with ``rt_priority`` (the
+            kernel stalls a real-time thread that never sleeps for 50 ms of every second).
+        rt_priority: SCHED_FIFO priority (1-99) of the monitor process's threads and of the
+            processes it starts (the robot link), 0: normal scheduling. A monitor that waits
+            behind other busy programs takes samples late, and a late sample is a fail-safe
+            STOP (:func:`coboguider.processes.realtime`). Needs ``CAP_SYS_NICE`` (root, or an
+            ``rtprio`` limit); without it a warning says so and the monitor runs at normal priority.
     """
 
     cpus: tuple[int, ...] = ()
     busy_poll: bool = False
+    rt_priority: int = 20
 
 
 @dataclass(frozen=True)
@@ -256,6 +277,12 @@ class CellConfig:
     haptic: HapticConfig = field(default_factory=HapticConfig)
     live: LiveConfig = field(default_factory=LiveConfig)
 
+    def with_robot(self, **changes: Any) -> CellConfig:
+        """A copy with some robot parameters changed (validated), e.g. ``with_robot(tcp_only=True)``."""
+        cfg = replace(self, robot=replace(self.robot, **changes))
+        validate(cfg)
+        return cfg
+
     def with_safety(self, **changes: Any) -> CellConfig:
         """A copy with some safety parameters changed (validated)."""
         cfg = replace(self, safety=replace(self.safety, **changes))
@@ -263,7 +290,10 @@ class CellConfig:
         return cfg
 
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "models" / "ur10_cell.toml"
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+"""The shipped cell configurations: ``models/`` of the checkout, installed as package data
+(``coboguider/models`` links to it), so a non-editable install has them too."""
+DEFAULT_CONFIG_PATH = MODELS_DIR / "ur10_cell.toml"
 
 _CHOICES = {
     "safety.psd_mode": ("constant", "iso"),
@@ -416,6 +446,11 @@ def validate(cfg: CellConfig) -> None:
         raise ConfigError(f"live.cpus: CPU numbers must be >= 0, each listed once, got {list(cfg.live.cpus)}")
     if cfg.live.busy_poll and not cfg.live.cpus:
         raise ConfigError("live.busy_poll: needs live.cpus (a busy loop must have a core of its own)")
+    if not 0 <= cfg.live.rt_priority <= RT_PRIORITY_MAX:
+        raise ConfigError(f"live.rt_priority: must be in [0, {RT_PRIORITY_MAX}], got {cfg.live.rt_priority}")
+    if cfg.live.busy_poll and cfg.live.rt_priority:
+        raise ConfigError("live.busy_poll: not with live.rt_priority (the kernel stalls a real-time thread "
+                          "that never sleeps for 50 ms of every second); set rt_priority = 0")
 
 
 def _build(cls: type, table: Any, where: str, **extra: Any) -> Any:

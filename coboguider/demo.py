@@ -22,6 +22,7 @@ escalated to a dashboard ``pause`` if the robot is not at rest in time.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -38,6 +39,7 @@ from coboguider.io.emulators.mocap_sender import MocapSender
 from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.ur_probes import probe_rtde
 from coboguider.live import Cell, LiveLoop, LoopStats, latency_summary
+from coboguider.processes import die_with_parent, realtime, terminate
 from coboguider.reasons import format_stop_onsets, stop_onsets
 from coboguider.sim import HandModel, RobotProgram
 
@@ -95,7 +97,7 @@ def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s:
     proc = subprocess.Popen(
         [sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
          "--trajectory", str(trajectory), "--log-level", "WARNING", *(extra or [])],
-        stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent,
+        stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=die_with_parent,
     )
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -109,14 +111,6 @@ def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s:
         time.sleep(0.1)
     proc.kill()
     raise RuntimeError(f"robot emulator on {host} did not answer within {timeout_s:.0f} s; see {log_path}")
-
-
-def _die_with_parent() -> None:
-    """In the child before exec: SIGTERM when the parent dies (Linux), so no emulator is orphaned."""
-    import ctypes
-
-    PR_SET_PDEATHSIG = 1
-    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class SimulatedWorker:
@@ -145,7 +139,7 @@ class SimulatedWorker:
         last = time.monotonic()
         while not self._stop.wait(self.period_s):
             now = time.monotonic()
-            robot = self.loop._robot
+            robot = self.loop.robot
             # The program time advances while the emulated robot moves (it pauses when stopped).
             if robot is not None and (abs(robot.qd).max() > 1e-3 or self.tau_s == 0.0):
                 self.tau_s += now - last
@@ -176,7 +170,7 @@ class EmulatedCell:
         trajectory: CSV ``t,q0..q5`` the emulated robot plays (default: the simulated
             part-supply cycle).
         motion: the mocap sender's motion, elapsed time (s) -> (position m, velocity m/s).
-        tcp_only, auto_resume, drives_robot, viewer: as for :class:`~coboguider.live.Cell`.
+        auto_resume, drives_robot, viewer: as for :class:`~coboguider.live.Cell`.
         bracelet_process: run the bracelet emulator in its own process (like a real device: it
             then competes for no CPU time in the monitor's process) instead of a thread whose
             rendered state tests can read (``self.bracelet``).
@@ -185,19 +179,20 @@ class EmulatedCell:
     """
 
     def __init__(self, folder: str | Path, config: CellConfig | None = None, *, trajectory: Path | None = None,
-                 motion=None, tcp_only: bool = False, auto_resume: bool = True, drives_robot: bool = False,
+                 motion=None, auto_resume: bool = True, drives_robot: bool = False,
                  viewer=None, mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None,
                  bracelet_process: bool = False, emulator_options: list[str] | None = None):
         self.folder = Path(folder)
         self.config = config or demo_config()
         self.trajectory, self.motion = trajectory, motion
-        self.tcp_only, self.auto_resume, self.drives_robot, self.viewer = tcp_only, auto_resume, drives_robot, viewer
+        self.auto_resume, self.drives_robot, self.viewer = auto_resume, drives_robot, viewer
         self.mocap_rate_hz = mocap_rate_hz
         self.session = session or {}
         self.bracelet_process = bracelet_process
         self.emulator_options = emulator_options
         self._bracelet_proc = None
         self._emulator = None
+        self._scheduling = contextlib.ExitStack()
         self.bracelet = None
         self.cell = None
         self.mocap_key: SigningKey | None = None
@@ -206,6 +201,11 @@ class EmulatedCell:
         from coboguider.io.emulators.recyglide import RecyGlideEmulator
 
         self.folder.mkdir(parents=True, exist_ok=False)
+        # The emulators stand in for hardware with computers of its own (a controller with a
+        # real-time OS, a mocap PC, the bracelet's microcontroller): they start at the cell's
+        # real-time priority, so that a busy test machine does not delay them either.
+        self._scheduling = contextlib.ExitStack()
+        self._scheduling.enter_context(realtime(self.config.live.rt_priority, "the emulated cell"))
         if self.trajectory is None:
             self.trajectory = RobotProgram().write_trajectory_csv(self.folder / "program.csv", rate_hz=125.0)
         try:
@@ -217,16 +217,16 @@ class EmulatedCell:
             if self.bracelet_process:
                 self._bracelet_proc = subprocess.Popen(
                     [sys.executable, "-m", "coboguider.io.emulators.recyglide", "--link", str(link)],
-                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
+                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=die_with_parent)
                 self._bracelet_proc.stdout.readline()  # the pty path, once it is served
             else:
                 self.bracelet = RecyGlideEmulator(link=link)
                 self.bracelet.start()
             port = str(link)
             config = dataclasses.replace(self.config, haptic=dataclasses.replace(self.config.haptic, port=port))
-            config, self.mocap_key = _signed(config, self.folder / "mocap.key")
+            config, self.mocap_key = with_mocap_key(config, self.folder / "mocap.key")
             self.config = config
-            self.cell = Cell(config, self.folder, tcp_only=self.tcp_only, auto_resume=self.auto_resume,
+            self.cell = Cell(config, self.folder, auto_resume=self.auto_resume,
                              drives_robot=self.drives_robot, viewer=self.viewer, session={"kind": "emulated cell", **self.session}).__enter__()
             self.t0 = time.monotonic()
             if self.motion is not None:
@@ -249,13 +249,14 @@ class EmulatedCell:
         if self.bracelet is not None:
             self.bracelet.stop()
         if self._bracelet_proc is not None:
-            _terminate(self._bracelet_proc)
+            terminate(self._bracelet_proc)
         if self._emulator is not None:
-            _terminate(self._emulator)
+            terminate(self._emulator)
             self._emulator = None
+        self._scheduling.close()
 
 
-def _signed(config: CellConfig, throw_away: Path) -> tuple[CellConfig, SigningKey | None]:
+def with_mocap_key(config: CellConfig, throw_away: Path) -> tuple[CellConfig, SigningKey | None]:
     """The configuration with a key file (a new throw-away one at ``throw_away`` unless it names
     one or allows unsigned datagrams) and the key a sender signs with (None: unsigned)."""
     m = config.mocap
@@ -267,15 +268,16 @@ def _signed(config: CellConfig, throw_away: Path) -> tuple[CellConfig, SigningKe
 
 
 def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: int = 0,
-             tcp_only: bool = False, viewer=None) -> DemoResult:
-    """Run the emulated cell with the simulated worker for ``duration_s``; Ctrl-C ends it early."""
+             config: CellConfig | None = None, viewer=None) -> DemoResult:
+    """Run the emulated cell (``config``, default :func:`demo_config`) with the simulated worker
+    for ``duration_s`` (s); Ctrl-C ends it early."""
     folder = Path(out_dir) if out_dir else Path("recordings") / time.strftime("demo-%Y%m%d-%H%M%S")
     program = RobotProgram()
     hand = HandModel(program, seed=seed, feedback="haptic")
     interrupted = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     try:
-        with EmulatedCell(folder, motion=hand.state, tcp_only=tcp_only, viewer=viewer,
+        with EmulatedCell(folder, config, motion=hand.state, viewer=viewer,
                           session={"seed": seed, "duration_s": duration_s}) as emulated:
             cell = emulated.cell
             worker = SimulatedWorker(hand, emulated.bracelet, cell.loop, emulated.t0).start()
@@ -286,15 +288,6 @@ def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: 
             return result_of(cell, stats, worker.stimuli, withdrawals)
     finally:
         signal.signal(signal.SIGINT, previous)
-
-
-def _terminate(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(timeout=5.0)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=5.0)
 
 
 def result_of(cell: Cell, stats: LoopStats, stimuli: int | None = None, withdrawals: int | None = None) -> DemoResult:

@@ -39,8 +39,9 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import NamedTuple
 
 import numpy as np
@@ -48,6 +49,7 @@ import numpy as np
 from coboguider.config import CellConfig
 from coboguider.haptics import cue_for
 from coboguider.monitor import Monitor
+from coboguider.processes import realtime
 from coboguider.reactions import RobotReactions
 from coboguider.reasons import reason_key
 from coboguider.state import Assessment, BodyState, Level, RobotState
@@ -167,7 +169,6 @@ class LiveLoop:
             for a loop with a core of its own).
         on_idle: called in the idle polls of a polling loop: work that would otherwise need a
             thread competing with the loop for the interpreter (the cell writes its recording).
-        tcp_only: the paper's TCP-only method instead of the whole arm.
         mocap: a :class:`~coboguider.io.mocap.MocapReceiver` (not started) whose socket this
             loop services on its own thread: a datagram is handled and assessed without a
             thread hand-over (the GIL hand-overs of a receiver thread at 2 kHz cost the loop
@@ -179,10 +180,9 @@ class LiveLoop:
 
     def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
                  recorder=None, viewer=None, tick_s: float = 0.005, busy_poll: bool = False,
-                 on_idle: Callable[[], None] | None = None, tcp_only: bool | None = None,
-                 keep_latencies: int = 200_000, mocap=None, robot=None):
+                 on_idle: Callable[[], None] | None = None, keep_latencies: int = 200_000, mocap=None, robot=None):
         self.config = config
-        self.monitor = Monitor(config, tcp_only=tcp_only)
+        self.monitor = Monitor(config)
         self.haptic, self.reactions, self.recorder, self.viewer = haptic, reactions, recorder, viewer
         self.tick_s = tick_s
         self.busy_poll = busy_poll
@@ -202,6 +202,16 @@ class LiveLoop:
         self._stop = threading.Event()
         self.last: Assessment | None = None
         self._last_change: tuple[Level, str] | None = None
+
+    @property
+    def robot(self) -> RobotState | None:
+        """The newest robot sample the loop has taken (None before the first)."""
+        return self._robot
+
+    @property
+    def bodies(self) -> Mapping[str, BodyState]:
+        """The newest sample per body name the loop has taken (a read-only view)."""
+        return MappingProxyType(self._bodies)
 
     def put(self, item: tuple) -> None:
         """Source side: ``("robot", RobotState)`` or ``("body", BodyState)``; thread safe."""
@@ -373,13 +383,6 @@ def check_robot(config: CellConfig, drives_robot: bool = False):
     return link
 
 
-def link_names(config: CellConfig, tcp_only: bool) -> list[str]:
-    """Monitored link names, in the order of the assessments' per-pair columns."""
-    if tcp_only:
-        return ["tcp"]
-    return list(config.robot.links) + (["tool"] if config.robot.tool else [])
-
-
 class Cell:
     """The live stack of one cell, as a context manager: robot link, bracelet, mocap receiver,
     recorder, robot reactions and the monitor loop, torn down in the right order on exit.
@@ -388,7 +391,6 @@ class Cell:
         config: cell configuration (robot host, serial port, UDP address...).
         folder: recording folder (new).
         robot: a robot link to use instead of connecting one from ``config`` (it is closed on exit).
-        tcp_only: the paper's TCP-only method.
         auto_resume: continue a program CoboGuider paused (or unlock its protective stop) when
             the level leaves STOP.
         drives_robot: CoboGuider moves the robot itself (the reaction-time protocol): the script
@@ -397,10 +399,10 @@ class Cell:
         session: extra metadata for ``session.json``.
     """
 
-    def __init__(self, config: CellConfig, folder, *, robot=None, tcp_only: bool = False,
-                 auto_resume: bool = False, drives_robot: bool = False, viewer=None, session: dict | None = None):
+    def __init__(self, config: CellConfig, folder, *, robot=None, auto_resume: bool = False,
+                 drives_robot: bool = False, viewer=None, session: dict | None = None):
         self.config, self.folder, self.robot, self.drives_robot = config, folder, robot, drives_robot
-        self.tcp_only, self.auto_resume, self.viewer = tcp_only, auto_resume, viewer
+        self.auto_resume, self.viewer = auto_resume, viewer
         self.session = dict(session or {})
         self._cleanup: list[Callable[[], None]] = []
 
@@ -418,6 +420,10 @@ class Cell:
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._cleanup.append(lambda: sys.setswitchinterval(self._switch_interval))
+        # Real-time scheduling before any thread or child starts, so that they inherit it.
+        scheduling = contextlib.ExitStack()
+        scheduling.enter_context(realtime(config.live.rt_priority))
+        self._cleanup.append(scheduling.close)
         try:
             if self.robot is None:
                 self.robot = RobotLinkProcess(check_robot(config, self.drives_robot))
@@ -430,15 +436,15 @@ class Cell:
             self._cleanup.insert(0, self.reactions.close)
             self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
             self._cleanup.insert(0, self.receiver.stop)
-            session = {"config": dataclasses.asdict(config), "tcp_only": self.tcp_only,
+            session = {"config": dataclasses.asdict(config), "tcp_only": config.robot.tcp_only,
                        "mocap_authentication": self.receiver.authentication,
                        "started_unix_s": time.time(), **self.session}
             polling = config.live.busy_poll  # a polling loop writes the recording in its idle polls
             self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
-                                     link_names(config, self.tcp_only), session, thread=not polling)
+                                     list(config.robot.monitored_links), session, thread=not polling)
             self._cleanup.insert(0, self.recorder.close)
             self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
-                                 viewer=self.viewer, tcp_only=self.tcp_only, mocap=self.receiver, robot=self.robot,
+                                 viewer=self.viewer, mocap=self.receiver, robot=self.robot,
                                  busy_poll=polling,
                                  on_idle=functools.partial(self.recorder.drain, IDLE_ROWS) if polling else None)
             self._cleanup.insert(0, self.loop.close)

@@ -288,13 +288,13 @@ class Monitor:
 
     Args:
         config: the cell configuration; ``config.robot.tcp_only`` selects the paper's
-            TCP-only baseline instead of the whole arm.
-        tcp_only: overrides ``config.robot.tcp_only`` when given.
+            TCP-only baseline instead of the whole arm (the only switch: a command-line
+            flag makes a configuration with it set, :meth:`CellConfig.with_robot`).
     """
 
-    def __init__(self, config: CellConfig, tcp_only: bool | None = None):
+    def __init__(self, config: CellConfig):
         self.config = config
-        self.tcp_only = config.robot.tcp_only if tcp_only is None else tcp_only
+        self.tcp_only = config.robot.tcp_only
         radii = tuple(b.radius_m for b in config.bodies)
         query = TcpQuery if self.tcp_only else WholeArmQuery
         self.query = query(config.robot, radii)

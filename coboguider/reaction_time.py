@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from coboguider.config import CellConfig, ConfigError, RobotConfig, load_config
+from coboguider.config import MODELS_DIR, CellConfig, ConfigError, RobotConfig, load_config
 from coboguider.haptics import HapticCue
 from coboguider.io.durable_csv import DurableCsv
 from coboguider.kinematics.robot_models import load_robot
@@ -70,7 +70,7 @@ from coboguider.style import level_css, line_style, use_matplotlib_style
 
 log = logging.getLogger(__name__)
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "models" / "ur10_reaction_time.toml"
+DEFAULT_CONFIG = MODELS_DIR / "ur10_reaction_time.toml"
 TRIALS_FILE, SIMULATED_FILE, SUMMARY_FILE = "trials.csv", "simulated.csv", "summary.json"
 PAPER = {"mean_s": 0.3243, "sd_s": 0.0715, "fastest_s": 0.1815, "slowest_s": 0.5592}
 """The paper's result (sec. IV-B), for the report."""
@@ -1136,8 +1136,7 @@ DEMO_SEED_Q = (-0.019, -1.351, 1.867, -2.087, -1.571, -1.589)
 
 
 def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: str | Path, *, seed: int = 0,
-             host: str = "127.0.0.1", feedback: Feedback = HAPTIC, tcp_only: bool = False,
-             plots: bool = True) -> RunResult:
+             host: str = "127.0.0.1", feedback: Feedback = HAPTIC, plots: bool = True) -> RunResult:
     """The protocol on the emulated cell with a :class:`DemoHand` (see the module docstring)."""
     from coboguider.demo import EmulatedCell
 
@@ -1156,7 +1155,7 @@ def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: s
     session = {"kind": "reaction-time demo", "participant": participant, "seed": seed,
                "protocol": dataclasses.asdict(protocol), "feedback": dataclasses.asdict(feedback)}
     try:
-        with EmulatedCell(folder, config, trajectory=trajectory, motion=hand, tcp_only=tcp_only,
+        with EmulatedCell(folder, config, trajectory=trajectory, motion=hand,
                           auto_resume=False, drives_robot=True, session=session) as emulated:
             participant_sim = DemoParticipant(hand, emulated.bracelet, folder).start()
             emulated.cell.add_cleanup(participant_sim.stop)
@@ -1173,7 +1172,7 @@ def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: s
 
 
 def run_cell(config: CellConfig, protocol: Protocol, participant: str, folder: str | Path, *,
-             tcp_only: bool = False, plots: bool = True) -> RunResult:
+             plots: bool = True) -> RunResult:
     """The protocol on the real cell of ``config`` (robot, bracelet and mocap as configured)."""
     from coboguider.live import Cell
 
@@ -1183,7 +1182,7 @@ def run_cell(config: CellConfig, protocol: Protocol, participant: str, folder: s
     if folder.exists():
         raise ValueError(f"{folder} exists: a run never writes into an old folder")
     session = {"kind": "reaction-time", "participant": participant, "protocol": dataclasses.asdict(protocol)}
-    with Cell(config, folder, tcp_only=tcp_only, auto_resume=False, drives_robot=True, session=session) as cell:
+    with Cell(config, folder, auto_resume=False, drives_robot=True, session=session) as cell:
         trials = Session(cell, protocol, participant).run()
         delays = cell_delays(cell)
     return _finish(folder, trials, delays, [], config, plots)
@@ -1287,6 +1286,8 @@ def main_run(args: argparse.Namespace) -> int:
     if not args.participant:
         raise ValueError("--participant is required to run the protocol")
     config = load_config(args.config)
+    if args.tcp_only:
+        config = config.with_robot(tcp_only=True)
     protocol = Protocol(trials=args.trials, speed_m_s=args.speed, return_speed_m_s=args.return_speed,
                         standoff_m=args.standoff, reaction_timeout_s=args.timeout,
                         stimulus_intensity=args.stimulus_intensity)
@@ -1300,10 +1301,9 @@ def main_run(args: argparse.Namespace) -> int:
         print("warning: the configuration has no fixed_d_ha_m: HAD follows eq. 3, not the paper's constant 0.40 m")
     if args.demo:
         result = run_demo(config, protocol, args.participant, folder, seed=args.seed, host=args.demo_host,
-                          tcp_only=args.tcp_only, plots=not args.no_plots)
-    else:
-        result = run_cell(config, protocol, args.participant, folder, tcp_only=args.tcp_only,
                           plots=not args.no_plots)
+    else:
+        result = run_cell(config, protocol, args.participant, folder, plots=not args.no_plots)
     print(format_run(result))
     if args.write_config:
         print(f"wrote {write_config(args.config, args.write_config, result.summary.mean_s)} "

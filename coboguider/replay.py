@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
-import json
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -38,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import CellConfig
+from coboguider.io.json_files import file_sha256, write_json
 from coboguider.io.recording import (
     ASSESSMENT_FILE,
     BODIES_FILE,
@@ -361,23 +360,6 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
         yield GridChunk(t, q, qd, np.stack(positions, axis=1), np.stack(velocities, axis=1), missing)
 
 
-def file_sha256(path: Path) -> str:
-    """The SHA-256 of a file, hex."""
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
-
-
-def _jsonable(value):
-    """Finite floats as they are, infinities/NaN as None (JSON has neither)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
-
-
 def open_inputs(robot_path, body_paths, *, retime: str = "recorded", rate_hz: float | None = None,
                 skip_bad_rows: bool = False) -> tuple[TraceSource, dict[str, TraceSource]]:
     """Check the robot trace and the body traces (a path with a ``part`` column, or name -> path)
@@ -410,7 +392,6 @@ def replay(
     config: CellConfig,
     out_dir: str | Path,
     *,
-    tcp_only: bool = False,
     skip_bad_rows: bool = False,
     retime: str = "recorded",
     rate_hz: float | None = None,
@@ -424,9 +405,10 @@ def replay(
     Args:
         robot_path: robot trace CSV (ur_rtde recorder, plain or joint_states layout).
         body_paths: body trace CSV with a ``part`` column, or body name -> CSV.
-        config: cell configuration (its body parts must all be in the body traces).
+        config: cell configuration (its body parts must all be in the body traces);
+            ``config.robot.tcp_only``: the TCP-only baseline goes to ``assessment.csv``
+            instead of the whole arm.
         out_dir: output folder (created; existing outputs are replaced).
-        tcp_only: write the TCP-only baseline to ``assessment.csv`` instead of the whole arm.
         skip_bad_rows: skip and count malformed rows instead of failing.
         retime: ``"recorded"`` or ``"uniform"`` time base of the input traces.
         rate_hz: sample rate for ``retime="uniform"``.
@@ -448,6 +430,7 @@ def replay(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0, dt, n = time_base(robot)
+    tcp_only = config.robot.tcp_only
     primary_name = "tcp_only" if tcp_only else "whole_arm"
     methods = ("whole_arm", "tcp_only") if baseline else (primary_name,)
     stages = {method: MethodGeometry(config, method == "tcp_only") for method in methods}
@@ -497,7 +480,7 @@ def replay(
     summary["frame"] = _frame_note("mocap (configured transform applied)" if mocap_frame else body_frame)
     summary["model_check"] = ({"samples": 0, "reason": "the robot trace has no actual_TCP_pose columns"}
                               if trace_check is None else trace_check.summary())
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
+    write_json(out / "summary.json", summary)
     return summary
 
 
@@ -661,5 +644,5 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
         "frame": _frame_note(frame),
         "parameters": dataclasses.asdict(config),
     }
-    (out / "comparison.json").write_text(json.dumps(_jsonable(comparison), indent=2, sort_keys=True) + "\n")
+    write_json(out / "comparison.json", comparison)
     return comparison

@@ -42,7 +42,8 @@ from coboguider.config import CellConfig, ConfigError, load_config
 from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE as BODIES_CSV, ROBOT_FILE as ROBOT_CSV
 from coboguider.io.recording import SESSION_FILE as SESSION_JSON
 from coboguider.io.traces import TraceError
-from coboguider.replay import _jsonable, file_sha256, on_time_base, open_inputs, replay
+from coboguider.io.json_files import file_sha256, jsonable, write_json
+from coboguider.replay import on_time_base, open_inputs, replay
 from coboguider.style import line_style, use_matplotlib_style
 
 log = logging.getLogger(__name__)
@@ -119,9 +120,7 @@ def write_session(recording: Path, session: Session) -> Path:
     data = {"participant": session.participant, "condition": session.condition, **session.extra}
     if session.mocap_frame:
         data["mocap_frame"] = True
-    path = Path(recording) / SESSION_JSON
-    path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    return path
+    return write_json(Path(recording) / SESSION_JSON, data, indent=1)
 
 
 def summary_mismatch(summary: dict, recording: Path, config: CellConfig, session: Session) -> str | None:
@@ -131,7 +130,7 @@ def summary_mismatch(summary: dict, recording: Path, config: CellConfig, session
     (:data:`REPLAY_OPTIONS`, ``mocap_frame`` from the session) and the SHA-256 of the
     recording's ``robot.csv`` and ``bodies.csv`` are the ones it was made from.
     """
-    expected = json.loads(json.dumps(_jsonable(dataclasses.asdict(config))))
+    expected = json.loads(json.dumps(jsonable(dataclasses.asdict(config))))
     params = summary.get("parameters")
     if params != expected:
         if not isinstance(params, dict):
@@ -486,7 +485,7 @@ def write_outputs(result: StudyResult, study_dir: str | Path, *, plots: bool = T
         for row in rows:
             writer.writerow({k: ("" if v is None or isinstance(v, float) and math.isnan(v) else
                                  repr(v) if isinstance(v, float) else v) for k, v in row.items()})
-    (out / "statistics.json").write_text(json.dumps(_jsonable(result.statistics), indent=1, sort_keys=True) + "\n")
+    write_json(out / "statistics.json", result.statistics, indent=1)
     (out / "report.txt").write_text(format_report(result) + "\n")
     written = [out / "results.csv", out / "statistics.json", out / "report.txt"]
     if plots:

@@ -97,7 +97,7 @@ def episode(tmp_path, host: str, reaction: str, **robot):
 
         def above_elbow(height_m):
             def position():
-                pin.forwardKinematics(model, data, loop._robot.q)
+                pin.forwardKinematics(model, data, loop.robot.q)
                 return data.oMi[3].translation + np.array([0.0, 0.0, height_m])
             return position
 
@@ -206,7 +206,7 @@ def test_ignored_stop_is_retried_then_escalated(tmp_path):
         data = model.createData()
 
         def near_elbow():
-            pin.forwardKinematics(model, data, emulated.loop._robot.q)
+            pin.forwardKinematics(model, data, emulated.loop.robot.q)
             return data.oMi[3].translation + np.array([0.0, 0.0, 0.16])
 
         hand.follow = near_elbow

@@ -92,3 +92,26 @@ def test_robot_model_sets_the_default_rtde_rate():
     assert (cb3.model, cb3.rtde_frequency_hz, cb3.ur_model.controller_major) == ("ur10", 125.0, 3)
     table["robot"].update(frequency_hz=100.0)
     assert parse_config(table).robot.rtde_frequency_hz == 100.0
+
+
+def test_tcp_only_in_the_file_is_the_one_switch_the_monitor_and_the_viewer_read():
+    """The configuration is the only switch: with ``tcp_only = true`` in the TOML and no flag,
+    the live loop, the recorder's columns and the viewer all take the TCP-only method (the
+    cell used to override the file with its own default and monitor the whole arm)."""
+    from coboguider.live import LiveLoop
+    from coboguider.viewer.live import LiveViewer
+    from coboguider.viewer.scene import CellScene
+
+    table = _table()
+    table["robot"]["tcp_only"] = True
+    cfg = parse_config(table)
+    whole = CellConfig()
+    for config, links in ((cfg, ("tcp",)), (whole, whole.robot.arm_links)):
+        loop = LiveLoop(config)
+        try:
+            assert loop.monitor.tcp_only == config.robot.tcp_only
+            assert loop.monitor.link_names == config.robot.monitored_links == links
+        finally:
+            loop.close()
+    assert LiveViewer(cfg).link_names == ("tcp",) and CellScene(cfg).link_names == ("tcp",)
+    assert whole.with_robot(tcp_only=True).robot.monitored_links == ("tcp",)

@@ -147,7 +147,7 @@ class Rig:
         return d
 
     def hand_t(self) -> float:
-        return self.loop._bodies["hand"].t
+        return self.loop.bodies["hand"].t
 
     def slider(self) -> float:
         return speed_fraction(self.cell.robot)
@@ -552,7 +552,7 @@ def test_robot_link_silent_or_dropped_is_stop_and_recovers(clean, fault):
         dashboard_command(HOST, f"emulator {fault}", EMULATOR_COMMAND_S)
         try:
             a = rig.first_stop(reason="robot sample stale", after=t_fault)
-            last = rig.loop._robot.t
+            last = rig.loop.robot.t
             record(name, "-> STOP", a.t - last, STALE_BOUND_S)
             t = when(lambda: rig.bracelet.state.mode == "STOP")
             record(name, "-> bracelet shows STOP", t - last, STALE_BOUND_S + 0.05)

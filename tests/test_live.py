@@ -123,12 +123,12 @@ def test_psd_breach_stops_the_emulated_robot_and_the_bracelet_shows_stop(tmp_pat
     with EmulatedCell(tmp_path / "rec", config, motion=hand, auto_resume=True) as emulated, Running(emulated) as run:
         loop = emulated.loop
         assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
-        assert wait_for(lambda: np.abs(loop._robot.qd).max() > 0.05, DEADLINE_S)  # the robot program is running
+        assert wait_for(lambda: np.abs(loop.robot.qd).max() > 0.05, DEADLINE_S)  # the robot program is running
         model, _, _ = load_robot(CellConfig().robot.model)
         data = model.createData()
 
         def near_elbow():  # 10 cm above the moving elbow: inside the PSD
-            pin.forwardKinematics(model, data, loop._robot.q)
+            pin.forwardKinematics(model, data, loop.robot.q)
             return data.oMi[3].translation + np.array([0.0, 0.0, 0.16])
 
         stops = emulated.cell.reactions.stops_sent
@@ -136,7 +136,7 @@ def test_psd_breach_stops_the_emulated_robot_and_the_bracelet_shows_stop(tmp_pat
         assert wait_for(lambda: run.level == Level.STOP and "PSD" in loop.last.reason, DEADLINE_S), loop.last
         assert loop.last.link in ("upper_arm_link", "forearm_link")
         assert wait_for(lambda: emulated.cell.reactions.stops_sent > stops, DEADLINE_S)
-        assert wait_for(lambda: np.abs(loop._robot.qd).max() < 1e-3, DEADLINE_S)  # the emulated joints stopped
+        assert wait_for(lambda: np.abs(loop.robot.qd).max() < 1e-3, DEADLINE_S)  # the emulated joints stopped
         assert wait_for(lambda: emulated.bracelet.state.mode == "STOP", DEADLINE_S)
 
 
@@ -294,7 +294,7 @@ def test_monitor_on_a_cpu_of_its_own_with_a_polling_loop(tmp_path):
 
     cpus = sorted(os.sched_getaffinity(0))
     mine = cpus[-1]
-    config = dataclasses.replace(cell("127.0.0.68"), live=LiveConfig(cpus=(mine,), busy_poll=True))
+    config = dataclasses.replace(cell("127.0.0.68"), live=LiveConfig(cpus=(mine,), busy_poll=True, rt_priority=0))
     hand = Hand(point_at_distance(Q_STILL, 0.4))
     seen = {}
 

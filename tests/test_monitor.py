@@ -81,7 +81,7 @@ def test_robot_speeding_toward_hand_grows_the_field():
 
 
 def test_hand_near_elbow_far_from_tcp_whole_arm_stops_tcp_only_clear():
-    whole, tcp = Monitor(CellConfig()), Monitor(CellConfig(), tcp_only=True)
+    whole, tcp = Monitor(CellConfig()), Monitor(CellConfig().with_robot(tcp_only=True))
     centre = hand_at_distance(whole, 0.15)
     a_whole, a_tcp = run(whole, centre), run(tcp, centre)
     assert a_whole.level == Level.STOP and a_whole.link in ("upper_arm_link", "forearm_link")

@@ -29,6 +29,7 @@ from coboguider.audit.store import (
 )
 from coboguider.audit.sweep import ParameterSet
 from coboguider.config import CellConfig
+from coboguider.io.json_files import file_sha256
 from coboguider.io.recording import BODIES_FILE, ROBOT_FILE, recording_frame
 from coboguider.io.traces import TraceError
 from coboguider.kinematics.model_check import check_robot_trace
@@ -38,7 +39,6 @@ from coboguider.replay import (
     MethodGeometry,
     MethodMetrics,
     MethodRun,
-    file_sha256,
     monitor_inputs,
     open_inputs,
     time_base,

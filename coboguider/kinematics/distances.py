@@ -25,7 +25,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from coboguider.config import TOOL_LINK, RobotConfig, ToolShape
+from coboguider.config import TCP_LINK, TOOL_LINK, RobotConfig, ToolShape
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.kinematics.ur10 import FLANGE_FRAME
 
@@ -91,7 +91,7 @@ class WholeArmQuery:
         self.data = self.model.createData()
         self.geom_model = pin.GeometryModel()
         link_joints: list[int] = []
-        self.link_names: tuple[str, ...] = tuple(robot.links) + ((TOOL_LINK,) if robot.tool else ())
+        self.link_names: tuple[str, ...] = robot.arm_links
         centroids = []
         for link in robot.links:
             hull, obj = hull_geometry(collision, link)
@@ -245,7 +245,7 @@ class TcpQuery:
         body_radii_m: radius of each body sphere, m.
     """
 
-    link_names = ("tcp",)
+    link_names = (TCP_LINK,)
 
     def __init__(self, robot: RobotConfig, body_radii_m: tuple[float, ...]):
         self.model, _, _ = load_robot(robot.model)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coboguider.config import TOOL_LINK, CellConfig
+from coboguider.config import CellConfig
 from coboguider.state import Assessment, Level
 from coboguider.viewer.page import live_page
 from coboguider.viewer.server import Server, start_server
@@ -52,13 +52,6 @@ def _layout(n_bodies: int, n_links: int) -> dict[str, slice]:
         start += n
     out["size"] = slice(start, start)
     return out
-
-
-def monitored_links(config: CellConfig, tcp_only: bool) -> tuple[str, ...]:
-    """Link names in the monitor's order (as :class:`~coboguider.monitor.Monitor` uses them)."""
-    if tcp_only:
-        return ("tcp",)
-    return tuple(config.robot.links) + ((TOOL_LINK,) if config.robot.tool else ())
 
 
 @dataclass(frozen=True)
@@ -92,20 +85,17 @@ class LiveViewer:
         host: address the meshcat server listens on (loopback by default).
         port: its HTTP port; None picks a free one from 7000.
         max_rate_hz: drawing rate limit, Hz (<= 30).
-        tcp_only: the monitor runs the paper's TCP-only method; None reads the config.
         show_tcp_field: also draw the TCP-only field in a whole-arm run.
     """
 
     def __init__(self, config: CellConfig, host: str = "127.0.0.1", port: int | None = None, *,
-                 max_rate_hz: float = MAX_RATE_HZ, tcp_only: bool | None = None,
-                 show_tcp_field: bool = False):
+                 max_rate_hz: float = MAX_RATE_HZ, show_tcp_field: bool = False):
         self.config = config
         self.host, self.port = host, port
         self.period_s = 1.0 / min(max_rate_hz, MAX_RATE_HZ)
-        self.tcp_only = config.robot.tcp_only if tcp_only is None else tcp_only
         self.show_tcp_field = show_tcp_field
         self.body_names = tuple(b.name for b in config.bodies)
-        self.link_names = monitored_links(config, self.tcp_only)
+        self.link_names = config.robot.monitored_links
         self._layout = _layout(len(self.body_names), len(self.link_names))
         self.url: str | None = None
         self._server: Server | None = None
@@ -133,7 +123,7 @@ class LiveViewer:
         self._ready, self._drawer_stop = ctx.Event(), ctx.Event()
         self._drawer = ctx.Process(
             target=_draw_loop, name="coboguider-viewer", daemon=True,
-            args=(self.config, self.tcp_only, self.show_tcp_field, self._server.zmq_url, self._block,
+            args=(self.config, self.show_tcp_field, self._server.zmq_url, self._block,
                   self._drawer_stats, self._drawer_max, self._layout, self.period_s,
                   self._ready, self._drawer_stop))
         self._drawer.start()
@@ -269,7 +259,7 @@ def read_block(view: np.ndarray, layout: dict[str, slice], body_names: tuple[str
     return view[layout["q"]].copy(), {n: bodies[i] for i, n in enumerate(body_names)}, a
 
 
-def _draw_loop(config, tcp_only, show_tcp_field, zmq_url, block, stats, frame_max, layout, period_s,
+def _draw_loop(config, show_tcp_field, zmq_url, block, stats, frame_max, layout, period_s,
                ready, stop) -> None:
     """Drawer process: build the scene, then draw the newest complete block at most every period."""
     import meshcat
@@ -279,10 +269,10 @@ def _draw_loop(config, tcp_only, show_tcp_field, zmq_url, block, stats, frame_ma
 
     logging.basicConfig(level=logging.INFO)
     vis = meshcat.Visualizer(zmq_url=zmq_url)
-    scene = CellScene(config, tcp_only=tcp_only, show_tcp_field=show_tcp_field)
+    scene = CellScene(config, show_tcp_field=show_tcp_field)
     scene.build(vis)
     body_names = tuple(b.name for b in config.bodies)
-    link_names = monitored_links(config, tcp_only)
+    link_names = config.robot.monitored_links
     shared = np.frombuffer(block, dtype=np.float64)
     sent: dict = {}
     last_seq = 0.0

@@ -24,7 +24,7 @@ from pathlib import Path
 import meshcat
 import numpy as np
 
-from coboguider.config import UR10_LINKS, BodyPart, CellConfig, load_config
+from coboguider.config import TCP_LINK, UR10_LINKS, BodyPart, CellConfig, load_config
 from coboguider.viewer.hud import hud_state
 from coboguider.viewer.page import Timeline, meshcat_index, timeline as page_timeline, with_overlay
 from coboguider.viewer.recording import Recording, read_recording
@@ -38,12 +38,12 @@ MAX_FRAMES = 3000
 DEFAULT_RADIUS_M = 0.05
 
 
-def recording_config(recording: Recording, config: CellConfig | None = None) -> tuple[CellConfig, bool]:
+def recording_config(recording: Recording, config: CellConfig | None = None) -> CellConfig:
     """The configuration to draw a recording with: ``config`` (or the defaults) with the
-    recording's links and body parts; and whether it is a TCP-only run (link ``"tcp"``)."""
+    recording's links and body parts, TCP-only when its only link is ``"tcp"``."""
     config = load_config(None) if config is None else config
     table = recording.assessments
-    tcp_only = table.link_names == ("tcp",)
+    tcp_only = table.link_names == (TCP_LINK,)
     links = tuple(lk for lk in table.link_names if lk in UR10_LINKS)
     tool = config.robot.tool if "tool" in table.link_names else None
     if "tool" in table.link_names and tool is None:
@@ -57,7 +57,7 @@ def recording_config(recording: Recording, config: CellConfig | None = None) -> 
                         recording.path, name, DEFAULT_RADIUS_M)
         bodies.append(BodyPart(name, radii.get(name, DEFAULT_RADIUS_M)))
     robot = replace(config.robot, links=links or config.robot.links, tool=tool, tcp_only=tcp_only)
-    return replace(config, robot=robot, bodies=tuple(bodies) or config.bodies), tcp_only
+    return replace(config, robot=robot, bodies=tuple(bodies) or config.bodies)
 
 
 def timeline(recording: Recording, fps: float, max_frames: int = MAX_FRAMES) -> np.ndarray:
@@ -119,8 +119,7 @@ def load_animation(vis: meshcat.Visualizer, recording: Recording, *, config: Cel
                    show_tcp_field: bool = False) -> int:
     """Build the scene in ``vis``, set frame 0 as its state and load the animation (paused).
     Returns the number of frames."""
-    cfg, tcp_only = recording_config(recording, config)
-    scene = CellScene(cfg, tcp_only=tcp_only, show_tcp_field=show_tcp_field)
+    scene = CellScene(recording_config(recording, config), show_tcp_field=show_tcp_field)
     scene.build(vis)
     times = timeline(recording, fps, max_frames)
     frames = recording_frames(recording, scene, times)

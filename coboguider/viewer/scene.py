@@ -92,20 +92,20 @@ class CellScene:
     """The cell's scene: layout, building, and the properties of one instant.
 
     Args:
-        config: the cell configuration (links, tool, bodies, PSD).
-        tcp_only: the recording/monitor is the paper's TCP-only method (no link fields; the
-            TCP field is shown). None reads ``config.robot.tcp_only``.
+        config: the cell configuration (links, tool, bodies, PSD); ``config.robot.tcp_only``:
+            the recording/monitor is the paper's TCP-only method (no link fields; the TCP
+            field is shown).
         show_tcp_field: also draw the TCP-only field in a whole-arm run.
     """
 
-    def __init__(self, config: CellConfig, *, tcp_only: bool | None = None, show_tcp_field: bool = False):
+    def __init__(self, config: CellConfig, *, show_tcp_field: bool = False):
         self.config = config
-        self.tcp_only = config.robot.tcp_only if tcp_only is None else tcp_only
+        self.tcp_only = config.robot.tcp_only
         self.show_tcp_field = show_tcp_field or self.tcp_only
         self.model, _, self.visual = load_robot(config.robot.model)
         self.visual_data = pin.GeometryData(self.visual)
         self.fields = () if self.tcp_only else link_fields(config)
-        self.link_names = ("tcp",) if self.tcp_only else tuple(f.name for f in self.fields)
+        self.link_names = config.robot.monitored_links if self.tcp_only else tuple(f.name for f in self.fields)
         self.body_radii = {b.name: b.radius_m for b in config.bodies}
         flange = self.model.getFrameId(FLANGE_FRAME)
         frame = self.model.frames[flange]

@@ -1,0 +1,33 @@
+"""JSON result files: reproducible (keys sorted, one trailing newline), non-finite numbers as null."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with every non-finite float (inf, NaN: JSON has neither) replaced by None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    return value
+
+
+def write_json(path: str | Path, data: Any, indent: int = 2) -> Path:
+    """Write ``data`` to ``path`` as JSON (keys sorted, non-finite numbers as null); returns the path."""
+    path = Path(path)
+    path.write_text(json.dumps(jsonable(data), indent=indent, sort_keys=True) + "\n")
+    return path
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes, hex."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()

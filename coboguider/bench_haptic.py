@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coboguider.errors import DeviceError
 from coboguider.haptics import HapticCue
 from coboguider.io.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
 from coboguider.io.emulators.recyglide import PtyBracelet, RecyGlideEmulator
@@ -45,11 +46,11 @@ def _exchanges(device: PtyBracelet, n: int) -> list[float]:
             os.write(fd, frame)
             while not reply.endswith(b"\n"):
                 if not select.select([fd], [], [], 1.0)[0]:
-                    raise RuntimeError(f"{type(device).__name__}: no reply to {frame!r}")
+                    raise DeviceError(f"{type(device).__name__}: no reply to {frame!r}")
                 reply += os.read(fd, 256)
             times.append(time.perf_counter() - t0)
             if not reply.startswith(b"$OK"):
-                raise RuntimeError(f"{type(device).__name__}: reply {reply!r} to {frame!r}")
+                raise DeviceError(f"{type(device).__name__}: reply {reply!r} to {frame!r}")
     finally:
         os.close(fd)
     return times

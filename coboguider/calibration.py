@@ -26,6 +26,8 @@ import numpy as np
 import tomlkit
 from scipy.spatial.transform import Rotation
 
+from coboguider.errors import UsageError
+
 MIN_POINTS = 4
 """Fewest point pairs accepted (3 fix a rigid transform; one more gives a residual to check)."""
 
@@ -36,7 +38,7 @@ CSV_COLUMNS = ("tcp_x", "tcp_y", "tcp_z", "mocap_x", "mocap_y", "mocap_z")
 """Columns of a CSV of recorded pairs, m."""
 
 
-class CalibrationError(ValueError):
+class CalibrationError(UsageError):
     """The pairs cannot give a trustworthy transform; the message says why and what to do."""
 
 
@@ -177,7 +179,7 @@ def _calibrate(args) -> int:
     if args.emulated:
         return _calibrate_emulated()
     if args.config is None:
-        raise ValueError("calibrate: --config is required (the cell to calibrate, and where to write the result)")
+        raise UsageError("calibrate: --config is required (the cell to calibrate, and where to write the result)")
     config = load_config(args.config)  # a broken configuration is refused before anything is solved
     if args.csv:
         pairs = read_pairs_csv(args.csv)
@@ -185,7 +187,7 @@ def _calibrate(args) -> int:
         from coboguider.calibration_collect import collect
 
         if args.poses < MIN_POINTS:
-            raise ValueError(f"calibrate: --poses {args.poses}: need at least {MIN_POINTS}")
+            raise UsageError(f"calibrate: --poses {args.poses}: need at least {MIN_POINTS}")
         pairs = collect(config, args.poses, args.timeout)
     result = calibrate(*pairs)
     print(result.report())

@@ -27,6 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from coboguider.calibration import CalibrationError
+from coboguider.errors import DeviceError
+
 log = logging.getLogger(__name__)
 
 
@@ -109,7 +112,7 @@ def collect(config, poses: int, timeout_s: float, collector: PoseCollector | Non
     robot = URRobot(dataclasses.replace(link_config(config), reaction="observe", escalation=()))
     if not robot.connect():
         receiver.stop()
-        raise RuntimeError(f"no robot link to {config.robot.host} (see the log)")
+        raise DeviceError(f"no robot link to {config.robot.host} (see the log)")
     print(f"move the robot (freedrive) with the tracker at the TCP through {poses} poses at least "
           f"{collector.min_separation_m:.2f} m apart; hold each still for {collector.hold_s:.1f} s")
     end = time.monotonic() + timeout_s
@@ -126,7 +129,7 @@ def collect(config, poses: int, timeout_s: float, collector: PoseCollector | Non
         robot.close()
         receiver.stop()
     if len(collector.pairs) < poses:
-        raise RuntimeError(f"{len(collector.pairs)} of {poses} poses within {timeout_s:.0f} s: hold each pose "
+        raise CalibrationError(f"{len(collector.pairs)} of {poses} poses within {timeout_s:.0f} s: hold each pose "
                            f"still (TCP and tracker within {collector.still_m * 1e3:.0f} mm) for "
                            f"{collector.hold_s:.1f} s, {collector.min_separation_m:.2f} m from the others")
     tcp, tracker = (np.array(column) for column in zip(*collector.pairs))
@@ -191,7 +194,7 @@ def run_emulated(folder: Path, noise_m: float = 0.001, seed: int = 0, host: str 
     sender = None
     try:
         if not reader.connect():
-            raise RuntimeError("the emulated tracker could not read the emulated robot")
+            raise DeviceError("the emulated tracker could not read the emulated robot")
         last = {"tcp": np.full(3, math.nan)}  # NaN until the first sample: the receiver rejects it
 
         def tcp_now(_t: float):

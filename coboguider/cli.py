@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from coboguider.errors import CoboGuiderError, UsageError
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -98,15 +99,14 @@ def _replay(args: argparse.Namespace) -> int:
     config = _with_flags(load_config(args.config), args)
     if args.as_recorded:
         if args.config is None:  # the recording's own configuration
-            import json
-
             from coboguider.config import config_from_dict
+            from coboguider.io.recording import read_session
 
-            session = Path(args.robot) / "session.json"
-            if not session.is_file():
-                raise ValueError(f"{args.robot} is not a recording folder (no session.json): --as-recorded "
+            session = read_session(args.robot)
+            if not isinstance(session.get("config"), dict):
+                raise UsageError(f"{args.robot}: its session.json has no configuration: --as-recorded "
                                  f"re-runs a recording that coboguider run or demo made")
-            config = config_from_dict(json.loads(session.read_text())["config"])
+            config = config_from_dict(session["config"])
         comparison = replay_as_recorded(args.robot, config, args.out)
         print(f"{comparison['steps']} live steps re-run with the samples they used: "
               f"{comparison['level_mismatches']} level mismatches, largest distance difference "
@@ -218,7 +218,7 @@ def _keygen(args: argparse.Namespace) -> int:
     try:
         write_key_file(args.path, new_key_ring(args.key_id))
     except FileExistsError:
-        raise ValueError(f"{args.path} exists; not overwritten (use --add for a change-over)") from None
+        raise UsageError(f"{args.path} exists; not overwritten (use --add for a change-over)") from None
     print(f"{args.path}: key {args.key_id} written (mode 0600); set [mocap] key_file to it and give the "
           "bridge the same file")
     return 0
@@ -229,7 +229,7 @@ def _view(args: argparse.Namespace) -> int:
 
     config = load_config(args.config)
     if not (Path(args.recording) / "assessment.csv").exists():
-        raise ValueError(f"{args.recording} has no assessment.csv: replay its traces into it first "
+        raise UsageError(f"{args.recording} has no assessment.csv: replay its traces into it first "
                          f"(coboguider replay {Path(args.recording) / 'robot.csv'} --body "
                          f"{Path(args.recording) / 'bodies.csv'} --out {Path(args.recording) / 'replay'}), "
                          f"then view {Path(args.recording) / 'replay'}")
@@ -380,16 +380,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from coboguider.config import ConfigError
-    from coboguider.io.traces import TraceError
-
+    """The ``coboguider`` command. An error the user can fix (:class:`CoboGuiderError`: a file, the
+    configuration, the arguments, a device that does not answer; or the operating system's
+    ``OSError``: a missing file, a port in use) is one line on stderr and exit code 2; anything
+    else is a bug and surfaces with its traceback."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
     try:
         return args.func(args)
-    except (ConfigError, TraceError, ValueError, OSError, RuntimeError) as exc:
+    except (CoboGuiderError, OSError) as exc:
         print(f"coboguider: error: {exc}", file=sys.stderr)
         return 2
 

@@ -14,6 +14,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
+from coboguider.errors import UsageError
 from coboguider.field import IsoSeparation
 from coboguider.kinematics.ur_models import MODELS, ModelName, URModel, ur_model
 from coboguider.processes import RT_PRIORITY_MAX
@@ -44,7 +45,7 @@ Reaction = Literal["safeguard_output", "pause", "slider", "stop_j", "speed_stop"
 """What a STOP makes CoboGuider send to the robot (docs/cell-setup.md; ``coboguider.io.robot``)."""
 
 
-class ConfigError(ValueError):
+class ConfigError(UsageError):
     """Invalid configuration; the message names the offending key."""
 
 

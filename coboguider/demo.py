@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coboguider.config import CellConfig
+from coboguider.errors import DeviceError
 from coboguider.io.emulators.mocap_sender import MocapSender
 from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.ur_probes import probe_rtde
@@ -102,15 +103,15 @@ def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise RuntimeError(f"robot emulator exited with code {proc.returncode}; see {log_path}")
+            raise DeviceError(f"robot emulator exited with code {proc.returncode}; see {log_path}")
         if probe_rtde(host, 0.5) is None:
             time.sleep(0.3)  # an emulator that could not bind (address in use) has exited by now
             if proc.poll() is None:
                 return proc
-            raise RuntimeError(f"robot emulator exited (is another controller on {host}?); see {log_path}")
+            raise DeviceError(f"robot emulator exited (is another controller on {host}?); see {log_path}")
         time.sleep(0.1)
     proc.kill()
-    raise RuntimeError(f"robot emulator on {host} did not answer within {timeout_s:.0f} s; see {log_path}")
+    raise DeviceError(f"robot emulator on {host} did not answer within {timeout_s:.0f} s; see {log_path}")
 
 
 class SimulatedWorker:

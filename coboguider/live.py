@@ -47,6 +47,7 @@ from typing import NamedTuple
 import numpy as np
 
 from coboguider.config import CellConfig
+from coboguider.errors import DeviceError
 from coboguider.haptics import cue_for
 from coboguider.monitor import Monitor
 from coboguider.processes import realtime
@@ -360,7 +361,7 @@ def link_config(config: CellConfig, drives_robot: bool = False):
                         call_deadline_s=r.call_deadline_s)
 
 
-class RobotRefused(RuntimeError):
+class RobotRefused(DeviceError):
     """The cell's controller or configuration must not be used: one line says why (nothing was sent)."""
 
 
@@ -428,7 +429,7 @@ class Cell:
             if self.robot is None:
                 self.robot = RobotLinkProcess(check_robot(config, self.drives_robot))
                 if not self.robot.connect():
-                    raise RuntimeError(f"could not connect to the robot controller at {config.robot.host}")
+                    raise DeviceError(f"could not connect to the robot controller at {config.robot.host}")
             self._cleanup.insert(0, self.robot.close)  # disconnect before anything else goes
             self.haptic = RecyGlide(config.haptic.port, config.haptic.baudrate)
             self._cleanup.insert(0, self.haptic.close)

@@ -60,6 +60,7 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import MODELS_DIR, CellConfig, ConfigError, RobotConfig, load_config
+from coboguider.errors import DeviceError, UsageError
 from coboguider.haptics import HapticCue
 from coboguider.io.durable_csv import DurableCsv
 from coboguider.kinematics.robot_models import load_robot
@@ -358,7 +359,7 @@ def read_trials(path: str | Path) -> list[TrialResult]:
         reader = csv.DictReader(f)
         missing = [c for c in ("participant", "trial", "outcome", "reaction_time_s") if c not in (reader.fieldnames or ())]
         if missing:
-            raise ValueError(f"{path}: missing column(s) {', '.join(missing)}")
+            raise UsageError(f"{path}: missing column(s) {', '.join(missing)}")
         for line, row in enumerate(reader, start=2):
             values = {}
             for name, text in row.items():
@@ -373,10 +374,10 @@ def read_trials(path: str | Path) -> list[TrialResult]:
                     else:
                         values[name] = text
                 except ValueError:
-                    raise ValueError(f"{path}:{line}: column {name}: not a number: {text!r}") from None
+                    raise UsageError(f"{path}:{line}: column {name}: not a number: {text!r}") from None
             rt = values.get("reaction_time_s")
             if rt is not None and not (math.isfinite(rt) and rt >= 0):
-                raise ValueError(f"{path}:{line}: reaction_time_s must be a non-negative number, got {rt!r}")
+                raise UsageError(f"{path}:{line}: reaction_time_s must be a non-negative number, got {rt!r}")
             out.append(TrialResult(**values))
     return out
 
@@ -467,11 +468,11 @@ def write_config(source: str | Path, out: str | Path, reaction_time_s: float) ->
         ConfigError: the source is not a valid configuration, or the result does not load back.
     """
     if not (math.isfinite(reaction_time_s) and reaction_time_s > 0):
-        raise ValueError(f"reaction time must be a positive number, got {reaction_time_s!r}")
+        raise UsageError(f"reaction time must be a positive number, got {reaction_time_s!r}")
     source, out = Path(source), Path(out)
     load_config(source)
     if out.exists():
-        raise ValueError(f"{out} exists: not overwritten")
+        raise UsageError(f"{out} exists: not overwritten")
     lines = source.read_text(encoding="utf-8").splitlines(keepends=True)
     value = f"{reaction_time_s:.4f}"
     table, header_at, done = "", None, False
@@ -645,13 +646,13 @@ class Protocol:
                      "ramp_s", "home_tolerance_rad", "move_timeout_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+                raise UsageError(f"{name} must be a positive number, got {value!r}")
         if self.trials < 1 or self.retries < 0:
-            raise ValueError(f"trials must be at least 1 and retries at least 0, got {self.trials}, {self.retries}")
+            raise UsageError(f"trials must be at least 1 and retries at least 0, got {self.trials}, {self.retries}")
         if not (math.isfinite(self.standoff_m) and self.standoff_m >= 0):
-            raise ValueError(f"standoff_m must be a non-negative number, got {self.standoff_m!r}")
+            raise UsageError(f"standoff_m must be a non-negative number, got {self.standoff_m!r}")
         if not 0.0 <= self.stimulus_intensity <= 1.0:
-            raise ValueError(f"stimulus_intensity must be in [0, 1], got {self.stimulus_intensity!r}")
+            raise UsageError(f"stimulus_intensity must be in [0, 1], got {self.stimulus_intensity!r}")
 
 
 RETRIED = frozenset({"input_fault", "not_ready", "robot_refused"})
@@ -701,7 +702,7 @@ class Session:
 
     def __init__(self, cell, protocol: Protocol, participant: str, observer: Observer | None = None):
         if not _PARTICIPANT_RE.fullmatch(participant or ""):
-            raise ValueError(f"participant ID {participant!r}: use 1-64 letters, digits, '_', '.', '-'")
+            raise UsageError(f"participant ID {participant!r}: use 1-64 letters, digits, '_', '.', '-'")
         self.cell, self.protocol, self.participant = cell, protocol, participant
         self.observer = observer or Observer()
         config: CellConfig = cell.config
@@ -730,7 +731,7 @@ class Session:
             w = self.watch
             if not _wait(lambda: w.level == Level.CLEAR and w.robot is not None, self.protocol.ready_timeout_s):
                 last = self.cell.loop.last
-                raise RuntimeError(f"the monitor never reported CLEAR within {self.protocol.ready_timeout_s:.0f} s "
+                raise DeviceError(f"the monitor never reported CLEAR within {self.protocol.ready_timeout_s:.0f} s "
                                    f"(last: {'nothing' if last is None else last.reason})")
             self.q_start = w.robot.q.copy()
             log.info("start pose %s rad; TCP at %s m", np.round(self.q_start, 4),
@@ -746,7 +747,7 @@ class Session:
                          "" if result.reaction_time_s is None else f" {result.reaction_time_s:.4f} s")
                 self.observer.trial_ended(result)
                 if not self._return_home():
-                    raise RuntimeError("the robot did not return to its start pose: protocol ended")
+                    raise DeviceError("the robot did not return to its start pose: protocol ended")
                 self._ready_after = time.monotonic()
                 self.observer.robot_home()
         finally:
@@ -900,7 +901,7 @@ def threshold_time(distance_m: float, duration_s: float, speed_m_s: float) -> fl
     speed first reaches ``speed_m_s``, s."""
     peak = 1.875 * distance_m / duration_s
     if speed_m_s >= peak:
-        raise ValueError(f"the move's peak speed {peak:.3f} m/s never exceeds {speed_m_s} m/s")
+        raise UsageError(f"the move's peak speed {peak:.3f} m/s never exceeds {speed_m_s} m/s")
     lo, hi = 0.0, 0.5
     for _ in range(60):
         s = (lo + hi) / 2
@@ -1120,7 +1121,7 @@ def cell_delays(cell) -> dict:
 def demo_config(config: CellConfig, host: str) -> CellConfig:
     """``config`` with the robot, mocap and allow-list on the emulators' loopback ``host``."""
     if config.robot.reaction == "observe":
-        raise ValueError("robot.reaction = observe: the protocol needs to move and stop the robot")
+        raise UsageError("robot.reaction = observe: the protocol needs to move and stop the robot")
     robot = dataclasses.replace(config.robot, host=host)
     mocap = dataclasses.replace(config.mocap, bind_host=host, bind_port=0, allowed_sources=(host,),
                                 rotation=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), translation_m=(0.0, 0.0, 0.0))
@@ -1145,7 +1146,7 @@ def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: s
     kin = ArmKinematics(config.robot.tcp_xyz_m, config.robot.model)
     start = kin.solve(np.asarray(DEMO_HAND_M) + [0.0, 0.0, DEMO_START_ABOVE_M], np.asarray(DEMO_SEED_Q))
     if not start.success:
-        raise RuntimeError(f"no IK solution for the demo start pose (error {start.position_error_m:.4f} m)")
+        raise UsageError(f"no IK solution for the demo start pose (error {start.position_error_m:.4f} m)")
     hand = DemoHand(DEMO_HAND_M, feedback, seed, config.safety.hand_speed_threshold_m_s)
     trajectory_dir = folder.with_name(f".{folder.name}.trajectory")
     trajectory_dir.mkdir(parents=True, exist_ok=True)
@@ -1177,10 +1178,10 @@ def run_cell(config: CellConfig, protocol: Protocol, participant: str, folder: s
     from coboguider.live import Cell
 
     if config.robot.reaction == "observe":
-        raise ValueError("robot.reaction = observe: the protocol needs to move and stop the robot")
+        raise UsageError("robot.reaction = observe: the protocol needs to move and stop the robot")
     folder = Path(folder)
     if folder.exists():
-        raise ValueError(f"{folder} exists: a run never writes into an old folder")
+        raise UsageError(f"{folder} exists: a run never writes into an old folder")
     session = {"kind": "reaction-time", "participant": participant, "protocol": dataclasses.asdict(protocol)}
     with Cell(config, folder, auto_resume=False, drives_robot=True, session=session) as cell:
         trials = Session(cell, protocol, participant).run()
@@ -1284,7 +1285,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
 def main_run(args: argparse.Namespace) -> int:
     """``coboguider reaction-time``: run the protocol, print the result."""
     if not args.participant:
-        raise ValueError("--participant is required to run the protocol")
+        raise UsageError("--participant is required to run the protocol")
     config = load_config(args.config)
     if args.tcp_only:
         config = config.with_robot(tcp_only=True)

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import CellConfig
+from coboguider.errors import UsageError
 from coboguider.io.json_files import file_sha256, write_json
 from coboguider.io.recording import (
     ASSESSMENT_FILE,
@@ -426,7 +427,7 @@ def replay(
     names = tuple(b.name for b in config.bodies)
     absent = [n for n in names if n not in bodies]
     if absent:
-        raise ValueError(f"no trace for body part(s) {', '.join(absent)} (traces: {', '.join(sorted(bodies))})")
+        raise UsageError(f"no trace for body part(s) {', '.join(absent)} (traces: {', '.join(sorted(bodies))})")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0, dt, n = time_base(robot)
@@ -606,7 +607,7 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
     with open(recording / ASSESSMENT_FILE) as f:
         rows = list(csv.DictReader(f))
     if rows and "robot_t_s" not in rows[0]:
-        raise ValueError(f"{recording / ASSESSMENT_FILE}: no robot_t_s column (recorded before sample times "
+        raise UsageError(f"{recording / ASSESSMENT_FILE}: no robot_t_s column (recorded before sample times "
                          "were kept): replay it with `coboguider replay` on its traces instead")
     monitor = Monitor(config)
     mismatches, worst, missing, block = [], 0.0, 0, []

@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import CellConfig, RobotConfig, load_config
+from coboguider.errors import UsageError
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot
@@ -619,10 +620,10 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResu
         FileExistsError: a file of the recording already exists (a recording is never overwritten).
     """
     if tuple(b.name for b in config.bodies) != (HAND,):
-        raise ValueError(f"the simulated cell tracks one body part {HAND!r}; the configuration has "
+        raise UsageError(f"the simulated cell tracks one body part {HAND!r}; the configuration has "
                          f"{[b.name for b in config.bodies]}")
     if 1.0 / sim.mocap_rate_hz > config.safety.stale_limit_s:
-        raise ValueError(f"mocap period {1 / sim.mocap_rate_hz:.4f} s exceeds the stale limit "
+        raise UsageError(f"mocap period {1 / sim.mocap_rate_hz:.4f} s exceeds the stale limit "
                          f"{config.safety.stale_limit_s} s: the monitor would always STOP")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

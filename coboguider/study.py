@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import CellConfig, ConfigError, load_config
+from coboguider.errors import UsageError
 from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE as BODIES_CSV, ROBOT_FILE as ROBOT_CSV
 from coboguider.io.recording import SESSION_FILE as SESSION_JSON
 from coboguider.io.traces import TraceError
@@ -64,7 +65,7 @@ REPLAY_OPTIONS = {"retime": "recorded", "rate_hz": None, "skip_bad_rows": False}
 """Replay options of a study (``mocap_frame`` comes from ``session.json``)."""
 
 
-class StudyError(ValueError):
+class StudyError(UsageError):
     """Unusable study input; the message says which recording and what is missing."""
 
 

@@ -10,8 +10,6 @@ import time
 import tty
 from pathlib import Path
 
-import pytest
-
 REPO = Path(__file__).resolve().parents[1]
 PORTS = (30004, 29999, 30003)
 """The emulated controller's ports: RTDE, dashboard, real-time interface."""
@@ -20,12 +18,6 @@ EMULATOR_COMMAND_S = 10.0
 """Deadline of a test's own command to an emulator (``emulator silence`` / ``resume`` on its dashboard):
 the emulator answers as soon as it is scheduled; a loaded machine can take seconds, a hang never answers."""
 
-WHOLE_CELL = pytest.mark.flaky(reruns=2, reruns_delay=1)
-"""Mark of the modules that drive the emulated cell end to end (controller, mocap sender and
-bracelet in processes of their own) against the monitor's 50 ms stale limit. A machine busy
-elsewhere can starve one of those processes for longer, and the monitor rightly answers with a
-fail-safe STOP the test did not ask for; such a test is run again, at most twice (listed as R in
-the summary). A real regression fails every repeat. See docs/testing.md."""
 
 
 def wait_for(predicate, timeout_s: float, poll_s: float = 0.001) -> bool:

@@ -20,9 +20,8 @@ import pytest
 
 from coboguider.io.mocap import MocapReceiver, Reason
 from coboguider.io.mocap_keys import load_key_file, new_key_ring, write_key_file
-from support import WHOLE_CELL, wait_for
+from support import wait_for
 
-pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 BRIDGES = Path(__file__).resolve().parents[1] / "bridges"
 SOURCES = [BRIDGES / "console" / "CoboGuiderMocapConsole.cs", BRIDGES / "unity" / "CoboGuiderMocapEncoder.cs"]

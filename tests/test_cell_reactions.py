@@ -28,10 +28,9 @@ from coboguider.io.ur_probes import dashboard_command
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.reactions import COMMANDS_FILE
 from coboguider.state import Level
-from support import EMULATOR_COMMAND_S, WHOLE_CELL, wait_for
+from support import EMULATOR_COMMAND_S, wait_for
 from test_live import FAR, Q_STILL, Hand, Running, cell
 
-pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 def sweep_trajectory(path):
     """The cell's program (bench.sweep_program): the base joint sweeps +-0.3 rad at a constant

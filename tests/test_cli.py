@@ -89,3 +89,48 @@ def test_replay_summary_counts_its_stops_by_reason(tmp_path):
     text = format_summary(summary)
     assert f"whole arm: STOPs: {stops['proximity']} proximity" in text and "start-up 1: starting" in text
     assert "TCP only: STOPs:" in text and "no sample had data" not in text
+
+
+def _cli(*args: str, cwd=None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", "import sys; from coboguider.cli import main; sys.exit(main())", *args],
+                          capture_output=True, text=True, timeout=120, cwd=cwd)
+
+
+@pytest.mark.parametrize("case", ["missing file", "not a recording", "bad configuration", "negative rate"])
+def test_a_user_error_is_one_line_and_exit_code_2(tmp_path, case):
+    robot, bodies = tmp_path / "robot.csv", tmp_path / "bodies.csv"
+    robot.write_text(ROBOT_HEADER + "\n0," + ",".join(["0"] * 12) + "\n0.002," + ",".join(["0"] * 12) + "\n")
+    bodies.write_text("timestamp,part,x,y,z,vx,vy,vz\n0,hand,0.5,0,0.5,0,0,0\n0.002,hand,0.5,0,0.5,0,0,0\n")
+    (tmp_path / "bad.toml").write_text("[safety]\npsd_m = -1\n")
+    out = str(tmp_path / "out")
+    args, expected = {
+        "missing file": (["replay", str(tmp_path / "nothing.csv"), "--body", str(bodies), "--out", out], "nothing.csv"),
+        "not a recording": (["replay", str(tmp_path), "--as-recorded", "--out", out], "is not a recording folder"),
+        "bad configuration": (["replay", str(robot), "--body", str(bodies), "--config", str(tmp_path / "bad.toml"),
+                               "--out", out], "bad.toml: missing key safety.pdd_m"),
+        "negative rate": (["replay", str(robot), "--body", str(bodies), "--retime", "uniform", "--rate", "-5",
+                           "--out", out], "rate_hz must be > 0"),
+    }[case]
+    done = _cli(*args)
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == 2, done.stderr
+    assert len(err) == 1 and err[0].startswith("coboguider: error: ") and expected in err[0], done.stderr
+
+
+def test_every_user_facing_error_has_the_one_base():
+    """The CLI catches :class:`CoboGuiderError` (and ``OSError``) only, so each error a user can
+    cause must derive from it; each keeps the built-in base callers may catch."""
+    from coboguider.calibration import CalibrationError
+    from coboguider.config import ConfigError
+    from coboguider.errors import CoboGuiderError, DeviceError, UsageError
+    from coboguider.io.emulators.recyglide import CommandError
+    from coboguider.io.haptic_protocol import FrameError
+    from coboguider.io.traces import TraceError
+    from coboguider.live import RobotRefused
+    from coboguider.study import StudyError
+
+    for error in (ConfigError, TraceError, CalibrationError, StudyError, FrameError, CommandError, UsageError):
+        assert issubclass(error, CoboGuiderError) and issubclass(error, ValueError), error
+    for error in (RobotRefused, DeviceError):
+        assert issubclass(error, CoboGuiderError) and issubclass(error, RuntimeError), error
+    assert not issubclass(KeyError, CoboGuiderError)  # a bug is not caught as a user error

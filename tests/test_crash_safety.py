@@ -30,9 +30,7 @@ from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.demo import MOCAP_RATE_HZ as DEMO_MOCAP_HZ
 from coboguider.soak import MOCAP_RATE_HZ as MOCAP_HZ
 from coboguider.soak import run_soak
-from support import WHOLE_CELL
 
-pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 HOST = "127.0.0.84"
 SOAK_HOST = "127.0.0.85"

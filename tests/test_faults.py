@@ -37,10 +37,9 @@ from coboguider.io.robot_process import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.live import LevelChange
 from coboguider.state import BodyState, Level, RobotState
-from support import EMULATOR_COMMAND_S, WHOLE_CELL, datagrams_accounted, speed_fraction
+from support import EMULATOR_COMMAND_S, datagrams_accounted, speed_fraction
 from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, static_trajectory, wait_for
 
-pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 HOST = "127.0.0.81"  # the shared cell; the disk-full cell uses DISK_HOST
 DISK_HOST = "127.0.0.82"

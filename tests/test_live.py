@@ -30,9 +30,8 @@ from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay, replay_as_recorded
 from coboguider.state import Level
-from support import EMULATOR_COMMAND_S, WHOLE_CELL, speed_fraction, wait_for
+from support import EMULATOR_COMMAND_S, speed_fraction, wait_for
 
-pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])  # drop_up: TCP ~ (-0.75, -0.15, 0.35)
 FAR = np.array([-1.2, 1.0, 1.2])

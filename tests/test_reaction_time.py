@@ -29,9 +29,7 @@ from coboguider.reaction_time import (
 )
 from coboguider.sim import Feedback
 from coboguider.state import Assessment, BodyState, Level
-from support import WHOLE_CELL
 
-pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 ROOT = Path(__file__).resolve().parent.parent
 FAST = Protocol(trials=6, retries=6, speed_m_s=0.15, return_speed_m_s=0.3, reaction_timeout_s=2.0)

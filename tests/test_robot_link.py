@@ -19,9 +19,7 @@ import pytest
 
 from coboguider.io.robot import URLinkConfig, URRobot
 from coboguider.io.ur_probes import Expected, preflight, read_package
-from support import PORTS, WHOLE_CELL, speed_fraction, start_emulator, stop_emulator
-
-pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
+from support import PORTS, speed_fraction, start_emulator, stop_emulator
 
 
 RAMP_RAD_S = 0.02

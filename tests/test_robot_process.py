@@ -24,11 +24,9 @@ import pytest
 
 from coboguider.io.robot import RobotStatus, URLinkConfig, URRobot
 from coboguider.io.robot_process import RobotLinkProcess
-from support import WHOLE_CELL, speed_fraction
+from support import speed_fraction
 from test_robot_link import (BLOCK_S, RAMP_RAD_S, dashboard, fault_emulator, idle_emulator,  # noqa: F401
                              ramp_emulator_on, trajectory_q, wait_for)
-
-pytestmark = WHOLE_CELL  # a failed run is repeated at most twice: tests/support.py
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -43,6 +43,7 @@ from coboguider.audit.tasks import (
     decide,
     prepare,
 )
+from coboguider.errors import UsageError
 from coboguider.io.recording import ROBOT_FILE
 
 GEOMETRY_DIR = "geometry"
@@ -84,7 +85,7 @@ def find_recordings(patterns: Sequence[str | os.PathLike]) -> list[Path]:
         if glob.has_magic(pattern):
             matches = sorted(Path(p) for p in glob.glob(pattern) if (Path(p) / ROBOT_FILE).is_file())
             if not matches:
-                raise ValueError(f"{pattern}: matches no recording folder (with {ROBOT_FILE})")
+                raise UsageError(f"{pattern}: matches no recording folder (with {ROBOT_FILE})")
             found += matches
         else:
             found.append(Path(pattern))

@@ -16,6 +16,7 @@ import re
 from dataclasses import dataclass
 from typing import Protocol
 
+from coboguider.errors import CoboGuiderError
 from coboguider.haptics import HapticCue
 
 logger = logging.getLogger(__name__)
@@ -27,7 +28,7 @@ SEQ_MODULO = 65536
 _FRAME_RE = re.compile(rb"\$([ -)+-~]+)\*([0-9A-F]{2})")
 
 
-class FrameError(ValueError):
+class FrameError(CoboGuiderError, ValueError):
     """A line that is not a valid frame; ``reason`` is the protocol's ERR token."""
 
     def __init__(self, reason: str):

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from coboguider.config import ConfigError
+from coboguider.errors import UsageError
 from coboguider.io.mocap_keys import TAG_BYTES, KeyRing, SigningKey, datagram_tag, load_key_file, tag_matches
 from coboguider.state import BodyState
 
@@ -686,7 +687,7 @@ class MocapReceiver:
         stream_format: MocapFormat | None = None,
     ) -> None:
         if keys is None and not allow_unsigned:
-            raise ValueError("MocapReceiver needs keys (a key file) or allow_unsigned=True")
+            raise UsageError("MocapReceiver needs keys (a key file) or allow_unsigned=True")
         self.keys = keys
         self.allow_unsigned = allow_unsigned
         self.conflict_silence_s = conflict_silence_s

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coboguider.errors import UsageError
 from coboguider.io.csv_text import fixed_point_rows, quoted
 from coboguider.io.traces import BodyTraceWriter, LineWriter, RobotTraceWriter
 from coboguider.kinematics.ur_models import BASE_LINK_AXES_IN_BASE
@@ -257,20 +258,32 @@ class Recorder:
             log.warning("recording %s: %d rows were not recorded (%s)", self.folder, self.dropped, self.error or "queue full")
 
 
+def read_session(folder: str | Path) -> dict:
+    """A recording folder's ``session.json``.
+
+    Raises:
+        UsageError: the folder has none (it is not a recording), or it is unreadable or not a JSON object.
+    """
+    path = Path(folder) / SESSION_FILE
+    if not path.is_file():
+        raise UsageError(f"{folder} is not a recording folder (no {SESSION_FILE})")
+    try:
+        session = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{path}: unreadable session file ({exc})") from None
+    if not isinstance(session, dict):
+        raise UsageError(f"{path}: not a JSON object")
+    return session
+
+
 def recording_frame(folder: str | Path) -> str:
     """The frame of the positions in a folder's traces: ``session.json``'s ``frame``;
     :data:`LEGACY_FRAME` for a live recording (its ``session.json`` holds the ``config``) that
     states none (made before frames were stated); :data:`FRAME` otherwise (plain traces, or a
     folder labelled by hand for a study)."""
-    path = Path(folder) / SESSION_FILE
-    if not path.exists():
+    if not (Path(folder) / SESSION_FILE).exists():
         return FRAME
-    try:
-        session = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: unreadable session file ({exc}): cannot tell the recording's frame") from None
-    if not isinstance(session, dict):
-        raise ValueError(f"{path}: not a JSON object: cannot tell the recording's frame")
+    session = read_session(folder)
     return str(session.get("frame", LEGACY_FRAME if "config" in session else FRAME))
 
 
@@ -280,4 +293,4 @@ def to_base(frame: str) -> np.ndarray:
         return np.ones(3)
     if frame == LEGACY_FRAME:
         return BASE_LINK_AXES_IN_BASE
-    raise ValueError(f"unknown recording frame {frame!r} (known: {FRAME}, {LEGACY_FRAME})")
+    raise UsageError(f"unknown recording frame {frame!r} (known: {FRAME}, {LEGACY_FRAME})")

@@ -62,6 +62,7 @@ from typing import Any, get_args
 import numpy as np
 
 from coboguider.config import Reaction
+from coboguider.errors import UsageError
 from coboguider.io.deadline_calls import Guarded, keep_forever, run_with_deadline
 from coboguider.io.ur_probes import (
     Expected, dashboard_command, preflight, probe_dashboard, probe_script_port)
@@ -122,7 +123,7 @@ class URLinkConfig:
                 raise ValueError(f"reaction {mode!r} is not one of {REACTIONS}")
         why = script_refusal(self.modes, self.external_control_urcap, self.drives_robot)
         if why:
-            raise ValueError(why)
+            raise UsageError(why)
 
     @property
     def modes(self) -> tuple[str, ...]:

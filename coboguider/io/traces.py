@@ -44,6 +44,7 @@ from typing import BinaryIO, TypeVar
 import numpy as np
 from scipy.signal import savgol_filter
 
+from coboguider.errors import UsageError
 from coboguider.state import BodyState, RobotState
 
 logger = logging.getLogger(__name__)
@@ -91,7 +92,7 @@ _ROBOT_FORMATS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 """Robot formats: name -> (position columns, velocity columns)."""
 
 
-class TraceError(ValueError):
+class TraceError(UsageError):
     """A trace file cannot be used as it is.
 
     Attributes:
@@ -692,9 +693,9 @@ def _source(kind: str, name: str, path: Path, scan: _PartScan, spooled: Sequence
 
 def _check_time_options(retime: str, rate_hz: float | None) -> None:
     if retime not in ("recorded", "uniform"):
-        raise ValueError(f"retime must be 'recorded' or 'uniform', not {retime!r}")
+        raise UsageError(f"retime must be 'recorded' or 'uniform', not {retime!r}")
     if rate_hz is not None and not rate_hz > 0:
-        raise ValueError(f"rate_hz must be > 0, not {rate_hz!r}")
+        raise UsageError(f"rate_hz must be > 0, not {rate_hz!r}")
 
 
 # --------------------------------------------------------------------------- public readers

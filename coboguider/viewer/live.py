@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coboguider.config import CellConfig
+from coboguider.errors import DeviceError
 from coboguider.state import Assessment, Level
 from coboguider.viewer.page import live_page
 from coboguider.viewer.server import Server, start_server
@@ -129,7 +130,7 @@ class LiveViewer:
         self._drawer.start()
         if not self._ready.wait(READY_TIMEOUT_S):
             self.close()
-            raise RuntimeError(f"viewer drawer did not build the scene within {READY_TIMEOUT_S} s")
+            raise DeviceError(f"viewer drawer did not build the scene within {READY_TIMEOUT_S} s")
         self._copier = threading.Thread(target=self._copy_loop, name="coboguider-viewer-copier", daemon=True)
         self._copier.start()
         self.url = self._server.web_url

@@ -15,7 +15,6 @@ on it seeks there. The meshcat controls (top right, "Animations") play, pause an
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from dataclasses import dataclass, replace
@@ -25,6 +24,8 @@ import meshcat
 import numpy as np
 
 from coboguider.config import TCP_LINK, UR10_LINKS, BodyPart, CellConfig, load_config
+from coboguider.errors import UsageError
+from coboguider.io.recording import read_session
 from coboguider.viewer.hud import hud_state
 from coboguider.viewer.page import Timeline, meshcat_index, timeline as page_timeline, with_overlay
 from coboguider.viewer.recording import Recording, read_recording
@@ -92,8 +93,8 @@ def recorded_unsigned(recording: Recording) -> bool:
     recording, or beside a replay written inside one) says ``mocap_authentication: UNSIGNED...``."""
     for folder in (recording.path, recording.path.parent):
         try:
-            session = json.loads((folder / "session.json").read_text())
-        except (OSError, ValueError):
+            session = read_session(folder)
+        except UsageError:
             continue
         return str(session.get("mocap_authentication", "")).startswith("UNSIGNED")
     return False

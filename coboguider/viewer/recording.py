@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import TOOL_LINK, UR10_LINKS
+from coboguider.errors import UsageError
 from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE, ROBOT_FILE, assessment_header
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace
 from coboguider.state import Assessment, Level
@@ -148,14 +149,14 @@ def read_assessments(path: str | Path) -> AssessmentTable:
         rows = [r for r in reader if r]
     missing = [c for c in SCALAR_COLUMNS if c not in header]
     if missing:
-        raise ValueError(f"{path}: not an assessment file, missing column {missing[0]!r}")
+        raise UsageError(f"{path}: not an assessment file, missing column {missing[0]!r}")
     body_names, link_names = parse_pair_columns(header)
     wanted = pair_columns(body_names, link_names)
     absent = [c for c in wanted if c not in header]
     if absent:
-        raise ValueError(f"{path}: missing per-pair column {absent[0]!r}")
+        raise UsageError(f"{path}: missing per-pair column {absent[0]!r}")
     if not rows:
-        raise ValueError(f"{path}: no assessment rows")
+        raise UsageError(f"{path}: no assessment rows")
     col = {name: i for i, name in enumerate(header)}
     numeric = ("t_s", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s", "intensity",
                "dir_x", "dir_y", "dir_z") + wanted
@@ -192,7 +193,7 @@ def traces_folder(directory: str | Path) -> Path:
     for candidate in (directory, directory.parent):
         if (candidate / ROBOT_FILE).exists() and (candidate / BODIES_FILE).exists():
             return candidate
-    raise ValueError(f"{directory}: no {ROBOT_FILE} and {BODIES_FILE} beside its {ASSESSMENT_FILE} "
+    raise UsageError(f"{directory}: no {ROBOT_FILE} and {BODIES_FILE} beside its {ASSESSMENT_FILE} "
                      "(nor in its parent folder)")
 
 

@@ -11,6 +11,8 @@ import logging
 import multiprocessing as mp
 from dataclasses import dataclass
 
+from coboguider.errors import DeviceError
+
 log = logging.getLogger(__name__)
 
 START_TIMEOUT_S = 60.0
@@ -98,7 +100,7 @@ def start_server(host: str = "127.0.0.1", port: int | None = None, page: str | N
     child.close()
     if not parent.poll(START_TIMEOUT_S):
         process.kill()
-        raise RuntimeError(f"meshcat server on {host} did not start within {START_TIMEOUT_S} s")
+        raise DeviceError(f"meshcat server on {host} did not start within {START_TIMEOUT_S} s")
     try:
         answer = parent.recv()
     except EOFError:
@@ -106,6 +108,6 @@ def start_server(host: str = "127.0.0.1", port: int | None = None, page: str | N
     parent.close()
     if answer[0] != "ok":
         process.join(2.0)
-        raise RuntimeError(f"meshcat server on {host}:{port} failed: {answer[1]}")
+        raise DeviceError(f"meshcat server on {host}:{port} failed: {answer[1]}")
     log.info("meshcat server at %s (zmq %s)", answer[2], answer[1])
     return Server(process, answer[1], answer[2])

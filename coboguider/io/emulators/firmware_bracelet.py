@@ -20,6 +20,7 @@ import signal
 import subprocess
 from pathlib import Path
 
+from coboguider.errors import DeviceError
 from coboguider.io.emulators.recyglide import Command, DeviceState, PtyBracelet, Received
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[3] / "firmware" / "bracelet"
@@ -71,7 +72,7 @@ class FirmwareBracelet(PtyBracelet):
             stdout=subprocess.PIPE, text=True)
         self.path = self._process.stdout.readline().strip()
         if not self.path.startswith("/dev/"):
-            raise RuntimeError(f"{self.program} did not start (exit code {self._process.poll()})")
+            raise DeviceError(f"{self.program} did not start (exit code {self._process.poll()})")
         if self._log_file is None:
             self._log_file = open(self.log_path, encoding="utf-8")
         return self.path
@@ -85,7 +86,7 @@ class FirmwareBracelet(PtyBracelet):
         self._process.stdout.close()
         self._process = None
         if code != 0:
-            raise RuntimeError(f"{self.program} exited with code {code}")
+            raise DeviceError(f"{self.program} exited with code {code}")
 
     @property
     def state(self) -> DeviceState:

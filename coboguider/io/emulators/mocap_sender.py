@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import ConfigError
+from coboguider.errors import UsageError
 from coboguider.io.mocap import MocapSample, encode_datagram
 from coboguider.io.mocap_keys import SigningKey, load_key_file
 
@@ -91,9 +92,9 @@ class CsvTrace:
         if np.isnan(rows[0]).all():  # header line
             rows = rows[1:]
         if rows.shape[1] not in (4, 7) or len(rows) < 2 or not np.all(np.isfinite(rows)):
-            raise ValueError(f"{path}: expected >= 2 finite rows of timestamp,x,y,z[,vx,vy,vz]")
+            raise UsageError(f"{path}: expected >= 2 finite rows of timestamp,x,y,z[,vx,vy,vz]")
         if np.any(np.diff(rows[:, 0]) <= 0):
-            raise ValueError(f"{path}: timestamps must increase")
+            raise UsageError(f"{path}: timestamps must increase")
         self.t_s = rows[:, 0] - rows[0, 0]
         self.columns = rows[:, 1:]
         self.duration_s = float(self.t_s[-1])

@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import IO
 
+from coboguider.errors import CoboGuiderError
 from coboguider.io.haptic_protocol import MAX_FRAME_BYTES, FrameError, decode_frame, encode_frame, format_unit
 
 logger = logging.getLogger(__name__)
@@ -50,7 +51,7 @@ _ARGUMENT_RANGES = {
 }
 
 
-class CommandError(ValueError):
+class CommandError(CoboGuiderError, ValueError):
     """A frame whose body is not a valid command; ``reason`` is the ERR token."""
 
     def __init__(self, reason: str, seq: int | None = None):

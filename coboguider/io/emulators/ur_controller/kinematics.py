@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pinocchio as pin
 
+from coboguider.errors import UsageError
 from coboguider.kinematics.ur_models import DH, URModel, dh_flange_pose
 
 UR10_SPEED_LIMITS_RAD_S = np.array([2.094, 2.094, 3.142, 3.142, 3.142, 3.142])
@@ -59,7 +60,7 @@ def load_trajectory_csv(path: str) -> JointTrajectory:
                 continue
     data = np.array(rows, dtype=float)
     if data.ndim != 2 or data.shape[0] < 2 or data.shape[1] != 7 or np.any(np.diff(data[:, 0]) <= 0):
-        raise ValueError(f"{path}: need >= 2 rows of t,q0..q5 with strictly increasing t")
+        raise UsageError(f"{path}: need >= 2 rows of t,q0..q5 with strictly increasing t")
     return close_loop(data[:, 0], data[:, 1:])
 
 

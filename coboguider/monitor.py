@@ -43,21 +43,12 @@ from coboguider.field import (
 )
 from coboguider.kinematics.distances import PairGeometry, TcpQuery, WholeArmQuery
 from coboguider.kinematics.model_check import ModelCheck
-from coboguider.kinematics.ur10 import JOINT_NAMES
+from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
 from coboguider.state import Assessment, BodyState, Level, RobotState
 from coboguider.time_alignment import align_robot, alignment_bound_m
 
 log = logging.getLogger(__name__)
 
-JOINT_POSITION_TOLERANCE_RAD = 0.01
-"""A joint angle beyond the model's range by more than this is not a UR angle (degrees, garbage): STOP."""
-JOINT_SPEED_TOLERANCE = 1.1
-"""A joint speed beyond this factor of the model's limit is not a real speed (noise on a real
-controller's ``actual_qd`` stays well within 10 %): STOP."""
-MAX_POSITION_M = 5.0
-"""A body farther than this from the robot base is a tracking error: STOP."""
-MAX_BODY_SPEED_M_S = 10.0
-"""A body faster than this is a tracking error: STOP."""
 
 
 @dataclass(slots=True)
@@ -307,8 +298,7 @@ class Monitor:
         self._centres = np.empty((len(self.body_names), 3))
         self._velocities = np.empty((len(self.body_names), 3))
         model = config.robot.ur_model
-        self._q_limit = np.asarray(model.joint_position_limit_rad) + JOINT_POSITION_TOLERANCE_RAD
-        self._qd_limit = np.asarray(model.joint_speed_limit_rad_s) * JOINT_SPEED_TOLERANCE
+        self._joint_limits = joint_limits(model)
         self.model_check = ModelCheck(config.robot)
         self._reach_m = model.reach_m
 
@@ -406,22 +396,11 @@ class Monitor:
         q, qd = robot.q, robot.qd
         if getattr(q, "shape", None) != (6,) or getattr(qd, "shape", None) != (6,):
             return f"robot sample malformed: q shape {np.shape(q)}, qd shape {np.shape(qd)}, expected (6,)"
-        if not ((np.abs(q) <= self._q_limit).all() and (np.abs(qd) <= self._qd_limit).all()):
-            return self._out_of_range(q, qd)
+        if not robot_in_range(q, qd, self._joint_limits):
+            return robot_range_reason(q, qd, self.config.robot.ur_model)
         if robot.tcp_pose is not None:
             return self.model_check.reason(q, robot.tcp_pose)
         return None
-
-    def _out_of_range(self, q: np.ndarray, qd: np.ndarray) -> str:
-        """Which joint is beyond the model's range or speed (or not finite)."""
-        model = self.config.robot.ur_model
-        for i, name in enumerate(JOINT_NAMES):
-            if not abs(q[i]) <= self._q_limit[i]:
-                return (f"robot joint {name} at {q[i]:.3f} rad: out of range (not finite or beyond the "
-                        f"{model.label}'s ±{model.joint_position_limit_rad[i]:.3f} rad)")
-        i = int(np.argmax(~(np.abs(qd) <= self._qd_limit)))
-        return (f"robot joint {JOINT_NAMES[i]} at {qd[i]:.3f} rad/s: out of range (not finite or beyond the "
-                f"{model.label}'s speed limit {model.joint_speed_limit_rad_s[i]:.3f} rad/s)")
 
     def _check_bodies(self, bodies: Mapping[str, BodyState], now: float) -> str | None:
         s = self.config.safety
@@ -437,8 +416,8 @@ class Monitor:
             p, v = body.position, body.velocity
             if getattr(p, "shape", None) != (3,) or getattr(v, "shape", None) != (3,):
                 return f"{name} sample malformed: position shape {np.shape(p)}, velocity shape {np.shape(v)}"
-            if not (p @ p <= MAX_POSITION_M**2 and v @ v <= MAX_BODY_SPEED_M_S**2):
-                return f"{name} state not finite or out of range: position {p} m, velocity {v} m/s"
+            if not body_in_range(p, v):
+                return body_range_reason(name, p, v)
             if not body.optical:
                 since = self._optical_lost_since.setdefault(name, body.t)
                 if body.t - since > s.imu_only_limit_s:

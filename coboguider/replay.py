@@ -59,6 +59,7 @@ from coboguider.io.traces import (
 )
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.kinematics.model_check import TraceCheck, check_robot_trace, recorded_tcp_poses
+from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
 from coboguider.monitor import LevelFilter, Monitor, PairApproach, pair_approach, pair_limits
 from coboguider.reasons import count_reasons, format_stop_onsets, split_stops
 from coboguider.state import BodyState, Level, RobotState
@@ -326,7 +327,8 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
                  mocap_frame: bool = False, body_frame: str = FRAME, chunk: int = CHUNK) -> Iterator[GridChunk]:
     """The inputs on the monitor's time base, ``chunk`` steps at a time (memory does not grow
     with the recording). A step in a gap longer than ``stale_limit_s`` of a trace, or outside
-    it, is missing data.
+    it, is missing data; so is a step whose robot or body state fails the live monitor's input
+    checks (:mod:`coboguider.limits`), with the live monitor's reason: STOP in both.
 
     Args:
         robot, bodies: the traces (every configured body part must be in ``bodies``).
@@ -342,6 +344,8 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
     body_at = {name: Resampler(bodies[name], stale) for name in names}
     rotation = np.asarray(config.mocap.rotation, dtype=float).reshape(3, 3)
     translation = np.asarray(config.mocap.translation_m, dtype=float)
+    model = config.robot.ur_model
+    limits = joint_limits(model)
     for start in range(0, n, chunk):
         t = t0 + np.arange(start, min(n, start + chunk)) * period
         q, qd, robot_missing = robot_at.at(t)
@@ -354,8 +358,12 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
                 x, v = x * axes, v * axes
             positions.insert(0, x)
             velocities.insert(0, v)
+            for i in np.flatnonzero(~gap & ~body_in_range(x, v)):
+                missing[i] = body_range_reason(name, x[i], v[i])
             for i in np.flatnonzero(gap):
                 missing[i] = f"{name} data missing (gap > {stale:.3f} s or outside its trace)"
+        for i in np.flatnonzero(~robot_missing & ~robot_in_range(q, qd, limits)):
+            missing[i] = robot_range_reason(q[i], qd[i], model)
         for i in np.flatnonzero(robot_missing):
             missing[i] = f"robot data missing (gap > {stale:.3f} s)"
         yield GridChunk(t, q, qd, np.stack(positions, axis=1), np.stack(velocities, axis=1), missing)

@@ -74,6 +74,33 @@ def test_replay_matches_the_live_monitor_sample_by_sample(recording, tmp_path):
     assert levels == {Level.CLEAR, Level.WARN, Level.STOP}  # the recording exercises every level
 
 
+def test_implausible_inputs_are_stop_in_replay_as_live_with_the_same_reason(tmp_path):
+    """A body 6 m away is read (the trace reader's unit check allows 10 m) but fails the live
+    monitor's input check (5 m): it is STOP in replay too, for the same reason, as is a joint
+    beyond the model's range; replay and live agree on every sample."""
+    rate, n = 500.0, 1500
+    t = np.arange(n) / rate
+    q, qd = joint_motion(t)
+    q[500:600, 3] = 6.3  # 2 pi + 0.017 rad: read as radians, beyond the model's range + 0.01 rad
+    hand = np.tile([-0.5, -0.2, 1.0], (n, 1))
+    hand[1000:1100] = [6.0, 0.0, 0.5]  # a tracking error far outside the cell
+    with RobotTraceWriter(tmp_path / "robot.csv") as w:
+        for i in range(n):
+            w.write(t[i], q[i], qd[i])
+    with BodyTraceWriter(tmp_path / "bodies.csv") as w:
+        for i in range(n):
+            w.write("hand", t[i], hand[i], (0.0, 0.0, 0.0))
+    config = CellConfig()
+    replay(tmp_path / "robot.csv", tmp_path / "bodies.csv", config, tmp_path / "out", baseline=False)
+    rows = read_assessment(tmp_path / "out" / "assessment.csv")
+    monitor = Monitor(config)
+    for i, row in enumerate(rows):
+        a = monitor.step(RobotState(t[i], q[i], qd[i]), {"hand": BodyState("hand", t[i], hand[i], np.zeros(3))}, t[i])
+        assert (row["level"], row["reason"]) == (a.level.name, a.reason), (i, row, a)
+    assert rows[550]["level"] == "STOP" and rows[550]["reason"].startswith("robot joint wrist_1_joint at 6.300 rad")
+    assert rows[1050]["level"] == "STOP" and rows[1050]["reason"].startswith("hand state not finite or out of range")
+
+
 def test_replay_is_byte_identical(recording, tmp_path):
     for name in ("a", "b"):
         replay(recording / "robot.csv", recording / "bodies.csv", CellConfig(), tmp_path / name)

@@ -42,6 +42,7 @@ from scipy.spatial.transform import Rotation
 from coboguider.config import ConfigError
 from coboguider.errors import UsageError
 from coboguider.io.mocap_keys import TAG_BYTES, KeyRing, SigningKey, datagram_tag, load_key_file, tag_matches
+from coboguider.limits import MAX_BODY_POSITION_M, MAX_BODY_SPEED_M_S
 from coboguider.state import BodyState
 
 if TYPE_CHECKING:
@@ -138,8 +139,8 @@ class ParseLimits:
         quaternion_tolerance: largest accepted ``| |q| - 1 |``.
     """
 
-    max_position_m: float = 5.0
-    max_speed_m_s: float = 10.0
+    max_position_m: float = MAX_BODY_POSITION_M
+    max_speed_m_s: float = MAX_BODY_SPEED_M_S
     quaternion_tolerance: float = 1e-3
 
 

@@ -50,6 +50,9 @@ from coboguider.state import BodyState, RobotState
 logger = logging.getLogger(__name__)
 
 N_JOINTS = 6
+# Unit checks, not plausibility limits: they tell a file in degrees or millimetres from one in SI
+# units and are wider on purpose. A sample within them but implausible (a body 6 m away) is read,
+# and the safety decision's own input checks (coboguider.limits) make it a STOP, live and in replay.
 JOINT_POSITION_LIMIT_RAD = 2.0 * math.pi + 0.1
 """|q| above this cannot be radians on a UR (joint range is +-2 pi)."""
 JOINT_SPEED_LIMIT_RAD_S = 2.5 * math.pi

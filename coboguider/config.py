@@ -41,6 +41,12 @@ TCP_LINK = "tcp"
 """Name of the TCP point, the only "link" of the paper's TCP-only method, in link lists and outputs."""
 
 
+PsdMode = Literal["constant", "iso"]
+"""How the protective separation distance is set: a constant ``psd_m``, or ISO/TS 15066's ``S_p``."""
+ToolShapeKind = Literal["box", "cylinder", "capsule"]
+"""The coal shape of a tool/payload."""
+OnLost = Literal["slow", "stop"]
+"""What the robot does while the bracelet is unreachable."""
 Reaction = Literal["safeguard_output", "pause", "slider", "stop_j", "speed_stop", "protective_stop", "observe"]
 """What a STOP makes CoboGuider send to the robot (docs/cell-setup.md; ``coboguider.io.robot``)."""
 
@@ -75,7 +81,7 @@ class SafetyConfig:
     """
 
     psd_m: float = 0.25
-    psd_mode: str = "constant"
+    psd_mode: PsdMode = "constant"
     iso: IsoSeparation = field(default_factory=IsoSeparation)
     pdd_m: float = 0.4
     d_hmax_m: float = 1.3
@@ -101,7 +107,7 @@ class ToolShape:
         rpy_rad: orientation (roll, pitch, yaw) of the shape in ``tool0``, rad.
     """
 
-    shape: str
+    shape: ToolShapeKind
     size_m: tuple[float, ...]
     xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -240,7 +246,7 @@ class HapticConfig:
 
     port: str = "/dev/rfcomm0"
     baudrate: int = 115200
-    on_lost: str = "slow"
+    on_lost: OnLost = "slow"
 
 
 @dataclass(frozen=True)
@@ -296,11 +302,6 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 (``coboguider/models`` links to it), so a non-editable install has them too."""
 DEFAULT_CONFIG_PATH = MODELS_DIR / "ur10_cell.toml"
 
-_CHOICES = {
-    "safety.psd_mode": ("constant", "iso"),
-    "robot.tool.shape": ("box", "cylinder", "capsule"),
-    "haptic.on_lost": ("slow", "stop"),
-}
 _REQUIRED_SAFETY = ("psd_m", "pdd_m", "d_hmax_m", "reaction_time_s", "k_r", "k_h", "stale_limit_s")
 
 
@@ -386,7 +387,7 @@ def validate(cfg: CellConfig) -> None:
             raise ConfigError("safety.fixed_d_ha_m: must not be smaller than safety.psd_m")
     if s.d_hmax_m < s.psd_m:
         raise ConfigError("safety.d_hmax_m: must not be smaller than safety.psd_m")
-    _choice(s.psd_mode, "safety.psd_mode")
+    _literal(s.psd_mode, PsdMode, "safety.psd_mode")
     r = cfg.robot
     if r.model not in MODELS:
         raise ConfigError(f"robot.model: must be one of {', '.join(MODELS)}, got {r.model!r}")
@@ -421,7 +422,7 @@ def validate(cfg: CellConfig) -> None:
     if not 0.01 <= r.warn_speed_fraction <= 1.0:
         raise ConfigError("robot.warn_speed_fraction: must be in [0.01, 1]")
     if r.tool is not None:
-        _choice(r.tool.shape, "robot.tool.shape")
+        _literal(r.tool.shape, ToolShapeKind, "robot.tool.shape")
         n = 3 if r.tool.shape == "box" else 2
         _vector(r.tool.size_m, n, "robot.tool.size_m")
         for v in r.tool.size_m:
@@ -442,7 +443,7 @@ def validate(cfg: CellConfig) -> None:
     _positive(cfg.haptic.baudrate, "haptic.baudrate")
     _vector(cfg.mocap.rotation, 9, "mocap.rotation")
     _vector(cfg.mocap.translation_m, 3, "mocap.translation_m")
-    _choice(cfg.haptic.on_lost, "haptic.on_lost")
+    _literal(cfg.haptic.on_lost, OnLost, "haptic.on_lost")
     if len(set(cfg.live.cpus)) != len(cfg.live.cpus) or any(c < 0 for c in cfg.live.cpus):
         raise ConfigError(f"live.cpus: CPU numbers must be >= 0, each listed once, got {list(cfg.live.cpus)}")
     if cfg.live.busy_poll and not cfg.live.cpus:
@@ -519,11 +520,6 @@ def _non_negative(value: float, key: str) -> None:
 def _literal(value: Any, kind: Any, key: str) -> None:
     if value not in get_args(kind):
         raise ConfigError(f"{key}: must be one of {', '.join(map(str, get_args(kind)))}, got {value!r}")
-
-
-def _choice(value: str, key: str) -> None:
-    if value not in _CHOICES[key]:
-        raise ConfigError(f"{key}: must be one of {', '.join(_CHOICES[key])}, got {value!r}")
 
 
 def _vector(value: tuple, n: int, key: str) -> None:

@@ -39,7 +39,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from coboguider.config import (
-    _CHOICES,
     DEFAULT_CONFIG_PATH,
     UR10_LINKS,
     BodyPart,
@@ -47,9 +46,12 @@ from coboguider.config import (
     ConfigError,
     HapticConfig,
     MocapConfig,
+    OnLost,
+    PsdMode,
     RobotConfig,
     SafetyConfig,
     ToolShape,
+    ToolShapeKind,
     load_config,
     validate,
 )
@@ -754,6 +756,12 @@ _GOOD: dict[str, Callable[[random.Random], Any]] = {
 }
 """Plausible values of keys whose generic plausible value would often be invalid."""
 _BAD_NUMBERS = [-1.0, 0, -0.0, math.nan, math.inf, -math.inf, 1e308, 10**30, -5, 2**63, 10**400]
+
+
+_CHOICES = {"safety.psd_mode": get_args(PsdMode), "robot.tool.shape": get_args(ToolShapeKind),
+            "haptic.on_lost": get_args(OnLost)}
+"""Keys whose plausible values are their choices (the other choices get random text, so that
+the fuzzer reaches the bad-choice rejection)."""
 
 
 def good_value(rng: random.Random, section: str, name: str, kind: Any) -> Any:

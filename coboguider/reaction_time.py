@@ -63,8 +63,7 @@ from coboguider.config import MODELS_DIR, CellConfig, ConfigError, RobotConfig, 
 from coboguider.errors import DeviceError, UsageError
 from coboguider.haptics import HapticCue
 from coboguider.io.durable_csv import DurableCsv
-from coboguider.kinematics.robot_models import load_robot
-from coboguider.kinematics.ur10 import FLANGE_FRAME
+from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
 from coboguider.sim import HAPTIC, Feedback, quintic
 from coboguider.state import Assessment, BodyState, Level, RobotState
 from coboguider.style import level_css, line_style, use_matplotlib_style
@@ -112,10 +111,7 @@ class ArmKinematics:
 
     def __init__(self, tcp_xyz_m: Sequence[float] = (0.0, 0.0, 0.0), model: str = RobotConfig.model):
         model, _, _ = load_robot(model)
-        flange = model.getFrameId(FLANGE_FRAME)
-        parent = model.frames[flange]
-        placement = parent.placement * pin.SE3(np.eye(3), np.asarray(tcp_xyz_m, dtype=float))
-        self.frame_id = model.addFrame(pin.Frame("tcp", parent.parentJoint, flange, placement, pin.FrameType.OP_FRAME))
+        self.frame_id = add_tcp_frame(model, tcp_xyz_m)
         self.model, self.data = model, model.createData()
 
     def tcp(self, q: np.ndarray) -> pin.SE3:

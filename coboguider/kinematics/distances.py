@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import TCP_LINK, TOOL_LINK, RobotConfig, ToolShape
-from coboguider.kinematics.robot_models import load_robot
+from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
 from coboguider.kinematics.ur10 import FLANGE_FRAME
 
 _ONES_3 = np.ones(3)
@@ -249,19 +249,8 @@ class TcpQuery:
 
     def __init__(self, robot: RobotConfig, body_radii_m: tuple[float, ...]):
         self.model, _, _ = load_robot(robot.model)
-        flange = self.model.getFrameId(FLANGE_FRAME)
-        frame = self.model.frames[flange]
-        self.model.addFrame(
-            pin.Frame(
-                "tcp",
-                frame.parentJoint,
-                flange,
-                frame.placement * pin.SE3(np.eye(3), np.asarray(robot.tcp_xyz_m, dtype=float)),
-                pin.FrameType.OP_FRAME,
-            )
-        )
+        self._tcp = add_tcp_frame(self.model, robot.tcp_xyz_m)
         self.data = self.model.createData()
-        self._tcp = self.model.getFrameId("tcp")
         self._radii = np.asarray(body_radii_m, dtype=float)
         self.n_bodies = len(body_radii_m)
         self.n_links = 1

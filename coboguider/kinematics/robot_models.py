@@ -50,6 +50,15 @@ def load_robot(name: str) -> tuple[pin.Model, pin.GeometryModel, pin.GeometryMod
     return pin.Model(model), collision.copy(), visual.copy()
 
 
+def add_tcp_frame(model: pin.Model, tcp_xyz_m, name: str = "tcp") -> int:
+    """Add the tool centre point to ``model`` as an operational frame ``name`` at ``tcp_xyz_m``
+    (m, in the flange frame ``tool0``, as ``[robot] tcp_xyz_m``); returns its frame id."""
+    flange = model.getFrameId(FLANGE_FRAME)
+    parent = model.frames[flange]
+    placement = parent.placement * pin.SE3(np.eye(3), np.asarray(tcp_xyz_m, dtype=float))
+    return model.addFrame(pin.Frame(name, parent.parentJoint, flange, placement, pin.FrameType.OP_FRAME))
+
+
 @lru_cache(maxsize=None)
 def _build(name: str) -> tuple[pin.Model, pin.GeometryModel, pin.GeometryModel]:
     spec = ur_model(name)

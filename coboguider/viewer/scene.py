@@ -41,8 +41,7 @@ from meshcat.animation import Animation
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
 from coboguider.config import CellConfig
-from coboguider.kinematics.robot_models import load_robot
-from coboguider.kinematics.ur10 import FLANGE_FRAME
+from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
 from coboguider.reasons import is_fail_safe
 from coboguider.state import Assessment, Level
 from coboguider.viewer import level_hex
@@ -107,13 +106,8 @@ class CellScene:
         self.fields = () if self.tcp_only else link_fields(config)
         self.link_names = config.robot.monitored_links if self.tcp_only else tuple(f.name for f in self.fields)
         self.body_radii = {b.name: b.radius_m for b in config.bodies}
-        flange = self.model.getFrameId(FLANGE_FRAME)
-        frame = self.model.frames[flange]
-        self.model.addFrame(pin.Frame("viewer_tcp", frame.parentJoint, flange,
-                                      frame.placement * pin.SE3(np.eye(3), np.asarray(config.robot.tcp_xyz_m, float)),
-                                      pin.FrameType.OP_FRAME))
+        self._tcp = add_tcp_frame(self.model, config.robot.tcp_xyz_m)
         self.data = self.model.createData()
-        self._tcp = self.model.getFrameId("viewer_tcp")
 
     # ----------------------------------------------------------------- building
 

@@ -41,7 +41,7 @@ from coboguider.field import (
     haptic_radius,
     iso_separation_distance,
 )
-from coboguider.kinematics.distances import PairGeometry, TcpQuery, WholeArmQuery
+from coboguider.kinematics.distances import PairGeometry, distance_query
 from coboguider.kinematics.model_check import ModelCheck
 from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
 from coboguider.state import Assessment, BodyState, Level, RobotState
@@ -287,8 +287,7 @@ class Monitor:
         self.config = config
         self.tcp_only = config.robot.tcp_only
         radii = tuple(b.radius_m for b in config.bodies)
-        query = TcpQuery if self.tcp_only else WholeArmQuery
-        self.query = query(config.robot, radii)
+        self.query = distance_query(config.robot, radii)
         self.body_names = tuple(b.name for b in config.bodies)
         self.link_names = tuple(self.query.link_names)
         self._iso = config.safety.psd_mode == "iso"

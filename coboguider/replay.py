@@ -38,6 +38,7 @@ import numpy as np
 from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.io.json_files import file_sha256, write_json
+from coboguider.io.mocap import Transform
 from coboguider.io.recording import (
     ASSESSMENT_FILE,
     BODIES_FILE,
@@ -57,7 +58,7 @@ from coboguider.io.traces import (
     read_body_traces,
     read_robot_trace,
 )
-from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
+from coboguider.kinematics.distances import distance_query
 from coboguider.kinematics.model_check import TraceCheck, check_robot_trace, recorded_tcp_poses
 from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
 from coboguider.monitor import LevelFilter, Monitor, PairApproach, pair_approach, pair_limits
@@ -130,7 +131,7 @@ class MethodGeometry:
 
     def __init__(self, config: CellConfig, tcp_only: bool):
         radii = tuple(b.radius_m for b in config.bodies)
-        self.query = TcpQuery(config.robot, radii) if tcp_only else WholeArmQuery(config.robot, radii)
+        self.query = distance_query(dataclasses.replace(config.robot, tcp_only=tcp_only), radii)
         self.safety = config.safety
         self.body_names = tuple(b.name for b in config.bodies)
         self.link_names = tuple(self.query.link_names)
@@ -342,8 +343,7 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
     t0, period, n = time_base(robot)
     robot_at = Resampler(robot, stale)
     body_at = {name: Resampler(bodies[name], stale) for name in names}
-    rotation = np.asarray(config.mocap.rotation, dtype=float).reshape(3, 3)
-    translation = np.asarray(config.mocap.translation_m, dtype=float)
+    transform = Transform.from_row_major(config.mocap.rotation, config.mocap.translation_m)
     model = config.robot.ur_model
     limits = joint_limits(model)
     for start in range(0, n, chunk):
@@ -353,7 +353,7 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
         for name in reversed(names):
             x, v, gap = body_at[name].at(t)
             if mocap_frame:
-                x, v = x @ rotation.T + translation, v @ rotation.T
+                x, v = transform.point(x), transform.vector(v)
             elif body_frame != FRAME:
                 x, v = x * axes, v * axes
             positions.insert(0, x)

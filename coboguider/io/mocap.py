@@ -462,12 +462,12 @@ class Transform:
         return cls(np.asarray(rotation, dtype=float).reshape(3, 3), np.asarray(translation_m, dtype=float))
 
     def point(self, p_m: np.ndarray) -> np.ndarray:
-        """A position, mocap frame -> base frame, m."""
-        return self.rotation @ p_m + self.translation_m
+        """Positions, mocap frame -> base frame, m; shape (..., 3) (one, or a block of them)."""
+        return p_m @ self.rotation.T + self.translation_m
 
     def vector(self, v: np.ndarray) -> np.ndarray:
-        """A free vector (velocity), mocap frame -> base frame."""
-        return self.rotation @ v
+        """Free vectors (velocities), mocap frame -> base frame; shape (..., 3)."""
+        return v @ self.rotation.T
 
     def orientation(self, q_xyzw: np.ndarray) -> np.ndarray:
         """A tracker orientation quaternion (x, y, z, w), mocap frame -> base frame."""

@@ -283,3 +283,9 @@ class TcpQuery:
         witness, velocity = np.empty(offset.shape), np.empty(offset.shape)
         witness[...], velocity[...] = p, v
         return PairGeometry(norm - self._radii, witness, offset / norm[..., None], velocity, 1)
+
+
+def distance_query(robot: RobotConfig, body_radii_m: tuple[float, ...]) -> WholeArmQuery | TcpQuery:
+    """The distance query of the method ``robot`` selects: the paper's TCP point when
+    ``robot.tcp_only``, else every monitored link and the tool."""
+    return (TcpQuery if robot.tcp_only else WholeArmQuery)(robot, body_radii_m)

@@ -242,11 +242,16 @@ class HapticConfig:
         port: serial device path.
         baudrate: serial baud rate.
         on_lost: what the robot does while the bracelet is unreachable: ``"slow"`` or ``"stop"``.
+        warn_floor: the weakest WARN cue, in [0, 1]: every WARN cue is at least this strong, so
+            the bracelet says what the level says, also at the HPF boundary (where the graded
+            intensity is 0) and while WARN is held by the hysteresis after the body left the
+            field. 0: the paper's graded intensity alone (the worker feels nothing there).
     """
 
     port: str = "/dev/rfcomm0"
     baudrate: int = 115200
     on_lost: OnLost = "slow"
+    warn_floor: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -287,6 +292,12 @@ class CellConfig:
     def with_robot(self, **changes: Any) -> CellConfig:
         """A copy with some robot parameters changed (validated), e.g. ``with_robot(tcp_only=True)``."""
         cfg = replace(self, robot=replace(self.robot, **changes))
+        validate(cfg)
+        return cfg
+
+    def with_haptic(self, **changes: Any) -> CellConfig:
+        """A copy with some bracelet parameters changed (validated)."""
+        cfg = replace(self, haptic=replace(self.haptic, **changes))
         validate(cfg)
         return cfg
 
@@ -444,6 +455,8 @@ def validate(cfg: CellConfig) -> None:
     _vector(cfg.mocap.rotation, 9, "mocap.rotation")
     _vector(cfg.mocap.translation_m, 3, "mocap.translation_m")
     _literal(cfg.haptic.on_lost, OnLost, "haptic.on_lost")
+    if not 0.0 <= cfg.haptic.warn_floor <= 1.0:
+        raise ConfigError(f"haptic.warn_floor: must be in [0, 1], got {cfg.haptic.warn_floor!r}")
     if len(set(cfg.live.cpus)) != len(cfg.live.cpus) or any(c < 0 for c in cfg.live.cpus):
         raise ConfigError(f"live.cpus: CPU numbers must be >= 0, each listed once, got {list(cfg.live.cpus)}")
     if cfg.live.busy_poll and not cfg.live.cpus:

@@ -127,12 +127,14 @@ def lateral_side(direction, forearm_orientation) -> float | None:
     return float(np.clip(threat @ left_base, -1.0, 1.0))
 
 
-def cue_for(assessment: Assessment, forearm_orientation) -> HapticCue:
+def cue_for(assessment: Assessment, forearm_orientation, warn_floor: float = 0.0) -> HapticCue:
     """The haptic cue for one assessment.
 
     - ``Level.STOP`` -> the STOP pattern (``CUE_STOP``).
     - ``Level.CLEAR`` -> off (``CUE_OFF``).
-    - ``Level.WARN`` -> the motor on the threat's side at ``assessment.intensity``,
+    - ``Level.WARN`` -> the motor on the threat's side at ``I = max(assessment.intensity,
+      warn_floor)`` (``[haptic] warn_floor``: a WARN is always felt, also where the graded
+      intensity is 0: at the HPF boundary and while the level is held),
       the other one fading out as the threat moves to that side:
       ``left = I * min(1, 1 + s)``, ``right = I * min(1, 1 - s)`` with ``s`` from
       :func:`lateral_side`; contact at ``position = s`` pressing with ``force = I``.
@@ -143,6 +145,7 @@ def cue_for(assessment: Assessment, forearm_orientation) -> HapticCue:
     Args:
         assessment: the monitor's assessment.
         forearm_orientation: tracker quaternion (x, y, z, w) in the base frame, or None.
+        warn_floor: the weakest WARN cue, in [0, 1].
     """
     if assessment.level >= Level.STOP:
         return CUE_STOP
@@ -152,7 +155,7 @@ def cue_for(assessment: Assessment, forearm_orientation) -> HapticCue:
     if not math.isfinite(intensity):
         logger.warning("intensity %r is not finite: using full intensity", assessment.intensity)
         intensity = 1.0
-    intensity = min(max(intensity, 0.0), 1.0)
+    intensity = min(max(intensity, warn_floor, 0.0), 1.0)
     side = lateral_side(assessment.direction, forearm_orientation)
     if side is None:
         if forearm_orientation is None:

@@ -39,10 +39,10 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -156,6 +156,17 @@ class LoopStats:
     :data:`CHANGES_KEPT`. A STOP shorter than a poll of :attr:`LiveLoop.last` is here too."""
 
 
+class SampleSink(Protocol):
+    """What the loop tells a sink: every robot and body sample it takes, and every assessment.
+    Called on the loop's thread after the cue is written: a sink stores or hands over, never waits."""
+
+    def put_robot(self, state: RobotState) -> None: ...
+
+    def put_body(self, state: BodyState) -> None: ...
+
+    def put_assessment(self, assessment: Assessment) -> None: ...
+
+
 class LiveLoop:
     """The monitor loop: one queue of samples in, assessments out to the sinks.
 
@@ -163,7 +174,9 @@ class LiveLoop:
         config: cell configuration.
         haptic: bracelet driver (``send(cue)``, ``healthy``) or None.
         reactions: robot reactions sink or None (observe only, no robot commands).
-        recorder: recorder sink or None.
+        sinks: where every sample taken and every assessment go (:class:`SampleSink`: the
+            cell's recorder, a tool's own observer such as the reaction-time stopwatch), in
+            order, after the cue is written; more can be added with :meth:`add_sink`.
         viewer: object with ``publish(q, bodies, assessment)`` or None.
         tick_s: longest wait for a sample before stepping anyway, s.
         busy_poll: poll the inputs without sleeping in between (``config.live.busy_poll``;
@@ -180,11 +193,12 @@ class LiveLoop:
     """
 
     def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
-                 recorder=None, viewer=None, tick_s: float = 0.005, busy_poll: bool = False,
+                 sinks: Sequence[SampleSink] = (), viewer=None, tick_s: float = 0.005, busy_poll: bool = False,
                  on_idle: Callable[[], None] | None = None, keep_latencies: int = 200_000, mocap=None, robot=None):
         self.config = config
         self.monitor = Monitor(config)
-        self.haptic, self.reactions, self.recorder, self.viewer = haptic, reactions, recorder, viewer
+        self.haptic, self.reactions, self.viewer = haptic, reactions, viewer
+        self.sinks: list[SampleSink] = list(sinks)
         self.tick_s = tick_s
         self.busy_poll = busy_poll
         self.on_idle = on_idle
@@ -193,6 +207,7 @@ class LiveLoop:
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
+        self._warn_floor = config.haptic.warn_floor
         self.stats = LoopStats(min_distance_per_link_m={link: float("inf") for link in self.monitor.link_names})
         self._link_min = np.full(len(self.monitor.link_names), np.inf)
         self._keep_latencies = keep_latencies
@@ -203,6 +218,10 @@ class LiveLoop:
         self._stop = threading.Event()
         self.last: Assessment | None = None
         self._last_change: tuple[Level, str] | None = None
+
+    def add_sink(self, sink: SampleSink) -> None:
+        """Send every later sample and assessment to ``sink`` too (before :meth:`run`)."""
+        self.sinks.append(sink)
 
     @property
     def robot(self) -> RobotState | None:
@@ -283,12 +302,12 @@ class LiveLoop:
         if len(items) > 1:
             stats.skipped_newest_wins += len(items) - 1
         self._step(arrival, trigger)
-        if self.recorder is not None:  # after the cue: the recorder's thread wakes off the latency path
+        for sink in self.sinks:  # after the cue: the recorder's thread wakes off the latency path
             for kind, state in items:
                 if kind == "robot":
-                    self.recorder.put_robot(state)
+                    sink.put_robot(state)
                 else:
-                    self.recorder.put_body(state)
+                    sink.put_body(state)
         if sent is not None and len(stats.sent_latencies_s) < self._keep_latencies:
             stats.sent_latencies_s.append(time.monotonic() - sent)
 
@@ -311,7 +330,7 @@ class LiveLoop:
         a = self.monitor.step(self._robot, self._bodies, now)
         bracelet_ok, written = True, False
         if self.haptic is not None:
-            written = self.haptic.send(cue_for(a, self._orientation), origin_s=arrival)
+            written = self.haptic.send(cue_for(a, self._orientation, self._warn_floor), origin_s=arrival)
             bracelet_ok = self.haptic.healthy
         stats = self.stats
         if arrival is not None and len(stats.latencies_s) < self._keep_latencies:
@@ -321,8 +340,8 @@ class LiveLoop:
                 stats.written_latencies_s[trigger].append(done - arrival)
         if self.reactions is not None:
             self.reactions.update(a.level, bracelet_ok, self._robot, a.t)
-        if self.recorder is not None:
-            self.recorder.put_assessment(a)
+        for sink in self.sinks:
+            sink.put_assessment(a)
         if self.viewer is not None and self._robot is not None:
             self.viewer.publish(self._robot.q, {n: b.position for n, b in self._bodies.items()}, a)
         stats.steps += 1
@@ -444,7 +463,7 @@ class Cell:
             self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
                                      list(config.robot.monitored_links), session, thread=not polling)
             self._cleanup.insert(0, self.recorder.close)
-            self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, recorder=self.recorder,
+            self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, sinks=[self.recorder],
                                  viewer=self.viewer, mocap=self.receiver, robot=self.robot,
                                  busy_poll=polling,
                                  on_idle=functools.partial(self.recorder.drain, IDLE_ROWS) if polling else None)

@@ -31,8 +31,8 @@ separately (``DIR/simulated.csv``, ``DIR/summary.json``).
 
 Stimulus: the monitor grades the WARN intensity from 0 at the HAD boundary; during the
 protocol every WARN cue is raised to at least :attr:`Protocol.stimulus_intensity` (default 1:
-a constant stimulus, as in the paper), so the stimulus is felt at HAD entry, not once the
-robot is deep in the field.
+a constant stimulus, as in the paper; the cell's ``[haptic] warn_floor``, :func:`protocol_config`),
+so the stimulus is felt at HAD entry, not once the robot is deep in the field.
 
 Units: SI (m, s, rad, m/s); times are ``time.monotonic()`` seconds, positions robot base frame.
 """
@@ -61,7 +61,6 @@ import pinocchio as pin
 
 from coboguider.config import MODELS_DIR, CellConfig, ConfigError, RobotConfig, load_config
 from coboguider.errors import DeviceError, UsageError
-from coboguider.haptics import HapticCue
 from coboguider.io.durable_csv import DurableCsv
 from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
 from coboguider.sim import HAPTIC, Feedback, quintic
@@ -173,31 +172,6 @@ class ArmKinematics:
 # --------------------------------------------------------------------------- live sinks
 
 
-class StimulusFloor:
-    """Haptic sink between the monitor loop and the bracelet: while the monitor's level is WARN,
-    a cue is raised to at least ``intensity`` (a constant stimulus from HAD entry on); other cues
-    pass unchanged. ``monitor`` is the loop's :class:`~coboguider.monitor.Monitor` (its level is
-    the one of the cue being sent: the loop steps the monitor, then sends)."""
-
-    def __init__(self, haptic, monitor, intensity: float):
-        self.haptic, self.monitor, self.intensity = haptic, monitor, min(max(float(intensity), 0.0), 1.0)
-
-    @property
-    def healthy(self) -> bool:
-        return self.haptic.healthy
-
-    def send(self, cue: HapticCue, origin_s: float | None = None) -> None:
-        if self.monitor.level == Level.WARN and not cue.stop:
-            strongest = max(cue.left, cue.right, cue.force)
-            if strongest < self.intensity:
-                if strongest > 0:
-                    k = self.intensity / strongest
-                    cue = HapticCue(cue.left * k, cue.right * k, cue.position, cue.force * k)
-                else:
-                    cue = HapticCue(self.intensity, self.intensity, cue.position, self.intensity)
-        self.haptic.send(cue, origin_s=origin_s)
-
-
 @dataclass
 class TrialEvents:
     """What the stopwatch saw during one trial (monotonic s, m, m/s)."""
@@ -220,12 +194,12 @@ class TrialEvents:
 
 
 class Stopwatch:
-    """Recorder sink between the monitor loop and the cell's recorder: passes every sample and
-    assessment on, and times the armed trial (see the module docstring). Runs in the loop's
-    thread, so it only compares and stores."""
+    """A sink of the monitor loop (:meth:`~coboguider.live.LiveLoop.add_sink`, beside the cell's
+    recorder): times the armed trial from the samples and assessments (see the module
+    docstring). Runs in the loop's thread, so it only compares and stores."""
 
-    def __init__(self, recorder, hand: str, threshold_m_s: float, still_window_s: float = 1.0):
-        self.recorder, self.hand, self.threshold_m_s = recorder, hand, threshold_m_s
+    def __init__(self, hand: str, threshold_m_s: float, still_window_s: float = 1.0):
+        self.hand, self.threshold_m_s = hand, threshold_m_s
         self.done = threading.Event()
         self.level: Level | None = None
         self.unclear_t = math.inf  # time of the newest assessment that was not CLEAR (inf: none yet)
@@ -245,13 +219,9 @@ class Stopwatch:
         self._trial = None
 
     def put_robot(self, state: RobotState) -> None:
-        if self.recorder is not None:
-            self.recorder.put_robot(state)
         self.robot = state
 
     def put_body(self, state: BodyState) -> None:
-        if self.recorder is not None:
-            self.recorder.put_body(state)
         if state.name != self.hand:
             return
         speed = float(np.linalg.norm(state.velocity))
@@ -271,8 +241,6 @@ class Stopwatch:
             self.done.set()
 
     def put_assessment(self, a: Assessment) -> None:
-        if self.recorder is not None:
-            self.recorder.put_assessment(a)
         previous, self.level = self.level, a.level
         if a.level != Level.CLEAR or self.unclear_t == math.inf:
             self.unclear_t = a.t
@@ -704,10 +672,12 @@ class Session:
         config: CellConfig = cell.config
         self.safety = config.safety
         self.kinematics = ArmKinematics(config.robot.tcp_xyz_m, config.robot.model)
-        loop = cell.loop
-        self.watch = Stopwatch(loop.recorder, config.bodies[0].name, config.safety.hand_speed_threshold_m_s)
-        loop.recorder = self.watch
-        loop.haptic = StimulusFloor(loop.haptic, loop.monitor, protocol.stimulus_intensity)
+        if config.haptic.warn_floor != protocol.stimulus_intensity:
+            raise UsageError(f"the cell's haptic.warn_floor {config.haptic.warn_floor} is not the protocol's "
+                             f"stimulus_intensity {protocol.stimulus_intensity}: build the cell from "
+                             f"protocol_config(config, protocol)")
+        self.watch = Stopwatch(config.bodies[0].name, config.safety.hand_speed_threshold_m_s)
+        cell.loop.add_sink(self.watch)
         self.robot = cell.robot
         self.q_start: np.ndarray | None = None
         self.results: list[TrialResult] = []
@@ -1114,6 +1084,12 @@ def cell_delays(cell) -> dict:
             "bracelet_onset_write": dataclasses.asdict(haptic) if dataclasses.is_dataclass(haptic) else str(haptic)}
 
 
+def protocol_config(config: CellConfig, protocol: Protocol) -> CellConfig:
+    """``config`` with the protocol's stimulus: every WARN cue at least ``stimulus_intensity``
+    (``[haptic] warn_floor``), a constant stimulus from the HAD entry on."""
+    return config.with_haptic(warn_floor=protocol.stimulus_intensity)
+
+
 def demo_config(config: CellConfig, host: str) -> CellConfig:
     """``config`` with the robot, mocap and allow-list on the emulators' loopback ``host``."""
     if config.robot.reaction == "observe":
@@ -1138,7 +1114,7 @@ def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: s
     from coboguider.demo import EmulatedCell
 
     folder = Path(folder)
-    config = demo_config(config, host)
+    config = protocol_config(demo_config(config, host), protocol)
     kin = ArmKinematics(config.robot.tcp_xyz_m, config.robot.model)
     start = kin.solve(np.asarray(DEMO_HAND_M) + [0.0, 0.0, DEMO_START_ABOVE_M], np.asarray(DEMO_SEED_Q))
     if not start.success:
@@ -1179,6 +1155,7 @@ def run_cell(config: CellConfig, protocol: Protocol, participant: str, folder: s
     if folder.exists():
         raise UsageError(f"{folder} exists: a run never writes into an old folder")
     session = {"kind": "reaction-time", "participant": participant, "protocol": dataclasses.asdict(protocol)}
+    config = protocol_config(config, protocol)
     with Cell(config, folder, auto_resume=False, drives_robot=True, session=session) as cell:
         trials = Session(cell, protocol, participant).run()
         delays = cell_delays(cell)

@@ -281,3 +281,27 @@ def test_the_iso_separation_grows_by_the_alignment_bound():
                               1.0 + dt)
         d_ps[dt] = a.d_ps
     assert d_ps[0.02] - d_ps[0.0] == pytest.approx(alignment_bound_m(0.02, config.robot.ur_model.reach_m))
+
+
+def test_the_bracelet_says_what_the_level_says_while_warn_is_held():
+    """WARN held by the hysteresis (the body has left the field: graded intensity 0) still
+    sends a cue, at ``[haptic] warn_floor``; a WARN deep in the field keeps its graded intensity."""
+    from coboguider.haptics import cue_for
+
+    config = CellConfig()
+    floor = config.haptic.warn_floor
+    assert floor > 0.0
+    m = Monitor(config)
+    assert run(m, elbow_position() + np.array([0.0, 0.0, 1.0])).level == Level.CLEAR  # started up
+    hand = hand_at_distance(m, 0.32)
+    toward = np.array([0.0, 0.0, -0.6])  # the hand moves toward the elbow below it: V_a > 0
+    a = run(m, hand, v_body=toward, steps=100, t0=0.5)
+    assert a.level == Level.WARN and a.d_ha > a.distance and a.intensity > 0.0
+    assert max(cue_for(a, None, floor).left, floor) == max(a.intensity, floor)
+    a = run(m, hand, steps=5, t0=1.0)  # it stops: d_ha falls back to the PSD, the body is outside
+    assert a.level == Level.WARN and a.distance > a.d_ha and a.intensity == 0.0  # held
+    held = cue_for(a, None, floor)
+    assert held.left == held.right == held.force == floor  # felt, not off
+    assert cue_for(a, None, 0.0).left == 0.0  # the paper's graded intensity alone: nothing
+    released = run(m, hand, steps=400, t0=1.1)
+    assert released.level == Level.CLEAR and cue_for(released, None, floor).left == 0.0

@@ -102,7 +102,7 @@ def _hand(t, speed):
 
 
 def test_stopwatch_runs_from_the_warn_onset_to_the_first_fast_sample():
-    w = Stopwatch(None, "hand", 0.1)
+    w = Stopwatch("hand", 0.1)
     w.put_assessment(_assessment(0.99, Level.CLEAR))
     tr = w.arm()
     w.put_body(_hand(1.0, 0.05))
@@ -118,7 +118,7 @@ def test_stopwatch_runs_from_the_warn_onset_to_the_first_fast_sample():
 
 
 def test_stopwatch_tells_faults_and_early_movement_from_reactions():
-    w = Stopwatch(None, "hand", 0.1)
+    w = Stopwatch("hand", 0.1)
     w.put_assessment(_assessment(0.0, Level.CLEAR))
     tr = w.arm()
     w.put_assessment(_assessment(0.1, Level.STOP, math.nan, ok=False, reason="hand sample stale"))

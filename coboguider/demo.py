@@ -39,7 +39,7 @@ from coboguider.errors import DeviceError
 from coboguider.io.emulators.mocap_sender import MocapSender
 from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.ur_probes import probe_rtde
-from coboguider.live import Cell, LiveLoop, LoopStats, latency_summary
+from coboguider.live import Cell, LiveLoop, LoopStats, ViewerSink, latency_summary
 from coboguider.processes import die_with_parent, realtime, terminate
 from coboguider.reasons import format_stop_onsets, stop_onsets
 from coboguider.sim import HandModel, RobotProgram
@@ -181,7 +181,7 @@ class EmulatedCell:
 
     def __init__(self, folder: str | Path, config: CellConfig | None = None, *, trajectory: Path | None = None,
                  motion=None, auto_resume: bool = True, drives_robot: bool = False,
-                 viewer=None, mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None,
+                 viewer: ViewerSink | None = None, mocap_rate_hz: float = MOCAP_RATE_HZ, session: dict | None = None,
                  bracelet_process: bool = False, emulator_options: list[str] | None = None):
         self.folder = Path(folder)
         self.config = config or demo_config()
@@ -269,7 +269,7 @@ def with_mocap_key(config: CellConfig, throw_away: Path) -> tuple[CellConfig, Si
 
 
 def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: int = 0,
-             config: CellConfig | None = None, viewer=None) -> DemoResult:
+             config: CellConfig | None = None, viewer: ViewerSink | None = None) -> DemoResult:
     """Run the emulated cell (``config``, default :func:`demo_config`) with the simulated worker
     for ``duration_s`` (s); Ctrl-C ends it early."""
     folder = Path(out_dir) if out_dir else Path("recordings") / time.strftime("demo-%Y%m%d-%H%M%S")

@@ -48,7 +48,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.errors import DeviceError
-from coboguider.haptics import cue_for
+from coboguider.haptics import HapticCue, cue_for
 from coboguider.monitor import Monitor
 from coboguider.processes import realtime
 from coboguider.reactions import RobotReactions
@@ -156,6 +156,26 @@ class LoopStats:
     :data:`CHANGES_KEPT`. A STOP shorter than a poll of :attr:`LiveLoop.last` is here too."""
 
 
+class HapticSink(Protocol):
+    """The bracelet as the loop sees it (:class:`~coboguider.io.haptic.RecyGlide`)."""
+
+    @property
+    def healthy(self) -> bool:
+        """Whether the bracelet confirms the cues it gets."""
+        ...
+
+    def send(self, cue: HapticCue, origin_s: float | None = None) -> bool:
+        """Render ``cue`` (``origin_s``: when the sample that caused it arrived, monotonic s);
+        whether it was written now. Never blocks the loop."""
+        ...
+
+
+class ViewerSink(Protocol):
+    """A view of the cell (:class:`~coboguider.viewer.live.LiveViewer`): newest wins, never blocks."""
+
+    def publish(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray], assessment: Assessment) -> None: ...
+
+
 class SampleSink(Protocol):
     """What the loop tells a sink: every robot and body sample it takes, and every assessment.
     Called on the loop's thread after the cue is written: a sink stores or hands over, never waits."""
@@ -192,8 +212,9 @@ class LiveLoop:
             Without it, robot samples come through :meth:`put`.
     """
 
-    def __init__(self, config: CellConfig, *, haptic=None, reactions: RobotReactions | None = None,
-                 sinks: Sequence[SampleSink] = (), viewer=None, tick_s: float = 0.005, busy_poll: bool = False,
+    def __init__(self, config: CellConfig, *, haptic: HapticSink | None = None,
+                 reactions: RobotReactions | None = None, sinks: Sequence[SampleSink] = (),
+                 viewer: ViewerSink | None = None, tick_s: float = 0.005, busy_poll: bool = False,
                  on_idle: Callable[[], None] | None = None, keep_latencies: int = 200_000, mocap=None, robot=None):
         self.config = config
         self.monitor = Monitor(config)
@@ -336,7 +357,7 @@ class LiveLoop:
         if arrival is not None and len(stats.latencies_s) < self._keep_latencies:
             done = time.monotonic()
             stats.latencies_s.append(done - arrival)
-            if written:
+            if written and trigger is not None:
                 stats.written_latencies_s[trigger].append(done - arrival)
         if self.reactions is not None:
             self.reactions.update(a.level, bracelet_ok, self._robot, a.t)
@@ -420,7 +441,7 @@ class Cell:
     """
 
     def __init__(self, config: CellConfig, folder, *, robot=None, auto_resume: bool = False,
-                 drives_robot: bool = False, viewer=None, session: dict | None = None):
+                 drives_robot: bool = False, viewer: ViewerSink | None = None, session: dict | None = None):
         self.config, self.folder, self.robot, self.drives_robot = config, folder, robot, drives_robot
         self.auto_resume, self.viewer = auto_resume, viewer
         self.session = dict(session or {})

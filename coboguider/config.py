@@ -14,8 +14,10 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
+import numpy as np
+
 from coboguider.errors import UsageError
-from coboguider.field import IsoSeparation
+from coboguider.field import IsoSeparation, iso_separation_distance
 from coboguider.kinematics.ur_models import MODELS, ModelName, URModel, ur_model
 from coboguider.processes import RT_PRIORITY_MAX
 
@@ -391,7 +393,16 @@ def validate(cfg: CellConfig) -> None:
     for name in ("k_r", "k_h", "hand_speed_threshold_m_s", "hysteresis_m", "release_hold_s"):
         _non_negative(getattr(s, name), f"safety.{name}")
     for f in fields(IsoSeparation):
-        _non_negative(getattr(s.iso, f.name), f"safety.iso.{f.name}")
+        if f.name != "stopping_model":
+            _non_negative(getattr(s.iso, f.name), f"safety.iso.{f.name}")
+    _literal(s.iso.stopping_model, get_type_hints(IsoSeparation)["stopping_model"], "safety.iso.stopping_model")
+    if s.psd_mode == "iso":
+        with np.errstate(over="ignore"):  # absurd inputs (1e308) give inf: refused below
+            fastest = float(iso_separation_distance(s.iso.robot_max_speed_m_s, 0.0, s.iso, s.stale_limit_s))
+        if fastest >= s.d_hmax_m:
+            raise ConfigError(f"safety.iso: S_p at the robot's maximum speed ({s.iso.robot_max_speed_m_s:g} m/s) is "
+                              f"{fastest:.3f} m, not below safety.d_hmax_m = {s.d_hmax_m:g} m: no warning band "
+                              f"would be left (lower the speed limit or the stopping time, or raise d_hmax_m)")
     if s.fixed_d_ha_m is not None:
         _positive(s.fixed_d_ha_m, "safety.fixed_d_ha_m")
         if s.fixed_d_ha_m < s.psd_m:

@@ -10,6 +10,7 @@ distance: CoboGuider runs on top of the robot's own certified safety functions.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -75,51 +76,76 @@ def haptic_intensity(distance: float, d_ps: float, d_ha: float) -> float:
     return (d_ha - distance) / (d_ha - d_ps)
 
 
+ISO_13855_NEAR_M = 0.5
+"""ISO 13855 (2024, clause 6.2.3.1; the 2010 edition's eq. 2): the hand/arm approach speed
+``K = 2000 mm/s`` holds for separation distances up to 500 mm; where ``S`` computed with it
+exceeds 500 mm, ``K = 1600 mm/s`` is used instead, and ``S`` is at least 500 mm."""
+
+
 @dataclass(frozen=True)
 class IsoSeparation:
-    """Inputs of the ISO/TS 15066 (eq. 1) protective separation distance.
+    """Inputs of the ISO/TS 15066 (eq. 1; ISO 10218-2:2025 annex) protective separation distance.
 
-    ``S_p = S_h + S_r + S_s + C + Z_d + Z_r`` with
-    ``S_h = v_h (T_r + T_s)``, ``S_r = v_r T_r``, ``S_s`` the robot's stopping distance.
+    ``S_p = S_h + S_r + S_s + C + Z_d + Z_r`` with ``S_h = v_h (T_r + T_s)``, ``S_r = v_r T_r``
+    and ``S_s`` the robot's stopping distance. ``T_r`` is the whole system's reaction time: the
+    robot's own, plus the monitor's (a sample may be up to the stale limit old when it is
+    assessed, and the step and the command take ``monitor_delay_s``).
 
     Attributes:
-        human_speed_m_s: assumed speed of the human towards the robot, m/s (ISO 13855: 1.6 m/s),
-            used when larger than the measured approach speed of the body.
-        robot_reaction_time_s: T_r, time for the robot system to react to the stop signal, s.
-        robot_stopping_time_s: T_s, time for the robot to come to rest, s.
-        robot_stopping_distance_m: S_s, distance the robot travels while stopping, m.
+        human_speed_m_s: ``K`` for hand/arm approach near the hazard, m/s (ISO 13855: 2.0 m/s
+            while ``S_p <= 0.5 m``, :data:`ISO_13855_NEAR_M`); a measured approach speed of the
+            body above it is used instead.
+        human_speed_far_m_s: ``K`` where ``S_p`` computed with ``human_speed_m_s`` exceeds
+            0.5 m, m/s (ISO 13855: 1.6 m/s, and ``S_p`` at least 0.5 m).
+        robot_reaction_time_s: the robot system's part of ``T_r``: from the stop signal (the
+            safeguard-stop input, a dashboard command) to the start of braking, s.
+        monitor_delay_s: the monitor's own part of ``T_r`` beyond the stale limit: the step and
+            the command leaving it, s (``coboguider bench --live``, docs/latency.md).
+        robot_stopping_time_s: ``T_s``, time for the robot to come to rest, s (UR's stopping
+            data for the model, payload and speed: the user manual's stop category 1 tables).
+        stopping_model: how ``S_s`` follows the robot's speed: ``"linear"`` (a constant
+            deceleration to rest within ``T_s``: ``S_s = v_r T_s / 2``) or ``"constant"``
+            (``robot_stopping_distance_m`` at every speed, e.g. the largest value of UR's table).
+        robot_stopping_distance_m: ``S_s`` with ``stopping_model = "constant"``, m.
+        robot_max_speed_m_s: the robot's largest speed, m/s (its safety configuration's TCP
+            speed limit; PolyScope's default, Normal mode: 1.5 m/s). A configuration whose
+            ``S_p`` at this speed reaches ``d_hmax_m`` leaves no warning band: refused.
         intrusion_distance_m: C, intrusion distance of a body part past the sensing field, m.
         human_position_uncertainty_m: Z_d, mocap position uncertainty, m.
         robot_position_uncertainty_m: Z_r, robot position uncertainty, m.
     """
 
-    human_speed_m_s: float = 1.6
+    human_speed_m_s: float = 2.0
+    human_speed_far_m_s: float = 1.6
     robot_reaction_time_s: float = 0.1
+    monitor_delay_s: float = 0.01
     robot_stopping_time_s: float = 0.3
+    stopping_model: Literal["linear", "constant"] = "linear"
     robot_stopping_distance_m: float = 0.1
+    robot_max_speed_m_s: float = 1.5
     intrusion_distance_m: float = 0.0
     human_position_uncertainty_m: float = 0.01
     robot_position_uncertainty_m: float = 0.001
 
 
-def iso_separation_distance(v_robot_toward, v_body_toward, iso: IsoSeparation):
-    """ISO/TS 15066 protective separation distance ``S_p``, m.
+def iso_separation_distance(v_robot_toward, v_body_toward, iso: IsoSeparation, stale_limit_s: float = 0.0):
+    """ISO/TS 15066 protective separation distance ``S_p``, m; arrays broadcast.
 
     Args:
         v_robot_toward: speed of the robot point towards the body, m/s (negative values count as 0).
-        v_body_toward: measured speed of the body towards the robot, m/s (negative values count as 0);
-            the larger of it and ``iso.human_speed_m_s`` is used.
+        v_body_toward: measured speed of the body towards the robot, m/s (negative values count
+            as 0); ISO 13855's ``K`` is used where it is larger.
         iso: stopping data and uncertainties.
+        stale_limit_s: the monitor's stale limit, s: the oldest a sample can be when assessed,
+            part of ``T_r``.
     """
-    v_h = np.maximum(np.maximum(v_body_toward, 0.0), iso.human_speed_m_s)
+    v_body = np.maximum(v_body_toward, 0.0)
     v_r = np.maximum(v_robot_toward, 0.0)
-    s_h = v_h * (iso.robot_reaction_time_s + iso.robot_stopping_time_s)
-    s_r = v_r * iso.robot_reaction_time_s
-    return (
-        s_h
-        + s_r
-        + iso.robot_stopping_distance_m
-        + iso.intrusion_distance_m
-        + iso.human_position_uncertainty_m
-        + iso.robot_position_uncertainty_m
-    )
+    t_r = iso.robot_reaction_time_s + stale_limit_s + iso.monitor_delay_s
+    s_s = v_r * iso.robot_stopping_time_s / 2.0 if iso.stopping_model == "linear" else iso.robot_stopping_distance_m
+    rest = (v_r * t_r + s_s + iso.intrusion_distance_m + iso.human_position_uncertainty_m
+            + iso.robot_position_uncertainty_m)
+    t_h = t_r + iso.robot_stopping_time_s
+    near = np.maximum(v_body, iso.human_speed_m_s) * t_h + rest
+    far = np.maximum(np.maximum(v_body, iso.human_speed_far_m_s) * t_h + rest, ISO_13855_NEAR_M)
+    return np.where(near > ISO_13855_NEAR_M, far, near)

@@ -100,7 +100,8 @@ def pair_limits(approach: PairApproach, safety: SafetyConfig, extra_robot_uncert
     """
     s, v_a = safety, approach.v_approach
     if s.psd_mode == "iso":
-        d_ps = iso_separation_distance(approach.robot_toward, approach.body_toward, s.iso) + extra_robot_uncertainty_m
+        d_ps = (iso_separation_distance(approach.robot_toward, approach.body_toward, s.iso, s.stale_limit_s)
+                + extra_robot_uncertainty_m)
     else:
         d_ps = s.psd_m
     if s.fixed_d_ha_m is None:

@@ -1,8 +1,11 @@
 """The paper's equations against hand-computed cases."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from coboguider.config import CellConfig, ConfigError
 from coboguider.field import (
     IsoSeparation,
     activation_distance,
@@ -71,16 +74,51 @@ def test_intensity_graded_by_depth():
 
 
 def test_iso_separation_distance_hand_computed():
+    """S_p = S_h + S_r + S_s + C + Z_d + Z_r at several speeds, worked by hand."""
     iso = IsoSeparation(
-        human_speed_m_s=1.6,
-        robot_reaction_time_s=0.1,
-        robot_stopping_time_s=0.3,
-        robot_stopping_distance_m=0.1,
-        intrusion_distance_m=0.05,
-        human_position_uncertainty_m=0.01,
-        robot_position_uncertainty_m=0.002,
+        human_speed_m_s=2.0, human_speed_far_m_s=1.6, robot_reaction_time_s=0.1, monitor_delay_s=0.01,
+        robot_stopping_time_s=0.3, stopping_model="linear", intrusion_distance_m=0.05,
+        human_position_uncertainty_m=0.01, robot_position_uncertainty_m=0.002,
     )
-    # S_h = 1.6 * 0.4 = 0.64, S_r = 0.5 * 0.1 = 0.05, S_s = 0.1, C + Z_d + Z_r = 0.062
-    assert iso_separation_distance(0.5, 0.2, iso) == pytest.approx(0.852)
-    # a measured body speed above the assumed one is used; receding robot counts as 0
-    assert iso_separation_distance(-0.5, 2.0, iso) == pytest.approx(2.0 * 0.4 + 0.1 + 0.062)
+    stale = 0.05  # T_r = 0.1 + 0.05 + 0.01 = 0.16 s; T_r + T_s = 0.46 s; C + Z_d + Z_r = 0.062 m
+    # robot at rest, body still: K = 2.0 gives 0.92 + 0.062 > 0.5 m, so ISO 13855's K = 1.6:
+    assert iso_separation_distance(0.0, 0.0, iso, stale) == pytest.approx(1.6 * 0.46 + 0.062)
+    # robot at 0.5 m/s: S_r = 0.5 * 0.16 = 0.08, S_s = 0.5 * 0.3 / 2 = 0.075
+    assert iso_separation_distance(0.5, 0.0, iso, stale) == pytest.approx(1.6 * 0.46 + 0.08 + 0.075 + 0.062)
+    # robot at 1.0 m/s: S_r = 0.16, S_s = 0.15
+    assert iso_separation_distance(1.0, 0.0, iso, stale) == pytest.approx(1.6 * 0.46 + 0.16 + 0.15 + 0.062)
+    # a body measured at 2.5 m/s (above both K): its own speed; a receding robot counts as 0
+    assert iso_separation_distance(-0.5, 2.5, iso, stale) == pytest.approx(2.5 * 0.46 + 0.062)
+    # a body measured at 1.8 m/s: above K = 1.6 (far), so 1.8 is used
+    assert iso_separation_distance(0.0, 1.8, iso, stale) == pytest.approx(1.8 * 0.46 + 0.062)
+    # the stale limit is part of T_r: 0.1 s more adds 0.1 * (v_h + v_r)
+    assert (iso_separation_distance(1.0, 0.0, iso, stale + 0.1) - iso_separation_distance(1.0, 0.0, iso, stale)
+            == pytest.approx(0.1 * (1.6 + 1.0)))
+    # near the hazard (short stopping): K = 2.0 while S_p stays within 0.5 m
+    quick = IsoSeparation(robot_reaction_time_s=0.02, monitor_delay_s=0.0, robot_stopping_time_s=0.1,
+                          human_position_uncertainty_m=0.0, robot_position_uncertainty_m=0.0)
+    assert iso_separation_distance(0.2, 0.0, quick, 0.0) == pytest.approx(2.0 * 0.12 + 0.2 * 0.02 + 0.2 * 0.1 / 2)
+    # ... and where K = 2.0 would give just over 0.5 m, 1.6 is used but S_p is at least 0.5 m
+    edge = IsoSeparation(robot_reaction_time_s=0.1, monitor_delay_s=0.0, robot_stopping_time_s=0.16,
+                         human_position_uncertainty_m=0.0, robot_position_uncertainty_m=0.0)
+    assert iso_separation_distance(0.0, 0.0, edge, 0.0) == pytest.approx(0.5)  # 2.0 * 0.26 = 0.52 -> 1.6: 0.416
+    # the constant stopping model: S_s whatever the speed
+    constant = dataclasses.replace(iso, stopping_model="constant", robot_stopping_distance_m=0.1)
+    assert iso_separation_distance(1.0, 0.0, constant, stale) == pytest.approx(1.6 * 0.46 + 0.16 + 0.1 + 0.062)
+    # vectorised over pairs
+    got = iso_separation_distance(np.array([0.0, 0.5, 1.0]), np.zeros(3), iso, stale)
+    assert got == pytest.approx([1.6 * 0.46 + 0.062, 1.6 * 0.46 + 0.155 + 0.062, 1.6 * 0.46 + 0.31 + 0.062])
+
+
+def test_a_configuration_without_a_warning_band_at_full_speed_is_refused():
+    """ISO mode: where S_p at the robot's maximum speed reaches d_hmax, d_ha = min(d_hmax, ...)
+    leaves no warning band: the worker would get a STOP without a warning."""
+    base = CellConfig()
+    ok = base.with_safety(psd_mode="iso")  # 1.212 m at 1.5 m/s < d_hmax 1.3 m
+    assert iso_separation_distance(1.5, 0.0, ok.safety.iso, ok.safety.stale_limit_s) < ok.safety.d_hmax_m
+    slow_stop = dataclasses.replace(base.safety.iso, robot_stopping_time_s=0.5)
+    with pytest.raises(ConfigError, match="no warning band would be left"):
+        base.with_safety(psd_mode="iso", iso=slow_stop)
+    base.with_safety(psd_mode="constant", iso=slow_stop)  # not used in constant mode
+    with pytest.raises(ConfigError, match="no warning band"):
+        base.with_safety(psd_mode="iso", d_hmax_m=1.0)

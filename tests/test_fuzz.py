@@ -738,6 +738,7 @@ CONFIG_REASONS = {  # reason code -> pattern of the ConfigError message
     "bad_length": r"expected \d+ numbers", "no_link": r"no link to monitor", "unknown_link": r"unknown link ",
     "duplicate": r"listed twice|used twice", "order": r"must not be smaller than", "out_of_range": r"must be in \[",
     "no_body": r"expected at least one \[\[body\]\]", "empty_name": r"must not be empty",
+    "no_warning_band": r"no warning band would be left",
 }
 SECTIONS: dict[str, type] = {"safety": SafetyConfig, "safety.iso": IsoSeparation, "robot": RobotConfig,
                              "robot.tool": ToolShape, "body": BodyPart, "mocap": MocapConfig, "haptic": HapticConfig}
@@ -759,7 +760,7 @@ _BAD_NUMBERS = [-1.0, 0, -0.0, math.nan, math.inf, -math.inf, 1e308, 10**30, -5,
 
 
 _CHOICES = {"safety.psd_mode": get_args(PsdMode), "robot.tool.shape": get_args(ToolShapeKind),
-            "haptic.on_lost": get_args(OnLost)}
+            "haptic.on_lost": get_args(OnLost), "safety.iso.stopping_model": ("linear", "constant")}
 """Keys whose plausible values are their choices (the other choices get random text, so that
 the fuzzer reaches the bad-choice rejection)."""
 

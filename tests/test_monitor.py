@@ -191,12 +191,34 @@ def test_several_body_parts_each_checked():
 
 
 def test_iso_mode_psd_grows_with_speeds():
+    """``d_ps`` of the threatening pair follows ISO/TS 15066 eq. 1 with the measured speeds:
+    worked by hand for a still scene, a body approaching at 1.0 and 2.5 m/s, and the arm
+    swinging toward the body (its witness point's speed read from the distance query)."""
     cfg = CellConfig().with_safety(psd_mode="iso")
+    iso, stale = cfg.safety.iso, cfg.safety.stale_limit_s
+    t_h = iso.robot_reaction_time_s + stale + iso.monitor_delay_s + iso.robot_stopping_time_s  # 0.46 s
+    rest = iso.intrusion_distance_m + iso.human_position_uncertainty_m + iso.robot_position_uncertainty_m
     m = Monitor(cfg)
-    a = run(m, hand_at_distance(m, 0.6))
-    # S_p = 1.6 * 0.4 + 0 + 0.1 + 0.011 = 0.751 m > 0.6 m: STOP on the ISO separation distance
-    assert a.d_ps == pytest.approx(0.751)
+    hand = hand_at_distance(m, 0.6)
+    a = run(m, hand)
+    assert a.d_ps == pytest.approx(1.6 * t_h + rest)  # 0.747 m > 0.6 m: STOP on the ISO distance
     assert a.level == Level.STOP
+    down = np.array([0.0, 0.0, -1.0])  # toward the elbow below the hand
+    assert run(Monitor(cfg), hand, v_body=1.0 * down).d_ps == pytest.approx(1.6 * t_h + rest)  # below K
+    fast = run(Monitor(cfg), hand, v_body=2.5 * down)
+    geo = m.query.compute(Q, np.zeros(6), hand[None])
+    v_h = float(-(2.5 * down) @ geo.direction[m.link_names.index(fast.link)])  # its speed along the pair
+    assert 2.45 < v_h <= 2.5 and fast.d_ps == pytest.approx(v_h * t_h + rest)  # above K: its own speed
+    qd = np.array([0.0, -0.5, 0.0, 0.0, 0.0, 0.0])  # shoulder lift: the arm rises toward the hand
+    swinging = Monitor(cfg)
+    a = run(swinging, hand, qd=qd)
+    geo = swinging.query.compute(Q, qd, hand[None])
+    k = swinging.link_names.index(a.link)
+    v_r = float(geo.velocity[k] @ geo.direction[k])
+    assert v_r > 0.1  # the threatening link does move toward the hand
+    t_r = iso.robot_reaction_time_s + stale + iso.monitor_delay_s
+    assert a.d_ps == pytest.approx(1.6 * t_h + v_r * t_r + v_r * iso.robot_stopping_time_s / 2 + rest, abs=1e-9)
+    assert a.d_ps > run(Monitor(cfg), hand).d_ps
 
 
 @pytest.mark.parametrize("hysteresis_m, hold_s", [(0.0, 0.0), (0.02, 0.01), (0.1, 0.05)])

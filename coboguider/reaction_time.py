@@ -653,7 +653,7 @@ def _snapshot(samples: deque) -> tuple:
             continue
 
 
-class Session:
+class TrialRunner:
     """The protocol on an entered :class:`~coboguider.live.Cell` (the monitor loop must not run
     yet: :meth:`run` starts it on a thread and stops it at the end).
 
@@ -1090,7 +1090,7 @@ def protocol_config(config: CellConfig, protocol: Protocol) -> CellConfig:
     return config.with_haptic(warn_floor=protocol.stimulus_intensity)
 
 
-def demo_config(config: CellConfig, host: str) -> CellConfig:
+def on_emulators(config: CellConfig, host: str) -> CellConfig:
     """``config`` with the robot, mocap and allow-list on the emulators' loopback ``host``."""
     if config.robot.reaction == "observe":
         raise UsageError("robot.reaction = observe: the protocol needs to move and stop the robot")
@@ -1114,7 +1114,7 @@ def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: s
     from coboguider.demo import EmulatedCell
 
     folder = Path(folder)
-    config = protocol_config(demo_config(config, host), protocol)
+    config = protocol_config(on_emulators(config, host), protocol)
     kin = ArmKinematics(config.robot.tcp_xyz_m, config.robot.model)
     start = kin.solve(np.asarray(DEMO_HAND_M) + [0.0, 0.0, DEMO_START_ABOVE_M], np.asarray(DEMO_SEED_Q))
     if not start.success:
@@ -1132,7 +1132,7 @@ def run_demo(config: CellConfig, protocol: Protocol, participant: str, folder: s
                           auto_resume=False, drives_robot=True, session=session) as emulated:
             participant_sim = DemoParticipant(hand, emulated.bracelet, folder).start()
             emulated.cell.add_cleanup(participant_sim.stop)
-            trials = Session(emulated.cell, protocol, participant, participant_sim).run()
+            trials = TrialRunner(emulated.cell, protocol, participant, participant_sim).run()
             delays = cell_delays(emulated.cell)
     finally:
         trajectory.unlink(missing_ok=True)
@@ -1157,7 +1157,7 @@ def run_cell(config: CellConfig, protocol: Protocol, participant: str, folder: s
     session = {"kind": "reaction-time", "participant": participant, "protocol": dataclasses.asdict(protocol)}
     config = protocol_config(config, protocol)
     with Cell(config, folder, auto_resume=False, drives_robot=True, session=session) as cell:
-        trials = Session(cell, protocol, participant).run()
+        trials = TrialRunner(cell, protocol, participant).run()
         delays = cell_delays(cell)
     return _finish(folder, trials, delays, [], config, plots)
 

@@ -367,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     from coboguider.study import add_parser as add_study_parser
 
     add_study_parser(commands)
-    from coboguider.reaction_time import add_parser as add_reaction_time_parser
+    from coboguider.experiments.reaction_time import add_parser as add_reaction_time_parser
 
     add_reaction_time_parser(commands)
     from coboguider.calibration import add_parser as add_calibration_parser

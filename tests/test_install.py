@@ -47,7 +47,7 @@ def run(installed: tuple[Path, dict[str, str]], *args: str) -> subprocess.Comple
 
 def test_the_installed_copy_is_the_one_imported_and_has_its_models(installed: tuple[Path, dict[str, str]]) -> None:
     work, env = installed
-    probe = ("import json, coboguider, coboguider.config as c, coboguider.reaction_time as r; "
+    probe = ("import json, coboguider, coboguider.config as c, coboguider.experiments.reaction_time as r; "
              "print(json.dumps([coboguider.__file__, str(c.DEFAULT_CONFIG_PATH), str(r.DEFAULT_CONFIG)]))")
     out = subprocess.run([sys.executable, "-c", probe], cwd=work, env=env, text=True, capture_output=True,
                          check=True, timeout=COMMAND_S).stdout

@@ -11,7 +11,7 @@ from PIL import Image
 from test_viewer import make_recording
 
 from coboguider.plots import plot_distance
-from coboguider.reaction_time import TrialResult, participants_figure, summarize, trial_figure
+from coboguider.experiments.reaction_time import TrialResult, participants_figure, summarize, trial_figure
 from coboguider.style import line_style
 from coboguider.state import Level
 from coboguider.viewer import LEVEL_RGB

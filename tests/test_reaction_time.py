@@ -23,7 +23,7 @@ import pytest
 from coboguider.config import load_config
 from coboguider.io.robot import URLinkConfig, URRobot
 from coboguider.io.ur_probes import probe_rtde
-from coboguider.reaction_time import (
+from coboguider.experiments.reaction_time import (
     DEFAULT_CONFIG, DEMO_SEED_Q, RETRIED, TRIAL_COLUMNS, ArmKinematics, DemoHand, Protocol, Stopwatch,
     add_parser, main, read_trials, run_demo, summaries, threshold_time, write_config,
 )
@@ -289,7 +289,7 @@ def _alive(pid: int) -> bool:
 def test_trials_survive_a_sigkill_mid_run(tmp_path):
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "coboguider.reaction_time", "--demo", "--participant", "K",
+    proc = subprocess.Popen([sys.executable, "-m", "coboguider.experiments.reaction_time", "--demo", "--participant", "K",
                              "--trials", "10", "--speed", "0.15", "--return-speed", "0.3", "--timeout", "2",
                              "--out", str(out), "--demo-host", "127.0.0.72", "--no-plots"],
                             env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -1,0 +1,1 @@
+"""The paper's experiments, run on the monitor: the reaction-time protocol (:mod:`.reaction_time`)."""

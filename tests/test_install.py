@@ -71,4 +71,4 @@ def test_demo_reaction_time_and_replay_run_from_the_installed_copy(installed: tu
     replay = run(installed, "replay", str(ROOT / "examples" / "recording" / "robot.csv"),
                  "--body", str(ROOT / "examples" / "recording" / "bodies.csv"), "--out", str(work / "replay"))
     assert replay.returncode == 0, replay.stderr[-3000:]
-    assert json.loads((work / "replay" / "summary.json").read_text())["samples"] > 0
+    assert json.loads((work / "replay" / "summary.json").read_text())["metrics"]["whole_arm"]["samples"] > 0

@@ -344,8 +344,11 @@ def test_demo_command_ctrl_c_stops_cleanly_and_leaves_nothing(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "coboguider.cli", "demo", "--duration", "60", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert wait_for(lambda: (out / "assessment.csv").exists() and (out / "assessment.csv").stat().st_size > 100_000,
-                        30.0)
+        # a poll: returns once the demo is recording; a loaded machine takes longer to start the
+        # cell in a new process (imports, emulator, RTDE handshake), a hung start never gets there
+        running = wait_for(lambda: proc.poll() is not None or (
+            (out / "assessment.csv").exists() and (out / "assessment.csv").stat().st_size > 100_000), 120.0)
+        assert running and proc.poll() is None, proc.communicate(timeout=30) if proc.poll() is not None else "no recording"
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=30)
     finally:

@@ -66,7 +66,8 @@ def test_zero_leaves_the_scheduling_alone():
         assert not applied and _policies(_threads()) == before
 
 
-@pytest.mark.skipif(shutil.which("capsh") is None or os.geteuid() != 0, reason="needs capsh and root")
+@needs_cap_sys_nice  # root with the capability, to drop it
+@pytest.mark.skipif(shutil.which("capsh") is None, reason="needs capsh (libcap2-bin)")
 def test_without_the_capability_it_warns_and_runs_at_normal_priority():
     """As a user without CAP_SYS_NICE (root with the capability dropped): a warning, not a crash."""
     script = ("import logging, os; logging.basicConfig(level=logging.INFO)\n"

@@ -200,8 +200,10 @@ def test_sweep_rejects_parameters_the_geometry_depends_on():
         parse_sweep(["stale_limit_s=0.1"])
     with pytest.raises(ConfigError, match="d_hmax_m"):  # d_hmax below the PSD
         parameter_sets(parse_sweep(["d_hmax_m=0.1"]), CellConfig())
-    sets = parameter_sets(parse_sweep(["iso.robot_stopping_time_s=0.2,0.4", "psd_mode=iso"]), CellConfig())
+    sets = parameter_sets(parse_sweep(["iso.robot_stopping_time_s=0.2,0.3", "psd_mode=iso"]), CellConfig())
     assert sets[1].apply(CellConfig()).safety.iso.robot_stopping_time_s == 0.2
+    with pytest.raises(ConfigError, match="no warning band"):  # 0.4 s at the 1.5 m/s limit: S_p 1.45 m > d_hmax
+        parameter_sets(parse_sweep(["iso.robot_stopping_time_s=0.4", "psd_mode=iso"]), CellConfig())
 
 
 def test_worker_killed_mid_audit_still_completes_with_the_same_results(recordings, replays, client, tmp_path):

@@ -46,13 +46,28 @@ from __future__ import annotations
 
 from coboguider.experiments.reaction_time.cli import DEFAULT_CONFIG, add_parser, main
 from coboguider.experiments.reaction_time.config_file import write_config
-from coboguider.experiments.reaction_time.demo import DEMO_SEED_Q, DemoHand, DemoParticipant, run_demo, threshold_time
+from coboguider.experiments.reaction_time.demo import (
+    DEMO_SEED_Q,
+    DemoHand,
+    DemoParticipant,
+    run_demo,
+    threshold_time,
+)
 from coboguider.experiments.reaction_time.kinematics import ArmKinematics, IKResult
 from coboguider.experiments.reaction_time.plots import participants_figure, trial_figure, write_plots
 from coboguider.experiments.reaction_time.protocol import RETRIED, Observer, Protocol, TrialRunner
 from coboguider.experiments.reaction_time.run import RunResult, format_run, protocol_config, run_cell
 from coboguider.experiments.reaction_time.stopwatch import Stopwatch, TrialEvents
-from coboguider.experiments.reaction_time.trials import PAPER, TRIALS_FILE, TRIAL_COLUMNS, Summary, TrialResult, read_trials, summaries, summarize
+from coboguider.experiments.reaction_time.trials import (
+    PAPER,
+    TRIALS_FILE,
+    TRIAL_COLUMNS,
+    Summary,
+    TrialResult,
+    read_trials,
+    summaries,
+    summarize,
+)
 
 __all__ = [
     "DEFAULT_CONFIG",

@@ -11,7 +11,6 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-
 from coboguider.config import MODELS_DIR, load_config
 from coboguider.errors import CoboGuiderError, UsageError
 from coboguider.experiments.reaction_time.config_file import write_config
@@ -19,7 +18,16 @@ from coboguider.experiments.reaction_time.demo import run_demo
 from coboguider.experiments.reaction_time.plots import write_plots
 from coboguider.experiments.reaction_time.protocol import Protocol
 from coboguider.experiments.reaction_time.run import format_run, run_cell
-from coboguider.experiments.reaction_time.trials import PAPER, SUMMARY_FILE, TRIALS_FILE, TrialResult, format_report, read_trials, summaries, summary_dict
+from coboguider.experiments.reaction_time.trials import (
+    PAPER,
+    SUMMARY_FILE,
+    TRIALS_FILE,
+    TrialResult,
+    format_report,
+    read_trials,
+    summaries,
+    summary_dict,
+)
 
 
 DEFAULT_CONFIG = MODELS_DIR / "ur10_reaction_time.toml"

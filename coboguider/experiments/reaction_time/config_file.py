@@ -7,7 +7,6 @@ import os
 import re
 from pathlib import Path
 
-
 from coboguider.config import ConfigError, load_config
 from coboguider.errors import UsageError
 

@@ -1,4 +1,5 @@
-"""The protocol on the emulated cell with a simulated hand whose reaction delay is drawn from the paper's distribution."""
+"""The protocol on the emulated cell, with a simulated hand whose reaction delay is drawn from
+the paper's distribution."""
 
 from __future__ import annotations
 
@@ -16,7 +17,13 @@ from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.experiments.reaction_time.kinematics import ArmKinematics
 from coboguider.experiments.reaction_time.protocol import Observer, Protocol, TrialRunner
-from coboguider.experiments.reaction_time.run import RunResult, cell_delays, delay_stats, finish_run, protocol_config
+from coboguider.experiments.reaction_time.run import (
+    RunResult,
+    cell_delays,
+    delay_stats,
+    finish_run,
+    protocol_config,
+)
 from coboguider.experiments.reaction_time.trials import SIMULATED_FILE, TrialResult
 from coboguider.io.durable_csv import DurableCsv
 from coboguider.sim import HAPTIC, Feedback, quintic

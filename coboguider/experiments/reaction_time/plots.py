@@ -15,6 +15,7 @@ from coboguider.style import level_css, line_style, use_matplotlib_style
 
 log = logging.getLogger(__name__)
 
+
 def plot_participants(per: Sequence[Summary], path: str | Path) -> Path:
     """Write :func:`participants_figure` to ``path`` (PNG)."""
     return _save(participants_figure(per), path)

@@ -25,6 +25,7 @@ from coboguider.state import Level
 
 log = logging.getLogger(__name__)
 
+
 _PARTICIPANT_RE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
 

@@ -15,7 +15,15 @@ from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.experiments.reaction_time.plots import write_plots
 from coboguider.experiments.reaction_time.protocol import Protocol, TrialRunner
-from coboguider.experiments.reaction_time.trials import PAPER, SUMMARY_FILE, Summary, TrialResult, format_report, summarize, summary_dict
+from coboguider.experiments.reaction_time.trials import (
+    PAPER,
+    SUMMARY_FILE,
+    Summary,
+    TrialResult,
+    format_report,
+    summarize,
+    summary_dict,
+)
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""The protocol's stopwatch: a sink of the monitor loop that times each trial from HAD entry to the first fast hand sample."""
+"""The protocol's stopwatch: a sink of the monitor loop that times each trial from the HAD entry
+to the first fast hand sample."""
 
 from __future__ import annotations
 

@@ -1,0 +1,91 @@
+"""Recorded traces: read robot and body-part traces for replay, write them while live.
+
+Formats (auto-detected from the header row; see ``docs/trace-formats.md``):
+
+* robot, ur_rtde recorder (``RTDEReceiveInterface.startFileRecording``):
+  ``timestamp,...,actual_q_0..actual_q_5,...,actual_qd_0..actual_qd_5,...``;
+* robot, plain: ``timestamp,q0..q5[,qd0..qd5]``;
+* robot, ROS ``/joint_states`` logger (the real UR3e trace):
+  ``timestamp,q1..q6,qd1..qd6[,tau1..tau6]``;
+* body: ``timestamp[,part],x,y,z[,vx,vy,vz]``.
+
+Other columns are ignored. Units are SI: seconds, radians, rad/s, metres, m/s;
+body positions are in the robot base frame. Joint order is the URDF order
+(shoulder_pan ... wrist_3).
+
+Every problem in a file raises :class:`TraceError` naming file, line and
+column. With ``skip_bad_rows=True`` bad rows are dropped instead and counted per
+reason in the trace's ``skipped`` dict. Unit errors (a column that looks like
+degrees or millimetres) always raise: skipping would drop the whole column.
+Rows repeating the previous row's values at a later time are data and are
+kept; a row identical to the previous one, timestamp included, is the same
+sample recorded twice and is dropped (counted as ``repeated_sample``); a row
+whose timestamp equals an earlier one with other values is a
+``duplicate_timestamp`` bad row.
+
+Writers stream rows in blocks, in the ur_rtde recorder layout, with
+shortest-round-trip float text (``repr``), so reading a recording back gives
+the recorded float64 values bit for bit.
+
+Modules: :mod:`.formats` (layouts, unit checks, containers), :mod:`.readers` (open and read),
+:mod:`.scan` (the checking pass), :mod:`.source` (a checked trace streamed in blocks),
+:mod:`.velocity` (derived velocities, resampling), :mod:`.writers`.
+"""
+
+from __future__ import annotations
+
+from coboguider.io.traces.formats import (
+    BODY_POSITION_COLUMNS,
+    BODY_POSITION_LIMIT_M,
+    BODY_SPEED_LIMIT_M_S,
+    BODY_TRACE_HEADER,
+    BODY_VELOCITY_COLUMNS,
+    JOINT_POSITION_LIMIT_RAD,
+    JOINT_SPEED_LIMIT_RAD_S,
+    PART,
+    ROBOT_TRACE_HEADER,
+    TCP_POSE_COLUMNS,
+    TIMESTAMP,
+    BodyTrace,
+    RobotTrace,
+    TraceError,
+    detect_robot_format,
+)
+from coboguider.io.traces.readers import (
+    open_body_traces,
+    open_robot_trace,
+    read_body_traces,
+    read_robot_trace,
+)
+from coboguider.io.traces.source import Resampler, TraceSource
+from coboguider.io.traces.velocity import derive_velocity, resample
+from coboguider.io.traces.writers import BodyTraceWriter, LineWriter, RobotTraceWriter
+
+__all__ = [
+    "BODY_POSITION_COLUMNS",
+    "BODY_POSITION_LIMIT_M",
+    "BODY_SPEED_LIMIT_M_S",
+    "BODY_TRACE_HEADER",
+    "BODY_VELOCITY_COLUMNS",
+    "JOINT_POSITION_LIMIT_RAD",
+    "JOINT_SPEED_LIMIT_RAD_S",
+    "PART",
+    "ROBOT_TRACE_HEADER",
+    "TCP_POSE_COLUMNS",
+    "TIMESTAMP",
+    "BodyTrace",
+    "BodyTraceWriter",
+    "LineWriter",
+    "Resampler",
+    "RobotTrace",
+    "RobotTraceWriter",
+    "TraceError",
+    "TraceSource",
+    "derive_velocity",
+    "detect_robot_format",
+    "open_body_traces",
+    "open_robot_trace",
+    "read_body_traces",
+    "read_robot_trace",
+    "resample",
+]

@@ -1,0 +1,174 @@
+"""Stream robot and body traces to CSV in blocks (ur_rtde recorder layout, round-trip float text)."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from coboguider.state import BodyState, RobotState
+from coboguider.io.traces.formats import BODY_TRACE_HEADER, N_JOINTS, ROBOT_TRACE_HEADER, TCP_POSE_COLUMNS
+
+
+class _BlockWriter:
+    """Append CSV rows to a new file in blocks, each block one ``write`` system call.
+
+    Crash safety: rows reach the OS at every :meth:`flush` (every ``block_rows``
+    rows or ``flush_interval_s``, whichever first); a killed process loses at
+    most the unflushed block, and a kill in the middle of the system call leaves
+    at most one torn last line, which the readers report as ``unterminated_row``.
+    :meth:`close` also fsyncs (survives a power loss). The file must not exist:
+    a recording never overwrites another.
+
+    Write errors (disk full, file too large): the failing block is dropped, its rows
+    that did not reach the file are counted in :attr:`lost_rows`, and the error is
+    raised; pending rows never pile up. A block cut short leaves a torn line, which is
+    ended before the next block so that it stays one bad row.
+    """
+
+    def __init__(self, path: str | os.PathLike, header: Sequence[str], *,
+                 block_rows: int = 256, flush_interval_s: float = 0.5):
+        self.path = Path(path)
+        self._file = open(self.path, "xb", buffering=0)
+        self._block_rows = block_rows
+        self._interval_s = flush_interval_s
+        self._pending: list[str] = []
+        self._pending_rows = 0
+        self._last_flush = time.monotonic()
+        self._torn = False
+        self.lost_rows = 0
+        """Rows dropped because their block could not be written."""
+        self._write_all((",".join(header) + "\n").encode())
+
+    def _write_all(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            view = view[self._file.write(view):]
+
+    def _append(self, cells: Sequence[str]) -> None:
+        self._append_lines(",".join(cells) + "\n", 1)
+
+    def _append_lines(self, text: str, rows: int) -> None:
+        """Queue ``rows`` complete lines (``text`` ends with a line break)."""
+        if self._file.closed:
+            raise ValueError(f"{self.path}: writer is closed")
+        self._pending.append(text)
+        self._pending_rows += rows
+        if (self._pending_rows >= self._block_rows
+                or time.monotonic() - self._last_flush >= self._interval_s):
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand all pending rows to the OS in one write (see the class doc for errors)."""
+        self._last_flush = time.monotonic()
+        if not self._pending:
+            return
+        rows, self._pending = self._pending, []
+        n_rows, self._pending_rows = self._pending_rows, 0
+        lead = b"\n" if self._torn else b""
+        data = lead + "".join(rows).encode()
+        written = 0
+        try:
+            view = memoryview(data)
+            while view:
+                n = self._file.write(view)
+                view, written = view[n:], written + n
+            self._torn = False
+        except OSError:
+            self.lost_rows += n_rows - max(0, data[:written].count(b"\n") - len(lead))
+            self._torn = self._torn or written > 0
+            raise
+
+    def close(self) -> None:
+        """Flush, fsync and close; calling it again does nothing."""
+        if self._file.closed:
+            return
+        try:
+            self.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _floats(values: Sequence[float] | np.ndarray, n: int, what: str) -> list[str]:
+    """repr() text of exactly n floats (shortest text that parses back bit-exact)."""
+    flat = np.asarray(values, dtype=np.float64).ravel()
+    if flat.size != n:
+        raise ValueError(f"{what} must have {n} values, got {flat.size}")
+    return [repr(v) for v in flat.tolist()]
+
+
+class LineWriter(_BlockWriter):
+    """Stream pre-formatted CSV lines (e.g. assessment rows) under a header, with the
+    block flushing and crash safety of :class:`_BlockWriter`."""
+
+    def write_lines(self, text: str, rows: int) -> None:
+        """Append ``rows`` complete lines (``text`` ends with a line break, or is empty)."""
+        if rows:
+            self._append_lines(text, rows)
+
+
+_NO_POSE = (math.nan,) * 6
+
+
+class RobotTraceWriter(_BlockWriter):
+    """Stream robot samples to a CSV in the ur_rtde recorder layout.
+
+    Header ``timestamp,actual_q_0..5,actual_qd_0..5,actual_TCP_pose_0..5``; values
+    written as received (even NaN: validation is the reader's job, the record stays
+    faithful; a sample without a TCP pose has NaN there). See :class:`_BlockWriter`
+    for crash safety.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, block_rows: int = 256,
+                 flush_interval_s: float = 0.5):
+        super().__init__(path, ROBOT_TRACE_HEADER + TCP_POSE_COLUMNS, block_rows=block_rows,
+                         flush_interval_s=flush_interval_s)
+
+    def write(self, t_s: float, q_rad: Sequence[float], qd_rad_s: Sequence[float],
+              tcp_pose: Sequence[float] | None = None) -> None:
+        """Append one sample: time (s), joint positions (rad), joint velocities (rad/s) and the
+        controller's TCP pose (m, rad; NaN when None)."""
+        self._append([repr(float(t_s))] + _floats(q_rad, N_JOINTS, "q")
+                     + _floats(qd_rad_s, N_JOINTS, "qd")
+                     + _floats(_NO_POSE if tcp_pose is None else tcp_pose, 6, "tcp_pose"))
+
+    def write_state(self, state: RobotState) -> None:
+        """Append one :class:`RobotState`."""
+        self.write(state.t, state.q, state.qd, state.tcp_pose)
+
+
+class BodyTraceWriter(_BlockWriter):
+    """Stream body-part samples of all parts to one CSV with a ``part`` column.
+
+    Header ``timestamp,part,x,y,z,vx,vy,vz`` (s, name, m, m/s; robot base
+    frame). See :class:`_BlockWriter` for crash safety.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, block_rows: int = 256,
+                 flush_interval_s: float = 0.5):
+        super().__init__(path, BODY_TRACE_HEADER, block_rows=block_rows,
+                         flush_interval_s=flush_interval_s)
+
+    def write(self, part: str, t_s: float, position_m: Sequence[float],
+              velocity_m_s: Sequence[float]) -> None:
+        """Append one sample of body part ``part``."""
+        if not part or part != part.strip() or any(c in part for c in ",\r\n"):
+            raise ValueError(f"part name {part!r} must be non-empty, without commas, "
+                             "line breaks or surrounding spaces")
+        self._append([repr(float(t_s)), part] + _floats(position_m, 3, "position")
+                     + _floats(velocity_m_s, 3, "velocity"))
+
+    def write_state(self, state: BodyState) -> None:
+        """Append one :class:`BodyState`."""
+        self.write(state.name, state.t, state.position, state.velocity)

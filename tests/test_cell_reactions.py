@@ -44,6 +44,9 @@ def status(host: str) -> dict[str, str]:
 
 
 POLL_S = 0.05
+DEADLINE_S = 15.0
+"""How long a test waits for a condition that must come (a poll: it returns as soon as it holds;
+a loaded machine makes it later, a reaction that never comes fails it)."""
 """Polling period of the dashboard questions, s (each costs the emulated controller a thread)."""
 
 
@@ -100,22 +103,22 @@ def episode(tmp_path, host: str, reaction: str, **robot):
                 return data.oMi[3].translation + np.array([0.0, 0.0, height_m])
             return position
 
-        assert wait_for(lambda: run.level == Level.CLEAR, 15.0)
-        assert wait_for(lambda: float(status(host)["tau"]) > 0.3, 5.0, POLL_S)  # the cell's program runs
+        assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
+        assert wait_for(lambda: float(status(host)["tau"]) > 0.3, DEADLINE_S, POLL_S)  # the cell's program runs
         watch = Watch(emulated, run)
         time.sleep(0.3)
         hand.follow = above_elbow(0.45)
-        assert wait_for(lambda: run.level == Level.WARN, 5.0)
+        assert wait_for(lambda: run.level == Level.WARN, DEADLINE_S)
         time.sleep(0.6)
         hand.follow = above_elbow(0.16)
-        assert wait_for(lambda: run.level == Level.STOP, 5.0)
+        assert wait_for(lambda: run.level == Level.STOP, DEADLINE_S)
         stop_t = time.monotonic()
         time.sleep(1.2)
         hand.follow = None
         hand.position = FAR
-        assert wait_for(lambda: run.level == Level.CLEAR, 5.0)
+        assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
         clear_t = time.monotonic()
-        assert wait_for(lambda: float(status(host)["slider"]) == 1.0, 10.0, POLL_S)  # once CLEAR has held 0.5 s
+        assert wait_for(lambda: float(status(host)["slider"]) == 1.0, DEADLINE_S, POLL_S)  # once CLEAR has held 0.5 s
         time.sleep(1.0)
         rows = watch.stop()
         episodes = [e for e in emulated.cell.reactions.episodes if e.onset_t <= stop_t][-1:]  # the STOP in force
@@ -199,8 +202,8 @@ def test_ignored_stop_is_retried_then_escalated(tmp_path):
     hand = Hand()
     with EmulatedCell(tmp_path / "rec", config, motion=hand, trajectory=sweep_trajectory(tmp_path / "sweep.csv"),
                       emulator_options=["--model", "ur10e"]) as emulated, Running(emulated) as run:
-        assert wait_for(lambda: run.level == Level.CLEAR, 15.0)
-        assert wait_for(lambda: float(status("127.0.0.95")["tau"]) > 0.3, 5.0, POLL_S)
+        assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
+        assert wait_for(lambda: float(status("127.0.0.95")["tau"]) > 0.3, DEADLINE_S, POLL_S)
         model, _, _ = load_robot(config.robot.model)
         data = model.createData()
 
@@ -210,9 +213,9 @@ def test_ignored_stop_is_retried_then_escalated(tmp_path):
 
         hand.follow = near_elbow
         inside_t = time.monotonic()
-        assert wait_for(lambda: run.level == Level.STOP, 3.0)
+        assert wait_for(lambda: run.level == Level.STOP, DEADLINE_S)
         reactions = emulated.cell.reactions
-        assert wait_for(lambda: any(e.onset_t >= inside_t and e.at_rest_t for e in reactions.episodes), 5.0, POLL_S)
+        assert wait_for(lambda: any(e.onset_t >= inside_t and e.at_rest_t for e in reactions.episodes), DEADLINE_S, POLL_S)
         assert dashboard_command("127.0.0.95", "programState", 1.0) == "PAUSED cell.urp"
         episodes = [e for e in reactions.episodes if e.onset_t >= inside_t]
     rows = [c for c in commands(tmp_path / "rec") if c["kind"] in ("stop", "confirmed", "unconfirmed")

@@ -77,9 +77,9 @@ def haptic_intensity(distance: float, d_ps: float, d_ha: float) -> float:
 
 
 ISO_13855_NEAR_M = 0.5
-"""ISO 13855 (2024, clause 6.2.3.1; the 2010 edition's eq. 2): the hand/arm approach speed
-``K = 2000 mm/s`` holds for separation distances up to 500 mm; where ``S`` computed with it
-exceeds 500 mm, ``K = 1600 mm/s`` is used instead, and ``S`` is at least 500 mm."""
+"""ISO 13855 (2010; kept by the 2024 revision): the hand/arm approach speed ``K = 2000 mm/s``
+holds for separation distances up to 500 mm; where ``S`` computed with it exceeds 500 mm,
+``K = 1600 mm/s`` is used instead, and ``S`` is at least 500 mm."""
 
 
 @dataclass(frozen=True)

@@ -107,9 +107,9 @@ class IsoSeparation:
             deceleration to rest within ``T_s``: ``S_s = v_r T_s / 2``) or ``"constant"``
             (``robot_stopping_distance_m`` at every speed, e.g. the largest value of UR's table).
         robot_stopping_distance_m: ``S_s`` with ``stopping_model = "constant"``, m.
-        robot_max_speed_m_s: the robot's largest speed, m/s (its safety configuration's TCP
-            speed limit; PolyScope's default, Normal mode: 1.5 m/s). A configuration whose
-            ``S_p`` at this speed reaches ``d_hmax_m`` leaves no warning band: refused.
+        robot_max_speed_m_s: the robot's largest speed, m/s: set it to the TCP speed limit of the
+            robot's own safety configuration. A configuration whose ``S_p`` at this speed
+            reaches ``d_hmax_m`` leaves no warning band: refused.
         intrusion_distance_m: C, intrusion distance of a body part past the sensing field, m.
         human_position_uncertainty_m: Z_d, mocap position uncertainty, m.
         robot_position_uncertainty_m: Z_r, robot position uncertainty, m.

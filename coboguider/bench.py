@@ -246,7 +246,7 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
             with EmulatedCell(f"{tmp}/rec", config, bracelet_process=True) as emulated:
                 cell = emulated.cell
                 sender = subprocess.Popen(
-                    [sys.executable, "-m", "coboguider.io.emulators.mocap_sender", "--to",
+                    [sys.executable, "-m", "coboguider.emulators.mocap_sender", "--to",
                      "%s:%d" % cell.receiver.address, "--from", host, "--rate", "2000",
                      "--duration", str(duration_s + 1.0),
                      *(["--key-file", emulated.config.mocap.key_file] if signed else ["--unsigned"])],

@@ -25,8 +25,8 @@ import numpy as np
 
 from coboguider.errors import DeviceError
 from coboguider.haptics import HapticCue
-from coboguider.io.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
-from coboguider.io.emulators.recyglide import PtyBracelet, RecyGlideEmulator
+from coboguider.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
+from coboguider.emulators.recyglide import PtyBracelet, RecyGlideEmulator
 from coboguider.io.haptic import RecyGlide
 from coboguider.io.haptic_protocol import encode_frame
 

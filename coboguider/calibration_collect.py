@@ -181,7 +181,7 @@ def run_emulated(folder: Path, noise_m: float = 0.001, seed: int = 0, host: str 
     transform as :func:`hidden_transform` gives it: what the calibration should recover)."""
     from coboguider.calibration import calibrate
     from coboguider.demo import demo_config, start_robot_emulator, with_mocap_key
-    from coboguider.io.emulators.mocap_sender import MocapSender, in_mocap_frame
+    from coboguider.emulators.mocap_sender import MocapSender, in_mocap_frame
     from coboguider.io.robot import URLinkConfig, URRobot
 
     folder.mkdir(parents=True, exist_ok=True)

@@ -2,11 +2,11 @@
 
 Everything that talks to hardware is the real code path, against protocol-level emulators:
 
-- the UR10: :mod:`coboguider.io.emulators.ur_controller` in its own process (RTDE, dashboard,
+- the UR10: :mod:`coboguider.emulators.ur_controller` in its own process (RTDE, dashboard,
   script port) playing the simulated part-supply cycle; the real ur_rtde client talks to it;
-- the RecyGlide bracelet: :class:`~coboguider.io.emulators.recyglide.RecyGlideEmulator` on a
+- the RecyGlide bracelet: :class:`~coboguider.emulators.recyglide.RecyGlideEmulator` on a
   pseudo-terminal, driven by pyserial;
-- the mocap: :class:`~coboguider.io.emulators.mocap_sender.MocapSender` streaming the simulated
+- the mocap: :class:`~coboguider.emulators.mocap_sender.MocapSender` streaming the simulated
   worker's hand (:class:`~coboguider.sim.HandModel`) over UDP at 500 Hz (:data:`MOCAP_RATE_HZ`), signed with a throw-away
   key made for the run (``mocap.key`` in the recording folder). The hand reacts to what
   the bracelet emulator renders: a cue switched on is a stimulus, so the worker withdraws
@@ -36,7 +36,7 @@ from pathlib import Path
 
 from coboguider.config import CellConfig
 from coboguider.errors import DeviceError
-from coboguider.io.emulators.mocap_sender import MocapSender
+from coboguider.emulators.mocap_sender import MocapSender
 from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.ur_probes import probe_rtde
 from coboguider.live import Cell, LiveLoop, LoopStats, ViewerSink, latency_summary
@@ -96,7 +96,7 @@ def start_robot_emulator(trajectory: Path, host: str, log_path: Path, timeout_s:
     """Start the UR controller emulator process (``extra``: more of its options) and wait until RTDE answers."""
     log_file = open(log_path, "w")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
+        [sys.executable, "-m", "coboguider.emulators.ur_controller", "--host", host,
          "--trajectory", str(trajectory), "--log-level", "WARNING", *(extra or [])],
         stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=die_with_parent,
     )
@@ -199,7 +199,7 @@ class EmulatedCell:
         self.mocap_key: SigningKey | None = None
 
     def __enter__(self) -> EmulatedCell:
-        from coboguider.io.emulators.recyglide import RecyGlideEmulator
+        from coboguider.emulators.recyglide import RecyGlideEmulator
 
         self.folder.mkdir(parents=True, exist_ok=False)
         # The emulators stand in for hardware with computers of its own (a controller with a
@@ -217,7 +217,7 @@ class EmulatedCell:
             link = self.folder / "recyglide"  # a symlink: stays valid when the bracelet comes back
             if self.bracelet_process:
                 self._bracelet_proc = subprocess.Popen(
-                    [sys.executable, "-m", "coboguider.io.emulators.recyglide", "--link", str(link)],
+                    [sys.executable, "-m", "coboguider.emulators.recyglide", "--link", str(link)],
                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=die_with_parent)
                 self._bracelet_proc.stdout.readline()  # the pty path, once it is served
             else:

@@ -37,7 +37,7 @@ from pathlib import Path
 
 
 from coboguider.demo import EmulatedCell, demo_config
-from coboguider.io.emulators.mocap_sender import circle
+from coboguider.emulators.mocap_sender import circle
 from coboguider.live import latency_summary
 
 log = logging.getLogger(__name__)

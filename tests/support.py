@@ -97,7 +97,7 @@ def start_emulator(host: str, *args: str) -> subprocess.Popen:
     Its log goes to a temporary file, never a pipe: a pipe nobody reads fills up and would
     freeze the emulator halfway through a test."""
     log = tempfile.TemporaryFile()
-    proc = subprocess.Popen([sys.executable, "-m", "coboguider.io.emulators.ur_controller", "--host", host,
+    proc = subprocess.Popen([sys.executable, "-m", "coboguider.emulators.ur_controller", "--host", host,
                              "--log-level", "WARNING", *args], cwd=REPO, stdout=subprocess.DEVNULL,
                             stderr=log, env=dict(os.environ, PYTHONPATH=str(REPO)))
     proc.stderr = log

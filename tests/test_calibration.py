@@ -10,8 +10,8 @@ from coboguider.calibration import CSV_COLUMNS, CalibrationError, calibrate, tra
 from coboguider.calibration_collect import EMULATED_POSES_Q, PoseCollector, run_emulated
 from coboguider.cli import main as cli_main
 from coboguider.config import DEFAULT_CONFIG_PATH, load_config
-from coboguider.io.emulators.mocap_sender import in_mocap_frame
-from coboguider.io.emulators.ur_controller.kinematics import calibrated_dh, tcp_pose
+from coboguider.emulators.mocap_sender import in_mocap_frame
+from coboguider.emulators.ur_controller.kinematics import calibrated_dh, tcp_pose
 from coboguider.kinematics.ur_models import UR10E
 
 HIDDEN = Rotation.from_euler("xyz", [4.0, -7.0, 121.0], degrees=True)

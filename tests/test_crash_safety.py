@@ -47,7 +47,7 @@ RUN_BEFORE_KILL_S = 3.0
 CHILD = """
 import sys
 from coboguider.demo import EmulatedCell, demo_config
-from coboguider.io.emulators.mocap_sender import circle
+from coboguider.emulators.mocap_sender import circle
 
 folder, host = sys.argv[1], sys.argv[2]
 with EmulatedCell(folder, demo_config(host), motion=circle((-0.7, -0.1, 0.4), 0.35, 0.2)) as emulated:

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from coboguider.demo import EmulatedCell, demo_config
-from coboguider.io.emulators.mocap_sender import Faults, MocapSender
+from coboguider.emulators.mocap_sender import Faults, MocapSender
 from coboguider.io.mocap import MocapSample, encode_datagram
 from coboguider.io.mocap_keys import SigningKey
 from coboguider.io.robot import dashboard_command

@@ -56,7 +56,7 @@ from coboguider.config import (
     validate,
 )
 from coboguider.field import IsoSeparation
-from coboguider.io.emulators.recyglide import CommandError, parse_command
+from coboguider.emulators.recyglide import CommandError, parse_command
 from coboguider.io.haptic import RecyGlide
 from coboguider.io.haptic_protocol import MAX_FRAME_BYTES, FrameError, checksum, decode_frame, encode_frame
 from coboguider.io.mocap import (

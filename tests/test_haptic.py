@@ -20,8 +20,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue, cue_for
-from coboguider.io.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
-from coboguider.io.emulators.recyglide import (
+from coboguider.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
+from coboguider.emulators.recyglide import (
     STATE_OFF,
     CommandError,
     DeviceState,
@@ -301,7 +301,7 @@ def test_device_watchdog_turns_off_without_valid_commands(bracelet, raw_port):
 @pytest.mark.parametrize("program", ["emulator", "firmware"])
 def test_device_program_runs_standalone(program, request, tmp_path):
     link = tmp_path / "standalone"
-    command = ([sys.executable, "-m", "coboguider.io.emulators.recyglide"] if program == "emulator"
+    command = ([sys.executable, "-m", "coboguider.emulators.recyglide"] if program == "emulator"
                else [str(request.getfixturevalue("firmware_host"))])
     proc = subprocess.Popen([*command, "--link", str(link)],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from coboguider.config import ConfigError
-from coboguider.io.emulators.mocap_sender import CsvTrace, Faults, MocapSender, line
+from coboguider.emulators.mocap_sender import CsvTrace, Faults, MocapSender, line
 from coboguider.io.mocap import (
     BINARY_SIZE,
     BINARY_SIZE_WITH_VELOCITY,
@@ -673,7 +673,7 @@ def test_2khz_stream_from_sender_process(tmp_path):
     with MocapReceiver(bind=("127.0.0.1", 0), keys=ROTATION) as r:
         host, port = r.address
         proc = subprocess.Popen(
-            [sys.executable, "-m", "coboguider.io.emulators.mocap_sender", "--to", f"{host}:{port}",
+            [sys.executable, "-m", "coboguider.emulators.mocap_sender", "--to", f"{host}:{port}",
              "--rate", "2000", "--duration", "2.0", "--no-velocity", "--key-file", str(tmp_path / "cell.key"),
              "--key-id", "2"],
             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from coboguider.config import CellConfig, RobotConfig
-from coboguider.io.emulators.ur_controller.kinematics import calibrated_dh, tcp_pose
+from coboguider.emulators.ur_controller.kinematics import calibrated_dh, tcp_pose
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.kinematics.model_check import ModelCheck
 from coboguider.kinematics.ur_models import MODELS

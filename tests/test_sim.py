@@ -12,7 +12,7 @@ import pinocchio as pin
 import pytest
 
 from coboguider.config import BodyPart, CellConfig, RobotConfig
-from coboguider.io.emulators.ur_controller import UR10_SPEED_LIMITS_RAD_S, load_trajectory_csv
+from coboguider.emulators.ur_controller import UR10_SPEED_LIMITS_RAD_S, load_trajectory_csv
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.monitor import Monitor

@@ -1,6 +1,6 @@
 // The bracelet firmware's protocol core on a host pseudo-terminal (Linux), for the test suite and
 // for trying a driver without hardware. Same command line and log format as the Python emulator
-// (python -m coboguider.io.emulators.recyglide):
+// (python -m coboguider.emulators.recyglide):
 //
 //   bracelet-host [--link PATH] [--watchdog-ms 500] [--log FILE]
 //

@@ -21,9 +21,9 @@ import subprocess
 from pathlib import Path
 
 from coboguider.errors import DeviceError
-from coboguider.io.emulators.recyglide import Command, DeviceState, PtyBracelet, Received
+from coboguider.emulators.recyglide import Command, DeviceState, PtyBracelet, Received
 
-FIRMWARE_DIR = Path(__file__).resolve().parents[3] / "firmware" / "bracelet"
+FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware" / "bracelet"
 """The firmware's sources (Makefile, src/, host/, bracelet.ino)."""
 HOST_PROGRAM = "bracelet-host"
 

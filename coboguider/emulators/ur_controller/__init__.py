@@ -2,7 +2,7 @@
 
 Run it as its own process (ur_rtde's constructors hold the GIL while they block)::
 
-    python -m coboguider.io.emulators.ur_controller --host 127.0.0.1 \
+    python -m coboguider.emulators.ur_controller --host 127.0.0.1 \
         [--model ur10e] [--frequency 500] [--trajectory FILE.csv] [--tcp X Y Z] \
         [--safeguard-output 0] [--program playing|stopped]
 
@@ -57,10 +57,10 @@ import logging
 
 import numpy as np
 
-from coboguider.io.emulators.ur_controller.controller import RUNTIME_PLAYING, RUNTIME_STOPPED, Controller, Program
-from coboguider.io.emulators.ur_controller.kinematics import (
+from coboguider.emulators.ur_controller.controller import RUNTIME_PLAYING, RUNTIME_STOPPED, Controller, Program
+from coboguider.emulators.ur_controller.kinematics import (
     UR10_SPEED_LIMITS_RAD_S, JointTrajectory, calibrated_dh, default_trajectory, load_trajectory_csv)
-from coboguider.io.emulators.ur_controller.servers import Emulator
+from coboguider.emulators.ur_controller.servers import Emulator
 from coboguider.kinematics.ur_models import MODELS, UR10E, ur_model
 
 __all__ = ["Controller", "Emulator", "JointTrajectory", "UR10_SPEED_LIMITS_RAD_S", "default_trajectory",

@@ -14,10 +14,10 @@ import struct
 import threading
 import time
 
-from coboguider.io.emulators.ur_controller.controller import Controller
-from coboguider.io.emulators.ur_controller.dashboard import CONTROLLER_VERSIONS, WELCOME, dashboard_reply
-from coboguider.io.emulators.ur_controller.script import RtdeControlScript
-from coboguider.io.emulators.ur_controller.wire import (
+from coboguider.emulators.ur_controller.controller import Controller
+from coboguider.emulators.ur_controller.dashboard import CONTROLLER_VERSIONS, WELCOME, dashboard_reply
+from coboguider.emulators.ur_controller.script import RtdeControlScript
+from coboguider.emulators.ur_controller.wire import (
     DASHBOARD_PORT, INPUT_TYPES, MSG_CONTROL_VERSION, MSG_DATA, MSG_PAUSE, MSG_PROTOCOL_VERSION,
     MSG_SETUP_INPUTS, MSG_SETUP_OUTPUTS, MSG_START, OUTPUT_TYPES, RTDE_PORT, SCRIPT_PORT, pack_message,
     recipe_format)

@@ -11,7 +11,7 @@ the series follows from ``PolyscopeVersion`` (3.x CB-Series, 5.x e-Series).
 
 from __future__ import annotations
 
-from coboguider.io.emulators.ur_controller.controller import (
+from coboguider.emulators.ur_controller.controller import (
     ROBOT_MODE_IDLE, ROBOT_MODE_POWER_OFF, ROBOT_MODE_RUNNING, RUNTIME_PAUSED, RUNTIME_PAUSING, RUNTIME_PLAYING,
     SAFETY_NAMES, SAFETY_PROTECTIVE_STOP, Controller)
 

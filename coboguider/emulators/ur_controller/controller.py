@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coboguider.io.emulators.ur_controller.kinematics import (
+from coboguider.emulators.ur_controller.kinematics import (
     UR10_SPEED_LIMITS_RAD_S, JointTrajectory, calibrated_dh, tcp_pose, trapezoid, trapezoid_position)
-from coboguider.io.emulators.ur_controller.wire import OUTPUT_TYPES
+from coboguider.emulators.ur_controller.wire import OUTPUT_TYPES
 from coboguider.kinematics.ur_models import DH, UR10E
 
 log = logging.getLogger(__name__)

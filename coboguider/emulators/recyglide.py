@@ -15,7 +15,7 @@ to everything (``fault = "err"``).
 
 Run standalone::
 
-    python -m coboguider.io.emulators.recyglide [--link PATH] [--watchdog-ms 500] [--log FILE]
+    python -m coboguider.emulators.recyglide [--link PATH] [--watchdog-ms 500] [--log FILE]
 """
 
 from __future__ import annotations

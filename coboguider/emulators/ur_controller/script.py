@@ -22,8 +22,8 @@ import re
 
 import numpy as np
 
-from coboguider.io.emulators.ur_controller.controller import SAFETY_STOP_DECEL_RAD_S2, Controller, Motion
-from coboguider.io.emulators.ur_controller.kinematics import UR10_SPEED_LIMITS_RAD_S
+from coboguider.emulators.ur_controller.controller import SAFETY_STOP_DECEL_RAD_S2, Controller, Motion
+from coboguider.emulators.ur_controller.kinematics import UR10_SPEED_LIMITS_RAD_S
 
 log = logging.getLogger(__name__)
 

@@ -7,7 +7,7 @@ duplicate, reorder, corrupt, restart, foreign source address).
 
 Run::
 
-    python -m coboguider.io.emulators.mocap_sender --to 127.0.0.1:50555 --key-file K [--rate 2000] [--csv F]
+    python -m coboguider.emulators.mocap_sender --to 127.0.0.1:50555 --key-file K [--rate 2000] [--csv F]
 
 Positions are in the mocap frame, m; velocities m/s; the timestamp is this process's
 ``time.monotonic_ns()`` when the sample is taken.

@@ -1,4 +1,4 @@
-"""The simulated cell: robot program, hand model, reaction model and the closed loop.
+"""The closed loop of the simulated cell (:mod:`coboguider.sim.simulate`).
 
 Closed-loop checks read the written recording back with the trace readers and replay it
 through a fresh Monitor, so they test what a user of the recording would see.
@@ -8,27 +8,12 @@ import json
 import math
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from coboguider.config import BodyPart, CellConfig, RobotConfig
-from coboguider.emulators.ur_controller import UR10_SPEED_LIMITS_RAD_S, load_trajectory_csv
 from coboguider.io.traces import read_body_traces, read_robot_trace
-from coboguider.kinematics.robot_models import load_robot
 from coboguider.monitor import Monitor
-from coboguider.sim import (
-    WITHDRAW_S,
-    ASSEMBLY_POINT_M,
-    WAYPOINTS_RAD,
-    HandModel,
-    RobotProgram,
-    SimConfig,
-    main,
-    withdrawal_waypoint,
-    quintic,
-    shelf_geometry,
-    simulate,
-)
+from coboguider.sim import ASSEMBLY_POINT_M, RobotProgram, SimConfig, simulate
 from coboguider.state import BodyState, Level, RobotState
 
 RATE_HZ = 125.0
@@ -80,122 +65,6 @@ def withdrawal_start(hand, after_s):
     hits = np.flatnonzero((hand.t > after_s) & (dist > 0.1) & (toward > WITHDRAW_SPEED_M_S))
     return hand.t[hits[0]] if len(hits) else math.inf
 
-
-# --------------------------------------------------------------------------- building blocks
-
-
-def test_quintic_meets_its_boundary_conditions():
-    rng = np.random.default_rng(7)
-    start, end = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
-    seg = quintic(1.5, 0.7, start, end)
-    for t, expected in ((1.5, start), (2.2, end)):
-        for got, want in zip(seg.at(t), expected):
-            np.testing.assert_allclose(got, want, atol=1e-12)
-    h = 1e-6
-    for t in (1.6, 1.9, 2.1):
-        p0, v0, a0 = seg.at(t - h)
-        p1, v1, _ = seg.at(t + h)
-        np.testing.assert_allclose((p1 - p0) / (2 * h), seg.at(t)[1], atol=1e-6)
-        np.testing.assert_allclose((v1 - v0) / (2 * h), seg.at(t)[2], atol=1e-5)
-
-
-def test_program_visits_the_waypoints_with_the_tool_down(program):
-    model, _, _ = load_robot("ur10")  # the waypoints were taught on a UR10 (CB3)
-    data = model.createData()
-    tool = model.getFrameId("tool0")
-    expected_tcp = {"home": (-0.45, 0.0, 0.5), "tray_up": (-0.1, -0.75, 0.35), "tray": (-0.1, -0.75, 0.15),
-                    "drop_up": (-0.75, -0.15, 0.35), "drop": (-0.75, -0.15, 0.12)}
-    reached = {"home": "to_tray_up", "tray": "grip", "drop": "release", "tray_up": "transfer",
-               "drop_up": "descend_drop"}
-    for name, segment in reached.items():
-        q, qd = program.state(program.segment(segment)[0] + 1e-9)
-        np.testing.assert_allclose(q, WAYPOINTS_RAD[name], atol=1e-9)
-        np.testing.assert_allclose(qd, 0.0, atol=1e-6)
-        pin.framesForwardKinematics(model, data, q)
-        np.testing.assert_allclose(data.oMf[tool].translation, expected_tcp[name], atol=0.01)
-        assert data.oMf[tool].rotation[2, 2] < -0.999  # tool z axis points down
-    assert program.period_s == 9.0
-
-
-def test_program_is_smooth_looping_and_within_ur10_speed_limits(program):
-    t, q = program.sample(1000.0, 2 * program.period_s)
-    qd = np.array([program.state(tk)[1] for tk in t])
-    np.testing.assert_allclose(np.gradient(q, t, axis=0)[1:-1], qd[1:-1], atol=2e-3)
-    assert np.abs(np.diff(q, axis=0)).max() < 0.01  # no jump, the loop closes too
-    assert np.all(np.abs(qd).max(axis=0) < 0.85 * UR10_SPEED_LIMITS_RAD_S)
-    np.testing.assert_allclose(program.state(3.3)[0], program.state(3.3 + 2 * program.period_s)[0], atol=1e-12)
-
-
-def test_trajectory_csv_plays_in_the_controller_emulator(program, tmp_path):
-    path = program.write_trajectory_csv(tmp_path / "cycle.csv", rate_hz=100.0)
-    played = load_trajectory_csv(str(path))  # the emulator's own reader
-    assert played.period_s == pytest.approx(program.period_s)
-    for tau in (0.37, 4.3, 8.95, 12.1):
-        np.testing.assert_allclose(played.sample(tau)[0], program.state(tau)[0], atol=2e-4)
-
-
-def test_shelf_reach_is_near_the_elbow_and_far_from_the_tcp(program):
-    model, _, _ = load_robot(CellConfig().robot.model)
-    data = model.createData()
-    t0, t1 = program.segment("transfer")
-    pin.forwardKinematics(model, data, program.state((t0 + t1) / 2)[0])
-    elbow = data.oMi[model.getJointId("elbow_joint")].translation
-    np.testing.assert_allclose(program.shelf_point(), elbow + (0, 0, 0.30), atol=1e-12)
-    cfg = CellConfig()
-    geo = shelf_geometry(program, cfg.robot, cfg.bodies[0].radius_m)
-    assert geo.min_whole_arm_m < cfg.safety.psd_m
-    assert geo.min_whole_arm_m == pytest.approx(0.19, abs=0.02)
-    assert geo.min_tcp_m > 0.5
-    assert geo.nearest_link in ("upper_arm_link", "forearm_link")
-
-
-# --------------------------------------------------------------------------- the hand
-
-
-def test_reaction_delays_follow_the_feedback_model(program):
-    haptic, visual, none = (HandModel(program, seed=3, feedback=f) for f in ("haptic", "visual", "none"))
-    stimuli = {}
-    for name, hand in (("haptic", haptic), ("visual", visual), ("none", none)):
-        stimuli[name] = [hand.stimulate(10.0 * i) for i in range(400)]
-    h = np.array([s.delay_s for s in stimuli["haptic"]])
-    assert h.mean() == pytest.approx(0.3243, abs=0.01)
-    assert h.std() == pytest.approx(0.0715, abs=0.01)
-    assert h.min() >= 0.1
-    v = [s.delay_s for s in stimuli["visual"] if s.outcome != "missed"]
-    assert np.mean(v) == pytest.approx(0.6, abs=0.03)
-    assert sum(s.outcome == "missed" for s in stimuli["visual"]) / 400 == pytest.approx(0.3, abs=0.06)
-    assert all(s.delay_s is None and s.outcome == "no_feedback" for s in stimuli["none"])
-    assert all(s.outcome == "not_reaching" for s in stimuli["haptic"])  # never scheduled a reach
-
-
-def test_hand_state_is_pure_and_its_velocity_analytic(program):
-    hand = HandModel(program, seed=1)
-    hand.follow_program(3.5, 3.5)  # the shelf reach of cycle 0 starts at 3.1 s
-    times = np.arange(0.0, 3.5, 0.01)
-    before = [hand.state(t) for t in times]
-    assert hand.reaching(3.4)
-    stimulus = hand.stimulate(3.5)
-    assert stimulus.outcome == "withdrew"
-    hand.follow_program(20.0, 20.0)
-    for t, (p, v) in zip(times, before):
-        p2, v2 = hand.state(t)
-        assert np.array_equal(p, p2) and np.array_equal(v, v2)
-    h = 1e-6
-    for t in np.arange(0.0, 20.0, 0.0137):
-        fd = (hand.state(t + h)[0] - hand.state(t - h)[0]) / (2 * h)
-        np.testing.assert_allclose(fd, hand.state(t)[1], atol=1e-4)
-    withdrawn = hand.actions[0].withdrawn_at_s
-    assert withdrawn == pytest.approx(3.5 + stimulus.delay_s)
-    p_w = hand.state(withdrawn)[0]
-    p_jerk, v_jerk = hand.state(withdrawn + WITHDRAW_S)
-    assert np.linalg.norm(p_jerk - withdrawal_waypoint(p_w, A)) < 1e-9 and np.linalg.norm(v_jerk) < 1e-9
-    p_end, v_end = hand.state(hand.actions[0].t_end_s + 0.01)
-    assert np.linalg.norm(p_end - A) < 0.05 and np.linalg.norm(v_end) < 0.3
-    speeds = [np.linalg.norm(hand.state(t)[1]) for t in np.arange(withdrawn, hand.actions[0].t_end_s, 0.005)]
-    assert max(speeds) < 3.0  # a fast human arm movement (it was 5 m/s with one 0.35 s sweep home)
-
-
-# --------------------------------------------------------------------------- closed loop
 
 
 def test_same_seed_gives_byte_identical_files(tmp_path):
@@ -290,12 +159,3 @@ def test_bad_setups_are_refused(tmp_path):
     simulate(CellConfig(), sim, tmp_path / "once")
     with pytest.raises(FileExistsError):
         simulate(CellConfig(), sim, tmp_path / "once")
-
-
-def test_command_line_writes_a_recording(tmp_path, capsys):
-    assert main(["--out", str(tmp_path / "cli"), "--duration", "1", "--seed", "4", "--feedback", "visual",
-                 "--robot-rate", "125", "--mocap-rate", "125"]) == 0
-    truth = json.loads((tmp_path / "cli" / "truth.json").read_text())
-    assert truth["seed"] == 4 and truth["sim_config"]["feedback"] == "visual"
-    assert len(read_robot_trace(tmp_path / "cli" / "robot.csv").t) == 126
-    assert "robot + " in capsys.readouterr().out

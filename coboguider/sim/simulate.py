@@ -1,0 +1,206 @@
+"""The closed loop of the simulated cell: monitor, robot program and hand, written as a recording.
+
+Units: SI (m, s, rad, m/s, rad/s); positions in the controller's ``base`` frame.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coboguider.config import CellConfig
+from coboguider.errors import UsageError
+from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+from coboguider.monitor import Monitor
+from coboguider.sim.feedback import HAPTIC, VISUAL, Feedback
+from coboguider.sim.hand import ASSEMBLY_POINT_M, Action, HandModel, Stimulus
+from coboguider.sim.program import WAYPOINTS_RAD, RobotProgram, ShelfGeometry, shelf_geometry
+from coboguider.state import BodyState, Level, RobotState
+
+log = logging.getLogger(__name__)
+
+HAND = "hand"
+"""Body part name of the simulated hand (the cell configuration must track exactly this part)."""
+# --------------------------------------------------------------------------- closed loop
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Parameters of a simulation run.
+
+    Attributes:
+        duration_s: simulated time, s.
+        robot_rate_hz: robot sample and monitor rate, Hz (500: e-Series RTDE).
+        mocap_rate_hz: hand sample rate, Hz.
+        seed: seed of every random choice.
+        feedback: ``"haptic"``, ``"visual"`` or ``"none"``.
+        haptic_reaction_mean_s, haptic_reaction_sd_s, haptic_miss_rate: haptic reaction model.
+        visual_reaction_mean_s, visual_reaction_sd_s, visual_miss_rate: visual reaction model.
+        min_reaction_s: reaction delays are clipped to at least this, s.
+        impatient_probability: chance per cycle of an impatient reach.
+        shelf_every: shelf reach in cycle 0 and every ``shelf_every``-th cycle (0: never).
+    """
+
+    duration_s: float = 20.0
+    robot_rate_hz: float = 500.0
+    mocap_rate_hz: float = 500.0
+    seed: int = 0
+    feedback: str = "haptic"
+    haptic_reaction_mean_s: float = HAPTIC.reaction_mean_s
+    haptic_reaction_sd_s: float = HAPTIC.reaction_sd_s
+    haptic_miss_rate: float = HAPTIC.miss_rate
+    visual_reaction_mean_s: float = VISUAL.reaction_mean_s
+    visual_reaction_sd_s: float = VISUAL.reaction_sd_s
+    visual_miss_rate: float = VISUAL.miss_rate
+    min_reaction_s: float = HAPTIC.min_reaction_s
+    impatient_probability: float = 0.5
+    shelf_every: int = 3
+
+    def __post_init__(self) -> None:
+        if not (self.duration_s > 0 and self.robot_rate_hz > 0 and self.mocap_rate_hz > 0):
+            raise ValueError("duration_s, robot_rate_hz and mocap_rate_hz must be positive")
+        self.feedback_model()  # validates the feedback name and the reaction parameters
+
+    def feedback_model(self) -> Feedback:
+        """The :class:`Feedback` model selected by ``feedback``."""
+        if self.feedback == "haptic":
+            return Feedback("haptic", self.haptic_reaction_mean_s, self.haptic_reaction_sd_s,
+                            self.haptic_miss_rate, self.min_reaction_s)
+        if self.feedback == "visual":
+            return Feedback("visual", self.visual_reaction_mean_s, self.visual_reaction_sd_s,
+                            self.visual_miss_rate, self.min_reaction_s)
+        return Feedback(self.feedback, min_reaction_s=self.min_reaction_s)
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """What a simulation wrote and what happened.
+
+    Attributes:
+        robot_csv, bodies_csv, truth_json: the files written.
+        n_robot_samples, n_body_samples: rows written.
+        actions: the hand's reaches as they happened.
+        stimuli: the stimuli with the reaction delays drawn.
+        shelf: nominal shelf-reach geometry.
+        time_stopped_s: simulated time the robot program stood frozen by STOP, s.
+        min_distance_m: smallest monitored distance hand <-> robot over the run, m.
+        cycles_completed: robot cycles finished.
+    """
+
+    robot_csv: Path
+    bodies_csv: Path
+    truth_json: Path
+    n_robot_samples: int
+    n_body_samples: int
+    actions: list[Action]
+    stimuli: list[Stimulus]
+    shelf: ShelfGeometry
+    time_stopped_s: float
+    min_distance_m: float
+    cycles_completed: int
+
+
+def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResult:
+    """Run the closed-loop cell and write ``robot.csv``, ``bodies.csv`` and ``truth.json``.
+
+    Each robot step: the program gives ``q`` and ``qd`` at program time ``tau``; the hand is
+    sampled at the mocap rate (the monitor sees the newest sample); the monitor assesses both.
+    A rise from CLEAR stimulates the hand; while the level is STOP the program is frozen: tau
+    stops advancing and ``qd = 0`` from the next step on. This is an instantaneous stop, a
+    simplification of the UR's protective stop, which decelerates along the path.
+
+    Raises:
+        ValueError: the configuration does not track exactly one body part ``"hand"``, or the
+            mocap period is longer than the monitor's stale limit.
+        FileExistsError: a file of the recording already exists (a recording is never overwritten).
+    """
+    if tuple(b.name for b in config.bodies) != (HAND,):
+        raise UsageError(f"the simulated cell tracks one body part {HAND!r}; the configuration has "
+                         f"{[b.name for b in config.bodies]}")
+    if 1.0 / sim.mocap_rate_hz > config.safety.stale_limit_s:
+        raise UsageError(f"mocap period {1 / sim.mocap_rate_hz:.4f} s exceeds the stale limit "
+                         f"{config.safety.stale_limit_s} s: the monitor would always STOP")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    truth_path = out / "truth.json"
+    if truth_path.exists():
+        raise FileExistsError(f"{truth_path} exists: a recording is never overwritten")
+    program = RobotProgram(model=config.robot.model)
+    hand = HandModel(program, sim.seed, sim.feedback_model(), sim.impatient_probability, sim.shelf_every)
+    shelf = shelf_geometry(program, config.robot, config.bodies[0].radius_m)
+    monitor = Monitor(config)
+    n_steps = int(math.floor(sim.duration_s * sim.robot_rate_hz + 1e-9)) + 1
+    robot_dt = 1.0 / sim.robot_rate_hz
+    level = monitor.level
+    advanced = 0  # robot steps the program has advanced: tau = advanced / rate
+    frozen = True
+    stopped_steps, n_body, j = 0, 0, 0
+    min_distance = math.inf
+    body: BodyState | None = None
+    with RobotTraceWriter(out / "robot.csv") as robot_out, BodyTraceWriter(out / "bodies.csv") as body_out:
+        for k in range(n_steps):
+            t = k / sim.robot_rate_hz
+            tau = advanced / sim.robot_rate_hz
+            q, qd = program.state(tau)
+            if frozen:
+                qd = np.zeros(6)
+                stopped_steps += 1
+            hand.follow_program(tau, t)
+            while j / sim.mocap_rate_hz <= t + 1e-9:
+                t_body = j / sim.mocap_rate_hz
+                p, v = hand.state(t_body)
+                body = BodyState(HAND, t_body, p, v)
+                body_out.write_state(body)
+                n_body, j = n_body + 1, j + 1
+            assert body is not None  # the hand is sampled at t = 0, before the first step
+            robot = RobotState(t, q, qd)
+            robot_out.write_state(robot)
+            assessment = monitor.step(robot, {HAND: body}, t)
+            if assessment.inputs_ok:
+                min_distance = min(min_distance, float(assessment.distances.min()))
+            if level == Level.CLEAR and assessment.level > Level.CLEAR:
+                stimulus = hand.stimulate(t)
+                log.info("t=%.3f s: %s onset (%s): stimulus, %s", t, assessment.level.name,
+                         assessment.reason, stimulus.outcome)
+            level = assessment.level
+            frozen = level == Level.STOP
+            if not frozen:
+                advanced += 1
+    stimuli = hand.stimuli
+    actions = [a for a in hand.actions if a.t_start_s <= sim.duration_s]
+    truth = {
+        "seed": sim.seed,
+        "sim_config": asdict(sim),
+        "feedback_model": asdict(sim.feedback_model()),
+        "program": {"period_s": program.period_s,
+                    "segments": [[name, *program.segment(name)] for name in program.segment_names],
+                    "waypoints_rad": {k: list(v) for k, v in WAYPOINTS_RAD.items()}},
+        "assembly_point_m": list(ASSEMBLY_POINT_M),
+        "events": [_event(a, shelf) for a in actions],
+        "stimuli": [asdict(s) for s in stimuli],
+        "reaction_delays_s": [s.delay_s for s in stimuli if s.delay_s is not None],
+        "robot_stopped_s": stopped_steps * robot_dt,
+    }
+    with open(truth_path, "x") as f:
+        json.dump(truth, f, indent=1, sort_keys=True)
+        f.write("\n")
+    return SimResult(out / "robot.csv", out / "bodies.csv", truth_path, n_steps, n_body, actions,
+                     stimuli, shelf, stopped_steps * robot_dt, min_distance,
+                     int(advanced / sim.robot_rate_hz // program.period_s))
+
+
+def _event(action: Action, shelf: ShelfGeometry) -> dict:
+    r = action.reach
+    event = {"kind": r.kind, "cycle": r.cycle, "t_start_s": action.t_start_s, "t_end_s": action.t_end_s,
+             "target_m": list(r.target_m), "reach_s": r.reach_s, "hold_s": r.hold_s, "back_s": r.back_s,
+             "withdrawn_at_s": action.withdrawn_at_s}
+    if r.kind == "shelf":
+        event.update(expected_nearest_link=shelf.nearest_link, nominal_min_whole_arm_m=shelf.min_whole_arm_m,
+                     nominal_min_tcp_m=shelf.min_tcp_m)
+    return event
+

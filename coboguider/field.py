@@ -63,17 +63,14 @@ def activation_distance(d_ps, r_h, d_hmax: float):
     return np.minimum(d_hmax, d_ps + r_h)
 
 
-def haptic_intensity(distance: float, d_ps: float, d_ha: float) -> float:
-    """Haptic intensity in [0, 1], graded by how deep the body is in the field.
+def haptic_intensity(distance, d_ps, d_ha):
+    """Haptic intensity in [0, 1], graded by how deep the body is in the field; any shapes
+    that broadcast (a float for floats).
 
     0 at or beyond the HPF boundary (``distance >= d_ha``), rising linearly to 1 at the
     PSD boundary (``distance <= d_ps``). All arguments in m.
     """
-    if distance >= d_ha:
-        return 0.0
-    if distance <= d_ps:
-        return 1.0
-    return (d_ha - distance) / (d_ha - d_ps)
+    return np.clip((d_ha - distance) / np.maximum(d_ha - d_ps, 1e-9), 0.0, 1.0)
 
 
 ISO_13855_NEAR_M = 0.5

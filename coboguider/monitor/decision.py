@@ -1,0 +1,173 @@
+"""The one safety decision: pair geometry + safety parameters -> margins, deciding pair, intensity.
+
+For every (body part, link) pair, with the signed distance ``d``, the unit direction
+link -> body, the velocity of the link's witness point ``v_r`` and the body's velocity ``v_h``
+(paper sec. II):
+
+    V_a  = (k_r v_r - k_h v_h) . direction
+    r_h  = max(V_a, 0) t_r
+    d_ha = min(d_hmax, d_ps + r_h)
+
+``d_ps`` is the configured PSD, or in ``psd_mode = "iso"`` the ISO/TS 15066 separation
+distance of the pair's speeds towards each other. The decision is the smallest margin to a
+PSD (``d - d_ps``) and to an HPF (``d - d_ha``) over the pairs (m, < 0 inside), the pair that
+decides (the one inside a PSD, else the deepest in its HPF) and its haptic intensity.
+
+The same functions serve every caller, over any leading axes: the live step
+(:class:`~coboguider.monitor.Monitor`, one instant: leading axes ``()``), replay and the audit
+(:mod:`coboguider.replay`, a block of samples: ``(T,)``) and the simulator (through the
+monitor). The level itself comes from these margins through the
+:class:`~coboguider.monitor.LevelFilter` (hysteresis), which is sequential.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coboguider.config import SafetyConfig
+from coboguider.field import activation_distance, approach_speed, haptic_intensity, haptic_radius, iso_separation_distance
+from coboguider.kinematics.distances import PairGeometry
+from coboguider.state import Level
+
+
+@dataclass(slots=True)
+class PairApproach:
+    """How fast every (body, link) pair closes in: the part of the field that depends on the
+    pair geometry and the weights ``k_r``, ``k_h`` only, not on the other safety parameters.
+
+    Attributes:
+        v_approach: approach speed ``V_a`` of every pair, m/s (> 0 approaching), (..., n_pairs).
+        robot_toward: speed of the link's witness point towards the body, m/s (the ISO
+            ``S_r`` input); None when not computed.
+        body_toward: speed of the body towards the link's witness point, m/s (the ISO
+            ``S_h`` input); None when not computed.
+    """
+
+    v_approach: np.ndarray
+    robot_toward: np.ndarray | None = None
+    body_toward: np.ndarray | None = None
+
+
+def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *,
+                  iso_speeds: bool) -> PairApproach:
+    """Approach speeds of every (body, link) pair; any leading axes.
+
+    Args:
+        geo: pair geometry (distances, directions, witness-point velocities), robot base frame.
+        v_body: body velocity of each pair, m/s, broadcastable to ``geo.velocity``.
+        safety: the safety parameters (only ``k_r`` and ``k_h`` are used).
+        iso_speeds: also the robot's and the body's speeds towards each other (needed
+            for ``psd_mode = "iso"``).
+    """
+    v_a = approach_speed(geo.velocity, v_body, geo.direction, safety.k_r, safety.k_h)
+    if not iso_speeds:
+        return PairApproach(v_a)
+    robot_toward = (geo.velocity * geo.direction).sum(axis=-1)
+    body_toward = -(v_body * geo.direction).sum(axis=-1)
+    return PairApproach(v_a, robot_toward, body_toward)
+
+
+def pair_limits(approach: PairApproach, safety: SafetyConfig,
+                extra_robot_uncertainty_m: float = 0.0) -> tuple[np.ndarray | float, np.ndarray]:
+    """The protective separation and activation distances of every pair (paper eq. 2-3).
+
+    ``extra_robot_uncertainty_m`` (m) is added to ``Z_r`` in ``"iso"`` mode (e.g. the bound of
+    pairing the samples in time, :func:`coboguider.time_alignment.alignment_bound_m`).
+
+    Returns:
+        ``(d_ps, d_ha)``: protective separation distances (m; a float in ``"constant"``
+        mode) and activation distances (m), the shape of ``approach.v_approach``.
+    """
+    s, v_a = safety, approach.v_approach
+    d_ps: np.ndarray | float
+    if s.psd_mode == "iso":
+        if approach.robot_toward is None or approach.body_toward is None:
+            raise ValueError("psd_mode 'iso' needs the pair speeds towards each other (iso_speeds=True)")
+        d_ps = (iso_separation_distance(approach.robot_toward, approach.body_toward, s.iso, s.stale_limit_s)
+                + extra_robot_uncertainty_m)
+    else:
+        d_ps = s.psd_m
+    if s.fixed_d_ha_m is None:
+        d_ha = activation_distance(d_ps, haptic_radius(v_a, s.reaction_time_s), s.d_hmax_m)
+    else:
+        d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * v_a
+    return d_ps, d_ha
+
+
+@dataclass(frozen=True, slots=True)
+class PairDecision:
+    """The decision over the pairs, for any leading axes ``(...)`` (``()`` for one instant).
+
+    Attributes:
+        stop_margin: smallest ``d - d_ps`` over the pairs, m (< 0: inside a PSD), (...).
+        warn_margin: smallest ``d - d_ha`` over the pairs, m (< 0: inside an HPF), (...).
+        pair: index of the deciding pair (the one of ``stop_margin`` when it is < 0, else the
+            one of ``warn_margin``), pairs flattened body-major, int, (...).
+        distance, d_ps, d_ha, v_approach: the deciding pair's distance (m), PSD (m), HPF
+            activation distance (m) and approach speed (m/s), (...).
+        intensity: the deciding pair's depth in its field, in [0, 1] (:func:`haptic_intensity`);
+            the bracelet's intensity is 1 at STOP whatever the depth (:func:`cue_intensity`), (...).
+        d_ha_all: the activation distance of every pair, m, (..., n_pairs).
+    """
+
+    stop_margin: np.ndarray
+    warn_margin: np.ndarray
+    pair: np.ndarray
+    distance: np.ndarray
+    d_ps: np.ndarray
+    d_ha: np.ndarray
+    v_approach: np.ndarray
+    intensity: np.ndarray
+    d_ha_all: np.ndarray
+
+    def of_pair(self, values: np.ndarray) -> np.ndarray:
+        """The deciding pair's entry of a per-pair array ``(..., n_pairs, *k)`` -> ``(..., *k)``."""
+        n_pairs = self.d_ha_all.shape[-1]
+        lead = self.pair.shape
+        rows = values.reshape(-1, *values.shape[len(lead) + 1:])
+        return rows[_flat_index(self.pair, n_pairs)].reshape(*lead, *values.shape[len(lead) + 1:])
+
+
+def decide(distance: np.ndarray, approach: PairApproach, safety: SafetyConfig,
+           extra_robot_uncertainty_m: float = 0.0) -> PairDecision:
+    """The safety decision over the pairs (paper eq. 2-3 and the level's margins).
+
+    Args:
+        distance: signed distance of every pair, m, (..., n_pairs).
+        approach: the pairs' approach speeds (:func:`pair_approach`), m/s, (..., n_pairs).
+        safety: the safety parameters.
+        extra_robot_uncertainty_m: added to ``Z_r`` in ``"iso"`` mode, m (:func:`pair_limits`).
+    """
+    d_ps, d_ha = pair_limits(approach, safety, extra_robot_uncertainty_m)
+    d_ps_all = np.broadcast_to(d_ps, distance.shape)
+    stop_margins, warn_margins = distance - d_ps_all, distance - d_ha
+    n_pairs = distance.shape[-1]
+    stop_pair, warn_pair = stop_margins.argmin(axis=-1), warn_margins.argmin(axis=-1)
+    stop_margin = stop_margins.reshape(-1)[_flat_index(stop_pair, n_pairs)]
+    warn_margin = warn_margins.reshape(-1)[_flat_index(warn_pair, n_pairs)]
+    pair = np.where(stop_margin < 0.0, stop_pair, warn_pair)
+    at = _flat_index(pair, n_pairs)
+    pair_distance, pair_d_ps, pair_d_ha = distance.reshape(-1)[at], d_ps_all.reshape(-1)[at], d_ha.reshape(-1)[at]
+    return PairDecision(
+        stop_margin=stop_margin,
+        warn_margin=warn_margin,
+        pair=pair,
+        distance=pair_distance,
+        d_ps=pair_d_ps,
+        d_ha=pair_d_ha,
+        v_approach=approach.v_approach.reshape(-1)[at],
+        intensity=haptic_intensity(pair_distance, pair_d_ps, pair_d_ha),
+        d_ha_all=d_ha,
+    )
+
+
+def cue_intensity(level: np.ndarray | Level, intensity: np.ndarray) -> np.ndarray:
+    """The bracelet's intensity for a level: 1 at STOP, else the depth in the field, [0, 1]."""
+    return np.where(np.asarray(level) == Level.STOP, 1.0, intensity)
+
+
+def _flat_index(pair: np.ndarray, n_pairs: int) -> np.ndarray:
+    """Index into an array ``(..., n_pairs)`` flattened, of the pair ``pair`` (...) in each row."""
+    return np.arange(pair.size).reshape(pair.shape) * n_pairs + pair

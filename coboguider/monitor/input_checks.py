@@ -1,0 +1,79 @@
+"""The live step's input checks: is each sample there, fresh, well formed and plausible?
+
+Fail-safe: any problem is a STOP with the reason these functions return (None: the input is
+usable). The plausibility limits are :mod:`coboguider.limits`, shared with replay (which checks
+the same limits over blocks of samples, :func:`~coboguider.replay.on_time_base`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from coboguider.config import CellConfig
+from coboguider.kinematics.model_check import ModelCheck
+from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
+from coboguider.state import BodyState, RobotState
+
+
+class InputChecks:
+    """The checks of one monitor, with the little state they keep (since when each body part
+    has been tracked by its IMU only).
+
+    Args:
+        config: the cell configuration (stale and IMU-only limits, the robot model, its TCP).
+    """
+
+    def __init__(self, config: CellConfig):
+        self.config = config
+        self.model_check = ModelCheck(config.robot)
+        self._joint_limits = joint_limits(config.robot.ur_model)
+        self._optical_lost_since: dict[str, float] = {}
+
+    def robot_problem(self, robot: RobotState | None, now: float) -> str | None:
+        """Why the robot sample cannot be used at time ``now`` (s), or None."""
+        if robot is None:
+            return "no robot sample"
+        limit = self.config.safety.stale_limit_s
+        age = now - robot.t
+        if not -limit <= age <= limit:
+            return f"robot sample stale: age {age:.3f} s outside ±{limit:.3f} s"
+        q, qd = robot.q, robot.qd
+        if getattr(q, "shape", None) != (6,) or getattr(qd, "shape", None) != (6,):
+            return f"robot sample malformed: q shape {np.shape(q)}, qd shape {np.shape(qd)}, expected (6,)"
+        if not robot_in_range(q, qd, self._joint_limits):
+            return robot_range_reason(q, qd, self.config.robot.ur_model)
+        if robot.tcp_pose is not None:
+            return self.model_check.reason(q, robot.tcp_pose)
+        return None
+
+    def body_problem(self, name: str, body: BodyState | None, now: float) -> str | None:
+        """Why the sample of body part ``name`` cannot be used at time ``now`` (s), or None.
+        Call once per step and body part: it tracks how long the part has been IMU-only."""
+        s = self.config.safety
+        if body is None:
+            return f"no sample of body part {name!r}"
+        age = now - body.t
+        if not -s.stale_limit_s <= age <= s.stale_limit_s:
+            return f"{name} sample stale: age {age:.3f} s outside ±{s.stale_limit_s:.3f} s"
+        if body.conflict:
+            return f"conflicting mocap streams for {name}: {body.conflict}"
+        p, v = body.position, body.velocity
+        if getattr(p, "shape", None) != (3,) or getattr(v, "shape", None) != (3,):
+            return f"{name} sample malformed: position shape {np.shape(p)}, velocity shape {np.shape(v)}"
+        if not body_in_range(p, v):
+            return body_range_reason(name, p, v)
+        if not body.optical:
+            since = self._optical_lost_since.setdefault(name, body.t)
+            if body.t - since > s.imu_only_limit_s:
+                return f"{name} tracked by IMU only for {body.t - since:.3f} s > {s.imu_only_limit_s:.3f} s"
+        elif self._optical_lost_since:
+            self._optical_lost_since.pop(name, None)
+        return None
+
+
+def sample_time(sample: RobotState | BodyState | None) -> float:
+    """A sample's time, s, or NaN when there is none (or it has no usable time)."""
+    t = getattr(sample, "t", math.nan)
+    return float(t) if isinstance(t, (int, float)) else math.nan

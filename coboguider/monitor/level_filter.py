@@ -1,0 +1,168 @@
+"""The level's hysteresis: raised at once, released only when held clear long enough.
+
+Sequential by nature (a release depends on how long the margins have stayed clear), so it
+is the one part of the decision that is not a pure function over leading axes; it takes the
+margins of :func:`~coboguider.monitor.decide` one sample at a time (:meth:`LevelFilter.update`,
+the live step) or a block at a time with the same result (:meth:`LevelFilter.update_block`,
+replay and the audit).
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from coboguider.config import SafetyConfig
+from coboguider.state import Level
+
+log = logging.getLogger(__name__)
+
+
+class LevelFilter:
+    """Hysteresis on the level: raised at once, released only when held clear long enough.
+
+    A level is released when every pair has been ``hysteresis_m`` beyond the boundary that
+    raised it for ``release_hold_s``. It starts at STOP (nothing assessed yet). Logs one
+    line per level change and per new bad-input reason unless ``announce`` is False
+    (offline replays report events in files instead).
+    """
+
+    def __init__(self, safety: SafetyConfig, announce: bool = True):
+        self._announce = announce
+        self._hysteresis_m = safety.hysteresis_m
+        self._hold_s = safety.release_hold_s
+        self.level = Level.STOP
+        self.reason = "starting: no input assessed yet"
+        self._release_since: float | None = None
+        self._by_proximity = False
+        """The level was raised by a body inside a boundary (not by bad input or start-up): a
+        held level then says so in its reason."""
+
+    def update(self, now: float, stop_margin: float, warn_margin: float, body: str, link: str) -> Level:
+        """New level from the smallest margins to the PSD and HPF boundaries (m, < 0 inside).
+
+        Args:
+            now: time, s.
+            stop_margin: min over pairs of ``d - d_ps``, m.
+            warn_margin: min over pairs of ``d - d_ha``, m.
+            body, link: the pair the margins point at, for the reason.
+        """
+        if stop_margin < 0.0:
+            raw = Level.STOP
+        elif warn_margin < 0.0:
+            raw = Level.WARN
+        else:
+            raw = Level.CLEAR
+        level = self.level
+        if raw >= level:
+            self._release_since = None
+            if raw != Level.CLEAR:
+                self._set(raw, f"{body} inside {link} {'PSD' if raw == Level.STOP else 'HPF'}")
+                self._by_proximity = True
+            else:
+                self._set(raw, "clear")
+            return raw
+        h = self._hysteresis_m
+        held = Level.STOP if stop_margin < h else Level.WARN if warn_margin < h else Level.CLEAR
+        if held >= level:
+            self._release_since = None
+        elif self._release_since is None:
+            self._release_since = now
+        elif now - self._release_since >= self._hold_s:
+            self._release_since = None
+            if held == Level.CLEAR:
+                self._set(held, "clear")
+            else:
+                where = "inside" if warn_margin < 0.0 else "within the hysteresis band of"
+                self._set(held, f"{body} {where} {link} HPF")
+            return self.level
+        if self._by_proximity:
+            zone = "PSD" if level == Level.STOP else "HPF"
+            self.reason = (f"held {level.name}: {body} left {link} {zone}; released once "
+                           f"{self._hysteresis_m:g} m beyond it for {self._hold_s:g} s")
+        return self.level
+
+    def update_block(self, t: np.ndarray, stop_margin: np.ndarray, warn_margin: np.ndarray,
+                     missing: Sequence[str | None], pair_of: Callable[[int], tuple[str, str]],
+                     visit: np.ndarray | None = None) -> tuple[np.ndarray, list[str | None]]:
+        """The levels of a block of samples, exactly as :meth:`update` (and :meth:`force_stop`
+        for a sample whose input is missing) called at every sample would give them.
+
+        :meth:`update` and :meth:`force_stop` are called only at the samples that can change
+        the filter's state (level, release start); the samples in between keep the level.
+        A sample leaves a settled state (no release pending) at level ``L`` unchanged when
+        its raw level is ``L``, or below ``L`` while the hysteresis still holds ``L``; during
+        a release it changes the state only when the hysteresis holds ``L`` again or the
+        hold time is over. Visiting a sample that leaves the state unchanged changes nothing
+        but the reason, so ``visit`` adds samples whose reason is wanted.
+
+        Args:
+            t: sample times, s, increasing, (T,).
+            stop_margin, warn_margin: as in :meth:`update`, m, (T,).
+            missing: per sample None, or why its input is missing (STOP).
+            pair_of: sample index -> (body, link) the margins point at, for the reasons.
+            visit: samples to visit in any case, bool (T,).
+
+        Returns:
+            the level after each sample, int8 :class:`~coboguider.state.Level` values, (T,), and
+            the reason after each visited sample (None at the others). A reason that depends on
+            earlier samples ("held ...") may differ from :meth:`update`'s at every sample; one
+            set by the sample itself (a rise, a release, missing input) is the same.
+        """
+        n, h = len(t), self._hysteresis_m
+        bad = np.array([m is not None for m in missing], dtype=bool)
+        raw = np.where(stop_margin < 0.0, Level.STOP, np.where(warn_margin < 0.0, Level.WARN, Level.CLEAR))
+        held = np.where(stop_margin < h, Level.STOP, np.where(warn_margin < h, Level.WARN, Level.CLEAR))
+        raw[bad] = held[bad] = Level.STOP  # force_stop changes the state as a raw STOP does
+        index = np.arange(n)
+
+        def next_true(mask: np.ndarray) -> np.ndarray:
+            """For each sample, the first index at or after it where ``mask`` holds (n: none)."""
+            return np.minimum.accumulate(np.where(mask, index, n)[::-1])[::-1]
+
+        forced = np.zeros(n, dtype=bool) if visit is None else np.asarray(visit, dtype=bool)
+        settled_change = {L: next_true(forced | ~((raw == L) | ((raw < L) & (held >= L)))) for L in Level}
+        release_cancel = {L: next_true(forced | (held >= L)) for L in (Level.WARN, Level.STOP)}
+        times = t.tolist()
+        out = np.empty(n, dtype=np.int8)
+        reasons: list[str | None] = [None] * n
+        i = 0
+        while i < n:
+            level, since = self.level, self._release_since
+            if since is None:
+                j = int(settled_change[level][i])
+            else:
+                hold_over = bisect.bisect_left(times, True, lo=i, key=lambda now: now - since >= self._hold_s)
+                j = min(int(release_cancel[level][i]), hold_over)
+            out[i:j] = level
+            if j >= n:
+                break
+            why = missing[j]
+            if why is not None:
+                self.force_stop(why)
+            else:
+                self.update(times[j], float(stop_margin[j]), float(warn_margin[j]), *pair_of(j))
+            out[j], reasons[j] = self.level, self.reason
+            i = j + 1
+        return out, reasons
+
+    def force_stop(self, reason: str) -> None:
+        """STOP because the input is bad; the release then needs a full hold again.
+
+        Logged when the level changes or the kind of problem does (the text before the
+        first ``:``), not at every step of one episode (whose numbers change).
+        """
+        self._release_since = None
+        self._by_proximity = False
+        if self._announce and (self.level != Level.STOP
+                               or reason.split(":", 1)[0] != self.reason.split(":", 1)[0]):
+            log.warning("STOP: %s", reason)
+        self.level, self.reason = Level.STOP, reason
+
+    def _set(self, level: Level, reason: str) -> None:
+        if self._announce and level != self.level:
+            log.log(logging.WARNING if level == Level.STOP else logging.INFO, "%s: %s", level.name, reason)
+        self.level, self.reason = level, reason

@@ -1,0 +1,142 @@
+"""The live monitor step: robot state + body states -> an :class:`~coboguider.state.Assessment`.
+
+One step checks its inputs (:class:`~coboguider.monitor.input_checks.InputChecks`), extrapolates
+the robot's joints to the newest body sample's time (``q + qd·Δt``,
+:mod:`coboguider.time_alignment`, so both are assessed at one instant), computes the pair
+geometry (:mod:`coboguider.kinematics.distances`), takes the one safety decision
+(:func:`~coboguider.monitor.decide`) and filters the level (:class:`~coboguider.monitor.LevelFilter`).
+
+A body inside some pair's PSD (``d < d_ps``) is STOP, inside some pair's HPF (``d < d_ha``)
+is WARN, otherwise CLEAR. A level is raised at once and released only when every pair is
+``hysteresis_m`` beyond the boundary for ``release_hold_s`` (no chatter at a boundary).
+
+Fail-safe: a missing, stale, non-finite, out-of-range or wrongly shaped input gives STOP
+with the reason in ``Assessment.reason`` and one log line per change of reason. The step
+never raises on bad input.
+
+This is a human-side warning layer on top of the robot's certified safety functions;
+``d_ha`` is a warning radius, not a certified protective separation distance.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from coboguider.config import CellConfig
+from coboguider.kinematics.distances import distance_query
+from coboguider.monitor.decision import cue_intensity, decide, pair_approach
+from coboguider.monitor.input_checks import InputChecks, sample_time
+from coboguider.monitor.level_filter import LevelFilter
+from coboguider.state import Assessment, BodyState, Level, RobotState
+from coboguider.time_alignment import align_robot, alignment_bound_m
+
+
+class Monitor:
+    """Whole-arm (or TCP-only) Haptic Potential Field monitor.
+
+    Args:
+        config: the cell configuration; ``config.robot.tcp_only`` selects the paper's
+            TCP-only baseline instead of the whole arm (the only switch: a command-line
+            flag makes a configuration with it set, :meth:`CellConfig.with_robot`).
+    """
+
+    def __init__(self, config: CellConfig):
+        self.config = config
+        self.tcp_only = config.robot.tcp_only
+        radii = tuple(b.radius_m for b in config.bodies)
+        self.query = distance_query(config.robot, radii)
+        self.body_names = tuple(b.name for b in config.bodies)
+        self.link_names = tuple(self.query.link_names)
+        self._iso = config.safety.psd_mode == "iso"
+        self.levels = LevelFilter(config.safety)
+        self.checks = InputChecks(config)
+        self._nan = np.full((len(self.body_names), len(self.link_names)), np.nan)
+        self._centres = np.empty((len(self.body_names), 3))
+        self._velocities = np.empty((len(self.body_names), 3))
+        self._reach_m = config.robot.ur_model.reach_m
+
+    @property
+    def level(self) -> Level:
+        """The current level (after hysteresis)."""
+        return self.levels.level
+
+    def step(self, robot: RobotState | None, bodies: Mapping[str, BodyState], now: float) -> Assessment:
+        """Assess one instant.
+
+        Args:
+            robot: newest robot sample (None if there is none).
+            bodies: newest sample of each body part, by name (robot base frame).
+            now: current time on the same clock as the samples' ``t``, s.
+        """
+        problem = self.checks.robot_problem(robot, now) or self._take_bodies(bodies, now)
+        if problem or robot is None:
+            return self._unsafe_input(now, problem or "no robot sample", robot, bodies)
+        safety = self.config.safety
+        body_t = max(bodies[n].t for n in self.body_names)
+        q, dt = align_robot(robot.q, robot.qd, robot.t, body_t, safety.stale_limit_s)
+        geo = self.query.compute(q, robot.qd, self._centres)
+        n_links = geo.n_links
+        v_body = self._velocities if len(self.body_names) == 1 else np.repeat(self._velocities, n_links, axis=0)
+        approach = pair_approach(geo, v_body, safety, iso_speeds=self._iso)
+        d = decide(geo.distance, approach, safety, alignment_bound_m(dt, self._reach_m) if self._iso else 0.0)
+        pair = int(d.pair)
+        body, link = self.body_names[pair // n_links], self.link_names[pair % n_links]
+        level = self.levels.update(now, float(d.stop_margin), float(d.warn_margin), body, link)
+        return Assessment(
+            t=now,
+            level=level,
+            reason=self.levels.reason,
+            body=body,
+            link=link,
+            distance=float(d.distance),
+            d_ps=float(d.d_ps),
+            d_ha=float(d.d_ha),
+            v_approach=float(d.v_approach),
+            direction=geo.direction[pair],
+            intensity=float(cue_intensity(level, d.intensity)),
+            distances=geo.distance.reshape(-1, n_links),
+            d_ha_all=d.d_ha_all.reshape(-1, n_links),
+            v_approach_all=approach.v_approach.reshape(-1, n_links),
+            body_names=self.body_names,
+            link_names=self.link_names,
+            sample_times=(robot.t, *[bodies[n].t for n in self.body_names]),
+        )
+
+    def _take_bodies(self, bodies: Mapping[str, BodyState], now: float) -> str | None:
+        """Check every body part's sample and copy the usable ones; the first problem, or None."""
+        for i, name in enumerate(self.body_names):
+            body = bodies.get(name)
+            problem = self.checks.body_problem(name, body, now)
+            if problem or body is None:
+                return problem
+            self._centres[i] = body.position
+            self._velocities[i] = body.velocity
+        return None
+
+    def _unsafe_input(self, now: float, reason: str, robot: RobotState | None,
+                      bodies: Mapping[str, BodyState]) -> Assessment:
+        self.levels.force_stop(reason)
+        times = (sample_time(robot), *[sample_time(bodies.get(n)) for n in self.body_names])
+        return Assessment(
+            t=now,
+            level=Level.STOP,
+            reason=reason,
+            body="",
+            link="",
+            distance=math.nan,
+            d_ps=math.nan,
+            d_ha=math.nan,
+            v_approach=math.nan,
+            direction=np.zeros(3),
+            intensity=1.0,
+            distances=self._nan,
+            d_ha_all=self._nan,
+            v_approach_all=self._nan,
+            body_names=self.body_names,
+            link_names=self.link_names,
+            inputs_ok=False,
+            sample_times=times,
+        )

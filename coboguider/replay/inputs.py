@@ -1,0 +1,134 @@
+"""A recording's traces as the monitor is given them: on one time base, checked, in chunks.
+
+The monitor's time base is a uniform grid at the robot trace's mean rate over its span.
+Robot and body samples are interpolated onto it; a sample falling in a gap longer than
+``stale_limit_s`` (or outside a trace) is missing data, and so is a sample that fails the live
+monitor's input checks (:mod:`coboguider.limits`): the monitor STOPs there, with the live
+monitor's reason. Memory does not grow with the recording (``chunk`` steps at a time).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coboguider.config import CellConfig
+from coboguider.io.mocap import Transform
+from coboguider.io.recording import FRAME, to_base
+from coboguider.io.traces import Resampler, TraceSource, open_body_traces, open_robot_trace
+from coboguider.kinematics.model_check import TraceCheck
+from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
+
+CHUNK = 2048
+"""Samples processed per vectorised chunk."""
+
+
+@dataclass
+class GridChunk:
+    """Robot and body samples interpolated onto a chunk of the monitor's time base.
+
+    Attributes:
+        t: step times, s, (T,).
+        q, qd: joint positions (rad) and velocities (rad/s), (T, 6).
+        centres, v_body: body sphere centres (m) and velocities (m/s), robot base frame, (T, n_bodies, 3).
+        missing: per step, None or why its data is missing (the monitor STOPs there).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    centres: np.ndarray
+    v_body: np.ndarray
+    missing: list[str | None]
+
+
+def time_base(robot: TraceSource) -> tuple[float, float, int]:
+    """The monitor's time base: a uniform grid over the robot trace's span at its mean rate,
+    as (first time s, period s, samples); the period is 0 for a single sample."""
+    n = robot.samples
+    return robot.t_first_s, (robot.t_last_s - robot.t_first_s) / (n - 1) if n > 1 else 0.0, n
+
+
+def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: CellConfig, *,
+                 mocap_frame: bool = False, body_frame: str = FRAME, chunk: int = CHUNK) -> Iterator[GridChunk]:
+    """The inputs on the monitor's time base, ``chunk`` steps at a time (memory does not grow
+    with the recording). A step in a gap longer than ``stale_limit_s`` of a trace, or outside
+    it, is missing data; so is a step whose robot or body state fails the live monitor's input
+    checks (:mod:`coboguider.limits`), with the live monitor's reason: STOP in both.
+
+    Args:
+        robot, bodies: the traces (every configured body part must be in ``bodies``).
+        mocap_frame: body traces are in the mocap frame; apply the configured transform.
+        body_frame: otherwise the frame of the body traces (``base_link`` for old recordings:
+            converted to ``base``).
+    """
+    names = tuple(b.name for b in config.bodies)
+    axes = to_base(body_frame)
+    stale = config.safety.stale_limit_s
+    t0, period, n = time_base(robot)
+    robot_at = Resampler(robot, stale)
+    body_at = {name: Resampler(bodies[name], stale) for name in names}
+    transform = Transform.from_row_major(config.mocap.rotation, config.mocap.translation_m)
+    model = config.robot.ur_model
+    limits = joint_limits(model)
+    for start in range(0, n, chunk):
+        t = t0 + np.arange(start, min(n, start + chunk)) * period
+        q, qd, robot_missing = robot_at.at(t)
+        positions: list[np.ndarray] = []
+        velocities: list[np.ndarray] = []
+        missing: list[str | None] = [None] * len(t)
+        for name in reversed(names):
+            x, v, gap = body_at[name].at(t)
+            if mocap_frame:
+                x, v = transform.point(x), transform.vector(v)
+            elif body_frame != FRAME:
+                x, v = x * axes, v * axes
+            positions.insert(0, x)
+            velocities.insert(0, v)
+            for i in np.flatnonzero(~gap & ~body_in_range(x, v)):
+                missing[i] = body_range_reason(name, x[i], v[i])
+            for i in np.flatnonzero(gap):
+                missing[i] = f"{name} data missing (gap > {stale:.3f} s or outside its trace)"
+        for i in np.flatnonzero(~robot_missing & ~robot_in_range(q, qd, limits)):
+            missing[i] = robot_range_reason(q[i], qd[i], model)
+        for i in np.flatnonzero(robot_missing):
+            missing[i] = f"robot data missing (gap > {stale:.3f} s)"
+        yield GridChunk(t, q, qd, np.stack(positions, axis=1), np.stack(velocities, axis=1), missing)
+
+
+def open_inputs(robot_path: str | Path, body_paths: str | Path | Mapping[str, str | Path], *, retime: str = "recorded", rate_hz: float | None = None,
+                skip_bad_rows: bool = False) -> tuple[TraceSource, dict[str, TraceSource]]:
+    """Check the robot trace and the body traces (a path with a ``part`` column, or name -> path)
+    and open them for chunked reading; raises :class:`~coboguider.io.traces.TraceError` for
+    anything malformed, before any output is written."""
+    robot = open_robot_trace(robot_path, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
+    bodies = open_body_traces(body_paths, retime=retime, rate_hz=None, skip_bad_rows=skip_bad_rows)
+    for source in (robot, *bodies.values()):
+        source.verify()
+    return robot, bodies
+
+
+def monitor_inputs(robot: TraceSource, bodies: Mapping[str, TraceSource], config: CellConfig,
+                   trace_check: TraceCheck | None, body_frame: str, *,
+                   mocap_frame: bool = False) -> Iterator[GridChunk]:
+    """What the monitor is given in a replay: :func:`on_time_base` in the recording's body frame
+    (``body_frame``, from :func:`~coboguider.io.recording.recording_frame`), with STOP (missing
+    data) where the robot model disagrees with the recorded TCP (``trace_check``, from
+    :func:`~coboguider.kinematics.model_check.check_robot_trace`)."""
+    period = time_base(robot)[1]
+    for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame, body_frame=body_frame):
+        if trace_check is not None and len(trace_check.beyond_t_s):
+            stop_where_the_model_disagrees(c, trace_check, period)
+        yield c
+
+
+def stop_where_the_model_disagrees(c: GridChunk, check: TraceCheck, period_s: float) -> None:
+    """STOP (with the model check's reason) at the steps within one period of a recorded
+    sample whose ``actual_TCP_pose`` disagrees with the model beyond the limit."""
+    first = np.searchsorted(check.beyond_t_s, c.t - period_s, side="left")
+    last = np.searchsorted(check.beyond_t_s, c.t + period_s, side="right")
+    for i in np.flatnonzero(last > first):
+        c.missing[i] = c.missing[i] or check.reason

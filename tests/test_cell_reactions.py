@@ -26,7 +26,7 @@ from coboguider.config import DEFAULT_CONFIG_PATH
 from coboguider.demo import EmulatedCell, start_robot_emulator
 from coboguider.io.ur_probes import dashboard_command
 from coboguider.kinematics.robot_models import load_robot
-from coboguider.reactions import COMMANDS_FILE
+from coboguider.live.reactions import COMMANDS_FILE
 from coboguider.state import Level
 from support import EMULATOR_COMMAND_S, wait_for
 from test_live import FAR, Q_STILL, Hand, Running, cell

@@ -1,10 +1,10 @@
-"""The robot reaction policy (coboguider.reaction_policy): a pure function, stepped by hand."""
+"""The robot reaction policy (coboguider.live.reaction_policy): a pure function, stepped by hand."""
 
 from __future__ import annotations
 
 import dataclasses
 
-from coboguider.reaction_policy import ReactionSettings, ReactionState, react
+from coboguider.live.reaction_policy import ReactionSettings, ReactionState, react
 from coboguider.state import Level
 
 CLEAR, WARN, STOP = Level.CLEAR, Level.WARN, Level.STOP

@@ -88,7 +88,7 @@ class URLinkConfig:
         host: controller address.
         frequency_hz: RTDE output frequency, Hz; -1 lets ur_rtde pick (125 CB3, 500 e-Series).
         reaction: one of :data:`REACTIONS`.
-        escalation: further reactions a stop may escalate to (see ``coboguider.reactions``).
+        escalation: further reactions a stop may escalate to (see ``coboguider.live.reactions``).
         safeguard_output: standard digital output (0-7) wired to the safeguard-stop input.
         external_control_urcap: the cell's program embeds ur_rtde's External Control URCap.
         drives_robot: CoboGuider moves the robot itself (the reaction-time protocol): a control

@@ -27,7 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from coboguider.config import SafetyConfig
-from coboguider.field import activation_distance, approach_speed, haptic_intensity, haptic_radius, iso_separation_distance
+from coboguider.field import (
+    activation_distance,
+    approach_speed,
+    haptic_intensity,
+    haptic_radius,
+    iso_separation_distance,
+)
 from coboguider.kinematics.distances import PairGeometry
 from coboguider.state import Level
 

@@ -9,7 +9,15 @@ from pathlib import Path
 from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.io.json_files import write_json
-from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE, ROBOT_FILE, assessment_block, assessment_header, recording_frame, to_base
+from coboguider.io.recording import (
+    ASSESSMENT_FILE,
+    BODIES_FILE,
+    ROBOT_FILE,
+    assessment_block,
+    assessment_header,
+    recording_frame,
+    to_base,
+)
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.kinematics.model_check import recorded_tcp_poses
 from coboguider.monitor import Monitor

@@ -22,8 +22,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-from pathlib import Path
 from collections.abc import Mapping
+from pathlib import Path
 from typing import IO, Any
 
 import numpy as np

@@ -1,7 +1,7 @@
 """The robot reaction policy: level, bracelet health and stop confirmation -> robot commands.
 
 A pure function (:func:`react`) of the newest inputs and the previous :class:`ReactionState`;
-:class:`coboguider.reactions.RobotReactions` carries its commands out and feeds back whether
+:class:`coboguider.live.reactions.RobotReactions` carries its commands out and feeds back whether
 the robot is at rest and whether a command failed. Times are ``time.monotonic()`` seconds.
 
 Rules:
@@ -10,7 +10,7 @@ Rules:
   ``on_lost = "stop"``.
 - *STOP onset*: the first reaction of the chain (``reaction``, then ``escalation``) is sent.
 - *Confirmation*: the stop is confirmed once the robot is at rest (every joint slower than
-  ``rest_speed_rad_s`` in fresh samples for 0.1 s: ``coboguider.reactions.REST_HOLD_S``). If it is not at rest ``stopping_time_s`` after
+  ``rest_speed_rad_s`` in fresh samples for 0.1 s: ``coboguider.live.reactions.REST_HOLD_S``). If it is not at rest ``stopping_time_s`` after
   a command was sent, or the command failed, the same reaction is sent again up to
   ``stop_retries`` times, then the next reaction of the chain; when the chain is used up the
   stop is *unconfirmed* (logged and recorded; the commands stay in force).

@@ -1,4 +1,4 @@
-"""The robot reactions sink: carries out :mod:`coboguider.reaction_policy` on a thread of its own.
+"""The robot reactions sink: carries out :mod:`coboguider.live.reaction_policy` on a thread of its own.
 
 The monitor loop hands it the newest level, bracelet health and robot sample
 (:meth:`RobotReactions.update`, returns at once). Its thread runs the pure policy and sends its
@@ -27,7 +27,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.io.durable_csv import DurableCsv
-from coboguider.reaction_policy import Command, ReactionSettings, ReactionState, react
+from coboguider.live.reaction_policy import Command, ReactionSettings, ReactionState, react
 from coboguider.state import Level, RobotState
 
 log = logging.getLogger(__name__)
@@ -67,7 +67,7 @@ class StopTiming:
 
 
 class RobotReactions:
-    """What the robot does about the level (see :mod:`coboguider.reaction_policy`).
+    """What the robot does about the level (see :mod:`coboguider.live.reaction_policy`).
 
     Args:
         robot: a connected robot link (``stop(mode)``, ``release(mode)``, ``set_speed_fraction``,

@@ -13,7 +13,7 @@ the assessment to the sinks:
 
 - the haptic bracelet (:class:`~coboguider.io.haptic.RecyGlide`: a due cue is written to the
   port from this thread, non-blocking);
-- the robot reactions (:class:`~coboguider.reactions.RobotReactions`, on their own thread: the
+- the robot reactions (:class:`~coboguider.live.reactions.RobotReactions`, on their own thread: the
   configured stop on a PSD breach, confirmed and escalated, speed slider by level, slow or
   stop while the bracelet is unreachable);
 - the recorder (:class:`~coboguider.io.recording.Recorder`, every robot and body sample and
@@ -28,93 +28,37 @@ cue is written, so its writer thread wakes outside the latency path. Without any
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import logging
-import logging.handlers
 import os
 import queue
 import select
-import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import NamedTuple, Protocol
+from typing import NamedTuple
 
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.errors import DeviceError
-from coboguider.haptics import HapticCue, cue_for
+from coboguider.haptics import cue_for
+from coboguider.live.reactions import RobotReactions
+from coboguider.live.sinks import HapticSink, SampleSink, ViewerSink
 from coboguider.monitor import Monitor
-from coboguider.processes import realtime
-from coboguider.reactions import RobotReactions
 from coboguider.reasons import reason_key
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
 log = logging.getLogger(__name__)
 
+
 IDLE_ROWS = 8
 """Recording rows a polling loop writes per idle poll (a sample arriving meanwhile waits ~0.1 ms)."""
 
+
 SWITCH_INTERVAL_S = 0.0002
 """GIL switch interval of the live process, s (Python's default is 0.005)."""
-
-
-@contextlib.contextmanager
-def logging_off_the_loop() -> Iterator[None]:
-    """Inside the block, log records go through a queue to a thread that writes them: a log
-    line (a level change, a robot command) then costs the monitor loop a few µs instead of a
-    write to a terminal or journal at the very moment its cue is due. Flushed on exit."""
-    root = logging.getLogger()
-    handlers = list(root.handlers)
-    if not handlers:
-        yield
-        return
-    records: queue.SimpleQueue = queue.SimpleQueue()
-    listener = logging.handlers.QueueListener(records, *handlers, respect_handler_level=True)
-    enqueue = logging.handlers.QueueHandler(records)
-    for handler in handlers:
-        root.removeHandler(handler)
-    root.addHandler(enqueue)
-    listener.start()
-    try:
-        yield
-    finally:
-        root.removeHandler(enqueue)
-        listener.stop()
-        for handler in handlers:
-            root.addHandler(handler)
-
-
-@contextlib.contextmanager
-def on_cpus(cpus: tuple[int, ...]) -> Iterator[None]:
-    """Run every thread of this process on ``cpus`` (none: leave them) inside the block, and
-    put them back where they were after it. Where that is not possible (CPUs absent, not
-    permitted) a log line says so and the monitor runs where it is."""
-    if not cpus:
-        yield
-        return
-    threads = [int(t) for t in os.listdir(f"/proc/{os.getpid()}/task")]
-    before = {}
-    try:
-        for tid in threads:
-            before[tid] = os.sched_getaffinity(tid)
-            os.sched_setaffinity(tid, set(cpus))
-        log.info("monitor threads on CPU %s", ",".join(map(str, cpus)))
-    except OSError as exc:
-        log.warning("cannot run the monitor on CPU %s (%s): it runs on any CPU", list(cpus), exc)
-    try:
-        yield
-    finally:
-        for tid, mask in before.items():
-            try:
-                os.sched_setaffinity(tid, mask)
-            except OSError:  # that thread has ended
-                pass
 
 
 CHANGES_KEPT = 10_000
@@ -154,37 +98,6 @@ class LoopStats:
     changes: deque[LevelChange] = field(default_factory=lambda: deque(maxlen=CHANGES_KEPT))
     """The newest changes of level or of reason (numbers left out), oldest first, at most
     :data:`CHANGES_KEPT`. A STOP shorter than a poll of :attr:`LiveLoop.last` is here too."""
-
-
-class HapticSink(Protocol):
-    """The bracelet as the loop sees it (:class:`~coboguider.io.haptic.RecyGlide`)."""
-
-    @property
-    def healthy(self) -> bool:
-        """Whether the bracelet confirms the cues it gets."""
-        ...
-
-    def send(self, cue: HapticCue, origin_s: float | None = None) -> bool:
-        """Render ``cue`` (``origin_s``: when the sample that caused it arrived, monotonic s);
-        whether it was written now. Never blocks the loop."""
-        ...
-
-
-class ViewerSink(Protocol):
-    """A view of the cell (:class:`~coboguider.viewer.live.LiveViewer`): newest wins, never blocks."""
-
-    def publish(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray], assessment: Assessment) -> None: ...
-
-
-class SampleSink(Protocol):
-    """What the loop tells a sink: every robot and body sample it takes, and every assessment.
-    Called on the loop's thread after the cue is written: a sink stores or hands over, never waits."""
-
-    def put_robot(self, state: RobotState) -> None: ...
-
-    def put_body(self, state: BodyState) -> None: ...
-
-    def put_assessment(self, assessment: Assessment) -> None: ...
 
 
 class LiveLoop:
@@ -383,135 +296,3 @@ def latency_summary(latencies_s: list[float]) -> dict[str, float]:
         return {"n": 0, "median_us": float("nan"), "p99_us": float("nan")}
     x = np.asarray(latencies_s) * 1e6
     return {"n": len(x), "median_us": float(np.median(x)), "p99_us": float(np.percentile(x, 99))}
-
-
-def link_config(config: CellConfig, drives_robot: bool = False):
-    """The ur_rtde link settings of a cell configuration (``drives_robot``: CoboGuider moves the
-    robot itself, as in the reaction-time protocol).
-
-    Raises:
-        ValueError: a script reaction on a cell whose program does not embed the URCap (one line).
-    """
-    from coboguider.io.robot import URLinkConfig
-
-    r = config.robot
-    return URLinkConfig(host=r.host, frequency_hz=r.rtde_frequency_hz, reaction=r.reaction, escalation=r.escalation,
-                        safeguard_output=r.safeguard_output, external_control_urcap=r.external_control_urcap,
-                        drives_robot=drives_robot, model=r.model, stale_limit_s=config.safety.stale_limit_s,
-                        call_deadline_s=r.call_deadline_s)
-
-
-class RobotRefused(DeviceError):
-    """The cell's controller or configuration must not be used: one line says why (nothing was sent)."""
-
-
-def check_robot(config: CellConfig, drives_robot: bool = False):
-    """The link settings, once the configuration and the controller are fit to use; asks the
-    controller questions only (model, software version) and sends it nothing.
-
-    Raises:
-        RobotRefused: why not, in one line.
-    """
-    from coboguider.io.ur_probes import Expected, preflight
-
-    try:
-        link = link_config(config, drives_robot)
-    except ValueError as exc:
-        raise RobotRefused(str(exc)) from None
-    why = preflight(Expected(link.host, link.frequency_hz, link.model, link.connect_deadline_s))
-    if why:
-        raise RobotRefused(why)
-    return link
-
-
-class Cell:
-    """The live stack of one cell, as a context manager: robot link, bracelet, mocap receiver,
-    recorder, robot reactions and the monitor loop, torn down in the right order on exit.
-
-    Args:
-        config: cell configuration (robot host, serial port, UDP address...).
-        folder: recording folder (new).
-        robot: a robot link to use instead of connecting one from ``config`` (it is closed on exit).
-        auto_resume: continue a program CoboGuider paused (or unlock its protective stop) when
-            the level leaves STOP.
-        drives_robot: CoboGuider moves the robot itself (the reaction-time protocol): the script
-            reactions are allowed without the External Control URCap.
-        viewer: optional viewer sink.
-        session: extra metadata for ``session.json``.
-    """
-
-    def __init__(self, config: CellConfig, folder, *, robot=None, auto_resume: bool = False,
-                 drives_robot: bool = False, viewer: ViewerSink | None = None, session: dict | None = None):
-        self.config, self.folder, self.robot, self.drives_robot = config, folder, robot, drives_robot
-        self.auto_resume, self.viewer = auto_resume, viewer
-        self.session = dict(session or {})
-        self._cleanup: list[Callable[[], None]] = []
-
-    def __enter__(self) -> Cell:
-        import dataclasses
-
-        from coboguider.io.haptic import RecyGlide
-        from coboguider.io.mocap import MocapReceiver
-        from coboguider.io.recording import Recorder
-        from coboguider.io.robot_process import RobotLinkProcess
-
-        config = self.config
-        # Hand the GIL over every 0.2 ms instead of Python's 5 ms, so the monitor loop never
-        # waits long behind the recorder or the drivers' threads (measured: p99 latency halves).
-        self._switch_interval = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        self._cleanup.append(lambda: sys.setswitchinterval(self._switch_interval))
-        # Real-time scheduling before any thread or child starts, so that they inherit it.
-        scheduling = contextlib.ExitStack()
-        scheduling.enter_context(realtime(config.live.rt_priority))
-        self._cleanup.append(scheduling.close)
-        try:
-            if self.robot is None:
-                self.robot = RobotLinkProcess(check_robot(config, self.drives_robot))
-                if not self.robot.connect():
-                    raise DeviceError(f"could not connect to the robot controller at {config.robot.host}")
-            self._cleanup.insert(0, self.robot.close)  # disconnect before anything else goes
-            self.haptic = RecyGlide(config.haptic.port, config.haptic.baudrate)
-            self._cleanup.insert(0, self.haptic.close)
-            self.reactions = RobotReactions(self.robot, config, auto_resume=self.auto_resume, folder=self.folder)
-            self._cleanup.insert(0, self.reactions.close)
-            self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
-            self._cleanup.insert(0, self.receiver.stop)
-            session = {"config": dataclasses.asdict(config), "tcp_only": config.robot.tcp_only,
-                       "mocap_authentication": self.receiver.authentication,
-                       "started_unix_s": time.time(), **self.session}
-            polling = config.live.busy_poll  # a polling loop writes the recording in its idle polls
-            self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
-                                     list(config.robot.monitored_links), session, thread=not polling)
-            self._cleanup.insert(0, self.recorder.close)
-            self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, sinks=[self.recorder],
-                                 viewer=self.viewer, mocap=self.receiver, robot=self.robot,
-                                 busy_poll=polling,
-                                 on_idle=functools.partial(self.recorder.drain, IDLE_ROWS) if polling else None)
-            self._cleanup.insert(0, self.loop.close)
-        except BaseException:
-            self.__exit__()
-            raise
-        return self
-
-    def run(self, duration_s: float | None = None) -> LoopStats:
-        """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`; the
-        process's threads on ``config.live.cpus`` meanwhile (child processes started before,
-        like the robot link's, stay where they were), log lines written by a thread of their own."""
-        with on_cpus(self.config.live.cpus), logging_off_the_loop():
-            return self.loop.run(duration_s)
-
-    def stop(self) -> None:
-        self.loop.stop()
-
-    def add_cleanup(self, step: Callable[[], None]) -> None:
-        """Run ``step`` first at teardown (for things started on top of the cell)."""
-        self._cleanup.insert(0, step)
-
-    def __exit__(self, *exc) -> None:
-        for step in self._cleanup:
-            try:
-                step()
-            except Exception as error:  # teardown must go on whatever one part does
-                log.error("cell teardown: %s", error)
-        self._cleanup.clear()

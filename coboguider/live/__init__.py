@@ -1,0 +1,30 @@
+"""The running monitor on a cell: sources -> monitor -> sinks.
+
+- :mod:`.loop`: :class:`LiveLoop`, the monitor loop (one ``select()`` on its sources, the
+  monitor step, the sinks), and its statistics;
+- :mod:`.sinks`: the protocols a sink implements (haptic, viewer, samples);
+- :mod:`.reaction_policy`: what the robot does about the level (a pure function);
+- :mod:`.reactions`: :class:`RobotReactions`, the sink that carries the policy out;
+- :mod:`.scheduling`: the loop's CPUs and its log lines off its thread;
+- :mod:`.cell`: :class:`Cell`, the whole live stack of one cell as a context manager.
+"""
+
+from coboguider.live.cell import Cell, RobotRefused, check_robot, link_config
+from coboguider.live.loop import LevelChange, LiveLoop, LoopStats, latency_summary
+from coboguider.live.reactions import RobotReactions
+from coboguider.live.sinks import HapticSink, SampleSink, ViewerSink
+
+__all__ = [
+    "Cell",
+    "HapticSink",
+    "LevelChange",
+    "LiveLoop",
+    "LoopStats",
+    "RobotReactions",
+    "RobotRefused",
+    "SampleSink",
+    "ViewerSink",
+    "check_robot",
+    "latency_summary",
+    "link_config",
+]

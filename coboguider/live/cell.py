@@ -1,0 +1,153 @@
+"""A cell: the robot link, the mocap receiver, the bracelet, the recorder and the monitor loop, started and stopped together."""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import logging
+import sys
+import time
+from collections.abc import Callable
+
+from coboguider.config import CellConfig
+from coboguider.errors import DeviceError
+from coboguider.live.loop import IDLE_ROWS, SWITCH_INTERVAL_S, LiveLoop, LoopStats
+from coboguider.live.reactions import RobotReactions
+from coboguider.live.scheduling import logging_off_the_loop, on_cpus
+from coboguider.live.sinks import ViewerSink
+from coboguider.processes import realtime
+
+log = logging.getLogger(__name__)
+
+
+
+def link_config(config: CellConfig, drives_robot: bool = False):
+    """The ur_rtde link settings of a cell configuration (``drives_robot``: CoboGuider moves the
+    robot itself, as in the reaction-time protocol).
+
+    Raises:
+        ValueError: a script reaction on a cell whose program does not embed the URCap (one line).
+    """
+    from coboguider.io.robot import URLinkConfig
+
+    r = config.robot
+    return URLinkConfig(host=r.host, frequency_hz=r.rtde_frequency_hz, reaction=r.reaction, escalation=r.escalation,
+                        safeguard_output=r.safeguard_output, external_control_urcap=r.external_control_urcap,
+                        drives_robot=drives_robot, model=r.model, stale_limit_s=config.safety.stale_limit_s,
+                        call_deadline_s=r.call_deadline_s)
+
+
+class RobotRefused(DeviceError):
+    """The cell's controller or configuration must not be used: one line says why (nothing was sent)."""
+
+
+def check_robot(config: CellConfig, drives_robot: bool = False):
+    """The link settings, once the configuration and the controller are fit to use; asks the
+    controller questions only (model, software version) and sends it nothing.
+
+    Raises:
+        RobotRefused: why not, in one line.
+    """
+    from coboguider.io.ur_probes import Expected, preflight
+
+    try:
+        link = link_config(config, drives_robot)
+    except ValueError as exc:
+        raise RobotRefused(str(exc)) from None
+    why = preflight(Expected(link.host, link.frequency_hz, link.model, link.connect_deadline_s))
+    if why:
+        raise RobotRefused(why)
+    return link
+
+
+class Cell:
+    """The live stack of one cell, as a context manager: robot link, bracelet, mocap receiver,
+    recorder, robot reactions and the monitor loop, torn down in the right order on exit.
+
+    Args:
+        config: cell configuration (robot host, serial port, UDP address...).
+        folder: recording folder (new).
+        robot: a robot link to use instead of connecting one from ``config`` (it is closed on exit).
+        auto_resume: continue a program CoboGuider paused (or unlock its protective stop) when
+            the level leaves STOP.
+        drives_robot: CoboGuider moves the robot itself (the reaction-time protocol): the script
+            reactions are allowed without the External Control URCap.
+        viewer: optional viewer sink.
+        session: extra metadata for ``session.json``.
+    """
+
+    def __init__(self, config: CellConfig, folder, *, robot=None, auto_resume: bool = False,
+                 drives_robot: bool = False, viewer: ViewerSink | None = None, session: dict | None = None):
+        self.config, self.folder, self.robot, self.drives_robot = config, folder, robot, drives_robot
+        self.auto_resume, self.viewer = auto_resume, viewer
+        self.session = dict(session or {})
+        self._cleanup: list[Callable[[], None]] = []
+
+    def __enter__(self) -> Cell:
+        import dataclasses
+
+        from coboguider.io.haptic import RecyGlide
+        from coboguider.io.mocap import MocapReceiver
+        from coboguider.io.recording import Recorder
+        from coboguider.io.robot_process import RobotLinkProcess
+
+        config = self.config
+        # Hand the GIL over every 0.2 ms instead of Python's 5 ms, so the monitor loop never
+        # waits long behind the recorder or the drivers' threads (measured: p99 latency halves).
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self._cleanup.append(lambda: sys.setswitchinterval(self._switch_interval))
+        # Real-time scheduling before any thread or child starts, so that they inherit it.
+        scheduling = contextlib.ExitStack()
+        scheduling.enter_context(realtime(config.live.rt_priority))
+        self._cleanup.append(scheduling.close)
+        try:
+            if self.robot is None:
+                self.robot = RobotLinkProcess(check_robot(config, self.drives_robot))
+                if not self.robot.connect():
+                    raise DeviceError(f"could not connect to the robot controller at {config.robot.host}")
+            self._cleanup.insert(0, self.robot.close)  # disconnect before anything else goes
+            self.haptic = RecyGlide(config.haptic.port, config.haptic.baudrate)
+            self._cleanup.insert(0, self.haptic.close)
+            self.reactions = RobotReactions(self.robot, config, auto_resume=self.auto_resume, folder=self.folder)
+            self._cleanup.insert(0, self.reactions.close)
+            self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
+            self._cleanup.insert(0, self.receiver.stop)
+            session = {"config": dataclasses.asdict(config), "tcp_only": config.robot.tcp_only,
+                       "mocap_authentication": self.receiver.authentication,
+                       "started_unix_s": time.time(), **self.session}
+            polling = config.live.busy_poll  # a polling loop writes the recording in its idle polls
+            self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
+                                     list(config.robot.monitored_links), session, thread=not polling)
+            self._cleanup.insert(0, self.recorder.close)
+            self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, sinks=[self.recorder],
+                                 viewer=self.viewer, mocap=self.receiver, robot=self.robot,
+                                 busy_poll=polling,
+                                 on_idle=functools.partial(self.recorder.drain, IDLE_ROWS) if polling else None)
+            self._cleanup.insert(0, self.loop.close)
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def run(self, duration_s: float | None = None) -> LoopStats:
+        """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`; the
+        process's threads on ``config.live.cpus`` meanwhile (child processes started before,
+        like the robot link's, stay where they were), log lines written by a thread of their own."""
+        with on_cpus(self.config.live.cpus), logging_off_the_loop():
+            return self.loop.run(duration_s)
+
+    def stop(self) -> None:
+        self.loop.stop()
+
+    def add_cleanup(self, step: Callable[[], None]) -> None:
+        """Run ``step`` first at teardown (for things started on top of the cell)."""
+        self._cleanup.insert(0, step)
+
+    def __exit__(self, *exc) -> None:
+        for step in self._cleanup:
+            try:
+                step()
+            except Exception as error:  # teardown must go on whatever one part does
+                log.error("cell teardown: %s", error)
+        self._cleanup.clear()

@@ -1,0 +1,46 @@
+"""What the monitor loop hands its results to: small protocols a sink implements.
+
+The loop calls every sink on its own thread, so a sink returns at once (a slow sink hands the
+work to a thread of its own, as the recorder and the robot reactions do).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Protocol
+
+import numpy as np
+
+from coboguider.haptics import HapticCue
+from coboguider.state import Assessment, BodyState, RobotState
+
+
+class HapticSink(Protocol):
+    """The bracelet as the loop sees it (:class:`~coboguider.io.haptic.RecyGlide`)."""
+
+    @property
+    def healthy(self) -> bool:
+        """Whether the bracelet confirms the cues it gets."""
+        ...
+
+    def send(self, cue: HapticCue, origin_s: float | None = None) -> bool:
+        """Render ``cue`` (``origin_s``: when the sample that caused it arrived, monotonic s);
+        whether it was written now. Never blocks the loop."""
+        ...
+
+
+class ViewerSink(Protocol):
+    """A view of the cell (:class:`~coboguider.viewer.live.LiveViewer`): newest wins, never blocks."""
+
+    def publish(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray], assessment: Assessment) -> None: ...
+
+
+class SampleSink(Protocol):
+    """What the loop tells a sink: every robot and body sample it takes, and every assessment.
+    Called on the loop's thread after the cue is written: a sink stores or hands over, never waits."""
+
+    def put_robot(self, state: RobotState) -> None: ...
+
+    def put_body(self, state: BodyState) -> None: ...
+
+    def put_assessment(self, assessment: Assessment) -> None: ...

@@ -2,7 +2,8 @@
 
 - :mod:`.loop`: :class:`LiveLoop`, the monitor loop (one ``select()`` on its sources, the
   monitor step, the sinks), and its statistics;
-- :mod:`.sinks`: the protocols a sink implements (haptic, viewer, samples);
+- :mod:`.sources`, :mod:`.sinks`: the protocols a source and a sink implement (robot, mocap;
+  haptic, reactions, viewer, samples);
 - :mod:`.reaction_policy`: what the robot does about the level (a pure function);
 - :mod:`.reactions`: :class:`RobotReactions`, the sink that carries the policy out;
 - :mod:`.scheduling`: the loop's CPUs and its log lines off its thread;
@@ -12,7 +13,8 @@
 from coboguider.live.cell import Cell, RobotRefused, check_robot, link_config
 from coboguider.live.loop import LevelChange, LiveLoop, LoopStats, latency_summary
 from coboguider.live.reactions import RobotReactions
-from coboguider.live.sinks import HapticSink, SampleSink, ViewerSink
+from coboguider.live.sinks import HapticSink, ReactionSink, SampleSink, ViewerSink
+from coboguider.live.sources import MocapSource, RobotSource
 
 __all__ = [
     "Cell",
@@ -20,8 +22,11 @@ __all__ = [
     "LevelChange",
     "LiveLoop",
     "LoopStats",
+    "MocapSource",
+    "ReactionSink",
     "RobotReactions",
     "RobotRefused",
+    "RobotSource",
     "SampleSink",
     "ViewerSink",
     "check_robot",

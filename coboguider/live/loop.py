@@ -44,8 +44,8 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.haptics import cue_for
-from coboguider.live.reactions import RobotReactions
-from coboguider.live.sinks import HapticSink, SampleSink, ViewerSink
+from coboguider.live.sinks import HapticSink, ReactionSink, SampleSink, ViewerSink
+from coboguider.live.sources import MocapSource, RobotSource
 from coboguider.monitor import Monitor
 from coboguider.reasons import reason_key
 from coboguider.state import Assessment, BodyState, Level, RobotState
@@ -126,9 +126,10 @@ class LiveLoop:
     """
 
     def __init__(self, config: CellConfig, *, haptic: HapticSink | None = None,
-                 reactions: RobotReactions | None = None, sinks: Sequence[SampleSink] = (),
+                 reactions: ReactionSink | None = None, sinks: Sequence[SampleSink] = (),
                  viewer: ViewerSink | None = None, tick_s: float = 0.005, busy_poll: bool = False,
-                 on_idle: Callable[[], None] | None = None, keep_latencies: int = 200_000, mocap=None, robot=None):
+                 on_idle: Callable[[], None] | None = None, keep_latencies: int = 200_000,
+                 mocap: MocapSource | None = None, robot: RobotSource | None = None):
         self.config = config
         self.monitor = Monitor(config)
         self.haptic, self.reactions, self.viewer = haptic, reactions, viewer

@@ -12,7 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from coboguider.haptics import HapticCue
-from coboguider.state import Assessment, BodyState, RobotState
+from coboguider.state import Assessment, BodyState, Level, RobotState
 
 
 class HapticSink(Protocol):
@@ -44,3 +44,12 @@ class SampleSink(Protocol):
     def put_body(self, state: BodyState) -> None: ...
 
     def put_assessment(self, assessment: Assessment) -> None: ...
+
+
+class ReactionSink(Protocol):
+    """The robot's reactions to the level (:class:`~coboguider.live.reactions.RobotReactions`)."""
+
+    def update(self, level: Level, bracelet_ok: bool, robot: RobotState | None = None, t: float | None = None) -> None:
+        """The newest level, whether the bracelet confirms its cues, the newest robot sample and
+        the step's time (s); returns at once (the commands run on the sink's own thread)."""
+        ...

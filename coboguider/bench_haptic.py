@@ -28,7 +28,7 @@ from coboguider.haptics import HapticCue
 from coboguider.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
 from coboguider.emulators.recyglide import PtyBracelet, RecyGlideEmulator
 from coboguider.io.haptic import RecyGlide
-from coboguider.io.haptic_protocol import encode_frame
+from coboguider.io.haptic.protocol import encode_frame
 
 IDLE_WATCHDOG_S = 60.0
 

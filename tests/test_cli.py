@@ -124,7 +124,7 @@ def test_every_user_facing_error_has_the_one_base():
     from coboguider.config import ConfigError
     from coboguider.errors import CoboGuiderError, DeviceError, UsageError
     from coboguider.emulators.recyglide import CommandError
-    from coboguider.io.haptic_protocol import FrameError
+    from coboguider.io.haptic.protocol import FrameError
     from coboguider.io.traces import TraceError
     from coboguider.live import RobotRefused
     from coboguider.study import StudyError

@@ -58,7 +58,7 @@ from coboguider.config import (
 from coboguider.field import IsoSeparation
 from coboguider.emulators.recyglide import CommandError, parse_command
 from coboguider.io.haptic import RecyGlide
-from coboguider.io.haptic_protocol import MAX_FRAME_BYTES, FrameError, checksum, decode_frame, encode_frame
+from coboguider.io.haptic.protocol import MAX_FRAME_BYTES, FrameError, checksum, decode_frame, encode_frame
 from coboguider.io.mocap import (
     BINARY_SIZE,
     BINARY_SIZE_WITH_VELOCITY,

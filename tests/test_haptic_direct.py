@@ -17,7 +17,7 @@ import pytest
 
 from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
 from coboguider.io.haptic import RecyGlide
-from coboguider.io.haptic_protocol import decode_frame
+from coboguider.io.haptic.protocol import decode_frame
 from support import raw_pty, wait_for
 
 

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import IO
 
 from coboguider.errors import CoboGuiderError
-from coboguider.io.haptic_protocol import MAX_FRAME_BYTES, FrameError, decode_frame, encode_frame, format_unit
+from coboguider.io.haptic.protocol import MAX_FRAME_BYTES, FrameError, decode_frame, encode_frame, format_unit
 
 logger = logging.getLogger(__name__)
 
@@ -323,7 +323,7 @@ class RecyGlideEmulator(PtyBracelet):
     def _handle(self, line: bytes) -> bool:
         """Answer one line; True if it was a valid command (feeds the watchdog)."""
         now = time.monotonic()
-        command = None
+        command: Command | None = None
         try:
             command = parse_command(decode_frame(line))
         except FrameError as exc:

@@ -3,7 +3,7 @@ the seam for other bracelets (:class:`HapticCommandSet`).
 
 The protocol (``docs/haptic-protocol.md``) is CoboGuider's own: every frame is one ASCII line
 ``$<body>*<HH>\\n`` where ``HH`` is the XOR of the body's bytes in upper-case hex. The driver
-(:class:`coboguider.io.haptic.RecyGlide`) talks to the device only through a
+(:class:`coboguider.io.haptic.driver.RecyGlide`) talks to the device only through a
 :class:`HapticCommandSet`; :data:`COBOGUIDER_COMMANDS` is this protocol's. A bracelet with another
 fixed command set is one new module implementing the same class (``docs/adding-a-device.md``).
 """
@@ -173,7 +173,7 @@ class CoboGuiderCommands:
 
     max_line_bytes = MAX_FRAME_BYTES
     seq_modulo = SEQ_MODULO
-    heartbeat = ("H",)
+    heartbeat: tuple[str, ...] = ("H",)
 
     def commands_for(self, cue: HapticCue) -> tuple[str, ...]:
         return commands_for(cue)

@@ -1,9 +1,6 @@
 """Haptic bracelet driver over serial (Bluetooth SPP or USB) with pyserial.
 
-Wire protocol: CoboGuider's own haptic protocol, ``docs/haptic-protocol.md`` (spoken by the
-bracelet firmware in ``firmware/bracelet`` and by the emulator; the RecyGlide of the paper, after
-which the driver class is named, does not publish its firmware command set). Every frame is one ASCII line
-``$<body>*<HH>\\n`` where ``HH`` is the XOR of the body's bytes in upper-case hex.
+The wire protocol is :mod:`coboguider.io.haptic.protocol`.
 
 The driver never blocks its caller: :meth:`RecyGlide.send` writes a cue that is
 due straight to the port with one non-blocking write (no thread hand-over between
@@ -22,83 +19,15 @@ import os
 import select
 import threading
 import time
-from collections import deque
 from contextlib import contextmanager
-from dataclasses import dataclass
 
-import numpy as np
 import serial
 
 from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
-from coboguider.io.haptic_protocol import COBOGUIDER_COMMANDS, HapticCommandSet
+from coboguider.io.haptic.protocol import COBOGUIDER_COMMANDS, HapticCommandSet
+from coboguider.io.haptic.stats import DriverRecord, RecyGlideStats
 
 logger = logging.getLogger(__name__)
-
-@dataclass(frozen=True)
-class LatencyStats:
-    """Summary of latency samples, s."""
-
-    n: int
-    median_s: float
-    p99_s: float
-    max_s: float
-
-    @staticmethod
-    def of(samples) -> LatencyStats:
-        values = np.asarray(list(samples), dtype=float)
-        if values.size == 0:
-            return LatencyStats(0, float("nan"), float("nan"), float("nan"))
-        return LatencyStats(
-            int(values.size),
-            float(np.median(values)),
-            float(np.percentile(values, 99)),
-            float(values.max()),
-        )
-
-
-@dataclass(frozen=True)
-class RecyGlideStats:
-    """Counters and latencies of a :class:`RecyGlide` driver.
-
-    Attributes:
-        cues_sent: calls to ``send``.
-        cues_superseded: cues replaced by a newer one before being written.
-        cues_unchanged: cues due but equal on the wire to the last one (not written again).
-        cues_written: cues written to the port.
-        frames_written: all frames written (cues, heartbeats, re-sends).
-        partial_writes: writes the kernel took only part of (the rest went first next time).
-        ok_replies, err_replies, bad_replies: replies received (bad: not a valid frame).
-        timeouts: frames with no reply within ``reply_timeout_s``.
-        resends: times the current cue was written again (reconnect, device state differs).
-        device_watchdog_events: ``EVT WATCHDOG`` lines from the device.
-        connects: successful port opens; ``port_losses``: lost ports.
-        write_latency: ``send()`` -> the cue's last byte written to the port, s.
-        origin_latency: the ``origin_s`` given to ``send()`` (e.g. a mocap datagram's arrival)
-            -> bytes written, s, for every written cue.
-        onset_latency: the same for cues that change the device mode (off / cue / STOP):
-            these are written at once, never held back by ``min_interval_s``.
-        round_trip: frame written -> its reply read, s.
-    """
-
-    cues_sent: int
-    cues_superseded: int
-    cues_unchanged: int
-    cues_written: int
-    frames_written: int
-    partial_writes: int
-    ok_replies: int
-    err_replies: int
-    bad_replies: int
-    timeouts: int
-    resends: int
-    device_watchdog_events: int
-    connects: int
-    port_losses: int
-    write_latency: LatencyStats
-    origin_latency: LatencyStats
-    onset_latency: LatencyStats
-    round_trip: LatencyStats
-
 
 class RecyGlide:
     """Non-blocking RecyGlide driver; the port is opened in the background.
@@ -169,17 +98,7 @@ class RecyGlide:
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
-        self._counts = dict.fromkeys(
-            (
-                "cues_sent cues_superseded cues_unchanged cues_written frames_written partial_writes ok_replies "
-                "err_replies bad_replies timeouts resends device_watchdog_events connects port_losses"
-            ).split(),
-            0,
-        )
-        self._write_latency: deque[float] = deque(maxlen=samples)
-        self._origin_latency: deque[float] = deque(maxlen=samples)
-        self._onset_latency: deque[float] = deque(maxlen=samples)
-        self._round_trip: deque[float] = deque(maxlen=samples)
+        self._record = DriverRecord(samples)
         # Wire state: under self._lock (the caller's thread and the port thread both write).
         self._pending: tuple[tuple[str, ...], float, float] | None = None
         """Newest cue not yet written: its commands, send() time, origin time (s)."""
@@ -225,15 +144,15 @@ class RecyGlide:
             cue = CUE_STOP
         commands = self.command_set.commands_for(cue)
         with self._wire():
-            self._counts["cues_sent"] += 1
+            self._record.counts["cues_sent"] += 1
             superseding = self._pending is not None
             if superseding:
-                self._counts["cues_superseded"] += 1
+                self._record.counts["cues_superseded"] += 1
             self._pending = (commands, now, now if origin_s is None else origin_s)
-            written = self._counts["cues_written"]
+            written = self._record.counts["cues_written"]
             if self._fd is not None and not self._stop.is_set():
                 self._write_due(now)
-            written = self._counts["cues_written"] > written and not self._unsent
+            written = self._record.counts["cues_written"] > written and not self._unsent
             held_back = self._pending is not None and not superseding
         if held_back:  # the port thread writes it if no send() does (hold_grace_s after it is due)
             self._wake()
@@ -261,18 +180,8 @@ class RecyGlide:
     def stats(self) -> RecyGlideStats:
         """A snapshot of counters and latency statistics."""
         with self._lock:
-            counts = dict(self._counts)
-            write_latency = list(self._write_latency)
-            origin_latency = list(self._origin_latency)
-            onset_latency = list(self._onset_latency)
-            round_trip = list(self._round_trip)
-        return RecyGlideStats(
-            **counts,
-            write_latency=LatencyStats.of(write_latency),
-            origin_latency=LatencyStats.of(origin_latency),
-            onset_latency=LatencyStats.of(onset_latency),
-            round_trip=LatencyStats.of(round_trip),
-        )
+            record = self._record.copy()
+        return record.stats()
 
     def close(self) -> None:
         """Turn the bracelet off (best effort), close the port and stop the thread. Idempotent."""
@@ -323,19 +232,19 @@ class RecyGlide:
         if self._fd is None or (self._unsent and not self._flush()):
             return
         pending = self._pending
-        mode = None if pending is None else self.command_set.mode(pending[0])
+        mode = self._written_mode if pending is None else self.command_set.mode(pending[0])
         if pending is not None and (mode != self._written_mode or now >= self._next_cue_t + grace_s):
             commands, sent_t, origin = pending
             self._pending = None
             self._commands = commands
             if commands == self._written and not self._resync:
-                self._counts["cues_unchanged"] += 1
+                self._record.counts["cues_unchanged"] += 1
             else:
-                self._counts["cues_written"] += 1
+                self._record.counts["cues_written"] += 1
                 self._write_cue((sent_t, origin, mode != self._written_mode))
             self._written_mode = mode
         elif self._resync:
-            self._counts["resends"] += 1
+            self._record.counts["resends"] += 1
             self._write_cue(None)
         if self._fd is not None and now - self._last_write_t >= self.heartbeat_s:
             self._write(self.command_set.heartbeat, None)
@@ -362,11 +271,13 @@ class RecyGlide:
         self._unsent += frames
         if cue is not None:
             self._unsent_cues.append(cue)
-        self._counts["frames_written"] += len(commands)
+        self._record.counts["frames_written"] += len(commands)
         self._flush()
 
     def _flush(self) -> bool:
         """Write the unwritten bytes without blocking; True when none are left."""
+        if self._fd is None:  # callers write only to an open port: nothing was written
+            return False
         try:
             n = os.write(self._fd, self._unsent)
         except BlockingIOError:
@@ -376,14 +287,14 @@ class RecyGlide:
             return False
         self._unsent = self._unsent[n:]
         if self._unsent:
-            self._counts["partial_writes"] += 1
+            self._record.counts["partial_writes"] += 1
             return False
         self._last_write_t = now = time.perf_counter()
         for sent_t, origin, mode_change in self._unsent_cues:
-            self._write_latency.append(now - sent_t)
-            self._origin_latency.append(now - origin)
+            self._record.write_latency.append(now - sent_t)
+            self._record.origin_latency.append(now - origin)
             if mode_change:
-                self._onset_latency.append(now - origin)
+                self._record.onset_latency.append(now - origin)
         self._unsent_cues.clear()
         return True
 
@@ -398,7 +309,7 @@ class RecyGlide:
         expired = [seq for seq, (t, _) in self._in_flight.items() if now - t > self.reply_timeout_s]
         for seq in expired:
             _, name = self._in_flight.pop(seq)
-            self._counts["timeouts"] += 1
+            self._record.counts["timeouts"] += 1
             # One warning per silence (until the next OK), the rest at debug level.
             level = logging.DEBUG if self._silent else logging.WARNING
             self._silent = True
@@ -407,22 +318,22 @@ class RecyGlide:
     def _handle_reply(self, line: bytes, now: float) -> None:
         reply = self.command_set.parse_reply(line)
         if reply.kind == "bad":
-            self._counts["bad_replies"] += 1
+            self._record.counts["bad_replies"] += 1
             self._fail(reply.text)
             return
         if reply.kind == "watchdog":
-            self._counts["device_watchdog_events"] += 1
+            self._record.counts["device_watchdog_events"] += 1
             self._fail("device watchdog fired: bracelet turned itself off; re-sending cue")
             self._resync = True
             return
         sent = self._in_flight.pop(reply.seq, None) if reply.seq is not None else None
         if sent is not None:
-            self._round_trip.append(now - sent[0])
+            self._record.round_trip.append(now - sent[0])
         if reply.kind == "err":
-            self._counts["err_replies"] += 1
+            self._record.counts["err_replies"] += 1
             self._fail(f"device answered ERR {'-' if reply.seq is None else reply.seq} {reply.text}")
             return
-        self._counts["ok_replies"] += 1
+        self._record.counts["ok_replies"] += 1
         self._last_ok_t = now
         if self._silent:
             self._notes.append((logging.INFO, "device answers again"))
@@ -451,12 +362,12 @@ class RecyGlide:
                 self._serve(port)
             except (serial.SerialException, OSError) as exc:
                 with self._wire():
-                    self._counts["port_losses"] += 1
+                    self._record.counts["port_losses"] += 1
                     self._fail(f"port lost: {exc!r}")
             except Exception as exc:  # a bug must not silently end the port thread
                 logger.exception("RecyGlide %s: port thread failed; reopening the port", self.port)
                 with self._wire():
-                    self._counts["port_losses"] += 1
+                    self._record.counts["port_losses"] += 1
                     self._fail(f"port thread failed: {exc!r}", logging.DEBUG)
                 self._stop.wait(backoff)
             finally:
@@ -477,7 +388,7 @@ class RecyGlide:
             self._unsent_cues.clear()
             self._fd = fd
             self._connected = True
-            self._counts["connects"] += 1
+            self._record.counts["connects"] += 1
             self._notes.append((logging.INFO, "port open"))
         buffer = bytearray()
         while not self._stop.is_set():
@@ -522,7 +433,7 @@ class RecyGlide:
             for line in lines:
                 self._handle_reply(line, now)
             if len(rest) >= self.command_set.max_line_bytes:
-                self._counts["bad_replies"] += 1
+                self._record.counts["bad_replies"] += 1
                 self._fail(f"reply longer than {self.command_set.max_line_bytes} bytes without newline: discarded")
                 return bytearray()
         return bytearray(rest)

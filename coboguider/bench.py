@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from coboguider.config import BodyPart, CellConfig, RobotConfig, ToolShape
 from coboguider.kinematics.distances import WholeArmQuery
+from coboguider.latency import LatencySummary
 from coboguider.monitor import Monitor
 from coboguider.state import BodyState, RobotState
 
@@ -44,7 +45,8 @@ def time_calls(name: str, call: Callable[[int], object], n: int, repeats: int = 
             t0 = clock()
             call(i)
             samples[i] = clock() - t0
-        stats = (float(np.median(samples)) / 1e3, float(np.percentile(samples, 99)) / 1e3)
+        summary = LatencySummary.of(samples * 1e-9)
+        stats = (summary.median_s * 1e6, summary.p99_s * 1e6)
         best = stats if best is None or stats[0] < best[0] else best
     return Timing(name, *best)
 
@@ -232,7 +234,6 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
     from coboguider.config import LiveConfig
     from coboguider.demo import EmulatedCell, demo_config
     from coboguider.processes import die_with_parent
-    from coboguider.live import latency_summary
 
     config = demo_config(host)
     if not signed:
@@ -259,15 +260,13 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
                 haptic, counters = cell.haptic.stats(), cell.receiver.counters()
     finally:
         os.sched_setaffinity(0, affinity)
-    us = 1e6
     return {
-        "datagram arrival -> cue written by its step": latency_summary(stats.written_latencies_s["body"]),
-        "robot sample -> cue written by its step": latency_summary(stats.written_latencies_s["robot"]),
-        "newest sample arrival -> step done (all steps)": latency_summary(stats.latencies_s),
-        "datagram sent (sender clock) -> step done": latency_summary(stats.sent_latencies_s),
-        **{name: {"n": lat.n, "median_us": lat.median_s * us, "p99_us": lat.p99_s * us}
-           for name, lat in (("newest sample -> written, every written cue", haptic.origin_latency),
-                             ("baseline: driver send() -> written", haptic.write_latency))},
+        "datagram arrival -> cue written by its step": LatencySummary.of(stats.written_latencies_s["body"]).as_us(),
+        "robot sample -> cue written by its step": LatencySummary.of(stats.written_latencies_s["robot"]).as_us(),
+        "newest sample arrival -> step done (all steps)": LatencySummary.of(stats.latencies_s).as_us(),
+        "datagram sent (sender clock) -> step done": LatencySummary.of(stats.sent_latencies_s).as_us(),
+        **{name: lat.as_us() for name, lat in (("newest sample -> written, every written cue", haptic.origin_latency),
+                                               ("baseline: driver send() -> written", haptic.write_latency))},
         "accepted": counters.get("accepted", 0), "taken": stats.body_samples, "steps": stats.steps,
         "newest_wins": stats.skipped_newest_wins, "robot_per_s": stats.robot_samples / duration_s,
         "samples": stats.body_samples + stats.robot_samples,
@@ -352,7 +351,6 @@ def _stop_run(mode: str, episodes: int, host: str, inside_s: float = 1.5, outsid
 
     from coboguider.demo import EmulatedCell, demo_config
     from coboguider.kinematics.robot_models import load_robot
-    from coboguider.live import latency_summary
 
     q0 = (-0.019, -1.351, 1.867, -2.087, -1.571, -1.589)
     base = demo_config(host)
@@ -391,9 +389,9 @@ def _stop_run(mode: str, episodes: int, host: str, inside_s: float = 1.5, outsid
             timed = [e for e in cell.reactions.episodes if e.onset_t > em.t0 + 2.5 and e.command_t is not None]
     command = [e.command_t - e.onset_t for e in timed]
     rest = [e.at_rest_t - e.onset_t for e in timed if e.at_rest_t is not None]
-    return {"command": latency_summary(command), "rest": latency_summary(rest),
+    return {"command": LatencySummary.of(command).as_us(), "rest": LatencySummary.of(rest).as_us(),
             "unconfirmed": len(timed) - len(rest), "episodes": len(timed),
-            "round_trip": latency_summary(round_trips)}
+            "round_trip": LatencySummary.of(round_trips).as_us()}
 
 
 def run_stop_bench(episodes: int = 10, host: str = "127.0.0.1") -> str:

@@ -21,14 +21,13 @@ import time
 import tty
 from pathlib import Path
 
-import numpy as np
-
 from coboguider.errors import DeviceError
 from coboguider.haptics import HapticCue
 from coboguider.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
 from coboguider.emulators.recyglide import PtyBracelet, RecyGlideEmulator
 from coboguider.io.haptic import RecyGlide
 from coboguider.io.haptic.protocol import encode_frame
+from coboguider.latency import LatencySummary
 
 IDLE_WATCHDOG_S = 60.0
 
@@ -98,12 +97,12 @@ def run_haptic_bench(n: int = 2000, rounds: int = 4) -> str:
     lines = [f"haptic device round trips over a pty ({n} requests, {rounds} alternating rounds)",
              f"{'device':22s} {'H -> reply median':>18s} {'p99':>9s} {'driver median':>14s} {'p99':>9s}"]
     for name in devices:
-        t = np.asarray(exchanges[name]) * 1e6
-        lines.append(f"{name:22s} {np.median(t):15.0f} us {np.percentile(t, 99):6.0f} us "
+        t = LatencySummary.of(exchanges[name])
+        lines.append(f"{name:22s} {t.median_s * 1e6:15.0f} us {t.p99_s * 1e6:6.0f} us "
                      f"{driver[name][0] * 1e6:11.0f} us {driver[name][1] * 1e6:6.0f} us")
-    emu, fw = (np.asarray(exchanges[name]) for name in devices)
+    emu, fw = (LatencySummary.of(exchanges[name]) for name in devices)
     (emu_med, emu_p99), (fw_med, fw_p99) = driver.values()
-    lines.append(f"ratio firmware / emulator: H -> reply median {np.median(fw) / np.median(emu):.2f}, "
-                 f"p99 {np.percentile(fw, 99) / np.percentile(emu, 99):.2f}; driver median "
+    lines.append(f"ratio firmware / emulator: H -> reply median {fw.median_s / emu.median_s:.2f}, "
+                 f"p99 {fw.p99_s / emu.p99_s:.2f}; driver median "
                  f"{fw_med / emu_med:.2f}, p99 {fw_p99 / emu_p99:.2f}")
     return "\n".join(lines)

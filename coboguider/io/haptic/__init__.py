@@ -14,10 +14,10 @@ from coboguider.io.haptic.driver import RecyGlide
 from coboguider.io.haptic.protocol import (COBOGUIDER_COMMANDS, MAX_FRAME_BYTES, SEQ_MODULO, CoboGuiderCommands,
                                            FrameError, HapticCommandSet, Reply, checksum, commands_for, decode_frame,
                                            device_mode, encode_frame, expected_state, format_unit)
-from coboguider.io.haptic.stats import LatencyStats, RecyGlideStats
+from coboguider.io.haptic.stats import RecyGlideStats
 
 __all__ = [
     "COBOGUIDER_COMMANDS", "MAX_FRAME_BYTES", "SEQ_MODULO", "CoboGuiderCommands", "FrameError", "HapticCommandSet",
-    "LatencyStats", "RecyGlide", "RecyGlideStats", "Reply", "checksum", "commands_for", "decode_frame", "device_mode",
+    "RecyGlide", "RecyGlideStats", "Reply", "checksum", "commands_for", "decode_frame", "device_mode",
     "encode_frame", "expected_state", "format_unit",
 ]

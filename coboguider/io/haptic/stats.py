@@ -6,32 +6,9 @@ Times are seconds (``time.perf_counter``).
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable
 from dataclasses import dataclass
 
-import numpy as np
-
-
-@dataclass(frozen=True)
-class LatencyStats:
-    """Summary of latency samples, s."""
-
-    n: int
-    median_s: float
-    p99_s: float
-    max_s: float
-
-    @staticmethod
-    def of(samples: Iterable[float]) -> LatencyStats:
-        values = np.asarray(list(samples), dtype=float)
-        if values.size == 0:
-            return LatencyStats(0, float("nan"), float("nan"), float("nan"))
-        return LatencyStats(
-            int(values.size),
-            float(np.median(values)),
-            float(np.percentile(values, 99)),
-            float(values.max()),
-        )
+from coboguider.latency import LatencySummary
 
 
 @dataclass(frozen=True)
@@ -72,10 +49,10 @@ class RecyGlideStats:
     device_watchdog_events: int
     connects: int
     port_losses: int
-    write_latency: LatencyStats
-    origin_latency: LatencyStats
-    onset_latency: LatencyStats
-    round_trip: LatencyStats
+    write_latency: LatencySummary
+    origin_latency: LatencySummary
+    onset_latency: LatencySummary
+    round_trip: LatencySummary
 
 
 COUNTERS = (
@@ -115,8 +92,8 @@ class DriverRecord:
         """The counters and the latency statistics of the samples kept."""
         return RecyGlideStats(
             **self.counts,
-            write_latency=LatencyStats.of(self.write_latency),
-            origin_latency=LatencyStats.of(self.origin_latency),
-            onset_latency=LatencyStats.of(self.onset_latency),
-            round_trip=LatencyStats.of(self.round_trip),
+            write_latency=LatencySummary.of(self.write_latency),
+            origin_latency=LatencySummary.of(self.origin_latency),
+            onset_latency=LatencySummary.of(self.onset_latency),
+            round_trip=LatencySummary.of(self.round_trip),
         )

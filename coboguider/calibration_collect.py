@@ -103,7 +103,7 @@ def collect(config, poses: int, timeout_s: float, collector: PoseCollector | Non
     Raises:
         RuntimeError: no robot link, or fewer than ``poses`` pairs within ``timeout_s``.
     """
-    from coboguider.io.robot import URRobot
+    from coboguider.io.robot.ur_robot import URRobot
     from coboguider.live import link_config
 
     collector = collector or PoseCollector()

@@ -50,7 +50,7 @@ ToolShapeKind = Literal["box", "cylinder", "capsule"]
 OnLost = Literal["slow", "stop"]
 """What the robot does while the bracelet is unreachable."""
 Reaction = Literal["safeguard_output", "pause", "slider", "stop_j", "speed_stop", "protective_stop", "observe"]
-"""What a STOP makes CoboGuider send to the robot (docs/cell-setup.md; ``coboguider.io.robot``)."""
+"""What a STOP makes CoboGuider send to the robot (docs/cell-setup.md; ``coboguider.io.robot.link_config``)."""
 
 
 class ConfigError(UsageError):

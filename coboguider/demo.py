@@ -38,7 +38,7 @@ from coboguider.config import CellConfig
 from coboguider.errors import DeviceError
 from coboguider.emulators.mocap_sender import MocapSender
 from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
-from coboguider.io.ur_probes import probe_rtde
+from coboguider.io.robot.probes import probe_rtde
 from coboguider.live import Cell, LiveLoop, LoopStats, ViewerSink, latency_summary
 from coboguider.processes import die_with_parent, realtime, terminate
 from coboguider.reasons import format_stop_onsets, stop_onsets

@@ -10,8 +10,10 @@ import time
 import tty
 from pathlib import Path
 
+from coboguider.io.robot.ur_protocol import DASHBOARD_PORT, RTDE_PORT, SCRIPT_PORT
+
 REPO = Path(__file__).resolve().parents[1]
-PORTS = (30004, 29999, 30003)
+PORTS = (RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT)
 """The emulated controller's ports: RTDE, dashboard, real-time interface."""
 
 EMULATOR_COMMAND_S = 10.0

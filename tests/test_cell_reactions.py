@@ -24,7 +24,7 @@ from coboguider.bench import sweep_program
 from coboguider.cli import main as cli_main
 from coboguider.config import DEFAULT_CONFIG_PATH
 from coboguider.demo import EmulatedCell, start_robot_emulator
-from coboguider.io.ur_probes import dashboard_command
+from coboguider.io.robot.probes import dashboard_command
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.live.reactions import COMMANDS_FILE
 from coboguider.state import Level
@@ -234,7 +234,7 @@ def test_ignored_stop_is_retried_then_escalated(tmp_path):
 ])
 def test_refused_start_up_says_why_in_one_line_and_sends_nothing(tmp_path, capsys, model, reaction, message):
     """A script reaction on a cell program without the URCap, a controller of another model (a
-    CB3 at 500 Hz is refused the same way: tests/test_robot_link.py)."""
+    CB3 at 500 Hz is refused the same way: tests/test_probes.py)."""
     host = "127.0.0.96"
     proc = start_robot_emulator(sweep_trajectory(tmp_path / "sweep.csv"), host, tmp_path / "emulator.log",
                                 extra=["--model", model])

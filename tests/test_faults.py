@@ -32,8 +32,8 @@ from coboguider.demo import EmulatedCell, demo_config
 from coboguider.emulators.mocap_sender import Faults, MocapSender
 from coboguider.io.mocap import MocapSample, encode_datagram
 from coboguider.io.mocap_keys import SigningKey
-from coboguider.io.robot import dashboard_command
-from coboguider.io.robot_process import RECONNECT_RETRY_S
+from coboguider.io.robot.probes import dashboard_command
+from coboguider.io.robot.link_child import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.live import LevelChange
 from coboguider.state import BodyState, Level, RobotState

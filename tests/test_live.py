@@ -25,7 +25,7 @@ from coboguider.config import CellConfig, LiveConfig
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.io.mocap import MocapSample, Reason, encode_datagram
 from coboguider.io.mocap_keys import new_key_ring
-from coboguider.io.robot import dashboard_command
+from coboguider.io.robot.probes import dashboard_command
 from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay, replay_as_recorded

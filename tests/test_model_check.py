@@ -19,7 +19,8 @@ from coboguider.kinematics.ur_models import MODELS
 from coboguider.monitor import Monitor
 from coboguider.replay import replay
 from coboguider.state import BodyState, Level, RobotState
-from test_robot_link import connected, start_emulator, stop_emulator
+from support import start_emulator, stop_emulator
+from ur_link_support import connected
 
 Q = np.array([0.3, -1.2, 1.4, -1.0, -1.5, 0.2])
 FAR = np.array([0.0, 0.0, 2.5])  # a hand far above the robot: only bad input can STOP (inputs_ok False)

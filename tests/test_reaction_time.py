@@ -22,7 +22,7 @@ import pytest
 
 from coboguider.config import load_config
 from coboguider.io.robot import URLinkConfig, URRobot
-from coboguider.io.ur_probes import probe_rtde
+from coboguider.io.robot.probes import probe_rtde
 from coboguider.experiments.reaction_time import (
     DEFAULT_CONFIG, DEMO_SEED_Q, RETRIED, TRIAL_COLUMNS, ArmKinematics, DemoHand, Protocol, Stopwatch,
     add_parser, main, read_trials, run_demo, summaries, threshold_time, write_config,
@@ -217,7 +217,7 @@ def test_cli_wiring():
 
 def test_move_j_refuses_bad_targets_without_sending(caplog):
     robot = URRobot(URLinkConfig())
-    with caplog.at_level(logging.ERROR, logger="coboguider.io.robot"):
+    with caplog.at_level(logging.ERROR, logger="coboguider.io.robot.ur_robot"):
         assert not robot.move_j([0.0, float("nan"), 0, 0, 0, 0], 0.1, 0.1)
         assert not robot.move_j([0.0] * 5, 0.1, 0.1)
         assert not robot.move_j("abc", 0.1, 0.1)

@@ -28,7 +28,7 @@ def link_config(config: CellConfig, drives_robot: bool = False):
     Raises:
         ValueError: a script reaction on a cell whose program does not embed the URCap (one line).
     """
-    from coboguider.io.robot import URLinkConfig
+    from coboguider.io.robot.link_config import URLinkConfig
 
     r = config.robot
     return URLinkConfig(host=r.host, frequency_hz=r.rtde_frequency_hz, reaction=r.reaction, escalation=r.escalation,
@@ -48,7 +48,7 @@ def check_robot(config: CellConfig, drives_robot: bool = False):
     Raises:
         RobotRefused: why not, in one line.
     """
-    from coboguider.io.ur_probes import Expected, preflight
+    from coboguider.io.robot.probes import Expected, preflight
 
     try:
         link = link_config(config, drives_robot)
@@ -89,7 +89,7 @@ class Cell:
         from coboguider.io.haptic import RecyGlide
         from coboguider.io.mocap import MocapReceiver
         from coboguider.io.recording import Recorder
-        from coboguider.io.robot_process import RobotLinkProcess
+        from coboguider.io.robot.link_process import RobotLinkProcess
 
         config = self.config
         # Hand the GIL over every 0.2 ms instead of Python's 5 ms, so the monitor loop never

@@ -3,7 +3,7 @@
 The monitor loop waits in one ``select()`` on its sources and serves them on its own thread
 (no thread hand-over between a sample and its assessment):
 
-- the robot link (:class:`~coboguider.io.robot_process.RobotLinkProcess`: ur_rtde in a child
+- the robot link (:class:`~coboguider.io.robot.link_process.RobotLinkProcess`: ur_rtde in a child
   process, which reconnects a lost link): every sample since the last step (``take_all``);
 - the mocap socket (:class:`~coboguider.io.mocap.MocapReceiver`): every datagram waiting;
 - a queue for anything else (:meth:`LiveLoop.put`, thread safe).
@@ -121,7 +121,7 @@ class LiveLoop:
             thread hand-over (the GIL hand-overs of a receiver thread at 2 kHz cost the loop
             more than the monitor step itself). Without it, body samples come through :meth:`put`.
         robot: a robot link with ``fileno()`` (readable while samples wait) and ``take_all()``
-            (:class:`~coboguider.io.robot_process.RobotLinkProcess`), served the same way.
+            (:class:`~coboguider.io.robot.link_process.RobotLinkProcess`), served the same way.
             Without it, robot samples come through :meth:`put`.
     """
 

@@ -29,7 +29,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from coboguider.config import CellConfig
-from coboguider.io.robot import MIN_SPEED_FRACTION
+from coboguider.io.robot.link_config import MIN_SPEED_FRACTION
 from coboguider.state import Level
 
 

@@ -71,8 +71,8 @@ class RobotReactions:
 
     Args:
         robot: a connected robot link (``stop(mode)``, ``release(mode)``, ``set_speed_fraction``,
-            ``status()``): :class:`~coboguider.io.robot_process.RobotLinkProcess` or
-            :class:`~coboguider.io.robot.URRobot`.
+            ``status()``): :class:`~coboguider.io.robot.link_process.RobotLinkProcess` or
+            :class:`~coboguider.io.robot.ur_robot.URRobot`.
         config: the cell configuration.
         auto_resume: release pauses and protective stops when the level leaves STOP.
         folder: recording folder for ``robot_commands.csv`` (None: log only).

@@ -57,10 +57,11 @@ import logging
 
 import numpy as np
 
-from coboguider.emulators.ur_controller.controller import RUNTIME_PLAYING, RUNTIME_STOPPED, Controller, Program
+from coboguider.emulators.ur_controller.controller import Controller, Program
 from coboguider.emulators.ur_controller.kinematics import (
     UR10_SPEED_LIMITS_RAD_S, JointTrajectory, calibrated_dh, default_trajectory, load_trajectory_csv)
 from coboguider.emulators.ur_controller.servers import Emulator
+from coboguider.io.robot.ur_protocol import RUNTIME_PLAYING, RUNTIME_STOPPED
 from coboguider.kinematics.ur_models import MODELS, UR10E, ur_model
 
 __all__ = ["Controller", "Emulator", "JointTrajectory", "UR10_SPEED_LIMITS_RAD_S", "default_trajectory",

@@ -17,7 +17,8 @@ Safety: a safeguard-stop safety input wired to a standard digital output (``safe
 is active low, as UR's safety inputs are (an open circuit stops the robot): while that output is
 low the safety status is SAFEGUARD_STOP; with automatic reset (the default safety
 configuration) the program continues where it was once the output is high again. Codes are
-UR's (RTDE guide: ``safety_mode``/``safety_status``, ``safety_status_bits``, ``runtime_state``).
+UR's (RTDE guide: ``safety_mode``/``safety_status``, ``safety_status_bits``, ``runtime_state``), from
+:mod:`coboguider.io.robot.ur_protocol`.
 """
 
 from __future__ import annotations
@@ -32,19 +33,13 @@ import numpy as np
 from coboguider.emulators.ur_controller.kinematics import (
     UR10_SPEED_LIMITS_RAD_S, JointTrajectory, calibrated_dh, tcp_pose, trapezoid, trapezoid_position)
 from coboguider.emulators.ur_controller.wire import OUTPUT_TYPES
+from coboguider.io.robot.ur_protocol import (
+    ROBOT_MODE_IDLE, ROBOT_MODE_RUNNING, RUNTIME_PAUSED, RUNTIME_PAUSING, RUNTIME_PLAYING, RUNTIME_STOPPED,
+    RUNTIME_STOPPING, SAFETY_BIT_NORMAL, SAFETY_BIT_PROTECTIVE, SAFETY_BIT_SAFEGUARD, SAFETY_BIT_STOPPED,
+    SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, SAFETY_SAFEGUARD_STOP)
 from coboguider.kinematics.ur_models import DH, UR10E
 
 log = logging.getLogger(__name__)
-
-ROBOT_MODE_POWER_OFF, ROBOT_MODE_IDLE, ROBOT_MODE_RUNNING = 3, 5, 7
-SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, SAFETY_SAFEGUARD_STOP = 1, 3, 5
-SAFETY_NAMES = {SAFETY_NORMAL: "NORMAL", SAFETY_PROTECTIVE_STOP: "PROTECTIVE_STOP",
-                SAFETY_SAFEGUARD_STOP: "SAFEGUARD_STOP"}
-RUNTIME_STOPPING, RUNTIME_STOPPED, RUNTIME_PLAYING, RUNTIME_PAUSING, RUNTIME_PAUSED = 0, 1, 2, 3, 4
-"""RTDE ``runtime_state`` codes (RTDE guide)."""
-SAFETY_BIT_NORMAL, SAFETY_BIT_PROTECTIVE, SAFETY_BIT_SAFEGUARD, SAFETY_BIT_STOPPED = 0, 2, 4, 10
-"""Bits of RTDE ``safety_status_bits``: normal mode, protective stopped, safeguard stopped,
-stopped due to safety."""
 
 SAFETY_STOP_DECEL_RAD_S2 = 8.0
 """Deceleration of the leading joint in a safety stop (protective or safeguard), rad/s^2."""
@@ -68,12 +63,13 @@ class Program:
 @dataclass
 class Motion:
     """Current motion. ``kind``: program (follow the loaded program), movej, speedj, servoj,
-    stop (decelerate each joint), hold."""
+    stop (decelerate each joint), hold. ``target``: joint targets (movej, servoj: rad) or speeds
+    (speedj: rad/s), ``start_q``: where a movej started (rad); zeros for the other kinds."""
 
     kind: str = "program"
     decel_rad_s2: float = 0.0
-    target: np.ndarray | None = None
-    start_q: np.ndarray | None = None
+    target: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    start_q: np.ndarray = field(default_factory=lambda: np.zeros(6))
     profile: tuple[float, float, float] = (0.0, 0.0, 0.0)
     distance: float = 0.0
     elapsed_s: float = 0.0

@@ -6,14 +6,16 @@ Universal Robots Client Library checks them (``dashboard_client_implementation_g
 failures ``Failed to execute: <command>``, ``programState`` -> ``(STOPPED|PLAYING|PAUSED) <program>``,
 ``unlock protective stop`` -> ``Protective stop releasing``, ``get robot model`` -> ``UR...``).
 ``get robot model`` names the model without its series (``UR10`` for a UR10 and a UR10e alike):
-the series follows from ``PolyscopeVersion`` (3.x CB-Series, 5.x e-Series).
+the series follows from ``PolyscopeVersion`` (3.x CB-Series, 5.x e-Series). The success replies
+CoboGuider's link checks for are :data:`coboguider.io.robot.ur_protocol.DASHBOARD_DONE`.
 """
 
 from __future__ import annotations
 
-from coboguider.emulators.ur_controller.controller import (
-    ROBOT_MODE_IDLE, ROBOT_MODE_POWER_OFF, ROBOT_MODE_RUNNING, RUNTIME_PAUSED, RUNTIME_PAUSING, RUNTIME_PLAYING,
-    SAFETY_NAMES, SAFETY_PROTECTIVE_STOP, Controller)
+from coboguider.emulators.ur_controller.controller import Controller
+from coboguider.io.robot.ur_protocol import (
+    DASHBOARD_DONE, PROGRAM_STATE_PAUSED, ROBOT_MODE_IDLE, ROBOT_MODE_NAMES, ROBOT_MODE_POWER_OFF,
+    ROBOT_MODE_RUNNING, RUNTIME_PAUSED, RUNTIME_PAUSING, RUNTIME_PLAYING, SAFETY_NAMES, SAFETY_PROTECTIVE_STOP)
 
 POLYSCOPE_VERSIONS = {3: "URSoftware 3.15.7.106331 (Nov 27 2021)", 5: "URSoftware 5.11.1.108318 (Mar 22 2021)"}
 CONTROLLER_VERSIONS = {3: (3, 15, 7, 106331), 5: (5, 11, 1, 108318)}
@@ -27,7 +29,7 @@ STATE_CHANGING = ("play", "pause", "stop", "unlock protective stop", "power on",
 def program_state_name(code: int) -> str:
     """``programState`` word of a ``runtime_state`` code (pausing counts as PAUSED, stopping as STOPPED)."""
     if code in (RUNTIME_PAUSED, RUNTIME_PAUSING):
-        return "PAUSED"
+        return PROGRAM_STATE_PAUSED
     return "PLAYING" if code == RUNTIME_PLAYING else "STOPPED"
 
 
@@ -47,8 +49,7 @@ def dashboard_reply(c: Controller, line: str, controller_major: int) -> str:
     if cmd == "is in remote control":
         return "true"
     if cmd == "robotmode":
-        return "Robotmode: " + {ROBOT_MODE_POWER_OFF: "POWER_OFF", ROBOT_MODE_IDLE: "IDLE",
-                                ROBOT_MODE_RUNNING: "RUNNING"}[c.robot_mode]
+        return "Robotmode: " + ROBOT_MODE_NAMES[c.robot_mode]
     if cmd == "safetystatus":
         return "Safetystatus: " + SAFETY_NAMES[c.safety_mode]
     if cmd == "safetymode":
@@ -66,18 +67,18 @@ def dashboard_reply(c: Controller, line: str, controller_major: int) -> str:
         return "Brake releasing"
     if cmd == "unlock protective stop":
         if c.safety_mode == SAFETY_PROTECTIVE_STOP and c.unlock_protective_stop():
-            return "Protective stop releasing"
+            return DASHBOARD_DONE[cmd]
         return ("Cannot unlock protective stop until 5s after occurrence. "
                 "Always inspect cause of protective stop before unlocking")
     if cmd == "close safety popup":
         return "closing safety popup"
     if cmd == "play":
-        return "Starting program" if c.play() else "Failed to execute: play"
+        return DASHBOARD_DONE[cmd] if c.play() else "Failed to execute: play"
     if cmd == "pause":
-        return "Pausing program" if c.pause() else "Failed to execute: pause"
+        return DASHBOARD_DONE[cmd] if c.pause() else "Failed to execute: pause"
     if cmd == "stop":  # answered "Stopped" with nothing running too: ur_rtde sends it before its upload
         c.stop_program()
-        return "Stopped"
+        return DASHBOARD_DONE[cmd]
     if cmd == "running":
         return f"Program running: {str(c.runtime_state == RUNTIME_PLAYING).lower()}"
     if cmd == "programstate":

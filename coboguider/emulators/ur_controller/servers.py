@@ -17,15 +17,12 @@ import time
 from coboguider.emulators.ur_controller.controller import Controller
 from coboguider.emulators.ur_controller.dashboard import CONTROLLER_VERSIONS, WELCOME, dashboard_reply
 from coboguider.emulators.ur_controller.script import RtdeControlScript
-from coboguider.emulators.ur_controller.wire import (
-    DASHBOARD_PORT, INPUT_TYPES, MSG_CONTROL_VERSION, MSG_DATA, MSG_PAUSE, MSG_PROTOCOL_VERSION,
-    MSG_SETUP_INPUTS, MSG_SETUP_OUTPUTS, MSG_START, OUTPUT_TYPES, RTDE_PORT, SCRIPT_PORT, pack_message,
-    recipe_format)
+from coboguider.emulators.ur_controller.wire import INPUT_TYPES, OUTPUT_TYPES, recipe_format
+from coboguider.io.robot.ur_protocol import (
+    DASHBOARD_PORT, HEADER, MAX_RTDE_HZ, MSG_CONTROL_VERSION, MSG_DATA, MSG_PAUSE, MSG_PROTOCOL_VERSION,
+    MSG_SETUP_INPUTS, MSG_SETUP_OUTPUTS, MSG_START, RTDE_PORT, SCRIPT_PORT, pack_message)
 
 log = logging.getLogger(__name__)
-
-MAX_RTDE_HZ = {3: 125.0, 5: 500.0}
-"""Highest RTDE output frequency of each controller generation, Hz (RTDE guide)."""
 
 
 def _listen(host: str, port: int) -> socket.socket:
@@ -77,8 +74,8 @@ class RTDEConnection:
     def _serve(self) -> None:
         try:
             while not self.closed:
-                size, msg_type = struct.unpack(">HB", _recv_exact(self.sock, 3))
-                self._handle(msg_type, _recv_exact(self.sock, size - 3))
+                size, msg_type = HEADER.unpack(_recv_exact(self.sock, HEADER.size))
+                self._handle(msg_type, _recv_exact(self.sock, size - HEADER.size))
         except (ConnectionError, OSError, struct.error) as exc:
             log.info("RTDE connection ended: %s", exc)
         finally:

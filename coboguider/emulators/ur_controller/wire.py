@@ -1,16 +1,13 @@
-"""RTDE wire format of the emulated controller: field types (UR's RTDE guide) and packages.
+"""RTDE field types of the emulated controller (UR's RTDE guide) and recipe formats.
 
 Types follow UR's "Real-Time Data Exchange (RTDE) Guide" field tables; ur_rtde unpacks by
-its own name -> type table, so a wrong type here garbles the client's values.
+its own name -> type table, so a wrong type here garbles the client's values. The ports,
+package header and package types are :mod:`coboguider.io.robot.ur_protocol`'s.
 """
 
 from __future__ import annotations
 
 import struct
-
-RTDE_PORT = 30004
-DASHBOARD_PORT = 29999
-SCRIPT_PORT = 30003
 
 STRUCT_OF_TYPE = {
     "BOOL": "?", "UINT8": "B", "UINT32": "I", "UINT64": "Q", "INT32": "i", "DOUBLE": "d",
@@ -63,15 +60,6 @@ INPUT_TYPES: dict[str, str] = {
     "external_force_torque": "VECTOR6D",
 }
 INPUT_TYPES.update(_register_types("input"))
-
-MSG_PROTOCOL_VERSION, MSG_CONTROL_VERSION = ord("V"), ord("v")
-MSG_SETUP_OUTPUTS, MSG_SETUP_INPUTS = ord("O"), ord("I")
-MSG_START, MSG_PAUSE, MSG_DATA = ord("S"), ord("P"), ord("U")
-
-
-def pack_message(msg_type: int, payload: bytes = b"") -> bytes:
-    """RTDE package: big-endian uint16 size (header included), uint8 type, payload."""
-    return struct.pack(">HB", len(payload) + 3, msg_type) + payload
 
 
 def recipe_format(types: list[str]) -> struct.Struct:

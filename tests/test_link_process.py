@@ -1,4 +1,5 @@
-"""RobotLinkProcess (ur_rtde in a child process) against the UR controller emulator (a subprocess).
+"""RobotLinkProcess (coboguider.io.robot.link_process: ur_rtde in a child process) against the UR
+controller emulator (a subprocess).
 
 Each emulator runs on its own loopback address 127.0.0.51-.57. Measured numbers are printed
 (run with ``-s``): latency child -> parent, CPU, and the point of the module: the largest gap of
@@ -23,9 +24,9 @@ import numpy as np
 import pytest
 
 from coboguider.io.robot import RobotStatus, URLinkConfig, URRobot
-from coboguider.io.robot_process import RobotLinkProcess
+from coboguider.io.robot.link_process import RobotLinkProcess
 from support import speed_fraction
-from test_robot_link import (BLOCK_S, RAMP_RAD_S, dashboard, fault_emulator, idle_emulator,  # noqa: F401
+from ur_link_support import (BLOCK_S, RAMP_RAD_S, dashboard, fault_emulator, idle_emulator,  # noqa: F401
                              ramp_emulator_on, trajectory_q, wait_for)
 
 
@@ -38,7 +39,7 @@ def no_child_left():
 
 @pytest.fixture(scope="module")
 def ramp_emulator(tmp_path_factory):
-    """Emulator playing the ramp test trajectory of test_robot_link, on 127.0.0.51."""
+    """Emulator playing the ramp test trajectory of ur_link_support, on 127.0.0.51."""
     yield from ramp_emulator_on(tmp_path_factory, "127.0.0.51")
 
 
@@ -303,7 +304,7 @@ def test_close_leaves_no_process_and_commands_fail_fast(ramp_emulator, caplog):
     link = RobotLinkProcess(URLinkConfig(host=ramp_emulator, reaction="slider"))
     assert link.connect()
     pid = link.stats().child_pid
-    with caplog.at_level(logging.INFO, logger="coboguider.io.robot_process"):
+    with caplog.at_level(logging.INFO, logger="coboguider.io.robot.link_process"):
         t0 = time.monotonic()
         link.close()
         close_s = time.monotonic() - t0
@@ -335,7 +336,7 @@ PARENT_SCRIPT = """
 import sys, time
 sys.path.insert(0, sys.argv[2])
 from coboguider.io.robot import URLinkConfig
-from coboguider.io.robot_process import RobotLinkProcess
+from coboguider.io.robot.link_process import RobotLinkProcess
 if __name__ == "__main__":
     link = RobotLinkProcess(URLinkConfig(host=sys.argv[1], reaction="observe"))
     print(link.connect(), link.stats().child_pid, flush=True)

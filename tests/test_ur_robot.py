@@ -1,4 +1,5 @@
-"""URRobot with the real ur_rtde client against the UR controller emulator (a subprocess).
+"""URRobot (coboguider.io.robot.ur_robot) with the real ur_rtde client against the UR controller
+emulator (a subprocess): streaming, the reactions, the faults.
 
 Each emulator runs on its own loopback address (ports 30004/29999/30003 are fixed).
 Measured numbers are printed (run with ``-s`` to see them).
@@ -8,9 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
-import re
 import socket
-import struct
 import threading
 import time
 
@@ -18,127 +17,14 @@ import numpy as np
 import pytest
 
 from coboguider.io.robot import URLinkConfig, URRobot
-from coboguider.io.ur_probes import Expected, preflight, read_package
 from support import PORTS, speed_fraction, start_emulator, stop_emulator
+from ur_link_support import (  # noqa: F401 - the fixtures, found by name
+    BLOCK_S, RAMP_RAD_S, collect, commands_received, connected, controller_steps, dashboard, emulator,
+    fault_emulator, idle_emulator, moving, program_counter, ramp_emulator, still, trajectory_q, trajectory_qd,
+    wait_for)
 
 
-RAMP_RAD_S = 0.02
-"""The test trajectory's q0 grows at this rate, so q0 tells the playback time."""
-DEADLINE_S = 15.0
-"""How long a test waits for a state that must come (a poll: it returns as soon as it holds)."""
-BLOCK_S = 2.0
-"""How far past its deadline a call may return before the test fails: a deadline that does not
-fire leaves ur_rtde blocked for good (or for its own timeouts, seconds to minutes), while a busy
-machine delays the return by milliseconds. The measured times are printed."""
-
-
-def trajectory_q(tau_s: np.ndarray) -> np.ndarray:
-    """Test trajectory (rad) at playback times ``tau_s`` (s), shape (n, 6)."""
-    tau = np.atleast_1d(tau_s)
-    return np.stack([-1.0 + RAMP_RAD_S * tau, -1.2 + 0.3 * np.sin(0.5 * tau), 1.5 + 0.2 * np.cos(0.3 * tau),
-                     -1.6 + 0.1 * tau / 60, -1.57 + 0 * tau, 0.4 * np.sin(0.2 * tau)], axis=1)
-
-
-def trajectory_qd(tau_s: np.ndarray) -> np.ndarray:
-    tau = np.atleast_1d(tau_s)
-    return np.stack([RAMP_RAD_S + 0 * tau, 0.15 * np.cos(0.5 * tau), -0.06 * np.sin(0.3 * tau),
-                     0.1 / 60 + 0 * tau, 0 * tau, 0.08 * np.cos(0.2 * tau)], axis=1)
-
-
-def dashboard(host: str, command: str) -> str:
-    """Send one dashboard line, return the answer."""
-    with socket.create_connection((host, 29999), timeout=2.0) as sock:
-        f = sock.makefile("rwb", buffering=0)
-        f.readline()
-        f.write(command.encode() + b"\n")
-        return f.readline().decode().strip()
-
-
-def ramp_emulator_on(tmp_path_factory, host: str):
-    """Generator for a fixture: an emulator playing the ramp test trajectory on ``host``."""
-    csv = tmp_path_factory.mktemp("traj") / "ramp.csv"
-    tau = np.arange(0.0, 120.0, 0.01)
-    np.savetxt(csv, np.column_stack([tau, trajectory_q(tau)]), delimiter=",", header="t,q0,q1,q2,q3,q4,q5")
-    proc = start_emulator(host, "--trajectory", str(csv))
-    yield host
-    stop_emulator(proc)
-
-
-@pytest.fixture(scope="module")
-def ramp_emulator(tmp_path_factory):
-    """Emulator playing the test trajectory, on 127.0.0.41."""
-    yield from ramp_emulator_on(tmp_path_factory, "127.0.0.41")
-
-
-@pytest.fixture(scope="module")
-def emulator():
-    """Emulator playing the built-in part-supply motion, on 127.0.0.42."""
-    proc = start_emulator("127.0.0.42")
-    yield "127.0.0.42"
-    stop_emulator(proc)
-
-
-@pytest.fixture
-def fault_emulator(request):
-    """A fresh emulator for fault injection, on the address given by the test's parameter."""
-    proc = start_emulator(request.param)
-    yield request.param
-    stop_emulator(proc)
-
-
-@pytest.fixture
-def idle_emulator(request):
-    """A fresh emulator whose program is not running (CoboGuider drives the robot), on the
-    address given by the test's parameter."""
-    proc = start_emulator(request.param, "--program", "stopped")
-    yield request.param
-    stop_emulator(proc)
-
-
-def connected(host: str, **kw) -> URRobot:
-    robot = URRobot(URLinkConfig(host=host, **kw))
-    assert robot.connect()
-    return robot
-
-
-def collect(robot: URRobot, duration_s: float) -> list:
-    states, end = [], time.monotonic() + duration_s
-    while time.monotonic() < end:
-        state = robot.read()
-        if state is not None:
-            states.append((robot.controller_timestamp_s, state))
-        time.sleep(0.0002)
-    return states
-
-
-def controller_steps(timestamps_s, period_s: float) -> np.ndarray:
-    """The controller-clock spacing of consecutive samples, in controller periods: whole numbers
-    (a starved emulator or reader skips periods, never shortens one)."""
-    steps = np.diff(np.asarray(timestamps_s)) / period_s
-    np.testing.assert_allclose(steps, np.round(steps), atol=1e-3)
-    return np.round(steps)
-
-
-def wait_for(predicate, timeout_s: float = DEADLINE_S, period_s: float = 0.001) -> float:
-    """Seconds until ``predicate()`` holds; fails the test after ``timeout_s``."""
-    start = time.monotonic()
-    while not predicate():
-        assert time.monotonic() - start < timeout_s, "condition not met in time"
-        time.sleep(period_s)
-    return time.monotonic() - start
-
-
-def moving(robot: URRobot) -> bool:
-    state = robot.read()
-    return state is not None and float(np.max(np.abs(state.qd))) > 0.05
-
-
-def still(robot: URRobot) -> bool:
-    state = robot.read()
-    return state is not None and float(np.max(np.abs(state.qd))) < 1e-9
-
-
-# --- streaming -------------------------------------------------------------------
+# --- streaming
 
 
 def test_stream_matches_trajectory(ramp_emulator):
@@ -162,44 +48,10 @@ def test_stream_matches_trajectory(ramp_emulator):
     assert (tau[-1] - tau[0]) / (ts[-1] - ts[0]) == pytest.approx(1.0, abs=0.01)
 
 
-def test_cb3_streams_at_125_hz():
-    proc = start_emulator("127.0.0.46", "--model", "ur10")
-    try:
-        with connected("127.0.0.46", reaction="observe") as robot:
-            states = collect(robot, 0.4)
-    finally:
-        stop_emulator(proc)
-    assert controller_steps([t for t, _ in states], 0.008).min() == 1  # CB3: 125 Hz
-
-
-@pytest.mark.parametrize("model, host", [("ur10", "127.0.0.121"), ("ur10e", "127.0.0.122")])
-def test_emulator_reports_the_models_calibrated_tcp_pose(model, host, tmp_path):
-    import rtde_receive
-
-    from coboguider.kinematics.ur_models import MODELS, dh_flange_pose
-
-    q = np.array([0.3, -1.2, 1.4, -1.0, -1.5, 0.2])
-    still = tmp_path / "still.csv"
-    np.savetxt(still, [[0.0, *q], [1.0, *q]], delimiter=",", header="t,q0,q1,q2,q3,q4,q5")
-    proc = start_emulator(host, "--model", model, "--trajectory", str(still))
-    try:
-        receive = rtde_receive.RTDEReceiveInterface(host)
-        reported_q, pose = np.array(receive.getActualQ()), np.array(receive.getActualTCPPose())
-        receive.disconnect()
-    finally:
-        stop_emulator(proc)
-    np.testing.assert_allclose(reported_q, q, atol=1e-9)
-    nominal = dh_flange_pose(MODELS[model].dh, q)[:3, 3]
-    # the emulated factory calibration: a few mm from nominal DH, as on a real controller
-    assert 1e-4 < np.linalg.norm(pose[:3] - nominal) < 0.003
-    other = dh_flange_pose(MODELS["ur10e" if model == "ur10" else "ur10"].dh, q)[:3, 3]
-    assert np.linalg.norm(pose[:3] - other) > 0.02
-
-
 def test_read_refuses_repeated_sample(ramp_emulator, caplog):
     with connected(ramp_emulator, reaction="observe") as robot:
         wait_for(lambda: robot.read() is not None)
-        with caplog.at_level(logging.DEBUG, logger="coboguider.io.robot"):
+        with caplog.at_level(logging.DEBUG, logger="coboguider.io.robot.ur_robot"):
             # read again at once: same controller timestamp (a loaded machine may let the next
             # 2 ms sample in between now and then, so try a few times)
             refused, deadline = 0, time.monotonic() + 1.0
@@ -210,68 +62,7 @@ def test_read_refuses_repeated_sample(ramp_emulator, caplog):
         assert "no new sample" in caplog.text
 
 
-# --- start-up checks: nothing is sent to a controller that must not be used ----------
-
-
-def emulator_status(host: str, field: str) -> float:
-    """One number of the emulated controller's ``emulator status`` line, e.g. ``commands`` (the
-    state-changing requests it has received) or ``tau`` (the loaded program's counter, s: time
-    along its motion at full speed)."""
-    return float(re.search(rf"\b{field}=([0-9.]+)", dashboard(host, "emulator status")).group(1))
-
-
-def commands_received(host: str) -> int:
-    """How many state-changing requests the emulated controller has received."""
-    return int(emulator_status(host, "commands"))
-
-
-def test_cb3_refuses_500_hz_and_the_link_says_so_in_one_line(caplog):
-    host = "127.0.0.47"
-    proc = start_emulator(host, "--model", "ur10")
-    try:
-        with socket.create_connection((host, 30004), timeout=2.0) as sock:  # what the controller answers
-            sock.sendall(struct.pack(">HBH", 5, ord("V"), 2) + struct.pack(">HBd", 3 + 8 + 8, ord("O"), 500.0)
-                         + b"actual_q")
-            version, setup = read_package(sock), read_package(sock)  # TCP: a reply may come in pieces
-        assert version == struct.pack(">HB", 4, ord("V")) + b"\x01"
-        assert setup[2] == ord("O") and setup[3] == 0  # recipe id 0: setup failed
-        why = preflight(Expected(host, 500.0, "ur10", 1.0))
-        assert why is not None and "\n" not in why
-        assert "robot.frequency_hz = 500" in why and "CB-Series" in why and "125 Hz" in why
-        with caplog.at_level(logging.ERROR, logger="coboguider.io.robot"):
-            assert not URRobot(URLinkConfig(host=host, frequency_hz=500.0, reaction="safeguard_output")).connect()
-        assert "125 Hz" in caplog.text
-        assert preflight(Expected(host, 125.0, "ur10", 1.0)) is None
-        assert commands_received(host) == 0
-    finally:
-        stop_emulator(proc)
-
-
-def test_wrong_robot_model_is_refused_naming_both(emulator):
-    why = preflight(Expected(emulator, 500.0, "ur10", 1.0))
-    assert why == ("robot.model = ur10, but the controller at 127.0.0.42 is a ur10e "
-                   "(get robot model: UR10, URSoftware 5.11.1.108318 (Mar 22 2021))")
-    assert preflight(Expected(emulator, 500.0, "ur10e", 1.0)) is None
-    assert dashboard(emulator, "get robot model") == "UR10"  # the series is in the software version
-
-
-def test_script_reactions_are_refused_on_a_cell_program():
-    for reaction in ("stop_j", "speed_stop", "protective_stop"):
-        with pytest.raises(ValueError, match=f"robot reaction {reaction} needs ur_rtde's control script"):
-            URLinkConfig(reaction=reaction)
-    with pytest.raises(ValueError, match="protective_stop needs"):
-        URLinkConfig(reaction="safeguard_output", escalation=("pause", "protective_stop"))
-    assert URLinkConfig(reaction="stop_j", external_control_urcap=True).uses_script
-    assert URLinkConfig(reaction="stop_j", drives_robot=True).uses_script
-    assert not URLinkConfig(reaction="safeguard_output", escalation=("pause", "slider")).uses_script
-
-
 # --- reactions that leave the cell's program in charge ----------------------------
-
-
-def program_counter(host: str) -> float:
-    """The loaded program's counter, s (time along its motion at full speed)."""
-    return emulator_status(host, "tau")
 
 
 def test_safeguard_output_stops_the_robot_and_the_program_continues_where_it_was(tmp_path_factory):
@@ -393,19 +184,6 @@ def test_protective_stop_can_be_unlocked_only_after_5_s(idle_emulator):
         wait_for(lambda: robot.status().safety_mode == 1)
 
 
-@pytest.mark.parametrize("idle_emulator", ["127.0.0.40"], indirect=True)
-def test_unknown_script_command_is_a_runtime_error(idle_emulator):
-    import rtde_control
-
-    control = rtde_control.RTDEControlInterface(idle_emulator)
-    try:
-        assert control.moveL([0.5, 0.1, 0.4, 0.0, 3.14, 0.0], 0.1, 0.1) is False  # not implemented here
-        assert not control.isProgramRunning()
-        assert dashboard(idle_emulator, "programState") == "STOPPED cell.urp"
-    finally:
-        control.disconnect()
-
-
 # --- faults -----------------------------------------------------------------------
 
 
@@ -421,7 +199,7 @@ def test_silence_is_detected_within_stale_limit(idle_emulator, caplog):
         print(f"\nsilence detected after {detect_s * 1e3:.0f} ms (stale limit 50 ms)")
         assert detect_s <= 0.05 + 0.1 + BLOCK_S  # the limit, plus up to one poll (on an idle machine)
         time.sleep(0.02)
-        with caplog.at_level(logging.WARNING, logger="coboguider.io.robot"):
+        with caplog.at_level(logging.WARNING, logger="coboguider.io.robot.ur_robot"):
             assert robot.read() is None
         assert "controller timestamp stuck" in caplog.text
         # A command on the silent link blocks inside ur_rtde: the deadline returns control.

@@ -12,21 +12,7 @@ API in the spirit of ur_rtde's own::
         robot.release()               # undo it when the level leaves STOP
         robot.close()
 
-Reactions (:data:`REACTIONS`; docs/cell-setup.md says what each needs on the cell). The cell's
-own program stays in charge in the first three, which send no script:
-
-- ``safeguard_output``: a standard digital output wired to a safeguard-stop safety input,
-  driven low to stop (``RTDEIOInterface.setStandardDigitalOut``), high to release;
-- ``pause``: dashboard ``pause``; the release sends ``play`` only when CoboGuider paused the
-  program and the dashboard says it is PAUSED (never to a stopped program);
-- ``slider``: speed slider to its minimum 0.01 (never 0);
-- ``stop_j``, ``speed_stop``, ``protective_stop``: ur_rtde's control script (``stopJ``
-  asynchronous, ``speedStop``, ``triggerProtectiveStop``). ``RTDEControlInterface`` uploads that
-  script, and a script replaces the program the cell runs: these are refused unless CoboGuider
-  drives the robot itself (``drives_robot``, the reaction-time protocol) or the program embeds
-  ur_rtde's External Control URCap (``external_control_urcap``: the interface is built with
-  ur_rtde's ``FLAG_USE_EXT_UR_CAP`` and uploads nothing);
-- ``observe``: nothing is sent.
+Reactions: :mod:`coboguider.io.robot.link_config` says what each sends.
 
 Deadlines. ur_rtde calls can block for minutes on a dead link, so every blocking
 call (constructors, ``disconnect``, ``stopJ``, ``speedStop``, ``triggerProtectiveStop``,
@@ -34,7 +20,7 @@ call (constructors, ``disconnect``, ``stopJ``, ``speedStop``, ``triggerProtectiv
 worker thread and is abandoned, with a log line, after its deadline; dashboard commands use
 socket timeouts. The pybind11 constructors hold the GIL while they block (the caller's thread
 cannot even run), so before them the controller is checked and probed in plain Python with
-socket timeouts (:mod:`coboguider.io.ur_probes`: its model and RTDE version, the dashboard, the
+socket timeouts (:mod:`coboguider.io.robot.probes`: its model and RTDE version, the dashboard, the
 script port). A peer that accepts TCP but never answers fails the probe within its deadline. Getters
 (``getTimestamp``, ``getActualQ``, ``isConnected``...) only copy the last received
 package and are called directly.
@@ -56,120 +42,19 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass
-from typing import Any, get_args
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from coboguider.config import Reaction
-from coboguider.errors import UsageError
-from coboguider.io.deadline_calls import Guarded, keep_forever, run_with_deadline
-from coboguider.io.ur_probes import (
-    Expected, dashboard_command, preflight, probe_dashboard, probe_script_port)
+from coboguider.io.robot.deadline_calls import Guarded, keep_forever, run_with_deadline
+from coboguider.io.robot.link_config import MIN_SPEED_FRACTION, URLinkConfig
+from coboguider.io.robot.probes import Expected, dashboard_command, preflight, probe_dashboard, probe_script_port
+from coboguider.io.robot.status import RobotStatus
+from coboguider.io.robot.ur_protocol import DASHBOARD_DONE, PROGRAM_STATE_PAUSED
 from coboguider.state import RobotState
 
 log = logging.getLogger(__name__)
-
-SCRIPT_REACTIONS = ("stop_j", "speed_stop", "protective_stop")
-"""Reactions sent through ur_rtde's control script."""
-REACTIONS: tuple[str, ...] = get_args(Reaction)
-"""What ``stop()`` can send (see the module docstring)."""
-
-MIN_SPEED_FRACTION = 0.01
-"""Lowest speed slider value sent: a slider at exactly 0 followed by another value
-protectively stops real controllers."""
-
-
-@dataclass(frozen=True)
-class URLinkConfig:
-    """Settings of the robot link (SI units).
-
-    Attributes:
-        host: controller address.
-        frequency_hz: RTDE output frequency, Hz; -1 lets ur_rtde pick (125 CB3, 500 e-Series).
-        reaction: one of :data:`REACTIONS`.
-        escalation: further reactions a stop may escalate to (see ``coboguider.live.reactions``).
-        safeguard_output: standard digital output (0-7) wired to the safeguard-stop input.
-        external_control_urcap: the cell's program embeds ur_rtde's External Control URCap.
-        drives_robot: CoboGuider moves the robot itself (the reaction-time protocol): a control
-            interface is opened (its script replaces the cell's program).
-        model: the configured robot model (``"ur10"``, ``"ur10e"``), checked at connection;
-            None: not checked.
-        stale_limit_s: the link is dead when the controller timestamp has not advanced
-            for longer than this, s.
-        deceleration_rad_s2: deceleration of the leading joint for ``stop_j`` / ``speed_stop``, rad/s^2.
-        connect_deadline_s: deadline of each probe and each constructor, s.
-        call_deadline_s: deadline of each command (stop, speed slider), s.
-        disconnect_deadline_s: deadline of each ``disconnect()`` (ur_rtde sleeps 0.5 s in it), s.
-    """
-
-    host: str = "127.0.0.1"
-    frequency_hz: float = -1.0
-    reaction: str = "safeguard_output"
-    escalation: tuple[str, ...] = ()
-    safeguard_output: int = 0
-    external_control_urcap: bool = False
-    drives_robot: bool = False
-    model: str | None = None
-    stale_limit_s: float = 0.05
-    deceleration_rad_s2: float = 4.0
-    connect_deadline_s: float = 2.0
-    call_deadline_s: float = 0.5
-    disconnect_deadline_s: float = 1.5
-
-    def __post_init__(self) -> None:
-        for mode in self.modes:
-            if mode not in REACTIONS:
-                raise ValueError(f"reaction {mode!r} is not one of {REACTIONS}")
-        why = script_refusal(self.modes, self.external_control_urcap, self.drives_robot)
-        if why:
-            raise UsageError(why)
-
-    @property
-    def modes(self) -> tuple[str, ...]:
-        """The reaction, then its escalation chain."""
-        return (self.reaction, *self.escalation)
-
-    @property
-    def uses_script(self) -> bool:
-        """True when a control interface (ur_rtde's control script) is needed."""
-        return self.drives_robot or any(m in SCRIPT_REACTIONS for m in self.modes)
-
-
-def script_refusal(modes: tuple[str, ...], external_control_urcap: bool, drives_robot: bool) -> str | None:
-    """Why these reactions must not be used on a cell that runs its own program, or None."""
-    script = [m for m in modes if m in SCRIPT_REACTIONS]
-    if not script or external_control_urcap or drives_robot:
-        return None
-    return (f"robot reaction {script[0]} needs ur_rtde's control script, and uploading it stops the program the "
-            f"cell runs: use safeguard_output, pause or slider, or set robot.external_control_urcap = true if the "
-            f"program embeds ur_rtde's External Control URCap")
-
-
-SAFETY_MODE_PROTECTIVE_STOP = 3
-
-
-@dataclass(frozen=True)
-class RobotStatus:
-    """Controller modes from the newest RTDE package (UR's codes).
-
-    Attributes:
-        robot_mode: 7 running, 5 idle, 3 power off...
-        safety_mode: 1 normal, 3 protective stop, 7 system emergency stop...
-        runtime_state: program state: 1 stopped, 2 playing, 4 paused.
-        speed_scaling: actual speed scaling, 0..1.
-        target_speed_fraction: speed slider, 0..1.
-    """
-
-    robot_mode: int
-    safety_mode: int
-    runtime_state: int
-    speed_scaling: float
-    target_speed_fraction: float
-
-    @property
-    def protective_stop(self) -> bool:
-        return self.safety_mode == SAFETY_MODE_PROTECTIVE_STOP
 
 
 class URRobot:
@@ -204,7 +89,7 @@ class URRobot:
 
     def connect(self) -> bool:
         """Check and probe the controller and construct the interfaces; False (logged) if any part
-        fails or the controller is not the configured one (:func:`~coboguider.io.ur_probes.preflight`)."""
+        fails or the controller is not the configured one (:func:`~coboguider.io.robot.probes.preflight`)."""
         cfg = self.config
         reason = preflight(Expected(cfg.host, cfg.frequency_hz, cfg.model, cfg.connect_deadline_s))
         probes = [probe_dashboard] if "pause" in cfg.modes or cfg.uses_script else []
@@ -324,7 +209,7 @@ class URRobot:
         if mode == "slider":
             return self._io_call("setSpeedSlider", MIN_SPEED_FRACTION)
         if mode == "pause":
-            self._paused_by_us = self._dashboard("pause", "Pausing program") or self._paused_by_us
+            self._paused_by_us = self._dashboard("pause") or self._paused_by_us
             return self._paused_by_us
         if self._control is None:
             log.error("cannot send %s: no control link", mode)
@@ -356,7 +241,7 @@ class URRobot:
             self._paused_by_us = False
             return self._play_if_paused()
         if mode == "protective_stop":
-            return self._dashboard("unlock protective stop", "Protective stop releasing") and self._play_if_paused()
+            return self._dashboard("unlock protective stop") and self._play_if_paused()
         return True
 
     def _play_if_paused(self) -> bool:
@@ -365,19 +250,19 @@ class URRobot:
         except OSError as exc:
             log.error("robot release: dashboard %s did not answer programState: %s", self.config.host, exc)
             return False
-        if not state.startswith("PAUSED"):
+        if not state.startswith(PROGRAM_STATE_PAUSED):
             log.warning("robot release: program state %r, not PAUSED: play not sent", state)
             return False
-        return self._dashboard("play", "Starting program")
+        return self._dashboard("play")
 
-    def _dashboard(self, command: str, expected: str) -> bool:
-        """One dashboard command with the call deadline; True if answered ``expected``."""
+    def _dashboard(self, command: str) -> bool:
+        """One dashboard command with the call deadline; True if answered that it was done."""
         try:
             answer = dashboard_command(self.config.host, command, self.config.call_deadline_s)
         except OSError as exc:
             log.error("robot %s: dashboard %s did not answer: %s", command, self.config.host, exc)
             return False
-        if answer != expected:
+        if answer != DASHBOARD_DONE[command]:
             log.error("robot %s refused by the controller: %s", command, answer)
             return False
         return True
@@ -389,7 +274,7 @@ class URRobot:
         ok, result = self._io.call(method, *args, deadline_s=self.config.call_deadline_s)
         return ok and result is not False
 
-    def move_j(self, q_rad, speed_rad_s: float, accel_rad_s2: float) -> bool:
+    def move_j(self, q_rad: ArrayLike, speed_rad_s: float, accel_rad_s2: float) -> bool:
         """Start an asynchronous joint move (ur_rtde ``moveJ(q, speed, acceleration, True)``).
 
         Returns at once (the controller runs the move; the monitor's ``stop()`` ends it early).

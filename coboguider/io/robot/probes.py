@@ -20,9 +20,12 @@ import socket
 import struct
 from dataclasses import dataclass
 
-RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT = 30004, 29999, 30003
-CB3_MAX_RTDE_HZ = 125.0
-"""Highest RTDE output rate of a CB-Series controller, Hz (UR's RTDE guide)."""
+from coboguider.io.robot.ur_protocol import (
+    DASHBOARD_PORT, HEADER, MAX_RTDE_HZ, MSG_CONTROL_VERSION, MSG_PROTOCOL_VERSION, RTDE_PORT,
+    RTDE_PROTOCOL_VERSION, SCRIPT_PORT, pack_message)
+
+CB3_MAX_RTDE_HZ = MAX_RTDE_HZ[3]
+"""Highest RTDE output rate of a CB-Series controller, Hz."""
 
 
 def _deadline_socket(host: str, port: int, deadline_s: float) -> socket.socket:
@@ -44,10 +47,10 @@ def _recv_exact(sock: socket.socket, n: int) -> bytes | None:
 def read_package(sock: socket.socket) -> bytes | None:
     """One whole RTDE package from a TCP stream (its size header included; a reply may arrive in
     pieces), or None if the peer closed the connection first."""
-    header = _recv_exact(sock, 3)
+    header = _recv_exact(sock, HEADER.size)
     if header is None:
         return None
-    rest = _recv_exact(sock, max(0, struct.unpack(">H", header[:2])[0] - 3))
+    rest = _recv_exact(sock, max(0, HEADER.unpack(header)[0] - HEADER.size))
     return None if rest is None else header + rest
 
 
@@ -58,15 +61,15 @@ def rtde_controller_version(host: str, deadline_s: float) -> tuple[tuple[int, ..
     """
     try:
         with _deadline_socket(host, RTDE_PORT, deadline_s) as sock:
-            sock.sendall(struct.pack(">HBH", 5, ord("V"), 2))
+            sock.sendall(pack_message(MSG_PROTOCOL_VERSION, struct.pack(">H", RTDE_PROTOCOL_VERSION)))
             reply = read_package(sock)
             if reply is None:
                 return None, "RTDE peer closed the connection during the version request"
-            if len(reply) != 4 or reply[2] != ord("V") or reply[3] != 1:
-                return None, f"RTDE peer refused protocol version 2 (reply {reply!r})"
-            sock.sendall(struct.pack(">HB", 3, ord("v")))
+            if len(reply) != 4 or reply[2] != MSG_PROTOCOL_VERSION or reply[3] != 1:
+                return None, f"RTDE peer refused protocol version {RTDE_PROTOCOL_VERSION} (reply {reply!r})"
+            sock.sendall(pack_message(MSG_CONTROL_VERSION))
             reply = read_package(sock)
-            if reply is None or len(reply) < 19 or reply[2] != ord("v"):
+            if reply is None or len(reply) < 19 or reply[2] != MSG_CONTROL_VERSION:
                 return None, f"RTDE peer gave no controller version (reply {reply!r})"
             return struct.unpack(">IIII", reply[3:19]), None
     except OSError as exc:

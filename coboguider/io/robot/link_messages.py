@@ -1,0 +1,136 @@
+"""The messages between :class:`~coboguider.io.robot.link_process.RobotLinkProcess` (parent) and
+its link child (:mod:`coboguider.io.robot.link_child`), on two one-way multiprocessing pipes.
+
+Child to parent, raw bytes (``send_bytes``), the first byte says which:
+
+- a sample: :data:`SAMPLE` (161 bytes), made by :func:`pack_sample`, read by :func:`unpack_sample`;
+- a heartbeat: :data:`HEARTBEAT` alone (the child is alive, even while no sample comes);
+- an event: :data:`EVENT` then one pickled :data:`Event` (:func:`pack_event`, :func:`unpack_event`).
+
+Parent to child, one pickled :data:`Command` per message (``Connection.send``).
+Times are ``time.monotonic()`` seconds (one clock for both processes on Linux).
+"""
+
+from __future__ import annotations
+
+import pickle
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from coboguider.state import RobotState
+
+SAMPLE_TAG, HEARTBEAT, EVENT = b"S", b"H", b"E"
+"""First byte of a sample, a heartbeat and an event message."""
+SAMPLE = struct.Struct("<c20d")
+"""Sample message: tag ``b"S"``, t (s, monotonic), controller timestamp (s), q (6, rad), qd (6, rad/s),
+actual_TCP_pose (6: m, rad)."""
+_VALUES_OFFSET = 1 + 2 * 8
+"""Byte offset of q in a sample message (after the tag, t and the controller timestamp)."""
+_NO_TCP_POSE = np.full(6, np.nan)
+"""What a state without ``tcp_pose`` sends instead (a URRobot sample always has one)."""
+
+
+def pack_sample(state: RobotState, controller_ts: float) -> bytes:
+    """A sample message: ``state`` and its controller timestamp (s since controller start)."""
+    tcp = _NO_TCP_POSE if state.tcp_pose is None else state.tcp_pose
+    return SAMPLE.pack(SAMPLE_TAG, state.t, controller_ts, *state.q, *state.qd, *tcp)
+
+
+def unpack_sample(data: bytes) -> tuple[RobotState, float]:
+    """The state and controller timestamp (s) of a sample message."""
+    t, ts = SAMPLE.unpack_from(data)[1:3]
+    values = np.frombuffer(data, dtype="<f8", count=18, offset=_VALUES_OFFSET)
+    return RobotState(t=t, q=values[:6].copy(), qd=values[6:12].copy(), tcp_pose=values[12:].copy()), ts
+
+
+# --- events: child to parent
+
+
+@dataclass(frozen=True)
+class Hello:
+    """The child's first message: its ``time.monotonic()`` when it started, s."""
+
+    monotonic_s: float
+
+
+@dataclass(frozen=True)
+class Connected:
+    """The result of the child's first ``connect()``."""
+
+    ok: bool
+
+
+@dataclass(frozen=True)
+class LinkChange:
+    """The child's link went down (``up`` False) or a reconnect ended (``up``: its result)."""
+
+    up: bool
+    why: str
+
+
+@dataclass(frozen=True)
+class Reply:
+    """The answer to a :class:`Call`: ``done`` False if it was not run (late, or it failed)."""
+
+    call_id: int
+    done: bool
+    result: object
+
+
+@dataclass(frozen=True)
+class LogLine:
+    """One log record of the child, for the parent's logger of the same name."""
+
+    logger: str
+    level: int
+    message: str
+
+
+@dataclass(frozen=True)
+class Closed:
+    """The child closed its link and is about to exit."""
+
+
+Event = Hello | Connected | LinkChange | Reply | LogLine | Closed
+_EVENTS = (Hello, Connected, LinkChange, Reply, LogLine, Closed)
+
+
+def pack_event(event: Event) -> bytes:
+    """An event message."""
+    return EVENT + pickle.dumps(event)
+
+
+def unpack_event(data: bytes) -> Event:
+    """The event of an event message (the parent only reads its own child's messages).
+
+    Raises:
+        ValueError: the message holds something else.
+    """
+    event = pickle.loads(data[1:])
+    if not isinstance(event, _EVENTS):
+        raise ValueError(f"not a link child event: {event!r}")
+    return event
+
+
+# --- commands: parent to child
+
+
+@dataclass(frozen=True)
+class Call:
+    """Run ``URRobot.<method>(*args)`` in the child, unless it cannot start by ``start_by_t`` (s)."""
+
+    call_id: int
+    method: str
+    args: tuple[object, ...]
+    start_by_t: float
+
+
+@dataclass(frozen=True)
+class Close:
+    """Close the link and exit."""
+
+
+Command = Call | Close
+

@@ -10,7 +10,7 @@ from coboguider.state import RobotState
 
 
 class RobotSource(Protocol):
-    """The robot link (:class:`~coboguider.io.robot_process.RobotLinkProcess`)."""
+    """The robot link (:class:`~coboguider.io.robot.link_process.RobotLinkProcess`)."""
 
     def fileno(self) -> int:
         """A descriptor readable while samples wait."""

@@ -146,3 +146,33 @@ def iso_separation_distance(v_robot_toward, v_body_toward, iso: IsoSeparation, s
     near = np.maximum(v_body, iso.human_speed_m_s) * t_h + rest
     far = np.maximum(np.maximum(v_body, iso.human_speed_far_m_s) * t_h + rest, ISO_13855_NEAR_M)
     return np.where(near > ISO_13855_NEAR_M, far, near)
+
+
+def iso_allowed_robot_speed(distance, v_body_toward, iso: IsoSeparation, stale_limit_s: float = 0.0,
+                            extra_robot_uncertainty_m: float = 0.0):
+    """The largest robot speed towards the body for which ``S_p <= distance``, m/s (0 when even a
+    robot at rest is too close): :func:`iso_separation_distance` solved for ``v_r``; arrays broadcast.
+
+    ``S_p`` grows linearly with ``v_r`` at the rate ``T_r + T_s / 2`` (``stopping_model =
+    "linear"``) or ``T_r`` (``"constant"``), so the solution is closed form. ISO 13855's approach
+    speed switch (:data:`ISO_13855_NEAR_M`): below 0.5 m the hand/arm speed ``K = 2.0 m/s``
+    applies; at or beyond it ``S_p`` is ``max(S_p(1.6 m/s), 0.5 m)``.
+
+    Args:
+        distance: separation distance of the pair, m.
+        v_body_toward: measured speed of the body towards the robot, m/s.
+        iso, stale_limit_s: as in :func:`iso_separation_distance`.
+        extra_robot_uncertainty_m: added to ``Z_r``, m (as the monitor does for pairing in time).
+    """
+    v_body = np.maximum(v_body_toward, 0.0)
+    t_r = iso.robot_reaction_time_s + stale_limit_s + iso.monitor_delay_s
+    t_h = t_r + iso.robot_stopping_time_s
+    if iso.stopping_model == "linear":
+        per_speed, s_s = t_r + iso.robot_stopping_time_s / 2.0, 0.0
+    else:
+        per_speed, s_s = t_r, iso.robot_stopping_distance_m
+    rest = (s_s + iso.intrusion_distance_m + iso.human_position_uncertainty_m + iso.robot_position_uncertainty_m
+            + extra_robot_uncertainty_m)
+    near = (distance - np.maximum(v_body, iso.human_speed_m_s) * t_h - rest) / per_speed
+    far = (distance - np.maximum(v_body, iso.human_speed_far_m_s) * t_h - rest) / per_speed
+    return np.maximum(np.where(distance >= ISO_13855_NEAR_M, far, near), 0.0)

@@ -8,6 +8,7 @@ in a live run, the trace's own time base in a replay).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -104,6 +105,10 @@ class Assessment:
         sample_times: ``t`` of the robot sample and of each body sample (``body_names``
             order) the assessment used, s; NaN where there was none. They identify the
             recorded samples behind a live step, so the step can be replayed exactly.
+        speed_ratio: ISO speed and separation monitoring (``psd_mode = "iso"``): the share of
+            its current speed towards the bodies the robot may keep so that ``S_p <= d`` for
+            every pair (:func:`~coboguider.monitor.decision.speed_ratio`); ``inf`` when no link
+            approaches or in ``"constant"`` mode, 0 on bad input.
     """
 
     t: float
@@ -124,3 +129,4 @@ class Assessment:
     link_names: tuple[str, ...] = field(default=())
     inputs_ok: bool = True
     sample_times: tuple[float, ...] = field(default=())
+    speed_ratio: float = math.inf

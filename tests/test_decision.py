@@ -74,3 +74,18 @@ def test_a_block_gives_what_each_instant_gives(inputs, psd_mode):
         for name in ("stop_margin", "warn_margin", "pair", "distance", "d_ps", "d_ha", "v_approach", "intensity"):
             assert getattr(one, name) == getattr(whole, name)[i], name
         assert np.array_equal(one.d_ha_all, whole.d_ha_all[i])
+
+
+def test_the_speed_ratio_is_the_allowed_over_the_actual_speed_of_the_tightest_approaching_pair():
+    from coboguider.field import iso_allowed_robot_speed
+
+    safety = dataclasses.replace(SAFETY, psd_mode="iso")
+    distance = np.array([1.2, 0.9, 0.3])
+    robot_toward = np.array([1.0, 0.5, -0.2])  # the third link moves away: it sets no limit
+    body_toward = np.zeros(3)
+    d = decide(distance, PairApproach(np.zeros(3), robot_toward, body_toward), safety)
+    allowed = iso_allowed_robot_speed(distance[:2], 0.0, safety.iso, safety.stale_limit_s)
+    assert float(d.speed_ratio) == pytest.approx(min(allowed[0] / 1.0, allowed[1] / 0.5))
+    away = decide(distance, PairApproach(np.zeros(3), -np.abs(robot_toward), body_toward), safety)
+    assert float(away.speed_ratio) == np.inf
+    assert float(decide(distance, PairApproach(np.zeros(3), robot_toward, body_toward), SAFETY).speed_ratio) == np.inf

@@ -122,3 +122,35 @@ def test_a_configuration_without_a_warning_band_at_full_speed_is_refused():
     base.with_safety(psd_mode="constant", iso=slow_stop)  # not used in constant mode
     with pytest.raises(ConfigError, match="no warning band"):
         base.with_safety(psd_mode="iso", d_hmax_m=1.0)
+
+
+def test_the_allowed_robot_speed_is_the_iso_equation_solved_for_it():
+    from coboguider.field import iso_allowed_robot_speed
+
+    iso = IsoSeparation()  # T_r = 0.1 + 0.05 + 0.01 = 0.16 s, T_s = 0.3 s, Z_d + Z_r = 0.011 m
+    stale = 0.05
+    # 0.40 m, hand at rest: K = 2.0 m/s near the hazard: 2.0 * 0.46 + 0.011 = 0.931 m > 0.40: no speed is safe
+    assert iso_allowed_robot_speed(0.40, 0.0, iso, stale) == 0.0
+    # 1.20 m (beyond 0.5 m: K = 1.6 m/s): v = (1.2 - 1.6 * 0.46 - 0.011) / (0.16 + 0.15) = 1.4613 m/s
+    v = float(iso_allowed_robot_speed(1.20, 0.0, iso, stale))
+    assert v == pytest.approx((1.2 - 1.6 * 0.46 - 0.011) / 0.31)
+    assert float(iso_separation_distance(v, 0.0, iso, stale)) == pytest.approx(1.20)
+    # a body approaching at 2.5 m/s (above K) uses its own speed
+    assert float(iso_allowed_robot_speed(1.60, 2.5, iso, stale)) == pytest.approx((1.6 - 2.5 * 0.46 - 0.011) / 0.31)
+    constant = IsoSeparation(stopping_model="constant", robot_stopping_distance_m=0.2)
+    assert float(iso_allowed_robot_speed(1.20, 0.0, constant, stale)) == pytest.approx((1.2 - 1.6 * 0.46 - 0.211) / 0.16)
+
+
+@pytest.mark.parametrize("model", ["linear", "constant"])
+def test_at_the_allowed_speed_the_separation_fits_and_above_it_does_not(model):
+    from coboguider.field import iso_allowed_robot_speed
+
+    iso = IsoSeparation(stopping_model=model)
+    rng = np.random.default_rng(3)
+    d, v_h = rng.uniform(0.0, 3.0, 20_000), rng.uniform(-1.0, 3.0, 20_000)
+    v = iso_allowed_robot_speed(d, v_h, iso, 0.05)
+    ok = v > 0.0
+    assert ok.sum() > 5_000 and (~ok).sum() > 1_000
+    assert (iso_separation_distance(v[ok], v_h[ok], iso, 0.05) <= d[ok] + 1e-9).all()
+    assert (iso_separation_distance(v[ok] + 1e-3, v_h[ok], iso, 0.05) > d[ok]).all()
+    assert (iso_separation_distance(0.0, v_h[~ok], iso, 0.05) >= d[~ok] - 1e-9).all()

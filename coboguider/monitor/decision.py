@@ -32,6 +32,7 @@ from coboguider.field import (
     approach_speed,
     haptic_intensity,
     haptic_radius,
+    iso_allowed_robot_speed,
     iso_separation_distance,
 )
 from coboguider.kinematics.distances import PairGeometry
@@ -116,6 +117,11 @@ class PairDecision:
         intensity: the deciding pair's depth in its field, in [0, 1] (:func:`haptic_intensity`);
             the bracelet's intensity is 1 at STOP whatever the depth (:func:`cue_intensity`), (...).
         d_ha_all: the activation distance of every pair, m, (..., n_pairs).
+        speed_ratio: in ``psd_mode = "iso"``, the smallest over the pairs whose link approaches
+            its body of ``allowed / actual`` robot speed towards the body, where ``allowed`` is the
+            largest for which ``S_p <= d`` (:func:`~coboguider.field.iso_allowed_robot_speed`):
+            below 1 the robot is faster than the separation allows; ``inf`` when no link
+            approaches, and in ``"constant"`` mode (its PSD does not depend on speed), (...).
     """
 
     stop_margin: np.ndarray
@@ -127,6 +133,7 @@ class PairDecision:
     v_approach: np.ndarray
     intensity: np.ndarray
     d_ha_all: np.ndarray
+    speed_ratio: np.ndarray
 
     def of_pair(self, values: np.ndarray) -> np.ndarray:
         """The deciding pair's entry of a per-pair array ``(..., n_pairs, *k)`` -> ``(..., *k)``."""
@@ -155,6 +162,9 @@ def decide(distance: np.ndarray, approach: PairApproach, safety: SafetyConfig,
     warn_margin = warn_margins.reshape(-1)[_flat_index(warn_pair, n_pairs)]
     pair = np.where(stop_margin < 0.0, stop_pair, warn_pair)
     at = _flat_index(pair, n_pairs)
+    ratio = np.full(pair.shape, np.inf)
+    if safety.psd_mode == "iso" and approach.robot_toward is not None and approach.body_toward is not None:
+        ratio = speed_ratio(distance, approach.robot_toward, approach.body_toward, safety, extra_robot_uncertainty_m)
     pair_distance, pair_d_ps, pair_d_ha = distance.reshape(-1)[at], d_ps_all.reshape(-1)[at], d_ha.reshape(-1)[at]
     return PairDecision(
         stop_margin=stop_margin,
@@ -166,7 +176,23 @@ def decide(distance: np.ndarray, approach: PairApproach, safety: SafetyConfig,
         v_approach=approach.v_approach.reshape(-1)[at],
         intensity=haptic_intensity(pair_distance, pair_d_ps, pair_d_ha),
         d_ha_all=d_ha,
+        speed_ratio=ratio,
     )
+
+
+def speed_ratio(distance: np.ndarray, robot_toward: np.ndarray, body_toward: np.ndarray, safety: SafetyConfig,
+                extra_robot_uncertainty_m: float = 0.0) -> np.ndarray:
+    """ISO speed and separation monitoring: how much of its speed the robot may keep, (...).
+
+    For every pair whose link approaches its body (``robot_toward > 0``, m/s), the largest
+    robot speed towards the body for which ``S_p <= d`` over the actual one; the smallest
+    over the pairs (``inf`` when none approaches). Arrays (..., n_pairs), distances in m.
+    """
+    allowed = iso_allowed_robot_speed(distance, body_toward, safety.iso, safety.stale_limit_s,
+                                      extra_robot_uncertainty_m)
+    approaching = robot_toward > 0.0
+    ratios = np.where(approaching, allowed / np.where(approaching, robot_toward, 1.0), np.inf)
+    return ratios.min(axis=-1)
 
 
 def cue_intensity(level: np.ndarray | Level, intensity: np.ndarray) -> np.ndarray:

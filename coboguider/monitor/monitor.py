@@ -103,6 +103,7 @@ class Monitor:
             body_names=self.body_names,
             link_names=self.link_names,
             sample_times=(robot.t, *[bodies[n].t for n in self.body_names]),
+            speed_ratio=float(d.speed_ratio),
         )
 
     def _take_bodies(self, bodies: Mapping[str, BodyState], now: float) -> str | None:
@@ -139,4 +140,5 @@ class Monitor:
             link_names=self.link_names,
             inputs_ok=False,
             sample_times=times,
+            speed_ratio=0.0,
         )

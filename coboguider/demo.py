@@ -39,7 +39,8 @@ from coboguider.errors import DeviceError
 from coboguider.emulators.mocap_sender import MocapSender
 from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.robot.probes import probe_rtde
-from coboguider.live import Cell, LiveLoop, LoopStats, ViewerSink, latency_summary
+from coboguider.latency import LatencySummary
+from coboguider.live import Cell, LiveLoop, LoopStats, ViewerSink
 from coboguider.processes import die_with_parent, realtime, terminate
 from coboguider.reasons import format_stop_onsets, stop_onsets
 from coboguider.sim import HandModel, RobotProgram
@@ -293,7 +294,7 @@ def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: 
 
 def result_of(cell: Cell, stats: LoopStats, stimuli: int | None = None, withdrawals: int | None = None) -> DemoResult:
     """Collect what a cell run did."""
-    return DemoResult(Path(cell.folder), stats, latency_summary(stats.latencies_s), cell.reactions.stops_sent,
+    return DemoResult(Path(cell.folder), stats, LatencySummary.of(stats.latencies_s).as_us(), cell.reactions.stops_sent,
                       cell.reactions.resumes_sent, stimuli, withdrawals, cell.receiver.counters(),
                       cell.haptic.stats(), cell.recorder.dropped, cell.receiver.authentication)
 

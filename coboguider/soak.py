@@ -38,7 +38,7 @@ from pathlib import Path
 
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.emulators.mocap_sender import circle
-from coboguider.live import latency_summary
+from coboguider.latency import LatencySummary
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +102,7 @@ def _rows(path: Path) -> int:
 
 
 def _window(t_s: float, latencies_s: list[float], haptic, body: int, robot: int) -> SoakWindow:
-    loop = latency_summary(latencies_s)
+    loop = LatencySummary.of(latencies_s).as_us()
     stats = haptic.stats()
     us = 1e6
     return SoakWindow(t_s, rss_mib(), loop["median_us"], loop["p99_us"], loop["n"],

@@ -11,7 +11,7 @@
 """
 
 from coboguider.live.cell import Cell, RobotRefused, check_robot, link_config
-from coboguider.live.loop import LevelChange, LiveLoop, LoopStats, latency_summary
+from coboguider.live.loop import LevelChange, LiveLoop, LoopStats
 from coboguider.live.reactions import RobotReactions
 from coboguider.live.sinks import HapticSink, ReactionSink, SampleSink, ViewerSink
 from coboguider.live.sources import MocapSource, RobotSource
@@ -30,6 +30,5 @@ __all__ = [
     "SampleSink",
     "ViewerSink",
     "check_robot",
-    "latency_summary",
     "link_config",
 ]

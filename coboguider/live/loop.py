@@ -289,11 +289,3 @@ class LiveLoop:
         if change != self._last_change:
             self._last_change = change
             stats.changes.append(LevelChange(a.t, a.level, a.reason))
-
-
-def latency_summary(latencies_s: list[float]) -> dict[str, float]:
-    """Median and p99 of the latencies, µs."""
-    if not latencies_s:
-        return {"n": 0, "median_us": float("nan"), "p99_us": float("nan")}
-    x = np.asarray(latencies_s) * 1e6
-    return {"n": len(x), "median_us": float(np.median(x)), "p99_us": float(np.percentile(x, 99))}

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from coboguider.config import DEFAULT_CONFIG_PATH, CellConfig, ConfigError, load_config, parse_config, tomllib
+from coboguider.config import DEFAULT_CONFIG_PATH, CellConfig, ConfigError, load_config, parse_config
+from coboguider.config.load import tomllib
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 

@@ -1,0 +1,301 @@
+"""The cell configuration's dataclasses: safety parameters, robot, tool, tracked body parts and
+hardware links, with the names of the monitored links and the allowed choices.
+
+Every value is SI (m, s, m/s, rad). :mod:`coboguider.config.load` builds them from TOML,
+:mod:`coboguider.config.validate` checks them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+from coboguider.errors import UsageError
+from coboguider.field import IsoSeparation
+from coboguider.kinematics.ur_models import ModelName, URModel, ur_model
+
+
+UR10_LINKS = (
+    "base_link",
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+)
+"""Links of the UR10 whose collision meshes are monitored, base to flange."""
+
+TOOL_LINK = "tool"
+"""Name of the optional tool/payload shape in link lists and outputs."""
+TCP_LINK = "tcp"
+"""Name of the TCP point, the only "link" of the paper's TCP-only method, in link lists and outputs."""
+
+
+PsdMode = Literal["constant", "iso"]
+"""How the protective separation distance is set: a constant ``psd_m``, or ISO/TS 15066's ``S_p``."""
+ToolShapeKind = Literal["box", "cylinder", "capsule"]
+"""The coal shape of a tool/payload."""
+OnLost = Literal["slow", "stop"]
+"""What the robot does while the bracelet is unreachable."""
+Reaction = Literal["safeguard_output", "pause", "slider", "stop_j", "speed_stop", "protective_stop", "observe"]
+"""What a STOP makes CoboGuider send to the robot (docs/cell-setup.md; ``coboguider.io.robot.link_config``)."""
+
+
+class ConfigError(UsageError):
+    """Invalid configuration; the message names the offending key."""
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Safety parameters. Defaults are the paper's values (Rakhmatulin et al., CoboGuider).
+
+    Attributes:
+        psd_m: protective separation distance ``d_ps``, m (paper sec. V assembly study: 0.25;
+            sec. IV reaction-time experiment: 0.20). Used when ``psd_mode == "constant"``.
+        psd_mode: ``"constant"`` (``psd_m``) or ``"iso"`` (ISO/TS 15066 ``S_p`` from the
+            measured speeds of every link and body and the stopping data in ``iso``).
+        iso: ISO/TS 15066 stopping data, used when ``psd_mode == "iso"``.
+        pdd_m: potentially dangerous distance, m (paper sec. V: 0.4); a study metric only.
+        d_hmax_m: maximum haptic activation distance ``d_hmax``, m (UR10 reach: 1.3).
+        reaction_time_s: the worker's reaction time ``t_r``, s (paper sec. IV: 0.3243 ± 0.0715).
+        k_r, k_h: weights of robot and body velocity in ``v_wRH`` (paper eq. 4: 1 and 1).
+        hand_speed_threshold_m_s: hand speed that counts as an intentional movement, m/s
+            (paper sec. IV: 0.1).
+        hysteresis_m: a level is released only once every distance is this far, m, beyond
+            the boundary that raised it.
+        release_hold_s: ... and has stayed so for this long, s.
+        stale_limit_s: a robot or body sample older than this means STOP, s.
+        imu_only_limit_s: a tracker without optical fix for longer than this means STOP, s.
+        fixed_d_ha_m: when set, a constant activation distance replacing eq. 3, m
+            (the paper's reaction-time experiment used 0.40).
+    """
+
+    psd_m: float = 0.25
+    psd_mode: PsdMode = "constant"
+    iso: IsoSeparation = field(default_factory=IsoSeparation)
+    pdd_m: float = 0.4
+    d_hmax_m: float = 1.3
+    reaction_time_s: float = 0.3243
+    k_r: float = 1.0
+    k_h: float = 1.0
+    hand_speed_threshold_m_s: float = 0.1
+    hysteresis_m: float = 0.02
+    release_hold_s: float = 0.2
+    stale_limit_s: float = 0.05
+    imu_only_limit_s: float = 0.2
+    fixed_d_ha_m: float | None = None
+
+
+@dataclass(frozen=True)
+class ToolShape:
+    """A tool or payload on the flange, as a primitive in the ``tool0`` frame.
+
+    Attributes:
+        shape: ``"box"``, ``"cylinder"`` or ``"capsule"`` (axis along the shape's local z).
+        size_m: box: full lengths (x, y, z); cylinder/capsule: (radius, length); m.
+        xyz_m: position of the shape centre in ``tool0``, m.
+        rpy_rad: orientation (roll, pitch, yaw) of the shape in ``tool0``, rad.
+    """
+
+    shape: ToolShapeKind
+    size_m: tuple[float, ...]
+    xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The robot and how CoboGuider talks to it.
+
+    Attributes:
+        model: the robot model, ``"ur10"`` (CB3) or ``"ur10e"`` (e-Series): kinematics,
+            collision shapes, joint limits and default RTDE rate (:mod:`coboguider.kinematics.ur_models`).
+        links: monitored links (subset of :data:`UR10_LINKS`).
+        tool: optional tool/payload shape, monitored as link ``"tool"``.
+        tcp_xyz_m: tool centre point in ``tool0``, m (the paper's TCP-only baseline watches it).
+        tcp_only: monitor the TCP point only, the paper's method, instead of the whole arm.
+        model_check_limit_m: the controller's ``actual_TCP_pose`` and the monitor's forward
+            kinematics of the same ``q`` with ``tcp_xyz_m`` may disagree by this much, m; beyond
+            it the model, the TCP or the base is wrong: STOP (a factory calibration accounts
+            for a few mm).
+        host: robot controller address (ur_rtde).
+        frequency_hz: RTDE output frequency, Hz; unset: the model's rate (125 CB3, 500 e-Series).
+            A CB3 streams at most 125 Hz: more is a configuration error.
+        reaction: what a STOP sends (:data:`Reaction`): ``"safeguard_output"`` (recommended: a
+            digital output wired to a safeguard-stop input), ``"pause"`` (dashboard pause),
+            ``"slider"`` (speed slider to 0.01), the script reactions ``"stop_j"``,
+            ``"speed_stop"``, ``"protective_stop"`` (only with ``external_control_urcap`` or
+            where CoboGuider drives the robot itself), or ``"observe"`` (nothing is sent).
+        escalation: reactions tried in turn when a stop is not confirmed (robot not at rest
+            within ``stopping_time_s`` after ``stop_retries`` more attempts).
+        safeguard_output: standard digital output (0-7) wired to the safeguard-stop input.
+        external_control_urcap: the cell's program embeds ur_rtde's External Control URCap (the
+            script reactions then act through it).
+        stopping_time_s: a stop is confirmed when the robot is at rest within this time after
+            it was sent, s (from the UR10's stopping-time data for the cell's payload and speed).
+        stop_retries: attempts of a reaction beyond the first before escalating.
+        rest_speed_rad_s: the robot is at rest when every joint is slower than this, rad/s.
+        slider_release_s: the speed slider goes back up only once CLEAR has held this long, s.
+        speed_scaling: scale the speed slider with the level (``warn_speed_fraction`` while
+            WARN and STOP).
+        warn_speed_fraction: speed slider while WARN, in [0.01, 1].
+        call_deadline_s: deadline of every blocking robot call, s.
+    """
+
+    model: ModelName = "ur10e"
+    links: tuple[str, ...] = UR10_LINKS
+    tool: ToolShape | None = None
+    tcp_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tcp_only: bool = False
+    model_check_limit_m: float = 0.005
+    host: str = "127.0.0.1"
+    frequency_hz: float | None = None
+    reaction: Reaction = "safeguard_output"
+    escalation: tuple[Reaction, ...] = ("pause",)
+    safeguard_output: int = 0
+    external_control_urcap: bool = False
+    stopping_time_s: float = 0.5
+    stop_retries: int = 1
+    rest_speed_rad_s: float = 0.01
+    slider_release_s: float = 0.5
+    speed_scaling: bool = False
+    warn_speed_fraction: float = 0.3
+    call_deadline_s: float = 0.5
+
+    @property
+    def ur_model(self) -> URModel:
+        """The published data of :attr:`model`."""
+        return ur_model(self.model)
+
+    @property
+    def arm_links(self) -> tuple[str, ...]:
+        """The whole-arm method's shapes, in the monitor's order: :attr:`links`, then ``"tool"``."""
+        return tuple(self.links) + ((TOOL_LINK,) if self.tool else ())
+
+    @property
+    def monitored_links(self) -> tuple[str, ...]:
+        """What the monitor watches, in the order of its per-pair columns: ``("tcp",)`` for the
+        TCP-only method (:attr:`tcp_only`), else :attr:`arm_links`."""
+        return (TCP_LINK,) if self.tcp_only else self.arm_links
+
+    @property
+    def rtde_frequency_hz(self) -> float:
+        """The RTDE rate to ask for, Hz: :attr:`frequency_hz`, or the model's rate when unset."""
+        return self.ur_model.rtde_frequency_hz if self.frequency_hz is None else self.frequency_hz
+
+
+@dataclass(frozen=True)
+class BodyPart:
+    """A tracked body part, modelled as a sphere around its tracker.
+
+    Attributes:
+        name: part name, e.g. ``"hand"``.
+        radius_m: sphere radius, m.
+        mocap_id: body id in mocap datagrams.
+    """
+
+    name: str
+    radius_m: float
+    mocap_id: int = 0
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    """Mocap UDP link.
+
+    Attributes:
+        bind_host, bind_port: address the receiver binds to (loopback by default).
+        allowed_sources: sender IP addresses accepted; others are dropped.
+        key_file: path of the key file whose keys sign the datagrams (``coboguider keygen``;
+            mode 0600; see docs/mocap-protocol.md). Required unless ``allow_unsigned``.
+        allow_unsigned: also accept unsigned (version 1) datagrams. On purpose only: anybody
+            who can send to the port can then move the tracked body parts; every summary,
+            recording and the viewer say so.
+        rotation, translation_m: rigid transform mocap frame -> robot base frame
+            (row-major 3x3 rotation, translation in m).
+    """
+
+    bind_host: str = "127.0.0.1"
+    bind_port: int = 50555
+    allowed_sources: tuple[str, ...] = ("127.0.0.1",)
+    key_file: str = ""
+    allow_unsigned: bool = False
+    rotation: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    translation_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class HapticConfig:
+    """Serial link to the haptic bracelet (CoboGuider's haptic protocol, docs/haptic-protocol.md).
+
+    Attributes:
+        port: serial device path.
+        baudrate: serial baud rate.
+        on_lost: what the robot does while the bracelet is unreachable: ``"slow"`` or ``"stop"``.
+        warn_floor: the weakest WARN cue, in [0, 1]: every WARN cue is at least this strong, so
+            the bracelet says what the level says, also at the HPF boundary (where the graded
+            intensity is 0) and while WARN is held by the hysteresis after the body left the
+            field. 0: the paper's graded intensity alone (the worker feels nothing there).
+    """
+
+    port: str = "/dev/rfcomm0"
+    baudrate: int = 115200
+    on_lost: OnLost = "slow"
+    warn_floor: float = 0.2
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """How the live monitor runs on its computer (see docs/latency.md).
+
+    Attributes:
+        cpus: CPU numbers the monitor process's threads run on while monitoring; empty: any.
+            A core the other programs (and the robot link's child process) do not use keeps
+            the loop's caches warm and its wake-ups prompt.
+        busy_poll: the loop polls its inputs instead of sleeping between samples, using one
+            core fully. Only with a core of its own (``cpus``): on a virtual machine, waking a
+            sleeping core costs more than the monitor step. Not with ``rt_priority`` (the
+            kernel stalls a real-time thread that never sleeps for 50 ms of every second).
+        rt_priority: SCHED_FIFO priority (1-99) of the monitor process's threads and of the
+            processes it starts (the robot link), 0: normal scheduling. A monitor that waits
+            behind other busy programs takes samples late, and a late sample is a fail-safe
+            STOP (:func:`coboguider.processes.realtime`). Needs ``CAP_SYS_NICE`` (root, or an
+            ``rtprio`` limit); without it a warning says so and the monitor runs at normal priority.
+    """
+
+    cpus: tuple[int, ...] = ()
+    busy_poll: bool = False
+    rt_priority: int = 20
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """The whole cell configuration."""
+
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    bodies: tuple[BodyPart, ...] = (BodyPart("hand", 0.05),)
+    mocap: MocapConfig = field(default_factory=MocapConfig)
+    haptic: HapticConfig = field(default_factory=HapticConfig)
+    live: LiveConfig = field(default_factory=LiveConfig)
+
+    def with_robot(self, **changes: Any) -> CellConfig:
+        """A copy with some robot parameters changed (validated), e.g. ``with_robot(tcp_only=True)``."""
+        return _validated(replace(self, robot=replace(self.robot, **changes)))
+
+    def with_haptic(self, **changes: Any) -> CellConfig:
+        """A copy with some bracelet parameters changed (validated)."""
+        return _validated(replace(self, haptic=replace(self.haptic, **changes)))
+
+    def with_safety(self, **changes: Any) -> CellConfig:
+        """A copy with some safety parameters changed (validated)."""
+        return _validated(replace(self, safety=replace(self.safety, **changes)))
+
+
+def _validated(cfg: CellConfig) -> CellConfig:
+    """``cfg`` once :func:`coboguider.config.validate.validate` passed it."""
+    from coboguider.config.validate import validate  # it imports this module: imported when first needed
+
+    validate(cfg)
+    return cfg

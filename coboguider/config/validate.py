@@ -1,0 +1,134 @@
+"""Validating a cell configuration: ranges and cross-field rules, each error naming its key.
+
+A negative distance, a NaN, an unknown link name or an impossible combination is a
+:class:`~coboguider.config.schema.ConfigError` naming the offending key.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+from typing import Any, get_args, get_type_hints
+
+import numpy as np
+
+from coboguider.config.schema import (UR10_LINKS, CellConfig, ConfigError, OnLost, PsdMode, Reaction,
+                                      ToolShapeKind)
+from coboguider.field import IsoSeparation, iso_separation_distance
+from coboguider.kinematics.ur_models import MODELS
+from coboguider.processes import RT_PRIORITY_MAX
+
+
+def validate(cfg: CellConfig) -> None:
+    """Check ranges and cross-field rules; raise :class:`ConfigError` naming the key."""
+    s = cfg.safety
+    for name in ("psd_m", "pdd_m", "d_hmax_m", "reaction_time_s", "stale_limit_s", "imu_only_limit_s"):
+        _positive(getattr(s, name), f"safety.{name}")
+    for name in ("k_r", "k_h", "hand_speed_threshold_m_s", "hysteresis_m", "release_hold_s"):
+        _non_negative(getattr(s, name), f"safety.{name}")
+    for f in fields(IsoSeparation):
+        if f.name != "stopping_model":
+            _non_negative(getattr(s.iso, f.name), f"safety.iso.{f.name}")
+    check_choice(s.iso.stopping_model, get_type_hints(IsoSeparation)["stopping_model"], "safety.iso.stopping_model")
+    if s.psd_mode == "iso":
+        with np.errstate(over="ignore"):  # absurd inputs (1e308) give inf: refused below
+            fastest = float(iso_separation_distance(s.iso.robot_max_speed_m_s, 0.0, s.iso, s.stale_limit_s))
+        if fastest >= s.d_hmax_m:
+            raise ConfigError(f"safety.iso: S_p at the robot's maximum speed ({s.iso.robot_max_speed_m_s:g} m/s) is "
+                              f"{fastest:.3f} m, not below safety.d_hmax_m = {s.d_hmax_m:g} m: no warning band "
+                              f"would be left (lower the speed limit or the stopping time, or raise d_hmax_m)")
+    if s.fixed_d_ha_m is not None:
+        _positive(s.fixed_d_ha_m, "safety.fixed_d_ha_m")
+        if s.fixed_d_ha_m < s.psd_m:
+            raise ConfigError("safety.fixed_d_ha_m: must not be smaller than safety.psd_m")
+    if s.d_hmax_m < s.psd_m:
+        raise ConfigError("safety.d_hmax_m: must not be smaller than safety.psd_m")
+    check_choice(s.psd_mode, PsdMode, "safety.psd_mode")
+    r = cfg.robot
+    if r.model not in MODELS:
+        raise ConfigError(f"robot.model: must be one of {', '.join(MODELS)}, got {r.model!r}")
+    if not r.links and r.tool is None and not r.tcp_only:
+        raise ConfigError("robot.links: no link to monitor")
+    for link in r.links:
+        if link not in UR10_LINKS:
+            raise ConfigError(f"robot.links: unknown link {link!r} (known: {', '.join(UR10_LINKS)})")
+    if len(set(r.links)) != len(r.links):
+        raise ConfigError("robot.links: a link is listed twice")
+    _vector(r.tcp_xyz_m, 3, "robot.tcp_xyz_m")
+    if r.frequency_hz is not None:
+        _positive(r.frequency_hz, "robot.frequency_hz")
+        if r.frequency_hz > r.ur_model.rtde_frequency_hz:
+            raise ConfigError(
+                f"robot.frequency_hz: a {r.ur_model.label} controller streams RTDE at up to "
+                f"{r.ur_model.rtde_frequency_hz:g} Hz, got {r.frequency_hz:g} (wrong robot.model?)"
+            )
+    for i, mode in enumerate((r.reaction, *r.escalation)):
+        check_choice(mode, Reaction, "robot.reaction" if i == 0 else "robot.escalation")
+    if "observe" in r.escalation or len(set(r.escalation)) != len(r.escalation) or r.reaction in r.escalation:
+        raise ConfigError("robot.escalation: reactions other than observe and robot.reaction, each listed once")
+    if not 0 <= r.safeguard_output <= 7:
+        raise ConfigError(f"robot.safeguard_output: a standard digital output 0-7, got {r.safeguard_output}")
+    for name in ("stopping_time_s", "rest_speed_rad_s"):
+        _positive(getattr(r, name), f"robot.{name}")
+    _non_negative(r.slider_release_s, "robot.slider_release_s")
+    if r.stop_retries < 0:
+        raise ConfigError(f"robot.stop_retries: must be >= 0, got {r.stop_retries}")
+    _positive(r.call_deadline_s, "robot.call_deadline_s")
+    _positive(r.model_check_limit_m, "robot.model_check_limit_m")
+    if not 0.01 <= r.warn_speed_fraction <= 1.0:
+        raise ConfigError("robot.warn_speed_fraction: must be in [0.01, 1]")
+    if r.tool is not None:
+        check_choice(r.tool.shape, ToolShapeKind, "robot.tool.shape")
+        n = 3 if r.tool.shape == "box" else 2
+        _vector(r.tool.size_m, n, "robot.tool.size_m")
+        for v in r.tool.size_m:
+            _positive(v, "robot.tool.size_m")
+        _vector(r.tool.xyz_m, 3, "robot.tool.xyz_m")
+        _vector(r.tool.rpy_rad, 3, "robot.tool.rpy_rad")
+    names = [b.name for b in cfg.bodies]
+    if len(set(names)) != len(names):
+        raise ConfigError("body: a body part name is used twice")
+    for i, b in enumerate(cfg.bodies):
+        if not b.name:
+            raise ConfigError(f"body[{i}].name: must not be empty")
+        _positive(b.radius_m, f"body[{i}].radius_m")
+        if not 0 <= b.mocap_id <= 255:
+            raise ConfigError(f"body[{i}].mocap_id: must be in [0, 255] (one byte on the wire), got {b.mocap_id}")
+    if not 0 <= cfg.mocap.bind_port <= 65535:
+        raise ConfigError(f"mocap.bind_port: must be in [0, 65535], got {cfg.mocap.bind_port}")
+    _positive(cfg.haptic.baudrate, "haptic.baudrate")
+    _vector(cfg.mocap.rotation, 9, "mocap.rotation")
+    _vector(cfg.mocap.translation_m, 3, "mocap.translation_m")
+    check_choice(cfg.haptic.on_lost, OnLost, "haptic.on_lost")
+    if not 0.0 <= cfg.haptic.warn_floor <= 1.0:
+        raise ConfigError(f"haptic.warn_floor: must be in [0, 1], got {cfg.haptic.warn_floor!r}")
+    if len(set(cfg.live.cpus)) != len(cfg.live.cpus) or any(c < 0 for c in cfg.live.cpus):
+        raise ConfigError(f"live.cpus: CPU numbers must be >= 0, each listed once, got {list(cfg.live.cpus)}")
+    if cfg.live.busy_poll and not cfg.live.cpus:
+        raise ConfigError("live.busy_poll: needs live.cpus (a busy loop must have a core of its own)")
+    if not 0 <= cfg.live.rt_priority <= RT_PRIORITY_MAX:
+        raise ConfigError(f"live.rt_priority: must be in [0, {RT_PRIORITY_MAX}], got {cfg.live.rt_priority}")
+    if cfg.live.busy_poll and cfg.live.rt_priority:
+        raise ConfigError("live.busy_poll: not with live.rt_priority (the kernel stalls a real-time thread "
+                          "that never sleeps for 50 ms of every second); set rt_priority = 0")
+
+
+def _positive(value: float, key: str) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{key}: must be a positive number, got {value!r}")
+
+
+def _non_negative(value: float, key: str) -> None:
+    if not (math.isfinite(value) and value >= 0):
+        raise ConfigError(f"{key}: must be a non-negative number, got {value!r}")
+
+
+def check_choice(value: Any, kind: Any, key: str) -> None:
+    """Raise :class:`ConfigError` naming ``key`` unless ``value`` is one of the ``Literal`` ``kind``'s values."""
+    if value not in get_args(kind):
+        raise ConfigError(f"{key}: must be one of {', '.join(map(str, get_args(kind)))}, got {value!r}")
+
+
+def _vector(value: tuple, n: int, key: str) -> None:
+    if len(value) != n:
+        raise ConfigError(f"{key}: expected {n} numbers, got {len(value)}")

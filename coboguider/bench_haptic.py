@@ -22,7 +22,7 @@ import tty
 from pathlib import Path
 
 from coboguider.errors import DeviceError
-from coboguider.haptics import HapticCue
+from coboguider.cues import HapticCue
 from coboguider.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
 from coboguider.emulators.recyglide import PtyBracelet, RecyGlideEmulator
 from coboguider.io.haptic import RecyGlide

@@ -14,7 +14,7 @@ import numpy as np
 
 from coboguider.bench import Timing, time_calls
 from coboguider.io.mocap import MocapReceiver, MocapSample, encode_datagram, parse_datagram
-from coboguider.io.mocap_keys import TAG_BYTES, new_key_ring, tag_matches
+from coboguider.io.mocap.keys import TAG_BYTES, new_key_ring, tag_matches
 
 
 def _stream(n: int, fmt: str, key) -> list[bytes]:

@@ -208,7 +208,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _keygen(args: argparse.Namespace) -> int:
-    from coboguider.io.mocap_keys import add_key, new_key_ring, write_key_file
+    from coboguider.io.mocap.keys import add_key, new_key_ring, write_key_file
 
     if args.add:
         ring = add_key(args.path, args.key_id)
@@ -291,7 +291,7 @@ def add_trace_options(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from coboguider import __version__
-    from coboguider.io.mocap_keys import DEFAULT_KEY_ID
+    from coboguider.io.mocap.keys import DEFAULT_KEY_ID
 
     parser = CommandParser(prog="coboguider", description="CoboGuider: a whole-arm Haptic Potential Field "
                            "safety monitor for human-robot collaboration (a warning layer on top of the "

@@ -37,7 +37,7 @@ from pathlib import Path
 from coboguider.config import CellConfig
 from coboguider.errors import DeviceError
 from coboguider.emulators.mocap_sender import MocapSender
-from coboguider.io.mocap_keys import SigningKey, load_key_file, new_key_ring, write_key_file
+from coboguider.io.mocap.keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.robot.probes import probe_rtde
 from coboguider.latency import LatencySummary
 from coboguider.live import Cell, LiveLoop, LoopStats, ViewerSink
@@ -53,7 +53,7 @@ MOCAP_RATE_HZ = 500.0
 sender runs in the monitor's process, where 2 kHz of signing, sending, receiving and checking
 takes the GIL from the monitor loop it feeds (measured on a 2-core VM: robot samples assessed up
 to 1 s late, the reaction-time demo ending most trials as input faults). The monitor at 2 kHz is
-measured with a sender in a process of its own (``coboguider bench --live``, tests/test_mocap.py)."""
+measured with a sender in a process of its own (``coboguider bench --live``, tests/test_mocap_receiver.py)."""
 
 
 @dataclass

@@ -13,7 +13,7 @@ import pytest
 
 from coboguider.emulators.firmware_bracelet import FirmwareBracelet, build_firmware_host
 from coboguider.emulators.recyglide import RecyGlideEmulator
-from coboguider.haptics import HapticCue
+from coboguider.cues import HapticCue
 from coboguider.io.haptic.protocol import commands_for, expected_state
 
 WATCHDOG_S = 0.3

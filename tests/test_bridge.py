@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from coboguider.io.mocap import MocapReceiver, Reason
-from coboguider.io.mocap_keys import load_key_file, new_key_ring, write_key_file
+from coboguider.io.mocap.keys import load_key_file, new_key_ring, write_key_file
 from support import wait_for
 
 

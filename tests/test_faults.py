@@ -31,7 +31,7 @@ import pytest
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.emulators.mocap_sender import Faults, MocapSender
 from coboguider.io.mocap import MocapSample, encode_datagram
-from coboguider.io.mocap_keys import SigningKey
+from coboguider.io.mocap.keys import SigningKey
 from coboguider.io.robot.probes import dashboard_command
 from coboguider.io.robot.link_child import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
@@ -46,7 +46,7 @@ DISK_HOST = "127.0.0.82"
 RATE_HZ = 1000.0
 """The test's mocap senders, Hz. They run in this process, beside the monitor loop, and share its GIL:
 at the paper's 2 kHz they starved the loop into stale STOPs on a 2-core machine (docs/testing.md); the
-receiver at 2 kHz is tested with a sender process in tests/test_mocap.py."""
+receiver at 2 kHz is tested with a sender process in tests/test_mocap_receiver.py."""
 MARGIN_S = 0.1
 """Scheduling allowance in every documented detection bound (docs/faults.md): a shared 2-core VM
 running the whole stack."""

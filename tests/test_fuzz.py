@@ -76,7 +76,7 @@ from coboguider.io.mocap import (
     encode_datagram,
     parse_datagram,
 )
-from coboguider.io.mocap_keys import KeyRing, SigningKey, datagram_tag
+from coboguider.io.mocap.keys import KeyRing, SigningKey, datagram_tag
 from coboguider.io.traces import (
     BODY_POSITION_LIMIT_M,
     JOINT_POSITION_LIMIT_RAD,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
+from coboguider.cues import CUE_OFF, CUE_STOP, HapticCue
 from coboguider.io.haptic import RecyGlide
 from coboguider.io.haptic.protocol import decode_frame
 from support import raw_pty, wait_for

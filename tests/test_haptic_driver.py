@@ -13,7 +13,7 @@ import pytest
 
 from bracelets import DEADLINE_S, EMULATOR_ONLY, WATCHDOG_S, renders
 from coboguider.emulators.recyglide import STATE_OFF
-from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
+from coboguider.cues import CUE_OFF, CUE_STOP, HapticCue
 from coboguider.io.haptic import RecyGlide
 from support import wait_for
 

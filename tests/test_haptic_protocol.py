@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from coboguider.emulators.recyglide import STATE_OFF, DeviceState, apply_command, parse_command
-from coboguider.haptics import HapticCue
+from coboguider.cues import HapticCue
 from coboguider.io.haptic.protocol import FrameError, commands_for, decode_frame, encode_frame, expected_state
 
 

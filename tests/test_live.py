@@ -24,7 +24,7 @@ import pytest
 from coboguider.config import CellConfig, LiveConfig
 from coboguider.demo import EmulatedCell, demo_config
 from coboguider.io.mocap import MocapSample, Reason, encode_datagram
-from coboguider.io.mocap_keys import new_key_ring
+from coboguider.io.mocap.keys import new_key_ring
 from coboguider.io.robot.probes import dashboard_command
 from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot

@@ -268,7 +268,7 @@ def test_the_iso_separation_grows_by_the_alignment_bound():
 def test_the_bracelet_says_what_the_level_says_while_warn_is_held():
     """WARN held by the hysteresis (the body has left the field: graded intensity 0) still
     sends a cue, at ``[haptic] warn_floor``; a WARN deep in the field keeps its graded intensity."""
-    from coboguider.haptics import cue_for
+    from coboguider.cues import cue_for
 
     config = CellConfig()
     floor = config.haptic.warn_floor

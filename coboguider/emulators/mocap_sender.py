@@ -27,11 +27,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 from coboguider.config import ConfigError
 from coboguider.errors import UsageError
 from coboguider.io.mocap import MocapSample, encode_datagram
-from coboguider.io.mocap_keys import SigningKey, load_key_file
+from coboguider.io.mocap.keys import SigningKey, load_key_file
 
 logger = logging.getLogger(__name__)
 
@@ -57,7 +58,7 @@ def line(start_m: Sequence[float], velocity_m_s: Sequence[float]) -> Motion:
     return lambda t_s: (p0 + v * t_s, v.copy())
 
 
-def in_mocap_frame(motion: Motion, rotation: np.ndarray, translation_m: Sequence[float], noise_m: float = 0.0,
+def in_mocap_frame(motion: Motion, rotation: npt.ArrayLike, translation_m: npt.ArrayLike, noise_m: float = 0.0,
                    seed: int = 0) -> Motion:
     """``motion`` (given in ``base``) as an uncalibrated tracker sees it: in a mocap frame with
     ``base = rotation @ mocap + translation_m`` (the transform a calibration must find, hidden
@@ -72,7 +73,7 @@ def in_mocap_frame(motion: Motion, rotation: np.ndarray, translation_m: Sequence
     """
     r, t, rng = np.asarray(rotation, dtype=float), np.asarray(translation_m, dtype=float), np.random.default_rng(seed)
 
-    def seen(t_s: float):
+    def seen(t_s: float) -> tuple[np.ndarray, np.ndarray | None] | None:
         state = motion(t_s)
         if state is None:
             return None
@@ -140,8 +141,8 @@ class Faults:
     seed: int = 0
 
 
-def _inside(t: float, start: float | None, length: float) -> bool:
-    return start is not None and start <= t < start + length
+def _inside(t: float, start: float, length: float) -> bool:
+    return start <= t < start + length
 
 
 class MocapSender:
@@ -240,10 +241,10 @@ class MocapSender:
                 due_s = k * self.period_s
                 if due_s >= self.duration_s or (f.stop_after_s is not None and due_s >= f.stop_after_s):
                     break
-                if _inside(due_s, f.stall_at_s, f.stall_for_s):
+                if f.stall_at_s is not None and _inside(due_s, f.stall_at_s, f.stall_for_s):
                     k = math.ceil((f.stall_at_s + f.stall_for_s) / self.period_s)
                     continue
-                if not restarted and _inside(due_s, f.restart_at_s, f.restart_silence_s):
+                if not restarted and f.restart_at_s is not None and _inside(due_s, f.restart_at_s, f.restart_silence_s):
                     k = math.ceil((f.restart_at_s + f.restart_silence_s) / self.period_s)
                     self.sequence, restarted = 0, True
                     continue
@@ -257,7 +258,7 @@ class MocapSender:
                     out, swapped = out + [swapped], None
                 elif self._rng.random() < f.reorder_prob:
                     out, swapped = out[1:], out[0]
-                if _inside(due_s, f.burst_at_s, f.burst_hold_s):
+                if f.burst_at_s is not None and _inside(due_s, f.burst_at_s, f.burst_hold_s):
                     held += out
                 else:
                     self._send(held + out)
@@ -348,6 +349,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         key = None if args.unsigned else load_key_file(args.key_file).signing_key(args.key_id)
     except ConfigError as exc:
         ap.error(str(exc))
+    motion: Motion
     if args.csv is not None:
         motion = CsvTrace(args.csv, loop=args.loop)
     elif args.line is not None:

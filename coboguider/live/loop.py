@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.haptics import cue_for
+from coboguider.cues import cue_for
 from coboguider.live.sinks import HapticSink, ReactionSink, SampleSink, ViewerSink
 from coboguider.live.sources import MocapSource, RobotSource
 from coboguider.monitor import Monitor

@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from coboguider.haptics import HapticCue
+from coboguider.cues import HapticCue
 from coboguider.state import Assessment, BodyState, Level, RobotState
 
 

@@ -23,7 +23,7 @@ from contextlib import contextmanager
 
 import serial
 
-from coboguider.haptics import CUE_OFF, CUE_STOP, HapticCue
+from coboguider.cues import CUE_OFF, CUE_STOP, HapticCue
 from coboguider.io.haptic.protocol import COBOGUIDER_COMMANDS, HapticCommandSet
 from coboguider.io.haptic.stats import DriverRecord, RecyGlideStats
 

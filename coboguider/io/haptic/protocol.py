@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from coboguider.errors import CoboGuiderError
-from coboguider.haptics import HapticCue
+from coboguider.cues import HapticCue
 
 logger = logging.getLogger(__name__)
 

@@ -26,7 +26,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
+from coboguider.quaternions import rotate_vector
 from coboguider.state import Assessment, Level
 
 logger = logging.getLogger(__name__)
@@ -66,7 +68,7 @@ CUE_STOP = HapticCue(left=1.0, right=1.0, position=0.0, force=1.0, stop=True)
 """The STOP pattern."""
 
 
-def _finite_vector(value, size: int) -> tuple[np.ndarray, float] | None:
+def _finite_vector(value: npt.ArrayLike | None, size: int) -> tuple[np.ndarray, float] | None:
     """``value`` as a float array of shape (size,) with its norm, or None if missing/malformed."""
     if value is None:
         return None
@@ -76,7 +78,7 @@ def _finite_vector(value, size: int) -> tuple[np.ndarray, float] | None:
     return v, float(np.linalg.norm(v))
 
 
-def quaternion_axis(quaternion_xyzw, axis_tracker: np.ndarray) -> np.ndarray | None:
+def quaternion_axis(quaternion_xyzw: npt.ArrayLike | None, axis_tracker: np.ndarray) -> np.ndarray | None:
     """Rotate a tracker-frame axis into the base frame.
 
     Args:
@@ -92,18 +94,10 @@ def quaternion_axis(quaternion_xyzw, axis_tracker: np.ndarray) -> np.ndarray | N
     if checked is None or abs(checked[1] - 1.0) > QUATERNION_NORM_TOLERANCE:
         return None
     q, norm = checked
-    x, y, z, w = q / norm
-    rotation = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    return rotation @ axis_tracker
+    return rotate_vector(q / norm, axis_tracker)
 
 
-def lateral_side(direction, forearm_orientation) -> float | None:
+def lateral_side(direction: npt.ArrayLike | None, forearm_orientation: npt.ArrayLike | None) -> float | None:
     """Which side of the forearm the threat comes from.
 
     Args:
@@ -127,7 +121,7 @@ def lateral_side(direction, forearm_orientation) -> float | None:
     return float(np.clip(threat @ left_base, -1.0, 1.0))
 
 
-def cue_for(assessment: Assessment, forearm_orientation, warn_floor: float = 0.0) -> HapticCue:
+def cue_for(assessment: Assessment, forearm_orientation: npt.ArrayLike | None, warn_floor: float = 0.0) -> HapticCue:
     """The haptic cue for one assessment.
 
     - ``Level.STOP`` -> the STOP pattern (``CUE_STOP``).

@@ -1,0 +1,31 @@
+"""What the kernel tells about a UDP socket (coboguider.io.mocap.kernel_socket), on real sockets."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+from coboguider.io.mocap.kernel_socket import STAMP_SPACE, enable_kernel_timestamps, kernel_arrival_s, socket_meminfo
+from support import wait_for
+
+
+def test_arrival_stamp_and_queued_bytes_of_a_real_datagram():
+    rx, tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        rx.bind(("127.0.0.1", 0))
+        assert enable_kernel_timestamps(rx)
+        assert socket_meminfo(rx) == (0, 0)
+        before_ns = time.time_ns()
+        tx.sendto(b"x" * 100, rx.getsockname())
+        assert wait_for(lambda: socket_meminfo(rx)[0] > 0, 5.0)  # the datagram waits in the queue
+        time.sleep(0.05)  # read late: the stamp is the arrival, not the read
+        data, ancillary, _, _ = rx.recvmsg(65535, STAMP_SPACE)
+        read_s = time.time()
+        arrival_s = kernel_arrival_s(ancillary, 0, read_s)  # offset 0: stays on the wall clock
+        assert data == b"x" * 100
+        assert before_ns * 1e-9 - 0.001 <= arrival_s <= read_s - 0.045
+        assert kernel_arrival_s([], 0, read_s) == read_s  # no stamp: the read time
+    finally:
+        rx.close()
+        tx.close()
+    assert socket_meminfo(rx) is None  # closed

@@ -1,0 +1,302 @@
+"""Mocap receiver over real UDP sockets against the sender emulator (coboguider.io.mocap.receiver,
+coboguider.emulators.mocap_sender)."""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from coboguider.emulators.mocap_sender import CsvTrace, Faults, MocapSender, line
+from coboguider.io.mocap import (
+    BINARY_SIZE_WITH_VELOCITY,
+    MAX_PENDING,
+    MocapReceiver,
+    Reason,
+    ReceivedSample,
+    Transform,
+    encode_datagram,
+)
+from coboguider.io.mocap.keys import write_key_file
+from mocap_samples import KEY, KEYS, ROTATION, sample
+from support import datagrams_accounted, wait_for
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def drain(r: MocapReceiver) -> list[ReceivedSample]:
+    out = []
+    while not r.samples.empty():
+        out.append(r.samples.get_nowait())
+    return out
+
+
+def settle(r: MocapReceiver, expected: int, timeout_s: float = 10.0) -> None:
+    """Wait until the receiver accounts for ``expected`` datagrams (accepted, rejected or
+    dropped by the kernel); polls, so the generous deadline costs nothing when they are there."""
+    assert wait_for(lambda: datagrams_accounted(r.counters()) >= expected, timeout_s, poll_s=0.01), r.counters()
+
+
+def velocity_restarts(got: list[ReceivedSample], window_s: float = 0.02) -> int:
+    """Samples the velocity estimator has no estimate for: the first one, and each after a gap in
+    sender time longer than its window (a late sender, a datagram dropped by the kernel)."""
+    gap_s = np.diff([g.sample.sender_time_ns for g in got]) * 1e-9
+    return 1 + int(np.count_nonzero(gap_s > window_s))
+
+
+def run_stream(motion, receiver: dict | None = None, **sender):
+    """Stream ``motion`` from a MocapSender thread (signed with KEY) to a fresh receiver (KEYS)
+    until the sender ends; return the sender, every accepted sample in order, and the counters."""
+    with MocapReceiver(bind=("127.0.0.1", 0), **{"keys": KEYS, **(receiver or {})}) as r:
+        s = MocapSender(r.address, motion, **{"key": KEY, **sender}).start()
+        s.join(5)
+        settle(r, s.sent)
+        return s, drain(r), r.counters()
+
+
+def test_2khz_stream_from_sender_process(tmp_path):
+    write_key_file(tmp_path / "cell.key", ROTATION)
+    with MocapReceiver(bind=("127.0.0.1", 0), keys=ROTATION) as r:
+        host, port = r.address
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "coboguider.emulators.mocap_sender", "--to", f"{host}:{port}",
+             "--rate", "2000", "--duration", "2.0", "--no-velocity", "--key-file", str(tmp_path / "cell.key"),
+             "--key-id", "2"],
+            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            out, err = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert proc.returncode == 0, err
+        sent = int(out.split()[1])
+        settle(r, sent)
+        got = drain(r)
+        c = r.counters()
+    seqs = [g.sample.sequence for g in got]
+    t = np.array([g.state.t for g in got])
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    gaps = np.diff(t)
+    print(f"2 kHz stream: sent {sent}, accepted {len(got)} ({len(got) / sent:.2%}), kernel dropped "
+          f"{c['kernel_dropped']}, receive rate {rate:.0f} Hz, max gap {gaps.max() * 1e3:.2f} ms, "
+          f"p99 gap {np.percentile(gaps, 99) * 1e3:.2f} ms")
+    assert sent == 4000  # one datagram per 0.5 ms slot of the 2 s (a late sender catches up)
+    assert len(got) == c["accepted"] and c["accepted"] + c["kernel_dropped"] == sent  # none rejected
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    assert {g.sample.key_id for g in got} == {2}
+    # exactly the samples after an estimator restart have no velocity estimate, whatever the load
+    assert sum(g.velocity_source != "estimated" for g in got) == velocity_restarts(got)
+
+
+def test_spoofed_source_is_dropped():
+    near, far = line((0.5, 0.0, 0.3), (0.0, 0.0, 0.0)), line((4.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    with MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], keys=KEYS) as r:
+        legit = MocapSender(r.address, near, rate_hz=1000, duration_s=0.5, source=("127.0.0.1", 0), key=KEY).start()
+        spoof = MocapSender(r.address, far, rate_hz=1000, duration_s=0.5, source=("127.0.0.2", 0),
+                            seq_start=10**6, key=KEY).start()
+        legit.join(5)
+        spoof.join(5)
+        settle(r, legit.sent + spoof.sent)
+        got = drain(r)
+        c = r.counters()
+        latest = r.latest()["hand"]
+    assert c["source_not_allowed"] == spoof.sent > 400
+    assert c["accepted"] == legit.sent == len(got)
+    assert {g.source[0] for g in got} == {"127.0.0.1"}
+    assert max(np.linalg.norm(g.state.position - [0.5, 0.0, 0.3]) for g in got) < 1e-12
+    np.testing.assert_allclose(latest.position, [0.5, 0.0, 0.3])
+
+
+def test_duplicates_and_reordering_are_dropped():
+    faults = Faults(duplicate_prob=0.1, reorder_prob=0.1, seed=3)
+    s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.1, 0.0, 0.0)), rate_hz=2000, duration_s=0.5, faults=faults)
+    seqs = [g.sample.sequence for g in got]
+    assert all(b > a for a, b in zip(seqs, seqs[1:]))
+    assert c["duplicate"] > 20 and c["replayed"] > 20  # signed: a late (reordered) datagram is not newer
+    assert c["accepted"] + c["duplicate"] + c["replayed"] == s.sent
+    assert c["accepted"] + c["lost"] == s.generated  # a reordered sample is lost, the rest arrive once
+    u, got, c = run_stream(line((0.2, 0.0, 0.0), (0.1, 0.0, 0.0)), rate_hz=2000, duration_s=0.5, faults=faults,
+                           key=None, receiver=dict(keys=None, allow_unsigned=True))
+    assert c["duplicate"] > 20 and c["out_of_order"] > 20  # unsigned: by sequence number
+    assert c["accepted"] + c["duplicate"] + c["out_of_order"] == u.sent
+
+
+@pytest.mark.parametrize("replay_port", ["same", "other"])
+def test_replayed_capture_is_dropped(replay_port):
+    """A captured signed stream sent again, from the bridge's address and port or another port
+    of the allowed host, is dropped as replayed (also after the bridge has gone silent)."""
+    with MocapReceiver(bind=("127.0.0.1", 0), keys=KEYS) as r:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        attacker = sock if replay_port == "same" else socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            stream = [encode_datagram(sample(seq=i, t_ns=10**9 + i * 500_000), key=KEY) for i in range(200)]
+            for i, d in enumerate(stream):
+                sock.sendto(d, r.address)
+                if i % 50 == 49:
+                    time.sleep(0.005)  # stay within the kernel's receive buffer
+            settle(r, 200)
+            latest = r.latest()["hand"]
+            time.sleep(0.6)  # longer than restart_silence_s: signed streams do not forget
+            for i, d in enumerate(stream[:100] + stream[150:]):
+                attacker.sendto(d, r.address)
+                if i % 50 == 49:
+                    time.sleep(0.005)
+            settle(r, 350)
+        finally:
+            sock.close()
+            attacker.close()
+        c = r.counters()
+        assert r.latest()["hand"] is latest  # the monitor's input did not change
+    assert (c["accepted"], c["replayed"], c["duplicate"]) == (200, 149, 1)
+
+
+def test_sender_restart_and_wrap_over_udp():
+    faults = Faults(restart_at_s=0.2, restart_silence_s=0.7)
+    s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.0, 0.1, 0.0)), rate_hz=1000, duration_s=1.1,
+                           seq_start=2**32 - 100, faults=faults, receiver=dict(restart_silence_s=0.5))
+    assert c["restarts"] == 1 and c["accepted"] == s.sent and c["replayed"] == 0
+    seqs = [g.sample.sequence for g in got]
+    assert 2**32 - 1 in seqs and 0 in seqs  # wrapped before the restart, restarted at 0 after it
+
+
+def test_corruption_is_detected():
+    faults = Faults(corrupt_prob=0.3, seed=5)
+    s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.2, 0.0, 0.0)), rate_hz=2000, duration_s=0.5, faults=faults)
+    rejected = sum(c[k.value] for k in Reason)
+    assert c["bad_mac"] > 100 and c["accepted"] + rejected == s.sent
+    for g in got:  # every accepted sample is exactly on the sent line
+        t = (g.sample.sender_time_ns - got[0].sample.sender_time_ns) * 1e-9
+        assert abs(g.state.position[1]) == 0 and abs(g.state.velocity[0] - 0.2) < 1e-9
+        assert g.state.position[0] == pytest.approx(got[0].state.position[0] + 0.2 * t, abs=1e-6)
+
+
+@pytest.mark.parametrize("fmt", ["binary", "json"])
+def test_estimated_velocity_matches_constant_velocity(fmt):
+    v = np.array([0.3, -0.2, 0.15])
+    rot = Rotation.from_euler("z", math.pi / 2)
+    transform = Transform(rot.as_matrix(), np.array([1.0, 0.0, 0.5]))
+    s, got, _ = run_stream(line((0.1, 0.2, 0.0), v), rate_hz=2000, duration_s=0.4, fmt=fmt,
+                           send_velocity=False, receiver=dict(transform=transform))
+    estimated = [g for g in got if g.velocity_source == "estimated"]
+    assert len(got) - len(estimated) == velocity_restarts(got) < len(got)  # "none": only after a restart
+    est = np.array([g.state.velocity for g in estimated])
+    err = np.linalg.norm(est - rot.apply(v), axis=1)
+    print(f"estimated velocity ({fmt}): max error {err.max() * 1e3:.3f} mm/s over {len(est)} samples")
+    assert err.max() < 0.005
+    t0_ns, p0 = got[0].sample.sender_time_ns, got[0].sample.position_m
+    for g in got:  # the sent line, and its image in the base frame
+        np.testing.assert_allclose(g.sample.position_m - v * (g.sample.sender_time_ns - t0_ns) * 1e-9, p0, atol=1e-12)
+        np.testing.assert_allclose(g.state.position, rot.apply(g.sample.position_m) + [1.0, 0.0, 0.5], atol=1e-12)
+
+
+def test_stall_and_burst_timing():
+    faults = Faults(stall_at_s=0.1, stall_for_s=0.3, burst_at_s=0.5, burst_hold_s=0.1)
+    s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.0, 0.0, 0.1)), rate_hz=1000, duration_s=0.7, faults=faults)
+    assert c["accepted"] == s.sent and c["lost"] == 0  # the sequence continues across the stall
+    sender_gaps = np.diff([g.sample.sender_time_ns * 1e-9 for g in got])
+    # The 0.3 s stall: the first sample after it waits for its slot, so the gap is the stall less
+    # however late the sample before it was sent; a busy machine's lateness is tolerated up to
+    # half the stall. (No upper bound: lateness after the stall only makes the gap longer.)
+    assert sender_gaps.max() > 0.15
+    gaps = np.diff([g.state.t for g in got])
+    burst = np.count_nonzero(gaps < 200e-6)  # nominal spacing is 1 ms
+    assert burst > 50  # ~100 held samples arrive back to back
+
+
+def test_csv_trace(tmp_path):
+    path = tmp_path / "hand.csv"
+    path.write_text("timestamp,x,y,z\n10.0,0.0,0.0,0.0\n10.5,0.5,0.0,0.25\n")
+    trace = CsvTrace(path)
+    assert trace.duration_s == 0.5
+    s, got, _ = run_stream(trace, rate_hz=1000)
+    assert 0 < len(got) == s.sent <= 501  # fewer if the sender lags: the trace ends at 0.5 s of real time
+    for g in got:
+        x, _, z = g.state.position
+        assert z == pytest.approx(x / 2, abs=1e-12)
+        if g.velocity_source == "estimated":
+            np.testing.assert_allclose(g.state.velocity, [1.0, 0.0, 0.5], atol=1e-6)
+    with pytest.raises(ValueError):
+        bad = tmp_path / "bad.csv"
+        bad.write_text("0,1,2\n1,2,3\n")
+        CsvTrace(bad)
+
+
+def test_receiver_survives_garbage_over_udp():
+    rng = np.random.default_rng(7)
+    with MocapReceiver(bind=("127.0.0.1", 0), keys=KEYS) as r:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for _ in range(300):
+                sock.sendto(rng.bytes(int(rng.integers(0, 2000))), r.address)
+            sock.sendto(b"CGMC" + rng.bytes(100), r.address)
+            sock.sendto(b"{" + rng.bytes(50), r.address)
+            sock.sendto(b"x" * 60000, r.address)
+            sock.sendto(encode_datagram(sample(seq=1), key=KEY), r.address)
+            settle(r, 304)
+        finally:
+            sock.close()
+        c = r.counters()
+        assert r._thread.is_alive()
+    assert c["accepted"] == 1 and c["internal_error"] == 0
+    assert sum(c[k.value] for k in Reason) == 303
+
+
+def test_arrival_is_the_kernels_receive_time_not_the_read_time():
+    """A datagram that waits in the socket keeps its arrival time: the wait counts as latency."""
+    r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], queue_size=None, keys=KEYS)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        before = time.monotonic()
+        tx.sendto(encode_datagram(sample(seq=1), key=KEY), r.address)
+        after_send = time.monotonic()
+        time.sleep(0.05)  # the reader is late
+        read = time.monotonic()
+        (got,) = r.receive_pending()
+        # The kernel's wall-clock stamp is moved onto the monotonic clock with an offset read in
+        # two calls; a preemption between them shifts it by its length, so 20 ms either side
+        # (less than half of the 50 ms the reader is late: a read-time stamp still fails).
+        assert before - 0.02 <= got.state.t <= after_send + 0.02, (before, got.state.t, read)
+        assert read - got.state.t >= 0.045
+    finally:
+        tx.close()
+        r.stop()
+
+
+def test_an_injected_clock_is_used_as_given():
+    r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], queue_size=None, clock=lambda: 42.0,
+                      keys=KEYS)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        tx.sendto(encode_datagram(sample(seq=1), key=KEY), r.address)
+        time.sleep(0.01)
+        (got,) = r.receive_pending()
+        assert got.state.t == 42.0
+    finally:
+        tx.close()
+        r.stop()
+
+
+def test_receive_pending_returns_after_a_bounded_number_of_datagrams():
+    """A flood (two bridges, an attacker) cannot keep the loop from stepping the monitor."""
+    r = MocapReceiver(bind=("127.0.0.1", 0), allowed_sources=["127.0.0.1"], queue_size=None, keys=KEYS)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        n = 300
+        for i in range(n):
+            tx.sendto(encode_datagram(sample(seq=i, t_ns=1000 + i), key=KEY), r.address)
+        assert wait_for(lambda: r.queued_bytes >= n * BINARY_SIZE_WITH_VELOCITY, 5.0)
+        first = r.receive_pending(max_datagrams=256)
+        rest = r.receive_pending()
+        assert len(first) == 256 and len(rest) == n - 256 and MAX_PENDING > 4000
+    finally:
+        tx.close()
+        r.stop()

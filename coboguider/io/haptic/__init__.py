@@ -7,6 +7,7 @@ which the driver class is named, does not publish its firmware command set). Eve
 
 Modules: :mod:`~coboguider.io.haptic.driver` (:class:`RecyGlide`, the non-blocking serial driver),
 :mod:`~coboguider.io.haptic.protocol` (framing, cue -> commands, replies, the command-set seam),
+:mod:`~coboguider.io.haptic.wire` (the wire state: what is written when, what replies mean),
 :mod:`~coboguider.io.haptic.stats` (what the driver counted and measured).
 """
 

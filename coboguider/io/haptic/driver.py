@@ -26,6 +26,7 @@ import serial
 from coboguider.cues import CUE_OFF, CUE_STOP, HapticCue
 from coboguider.io.haptic.protocol import COBOGUIDER_COMMANDS, HapticCommandSet
 from coboguider.io.haptic.stats import DriverRecord, RecyGlideStats
+from coboguider.io.haptic.wire import WireState
 
 logger = logging.getLogger(__name__)
 
@@ -82,7 +83,6 @@ class RecyGlide:
         command_set: HapticCommandSet = COBOGUIDER_COMMANDS,
     ):
         self.command_set = command_set
-        self._heartbeat_names = {command.split(" ", 1)[0] for command in command_set.heartbeat}
         self.port = port
         self.baudrate = baudrate
         self.heartbeat_s = heartbeat_s
@@ -98,31 +98,9 @@ class RecyGlide:
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
-        self._record = DriverRecord(samples)
-        # Wire state: under self._lock (the caller's thread and the port thread both write).
-        self._pending: tuple[tuple[str, ...], float, float] | None = None
-        """Newest cue not yet written: its commands, send() time, origin time (s)."""
-        self._fd: int | None = None
-        """The open port's file descriptor while writes may go to it; None when closed or lost."""
-        self._lost = ""
-        self._connected = False
-        self._last_ok_t: float | None = None
-        self._last_error = "not connected yet"
-        self._notes: list[tuple[int, str]] = []
-        """Log lines made under the lock, emitted after it is released."""
-        self._commands: tuple[str, ...] = command_set.commands_for(CUE_OFF)
-        self._written: tuple[str, ...] | None = None
-        self._written_mode = "OFF"
-        self._resync = True
-        self._next_cue_t = 0.0
-        self._last_write_t = 0.0
-        self._seq = 0
-        self._in_flight: dict[int, tuple[float, str]] = {}
-        self._unsent = b""
-        self._unsent_since = 0.0
-        self._unsent_cues: list[tuple[float, float, bool]] = []
-        """(send() time, origin, mode change) of cues whose frames are in the unwritten rest."""
-        self._silent = False
+        self._state = WireState(command_set, DriverRecord(samples), heartbeat_s=heartbeat_s,
+                                reply_timeout_s=reply_timeout_s, min_interval_s=min_interval_s, wake=self._wake)
+        """Everything about the wire; only under ``self._lock``."""
         self._thread = threading.Thread(target=self._run, name=f"RecyGlide({port})", daemon=True)
         self._thread.start()
 
@@ -144,16 +122,16 @@ class RecyGlide:
             cue = CUE_STOP
         commands = self.command_set.commands_for(cue)
         with self._wire():
-            self._record.counts["cues_sent"] += 1
-            superseding = self._pending is not None
+            self._state.record.counts["cues_sent"] += 1
+            superseding = self._state.pending is not None
             if superseding:
-                self._record.counts["cues_superseded"] += 1
-            self._pending = (commands, now, now if origin_s is None else origin_s)
-            written = self._record.counts["cues_written"]
-            if self._fd is not None and not self._stop.is_set():
-                self._write_due(now)
-            written = self._record.counts["cues_written"] > written and not self._unsent
-            held_back = self._pending is not None and not superseding
+                self._state.record.counts["cues_superseded"] += 1
+            self._state.pending = (commands, now, now if origin_s is None else origin_s)
+            written = self._state.record.counts["cues_written"]
+            if self._state.fd is not None and not self._stop.is_set():
+                self._state.write_due(now)
+            written = self._state.record.counts["cues_written"] > written and not self._state.unsent
+            held_back = self._state.pending is not None and not superseding
         if held_back:  # the port thread writes it if no send() does (hold_grace_s after it is due)
             self._wake()
         return written
@@ -161,26 +139,26 @@ class RecyGlide:
     @property
     def connected(self) -> bool:
         """True while the port is open."""
-        return self._connected
+        return self._state.connected
 
     @property
     def healthy(self) -> bool:
         """True while the port is open and the device answered ``OK`` within ``stale_s``."""
         with self._lock:
-            last_ok = self._last_ok_t
-            connected = self._connected
+            last_ok = self._state.last_ok_t
+            connected = self._state.connected
         return connected and last_ok is not None and time.perf_counter() - last_ok <= self.stale_s
 
     @property
     def last_error(self) -> str:
         """Why the driver last failed (open, lost port, ERR, timeout, device watchdog)."""
         with self._lock:
-            return self._last_error
+            return self._state.last_error
 
     def stats(self) -> RecyGlideStats:
         """A snapshot of counters and latency statistics."""
         with self._lock:
-            record = self._record.copy()
+            record = self._state.record.copy()
         return record.stats()
 
     def close(self) -> None:
@@ -215,135 +193,10 @@ class RecyGlide:
         try:
             yield
         finally:
-            notes, self._notes = self._notes, []
+            notes, self._state.notes = self._state.notes, []
             self._lock.release()
             for level, text in notes:
                 logger.log(level, "RecyGlide %s: %s", self.port, text)
-
-    # ----------------------------------------------------------------- wire (lock held)
-    def _fail(self, reason: str, level: int = logging.WARNING) -> None:
-        self._last_error = reason
-        self._notes.append((level, reason))
-
-    def _write_due(self, now: float, grace_s: float = 0.0) -> None:
-        """Write what is due: the rest of a partial write first, then the pending cue (a change
-        of mode at once, finer updates of a running cue at most every ``min_interval_s``, and
-        ``grace_s`` later), a re-send, a heartbeat. Lock held."""
-        if self._fd is None or (self._unsent and not self._flush()):
-            return
-        pending = self._pending
-        mode = self._written_mode if pending is None else self.command_set.mode(pending[0])
-        if pending is not None and (mode != self._written_mode or now >= self._next_cue_t + grace_s):
-            commands, sent_t, origin = pending
-            self._pending = None
-            self._commands = commands
-            if commands == self._written and not self._resync:
-                self._record.counts["cues_unchanged"] += 1
-            else:
-                self._record.counts["cues_written"] += 1
-                self._write_cue((sent_t, origin, mode != self._written_mode))
-            self._written_mode = mode
-        elif self._resync:
-            self._record.counts["resends"] += 1
-            self._write_cue(None)
-        if self._fd is not None and now - self._last_write_t >= self.heartbeat_s:
-            self._write(self.command_set.heartbeat, None)
-
-    def _write_cue(self, cue: tuple[float, float, bool] | None) -> None:
-        self._write(self._commands, cue)
-        self._written = self._commands
-        self._resync = False
-        self._next_cue_t = time.perf_counter() + self.min_interval_s
-
-    def _write(self, commands: tuple[str, ...], cue: tuple[float, float, bool] | None) -> None:
-        """Frame ``commands`` with sequence numbers and write them (non-blocking); ``cue`` is the
-        (send() time, origin, mode change) recorded as latencies once its bytes are all written."""
-        if self._fd is None:
-            return
-        frames = bytearray()
-        now = time.perf_counter()
-        for command in commands:
-            self._in_flight[self._seq] = (now, command.split(" ", 1)[0])
-            frames += self.command_set.frame(command, self._seq)
-            self._seq = (self._seq + 1) % self.command_set.seq_modulo
-        if not self._unsent:
-            self._unsent_since = now
-        self._unsent += frames
-        if cue is not None:
-            self._unsent_cues.append(cue)
-        self._record.counts["frames_written"] += len(commands)
-        self._flush()
-
-    def _flush(self) -> bool:
-        """Write the unwritten bytes without blocking; True when none are left."""
-        if self._fd is None:  # callers write only to an open port: nothing was written
-            return False
-        try:
-            n = os.write(self._fd, self._unsent)
-        except BlockingIOError:
-            n = 0
-        except OSError as exc:
-            self._port_gone(f"write failed: {exc!r}")
-            return False
-        self._unsent = self._unsent[n:]
-        if self._unsent:
-            self._record.counts["partial_writes"] += 1
-            return False
-        self._last_write_t = now = time.perf_counter()
-        for sent_t, origin, mode_change in self._unsent_cues:
-            self._record.write_latency.append(now - sent_t)
-            self._record.origin_latency.append(now - origin)
-            if mode_change:
-                self._record.onset_latency.append(now - origin)
-        self._unsent_cues.clear()
-        return True
-
-    def _port_gone(self, reason: str) -> None:
-        """A write found the port gone: no more writes; the port thread closes and reopens it."""
-        self._lost = reason
-        self._fd = None
-        self._connected = False
-        self._wake()
-
-    def _expire(self, now: float) -> None:
-        expired = [seq for seq, (t, _) in self._in_flight.items() if now - t > self.reply_timeout_s]
-        for seq in expired:
-            _, name = self._in_flight.pop(seq)
-            self._record.counts["timeouts"] += 1
-            # One warning per silence (until the next OK), the rest at debug level.
-            level = logging.DEBUG if self._silent else logging.WARNING
-            self._silent = True
-            self._fail(f"no reply to {name} {seq} within {self.reply_timeout_s:.3f} s", level)
-
-    def _handle_reply(self, line: bytes, now: float) -> None:
-        reply = self.command_set.parse_reply(line)
-        if reply.kind == "bad":
-            self._record.counts["bad_replies"] += 1
-            self._fail(reply.text)
-            return
-        if reply.kind == "watchdog":
-            self._record.counts["device_watchdog_events"] += 1
-            self._fail("device watchdog fired: bracelet turned itself off; re-sending cue")
-            self._resync = True
-            return
-        sent = self._in_flight.pop(reply.seq, None) if reply.seq is not None else None
-        if sent is not None:
-            self._record.round_trip.append(now - sent[0])
-        if reply.kind == "err":
-            self._record.counts["err_replies"] += 1
-            self._fail(f"device answered ERR {'-' if reply.seq is None else reply.seq} {reply.text}")
-            return
-        self._record.counts["ok_replies"] += 1
-        self._last_ok_t = now
-        if self._silent:
-            self._notes.append((logging.INFO, "device answers again"))
-            self._silent = False
-        cue_in_flight = any(name not in self._heartbeat_names for _, name in self._in_flight.values())
-        state = reply.text
-        wanted = self.command_set.expected_state(self._commands)
-        if not cue_in_flight and state != wanted:
-            self._notes.append((logging.INFO, f"device state {state!r}, wanted {wanted!r}: re-sending"))
-            self._resync = True
 
     # ----------------------------------------------------------------- port thread
     def _run(self) -> None:
@@ -353,7 +206,7 @@ class RecyGlide:
                 port = serial.Serial(self.port, self.baudrate, timeout=0)
             except (serial.SerialException, OSError) as exc:
                 with self._wire():
-                    self._fail(f"cannot open port: {exc}; retry in {backoff:.2f} s")
+                    self._state.fail(f"cannot open port: {exc}; retry in {backoff:.2f} s")
                 self._stop.wait(backoff)
                 backoff = min(2.0 * backoff, self.reopen_max_s)
                 continue
@@ -362,50 +215,40 @@ class RecyGlide:
                 self._serve(port)
             except (serial.SerialException, OSError) as exc:
                 with self._wire():
-                    self._record.counts["port_losses"] += 1
-                    self._fail(f"port lost: {exc!r}")
+                    self._state.record.counts["port_losses"] += 1
+                    self._state.fail(f"port lost: {exc!r}")
             except Exception as exc:  # a bug must not silently end the port thread
                 logger.exception("RecyGlide %s: port thread failed; reopening the port", self.port)
                 with self._wire():
-                    self._record.counts["port_losses"] += 1
-                    self._fail(f"port thread failed: {exc!r}", logging.DEBUG)
+                    self._state.record.counts["port_losses"] += 1
+                    self._state.fail(f"port thread failed: {exc!r}", logging.DEBUG)
                 self._stop.wait(backoff)
             finally:
                 with self._wire():  # no write may reach the fd once it is closed (and reused)
-                    self._fd = None
-                    self._connected = False
-                    self._last_ok_t = None
+                    self._state.closed()
                 port.close()
 
     def _serve(self, port: serial.Serial) -> None:
         port.reset_input_buffer()
         fd = port.fileno()
         with self._wire():
-            self._in_flight.clear()
-            self._written = None
-            self._resync = True
-            self._unsent, self._lost = b"", ""
-            self._unsent_cues.clear()
-            self._fd = fd
-            self._connected = True
-            self._record.counts["connects"] += 1
-            self._notes.append((logging.INFO, "port open"))
+            self._state.open(fd)
         buffer = bytearray()
         while not self._stop.is_set():
             now = time.perf_counter()
             with self._wire():
-                self._write_due(now, self.hold_grace_s)
-                self._expire(now)
-                if self._lost:
-                    raise serial.SerialException(self._lost)
-                if self._unsent and now - self._unsent_since > self.write_timeout_s:
+                self._state.write_due(now, self.hold_grace_s)
+                self._state.expire(now)
+                if self._state.lost:
+                    raise serial.SerialException(self._state.lost)
+                if self._state.unsent and now - self._state.unsent_since > self.write_timeout_s:
                     raise serial.SerialTimeoutException(f"write stalled for more than {self.write_timeout_s} s")
-                timeout = max(0.0, min(self._last_write_t + self.heartbeat_s - now, 0.05))
-                if self._pending is not None:
-                    timeout = max(0.0, min(timeout, self._next_cue_t + self.hold_grace_s - now))
-                if self._unsent:
-                    timeout = max(0.0, min(timeout, self._unsent_since + self.write_timeout_s - now))
-                writable = [fd] if self._unsent else []
+                timeout = max(0.0, min(self._state.last_write_t + self.heartbeat_s - now, 0.05))
+                if self._state.pending is not None:
+                    timeout = max(0.0, min(timeout, self._state.next_cue_t + self.hold_grace_s - now))
+                if self._state.unsent:
+                    timeout = max(0.0, min(timeout, self._state.unsent_since + self.write_timeout_s - now))
+                writable = [fd] if self._state.unsent else []
             ready, _, _ = select.select([fd, self._wake_r], writable, [], timeout)
             if self._wake_r in ready:
                 try:
@@ -415,13 +258,13 @@ class RecyGlide:
             if fd in ready:
                 buffer = self._read_available(port, buffer)
         with self._wire():  # leave the bracelet off; wait (bounded) for its reply
-            self._write(self.command_set.commands_for(CUE_OFF), None)
+            self._state.write(self.command_set.commands_for(CUE_OFF), None)
         deadline = time.perf_counter() + self.reply_timeout_s
-        while self._in_flight and time.perf_counter() < deadline:
+        while self._state.in_flight and time.perf_counter() < deadline:
             if select.select([fd], [], [], deadline - time.perf_counter())[0]:
                 buffer = self._read_available(port, buffer)
             with self._wire():
-                self._expire(time.perf_counter())
+                self._state.expire(time.perf_counter())
 
     def _read_available(self, port: serial.Serial, buffer: bytearray) -> bytearray:
         """Read what the port has, handle complete lines, return the incomplete rest."""
@@ -431,9 +274,9 @@ class RecyGlide:
         now = time.perf_counter()
         with self._wire():
             for line in lines:
-                self._handle_reply(line, now)
+                self._state.handle_reply(line, now)
             if len(rest) >= self.command_set.max_line_bytes:
-                self._record.counts["bad_replies"] += 1
-                self._fail(f"reply longer than {self.command_set.max_line_bytes} bytes without newline: discarded")
+                self._state.record.counts["bad_replies"] += 1
+                self._state.fail(f"reply longer than {self.command_set.max_line_bytes} bytes without newline: discarded")
                 return bytearray()
         return bytearray(rest)

@@ -95,3 +95,48 @@ def test_settings_from_the_configuration():
 
     s = ReactionSettings.of(CellConfig(), auto_resume=True)
     assert s.chain == ("safeguard_output", "pause") and s.auto_resume and s.stopping_time_s == 0.5
+
+
+SEPARATION = ReactionSettings(("safeguard_output",), separation_scaling=True, slider_stop_below=0.05,
+                              slider_raise_per_s=1.0)
+
+
+def follow(steps, settings=SEPARATION, state=ReactionState()):
+    """Feed (t, level, speed_ratio) steps (bracelet fine, robot moving); the slider after each."""
+    sliders, commands = [], []
+    for t, level, ratio in steps:
+        state, out = react(state, level, True, False, False, t, settings, ratio)
+        sliders.append(state.slider)
+        commands += [(t, c.kind, c.mode) for c in out if c.kind != "slider"]
+    return sliders, commands
+
+
+def test_separation_scaling_lowers_the_slider_at_once_to_what_the_separation_allows():
+    # the robot may keep 40 % of its speed, then 25 % of that: slider 0.4, then 0.1 (0.4 x 0.25)
+    sliders, commands = follow([(0.0, CLEAR, 0.4), (0.01, CLEAR, 0.25)])
+    assert sliders == [0.4, 0.1] and commands == []
+
+
+def test_separation_scaling_raises_the_slider_at_its_rate_and_never_while_stop():
+    sliders, _ = follow([(0.0, CLEAR, 0.2), (0.1, CLEAR, 10.0), (0.2, CLEAR, 10.0), (0.3, STOP, 10.0),
+                         (0.4, WARN, 10.0), (2.0, CLEAR, float("inf"))])
+    # 0.2, then +1.0/s: 0.3 at 0.1 s and 0.4 at 0.2 s; held at STOP; 0.5 at 0.4 s (0.1 s later); 1.0 at last
+    assert sliders == [0.2, 0.3, 0.4, 0.4, 0.5, 1.0]
+
+
+def test_separation_scaling_rounds_down_and_stays_at_or_above_one_percent():
+    sliders, _ = follow([(0.0, CLEAR, 0.567), (0.01, CLEAR, 0.06)])
+    assert sliders == [0.56, 0.03]  # 0.56 x 0.06 = 0.0336, rounded down
+
+
+def test_separation_scaling_below_its_floor_is_a_stop_through_the_configured_reaction():
+    sliders, commands = follow([(0.0, CLEAR, 0.5), (0.01, CLEAR, 0.04), (0.02, CLEAR, float("inf"))])
+    # 0.5 x 0.04 = 0.02 < 0.05: STOP (safeguard output), released once the separation allows more
+    assert commands == [(0.01, "stop", "safeguard_output"), (0.02, "release", "safeguard_output")]
+    assert sliders[1:] == [0.02, 0.03]  # lowered at the STOP; after the release raised at its rate (1.0 / s)
+
+
+def test_without_separation_scaling_the_ratio_changes_nothing():
+    settings = dataclasses.replace(SEPARATION, separation_scaling=False)
+    sliders, commands = follow([(0.0, CLEAR, 0.01), (0.1, CLEAR, 0.01)], settings)
+    assert sliders == [1.0, 1.0] and commands == []

@@ -140,6 +140,12 @@ class RobotConfig:
         speed_scaling: scale the speed slider with the level (``warn_speed_fraction`` while
             WARN and STOP).
         warn_speed_fraction: speed slider while WARN, in [0.01, 1].
+        separation_scaling: ISO/TS 15066 speed and separation monitoring: the speed slider keeps
+            ``S_p <= d`` for every pair (needs ``safety.psd_mode = "iso"``;
+            :mod:`coboguider.live.reaction_policy`).
+        slider_stop_below: with ``separation_scaling``, where the slider would have to go below
+            this the reaction is STOP, in [0.01, 1].
+        slider_raise_per_s: with ``separation_scaling``, the slider's largest rise per second, 1/s.
         call_deadline_s: deadline of every blocking robot call, s.
     """
 
@@ -161,6 +167,9 @@ class RobotConfig:
     slider_release_s: float = 0.5
     speed_scaling: bool = False
     warn_speed_fraction: float = 0.3
+    separation_scaling: bool = False
+    slider_stop_below: float = 0.05
+    slider_raise_per_s: float = 1.0
     call_deadline_s: float = 0.5
 
     @property

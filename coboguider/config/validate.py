@@ -77,6 +77,12 @@ def validate(cfg: CellConfig) -> None:
     _positive(r.model_check_limit_m, "robot.model_check_limit_m")
     if not 0.01 <= r.warn_speed_fraction <= 1.0:
         raise ConfigError("robot.warn_speed_fraction: must be in [0.01, 1]")
+    if not 0.01 <= r.slider_stop_below <= 1.0:
+        raise ConfigError("robot.slider_stop_below: must be in [0.01, 1]")
+    _positive(r.slider_raise_per_s, "robot.slider_raise_per_s")
+    if r.separation_scaling and s.psd_mode != "iso":
+        raise ConfigError('robot.separation_scaling: needs safety.psd_mode = "iso" (a constant PSD does not '
+                          "depend on the robot's speed: there is no speed for the slider to follow)")
     if r.tool is not None:
         check_choice(r.tool.shape, ToolShapeKind, "robot.tool.shape")
         n = 3 if r.tool.shape == "box" else 2

@@ -21,11 +21,18 @@ Rules:
   the bracelet is unreachable (``on_lost = "slow"``); 0.01 while a ``slider`` stop is in
   force. It is never raised while the level is not CLEAR, and goes back up only once CLEAR
   has held for ``slider_release_s`` (at once when the bracelet returns to a level CLEAR that long).
+- *Separation scaling* (``separation_scaling``, ISO/TS 15066 speed and separation monitoring):
+  the slider follows the separation instead: ``slider × speed_ratio`` (the share of its speed
+  the robot may keep so that ``S_p <= d`` for every pair, :func:`~coboguider.monitor.decision.speed_ratio`),
+  rounded down to a whole percent, never below 0.01 and never above the caps above. It is lowered
+  at once and raised by at most ``slider_raise_per_s`` per second, never while STOP. Where it would
+  have to go below ``slider_stop_below`` the effective level is STOP (the configured stop reaction).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from coboguider.config import CellConfig
@@ -46,6 +53,9 @@ class ReactionSettings:
         warn_speed_fraction: speed slider while WARN, in [0.01, 1].
         bracelet_lost: ``"slow"`` or ``"stop"`` while the bracelet is unreachable.
         auto_resume: release pauses and protective stops when the level leaves STOP.
+        separation_scaling: the slider follows the separation (speed and separation monitoring).
+        slider_stop_below: with ``separation_scaling``, a slider below this is a STOP, in [0.01, 1].
+        slider_raise_per_s: with ``separation_scaling``, the slider's largest rise per second.
     """
 
     chain: tuple[str, ...]
@@ -56,12 +66,16 @@ class ReactionSettings:
     warn_speed_fraction: float = 0.3
     bracelet_lost: str = "slow"
     auto_resume: bool = False
+    separation_scaling: bool = False
+    slider_stop_below: float = 0.05
+    slider_raise_per_s: float = 1.0
 
     @classmethod
     def of(cls, config: CellConfig, auto_resume: bool) -> ReactionSettings:
         r = config.robot
         return cls((r.reaction, *r.escalation), r.stop_retries, r.stopping_time_s, r.slider_release_s,
-                   r.speed_scaling, r.warn_speed_fraction, config.haptic.on_lost, auto_resume)
+                   r.speed_scaling, r.warn_speed_fraction, config.haptic.on_lost, auto_resume,
+                   r.separation_scaling, r.slider_stop_below, r.slider_raise_per_s)
 
 
 @dataclass(frozen=True)
@@ -95,11 +109,13 @@ class ReactionState:
         stop: the STOP in force, or None.
         slider: speed slider last commanded, in [0.01, 1].
         clear_since_t: since when the effective level has been CLEAR (s), or None.
+        slider_t: when the slider last changed (or, while STOP, the last call), s; None before.
     """
 
     stop: StopEpisode | None = None
     slider: float = 1.0
     clear_since_t: float | None = None
+    slider_t: float | None = None
 
 
 @dataclass(frozen=True)
@@ -120,13 +136,26 @@ class Command:
     note: str = ""
 
 
-def effective_level(level: Level, bracelet_ok: bool, s: ReactionSettings) -> Level:
-    """The level the robot reacts to: STOP while the bracelet is lost and ``bracelet_lost == "stop"``."""
-    return Level.STOP if not bracelet_ok and s.bracelet_lost == "stop" else level
+def effective_level(level: Level, bracelet_ok: bool, s: ReactionSettings, separation_slider: float = 1.0) -> Level:
+    """The level the robot reacts to: STOP while the bracelet is lost and ``bracelet_lost == "stop"``,
+    and with ``separation_scaling`` where the separation would need a slider below ``slider_stop_below``."""
+    if not bracelet_ok and s.bracelet_lost == "stop":
+        return Level.STOP
+    if s.separation_scaling and separation_slider < s.slider_stop_below:
+        return Level.STOP
+    return level
+
+
+def separation_slider(slider: float, speed_ratio: float) -> float:
+    """The slider at which the robot keeps ``S_p <= d`` for every pair: the current one times the
+    share of its speed it may keep, rounded down to a whole percent, in [0.01, 1]."""
+    if not speed_ratio < math.inf:
+        return 1.0
+    return min(1.0, max(MIN_SPEED_FRACTION, math.floor(slider * max(speed_ratio, 0.0) * 100.0) / 100.0))
 
 
 def react(state: ReactionState, level: Level, bracelet_ok: bool, at_rest: bool, failed: bool, now: float,
-          s: ReactionSettings) -> tuple[ReactionState, list[Command]]:
+          s: ReactionSettings, speed_ratio: float = math.inf) -> tuple[ReactionState, list[Command]]:
     """The next state and the commands to carry out, in order.
 
     Args:
@@ -137,8 +166,11 @@ def react(state: ReactionState, level: Level, bracelet_ok: bool, at_rest: bool, 
         failed: the last stop command sent was refused or not answered in time.
         now: the current time, s.
         s: the settings.
+        speed_ratio: the newest assessment's share of its speed the robot may keep
+            (:attr:`~coboguider.state.Assessment.speed_ratio`; used with ``separation_scaling``).
     """
-    level = effective_level(level, bracelet_ok, s)
+    target = separation_slider(state.slider, speed_ratio) if s.separation_scaling else 1.0
+    level = effective_level(level, bracelet_ok, s, target)
     commands: list[Command] = []
     stop = state.stop
     if level == Level.STOP:
@@ -148,11 +180,19 @@ def react(state: ReactionState, level: Level, bracelet_ok: bool, at_rest: bool, 
                      if mode == "safeguard_output" or (s.auto_resume and mode in ("pause", "protective_stop"))]
         stop = None
     clear_since = (state.clear_since_t if state.clear_since_t is not None else now) if level == Level.CLEAR else None
-    slider = _slider(state.slider, level, bracelet_ok, stop, clear_since, now, s)
+    cap = _cap(level, bracelet_ok, stop, s)
+    if s.separation_scaling:
+        slider = _follow_separation(state, min(cap, target), level, now, s)
+    elif clear_since is not None and now - clear_since >= s.slider_release_s:
+        slider = cap
+    else:
+        slider = min(state.slider, cap)
     slider_stop = any(c.kind == "stop" and c.mode == "slider" for c in commands)  # it sets the slider itself
     if slider != state.slider and not slider_stop:
-        commands.append(Command("slider", value=slider, note=level.name))
-    return ReactionState(stop, slider, clear_since), commands
+        commands.append(Command("slider", value=slider, note=level.name if not s.separation_scaling
+                                else f"{level.name}: separation allows {target:.2f}"))
+    changed = slider != state.slider or state.slider_t is None or level == Level.STOP
+    return ReactionState(stop, slider, clear_since, now if changed else state.slider_t), commands
 
 
 def _keep_stopping(stop: StopEpisode | None, at_rest: bool, failed: bool, now: float, s: ReactionSettings,
@@ -184,8 +224,17 @@ def _keep_stopping(stop: StopEpisode | None, at_rest: bool, failed: bool, now: f
     return dataclasses.replace(stop, unconfirmed=True)
 
 
-def _slider(current: float, level: Level, bracelet_ok: bool, stop: StopEpisode | None, clear_since: float | None,
-            now: float, s: ReactionSettings) -> float:
+def _follow_separation(state: ReactionState, upper: float, level: Level, now: float, s: ReactionSettings) -> float:
+    """The slider with separation scaling: lowered at once to ``upper``, raised towards it by at
+    most ``slider_raise_per_s`` per second since it last changed (in whole percents), never while STOP."""
+    if upper <= state.slider or level == Level.STOP:
+        return min(state.slider, upper)
+    elapsed = 0.0 if state.slider_t is None else max(now - state.slider_t, 0.0)
+    return min(upper, math.floor((state.slider + s.slider_raise_per_s * elapsed) * 100.0 + 1e-9) / 100.0)
+
+
+def _cap(level: Level, bracelet_ok: bool, stop: StopEpisode | None, s: ReactionSettings) -> float:
+    """The highest slider the level, the bracelet and a slider stop allow."""
     cap = 1.0
     if s.speed_scaling and level != Level.CLEAR:
         cap = s.warn_speed_fraction
@@ -193,6 +242,4 @@ def _slider(current: float, level: Level, bracelet_ok: bool, stop: StopEpisode |
         cap = min(cap, s.warn_speed_fraction)
     if stop is not None and "slider" in stop.sent:
         cap = MIN_SPEED_FRACTION
-    if clear_since is not None and now - clear_since >= s.slider_release_s:
-        return cap
-    return min(current, cap)
+    return cap

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.io.durable_csv import DurableCsv
-from coboguider.live.reaction_policy import Command, ReactionSettings, ReactionState, react
+from coboguider.live.reaction_policy import Command, ReactionSettings, ReactionState, react, separation_slider
 from coboguider.state import Level, RobotState
 
 log = logging.getLogger(__name__)
@@ -94,6 +95,8 @@ class RobotReactions:
             self._record = DurableCsv(Path(folder) / COMMANDS_FILE, COLUMNS)
         self._lock = threading.Lock()
         self._inputs: tuple[Level, bool, float] | None = None  # level, bracelet ok, since when (s)
+        self._speed_ratio = math.inf  # the newest assessment's (separation scaling)
+        self._slider = 1.0  # the slider the policy last set
         self._robot: RobotState | None = None
         self._rest_start: RobotState | None = None
         self._event = threading.Event()
@@ -101,9 +104,12 @@ class RobotReactions:
         self._thread = threading.Thread(target=self._run, name="robot-reactions", daemon=True)
         self._thread.start()
 
-    def update(self, level: Level, bracelet_ok: bool, robot: RobotState | None = None, t: float | None = None) -> None:
-        """Newest level and bracelet health (at monitor time ``t``, s) and robot sample; returns
-        at once (newest wins; the thread is woken only when the level or the bracelet changes)."""
+    def update(self, level: Level, bracelet_ok: bool, robot: RobotState | None = None, t: float | None = None,
+               speed_ratio: float = math.inf) -> None:
+        """Newest level and bracelet health (at monitor time ``t``, s), robot sample and share of
+        its speed the robot may keep (:attr:`~coboguider.state.Assessment.speed_ratio`); returns at
+        once (newest wins; the thread is woken only when the level or the bracelet changes, or
+        with separation scaling when the slider must come down)."""
         t = time.monotonic() if t is None else t
         with self._lock:
             old = self._inputs
@@ -112,6 +118,9 @@ class RobotReactions:
                 self._inputs = (level, bracelet_ok, t)
             if robot is not None:
                 self._robot = robot
+            self._speed_ratio = speed_ratio
+        if self.settings.separation_scaling and separation_slider(self._slider, speed_ratio) < self._slider:
+            changed = True
         if changed:
             self._event.set()
 
@@ -130,11 +139,11 @@ class RobotReactions:
         state, failed, slider_failed = ReactionState(), False, False
         while not self._closed:
             watching = state.stop is not None and state.stop.confirmed_t is None and not state.stop.unconfirmed
-            releasing = state.clear_since_t is not None and state.slider < 1.0
+            releasing = (state.clear_since_t is not None or self.settings.separation_scaling) and state.slider < 1.0
             self._event.wait(WATCH_PERIOD_S if watching or releasing or slider_failed else IDLE_PERIOD_S)
             self._event.clear()
             with self._lock:
-                inputs = self._inputs
+                inputs, speed_ratio = self._inputs, self._speed_ratio
             if inputs is None or self._closed:
                 continue
             level, bracelet_ok, level_t = inputs
@@ -142,7 +151,7 @@ class RobotReactions:
             rest = self._at_rest(now)
             before = state
             state, commands = react(state, level, bracelet_ok, rest is not None and not self.observe, failed, now,
-                                    self.settings)
+                                    self.settings, speed_ratio)
             if state.stop is not None and before.stop is None:
                 self.episodes.append(StopTiming(onset_t=min(level_t, now)))
             failed = slider_failed = False
@@ -152,6 +161,7 @@ class RobotReactions:
                 slider_failed |= not ok and command.kind == "slider"
             if slider_failed:  # the policy decides again at the next look (the slider is as before)
                 state = dataclasses.replace(state, slider=before.slider)
+            self._slider = state.slider
 
     def _carry_out(self, c: Command, level: Level, rest: RobotState | None) -> bool:
         """Send (or, observing, only log) one command and record it; False if it failed."""

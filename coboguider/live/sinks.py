@@ -6,6 +6,7 @@ work to a thread of its own, as the recorder and the robot reactions do).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Protocol
 
@@ -49,7 +50,9 @@ class SampleSink(Protocol):
 class ReactionSink(Protocol):
     """The robot's reactions to the level (:class:`~coboguider.live.reactions.RobotReactions`)."""
 
-    def update(self, level: Level, bracelet_ok: bool, robot: RobotState | None = None, t: float | None = None) -> None:
-        """The newest level, whether the bracelet confirms its cues, the newest robot sample and
-        the step's time (s); returns at once (the commands run on the sink's own thread)."""
+    def update(self, level: Level, bracelet_ok: bool, robot: RobotState | None = None, t: float | None = None,
+               speed_ratio: float = math.inf) -> None:
+        """The newest level, whether the bracelet confirms its cues, the newest robot sample, the
+        step's time (s) and the share of its speed the robot may keep (ISO speed and separation
+        monitoring); returns at once (the commands run on the sink's own thread)."""
         ...

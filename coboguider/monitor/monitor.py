@@ -41,9 +41,10 @@ class Monitor:
         config: the cell configuration; ``config.robot.tcp_only`` selects the paper's
             TCP-only baseline instead of the whole arm (the only switch: a command-line
             flag makes a configuration with it set, :meth:`CellConfig.with_robot`).
+        announce: log level changes and bad-input reasons (off for a monitor that only judges).
     """
 
-    def __init__(self, config: CellConfig):
+    def __init__(self, config: CellConfig, announce: bool = True):
         self.config = config
         self.tcp_only = config.robot.tcp_only
         radii = tuple(b.radius_m for b in config.bodies)
@@ -51,7 +52,7 @@ class Monitor:
         self.body_names = tuple(b.name for b in config.bodies)
         self.link_names = tuple(self.query.link_names)
         self._iso = config.safety.psd_mode == "iso"
-        self.levels = LevelFilter(config.safety)
+        self.levels = LevelFilter(config.safety, announce)
         self.checks = InputChecks(config)
         self._nan = np.full((len(self.body_names), len(self.link_names)), np.nan)
         self._centres = np.empty((len(self.body_names), 3))

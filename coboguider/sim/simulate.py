@@ -16,6 +16,7 @@ import numpy as np
 from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+from coboguider.live.reaction_policy import ReactionSettings, ReactionState, react
 from coboguider.monitor import Monitor
 from coboguider.sim.feedback import HAPTIC, VISUAL, Feedback
 from coboguider.sim.hand import ASSEMBLY_POINT_M, Action, HandModel, Stimulus
@@ -90,6 +91,12 @@ class SimResult:
         time_stopped_s: simulated time the robot program stood frozen by STOP, s.
         min_distance_m: smallest monitored distance hand <-> robot over the run, m.
         cycles_completed: robot cycles finished.
+        program_time_s: how far the robot program got, s (the simulated time less the time
+            stopped, with separation scaling each step counted at its slider's fraction).
+        psd_breaches: with a ``judge``, how many times the robot was still moving while the hand
+            was inside a whole-arm PSD (the judge's); 0 without.
+        breach_s: with a ``judge``, the time the robot moved with the hand inside a PSD, s.
+        judge_min_distance_m: with a ``judge``, the smallest distance it saw, m (else NaN).
     """
 
     robot_csv: Path
@@ -103,9 +110,13 @@ class SimResult:
     time_stopped_s: float
     min_distance_m: float
     cycles_completed: int
+    program_time_s: float = 0.0
+    psd_breaches: int = 0
+    breach_s: float = 0.0
+    judge_min_distance_m: float = math.nan
 
 
-def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResult:
+def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: CellConfig | None = None) -> SimResult:
     """Run the closed-loop cell and write ``robot.csv``, ``bodies.csv`` and ``truth.json``.
 
     Each robot step: the program gives ``q`` and ``qd`` at program time ``tau``; the hand is
@@ -113,6 +124,16 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResu
     A rise from CLEAR stimulates the hand; while the level is STOP the program is frozen: tau
     stops advancing and ``qd = 0`` from the next step on. This is an instantaneous stop, a
     simplification of the UR's protective stop, which decelerates along the path.
+
+    With ``robot.separation_scaling`` the robot reacts as the live cell's reaction policy says
+    (:func:`~coboguider.live.reaction_policy.react`, fed each assessment's ``speed_ratio``): the
+    program honours the speed slider (tau advances by ``slider`` robot periods per step and
+    ``qd`` is scaled by it, as a UR program runs at the slider's fraction of its speed) and is
+    frozen while the policy's effective level is STOP. The slider takes effect at the next step.
+
+    ``judge``: a second configuration (normally the whole arm with the same safety parameters)
+    whose monitor only watches: a step where the hand is inside one of its PSDs and the robot is
+    not stopped after the step counts as a PSD breach (``SimResult.psd_breaches``, ``breach_s``).
 
     Raises:
         ValueError: the configuration does not track exactly one body part ``"hand"``, or the
@@ -137,8 +158,13 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResu
     n_steps = int(math.floor(sim.duration_s * sim.robot_rate_hz + 1e-9)) + 1
     robot_dt = 1.0 / sim.robot_rate_hz
     level = monitor.level
-    advanced = 0  # robot steps the program has advanced: tau = advanced / rate
+    advanced = 0.0  # robot periods the program has advanced: tau = advanced / rate
     frozen = True
+    follows_slider = config.robot.separation_scaling
+    settings = ReactionSettings.of(config, auto_resume=True)
+    reaction = ReactionState()
+    judge_monitor = None if judge is None else Monitor(judge, announce=False)
+    breaches, breach_steps, breaching, judge_min = 0, 0, False, math.inf
     stopped_steps, n_body, j = 0, 0, 0
     min_distance = math.inf
     body: BodyState | None = None
@@ -150,6 +176,8 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResu
             if frozen:
                 qd = np.zeros(6)
                 stopped_steps += 1
+            elif follows_slider:
+                qd = qd * reaction.slider
             hand.follow_program(tau, t)
             while j / sim.mocap_rate_hz <= t + 1e-9:
                 t_body = j / sim.mocap_rate_hz
@@ -168,9 +196,21 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResu
                 log.info("t=%.3f s: %s onset (%s): stimulus, %s", t, assessment.level.name,
                          assessment.reason, stimulus.outcome)
             level = assessment.level
-            frozen = level == Level.STOP
+            if follows_slider:
+                reaction, _ = react(reaction, level, True, frozen, False, t, settings, assessment.speed_ratio)
+                frozen = reaction.stop is not None
+            else:
+                frozen = level == Level.STOP
             if not frozen:
-                advanced += 1
+                advanced += reaction.slider if follows_slider else 1.0
+            if judge_monitor is not None:
+                judged = judge_monitor.step(robot, {HAND: body}, t)
+                inside = judged.inputs_ok and judged.distance < judged.d_ps
+                breaches += inside and not frozen and not breaching
+                breaching = inside and not frozen
+                breach_steps += breaching
+                if judged.inputs_ok:
+                    judge_min = min(judge_min, float(judged.distances.min()))
     stimuli = hand.stimuli
     actions = [a for a in hand.actions if a.t_start_s <= sim.duration_s]
     truth = {
@@ -185,13 +225,15 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path) -> SimResu
         "stimuli": [asdict(s) for s in stimuli],
         "reaction_delays_s": [s.delay_s for s in stimuli if s.delay_s is not None],
         "robot_stopped_s": stopped_steps * robot_dt,
+        "program_time_s": advanced / sim.robot_rate_hz,
     }
     with open(truth_path, "x") as f:
         json.dump(truth, f, indent=1, sort_keys=True)
         f.write("\n")
     return SimResult(out / "robot.csv", out / "bodies.csv", truth_path, n_steps, n_body, actions,
                      stimuli, shelf, stopped_steps * robot_dt, min_distance,
-                     int(advanced / sim.robot_rate_hz // program.period_s))
+                     int(advanced / sim.robot_rate_hz // program.period_s), advanced / sim.robot_rate_hz,
+                     breaches, breach_steps * robot_dt, judge_min if judge is not None else math.nan)
 
 
 def _event(action: Action, shelf: ShelfGeometry) -> dict:

@@ -1,0 +1,118 @@
+"""A simulated shift under three ways of protecting the worker, same seed: the comparison table.
+
+The part-supply cycle of :mod:`coboguider.sim` with the worker reaching in (impatient reaches,
+the overhead shelf next to the elbow path), run under
+
+- ``tcp_only_stop``: the paper's TCP-only monitor, STOP on a PSD breach;
+- ``whole_arm_stop``: the whole-arm monitor, STOP on a PSD breach;
+- ``whole_arm_speed_scaling``: the whole-arm monitor with ISO speed and separation monitoring
+  (``robot.separation_scaling``: the speed slider keeps ``S_p <= d`` for every pair, STOP only
+  where it would have to go below ``robot.slider_stop_below``).
+
+Every mode uses ``psd_mode = "iso"`` (the PSD is ISO/TS 15066's ``S_p`` of each pair's speeds),
+with the hand's *measured* approach speed: the mocap measures it, so ISO 13855's constant ``K``
+(``human_speed_m_s``, 2.0 m/s) is not imposed as a floor here; with it, ``S_p`` is at least
+0.75 m even with the robot at rest, and a worker at the bench would stop the cell for good.
+Each run is judged by a whole-arm monitor with the same parameters: a *PSD breach* is the robot
+still moving while the hand is inside one of its PSDs.
+
+Run::
+
+    python -m coboguider.sim.shift [--duration 300] [--seed 0] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from coboguider.config import CellConfig, load_config
+from coboguider.sim.program import RobotProgram
+from coboguider.sim.simulate import SimConfig, SimResult, simulate
+
+MODES = ("tcp_only_stop", "whole_arm_stop", "whole_arm_speed_scaling")
+
+
+def shift_config(base: CellConfig, mode: str) -> CellConfig:
+    """The configuration of one mode (:data:`MODES`): ISO PSDs from measured speeds, and the
+    mode's monitor (TCP-only or whole arm) and reaction (stop or speed scaling)."""
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r} (one of {', '.join(MODES)})")
+    iso = dataclasses.replace(base.safety.iso, human_speed_m_s=0.0, human_speed_far_m_s=0.0)
+    cfg = base.with_safety(psd_mode="iso", iso=iso)
+    return cfg.with_robot(tcp_only=mode == "tcp_only_stop", separation_scaling=mode == "whole_arm_speed_scaling")
+
+
+@dataclass(frozen=True)
+class ShiftRow:
+    """One mode's shift. Times in s, distances in m.
+
+    Attributes:
+        mode: the mode (:data:`MODES`).
+        psd_breaches: times the robot kept moving with the hand inside a whole-arm PSD.
+        breach_s: time it moved so.
+        min_distance_m: smallest whole-arm distance hand <-> robot.
+        cycle_time_s: simulated time per robot cycle (the shift over the cycles the program did).
+        speed_kept: the share of the unmonitored program's progress (1: never slowed or stopped).
+        time_stopped_s: time the robot stood stopped.
+    """
+
+    mode: str
+    psd_breaches: int
+    breach_s: float
+    min_distance_m: float
+    cycle_time_s: float
+    speed_kept: float
+    time_stopped_s: float
+
+    @staticmethod
+    def of(mode: str, result: SimResult, duration_s: float, period_s: float, min_distance_m: float) -> ShiftRow:
+        cycles = result.program_time_s / period_s
+        return ShiftRow(mode, result.psd_breaches, result.breach_s, min_distance_m,
+                        duration_s / cycles if cycles > 0 else float("inf"), result.program_time_s / duration_s,
+                        result.time_stopped_s)
+
+
+def run_shift(base: CellConfig, sim: SimConfig, out_dir: str | Path, modes: Sequence[str] = MODES) -> list[ShiftRow]:
+    """Simulate the shift under each mode (recordings in ``out_dir/<mode>``) and judge it."""
+    judge = shift_config(base, "whole_arm_stop")
+    period_s = RobotProgram(model=base.robot.model).period_s
+    rows = []
+    for mode in modes:
+        result = simulate(shift_config(base, mode), sim, Path(out_dir) / mode, judge=judge)
+        rows.append(ShiftRow.of(mode, result, sim.duration_s, period_s, result.judge_min_distance_m))
+    return rows
+
+
+def format_table(rows: Sequence[ShiftRow]) -> str:
+    """The rows as a Markdown table."""
+    lines = ["| mode | PSD breaches | moving inside a PSD | min distance | cycle time | speed kept | time stopped |",
+             "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r.mode} | {r.psd_breaches} | {r.breach_s:.2f} s | {r.min_distance_m:.3f} m | {r.cycle_time_s:.2f} s "
+              f"| {100 * r.speed_kept:.0f} % | {r.time_stopped_s:.1f} s |" for r in rows]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m coboguider.sim.shift", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--duration", type=float, default=300.0, help="simulated shift, s")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--config", help="cell configuration TOML (default: the embedded defaults)")
+    parser.add_argument("--out", help="folder for the three recordings (default: a temporary one)")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(name)s %(levelname)s %(message)s")
+    sim = SimConfig(duration_s=args.duration, seed=args.seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = run_shift(load_config(args.config), sim, args.out or tmp)
+    print(f"simulated shift of {args.duration:g} s, seed {args.seed}:\n")
+    print(format_table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

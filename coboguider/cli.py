@@ -100,13 +100,13 @@ def _replay(args: argparse.Namespace) -> int:
     if args.as_recorded:
         if args.config is None:  # the recording's own configuration
             from coboguider.config import config_from_dict
-            from coboguider.io.recording import read_session
+            from coboguider.recording import read_session
 
-            session = read_session(args.robot)
-            if not isinstance(session.get("config"), dict):
+            recorded = read_session(args.robot).config
+            if recorded is None:
                 raise UsageError(f"{args.robot}: its session.json has no configuration: --as-recorded "
                                  f"re-runs a recording that coboguider run or demo made")
-            config = config_from_dict(session["config"])
+            config = config_from_dict(dict(recorded))
         comparison = replay_as_recorded(args.robot, config, args.out)
         print(f"{comparison['steps']} live steps re-run with the samples they used: "
               f"{comparison['level_mismatches']} level mismatches, largest distance difference "

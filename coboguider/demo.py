@@ -301,8 +301,8 @@ def result_of(cell: Cell, stats: LoopStats, stimuli: int | None = None, withdraw
 
 def recorded_stops(recording: Path) -> str:
     """The recording's STOP onsets split into proximity and fail-safe, with counts per reason."""
-    from coboguider.io.recording import ASSESSMENT_FILE
-    from coboguider.viewer.recording import read_assessments
+    from coboguider.recording import ASSESSMENT_FILE
+    from coboguider.recording import read_assessments
 
     try:
         table = read_assessments(Path(recording) / ASSESSMENT_FILE)

@@ -26,7 +26,7 @@ from coboguider.io.traces import read_body_traces  # noqa: E402
 from coboguider.reasons import is_fail_safe  # noqa: E402
 from coboguider.state import Level  # noqa: E402
 from coboguider.style import DPI, FAIL_SAFE_HATCH, level_rgb01, line_style, use_matplotlib_style  # noqa: E402
-from coboguider.viewer.recording import read_assessments, read_recording  # noqa: E402
+from coboguider.recording import read_assessments, read_recording  # noqa: E402
 
 FIGSIZE_IN = (10.0, 6.0)
 MIN_SPEED_AXIS_M_S = 0.1

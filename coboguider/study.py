@@ -40,8 +40,9 @@ import numpy as np
 
 from coboguider.config import CellConfig, ConfigError, load_config
 from coboguider.errors import UsageError
-from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE as BODIES_CSV, ROBOT_FILE as ROBOT_CSV
-from coboguider.io.recording import SESSION_FILE as SESSION_JSON
+from coboguider.recording import ASSESSMENT_FILE, BODIES_FILE as BODIES_CSV, ROBOT_FILE as ROBOT_CSV
+from coboguider.recording import SESSION_FILE as SESSION_JSON, Session, read_session, write_session
+from coboguider.recording.session import LABELS
 from coboguider.io.traces import TraceError
 from coboguider.io.json_files import file_sha256, jsonable, write_json
 from coboguider.replay import on_time_base, open_inputs, replay
@@ -72,56 +73,25 @@ class StudyError(UsageError):
 # --------------------------------------------------------------------------- recordings
 
 
-@dataclass(frozen=True)
-class Session:
-    """The labels of one recording (``session.json``).
-
-    Attributes:
-        participant: participant id, e.g. ``"P1"``.
-        condition: ``"V"`` or ``"VH"``.
-        mocap_frame: the body traces are in the mocap frame (apply the configured transform).
-        extra: any other keys of ``session.json``, kept as they are.
-    """
-
-    participant: str
-    condition: str
-    mocap_frame: bool = False
-    extra: Mapping[str, object] = dataclasses.field(default_factory=dict)
-
-
-def read_session(recording: Path) -> Session:
-    """Read and check ``recording/session.json``; :class:`StudyError` saying what is wrong."""
+def read_labels(recording: Path) -> Session:
+    """Read ``recording/session.json`` (:func:`coboguider.recording.read_session`) and check it
+    labels a study recording: a participant and a known condition; :class:`StudyError` saying
+    what is wrong."""
     path = Path(recording) / SESSION_JSON
     if not path.is_file():
         raise StudyError(f"{recording}: no {SESSION_JSON} (it must give the participant and the condition, "
                          f'e.g. {{"participant": "P1", "condition": "V"}})')
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise StudyError(f"{path}: not valid JSON: {exc}") from None
-    if not isinstance(data, dict):
-        raise StudyError(f"{path}: expected a JSON object")
-    for key in ("participant", "condition"):
-        if key not in data:
+        session = read_session(recording)
+    except UsageError as exc:
+        raise StudyError(str(exc)) from None
+    for key in LABELS:
+        if not getattr(session, key):
             raise StudyError(f"{path}: no {key!r} (expected e.g. "
                              f'{{"participant": "P1", "condition": "V"}})')
-        if not isinstance(data[key], str) or not data[key].strip():
-            raise StudyError(f"{path}: {key!r} must be a non-empty string, got {data[key]!r}")
-    if data["condition"] not in CONDITIONS:
-        raise StudyError(f"{path}: unknown condition {data['condition']!r} (known: {', '.join(CONDITIONS)})")
-    mocap_frame = data.get("mocap_frame", False)
-    if not isinstance(mocap_frame, bool):
-        raise StudyError(f"{path}: 'mocap_frame' must be true or false, got {mocap_frame!r}")
-    extra = {k: v for k, v in data.items() if k not in ("participant", "condition", "mocap_frame")}
-    return Session(data["participant"].strip(), data["condition"], mocap_frame, extra)
-
-
-def write_session(recording: Path, session: Session) -> Path:
-    """Write ``recording/session.json`` (keys sorted, so the file is reproducible)."""
-    data = {"participant": session.participant, "condition": session.condition, **session.extra}
-    if session.mocap_frame:
-        data["mocap_frame"] = True
-    return write_json(Path(recording) / SESSION_JSON, data, indent=1)
+    if session.condition not in CONDITIONS:
+        raise StudyError(f"{path}: unknown condition {session.condition!r} (known: {', '.join(CONDITIONS)})")
+    return session
 
 
 def summary_mismatch(summary: dict, recording: Path, config: CellConfig, session: Session) -> str | None:
@@ -196,7 +166,7 @@ def analyze_recording(recording: Path, config: CellConfig, *, force_replay: bool
     recording = Path(recording)
     if not recording.is_dir():
         raise StudyError(f"{recording}: not a recording folder")
-    session = read_session(recording)
+    session = read_labels(recording)
     for name in (ROBOT_CSV, BODIES_CSV):
         if not (recording / name).is_file():
             raise StudyError(f"{recording}: no {name}")

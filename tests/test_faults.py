@@ -635,7 +635,7 @@ def test_disk_full_while_recording(tmp_path, small_disk, caplog):
     written before the disk filled reads back."""
     hand = Hand(point_at_distance(Q_STILL, 0.4))
     config = demo_config(DISK_HOST)
-    caplog.set_level(logging.ERROR, logger="coboguider.io.recording")
+    caplog.set_level(logging.ERROR, logger="coboguider.recording.writer")
     with EmulatedCell(small_disk / "rec", config, motion=hand, trajectory=static_trajectory(tmp_path / "s.csv"),
                       auto_resume=False) as emulated:
         cell = emulated.cell

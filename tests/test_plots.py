@@ -15,7 +15,7 @@ from coboguider.experiments.reaction_time import TrialResult, participants_figur
 from coboguider.style import line_style
 from coboguider.state import Level
 from coboguider.viewer import LEVEL_RGB
-from coboguider.viewer.recording import read_assessments
+from coboguider.recording import read_assessments
 
 
 def test_distance_plot_band_shows_the_levels(tmp_path):

@@ -212,7 +212,7 @@ def test_simulated_recording_reproduces_the_injected_shelf_reach(tmp_path):
 def test_a_replay_written_inside_a_recording_is_viewable(recording, tmp_path):
     import shutil
 
-    from coboguider.viewer.recording import read_recording
+    from coboguider.recording import read_recording
 
     rec = tmp_path / "rec"
     shutil.copytree(recording, rec)

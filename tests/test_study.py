@@ -15,8 +15,9 @@ from coboguider import study
 from coboguider.config import CellConfig
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
-from coboguider.study import (Session, StudyError, analyze, change, compare, format_change, format_report,
-                              generate_study, write_outputs, write_session)
+from coboguider.recording import Session, write_session
+from coboguider.study import (StudyError, analyze, change, compare, format_change, format_report, generate_study,
+                              write_outputs)
 
 CONFIG = CellConfig()
 Q_HOME = np.array([-0.373, -2.013, 2.168, -1.725, -1.571, -1.944])
@@ -250,7 +251,7 @@ def test_bad_session_files(tmp_path, data, message):
     else:
         _session(rec, data)
     with pytest.raises(StudyError, match="^" + str(rec).replace("\\", "\\\\")) as exc:
-        study.read_session(rec)
+        study.read_labels(rec)
     assert message in str(exc.value)
 
 
@@ -308,7 +309,7 @@ def test_generate_study_labels_and_feedback(tmp_path):
     paths = generate_study(tmp_path / "g", participants=1, seed=3, duration_s=1.0)
     assert [p.name for p in paths] == ["P1_V", "P1_VH"]
     for p, condition, feedback in zip(paths, ("V", "VH"), ("visual", "haptic")):
-        session = study.read_session(p)
+        session = study.read_labels(p)
         assert (session.participant, session.condition) == ("P1", condition)
         assert session.extra["feedback"] == feedback and session.extra["sim_seed"] == 3001
         truth = json.loads((p / "truth.json").read_text())

@@ -28,8 +28,8 @@ from coboguider.viewer import LEVEL_RGB
 from coboguider.viewer.hud import hud_state
 from coboguider.viewer.live import LiveViewer
 from coboguider.viewer.playback import export_html
-from coboguider.io.recording import assessment_block, assessment_header
-from coboguider.viewer.recording import read_assessments
+from coboguider.recording import assessment_block, assessment_header
+from coboguider.recording import read_assessments
 from coboguider.viewer.scene import CellScene
 from coboguider.viewer.shells import capsule_deviation_m, convex_mesh, fit_capsule, inflated_hull, link_fields
 
@@ -546,7 +546,7 @@ def test_exported_page_has_a_timeline_that_seeks_and_a_hud_that_follows(recordin
 
 def test_hud_says_when_the_mocap_accepts_unsigned_datagrams(recording, tmp_path):
     from coboguider.viewer.playback import recorded_unsigned
-    from coboguider.viewer.recording import read_recording
+    from coboguider.recording import read_recording
 
     a = read_recording(recording).assessments.assessment(0)
     assert hud_state(a, 0.0, True)["mocap_unsigned"] and not hud_state(a, 0.0)["mocap_unsigned"]

@@ -44,7 +44,7 @@ from coboguider.audit.tasks import (
     prepare,
 )
 from coboguider.errors import UsageError
-from coboguider.io.recording import ROBOT_FILE
+from coboguider.recording import ROBOT_FILE
 
 GEOMETRY_DIR = "geometry"
 

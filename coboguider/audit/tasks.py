@@ -30,7 +30,7 @@ from coboguider.audit.store import (
 from coboguider.audit.sweep import ParameterSet
 from coboguider.config import CellConfig
 from coboguider.io.json_files import file_sha256
-from coboguider.io.recording import BODIES_FILE, ROBOT_FILE, recording_frame
+from coboguider.recording import BODIES_FILE, ROBOT_FILE, recording_frame
 from coboguider.io.traces import TraceError
 from coboguider.kinematics.model_check import check_robot_trace
 from coboguider.replay import (

@@ -88,8 +88,8 @@ class Cell:
 
         from coboguider.io.haptic import RecyGlide
         from coboguider.io.mocap import MocapReceiver
-        from coboguider.io.recording import Recorder
         from coboguider.io.robot.link_process import RobotLinkProcess
+        from coboguider.recording import Recorder
 
         config = self.config
         # Hand the GIL over every 0.2 ms instead of Python's 5 ms, so the monitor loop never

@@ -16,7 +16,7 @@ the assessment to the sinks:
 - the robot reactions (:class:`~coboguider.live.reactions.RobotReactions`, on their own thread: the
   configured stop on a PSD breach, confirmed and escalated, speed slider by level, slow or
   stop while the bracelet is unreachable);
-- the recorder (:class:`~coboguider.io.recording.Recorder`, every robot and body sample and
+- the recorder (:class:`~coboguider.recording.Recorder`, every robot and body sample and
   every assessment, in the formats ``coboguider replay`` reads);
 - an optional viewer (newest state only).
 

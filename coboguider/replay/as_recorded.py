@@ -9,7 +9,7 @@ from pathlib import Path
 from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.io.json_files import write_json
-from coboguider.io.recording import (
+from coboguider.recording import (
     ASSESSMENT_FILE,
     BODIES_FILE,
     ROBOT_FILE,

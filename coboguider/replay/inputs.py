@@ -17,7 +17,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.io.mocap import Transform
-from coboguider.io.recording import FRAME, to_base
+from coboguider.recording import FRAME, to_base
 from coboguider.io.traces import Resampler, TraceSource, open_body_traces, open_robot_trace
 from coboguider.kinematics.model_check import TraceCheck
 from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
@@ -115,7 +115,7 @@ def monitor_inputs(robot: TraceSource, bodies: Mapping[str, TraceSource], config
                    trace_check: TraceCheck | None, body_frame: str, *,
                    mocap_frame: bool = False) -> Iterator[GridChunk]:
     """What the monitor is given in a replay: :func:`on_time_base` in the recording's body frame
-    (``body_frame``, from :func:`~coboguider.io.recording.recording_frame`), with STOP (missing
+    (``body_frame``, from :func:`~coboguider.recording.recording_frame`), with STOP (missing
     data) where the robot model disagrees with the recorded TCP (``trace_check``, from
     :func:`~coboguider.kinematics.model_check.check_robot_trace`)."""
     period = time_base(robot)[1]

@@ -31,7 +31,7 @@ import numpy as np
 from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.io.json_files import file_sha256, write_json
-from coboguider.io.recording import ASSESSMENT_FILE, FRAME, assessment_header, assessment_rows, recording_frame
+from coboguider.recording import ASSESSMENT_FILE, FRAME, assessment_header, assessment_rows, recording_frame
 from coboguider.io.traces import TraceSource
 from coboguider.kinematics.model_check import check_robot_trace
 from coboguider.reasons import count_reasons, format_stop_onsets, split_stops

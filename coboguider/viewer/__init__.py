@@ -6,7 +6,6 @@
   camera and (recordings) timeline over the 3D view.
 - :mod:`coboguider.viewer.live`: a separate drawing process fed newest-wins by the monitor.
 - :mod:`coboguider.viewer.playback`: a recording played in meshcat or exported as one HTML page.
-- :mod:`coboguider.viewer.recording`: reading a recording directory.
 - :mod:`coboguider.viewer.server`: the meshcat server, bound to one address (loopback).
 
 The level colours live in :mod:`coboguider.style` (shared with the plots); they are

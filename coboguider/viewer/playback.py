@@ -25,10 +25,10 @@ import numpy as np
 
 from coboguider.config import TCP_LINK, UR10_LINKS, BodyPart, CellConfig, load_config
 from coboguider.errors import UsageError
-from coboguider.io.recording import read_session
+from coboguider.recording import read_session
 from coboguider.viewer.hud import hud_state
 from coboguider.viewer.page import Timeline, meshcat_index, timeline as page_timeline, with_overlay
-from coboguider.viewer.recording import Recording, read_recording
+from coboguider.recording import Recording, read_recording
 from coboguider.viewer.scene import CellScene, Keyframes, Props, send_changes
 from coboguider.viewer.server import Server, start_server
 
@@ -96,7 +96,7 @@ def recorded_unsigned(recording: Recording) -> bool:
             session = read_session(folder)
         except UsageError:
             continue
-        return str(session.get("mocap_authentication", "")).startswith("UNSIGNED")
+        return str(session.extra.get("mocap_authentication", "")).startswith("UNSIGNED")
     return False
 
 

@@ -68,16 +68,12 @@ def trial_figure(recording: str | Path, trial: TrialResult, threshold_m_s: float
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE
-    from coboguider.io.traces import read_body_traces
-    from coboguider.viewer.recording import read_assessments
+    from coboguider.recording import ASSESSMENT_FILE, read_assessments, read_bodies
 
     if trial.onset_t_s is None:
         raise ValueError(f"trial {trial.trial} has no stimulus onset to plot")
     use_matplotlib_style()
-    recording = Path(recording)
-    a = read_assessments(recording / ASSESSMENT_FILE)
-    hands = read_body_traces(recording / BODIES_FILE)
+    a, hands = read_assessments(Path(recording) / ASSESSMENT_FILE), read_bodies(recording)
     body = next(iter(hands.values())) if len(hands) == 1 else hands["hand"]
     t0 = trial.onset_t_s
     end = (trial.reaction_t_s or t0) + after_s
@@ -108,14 +104,14 @@ def write_plots(per: Sequence[Summary], trials: Sequence[TrialResult], folders: 
                 threshold_m_s: float) -> list[Path]:
     """``participants.png`` (fig. 4) and ``trial-fastest.png`` / ``trial-slowest.png`` (figs. 5-6;
     only for trials whose folder holds the cell's recording)."""
-    from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE
+    from coboguider.recording import ASSESSMENT_FILE, BODIES_FILE
 
     out.mkdir(parents=True, exist_ok=True)
     written = [plot_participants(per, out / "participants.png")]
-    timed = [t for t in trials if t.reaction_time_s is not None]
+    timed = [(t.reaction_time_s, t) for t in trials if t.reaction_time_s is not None]
     if timed:
-        for name, trial in (("fastest", min(timed, key=lambda t: t.reaction_time_s)),
-                            ("slowest", max(timed, key=lambda t: t.reaction_time_s))):
+        for name, (_, trial) in (("fastest", min(timed, key=lambda e: e[0])),
+                                 ("slowest", max(timed, key=lambda e: e[0]))):
             folder = folders[trial.participant]
             if not ((folder / ASSESSMENT_FILE).exists() and (folder / BODIES_FILE).exists()):
                 log.warning("no recording in %s: no plot of the %s trial", folder, name)

@@ -1,4 +1,5 @@
-"""A recording directory: ``robot.csv``, ``bodies.csv`` and ``assessment.csv``.
+"""Reading a recording: the one reader every other module uses (viewer, plots, study,
+reaction time, demo, as-recorded replay).
 
 ``robot.csv`` and ``bodies.csv`` are the trace layouts of :mod:`coboguider.io.traces`
 (ur_rtde recorder: ``timestamp,actual_q_0..5,actual_qd_0..5``; bodies:
@@ -6,13 +7,18 @@
 :class:`~coboguider.state.Assessment` a row::
 
     t_s, level, reason, body, link, distance_m, d_ps_m, d_ha_m, v_approach_m_s, intensity,
-    dir_x, dir_y, dir_z, then per pair d_<body>_<link>_m and d_ha_<body>_<link>_m
+    dir_x, dir_y, dir_z, robot_t_s, t_<body>_s..., then per pair d_<body>_<link>_m and d_ha_<body>_<link>_m
 
-All three share the monitor's clock (s). Units SI, robot base frame.
+(:mod:`coboguider.recording.layout`). Its (body, link) pairs are those ``session.json`` beside
+it lists (:class:`~coboguider.recording.session.Session` ``pairs``); a folder whose
+``session.json`` lists none (made before the pairs were written, or a replay's output) has
+them recovered from the column names (:func:`legacy_pairs`). All three share the monitor's
+clock (s). Units SI, robot base frame.
 
 Reading is forgiving where a viewer must be: a row with an unknown level is shown as STOP,
 an unparsable number as NaN (a warning is logged for each, with the line number); a
-missing column or an empty file is a :class:`ValueError` naming the file and column.
+missing column or an empty file is a :class:`~coboguider.errors.UsageError` naming the file
+and column.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from __future__ import annotations
 import csv
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,21 +34,16 @@ import numpy as np
 
 from coboguider.config import TOOL_LINK, UR10_LINKS
 from coboguider.errors import UsageError
-from coboguider.io.recording import ASSESSMENT_FILE, BODIES_FILE, ROBOT_FILE, assessment_header
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace
+from coboguider.recording.layout import (ASSESSMENT_FILE, BODIES_FILE, ROBOT_FILE, SCALAR_COLUMNS, SESSION_FILE,
+                                         Pair, pair_axes, pair_columns)
+from coboguider.recording.session import read_session
 from coboguider.state import Assessment, Level
 
 log = logging.getLogger(__name__)
 
-SCALAR_COLUMNS = tuple(assessment_header((), ()))
-"""The fixed leading columns of ``assessment.csv``."""
 KNOWN_LINKS = UR10_LINKS + (TOOL_LINK, "tcp")
-"""Link names that can appear in per-pair columns."""
-
-
-def pair_columns(body_names: tuple[str, ...], link_names: tuple[str, ...]) -> tuple[str, ...]:
-    """Per-pair column names, body-major: all ``d_`` columns then all ``d_ha_`` columns."""
-    return tuple(c for c in assessment_header(body_names, link_names)[len(SCALAR_COLUMNS):] if c.startswith("d_"))
+"""Link names that old recordings' per-pair columns can end with (see :func:`legacy_pairs`)."""
 
 
 @dataclass(frozen=True)
@@ -103,8 +105,10 @@ class Recording:
     assessments: AssessmentTable
 
 
-def parse_pair_columns(header: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """Body and link names from the per-pair ``d_<body>_<link>_m`` columns, in header order."""
+def legacy_pairs(header: Sequence[str]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Body and link names recovered from the per-pair ``d_<body>_<link>_m`` columns, in header
+    order, for an ``assessment.csv`` whose ``session.json`` lists no pairs (older recordings,
+    replay outputs): a link is one of :data:`KNOWN_LINKS` that ends the column's name."""
     bodies: list[str] = []
     links: list[str] = []
     for name in header:
@@ -140,8 +144,40 @@ def _level(text: str, path: Path, line: int) -> int:
         return int(Level.STOP)
 
 
-def read_assessments(path: str | Path) -> AssessmentTable:
-    """Read ``assessment.csv`` (see the module docstring for the layout and error handling)."""
+def recorded_pairs(folder: str | Path) -> tuple[Pair, ...] | None:
+    """The (body, link) pairs the ``session.json`` in ``folder`` lists, or None (no session
+    file, one that lists none, or one that cannot be read: logged)."""
+    if not (Path(folder) / SESSION_FILE).is_file():
+        return None
+    try:
+        return read_session(folder).pairs
+    except UsageError as exc:  # the traces and assessments are still readable
+        log.warning("%s; pairs taken from the column names", exc)
+        return None
+
+
+def assessment_axes(path: Path, header: Sequence[str],
+                    pairs: Sequence[Pair] | None) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Body and link names of an ``assessment.csv``: from ``pairs`` when given and its columns
+    are the header's, else recovered from the header (:func:`legacy_pairs`, with a warning
+    when ``pairs`` do not fit, e.g. a replay written over a live recording's assessment)."""
+    if pairs is not None:
+        body_names, link_names = pair_axes(pairs)
+        if tuple(c for c in header if c.startswith("d_") and c not in SCALAR_COLUMNS) == pair_columns(body_names, link_names):
+            return body_names, link_names
+        log.warning("%s: its columns are not those of the pairs in %s; pairs taken from the column names",
+                    path, SESSION_FILE)
+    return legacy_pairs(header)
+
+
+def read_assessments(path: str | Path, pairs: Sequence[Pair] | None = None) -> AssessmentTable:
+    """Read ``assessment.csv`` (see the module docstring for the layout and error handling).
+
+    Args:
+        path: the file.
+        pairs: its (body, link) pairs; None: those of the ``session.json`` beside it
+            (:func:`recorded_pairs`), or, when it lists none, recovered from the header.
+    """
     path = Path(path)
     with path.open(newline="") as f:
         reader = csv.reader(f)
@@ -150,7 +186,7 @@ def read_assessments(path: str | Path) -> AssessmentTable:
     missing = [c for c in SCALAR_COLUMNS if c not in header]
     if missing:
         raise UsageError(f"{path}: not an assessment file, missing column {missing[0]!r}")
-    body_names, link_names = parse_pair_columns(header)
+    body_names, link_names = assessment_axes(path, header, recorded_pairs(path.parent) if pairs is None else pairs)
     wanted = pair_columns(body_names, link_names)
     absent = [c for c in wanted if c not in header]
     if absent:
@@ -161,7 +197,7 @@ def read_assessments(path: str | Path) -> AssessmentTable:
     numeric = ("t_s", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s", "intensity",
                "dir_x", "dir_y", "dir_z") + wanted
     values = np.full((len(rows), len(numeric)), np.nan)
-    texts = {name: [] for name in ("reason", "body", "link")}
+    texts: dict[str, list[str]] = {name: [] for name in ("reason", "body", "link")}
     levels = np.empty(len(rows), dtype=int)
     for k, row in enumerate(rows):
         line = k + 2
@@ -197,6 +233,11 @@ def traces_folder(directory: str | Path) -> Path:
                      "(nor in its parent folder)")
 
 
+def read_bodies(folder: str | Path) -> dict[str, BodyTrace]:
+    """The body traces of a recording folder (its ``bodies.csv``), by part name."""
+    return read_body_traces(Path(folder) / BODIES_FILE)
+
+
 def read_recording(directory: str | Path) -> Recording:
     """Read a recording: ``assessment.csv`` from ``directory``, the traces from
     :func:`traces_folder` (the same folder, or its parent for a replay written inside it)."""
@@ -205,6 +246,6 @@ def read_recording(directory: str | Path) -> Recording:
     return Recording(
         path=directory,
         robot=read_robot_trace(traces / ROBOT_FILE),
-        bodies=read_body_traces(traces / BODIES_FILE),
+        bodies=read_bodies(traces),
         assessments=read_assessments(directory / ASSESSMENT_FILE),
     )

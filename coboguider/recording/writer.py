@@ -1,49 +1,31 @@
-"""Recordings: a folder of CSV traces that ``coboguider replay`` and ``coboguider view`` read.
+"""Writing a recording: :class:`Recorder`, the live sink, and the rows of ``assessment.csv``.
 
-Layout of a recording folder:
-
-- ``robot.csv``: robot samples in the ur_rtde recorder layout (``timestamp``, ``actual_q_0..5``,
-  ``actual_qd_0..5``; s, rad, rad/s);
-- ``bodies.csv``: body-part samples (``timestamp, part, x, y, z, vx, vy, vz``; s, m, m/s, the
-  controller's ``base`` frame);
-- ``assessment.csv``: one row per monitor step (see :func:`assessment_header`);
-- ``session.json``: what was recorded and with which configuration, and the frame of its
-  positions (``"frame": "base"``; recordings without it were made in the URDF's ``base_link``,
-  see :func:`recording_frame`).
-
-Times are seconds on the monitor's clock (``time.monotonic()`` in a live run). Trace values
-and all times are written with ``repr`` (the shortest text that parses back to the same
-bits), so a recording's inputs replay exactly; assessment values have 6 decimals.
-:class:`Recorder` is the live sink: it writes on its own thread so the monitor never waits
-for the disk, in blocks (a crash loses at most the last unflushed block, see
-:mod:`coboguider.io.traces`).
+Trace values and all times are written with ``repr`` (the shortest text that parses back to
+the same bits), so a recording's inputs replay exactly; assessment values have
+:data:`~coboguider.recording.layout.VALUE_DECIMALS` decimals. :class:`Recorder` writes on its
+own thread so the monitor never waits for the disk, in blocks (a crash loses at most the last
+unflushed block, see :mod:`coboguider.io.traces`). The layout is :mod:`coboguider.recording.layout`.
 """
 
 from __future__ import annotations
 
 import collections
-import json
+import dataclasses
 import logging
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from coboguider.errors import UsageError
 from coboguider.io.csv_text import fixed_point_rows, quoted
 from coboguider.io.traces import BodyTraceWriter, LineWriter, RobotTraceWriter
-from coboguider.kinematics.ur_models import BASE_LINK_AXES_IN_BASE
+from coboguider.recording.layout import (ASSESSMENT_FILE, BODIES_FILE, FRAME, ROBOT_FILE, SESSION_FILE,
+                                         VALUE_DECIMALS, assessment_header, pairs_of)
+from coboguider.recording.session import Session, session_from_json, write_session
 from coboguider.state import Assessment, BodyState, RobotState
 
 log = logging.getLogger(__name__)
-
-ROBOT_FILE, BODIES_FILE, ASSESSMENT_FILE, SESSION_FILE = "robot.csv", "bodies.csv", "assessment.csv", "session.json"
-
-FRAME = "base"
-"""The frame of every position a recording holds (written to ``session.json``)."""
-LEGACY_FRAME = "base_link"
-"""The frame of recordings made before ``session.json`` stated one (x and y mirrored)."""
 
 _BLOCK_ROWS = 512
 """Most queued rows the recorder's thread takes at once."""
@@ -53,24 +35,6 @@ DRAIN_INTERVAL_S = 0.02
 
 QUEUE_ROWS = 200_000
 """Rows the recorder holds at most (~80 s at 2.5 kHz) before it drops new ones (disk stalled)."""
-
-
-def assessment_header(body_names: Sequence[str], link_names: Sequence[str]) -> list[str]:
-    """Columns of ``assessment.csv`` (units in the names): the step's time, level and reason,
-    the most threatening pair and its numbers, the times of the samples it used
-    (``robot_t_s``, ``t_<body>_s``), then every pair's distance and ``d_ha``."""
-    pairs = [f"{b}_{link}" for b in body_names for link in link_names]
-    return (
-        ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s"]
-        + ["intensity", "dir_x", "dir_y", "dir_z", "robot_t_s"]
-        + [f"t_{b}_s" for b in body_names]
-        + [f"d_{p}_m" for p in pairs]
-        + [f"d_ha_{p}_m" for p in pairs]
-    )
-
-
-VALUE_DECIMALS = 6
-"""Numbers in ``assessment.csv``: fixed 6 decimals (µm, µm/s); times keep ``repr`` (exact)."""
 
 
 def assessment_rows(t_s: np.ndarray, levels: Sequence[str], reasons: Sequence[str], bodies: Sequence[str],
@@ -148,20 +112,22 @@ class Recorder:
     Args:
         folder: new recording folder (created; must not hold a recording already).
         body_names, link_names: labels of the assessment's per-pair columns.
-        session: metadata written to ``session.json`` (configuration, start time...).
+        session: what ``session.json`` says (a :class:`Session`, or its JSON object: configuration,
+            start time...); the recorder adds the frame and the (body, link) pairs.
         thread: write on a thread of its own.
     """
 
-    def __init__(self, folder: str | Path, body_names: Sequence[str], link_names: Sequence[str], session: dict,
-                 thread: bool = True):
+    def __init__(self, folder: str | Path, body_names: Sequence[str], link_names: Sequence[str],
+                 session: Session | Mapping[str, object], thread: bool = True):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        session = {**session, "frame": FRAME}
-        (self.folder / SESSION_FILE).write_text(json.dumps(session, indent=2, sort_keys=True, default=str) + "\n")
+        if not isinstance(session, Session):
+            session = session_from_json(dict(session), self.folder / SESSION_FILE)
+        write_session(self.folder, dataclasses.replace(session, frame=FRAME, pairs=pairs_of(body_names, link_names)))
         self._robot = RobotTraceWriter(self.folder / ROBOT_FILE)
         self._bodies = BodyTraceWriter(self.folder / BODIES_FILE)
         self._assessment = LineWriter(self.folder / ASSESSMENT_FILE, assessment_header(body_names, link_names))
-        self._queue: collections.deque = collections.deque()
+        self._queue: collections.deque[tuple[str, RobotState | BodyState | Assessment]] = collections.deque()
         self._closing = threading.Event()
         self.counts = {"robot": 0, "body": 0, "assessment": 0}
         """Rows handed to the writers, per file (those of lost blocks included)."""
@@ -185,7 +151,7 @@ class Recorder:
     def put_assessment(self, a: Assessment) -> None:
         self._put(("assessment", a))
 
-    def _put(self, item) -> None:
+    def _put(self, item: tuple[str, RobotState | BodyState | Assessment]) -> None:
         if len(self._queue) < QUEUE_ROWS:
             self._queue.append(item)  # atomic, wakes nobody
             return
@@ -203,10 +169,10 @@ class Recorder:
         (formatting a block costs a fraction per row)."""
         left = len(self._queue) if max_rows is None else min(max_rows, len(self._queue))
         while left > 0:
-            assessments = []
+            assessments: list[Assessment] = []
             for _ in range(min(left, _BLOCK_ROWS)):
                 kind, value = self._queue.popleft()
-                if kind == "assessment":
+                if isinstance(value, Assessment):
                     assessments.append(value)
                 else:
                     self._write(kind, value)
@@ -222,16 +188,16 @@ class Recorder:
             if closing:
                 return
 
-    def _write(self, kind: str, value) -> None:
+    def _write(self, kind: str, value: RobotState | BodyState | list[Assessment]) -> None:
         """Write one robot or body sample, or a list of assessments; never raises."""
-        rows = len(value) if kind == "assessment" else 1
+        rows = len(value) if isinstance(value, list) else 1
         try:
-            if kind == "robot":
-                self._robot.write_state(value)
-            elif kind == "body":
-                self._bodies.write_state(value)
-            else:
+            if isinstance(value, list):
                 self._assessment.write_lines(assessment_block(value), rows)
+            elif isinstance(value, RobotState):
+                self._robot.write_state(value)
+            else:
+                self._bodies.write_state(value)
             self.counts[kind] += rows
         except Exception as exc:  # the recorder never dies: count, log once, go on
             if isinstance(exc, OSError):  # the rows went into a block the disk refused (counted there)
@@ -256,41 +222,3 @@ class Recorder:
                 log.error("closing %s: %s", self.folder, exc)
         if self.dropped:
             log.warning("recording %s: %d rows were not recorded (%s)", self.folder, self.dropped, self.error or "queue full")
-
-
-def read_session(folder: str | Path) -> dict:
-    """A recording folder's ``session.json``.
-
-    Raises:
-        UsageError: the folder has none (it is not a recording), or it is unreadable or not a JSON object.
-    """
-    path = Path(folder) / SESSION_FILE
-    if not path.is_file():
-        raise UsageError(f"{folder} is not a recording folder (no {SESSION_FILE})")
-    try:
-        session = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise UsageError(f"{path}: unreadable session file ({exc})") from None
-    if not isinstance(session, dict):
-        raise UsageError(f"{path}: not a JSON object")
-    return session
-
-
-def recording_frame(folder: str | Path) -> str:
-    """The frame of the positions in a folder's traces: ``session.json``'s ``frame``;
-    :data:`LEGACY_FRAME` for a live recording (its ``session.json`` holds the ``config``) that
-    states none (made before frames were stated); :data:`FRAME` otherwise (plain traces, or a
-    folder labelled by hand for a study)."""
-    if not (Path(folder) / SESSION_FILE).exists():
-        return FRAME
-    session = read_session(folder)
-    return str(session.get("frame", LEGACY_FRAME if "config" in session else FRAME))
-
-
-def to_base(frame: str) -> np.ndarray:
-    """Per-axis factors that bring vectors given in ``frame`` (``base`` or ``base_link``) into ``base``."""
-    if frame == FRAME:
-        return np.ones(3)
-    if frame == LEGACY_FRAME:
-        return BASE_LINK_AXES_IN_BASE
-    raise UsageError(f"unknown recording frame {frame!r} (known: {FRAME}, {LEGACY_FRAME})")

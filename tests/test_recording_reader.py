@@ -1,0 +1,95 @@
+"""Reading a recording: the pairs come from session.json; older recordings without them still read."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from coboguider.errors import UsageError
+from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+from coboguider.recording import (Session, assessment_header, legacy_pairs, read_assessments, read_bodies,
+                                  read_recording, traces_folder, write_session)
+
+BODIES, LINKS = ("hand", "head"), ("forearm_link", "gripper")
+"""``gripper`` is no UR10 link: column names alone cannot tell its pairs."""
+
+
+def write_assessments(folder, bodies=BODIES, links=LINKS, rows=3):
+    folder.mkdir(parents=True, exist_ok=True)
+    header = assessment_header(bodies, links)
+    lines = [",".join(header)]
+    for k in range(rows):
+        numbers = [f"{0.1 * (k + 1) + 0.01 * j:.6f}" for j in range(len(header) - 5)]
+        lines.append(",".join([f"{k * 0.01!r}", "WARN", "ok", bodies[0], links[0]] + numbers))
+    (folder / "assessment.csv").write_text("\n".join(lines) + "\n")
+    return folder / "assessment.csv"
+
+
+def test_the_pairs_are_those_session_json_lists(tmp_path):
+    path = write_assessments(tmp_path / "rec")
+    write_session(tmp_path / "rec", Session(pairs=tuple((b, lk) for b in BODIES for lk in LINKS)))
+    table = read_assessments(path)
+    assert (table.body_names, table.link_names) == (BODIES, LINKS)
+    assert table.distances.shape == (3, 2, 2)
+    header = path.read_text().splitlines()[0].split(",")
+    row = path.read_text().splitlines()[2].split(",")
+    assert table.distances[1, 1, 1] == float(row[header.index("d_head_gripper_m")])
+    assert table.d_ha_all[1, 0, 1] == float(row[header.index("d_ha_hand_gripper_m")])
+
+
+def test_pairs_given_by_the_caller_win(tmp_path):
+    path = write_assessments(tmp_path / "rec")
+    table = read_assessments(path, pairs=[(b, lk) for b in BODIES for lk in LINKS])
+    assert table.link_names == LINKS
+
+
+def test_an_old_recording_without_pairs_has_them_from_its_column_names(tmp_path):
+    """Before the pairs were written (and in a replay's output): known link names end the columns."""
+    path = write_assessments(tmp_path / "old", links=("forearm_link", "tcp"))
+    (tmp_path / "old" / "session.json").write_text('{"kind": "cell", "config": {}}')
+    table = read_assessments(path)
+    assert (table.body_names, table.link_names) == (BODIES, ("forearm_link", "tcp"))
+    assert legacy_pairs(assessment_header(BODIES, ("forearm_link", "tcp"))) == (BODIES, ("forearm_link", "tcp"))
+    bare = write_assessments(tmp_path / "bare", links=("forearm_link", "tcp"))  # no session.json at all
+    assert read_assessments(bare).link_names == ("forearm_link", "tcp")
+
+
+def test_pairs_that_do_not_fit_the_columns_fall_back_to_the_names(tmp_path, caplog):
+    """A replay written over a live recording's assessment.csv (other links): the columns win."""
+    path = write_assessments(tmp_path / "rec", bodies=("hand",), links=("tcp",))
+    write_session(tmp_path / "rec", Session(pairs=(("hand", "forearm_link"),)))
+    with caplog.at_level(logging.WARNING, logger="coboguider.recording.reader"):
+        table = read_assessments(path)
+    assert table.link_names == ("tcp",) and "not those of the pairs" in caplog.text
+
+
+def test_an_unreadable_session_json_does_not_hide_the_assessments(tmp_path, caplog):
+    path = write_assessments(tmp_path / "rec", bodies=("hand",), links=("tcp",))
+    (tmp_path / "rec" / "session.json").write_text("{not json")
+    with caplog.at_level(logging.WARNING, logger="coboguider.recording.reader"):
+        assert len(read_assessments(path)) == 3
+    assert "not valid JSON" in caplog.text
+
+
+def test_missing_pair_columns_are_an_error(tmp_path):
+    path = write_assessments(tmp_path / "rec", bodies=("hand",), links=("tcp",))
+    text = path.read_text().replace("d_ha_hand_tcp_m", "other")
+    path.write_text(text)
+    with pytest.raises(UsageError, match="missing per-pair column 'd_ha_hand_tcp_m'"):
+        read_assessments(path, pairs=[("hand", "tcp")])
+
+
+def test_a_replay_inside_a_recording_finds_the_traces_in_its_parent(tmp_path):
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    with RobotTraceWriter(rec / "robot.csv") as robot, BodyTraceWriter(rec / "bodies.csv") as bodies:
+        for k in range(4):
+            robot.write(0.01 * k, np.zeros(6), np.zeros(6))
+            bodies.write("hand", 0.01 * k, np.array([1.0, 0.0, 0.5]), np.zeros(3))
+    write_assessments(rec / "replay", bodies=("hand",), links=("tcp",))
+    assert traces_folder(rec / "replay") == rec
+    read = read_recording(rec / "replay")
+    assert read.path == rec / "replay" and len(read.robot.t) == 4 and len(read.assessments) == 3
+    assert list(read_bodies(rec)) == ["hand"] and read.bodies["hand"].position[0, 0] == 1.0
+    with pytest.raises(UsageError, match="no robot.csv and bodies.csv"):
+        traces_folder(tmp_path / "nowhere")

@@ -1,0 +1,56 @@
+"""The live recorder: rows written by its thread, or by its owner (a polling loop)."""
+
+import numpy as np
+
+
+def test_recorder_without_a_thread_writes_what_its_owner_drains(tmp_path):
+    """Recorder(thread=False) (a polling loop's): rows wait until drain(); close() writes the rest."""
+    from coboguider.config import CellConfig
+    from coboguider.recording import Recorder
+    from coboguider.io.traces import read_body_traces, read_robot_trace
+    from coboguider.monitor import Monitor
+    from coboguider.state import BodyState, RobotState
+    from coboguider.recording import read_assessments
+
+    monitor = Monitor(CellConfig())
+    recorder = Recorder(tmp_path / "rec", monitor.body_names, monitor.link_names, {}, thread=False)
+    q = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+    for i in range(100):
+        t = 1.0 + 0.002 * i
+        robot, hand = RobotState(t, q, np.zeros(6)), BodyState("hand", t, np.array([0.5, 0.2, 0.9]), np.zeros(3))
+        recorder.put_robot(robot)
+        recorder.put_body(hand)
+        recorder.put_assessment(monitor.step(robot, {"hand": hand}, t))
+    assert recorder.queued == 300 and recorder.counts == {"robot": 0, "body": 0, "assessment": 0}
+    recorder.drain(8)
+    assert recorder.queued == 292 and sum(recorder.counts.values()) == 8
+    recorder.close()
+    assert recorder.queued == 0 and recorder.counts == {"robot": 100, "body": 100, "assessment": 100}
+    assert len(read_robot_trace(tmp_path / "rec" / "robot.csv").t) == 100
+    assert len(read_body_traces(tmp_path / "rec" / "bodies.csv")["hand"].t) == 100
+    assert len(read_assessments(tmp_path / "rec" / "assessment.csv").t) == 100
+
+
+def test_recorder_writes_the_pairs_and_the_frame_into_session_json(tmp_path):
+    """The pair list is written, not left to be parsed back from column names; the metadata stays."""
+    import json
+
+    from coboguider.recording import Recorder, read_assessments, read_session
+
+    recorder = Recorder(tmp_path / "rec", ["hand", "head"], ["forearm_link", "gripper"],
+                        {"kind": "cell", "config": {"safety": {"psd_m": 0.25}}, "started_unix_s": 12.5})
+    recorder.close()
+    raw = json.loads((tmp_path / "rec" / "session.json").read_text())
+    assert raw["frame"] == "base" and raw["kind"] == "cell" and raw["started_unix_s"] == 12.5
+    assert raw["pairs"] == [["hand", "forearm_link"], ["hand", "gripper"], ["head", "forearm_link"],
+                            ["head", "gripper"]]
+    session = read_session(tmp_path / "rec")
+    assert session.frame == "base" and session.config == {"safety": {"psd_m": 0.25}}
+    assert session.pairs == (("hand", "forearm_link"), ("hand", "gripper"), ("head", "forearm_link"),
+                             ("head", "gripper"))
+    header = (tmp_path / "rec" / "assessment.csv").read_text().splitlines()[0].split(",")
+    assert header[-1] == "d_ha_head_gripper_m"
+    with open(tmp_path / "rec" / "assessment.csv", "a") as f:  # one row, so that it reads
+        f.write(",".join(["1.0", "CLEAR", "ok", "hand", "gripper"] + ["0.5"] * (len(header) - 5)) + "\n")
+    table = read_assessments(tmp_path / "rec" / "assessment.csv")
+    assert table.body_names == ("hand", "head") and table.link_names == ("forearm_link", "gripper")

@@ -364,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_trace_options(rp)
     rp.add_argument("--no-plot", action="store_true", help="do not write distance.png")
     rp.set_defaults(func=_replay)
-    from coboguider.study import add_parser as add_study_parser
+    from coboguider.experiments.study import add_parser as add_study_parser
 
     add_study_parser(commands)
     from coboguider.experiments.reaction_time import add_parser as add_reaction_time_parser

@@ -1,7 +1,7 @@
 """Write the small example study ``examples/study/`` from the simulated cell, and analyse it.
 
 5 participants x 2 conditions (V: visual feedback, VH: visual + haptic), 10 s each, robot
-and hand at 125 Hz, seed 0 (:func:`coboguider.study.generate_study`). Each recording folder
+and hand at 125 Hz, seed 0 (:func:`coboguider.experiments.study.generate_study`). Each recording folder
 ``P<i>_<V|VH>/`` holds ``robot.csv``, ``bodies.csv``, ``truth.json``, ``session.json`` and the
 replay's ``summary.json`` and ``events.csv``; the per-sample ``assessment.csv`` (~0.5 MB each)
 is not shipped: ``coboguider replay`` regenerates it. The analysis (``results.csv``,
@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from coboguider.config import CellConfig  # noqa: E402
-from coboguider.study import analyze, format_report, generate_study, write_outputs  # noqa: E402
+from coboguider.experiments.study import analyze, format_report, generate_study, write_outputs  # noqa: E402
 
 OUT = ROOT / "examples" / "study"
 PARTICIPANTS, SEED, DURATION_S, RATE_HZ = 5, 0, 10.0, 125.0

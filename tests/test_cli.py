@@ -127,7 +127,7 @@ def test_every_user_facing_error_has_the_one_base():
     from coboguider.io.haptic.protocol import FrameError
     from coboguider.io.traces import TraceError
     from coboguider.live import RobotRefused
-    from coboguider.study import StudyError
+    from coboguider.experiments.study import StudyError
 
     for error in (ConfigError, TraceError, CalibrationError, StudyError, FrameError, CommandError, UsageError):
         assert issubclass(error, CoboGuiderError) and issubclass(error, ValueError), error

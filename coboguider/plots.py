@@ -14,19 +14,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.colors import ListedColormap
+from matplotlib.patches import Patch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import ListedColormap  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-
-from coboguider.io.traces import read_body_traces  # noqa: E402
-from coboguider.reasons import is_fail_safe  # noqa: E402
-from coboguider.state import Level  # noqa: E402
-from coboguider.style import DPI, FAIL_SAFE_HATCH, level_rgb01, line_style, use_matplotlib_style  # noqa: E402
-from coboguider.recording import read_assessments, read_recording  # noqa: E402
+from coboguider.figures import new_figure, save_figure
+from coboguider.io.traces import read_body_traces
+from coboguider.reasons import is_fail_safe
+from coboguider.recording import read_assessments, read_recording
+from coboguider.state import Level
+from coboguider.style import FAIL_SAFE_HATCH, level_rgb01, line_style
 
 FIGSIZE_IN = (10.0, 6.0)
 MIN_SPEED_AXIS_M_S = 0.1
@@ -168,10 +165,9 @@ def _line(ax, t, y, name: str, label: str | None = None) -> None:
 
 def plot_series(series: DistanceSeries, out_png: str | Path, *, psd_m: float, pdd_m: float) -> DistancePlot:
     """Write the distance plot of ``series`` (see :func:`plot_distance`)."""
-    use_matplotlib_style()
     t0 = float(series.t[0])
     t = series.t - t0
-    fig = plt.figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
+    fig = new_figure(FIGSIZE_IN)
     grid = fig.add_gridspec(3, 1, height_ratios=(3.0, 0.35, 1.6))
     ax_d = fig.add_subplot(grid[0])
     ax_band = fig.add_subplot(grid[1], sharex=ax_d)
@@ -221,11 +217,9 @@ def plot_series(series: DistanceSeries, out_png: str | Path, *, psd_m: float, pd
     fig.canvas.draw()
     box = ax_band.get_window_extent()
     height = fig.bbox.height
-    labels = tuple(text.get_text() for ax in (ax_d, ax_band, ax_v) if ax.get_legend() is not None
-                   for text in ax.get_legend().get_texts())
-    out = Path(out_png)
-    fig.savefig(out, dpi=DPI)
+    legends = [legend for ax in (ax_d, ax_band, ax_v) if (legend := ax.get_legend()) is not None]
+    labels = tuple(text.get_text() for legend in legends for text in legend.get_texts())
     size = (int(round(fig.bbox.width)), int(round(height)))
-    plt.close(fig)
+    out = save_figure(fig, out_png)
     return DistancePlot(out, size, (box.x0, height - box.y1, box.x1, height - box.y0),
                         (float(edges[0]), float(edges[-1])), t0, labels)

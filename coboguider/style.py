@@ -3,8 +3,8 @@
 Plain data (no matplotlib import), so that the viewer's page and the plots share it:
 :data:`LEVEL_RGB` for the levels, :data:`LINES` for the curves that appear in several
 figures (nearest distance, TCP-only distance, ``d_ha``, PSD, PDD), :data:`FAIL_SAFE_HATCH`
-for STOPs caused by input or start-up rather than proximity. :func:`use_matplotlib_style`
-applies the sizes to matplotlib; :func:`line_style` gives a curve's matplotlib arguments.
+for STOPs caused by input or start-up rather than proximity. :func:`line_style` gives a
+curve's matplotlib arguments; :mod:`coboguider.figures` applies the sizes to matplotlib.
 """
 
 from __future__ import annotations
@@ -83,16 +83,5 @@ def level_css(level: Level) -> str:
 
 def level_rgb01(level: Level) -> tuple[float, float, float]:
     """The level's colour as matplotlib RGB in [0, 1]."""
-    return tuple(c / 255 for c in LEVEL_RGB[level])
-
-
-def use_matplotlib_style() -> None:
-    """Apply the shared sizes to matplotlib (fonts, grid, layout that keeps titles inside)."""
-    import matplotlib
-
-    matplotlib.rcParams.update({
-        "font.size": FONT_PT, "axes.titlesize": TITLE_PT, "axes.labelsize": FONT_PT,
-        "legend.fontsize": FONT_PT - 1, "xtick.labelsize": FONT_PT - 1, "ytick.labelsize": FONT_PT - 1,
-        "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": DPI, "savefig.dpi": DPI,
-        "figure.constrained_layout.use": True, "legend.framealpha": 0.9,
-    })
+    red, green, blue = LEVEL_RGB[level]
+    return (red / 255, green / 255, blue / 255)

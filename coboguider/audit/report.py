@@ -15,15 +15,10 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from coboguider.audit.run import AuditResult  # noqa: E402
-from coboguider.audit.sweep import DEFAULT  # noqa: E402
-from coboguider.audit.table import table_rows, write_tables  # noqa: E402
-from coboguider.style import use_matplotlib_style  # noqa: E402
+from coboguider.audit.run import AuditResult
+from coboguider.audit.sweep import DEFAULT
+from coboguider.audit.table import table_rows, write_tables
+from coboguider.figures import save_figure, subplots
 
 REPORT = "report.html"
 RANKING_PNG, METHODS_PNG, SWEEP_PNG = "closest_approach.png", "whole_arm_vs_tcp.png", "sweep_tradeoff.png"
@@ -56,8 +51,7 @@ def write_outputs(result: AuditResult, out_dir, psd_m: float) -> dict[str, Path]
 
 
 def _ranking_figure(ranked: list[dict], psd_m: float, path: Path) -> None:
-    use_matplotlib_style()
-    fig, ax = plt.subplots(figsize=(9.0, 1.5 + 0.3 * len(ranked)))
+    fig, ax = subplots(figsize_in=(9.0, 1.5 + 0.3 * len(ranked)))
     labels = [f"{r['recording']} ({r['min_distance_link']})" for r in ranked]
     values = [r["min_distance_m"] for r in ranked]
     ax.barh(range(len(ranked)), values, color=["#c0392b" if v < psd_m else "#2e86c1" for v in values])
@@ -67,13 +61,11 @@ def _ranking_figure(ranked: list[dict], psd_m: float, path: Path) -> None:
     ax.set_xlabel("closest approach, whole arm, m")
     ax.set_title("recordings ranked by closest approach (nearest link)")
     ax.legend(loc="lower right")
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _methods_figure(ranked: list[dict], tcp: dict[str, dict], psd_m: float, path: Path) -> None:
-    use_matplotlib_style()
-    fig, (near, breaches) = plt.subplots(1, 2, figsize=(11.0, 1.5 + 0.3 * len(ranked)), sharey=True)
+    fig, (near, breaches) = subplots(1, 2, figsize_in=(11.0, 1.5 + 0.3 * len(ranked)), sharey=True)
     y = range(len(ranked))
     names = [r["recording"] for r in ranked]
     tcp_near = [tcp[n]["min_distance_m"] if n in tcp and tcp[n]["min_distance_m"] is not None else float("nan")
@@ -90,8 +82,7 @@ def _methods_figure(ranked: list[dict], tcp: dict[str, dict], psd_m: float, path
                   label="TCP only (paper)")
     breaches.set_xlabel("PSD breaches")
     fig.suptitle("whole arm vs TCP only, same recordings")
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _sweep_totals(rows: list[dict], names: list[str], method: str) -> list[tuple[str, float, int]]:
@@ -104,8 +95,7 @@ def _sweep_totals(rows: list[dict], names: list[str], method: str) -> list[tuple
 
 
 def _sweep_figure(rows: list[dict], names: list[str], path: Path) -> None:
-    use_matplotlib_style()
-    fig, ax = plt.subplots(figsize=(9.0, 6.0))
+    fig, ax = subplots(figsize_in=(9.0, 6.0))
     for method, marker in (("whole_arm", "o"), ("tcp_only", "s")):
         totals = _sweep_totals(rows, names, method)
         ax.scatter([t[1] for t in totals], [t[2] for t in totals], marker=marker,
@@ -117,8 +107,7 @@ def _sweep_figure(rows: list[dict], names: list[str], path: Path) -> None:
     ax.set_ylabel("PSD breaches, all recordings")
     ax.set_title("warning time vs breaches per parameter set")
     ax.legend()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _cell(value) -> str:

@@ -1,25 +1,18 @@
 """A CSV file whose rows survive an interrupted run: each row is flushed and fsynced at once.
 
 For rare, precious rows (reaction-time trials, robot commands), not for high-rate traces
-(those go through :mod:`coboguider.io.traces` in blocks).
+(those go through :mod:`coboguider.io.traces` in blocks). Cells follow
+:func:`coboguider.io.csv_tables.cell_text`.
 """
 
 from __future__ import annotations
 
 import csv
-import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-
-def cell_text(value) -> str:
-    """A cell's text: empty for None and non-finite floats, ``repr`` for floats (exact)."""
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return "" if not math.isfinite(value) else repr(value)
-    return str(value)
+from coboguider.io.csv_tables import cell_text
 
 
 class DurableCsv:
@@ -34,12 +27,12 @@ class DurableCsv:
         if new:
             self._write(self.columns)
 
-    def _write(self, cells: Sequence) -> None:
+    def _write(self, cells: Sequence[object]) -> None:
         self._writer.writerow([cell_text(c) for c in cells])
         self._file.flush()
         os.fsync(self._file.fileno())
 
-    def append(self, row: dict) -> None:
+    def append(self, row: Mapping[str, object]) -> None:
         self._write([row.get(c) for c in self.columns])
 
     def close(self) -> None:

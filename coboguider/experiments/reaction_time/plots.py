@@ -11,40 +11,32 @@ import numpy as np
 
 from coboguider.experiments.reaction_time.trials import PAPER, Summary, TrialResult
 from coboguider.state import Level
-from coboguider.style import level_css, line_style, use_matplotlib_style
+from coboguider.style import level_css, line_style
 
 log = logging.getLogger(__name__)
 
 
 def plot_participants(per: Sequence[Summary], path: str | Path) -> Path:
     """Write :func:`participants_figure` to ``path`` (PNG)."""
-    return _save(participants_figure(per), path)
+    from coboguider.figures import save_figure
+
+    return save_figure(participants_figure(per), path)
 
 
 def plot_trial(recording: str | Path, trial: TrialResult, path: str | Path, threshold_m_s: float = 0.1,
                before_s: float = 1.0, after_s: float = 1.0) -> Path:
     """Write :func:`trial_figure` to ``path`` (PNG)."""
-    return _save(trial_figure(recording, trial, threshold_m_s, before_s, after_s), path)
+    from coboguider.figures import save_figure
 
-
-def _save(fig, path: str | Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(trial_figure(recording, trial, threshold_m_s, before_s, after_s), path)
 
 
 def participants_figure(per: Sequence[Summary]):
     """Bar chart of each participant's mean reaction time ± SD, s (like the paper's fig. 4), with
     the paper's mean as a reference line; shared style, the legend outside the bars."""
-    import matplotlib
+    from coboguider.figures import subplots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    use_matplotlib_style()
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.8 * len(per) + 3.5), 4.0))
+    fig, ax = subplots(figsize_in=(max(6.0, 0.8 * len(per) + 3.5), 4.0))
     labels = [s.label for s in per]
     means = [s.mean_s if math.isfinite(s.mean_s) else 0.0 for s in per]
     sds = [s.sd_s if math.isfinite(s.sd_s) else 0.0 for s in per]
@@ -63,23 +55,18 @@ def trial_figure(recording: str | Path, trial: TrialResult, threshold_m_s: float
     """Distance hand <-> robot (m, top) and hand speed (m/s, bottom) around one trial's onset,
     over the time from the onset (s), from the cell's recording (like the paper's figs. 5-6),
     with the HAD (``d_ha``), PSD and threshold lines in the shared style and the stopwatch."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from coboguider.figures import subplots
     from coboguider.recording import ASSESSMENT_FILE, read_assessments, read_bodies
 
     if trial.onset_t_s is None:
         raise ValueError(f"trial {trial.trial} has no stimulus onset to plot")
-    use_matplotlib_style()
     a, hands = read_assessments(Path(recording) / ASSESSMENT_FILE), read_bodies(recording)
     body = next(iter(hands.values())) if len(hands) == 1 else hands["hand"]
     t0 = trial.onset_t_s
     end = (trial.reaction_t_s or t0) + after_s
     sel_a = (a.t >= t0 - before_s) & (a.t <= end)
     sel_b = (body.t >= t0 - before_s) & (body.t <= end)
-    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(9.0, 5.5))
+    fig, (top, bottom) = subplots(2, 1, sharex=True, figsize_in=(9.0, 5.5))
     top.plot(a.t[sel_a] - t0, a.distance[sel_a], **line_style("distance", "distance hand - robot"))
     if trial.d_ha_m is not None:
         top.axhline(trial.d_ha_m, **line_style("d_ha", f"HAD (d_ha) {trial.d_ha_m:.2f} m"))

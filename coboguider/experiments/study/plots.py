@@ -7,36 +7,27 @@ from pathlib import Path
 from coboguider.experiments.study.analysis import distance_traces
 from coboguider.experiments.study.design import CONDITIONS, FEEDBACK, METHODS
 from coboguider.experiments.study.results import StudyResult, cell_means
-from coboguider.style import line_style, use_matplotlib_style
+from coboguider.style import line_style
 
 
 def plot_study(result: StudyResult, out_dir: Path) -> list[Path]:
     """Figures like the paper's: ``distance_V.png`` and ``distance_VH.png`` (figs. 9-10, see
     :func:`distance_figure`) and ``conditions.png`` (fig. 8, see :func:`conditions_figure`)."""
-    import matplotlib.pyplot as plt
+    from coboguider.figures import save_figure
 
     figures = [(f"distance_{c}.png", distance_figure(result, c)) for c in CONDITIONS]
     figures.append(("conditions.png", conditions_figure(result)))
-    written = []
-    for name, fig in figures:
-        fig.savefig(out_dir / name)
-        plt.close(fig)
-        written.append(out_dir / name)
-    return written
+    return [save_figure(fig, out_dir / name) for name, fig in figures]
 
 
 def distance_figure(result: StudyResult, condition: str):
     """Distance hand - robot (m) over time from each recording's start (s) of every recording of
     ``condition``, whole arm (top) and TCP only (bottom), with the PDD and PSD lines in the shared
     style (:mod:`coboguider.style`); the legend outside the axes."""
-    import matplotlib
+    from coboguider.figures import subplots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    use_matplotlib_style()
     s = result.config.safety
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, axes = subplots(2, 1, figsize_in=(9, 6), sharex=True)
     for r in (r for r in result.recordings if r.session.condition == condition):
         t, whole, tcp = distance_traces(r.path, result.config, r.session.mocap_frame)
         for ax, d in zip(axes, (whole, tcp)):
@@ -55,14 +46,10 @@ def distance_figure(result: StudyResult, condition: str):
 def conditions_figure(result: StudyResult):
     """Time inside the PDD (s) and minimum distance (m) per condition and method: boxes, each
     participant's values joined across conditions, the PSD line on the distance panels."""
-    import matplotlib
+    from coboguider.figures import subplots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    use_matplotlib_style()
     s = result.config.safety
-    fig, axes = plt.subplots(2, 2, figsize=(9, 7))
+    fig, axes = subplots(2, 2, figsize_in=(9, 7))
     for row, method in enumerate(METHODS):
         for col, (metric, label) in enumerate((("time_in_pdd_s", "time inside PDD, s"),
                                                ("min_distance_m", "minimum distance, m"))):

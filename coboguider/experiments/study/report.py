@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from collections.abc import Mapping
@@ -13,6 +12,7 @@ from coboguider.experiments.study.design import DESCRIBED, METHODS, TESTED, Stud
 from coboguider.experiments.study.plots import plot_study
 from coboguider.experiments.study.results import StudyResult
 from coboguider.experiments.study.statistics import Change, format_change
+from coboguider.io.csv_tables import write_table
 from coboguider.io.json_files import write_json
 
 
@@ -96,13 +96,7 @@ def write_outputs(result: StudyResult, study_dir: str | Path, *, plots: bool = T
     out = Path(study_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = result_rows(result, out)
-    fields = list(dict.fromkeys(k for row in rows for k in row))
-    with open(out / "results.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fields, lineterminator="\n", restval="")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: ("" if v is None or isinstance(v, float) and math.isnan(v) else
-                                 repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    write_table(out / "results.csv", list(dict.fromkeys(k for row in rows for k in row)), rows)
     write_json(out / "statistics.json", result.statistics, indent=1)
     (out / "report.txt").write_text(format_report(result) + "\n")
     written = [out / "results.csv", out / "statistics.json", out / "report.txt"]

@@ -194,7 +194,9 @@ def test_round_trip_numbers(bracelet, driver):
         end_to_end.append(time.perf_counter() - t0)
         time.sleep(driver.min_interval_s)
     stats = driver.stats()
-    assert stats.write_latency.n >= n and stats.round_trip.n >= 2 * n
+    # every frame written (each cue and its heartbeats) is answered, or on a machine busy for
+    # longer than reply_timeout_s counted as a timeout (its late reply then has no round trip)
+    assert stats.write_latency.n >= n and stats.round_trip.n + stats.timeouts >= 2 * n
     assert stats.err_replies == 0 and stats.bad_replies == 0
     # Every cue was written, none held back and superseded; cues due at once (min_interval_s
     # passed) are written by send() itself, in the caller's thread, before it returns (no

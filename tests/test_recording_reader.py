@@ -1,14 +1,18 @@
 """Reading a recording: the pairs come from session.json; older recordings without them still read."""
 
+import csv
 import logging
+import math
 
 import numpy as np
 import pytest
+from test_viewer import make_recording
 
 from coboguider.errors import UsageError
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.recording import (Session, assessment_header, legacy_pairs, read_assessments, read_bodies,
                                   read_recording, traces_folder, write_session)
+from coboguider.state import Level
 
 BODIES, LINKS = ("hand", "head"), ("forearm_link", "gripper")
 """``gripper`` is no UR10 link: column names alone cannot tell its pairs."""
@@ -93,3 +97,36 @@ def test_a_replay_inside_a_recording_finds_the_traces_in_its_parent(tmp_path):
     assert list(read_bodies(rec)) == ["hand"] and read.bodies["hand"].position[0, 0] == 1.0
     with pytest.raises(UsageError, match="no robot.csv and bodies.csv"):
         traces_folder(tmp_path / "nowhere")
+
+
+@pytest.fixture(scope="module")
+def monitor_recording(tmp_path_factory):
+    """A recording the real Monitor made (see ``test_viewer.make_recording``): CLEAR, WARN, STOP, CLEAR."""
+    return make_recording(tmp_path_factory.mktemp("rec") / "session")
+
+
+def test_recording_layout_and_round_trip(monitor_recording):
+    header = next(csv.reader((monitor_recording / "assessment.csv").open()))
+    assert header[:13] == ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m",
+                           "v_approach_m_s", "intensity", "dir_x", "dir_y", "dir_z"]
+    assert header[13:15] == ["robot_t_s", "t_hand_s"]
+    assert header[15] == "d_hand_base_link_m" and header[15 + 7] == "d_ha_hand_base_link_m"
+    table = read_assessments(monitor_recording / "assessment.csv")
+    assert table.body_names == ("hand",) and table.link_names[3] == "forearm_link"
+    first_clear = int(np.flatnonzero(table.level == Level.CLEAR)[0])
+    assert {Level(v) for v in table.level[first_clear:]} == {Level.CLEAR, Level.WARN, Level.STOP}
+    for i in range(len(table)):  # the scalar columns describe the named pair, bit for bit
+        j = table.link_names.index(table.link[i])
+        assert table.distance[i] == table.distances[i, 0, j] and table.d_ha[i] == table.d_ha_all[i, 0, j]
+
+
+def test_malformed_assessment_rows_are_shown_as_stop(tmp_path, monitor_recording):
+    lines = (monitor_recording / "assessment.csv").read_text().splitlines()
+    cells = lines[5].split(",")
+    cells[1] = "GREEN"
+    cells[5] = "abc"
+    bad = tmp_path / "assessment.csv"
+    bad.write_text("\n".join([lines[0], ",".join(cells), lines[6][:40]]) + "\n")
+    table = read_assessments(bad)
+    assert list(table.level) == [Level.STOP, Level.STOP]
+    assert math.isnan(table.distance[0]) and not table.assessment(0).inputs_ok

@@ -1,4 +1,4 @@
-"""Viewer tests: scene geometry, recording files, live viewer and exported page in real headless
+"""Viewer tests: scene geometry, live viewer and exported page in real headless
 Chromium (Debian ``chromium`` driven by Playwright). Screenshots go to ``test-artifacts/``.
 
 What a person sees is checked on the pixels: the robot alone (everything else hidden, white
@@ -7,7 +7,6 @@ tinted with the level's colour; the HUD's text names the level and a reason cate
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
@@ -77,33 +76,6 @@ def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory) -> Path:
     return make_recording(tmp_path_factory.mktemp("rec") / "session")
-
-
-def test_recording_layout_and_round_trip(recording):
-    header = next(csv.reader((recording / "assessment.csv").open()))
-    assert header[:13] == ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m",
-                           "v_approach_m_s", "intensity", "dir_x", "dir_y", "dir_z"]
-    assert header[13:15] == ["robot_t_s", "t_hand_s"]
-    assert header[15] == "d_hand_base_link_m" and header[15 + 7] == "d_ha_hand_base_link_m"
-    table = read_assessments(recording / "assessment.csv")
-    assert table.body_names == ("hand",) and table.link_names[3] == "forearm_link"
-    first_clear = int(np.flatnonzero(table.level == Level.CLEAR)[0])
-    assert {Level(v) for v in table.level[first_clear:]} == {Level.CLEAR, Level.WARN, Level.STOP}
-    for i in range(len(table)):  # the scalar columns describe the named pair, bit for bit
-        j = table.link_names.index(table.link[i])
-        assert table.distance[i] == table.distances[i, 0, j] and table.d_ha[i] == table.d_ha_all[i, 0, j]
-
-
-def test_malformed_assessment_rows_are_shown_as_stop(tmp_path, recording):
-    lines = (recording / "assessment.csv").read_text().splitlines()
-    cells = lines[5].split(",")
-    cells[1] = "GREEN"
-    cells[5] = "abc"
-    bad = tmp_path / "assessment.csv"
-    bad.write_text("\n".join([lines[0], ",".join(cells), lines[6][:40]]) + "\n")
-    table = read_assessments(bad)
-    assert list(table.level) == [Level.STOP, Level.STOP]
-    assert math.isnan(table.distance[0]) and not table.assessment(0).inputs_ok
 
 
 # --------------------------------------------------------------------------- geometry

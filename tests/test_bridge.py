@@ -98,6 +98,21 @@ def test_console_sender_datagrams_arrive_as_sent(console_sender, key_file, fmt, 
     assert np.allclose(x, 0.5 + 0.2 * t + (x[0] - 0.5), atol=1e-9)  # moving along the line, 0.2 m/s in x
 
 
+def test_json_numbers_read_back_exactly_where_the_shortest_text_would_not(console_sender, key_file):
+    """Doubles whose shortest ("R") text Mono gets one ulp wrong (and its own parser does not
+    notice): written with 17 digits, they arrive bit for bit and pass the MAC."""
+    count = 5
+    start = ["0.22159445040002201", "0.45768268916648003", "-0.09633470028468161"]  # found by sampling Mono 6.8
+    with signed_receiver(key_file) as receiver:
+        printed = run_sender(console_sender, receiver.address[1], "--key-file", str(key_file), "--format", "json",
+                             "--count", str(count), "--rate", "400", "--line", *start, "0", "0", "0")
+        got = received_samples(receiver, count)
+        counters = receiver.counters()
+    assert counters["accepted"] == count and counters["bad_mac"] == 0, counters
+    assert [rx.sample.position_m.tolist() for rx in got] == [[float(x) for x in p[3:]] for p in printed]
+    assert got[0].sample.position_m.tolist() == [float(x) for x in start]
+
+
 @pytest.mark.parametrize("fmt, corrupt, reason", [
     ("binary", "payload", "bad_mac"),
     ("json", "payload", "bad_mac"),

@@ -12,7 +12,7 @@
 // --corrupt KIND --corrupt-at I (send sample I malformed: payload (a flipped byte after
 // encoding), nan, quaternion, far, body, speed).
 //
-// Output: one line per datagram, "sent <seq> <t_ns> <x> <y> <z>" (round-trip precision), and
+// Output: one line per datagram, "sent <seq> <t_ns> <x> <y> <z>" (17 significant digits), and
 // "corrupt <seq> <kind>" for the malformed one.
 using System;
 using System.Collections.Generic;

@@ -103,14 +103,16 @@ namespace CoboGuider
             return Encoding.UTF8.GetBytes(s.Append('}').ToString());
         }
 
-        /// A number as JSON with round-trip precision, culture independent ("R": 0.1 stays 0.1).
+        /// A number as JSON that any correctly rounded parser reads back as the same double, culture
+        /// independent: "G17" (17 significant digits always identify a double; 0.1 is written
+        /// 0.10000000000000001). Not "R": on .NET Framework and Mono its shortest text is wrong for
+        /// about 1 value in 20 000, and their own double.Parse reads it back "right", so a check with
+        /// it cannot catch it (Mono 6.8, 400 000 random values: 23 wrong with "R", 0 with "G17",
+        /// read by Python's correctly rounded parser). A wrong number fails the datagram's MAC.
         public static string JsonNumber(double x)
         {
             if (double.IsNaN(x) || double.IsInfinity(x)) return x.ToString(CultureInfo.InvariantCulture);  // rejected by the receiver
-            var text = x.ToString("R", CultureInfo.InvariantCulture);
-            // .NET Framework's and Mono's "R" can miss by one unit in the last place; G17 never does.
-            if (double.Parse(text, NumberStyles.Float, CultureInfo.InvariantCulture) != x)
-                text = x.ToString("G17", CultureInfo.InvariantCulture);
+            var text = x.ToString("G17", CultureInfo.InvariantCulture);
             return text.Contains("E") || text.Contains(".") ? text : text + ".0";
         }
 

@@ -19,9 +19,7 @@ from run to run.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -30,11 +28,12 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.errors import UsageError
+from coboguider.io.csv_tables import write_table
 from coboguider.io.json_files import file_sha256, write_json
-from coboguider.recording import ASSESSMENT_FILE, FRAME, assessment_header, assessment_rows, recording_frame
 from coboguider.io.traces import TraceSource
 from coboguider.kinematics.model_check import check_robot_trace
 from coboguider.reasons import count_reasons, format_stop_onsets, split_stops
+from coboguider.recording import ASSESSMENT_FILE, FRAME, assessment_header, assessment_rows, recording_frame
 from coboguider.replay.inputs import monitor_inputs, open_inputs, time_base
 from coboguider.replay.method import AssessedBlock, MethodGeometry, MethodRun
 from coboguider.state import Level
@@ -156,16 +155,16 @@ def _write_rows(f: IO[str], t: np.ndarray, r: AssessedBlock, n_bodies: int) -> N
     f.write(assessment_rows(t, levels, r.reason, bodies, links, numbers, sample_times))
 
 
+EVENT_COLUMNS = ("method", "kind", "t_start_s", "t_end_s", "duration_s", "body", "link", "min_distance_m", "reason")
+"""Columns of ``events.csv`` (times in s, the episode's smallest distance in m: empty when none)."""
+
+
 def _write_events(path: Path, runs: dict[str, MethodRun]) -> None:
-    with open(path, "w", newline="") as f:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(["method", "kind", "t_start_s", "t_end_s", "duration_s", "body", "link", "min_distance_m", "reason"])
-        for method, run in runs.items():
-            for e in run.episodes:
-                writer.writerow(
-                    [method, e.kind, repr(e.t_start_s), repr(e.t_end_s), repr(e.t_end_s - e.t_start_s), e.body, e.link,
-                     "" if math.isnan(e.min_distance_m) else repr(e.min_distance_m), e.reason]
-                )
+    write_table(path, EVENT_COLUMNS, (
+        {"method": method, "kind": e.kind, "t_start_s": e.t_start_s, "t_end_s": e.t_end_s,
+         "duration_s": e.t_end_s - e.t_start_s, "body": e.body, "link": e.link, "min_distance_m": e.min_distance_m,
+         "reason": e.reason}
+        for method, run in runs.items() for e in run.episodes))
 
 
 def _summary(config: CellConfig, robot: TraceSource, bodies: Mapping[str, TraceSource], runs: dict[str, MethodRun],

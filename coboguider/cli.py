@@ -10,7 +10,7 @@ from coboguider.errors import CoboGuiderError, UsageError
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from coboguider.bench import format_report, run_bench
+    from coboguider.bench.step_cost import format_report, run_bench
 
     if args.soak:
         from coboguider.soak import format_soak, run_soak
@@ -18,18 +18,19 @@ def _bench(args: argparse.Namespace) -> int:
         print(format_soak(run_soak(minutes=max(args.minutes))))
         return 0
     if args.live:
-        from coboguider.bench import run_live_bench, run_stop_bench
+        from coboguider.bench.live_latency import run_live_bench
+        from coboguider.bench.stop_time import run_stop_bench
 
         print(run_live_bench(args.duration))
         print(run_stop_bench())
         return 0
     if args.mocap:
-        from coboguider.bench_mocap import format_mocap_report, run_mocap_bench
+        from coboguider.bench.mocap_signing import format_mocap_report, run_mocap_bench
 
         print(format_mocap_report(run_mocap_bench()))
         return 0
     if args.haptic:
-        from coboguider.bench_haptic import run_haptic_bench
+        from coboguider.bench.haptic_round_trip import run_haptic_bench
 
         print(run_haptic_bench())
         return 0
@@ -44,7 +45,7 @@ def _bench(args: argparse.Namespace) -> int:
         print(run_audit_bench(minutes=min(args.minutes)))
         return 0
     if args.replay:
-        from coboguider.bench import run_replay_bench
+        from coboguider.bench.replay_throughput import run_replay_bench
 
         print(run_replay_bench(tuple(args.minutes)))
         return 0

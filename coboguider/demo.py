@@ -33,6 +33,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from coboguider.config import CellConfig
 from coboguider.errors import DeviceError
@@ -44,6 +45,9 @@ from coboguider.live import Cell, LiveLoop, LoopStats, ViewerSink
 from coboguider.processes import die_with_parent, realtime, terminate
 from coboguider.reasons import format_stop_onsets, stop_onsets
 from coboguider.sim import HandModel, RobotProgram
+
+if TYPE_CHECKING:
+    from coboguider.emulators.recyglide import RecyGlideEmulator
 
 log = logging.getLogger(__name__)
 
@@ -192,11 +196,11 @@ class EmulatedCell:
         self.session = session or {}
         self.bracelet_process = bracelet_process
         self.emulator_options = emulator_options
-        self._bracelet_proc = None
-        self._emulator = None
+        self._bracelet_proc: subprocess.Popen[str] | None = None
+        self._emulator: subprocess.Popen[bytes] | None = None
         self._scheduling = contextlib.ExitStack()
-        self.bracelet = None
-        self.cell = None
+        self.bracelet: RecyGlideEmulator | None = None
+        self._cell: Cell | None = None
         self.mocap_key: SigningKey | None = None
 
     def __enter__(self) -> EmulatedCell:
@@ -217,10 +221,11 @@ class EmulatedCell:
                                                   else emulator_args(self.config, self.drives_robot))
             link = self.folder / "recyglide"  # a symlink: stays valid when the bracelet comes back
             if self.bracelet_process:
-                self._bracelet_proc = subprocess.Popen(
+                bracelet_proc = self._bracelet_proc = subprocess.Popen(
                     [sys.executable, "-m", "coboguider.emulators.recyglide", "--link", str(link)],
                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=die_with_parent)
-                self._bracelet_proc.stdout.readline()  # the pty path, once it is served
+                assert bracelet_proc.stdout is not None  # narrows the type: stdout=PIPE
+                bracelet_proc.stdout.readline()  # the pty path, once it is served
             else:
                 self.bracelet = RecyGlideEmulator(link=link)
                 self.bracelet.start()
@@ -228,7 +233,7 @@ class EmulatedCell:
             config = dataclasses.replace(self.config, haptic=dataclasses.replace(self.config.haptic, port=port))
             config, self.mocap_key = with_mocap_key(config, self.folder / "mocap.key")
             self.config = config
-            self.cell = Cell(config, self.folder, auto_resume=self.auto_resume,
+            self._cell = Cell(config, self.folder, auto_resume=self.auto_resume,
                              drives_robot=self.drives_robot, viewer=self.viewer, session={"kind": "emulated cell", **self.session}).__enter__()
             self.t0 = time.monotonic()
             if self.motion is not None:
@@ -242,12 +247,19 @@ class EmulatedCell:
         return self
 
     @property
+    def cell(self) -> Cell:
+        """The live cell on the emulators (inside the ``with`` block only)."""
+        if self._cell is None:
+            raise RuntimeError("EmulatedCell.cell is there only inside its with block")
+        return self._cell
+
+    @property
     def loop(self) -> LiveLoop:
         return self.cell.loop
 
-    def __exit__(self, *exc) -> None:
-        if self.cell is not None:
-            self.cell.__exit__()  # the robot link disconnects before its emulator goes (field notes)
+    def __exit__(self, *exc: object) -> None:
+        if self._cell is not None:
+            self._cell.__exit__()  # the robot link disconnects before its emulator goes (field notes)
         if self.bracelet is not None:
             self.bracelet.stop()
         if self._bracelet_proc is not None:
@@ -284,7 +296,12 @@ def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: 
             cell = emulated.cell
             worker = SimulatedWorker(hand, emulated.bracelet, cell.loop, emulated.t0).start()
             cell.add_cleanup(worker.stop)
-            threading.Thread(target=lambda: (interrupted.wait(duration_s + 5), cell.stop()), daemon=True).start()
+
+            def stop_when_interrupted() -> None:
+                interrupted.wait(duration_s + 5)
+                cell.stop()
+
+            threading.Thread(target=stop_when_interrupted, daemon=True).start()
             stats = cell.run(duration_s)
             withdrawals = sum(1 for s in hand.stimuli if s.outcome == "withdrew")
             return result_of(cell, stats, worker.stimuli, withdrawals)

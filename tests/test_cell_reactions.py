@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from coboguider.bench import sweep_program
+from coboguider.bench.stop_time import sweep_program
 from coboguider.cli import main as cli_main
 from coboguider.config import DEFAULT_CONFIG_PATH
 from coboguider.demo import EmulatedCell, start_robot_emulator
@@ -33,7 +33,7 @@ from test_live import FAR, Q_STILL, Hand, Running, cell
 
 
 def sweep_trajectory(path):
-    """The cell's program (bench.sweep_program): the base joint sweeps +-0.3 rad at a constant
+    """The cell's program (bench.stop_time.sweep_program): the base joint sweeps +-0.3 rad at a constant
     0.15 rad/s (a triangle: no slow turning point looks like a stop), the rest holds Q_STILL."""
     return sweep_program(path, Q_STILL)
 

@@ -435,7 +435,7 @@ def test_live_view_first_frame_and_warn_frame_read_at_a_glance():
 
 
 def test_publish_is_cheap_against_the_monitor_step():
-    from coboguider.bench import time_calls
+    from coboguider.bench.timing import time_calls
 
     config = CellConfig()
     monitor = Monitor(config)

@@ -25,9 +25,9 @@ import numpy as np
 from coboguider.audit.run import audit, local_client
 from coboguider.audit.sweep import parameter_sets
 from coboguider.audit.tasks import AuditSettings, decide
-from coboguider.bench import write_long_trace
+from coboguider.bench.replay_throughput import write_long_trace
 from coboguider.config import CellConfig
-from coboguider.kinematics.ur10 import load_ur10
+from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay
 
 
@@ -47,7 +47,7 @@ def run_audit_bench(minutes: float = 1.0, recordings: int = 2, sweep_points: int
             write_long_trace(folder, minutes * 60.0)
         warm = Path(tmp) / "warm"
         write_long_trace(warm, 2.0)
-        load_ur10()
+        load_robot(config.robot.model)  # start-up (the robot model) is not counted
         runs = []
         for r in range(repeats):
             t0 = time.perf_counter()
@@ -74,6 +74,7 @@ def run_audit_bench(minutes: float = 1.0, recordings: int = 2, sweep_points: int
             lines.append(f"{f'audit, {n} worker process(es)':52s} {rates[n]:10.0f} samples/s "
                          f"({rates[n] / replay_rate:.2f}x replay)")
         sets = parameter_sets({"psd_m": tuple(np.linspace(0.15, 0.35, sweep_points).round(3))}, config)
+        assert result is not None  # narrows the type: the loop above ran (repeats >= 1)
         prepared = list(result.prepared.values())
         one, many = [], []
         for _ in range(repeats):

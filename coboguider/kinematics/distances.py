@@ -145,7 +145,7 @@ class WholeArmQuery:
             qd: joint velocities, rad/s, shape (6,).
             centres: body sphere centres, base frame, m, shape (n_bodies, 3).
         """
-        self._place_and_query(q, centres)
+        self.place_and_query(q, centres)
         distance = np.array([result.min_distance for result in self._results])
         witness = np.array([result.getNearestPoint1() for result in self._results])
         overlap = distance.min() <= 0.0
@@ -161,7 +161,7 @@ class WholeArmQuery:
         """
         n_samples, n_pairs = len(q), len(self._results)
         distances, witnesses, jacobians = [], [], []
-        results, data, query = self._results, self.data, self._place_and_query
+        results, data, query = self._results, self.data, self.place_and_query
         for i in range(n_samples):  # the C++ calls and the reads of their results, nothing else
             query(q[i], centres[i])
             distances += [result.min_distance for result in results]
@@ -171,12 +171,12 @@ class WholeArmQuery:
         witness = np.concatenate(witnesses).reshape(n_samples, n_pairs, 3)
         overlap = distance.min(axis=1) <= 0.0
         centroids = np.full((n_samples, self.n_links, 3), np.nan)
-        for i in np.flatnonzero(overlap):  # rare: place the links again for their centroids
-            query(q[i], centres[i])
-            centroids[i] = self._centroids_world()
+        for k in np.flatnonzero(overlap):  # rare: place the links again for their centroids
+            query(q[k], centres[k])
+            centroids[k] = self._centroids_world()
         return self._finish(distance, witness, np.array(jacobians), qd, centres, centroids, bool(overlap.any()))
 
-    def _place_and_query(self, q: np.ndarray, centres: np.ndarray) -> None:
+    def place_and_query(self, q: np.ndarray, centres: np.ndarray) -> None:
         """Kinematics, shape placements and coal distances for one instant."""
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)

@@ -308,7 +308,7 @@ def bench(n: int = 20000, seed: int = 0) -> dict[str, float]:
     Runs the real :class:`~coboguider.monitor.Monitor` on random states (UR10 workspace) with a
     started :class:`LiveViewer` (server and drawer running, no browser needed). Values in µs.
     """
-    from coboguider.bench import time_calls
+    from coboguider.bench.timing import time_calls
     from coboguider.monitor import Monitor
     from coboguider.state import BodyState, RobotState
 

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from coboguider.bench import Timing, time_calls
+from coboguider.bench.timing import Timing, time_calls
 from coboguider.io.mocap import MocapReceiver, MocapSample, encode_datagram, parse_datagram
-from coboguider.io.mocap.keys import TAG_BYTES, new_key_ring, tag_matches
+from coboguider.io.mocap.keys import TAG_BYTES, SigningKey, new_key_ring, tag_matches
 
 
-def _stream(n: int, fmt: str, key) -> list[bytes]:
+def _stream(n: int, fmt: str, key: SigningKey | None) -> list[bytes]:
     """``n`` datagrams of a hand moving at 0.1 m/s, 0.5 ms apart."""
     q = np.array([0.0, 0.0, 0.0, 1.0])
     return [encode_datagram(MocapSample(0, "hand", i, 10**12 + i * 500_000, np.array([0.5 + 5e-5 * i, 0.0, 0.3]), q,
@@ -37,20 +37,19 @@ def run_mocap_bench(n: int = 20_000) -> list[Timing]:
                                   lambda i: parse_datagram(plain[i], allow_unsigned=True), n))
         timings.append(time_calls(f"parse {fmt}, signed", lambda i: parse_datagram(tagged[i], keys=ring), n))
     plain = _stream(n, "binary", None)
-    for name, receiver, data in (("receiver step, unsigned (baseline)", dict(allow_unsigned=True), plain),
-                                 ("receiver step, signed", dict(keys=ring), signed)):
-        rounds = []
+    for name, keys, data in (("receiver step, unsigned (baseline)", None, plain),
+                             ("receiver step, signed", ring, signed)):
+        rounds: list[MocapReceiver] = []
 
-        def step(i: int, data=data) -> None:
+        def step(i: int, data: list[bytes] = data) -> None:
             rounds[-1].handle(data[i], ("127.0.0.1", 40000), i * 5e-4)
 
-        best = None
+        best: list[Timing] = []
         for _ in range(3):  # a fresh receiver per round: the stream's times must go on increasing
-            rounds.append(MocapReceiver(bind=("127.0.0.1", 0), queue_size=None, **receiver))
-            t = time_calls(name, step, n, repeats=1)
+            rounds.append(MocapReceiver(bind=("127.0.0.1", 0), queue_size=None, keys=keys, allow_unsigned=keys is None))
+            best.append(time_calls(name, step, n, repeats=1))
             rounds[-1].stop()
-            best = t if best is None or t.median_us < best.median_us else best
-        timings.append(best)
+        timings.append(min(best, key=lambda t: t.median_us))
     return timings
 
 

@@ -32,11 +32,12 @@ from coboguider.latency import LatencySummary
 IDLE_WATCHDOG_S = 60.0
 
 
-def _exchanges(device: PtyBracelet, n: int) -> list[float]:
-    """Seconds from writing an H frame to reading its whole reply, n times (raw fd, no pyserial)."""
-    fd = os.open(str(device.link), os.O_RDWR | os.O_NOCTTY)
+def _exchanges(name: str, port: str, n: int) -> list[float]:
+    """Seconds from writing an H frame to device ``name`` at ``port`` to reading its whole reply,
+    n times (raw fd, no pyserial)."""
+    fd = os.open(port, os.O_RDWR | os.O_NOCTTY)
     tty.setraw(fd)
-    times = []
+    times: list[float] = []
     try:
         for seq in range(n):
             frame = encode_frame(f"H {seq}")
@@ -45,19 +46,19 @@ def _exchanges(device: PtyBracelet, n: int) -> list[float]:
             os.write(fd, frame)
             while not reply.endswith(b"\n"):
                 if not select.select([fd], [], [], 1.0)[0]:
-                    raise DeviceError(f"{type(device).__name__}: no reply to {frame!r}")
+                    raise DeviceError(f"{name}: no reply to {frame!r}")
                 reply += os.read(fd, 256)
             times.append(time.perf_counter() - t0)
             if not reply.startswith(b"$OK"):
-                raise DeviceError(f"{type(device).__name__}: reply {reply!r} to {frame!r}")
+                raise DeviceError(f"{name}: reply {reply!r} to {frame!r}")
     finally:
         os.close(fd)
     return times
 
 
-def _driver_round_trips(device: PtyBracelet, n: int) -> tuple[float, float]:
-    """The driver's frame written -> reply read median and p99, s, over n cues."""
-    with RecyGlide(str(device.link), min_interval_s=0.0) as driver:
+def _driver_round_trips(port: str, n: int) -> tuple[float, float]:
+    """The driver's frame written -> reply read median and p99, s, over n cues to ``port``."""
+    with RecyGlide(port, min_interval_s=0.0) as driver:
         deadline = time.monotonic() + 5.0
         while not driver.healthy and time.monotonic() < deadline:
             time.sleep(0.001)
@@ -76,7 +77,7 @@ def run_haptic_bench(n: int = 2000, rounds: int = 4) -> str:
         folder = Path(tmp)
         program = build_firmware_host(folder / "build")
         # A long device watchdog: a device idle while the other is measured must not fire it.
-        devices = {
+        devices: dict[str, PtyBracelet] = {
             "emulator (Python)": RecyGlideEmulator(folder / "emulator", watchdog_s=IDLE_WATCHDOG_S),
             "firmware core (C++)": FirmwareBracelet(program, folder / "firmware", folder / "firmware.jsonl",
                                                     watchdog_s=IDLE_WATCHDOG_S),
@@ -84,13 +85,12 @@ def run_haptic_bench(n: int = 2000, rounds: int = 4) -> str:
         exchanges: dict[str, list[float]] = {name: [] for name in devices}
         driver: dict[str, tuple[float, float]] = {}
         try:
-            for device in devices.values():
-                device.start()
+            ports = {name: device.start() for name, device in devices.items()}
             for _ in range(rounds):
-                for name, device in devices.items():
-                    exchanges[name] += _exchanges(device, n // rounds)
-            for name, device in devices.items():
-                driver[name] = _driver_round_trips(device, n // 4)
+                for name, port in ports.items():
+                    exchanges[name] += _exchanges(name, port, n // rounds)
+            for name, port in ports.items():
+                driver[name] = _driver_round_trips(port, n // 4)
         finally:
             for device in devices.values():
                 device.stop()

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from coboguider.config import CellConfig, ConfigError, IsoSeparation
@@ -19,6 +19,9 @@ from coboguider.config import CellConfig, ConfigError, IsoSeparation
 SWEEPABLE = ("psd_m", "psd_mode", "pdd_m", "d_hmax_m", "reaction_time_s", "hysteresis_m", "release_hold_s",
              "fixed_d_ha_m") + tuple(f"iso.{f.name}" for f in dataclasses.fields(IsoSeparation))
 """Safety parameters a sweep can change (``iso.<name>``: a field of the ISO inputs)."""
+
+NAMED = ("psd_mode", "iso.stopping_model")
+"""Sweepable parameters whose values are names, not numbers (checked by the configuration's rules)."""
 
 DEFAULT = "default"
 """Name of the parameter set of the configuration as it is."""
@@ -38,15 +41,18 @@ class ParameterSet:
 
     def apply(self, config: CellConfig) -> CellConfig:
         """The configuration with these changes (validated; :class:`ConfigError` names the key)."""
-        plain = {k: v for k, v in self.changes if not k.startswith("iso.")}
+        plain: dict[str, float | str | IsoSeparation | None] = {
+            k: v for k, v in self.changes if not k.startswith("iso.")}
         iso = {k.removeprefix("iso."): v for k, v in self.changes if k.startswith("iso.")}
         if iso:
-            plain["iso"] = dataclasses.replace(config.safety.iso, **iso)
+            # Each value's type follows its key, known at run time only: with_safety validates
+            # them (ConfigError names the key), as it does the plain ones.
+            plain["iso"] = dataclasses.replace(config.safety.iso, **iso)  # type: ignore[arg-type]
         return config.with_safety(**plain) if plain else config
 
 
 def _value(key: str, text: str) -> float | str | None:
-    if key == "psd_mode":
+    if key in NAMED:
         return text
     if key == "fixed_d_ha_m" and text.lower() == "none":
         return None
@@ -77,7 +83,7 @@ def parse_sweep(specs: Sequence[str]) -> dict[str, tuple[float | str | None, ...
     return grid
 
 
-def parameter_sets(grid: dict[str, Sequence[float | str | None]], config: CellConfig) -> list[ParameterSet]:
+def parameter_sets(grid: Mapping[str, Sequence[float | str | None]], config: CellConfig) -> list[ParameterSet]:
     """The configuration as it is, then every point of the grid (the Cartesian product),
     each checked against the configuration's rules."""
     sets = [ParameterSet(DEFAULT)]

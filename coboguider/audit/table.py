@@ -41,10 +41,11 @@ def table_rows(result: AuditResult) -> list[dict]:
         changes = dict(d.parameter_set.changes)
         for method, m in d.metrics.items():
             per_link = m.min_distance_per_link_m
-            nearest_link = min(per_link, key=per_link.get) if per_link else ""
-            nearest_body = min(m.min_distance_per_body_m, key=m.min_distance_per_body_m.get, default="")
+            per_body = m.min_distance_per_body_m
+            nearest_link = min(per_link, key=lambda link: per_link[link]) if per_link else ""
+            nearest_body = min(per_body, key=lambda body: per_body[body], default="")
             finite = math.isfinite(m.min_distance_m)
-            row = {"recording": d.recording, "method": method, "parameter_set": d.parameter_set.name}
+            row: dict[str, object] = {"recording": d.recording, "method": method, "parameter_set": d.parameter_set.name}
             row.update({key: changes.get(key) for key in swept})
             row.update({
                 "samples": m.samples,

@@ -176,7 +176,8 @@ def prepare(recording: Recording, settings: AuditSettings) -> Prepared | Failure
     if absent:
         return Failure(recording.name, f"no trace for body part(s) {', '.join(absent)} in "
                                        f"{recording.folder / BODIES_FILE} (traces: {', '.join(sorted(bodies))})")
-    chunks, pending = [], []
+    chunks: list[int] = []  # samples per chunk
+    pending = []
     blocks = monitor_inputs(robot, bodies, config, check_robot_trace(robot.source, config.robot),
                             recording_frame(recording.folder), mocap_frame=settings.mocap_frame)
     for block in blocks:
@@ -232,7 +233,7 @@ def decide(prepared: Prepared, parameter_sets: list[ParameterSet], settings: Aud
     files (each block is read once and assessed for every set), in the order of a replay."""
     runs = {p: {m: MethodRun(p.apply(settings.config), *prepared.names[m]) for m in METHODS}
             for p in parameter_sets}
-    t_end, dt = None, prepared.period_s
+    t_end, dt = 0.0, prepared.period_s  # no chunk: no episode is open to close
     for index in range(len(prepared.chunks)):
         blocks = read_geometry(geometry_path(prepared.recording.store, index))
         for i in range(len(blocks[METHODS[0]])):

@@ -66,11 +66,12 @@ class FirmwareBracelet(PtyBracelet):
 
     def start(self) -> str:
         """Start the program; returns the pty's slave path once it serves."""
-        self._process = subprocess.Popen(
+        process = self._process = subprocess.Popen(
             [str(self.program), "--link", str(self.link), "--log", str(self.log_path),
              "--watchdog-ms", f"{self.watchdog_s * 1000.0:g}"],
             stdout=subprocess.PIPE, text=True)
-        self.path = self._process.stdout.readline().strip()
+        assert process.stdout is not None  # narrows the type: stdout=PIPE
+        self.path = process.stdout.readline().strip()
         if not self.path.startswith("/dev/"):
             raise DeviceError(f"{self.program} did not start (exit code {self._process.poll()})")
         if self._log_file is None:
@@ -83,6 +84,7 @@ class FirmwareBracelet(PtyBracelet):
             return
         self._process.send_signal(signal.SIGTERM)
         code = self._process.wait(timeout=5.0)
+        assert self._process.stdout is not None  # narrows the type: stdout=PIPE
         self._process.stdout.close()
         self._process = None
         if code != 0:

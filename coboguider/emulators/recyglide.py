@@ -332,7 +332,8 @@ class RecyGlideEmulator(PtyBracelet):
             reply = f"ERR {'-' if exc.seq is None else exc.seq} {exc.reason}"
         with self._lock:
             if command is not None and self.fault == "err":
-                command, reply = None, f"ERR {command.seq} busy"
+                reply = f"ERR {command.seq} busy"
+                command = None
             if command is not None:
                 self._state = apply_command(self._state, command)
                 reply = f"OK {command.seq} {self._state.wire()}"

@@ -36,7 +36,7 @@ def fixed_point_rows(values: np.ndarray, decimals: int = 6) -> list[str]:
     if not 0 < decimals <= 9:
         raise ValueError(f"decimals must be 1..9, not {decimals}")
     finite = np.isfinite(values)
-    slow = (np.abs(np.where(finite, values, 0.0)) >= _FAST_LIMIT).any(axis=1)
+    slow = np.asarray((np.abs(np.where(finite, values, 0.0)) >= _FAST_LIMIT).any(axis=1))  # typed: an array
     if slow.any():
         out = fixed_point_rows(np.where(slow[:, None], 0.0, values), decimals)
         cell = f"%.{decimals}f"

@@ -37,6 +37,7 @@ import meshcat
 import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 from meshcat.animation import Animation
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
@@ -74,7 +75,8 @@ def floor_grid(half_size_m: float = FLOOR_HALF_SIZE_M, cell_m: float = FLOOR_CEL
     return mg.PointsGeometry(np.array(ends, dtype=np.float32).T)
 
 
-def _translation(p: np.ndarray) -> np.ndarray:
+def _translation(p: ArrayLike) -> np.ndarray:
+    """A 4x4 homogeneous transform translating by ``p`` (m)."""
     out = np.eye(4)
     out[:3, 3] = p
     return out
@@ -173,7 +175,7 @@ class CellScene:
             for lv, colour in COLOURS.items():
                 props[(f"{node}/{colour}", "visible")] = lv == level
                 props[(f"{node}/{colour}/hpf", "visible")] = lv == level and with_hpf
-            if with_hpf:
+            if with_hpf and level is not None:
                 radius = f.capsule.radius_m + d_ha
                 hpf = f"{node}/{COLOURS[level]}/hpf"
                 props[(f"{hpf}/cyl", "scale")] = [radius, radius, 1.0]
@@ -246,7 +248,7 @@ class CellScene:
         direction = np.asarray(a.direction, dtype=float)
         show = not bad and centre is not None and a.distance > 0 and np.all(np.isfinite(direction))
         props[(node, "visible")] = bool(show)
-        if not show:
+        if not show or centre is None:
             return
         length = a.distance + self.body_radii[a.body]
         witness = centre - direction * length
@@ -270,7 +272,7 @@ def send_changes(vis: meshcat.Visualizer, props: Props, sent: Props) -> int:
     for key, value in props.items():
         old = sent.get(key)
         path, kind = key
-        if old is not None and (old == value if kind == "hud" else np.array_equal(old, value)):
+        if old is not None and (old == value if kind == "hud" else np.array_equal(np.asarray(old), np.asarray(value))):
             continue
         node = vis[path]
         if kind == "transform":
@@ -317,7 +319,7 @@ class Keyframes:
             last = self._last.get(key)
             if last is None:
                 self._key(i, key, value)
-            elif not np.array_equal(last[1], value):
+            elif not np.array_equal(np.asarray(last[1]), np.asarray(value)):
                 if self._written[key] < i - 1:
                     self._key(i - 1, key, last[1])
                 self._key(i, key, value)

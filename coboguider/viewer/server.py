@@ -51,15 +51,18 @@ def _serve(host: str, port: int | None, page: str | None, conn) -> None:
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
     class Page(tornado.web.RequestHandler):
+        def initialize(self, html: str) -> None:
+            self.html = html
+
         def get(self, *args) -> None:
             self.set_header("Cache-Control", "no-store")
-            self.write(page)
+            self.write(self.html)
 
     class Bridge(ZMQWebSocketBridge):
         def make_app(self):
             app = super().make_app()
             if page is not None:
-                app.wildcard_router.rules.insert(0, Rule(PathMatches(r"/static/(index\.html)?"), Page))
+                app.wildcard_router.rules.insert(0, Rule(PathMatches(r"/static/(index\.html)?"), Page, {"html": page}))
             listen_everywhere = app.listen
             app.listen = lambda port, **kwargs: listen_everywhere(port, address=host, **kwargs)
             return app

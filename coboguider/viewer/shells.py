@@ -188,20 +188,20 @@ def tool_points(tool: ToolShape, segments: int = 24) -> np.ndarray:
 
 def hemisphere(segments: int = 24, rings: int = 8, up: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Unit hemisphere (z >= 0 if ``up``, else z <= 0), open at the equator; vertices, triangles."""
-    verts = []
+    points = []
     for i in range(rings + 1):
         phi = (np.pi / 2) * i / rings  # 0 at the equator
         for j in range(segments):
             th = 2 * np.pi * j / segments
-            verts.append((np.cos(phi) * np.cos(th), np.cos(phi) * np.sin(th), np.sin(phi)))
-    faces = []
+            points.append((np.cos(phi) * np.cos(th), np.cos(phi) * np.sin(th), np.sin(phi)))
+    triangles = []
     for i in range(rings):
         for j in range(segments):
             a, b = i * segments + j, i * segments + (j + 1) % segments
             c, d = a + segments, b + segments
-            faces += [(a, b, d), (a, d, c)]
-    verts = np.array(verts)
-    faces = np.array(faces, dtype=np.uint32)
+            triangles += [(a, b, d), (a, d, c)]
+    verts = np.array(points)
+    faces = np.array(triangles, dtype=np.uint32)
     if not up:
         verts[:, 2] *= -1
         faces = faces[:, ::-1].copy()

@@ -6,7 +6,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypeVar
+from typing import TypeVar, final
 
 import numpy as np
 
@@ -76,6 +76,7 @@ class TraceError(UsageError):
         super().__init__(f"{where}{col}: {detail}")
 
 
+@final
 @dataclass(frozen=True)
 class RobotTrace:
     """A recorded robot joint trace.
@@ -98,6 +99,7 @@ class RobotTrace:
     skipped: dict[str, int] = field(default_factory=dict)
 
 
+@final
 @dataclass(frozen=True)
 class BodyTrace:
     """A recorded trace of one tracked body part.

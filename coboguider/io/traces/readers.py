@@ -68,7 +68,9 @@ def open_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
 def read_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
                      rate_hz: float | None = None, skip_bad_rows: bool = False) -> RobotTrace:
     """The whole robot trace in memory; see :func:`open_robot_trace` (for long traces, prefer it)."""
-    return open_robot_trace(path, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows).read()
+    trace = open_robot_trace(path, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows).read()
+    assert isinstance(trace, RobotTrace)  # narrows the type: a robot source reads a RobotTrace
+    return trace
 
 
 def open_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.PathLike], *,
@@ -112,7 +114,12 @@ def read_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.
                      skip_bad_rows: bool = False) -> dict[str, BodyTrace]:
     """The whole body-part traces in memory; see :func:`open_body_traces`."""
     sources = open_body_traces(path_or_mapping, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
-    return {name: source.read() for name, source in sources.items()}
+    bodies: dict[str, BodyTrace] = {}
+    for name, source in sources.items():
+        trace = source.read()
+        assert isinstance(trace, BodyTrace)  # narrows the type: a body source reads a BodyTrace
+        bodies[name] = trace
+    return bodies
 
 
 def _open_body_file(path: Path, default_name: str, retime: str, rate_hz: float | None,

@@ -19,6 +19,9 @@ from coboguider.io.traces.velocity import derive_velocity, interpolate
 
 logger = logging.getLogger(__name__)
 
+Block = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""Consecutive samples of a trace: (t s (N,), positions (N, k), velocities (N, k))."""
+
 
 @dataclass
 class TraceSource:
@@ -55,13 +58,14 @@ class TraceSource:
     """Uniform time base ``t_first_s + (ordinal - first ordinal) * period``: (first ordinal,
     period s); None: the recorded timestamps."""
 
-    def chunks(self, rows: int = SPOOL_ROWS) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    def chunks(self, rows: int = SPOOL_ROWS) -> Iterator[Block]:
         """Consecutive blocks of ``rows`` samples: (t s (N,), positions (N, k), velocities (N, k))."""
         blocks = self._spooled(rows)
         if not self.derived_velocity:
             yield from blocks
             return
-        previous, current = None, next(blocks)
+        previous: Block | None = None
+        current: Block | None = next(blocks)
         while current is not None:  # each block with its neighbours: the smoothing sees across borders
             following = next(blocks, None)
             window = [b for b in (previous, current, following) if b is not None]
@@ -83,8 +87,9 @@ class TraceSource:
             for _ in self.chunks():
                 pass
 
-    def _spooled(self, rows: int) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
-        """The spooled samples, ``rows`` at a time: (time base, positions, velocities or None)."""
+    def _spooled(self, rows: int) -> Iterator[Block]:
+        """The spooled samples, ``rows`` at a time: (time base, positions, velocities; an empty
+        (N, 0) array when derived)."""
         fd, row_bytes, k = self._scan.spool.fileno(), self._width * 8, self._n_positions
         for start in range(0, self.samples, rows):
             size = min(rows, self.samples - start) * row_bytes
@@ -95,8 +100,7 @@ class TraceSource:
                     raise OSError(f"the temporary copy of {self.source} ended early")
                 data += more
             block = np.frombuffer(data, dtype=np.float64).reshape(-1, self._width)
-            yield self._times(block[:, 0], block[:, 1]), block[:, 2:2 + k], (
-                None if self.derived_velocity else block[:, 2 + k:])
+            yield self._times(block[:, 0], block[:, 1]), block[:, 2:2 + k], block[:, 2 + k:]
 
     def _times(self, t: np.ndarray, ordinal: np.ndarray) -> np.ndarray:
         if self._uniform is None:
@@ -125,6 +129,7 @@ def make_source(kind: str, name: str, path: Path, scan: PartScan, spooled: Seque
                     "to derive them")
     if not has_velocity:
         logger.info("%s: no %s velocity columns: derived from positions", path, name)
+    assert scan.first is not None and scan.last is not None  # narrows the type: scan_trace raises on no rows
     t_first, t_last = float(scan.first[0]), float(scan.last[0])
     uniform = None
     if retime == "uniform" and (rate_hz is not None or scan.rows >= 2):

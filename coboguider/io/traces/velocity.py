@@ -61,11 +61,12 @@ def resample(trace: Trace, t_new: np.ndarray, *,
         strictly inside a gap longer than ``stale_limit_s``; the monitor must STOP there. Values there
         are the interpolated (or edge-held) ones and must not be trusted.
     """
-    robot = isinstance(trace, RobotTrace)
-    x, v = (trace.q, trace.qd) if robot else (trace.position, trace.velocity)
-    x, v, stale = interpolate(trace.t, x, v, np.asarray(t_new, dtype=np.float64), stale_limit_s)
-    new = replace(trace, t=t_new, q=x, qd=v) if robot else replace(trace, t=t_new, position=x, velocity=v)
-    return new, stale
+    times = np.asarray(t_new, dtype=np.float64)
+    if isinstance(trace, RobotTrace):
+        q, qd, stale = interpolate(trace.t, trace.q, trace.qd, times, stale_limit_s)
+        return replace(trace, t=t_new, q=q, qd=qd), stale
+    position, velocity, stale = interpolate(trace.t, trace.position, trace.velocity, times, stale_limit_s)
+    return replace(trace, t=t_new, position=position, velocity=velocity), stale
 
 
 def interpolate(t: np.ndarray, x: np.ndarray, v: np.ndarray, t_new: np.ndarray,

@@ -135,8 +135,8 @@ class RobotTraceWriter(_BlockWriter):
         super().__init__(path, ROBOT_TRACE_HEADER + TCP_POSE_COLUMNS, block_rows=block_rows,
                          flush_interval_s=flush_interval_s)
 
-    def write(self, t_s: float, q_rad: Sequence[float], qd_rad_s: Sequence[float],
-              tcp_pose: Sequence[float] | None = None) -> None:
+    def write(self, t_s: float, q_rad: Sequence[float] | np.ndarray, qd_rad_s: Sequence[float] | np.ndarray,
+              tcp_pose: Sequence[float] | np.ndarray | None = None) -> None:
         """Append one sample: time (s), joint positions (rad), joint velocities (rad/s) and the
         controller's TCP pose (m, rad; NaN when None)."""
         self._append([repr(float(t_s))] + _floats(q_rad, N_JOINTS, "q")
@@ -160,8 +160,8 @@ class BodyTraceWriter(_BlockWriter):
         super().__init__(path, BODY_TRACE_HEADER, block_rows=block_rows,
                          flush_interval_s=flush_interval_s)
 
-    def write(self, part: str, t_s: float, position_m: Sequence[float],
-              velocity_m_s: Sequence[float]) -> None:
+    def write(self, part: str, t_s: float, position_m: Sequence[float] | np.ndarray,
+              velocity_m_s: Sequence[float] | np.ndarray) -> None:
         """Append one sample of body part ``part``."""
         if not part or part != part.strip() or any(c in part for c in ",\r\n"):
             raise ValueError(f"part name {part!r} must be non-empty, without commas, "

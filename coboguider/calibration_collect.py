@@ -199,7 +199,7 @@ def run_emulated(folder: Path, noise_m: float = 0.001, seed: int = 0, host: str 
 
         def tcp_now(_t: float):
             state = reader.read()
-            if state is not None:
+            if state is not None and state.tcp_pose is not None:
                 last["tcp"] = state.tcp_pose[:3]
             return last["tcp"], None
 

@@ -105,7 +105,7 @@ def _window(t_s: float, latencies_s: list[float], haptic, body: int, robot: int)
     loop = LatencySummary.of(latencies_s).as_us()
     stats = haptic.stats()
     us = 1e6
-    return SoakWindow(t_s, rss_mib(), loop["median_us"], loop["p99_us"], loop["n"],
+    return SoakWindow(t_s, rss_mib(), loop["median_us"], loop["p99_us"], int(loop["n"]),
                       stats.origin_latency.median_s * us, stats.origin_latency.p99_s * us,
                       stats.onset_latency.median_s * us, stats.onset_latency.p99_s * us, body, robot)
 

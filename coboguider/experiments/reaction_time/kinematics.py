@@ -45,9 +45,9 @@ class ArmKinematics:
     """
 
     def __init__(self, tcp_xyz_m: Sequence[float] = (0.0, 0.0, 0.0), model: str = RobotConfig.model):
-        model, _, _ = load_robot(model)
-        self.frame_id = add_tcp_frame(model, tcp_xyz_m)
-        self.model, self.data = model, model.createData()
+        robot, _, _ = load_robot(model)
+        self.frame_id = add_tcp_frame(robot, tcp_xyz_m)
+        self.model, self.data = robot, robot.createData()
 
     def tcp(self, q: np.ndarray) -> pin.SE3:
         """TCP placement in the base frame at ``q`` (rad)."""
@@ -62,7 +62,7 @@ class ArmKinematics:
         return pin.computeFrameJacobian(self.model, self.data, np.asarray(q, dtype=float), self.frame_id,
                                         pin.LOCAL_WORLD_ALIGNED)
 
-    def solve(self, position_m: Sequence[float], q_init: np.ndarray, axis: Sequence[float] = TOOL_DOWN,
+    def solve(self, position_m: Sequence[float] | np.ndarray, q_init: np.ndarray, axis: Sequence[float] = TOOL_DOWN,
               tol_m: float = 1e-4, tol_rad: float = 1e-3, max_iterations: int = 500,
               damping: float = 1e-6) -> IKResult:
         """TCP at ``position_m`` (base frame, m) with the tool z axis along ``axis``, rotation about

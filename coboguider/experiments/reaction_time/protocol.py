@@ -21,7 +21,7 @@ from coboguider.experiments.reaction_time.kinematics import ArmKinematics
 from coboguider.experiments.reaction_time.stopwatch import Stopwatch, TrialEvents
 from coboguider.experiments.reaction_time.trials import TRIALS_FILE, TRIAL_COLUMNS, TrialResult
 from coboguider.io.durable_csv import DurableCsv
-from coboguider.state import Level
+from coboguider.state import Level, RobotState
 
 log = logging.getLogger(__name__)
 
@@ -140,7 +140,7 @@ class TrialRunner:
         self.watch = Stopwatch(config.bodies[0].name, config.safety.hand_speed_threshold_m_s)
         cell.loop.add_sink(self.watch)
         self.robot = cell.robot
-        self.q_start: np.ndarray | None = None
+        self.q_start = np.full(6, math.nan)  # rad; the robot's pose when run() starts
         self.results: list[TrialResult] = []
         self._ready_after = -math.inf  # the still window must start after this (robot back home), s
 
@@ -160,7 +160,7 @@ class TrialRunner:
                 last = self.cell.loop.last
                 raise DeviceError(f"the monitor never reported CLEAR within {self.protocol.ready_timeout_s:.0f} s "
                                    f"(last: {'nothing' if last is None else last.reason})")
-            self.q_start = w.robot.q.copy()
+            self.q_start = self._robot_state().q.copy()
             log.info("start pose %s rad; TCP at %s m", np.round(self.q_start, 4),
                      np.round(self.kinematics.tcp(self.q_start).translation, 3))
             done, i = 0, 0
@@ -202,7 +202,7 @@ class TrialRunner:
 
     def _trial(self, i: int) -> TrialResult:
         p = self.protocol
-        base = {"participant": self.participant, "trial": i}
+        base = TrialResult(self.participant, i, outcome="")  # the outcome is set on return
         hand = None
         end = time.monotonic() + p.ready_timeout_s
         while hand is None and time.monotonic() < end:
@@ -210,23 +210,23 @@ class TrialRunner:
             if hand is None:
                 time.sleep(0.01)
         if hand is None:
-            return TrialResult(**base, outcome="not_ready",
+            return dataclasses.replace(base, outcome="not_ready",
                                note=f"hand not still and level CLEAR within {p.ready_timeout_s:.0f} s")
-        base.update(hand_x_m=float(hand[0]), hand_y_m=float(hand[1]), hand_z_m=float(hand[2]))
+        base = dataclasses.replace(base, hand_x_m=float(hand[0]), hand_y_m=float(hand[1]), hand_z_m=float(hand[2]))
         target = hand + np.array([0.0, 0.0, p.standoff_m])
         ik = self.kinematics.solve(target, self.q_start)
         if not ik.success:
-            return TrialResult(**base, outcome="ik_failed",
+            return dataclasses.replace(base, outcome="ik_failed",
                                note=f"TCP {np.round(target, 3).tolist()} m: error {ik.position_error_m:.4f} m, "
                                     f"{ik.axis_error_rad:.4f} rad")
         speed = self.kinematics.joint_speed_for(self.q_start, ik.q, p.speed_m_s)
         if not math.isfinite(speed):
-            return TrialResult(**base, outcome="no_stimulus", note="the target is the start pose")
+            return dataclasses.replace(base, outcome="no_stimulus", note="the target is the start pose")
         events = self.watch.arm()
         self.observer.trial_started(i)
         if not self.robot.move_j(ik.q, speed, speed / p.ramp_s):
             self.watch.disarm()
-            return TrialResult(**base, outcome="robot_refused", note="moveJ not accepted (see the log)")
+            return dataclasses.replace(base, outcome="robot_refused", note="moveJ not accepted (see the log)")
         travel_s = float(np.max(np.abs(ik.q - self.q_start))) / speed + 2 * p.ramp_s + 1.0
         approach_end = time.monotonic() + travel_s
         while not self.watch.done.is_set():
@@ -244,10 +244,10 @@ class TrialRunner:
         stopped_by = "monitor" if by_monitor else "protocol"
         return self._result(base, events, stopped_by)
 
-    def _result(self, base: dict, ev: TrialEvents, stopped_by: str) -> TrialResult:
+    def _result(self, base: TrialResult, ev: TrialEvents, stopped_by: str) -> TrialResult:
         if ev.onset_t is None:
             outcome = "input_fault" if ev.fault else "no_stimulus"
-            return TrialResult(**base, outcome=outcome, min_distance_m=ev.min_distance_m, robot_stopped_by=stopped_by,
+            return dataclasses.replace(base, outcome=outcome, min_distance_m=ev.min_distance_m, robot_stopped_by=stopped_by,
                                note=ev.fault or "the robot reached its target without HAD entry")
         if ev.moving_at_onset:
             outcome, rt, note = "moving_at_onset", None, f"hand speed {ev.onset_hand_speed_m_s:.3f} m/s at the onset"
@@ -260,12 +260,19 @@ class TrialRunner:
         tcp_speed = None
         if ev.onset_robot is not None:
             tcp_speed = float(np.linalg.norm(self.kinematics.tcp_velocity(ev.onset_robot.q, ev.onset_robot.qd)))
-        return TrialResult(**base, outcome=outcome, reaction_time_s=rt, onset_t_s=ev.onset_t,
+        return dataclasses.replace(base, outcome=outcome, reaction_time_s=rt, onset_t_s=ev.onset_t,
                            reaction_t_s=ev.reaction_t, onset_level=ev.onset_level, onset_link=ev.onset_link,
                            onset_distance_m=ev.onset_distance_m, d_ha_m=ev.d_ha_m, d_ps_m=ev.d_ps_m,
                            min_distance_m=ev.min_distance_m, tcp_speed_at_onset_m_s=tcp_speed,
                            hand_speed_at_reaction_m_s=None if ev.reaction_t is None else ev.reaction_speed_m_s,
                            robot_stopped_by=stopped_by, note=note)
+
+    def _robot_state(self) -> RobotState:
+        """The newest robot sample the monitor passed on (run() waits for the first one)."""
+        r = self.watch.robot
+        if r is None:
+            raise DeviceError("no robot state from the monitor")
+        return r
 
     def _at_rest(self) -> bool:
         r = self.watch.robot
@@ -273,7 +280,7 @@ class TrialRunner:
 
     def _at_home(self) -> bool:
         r = self.watch.robot
-        return self._at_rest() and float(np.max(np.abs(r.q - self.q_start))) < self.protocol.home_tolerance_rad
+        return self._at_rest() and r is not None and float(np.max(np.abs(r.q - self.q_start))) < self.protocol.home_tolerance_rad
 
     def _return_home(self) -> bool:
         """Back to the start pose at ``return_speed_m_s``; a move stopped by the monitor is sent
@@ -287,7 +294,7 @@ class TrialRunner:
             if self.watch.level == Level.STOP:
                 log.info("retreating to the start pose while STOP (%s)", self.cell.loop.last.reason
                          if self.cell.loop.last is not None else "")
-            q = self.watch.robot.q
+            q = self._robot_state().q
             speed = self.kinematics.joint_speed_for(q, self.q_start, p.return_speed_m_s)
             if math.isfinite(speed) and not self.robot.move_j(self.q_start, speed, speed / p.ramp_s):
                 time.sleep(0.1)

@@ -8,6 +8,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,6 +16,8 @@ from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.experiments.reaction_time.plots import write_plots
 from coboguider.experiments.reaction_time.protocol import Protocol, TrialRunner
+if TYPE_CHECKING:
+    from coboguider.live import Cell
 from coboguider.experiments.reaction_time.trials import (
     PAPER,
     SUMMARY_FILE,
@@ -45,7 +48,7 @@ class RunResult:
     simulated: list[dict] = field(default_factory=list)
 
 
-def delay_stats(values: Sequence[float]) -> dict:
+def delay_stats(values: Sequence[float | None]) -> dict:
     x = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
     if not len(x):
         return {"n": 0}
@@ -53,13 +56,13 @@ def delay_stats(values: Sequence[float]) -> dict:
             "min_s": float(x.min()), "max_s": float(x.max()), "p99_s": float(np.percentile(x, 99))}
 
 
-def cell_delays(cell) -> dict:
+def cell_delays(cell: Cell) -> dict:
     """Latencies of the live stack (s): monitor loop (sample arrival -> cue handed to the driver),
     robot link (child first sight -> parent), bracelet (sample arrival -> mode change written)."""
     haptic = cell.haptic.stats().onset_latency
     return {"loop_arrival_to_cue": delay_stats(cell.loop.stats.latencies_s),
             "robot_link": delay_stats(cell.robot.stats().latencies_s),
-            "bracelet_onset_write": dataclasses.asdict(haptic) if dataclasses.is_dataclass(haptic) else str(haptic)}
+            "bracelet_onset_write": dataclasses.asdict(haptic)}
 
 
 def protocol_config(config: CellConfig, protocol: Protocol) -> CellConfig:

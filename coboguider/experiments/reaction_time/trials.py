@@ -75,7 +75,7 @@ def read_trials(path: str | Path) -> list[TrialResult]:
         if missing:
             raise UsageError(f"{path}: missing column(s) {', '.join(missing)}")
         for line, row in enumerate(reader, start=2):
-            values = {}
+            values: dict[str, int | float | str | None] = {}
             for name, text in row.items():
                 if name not in kinds or text is None:
                     continue
@@ -90,9 +90,10 @@ def read_trials(path: str | Path) -> list[TrialResult]:
                 except ValueError:
                     raise UsageError(f"{path}:{line}: column {name}: not a number: {text!r}") from None
             rt = values.get("reaction_time_s")
-            if rt is not None and not (math.isfinite(rt) and rt >= 0):
+            if isinstance(rt, float) and not (math.isfinite(rt) and rt >= 0):
                 raise UsageError(f"{path}:{line}: reaction_time_s must be a non-negative number, got {rt!r}")
-            out.append(TrialResult(**values))
+            # Each value has its field's type (parsed by the field's declared kind above).
+            out.append(TrialResult(**values))  # type: ignore[arg-type]
     return out
 
 
@@ -154,7 +155,7 @@ def format_report(per: Sequence[Summary], overall: Summary) -> str:
         other = ", ".join(f"{k} {v}" for k, v in sorted(s.outcomes.items()) if k != "reacted") or "-"
         lines.append(f"{s.label:14s} {s.measured:3d} {ms(s.mean_s):>7s} {ms(s.sd_s):>7s} "
                      f"{ms(s.fastest_s):>7s} {ms(s.slowest_s):>7s}  {other}")
-    if overall.fastest is not None:
+    if overall.fastest is not None and overall.slowest is not None:
         lines.append(f"fastest: {overall.fastest[0]} trial {overall.fastest[1]}; "
                      f"slowest: {overall.slowest[0]} trial {overall.slowest[1]}")
     lines.append(f"paper (sec. IV): {PAPER['mean_s']:.4f} ± {PAPER['sd_s']:.4f} s, fastest "

@@ -35,9 +35,9 @@ def _bench(args: argparse.Namespace) -> int:
         print(run_haptic_bench())
         return 0
     if args.viewer:
-        from coboguider.viewer.live import bench as viewer_bench
+        from coboguider.bench.viewer_cost import run_viewer_bench
 
-        viewer_bench(n=args.samples)
+        run_viewer_bench(n=args.samples)
         return 0
     if args.audit:
         from coboguider.audit.bench import run_audit_bench
@@ -149,7 +149,7 @@ def _viewer(args: argparse.Namespace, config):
     """A live meshcat viewer when ``--view`` was given (loopback only unless --view-host)."""
     if not args.view:
         return None
-    from coboguider.viewer.live import LiveViewer
+    from coboguider.viewer.live_view import LiveViewer
 
     viewer = LiveViewer(config, host=args.view_host)
     viewer.start()

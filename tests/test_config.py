@@ -100,7 +100,7 @@ def test_tcp_only_in_the_file_is_the_one_switch_the_monitor_and_the_viewer_read(
     the live loop, the recorder's columns and the viewer all take the TCP-only method (the
     cell used to override the file with its own default and monitor the whole arm)."""
     from coboguider.live import LiveLoop
-    from coboguider.viewer.live import LiveViewer
+    from coboguider.viewer.live_view import LiveViewer
     from coboguider.viewer.scene import CellScene
 
     table = _table()

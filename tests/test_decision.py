@@ -41,8 +41,8 @@ def test_outside_every_psd_the_deepest_in_its_hpf_decides_with_its_depth():
 
 
 def test_the_bracelet_gets_full_intensity_at_stop_whatever_the_depth():
-    assert float(cue_intensity(Level.STOP, np.float64(0.2))) == 1.0
-    assert float(cue_intensity(Level.WARN, np.float64(0.2))) == 0.2
+    assert cue_intensity(Level.STOP, 0.2) == 1.0
+    assert cue_intensity(Level.WARN, 0.2) == 0.2
     levels = np.array([Level.CLEAR, Level.STOP, Level.WARN], dtype=np.int8)
     assert cue_intensity(levels, np.array([0.0, 0.3, 0.4])).tolist() == [0.0, 1.0, 0.4]
 

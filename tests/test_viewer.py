@@ -25,7 +25,7 @@ from coboguider.monitor import Monitor
 from coboguider.state import BodyState, Level, RobotState
 from coboguider.viewer import LEVEL_RGB
 from coboguider.viewer.hud import hud_state
-from coboguider.viewer.live import LiveViewer
+from coboguider.viewer.live_view import LiveViewer
 from coboguider.viewer.playback import export_html
 from coboguider.recording import assessment_block, assessment_header
 from coboguider.recording import read_assessments

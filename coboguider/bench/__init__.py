@@ -3,9 +3,8 @@ in the same run (median and p99, and their ratios).
 
 One module per measurement: :mod:`.step_cost` (the monitor's step), :mod:`.replay_throughput`,
 :mod:`.live_latency` and :mod:`.stop_time` (the emulated cell), :mod:`.mocap_signing` and
-:mod:`.haptic_round_trip`; :mod:`.timing` times a call. ``coboguider bench --audit`` and
-``--viewer`` live beside what they measure (:mod:`coboguider.audit.bench`,
-:func:`coboguider.viewer.live.bench`).
+:mod:`.haptic_round_trip`, :mod:`.viewer_cost` (the live viewer); :mod:`.timing` times a call.
+``coboguider bench --audit`` lives beside what it measures (:mod:`coboguider.audit.bench`).
 """
 
 from coboguider.bench.live_latency import run_live_bench

@@ -31,7 +31,7 @@ class HapticSink(Protocol):
 
 
 class ViewerSink(Protocol):
-    """A view of the cell (:class:`~coboguider.viewer.live.LiveViewer`): newest wins, never blocks."""
+    """A view of the cell (:class:`~coboguider.viewer.live_view.LiveViewer`): newest wins, never blocks."""
 
     def publish(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray], assessment: Assessment) -> None: ...
 

@@ -23,6 +23,7 @@ monitor). The level itself comes from these margins through the
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -105,23 +106,23 @@ def pair_limits(approach: PairApproach, safety: SafetyConfig,
 
 @dataclass(frozen=True, slots=True)
 class PairDecision:
-    """The decision over the pairs, for any leading axes ``(...)`` (``()`` for one instant).
+    """The decision over the pairs: for one instant (0-d arrays) or a block of T samples (arrays (T,)).
 
     Attributes:
-        stop_margin: smallest ``d - d_ps`` over the pairs, m (< 0: inside a PSD), (...).
-        warn_margin: smallest ``d - d_ha`` over the pairs, m (< 0: inside an HPF), (...).
+        stop_margin: smallest ``d - d_ps`` over the pairs, m (< 0: inside a PSD).
+        warn_margin: smallest ``d - d_ha`` over the pairs, m (< 0: inside an HPF).
         pair: index of the deciding pair (the one of ``stop_margin`` when it is < 0, else the
-            one of ``warn_margin``), pairs flattened body-major, int, (...).
+            one of ``warn_margin``), pairs flattened body-major.
         distance, d_ps, d_ha, v_approach: the deciding pair's distance (m), PSD (m), HPF
-            activation distance (m) and approach speed (m/s), (...).
+            activation distance (m) and approach speed (m/s).
         intensity: the deciding pair's depth in its field, in [0, 1] (:func:`haptic_intensity`);
-            the bracelet's intensity is 1 at STOP whatever the depth (:func:`cue_intensity`), (...).
-        d_ha_all: the activation distance of every pair, m, (..., n_pairs).
+            the bracelet's intensity is 1 at STOP whatever the depth (:func:`cue_intensity`).
+        d_ha_all: the activation distance of every pair, m, (n_pairs,) or (T, n_pairs).
         speed_ratio: in ``psd_mode = "iso"``, the smallest over the pairs whose link approaches
             its body of ``allowed / actual`` robot speed towards the body, where ``allowed`` is the
             largest for which ``S_p <= d`` (:func:`~coboguider.field.iso_allowed_robot_speed`):
             below 1 the robot is faster than the separation allows; ``inf`` when no link
-            approaches, and in ``"constant"`` mode (its PSD does not depend on speed), (...).
+            approaches, and in ``"constant"`` mode (its PSD does not depend on speed).
     """
 
     stop_margin: np.ndarray
@@ -136,48 +137,52 @@ class PairDecision:
     speed_ratio: np.ndarray
 
     def of_pair(self, values: np.ndarray) -> np.ndarray:
-        """The deciding pair's entry of a per-pair array ``(..., n_pairs, *k)`` -> ``(..., *k)``."""
-        n_pairs = self.d_ha_all.shape[-1]
-        lead = self.pair.shape
-        rows = values.reshape(-1, *values.shape[len(lead) + 1:])
-        return rows[_flat_index(self.pair, n_pairs)].reshape(*lead, *values.shape[len(lead) + 1:])
+        """The deciding pair's entry of a per-pair array: ``(n_pairs, *k) -> (*k)`` for one
+        instant, ``(T, n_pairs, *k) -> (T, *k)`` for a block."""
+        if self.pair.ndim:
+            return values[np.arange(len(self.pair)), self.pair]
+        return values[int(self.pair)]
 
 
 def decide(distance: np.ndarray, approach: PairApproach, safety: SafetyConfig,
            extra_robot_uncertainty_m: float = 0.0) -> PairDecision:
     """The safety decision over the pairs (paper eq. 2-3 and the level's margins).
 
+    One instant (the live step) or a block of samples (replay, the audit) give the same values
+    sample by sample; the instant takes scalar steps, which cost the live step less.
+
     Args:
-        distance: signed distance of every pair, m, (..., n_pairs).
-        approach: the pairs' approach speeds (:func:`pair_approach`), m/s, (..., n_pairs).
+        distance: signed distance of every pair, m, (n_pairs,) for one instant or (T, n_pairs).
+        approach: the pairs' approach speeds (:func:`pair_approach`), m/s, the shape of ``distance``.
         safety: the safety parameters.
         extra_robot_uncertainty_m: added to ``Z_r`` in ``"iso"`` mode, m (:func:`pair_limits`).
     """
     d_ps, d_ha = pair_limits(approach, safety, extra_robot_uncertainty_m)
-    d_ps_all = np.broadcast_to(d_ps, distance.shape)
-    stop_margins, warn_margins = distance - d_ps_all, distance - d_ha
-    n_pairs = distance.shape[-1]
-    stop_pair, warn_pair = stop_margins.argmin(axis=-1), warn_margins.argmin(axis=-1)
-    stop_margin = stop_margins.reshape(-1)[_flat_index(stop_pair, n_pairs)]
-    warn_margin = warn_margins.reshape(-1)[_flat_index(warn_pair, n_pairs)]
-    pair = np.where(stop_margin < 0.0, stop_pair, warn_pair)
-    at = _flat_index(pair, n_pairs)
-    ratio = np.full(pair.shape, np.inf)
+    ratio: np.ndarray | None = None
     if safety.psd_mode == "iso" and approach.robot_toward is not None and approach.body_toward is not None:
         ratio = speed_ratio(distance, approach.robot_toward, approach.body_toward, safety, extra_robot_uncertainty_m)
-    pair_distance, pair_d_ps, pair_d_ha = distance.reshape(-1)[at], d_ps_all.reshape(-1)[at], d_ha.reshape(-1)[at]
-    return PairDecision(
-        stop_margin=stop_margin,
-        warn_margin=warn_margin,
-        pair=pair,
-        distance=pair_distance,
-        d_ps=pair_d_ps,
-        d_ha=pair_d_ha,
-        v_approach=approach.v_approach.reshape(-1)[at],
-        intensity=haptic_intensity(pair_distance, pair_d_ps, pair_d_ha),
-        d_ha_all=d_ha,
-        speed_ratio=ratio,
-    )
+    stop_margins, warn_margins = distance - d_ps, distance - d_ha
+    v_a = approach.v_approach
+    if distance.ndim == 1:
+        stop_pair, warn_pair = stop_margins.argmin(), warn_margins.argmin()
+        stop_margin, warn_margin = stop_margins[stop_pair], warn_margins[warn_pair]
+        pair = stop_pair if stop_margin < 0.0 else warn_pair
+        pair_d_ps = d_ps[pair] if isinstance(d_ps, np.ndarray) else np.float64(d_ps)
+        pair_distance, pair_d_ha = distance[pair], d_ha[pair]
+        depth = (pair_d_ha - pair_distance) / max(pair_d_ha - pair_d_ps, 1e-9)
+        one = np.asarray
+        return PairDecision(one(stop_margin), one(warn_margin), one(pair), one(pair_distance), one(pair_d_ps),
+                            one(pair_d_ha), one(v_a[pair]), one(min(max(depth, 0.0), 1.0)), d_ha,
+                            one(np.inf if ratio is None else ratio))
+    rows = np.arange(len(distance))
+    stop_pair, warn_pair = stop_margins.argmin(axis=-1), warn_margins.argmin(axis=-1)
+    stop_margin, warn_margin = stop_margins[rows, stop_pair], warn_margins[rows, warn_pair]
+    pair = np.where(stop_margin < 0.0, stop_pair, warn_pair)
+    pair_d_ps = d_ps[rows, pair] if isinstance(d_ps, np.ndarray) else np.full(len(rows), d_ps)
+    pair_distance, pair_d_ha = distance[rows, pair], d_ha[rows, pair]
+    return PairDecision(stop_margin, warn_margin, pair, pair_distance, pair_d_ps, pair_d_ha, v_a[rows, pair],
+                        haptic_intensity(pair_distance, pair_d_ps, pair_d_ha), d_ha,
+                        np.full(len(rows), np.inf) if ratio is None else ratio)
 
 
 def speed_ratio(distance: np.ndarray, robot_toward: np.ndarray, body_toward: np.ndarray, safety: SafetyConfig,
@@ -195,11 +200,17 @@ def speed_ratio(distance: np.ndarray, robot_toward: np.ndarray, body_toward: np.
     return ratios.min(axis=-1)
 
 
-def cue_intensity(level: np.ndarray | Level, intensity: np.ndarray) -> np.ndarray:
-    """The bracelet's intensity for a level: 1 at STOP, else the depth in the field, [0, 1]."""
-    return np.where(np.asarray(level) == Level.STOP, 1.0, intensity)
+@overload
+def cue_intensity(level: Level, intensity: float) -> float: ...
 
 
-def _flat_index(pair: np.ndarray, n_pairs: int) -> np.ndarray:
-    """Index into an array ``(..., n_pairs)`` flattened, of the pair ``pair`` (...) in each row."""
-    return np.arange(pair.size).reshape(pair.shape) * n_pairs + pair
+@overload
+def cue_intensity(level: np.ndarray, intensity: np.ndarray) -> np.ndarray: ...
+
+
+def cue_intensity(level: Level | np.ndarray, intensity: float | np.ndarray) -> float | np.ndarray:
+    """The bracelet's intensity for a level: 1 at STOP, else the depth in the field, [0, 1]; for
+    one instant, or a block (levels (T,) int8 :class:`~coboguider.state.Level` values)."""
+    if isinstance(level, np.ndarray):
+        return np.where(level == Level.STOP, 1.0, intensity)
+    return 1.0 if level == Level.STOP else float(intensity)

@@ -97,7 +97,7 @@ class Monitor:
             d_ha=float(d.d_ha),
             v_approach=float(d.v_approach),
             direction=geo.direction[pair],
-            intensity=float(cue_intensity(level, d.intensity)),
+            intensity=cue_intensity(level, float(d.intensity)),
             distances=geo.distance.reshape(-1, n_links),
             d_ha_all=d.d_ha_all.reshape(-1, n_links),
             v_approach_all=approach.v_approach.reshape(-1, n_links),

@@ -4,7 +4,7 @@
   witness segment) and how one instant is drawn; :mod:`coboguider.viewer.shells` the shells.
 - :mod:`coboguider.viewer.hud` and :mod:`coboguider.viewer.page`: the text panel, legend,
   camera and (recordings) timeline over the 3D view.
-- :mod:`coboguider.viewer.live`: a separate drawing process fed newest-wins by the monitor.
+- :mod:`coboguider.viewer.live_view`: a separate drawing process fed newest-wins by the monitor.
 - :mod:`coboguider.viewer.playback`: a recording played in meshcat or exported as one HTML page.
 - :mod:`coboguider.viewer.server`: the meshcat server, bound to one address (loopback).
 

@@ -68,9 +68,14 @@ def haptic_intensity(distance, d_ps, d_ha):
     that broadcast (a float for floats).
 
     0 at or beyond the HPF boundary (``distance >= d_ha``), rising linearly to 1 at the
-    PSD boundary (``distance <= d_ps``). All arguments in m.
+    PSD boundary (``distance <= d_ps``). All arguments in m. Scalars take Python's ``max`` and
+    ``min`` (the live step's path: numpy's ufuncs cost microseconds on a scalar), arrays numpy's;
+    the same operations, so the same bits.
     """
-    return np.clip((d_ha - distance) / np.maximum(d_ha - d_ps, 1e-9), 0.0, 1.0)
+    span, depth_m = d_ha - d_ps, d_ha - distance
+    if isinstance(span, np.ndarray) or isinstance(depth_m, np.ndarray):
+        return np.clip(depth_m / np.maximum(span, 1e-9), 0.0, 1.0)
+    return min(max(depth_m / max(span, 1e-9), 0.0), 1.0)
 
 
 ISO_13855_NEAR_M = 0.5

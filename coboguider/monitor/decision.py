@@ -169,11 +169,10 @@ def decide(distance: np.ndarray, approach: PairApproach, safety: SafetyConfig,
         pair = stop_pair if stop_margin < 0.0 else warn_pair
         pair_d_ps = d_ps[pair] if isinstance(d_ps, np.ndarray) else np.float64(d_ps)
         pair_distance, pair_d_ha = distance[pair], d_ha[pair]
-        depth = (pair_d_ha - pair_distance) / max(pair_d_ha - pair_d_ps, 1e-9)
         one = np.asarray
         return PairDecision(one(stop_margin), one(warn_margin), one(pair), one(pair_distance), one(pair_d_ps),
-                            one(pair_d_ha), one(v_a[pair]), one(min(max(depth, 0.0), 1.0)), d_ha,
-                            one(np.inf if ratio is None else ratio))
+                            one(pair_d_ha), one(v_a[pair]), one(haptic_intensity(pair_distance, pair_d_ps, pair_d_ha)),
+                            d_ha, one(np.inf if ratio is None else ratio))
     rows = np.arange(len(distance))
     stop_pair, warn_pair = stop_margins.argmin(axis=-1), warn_margins.argmin(axis=-1)
     stop_margin, warn_margin = stop_margins[rows, stop_pair], warn_margins[rows, warn_pair]

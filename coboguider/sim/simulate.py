@@ -125,11 +125,12 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     stops advancing and ``qd = 0`` from the next step on. This is an instantaneous stop, a
     simplification of the UR's protective stop, which decelerates along the path.
 
-    With ``robot.separation_scaling`` the robot reacts as the live cell's reaction policy says
-    (:func:`~coboguider.live.reaction_policy.react`, fed each assessment's ``speed_ratio``): the
-    program honours the speed slider (tau advances by ``slider`` robot periods per step and
-    ``qd`` is scaled by it, as a UR program runs at the slider's fraction of its speed) and is
-    frozen while the policy's effective level is STOP. The slider takes effect at the next step.
+    The robot reacts as the live cell's reaction policy says
+    (:func:`~coboguider.live.reaction_policy.react`, fed each assessment's level and
+    ``speed_ratio``): the program is frozen while the policy's effective level is STOP, and it
+    honours the speed slider (tau advances by ``slider`` robot periods per step and ``qd`` is
+    scaled by it, as a UR program runs at the slider's fraction of its speed; 1 unless speed
+    scaling is configured). The slider takes effect at the next step.
 
     ``judge``: a second configuration (normally the whole arm with the same safety parameters)
     whose monitor only watches: a step where the hand is inside one of its PSDs and the robot is
@@ -160,7 +161,6 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     level = monitor.level
     advanced = 0.0  # robot periods the program has advanced: tau = advanced / rate
     frozen = True
-    follows_slider = config.robot.separation_scaling
     settings = ReactionSettings.of(config, auto_resume=True)
     reaction = ReactionState()
     judge_monitor = None if judge is None else Monitor(judge, announce=False)
@@ -176,7 +176,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
             if frozen:
                 qd = np.zeros(6)
                 stopped_steps += 1
-            elif follows_slider:
+            elif reaction.slider != 1.0:
                 qd = qd * reaction.slider
             hand.follow_program(tau, t)
             while j / sim.mocap_rate_hz <= t + 1e-9:
@@ -196,13 +196,10 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
                 log.info("t=%.3f s: %s onset (%s): stimulus, %s", t, assessment.level.name,
                          assessment.reason, stimulus.outcome)
             level = assessment.level
-            if follows_slider:
-                reaction, _ = react(reaction, level, True, frozen, False, t, settings, assessment.speed_ratio)
-                frozen = reaction.stop is not None
-            else:
-                frozen = level == Level.STOP
+            reaction, _ = react(reaction, level, True, frozen, False, t, settings, assessment.speed_ratio)
+            frozen = reaction.stop is not None
             if not frozen:
-                advanced += reaction.slider if follows_slider else 1.0
+                advanced += reaction.slider
             if judge_monitor is not None:
                 judged = judge_monitor.step(robot, {HAND: body}, t)
                 inside = judged.inputs_ok and judged.distance < judged.d_ps

@@ -62,6 +62,9 @@ class BodyState:
         optical: False while the tracker runs on its IMU alone (no optical fix).
         conflict: empty, or the two streams that both sent this body part within the stale
             limit (two bridges, or an old stream still arriving after a restart): STOP.
+        angular_velocity: the tracker's angular velocity ``ω`` in the robot base frame, rad/s,
+            shape (3,), filtered from the orientation stream; None when unknown. A part placed
+            away from its tracker moves at ``v + ω × r`` (:mod:`coboguider.body_parts`).
     """
 
     name: str
@@ -71,6 +74,7 @@ class BodyState:
     orientation: np.ndarray | None = None
     optical: bool = True
     conflict: str = ""
+    angular_velocity: np.ndarray | None = None
 
 
 @dataclass(slots=True)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from coboguider.config import BodyPart, CellConfig, RobotConfig
+from coboguider.emulators.ur_controller.controller import PROGRAM_STOP_DECEL_RAD_S2
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.monitor import Monitor
 from coboguider.sim import ASSEMBLY_POINT_M, RobotProgram, SimConfig, simulate
@@ -90,7 +91,9 @@ def test_haptic_worker_withdraws_one_reaction_time_after_the_warning(tmp_path):
         lag = withdrawal_start(hand, s["t_s"]) - s["t_s"]
         assert s["delay_s"] <= lag <= s["delay_s"] + 0.15
         measured.append(lag)
-    assert np.mean(measured) == pytest.approx(0.3243, abs=0.1)
+    drawn = [s["delay_s"] for s in reacted]  # the paper's 0.3243 +- 0.0715 s, within 3 standard errors
+    assert np.mean(drawn) == pytest.approx(0.3243, abs=3 * 0.0715 / math.sqrt(len(drawn)))
+    assert np.mean(drawn) <= np.mean(measured) <= np.mean(drawn) + 0.15
     kinds = {e["kind"] for e in truth["events"] if e["withdrawn_at_s"] is not None}
     assert kinds == {"shelf", "impatient"}
 
@@ -114,21 +117,38 @@ def test_visual_worker_reacts_later_and_without_feedback_never(tmp_path):
         assert withdrawal_start(hand, event["t_start_s"]) >= back
 
 
-def test_robot_is_frozen_while_stop_and_qd_matches_q(tmp_path, program):
-    result, truth, (robot, hand, levels) = run(tmp_path, "freeze", duration_s=20.0, seed=2, feedback="none")
-    frozen = np.concatenate(([True], levels[:-1] == Level.STOP))  # the monitor starts in STOP
-    assert frozen[1:].sum() > 100
-    tau_steps = np.cumsum(~frozen)  # advanced after every step that was not STOP
-    for k in range(len(robot.t)):
-        q, qd = program.state(tau_steps[k] / RATE_HZ)
-        assert np.array_equal(robot.q[k], q)
-        assert np.array_equal(robot.qd[k], np.zeros(6) if frozen[k] else qd)
-    assert truth["robot_stopped_s"] == pytest.approx(frozen.sum() * DT)
-    moving = ~frozen[:-2] & ~frozen[1:-1] & ~frozen[2:]
-    central = (robot.q[2:] - robot.q[:-2]) / (2 * DT)
-    np.testing.assert_allclose(central[moving], robot.qd[1:-1][moving], atol=2e-3)
-    still = frozen[1:] & frozen[:-1]
+def test_robot_brakes_over_the_stopping_time_at_a_stop_and_qd_matches_q(tmp_path, program):
+    result, truth, (robot, hand, levels) = run(tmp_path, "brake", duration_s=20.0, seed=2, feedback="none")
+    t_s = CellConfig().safety.iso.robot_stopping_time_s
+    brake_steps = math.ceil(t_s * RATE_HZ - 1e-9)  # the reaction acts at the next step, at rest T_s later
+    # the program's own largest joint acceleration, rad/s^2: the path bends while the robot brakes
+    t, _ = program.sample(1000.0, program.period_s)
+    programmed_acc = np.abs(np.gradient(np.array([program.state(tk)[1] for tk in t]), t, axis=0)).max()
+    speed = np.abs(robot.qd).max(axis=1)
+    onsets = np.flatnonzero((levels[1:] == Level.STOP) & (levels[:-1] != Level.STOP)) + 1
+    checked = 0
+    for k in onsets:
+        tolerance = np.abs(robot.qd[k]) * DT + programmed_acc * (t_s / 2) ** 2 / 2 + 1e-9
+        if np.all(np.abs(robot.qd[k]) * t_s / 2 <= tolerance) or not np.all(levels[k:k + brake_steps + 1] == Level.STOP):
+            continue  # too slow to tell a braking robot from a frozen one, or the STOP ended before rest
+        assert np.all(speed[k + 1:k + brake_steps] > 0.0)  # still moving while it brakes ...
+        assert speed[k + brake_steps] == 0.0  # ... and at rest T_s after the STOP
+        travelled = robot.q[k + brake_steps] - robot.q[k]
+        # S_s = v T_s / 2 per joint, within one step of speed and the bend of the path over T_s / 2
+        # (a robot frozen at the STOP, travelled = 0, fails this for the joint that was fast enough)
+        np.testing.assert_array_less(np.abs(travelled - robot.qd[k] * t_s / 2), tolerance)
+        checked += 1
+    assert checked >= 2
+    at_rest = speed == 0.0
+    assert 1.0 < truth["robot_stopped_s"] <= at_rest.sum() * DT + 1e-9  # at rest for a stop, or in a dwell
+    still = at_rest[1:] & at_rest[:-1] & (levels[:-1] == Level.STOP)
     assert np.array_equal(robot.q[1:][still], robot.q[:-1][still])
+    moving = ~at_rest[:-2] & ~at_rest[1:-1] & ~at_rest[2:]
+    central = (robot.q[2:] - robot.q[:-2]) / (2 * DT)
+    np.testing.assert_allclose(central[moving], robot.qd[1:-1][moving], atol=0.02)
+    # no jump in speed: braking (v / T_s), the slider's and the restart's ramps, the program's own
+    acc = np.abs(np.diff(robot.qd, axis=0)).max() / DT
+    assert acc <= speed.max() / t_s + PROGRAM_STOP_DECEL_RAD_S2 + programmed_acc
     hand_central = (hand.position[2:] - hand.position[:-2]) / (2 * DT)
     np.testing.assert_allclose(hand_central, hand.velocity[1:-1], atol=0.03)
     assert np.linalg.norm(hand.velocity, axis=1).max() < 3.0

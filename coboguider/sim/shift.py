@@ -13,8 +13,10 @@ Every mode uses ``psd_mode = "iso"`` (the PSD is ISO/TS 15066's ``S_p`` of each 
 with the hand's *measured* approach speed: the mocap measures it, so ISO 13855's constant ``K``
 (``human_speed_m_s``, 2.0 m/s) is not imposed as a floor here; with it, ``S_p`` is at least
 0.75 m even with the robot at rest, and a worker at the bench would stop the cell for good.
-Each run is judged by a whole-arm monitor with the same parameters: a *PSD breach* is the robot
-still moving while the hand is inside one of its PSDs.
+Each run is judged by a whole-arm monitor with the same parameters: a *PSD breach* is the hand
+inside one of its PSDs while no stop is in force (the robot braking for a stop is what the PSD's
+``S_s`` allows for). The simulated robot brakes over ``T_s`` and ramps its speed within the
+controller's limits (:mod:`coboguider.sim.playback`), for a stop and for the slider alike.
 
 Run::
 
@@ -54,12 +56,12 @@ class ShiftRow:
 
     Attributes:
         mode: the mode (:data:`MODES`).
-        psd_breaches: times the robot kept moving with the hand inside a whole-arm PSD.
-        breach_s: time it moved so.
+        psd_breaches: times the hand was inside a whole-arm PSD with no stop in force.
+        breach_s: time it was so.
         min_distance_m: smallest whole-arm distance hand <-> robot.
         cycle_time_s: simulated time per robot cycle (the shift over the cycles the program did).
         speed_kept: the share of the unmonitored program's progress (1: never slowed or stopped).
-        time_stopped_s: time the robot stood stopped.
+        time_stopped_s: time the robot stood at rest for a stop (braking not included).
     """
 
     mode: str
@@ -91,7 +93,7 @@ def run_shift(base: CellConfig, sim: SimConfig, out_dir: str | Path, modes: Sequ
 
 def format_table(rows: Sequence[ShiftRow]) -> str:
     """The rows as a Markdown table."""
-    lines = ["| mode | PSD breaches | moving inside a PSD | min distance | cycle time | speed kept | time stopped |",
+    lines = ["| mode | PSD breaches | inside a PSD, no stop | min distance | cycle time | speed kept | time stopped |",
              "|---|---|---|---|---|---|---|"]
     lines += [f"| {r.mode} | {r.psd_breaches} | {r.breach_s:.2f} s | {r.min_distance_m:.3f} m | {r.cycle_time_s:.2f} s "
               f"| {100 * r.speed_kept:.0f} % | {r.time_stopped_s:.1f} s |" for r in rows]

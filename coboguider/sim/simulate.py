@@ -20,6 +20,7 @@ from coboguider.live.reaction_policy import ReactionSettings, ReactionState, rea
 from coboguider.monitor import Monitor
 from coboguider.sim.feedback import HAPTIC, VISUAL, Feedback
 from coboguider.sim.hand import ASSEMBLY_POINT_M, Action, HandModel, Stimulus
+from coboguider.sim.playback import Playback, next_playback
 from coboguider.sim.program import WAYPOINTS_RAD, RobotProgram, ShelfGeometry, shelf_geometry
 from coboguider.state import BodyState, Level, RobotState
 
@@ -88,14 +89,14 @@ class SimResult:
         actions: the hand's reaches as they happened.
         stimuli: the stimuli with the reaction delays drawn.
         shelf: nominal shelf-reach geometry.
-        time_stopped_s: simulated time the robot program stood frozen by STOP, s.
+        time_stopped_s: simulated time the robot stood at rest for a stop (speed scaling 0), s.
         min_distance_m: smallest monitored distance hand <-> robot over the run, m.
         cycles_completed: robot cycles finished.
-        program_time_s: how far the robot program got, s (the simulated time less the time
-            stopped, with separation scaling each step counted at its slider's fraction).
-        psd_breaches: with a ``judge``, how many times the robot was still moving while the hand
-            was inside a whole-arm PSD (the judge's); 0 without.
-        breach_s: with a ``judge``, the time the robot moved with the hand inside a PSD, s.
+        program_time_s: how far the robot program got, s (each step counted at the robot's
+            actual speed scaling: 1 at full speed, less while slowed, braking or ramping up).
+        psd_breaches: with a ``judge``, how many times the hand was inside a whole-arm PSD (the
+            judge's) with no stop in force; 0 without.
+        breach_s: with a ``judge``, the time the hand was so inside a PSD, s.
         judge_min_distance_m: with a ``judge``, the smallest distance it saw, m (else NaN).
     """
 
@@ -121,20 +122,23 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
 
     Each robot step: the program gives ``q`` and ``qd`` at program time ``tau``; the hand is
     sampled at the mocap rate (the monitor sees the newest sample); the monitor assesses both.
-    A rise from CLEAR stimulates the hand; while the level is STOP the program is frozen: tau
-    stops advancing and ``qd = 0`` from the next step on. This is an instantaneous stop, a
-    simplification of the UR's protective stop, which decelerates along the path.
+    A rise from CLEAR stimulates the hand.
 
     The robot reacts as the live cell's reaction policy says
     (:func:`~coboguider.live.reaction_policy.react`, fed each assessment's level and
-    ``speed_ratio``): the program is frozen while the policy's effective level is STOP, and it
-    honours the speed slider (tau advances by ``slider`` robot periods per step and ``qd`` is
-    scaled by it, as a UR program runs at the slider's fraction of its speed; 1 unless speed
-    scaling is configured). The slider takes effect at the next step.
+    ``speed_ratio``), and plays its program as a UR does (:mod:`coboguider.sim.playback`): tau
+    advances by the actual speed scaling ``s`` robot periods per step and ``qd`` is the
+    programmed speed times ``s``. While a stop is in force (the policy's effective level is
+    STOP) the robot brakes along its path and is at rest ``T_s`` later
+    (``[safety.iso] robot_stopping_time_s``); ``s`` follows the speed slider (1 unless speed
+    scaling is configured) and comes back up after a stop within the controller's acceleration
+    limits. A reaction takes effect at the next step.
 
     ``judge``: a second configuration (normally the whole arm with the same safety parameters)
-    whose monitor only watches: a step where the hand is inside one of its PSDs and the robot is
-    not stopped after the step counts as a PSD breach (``SimResult.psd_breaches``, ``breach_s``).
+    whose monitor only watches: a step where the hand is inside one of its PSDs and no stop is
+    in force after the step (the robot neither braking nor at rest) counts as a PSD breach
+    (``SimResult.psd_breaches``, ``breach_s``). Braking inside a PSD is what the PSD is sized
+    for (its ``S_s``), not a breach.
 
     Raises:
         ValueError: the configuration does not track exactly one body part ``"hand"``, or the
@@ -160,7 +164,8 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     robot_dt = 1.0 / sim.robot_rate_hz
     level = monitor.level
     advanced = 0.0  # robot periods the program has advanced: tau = advanced / rate
-    frozen = True
+    playback = Playback(scaling=0.0)  # at rest: the monitor starts in STOP
+    stopping_time_s = config.safety.iso.robot_stopping_time_s
     settings = ReactionSettings.of(config, auto_resume=True)
     reaction = ReactionState()
     judge_monitor = None if judge is None else Monitor(judge, announce=False)
@@ -172,12 +177,12 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
         for k in range(n_steps):
             t = k / sim.robot_rate_hz
             tau = advanced / sim.robot_rate_hz
-            q, qd = program.state(tau)
-            if frozen:
+            q, programmed = program.state(tau)
+            if playback.at_rest:
                 qd = np.zeros(6)
                 stopped_steps += 1
-            elif reaction.slider != 1.0:
-                qd = qd * reaction.slider
+            else:
+                qd = programmed * playback.scaling
             hand.follow_program(tau, t)
             while j / sim.mocap_rate_hz <= t + 1e-9:
                 t_body = j / sim.mocap_rate_hz
@@ -196,15 +201,16 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
                 log.info("t=%.3f s: %s onset (%s): stimulus, %s", t, assessment.level.name,
                          assessment.reason, stimulus.outcome)
             level = assessment.level
-            reaction, _ = react(reaction, level, True, frozen, False, t, settings, assessment.speed_ratio)
-            frozen = reaction.stop is not None
-            if not frozen:
-                advanced += reaction.slider
+            reaction, _ = react(reaction, level, True, playback.at_rest, False, t, settings, assessment.speed_ratio)
+            stopping = reaction.stop is not None
+            playback = next_playback(playback, reaction.slider, stopping, float(np.abs(programmed).max()),
+                                     robot_dt, stopping_time_s)
+            advanced += playback.scaling
             if judge_monitor is not None:
                 judged = judge_monitor.step(robot, {HAND: body}, t)
                 inside = judged.inputs_ok and judged.distance < judged.d_ps
-                breaches += inside and not frozen and not breaching
-                breaching = inside and not frozen
+                breaches += inside and not stopping and not breaching
+                breaching = inside and not stopping
                 breach_steps += breaching
                 if judged.inputs_ok:
                     judge_min = min(judge_min, float(judged.distances.min()))

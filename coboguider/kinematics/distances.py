@@ -26,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import TCP_LINK, TOOL_LINK, RobotConfig, ToolShape
+from coboguider.kinematics.link_speed import lever_arms, link_speed_bound
 from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
 from coboguider.kinematics.ur10 import FLANGE_FRAME
 
@@ -50,6 +51,8 @@ class PairGeometry:
         velocity: velocity of the link's witness point (a point fixed to the link), base frame,
             m/s, (n, 3).
         n_links: number of links, to unflatten: ``distance.reshape(-1, n_links)``.
+        read: the pairs whose witness point, direction and velocity were read (bool, the shape of
+            ``distance``); the others hold NaN there. None: every pair.
     """
 
     distance: np.ndarray
@@ -57,6 +60,7 @@ class PairGeometry:
     direction: np.ndarray
     velocity: np.ndarray
     n_links: int
+    read: np.ndarray | None = None
 
 
 def tool_geometry(tool: ToolShape) -> tuple[coal.ShapeBase, pin.SE3]:
@@ -93,13 +97,17 @@ class WholeArmQuery:
         link_joints: list[int] = []
         self.link_names: tuple[str, ...] = robot.arm_links
         centroids = []
+        spheres: list[tuple[int, np.ndarray, float]] = []  # per link: joint, centre (joint frame), radius
         for link in robot.links:
             hull, obj = hull_geometry(collision, link)
             self.geom_model.addGeometryObject(
                 pin.GeometryObject(link, obj.parentJoint, obj.parentFrame, obj.placement, hull)
             )
             link_joints.append(obj.parentJoint)
-            centroids.append(obj.placement.act(hull.points().mean(axis=0)))
+            points = hull.points()
+            centre = points.mean(axis=0)
+            centroids.append(obj.placement.act(centre))
+            spheres.append((obj.parentJoint, centroids[-1], float(np.sqrt(((points - centre) ** 2).sum(axis=1).max()))))
         if robot.tool is not None:
             flange = self.model.getFrameId(FLANGE_FRAME)
             frame = self.model.frames[flange]
@@ -110,6 +118,8 @@ class WholeArmQuery:
             )
             link_joints.append(frame.parentJoint)
             centroids.append(tool_placement.translation.copy())
+            shape.computeLocalAABB()
+            spheres.append((frame.parentJoint, tool_placement.act(np.asarray(shape.aabb_center)), shape.aabb_radius))
         n_links = len(self.link_names)
         body_ids = [
             self.geom_model.addGeometryObject(
@@ -136,6 +146,14 @@ class WholeArmQuery:
         self.n_links = n_links
         self._radius_of_pair = np.repeat(np.asarray(body_radii_m, dtype=float), n_links)
         self._centroids_local = np.asarray(centroids)
+        self.lever_arms_m = lever_arms(self.model, spheres)
+        """Per (link, joint): the largest distance of a point of the link from the joint's axis, m
+        (:func:`~coboguider.kinematics.link_speed.lever_arms`)."""
+
+    def link_speed_bound(self, qd: np.ndarray) -> np.ndarray:
+        """The largest speed of any point of each link at joint velocities ``qd`` (rad/s, (..., 6)),
+        m/s, (..., n_links): a bound that holds in every configuration."""
+        return link_speed_bound(self.lever_arms_m, qd)
 
     def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
         """Geometry of every (body, link) pair at one instant.
@@ -145,12 +163,32 @@ class WholeArmQuery:
             qd: joint velocities, rad/s, shape (6,).
             centres: body sphere centres, base frame, m, shape (n_bodies, 3).
         """
+        return self.pair_geometry(self.distances(q, centres), qd, centres)
+
+    def distances(self, q: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        """Signed distance of every pair at one instant, m, (n_pairs,); the witness points wait in
+        coal's results for :meth:`pair_geometry`. Arguments as in :meth:`compute`."""
         self.place_and_query(q, centres)
-        distance = np.array([result.min_distance for result in self._results])
-        witness = np.array([result.getNearestPoint1() for result in self._results])
+        return np.array([result.min_distance for result in self._results])
+
+    def pair_geometry(self, distance: np.ndarray, qd: np.ndarray, centres: np.ndarray,
+                      read: np.ndarray | None = None) -> PairGeometry:
+        """The geometry of the instant of the last :meth:`distances` call, whose result is
+        ``distance``: witness points, directions and velocities of the pairs of ``read`` (bool
+        (n_pairs,), e.g. :func:`~coboguider.monitor.decision.screen_pairs`; None: every pair),
+        NaN for the others. ``qd`` and ``centres`` as in :meth:`compute`."""
+        results = self._results
+        if read is None:
+            witness = np.array([result.getNearestPoint1() for result in results])
+        else:
+            witness = np.full((len(results), 3), np.nan)
+            index = np.flatnonzero(read).tolist()
+            witness[index] = [results[k].getNearestPoint1() for k in index]
         overlap = distance.min() <= 0.0
         centroids = self._centroids_world() if overlap else None
-        return self._finish(distance, witness, self.data.J, qd, centres, centroids, overlap)
+        geo = self._finish(distance, witness, self.data.J, qd, centres, centroids, overlap)
+        geo.read = read
+        return geo
 
     def compute_batch(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
         """Geometry of every pair at T instants: arrays get a leading axis of length T.

@@ -36,6 +36,7 @@ from coboguider.field import (
     iso_allowed_robot_speed,
     iso_separation_distance,
 )
+from coboguider.io.robot.link_config import MIN_SPEED_FRACTION
 from coboguider.kinematics.distances import PairGeometry
 from coboguider.state import Level
 
@@ -104,6 +105,89 @@ def pair_limits(approach: PairApproach, safety: SafetyConfig,
     return d_ps, d_ha
 
 
+SCREEN_SPEED_SLACK = 1e-9
+"""Relative slack on the speed bounds of :func:`screen_pairs`: it covers the rounding of the
+approach speeds they bound, and directions whose norm is not exactly 1 (coal's witness points
+and distances agree to ~2e-13 relative on the UR10, tests/test_pair_screen.py)."""
+
+
+def ratio_exact_below(separation_scaling: bool) -> float:
+    """Below which speed ratio :func:`screen_pairs` keeps it exact: with separation scaling
+    ``2 / MIN_SPEED_FRACTION`` (above it, even the lowest slider times the ratio is 2: the
+    slider the reaction policy sets is 1 either way), else 1 (below it the robot is faster
+    than the separation allows)."""
+    return 2.0 / MIN_SPEED_FRACTION if separation_scaling else 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class PairScreen:
+    """The pairs whose witness points and velocities the decision needs, and bounds for the others.
+
+    Attributes:
+        read: the pairs to compute exactly (bool, the shape of the distances).
+        bound: upper bounds of every pair's approach speed and speeds towards each other, m/s
+            (floats for one instant, (T, 1) for a block).
+        threshold_m: every pair nearer than this is read, m (a float, or (T,)).
+    """
+
+    read: np.ndarray
+    bound: PairApproach
+    threshold_m: np.ndarray | float
+
+    def fill(self, approach: PairApproach) -> PairApproach:
+        """``approach`` with the bounds in place of the pairs left out."""
+        read, bound = self.read, self.bound
+
+        def pick(exact: np.ndarray | None, upper: np.ndarray | None) -> np.ndarray | None:
+            return None if exact is None or upper is None else np.where(read, exact, upper)
+
+        return PairApproach(np.where(read, approach.v_approach, bound.v_approach),
+                            pick(approach.robot_toward, bound.robot_toward), pick(approach.body_toward, bound.body_toward))
+
+
+def screen_pairs(distance: np.ndarray, link_speed: float | np.ndarray, body_speed: float | np.ndarray,
+                 safety: SafetyConfig, extra_robot_uncertainty_m: float = 0.0,
+                 exact_ratio_below: float = 1.0) -> PairScreen:
+    """The pairs that could be inside, or within ``hysteresis_m`` of, their PSD or HPF: every pair
+    nearer than one distance computed from the largest speeds alone; for one instant or a block.
+
+    A pair's approach speed ``V_a = (k_r v_r - k_h v_h) . n`` (``n`` a unit vector) is at most
+    ``|k_r| s_r + |k_h| s_h``, with ``s_r`` and ``s_h`` the largest speeds of any point of any
+    link and of any body part, and its speeds towards each other at most ``s_r`` and ``s_h``.
+    ``d_ps`` and ``d_ha`` (:func:`pair_limits`, both modes) only grow with these speeds, so at the
+    bounds they bound every pair's. A pair at least ``hysteresis_m`` beyond both bounds is that
+    far outside its PSD and HPF: it leaves the level, raised or held (:class:`LevelFilter`), as
+    it is. In ``"iso"`` mode a pair is also read where its speed ratio could be below
+    ``exact_ratio_below``: nearer than ``S_p`` at ``exact_ratio_below * s_r`` (the ratio of a pair
+    at distance ``d`` is at least ``allowed(d, s_h) / s_r``, and ``allowed(d) >= v`` wherever
+    ``S_p(v) <= d``). The nearest pair is always read.
+
+    Args:
+        distance: signed distance of every pair, m, (n_pairs,) for one instant or (T, n_pairs).
+        link_speed: the largest speed of any point of any link, m/s: a float, or (T,) for a block
+            (:meth:`~coboguider.kinematics.distances.WholeArmQuery.link_speed_bound`).
+        body_speed: the largest speed of any point of any body part, m/s, a float or (T,).
+        safety: the safety parameters.
+        extra_robot_uncertainty_m: as in :func:`decide`, m.
+        exact_ratio_below: in ``"iso"`` mode, read every pair whose speed ratio could be below this.
+    """
+    slack = 1.0 + SCREEN_SPEED_SLACK
+    robot, body = np.asarray(link_speed) * slack, np.asarray(body_speed) * slack
+    bound = PairApproach(abs(safety.k_r) * robot + abs(safety.k_h) * body, robot, body)
+    d_ps, d_ha = pair_limits(bound, safety, extra_robot_uncertainty_m)
+    threshold = np.maximum(d_ps, d_ha) + safety.hysteresis_m
+    if safety.psd_mode == "iso" and exact_ratio_below > 1.0:  # at 1 the PSD bound covers it
+        ratio_m = iso_separation_distance(robot * exact_ratio_below, body, safety.iso, safety.stale_limit_s)
+        threshold = np.maximum(threshold, ratio_m * slack + extra_robot_uncertainty_m)
+    if distance.ndim == 1:
+        read = distance < threshold
+        read[distance.argmin()] = True
+        return PairScreen(read, bound, threshold)
+    read = distance < threshold[:, None]
+    read[np.arange(len(distance)), distance.argmin(axis=1)] = True
+    return PairScreen(read, PairApproach(bound.v_approach[:, None], robot[:, None], body[:, None]), threshold)
+
+
 @dataclass(frozen=True, slots=True)
 class PairDecision:
     """The decision over the pairs: for one instant (0-d arrays) or a block of T samples (arrays (T,)).
@@ -145,23 +229,36 @@ class PairDecision:
 
 
 def decide(distance: np.ndarray, approach: PairApproach, safety: SafetyConfig,
-           extra_robot_uncertainty_m: float = 0.0) -> PairDecision:
+           extra_robot_uncertainty_m: float = 0.0, screen: PairScreen | None = None) -> PairDecision:
     """The safety decision over the pairs (paper eq. 2-3 and the level's margins).
 
     One instant (the live step) or a block of samples (replay, the audit) give the same values
     sample by sample; the instant takes scalar steps, which cost the live step less.
+
+    With a ``screen`` (:func:`screen_pairs`; ``approach`` then holds its bounds for the pairs
+    it leaves out, :meth:`PairScreen.fill`), those pairs take part in ``d_ha_all`` with their
+    bounds and in nothing else: each is at least ``hysteresis_m`` outside its PSD and HPF, so the
+    level is the one of every pair, and so are the deciding pair and its values wherever its
+    margin is below ``hysteresis_m`` (where a pair decides the level), and the speed ratio
+    wherever it is below the ``exact_ratio_below`` the screen was made with. Beyond, the deciding pair is one
+    of the pairs read (they always hold the nearest).
 
     Args:
         distance: signed distance of every pair, m, (n_pairs,) for one instant or (T, n_pairs).
         approach: the pairs' approach speeds (:func:`pair_approach`), m/s, the shape of ``distance``.
         safety: the safety parameters.
         extra_robot_uncertainty_m: added to ``Z_r`` in ``"iso"`` mode, m (:func:`pair_limits`).
+        screen: the pairs to decide on, from the same distances, safety parameters and uncertainty.
     """
     d_ps, d_ha = pair_limits(approach, safety, extra_robot_uncertainty_m)
     ratio: np.ndarray | None = None
     if safety.psd_mode == "iso" and approach.robot_toward is not None and approach.body_toward is not None:
-        ratio = speed_ratio(distance, approach.robot_toward, approach.body_toward, safety, extra_robot_uncertainty_m)
+        ratio = speed_ratio(distance, approach.robot_toward, approach.body_toward, safety, extra_robot_uncertainty_m,
+                            None if screen is None else screen.read)
     stop_margins, warn_margins = distance - d_ps, distance - d_ha
+    if screen is not None:
+        stop_margins = np.where(screen.read, stop_margins, np.inf)
+        warn_margins = np.where(screen.read, warn_margins, np.inf)
     v_a = approach.v_approach
     if distance.ndim == 1:
         stop_pair, warn_pair = stop_margins.argmin(), warn_margins.argmin()
@@ -185,18 +282,31 @@ def decide(distance: np.ndarray, approach: PairApproach, safety: SafetyConfig,
 
 
 def speed_ratio(distance: np.ndarray, robot_toward: np.ndarray, body_toward: np.ndarray, safety: SafetyConfig,
-                extra_robot_uncertainty_m: float = 0.0) -> np.ndarray:
+                extra_robot_uncertainty_m: float = 0.0, read: np.ndarray | None = None) -> np.ndarray:
     """ISO speed and separation monitoring: how much of its speed the robot may keep, (...).
 
-    For every pair whose link approaches its body (``robot_toward > 0``, m/s), the largest
-    robot speed towards the body for which ``S_p <= d`` over the actual one; the smallest
-    over the pairs (``inf`` when none approaches). Arrays (..., n_pairs), distances in m.
+    The smallest over the pairs (those of ``read``, bool, when given) of :func:`pair_speed_ratios`
+    (``inf`` when no link approaches its body). Arrays (..., n_pairs), distances in m.
+    """
+    ratios = pair_speed_ratios(distance, robot_toward, body_toward, safety, extra_robot_uncertainty_m)
+    if read is not None:
+        ratios = np.where(read, ratios, np.inf)
+    return ratios.min(axis=-1)
+
+
+def pair_speed_ratios(distance: np.ndarray, robot_toward: np.ndarray, body_toward: np.ndarray,
+                      safety: SafetyConfig, extra_robot_uncertainty_m: float = 0.0) -> np.ndarray:
+    """For every pair whose link approaches its body (``robot_toward > 0``, m/s), the largest
+    robot speed towards the body for which ``S_p <= d`` over the actual one; ``inf`` for the
+    others. Arrays (..., n_pairs), distances in m, speeds in m/s.
+
+    It falls as ``robot_toward`` or ``body_toward`` grow (the allowed speed falls with the body's
+    speed), so speeds that bound the actual ones give a ratio that bounds it from below.
     """
     allowed = iso_allowed_robot_speed(distance, body_toward, safety.iso, safety.stale_limit_s,
                                       extra_robot_uncertainty_m)
     approaching = robot_toward > 0.0
-    ratios = np.where(approaching, allowed / np.where(approaching, robot_toward, 1.0), np.inf)
-    return ratios.min(axis=-1)
+    return np.where(approaching, allowed / np.where(approaching, robot_toward, 1.0), np.inf)
 
 
 @overload

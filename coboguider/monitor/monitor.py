@@ -26,8 +26,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.kinematics.distances import distance_query
-from coboguider.monitor.decision import cue_intensity, decide, pair_approach
+from coboguider.kinematics.distances import WholeArmQuery, distance_query
+from coboguider.monitor.decision import PairScreen, cue_intensity, decide, pair_approach, ratio_exact_below, screen_pairs
 from coboguider.monitor.input_checks import InputChecks, sample_time
 from coboguider.monitor.level_filter import LevelFilter
 from coboguider.state import Assessment, BodyState, Level, RobotState
@@ -42,9 +42,13 @@ class Monitor:
             TCP-only baseline instead of the whole arm (the only switch: a command-line
             flag makes a configuration with it set, :meth:`CellConfig.with_robot`).
         announce: log level changes and bad-input reasons (off for a monitor that only judges).
+        every_pair: compute the witness points and velocities of every pair, not only of those
+            that could be inside their PSD or HPF (:func:`~coboguider.monitor.decision.screen_pairs`:
+            the same level, and the same deciding pair and values wherever it decides the level);
+            the full computation, for comparison.
     """
 
-    def __init__(self, config: CellConfig, announce: bool = True):
+    def __init__(self, config: CellConfig, announce: bool = True, every_pair: bool = False):
         self.config = config
         self.tcp_only = config.robot.tcp_only
         radii = tuple(b.radius_m for b in config.bodies)
@@ -58,6 +62,8 @@ class Monitor:
         self._centres = np.empty((len(self.body_names), 3))
         self._velocities = np.empty((len(self.body_names), 3))
         self._reach_m = config.robot.ur_model.reach_m
+        self._screened = None if every_pair or not isinstance(self.query, WholeArmQuery) else self.query
+        self._ratio_exact_below = ratio_exact_below(config.robot.separation_scaling)
 
     @property
     def level(self) -> Level:
@@ -78,11 +84,24 @@ class Monitor:
         safety = self.config.safety
         body_t = max(bodies[n].t for n in self.body_names)
         q, dt = align_robot(robot.q, robot.qd, robot.t, body_t, safety.stale_limit_s)
-        geo = self.query.compute(q, robot.qd, self._centres)
+        extra_m = alignment_bound_m(dt, self._reach_m) if self._iso else 0.0
+        screen: PairScreen | None = None
+        if self._screened is None:
+            geo = self.query.compute(q, robot.qd, self._centres)
+        else:
+            distance = self._screened.distances(q, self._centres)
+            body_speed = math.sqrt(float((self._velocities * self._velocities).sum(axis=1).max()))
+            link_speed = float(self._screened.link_speed_bound(robot.qd).max())
+            screen = screen_pairs(distance, link_speed, body_speed, safety, extra_m, self._ratio_exact_below)
+            if screen.read.all():
+                screen = None
+            geo = self._screened.pair_geometry(distance, robot.qd, self._centres, None if screen is None else screen.read)
         n_links = geo.n_links
         v_body = self._velocities if len(self.body_names) == 1 else np.repeat(self._velocities, n_links, axis=0)
         approach = pair_approach(geo, v_body, safety, iso_speeds=self._iso)
-        d = decide(geo.distance, approach, safety, alignment_bound_m(dt, self._reach_m) if self._iso else 0.0)
+        if screen is not None:
+            approach = screen.fill(approach)
+        d = decide(geo.distance, approach, safety, extra_m, screen)
         pair = int(d.pair)
         body, link = self.body_names[pair // n_links], self.link_names[pair % n_links]
         level = self.levels.update(now, float(d.stop_margin), float(d.warn_margin), body, link)

@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.kinematics.distances import distance_query
+from coboguider.kinematics.distances import WholeArmQuery, distance_query
 from coboguider.monitor import LevelFilter, PairApproach, PairDecision, cue_intensity, decide, pair_approach
+from coboguider.monitor.decision import ratio_exact_below, screen_pairs
 from coboguider.replay.inputs import GridChunk
 from coboguider.state import Level
 
@@ -70,6 +71,9 @@ class BlockGeometry:
         approach: ``V_a`` and the speeds towards each other (ISO inputs) of every pair, m/s.
         direction: unit vector link witness point -> body of every pair, base frame, (T, n_pairs, 3);
             None when not kept (only the per-sample log uses it).
+        top_speeds: the largest speed of any point of any link and of any body part, m/s, (T,)
+            each: the decision screens the pairs with them as the live monitor does
+            (:func:`~coboguider.monitor.decision.screen_pairs`); None: no screen (TCP-only).
     """
 
     t: np.ndarray
@@ -77,6 +81,7 @@ class BlockGeometry:
     distance: np.ndarray
     approach: PairApproach
     direction: np.ndarray | None = None
+    top_speeds: tuple[np.ndarray, np.ndarray] | None = None
 
 
 class MethodGeometry:
@@ -95,7 +100,11 @@ class MethodGeometry:
         geo = self.query.compute_batch(c.q, c.qd, c.centres)
         v_pair = np.repeat(c.v_body, len(self.link_names), axis=1)
         approach = pair_approach(geo, v_pair, self.safety, iso_speeds=True)
-        return BlockGeometry(c.t, c.missing, geo.distance, approach, geo.direction)
+        top_speeds = None
+        if isinstance(self.query, WholeArmQuery):
+            top_speeds = (self.query.link_speed_bound(c.qd).max(axis=1),
+                          np.sqrt((c.v_body * c.v_body).sum(axis=2).max(axis=1)))
+        return BlockGeometry(c.t, c.missing, geo.distance, approach, geo.direction, top_speeds)
 
 
 @dataclass
@@ -140,9 +149,18 @@ class MethodRun:
         self.episodes: list[Episode] = []
         self._open: dict[str, Episode] = {}
 
+    def _decide(self, g: BlockGeometry) -> PairDecision:
+        """The decision over the pairs, screened as the live monitor screens them."""
+        safety = self.config.safety
+        if g.top_speeds is None:
+            return decide(g.distance, g.approach, safety)
+        screen = screen_pairs(g.distance, *g.top_speeds, safety,
+                              exact_ratio_below=ratio_exact_below(self.config.robot.separation_scaling))
+        return decide(g.distance, screen.fill(g.approach), safety, screen=screen)
+
     def process(self, g: BlockGeometry, dt: float) -> AssessedBlock:
         """Assess a block sample by sample (with the reasons), as the live step does."""
-        d = decide(g.distance, g.approach, self.config.safety)
+        d = self._decide(g)
         n_links = len(self.link_names)
         levels_list: list[int] = []
         reasons: list[str] = []
@@ -169,7 +187,7 @@ class MethodRun:
         from :meth:`LevelFilter.update_block`, vectorised over samples. The reasons are those of
         the samples where an episode may start (a level changes, a PSD breach begins), which
         depend on that sample alone."""
-        d = decide(g.distance, g.approach, self.config.safety)
+        d = self._decide(g)
         n_links = len(self.link_names)
 
         def pair_of(i: int) -> tuple[str, str]:

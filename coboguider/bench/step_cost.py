@@ -1,8 +1,10 @@
 """``coboguider bench``: the monitor's cost per step, with the baselines measured in the same run.
 
-All variants run on the same random samples (configurations, joint velocities, hand
-positions and velocities in the UR10's workspace). Prints median and p99 per step in µs and
-the ratios to the baselines: the paper's TCP-only step, the bare ``pin.computeDistances``
+All variants run on the same random samples (configurations, joint velocities, and a worker's
+5 body parts with their velocities in the UR10's workspace; the 1-body steps use the hand).
+Prints median and p99 per step in µs and the ratios to the baselines: the paper's TCP-only
+step, the 1-body step (for the 5-part worker), the same steps reading every pair (no pair
+screen, :func:`~coboguider.monitor.decision.screen_pairs`), the bare ``pin.computeDistances``
 call (the C++ floor) and pybullet's distance-only query (when pybullet is installed).
 """
 
@@ -23,41 +25,51 @@ BENCH_TOOL = ToolShape("cylinder", (0.04, 0.15), (0.0, 0.0, 0.075))
 """A gripper-sized tool, so the whole-arm case monitors 7 links + tool."""
 
 
-def _samples(n: int, n_bodies: int, seed: int):
-    """Random joint states and body parts in the workspace, every body outside every link."""
+PART_NAMES = ("hand", "forearm", "upper_arm", "head", "torso")
+"""The 5 parts of the bench's worker (radii :data:`PART_RADII_M`); the 1-body step uses the hand."""
+
+PART_RADII_M = (0.05, 0.06, 0.07, 0.12, 0.18)
+
+
+def _samples(n: int, seed: int):
+    """Random joint states and a worker (5 parts within 0.3 m of a point of the UR10's
+    workspace), every part outside every link; joint velocities up to 1 rad/s, part velocities up
+    to 0.5 m/s per axis."""
     rng = np.random.default_rng(seed)
-    probe = WholeArmQuery(RobotConfig(tool=BENCH_TOOL), (0.05,) * n_bodies)
-    q, qd, centres = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, n_bodies, 3))
+    probe = WholeArmQuery(RobotConfig(tool=BENCH_TOOL), PART_RADII_M)
+    q, qd, centres = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, len(PART_RADII_M), 3))
     i = 0
     while i < n:
         q[i] = rng.uniform(-np.pi, np.pi, 6)
-        centres[i] = rng.uniform([-1.2, -1.2, -0.2], [1.2, 1.2, 1.4], (n_bodies, 3))
+        centres[i] = rng.uniform([-1.2, -1.2, -0.2], [1.2, 1.2, 1.4]) + rng.uniform(-0.3, 0.3, (len(PART_RADII_M), 3))
         if probe.compute(q[i], np.zeros(6), centres[i]).distance.min() > 0.0:
             i += 1
     qd[:] = rng.uniform(-1.0, 1.0, (n, 6))
-    velocities = rng.uniform(-0.5, 0.5, (n, n_bodies, 3))
+    velocities = rng.uniform(-0.5, 0.5, (n, 1, 3)) + rng.uniform(-0.1, 0.1, (n, len(PART_RADII_M), 3))
     return q, qd, centres, velocities
 
 
 def run_bench(n: int = 5000, seed: int = 0) -> list[Timing]:
     """Time every variant on the same ``n`` random samples (monitor logging muted)."""
     logging.getLogger("coboguider.monitor").setLevel(logging.ERROR)
-    q, qd, centres, velocities = _samples(n, 4, seed)
+    q, qd, centres, velocities = _samples(n, seed)
     robot = [RobotState(0.0, q[i], qd[i]) for i in range(n)]
-    names = ("hand", "forearm", "elbow", "head")
-    bodies = [
-        {b: BodyState(b, 0.0, centres[i, k], velocities[i, k]) for k, b in enumerate(names)} for i in range(n)
-    ]
-    one = CellConfig(robot=RobotConfig(tool=BENCH_TOOL))
-    four = CellConfig(robot=RobotConfig(tool=BENCH_TOOL), bodies=tuple(BodyPart(b, 0.05, k) for k, b in enumerate(names)))
-    tcp, whole, whole4 = Monitor(one.with_robot(tcp_only=True)), Monitor(one), Monitor(four)
+    bodies = [{b: BodyState(b, 0.0, centres[i, k], velocities[i, k]) for k, b in enumerate(PART_NAMES)}
+              for i in range(n)]
+    one = CellConfig(robot=RobotConfig(tool=BENCH_TOOL), bodies=(BodyPart("hand", PART_RADII_M[0], 0),))
+    five = CellConfig(robot=RobotConfig(tool=BENCH_TOOL),
+                      bodies=tuple(BodyPart(b, r, k) for k, (b, r) in enumerate(zip(PART_NAMES, PART_RADII_M))))
+    tcp, whole, whole5 = Monitor(one.with_robot(tcp_only=True)), Monitor(one), Monitor(five)
+    whole_all, whole5_all = Monitor(one, every_pair=True), Monitor(five, every_pair=True)
     geo = whole.query
     assert isinstance(geo, WholeArmQuery)  # narrows the type: ``one`` is not tcp_only
     timings = [
         time_calls("TCP-only step (paper)", lambda i: tcp.step(robot[i], bodies[i], 0.0), n),
         time_calls("whole-arm step, 1 body", lambda i: whole.step(robot[i], bodies[i], 0.0), n),
-        time_calls("whole-arm step, 4 bodies", lambda i: whole4.step(robot[i], bodies[i], 0.0), n),
+        time_calls("whole-arm step, 5 parts", lambda i: whole5.step(robot[i], bodies[i], 0.0), n),
         time_calls("pin.computeDistances only", lambda i: pin.computeDistances(geo.geom_model, geo.geom_data), n),
+        time_calls("1 body, every pair read", lambda i: whole_all.step(robot[i], bodies[i], 0.0), n),
+        time_calls("5 parts, every pair read", lambda i: whole5_all.step(robot[i], bodies[i], 0.0), n),
     ]
     try:
         from coboguider.kinematics.pybullet_reference import PybulletReference
@@ -75,21 +87,24 @@ def run_bench(n: int = 5000, seed: int = 0) -> list[Timing]:
 
 
 def format_report(timings: list[Timing]) -> str:
-    """A table of the timings and the ratios the targets are stated in."""
+    """A table of the timings and the ratios the targets are stated in (medians and p99s of one run)."""
     by = {t.name: t for t in timings}
     lines = [f"{'variant':32s} {'median µs':>10s} {'p99 µs':>10s}"]
     lines += [f"{t.name:32s} {t.median_us:10.2f} {t.p99_us:10.2f}" for t in timings]
     whole, tcp = by["whole-arm step, 1 body"], by["TCP-only step (paper)"]
+
+    def ratio(label: str, a: Timing, b: Timing) -> str:
+        return f"{label:42s} {a.median_us / b.median_us:5.2f}x median, {a.p99_us / b.p99_us:5.2f}x p99"
+
     lines.append("")
-    lines.append(f"whole-arm / TCP-only (median):           {whole.median_us / tcp.median_us:6.2f}x")
-    lines.append(
-        f"whole-arm / bare computeDistances:       {whole.median_us / by['pin.computeDistances only'].median_us:6.2f}x"
-    )
-    lines.append(
-        f"4 bodies / 1 body (target <= 3x):         {by['whole-arm step, 4 bodies'].median_us / whole.median_us:6.2f}x"
-    )
+    lines.append(ratio("whole-arm / TCP-only:", whole, tcp))
+    lines.append(ratio("whole-arm / bare computeDistances:", whole, by["pin.computeDistances only"]))
+    lines.append(ratio("5 parts / 1 body (target <= 2x):", by["whole-arm step, 5 parts"], whole))
+    if "5 parts, every pair read" in by:
+        lines.append(ratio("pair screen / every pair read, 5 parts:", by["whole-arm step, 5 parts"],
+                           by["5 parts, every pair read"]))
+        lines.append(ratio("pair screen / every pair read, 1 body:", whole, by["1 body, every pair read"]))
     if "pybullet getClosestPoints" in by:
-        ratio = whole.median_us / by["pybullet getClosestPoints"].median_us
-        lines.append(f"whole-arm step / pybullet distances only: {ratio:6.2f}x (target <= 0.5x)")
+        lines.append(ratio("whole-arm step / pybullet distances only:", whole, by["pybullet getClosestPoints"]))
     lines.append(f"whole-arm step targets: median <= 25 µs ({whole.median_us:.1f}), p99 <= 80 µs ({whole.p99_us:.1f})")
     return "\n".join(lines)

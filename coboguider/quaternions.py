@@ -6,10 +6,13 @@ vector given in the tracker frame into that frame.
 
 These are written out in numpy rather than through ``scipy.spatial.transform.Rotation``: on the
 live path (one orientation per mocap datagram, one cue per step) scipy costs ~100 us per call
-against ~10 us here (this VM); tests/test_quaternions.py checks both against scipy.
+against ~10 us here (this VM; the rotation vector between two orientations: 68 us with
+``Rotation``, 9 us here); tests/test_quaternions.py checks every function against scipy.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import numpy.typing as npt
@@ -52,3 +55,40 @@ def rotate_vector(q_xyzw: npt.ArrayLike, v: npt.ArrayLike) -> np.ndarray:
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
     ])
     return rotation @ np.asarray(v, dtype=float)
+
+
+def rotation_vector_between(q_from: npt.ArrayLike, q_to: npt.ArrayLike) -> np.ndarray:
+    """The rotation vector of the turn from orientation ``q_from`` to ``q_to``, taken the short way.
+
+    That is ``log(q_to * q_from^-1)``: axis times angle, rad, the angle in [0, pi], the axis in the
+    frame both orientations are given in (so ``R_to = exp([r]x) R_from``). ``q`` and ``-q`` are the
+    same orientation and give the same result.
+
+    Args:
+        q_from: unit quaternion (x, y, z, w), shape (4,).
+        q_to: unit quaternion (x, y, z, w), shape (4,).
+
+    Returns:
+        The rotation vector, rad, shape (3,).
+    """
+    bx, by, bz, bw = np.asarray(q_from, dtype=float)
+    x, y, z, w = quaternion_multiply(q_to, (-bx, -by, -bz, bw))
+    if w < 0.0:  # the other of the two quaternions of this turn: the short way round
+        x, y, z, w = -x, -y, -z, -w
+    s = math.sqrt(x * x + y * y + z * z)
+    scale = 2.0 * math.atan2(s, w) / s if s > 1e-12 else 2.0 / w  # angle / sin(angle / 2), -> 2 at 0
+    return np.array([scale * x, scale * y, scale * z])
+
+
+def quaternion_from_rotation_vector(rotation_vector: npt.ArrayLike) -> np.ndarray:
+    """The unit quaternion (x, y, z, w) of a rotation vector (axis times angle, rad): ``exp``.
+
+    Args:
+        rotation_vector: axis times angle, rad, shape (3,) (any angle; w < 0 beyond pi).
+
+    Returns:
+        The quaternion, shape (4,).
+    """
+    r = np.asarray(rotation_vector, dtype=float)
+    half = 0.5 * float(np.linalg.norm(r))
+    return np.append(r * 0.5 * np.sinc(half / math.pi), math.cos(half))  # sinc(x) = sin(pi x) / (pi x)

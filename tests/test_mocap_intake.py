@@ -1,5 +1,5 @@
 """Mocap intake, the receiver's per-datagram step (MocapReceiver.handle): streams, freshness,
-conflicts, allow-list, configuration, consumers (coboguider.io.mocap.intake)."""
+conflicts, allow-list, configuration, consumers, angular velocity (coboguider.io.mocap.intake)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from coboguider.config import ConfigError
-from coboguider.io.mocap import MocapReceiver, Reason, ReceivedSample, encode_datagram
+from coboguider.io.mocap import MocapReceiver, Reason, ReceivedSample, Rejection, Transform, encode_datagram
 from coboguider.io.mocap.keys import write_key_file
 from mocap_samples import KEY, KEY2, KEYS, ROTATION, sample
 
@@ -213,3 +213,56 @@ def test_queue_overflow_and_callback_see_everything():
         assert [r.samples.get_nowait().sample.sequence for _ in range(10)] == list(range(10))
     finally:
         r.stop()
+
+
+AXIS = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+Q0 = Rotation.from_euler("zyx", [0.3, -1.0, 2.0])
+
+
+def turned(seq: int, t_ns: int, omega_rad_s: np.ndarray, sign: float = 1.0, v=(0.1, 0.0, 0.0)) -> bytes:
+    """A signed datagram of a tracker turning at ``omega_rad_s`` (mocap frame) from Q0 at t_ns = 0."""
+    q = (Rotation.from_rotvec(omega_rad_s * t_ns * 1e-9) * Q0).as_quat() * sign
+    return encode_datagram(sample(seq=seq, t_ns=t_ns, q=q, v=v), key=KEY)
+
+
+def test_angular_velocity_is_in_the_base_frame_and_starts_afresh_with_the_velocity():
+    rot = Rotation.from_euler("zyx", [0.7, -0.2, 1.1])
+    omega = 5.0 * AXIS
+    r = MocapReceiver(bind=("127.0.0.1", 0), keys=KEYS, transform=Transform(rot.as_matrix(), np.array([0.5, 0.0, 0.8])))
+    try:
+        first = r.handle(turned(1, 500_000, omega), SRC, 0.0)
+        assert first.state.angular_velocity is None and r.latest()["hand"].angular_velocity is None  # velocity sent
+        got = [r.handle(turned(i, i * 500_000, omega, (-1.0) ** i), SRC, i * 5e-4).state for i in range(2, 60)]
+        for s in got:  # q and -q alike; exact: the timestamps are whole 0.5 ms
+            np.testing.assert_allclose(s.angular_velocity, rot.apply(omega), rtol=0, atol=1e-9)
+        assert np.linalg.norm(rot.apply(omega) - omega) > 1.0  # the frame matters
+        late = r.handle(turned(60, 60 * 500_000 + 25_000_000, omega), SRC, 0.06)  # 25 ms gap > 20 ms window
+        assert late.state.angular_velocity is None and late.velocity_source == "sent"
+        assert r.handle(turned(61, 61 * 500_000 + 25_000_000, omega), SRC, 0.061).state.angular_velocity is not None
+        restarted = r.handle(turned(0, 62 * 500_000 + 25_000_000, omega), SRC, 0.062)  # bridge restart
+        assert r.counters()["restarts"] == 1 and restarted.state.angular_velocity is None
+        estimated = r.handle(turned(1, 63 * 500_000 + 25_000_000, omega, v=None), SRC, 0.063)
+        np.testing.assert_allclose(estimated.state.angular_velocity, rot.apply(omega), rtol=0, atol=1e-9)
+    finally:
+        r.stop()
+
+
+@pytest.mark.parametrize("fmt", ["binary", "json"])
+def test_a_bad_orientation_is_dropped_and_the_estimate_goes_on(srx, fmt):
+    """Not finite or not unit: the datagram is dropped (counted, never a body state); the
+    stream's next good sample is estimated from the good ones around it."""
+    omega = 2.0 * AXIS
+    bad = [(np.nan, 0.0, 0.0, 1.0), (0.0, np.inf, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.1, 1.0)]
+    states = []
+    for i in range(1, 40):
+        if i % 8 == 0:
+            data = encode_datagram(sample(seq=i, t_ns=i * 500_000, q=bad[i // 8 - 1]), fmt, KEY)
+            assert isinstance(srx.handle(data, SRC, i * 5e-4), Rejection)
+        else:
+            states.append(srx.handle(turned(i, i * 500_000, omega), SRC, i * 5e-4).state)
+    c = srx.counters()
+    assert (c["accepted"], c["not_finite"] + c["non_unit_quaternion"] + c["bad_json"]) == (35, 4)
+    assert c["non_unit_quaternion"] == 2
+    assert states[0].angular_velocity is None
+    for s in states[1:]:
+        np.testing.assert_allclose(s.angular_velocity, omega, rtol=0, atol=1e-9)

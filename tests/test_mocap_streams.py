@@ -29,3 +29,14 @@ def test_a_new_stream_has_accepted_nothing_and_no_velocity_yet():
     assert (stream.sequence, stream.sender_time_ns, stream.last_accept_s) == (0, 0, -math.inf)
     assert stream.estimator.window_s == 0.02
     assert stream.estimator.update(0.0, [0.0, 0.0, 0.0]) is None
+
+
+def test_a_stream_restarts_both_velocity_estimates_together():
+    stream = StreamState(0.02)
+    assert stream.angular_estimator.window_s == 0.02
+    q = [0.0, 0.0, 0.0, 1.0]
+    assert stream.estimator.update(0.0, [0.0, 0.0, 0.0]) is None and stream.angular_estimator.update(0.0, q) is None
+    assert stream.estimator.update(1e-3, [1e-3, 0.0, 0.0]) is not None
+    assert stream.angular_estimator.update(1e-3, q) is not None
+    stream.reset_estimators()
+    assert stream.estimator.update(2e-3, [2e-3, 0.0, 0.0]) is None and stream.angular_estimator.update(2e-3, q) is None

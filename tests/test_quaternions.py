@@ -8,7 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from coboguider.quaternions import quaternion_multiply, rotate_vector
+from coboguider.quaternions import (
+    quaternion_from_rotation_vector,
+    quaternion_multiply,
+    rotate_vector,
+    rotation_vector_between,
+)
 
 unit_quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
     lambda q: np.linalg.norm(q) > 0.1).map(lambda q: np.asarray(q) / np.linalg.norm(q))
@@ -36,3 +41,44 @@ def test_identity_and_a_quarter_turn():
     np.testing.assert_array_equal(rotate_vector(identity, [1.0, 2.0, 3.0]), [1.0, 2.0, 3.0])
     np.testing.assert_allclose(rotate_vector(q, [1.0, 0.0, 0.0]), [0.0, 1.0, 0.0], atol=1e-15)
     np.testing.assert_allclose(quaternion_multiply(q, q), [0.0, 0.0, 1.0, 0.0], atol=1e-15)  # half turn
+
+
+@settings(max_examples=300, deadline=None)
+@given(unit_quaternions, unit_quaternions)
+def test_rotation_vector_between_is_scipys_short_way_and_blind_to_the_sign(a, b):
+    expected = (Rotation.from_quat(b) * Rotation.from_quat(a).inv()).as_rotvec()  # angle in [0, pi]
+    got = rotation_vector_between(a, b)
+    assert np.linalg.norm(got) <= np.pi + 1e-12
+    if np.linalg.norm(expected) < np.pi - 1e-6:  # at pi exactly, +axis and -axis are the same turn
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+    assert (Rotation.from_rotvec(got) * Rotation.from_quat(a) * Rotation.from_quat(b).inv()).magnitude() < 1e-9
+    for sa, sb in ((-1, 1), (1, -1), (-1, -1)):  # q and -q: one orientation
+        np.testing.assert_allclose(rotation_vector_between(sa * a, sb * b), got, rtol=0, atol=1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-20, 20), min_size=3, max_size=3).map(np.asarray))
+def test_quaternion_from_rotation_vector_is_scipys(r):
+    got = quaternion_from_rotation_vector(r)
+    assert np.linalg.norm(got) == pytest.approx(1.0, abs=1e-12)
+    assert (Rotation.from_quat(got).inv() * Rotation.from_rotvec(r)).magnitude() < 1e-9
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1.8, 1.8), min_size=3, max_size=3).map(np.asarray).filter(
+    lambda r: np.linalg.norm(r) < np.pi - 1e-6), unit_quaternions)
+def test_the_short_way_undoes_a_turn_of_less_than_a_half(r, q0):
+    turned = quaternion_multiply(quaternion_from_rotation_vector(r), q0)  # r applied in q0's frame
+    np.testing.assert_allclose(rotation_vector_between(q0, turned), r, rtol=0, atol=1e-9)
+
+
+def test_tiny_and_half_turns():
+    identity = np.array([0.0, 0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(rotation_vector_between(identity, identity), [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(quaternion_from_rotation_vector([0.0, 0.0, 0.0]), identity)
+    tiny = quaternion_from_rotation_vector([1e-14, -2e-14, 3e-14])
+    np.testing.assert_allclose(rotation_vector_between(identity, tiny), [1e-14, -2e-14, 3e-14], rtol=1e-9, atol=0)
+    half = quaternion_from_rotation_vector([0.0, np.pi, 0.0])
+    np.testing.assert_allclose(np.abs(rotation_vector_between(identity, half)), [0.0, np.pi, 0.0], atol=1e-12)
+    almost = quaternion_from_rotation_vector([0.0, 0.0, np.pi + 0.1])  # the short way is pi - 0.1 back
+    np.testing.assert_allclose(rotation_vector_between(identity, almost), [0.0, 0.0, 0.1 - np.pi], atol=1e-12)

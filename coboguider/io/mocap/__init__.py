@@ -9,7 +9,8 @@ implementation, one idea per module, each usable alone:
 - :mod:`~coboguider.io.mocap.keys`: the key file and the HMAC-SHA256 tag of signed datagrams;
 - :mod:`~coboguider.io.mocap.transform`: :class:`Transform`, the rigid mocap -> robot base transform;
 - :mod:`~coboguider.io.mocap.velocity`: :class:`VelocityEstimator`, the least-squares velocity
-  filter used when the sender sends no velocity;
+  filter used when the sender sends no velocity, and :class:`AngularVelocityEstimator`, the same
+  filter on the unwrapped orientation (the angular velocity, never sent);
 - :mod:`~coboguider.io.mocap.intake`: :class:`MocapIntake`, every datagram's way from bytes to an
   accepted :class:`~coboguider.state.BodyState` (robot base frame): allow-list, freshness per
   stream (:mod:`~coboguider.io.mocap.streams`), one feed per body part, velocity, consumers,
@@ -18,7 +19,7 @@ implementation, one idea per module, each usable alone:
   (its own thread, or the caller), arrival times from the kernel
   (:mod:`~coboguider.io.mocap.kernel_socket`).
 
-Units: metres, seconds, m/s; quaternions are unit, Hamilton, ordered (x, y, z, w).
+Units: metres, seconds, m/s, rad/s; quaternions are unit, Hamilton, ordered (x, y, z, w).
 """
 
 from __future__ import annotations
@@ -46,11 +47,12 @@ from coboguider.io.mocap.wire import (
     validate_fields,
 )
 from coboguider.io.mocap.transform import Transform
-from coboguider.io.mocap.velocity import VelocityEstimator
+from coboguider.io.mocap.velocity import AngularVelocityEstimator, VelocityEstimator
 from coboguider.io.mocap.intake import MocapIntake, ReceivedSample
 from coboguider.io.mocap.receiver import MAX_PENDING, MocapReceiver
 
 __all__ = [
+    "AngularVelocityEstimator",
     "BINARY_SIZE",
     "BINARY_SIZE_WITH_VELOCITY",
     "DEFAULT_BODY_NAMES",

@@ -3,10 +3,10 @@
 :class:`MocapIntake` enforces the source allow-list, parses and authenticates
 (:func:`~coboguider.io.mocap.wire.parse_datagram`), checks per-stream freshness (no replays) and
 one feed per body part, moves the sample to the robot base frame, estimates the velocity when
-none was sent, and hands out :class:`ReceivedSample` both newest-wins (:meth:`MocapIntake.latest`)
+none was sent and the angular velocity from the orientations, and hands out :class:`ReceivedSample` both newest-wins (:meth:`MocapIntake.latest`)
 and every accepted sample in order (:attr:`MocapIntake.samples`, ``on_sample``).
 
-Units: metres, seconds, m/s; quaternions are unit, Hamilton, ordered (x, y, z, w).
+Units: metres, seconds, m/s, rad/s; quaternions are unit, Hamilton, ordered (x, y, z, w).
 """
 
 from __future__ import annotations
@@ -69,7 +69,10 @@ class MocapIntake:
 
     Every datagram goes through: source allow-list -> :func:`parse_datagram` (tag checked with
     ``keys``) -> freshness of its stream -> transform to the base frame -> velocity (sent, else
-    :class:`~coboguider.io.mocap.velocity.VelocityEstimator`) -> conflict check -> consumers. Each drop is counted by reason.
+    :class:`~coboguider.io.mocap.velocity.VelocityEstimator`) and angular velocity (from the
+    base-frame orientations, :class:`~coboguider.io.mocap.velocity.AngularVelocityEstimator`, the
+    same window; None until two samples are in it) -> conflict check -> consumers. Each drop is
+    counted by reason.
 
     Signed datagrams: a stream is what the key vouches for, (key id, body id), wherever the
     datagrams come from. A datagram is fresh only if its signed sender time ``t_ns`` is later
@@ -77,7 +80,7 @@ class MocapIntake:
     one is ``duplicate``, any other not newer one ``replayed`` (a capture played back from any
     address or port, or a datagram the network delayed past a newer one). There is no
     silence after which older times are taken again. A sequence number that goes back while
-    ``t_ns`` goes on is a bridge restart (counted in ``restarts``, the velocity estimate starts
+    ``t_ns`` goes on is a bridge restart (counted in ``restarts``, the velocity estimates start
     afresh), accepted at once.
 
     Unsigned datagrams (``allow_unsigned``), one stream per (source address and port, body): a
@@ -100,7 +103,7 @@ class MocapIntake:
         body_names: body-part id -> name; datagrams with other ids are rejected.
         transform: mocap frame -> robot base frame.
         limits: plausibility limits passed to :func:`parse_datagram`.
-        velocity_window_s: window of the velocity estimator, s.
+        velocity_window_s: window of the velocity estimators (linear and angular), s.
         restart_silence_s: silence after which an older sequence number of an unsigned stream
             means a restart, s.
         keys: the keys signed datagrams are checked with (see :mod:`coboguider.io.mocap.keys`).
@@ -231,9 +234,11 @@ class MocapIntake:
         else:
             v = stream.estimator.update(parsed.sender_time_s, position)
             velocity, how = (np.zeros(3), "none") if v is None else (v, "estimated")
+        orientation = self.transform.orientation(parsed.orientation_xyzw)
+        angular_velocity = stream.angular_estimator.update(parsed.sender_time_s, orientation)
         conflict = self._conflict(parsed, source, now_s)
-        state = BodyState(parsed.body_name, now_s, position, velocity,
-                          self.transform.orientation(parsed.orientation_xyzw), parsed.optical, conflict)
+        state = BodyState(parsed.body_name, now_s, position, velocity, orientation, parsed.optical, conflict,
+                          angular_velocity)
         received = ReceivedSample(state, parsed, (source[0], source[1]), how)
         with self._lock:
             self._counters["accepted"] += 1
@@ -257,12 +262,12 @@ class MocapIntake:
             self._log.warning("restarts", now_s, "mocap bridge restarted (key %d body %s, from %s:%d): seq %d after "
                               "%d, its clock went on by %.3f s", s.key_id, s.body_name, source[0], source[1],
                               s.sequence, stream.sequence, (s.sender_time_ns - stream.sender_time_ns) * 1e-9)
-            stream.estimator.reset()
+            stream.reset_estimators()
             self.count("restarts")
         elif diff > 1:
             self.count("lost", diff - 1)
         if (s.sender_time_ns - stream.sender_time_ns) * 1e-9 > self.velocity_window_s:
-            stream.estimator.reset()
+            stream.reset_estimators()
         return None
 
     def _conflict(self, s: MocapSample, source: tuple[str, int], now_s: float) -> str:
@@ -283,7 +288,7 @@ class MocapIntake:
             logger.warning("mocap sender %s:%d body %s restarted: seq %d after %d, %.3f s silent",
                            source[0], source[1], s.body_name, s.sequence, stream.sequence,
                            now_s - stream.last_accept_s)
-            stream.estimator.reset()
+            stream.reset_estimators()
             self.count("restarts")
             return None
         if s.sender_time_ns <= stream.sender_time_ns:
@@ -295,13 +300,13 @@ class MocapIntake:
             logger.warning("mocap sender %s:%d body %s: clock went back %.3f s and nothing accepted for %.3f s: "
                            "taken as a restart", source[0], source[1], s.body_name,
                            (stream.sender_time_ns - s.sender_time_ns) * 1e-9, now_s - stream.last_accept_s)
-            stream.estimator.reset()
+            stream.reset_estimators()
             self.count("restarts")
             return None
         if diff > 1:
             self.count("lost", diff - 1)
         if (s.sender_time_ns - stream.sender_time_ns) * 1e-9 > self.velocity_window_s:
-            stream.estimator.reset()
+            stream.reset_estimators()
         return None
 
     def _deliver(self, received: ReceivedSample, now_s: float) -> None:

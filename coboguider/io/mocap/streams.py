@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from coboguider.io.mocap.velocity import VelocityEstimator
+from coboguider.io.mocap.velocity import AngularVelocityEstimator, VelocityEstimator
 
 Feed = tuple["int | None", str, int]
 """Where accepted samples come from: (key id, None when unsigned; source host; source port)."""
@@ -22,11 +22,12 @@ class StreamState:
     """Sequence and velocity state of one stream.
 
     Attributes:
-        velocity_window_s: window of the stream's velocity estimator, s.
+        velocity_window_s: window of the stream's velocity estimators (linear and angular), s.
         sequence: sequence number of the last accepted sample.
         sender_time_ns: sender time of the last accepted sample, ns.
         last_accept_s: local receive time of the last accepted sample, s (-inf: none yet).
         estimator: the stream's velocity filter (for samples sent without velocity).
+        angular_estimator: the stream's angular velocity filter (every sample: none is sent).
     """
 
     velocity_window_s: float
@@ -34,9 +35,16 @@ class StreamState:
     sender_time_ns: int = 0
     last_accept_s: float = -math.inf
     estimator: VelocityEstimator = field(init=False)
+    angular_estimator: AngularVelocityEstimator = field(init=False)
 
     def __post_init__(self) -> None:
         self.estimator = VelocityEstimator(self.velocity_window_s)
+        self.angular_estimator = AngularVelocityEstimator(self.velocity_window_s)
+
+    def reset_estimators(self) -> None:
+        """Start both velocity estimates afresh (a sender restart, a gap longer than the window)."""
+        self.estimator.reset()
+        self.angular_estimator.reset()
 
 
 def feed_name(feed: Feed) -> str:

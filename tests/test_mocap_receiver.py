@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from coboguider.emulators.mocap_sender import CsvTrace, Faults, MocapSender, line
+from coboguider.emulators.mocap_sender import CsvTrace, Faults, MocapSender, line, spinning
 from coboguider.io.mocap import (
     BINARY_SIZE_WITH_VELOCITY,
     MAX_PENDING,
@@ -198,6 +198,57 @@ def test_estimated_velocity_matches_constant_velocity(fmt):
         np.testing.assert_allclose(g.state.position, rot.apply(g.sample.position_m) + [1.0, 0.0, 0.5], atol=1e-12)
 
 
+AXIS = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])  # tilted: no frame axis
+
+
+def windows(got: list[ReceivedSample], window_s: float = 0.02) -> list[np.ndarray]:
+    """For each sample, the sender-time gaps between the consecutive samples of its estimator
+    window (s): those the fit unwraps the orientation over."""
+    t = np.array([g.sample.sender_time_ns for g in got]) * 1e-9
+    return [np.diff(t[(t >= t[i] - window_s) & (t <= t[i])]) for i in range(len(t))]
+
+
+@pytest.mark.parametrize("rate_rad_s", [0.5, 6.0, 40.0, 300.0])
+def test_angular_velocity_of_a_turning_tracker_over_udp(rate_rad_s):
+    """A tracker turning at a constant rate about a tilted axis, from the sender thread at 2 kHz,
+    quaternion signs flipping ~every other sample, through a rotated mocap frame: the estimate is
+    the turn in the base frame. 300 rad/s turns 6 rad per 20 ms window (> pi).
+
+    The sender computes each orientation at its own timestamp (integer ns), so the path is exactly
+    linear in time; the fit sees those times rounded to u = ulp(t) (7e-12 s at 12 h of uptime) and
+    the orientations to ~1e-15 rad. The slope's error, sum tau_i e_i / sum tau_i^2 for errors
+    |e_i| <= 2 (u |omega| + 1e-15) over times at least d apart, is at most 4 (u |omega| + 1e-15) / d
+    (two samples d apart are the worst case). Unwrapping holds while consecutive samples in the
+    window are less than pi / |omega| apart (always below 157 rad/s, the stream restarting after
+    20 ms gaps); a window with a longer gap, possible only at 300 rad/s after a 10.5-20 ms stall of
+    the sender on a busy machine, is left out and counted."""
+    omega = rate_rad_s * AXIS
+    rot = Rotation.from_euler("zyx", [0.7, -0.2, 1.1])
+    turning = spinning(omega, Rotation.from_euler("x", 0.4).as_quat())
+    flipping = lambda t_s: turning(t_s) * (-1.0 if math.sin(1e4 * t_s) > 0 else 1.0)  # noqa: E731
+    s, got, _ = run_stream(line((0.2, 0.0, 0.3), (0.0, 0.0, 0.0)), rate_hz=2000, duration_s=0.3,
+                           orientation_xyzw=flipping, receiver=dict(transform=Transform(rot.as_matrix(), np.zeros(3))))
+    quats = np.array([g.sample.orientation_xyzw for g in got])
+    flips = np.count_nonzero(np.einsum("ij,ij->i", quats[1:], quats[:-1]) < 0)
+    # like the linear velocity: no estimate exactly for the first sample and after each gap > 20 ms
+    assert sum(g.state.angular_velocity is None for g in got) == velocity_restarts(got)
+    u = np.spacing(got[-1].sample.sender_time_ns * 1e-9)
+    checked, aliased, worst = 0, 0, 0.0
+    for g, gaps in zip(got, windows(got)):
+        if g.state.angular_velocity is None:
+            continue
+        if gaps.max() * rate_rad_s >= math.pi:
+            aliased += 1
+            continue
+        error = np.linalg.norm(g.state.angular_velocity - rot.apply(omega))
+        assert error <= 4 * (u * rate_rad_s + 1e-15) / gaps.min()
+        worst, checked = max(worst, error / rate_rad_s), checked + 1
+    print(f"{rate_rad_s} rad/s over UDP: {checked} estimates, largest error {worst:.1e} x rate, {flips} sign "
+          f"flips, {aliased} windows with a gap of more than pi of turn (left out)")
+    assert flips > 50 and checked > 50
+    assert aliased == 0 or rate_rad_s * 0.02 > math.pi
+
+
 def test_stall_and_burst_timing():
     faults = Faults(stall_at_s=0.1, stall_for_s=0.3, burst_at_s=0.5, burst_hold_s=0.1)
     s, got, c = run_stream(line((0.2, 0.0, 0.0), (0.0, 0.0, 0.1)), rate_hz=1000, duration_s=0.7, faults=faults)
@@ -240,14 +291,19 @@ def test_receiver_survives_garbage_over_udp():
             sock.sendto(b"CGMC" + rng.bytes(100), r.address)
             sock.sendto(b"{" + rng.bytes(50), r.address)
             sock.sendto(b"x" * 60000, r.address)
+            for i, q in enumerate([(math.nan, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.5, 0.0, 1.0)]):
+                sock.sendto(encode_datagram(sample(seq=2 + i, t_ns=2_000_000 + i, q=q), key=KEY), r.address)
             sock.sendto(encode_datagram(sample(seq=1), key=KEY), r.address)
-            settle(r, 304)
+            settle(r, 307)
         finally:
             sock.close()
         c = r.counters()
         assert r._thread.is_alive()
+        hand = r.latest()["hand"]
     assert c["accepted"] == 1 and c["internal_error"] == 0
-    assert sum(c[k.value] for k in Reason) == 303
+    assert (c["not_finite"], c["non_unit_quaternion"]) == (1, 2)  # bad orientations: dropped, never a state
+    assert sum(c[k.value] for k in Reason) == 306
+    assert hand.angular_velocity is None and np.all(np.isfinite(hand.orientation))  # one sample: no turn yet
 
 
 def test_arrival_is_the_kernels_receive_time_not_the_read_time():

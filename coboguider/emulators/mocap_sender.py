@@ -9,7 +9,8 @@ Run::
 
     python -m coboguider.emulators.mocap_sender --to 127.0.0.1:50555 --key-file K [--rate 2000] [--csv F]
 
-Positions are in the mocap frame, m; velocities m/s; the timestamp is this process's
+Positions are in the mocap frame, m; velocities m/s; orientations unit quaternions (x, y, z, w),
+constant or turning (:func:`spinning`, rad/s); the timestamp is this process's
 ``time.monotonic_ns()`` when the sample is taken.
 """
 
@@ -33,11 +34,15 @@ from coboguider.config import ConfigError
 from coboguider.errors import UsageError
 from coboguider.io.mocap import MocapSample, encode_datagram
 from coboguider.io.mocap.keys import SigningKey, load_key_file
+from coboguider.quaternions import quaternion_from_rotation_vector, quaternion_multiply
 
 logger = logging.getLogger(__name__)
 
 Motion = Callable[[float], "tuple[np.ndarray, np.ndarray | None] | None"]
 """Elapsed time, s -> (position m, velocity m/s or None), mocap frame; None once the motion has ended."""
+
+Orientation = Callable[[float], np.ndarray]
+"""Elapsed time, s -> the tracker's unit quaternion (x, y, z, w), mocap frame."""
 
 
 def circle(center_m: Sequence[float] = (-0.6, 0.0, 0.3), radius_m: float = 0.2, frequency_hz: float = 0.5) -> Motion:
@@ -56,6 +61,13 @@ def line(start_m: Sequence[float], velocity_m_s: Sequence[float]) -> Motion:
     """A hand moving at constant velocity from ``start_m``."""
     p0, v = np.asarray(start_m, dtype=float), np.asarray(velocity_m_s, dtype=float)
     return lambda t_s: (p0 + v * t_s, v.copy())
+
+
+def spinning(angular_velocity_rad_s: Sequence[float], start_xyzw: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> Orientation:
+    """A tracker turning at a constant angular velocity (rad/s, mocap frame) from ``start_xyzw``:
+    ``q(t) = exp(ω t) * q(0)``."""
+    w, q0 = np.asarray(angular_velocity_rad_s, dtype=float), np.asarray(start_xyzw, dtype=float)
+    return lambda t_s: quaternion_multiply(quaternion_from_rotation_vector(w * t_s), q0)
 
 
 def in_mocap_frame(motion: Motion, rotation: npt.ArrayLike, translation_m: npt.ArrayLike, noise_m: float = 0.0,
@@ -161,7 +173,8 @@ class MocapSender:
         seq_start: first sequence number (wraps at 2**32).
         duration_s: stop after this time (None: until the motion ends or :meth:`stop`).
         faults: faults to inject.
-        orientation_xyzw: constant tracker orientation to send.
+        orientation_xyzw: the tracker orientation to send: a constant, or a function of elapsed
+            time (:data:`Orientation`, e.g. :func:`spinning`).
         key: the key to sign with (None: unsigned version 1 datagrams, which a receiver takes
             only with ``allow_unsigned``).
     """
@@ -179,7 +192,7 @@ class MocapSender:
         seq_start: int = 0,
         duration_s: float | None = None,
         faults: Faults = Faults(),
-        orientation_xyzw: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+        orientation_xyzw: Sequence[float] | Orientation = (0.0, 0.0, 0.0, 1.0),
         key: SigningKey | None = None,
     ) -> None:
         if rate_hz <= 0:
@@ -194,7 +207,7 @@ class MocapSender:
         self.sequence = seq_start % 2**32
         self.duration_s = math.inf if duration_s is None else duration_s
         self.faults = faults
-        self.orientation_xyzw = np.asarray(orientation_xyzw, dtype=float)
+        self.orientation = orientation_xyzw if callable(orientation_xyzw) else spinning((0.0, 0.0, 0.0), orientation_xyzw)
         self.key = key
         self.sent = 0
         """Datagrams handed to the socket so far (duplicates included)."""
@@ -282,7 +295,7 @@ class MocapSender:
         if state is None:
             return None
         position, velocity = state
-        sample = MocapSample(self.body_id, "", self.sequence, now_ns, position, self.orientation_xyzw,
+        sample = MocapSample(self.body_id, "", self.sequence, now_ns, position, self.orientation(elapsed_s),
                              velocity if self.send_velocity else None, self.optical)
         self.sequence = (self.sequence + 1) % 2**32
         self.generated += 1
@@ -323,6 +336,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--loop", action="store_true", help="replay the CSV trace forever")
     ap.add_argument("--line", type=float, nargs=6, metavar=("X", "Y", "Z", "VX", "VY", "VZ"),
                     help="constant-velocity motion from (X,Y,Z) m at (VX,VY,VZ) m/s instead of a circle")
+    ap.add_argument("--spin", type=float, nargs=3, metavar=("WX", "WY", "WZ"), default=(0.0, 0.0, 0.0),
+                    help="turn the tracker at this angular velocity, rad/s, mocap frame")
     ap.add_argument("--no-velocity", action="store_true", help="omit the velocity field")
     ap.add_argument("--imu-only", action="store_true", help="send the IMU-only tracking flag")
     ap.add_argument("--seq-start", type=int, default=0, help="first sequence number")
@@ -370,7 +385,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         restart_silence_s=args.restart[1] if args.restart else 1.0,
         duplicate_prob=args.duplicate, reorder_prob=args.reorder, corrupt_prob=args.corrupt, seed=args.seed)
     sender = MocapSender(_address(args.to, 50555), motion, args.rate, args.format, args.body, _address(args.source),
-                         not args.no_velocity, not args.imu_only, args.seq_start, args.duration, faults, key=key)
+                         not args.no_velocity, not args.imu_only, args.seq_start, args.duration, faults,
+                         spinning(args.spin), key)
     try:
         sender.run()
     except KeyboardInterrupt:

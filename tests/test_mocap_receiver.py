@@ -51,6 +51,16 @@ def velocity_restarts(got: list[ReceivedSample], window_s: float = 0.02) -> int:
     return 1 + int(np.count_nonzero(gap_s > window_s))
 
 
+AXIS = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])  # tilted: no frame axis
+
+
+def windows(got: list[ReceivedSample], window_s: float = 0.02) -> list[np.ndarray]:
+    """For each sample, the sender-time gaps between the consecutive samples of its estimator
+    window (s): those the fit unwraps the orientation over."""
+    t = np.array([g.sample.sender_time_ns for g in got]) * 1e-9
+    return [np.diff(t[(t >= t[i] - window_s) & (t <= t[i])]) for i in range(len(t))]
+
+
 def run_stream(motion, receiver: dict | None = None, **sender):
     """Stream ``motion`` from a MocapSender thread (signed with KEY) to a fresh receiver (KEYS)
     until the sender ends; return the sender, every accepted sample in order, and the counters."""
@@ -68,7 +78,7 @@ def test_2khz_stream_from_sender_process(tmp_path):
         proc = subprocess.Popen(
             [sys.executable, "-m", "coboguider.emulators.mocap_sender", "--to", f"{host}:{port}",
              "--rate", "2000", "--duration", "2.0", "--no-velocity", "--key-file", str(tmp_path / "cell.key"),
-             "--key-id", "2"],
+             "--key-id", "2", "--spin", "0.0", "0.0", "3.0"],
             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             out, err = proc.communicate(timeout=20)
@@ -94,6 +104,10 @@ def test_2khz_stream_from_sender_process(tmp_path):
     assert {g.sample.key_id for g in got} == {2}
     # exactly the samples after an estimator restart have no velocity estimate, whatever the load
     assert sum(g.velocity_source != "estimated" for g in got) == velocity_restarts(got)
+    u = np.spacing(got[-1].sample.sender_time_ns * 1e-9)  # the bound: test_angular_velocity_of_a_turning_tracker_over_udp
+    for g, gaps in zip(got, windows(got)):
+        if g.state.angular_velocity is not None:
+            assert np.linalg.norm(g.state.angular_velocity - [0.0, 0.0, 3.0]) <= 4 * (3.0 * u + 1e-15) / gaps.min()
 
 
 def test_spoofed_source_is_dropped():
@@ -196,16 +210,6 @@ def test_estimated_velocity_matches_constant_velocity(fmt):
     for g in got:  # the sent line, and its image in the base frame
         np.testing.assert_allclose(g.sample.position_m - v * (g.sample.sender_time_ns - t0_ns) * 1e-9, p0, atol=1e-12)
         np.testing.assert_allclose(g.state.position, rot.apply(g.sample.position_m) + [1.0, 0.0, 0.5], atol=1e-12)
-
-
-AXIS = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])  # tilted: no frame axis
-
-
-def windows(got: list[ReceivedSample], window_s: float = 0.02) -> list[np.ndarray]:
-    """For each sample, the sender-time gaps between the consecutive samples of its estimator
-    window (s): those the fit unwraps the orientation over."""
-    t = np.array([g.sample.sender_time_ns for g in got]) * 1e-9
-    return [np.diff(t[(t >= t[i] - window_s) & (t <= t[i])]) for i in range(len(t))]
 
 
 @pytest.mark.parametrize("rate_rad_s", [0.5, 6.0, 40.0, 300.0])

@@ -133,7 +133,16 @@ def test_separation_scaling_below_its_floor_is_a_stop_through_the_configured_rea
     sliders, commands = follow([(0.0, CLEAR, 0.5), (0.01, CLEAR, 0.04), (0.02, CLEAR, float("inf"))])
     # 0.5 x 0.04 = 0.02 < 0.05: STOP (safeguard output), released once the separation allows more
     assert commands == [(0.01, "stop", "safeguard_output"), (0.02, "release", "safeguard_output")]
-    assert sliders[1:] == [0.02, 0.03]  # lowered at the STOP; after the release raised at its rate (1.0 / s)
+    assert sliders[1:] == [0.02, 0.51]  # lowered at the STOP; back to its onset value with the release, raised at 1.0 / s
+
+
+def test_separation_scaling_releases_the_slider_a_stop_lowered_and_follows_the_separation_from_there():
+    # STOP from the hand's own speed (ratio 0): slider to 0.01 while the stop holds the robot, never raised
+    sliders, commands = follow([(0.0, CLEAR, 0.8), (0.1, STOP, 0.0), (0.2, STOP, 5.0), (0.3, WARN, float("inf")),
+                                (0.4, WARN, 0.5), (0.5, CLEAR, float("inf"))])
+    assert commands == [(0.1, "stop", "safeguard_output"), (0.3, "release", "safeguard_output")]
+    # 0.8 before the STOP, 0.01 during it; released: from 0.8 at 1.0 / s (0.9), then 0.9 x 0.5 = 0.45, then 0.55
+    assert sliders == [0.8, 0.01, 0.01, 0.9, 0.45, 0.55]
 
 
 def test_without_separation_scaling_the_ratio_changes_nothing():

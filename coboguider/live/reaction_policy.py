@@ -27,6 +27,9 @@ Rules:
   rounded down to a whole percent, never below 0.01 and never above the caps above. It is lowered
   at once and raised by at most ``slider_raise_per_s`` per second, never while STOP. Where it would
   have to go below ``slider_stop_below`` the effective level is STOP (the configured stop reaction).
+  What it was lowered to while a STOP was in force belongs to that STOP (the robot is held by the
+  stop; the lower slider is a second layer should the stop fail) and is released with it: the
+  slider goes back to its value at the STOP onset and follows the separation from there.
 """
 
 from __future__ import annotations
@@ -90,6 +93,7 @@ class StopEpisode:
         sent: reactions sent in this episode, in order (each once).
         confirmed_t: when the robot was seen at rest, or None.
         unconfirmed: the chain is used up without the robot at rest.
+        slider_before: the speed slider at the onset, in [0.01, 1] (restored when the STOP ends).
     """
 
     onset_t: float
@@ -99,6 +103,7 @@ class StopEpisode:
     sent: tuple[str, ...]
     confirmed_t: float | None = None
     unconfirmed: bool = False
+    slider_before: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -169,20 +174,23 @@ def react(state: ReactionState, level: Level, bracelet_ok: bool, at_rest: bool, 
         speed_ratio: the newest assessment's share of its speed the robot may keep
             (:attr:`~coboguider.state.Assessment.speed_ratio`; used with ``separation_scaling``).
     """
-    target = separation_slider(state.slider, speed_ratio) if s.separation_scaling else 1.0
+    # the slider the robot runs at once no STOP holds it: a STOP's own lowering ends with it
+    running = state.slider if state.stop is None else max(state.slider, state.stop.slider_before)
+    target = separation_slider(running, speed_ratio) if s.separation_scaling else 1.0
     level = effective_level(level, bracelet_ok, s, target)
     commands: list[Command] = []
-    stop = state.stop
+    stop, follow_from = state.stop, state
     if level == Level.STOP:
-        stop = _keep_stopping(stop, at_rest, failed, now, s, commands)
+        stop = _keep_stopping(stop, at_rest, failed, now, s, commands, state.slider)
     elif stop is not None:
         commands += [Command("release", mode, note="level left STOP") for mode in reversed(stop.sent)
                      if mode == "safeguard_output" or (s.auto_resume and mode in ("pause", "protective_stop"))]
+        follow_from = dataclasses.replace(state, slider=running)
         stop = None
     clear_since = (state.clear_since_t if state.clear_since_t is not None else now) if level == Level.CLEAR else None
     cap = _cap(level, bracelet_ok, stop, s)
     if s.separation_scaling:
-        slider = _follow_separation(state, min(cap, target), level, now, s)
+        slider = _follow_separation(follow_from, min(cap, target), level, now, s)
     elif clear_since is not None and now - clear_since >= s.slider_release_s:
         slider = cap
     else:
@@ -196,11 +204,11 @@ def react(state: ReactionState, level: Level, bracelet_ok: bool, at_rest: bool, 
 
 
 def _keep_stopping(stop: StopEpisode | None, at_rest: bool, failed: bool, now: float, s: ReactionSettings,
-                   commands: list[Command]) -> StopEpisode:
+                   commands: list[Command], slider: float) -> StopEpisode:
     if stop is None:
         mode = s.chain[0]
         commands.append(Command("stop", mode, note="STOP onset"))
-        return StopEpisode(now, 0, 1, now, (mode,))
+        return StopEpisode(now, 0, 1, now, (mode,), slider_before=slider)
     if stop.confirmed_t is not None or stop.unconfirmed:
         return stop
     if at_rest:

@@ -9,14 +9,18 @@ case a TCP-only monitor misses. The hand reacts to a stimulus (haptic, visual or
 a reaction delay drawn from the paper's measured distribution (sec. IV).
 
 :func:`simulate` closes the loop at the robot rate: the :class:`~coboguider.monitor.Monitor`
-assesses robot and hand, a warning onset stimulates the hand, a STOP freezes the robot
-program. It writes a recording (``robot.csv`` in the ur_rtde recorder layout, ``bodies.csv``,
-``truth.json`` with the injected events and the reaction delays drawn) that replays like a
-real one. Everything is deterministic given the seed: the same seed gives byte-identical files.
+assesses robot and hand, a warning onset stimulates the hand, and the robot reacts as the live
+cell's reaction policy says, played as a UR plays its program (a STOP brakes it to rest within
+its stopping time ``T_s``; the slider and the restart ramp). It writes a recording
+(``robot.csv`` in the ur_rtde recorder layout, ``bodies.csv``, ``truth.json`` with the injected
+events and the reaction delays drawn) that replays like a real one. Everything is
+deterministic given the seed: the same seed gives byte-identical files.
 
 Modules: :mod:`~coboguider.sim.quintic` (minimum-jerk segments), :mod:`~coboguider.sim.program`
 (the robot's cycle, the shelf geometry), :mod:`~coboguider.sim.feedback` (reaction models),
-:mod:`~coboguider.sim.hand` (the worker's hand), :mod:`~coboguider.sim.simulate` (the closed loop).
+:mod:`~coboguider.sim.hand` (the worker's hand), :mod:`~coboguider.sim.playback` (how the UR
+plays the program: speed scaling, braking, ramps), :mod:`~coboguider.sim.simulate` (the closed
+loop), :mod:`~coboguider.sim.shift` (the three-mode shift comparison).
 Run::
 
     python -m coboguider.sim --out DIR [--duration 20] [--seed 0] [--feedback haptic]

@@ -5,7 +5,7 @@ from coboguider.bench.step_cost import format_report, run_bench
 from coboguider.bench.timing import Timing
 
 VARIANTS = ["TCP-only step (paper)", "whole-arm step, 1 body", "whole-arm step, 5 parts", "pin.computeDistances only",
-            "1 body, every pair read", "5 parts, every pair read"]
+            "1 body, pair screen", "5 parts, pair screen"]
 
 
 def test_each_variant_is_timed():
@@ -16,7 +16,7 @@ def test_each_variant_is_timed():
 
 def test_report_states_the_ratios_of_its_timings():
     timings = [Timing(VARIANTS[0], 5.0, 9.0), Timing(VARIANTS[1], 20.0, 60.0), Timing(VARIANTS[2], 50.0, 90.0),
-               Timing(VARIANTS[3], 8.0, 10.0), Timing(VARIANTS[4], 25.0, 50.0), Timing(VARIANTS[5], 40.0, 100.0)]
+               Timing(VARIANTS[3], 8.0, 10.0), Timing(VARIANTS[4], 16.0, 72.0), Timing(VARIANTS[5], 62.5, 81.0)]
     report = format_report(timings).splitlines()
     assert report[1].split() == ["TCP-only", "step", "(paper)", "5.00", "9.00"]
     assert any(line.startswith("whole-arm / TCP-only:") and line.endswith(" 4.00x median,  6.67x p99")

@@ -134,7 +134,8 @@ def test_the_live_monitor_screened_and_in_full_agree_wherever_a_pair_decides(cap
     caplog.set_level(logging.ERROR)
     names = ("hand", "forearm", "upper_arm", "head", "torso")
     config = CellConfig(robot=ROBOT, bodies=tuple(BodyPart(n, r, k) for k, (n, r) in enumerate(zip(names, RADII))))
-    screened, full = Monitor(config, announce=False), Monitor(config, announce=False, every_pair=True)
+    screening = dataclasses.replace(config, safety=dataclasses.replace(config.safety, screen_pairs=True))
+    screened, full = Monitor(screening, announce=False), Monitor(config, announce=False)
     q, qd, centres, velocities = worker_samples(3000, np.random.default_rng(5))
     h, decided = config.safety.hysteresis_m, 0
     for i in range(len(q)):
@@ -151,3 +152,44 @@ def test_the_live_monitor_screened_and_in_full_agree_wherever_a_pair_decides(cap
                (b.body, b.link, b.distance, b.d_ps, b.d_ha, b.v_approach, b.intensity)
         assert np.array_equal(a.direction, b.direction)
     assert decided > 300, decided
+
+
+def test_replay_screens_the_pairs_as_the_live_monitor_does(tmp_path):
+    """A hand walking in from 2 m to the swinging arm and back: replay with the screen gives the
+    screened live monitor's level, deciding pair and d_ha at every sample, and replay without it
+    the same levels."""
+    import csv
+
+    from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+    from coboguider.replay import replay
+
+    rate_hz, q0 = 250.0, np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+    t = np.arange(int(3.0 * rate_hz)) / rate_hz
+    swing, w = np.array([0.0, 0.5, -0.4, 0.0, 0.0, 0.0]), 2 * np.pi * 0.5
+    q, qd = q0 + np.outer(np.sin(w * t), swing), np.outer(w * np.cos(w * t), swing)
+    reach = 2.0 - 1.5 * np.sin(np.pi * t / t[-1])  # m from the base, in and out again
+    direction = np.array([-0.8, -0.3, 0.0]) / np.linalg.norm([-0.8, -0.3, 0.0])
+    hand = direction * reach[:, None] + (0.0, 0.0, 1.0)
+    hand_v = np.gradient(hand, t, axis=0)
+    with RobotTraceWriter(tmp_path / "robot.csv") as writer:
+        for i in range(len(t)):
+            writer.write(t[i], q[i], qd[i])
+    with BodyTraceWriter(tmp_path / "bodies.csv") as writer:
+        for i in range(len(t)):
+            writer.write("hand", t[i], hand[i], hand_v[i])
+    plain = CellConfig(robot=ROBOT)
+    config = dataclasses.replace(plain, safety=dataclasses.replace(plain.safety, screen_pairs=True))
+    rows = {}
+    for name, cfg in (("screened", config), ("plain", plain)):
+        replay(tmp_path / "robot.csv", tmp_path / "bodies.csv", cfg, tmp_path / name)
+        with open(tmp_path / name / "assessment.csv") as f:
+            rows[name] = list(csv.DictReader(f))
+    assert [r["level"] for r in rows["screened"]] == [r["level"] for r in rows["plain"]]
+    monitor, levels = Monitor(config, announce=False), set()
+    for i, row in enumerate(rows["screened"]):
+        now = float(row["t_s"])
+        a = monitor.step(RobotState(now, q[i], qd[i]), {"hand": BodyState("hand", now, hand[i], hand_v[i])}, now)
+        assert (row["level"], row["link"]) == (a.level.name, a.link), i
+        assert float(row["d_ha_m"]) == pytest.approx(a.d_ha, abs=1e-6)  # the csv keeps 6 decimals
+        levels.add(a.level.name)
+    assert levels == {"CLEAR", "WARN", "STOP"}

@@ -3,13 +3,14 @@
 All variants run on the same random samples (configurations, joint velocities, and a worker's
 5 body parts with their velocities in the UR10's workspace; the 1-body steps use the hand).
 Prints median and p99 per step in µs and the ratios to the baselines: the paper's TCP-only
-step, the 1-body step (for the 5-part worker), the same steps reading every pair (no pair
-screen, :func:`~coboguider.monitor.decision.screen_pairs`), the bare ``pin.computeDistances``
+step, the 1-body step (for the 5-part worker), the same steps with the pair screen
+(``safety.screen_pairs``, :func:`~coboguider.monitor.decision.screen_pairs`), the bare ``pin.computeDistances``
 call (the C++ floor) and pybullet's distance-only query (when pybullet is installed).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -60,7 +61,9 @@ def run_bench(n: int = 5000, seed: int = 0) -> list[Timing]:
     five = CellConfig(robot=RobotConfig(tool=BENCH_TOOL),
                       bodies=tuple(BodyPart(b, r, k) for k, (b, r) in enumerate(zip(PART_NAMES, PART_RADII_M))))
     tcp, whole, whole5 = Monitor(one.with_robot(tcp_only=True)), Monitor(one), Monitor(five)
-    whole_all, whole5_all = Monitor(one, every_pair=True), Monitor(five, every_pair=True)
+    screened = dataclasses.replace(one.safety, screen_pairs=True)
+    whole_s = Monitor(dataclasses.replace(one, safety=screened))
+    whole5_s = Monitor(dataclasses.replace(five, safety=screened))
     geo = whole.query
     assert isinstance(geo, WholeArmQuery)  # narrows the type: ``one`` is not tcp_only
     timings = [
@@ -68,8 +71,8 @@ def run_bench(n: int = 5000, seed: int = 0) -> list[Timing]:
         time_calls("whole-arm step, 1 body", lambda i: whole.step(robot[i], bodies[i], 0.0), n),
         time_calls("whole-arm step, 5 parts", lambda i: whole5.step(robot[i], bodies[i], 0.0), n),
         time_calls("pin.computeDistances only", lambda i: pin.computeDistances(geo.geom_model, geo.geom_data), n),
-        time_calls("1 body, every pair read", lambda i: whole_all.step(robot[i], bodies[i], 0.0), n),
-        time_calls("5 parts, every pair read", lambda i: whole5_all.step(robot[i], bodies[i], 0.0), n),
+        time_calls("1 body, pair screen", lambda i: whole_s.step(robot[i], bodies[i], 0.0), n),
+        time_calls("5 parts, pair screen", lambda i: whole5_s.step(robot[i], bodies[i], 0.0), n),
     ]
     try:
         from coboguider.kinematics.pybullet_reference import PybulletReference
@@ -100,10 +103,10 @@ def format_report(timings: list[Timing]) -> str:
     lines.append(ratio("whole-arm / TCP-only:", whole, tcp))
     lines.append(ratio("whole-arm / bare computeDistances:", whole, by["pin.computeDistances only"]))
     lines.append(ratio("5 parts / 1 body (target <= 2x):", by["whole-arm step, 5 parts"], whole))
-    if "5 parts, every pair read" in by:
-        lines.append(ratio("pair screen / every pair read, 5 parts:", by["whole-arm step, 5 parts"],
-                           by["5 parts, every pair read"]))
-        lines.append(ratio("pair screen / every pair read, 1 body:", whole, by["1 body, every pair read"]))
+    if "5 parts, pair screen" in by:
+        lines.append(ratio("pair screen / every pair read, 5 parts:", by["5 parts, pair screen"],
+                           by["whole-arm step, 5 parts"]))
+        lines.append(ratio("pair screen / every pair read, 1 body:", by["1 body, pair screen"], whole))
     if "pybullet getClosestPoints" in by:
         lines.append(ratio("whole-arm step / pybullet distances only:", whole, by["pybullet getClosestPoints"]))
     lines.append(f"whole-arm step targets: median <= 25 µs ({whole.median_us:.1f}), p99 <= 80 µs ({whole.p99_us:.1f})")

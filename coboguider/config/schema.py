@@ -69,6 +69,11 @@ class SafetyConfig:
         imu_only_limit_s: a tracker without optical fix for longer than this means STOP, s.
         fixed_d_ha_m: when set, a constant activation distance replacing eq. 3, m
             (the paper's reaction-time experiment used 0.40).
+        screen_pairs: read witness points and velocities only for the pairs that could be inside,
+            or within ``hysteresis_m`` of, their PSD or HPF at the largest link and body speeds
+            (:func:`~coboguider.monitor.decision.screen_pairs`): the same levels, and the same
+            deciding pair and values wherever it decides the level; live and replay alike. Off:
+            on this project's VM the screen costs more than the reads it saves (docs/latency.md).
     """
 
     psd_m: float = 0.25
@@ -85,6 +90,7 @@ class SafetyConfig:
     stale_limit_s: float = 0.05
     imu_only_limit_s: float = 0.2
     fixed_d_ha_m: float | None = None
+    screen_pairs: bool = False
 
 
 @dataclass(frozen=True)

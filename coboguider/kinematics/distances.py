@@ -182,8 +182,7 @@ class WholeArmQuery:
             witness = np.array([result.getNearestPoint1() for result in results])
         else:
             witness = np.full((len(results), 3), np.nan)
-            index = np.flatnonzero(read).tolist()
-            witness[index] = [results[k].getNearestPoint1() for k in index]
+            witness[read] = [result.getNearestPoint1() for result, wanted in zip(results, read.tolist()) if wanted]
         overlap = distance.min() <= 0.0
         centroids = self._centroids_world() if overlap else None
         geo = self._finish(distance, witness, self.data.J, qd, centres, centroids, overlap)

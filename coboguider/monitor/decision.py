@@ -22,6 +22,7 @@ monitor). The level itself comes from these margins through the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import overload
 
@@ -172,7 +173,9 @@ def screen_pairs(distance: np.ndarray, link_speed: float | np.ndarray, body_spee
         exact_ratio_below: in ``"iso"`` mode, read every pair whose speed ratio could be below this.
     """
     slack = 1.0 + SCREEN_SPEED_SLACK
-    robot, body = np.asarray(link_speed) * slack, np.asarray(body_speed) * slack
+    # one instant: numpy scalars, whose arithmetic costs far less than that of 0-d arrays
+    number: Callable[[float | np.ndarray], np.ndarray] = np.float64 if distance.ndim == 1 else np.asarray  # type: ignore[assignment]
+    robot, body = number(link_speed) * slack, number(body_speed) * slack
     bound = PairApproach(abs(safety.k_r) * robot + abs(safety.k_h) * body, robot, body)
     d_ps, d_ha = pair_limits(bound, safety, extra_robot_uncertainty_m)
     threshold = np.maximum(d_ps, d_ha) + safety.hysteresis_m

@@ -42,13 +42,13 @@ class Monitor:
             TCP-only baseline instead of the whole arm (the only switch: a command-line
             flag makes a configuration with it set, :meth:`CellConfig.with_robot`).
         announce: log level changes and bad-input reasons (off for a monitor that only judges).
-        every_pair: compute the witness points and velocities of every pair, not only of those
-            that could be inside their PSD or HPF (:func:`~coboguider.monitor.decision.screen_pairs`:
-            the same level, and the same deciding pair and values wherever it decides the level);
-            the full computation, for comparison.
+
+    With ``config.safety.screen_pairs`` (whole arm only), the witness points and velocities of
+    only the pairs that could be inside their PSD or HPF are read
+    (:func:`~coboguider.monitor.decision.screen_pairs`).
     """
 
-    def __init__(self, config: CellConfig, announce: bool = True, every_pair: bool = False):
+    def __init__(self, config: CellConfig, announce: bool = True):
         self.config = config
         self.tcp_only = config.robot.tcp_only
         radii = tuple(b.radius_m for b in config.bodies)
@@ -62,7 +62,7 @@ class Monitor:
         self._centres = np.empty((len(self.body_names), 3))
         self._velocities = np.empty((len(self.body_names), 3))
         self._reach_m = config.robot.ur_model.reach_m
-        self._screened = None if every_pair or not isinstance(self.query, WholeArmQuery) else self.query
+        self._screened = self.query if config.safety.screen_pairs and isinstance(self.query, WholeArmQuery) else None
         self._ratio_exact_below = ratio_exact_below(config.robot.separation_scaling)
 
     @property
@@ -90,7 +90,7 @@ class Monitor:
             geo = self.query.compute(q, robot.qd, self._centres)
         else:
             distance = self._screened.distances(q, self._centres)
-            body_speed = math.sqrt(float((self._velocities * self._velocities).sum(axis=1).max()))
+            body_speed = math.sqrt(max(x * x + y * y + z * z for x, y, z in self._velocities.tolist()))
             link_speed = float(self._screened.link_speed_bound(robot.qd).max())
             screen = screen_pairs(distance, link_speed, body_speed, safety, extra_m, self._ratio_exact_below)
             if screen.read.all():

@@ -73,7 +73,8 @@ class BlockGeometry:
             None when not kept (only the per-sample log uses it).
         top_speeds: the largest speed of any point of any link and of any body part, m/s, (T,)
             each: the decision screens the pairs with them as the live monitor does
-            (:func:`~coboguider.monitor.decision.screen_pairs`); None: no screen (TCP-only).
+            (:func:`~coboguider.monitor.decision.screen_pairs`); None: no screen (TCP-only, or
+            ``safety.screen_pairs`` off).
     """
 
     t: np.ndarray
@@ -101,7 +102,7 @@ class MethodGeometry:
         v_pair = np.repeat(c.v_body, len(self.link_names), axis=1)
         approach = pair_approach(geo, v_pair, self.safety, iso_speeds=True)
         top_speeds = None
-        if isinstance(self.query, WholeArmQuery):
+        if self.safety.screen_pairs and isinstance(self.query, WholeArmQuery):
             top_speeds = (self.query.link_speed_bound(c.qd).max(axis=1),
                           np.sqrt((c.v_body * c.v_body).sum(axis=2).max(axis=1)))
         return BlockGeometry(c.t, c.missing, geo.distance, approach, geo.direction, top_speeds)

@@ -12,13 +12,16 @@ times its programmed speed. ``s`` follows what is asked of the robot, never at o
   emulator, :mod:`coboguider.emulators.ur_controller.controller`). Where the program asks for no
   joint speed (a dwell) nothing accelerates, and ``s`` takes the slider's value at once.
 - *A stop* (the reactions of stop category 1 and 2: protective stop, safeguard stop, pause,
-  ``stopJ``; UR user manual, "Stopping Time and Stopping Distance"): the robot brakes along its
-  path and is at rest within its stopping time ``T_s`` (``[safety.iso] robot_stopping_time_s``;
-  an e-Series keeps a user-defined stopping time by adjusting the program's speed, the UR10
-  CB3 manual tabulates its largest stopping times). The simulated robot takes the whole of
-  ``T_s``, whatever its speed: ``s`` falls linearly from its value at the command to 0 in
-  ``T_s``, so a point moving at ``v`` travels ``v T_s / 2`` more, the ``"linear"`` stopping
-  model of ISO/TS 15066's ``S_s`` (:class:`coboguider.field.IsoSeparation`).
+  ``stopJ``): the robot brakes along its path and is at rest within its stopping time ``T_s``
+  (``[safety.iso] robot_stopping_time_s``). UR documents it per model: the UR10/CB3 user manual
+  (1.6.2, "Stopping times of the Safety System") gives the largest stopping time for each TCP
+  speed limit, and an e-Series keeps a user-defined stopping time by adjusting the program's
+  speed (e-Series manuals, "Stopping Time and Stopping Distance"). The simulated robot takes the
+  whole of ``T_s``, whatever its speed: ``s`` falls linearly from its value at the command to 0
+  in ``T_s``, so a point moving at ``v`` travels ``v T_s / 2`` more, the ``"linear"`` stopping
+  model of ISO/TS 15066's ``S_s`` (:class:`coboguider.field.IsoSeparation`). It starts braking
+  at the next step: the robot's own reaction time, part of ``T_r``
+  (``robot_reaction_time_s``), is not simulated.
 - *After a stop* ``s`` ramps back up to the slider at the acceleration limit, as above.
 
 Units: SI (s; joint speeds rad/s, accelerations rad/s^2); ``s`` and the slider are fractions.

@@ -5,9 +5,10 @@ Quaternions are unit, Hamilton convention, ordered (x, y, z, w) like the mocap w
 vector given in the tracker frame into that frame.
 
 These are written out in numpy rather than through ``scipy.spatial.transform.Rotation``: on the
-live path (one orientation per mocap datagram, one cue per step) scipy costs ~100 us per call
-against ~10 us here (this VM; the rotation vector between two orientations: 68 us with
-``Rotation``, 9 us here); tests/test_quaternions.py checks every function against scipy.
+live path (one orientation and one turn per mocap datagram, one cue per step) scipy costs 10 to
+30 times more (this VM, busy, best of 5 x 20000 calls: a product 102 us with ``Rotation`` against
+3.4 us here, a vector rotated 42 against 5.3, the rotation vector between two orientations 219
+against 8.0); tests/test_quaternions.py checks every function against scipy.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ def quaternion_multiply(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
     Returns:
         The product, shape (4,) (unit when both are).
     """
-    ax, ay, az, aw = np.asarray(a, dtype=float)
-    bx, by, bz, bw = np.asarray(b, dtype=float)
+    ax, ay, az, aw = np.asarray(a, dtype=float).tolist()  # Python floats: faster than numpy scalars
+    bx, by, bz, bw = np.asarray(b, dtype=float).tolist()
     return np.array([
         aw * bx + ax * bw + ay * bz - az * by,
         aw * by - ax * bz + ay * bw + az * bx,
@@ -48,7 +49,7 @@ def rotate_vector(q_xyzw: npt.ArrayLike, v: npt.ArrayLike) -> np.ndarray:
     Returns:
         The rotated vector, shape (3,).
     """
-    x, y, z, w = np.asarray(q_xyzw, dtype=float)
+    x, y, z, w = np.asarray(q_xyzw, dtype=float).tolist()
     rotation = np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
@@ -71,8 +72,8 @@ def rotation_vector_between(q_from: npt.ArrayLike, q_to: npt.ArrayLike) -> np.nd
     Returns:
         The rotation vector, rad, shape (3,).
     """
-    bx, by, bz, bw = np.asarray(q_from, dtype=float)
-    x, y, z, w = quaternion_multiply(q_to, (-bx, -by, -bz, bw))
+    bx, by, bz, bw = np.asarray(q_from, dtype=float).tolist()
+    x, y, z, w = quaternion_multiply(q_to, (-bx, -by, -bz, bw)).tolist()
     if w < 0.0:  # the other of the two quaternions of this turn: the short way round
         x, y, z, w = -x, -y, -z, -w
     s = math.sqrt(x * x + y * y + z * z)

@@ -27,6 +27,27 @@ def test_velocity_estimator_noise_and_constant_velocity():
     assert est.update(2.0, np.zeros(3)) is None
 
 
+def test_velocity_estimator_is_the_least_squares_slope_of_its_window():
+    """Against np.polyfit over the samples of the last 20 ms (at most the newest 64): bursts that
+    overfill the window (670 of 3000 windows hold more than 64), gaps that empty it (25), and a
+    time that goes back (a restart)."""
+    rng = np.random.default_rng(3)
+    gaps = np.concatenate([rng.choice([1e-5, 5e-4, 4e-3, 0.03], 3000, p=[0.6, 0.35, 0.04, 0.01]), [-0.5],
+                           np.full(200, 5e-4)])
+    times, positions = 1e4 + np.cumsum(gaps), rng.normal(0.0, 1.0, (len(gaps), 3))
+    est = VelocityEstimator(window_s=0.02, max_samples=64)
+    since = 0  # first sample after the restart
+    for k, (t, p) in enumerate(zip(times, positions)):
+        if k and t <= times[k - 1]:
+            since = k
+        got = est.update(t, p)
+        inside = np.flatnonzero(times[since:k + 1] >= t - 0.02)[-64:] + since
+        if len(inside) < 2:
+            assert got is None
+        else:
+            expected = np.polyfit(times[inside] - t, positions[inside], 1)[0]
+            np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9)
+
 AXIS = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])  # tilted: no frame axis
 Q0 = Rotation.from_euler("zyx", [0.3, -1.0, 2.0]).as_quat()
 

@@ -4,6 +4,8 @@ never sent), each in whatever frame its input is given in; times s."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -25,27 +27,39 @@ class VelocityEstimator:
         if window_s <= 0 or max_samples < 2:
             raise ValueError("window_s must be > 0 and max_samples >= 2")
         self.window_s = window_s
-        self._t = np.full(max_samples, -np.inf)
-        self._p = np.zeros((max_samples, 3))
-        self._next = 0
+        self.max_samples = max_samples
+        self._t = np.zeros(2 * max_samples)  # samples [_first, _end) are the window, in time order
+        self._p = np.zeros((2 * max_samples, 3))
+        self._first = 0
+        self._end = 0
 
     def reset(self) -> None:
         """Forget all samples (after a sender restart or a gap)."""
-        self._t[:] = -np.inf
+        self._first = self._end = 0
 
     def update(self, t_s: float, p: npt.ArrayLike) -> np.ndarray | None:
         """Add a sample (sender time, s; position, m) and return the velocity, or None
-        while fewer than two samples lie in the window."""
-        self._t[self._next] = t_s
-        self._p[self._next] = p
-        self._next = (self._next + 1) % len(self._t)
-        mask = self._t >= t_s - self.window_s
-        if np.count_nonzero(mask) < 2:
+        while fewer than two samples lie in the window. A time that is not after the last
+        sample's starts the estimate afresh."""
+        if self._end > self._first and t_s <= self._t[self._end - 1]:
+            self.reset()
+        elif self._end == len(self._t):  # the buffer is full: move the window to its start
+            n = self._end - self._first
+            self._t[:n], self._p[:n] = self._t[self._first:self._end], self._p[self._first:self._end]
+            self._first, self._end = 0, n
+        self._t[self._end] = t_s
+        self._p[self._end] = p
+        self._end += 1
+        first, oldest_s = max(self._first, self._end - self.max_samples), t_s - self.window_s
+        while self._t[first] < oldest_s:
+            first += 1
+        self._first = first
+        if self._end - first < 2:
             return None
-        tau = self._t[mask] - t_s
+        tau = self._t[first:self._end] - t_s
         tau -= tau.mean()
-        pm = self._p[mask]
-        return tau @ (pm - pm.mean(axis=0)) / (tau @ tau)
+        window = self._p[first:self._end]
+        return tau @ (window - window[-1]) / (tau @ tau)  # sum(tau) = 0: any offset of p gives the same
 
 
 class AngularVelocityEstimator:
@@ -84,7 +98,7 @@ class AngularVelocityEstimator:
         """Add a sample (sender time, s; unit quaternion (x, y, z, w)) and return ``ω``, rad/s, or
         None while fewer than two samples lie in the window or for a quaternion that is not unit."""
         q = np.asarray(q_xyzw, dtype=float)
-        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > DEFAULT_LIMITS.quaternion_tolerance:
+        if q.shape != (4,) or not abs(math.sqrt(q @ q) - 1.0) <= DEFAULT_LIMITS.quaternion_tolerance:  # NaN: False
             self.reset()
             return None
         self._path = np.zeros(3) if self._previous is None else self._path + rotation_vector_between(self._previous, q)

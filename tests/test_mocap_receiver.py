@@ -262,9 +262,12 @@ def test_stall_and_burst_timing():
     # however late the sample before it was sent; a busy machine's lateness is tolerated up to
     # half the stall. (No upper bound: lateness after the stall only makes the gap longer.)
     assert sender_gaps.max() > 0.15
-    gaps = np.diff([g.state.t for g in got])
-    burst = np.count_nonzero(gaps < 200e-6)  # nominal spacing is 1 ms
-    assert burst > 50  # ~100 held samples arrive back to back
+    # The burst: the samples of [0.5, 0.6) s are held until 0.6 s, so those due in its first 60 ms
+    # reach the receiver >= 40 ms after they were taken (the receiver thread reads the same
+    # monotonic clock the sender stamps with; a busy machine only makes them later). Sent at once,
+    # every sample would be < 1 ms late.
+    latency_s = np.array([g.state.t - g.sample.sender_time_ns * 1e-9 for g in got])
+    assert np.count_nonzero(latency_s > 0.04) >= 40
 
 
 def test_csv_trace(tmp_path):

@@ -6,7 +6,7 @@ import math
 import pytest
 
 from coboguider.emulators.ur_controller.controller import PROGRAM_ACCEL_RAD_S2, PROGRAM_STOP_DECEL_RAD_S2
-from coboguider.sim.playback import Playback, next_playback
+from coboguider.sim.playback import DelayedCommands, Playback, next_playback
 
 DT = 0.002  # s, the e-Series RTDE period
 T_S = 0.3  # s
@@ -56,3 +56,19 @@ def test_after_a_stop_the_robot_ramps_back_up_and_a_new_stop_brakes_from_where_i
     again = play(restart[-1], 1.0, True, lead, 200)
     assert again[1].brake_per_s == pytest.approx(s / T_S)
     assert next(k for k, p in enumerate(again) if p.at_rest) == math.ceil(T_S / DT - 1e-9)
+
+
+def test_commands_take_effect_the_robots_reaction_time_after_they_were_sent():
+    at_robot = DelayedCommands(0.1)
+    assert at_robot.stop and at_robot.slider == 1.0  # a cell starts stopped
+    sent = [(k * DT, 1.0 - 0.01 * (k % 7), k >= 3) for k in range(200)]
+    seen = []
+    for t, slider, stop in sent:
+        at_robot.send(t, slider, stop)
+        seen.append((at_robot.slider, at_robot.stop))
+    lag = round(0.1 / DT)
+    assert seen[lag:] == [(slider, stop) for _, slider, stop in sent[:-lag]]
+    assert seen[lag - 1] == (1.0, True)  # nothing arrived before the reaction time
+    immediate = DelayedCommands(0.0)
+    immediate.send(0.0, 0.4, False)
+    assert (immediate.slider, immediate.stop) == (0.4, False)

@@ -119,20 +119,24 @@ def test_visual_worker_reacts_later_and_without_feedback_never(tmp_path):
 
 def test_robot_brakes_over_the_stopping_time_at_a_stop_and_qd_matches_q(tmp_path, program):
     result, truth, (robot, hand, levels) = run(tmp_path, "brake", duration_s=20.0, seed=2, feedback="none")
-    t_s = CellConfig().safety.iso.robot_stopping_time_s
-    brake_steps = math.ceil(t_s * RATE_HZ - 1e-9)  # the reaction acts at the next step, at rest T_s later
+    iso = CellConfig().safety.iso
+    t_s = iso.robot_stopping_time_s
+    react_steps = math.ceil(iso.robot_reaction_time_s * RATE_HZ - 1e-9)  # the STOP reaches the robot
+    brake_steps = math.ceil(t_s * RATE_HZ - 1e-9)  # it brakes from the next step on, at rest T_s later
     # the program's own largest joint acceleration, rad/s^2: the path bends while the robot brakes
     t, _ = program.sample(1000.0, program.period_s)
     programmed_acc = np.abs(np.gradient(np.array([program.state(tk)[1] for tk in t]), t, axis=0)).max()
     speed = np.abs(robot.qd).max(axis=1)
     onsets = np.flatnonzero((levels[1:] == Level.STOP) & (levels[:-1] != Level.STOP)) + 1
     checked = 0
-    for k in onsets:
+    for onset in onsets:
+        k = onset + react_steps  # the robot starts braking after this step
         tolerance = np.abs(robot.qd[k]) * DT + programmed_acc * (t_s / 2) ** 2 / 2 + 1e-9
-        if np.all(np.abs(robot.qd[k]) * t_s / 2 <= tolerance) or not np.all(levels[k:k + brake_steps + 1] == Level.STOP):
+        if (np.all(np.abs(robot.qd[k]) * t_s / 2 <= tolerance)
+                or not np.all(levels[onset:k + brake_steps + 1] == Level.STOP)):
             continue  # too slow to tell a braking robot from a frozen one, or the STOP ended before rest
-        assert np.all(speed[k + 1:k + brake_steps] > 0.0)  # still moving while it brakes ...
-        assert speed[k + brake_steps] == 0.0  # ... and at rest T_s after the STOP
+        assert np.all(speed[onset:k + brake_steps] > 0.0)  # still moving until the STOP arrives and while it brakes ...
+        assert speed[k + brake_steps] == 0.0  # ... and at rest T_s after braking began
         travelled = robot.q[k + brake_steps] - robot.q[k]
         # S_s = v T_s / 2 per joint, within one step of speed and the bend of the path over T_s / 2
         # (a robot frozen at the STOP, travelled = 0, fails this for the joint that was fast enough)
@@ -164,7 +168,12 @@ def test_tcp_only_monitor_misses_the_shelf_reach(tmp_path):
     assert any(shelf_w.t_start_s <= s.t_s < shelf_w.back_start_s for s in whole.stimuli)
     assert shelf_w.withdrawn_at_s is not None
     assert not any(shelf_t.t_start_s <= s.t_s < shelf_t.back_start_s for s in tcp.stimuli)
-    assert shelf_t.withdrawn_at_s is None and tcp.time_stopped_s < 0.25
+    # TCP-only stood still only at start-up (the monitor starts in STOP, the release reaches the robot
+    # its reaction time later), never for the shelf reach; the whole-arm robot stopped for it
+    safety = CellConfig().safety
+    start_up_s = safety.release_hold_s + safety.iso.robot_reaction_time_s
+    assert shelf_t.withdrawn_at_s is None and tcp.time_stopped_s <= start_up_s + 2 * DT
+    assert whole.time_stopped_s > tcp.time_stopped_s
 
 
 def test_bad_setups_are_refused(tmp_path):

@@ -19,17 +19,19 @@ times its programmed speed. ``s`` follows what is asked of the robot, never at o
   speed (e-Series manuals, "Stopping Time and Stopping Distance"). The simulated robot takes the
   whole of ``T_s``, whatever its speed: ``s`` falls linearly from its value at the command to 0
   in ``T_s``, so a point moving at ``v`` travels ``v T_s / 2`` more, the ``"linear"`` stopping
-  model of ISO/TS 15066's ``S_s`` (:class:`coboguider.field.IsoSeparation`). It starts braking
-  at the next step: the robot's own reaction time, part of ``T_r``
-  (``robot_reaction_time_s``), is not simulated.
+  model of ISO/TS 15066's ``S_s`` (:class:`coboguider.field.IsoSeparation`).
 - *After a stop* ``s`` ramps back up to the slider at the acceleration limit, as above.
+- *Every command* (stop, release, slider) takes effect the robot's reaction time after it was
+  sent (:class:`DelayedCommands`; ``[safety.iso] robot_reaction_time_s``, the robot's part of
+  ISO/TS 15066's ``T_r``: from the stop signal to the start of braking).
 
 Units: SI (s; joint speeds rad/s, accelerations rad/s^2); ``s`` and the slider are fractions.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 from coboguider.emulators.ur_controller.controller import PROGRAM_ACCEL_RAD_S2, PROGRAM_STOP_DECEL_RAD_S2
 
@@ -78,3 +80,25 @@ def next_playback(now: Playback, slider: float, stop: bool, programmed_rad_s: fl
     if slider < now.scaling:
         return Playback(max(slider, now.scaling - PROGRAM_STOP_DECEL_RAD_S2 * dt_s / lead))
     return Playback(min(slider, now.scaling + PROGRAM_ACCEL_RAD_S2 * dt_s / lead))
+
+
+@dataclass
+class DelayedCommands:
+    """The robot's side of the commands: each takes effect ``delay_s`` after it was sent.
+
+    Attributes:
+        delay_s: the robot's reaction time, s (>= 0; 0: at the next step).
+        slider: the speed slider in force at the robot, in [0.01, 1].
+        stop: a stop is in force at the robot (it starts so: a cell starts stopped).
+    """
+
+    delay_s: float
+    slider: float = 1.0
+    stop: bool = True
+    _pending: deque[tuple[float, float, bool]] = field(default_factory=deque, init=False, repr=False)
+
+    def send(self, t_s: float, slider: float, stop: bool) -> None:
+        """Send the policy's newest slider and stop at ``t_s`` (s); what is due by ``t_s`` takes effect."""
+        self._pending.append((t_s + self.delay_s, slider, stop))
+        while self._pending and self._pending[0][0] <= t_s + 1e-9:
+            _, self.slider, self.stop = self._pending.popleft()

@@ -20,7 +20,7 @@ from coboguider.live.reaction_policy import ReactionSettings, ReactionState, rea
 from coboguider.monitor import Monitor
 from coboguider.sim.feedback import HAPTIC, VISUAL, Feedback
 from coboguider.sim.hand import ASSEMBLY_POINT_M, Action, HandModel, Stimulus
-from coboguider.sim.playback import Playback, next_playback
+from coboguider.sim.playback import DelayedCommands, Playback, next_playback
 from coboguider.sim.program import WAYPOINTS_RAD, RobotProgram, ShelfGeometry, shelf_geometry
 from coboguider.state import BodyState, Level, RobotState
 
@@ -132,7 +132,8 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     STOP) the robot brakes along its path and is at rest ``T_s`` later
     (``[safety.iso] robot_stopping_time_s``); ``s`` follows the speed slider (1 unless speed
     scaling is configured) and comes back up after a stop within the controller's acceleration
-    limits. A reaction takes effect at the next step.
+    limits. A command takes effect the robot's reaction time after it was sent
+    (``[safety.iso] robot_reaction_time_s``).
 
     ``judge``: a second configuration (normally the whole arm with the same safety parameters)
     whose monitor only watches: a step where the hand is inside one of its PSDs and no stop is
@@ -166,6 +167,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     advanced = 0.0  # robot periods the program has advanced: tau = advanced / rate
     playback = Playback(scaling=0.0)  # at rest: the monitor starts in STOP
     stopping_time_s = config.safety.iso.robot_stopping_time_s
+    at_robot = DelayedCommands(config.safety.iso.robot_reaction_time_s)
     settings = ReactionSettings.of(config, auto_resume=True)
     reaction = ReactionState()
     judge_monitor = None if judge is None else Monitor(judge, announce=False)
@@ -203,7 +205,8 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
             level = assessment.level
             reaction, _ = react(reaction, level, True, playback.at_rest, False, t, settings, assessment.speed_ratio)
             stopping = reaction.stop is not None
-            playback = next_playback(playback, reaction.slider, stopping, float(np.abs(programmed).max()),
+            at_robot.send(t, reaction.slider, stopping)
+            playback = next_playback(playback, at_robot.slider, at_robot.stop, float(np.abs(programmed).max()),
                                      robot_dt, stopping_time_s)
             advanced += playback.scaling
             if judge_monitor is not None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -137,3 +139,27 @@ def test_a_bad_orientation_gives_none_and_never_enters_a_fit(bad):
     np.testing.assert_allclose(est.update(times[12], turning(omega, times[12])), omega, rtol=1e-9)
     est.reset()
     assert est.update(T0 + 1.0, turning(omega, T0 + 1.0)) is None
+
+
+def test_a_varying_turn_is_followed_half_a_window_late():
+    """A forearm twisting back and forth, theta(t) = 1 rad x sin(2 pi 2 Hz t) about a tilted axis,
+    sampled every dt = 2**-11 s (times exact in binary, so the 20 ms window always holds the same
+    41 samples, centred 20 dt = 9.8 ms before the newest). A least-squares slope over samples
+    symmetric about that centre c is theta'(c) plus the odd terms of its Taylor series, theta^(m)(c)
+    x sum(tau^(m+1)) / sum(tau^2) / m! (the even ones cancel): at most 1984 rad/s^3 x 6.3e-5 s^2 / 6
+    = 0.021 rad/s for m = 3, 1e-5 rad/s for m = 5, against a peak of 12.6 rad/s."""
+    dt, amplitude, w = 2.0**-11, 1.0, 2 * np.pi * 2.0
+    est = AngularVelocityEstimator(window_s=0.02)
+    k = np.arange(-20, 21)
+    bound = sum(amplitude * w**m * np.sum((k * dt) ** (m + 1)) / np.sum((k * dt) ** 2) / math.factorial(m)
+                for m in (3, 5, 7))
+    worst = 0.0
+    for i in range(2048):
+        t = 1024.0 + i * dt
+        got = est.update(t, (Rotation.from_rotvec(amplitude * np.sin(w * (t - 1024.0)) * AXIS)
+                             * Rotation.from_quat(Q0)).as_quat())
+        if i >= 40:
+            centre = t - 1024.0 - 20 * dt
+            worst = max(worst, np.linalg.norm(got - amplitude * w * np.cos(w * centre) * AXIS))
+    print(f"twisting at 2 Hz: largest error {worst:.4f} rad/s (bound {bound:.4f}) against the turn 9.8 ms earlier")
+    assert worst <= bound + 1e-9

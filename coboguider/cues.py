@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coboguider.quaternions import rotate_vector
-from coboguider.state import Assessment, Level
+from coboguider.state import Assessment, Level, WorkerLevel
 
 logger = logging.getLogger(__name__)
 
@@ -121,7 +121,7 @@ def lateral_side(direction: npt.ArrayLike | None, forearm_orientation: npt.Array
     return float(np.clip(threat @ left_base, -1.0, 1.0))
 
 
-def cue_for(assessment: Assessment, forearm_orientation: npt.ArrayLike | None, warn_floor: float = 0.0) -> HapticCue:
+def cue_for(assessment: Assessment | WorkerLevel, forearm_orientation: npt.ArrayLike | None, warn_floor: float = 0.0) -> HapticCue:
     """The haptic cue for one assessment.
 
     - ``Level.STOP`` -> the STOP pattern (``CUE_STOP``).
@@ -137,7 +137,7 @@ def cue_for(assessment: Assessment, forearm_orientation: npt.ArrayLike | None, w
       A non-finite intensity is treated as 1 (fail safe: strongest warning).
 
     Args:
-        assessment: the monitor's assessment.
+        assessment: the monitor's assessment, or one worker's level (:attr:`Assessment.workers`).
         forearm_orientation: tracker quaternion (x, y, z, w) in the base frame, or None.
         warn_floor: the weakest WARN cue, in [0, 1].
     """

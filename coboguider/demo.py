@@ -36,8 +36,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from coboguider.config import CellConfig
-from coboguider.errors import DeviceError
 from coboguider.emulators.mocap_sender import MocapSender
+from coboguider.errors import DeviceError
 from coboguider.io.mocap.keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.robot.probes import probe_rtde
 from coboguider.latency import LatencySummary
@@ -230,7 +230,11 @@ class EmulatedCell:
                 self.bracelet = RecyGlideEmulator(link=link)
                 self.bracelet.start()
             port = str(link)
-            config = dataclasses.replace(self.config, haptic=dataclasses.replace(self.config.haptic, port=port))
+            # the first worker wears the emulated bracelet; the others' bracelets are not emulated
+            first, *others = self.config.workers
+            workers = (dataclasses.replace(first, bracelet_port=port),
+                       *(dataclasses.replace(w, bracelet_port="") for w in others))
+            config = dataclasses.replace(self.config, workers=workers)
             config, self.mocap_key = with_mocap_key(config, self.folder / "mocap.key")
             self.config = config
             self._cell = Cell(config, self.folder, auto_resume=self.auto_resume,
@@ -318,8 +322,7 @@ def result_of(cell: Cell, stats: LoopStats, stimuli: int | None = None, withdraw
 
 def recorded_stops(recording: Path) -> str:
     """The recording's STOP onsets split into proximity and fail-safe, with counts per reason."""
-    from coboguider.recording import ASSESSMENT_FILE
-    from coboguider.recording import read_assessments
+    from coboguider.recording import ASSESSMENT_FILE, read_assessments
 
     try:
         table = read_assessments(Path(recording) / ASSESSMENT_FILE)

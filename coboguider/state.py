@@ -77,6 +77,27 @@ class BodyState:
     angular_velocity: np.ndarray | None = None
 
 
+@dataclass(frozen=True, slots=True)
+class WorkerLevel:
+    """One worker's level, from that worker's body parts alone: what the worker's bracelet says.
+
+    Attributes:
+        name: the worker's name.
+        level: CLEAR / WARN / STOP of the worker's own parts, after hysteresis (STOP for every
+            worker on bad input).
+        intensity: the haptic intensity of the worker's deciding pair, in [0, 1] (1 at STOP).
+        direction: unit vector from that pair's link witness point to the part, base frame, (3,).
+        body, link: that pair's part and link ("" on bad input).
+    """
+
+    name: str
+    level: Level
+    intensity: float
+    direction: np.ndarray
+    body: str
+    link: str
+
+
 @dataclass(slots=True)
 class Assessment:
     """What the monitor concluded from one robot sample and the body samples.
@@ -113,6 +134,8 @@ class Assessment:
             its current speed towards the bodies the robot may keep so that ``S_p <= d`` for
             every pair (:func:`~coboguider.monitor.decision.speed_ratio`); ``inf`` when no link
             approaches or in ``"constant"`` mode, 0 on bad input.
+        workers: each worker's own level (:class:`WorkerLevel`), in the configuration's order;
+            the robot's level above is the most severe of any part of any worker.
     """
 
     t: float
@@ -134,3 +157,4 @@ class Assessment:
     inputs_ok: bool = True
     sample_times: tuple[float, ...] = field(default=())
     speed_ratio: float = math.inf
+    workers: tuple[WorkerLevel, ...] = field(default=())

@@ -11,14 +11,32 @@ Modules: :mod:`~coboguider.config.schema` (the dataclasses, link names and choic
 """
 
 from coboguider.config.load import DEFAULT_CONFIG_PATH, MODELS_DIR, config_from_dict, load_config, parse_config
-from coboguider.config.schema import (TCP_LINK, TOOL_LINK, UR10_LINKS, BodyPart, CellConfig, ConfigError,
-                                      HapticConfig, LiveConfig, MocapConfig, OnLost, PsdMode, Reaction, RobotConfig,
-                                      SafetyConfig, ToolShape, ToolShapeKind)
+from coboguider.config.schema import (
+    PAPER_BODY_PARTS,
+    TCP_LINK,
+    TOOL_LINK,
+    UR10_LINKS,
+    BodyPart,
+    BodyShape,
+    CellConfig,
+    ConfigError,
+    HapticConfig,
+    LiveConfig,
+    MocapConfig,
+    OnLost,
+    PsdMode,
+    Reaction,
+    RobotConfig,
+    SafetyConfig,
+    ToolShape,
+    ToolShapeKind,
+    Worker,
+)
 from coboguider.config.validate import check_choice, validate
 from coboguider.field import IsoSeparation  # the type of SafetyConfig.iso
 
 __all__ = [
-    "DEFAULT_CONFIG_PATH", "MODELS_DIR", "TCP_LINK", "TOOL_LINK", "UR10_LINKS", "BodyPart", "CellConfig",
+    "DEFAULT_CONFIG_PATH", "MODELS_DIR", "TCP_LINK", "TOOL_LINK", "UR10_LINKS", "BodyPart", "BodyShape", "CellConfig", "PAPER_BODY_PARTS", "Worker",
     "ConfigError", "HapticConfig", "IsoSeparation", "LiveConfig", "MocapConfig", "OnLost", "PsdMode", "Reaction",
     "RobotConfig", "SafetyConfig", "ToolShape", "ToolShapeKind", "check_choice", "config_from_dict", "load_config",
     "parse_config", "validate",

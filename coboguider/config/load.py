@@ -13,8 +13,18 @@ from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
-from coboguider.config.schema import (BodyPart, CellConfig, ConfigError, HapticConfig, LiveConfig, MocapConfig,
-                                      RobotConfig, SafetyConfig, ToolShape)
+from coboguider.config.schema import (
+    BodyPart,
+    CellConfig,
+    ConfigError,
+    HapticConfig,
+    LiveConfig,
+    MocapConfig,
+    RobotConfig,
+    SafetyConfig,
+    ToolShape,
+    Worker,
+)
 from coboguider.config.validate import check_choice, validate
 from coboguider.field import IsoSeparation
 
@@ -52,7 +62,7 @@ def load_config(path: str | Path | None = None) -> CellConfig:
 
 def parse_config(data: dict[str, Any]) -> CellConfig:
     """Build and validate a :class:`CellConfig` from a parsed TOML table."""
-    _check_keys(data, {"safety", "robot", "body", "mocap", "haptic", "live"}, "")
+    _check_keys(data, {"safety", "robot", "body", "worker", "mocap", "haptic", "live"}, "")
     if "safety" not in data:
         raise ConfigError("missing table [safety]")
     for key in ("safety", "robot"):
@@ -72,12 +82,15 @@ def parse_config(data: dict[str, Any]) -> CellConfig:
     if not isinstance(bodies_list, list) or not bodies_list:
         raise ConfigError("body: expected at least one [[body]] table")
     bodies = tuple(_build(BodyPart, b, f"body[{i}]") for i, b in enumerate(bodies_list))
+    haptic_table = dict(data.get("haptic", {})) if isinstance(data.get("haptic", {}), dict) else data["haptic"]
+    workers = _workers(data.get("worker"), haptic_table)
     cfg = CellConfig(
         safety=safety,
         robot=robot,
         bodies=bodies,
+        workers=workers,
         mocap=_build(MocapConfig, data.get("mocap", {}), "mocap"),
-        haptic=_build(HapticConfig, data.get("haptic", {}), "haptic"),
+        haptic=_build(HapticConfig, haptic_table, "haptic"),
         live=_build(LiveConfig, data.get("live", {}), "live"),
     )
     validate(cfg)
@@ -95,8 +108,23 @@ def config_from_dict(data: dict[str, Any]) -> CellConfig:
 
     table = strip(data)
     table["body"] = table.pop("bodies", [])
+    if "workers" in table:
+        table["worker"] = table.pop("workers")
     return parse_config(table)
 
+
+
+def _workers(tables: Any, haptic_table: Any) -> tuple[Worker, ...]:
+    """The ``[[worker]]`` tables; without them one worker whose bracelet is ``[haptic] port``
+    (the older form, which takes its port out of ``haptic_table``)."""
+    port = haptic_table.pop("port", None) if isinstance(haptic_table, dict) else None
+    if tables is None:
+        return (Worker() if port is None else Worker(bracelet_port=port),)
+    if port is not None:
+        raise ConfigError("haptic.port: with [[worker]] tables each worker names its bracelet_port")
+    if not isinstance(tables, list) or not tables:
+        raise ConfigError("worker: expected at least one [[worker]] table")
+    return tuple(_build(Worker, w, f"worker[{i}]") for i, w in enumerate(tables))
 
 
 def _build(cls: type, table: Any, where: str, **extra: Any) -> Any:

@@ -14,7 +14,6 @@ from coboguider.errors import UsageError
 from coboguider.field import IsoSeparation
 from coboguider.kinematics.ur_models import ModelName, URModel, ur_model
 
-
 UR10_LINKS = (
     "base_link",
     "shoulder_link",
@@ -200,19 +199,80 @@ class RobotConfig:
         return self.ur_model.rtde_frequency_hz if self.frequency_hz is None else self.frequency_hz
 
 
+BodyShape = Literal["sphere", "capsule"]
+"""The coal shape of a body part."""
+
+
 @dataclass(frozen=True)
 class BodyPart:
-    """A tracked body part, modelled as a sphere around its tracker.
+    """A monitored body part: a sphere or a capsule placed in the frame of the tracker that carries it.
+
+    The tracker frame (docs/body-parts.md, :mod:`coboguider.cues`): ``+x`` along the forearm from
+    elbow to hand, ``+z`` out of the back of the forearm. A tracker may carry several parts; the
+    parts of one tracker share its ``mocap_id`` and its ``tracker`` name.
 
     Attributes:
-        name: part name, e.g. ``"hand"``.
-        radius_m: sphere radius, m.
-        mocap_id: body id in mocap datagrams.
+        name: part name, e.g. ``"hand"``; the name of the part's columns in recordings.
+        radius_m: sphere radius, or the capsule's radius, m.
+        mocap_id: id of the part's tracker in mocap datagrams.
+        tracker: name of that tracker; empty: the part's own name (one part per tracker, the
+            older form).
+        shape: ``"sphere"`` or ``"capsule"`` (coal ``Capsule``: the segment of ``length_m``
+            along its own ``z`` axis, swept by a ball of ``radius_m``).
+        length_m: a capsule's segment length (between its two hemisphere centres), m.
+        xyz_m: the part's centre in the tracker frame, m.
+        rpy_rad: the part's orientation in the tracker frame (roll, pitch, yaw), rad; a capsule's
+            axis is the ``z`` axis of this rotation (``(0, pi/2, 0)``: along the forearm).
+        worker: name of the worker the part belongs to (``[[worker]]``).
     """
 
     name: str
     radius_m: float
     mocap_id: int = 0
+    tracker: str = ""
+    shape: BodyShape = "sphere"
+    length_m: float = 0.0
+    xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    worker: str = "worker"
+
+    @property
+    def tracker_name(self) -> str:
+        """The name of the tracker that carries the part (``tracker``, or else ``name``)."""
+        return self.tracker or self.name
+
+    @property
+    def on_tracker(self) -> bool:
+        """True for a sphere centred on its tracker: placed without the tracker's orientation."""
+        return self.shape == "sphere" and not any(self.xyz_m)
+
+
+PAPER_BODY_PARTS = (
+    BodyPart("hand", 0.09, tracker="forearm", xyz_m=(0.12, 0.0, 0.0)),
+    BodyPart("forearm", 0.05, tracker="forearm", shape="capsule", length_m=0.22, xyz_m=(-0.09, 0.0, 0.0),
+             rpy_rad=(0.0, 1.5707963267948966, 0.0)),
+)
+"""The paper's set-up (sec. III: tracker and bracelet on the right forearm, near the wrist): the hand
+as a sphere 0.12 m ahead of the tracker along the forearm (covering wrist to fingertips, 0.03 to
+0.21 m ahead), the forearm as a capsule from the tracker back to the elbow (0.25 m)."""
+
+
+@dataclass(frozen=True)
+class Worker:
+    """A worker: the body parts that name it, and the bracelet that warns them.
+
+    Attributes:
+        name: the worker's name (``BodyPart.worker``).
+        bracelet_port: serial device of the worker's bracelet; empty: the worker has none (the
+            worker's parts still raise the level and stop the robot). The bracelet's other
+            settings are ``[haptic]``'s.
+        bracelet_tracker: the tracker the bracelet is strapped on (its orientation tells the
+            bracelet which side the threat is on); empty: the tracker of the worker's first part.
+    """
+
+    name: str = "worker"
+    bracelet_port: str = "/dev/rfcomm0"
+    bracelet_tracker: str = ""
 
 
 @dataclass(frozen=True)
@@ -244,8 +304,11 @@ class MocapConfig:
 class HapticConfig:
     """Serial link to the haptic bracelet (CoboGuider's haptic protocol, docs/haptic-protocol.md).
 
+    Every bracelet's settings; each worker names its own bracelet's serial port
+    (:attr:`Worker.bracelet_port`; ``port`` here is read as the one worker's port when no
+    ``[[worker]]`` is configured, the older form).
+
     Attributes:
-        port: serial device path.
         baudrate: serial baud rate.
         on_lost: what the robot does while the bracelet is unreachable: ``"slow"`` or ``"stop"``.
         warn_floor: the weakest WARN cue, in [0, 1]: every WARN cue is at least this strong, so
@@ -254,7 +317,6 @@ class HapticConfig:
             field. 0: the paper's graded intensity alone (the worker feels nothing there).
     """
 
-    port: str = "/dev/rfcomm0"
     baudrate: int = 115200
     on_lost: OnLost = "slow"
     warn_floor: float = 0.2
@@ -290,7 +352,8 @@ class CellConfig:
 
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
-    bodies: tuple[BodyPart, ...] = (BodyPart("hand", 0.05),)
+    bodies: tuple[BodyPart, ...] = PAPER_BODY_PARTS
+    workers: tuple[Worker, ...] = (Worker(),)
     mocap: MocapConfig = field(default_factory=MocapConfig)
     haptic: HapticConfig = field(default_factory=HapticConfig)
     live: LiveConfig = field(default_factory=LiveConfig)
@@ -298,6 +361,19 @@ class CellConfig:
     def with_robot(self, **changes: Any) -> CellConfig:
         """A copy with some robot parameters changed (validated), e.g. ``with_robot(tcp_only=True)``."""
         return _validated(replace(self, robot=replace(self.robot, **changes)))
+
+    @property
+    def trackers(self) -> dict[int, str]:
+        """The trackers that carry the body parts: mocap id -> tracker name."""
+        return {b.mocap_id: b.tracker_name for b in self.bodies}
+
+    def worker_parts(self, worker: str) -> tuple[BodyPart, ...]:
+        """The body parts of one worker, in :attr:`bodies` order."""
+        return tuple(b for b in self.bodies if b.worker == worker)
+
+    def bracelet_tracker(self, worker: Worker) -> str:
+        """The tracker a worker's bracelet is strapped on (its orientation orients the cue)."""
+        return worker.bracelet_tracker or self.worker_parts(worker.name)[0].tracker_name
 
     def with_haptic(self, **changes: Any) -> CellConfig:
         """A copy with some bracelet parameters changed (validated)."""

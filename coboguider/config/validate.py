@@ -12,8 +12,16 @@ from typing import Any, get_args, get_type_hints
 
 import numpy as np
 
-from coboguider.config.schema import (UR10_LINKS, CellConfig, ConfigError, OnLost, PsdMode, Reaction,
-                                      ToolShapeKind)
+from coboguider.config.schema import (
+    UR10_LINKS,
+    BodyShape,
+    CellConfig,
+    ConfigError,
+    OnLost,
+    PsdMode,
+    Reaction,
+    ToolShapeKind,
+)
 from coboguider.field import IsoSeparation, iso_separation_distance
 from coboguider.kinematics.ur_models import MODELS
 from coboguider.processes import RT_PRIORITY_MAX
@@ -91,15 +99,7 @@ def validate(cfg: CellConfig) -> None:
             _positive(v, "robot.tool.size_m")
         _vector(r.tool.xyz_m, 3, "robot.tool.xyz_m")
         _vector(r.tool.rpy_rad, 3, "robot.tool.rpy_rad")
-    names = [b.name for b in cfg.bodies]
-    if len(set(names)) != len(names):
-        raise ConfigError("body: a body part name is used twice")
-    for i, b in enumerate(cfg.bodies):
-        if not b.name:
-            raise ConfigError(f"body[{i}].name: must not be empty")
-        _positive(b.radius_m, f"body[{i}].radius_m")
-        if not 0 <= b.mocap_id <= 255:
-            raise ConfigError(f"body[{i}].mocap_id: must be in [0, 255] (one byte on the wire), got {b.mocap_id}")
+    _check_bodies(cfg)
     if not 0 <= cfg.mocap.bind_port <= 65535:
         raise ConfigError(f"mocap.bind_port: must be in [0, 65535], got {cfg.mocap.bind_port}")
     _positive(cfg.haptic.baudrate, "haptic.baudrate")
@@ -117,6 +117,47 @@ def validate(cfg: CellConfig) -> None:
     if cfg.live.busy_poll and cfg.live.rt_priority:
         raise ConfigError("live.busy_poll: not with live.rt_priority (the kernel stalls a real-time thread "
                           "that never sleeps for 50 ms of every second); set rt_priority = 0")
+
+
+def _check_bodies(cfg: CellConfig) -> None:
+    """The body parts, their trackers and their workers."""
+    names = [b.name for b in cfg.bodies]
+    if len(set(names)) != len(names):
+        raise ConfigError("body: a body part name is used twice")
+    tracker_of_id: dict[int, str] = {}
+    for i, b in enumerate(cfg.bodies):
+        if not b.name:
+            raise ConfigError(f"body[{i}].name: must not be empty")
+        _positive(b.radius_m, f"body[{i}].radius_m")
+        if not 0 <= b.mocap_id <= 255:
+            raise ConfigError(f"body[{i}].mocap_id: must be in [0, 255] (one byte on the wire), got {b.mocap_id}")
+        check_choice(b.shape, BodyShape, f"body[{i}].shape")
+        if b.shape == "capsule":
+            _positive(b.length_m, f"body[{i}].length_m")
+        elif b.length_m:
+            raise ConfigError(f"body[{i}].length_m: only a capsule has a length")
+        _vector(b.xyz_m, 3, f"body[{i}].xyz_m")
+        _vector(b.rpy_rad, 3, f"body[{i}].rpy_rad")
+        if tracker_of_id.setdefault(b.mocap_id, b.tracker_name) != b.tracker_name:
+            raise ConfigError(f"body[{i}].tracker: mocap id {b.mocap_id} is tracker "
+                              f"{tracker_of_id[b.mocap_id]!r}, not {b.tracker_name!r}")
+    if len(set(tracker_of_id.values())) != len(tracker_of_id):
+        raise ConfigError("body: one tracker name has two mocap ids")
+    workers = [w.name for w in cfg.workers]
+    if not workers or len(set(workers)) != len(workers) or not all(workers):
+        raise ConfigError(f"worker: each worker needs a name of its own, got {workers}")
+    for i, b in enumerate(cfg.bodies):
+        if b.worker not in workers:
+            raise ConfigError(f"body[{i}].worker: no [[worker]] named {b.worker!r} (workers: {', '.join(workers)})")
+    ports = [w.bracelet_port for w in cfg.workers if w.bracelet_port]
+    if len(set(ports)) != len(ports):
+        raise ConfigError(f"worker: two workers share one bracelet_port ({ports})")
+    for w in cfg.workers:
+        parts = cfg.worker_parts(w.name)
+        if not parts:
+            raise ConfigError(f"worker {w.name!r}: no body part names it")
+        if w.bracelet_tracker and w.bracelet_tracker not in {b.tracker_name for b in parts}:
+            raise ConfigError(f"worker {w.name!r}: bracelet_tracker {w.bracelet_tracker!r} carries none of its parts")
 
 
 def _positive(value: float, key: str) -> None:

@@ -4,7 +4,7 @@ Two queries with one interface, ``compute(q, qd, centres) -> PairGeometry``:
 
 - :class:`WholeArmQuery`: every monitored link as the convex hull of its collision mesh
   (the paper's ``conv(P)``; conservative, the hull contains the link), an optional tool
-  primitive, and every body part as a sphere. Pinocchio places the shapes, coal computes
+  primitive, and every body part as a sphere or a capsule (coal ``Capsule``). Pinocchio places the shapes, coal computes
   the signed distances and witness points, and the velocity of each link's witness point
   follows from the joint's spatial velocity, ``v_p = v_o + w x p`` in the world frame.
 - :class:`TcpQuery`: the paper's baseline, the distance from each body sphere to the TCP point.
@@ -19,13 +19,14 @@ placements and Jacobian buffers are looked up once in ``__init__`` and reused.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import coal
 import numpy as np
 import pinocchio as pin
 
-from coboguider.config import TCP_LINK, TOOL_LINK, RobotConfig, ToolShape
+from coboguider.config import TCP_LINK, TOOL_LINK, BodyPart, RobotConfig, ToolShape
 from coboguider.kinematics.link_speed import lever_arms, link_speed_bound
 from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
 from coboguider.kinematics.ur10 import FLANGE_FRAME
@@ -45,9 +46,10 @@ class PairGeometry:
     ``k // n_links`` and link ``k % n_links``.
 
     Attributes:
-        distance: signed distance between body sphere and link shape, m (<= 0 overlapping), (n,).
+        distance: signed distance between body part and link shape, m (<= 0 overlapping), (n,).
         witness: closest point on the link, base frame, m, (n, 3).
-        direction: unit vector from the link's witness point to the body centre, (n, 3).
+        direction: unit vector from the link's witness point to the body part's centre (a
+            sphere's centre; the point of a capsule's segment nearest to the witness), (n, 3).
         velocity: velocity of the link's witness point (a point fixed to the link), base frame,
             m/s, (n, 3).
         n_links: number of links, to unflatten: ``distance.reshape(-1, n_links)``.
@@ -75,6 +77,19 @@ def tool_geometry(tool: ToolShape) -> tuple[coal.ShapeBase, pin.SE3]:
     return shape, pin.SE3(rotation, np.asarray(tool.xyz_m, dtype=float))
 
 
+BodyShapes = Sequence["float | BodyPart"]
+"""The body parts of a query: a sphere's radius (m), or a configured part (a sphere or a capsule)."""
+
+
+def body_geometry(body: float | BodyPart) -> tuple[coal.ShapeBase, float, float]:
+    """The coal shape of a body part, its radius (m) and its capsule segment length (m, 0 for a sphere)."""
+    if isinstance(body, BodyPart):
+        if body.shape == "capsule":
+            return coal.Capsule(body.radius_m, body.length_m), body.radius_m, body.length_m
+        return coal.Sphere(body.radius_m), body.radius_m, 0.0
+    return coal.Sphere(float(body)), float(body), 0.0
+
+
 def hull_geometry(collision: pin.GeometryModel, link: str) -> tuple[coal.ConvexBase, pin.GeometryObject]:
     """The convex shape (coal ``Convex``) of a link in a :func:`load_robot` collision model,
     with its geometry object."""
@@ -83,14 +98,15 @@ def hull_geometry(collision: pin.GeometryModel, link: str) -> tuple[coal.ConvexB
 
 
 class WholeArmQuery:
-    """Signed distances body spheres <-> every monitored link hull (and tool), with velocities.
+    """Signed distances body parts <-> every monitored link hull (and tool), with velocities.
 
     Args:
         robot: links to monitor and the optional tool.
-        body_radii_m: radius of each body sphere, m, in the order of the ``centres`` rows.
+        bodies: each body part (a sphere's radius in m, or a configured sphere or capsule), in
+            the order of the ``centres`` rows.
     """
 
-    def __init__(self, robot: RobotConfig, body_radii_m: tuple[float, ...]):
+    def __init__(self, robot: RobotConfig, bodies: BodyShapes):
         self.model, collision, _ = load_robot(robot.model)
         self.data = self.model.createData()
         self.geom_model = pin.GeometryModel()
@@ -121,12 +137,13 @@ class WholeArmQuery:
             shape.computeLocalAABB()
             spheres.append((frame.parentJoint, tool_placement.act(np.asarray(shape.aabb_center)), shape.aabb_radius))
         n_links = len(self.link_names)
+        shapes = [body_geometry(b) for b in bodies]
         body_ids = [
-            self.geom_model.addGeometryObject(
-                pin.GeometryObject(f"body_{i}", 0, 0, pin.SE3.Identity(), coal.Sphere(r))
-            )
-            for i, r in enumerate(body_radii_m)
+            self.geom_model.addGeometryObject(pin.GeometryObject(f"body_{i}", 0, 0, pin.SE3.Identity(), shape))
+            for i, (shape, _, _) in enumerate(shapes)
         ]
+        body_radii_m = [radius for _, radius, _ in shapes]
+        self._capsules = [(i, length / 2.0) for i, (_, _, length) in enumerate(shapes) if length > 0.0]
         for b in body_ids:
             for link_id in range(n_links):
                 self.geom_model.addCollisionPair(pin.CollisionPair(link_id, b))
@@ -155,28 +172,36 @@ class WholeArmQuery:
         m/s, (..., n_links): a bound that holds in every configuration."""
         return link_speed_bound(self.lever_arms_m, qd)
 
-    def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
+    @property
+    def needs_rotations(self) -> bool:
+        """Whether a body part is a capsule, whose placement needs its orientation."""
+        return bool(self._capsules)
+
+    def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray,
+                rotations: np.ndarray | None = None) -> PairGeometry:
         """Geometry of every (body, link) pair at one instant.
 
         Args:
             q: joint positions, rad, shape (6,).
             qd: joint velocities, rad/s, shape (6,).
-            centres: body sphere centres, base frame, m, shape (n_bodies, 3).
+            centres: body part centres, base frame, m, shape (n_bodies, 3).
+            rotations: body part orientations (rotation matrices, base frame), shape
+                (n_bodies, 3, 3); needed when a part is a capsule (:attr:`needs_rotations`).
         """
-        return self.pair_geometry(self.distances(q, centres), qd, centres)
+        return self.pair_geometry(self.distances(q, centres, rotations), qd, centres, None, rotations)
 
-    def distances(self, q: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    def distances(self, q: np.ndarray, centres: np.ndarray, rotations: np.ndarray | None = None) -> np.ndarray:
         """Signed distance of every pair at one instant, m, (n_pairs,); the witness points wait in
         coal's results for :meth:`pair_geometry`. Arguments as in :meth:`compute`."""
-        self.place_and_query(q, centres)
+        self.place_and_query(q, centres, rotations)
         return np.array([result.min_distance for result in self._results])
 
     def pair_geometry(self, distance: np.ndarray, qd: np.ndarray, centres: np.ndarray,
-                      read: np.ndarray | None = None) -> PairGeometry:
+                      read: np.ndarray | None = None, rotations: np.ndarray | None = None) -> PairGeometry:
         """The geometry of the instant of the last :meth:`distances` call, whose result is
         ``distance``: witness points, directions and velocities of the pairs of ``read`` (bool
         (n_pairs,), e.g. :func:`~coboguider.monitor.decision.screen_pairs`; None: every pair),
-        NaN for the others. ``qd`` and ``centres`` as in :meth:`compute`."""
+        NaN for the others. ``qd``, ``centres`` and ``rotations`` as in :meth:`compute`."""
         results = self._results
         if read is None:
             witness = np.array([result.getNearestPoint1() for result in results])
@@ -185,22 +210,25 @@ class WholeArmQuery:
             witness[read] = [result.getNearestPoint1() for result, wanted in zip(results, read.tolist()) if wanted]
         overlap = distance.min() <= 0.0
         centroids = self._centroids_world() if overlap else None
+        centres = pair_centres(centres, rotations, self._capsules, witness, self.n_links)
         geo = self._finish(distance, witness, self.data.J, qd, centres, centroids, overlap)
         geo.read = read
         return geo
 
-    def compute_batch(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
+    def compute_batch(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray,
+                      rotations: np.ndarray | None = None) -> PairGeometry:
         """Geometry of every pair at T instants: arrays get a leading axis of length T.
 
         Args:
             q, qd: joint positions (rad) and velocities (rad/s), shape (T, 6).
-            centres: body sphere centres, base frame, m, shape (T, n_bodies, 3).
+            centres: body part centres, base frame, m, shape (T, n_bodies, 3).
+            rotations: body part orientations, shape (T, n_bodies, 3, 3) (see :meth:`compute`).
         """
         n_samples, n_pairs = len(q), len(self._results)
         distances, witnesses, jacobians = [], [], []
         results, data, query = self._results, self.data, self.place_and_query
         for i in range(n_samples):  # the C++ calls and the reads of their results, nothing else
-            query(q[i], centres[i])
+            query(q[i], centres[i], None if rotations is None else rotations[i])
             distances += [result.min_distance for result in results]
             witnesses += [result.getNearestPoint1() for result in results]
             jacobians.append(data.J.copy())  # data.J is a view on Pinocchio's buffer
@@ -209,17 +237,23 @@ class WholeArmQuery:
         overlap = distance.min(axis=1) <= 0.0
         centroids = np.full((n_samples, self.n_links, 3), np.nan)
         for k in np.flatnonzero(overlap):  # rare: place the links again for their centroids
-            query(q[k], centres[k])
+            query(q[k], centres[k], None if rotations is None else rotations[k])
             centroids[k] = self._centroids_world()
+        centres = pair_centres(centres, rotations, self._capsules, witness, self.n_links)
         return self._finish(distance, witness, np.array(jacobians), qd, centres, centroids, bool(overlap.any()))
 
-    def place_and_query(self, q: np.ndarray, centres: np.ndarray) -> None:
+    def place_and_query(self, q: np.ndarray, centres: np.ndarray, rotations: np.ndarray | None = None) -> None:
         """Kinematics, shape placements and coal distances for one instant."""
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         pin.updateGeometryPlacements(model, data, self.geom_model, self.geom_data)
         for placement, centre in zip(self._body_placements, centres):
             placement.translation = centre
+        if self._capsules:
+            if rotations is None:
+                raise ValueError("a capsule body part needs its orientation (rotations)")
+            for body, _ in self._capsules:
+                self._body_placements[body].rotation = rotations[body]
         pin.computeDistances(self.geom_model, self.geom_data)
 
     def _centroids_world(self) -> np.ndarray:
@@ -232,11 +266,12 @@ class WholeArmQuery:
         # of the world Jacobian's columns of the joints up to the link's, weighted by qd.
         twist = jacobian @ (qd[..., :, None] * self._chain_of_pair)
         velocity = twist[..., :3, :].swapaxes(-1, -2) + _cross(twist[..., 3:, :].swapaxes(-1, -2), witness)
-        if self.n_bodies > 1:
+        if centres.shape[-2] != witness.shape[-2]:  # one centre per body: the same for its links
             centres = np.repeat(centres, self.n_links, axis=-2)
         offset = centres - witness
-        # Outside a link the sphere's witness lies on the segment centre -> link witness,
-        # so |centre - witness| = distance + radius; overlapping pairs get their own case.
+        # Outside a link the part's witness lies on the segment centre -> link witness (for a
+        # capsule, from the segment's nearest point), so |centre - witness| = distance + radius;
+        # overlapping pairs get their own case.
         norm = distance + self._radius_of_pair
         if overlap:
             offset, norm = self._overlap_directions(offset, witness, distance, centroids)
@@ -260,6 +295,32 @@ class WholeArmQuery:
         return offset, norm
 
 
+def pair_centres(centres: np.ndarray, rotations: np.ndarray | None, capsules: Sequence[tuple[int, float]],
+                 witness: np.ndarray, n_links: int) -> np.ndarray:
+    """Each pair's body centre: a sphere's centre; the point of a capsule's segment nearest to
+    the pair's link witness (so the direction link -> body is that of the closest points).
+
+    Args:
+        centres: body part centres, m, (..., n_bodies, 3).
+        rotations: body part orientations, (..., n_bodies, 3, 3); a capsule's axis is its z.
+        capsules: ``(body index, half segment length in m)`` of every capsule part.
+        witness: each pair's link witness point, m, (..., n_bodies * n_links, 3).
+        n_links: links per body (pairs are body-major).
+
+    Returns:
+        ``centres`` itself without capsules, else the centres per pair, (..., n_pairs, 3).
+    """
+    if not capsules or rotations is None:
+        return centres
+    per_pair = np.repeat(centres, n_links, axis=-2)
+    for body, half_length in capsules:
+        pairs = slice(body * n_links, (body + 1) * n_links)
+        centre, axis = centres[..., body, None, :], rotations[..., body, None, :, 2]
+        along = np.clip(((witness[..., pairs, :] - centre) * axis).sum(axis=-1), -half_length, half_length)
+        per_pair[..., pairs, :] = centre + along[..., None] * axis
+    return per_pair
+
+
 _LEVI_CIVITA = np.zeros((3, 3, 3))
 _LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
 _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
@@ -272,37 +333,47 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class TcpQuery:
-    """The paper's baseline: distance from each body sphere to the TCP point.
+    """The paper's baseline: distance from each body part to the TCP point.
 
-    ``distance = |c - p_tcp| - r`` (the paper's hand-to-TCP distance less the sphere radius,
-    so both queries compare with the same PSD).
+    ``distance = |c - p_tcp| - r`` (the paper's hand-to-TCP distance less the part's radius,
+    so both queries compare with the same PSD; for a capsule ``c`` is its segment's point
+    nearest to the TCP).
 
     Args:
         robot: the TCP offset ``tcp_xyz_m`` in ``tool0``.
-        body_radii_m: radius of each body sphere, m.
+        bodies: each body part (see :class:`WholeArmQuery`).
     """
 
     link_names = (TCP_LINK,)
 
-    def __init__(self, robot: RobotConfig, body_radii_m: tuple[float, ...]):
+    def __init__(self, robot: RobotConfig, bodies: BodyShapes):
         self.model, _, _ = load_robot(robot.model)
         self._tcp = add_tcp_frame(self.model, robot.tcp_xyz_m)
         self.data = self.model.createData()
-        self._radii = np.asarray(body_radii_m, dtype=float)
-        self.n_bodies = len(body_radii_m)
+        shapes = [body_geometry(b) for b in bodies]
+        self._radii = np.asarray([radius for _, radius, _ in shapes], dtype=float)
+        self._capsules = [(i, length / 2.0) for i, (_, _, length) in enumerate(shapes) if length > 0.0]
+        self.n_bodies = len(shapes)
         self.n_links = 1
 
-    def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
+    @property
+    def needs_rotations(self) -> bool:
+        """Whether a body part is a capsule, whose placement needs its orientation."""
+        return bool(self._capsules)
+
+    def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray,
+                rotations: np.ndarray | None = None) -> PairGeometry:
         """Geometry of every (body, TCP) pair; see :meth:`WholeArmQuery.compute`."""
         p, v = self._tcp_state(q, qd)
-        return self._finish(p, v, centres)
+        return self._finish(p, v, centres, rotations)
 
-    def compute_batch(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray) -> PairGeometry:
+    def compute_batch(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray,
+                      rotations: np.ndarray | None = None) -> PairGeometry:
         """Geometry at T instants; see :meth:`WholeArmQuery.compute_batch`."""
         p, v = np.empty((len(q), 3)), np.empty((len(q), 3))
         for i in range(len(q)):
             p[i], v[i] = self._tcp_state(q[i], qd[i])
-        return self._finish(p[:, None, :], v[:, None, :], centres)
+        return self._finish(p[:, None, :], v[:, None, :], centres, rotations)
 
     def _tcp_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP position (m) and linear velocity (m/s), base frame."""
@@ -311,8 +382,11 @@ class TcpQuery:
         v = pin.getFrameVelocity(self.model, self.data, self._tcp, pin.LOCAL_WORLD_ALIGNED).linear
         return p, v
 
-    def _finish(self, p: np.ndarray, v: np.ndarray, centres: np.ndarray) -> PairGeometry:
-        offset = centres - p
+    def _finish(self, p: np.ndarray, v: np.ndarray, centres: np.ndarray, rotations: np.ndarray | None) -> PairGeometry:
+        if self._capsules and rotations is None:
+            raise ValueError("a capsule body part needs its orientation (rotations)")
+        tcp = np.broadcast_to(p, centres.shape)
+        offset = pair_centres(centres, rotations, self._capsules, tcp, 1) - p
         norm = np.sqrt((offset * offset) @ _ONES_3)
         if norm.min() < _INSIDE_EPS_M:
             offset[norm < _INSIDE_EPS_M] = (0.0, 0.0, 1.0)
@@ -322,7 +396,7 @@ class TcpQuery:
         return PairGeometry(norm - self._radii, witness, offset / norm[..., None], velocity, 1)
 
 
-def distance_query(robot: RobotConfig, body_radii_m: tuple[float, ...]) -> WholeArmQuery | TcpQuery:
+def distance_query(robot: RobotConfig, bodies: BodyShapes) -> WholeArmQuery | TcpQuery:
     """The distance query of the method ``robot`` selects: the paper's TCP point when
     ``robot.tcp_only``, else every monitored link and the tool."""
-    return (TcpQuery if robot.tcp_only else WholeArmQuery)(robot, body_radii_m)
+    return (TcpQuery if robot.tcp_only else WholeArmQuery)(robot, bodies)

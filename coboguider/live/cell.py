@@ -8,6 +8,7 @@ import logging
 import sys
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from coboguider.config import CellConfig
 from coboguider.errors import DeviceError
@@ -16,6 +17,9 @@ from coboguider.live.reactions import RobotReactions
 from coboguider.live.scheduling import logging_off_the_loop, on_cpus
 from coboguider.live.sinks import ViewerSink
 from coboguider.processes import realtime
+
+if TYPE_CHECKING:
+    from coboguider.io.haptic import RecyGlide
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +85,13 @@ class Cell:
         self.config, self.folder, self.robot, self.drives_robot = config, folder, robot, drives_robot
         self.auto_resume, self.viewer = auto_resume, viewer
         self.session = dict(session or {})
+        self.bracelets: dict[str, RecyGlide] = {}  # by worker name, the workers with a bracelet_port
         self._cleanup: list[Callable[[], None]] = []
+
+    @property
+    def haptic(self) -> RecyGlide:
+        """The first worker's bracelet (a cell of one worker has only this one)."""
+        return next(iter(self.bracelets.values()))
 
     def __enter__(self) -> Cell:
         import dataclasses
@@ -107,8 +117,10 @@ class Cell:
                 if not self.robot.connect():
                     raise DeviceError(f"could not connect to the robot controller at {config.robot.host}")
             self._cleanup.insert(0, self.robot.close)  # disconnect before anything else goes
-            self.haptic = RecyGlide(config.haptic.port, config.haptic.baudrate)
-            self._cleanup.insert(0, self.haptic.close)
+            for worker in config.workers:
+                if worker.bracelet_port:
+                    self.bracelets[worker.name] = bracelet = RecyGlide(worker.bracelet_port, config.haptic.baudrate)
+                    self._cleanup.insert(0, bracelet.close)
             self.reactions = RobotReactions(self.robot, config, auto_resume=self.auto_resume, folder=self.folder)
             self._cleanup.insert(0, self.reactions.close)
             self.receiver = MocapReceiver.from_config(config, queue_size=None)  # served by the loop's thread
@@ -120,7 +132,7 @@ class Cell:
             self.recorder = Recorder(self.folder, [b.name for b in config.bodies],
                                      list(config.robot.monitored_links), session, thread=not polling)
             self._cleanup.insert(0, self.recorder.close)
-            self.loop = LiveLoop(config, haptic=self.haptic, reactions=self.reactions, sinks=[self.recorder],
+            self.loop = LiveLoop(config, bracelets=self.bracelets, reactions=self.reactions, sinks=[self.recorder],
                                  viewer=self.viewer, mocap=self.receiver, robot=self.robot,
                                  busy_poll=polling,
                                  on_idle=functools.partial(self.recorder.drain, IDLE_ROWS) if polling else None)

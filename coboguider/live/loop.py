@@ -42,6 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from coboguider.body_parts import BodyPartPlacer
 from coboguider.config import CellConfig
 from coboguider.cues import cue_for
 from coboguider.live.sinks import HapticSink, ReactionSink, SampleSink, ViewerSink
@@ -105,7 +106,8 @@ class LiveLoop:
 
     Args:
         config: cell configuration.
-        haptic: bracelet driver (``send(cue)``, ``healthy``) or None.
+        bracelets: each worker's bracelet driver (``send(cue)``, ``healthy``), by worker name;
+            a worker without one gets no cue (its parts still raise the level).
         reactions: robot reactions sink or None (observe only, no robot commands).
         sinks: where every sample taken and every assessment go (:class:`SampleSink`: the
             cell's recorder, a tool's own observer such as the reaction-time stopwatch), in
@@ -125,14 +127,16 @@ class LiveLoop:
             Without it, robot samples come through :meth:`put`.
     """
 
-    def __init__(self, config: CellConfig, *, haptic: HapticSink | None = None,
+    def __init__(self, config: CellConfig, *, bracelets: Mapping[str, HapticSink] | None = None,
                  reactions: ReactionSink | None = None, sinks: Sequence[SampleSink] = (),
                  viewer: ViewerSink | None = None, tick_s: float = 0.005, busy_poll: bool = False,
                  on_idle: Callable[[], None] | None = None, keep_latencies: int = 200_000,
                  mocap: MocapSource | None = None, robot: RobotSource | None = None):
         self.config = config
         self.monitor = Monitor(config)
-        self.haptic, self.reactions, self.viewer = haptic, reactions, viewer
+        self.bracelets = dict(bracelets or {})
+        self.reactions, self.viewer = reactions, viewer
+        self.placer = BodyPartPlacer(config.bodies)
         self.sinks: list[SampleSink] = list(sinks)
         self.tick_s = tick_s
         self.busy_poll = busy_poll
@@ -148,8 +152,8 @@ class LiveLoop:
         self._keep_latencies = keep_latencies
         self._robot: RobotState | None = None
         self._bodies: dict[str, BodyState] = {}
-        self._orientation = None
-        self._hand = config.bodies[0].name
+        self._orientations: dict[str, np.ndarray] = {}  # newest orientation of each tracker
+        self._bracelet_trackers = {w.name: config.bracelet_tracker(w) for w in config.workers}
         self._stop = threading.Event()
         self.last: Assessment | None = None
         self._last_change: tuple[Level, str] | None = None
@@ -169,7 +173,8 @@ class LiveLoop:
         return MappingProxyType(self._bodies)
 
     def put(self, item: tuple) -> None:
-        """Source side: ``("robot", RobotState)`` or ``("body", BodyState)``; thread safe."""
+        """Source side: ``("robot", RobotState)`` or ``("body", BodyState)`` (a tracker's sample,
+        named by the tracker: the loop places the parts it carries); thread safe."""
         self.queue.put(item)
         try:
             os.write(self._wake_w, b"x")
@@ -223,15 +228,18 @@ class LiveLoop:
             if received:
                 sent = max(r.sample.sender_time_ns for r in received) * 1e-9
         arrival, trigger = None, None
+        parts: list[BodyState] = []  # the samples of the parts the tracker samples place
         for kind, state in items:
             if kind == "robot":
                 self._robot = state
                 stats.robot_samples += 1
             else:
-                self._bodies[state.name] = state
+                for part in self.placer.place(state):
+                    self._bodies[part.name] = part
+                    parts.append(part)
                 stats.body_samples += 1
-                if state.name == self._hand and state.orientation is not None:
-                    self._orientation = state.orientation
+                if state.orientation is not None:
+                    self._orientations[state.name] = state.orientation
             if arrival is None or state.t > arrival:
                 arrival, trigger = state.t, kind
         if len(items) > 1:
@@ -241,8 +249,8 @@ class LiveLoop:
             for kind, state in items:
                 if kind == "robot":
                     sink.put_robot(state)
-                else:
-                    sink.put_body(state)
+            for part in parts:
+                sink.put_body(part)
         if sent is not None and len(stats.sent_latencies_s) < self._keep_latencies:
             stats.sent_latencies_s.append(time.monotonic() - sent)
 
@@ -264,9 +272,12 @@ class LiveLoop:
         now = time.monotonic()
         a = self.monitor.step(self._robot, self._bodies, now)
         bracelet_ok, written = True, False
-        if self.haptic is not None:
-            written = self.haptic.send(cue_for(a, self._orientation, self._warn_floor), origin_s=arrival)
-            bracelet_ok = self.haptic.healthy
+        for worker in a.workers:  # each bracelet says its own worker's level
+            bracelet = self.bracelets.get(worker.name)
+            if bracelet is not None:
+                orientation = self._orientations.get(self._bracelet_trackers[worker.name])
+                written = bracelet.send(cue_for(worker, orientation, self._warn_floor), origin_s=arrival) or written
+                bracelet_ok = bracelet.healthy and bracelet_ok
         stats = self.stats
         if arrival is not None and len(stats.latencies_s) < self._keep_latencies:
             done = time.monotonic()

@@ -59,6 +59,12 @@ class PairApproach:
     robot_toward: np.ndarray | None = None
     body_toward: np.ndarray | None = None
 
+    def of_pairs(self, pairs: np.ndarray) -> PairApproach:
+        """The approach of some pairs only (indices into the last axis), e.g. one worker's."""
+        def take(values: np.ndarray | None) -> np.ndarray | None:
+            return None if values is None else values[..., pairs]
+        return PairApproach(self.v_approach[..., pairs], take(self.robot_toward), take(self.body_toward))
+
 
 def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *,
                   iso_speeds: bool) -> PairApproach:

@@ -6,6 +6,10 @@ the robot's joints to the newest body sample's time (``q + qd·Δt``,
 geometry (:mod:`coboguider.kinematics.distances`), takes the one safety decision
 (:func:`~coboguider.monitor.decide`) and filters the level (:class:`~coboguider.monitor.LevelFilter`).
 
+Each worker gets a level of its own, from its own parts (:class:`~coboguider.state.WorkerLevel`:
+what its bracelet says); the robot's level is the most severe over every part of every worker,
+so a part with no bracelet (a head, a torso) still stops the robot.
+
 A body inside some pair's PSD (``d < d_ps``) is STOP, inside some pair's HPF (``d < d_ha``)
 is WARN, otherwise CLEAR. A level is raised at once and released only when every pair is
 ``hysteresis_m`` beyond the boundary for ``release_hold_s`` (no chatter at a boundary).
@@ -24,13 +28,23 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+import pinocchio as pin
 
 from coboguider.config import CellConfig
+from coboguider.cues import QUATERNION_NORM_TOLERANCE
 from coboguider.kinematics.distances import WholeArmQuery, distance_query
-from coboguider.monitor.decision import PairScreen, cue_intensity, decide, pair_approach, ratio_exact_below, screen_pairs
+from coboguider.monitor.decision import (
+    PairApproach,
+    PairScreen,
+    cue_intensity,
+    decide,
+    pair_approach,
+    ratio_exact_below,
+    screen_pairs,
+)
 from coboguider.monitor.input_checks import InputChecks, sample_time
 from coboguider.monitor.level_filter import LevelFilter
-from coboguider.state import Assessment, BodyState, Level, RobotState
+from coboguider.state import Assessment, BodyState, Level, RobotState, WorkerLevel
 from coboguider.time_alignment import align_robot, alignment_bound_m
 
 
@@ -51,8 +65,7 @@ class Monitor:
     def __init__(self, config: CellConfig, announce: bool = True):
         self.config = config
         self.tcp_only = config.robot.tcp_only
-        radii = tuple(b.radius_m for b in config.bodies)
-        self.query = distance_query(config.robot, radii)
+        self.query = distance_query(config.robot, config.bodies)
         self.body_names = tuple(b.name for b in config.bodies)
         self.link_names = tuple(self.query.link_names)
         self._iso = config.safety.psd_mode == "iso"
@@ -61,9 +74,18 @@ class Monitor:
         self._nan = np.full((len(self.body_names), len(self.link_names)), np.nan)
         self._centres = np.empty((len(self.body_names), 3))
         self._velocities = np.empty((len(self.body_names), 3))
+        self._capsules = [i for i, b in enumerate(config.bodies) if b.shape == "capsule"]
+        self._rotations = np.tile(np.eye(3), (len(self.body_names), 1, 1)) if self._capsules else None
         self._reach_m = config.robot.ur_model.reach_m
         self._screened = self.query if config.safety.screen_pairs and isinstance(self.query, WholeArmQuery) else None
         self._ratio_exact_below = ratio_exact_below(config.robot.separation_scaling)
+        self.worker_names = tuple(w.name for w in config.workers)
+        n_links = len(self.link_names)
+        self._worker_pairs = [
+            np.array([i * n_links + k for i, b in enumerate(config.bodies) if b.worker == w for k in range(n_links)])
+            for w in self.worker_names
+        ]
+        self._worker_filters = [LevelFilter(config.safety, announce=False) for _ in self.worker_names]
 
     @property
     def level(self) -> Level:
@@ -87,15 +109,16 @@ class Monitor:
         extra_m = alignment_bound_m(dt, self._reach_m) if self._iso else 0.0
         screen: PairScreen | None = None
         if self._screened is None:
-            geo = self.query.compute(q, robot.qd, self._centres)
+            geo = self.query.compute(q, robot.qd, self._centres, self._rotations)
         else:
-            distance = self._screened.distances(q, self._centres)
+            distance = self._screened.distances(q, self._centres, self._rotations)
             body_speed = math.sqrt(max(x * x + y * y + z * z for x, y, z in self._velocities.tolist()))
             link_speed = float(self._screened.link_speed_bound(robot.qd).max())
             screen = screen_pairs(distance, link_speed, body_speed, safety, extra_m, self._ratio_exact_below)
             if screen.read.all():
                 screen = None
-            geo = self._screened.pair_geometry(distance, robot.qd, self._centres, None if screen is None else screen.read)
+            geo = self._screened.pair_geometry(distance, robot.qd, self._centres, None if screen is None else screen.read,
+                                             self._rotations)
         n_links = geo.n_links
         v_body = self._velocities if len(self.body_names) == 1 else np.repeat(self._velocities, n_links, axis=0)
         approach = pair_approach(geo, v_body, safety, iso_speeds=self._iso)
@@ -105,6 +128,12 @@ class Monitor:
         pair = int(d.pair)
         body, link = self.body_names[pair // n_links], self.link_names[pair % n_links]
         level = self.levels.update(now, float(d.stop_margin), float(d.warn_margin), body, link)
+        intensity = cue_intensity(level, float(d.intensity))
+        workers: tuple[WorkerLevel, ...]
+        if len(self.worker_names) == 1:
+            workers = (WorkerLevel(self.worker_names[0], level, intensity, geo.direction[pair], body, link),)
+        else:
+            workers = self._worker_levels(now, geo.distance, geo.direction, approach, extra_m)
         return Assessment(
             t=now,
             level=level,
@@ -116,7 +145,7 @@ class Monitor:
             d_ha=float(d.d_ha),
             v_approach=float(d.v_approach),
             direction=geo.direction[pair],
-            intensity=cue_intensity(level, float(d.intensity)),
+            intensity=intensity,
             distances=geo.distance.reshape(-1, n_links),
             d_ha_all=d.d_ha_all.reshape(-1, n_links),
             v_approach_all=approach.v_approach.reshape(-1, n_links),
@@ -124,7 +153,20 @@ class Monitor:
             link_names=self.link_names,
             sample_times=(robot.t, *[bodies[n].t for n in self.body_names]),
             speed_ratio=float(d.speed_ratio),
+            workers=workers,
         )
+
+    def _worker_levels(self, now: float, distance: np.ndarray, direction: np.ndarray, approach: PairApproach,
+                       extra_m: float) -> tuple[WorkerLevel, ...]:
+        """Each worker's level from the decision over that worker's pairs alone."""
+        n_links, levels = len(self.link_names), []
+        for name, pairs, levels_filter in zip(self.worker_names, self._worker_pairs, self._worker_filters):
+            d = decide(distance[pairs], approach.of_pairs(pairs), self.config.safety, extra_m)
+            pair = int(pairs[int(d.pair)])
+            body, link = self.body_names[pair // n_links], self.link_names[pair % n_links]
+            level = levels_filter.update(now, float(d.stop_margin), float(d.warn_margin), body, link)
+            levels.append(WorkerLevel(name, level, cue_intensity(level, float(d.intensity)), direction[pair], body, link))
+        return tuple(levels)
 
     def _take_bodies(self, bodies: Mapping[str, BodyState], now: float) -> str | None:
         """Check every body part's sample and copy the usable ones; the first problem, or None."""
@@ -135,11 +177,21 @@ class Monitor:
                 return problem
             self._centres[i] = body.position
             self._velocities[i] = body.velocity
+        for i in self._capsules:  # a capsule's axis needs the part's orientation
+            orientation = bodies[self.body_names[i]].orientation
+            q = None if orientation is None else np.asarray(orientation, dtype=float)
+            if q is None or q.shape != (4,) or not np.isfinite(q).all() or \
+                    abs(math.sqrt(q @ q) - 1.0) > QUATERNION_NORM_TOLERANCE:
+                return f"body part {self.body_names[i]!r} is a capsule and its orientation is missing or malformed"
+            assert self._rotations is not None
+            self._rotations[i] = pin.Quaternion(q).normalized().matrix()
         return None
 
     def _unsafe_input(self, now: float, reason: str, robot: RobotState | None,
                       bodies: Mapping[str, BodyState]) -> Assessment:
         self.levels.force_stop(reason)
+        for levels_filter in self._worker_filters:
+            levels_filter.force_stop(reason)
         times = (sample_time(robot), *[sample_time(bodies.get(n)) for n in self.body_names])
         return Assessment(
             t=now,
@@ -161,4 +213,5 @@ class Monitor:
             inputs_ok=False,
             sample_times=times,
             speed_ratio=0.0,
+            workers=tuple(WorkerLevel(w, Level.STOP, 1.0, np.zeros(3), "", "") for w in self.worker_names),
         )

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from coboguider.config import CellConfig
-from coboguider.emulators.mocap_sender import MocapSender
+from coboguider.emulators.mocap_sender import MocapSender, Motion
 from coboguider.errors import DeviceError
 from coboguider.io.mocap.keys import SigningKey, load_key_file, new_key_ring, write_key_file
 from coboguider.io.robot.probes import probe_rtde
@@ -44,7 +44,7 @@ from coboguider.latency import LatencySummary
 from coboguider.live import Cell, LiveLoop, LoopStats, ViewerSink
 from coboguider.processes import die_with_parent, realtime, terminate
 from coboguider.reasons import format_stop_onsets, stop_onsets
-from coboguider.sim import HandModel, RobotProgram
+from coboguider.sim import ForearmTracker, HandModel, RobotProgram, forearm_tracker
 
 if TYPE_CHECKING:
     from coboguider.emulators.recyglide import RecyGlideEmulator
@@ -175,7 +175,9 @@ class EmulatedCell:
             key file's first key (:attr:`mocap_key`, None when unsigned).
         trajectory: CSV ``t,q0..q5`` the emulated robot plays (default: the simulated
             part-supply cycle).
-        motion: the mocap sender's motion, elapsed time (s) -> (position m, velocity m/s).
+        motion: where the worker's hand is, elapsed time (s) -> (position m, velocity m/s); the
+            sender streams the tracker that puts the configuration's ``hand`` part there
+            (:func:`~coboguider.sim.forearm_tracker`: facing the robot from the bench).
         auto_resume, drives_robot, viewer: as for :class:`~coboguider.live.Cell`.
         bracelet_process: run the bracelet emulator in its own process (like a real device: it
             then competes for no CPU time in the monitor's process) instead of a thread whose
@@ -241,9 +243,11 @@ class EmulatedCell:
                              drives_robot=self.drives_robot, viewer=self.viewer, session={"kind": "emulated cell", **self.session}).__enter__()
             self.t0 = time.monotonic()
             if self.motion is not None:
-                self.sender = MocapSender(self.cell.receiver.address, motion=self.motion,
-                                          rate_hz=self.mocap_rate_hz, source=(config.mocap.allowed_sources[0], 0),
-                                          key=self.mocap_key).start()
+                tracker = forearm_tracker(config)
+                self.sender = MocapSender(self.cell.receiver.address, motion=tracker_motion(self.motion, tracker),
+                                          rate_hz=self.mocap_rate_hz, body_id=tracker.mocap_id,
+                                          orientation_xyzw=tuple(tracker.orientation_xyzw.tolist()),
+                                          source=(config.mocap.allowed_sources[0], 0), key=self.mocap_key).start()
                 self.cell.add_cleanup(self.sender.stop)
         except BaseException:
             self.__exit__()
@@ -283,6 +287,15 @@ def with_mocap_key(config: CellConfig, throw_away: Path) -> tuple[CellConfig, Si
         config = dataclasses.replace(config, mocap=dataclasses.replace(m, key_file=str(throw_away)))
     key_file = config.mocap.key_file
     return config, (load_key_file(key_file).signing_key() if key_file else None)
+
+
+def tracker_motion(hand_motion: Motion, tracker: ForearmTracker) -> Motion:
+    """The motion of the tracker whose ``hand`` part follows ``hand_motion`` (same velocities: the
+    tracker does not turn)."""
+    def motion(t_s: float):
+        state = hand_motion(t_s)
+        return None if state is None else (tracker.position(state[0]), state[1])
+    return motion
 
 
 def run_demo(duration_s: float = 20.0, out_dir: str | Path | None = None, seed: int = 0,

@@ -156,3 +156,58 @@ def test_batch_equals_one_at_a_time(query):
         for name in ("distance", "witness", "direction", "velocity"):
             np.testing.assert_allclose(getattr(batch, name)[i], getattr(one, name), atol=1e-9, err_msg=name)
     assert (batch.distance <= 0).any()
+
+
+def test_capsule_distances_agree_with_pybullet():
+    """A capsule body part (the forearm's shape) against pybullet's capsule over 2000 random poses."""
+    from scipy.spatial.transform import Rotation
+
+    from coboguider.config import BodyPart
+    from coboguider.kinematics.pybullet_reference import PybulletReference
+
+    radius, length = 0.05, 0.22
+    capsule = BodyPart("forearm", radius, shape="capsule", length_m=length)
+    query = WholeArmQuery(ROBOT, (capsule,))
+    reference = PybulletReference(radius, capsule_length_m=length)
+    rng = np.random.default_rng(7)
+    try:
+        worst, n = 0.0, 0
+        while n < 2000:
+            q = rng.uniform(-np.pi, np.pi, 6)
+            c = rng.uniform([-1.3, -1.3, -0.3], [1.3, 1.3, 1.5], 3)
+            rotation = Rotation.random(random_state=rng)
+            geo = query.compute(q, np.zeros(6), c[None], rotation.as_matrix()[None])
+            if np.linalg.norm(c) > 1.5 or geo.distance.min() <= 0.005:
+                continue
+            n += 1
+            reference.set_state(q, c, rotation.as_quat())
+            for k, link in enumerate(UR10_LINKS):
+                worst = max(worst, abs(reference.distance(link) - geo.distance[k]))
+        print(f"max |coal capsule - pybullet capsule| over {n} poses x 7 links: {worst * 1e3:.3f} mm")
+        assert worst < 0.002
+    finally:
+        reference.close()
+
+
+def test_capsule_direction_points_from_the_witness_to_the_nearest_axis_point():
+    """Outside a link, witness + (distance + r) * direction lands on the capsule's axis segment."""
+    from scipy.spatial.transform import Rotation
+
+    from coboguider.config import BodyPart
+
+    radius, length = 0.05, 0.22
+    query = WholeArmQuery(ROBOT, (BodyPart("forearm", radius, shape="capsule", length_m=length),))
+    rng = np.random.default_rng(8)
+    checked = 0
+    while checked < 200:
+        q, c = rng.uniform(-np.pi, np.pi, 6), rng.uniform([-1.0, -1.0, 0.0], [1.0, 1.0, 1.2], 3)
+        rotation = Rotation.random(random_state=rng).as_matrix()
+        geo = query.compute(q, np.zeros(6), c[None], rotation[None])
+        if geo.distance.min() <= 0.005:
+            continue
+        checked += 1
+        on_axis = geo.witness + (geo.distance + radius)[:, None] * geo.direction
+        along = (on_axis - c) @ rotation[:, 2]
+        off_axis = on_axis - c - along[:, None] * rotation[:, 2]
+        assert np.all(np.abs(along) <= length / 2 + 1e-6)
+        assert np.abs(off_axis).max() < 1e-4

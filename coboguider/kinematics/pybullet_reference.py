@@ -17,13 +17,16 @@ from coboguider.kinematics.ur10 import JOINT_NAMES, share_dir, urdf_path
 
 
 class PybulletReference:
-    """A headless pybullet world with the UR10 (in ``base``) and one sphere.
+    """A headless pybullet world with the UR10 (in ``base``) and one body part: a sphere, or a
+    capsule (pybullet's ``GEOM_CAPSULE``: a segment of ``capsule_length_m`` along its own z,
+    like coal's ``Capsule``).
 
     Args:
-        radius_m: sphere radius, m.
+        radius_m: sphere or capsule radius, m.
+        capsule_length_m: the capsule's segment length, m; 0: a sphere.
     """
 
-    def __init__(self, radius_m: float):
+    def __init__(self, radius_m: float, capsule_length_m: float = 0.0):
         import pybullet
 
         self._pb = pybullet
@@ -33,7 +36,11 @@ class PybulletReference:
             urdf.write_text(urdf_path().read_text().replace("package://", f"{share_dir()}/"))
             self._robot = pybullet.loadURDF(str(urdf), baseOrientation=(0.0, 0.0, 1.0, 0.0),  # pi about z
                                             useFixedBase=True, physicsClientId=self._client)
-        shape = pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=radius_m, physicsClientId=self._client)
+        if capsule_length_m > 0.0:
+            shape = pybullet.createCollisionShape(pybullet.GEOM_CAPSULE, radius=radius_m, height=capsule_length_m,
+                                                  physicsClientId=self._client)
+        else:
+            shape = pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=radius_m, physicsClientId=self._client)
         self._sphere = pybullet.createMultiBody(baseCollisionShapeIndex=shape, physicsClientId=self._client)
         joints, self.link_index = {}, {}
         for j in range(pybullet.getNumJoints(self._robot, physicsClientId=self._client)):
@@ -42,12 +49,14 @@ class PybulletReference:
             self.link_index[info[12].decode()] = j
         self._joints = [joints[name] for name in JOINT_NAMES]
 
-    def set_state(self, q: np.ndarray, centre: np.ndarray) -> None:
-        """Place the robot at joint angles ``q`` (rad) and the sphere at ``centre`` (m, ``base``)."""
+    def set_state(self, q: np.ndarray, centre: np.ndarray,
+                  orientation_xyzw: tuple[float, float, float, float] | np.ndarray = (0.0, 0.0, 0.0, 1.0)) -> None:
+        """Place the robot at joint angles ``q`` (rad) and the body part at ``centre`` (m, ``base``)
+        with orientation ``orientation_xyzw`` (unit quaternion, ``base``)."""
         pb, client = self._pb, self._client
         for joint, angle in zip(self._joints, q):
             pb.resetJointState(self._robot, joint, angle, physicsClientId=client)
-        pb.resetBasePositionAndOrientation(self._sphere, centre, (0.0, 0.0, 0.0, 1.0), physicsClientId=client)
+        pb.resetBasePositionAndOrientation(self._sphere, centre, tuple(orientation_xyzw), physicsClientId=client)
 
     def closest(self, max_distance_m: float = 3.0) -> dict[int, float]:
         """Smallest distance per robot link index (one query for all links), m."""
@@ -58,7 +67,7 @@ class PybulletReference:
         return out
 
     def distance(self, link: str, max_distance_m: float = 3.0) -> float:
-        """Distance between the sphere and one link, m."""
+        """Distance between the body part and one link, m."""
         points = self._pb.getClosestPoints(
             self._robot, self._sphere, max_distance_m, linkIndexA=self.link_index[link], physicsClientId=self._client
         )

@@ -18,9 +18,10 @@ deterministic given the seed: the same seed gives byte-identical files.
 
 Modules: :mod:`~coboguider.sim.quintic` (minimum-jerk segments), :mod:`~coboguider.sim.program`
 (the robot's cycle, the shelf geometry), :mod:`~coboguider.sim.feedback` (reaction models),
-:mod:`~coboguider.sim.hand` (the worker's hand), :mod:`~coboguider.sim.playback` (how the UR
-plays the program: speed scaling, braking, ramps), :mod:`~coboguider.sim.simulate` (the closed
-loop), :mod:`~coboguider.sim.shift` (the three-mode shift comparison).
+:mod:`~coboguider.sim.hand` (the worker's hand), :mod:`~coboguider.sim.worker` (the forearm tracker that
+carries it), :mod:`~coboguider.sim.playback` (how the UR plays the program: speed scaling, braking,
+ramps), :mod:`~coboguider.sim.simulate` (the closed loop), :mod:`~coboguider.sim.shift` (the
+three-mode shift comparison).
 Run::
 
     python -m coboguider.sim --out DIR [--duration 20] [--seed 0] [--feedback haptic]
@@ -29,15 +30,26 @@ Units: SI (m, s, rad, m/s, rad/s); positions in the controller's ``base`` frame.
 """
 
 from coboguider.sim.feedback import FEEDBACK_NAMES, HAPTIC, NONE, VISUAL, Feedback
-from coboguider.sim.hand import (ASSEMBLY_POINT_M, DROP_POINT_M, RETURN_SPEED_M_S, WITHDRAW_M, WITHDRAW_S, Action,
-                                 HandModel, Reach, Stimulus, withdrawal_waypoint)
+from coboguider.sim.hand import (
+    ASSEMBLY_POINT_M,
+    DROP_POINT_M,
+    RETURN_SPEED_M_S,
+    WITHDRAW_M,
+    WITHDRAW_S,
+    Action,
+    HandModel,
+    Reach,
+    Stimulus,
+    withdrawal_waypoint,
+)
 from coboguider.sim.program import CYCLE, SHELF_OFFSET_M, WAYPOINTS_RAD, RobotProgram, ShelfGeometry, shelf_geometry
 from coboguider.sim.quintic import Quintic, at_rest, quintic
-from coboguider.sim.simulate import HAND, SimConfig, SimResult, simulate
+from coboguider.sim.simulate import SimConfig, SimResult, simulate
+from coboguider.sim.worker import HAND, ForearmTracker, forearm_tracker
 
 __all__ = [
     "ASSEMBLY_POINT_M", "CYCLE", "DROP_POINT_M", "FEEDBACK_NAMES", "HAND", "HAPTIC", "NONE", "RETURN_SPEED_M_S",
-    "SHELF_OFFSET_M", "VISUAL", "WAYPOINTS_RAD", "WITHDRAW_M", "WITHDRAW_S", "Action", "Feedback", "HandModel",
-    "Quintic", "Reach", "RobotProgram", "ShelfGeometry", "SimConfig", "SimResult", "Stimulus", "at_rest", "quintic",
+    "SHELF_OFFSET_M", "VISUAL", "WAYPOINTS_RAD", "WITHDRAW_M", "WITHDRAW_S", "Action", "Feedback", "ForearmTracker", "HandModel",
+    "Quintic", "Reach", "RobotProgram", "ShelfGeometry", "SimConfig", "SimResult", "Stimulus", "at_rest", "forearm_tracker", "quintic",
     "shelf_geometry", "simulate", "withdrawal_waypoint",
 ]

@@ -15,7 +15,7 @@ from coboguider.sim.feedback import HAPTIC, NONE, VISUAL, Feedback
 from coboguider.sim.program import RobotProgram
 from coboguider.sim.quintic import Quintic, at_rest, point3, quintic
 
-ASSEMBLY_POINT_M = (-0.85, 0.25, 0.05)
+ASSEMBLY_POINT_M = (-0.90, 0.265, 0.05)
 """Where the worker's hand assembles on the bench, base frame, m."""
 DROP_POINT_M = (-0.75, -0.15, 0.05)
 """Where the worker picks a delivered part up (on the bench under the drop pose), m."""

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coboguider.body_parts import BodyPartPlacer
 from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
@@ -22,12 +23,11 @@ from coboguider.sim.feedback import HAPTIC, VISUAL, Feedback
 from coboguider.sim.hand import ASSEMBLY_POINT_M, Action, HandModel, Stimulus
 from coboguider.sim.playback import DelayedCommands, Playback, next_playback
 from coboguider.sim.program import WAYPOINTS_RAD, RobotProgram, ShelfGeometry, shelf_geometry
+from coboguider.sim.worker import HAND, forearm_tracker
 from coboguider.state import BodyState, Level, RobotState
 
 log = logging.getLogger(__name__)
 
-HAND = "hand"
-"""Body part name of the simulated hand (the cell configuration must track exactly this part)."""
 # --------------------------------------------------------------------------- closed loop
 
 
@@ -142,13 +142,12 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     for (its ``S_s``), not a breach.
 
     Raises:
-        ValueError: the configuration does not track exactly one body part ``"hand"``, or the
+        UsageError: the configuration's parts are not those of one tracker carrying ``"hand"``
+            (:func:`~coboguider.sim.worker.forearm_tracker`), or the
             mocap period is longer than the monitor's stale limit.
         FileExistsError: a file of the recording already exists (a recording is never overwritten).
     """
-    if tuple(b.name for b in config.bodies) != (HAND,):
-        raise UsageError(f"the simulated cell tracks one body part {HAND!r}; the configuration has "
-                         f"{[b.name for b in config.bodies]}")
+    tracker = forearm_tracker(config)
     if 1.0 / sim.mocap_rate_hz > config.safety.stale_limit_s:
         raise UsageError(f"mocap period {1 / sim.mocap_rate_hz:.4f} s exceeds the stale limit "
                          f"{config.safety.stale_limit_s} s: the monitor would always STOP")
@@ -159,7 +158,8 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
         raise FileExistsError(f"{truth_path} exists: a recording is never overwritten")
     program = RobotProgram(model=config.robot.model)
     hand = HandModel(program, sim.seed, sim.feedback_model(), sim.impatient_probability, sim.shelf_every)
-    shelf = shelf_geometry(program, config.robot, config.bodies[0].radius_m)
+    shelf = shelf_geometry(program, config.robot, next(b.radius_m for b in config.bodies if b.name == HAND))
+    placer = BodyPartPlacer(config.bodies)
     monitor = Monitor(config)
     n_steps = int(math.floor(sim.duration_s * sim.robot_rate_hz + 1e-9)) + 1
     robot_dt = 1.0 / sim.robot_rate_hz
@@ -174,7 +174,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     breaches, breach_steps, breaching, judge_min = 0, 0, False, math.inf
     stopped_steps, n_body, j = 0, 0, 0
     min_distance = math.inf
-    body: BodyState | None = None
+    parts: dict[str, BodyState] = {}
     with RobotTraceWriter(out / "robot.csv") as robot_out, BodyTraceWriter(out / "bodies.csv") as body_out:
         for k in range(n_steps):
             t = k / sim.robot_rate_hz
@@ -189,13 +189,13 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
             while j / sim.mocap_rate_hz <= t + 1e-9:
                 t_body = j / sim.mocap_rate_hz
                 p, v = hand.state(t_body)
-                body = BodyState(HAND, t_body, p, v)
-                body_out.write_state(body)
+                for part in placer.place(tracker.sample(t_body, p, v)):
+                    parts[part.name] = part
+                    body_out.write_state(part)
                 n_body, j = n_body + 1, j + 1
-            assert body is not None  # the hand is sampled at t = 0, before the first step
             robot = RobotState(t, q, qd)
             robot_out.write_state(robot)
-            assessment = monitor.step(robot, {HAND: body}, t)
+            assessment = monitor.step(robot, parts, t)
             if assessment.inputs_ok:
                 min_distance = min(min_distance, float(assessment.distances.min()))
             if level == Level.CLEAR and assessment.level > Level.CLEAR:
@@ -210,7 +210,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
                                      robot_dt, stopping_time_s)
             advanced += playback.scaling
             if judge_monitor is not None:
-                judged = judge_monitor.step(robot, {HAND: body}, t)
+                judged = judge_monitor.step(robot, parts, t)
                 inside = judged.inputs_ok and judged.distance < judged.d_ps
                 breaches += inside and not stopping and not breaching
                 breaching = inside and not stopping

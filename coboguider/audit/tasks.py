@@ -29,6 +29,7 @@ from coboguider.audit.store import (
 )
 from coboguider.audit.sweep import ParameterSet
 from coboguider.config import CellConfig
+from coboguider.errors import UsageError
 from coboguider.io.json_files import file_sha256
 from coboguider.recording import BODIES_FILE, ROBOT_FILE, recording_frame
 from coboguider.io.traces import TraceError
@@ -42,6 +43,7 @@ from coboguider.replay import (
     monitor_inputs,
     open_inputs,
     time_base,
+    traced_parts,
 )
 
 METHODS = ("whole_arm", "tcp_only")
@@ -172,10 +174,10 @@ def prepare(recording: Recording, settings: AuditSettings) -> Prepared | Failure
                                     skip_bad_rows=settings.skip_bad_rows)
     except TraceError as exc:
         return Failure(recording.name, str(exc))
-    absent = [b.name for b in config.bodies if b.name not in bodies]
-    if absent:
-        return Failure(recording.name, f"no trace for body part(s) {', '.join(absent)} in "
-                                       f"{recording.folder / BODIES_FILE} (traces: {', '.join(sorted(bodies))})")
+    try:
+        config = traced_parts(config, bodies, recording.folder / BODIES_FILE)
+    except UsageError as exc:
+        return Failure(recording.name, str(exc))
     chunks: list[int] = []  # samples per chunk
     pending = []
     blocks = monitor_inputs(robot, bodies, config, check_robot_trace(robot.source, config.robot),

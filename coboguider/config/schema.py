@@ -8,6 +8,7 @@ Every value is SI (m, s, m/s, rad). :mod:`coboguider.config.load` builds them fr
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from collections.abc import Collection
 from typing import Any, Literal
 
 from coboguider.errors import UsageError
@@ -366,6 +367,13 @@ class CellConfig:
     def trackers(self) -> dict[int, str]:
         """The trackers that carry the body parts: mocap id -> tracker name."""
         return {b.mocap_id: b.tracker_name for b in self.bodies}
+
+    def with_parts(self, names: Collection[str]) -> CellConfig:
+        """A copy with only the named body parts (in :attr:`bodies` order) and the workers they
+        belong to: replaying traces that hold some of the configured parts."""
+        bodies = tuple(b for b in self.bodies if b.name in names)
+        workers = tuple(w for w in self.workers if any(b.worker == w.name for b in bodies))
+        return _validated(replace(self, bodies=bodies, workers=workers))
 
     def worker_parts(self, worker: str) -> tuple[BodyPart, ...]:
         """The body parts of one worker, in :attr:`bodies` order."""

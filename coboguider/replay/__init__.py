@@ -7,7 +7,8 @@
 """
 
 from coboguider.replay.as_recorded import replay_as_recorded
-from coboguider.replay.inputs import CHUNK, GridChunk, monitor_inputs, on_time_base, open_inputs, time_base
+from coboguider.replay.inputs import (CHUNK, GridChunk, monitor_inputs, on_time_base, open_inputs, time_base,
+                                      traced_parts)
 from coboguider.replay.method import (
     EVENT_KINDS,
     AssessedBlock,
@@ -36,4 +37,5 @@ __all__ = [
     "replay",
     "replay_as_recorded",
     "time_base",
+    "traced_parts",
 ]

@@ -9,6 +9,7 @@ monitor's reason. Memory does not grow with the recording (``chunk`` steps at a 
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,10 +21,14 @@ from coboguider.io.mocap import Transform
 from coboguider.recording import FRAME, to_base
 from coboguider.io.traces import Resampler, TraceSource, open_body_traces, open_robot_trace
 from coboguider.kinematics.model_check import TraceCheck
+from coboguider.errors import UsageError
 from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
 
 CHUNK = 2048
 """Samples processed per vectorised chunk."""
+
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -109,6 +114,24 @@ def open_inputs(robot_path: str | Path, body_paths: str | Path | Mapping[str, st
     for source in (robot, *bodies.values()):
         source.verify()
     return robot, bodies
+
+
+def traced_parts(config: CellConfig, bodies: Mapping[str, object], where: object) -> CellConfig:
+    """``config`` with the body parts the traces hold; a configured part without a trace is left
+    out with a warning (traces of one hand under a configuration that also has a forearm).
+
+    Raises:
+        UsageError: no configured part has a trace.
+    """
+    absent = [b.name for b in config.bodies if b.name not in bodies]
+    if len(absent) == len(config.bodies):
+        raise UsageError(f"{where}: no trace for body part(s) {', '.join(absent)} "
+                         f"(traces: {', '.join(sorted(bodies))})")
+    if absent:
+        logger.warning("%s: no trace of body part(s) %s: not assessed (traces: %s)", where, ", ".join(absent),
+                       ", ".join(sorted(bodies)))
+        return config.with_parts([name for name in bodies])
+    return config
 
 
 def monitor_inputs(robot: TraceSource, bodies: Mapping[str, TraceSource], config: CellConfig,

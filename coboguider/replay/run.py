@@ -34,7 +34,7 @@ from coboguider.io.traces import TraceSource
 from coboguider.kinematics.model_check import check_robot_trace
 from coboguider.reasons import count_reasons, format_stop_onsets, split_stops
 from coboguider.recording import ASSESSMENT_FILE, FRAME, assessment_header, assessment_rows, recording_frame
-from coboguider.replay.inputs import monitor_inputs, open_inputs, time_base
+from coboguider.replay.inputs import monitor_inputs, open_inputs, time_base, traced_parts
 from coboguider.replay.method import AssessedBlock, MethodGeometry, MethodRun
 from coboguider.state import Level
 
@@ -58,7 +58,8 @@ def replay(
     Args:
         robot_path: robot trace CSV (ur_rtde recorder, plain or joint_states layout).
         body_paths: body trace CSV with a ``part`` column, or body name -> CSV.
-        config: cell configuration (its body parts must all be in the body traces);
+        config: cell configuration (its body parts without a trace are left out, with a warning;
+            none with a trace is an error);
             ``config.robot.tcp_only``: the TCP-only baseline goes to ``assessment.csv``
             instead of the whole arm.
         out_dir: output folder (created; existing outputs are replaced).
@@ -73,13 +74,11 @@ def replay(
 
     Raises:
         TraceError: malformed input files (message names file, line and column).
-        ValueError: a configured body part has no trace.
+        UsageError: no configured body part has a trace.
     """
     robot, bodies = open_inputs(robot_path, body_paths, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
+    config = traced_parts(config, bodies, robot_path)
     names = tuple(b.name for b in config.bodies)
-    absent = [n for n in names if n not in bodies]
-    if absent:
-        raise UsageError(f"no trace for body part(s) {', '.join(absent)} (traces: {', '.join(sorted(bodies))})")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0, dt, n = time_base(robot)

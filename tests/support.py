@@ -10,11 +10,18 @@ import time
 import tty
 from pathlib import Path
 
+from coboguider.config import BodyPart, CellConfig
 from coboguider.io.robot.ur_protocol import DASHBOARD_PORT, RTDE_PORT, SCRIPT_PORT
 
 REPO = Path(__file__).resolve().parents[1]
 PORTS = (RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT)
 """The emulated controller's ports: RTDE, dashboard, real-time interface."""
+
+ONE_HAND = (BodyPart("hand", 0.05),)
+"""One 0.05 m sphere centred on its tracker, named ``hand``: the body of the tests of the
+monitor's maths, whose scenes place the hand's centre directly."""
+HAND_CELL = CellConfig(bodies=ONE_HAND)
+"""The embedded defaults with :data:`ONE_HAND` for body."""
 
 EMULATOR_COMMAND_S = 10.0
 """Deadline of a test's own command to an emulator (``emulator silence`` / ``resume`` on its dashboard):

@@ -29,9 +29,10 @@ from coboguider.config import CellConfig, ConfigError
 from coboguider.io.traces import TraceError
 from coboguider.replay import CHUNK, open_inputs, replay
 from coboguider.sim import SimConfig, simulate
+from support import HAND_CELL
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "recording"
-SETTINGS = AuditSettings(CellConfig(), chunk_blocks=1)
+SETTINGS = AuditSettings(HAND_CELL, chunk_blocks=1)
 """One replay block per geometry task: the simulated recordings span several tasks."""
 PSD_VALUES_M = (0.2, 0.3)
 
@@ -42,7 +43,7 @@ def recordings(tmp_path_factory):
     root = tmp_path_factory.mktemp("fleet")
     shutil.copytree(EXAMPLE, root / "example")
     for seed in (1, 2):
-        simulate(CellConfig(), SimConfig(duration_s=6.0, seed=seed, shelf_every=1), root / f"sim{seed}")
+        simulate(HAND_CELL, SimConfig(duration_s=6.0, seed=seed, shelf_every=1), root / f"sim{seed}")
     return [root / "example", root / "sim1", root / "sim2"]
 
 
@@ -68,9 +69,9 @@ def replays(recordings, tmp_path_factory):
     out = tmp_path_factory.mktemp("replays")
     result = {}
     for folder in recordings:
-        result[folder.name, None] = _replay(folder, out / folder.name, CellConfig())
+        result[folder.name, None] = _replay(folder, out / folder.name, HAND_CELL)
         for psd in PSD_VALUES_M:
-            result[folder.name, psd] = _replay(folder, out / f"{folder.name}-{psd}", CellConfig().with_safety(psd_m=psd))
+            result[folder.name, psd] = _replay(folder, out / f"{folder.name}-{psd}", HAND_CELL.with_safety(psd_m=psd))
     return result
 
 
@@ -117,7 +118,7 @@ def test_audit_equals_replay_of_each_recording_for_both_methods(recordings, repl
 
 def test_sweep_on_kept_geometry_equals_replays_with_those_parameters(recordings, replays, client, tmp_path):
     audit(recordings, tmp_path, SETTINGS, client=client)
-    sets = parameter_sets(parse_sweep([f"psd_m={PSD_VALUES_M[0]},{PSD_VALUES_M[1]}"]), CellConfig())
+    sets = parameter_sets(parse_sweep([f"psd_m={PSD_VALUES_M[0]},{PSD_VALUES_M[1]}"]), HAND_CELL)
     assert [p.name for p in sets] == [DEFAULT, "psd_m=0.2", "psd_m=0.3"]
     result = audit(recordings, tmp_path, SETTINGS, sets, client=client)
     assert all(p.reused for p in result.prepared.values())  # nothing read or recomputed: the kept geometry
@@ -199,11 +200,11 @@ def test_sweep_rejects_parameters_the_geometry_depends_on():
     with pytest.raises(ConfigError, match="stale_limit_s"):
         parse_sweep(["stale_limit_s=0.1"])
     with pytest.raises(ConfigError, match="d_hmax_m"):  # d_hmax below the PSD
-        parameter_sets(parse_sweep(["d_hmax_m=0.1"]), CellConfig())
-    sets = parameter_sets(parse_sweep(["iso.robot_stopping_time_s=0.2,0.3", "psd_mode=iso"]), CellConfig())
-    assert sets[1].apply(CellConfig()).safety.iso.robot_stopping_time_s == 0.2
+        parameter_sets(parse_sweep(["d_hmax_m=0.1"]), HAND_CELL)
+    sets = parameter_sets(parse_sweep(["iso.robot_stopping_time_s=0.2,0.3", "psd_mode=iso"]), HAND_CELL)
+    assert sets[1].apply(HAND_CELL).safety.iso.robot_stopping_time_s == 0.2
     with pytest.raises(ConfigError, match="no warning band"):  # 0.4 s at the 1.5 m/s limit: S_p 1.45 m > d_hmax
-        parameter_sets(parse_sweep(["iso.robot_stopping_time_s=0.4", "psd_mode=iso"]), CellConfig())
+        parameter_sets(parse_sweep(["iso.robot_stopping_time_s=0.4", "psd_mode=iso"]), HAND_CELL)
 
 
 def test_worker_killed_mid_audit_still_completes_with_the_same_results(recordings, replays, client, tmp_path):

@@ -4,16 +4,17 @@ import pytest
 
 from coboguider.audit.sweep import parameter_sets, parse_sweep
 from coboguider.config import CellConfig, ConfigError
+from support import HAND_CELL
 
 
 def test_iso_stopping_model_is_swept_by_name():
     """It is sweepable (``SWEEPABLE``); its values were parsed as numbers ("'linear' is not a number")."""
     grid = parse_sweep(["iso.stopping_model=linear,constant", "psd_mode=iso"])
     assert grid["iso.stopping_model"] == ("linear", "constant")
-    sets = parameter_sets(grid, CellConfig())
-    assert [p.apply(CellConfig()).safety.iso.stopping_model for p in sets[1:]] == ["linear", "constant"]
+    sets = parameter_sets(grid, HAND_CELL)
+    assert [p.apply(HAND_CELL).safety.iso.stopping_model for p in sets[1:]] == ["linear", "constant"]
 
 
 def test_a_name_that_is_not_a_choice_is_a_config_error_naming_the_key():
     with pytest.raises(ConfigError, match="stopping_model"):
-        parameter_sets(parse_sweep(["iso.stopping_model=quadratic"]), CellConfig())
+        parameter_sets(parse_sweep(["iso.stopping_model=quadratic"]), HAND_CELL)

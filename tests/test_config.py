@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from coboguider.config import DEFAULT_CONFIG_PATH, CellConfig, ConfigError, load_config, parse_config
+from coboguider.config import DEFAULT_CONFIG_PATH, CellConfig, ConfigError, Worker, load_config, parse_config
 from coboguider.config.load import tomllib
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
@@ -82,7 +82,8 @@ def test_tool_and_several_bodies_parse():
     table["body"].append({"name": "elbow", "radius_m": 0.07, "mocap_id": 1})
     cfg = parse_config(table)
     assert cfg.robot.tool.size_m == (0.03, 0.2)
-    assert [b.name for b in cfg.bodies] == ["hand", "elbow"]
+    assert [b.name for b in cfg.bodies] == ["hand", "forearm", "elbow"]  # the shipped file's two, then the elbow
+    assert cfg.trackers == {0: "forearm", 1: "elbow"}
 
 
 def test_robot_model_sets_the_default_rtde_rate():
@@ -116,3 +117,30 @@ def test_tcp_only_in_the_file_is_the_one_switch_the_monitor_and_the_viewer_read(
             loop.close()
     assert LiveViewer(cfg).link_names == ("tcp",) and CellScene(cfg).link_names == ("tcp",)
     assert whole.with_robot(tcp_only=True).robot.monitored_links == ("tcp",)
+
+
+def test_body_parts_workers_and_the_older_forms_parse():
+    """The shipped file is the paper's set-up; an older file's sphere per tracker and its
+    ``[haptic] port`` still mean one worker with that bracelet; inconsistent trackers are refused."""
+    shipped = parse_config(_table())
+    hand, forearm = shipped.bodies
+    assert (hand.tracker_name, hand.xyz_m, forearm.shape, forearm.length_m) == ("forearm", (0.12, 0.0, 0.0),
+                                                                                 "capsule", 0.22)
+    older = _table()
+    older["body"] = [{"name": "hand", "radius_m": 0.05, "mocap_id": 0}]
+    del older["worker"]
+    older["haptic"]["port"] = "/dev/rfcomm7"
+    cfg = parse_config(older)
+    assert cfg.workers == (Worker("worker", "/dev/rfcomm7"),) and cfg.bodies[0].on_tracker
+    both = _table()
+    both["haptic"]["port"] = "/dev/rfcomm7"
+    with pytest.raises(ConfigError, match="each worker names its bracelet_port"):
+        parse_config(both)
+    clash = _table()
+    clash["body"][1]["tracker"] = "elbow"  # same mocap id, another tracker name
+    with pytest.raises(ConfigError, match="mocap id 0 is tracker 'forearm'"):
+        parse_config(clash)
+    sphere_with_length = _table()
+    sphere_with_length["body"][0]["length_m"] = 0.1
+    with pytest.raises(ConfigError, match="only a capsule has a length"):
+        parse_config(sphere_with_length)

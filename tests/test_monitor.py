@@ -13,13 +13,14 @@ from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.monitor import Monitor
 from coboguider.state import BodyState, Level, RobotState
 from coboguider.time_alignment import alignment_bound_m
+from support import HAND_CELL
 
 Q = np.array([0.0, -0.6, 0.9, -1.8, -1.57, 0.0])  # an arm reaching forward, elbow up
 DT = 0.002
 
 
 def elbow_position(q=Q):
-    model, _, _ = load_robot(CellConfig().robot.model)
+    model, _, _ = load_robot(HAND_CELL.robot.model)
     data = model.createData()
     pin.forwardKinematics(model, data, q)
     return data.oMi[model.getJointId("elbow_joint")].translation.copy()
@@ -46,7 +47,7 @@ def hand_at_distance(monitor, target, q=Q, direction=(0.0, 0.0, 1.0)):
 
 @pytest.fixture
 def monitor():
-    return Monitor(CellConfig())
+    return Monitor(HAND_CELL)
 
 
 def test_starts_in_stop_and_releases_after_hold(monitor):
@@ -59,18 +60,18 @@ def test_starts_in_stop_and_releases_after_hold(monitor):
 
 def test_levels_follow_distance(monitor):
     for target, level in ((0.6, Level.CLEAR), (0.2, Level.STOP)):
-        m = Monitor(CellConfig())
+        m = Monitor(HAND_CELL)
         a = run(m, hand_at_distance(m, target))
         assert a.level == level, (target, a)
         assert a.distance == pytest.approx(target, abs=1e-6)
 
 
 def test_robot_speeding_toward_hand_grows_the_field():
-    m = Monitor(CellConfig())
+    m = Monitor(HAND_CELL)
     centre = hand_at_distance(m, 0.35)
     assert run(m, centre).level == Level.CLEAR
     # shoulder_lift turning so that the elbow rises towards the hand above it
-    m2 = Monitor(CellConfig())
+    m2 = Monitor(HAND_CELL)
     qd = np.array([0.0, -1.0, 0.0, 0.0, 0.0, 0.0])
     a = run(m2, centre, qd=qd, steps=1)
     assert a.v_approach > 0.3
@@ -81,7 +82,7 @@ def test_robot_speeding_toward_hand_grows_the_field():
 
 
 def test_hand_near_elbow_far_from_tcp_whole_arm_stops_tcp_only_clear():
-    whole, tcp = Monitor(CellConfig()), Monitor(CellConfig().with_robot(tcp_only=True))
+    whole, tcp = Monitor(HAND_CELL), Monitor(HAND_CELL.with_robot(tcp_only=True))
     centre = hand_at_distance(whole, 0.15)
     a_whole, a_tcp = run(whole, centre), run(tcp, centre)
     assert a_whole.level == Level.STOP and a_whole.link in ("upper_arm_link", "forearm_link")
@@ -99,7 +100,7 @@ def test_body_inside_link_is_stop(monitor):
 
 
 def test_hysteresis_does_not_chatter_at_the_psd_boundary():
-    m = Monitor(CellConfig())
+    m = Monitor(HAND_CELL)
     base = hand_at_distance(m, 0.25)
     run(m, base + np.array([0.0, 0.0, 1.0]), steps=200, t0=-1.0)
     assert m.level == Level.CLEAR
@@ -115,7 +116,7 @@ def test_hysteresis_does_not_chatter_at_the_psd_boundary():
 
 
 def test_release_needs_hysteresis_margin_and_hold():
-    m = Monitor(CellConfig())
+    m = Monitor(HAND_CELL)
     run(m, hand_at_distance(m, 0.2))
     assert m.level == Level.STOP
     just_out = hand_at_distance(m, 0.26)  # beyond PSD but inside the 2 cm band
@@ -142,7 +143,7 @@ def test_release_needs_hysteresis_margin_and_hold():
     ],
 )
 def test_bad_input_is_stop_with_a_reason(robot, body, why, caplog):
-    m = Monitor(CellConfig())
+    m = Monitor(HAND_CELL)
     far = elbow_position() + np.array([0.0, 0.0, 1.0])
     run(m, far, steps=200)
     assert m.level == Level.CLEAR
@@ -155,14 +156,14 @@ def test_bad_input_is_stop_with_a_reason(robot, body, why, caplog):
 
 
 def test_missing_body_part_is_stop():
-    m = Monitor(CellConfig())
+    m = Monitor(HAND_CELL)
     run(m, elbow_position() + np.array([0.0, 0.0, 1.0]))
     a = m.step(RobotState(1.0, Q, np.zeros(6)), {}, 1.0)
     assert a.level == Level.STOP and "no sample of body part 'hand'" in a.reason
 
 
 def test_imu_only_tracking_too_long_is_stop():
-    m = Monitor(CellConfig())
+    m = Monitor(HAND_CELL)
     far = elbow_position() + np.array([0.0, 0.0, 1.0])
     run(m, far)
     levels = []
@@ -179,7 +180,7 @@ def test_several_body_parts_each_checked():
 
     cfg = CellConfig(bodies=(BodyPart("hand", 0.05), BodyPart("elbow", 0.08, 1)))
     m = Monitor(cfg)
-    near = hand_at_distance(Monitor(CellConfig()), 0.15)
+    near = hand_at_distance(Monitor(HAND_CELL), 0.15)
     far = near + np.array([0.0, 0.0, 1.0])
     for i in range(200):
         t = i * DT
@@ -194,7 +195,7 @@ def test_iso_mode_psd_grows_with_speeds():
     """``d_ps`` of the threatening pair follows ISO/TS 15066 eq. 1 with the measured speeds:
     worked by hand for a still scene, a body approaching at 1.0 and 2.5 m/s, and the arm
     swinging toward the body (its witness point's speed read from the distance query)."""
-    cfg = CellConfig().with_safety(psd_mode="iso")
+    cfg = HAND_CELL.with_safety(psd_mode="iso")
     iso, stale = cfg.safety.iso, cfg.safety.stale_limit_s
     t_h = iso.robot_reaction_time_s + stale + iso.monitor_delay_s + iso.robot_stopping_time_s  # 0.46 s
     rest = iso.intrusion_distance_m + iso.human_position_uncertainty_m + iso.robot_position_uncertainty_m
@@ -228,7 +229,7 @@ def test_a_robot_sample_20_ms_older_than_the_hand_is_extrapolated_to_the_hands_t
     """The arm turns on its base joint with the flange at 1 m/s; the hand's sample is 20 ms newer
     than the robot's. The monitor's distance is the one at the hand's time (within 3 mm), not at
     the robot sample's time (about 20 mm off)."""
-    config = CellConfig()
+    config = HAND_CELL
     model, _, _ = load_robot(config.robot.model)
     data, tool = model.createData(), model.getFrameId("tool0")
     q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])
@@ -253,7 +254,7 @@ def test_a_robot_sample_20_ms_older_than_the_hand_is_extrapolated_to_the_hands_t
 
 
 def test_the_iso_separation_grows_by_the_alignment_bound():
-    config = CellConfig()
+    config = HAND_CELL
     iso = dataclasses.replace(config, safety=dataclasses.replace(config.safety, psd_mode="iso"))
     q, qd = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0]), np.zeros(6)
     hand = np.array([0.6, 0.3, 0.6])
@@ -270,7 +271,7 @@ def test_the_bracelet_says_what_the_level_says_while_warn_is_held():
     sends a cue, at ``[haptic] warn_floor``; a WARN deep in the field keeps its graded intensity."""
     from coboguider.cues import cue_for
 
-    config = CellConfig()
+    config = HAND_CELL
     floor = config.haptic.warn_floor
     assert floor > 0.0
     m = Monitor(config)

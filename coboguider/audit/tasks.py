@@ -14,6 +14,7 @@ import functools
 import hashlib
 import json
 import os
+from collections.abc import Collection
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -145,10 +146,11 @@ def _stage(config: CellConfig, method: str) -> MethodGeometry:
     return MethodGeometry(config, method == "tcp_only")
 
 
-def _geometry_config(settings: AuditSettings) -> CellConfig:
+def _geometry_config(settings: AuditSettings, parts: Collection[str]) -> CellConfig:
     """The configuration with the decision's parameters at their defaults, so that every
-    parameter set shares one cached geometry stage."""
-    return CellConfig(robot=settings.config.robot, bodies=settings.config.bodies, mocap=settings.config.mocap,
+    parameter set shares one cached geometry stage, and the body ``parts`` a recording holds."""
+    bodies = tuple(b for b in settings.config.bodies if b.name in parts)
+    return CellConfig(robot=settings.config.robot, bodies=bodies, mocap=settings.config.mocap,
                       safety=type(settings.config.safety)(k_r=settings.config.safety.k_r,
                                                           k_h=settings.config.safety.k_h,
                                                           stale_limit_s=settings.config.safety.stale_limit_s))
@@ -174,7 +176,7 @@ def prepare(recording: Recording, settings: AuditSettings) -> Prepared | Failure
                                     skip_bad_rows=settings.skip_bad_rows)
     except TraceError as exc:
         return Failure(recording.name, str(exc))
-    try:
+    try:  # the configured parts the recording holds
         config = traced_parts(config, bodies, recording.folder / BODIES_FILE)
     except UsageError as exc:
         return Failure(recording.name, str(exc))
@@ -191,7 +193,7 @@ def prepare(recording: Recording, settings: AuditSettings) -> Prepared | Failure
     if pending:
         write_grid(grid_path(recording.store, len(chunks)), pending, key)
         chunks.append(sum(len(b.t) for b in pending))
-    stages = {m: _stage(_geometry_config(settings), m) for m in METHODS}
+    stages = {m: _stage(_geometry_config(settings, [b.name for b in config.bodies]), m) for m in METHODS}
     kept = {
         "key": key,
         "period_s": time_base(robot)[1],
@@ -222,7 +224,7 @@ def compute_geometry(prepared: Prepared, index: int, settings: AuditSettings) ->
     store, key = prepared.recording.store, prepared.key
     target, grid = geometry_path(store, index), grid_path(store, index)
     if key_of(target) != key:
-        config = _geometry_config(settings)
+        config = _geometry_config(settings, prepared.names["whole_arm"][0])
         chunks = read_grid(grid, len(config.bodies))
         stages = {m: _stage(config, m) for m in METHODS}
         write_geometry(target, {m: [g.compute(c) for c in chunks] for m, g in stages.items()}, key)
@@ -233,7 +235,8 @@ def compute_geometry(prepared: Prepared, index: int, settings: AuditSettings) ->
 def decide(prepared: Prepared, parameter_sets: list[ParameterSet], settings: AuditSettings) -> list[Decided]:
     """Every parameter set's metrics and episodes over the kept geometry, in one pass over the
     files (each block is read once and assessed for every set), in the order of a replay."""
-    runs = {p: {m: MethodRun(p.apply(settings.config), *prepared.names[m]) for m in METHODS}
+    runs = {p: {m: MethodRun(p.apply(settings.config).with_parts(prepared.names[m][0]), *prepared.names[m])
+                for m in METHODS}
             for p in parameter_sets}
     t_end, dt = 0.0, prepared.period_s  # no chunk: no episode is open to close
     for index in range(len(prepared.chunks)):

@@ -96,8 +96,8 @@ def raw_receiver(config):
 def collect(config, poses: int, timeout_s: float, collector: PoseCollector | None = None,
             body: str | None = None, receiver=None) -> tuple[np.ndarray, np.ndarray]:
     """Pairs from the live cell of ``config`` (robot read only: nothing is sent to it): the TCP
-    from RTDE ``actual_TCP_pose`` and the tracker of ``body`` (default the first body part) in the
-    mocap frame, from ``receiver`` (default :func:`raw_receiver`; stopped at the end). Returns
+    from RTDE ``actual_TCP_pose`` and the tracker named ``body`` (default the tracker of the first
+    body part) in the mocap frame, from ``receiver`` (default :func:`raw_receiver`; stopped at the end). Returns
     ``(tcp, tracker)``, (n, 3) each.
 
     Raises:
@@ -108,7 +108,7 @@ def collect(config, poses: int, timeout_s: float, collector: PoseCollector | Non
 
     collector = collector or PoseCollector()
     receiver = receiver or raw_receiver(config)
-    name = body or config.bodies[0].name
+    name = body or config.bodies[0].tracker_name
     robot = URRobot(dataclasses.replace(link_config(config), reaction="observe", escalation=()))
     if not robot.connect():
         receiver.stop()

@@ -145,7 +145,8 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
         counters = cell.receiver.counters()
         stats = loop.stats
         result.mocap = {"sent": emulated.sender.sent, "accepted": counters["accepted"],
-                        "loop": stats.body_samples, "recorded": cell.recorder.counts["body"],
+                        "loop": stats.body_samples, "parts": stats.part_samples,
+                        "recorded": cell.recorder.counts["body"],
                         "rejected": {k: v for k, v in counters.items() if v and k != "accepted"},
                         "authentication": cell.receiver.authentication}
         result.robot = {"link": link.samples - link.unread, "overflowed": link.overflowed,
@@ -157,7 +158,7 @@ def run_soak(minutes: float = 10.0, out_dir: str | Path | None = None, host: str
     m, r = result.mocap, result.robot
     result.lost = {"mocap sent -> accepted": m["sent"] - m["accepted"],
                    "mocap accepted -> loop": m["accepted"] - m["loop"],
-                   "mocap loop -> bodies.csv": m["loop"] - m["rows"],
+                   "mocap parts placed -> bodies.csv": m["parts"] - m["rows"],
                    "robot link overflow": r["overflowed"],
                    "robot link -> loop": r["link"] - r["loop"],
                    "robot loop -> robot.csv": r["loop"] - r["rows"]}

@@ -230,7 +230,9 @@ def test_short_soak_loses_nothing_and_memory_stays_flat(tmp_path):
     print(f"  produced: mocap {result.mocap['sent'] / run_s:.0f} Hz (nominal {MOCAP_HZ:.0f}), "
           f"robot {result.robot['rows'] / run_s:.0f} Hz (nominal {ROBOT_HZ:.0f})")
     assert result.windows and all(w.body_samples > 0 and w.robot_samples > 0 for w in result.windows)
-    assert result.mocap["rows"] == result.mocap["sent"] > 0 and result.robot["rows"] == result.robot["link"] > 0
+    parts = len(CellConfig().bodies)  # the default tracker carries the hand and the forearm: a row each
+    assert result.mocap["rows"] == result.mocap["parts"] == parts * result.mocap["sent"] > 0
+    assert result.robot["rows"] == result.robot["link"] > 0
     assert result.rss_growth_mib < 10.0
     # A loop stuck for a second in over 1 % of its steps (a blocking write or a lock held across
     # I/O) is a real block; a busy machine delays steps by milliseconds. Latency numbers are

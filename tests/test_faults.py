@@ -37,7 +37,7 @@ from coboguider.io.robot.link_child import RECONNECT_RETRY_S
 from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.live import LevelChange
 from coboguider.state import BodyState, Level, RobotState
-from support import EMULATOR_COMMAND_S, datagrams_accounted, speed_fraction
+from support import EMULATOR_COMMAND_S, ONE_HAND, datagrams_accounted, speed_fraction
 from test_live import FAR, Q_STILL, Hand, Running, point_at_distance, static_trajectory, wait_for
 
 
@@ -64,7 +64,8 @@ loop's path; a reaction that never comes fails on ``DEADLINE_S``."""
 DEADLINE_S = 15.0
 """How long a test waits for a condition that must come (a poll; it returns as soon as it holds)."""
 
-CONFIG = demo_config(HOST)
+CONFIG = dataclasses.replace(demo_config(HOST), bodies=ONE_HAND)
+"""The fault tests' cell: one tracker, the ``hand`` sphere centred on it (datagrams place it directly)."""
 SAFETY = CONFIG.safety
 TICK_S = 0.005  # LiveLoop's default tick
 STALE_BOUND_S = SAFETY.stale_limit_s + TICK_S + MARGIN_S
@@ -634,7 +635,7 @@ def test_disk_full_while_recording(tmp_path, small_disk, caplog):
     """The monitor goes on taking every sample, the loss is counted and logged, and what was
     written before the disk filled reads back."""
     hand = Hand(point_at_distance(Q_STILL, 0.4))
-    config = demo_config(DISK_HOST)
+    config = dataclasses.replace(demo_config(DISK_HOST), bodies=ONE_HAND)
     caplog.set_level(logging.ERROR, logger="coboguider.recording.writer")
     with EmulatedCell(small_disk / "rec", config, motion=hand, trajectory=static_trajectory(tmp_path / "s.csv"),
                       auto_resume=False) as emulated:

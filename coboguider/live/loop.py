@@ -83,6 +83,9 @@ class LoopStats:
     steps: int = 0
     robot_samples: int = 0
     body_samples: int = 0
+    """Tracker samples taken."""
+    part_samples: int = 0
+    """Body-part samples those placed (a tracker carries one or more parts; recorded in bodies.csv)."""
     skipped_newest_wins: int = 0
     levels: dict[str, int] = field(default_factory=lambda: {level.name: 0 for level in Level})
     latencies_s: list[float] = field(default_factory=list)
@@ -237,6 +240,7 @@ class LiveLoop:
                 for part in self.placer.place(state):
                     self._bodies[part.name] = part
                     parts.append(part)
+                    stats.part_samples += 1
                 stats.body_samples += 1
                 if state.orientation is not None:
                     self._orientations[state.name] = state.orientation

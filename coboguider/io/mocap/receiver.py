@@ -102,7 +102,7 @@ class MocapReceiver(MocapIntake):
             logger.warning("mocap receiver accepts UNSIGNED datagrams (mocap.allow_unsigned): any host that can "
                            "send to %s:%d can move the tracked body parts", m.bind_host, m.bind_port)
         return cls(bind=(m.bind_host, m.bind_port), allowed_sources=m.allowed_sources,
-                   body_names={b.mocap_id: b.name for b in cfg.bodies},
+                   body_names=cfg.trackers,  # tracker samples: the live loop places the parts
                    transform=Transform.from_row_major(m.rotation, m.translation_m), keys=keys,
                    allow_unsigned=m.allow_unsigned, conflict_silence_s=cfg.safety.stale_limit_s, **kwargs)
 

@@ -739,6 +739,10 @@ CONFIG_REASONS = {  # reason code -> pattern of the ConfigError message
     "duplicate": r"listed twice|used twice", "order": r"must not be smaller than", "out_of_range": r"must be in \[",
     "no_body": r"expected at least one \[\[body\]\]", "empty_name": r"must not be empty",
     "no_warning_band": r"no warning band would be left",
+    "tracker_mismatch": r"mocap id \d+ is tracker|one tracker name has two mocap ids",
+    "unknown_worker": r"no \[\[worker\]\] named|no body part names it|needs a name of its own|carries none of its parts",
+    "shared_bracelet": r"share one bracelet_port|each worker names its bracelet_port",
+    "sphere_length": r"only a capsule has a length",
 }
 SECTIONS: dict[str, type] = {"safety": SafetyConfig, "safety.iso": IsoSeparation, "robot": RobotConfig,
                              "robot.tool": ToolShape, "body": BodyPart, "mocap": MocapConfig, "haptic": HapticConfig}
@@ -754,6 +758,7 @@ _GOOD: dict[str, Callable[[random.Random], Any]] = {
     "allowed_sources": lambda r: [rand_text(r, 9) for _ in range(r.randrange(3))],
     "rotation": lambda r: [r.uniform(-1, 1) for _ in range(9)],
     "size_m": lambda r: [r.uniform(0.001, 0.5) for _ in range(r.randint(2, 3))],
+    "worker": lambda r: "worker", "tracker": lambda r: "", "shape": lambda r: "sphere", "length_m": lambda r: 0.0,
 }
 """Plausible values of keys whose generic plausible value would often be invalid."""
 _BAD_NUMBERS = [-1.0, 0, -0.0, math.nan, math.inf, -math.inf, 1e308, 10**30, -5, 2**63, 10**400]

@@ -30,7 +30,7 @@ from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.replay import replay, replay_as_recorded
 from coboguider.state import Level
-from support import EMULATOR_COMMAND_S, speed_fraction, wait_for
+from support import EMULATOR_COMMAND_S, ONE_HAND, speed_fraction, wait_for
 
 
 Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])  # drop_up: TCP ~ (-0.75, -0.15, 0.35)
@@ -99,8 +99,9 @@ class Running:
 
 
 def cell(host, robot=None, safety=None):
-    """The demo configuration on ``host`` with some robot / safety settings changed."""
-    config = demo_config(host)
+    """The demo configuration on ``host`` with some robot / safety settings changed, and one hand
+    sphere centred on its tracker (the scenes place the hand's centre)."""
+    config = dataclasses.replace(demo_config(host), bodies=ONE_HAND)
     return dataclasses.replace(config, robot=dataclasses.replace(config.robot, **(robot or {})),
                                safety=dataclasses.replace(config.safety, **(safety or {})))
 

@@ -5,12 +5,12 @@ from pathlib import Path
 
 import numpy as np
 
-from coboguider.config import CellConfig
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.recording import Session, write_session
+from support import HAND_CELL
 
-CONFIG = CellConfig()
+CONFIG = HAND_CELL
 Q_HOME = np.array([-0.373, -2.013, 2.168, -1.725, -1.571, -1.944])
 """A static arm, TCP at about (0.45, 0, 0.5) m, tool pointing down."""
 RATE_HZ = 100.0

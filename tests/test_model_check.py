@@ -19,12 +19,12 @@ from coboguider.kinematics.ur_models import MODELS
 from coboguider.monitor import Monitor
 from coboguider.replay import replay
 from coboguider.state import BodyState, Level, RobotState
-from support import start_emulator, stop_emulator
+from support import HAND_CELL, start_emulator, stop_emulator
 from ur_link_support import connected
 
 Q = np.array([0.3, -1.2, 1.4, -1.0, -1.5, 0.2])
 FAR = np.array([0.0, 0.0, 2.5])  # a hand far above the robot: only bad input can STOP (inputs_ok False)
-DEFAULT = CellConfig()
+DEFAULT = HAND_CELL
 
 
 def with_robot(**changes) -> CellConfig:

@@ -9,12 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coboguider.config import CellConfig
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter, read_robot_trace
 from coboguider.monitor import Monitor
 from coboguider.replay import replay
 from coboguider.state import BodyState, Level, RobotState
-from support import REAL_TRACE
+from support import HAND_CELL, REAL_TRACE
 
 Q0 = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
 
@@ -53,7 +52,7 @@ def read_assessment(path):
 
 
 def test_replay_matches_the_live_monitor_sample_by_sample(recording, tmp_path):
-    config = CellConfig()
+    config = HAND_CELL
     replay(recording / "robot.csv", recording / "bodies.csv", config, tmp_path)
     rows = read_assessment(tmp_path / "assessment.csv")
     robot = read_robot_trace(recording / "robot.csv")
@@ -90,7 +89,7 @@ def test_implausible_inputs_are_stop_in_replay_as_live_with_the_same_reason(tmp_
     with BodyTraceWriter(tmp_path / "bodies.csv") as w:
         for i in range(n):
             w.write("hand", t[i], hand[i], (0.0, 0.0, 0.0))
-    config = CellConfig()
+    config = HAND_CELL
     replay(tmp_path / "robot.csv", tmp_path / "bodies.csv", config, tmp_path / "out", baseline=False)
     rows = read_assessment(tmp_path / "out" / "assessment.csv")
     monitor = Monitor(config)
@@ -103,13 +102,13 @@ def test_implausible_inputs_are_stop_in_replay_as_live_with_the_same_reason(tmp_
 
 def test_replay_is_byte_identical(recording, tmp_path):
     for name in ("a", "b"):
-        replay(recording / "robot.csv", recording / "bodies.csv", CellConfig(), tmp_path / name)
+        replay(recording / "robot.csv", recording / "bodies.csv", HAND_CELL, tmp_path / name)
     for f in ("assessment.csv", "events.csv", "summary.json"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
 
 
 def test_summary_has_both_methods_and_every_parameter(recording, tmp_path):
-    summary = replay(recording / "robot.csv", recording / "bodies.csv", CellConfig(), tmp_path)
+    summary = replay(recording / "robot.csv", recording / "bodies.csv", HAND_CELL, tmp_path)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["parameters"]["safety"]["psd_m"] == 0.25
     assert on_disk["parameters"]["safety"]["reaction_time_s"] == 0.3243
@@ -135,7 +134,7 @@ def test_summary_has_both_methods_and_every_parameter(recording, tmp_path):
 
 def test_mocap_gap_is_missing_data_and_stop(tmp_path):
     rec = make_recording(tmp_path / "rec", hand=(-0.9, 0.6, 0.9), gap=(2.0, 2.3))
-    summary = replay(rec / "robot.csv", rec / "bodies.csv", CellConfig(), tmp_path / "out")
+    summary = replay(rec / "robot.csv", rec / "bodies.csv", HAND_CELL, tmp_path / "out")
     events = list(csv.DictReader(open(tmp_path / "out" / "events.csv")))
     missing = [e for e in events if e["kind"] == "MISSING_DATA" and e["method"] == "whole_arm"]
     assert len(missing) == 1 and "hand data missing" in missing[0]["reason"]
@@ -152,12 +151,12 @@ def test_real_ur3e_trace_replays(tmp_path):
     with BodyTraceWriter(tmp_path / "hand.csv") as w:
         for t in np.arange(robot.t[0], robot.t[-1] + 0.005, 0.004):
             w.write("hand", t, (0.6, 0.1, 0.4), (0.0, 0.0, 0.0))
-    summary = replay(REAL_TRACE, tmp_path / "hand.csv", CellConfig(), tmp_path / "out", retime="uniform", rate_hz=500.0)
+    summary = replay(REAL_TRACE, tmp_path / "hand.csv", HAND_CELL, tmp_path / "out", retime="uniform", rate_hz=500.0)
     assert summary["time_base"]["samples"] == 1860
     assert summary["inputs"]["robot"]["derived_velocity"] is False
     assert summary["metrics"]["whole_arm"]["missing_data_s"] == 0.0
     # recorded (bursty) timestamps: the 41.5 ms bursts stay under the 50 ms stale limit
-    recorded = replay(REAL_TRACE, tmp_path / "hand.csv", CellConfig(), tmp_path / "rec")
+    recorded = replay(REAL_TRACE, tmp_path / "hand.csv", HAND_CELL, tmp_path / "rec")
     assert recorded["metrics"]["whole_arm"]["missing_data_s"] == 0.0
 
 
@@ -189,7 +188,7 @@ def test_simulated_recording_reproduces_the_injected_shelf_reach(tmp_path):
     TCP-only method misses it."""
     from coboguider.sim import SimConfig, simulate
 
-    config = CellConfig()
+    config = HAND_CELL
     simulate(config, SimConfig(duration_s=7.0, robot_rate_hz=250.0, mocap_rate_hz=250.0, seed=1), tmp_path / "sim")
     truth = json.loads((tmp_path / "sim" / "truth.json").read_text())
     shelf = next(e for e in truth["events"] if e["kind"] == "shelf")
@@ -216,7 +215,7 @@ def test_a_replay_written_inside_a_recording_is_viewable(recording, tmp_path):
 
     rec = tmp_path / "rec"
     shutil.copytree(recording, rec)
-    replay(rec / "robot.csv", rec / "bodies.csv", CellConfig(), rec / "replay")
+    replay(rec / "robot.csv", rec / "bodies.csv", HAND_CELL, rec / "replay")
     loaded = read_recording(rec / "replay")  # assessment from the replay, traces from the recording
     assert len(loaded.assessments) == len(loaded.robot.t) and "hand" in loaded.bodies
     with pytest.raises(ValueError, match="no robot.csv"):
@@ -238,7 +237,7 @@ def test_long_replay_plot_keeps_every_close_call_and_stop(recording, tmp_path):
     assert np.allclose(series.t, [0.0, 0.03, 0.06, 0.09]) and np.allclose(series.nearest, [0.2, 0.6, 0.3, 1.0])
     assert series.level.tolist() == [2, 0, 0, 0] and np.allclose(series.speeds["hand"][1], [0.3, 0.05, 0.05, 0.05])
 
-    summary = replay(recording / "robot.csv", recording / "bodies.csv", CellConfig(), tmp_path, plot=True)
+    summary = replay(recording / "robot.csv", recording / "bodies.csv", HAND_CELL, tmp_path, plot=True)
     image = np.asarray(Image.open(tmp_path / "distance.png").convert("RGB"), dtype=int)
     assert image.shape == (600, 1000, 3)
     assert summary["metrics"]["whole_arm"]["stop_onsets"] > 0
@@ -251,7 +250,7 @@ def test_an_old_recording_in_base_link_replays_converted_to_base(tmp_path):
     (old / "session.json").write_text(json.dumps({"kind": "cell", "config": {}}))  # a live recording without "frame"
     new = make_recording(tmp_path / "new", duration_s=1.0, hand=(-0.5, -0.2, 1.0))
     (new / "session.json").write_text(json.dumps({"kind": "cell", "frame": "base"}))
-    config = CellConfig()
+    config = HAND_CELL
     old_summary = replay(old / "robot.csv", old / "bodies.csv", config, tmp_path / "old-out", baseline=False)
     new_summary = replay(new / "robot.csv", new / "bodies.csv", config, tmp_path / "new-out", baseline=False)
     assert old_summary["frame"].startswith("base_link (an old recording") and "converted to base" in old_summary["frame"]

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from coboguider.config import CellConfig
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.monitor import Monitor
 from coboguider.state import BodyState, Level, RobotState
@@ -31,6 +30,7 @@ from coboguider.recording import assessment_block, assessment_header
 from coboguider.recording import read_assessments
 from coboguider.viewer.scene import CellScene
 from coboguider.viewer.shells import capsule_deviation_m, convex_mesh, fit_capsule, inflated_hull, link_fields
+from support import HAND_CELL
 
 CHROMIUM = "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
@@ -49,7 +49,7 @@ def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50
     the forearm (rests 0.5 s, then x from -1.4 m to -0.25 m and back at y = 0.3, z = 0.6; ``base``) — CLEAR, WARN,
     STOP, CLEAR."""
     directory.mkdir(parents=True, exist_ok=True)
-    config = CellConfig()
+    config = HAND_CELL
     monitor = Monitor(config)
     n = int(duration_s * rate_hz)
     t = np.arange(n) / rate_hz
@@ -83,14 +83,14 @@ def recording(tmp_path_factory) -> Path:
 
 def test_shells_contain_the_true_fields_within_their_stated_deviation():
     rng = np.random.default_rng(1)
-    field = next(f for f in link_fields(CellConfig()) if f.name == "forearm_link")
+    field = next(f for f in link_fields(HAND_CELL) if f.name == "forearm_link")
     hull_v, _ = convex_mesh(field.hull_points)
     from scipy.spatial import ConvexHull, Delaunay
     # points exactly at psd_m from the hull (vertex + psd_m * random unit vector, kept if the
     # hull's nearest point is that vertex's neighbourhood): must be inside the drawn PSD shell
     u = rng.normal(size=(2000, 3))
     u /= np.linalg.norm(u, axis=1)[:, None]
-    psd = CellConfig().safety.psd_m
+    psd = HAND_CELL.safety.psd_m
     probe = hull_v[rng.integers(len(hull_v), size=2000)] + psd * u
     assert Delaunay(field.psd_vertices).find_simplex(probe).min() >= 0
     # every drawn vertex lies within psd + deviation of the hull
@@ -141,7 +141,7 @@ def _far_assessment(monitor: Monitor, k: int, x: float = 1.4, vx: float = 0.0):
 
 def _x_where(low: float, high: float) -> float:
     """An x (m) of the approaching hand where the nearest distance d satisfies low < d - d_ha < high."""
-    monitor = Monitor(CellConfig())
+    monitor = Monitor(HAND_CELL)
     for x in np.arange(1.2, 0.2, -0.002):
         _, a = _far_assessment(monitor, 0, float(x), APPROACH_M_S)
         if a.inputs_ok and low < a.distance - a.d_ha < high and a.distance > a.d_ps + 0.03:
@@ -151,7 +151,7 @@ def _x_where(low: float, high: float) -> float:
 
 def test_frame_draws_the_threatening_fields_and_stop_everywhere_on_bad_input(recording):
     table = read_assessments(recording / "assessment.csv")
-    scene = CellScene(CellConfig())
+    scene = CellScene(HAND_CELL)
     links = [f.name for f in scene.fields]
     for level in (Level.CLEAR, Level.WARN, Level.STOP):
         i = int(np.flatnonzero(table.level == level)[-1])
@@ -179,7 +179,7 @@ def test_frame_draws_the_threatening_fields_and_stop_everywhere_on_bad_input(rec
 
 
 def test_hud_carries_the_assessments_reason_with_its_category():
-    config = CellConfig()
+    config = HAND_CELL
     monitor = Monitor(config)
     _, first = _far_assessment(monitor, 0)
     assert first.level == Level.STOP
@@ -196,7 +196,7 @@ def test_hud_carries_the_assessments_reason_with_its_category():
 
 
 def test_a_held_warn_says_it_is_held():
-    monitor = Monitor(CellConfig())
+    monitor = Monitor(HAND_CELL)
     for k in range(200):  # far: the start-up STOP is released
         _far_assessment(monitor, k)
     for k in range(200, 210):
@@ -376,7 +376,7 @@ def test_live_view_first_frame_and_warn_frame_read_at_a_glance():
     pytest.importorskip("playwright")
     from playwright.sync_api import sync_playwright
 
-    config = CellConfig()
+    config = HAND_CELL
     monitor = Monitor(config)
     ARTIFACTS.mkdir(exist_ok=True)
     viewer = LiveViewer(config, port=7310)
@@ -437,7 +437,7 @@ def test_live_view_first_frame_and_warn_frame_read_at_a_glance():
 def test_publish_is_cheap_against_the_monitor_step():
     from coboguider.bench.timing import time_calls
 
-    config = CellConfig()
+    config = HAND_CELL
     monitor = Monitor(config)
     hand = np.array([-0.8, 0.3, 0.6])
     a = monitor.step(RobotState(0.0, Q0, np.zeros(6)), {"hand": BodyState("hand", 0.0, hand, np.zeros(3))}, 0.0)
@@ -474,7 +474,7 @@ def test_exported_page_has_a_timeline_that_seeks_and_a_hud_that_follows(recordin
         t0 = time.perf_counter()
         page.goto(out.path.as_uri(), timeout=120_000)
         _wait_for_scene(page, 5000)
-        expected = _expected_field_triangles(CellScene(CellConfig()))
+        expected = _expected_field_triangles(CellScene(HAND_CELL))
         assert _wait_for(page, f"({_FIELD_TRIANGLES})() === {expected}", 120.0), "fields not loaded"
         load_s = time.perf_counter() - t0
         duration = page.evaluate("viewer.animator.duration")

@@ -58,8 +58,8 @@ def test_shelf_reach_is_near_the_elbow_and_far_from_the_tcp(program):
     elbow = data.oMi[model.getJointId("elbow_joint")].translation
     np.testing.assert_allclose(program.shelf_point(), elbow + (0, 0, 0.30), atol=1e-12)
     cfg = CellConfig()
-    geo = shelf_geometry(program, cfg.robot, cfg.bodies[0].radius_m)
+    geo = shelf_geometry(program, cfg.robot, cfg.bodies[0].radius_m)  # the default hand sphere, 0.09 m
     assert geo.min_whole_arm_m < cfg.safety.psd_m
-    assert geo.min_whole_arm_m == pytest.approx(0.19, abs=0.02)
+    assert geo.min_whole_arm_m == pytest.approx(0.19 - (cfg.bodies[0].radius_m - 0.05), abs=0.02)
     assert geo.min_tcp_m > 0.5
     assert geo.nearest_link in ("upper_arm_link", "forearm_link")

@@ -16,6 +16,7 @@ from coboguider.io.traces import read_body_traces, read_robot_trace
 from coboguider.monitor import Monitor
 from coboguider.sim import ASSEMBLY_POINT_M, RobotProgram, SimConfig, simulate
 from coboguider.state import BodyState, Level, RobotState
+from support import HAND_CELL
 
 RATE_HZ = 125.0
 DT = 1.0 / RATE_HZ
@@ -32,7 +33,7 @@ def program():
 def run(tmp_path, name, **changes):
     """Simulate at 125 Hz (robot and hand) into tmp_path/name; return result, truth and replay."""
     sim = SimConfig(**{"duration_s": 12.0, "robot_rate_hz": RATE_HZ, "mocap_rate_hz": RATE_HZ, **changes})
-    config = CellConfig()
+    config = HAND_CELL
     result = simulate(config, sim, tmp_path / name)
     truth = json.loads(result.truth_json.read_text())
     return result, truth, replay(result, config)
@@ -70,12 +71,12 @@ def withdrawal_start(hand, after_s):
 
 def test_same_seed_gives_byte_identical_files(tmp_path):
     sim = SimConfig(duration_s=6.0, robot_rate_hz=RATE_HZ, mocap_rate_hz=250.0, seed=5)
-    a = simulate(CellConfig(), sim, tmp_path / "a")
-    simulate(CellConfig(), sim, tmp_path / "b")
+    a = simulate(HAND_CELL, sim, tmp_path / "a")
+    simulate(HAND_CELL, sim, tmp_path / "b")
     for name in ("robot.csv", "bodies.csv", "truth.json"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
     assert a.n_body_samples == 2 * (a.n_robot_samples - 1) + 1
-    c = simulate(CellConfig(), SimConfig(**{**vars(sim), "seed": 6}), tmp_path / "c")
+    c = simulate(HAND_CELL, SimConfig(**{**vars(sim), "seed": 6}), tmp_path / "c")
     assert (tmp_path / "c" / "bodies.csv").read_bytes() != (tmp_path / "a" / "bodies.csv").read_bytes()
     assert c.n_robot_samples == a.n_robot_samples
 
@@ -160,7 +161,7 @@ def test_robot_brakes_over_the_stopping_time_at_a_stop_and_qd_matches_q(tmp_path
 
 def test_tcp_only_monitor_misses_the_shelf_reach(tmp_path):
     sim = SimConfig(duration_s=6.0, robot_rate_hz=RATE_HZ, mocap_rate_hz=RATE_HZ, seed=0)
-    whole = simulate(CellConfig(), sim, tmp_path / "whole")
+    whole = simulate(HAND_CELL, sim, tmp_path / "whole")
     tcp_cfg = CellConfig(robot=RobotConfig(tcp_only=True))
     tcp = simulate(tcp_cfg, sim, tmp_path / "tcp")
     shelf_w = next(a for a in whole.actions if a.reach.kind == "shelf")
@@ -179,12 +180,12 @@ def test_tcp_only_monitor_misses_the_shelf_reach(tmp_path):
 def test_bad_setups_are_refused(tmp_path):
     sim = SimConfig(duration_s=1.0, robot_rate_hz=RATE_HZ, mocap_rate_hz=RATE_HZ)
     two = CellConfig(bodies=(BodyPart("hand", 0.05), BodyPart("elbow", 0.06)))
-    with pytest.raises(ValueError, match="one body part"):
+    with pytest.raises(ValueError, match="one tracker carrying a part"):
         simulate(two, sim, tmp_path / "two")
     with pytest.raises(ValueError, match="stale limit"):
-        simulate(CellConfig(), SimConfig(duration_s=1.0, mocap_rate_hz=10.0), tmp_path / "slow")
+        simulate(HAND_CELL, SimConfig(duration_s=1.0, mocap_rate_hz=10.0), tmp_path / "slow")
     with pytest.raises(ValueError, match="feedback"):
         SimConfig(feedback="telepathic")
-    simulate(CellConfig(), sim, tmp_path / "once")
+    simulate(HAND_CELL, sim, tmp_path / "once")
     with pytest.raises(FileExistsError):
-        simulate(CellConfig(), sim, tmp_path / "once")
+        simulate(HAND_CELL, sim, tmp_path / "once")

@@ -163,3 +163,35 @@ def test_each_bracelet_renders_its_own_workers_cue(tmp_path):
         loop.close()
         ana_device.stop()
         ben_device.stop()
+
+
+def test_a_recording_of_three_workers_replays_as_the_live_monitor_assessed_it(tmp_path):
+    """The recorded part samples of three workers (the real trace writers) replay with the live
+    monitor's level at every sample: Ana's hand passes through her HPF, then Carl's head alone
+    goes inside a PSD."""
+    from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+    from coboguider.recording import read_assessments
+    from coboguider.replay import replay
+
+    config = two_workers()
+    monitor = Monitor(config)
+    warn = point_at_distance(monitor, 0.05, 0.33)
+    head = point_at_distance(monitor, 0.12, 0.10)
+    rate, n = 100.0, 300
+    live = []
+    with RobotTraceWriter(tmp_path / "robot.csv") as robot, BodyTraceWriter(tmp_path / "bodies.csv") as bodies:
+        for i in range(n):
+            t = i / rate
+            ana = warn if 80 <= i < 150 else FAR + (0.3, 0.0, 0.0)
+            carl = head if i >= 220 else FAR
+            where = scene(t, ana=ana, ben=FAR + (-0.3, 0.0, 0.0), carl=carl, ana_velocity=(0.0, 0.0, -0.5))
+            robot.write(t, Q, np.zeros(6))
+            for state in where.values():
+                bodies.write_state(state)
+            live.append(monitor.step(RobotState(t, Q, np.zeros(6)), where, t))
+    replay(tmp_path / "robot.csv", tmp_path / "bodies.csv", config, tmp_path / "out", baseline=False)
+    table = read_assessments(tmp_path / "out" / "assessment.csv")
+    assert table.body_names == ("ana_hand", "ben_hand", "carl_head")
+    assert [Level(v) for v in table.level] == [a.level for a in live]
+    assert {a.level for a in live} == {Level.STOP, Level.WARN, Level.CLEAR}
+    assert live[-1].body == "carl_head" and live[-1].level == Level.STOP

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from coboguider.quaternions import rotate_vector
+from coboguider.quaternions import QUATERNION_NORM_TOLERANCE, rotate_vector
 from coboguider.state import Assessment, Level, WorkerLevel
 
 logger = logging.getLogger(__name__)
@@ -37,8 +37,6 @@ FOREARM_AXIS = np.array([1.0, 0.0, 0.0])
 """Forearm axis (elbow -> hand) in the tracker frame."""
 LEFT_AXIS = np.array([0.0, 1.0, 0.0])
 """Direction of the left motor / left end of the contact range, in the tracker frame."""
-QUATERNION_NORM_TOLERANCE = 0.1
-"""A quaternion whose norm is further than this from 1 is treated as unknown."""
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,9 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+QUATERNION_NORM_TOLERANCE = 0.1
+"""A quaternion whose norm is further than this from 1 is treated as unknown (malformed)."""
+
 
 def quaternion_multiply(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
     """Hamilton product ``a * b`` of quaternions (x, y, z, w): the rotation ``b``, then ``a``.
@@ -93,3 +96,28 @@ def quaternion_from_rotation_vector(rotation_vector: npt.ArrayLike) -> np.ndarra
     r = np.asarray(rotation_vector, dtype=float)
     half = 0.5 * float(np.linalg.norm(r))
     return np.append(r * 0.5 * np.sinc(half / math.pi), math.cos(half))  # sinc(x) = sin(pi x) / (pi x)
+
+
+def rotation_matrix(q_xyzw: npt.ArrayLike) -> np.ndarray | None:
+    """The rotation matrix of a quaternion (x, y, z, w), normalised first; None when it has not
+    four finite values or its norm is further than :data:`QUATERNION_NORM_TOLERANCE` from 1 (a malformed sample).
+
+    Args:
+        q_xyzw: quaternion (x, y, z, w), shape (4,).
+
+    Returns:
+        The matrix, (3, 3), or None.
+    """
+    values = np.asarray(q_xyzw, dtype=float)
+    if values.shape != (4,):
+        return None
+    x, y, z, w = values.tolist()  # Python floats: a tenth of numpy's cost for 16 products
+    norm_2 = x * x + y * y + z * z + w * w
+    if not math.isfinite(norm_2) or abs(math.sqrt(norm_2) - 1.0) > QUATERNION_NORM_TOLERANCE:
+        return None
+    s = 2.0 / norm_2
+    return np.array([
+        [1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
+        [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
+        [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
+    ])

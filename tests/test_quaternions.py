@@ -82,3 +82,14 @@ def test_tiny_and_half_turns():
     np.testing.assert_allclose(np.abs(rotation_vector_between(identity, half)), [0.0, np.pi, 0.0], atol=1e-12)
     almost = quaternion_from_rotation_vector([0.0, 0.0, np.pi + 0.1])  # the short way is pi - 0.1 back
     np.testing.assert_allclose(rotation_vector_between(identity, almost), [0.0, 0.0, 0.1 - np.pi], atol=1e-12)
+
+
+def test_rotation_matrix_is_scipys_and_refuses_malformed_quaternions():
+    from coboguider.quaternions import rotation_matrix
+
+    rng = np.random.default_rng(3)
+    for q in Rotation.random(200, random_state=rng).as_quat():
+        scaled = q * rng.uniform(0.95, 1.05)  # within the norm tolerance: normalised
+        np.testing.assert_allclose(rotation_matrix(scaled), Rotation.from_quat(q).as_matrix(), atol=1e-12)
+    for bad in ([0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 2.0], [np.nan, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [np.inf] * 4):
+        assert rotation_matrix(bad) is None

@@ -14,6 +14,7 @@ import dataclasses
 import logging
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 import pinocchio as pin
 
 from coboguider.config import BodyPart, CellConfig, RobotConfig, ToolShape
@@ -26,40 +27,48 @@ BENCH_TOOL = ToolShape("cylinder", (0.04, 0.15), (0.0, 0.0, 0.075))
 """A gripper-sized tool, so the whole-arm case monitors 7 links + tool."""
 
 
-PART_NAMES = ("hand", "forearm", "upper_arm", "head", "torso")
-"""The 5 parts of the bench's worker (radii :data:`PART_RADII_M`); the 1-body step uses the hand."""
-
-PART_RADII_M = (0.05, 0.06, 0.07, 0.12, 0.18)
+WORKER_PARTS = (
+    BodyPart("hand", 0.09, 0),
+    BodyPart("forearm", 0.05, 1, shape="capsule", length_m=0.22),
+    BodyPart("upper_arm", 0.06, 2, shape="capsule", length_m=0.25),
+    BodyPart("head", 0.12, 3),
+    BodyPart("torso", 0.15, 4, shape="capsule", length_m=0.3),
+)
+"""The 5 parts of the bench's worker: 2 spheres and 3 capsules (coal ``Capsule``, so the step
+pays for the capsules' orientations too); the 1-body step is one 0.05 m sphere."""
+PART_NAMES = tuple(part.name for part in WORKER_PARTS)
 
 
 def _samples(n: int, seed: int):
     """Random joint states and a worker (5 parts within 0.3 m of a point of the UR10's
-    workspace), every part outside every link; joint velocities up to 1 rad/s, part velocities up
-    to 0.5 m/s per axis."""
+    workspace, randomly turned), every part outside every link; joint velocities up to 1 rad/s,
+    part velocities up to 0.5 m/s per axis."""
     rng = np.random.default_rng(seed)
-    probe = WholeArmQuery(RobotConfig(tool=BENCH_TOOL), PART_RADII_M)
-    q, qd, centres = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, len(PART_RADII_M), 3))
+    probe = WholeArmQuery(RobotConfig(tool=BENCH_TOOL), WORKER_PARTS)
+    k = len(WORKER_PARTS)
+    q, qd, centres = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, k, 3))
+    orientations = Rotation.random(n * k, random_state=rng).as_quat().reshape(n, k, 4)
+    rotations = Rotation.from_quat(orientations.reshape(-1, 4)).as_matrix().reshape(n, k, 3, 3)
     i = 0
     while i < n:
         q[i] = rng.uniform(-np.pi, np.pi, 6)
-        centres[i] = rng.uniform([-1.2, -1.2, -0.2], [1.2, 1.2, 1.4]) + rng.uniform(-0.3, 0.3, (len(PART_RADII_M), 3))
-        if probe.compute(q[i], np.zeros(6), centres[i]).distance.min() > 0.0:
+        centres[i] = rng.uniform([-1.2, -1.2, -0.2], [1.2, 1.2, 1.4]) + rng.uniform(-0.3, 0.3, (k, 3))
+        if probe.compute(q[i], np.zeros(6), centres[i], rotations[i]).distance.min() > 0.0:
             i += 1
     qd[:] = rng.uniform(-1.0, 1.0, (n, 6))
-    velocities = rng.uniform(-0.5, 0.5, (n, 1, 3)) + rng.uniform(-0.1, 0.1, (n, len(PART_RADII_M), 3))
-    return q, qd, centres, velocities
+    velocities = rng.uniform(-0.5, 0.5, (n, 1, 3)) + rng.uniform(-0.1, 0.1, (n, k, 3))
+    return q, qd, centres, velocities, orientations
 
 
 def run_bench(n: int = 5000, seed: int = 0) -> list[Timing]:
     """Time every variant on the same ``n`` random samples (monitor logging muted)."""
     logging.getLogger("coboguider.monitor").setLevel(logging.ERROR)
-    q, qd, centres, velocities = _samples(n, seed)
+    q, qd, centres, velocities, orientations = _samples(n, seed)
     robot = [RobotState(0.0, q[i], qd[i]) for i in range(n)]
-    bodies = [{b: BodyState(b, 0.0, centres[i, k], velocities[i, k]) for k, b in enumerate(PART_NAMES)}
-              for i in range(n)]
-    one = CellConfig(robot=RobotConfig(tool=BENCH_TOOL), bodies=(BodyPart("hand", PART_RADII_M[0], 0),))
-    five = CellConfig(robot=RobotConfig(tool=BENCH_TOOL),
-                      bodies=tuple(BodyPart(b, r, k) for k, (b, r) in enumerate(zip(PART_NAMES, PART_RADII_M))))
+    bodies = [{b: BodyState(b, 0.0, centres[i, k], velocities[i, k], orientations[i, k])
+               for k, b in enumerate(PART_NAMES)} for i in range(n)]
+    one = CellConfig(robot=RobotConfig(tool=BENCH_TOOL), bodies=(BodyPart("hand", 0.05, 0),))
+    five = CellConfig(robot=RobotConfig(tool=BENCH_TOOL), bodies=WORKER_PARTS)
     tcp, whole, whole5 = Monitor(one.with_robot(tcp_only=True)), Monitor(one), Monitor(five)
     screened = dataclasses.replace(one.safety, screen_pairs=True)
     whole_s = Monitor(dataclasses.replace(one, safety=screened))

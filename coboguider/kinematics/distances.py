@@ -312,13 +312,15 @@ def pair_centres(centres: np.ndarray, rotations: np.ndarray | None, capsules: Se
     """
     if not capsules or rotations is None:
         return centres
-    per_pair = np.repeat(centres, n_links, axis=-2)
-    for body, half_length in capsules:
-        pairs = slice(body * n_links, (body + 1) * n_links)
-        centre, axis = centres[..., body, None, :], rotations[..., body, None, :, 2]
-        along = np.clip(((witness[..., pairs, :] - centre) * axis).sum(axis=-1), -half_length, half_length)
-        per_pair[..., pairs, :] = centre + along[..., None] * axis
-    return per_pair
+    bodies = [body for body, _ in capsules]
+    half_length = np.array([half for _, half in capsules])[:, None]
+    n_bodies = centres.shape[-2]
+    per_pair = np.repeat(centres, n_links, axis=-2).reshape(centres.shape[:-2] + (n_bodies, n_links, 3))
+    centre, axis = centres[..., bodies, :][..., None, :], rotations[..., 2][..., bodies, :][..., None, :]
+    link_witness = witness.reshape(per_pair.shape)[..., bodies, :, :]  # (..., m, n_links, 3)
+    along = np.clip(((link_witness - centre) * axis).sum(axis=-1), -half_length, half_length)
+    per_pair[..., bodies, :, :] = centre + along[..., None] * axis
+    return per_pair.reshape(witness.shape)
 
 
 _LEVI_CIVITA = np.zeros((3, 3, 3))

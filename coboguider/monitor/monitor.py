@@ -28,10 +28,8 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
-import pinocchio as pin
 
 from coboguider.config import CellConfig
-from coboguider.cues import QUATERNION_NORM_TOLERANCE
 from coboguider.kinematics.distances import WholeArmQuery, distance_query
 from coboguider.monitor.decision import (
     PairApproach,
@@ -44,6 +42,7 @@ from coboguider.monitor.decision import (
 )
 from coboguider.monitor.input_checks import InputChecks, sample_time
 from coboguider.monitor.level_filter import LevelFilter
+from coboguider.quaternions import rotation_matrix
 from coboguider.state import Assessment, BodyState, Level, RobotState, WorkerLevel
 from coboguider.time_alignment import align_robot, alignment_bound_m
 
@@ -179,12 +178,11 @@ class Monitor:
             self._velocities[i] = body.velocity
         for i in self._capsules:  # a capsule's axis needs the part's orientation
             orientation = bodies[self.body_names[i]].orientation
-            q = None if orientation is None else np.asarray(orientation, dtype=float)
-            if q is None or q.shape != (4,) or not np.isfinite(q).all() or \
-                    abs(math.sqrt(q @ q) - 1.0) > QUATERNION_NORM_TOLERANCE:
+            rotation = None if orientation is None else rotation_matrix(orientation)
+            if rotation is None:
                 return f"body part {self.body_names[i]!r} is a capsule and its orientation is missing or malformed"
             assert self._rotations is not None
-            self._rotations[i] = pin.Quaternion(q).normalized().matrix()
+            self._rotations[i] = rotation
         return None
 
     def _unsafe_input(self, now: float, reason: str, robot: RobotState | None,

@@ -177,7 +177,7 @@ def test_replay_screens_the_pairs_as_the_live_monitor_does(tmp_path):
     with BodyTraceWriter(tmp_path / "bodies.csv") as writer:
         for i in range(len(t)):
             writer.write("hand", t[i], hand[i], hand_v[i])
-    plain = CellConfig(robot=ROBOT)
+    plain = CellConfig(robot=ROBOT, bodies=(BodyPart("hand", 0.05),))  # one sphere on its tracker
     config = dataclasses.replace(plain, safety=dataclasses.replace(plain.safety, screen_pairs=True))
     rows = {}
     for name, cfg in (("screened", config), ("plain", plain)):

@@ -211,3 +211,26 @@ def test_capsule_direction_points_from_the_witness_to_the_nearest_axis_point():
         off_axis = on_axis - c - along[:, None] * rotation[:, 2]
         assert np.all(np.abs(along) <= length / 2 + 1e-6)
         assert np.abs(off_axis).max() < 1e-4
+
+
+def test_a_block_with_capsule_parts_gives_what_each_instant_gives():
+    """compute_batch and compute agree with capsule parts (their per-pair centres are taken for
+    every capsule at once, over the block's leading axis too). Witness points repeat to ~1 µm
+    between calls (GJK's warm start differs), so directions to ~1e-5."""
+    import pinocchio as pin
+
+    from coboguider.bench.step_cost import BENCH_TOOL, WORKER_PARTS
+    from coboguider.kinematics.distances import WholeArmQuery
+
+    query = WholeArmQuery(RobotConfig(tool=BENCH_TOOL), WORKER_PARTS)
+    rng = np.random.default_rng(8)
+    n, n_parts = 40, len(WORKER_PARTS)
+    q, qd = rng.uniform(-np.pi, np.pi, (n, 6)), rng.uniform(-1.0, 1.0, (n, 6))
+    centres = rng.uniform([-1.2, -1.2, -0.2], [1.2, 1.2, 1.4], (n, 1, 3)) + rng.uniform(-0.3, 0.3, (n, n_parts, 3))
+    quaternions = rng.normal(size=(n, n_parts, 4))
+    rotations = np.array([[pin.Quaternion(x / np.linalg.norm(x)).matrix() for x in row] for row in quaternions])
+    block = query.compute_batch(q, qd, centres, rotations)
+    for i in range(n):
+        one = query.compute(q[i], qd[i], centres[i], rotations[i])
+        assert np.allclose(one.distance, block.distance[i], atol=1e-9)
+        assert np.allclose(one.direction, block.direction[i], atol=1e-4)

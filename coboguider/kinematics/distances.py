@@ -163,13 +163,10 @@ class WholeArmQuery:
         self.n_links = n_links
         self._radius_of_pair = np.repeat(np.asarray(body_radii_m, dtype=float), n_links)
         self._centroids_local = np.asarray(centroids)
-        self.lever_arms_m = lever_arms(self.model, spheres)
-        """Per (link, joint): the largest distance of a point of the link from the joint's axis, m
-        (:func:`~coboguider.kinematics.link_speed.lever_arms`)."""
+        self.lever_arms_m = lever_arms(self.model, spheres)  # per (link, joint), m (link_speed.lever_arms)
 
     def link_speed_bound(self, qd: np.ndarray) -> np.ndarray:
-        """The largest speed of any point of each link at joint velocities ``qd`` (rad/s, (..., 6)),
-        m/s, (..., n_links): a bound that holds in every configuration."""
+        """The largest speed of any point of each link, m/s, (..., n_links), at ``qd`` (rad/s, (..., 6))."""
         return link_speed_bound(self.lever_arms_m, qd)
 
     @property
@@ -198,10 +195,9 @@ class WholeArmQuery:
 
     def pair_geometry(self, distance: np.ndarray, qd: np.ndarray, centres: np.ndarray,
                       read: np.ndarray | None = None, rotations: np.ndarray | None = None) -> PairGeometry:
-        """The geometry of the instant of the last :meth:`distances` call, whose result is
-        ``distance``: witness points, directions and velocities of the pairs of ``read`` (bool
-        (n_pairs,), e.g. :func:`~coboguider.monitor.decision.screen_pairs`; None: every pair),
-        NaN for the others. ``qd``, ``centres`` and ``rotations`` as in :meth:`compute`."""
+        """The geometry of the last :meth:`distances` call (which gave ``distance``): witness points,
+        directions and velocities of the pairs of ``read`` (bool (n_pairs,), from the decision's
+        ``screen_pairs``; None: all), NaN for the others; other arguments as in :meth:`compute`."""
         results = self._results
         if read is None:
             witness = np.array([result.getNearestPoint1() for result in results])

@@ -716,7 +716,7 @@ def test_chunks_and_resampler_give_the_whole_trace_results(tmp_path: Path) -> No
     expected, stale = resample(whole, grid, stale_limit_s=0.05)
     at = Resampler(open_robot_trace(path), 0.05, rows=257)
     parts = [at.at(grid[a:a + 500]) for a in range(0, len(grid), 500)]
-    q, qd, gap = (np.concatenate(p) for p in zip(*parts))
+    q, qd, gap = (np.concatenate(p) for p in zip(*((p.position, p.velocity, p.stale) for p in parts)))
     assert np.array_equal(q, expected.q) and np.array_equal(qd, expected.qd) and np.array_equal(gap, stale)
     assert gap[0] and gap[-1] and gap[np.searchsorted(grid, 4.1)] and not gap[np.searchsorted(grid, 1.0)]
 

@@ -7,7 +7,8 @@ key in its schema metadata: the SHA-256 of the input files and of every setting 
 depends on. A file whose key differs from the current one is stale and is recomputed.
 
 - ``grid-NNNNN.parquet``: the traces interpolated onto the time base (``t`` s, ``q`` rad,
-  ``qd`` rad/s, body ``centres`` m and ``v_body`` m/s in the robot base frame, ``missing``);
+  ``qd`` rad/s, body ``centres`` m and ``v_body`` m/s in the robot base frame, ``missing``, and
+  the parts' ``rotations`` when a part is a capsule);
   a step between reading the traces and computing their geometry, removed afterwards.
 - ``geometry-NNNNN.parquet``: per method, per sample and pair, the signed distance (m), the
   approach speed ``V_a`` and the robot's and the body's speeds towards each other (m/s).
@@ -80,13 +81,16 @@ def write_grid(path: Path, chunks: list[GridChunk], key: str) -> None:
     n_bodies = chunks[0].centres.shape[1]
     t, q, qd, centres, v_body = (np.concatenate([getattr(c, name) for c in chunks])
                                  for name in ("t", "q", "qd", "centres", "v_body"))
-    table = pa.table({
+    columns = {
         "t": pa.array(t), "q": _matrix(q), "qd": _matrix(qd),
         "centres": _matrix(centres.reshape(len(t), n_bodies * 3)),
         "v_body": _matrix(v_body.reshape(len(t), n_bodies * 3)),
         "missing": pa.array([m for c in chunks for m in c.missing], pa.string()),
-    })
-    _write(table, path, key)
+    }
+    rotations = [c.rotations for c in chunks if c.rotations is not None]
+    if len(rotations) == len(chunks):
+        columns["rotations"] = _matrix(np.concatenate(rotations))
+    _write(pa.table(columns), path, key)
 
 
 def read_grid(path: Path, n_bodies: int) -> list[GridChunk]:
@@ -96,8 +100,11 @@ def read_grid(path: Path, n_bodies: int) -> list[GridChunk]:
     q, qd = (_unmatrix(table.column(name), (6,)) for name in ("q", "qd"))
     centres, v_body = (_unmatrix(table.column(name), (n_bodies, 3)) for name in ("centres", "v_body"))
     missing = table.column("missing").to_pylist()
+    rotations = (_unmatrix(table.column("rotations"), (n_bodies, 3, 3)) if "rotations" in table.column_names
+                 else None)
     return [GridChunk(t[a:a + CHUNK], q[a:a + CHUNK], qd[a:a + CHUNK], centres[a:a + CHUNK],
-                      v_body[a:a + CHUNK], missing[a:a + CHUNK]) for a in range(0, len(t), CHUNK)]
+                      v_body[a:a + CHUNK], missing[a:a + CHUNK], None if rotations is None else rotations[a:a + CHUNK])
+            for a in range(0, len(t), CHUNK)]
 
 
 def write_geometry(path: Path, blocks: dict[str, list[BlockGeometry]], key: str) -> None:

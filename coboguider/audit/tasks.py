@@ -41,6 +41,7 @@ from coboguider.replay import (
     MethodGeometry,
     MethodMetrics,
     MethodRun,
+    check_orientations,
     monitor_inputs,
     open_inputs,
     time_base,
@@ -176,8 +177,9 @@ def prepare(recording: Recording, settings: AuditSettings) -> Prepared | Failure
                                     skip_bad_rows=settings.skip_bad_rows)
     except TraceError as exc:
         return Failure(recording.name, str(exc))
-    try:  # the configured parts the recording holds
+    try:  # the configured parts the recording holds; capsules need their orientations
         config = traced_parts(config, bodies, recording.folder / BODIES_FILE)
+        check_orientations(bodies, config)
     except UsageError as exc:
         return Failure(recording.name, str(exc))
     chunks: list[int] = []  # samples per chunk

@@ -7,8 +7,16 @@
 """
 
 from coboguider.replay.as_recorded import replay_as_recorded
-from coboguider.replay.inputs import (CHUNK, GridChunk, monitor_inputs, on_time_base, open_inputs, time_base,
-                                      traced_parts)
+from coboguider.replay.inputs import (
+    CHUNK,
+    GridChunk,
+    check_orientations,
+    monitor_inputs,
+    on_time_base,
+    open_inputs,
+    time_base,
+    traced_parts,
+)
 from coboguider.replay.method import (
     EVENT_KINDS,
     AssessedBlock,
@@ -30,6 +38,7 @@ __all__ = [
     "MethodGeometry",
     "MethodMetrics",
     "MethodRun",
+    "check_orientations",
     "frame_note",
     "monitor_inputs",
     "on_time_base",

@@ -6,6 +6,8 @@ import csv
 import dataclasses
 from pathlib import Path
 
+import numpy as np
+
 from coboguider.config import CellConfig
 from coboguider.errors import UsageError
 from coboguider.io.json_files import write_json
@@ -18,10 +20,10 @@ from coboguider.recording import (
     recording_frame,
     to_base,
 )
-from coboguider.io.traces import read_body_traces, read_robot_trace
+from coboguider.io.traces import BodyTrace, read_body_traces, read_robot_trace
 from coboguider.kinematics.model_check import recorded_tcp_poses
 from coboguider.monitor import Monitor
-from coboguider.replay.inputs import CHUNK
+from coboguider.replay.inputs import CHUNK, check_orientations
 from coboguider.replay.run import frame_note
 from coboguider.state import BodyState, RobotState
 
@@ -41,6 +43,9 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
     The recorded ``actual_TCP_pose`` (when ``robot.csv`` has it) goes with each robot sample, so
     the model check runs again as it did live (with ``config``'s model, TCP and limit). The
     tracker's optical/IMU-only flag is not in ``bodies.csv``: samples count as optical.
+
+    Raises:
+        UsageError: a capsule part's trace has no orientation (recorded before orientations were).
     """
 
     recording, out = Path(recording), Path(out_dir)
@@ -49,6 +54,7 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
     poses = recorded_tcp_poses(recording / ROBOT_FILE)  # the live model check's input, when recorded
     tcp_at = {} if poses is None else {t: tcp for t, _, tcp in poses}
     bodies = read_body_traces(recording / BODIES_FILE)
+    check_orientations(bodies, config)
     frame = recording_frame(recording)
     axes = to_base(frame)
     names = tuple(b.name for b in config.bodies)
@@ -72,8 +78,7 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
                 cell = row.get(f"t_{n}_s", "")
                 j = body_at.get(n, {}).get(float(cell)) if cell else None
                 if j is not None:
-                    b = bodies[n]
-                    used[n] = BodyState(n, b.t[j], b.position[j] * axes, b.velocity[j] * axes)
+                    used[n] = body_state(bodies[n], j, axes)
             missing += (row["robot_t_s"] != "" and state is None) + sum(
                 1 for n in names if row.get(f"t_{n}_s") and n not in used)
             a = monitor.step(state, used, now)
@@ -97,3 +102,12 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
     }
     write_json(out / "comparison.json", comparison)
     return comparison
+
+
+def body_state(trace: BodyTrace, i: int, axes: np.ndarray) -> BodyState:
+    """Sample ``i`` of a part's trace as the live monitor had it, in the robot base frame
+    (``axes``: :func:`~coboguider.recording.to_base` of the recording's frame, a proper rotation,
+    so a quaternion's vector part turns as a vector does); no orientation where none was recorded."""
+    q = None if trace.orientation is None or np.isnan(trace.orientation[i]).any() else trace.orientation[i]
+    return BodyState(trace.name, trace.t[i], trace.position[i] * axes, trace.velocity[i] * axes,
+                     None if q is None else np.r_[q[:3] * axes, q[3]])

@@ -5,6 +5,11 @@ Robot and body samples are interpolated onto it; a sample falling in a gap longe
 ``stale_limit_s`` (or outside a trace) is missing data, and so is a sample that fails the live
 monitor's input checks (:mod:`coboguider.limits`): the monitor STOPs there, with the live
 monitor's reason. Memory does not grow with the recording (``chunk`` steps at a time).
+
+A capsule part's orientation is interpolated as its position is, spherically (slerp) between
+the samples around each step; a step next to a sample recorded without one is missing data. A
+capsule part whose trace has no orientation at all (a recording made before orientations were
+recorded) is an error before anything is computed (:func:`check_orientations`).
 """
 
 from __future__ import annotations
@@ -15,13 +20,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from coboguider.config import CellConfig
+from coboguider.errors import UsageError
 from coboguider.io.mocap import Transform
 from coboguider.recording import FRAME, to_base
-from coboguider.io.traces import Resampler, TraceSource, open_body_traces, open_robot_trace
+from coboguider.io.traces import BodyTrace, Resampler, TraceSource, open_body_traces, open_robot_trace
 from coboguider.kinematics.model_check import TraceCheck
-from coboguider.errors import UsageError
 from coboguider.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
 
 CHUNK = 2048
@@ -38,8 +44,10 @@ class GridChunk:
     Attributes:
         t: step times, s, (T,).
         q, qd: joint positions (rad) and velocities (rad/s), (T, 6).
-        centres, v_body: body sphere centres (m) and velocities (m/s), robot base frame, (T, n_bodies, 3).
+        centres, v_body: body part centres (m) and velocities (m/s), robot base frame, (T, n_bodies, 3).
         missing: per step, None or why its data is missing (the monitor STOPs there).
+        rotations: body part orientations (rotation matrices, robot base frame; the identity for
+            a sphere), (T, n_bodies, 3, 3); None when no part is a capsule.
     """
 
     t: np.ndarray
@@ -48,6 +56,20 @@ class GridChunk:
     centres: np.ndarray
     v_body: np.ndarray
     missing: list[str | None]
+    rotations: np.ndarray | None = None
+
+
+def check_orientations(bodies: Mapping[str, TraceSource | BodyTrace], config: CellConfig) -> None:
+    """Every capsule part that has a trace has orientations in it.
+
+    Raises:
+        UsageError: naming the part and its file.
+    """
+    for part in config.bodies:
+        if part.shape == "capsule" and part.name in bodies and not bodies[part.name].has_orientation:
+            raise UsageError(f"{bodies[part.name].source}: body part {part.name!r} is a capsule and its trace has no "
+                             "orientation (qx,qy,qz,qw columns; recorded before orientations were): "
+                             "configure it as a sphere to replay this recording")
 
 
 def time_base(robot: TraceSource) -> tuple[float, float, int]:
@@ -70,7 +92,9 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
         body_frame: otherwise the frame of the body traces (``base_link`` for old recordings:
             converted to ``base``).
     """
+    check_orientations(bodies, config)
     names = tuple(b.name for b in config.bodies)
+    capsules = {b.name for b in config.bodies if b.shape == "capsule"}
     axes = to_base(body_frame)
     stale = config.safety.stale_limit_s
     t0, period, n = time_base(robot)
@@ -81,18 +105,24 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
     limits = joint_limits(model)
     for start in range(0, n, chunk):
         t = t0 + np.arange(start, min(n, start + chunk)) * period
-        q, qd, robot_missing = robot_at.at(t)
+        q, qd, robot_missing, _, _ = robot_at.at(t)
         positions: list[np.ndarray] = []
         velocities: list[np.ndarray] = []
+        rotations = np.tile(np.eye(3), (len(t), len(names), 1, 1)) if capsules else None
         missing: list[str | None] = [None] * len(t)
-        for name in reversed(names):
-            x, v, gap = body_at[name].at(t)
+        for k, name in reversed(list(enumerate(names))):
+            x, v, gap, orientation, no_orientation = body_at[name].at(t)
             if mocap_frame:
                 x, v = transform.point(x), transform.vector(v)
             elif body_frame != FRAME:
                 x, v = x * axes, v * axes
             positions.insert(0, x)
             velocities.insert(0, v)
+            if rotations is not None and name in capsules and orientation is not None:
+                rotations[:, k] = in_base(Rotation.from_quat(orientation).as_matrix(), transform if mocap_frame
+                                          else None, axes)
+                for i in np.flatnonzero(no_orientation):
+                    missing[i] = f"{name} orientation data missing (a capsule part needs one)"
             for i in np.flatnonzero(~gap & ~body_in_range(x, v)):
                 missing[i] = body_range_reason(name, x[i], v[i])
             for i in np.flatnonzero(gap):
@@ -101,7 +131,16 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
             missing[i] = robot_range_reason(q[i], qd[i], model)
         for i in np.flatnonzero(robot_missing):
             missing[i] = f"robot data missing (gap > {stale:.3f} s)"
-        yield GridChunk(t, q, qd, np.stack(positions, axis=1), np.stack(velocities, axis=1), missing)
+        yield GridChunk(t, q, qd, np.stack(positions, axis=1), np.stack(velocities, axis=1), missing, rotations)
+
+
+def in_base(rotations: np.ndarray, mocap: Transform | None, axes: np.ndarray) -> np.ndarray:
+    """Orientations (rotation matrices, (..., 3, 3)) brought into the robot base frame: from the
+    mocap frame (``R_base = R_mocap->base @ R``), else from the recording's frame, whose per-axis
+    factors ``axes`` (:func:`~coboguider.recording.to_base`) make the rotation ``A R A``."""
+    if mocap is not None:
+        return mocap.rotation @ rotations
+    return rotations * axes[:, None] * axes[None, :]
 
 
 def open_inputs(robot_path: str | Path, body_paths: str | Path | Mapping[str, str | Path], *, retime: str = "recorded", rate_hz: float | None = None,

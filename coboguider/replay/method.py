@@ -90,15 +90,14 @@ class MethodGeometry:
     monitor's time base, with no safety parameter but ``k_r``, ``k_h``."""
 
     def __init__(self, config: CellConfig, tcp_only: bool):
-        radii = tuple(b.radius_m for b in config.bodies)
-        self.query = distance_query(dataclasses.replace(config.robot, tcp_only=tcp_only), radii)
+        self.query = distance_query(dataclasses.replace(config.robot, tcp_only=tcp_only), config.bodies)
         self.safety = config.safety
         self.body_names = tuple(b.name for b in config.bodies)
         self.link_names = tuple(self.query.link_names)
 
     def compute(self, c: GridChunk) -> BlockGeometry:
         """The pair geometry of a chunk of the time base."""
-        geo = self.query.compute_batch(c.q, c.qd, c.centres)
+        geo = self.query.compute_batch(c.q, c.qd, c.centres, c.rotations)
         v_pair = np.repeat(c.v_body, len(self.link_names), axis=1)
         approach = pair_approach(geo, v_pair, self.safety, iso_speeds=True)
         top_speeds = None

@@ -27,14 +27,13 @@ from typing import IO, Any
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.errors import UsageError
 from coboguider.io.csv_tables import write_table
 from coboguider.io.json_files import file_sha256, write_json
 from coboguider.io.traces import TraceSource
 from coboguider.kinematics.model_check import check_robot_trace
 from coboguider.reasons import count_reasons, format_stop_onsets, split_stops
 from coboguider.recording import ASSESSMENT_FILE, FRAME, assessment_header, assessment_rows, recording_frame
-from coboguider.replay.inputs import monitor_inputs, open_inputs, time_base, traced_parts
+from coboguider.replay.inputs import check_orientations, monitor_inputs, open_inputs, time_base, traced_parts
 from coboguider.replay.method import AssessedBlock, MethodGeometry, MethodRun
 from coboguider.state import Level
 
@@ -74,11 +73,12 @@ def replay(
 
     Raises:
         TraceError: malformed input files (message names file, line and column).
-        UsageError: no configured body part has a trace.
+        UsageError: no configured body part has a trace, or a capsule part's has no orientation.
     """
     robot, bodies = open_inputs(robot_path, body_paths, retime=retime, rate_hz=rate_hz, skip_bad_rows=skip_bad_rows)
     config = traced_parts(config, bodies, robot_path)
     names = tuple(b.name for b in config.bodies)
+    check_orientations(bodies, config)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0, dt, n = time_base(robot)

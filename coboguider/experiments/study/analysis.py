@@ -168,13 +168,13 @@ def distance_traces(recording: Path, config: CellConfig, mocap_frame: bool = Fal
 
     recording = Path(recording)
     robot, bodies = open_inputs(recording / ROBOT_CSV, recording / BODIES_CSV)
-    radii = tuple(b.radius_m for b in config.bodies)
-    queries: tuple[WholeArmQuery | TcpQuery, ...] = (WholeArmQuery(config.robot, radii), TcpQuery(config.robot, radii))
+    queries: tuple[WholeArmQuery | TcpQuery, ...] = (WholeArmQuery(config.robot, config.bodies),
+                                                     TcpQuery(config.robot, config.bodies))
     t: list[np.ndarray] = []
     out: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
     for c in on_time_base(robot, bodies, config, mocap_frame=mocap_frame):
         missing = np.array([m is not None for m in c.missing])
         t.append(c.t)
         for query, d in zip(queries, out):
-            d.append(np.where(missing, np.nan, query.compute_batch(c.q, c.qd, c.centres).distance.min(axis=1)))
+            d.append(np.where(missing, np.nan, query.compute_batch(c.q, c.qd, c.centres, c.rotations).distance.min(axis=1)))
     return np.concatenate(t), np.concatenate(out[0]), np.concatenate(out[1])

@@ -7,7 +7,8 @@ Formats (auto-detected from the header row; see ``docs/trace-formats.md``):
 * robot, plain: ``timestamp,q0..q5[,qd0..qd5]``;
 * robot, ROS ``/joint_states`` logger (the real UR3e trace):
   ``timestamp,q1..q6,qd1..qd6[,tau1..tau6]``;
-* body: ``timestamp[,part],x,y,z[,vx,vy,vz]``.
+* body: ``timestamp[,part],x,y,z[,vx,vy,vz][,qx,qy,qz,qw]`` (orientation: a unit quaternion,
+  NaN or empty for a sample without one).
 
 Other columns are ignored. Units are SI: seconds, radians, rad/s, metres, m/s;
 body positions are in the robot base frame. Joint order is the URDF order
@@ -28,13 +29,14 @@ shortest-round-trip float text (``repr``), so reading a recording back gives
 the recorded float64 values bit for bit.
 
 Modules: :mod:`.formats` (layouts, unit checks, containers), :mod:`.readers` (open and read),
-:mod:`.scan` (the checking pass), :mod:`.source` (a checked trace streamed in blocks),
+:mod:`.text` (header and lines), :mod:`.scan` (the checking pass), :mod:`.source` (a checked trace streamed in blocks),
 :mod:`.velocity` (derived velocities, resampling), :mod:`.writers`.
 """
 
 from __future__ import annotations
 
 from coboguider.io.traces.formats import (
+    BODY_ORIENTATION_COLUMNS,
     BODY_POSITION_COLUMNS,
     BODY_POSITION_LIMIT_M,
     BODY_SPEED_LIMIT_M_S,
@@ -57,11 +59,12 @@ from coboguider.io.traces.readers import (
     read_body_traces,
     read_robot_trace,
 )
-from coboguider.io.traces.source import Resampler, TraceSource
+from coboguider.io.traces.source import Resampled, Resampler, TraceSource
 from coboguider.io.traces.velocity import derive_velocity, resample
 from coboguider.io.traces.writers import BodyTraceWriter, LineWriter, RobotTraceWriter
 
 __all__ = [
+    "BODY_ORIENTATION_COLUMNS",
     "BODY_POSITION_COLUMNS",
     "BODY_POSITION_LIMIT_M",
     "BODY_SPEED_LIMIT_M_S",
@@ -76,6 +79,7 @@ __all__ = [
     "BodyTrace",
     "BodyTraceWriter",
     "LineWriter",
+    "Resampled",
     "Resampler",
     "RobotTrace",
     "RobotTraceWriter",

@@ -35,6 +35,10 @@ TIMESTAMP = "timestamp"
 PART = "part"
 BODY_POSITION_COLUMNS = ("x", "y", "z")
 BODY_VELOCITY_COLUMNS = ("vx", "vy", "vz")
+BODY_ORIENTATION_COLUMNS = ("qx", "qy", "qz", "qw")
+"""A part's orientation, unit quaternion (x, y, z, w) in the robot base frame: optional, all four
+or none; a sample without one has all four NaN (or empty). A norm further from 1 than the live
+monitor's :data:`~coboguider.cues.QUATERNION_NORM_TOLERANCE` is a bad row (``non_unit_quaternion``)."""
 ROBOT_TRACE_HEADER = (
     (TIMESTAMP,)
     + tuple(f"actual_q_{i}" for i in range(N_JOINTS))
@@ -43,7 +47,7 @@ ROBOT_TRACE_HEADER = (
 TCP_POSE_COLUMNS = tuple(f"actual_TCP_pose_{i}" for i in range(6))
 """The ur_rtde recorder's ``actual_TCP_pose`` columns (x, y, z m; rotation vector rad; ``base``):
 written by :class:`RobotTraceWriter`, read by the model check of a replay."""
-BODY_TRACE_HEADER = (TIMESTAMP, PART) + BODY_POSITION_COLUMNS + BODY_VELOCITY_COLUMNS
+BODY_TRACE_HEADER = (TIMESTAMP, PART) + BODY_POSITION_COLUMNS + BODY_VELOCITY_COLUMNS + BODY_ORIENTATION_COLUMNS
 
 ROBOT_FORMATS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "ur_rtde": (ROBOT_TRACE_HEADER[1:7], ROBOT_TRACE_HEADER[7:]),
@@ -107,11 +111,14 @@ class BodyTrace:
     Attributes:
         name: body part name (``part`` column, or the file's stem / mapping key).
         t: sample times, s, shape (N,), strictly increasing.
-        position: sphere centre in the robot base frame, m, shape (N, 3).
+        position: the part's centre in the robot base frame, m, shape (N, 3).
         velocity: linear velocity in the robot base frame, m/s, shape (N, 3).
         derived_velocity: True when the velocity was derived from positions.
         skipped: bad rows dropped, per reason (only with ``skip_bad_rows``).
         source: the file read.
+        orientation: the part's orientation, unit quaternion (x, y, z, w) in the robot base frame,
+            shape (N, 4), a row of NaN for a sample recorded without one; None when the file has
+            no ``qx,qy,qz,qw`` columns (recorded before orientations were).
     """
 
     name: str
@@ -121,6 +128,12 @@ class BodyTrace:
     derived_velocity: bool
     skipped: dict[str, int] = field(default_factory=dict)
     source: Path = Path()
+    orientation: np.ndarray | None = None
+
+    @property
+    def has_orientation(self) -> bool:
+        """The file has orientation columns."""
+        return self.orientation is not None
 
 
 Trace = TypeVar("Trace", RobotTrace, BodyTrace)

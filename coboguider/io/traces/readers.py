@@ -7,7 +7,9 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
+from coboguider.cues import QUATERNION_NORM_TOLERANCE
 from coboguider.io.traces.formats import (
+    BODY_ORIENTATION_COLUMNS,
     BODY_POSITION_COLUMNS,
     BODY_POSITION_LIMIT_M,
     BODY_SPEED_LIMIT_M_S,
@@ -22,8 +24,9 @@ from coboguider.io.traces.formats import (
     RobotTrace,
     detect_robot_format,
 )
-from coboguider.io.traces.scan import RangeCheck, read_header, scan_trace, trace_error, velocity_column_names
+from coboguider.io.traces.scan import QuaternionCheck, RangeCheck, column_group, scan_trace, trace_error
 from coboguider.io.traces.source import TraceSource, check_time_options, make_source
+from coboguider.io.traces.text import read_header
 
 logger = logging.getLogger(__name__)
 
@@ -57,7 +60,7 @@ def open_robot_trace(path: str | os.PathLike, *, retime: str = "recorded",
                     f"not a robot trace: lacks {missing}; known layouts "
                     + "; ".join(f"{k}: {TIMESTAMP},{v[0][0]}..{v[0][-1]}" for k, v in ROBOT_FORMATS.items()))
     pos_cols, vel_cols = ROBOT_FORMATS[fmt]
-    vel = velocity_column_names(path, header, vel_cols)
+    vel = column_group(path, header, vel_cols, "velocity")
     logger.debug("%s: robot trace format %s", path, fmt)
     checks = (RangeCheck(pos_cols, JOINT_POSITION_LIMIT_RAD, "rad", "degrees"),
               RangeCheck(tuple(vel), JOINT_SPEED_LIMIT_RAD_S, "rad/s", "deg/s"))
@@ -86,7 +89,10 @@ def open_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.
         retime, rate_hz, skip_bad_rows: as in :func:`open_robot_trace`, per part.
 
     Returns:
-        part name -> source; positions in m and velocities in m/s, robot base frame.
+        part name -> source; positions in m, velocities in m/s and orientations (when the file
+        has ``qx,qy,qz,qw``: unit quaternions, empty or NaN for a sample without one; a norm
+        further than :data:`~coboguider.cues.QUATERNION_NORM_TOLERANCE` from 1 is a
+        ``non_unit_quaternion`` bad row), robot base frame.
 
     Raises:
         TraceError: naming file, line and column, for any malformed content.
@@ -125,10 +131,12 @@ def read_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.
 def _open_body_file(path: Path, default_name: str, retime: str, rate_hz: float | None,
                     skip_bad_rows: bool) -> dict[str, TraceSource]:
     header = read_header(path)
-    vel = velocity_column_names(path, header, BODY_VELOCITY_COLUMNS)
+    vel = column_group(path, header, BODY_VELOCITY_COLUMNS, "velocity")
+    orientation = column_group(path, header, BODY_ORIENTATION_COLUMNS, "orientation")
     checks = (RangeCheck(BODY_POSITION_COLUMNS, BODY_POSITION_LIMIT_M, "m", "millimetres"),
-              RangeCheck(tuple(vel), BODY_SPEED_LIMIT_M_S, "m/s", "mm/s"))
-    spooled, parts, skipped = scan_trace(path, (TIMESTAMP,) + BODY_POSITION_COLUMNS, vel, checks, skip_bad_rows,
-                                    default_name, True)
+              RangeCheck(tuple(vel), BODY_SPEED_LIMIT_M_S, "m/s", "mm/s"),
+              QuaternionCheck(BODY_ORIENTATION_COLUMNS, QUATERNION_NORM_TOLERANCE))
+    spooled, parts, skipped = scan_trace(path, (TIMESTAMP,) + BODY_POSITION_COLUMNS, vel + orientation, checks,
+                                         skip_bad_rows, default_name, True, nullable=orientation)
     return {name: make_source("body", name, path, scan, spooled, 3, BODY_VELOCITY_COLUMNS, skipped, retime, rate_hz)
             for name, scan in parts.items()}

@@ -6,7 +6,7 @@ import itertools
 import logging
 import math
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import BinaryIO
@@ -14,41 +14,20 @@ from typing import BinaryIO
 import numpy as np
 
 from coboguider.io.traces.formats import PART, TIMESTAMP, WRONG_UNIT_FRACTION, TraceError
+from coboguider.io.traces.text import split_header, text_blocks
 
 logger = logging.getLogger(__name__)
 
 
-def velocity_column_names(path: Path, header_has: Sequence[str], vel_cols: Sequence[str]) -> list[str]:
-    """Velocity columns to read: all of them or none; a partial set is an error."""
-    present = [c for c in vel_cols if c in header_has]
-    if present and len(present) != len(vel_cols):
-        missing = [c for c in vel_cols if c not in present]
+def column_group(path: Path, header_has: Sequence[str], columns: Sequence[str], what: str) -> list[str]:
+    """Columns of a group (velocities, orientation) to read: all of them or none; a partial set is an error."""
+    present = [c for c in columns if c in header_has]
+    if present and len(present) != len(columns):
+        missing = [c for c in columns if c not in present]
         raise trace_error(path, 1, missing[0], "missing_column",
-                    f"velocity columns incomplete: has {present}, lacks {missing}")
+                    f"{what} columns incomplete: has {present}, lacks {missing}")
     return present
 
-
-def read_header(path: Path) -> tuple[str, ...]:
-    try:
-        with path.open("r", encoding="utf-8-sig", newline="") as f:
-            first = f.readline()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise trace_error(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
-    if not first.strip():
-        raise trace_error(path, 1, None, "empty", "empty file: no header row")
-    return _split_header(path, first.rstrip("\r\n"))
-
-
-def _split_header(path: Path, line: str) -> tuple[str, ...]:
-    header = tuple(name.strip() for name in line.split(","))
-    dupes = sorted({n for n in header if header.count(n) > 1})
-    if dupes:
-        raise trace_error(path, 1, dupes[0], "bad_header", f"header repeats column(s) {dupes}")
-    return header
-
-
-_READ_BYTES = 1 << 20
-"""Bytes read at a time: the readers' memory is bounded by this, not by the trace length."""
 
 SPOOL_ROWS = 8192
 """Rows per chunk handed out by :meth:`TraceSource.chunks`."""
@@ -122,57 +101,12 @@ def trace_error(path: Path, line: int | None, column: str | None, reason: str, d
     return TraceError(path, line, column, reason, detail)
 
 
-def _text_blocks(path: Path) -> Iterator[tuple[int, list[str], bool]]:
-    """The file's lines, a block at a time: (1-based number of the block's first line, lines
-    without line ends, last block?). The last line of the last block is the text after the
-    final line break ("" when the file ends with one)."""
-    try:
-        f = path.open("rb")
-    except OSError as exc:
-        raise trace_error(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
-    with f:
-        line, rest, encoding = 1, b"", "utf-8-sig"
-        while True:
-            try:
-                data = f.read(_READ_BYTES)
-            except OSError as exc:
-                raise trace_error(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
-            end = not data
-            data = rest + data
-            cut = len(data) if end else data.rfind(b"\n") + 1
-            if cut == 0 and not end:  # no line end in this block yet
-                rest = data
-                continue
-            block, rest = data[:cut], data[cut:]
-            try:
-                text = block.decode(encoding)
-            except UnicodeDecodeError as exc:
-                bad = next(i for i, raw in enumerate(block.split(b"\n")) if not _decodes(raw))
-                raise trace_error(path, None, None, "unreadable", f"not UTF-8 text (line {line + bad}): {exc}") from exc
-            encoding = "utf-8"
-            lines = (text.replace("\r\n", "\n") if "\r" in text else text).split("\n")
-            if not end:
-                lines.pop()  # the block ends with a line break
-            yield line, lines, end
-            line += len(lines)
-            if end:
-                return
-
-
-def _decodes(raw: bytes) -> bool:
-    try:
-        raw.decode("utf-8")
-        return True
-    except UnicodeDecodeError:
-        return False
-
-
 def _parse_numbers(rows: list[str], use: list[int], names: Sequence[str],
-                   lines: np.ndarray, bad: _BadRows) -> tuple[np.ndarray, np.ndarray]:
+                   lines: np.ndarray, bad: _BadRows, nullable: Sequence[str] = ()) -> tuple[np.ndarray, np.ndarray]:
     """Parse the used columns: np.loadtxt when all cells are numbers, else row by row.
 
     Returns the values and a mask of rows that parsed; the others are reported
-    to ``bad`` as ``non_numeric``.
+    to ``bad`` as ``non_numeric``. An empty cell of a ``nullable`` column is NaN.
     """
     parsed = np.ones(len(rows), dtype=bool)
     if not rows:
@@ -187,6 +121,9 @@ def _parse_numbers(rows: list[str], use: list[int], names: Sequence[str],
         cells = row.split(",")
         for j, idx in enumerate(use):
             cell = cells[idx].strip()
+            if not cell and names[j] in nullable:
+                out[i, j] = math.nan
+                continue
             try:
                 if "_" in cell:
                     raise ValueError(cell)
@@ -243,6 +180,42 @@ class RangeCheck:
 
 
 @dataclass
+class QuaternionCheck:
+    """Unit quaternions in four columns (x, y, z, w): a row whose norm is further than ``tolerance``
+    from 1 is a ``non_unit_quaternion`` bad row (rows without one, all four NaN, pass); when
+    :data:`WRONG_UNIT_FRACTION` of the rows are, the columns are not unit quaternions at all."""
+
+    columns: tuple[str, ...]
+    tolerance: float
+    rows: int = 0
+    over: int = 0
+    first_over: int = 0
+
+    def apply(self, table: _Table) -> _Table:
+        """Count this block's rows, report the non-unit ones as bad rows, return the others."""
+        if not all(c in table.names for c in self.columns) or len(table.values) == 0:
+            return table
+        q = np.column_stack([table.column(c) for c in self.columns])
+        norm = np.sqrt((q * q).sum(axis=1))
+        wrong = np.abs(norm - 1.0) > self.tolerance  # NaN (no orientation) compares False
+        self.rows += int(np.isfinite(norm).sum())
+        if wrong.any():
+            self.first_over = self.first_over or int(table.lines[np.flatnonzero(wrong)[0]])
+            self.over += int(wrong.sum())
+        for i in np.flatnonzero(wrong):
+            table.bad.add(int(table.lines[i]), self.columns[0], "non_unit_quaternion",
+                          f"orientation norm {norm[i]:.6g} is not 1 (tolerance {self.tolerance:g})")
+        return table.select(~wrong)
+
+    def check_unit(self, path: Path) -> None:
+        """Raise when so many rows are not unit quaternions that the columns hold something else."""
+        if self.rows and self.over / self.rows >= WRONG_UNIT_FRACTION:
+            raise trace_error(path, self.first_over, self.columns[0], "wrong_unit",
+                              f"{self.over} of {self.rows} orientations are not unit quaternions "
+                              f"({', '.join(self.columns)} = x, y, z, w required)")
+
+
+@dataclass
 class PartScan:
     """Rows kept of one part (or of a file without parts), spooled to a temporary file as
     float64 rows ``[timestamp, ordinal, columns...]``."""
@@ -268,9 +241,9 @@ class PartScan:
         before = np.maximum.accumulate(np.concatenate(([self.max_t], t[:-1])))
         keep = t > before
         if self.previous is None:  # the file's first row of this part
-            same = np.concatenate(([False], np.all(values[1:] == values[:-1], axis=1)))
+            same = np.concatenate(([False], _same_rows(values[1:], values[:-1])))
         else:
-            same = np.all(values == np.concatenate(([self.previous], values[:-1])), axis=1)
+            same = _same_rows(values, np.concatenate(([self.previous], values[:-1])))
         for i in np.flatnonzero(~keep):
             if same[i] and t[i] == before[i]:
                 table.bad.note("repeated_sample")
@@ -289,6 +262,11 @@ class PartScan:
             if self.first is None:
                 self.first, self.first_line = kept[0], int(table.lines[keep][0])
             self.last = kept[-1]
+
+
+def _same_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` equal to those of ``b`` in every column (NaN equal to NaN: an absent orientation)."""
+    return np.all((a == b) | (np.isnan(a) & np.isnan(b)), axis=1)
 
 
 def _classify_lines(lines: list[str], first_line: int, end: bool, n_fields: int,
@@ -319,30 +297,34 @@ def _classify_lines(lines: list[str], first_line: int, end: bool, n_fields: int,
     return rows_at, ok
 
 
-def scan_trace(path: Path, wanted: Sequence[str], optional: Sequence[str], checks: Sequence[RangeCheck],
-          skip_bad_rows: bool, default_name: str, by_part: bool) -> tuple[tuple[str, ...], dict[str, PartScan], dict[str, int]]:
+def scan_trace(path: Path, wanted: Sequence[str], optional: Sequence[str], checks: Sequence[RangeCheck | QuaternionCheck],
+          skip_bad_rows: bool, default_name: str, by_part: bool,
+          nullable: Sequence[str] = ()) -> tuple[tuple[str, ...], dict[str, PartScan], dict[str, int]]:
     """Pass over a CSV a block at a time: validate every row, spool the kept ones per part.
 
     Args:
         wanted, optional: numeric columns that must be / may be there (``wanted[0]`` is the timestamp).
-        checks: range checks, applied in order.
+        checks: range and quaternion checks, applied in order.
+        nullable: optional columns a row may leave empty or NaN, all together (an absent
+            orientation); one of them NaN without the others is a ``non_finite`` bad row.
         default_name: the part name of the rows of a file without a ``part`` column.
         by_part: rows belong to the part named in their ``part`` column, if there is one.
 
     Returns:
         (column names spooled after timestamp and ordinal, part name -> scan, skipped counts).
     """
-    blocks = _text_blocks(path)
+    blocks = text_blocks(path)
     line, lines, end = next(blocks)
     if not lines[0].strip():
         raise trace_error(path, 1, None, "empty", "empty file: no header row")
-    header = _split_header(path, lines[0])
+    header = split_header(path, lines[0])
     missing = [n for n in wanted if n not in header]
     if missing:
         raise trace_error(path, 1, missing[0], "missing_column",
                     f"header lacks column(s) {missing}; found {list(header)}")
     names = tuple(wanted) + tuple(n for n in optional if n in header)
     use = [header.index(n) for n in names]
+    group = [j for j, n in enumerate(names) if n in nullable]
     part_index = header.index(PART) if by_part and PART in header else None
     bad = _BadRows(path, skip_bad_rows)
     parts: dict[str, PartScan] = {}
@@ -357,10 +339,12 @@ def scan_trace(path: Path, wanted: Sequence[str], optional: Sequence[str], check
         ordinal += len(rows_at)
         good = lines if len(rows_at) == len(lines) and ok.all() else [lines[i] for i in rows_at[ok].tolist()]
         good_lines = numbers[ok]
-        values, parsed = _parse_numbers(good, use, names, good_lines, bad)
+        values, parsed = _parse_numbers(good, use, names, good_lines, bad, nullable)
         cells = None if part_index is None else [r.split(",", part_index + 1)[part_index].strip() for r in good]
         table = _Table(path, names, values, good_lines, ordinals, cells, bad).select(parsed)
         finite = np.isfinite(table.values)
+        if group:
+            finite[:, group] |= np.isnan(table.values[:, group]).all(axis=1)[:, None]
         for i in np.flatnonzero(~finite.all(axis=1)):
             j = int(np.flatnonzero(~finite[i])[0])
             bad.add(int(table.lines[i]), names[j], "non_finite", f"value {float(table.values[i, j])!r}")

@@ -9,18 +9,22 @@ import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from coboguider.errors import UsageError
-from coboguider.io.traces.formats import TIMESTAMP, BodyTrace, RobotTrace
+from coboguider.io.traces.formats import BODY_ORIENTATION_COLUMNS, TIMESTAMP, BodyTrace, RobotTrace
 from coboguider.io.traces.scan import SPOOL_ROWS, PartScan, trace_error
-from coboguider.io.traces.velocity import derive_velocity, interpolate
+from coboguider.io.traces.velocity import derive_velocity, interpolate, slerp
 
 logger = logging.getLogger(__name__)
 
 Block = tuple[np.ndarray, np.ndarray, np.ndarray]
 """Consecutive samples of a trace: (t s (N,), positions (N, k), velocities (N, k))."""
+OrientedBlock = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""A :data:`Block` and its orientations, unit quaternions (x, y, z, w), (N, 4) (NaN: a sample
+without one; (N, 0) for a trace without orientations)."""
 
 
 @dataclass
@@ -40,6 +44,7 @@ class TraceSource:
         derived_velocity: True when the velocities were not in the file and are derived from
             the positions by smoothed differentiation (see :func:`derive_velocity`).
         skipped: bad rows dropped, per reason (only with ``skip_bad_rows``).
+        has_orientation: the body trace has orientation columns (``qx,qy,qz,qw``).
     """
 
     kind: str
@@ -50,6 +55,7 @@ class TraceSource:
     t_last_s: float
     derived_velocity: bool
     skipped: dict[str, int]
+    has_orientation: bool
     _scan: PartScan
     _n_positions: int
     _width: int
@@ -60,12 +66,17 @@ class TraceSource:
 
     def chunks(self, rows: int = SPOOL_ROWS) -> Iterator[Block]:
         """Consecutive blocks of ``rows`` samples: (t s (N,), positions (N, k), velocities (N, k))."""
+        for t, x, v, _ in self.oriented_chunks(rows):
+            yield t, x, v
+
+    def oriented_chunks(self, rows: int = SPOOL_ROWS) -> Iterator[OrientedBlock]:
+        """:meth:`chunks` with each block's orientations (see :data:`OrientedBlock`)."""
         blocks = self._spooled(rows)
         if not self.derived_velocity:
             yield from blocks
             return
-        previous: Block | None = None
-        current: Block | None = next(blocks)
+        previous: OrientedBlock | None = None
+        current: OrientedBlock | None = next(blocks)
         while current is not None:  # each block with its neighbours: the smoothing sees across borders
             following = next(blocks, None)
             window = [b for b in (previous, current, following) if b is not None]
@@ -77,7 +88,7 @@ class TraceSource:
                             f"{self.name} velocities derived from the timestamps are not finite: "
                             "check the time column")
             start = 0 if previous is None else len(previous[0])
-            yield current[0], current[1], v[start:start + len(current[0])]
+            yield current[0], current[1], v[start:start + len(current[0])], current[3]
             previous, current = current, following
 
     def verify(self) -> None:
@@ -87,10 +98,11 @@ class TraceSource:
             for _ in self.chunks():
                 pass
 
-    def _spooled(self, rows: int) -> Iterator[Block]:
-        """The spooled samples, ``rows`` at a time: (time base, positions, velocities; an empty
-        (N, 0) array when derived)."""
+    def _spooled(self, rows: int) -> Iterator[OrientedBlock]:
+        """The spooled samples, ``rows`` at a time: (time base, positions, velocities (an empty
+        (N, 0) array when derived), orientations)."""
         fd, row_bytes, k = self._scan.spool.fileno(), self._width * 8, self._n_positions
+        n_velocities = 0 if self.derived_velocity else k
         for start in range(0, self.samples, rows):
             size = min(rows, self.samples - start) * row_bytes
             data = os.pread(fd, size, start * row_bytes)
@@ -100,7 +112,8 @@ class TraceSource:
                     raise OSError(f"the temporary copy of {self.source} ended early")
                 data += more
             block = np.frombuffer(data, dtype=np.float64).reshape(-1, self._width)
-            yield self._times(block[:, 0], block[:, 1]), block[:, 2:2 + k], block[:, 2 + k:]
+            yield (self._times(block[:, 0], block[:, 1]), block[:, 2:2 + k], block[:, 2 + k:2 + k + n_velocities],
+                   block[:, 2 + k + n_velocities:])
 
     def _times(self, t: np.ndarray, ordinal: np.ndarray) -> np.ndarray:
         if self._uniform is None:
@@ -110,19 +123,20 @@ class TraceSource:
 
     def read(self) -> RobotTrace | BodyTrace:
         """The whole trace in memory."""
-        t, x, v = (np.concatenate(columns) for columns in zip(*self.chunks()))
+        t, x, v, o = (np.concatenate(columns) for columns in zip(*self.oriented_chunks()))
         if self.kind == "robot":
             return RobotTrace(t=t, q=x, qd=v, source=self.source, derived_velocity=self.derived_velocity,
                               skipped=self.skipped)
         return BodyTrace(name=self.name, t=t, position=x, velocity=v, derived_velocity=self.derived_velocity,
-                         skipped=dict(self.skipped), source=self.source)
+                         skipped=dict(self.skipped), source=self.source,
+                         orientation=o if self.has_orientation else None)
 
 
 def make_source(kind: str, name: str, path: Path, scan: PartScan, spooled: Sequence[str], n_positions: int,
             velocity_columns: Sequence[str], skipped: dict[str, int], retime: str,
             rate_hz: float | None) -> TraceSource:
     """The :class:`TraceSource` of a scanned part, with its time base and velocity checks."""
-    has_velocity = len(spooled) > n_positions
+    has_velocity = velocity_columns[0] in spooled
     if not has_velocity and scan.rows < 2:
         raise trace_error(path, scan.first_line, velocity_columns[0], "too_short",
                     f"no {'joint' if kind == 'robot' else repr(name)} velocity columns and fewer than 2 rows "
@@ -140,7 +154,8 @@ def make_source(kind: str, name: str, path: Path, scan: PartScan, spooled: Seque
             raise trace_error(path, None, TIMESTAMP, "non_finite",
                         f"uniform time base from {t_first!r} s is not finite")
     return TraceSource(kind=kind, name=name, source=path, samples=scan.rows, t_first_s=t_first, t_last_s=t_last,
-                       derived_velocity=not has_velocity, skipped=skipped, _scan=scan, _n_positions=n_positions,
+                       derived_velocity=not has_velocity, skipped=skipped,
+                       has_orientation=BODY_ORIENTATION_COLUMNS[0] in spooled, _scan=scan, _n_positions=n_positions,
                        _width=2 + len(spooled), _velocity_name=velocity_columns[0], _uniform=uniform)
 
 
@@ -149,6 +164,24 @@ def check_time_options(retime: str, rate_hz: float | None) -> None:
         raise UsageError(f"retime must be 'recorded' or 'uniform', not {retime!r}")
     if rate_hz is not None and not rate_hz > 0:
         raise UsageError(f"rate_hz must be > 0, not {rate_hz!r}")
+
+
+class Resampled(NamedTuple):
+    """A trace at new times (:meth:`Resampler.at`).
+
+    Attributes:
+        position, velocity: interpolated, (M, k) each (see :func:`resample`).
+        stale: True where the trace has no data (see :func:`resample`), (M,).
+        orientation: unit quaternions (x, y, z, w), spherically interpolated between the
+            samples around each time (:func:`slerp`), (M, 4); None for a trace without orientations.
+        orientation_missing: True where a sample around the time has no orientation, (M,).
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    stale: np.ndarray
+    orientation: np.ndarray | None
+    orientation_missing: np.ndarray
 
 
 class Resampler:
@@ -162,25 +195,29 @@ class Resampler:
     """
 
     def __init__(self, source: TraceSource, stale_limit_s: float | None, rows: int = SPOOL_ROWS):
-        self._chunks = source.chunks(rows)
+        self._chunks = source.oriented_chunks(rows)
         self._stale_limit_s = stale_limit_s
+        self._oriented = source.has_orientation
         k = source._n_positions
         self._t, self._x, self._v = np.empty(0), np.empty((0, k)), np.empty((0, k))
+        self._o = np.empty((0, 4 if self._oriented else 0))
         self._exhausted = False
 
-    def at(self, t_new: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(positions, velocities, stale mask) at ``t_new`` (s, increasing, not before the
-        first time of the previous call)."""
+    def at(self, t_new: np.ndarray) -> Resampled:
+        """The trace at ``t_new`` (s, increasing, not before the first time of the previous call)."""
         t_new = np.asarray(t_new, dtype=np.float64)
         while not self._exhausted and (len(self._t) == 0 or self._t[-1] < t_new[-1]):
             chunk = next(self._chunks, None)
             if chunk is None:
                 self._exhausted = True
                 break
-            self._t, self._x, self._v = (np.concatenate((old, new)) for old, new in
-                                         zip((self._t, self._x, self._v), chunk))
+            self._t, self._x, self._v, self._o = (np.concatenate((old, new)) for old, new in
+                                                  zip((self._t, self._x, self._v, self._o), chunk))
         # Keep the last sample at or before t_new[0]: the buffer's edges are then the trace's
         # edges wherever the edges matter, so the result is the whole trace's.
         first = max(int(np.searchsorted(self._t, t_new[0], side="right")) - 1, 0)
-        self._t, self._x, self._v = self._t[first:], self._x[first:], self._v[first:]
-        return interpolate(self._t, self._x, self._v, t_new, self._stale_limit_s)
+        self._t, self._x, self._v, self._o = self._t[first:], self._x[first:], self._v[first:], self._o[first:]
+        x, v, stale = interpolate(self._t, self._x, self._v, t_new, self._stale_limit_s)
+        if not self._oriented:
+            return Resampled(x, v, stale, None, np.zeros(len(t_new), dtype=bool))
+        return Resampled(x, v, stale, *slerp(self._t, self._o, t_new))

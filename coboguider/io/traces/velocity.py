@@ -1,4 +1,5 @@
-"""Times and velocities of traces: velocities derived by smoothed differentiation, resampling onto another time base."""
+"""Times and velocities of traces: velocities derived by smoothed differentiation, resampling onto another
+time base (positions and velocities linearly, orientations by spherical linear interpolation)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 from scipy.signal import savgol_filter
+from scipy.spatial.transform import Rotation, Slerp
 
 from coboguider.io.traces.formats import DEFAULT_VELOCITY_WINDOW_S, RobotTrace, Trace
 
@@ -80,3 +82,31 @@ def interpolate(t: np.ndarray, x: np.ndarray, v: np.ndarray, t_new: np.ndarray,
         in_gap = (t[k + 1] - t[k] > stale_limit_s) & (t_new > t[k]) & (t_new < t[k + 1])
         stale |= in_gap
     return _interp_columns(t_new, t, x), _interp_columns(t_new, t, v), stale
+
+
+def slerp(t: np.ndarray, q_xyzw: np.ndarray, t_new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Orientations at ``t_new``: spherical linear interpolation between the samples around each
+    time (scipy's ``Slerp``), as positions are interpolated linearly; held at the trace's edges.
+
+    Args:
+        t: sample times, s, (N,), increasing.
+        q_xyzw: unit quaternions (x, y, z, w), (N, 4); a row of NaN is a sample without one.
+        t_new: times, s, (M,).
+
+    Returns:
+        (quaternions (M, 4), missing (M,)): ``missing`` is True where a sample the time lies on or
+        between has no orientation (the quaternion there is the identity and must not be used).
+    """
+    out = np.tile([0.0, 0.0, 0.0, 1.0], (len(t_new), 1))
+    absent = np.isnan(q_xyzw).any(axis=1)
+    k = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 1)
+    after = np.minimum(k + 1, len(t) - 1)
+    missing = absent[k] | ((t_new > t[k]) & absent[after])
+    valid = ~absent
+    if valid.sum() == 1:
+        out[~missing] = q_xyzw[valid][0]
+    elif valid.any():
+        times = t[valid]
+        interpolator = Slerp(times, Rotation.from_quat(q_xyzw[valid]))
+        out[~missing] = interpolator(np.clip(t_new[~missing], times[0], times[-1])).as_quat()
+    return out, missing

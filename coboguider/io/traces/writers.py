@@ -148,11 +148,16 @@ class RobotTraceWriter(_BlockWriter):
         self.write(state.t, state.q, state.qd, state.tcp_pose)
 
 
+_NO_ORIENTATION = (math.nan,) * 4
+
+
 class BodyTraceWriter(_BlockWriter):
     """Stream body-part samples of all parts to one CSV with a ``part`` column.
 
-    Header ``timestamp,part,x,y,z,vx,vy,vz`` (s, name, m, m/s; robot base
-    frame). See :class:`_BlockWriter` for crash safety.
+    Header ``timestamp,part,x,y,z,vx,vy,vz,qx,qy,qz,qw`` (s, name, m, m/s, unit quaternion
+    x, y, z, w; robot base frame); a sample without an orientation has NaN there. Values are
+    written as received (validation is the reader's job). See :class:`_BlockWriter` for crash
+    safety.
     """
 
     def __init__(self, path: str | os.PathLike, *, block_rows: int = 256,
@@ -161,14 +166,17 @@ class BodyTraceWriter(_BlockWriter):
                          flush_interval_s=flush_interval_s)
 
     def write(self, part: str, t_s: float, position_m: Sequence[float] | np.ndarray,
-              velocity_m_s: Sequence[float] | np.ndarray) -> None:
-        """Append one sample of body part ``part``."""
+              velocity_m_s: Sequence[float] | np.ndarray,
+              orientation_xyzw: Sequence[float] | np.ndarray | None = None) -> None:
+        """Append one sample of body part ``part``: time (s), centre (m), velocity (m/s) and
+        orientation (unit quaternion x, y, z, w; NaN when None)."""
         if not part or part != part.strip() or any(c in part for c in ",\r\n"):
             raise ValueError(f"part name {part!r} must be non-empty, without commas, "
                              "line breaks or surrounding spaces")
         self._append([repr(float(t_s)), part] + _floats(position_m, 3, "position")
-                     + _floats(velocity_m_s, 3, "velocity"))
+                     + _floats(velocity_m_s, 3, "velocity")
+                     + _floats(_NO_ORIENTATION if orientation_xyzw is None else orientation_xyzw, 4, "orientation"))
 
     def write_state(self, state: BodyState) -> None:
         """Append one :class:`BodyState`."""
-        self.write(state.name, state.t, state.position, state.velocity)
+        self.write(state.name, state.t, state.position, state.velocity, state.orientation)

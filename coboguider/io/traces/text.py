@@ -1,0 +1,78 @@
+"""A trace file's text: its header row, and its lines a block at a time (memory bounded by the block,
+not the file)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+from coboguider.io.traces.formats import TraceError
+
+READ_BYTES = 1 << 20
+"""Bytes read at a time: the readers' memory is bounded by this, not by the trace length."""
+
+
+def text_blocks(path: Path) -> Iterator[tuple[int, list[str], bool]]:
+    """The file's lines, a block at a time: (1-based number of the block's first line, lines
+    without line ends, last block?). The last line of the last block is the text after the
+    final line break ("" when the file ends with one)."""
+    try:
+        f = path.open("rb")
+    except OSError as exc:
+        raise TraceError(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
+    with f:
+        line, rest, encoding = 1, b"", "utf-8-sig"
+        while True:
+            try:
+                data = f.read(READ_BYTES)
+            except OSError as exc:
+                raise TraceError(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
+            end = not data
+            data = rest + data
+            cut = len(data) if end else data.rfind(b"\n") + 1
+            if cut == 0 and not end:  # no line end in this block yet
+                rest = data
+                continue
+            block, rest = data[:cut], data[cut:]
+            try:
+                text = block.decode(encoding)
+            except UnicodeDecodeError as exc:
+                bad = next(i for i, raw in enumerate(block.split(b"\n")) if not _decodes(raw))
+                raise TraceError(path, None, None, "unreadable", f"not UTF-8 text (line {line + bad}): {exc}") from exc
+            encoding = "utf-8"
+            lines = (text.replace("\r\n", "\n") if "\r" in text else text).split("\n")
+            if not end:
+                lines.pop()  # the block ends with a line break
+            yield line, lines, end
+            line += len(lines)
+            if end:
+                return
+
+
+def _decodes(raw: bytes) -> bool:
+    try:
+        raw.decode("utf-8")
+        return True
+    except UnicodeDecodeError:
+        return False
+
+
+def read_header(path: Path) -> tuple[str, ...]:
+    """The column names of a trace file's header row."""
+    try:
+        with path.open("r", encoding="utf-8-sig", newline="") as f:
+            first = f.readline()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TraceError(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
+    if not first.strip():
+        raise TraceError(path, 1, None, "empty", "empty file: no header row")
+    return split_header(path, first.rstrip("\r\n"))
+
+
+def split_header(path: Path, line: str) -> tuple[str, ...]:
+    """The column names of a header row (a name repeated is an error)."""
+    header = tuple(name.strip() for name in line.split(","))
+    dupes = sorted({n for n in header if header.count(n) > 1})
+    if dupes:
+        raise TraceError(path, 1, dupes[0], "bad_header", f"header repeats column(s) {dupes}")
+    return header

@@ -176,5 +176,6 @@ def distance_traces(recording: Path, config: CellConfig, mocap_frame: bool = Fal
         missing = np.array([m is not None for m in c.missing])
         t.append(c.t)
         for query, d in zip(queries, out):
-            d.append(np.where(missing, np.nan, query.compute_batch(c.q, c.qd, c.centres, c.rotations).distance.min(axis=1)))
+            nearest = query.compute_batch(c.q, c.qd, c.centres, c.rotations).distance.min(axis=1)
+            d.append(np.where(missing, np.nan, nearest))
     return np.concatenate(t), np.concatenate(out[0]), np.concatenate(out[1])

@@ -297,8 +297,8 @@ def _classify_lines(lines: list[str], first_line: int, end: bool, n_fields: int,
     return rows_at, ok
 
 
-def scan_trace(path: Path, wanted: Sequence[str], optional: Sequence[str], checks: Sequence[RangeCheck | QuaternionCheck],
-          skip_bad_rows: bool, default_name: str, by_part: bool,
+def scan_trace(path: Path, wanted: Sequence[str], optional: Sequence[str],
+          checks: Sequence[RangeCheck | QuaternionCheck], skip_bad_rows: bool, default_name: str, by_part: bool,
           nullable: Sequence[str] = ()) -> tuple[tuple[str, ...], dict[str, PartScan], dict[str, int]]:
     """Pass over a CSV a block at a time: validate every row, spool the kept ones per part.
 

@@ -10,7 +10,10 @@ reads the newest complete block, turns it into scene properties
 meshcat server, a third process listening on ``host`` (127.0.0.1 by default) only.
 
 Arrays handed to ``publish`` must not be modified in place afterwards (the monitor's
-Assessment and RobotState arrays are fresh each step).
+Assessment and RobotState arrays are fresh each step). A body part handed over as its
+:class:`~coboguider.state.BodyState` brings its orientation, which turns a capsule part; one
+handed over as a position alone is drawn where it is, and a capsule's not at all (its
+orientation is unknown).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.errors import DeviceError
-from coboguider.state import Assessment, Level
+from coboguider.state import Assessment, BodyState, Level
 from coboguider.viewer.page import live_page
 from coboguider.viewer.server import Server, start_server
 
@@ -44,8 +47,9 @@ REASON_BYTES = 256
 
 
 def _layout(n_bodies: int, n_links: int) -> dict[str, slice]:
-    """Slices of the shared block: seq | q | bodies | scalars | distances | d_ha_all | reason."""
-    sizes = (("seq", 1), ("q", 6), ("bodies", 3 * n_bodies), ("scalars", len(_SCALARS)),
+    """Slices of the shared block: seq | q | bodies (position, orientation x, y, z, w) | scalars |
+    distances | d_ha_all | reason."""
+    sizes = (("seq", 1), ("q", 6), ("bodies", 7 * n_bodies), ("scalars", len(_SCALARS)),
              ("distances", n_bodies * n_links), ("d_ha_all", n_bodies * n_links), ("reason", REASON_BYTES // 8))
     out, start = {}, 0
     for name, n in sizes:
@@ -164,9 +168,11 @@ class LiveViewer:
 
     # ----------------------------------------------------------------- the hot path
 
-    def publish(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray], assessment: Assessment) -> None:
-        """Hand the newest state to the viewer: joint positions (rad, (6,)), body centres (base
-        frame, m, by name) and the assessment. Never blocks, never copies; newest wins."""
+    def publish(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray | BodyState],
+                assessment: Assessment) -> None:
+        """Hand the newest state to the viewer: joint positions (rad, (6,)), the body parts (by
+        name: the sample, or its centre alone, base frame, m) and the assessment. Never blocks,
+        never copies; newest wins."""
         self._latest = (q, body_positions, assessment)
         self._published += 1
 
@@ -193,13 +199,15 @@ class LiveViewer:
             self._copied_at = published
             self._copied += 1
 
-    def _write(self, q, body_positions: Mapping[str, np.ndarray], a: Assessment) -> None:
+    def _write(self, q, body_positions: Mapping[str, np.ndarray | BodyState], a: Assessment) -> None:
         lay, block = self._layout, np.empty(self._layout["size"].start)
         block[lay["q"]] = np.asarray(q, dtype=float).reshape(6)
-        bodies = block[lay["bodies"]].reshape(-1, 3)
+        bodies = block[lay["bodies"]].reshape(-1, 7)
         for i, name in enumerate(self.body_names):
-            p = body_positions.get(name)
-            bodies[i] = np.nan if p is None else np.asarray(p, dtype=float).reshape(3)
+            body = body_positions.get(name)
+            p, orientation = (body.position, body.orientation) if isinstance(body, BodyState) else (body, None)
+            bodies[i, :3] = np.nan if p is None else np.asarray(p, dtype=float).reshape(3)
+            bodies[i, 3:] = np.nan if orientation is None else np.asarray(orientation, dtype=float).reshape(4)
         rows = [list(a.body_names).index(b) if b in a.body_names else -1 for b in self.body_names]
         cols = [list(a.link_names).index(lk) if lk in a.link_names else -1 for lk in self.link_names]
         for name, src in (("distances", a.distances), ("d_ha_all", a.d_ha_all)):
@@ -242,12 +250,12 @@ def _decode_reason(slots: np.ndarray) -> str:
     return slots.tobytes().rstrip(b"\0").decode("utf-8", "ignore")
 
 
-def read_block(view: np.ndarray, layout: dict[str, slice], body_names: tuple[str, ...],
-               link_names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, np.ndarray], Assessment]:
-    """Decode a copied shared block into (q, body positions, assessment)."""
+def read_block(view: np.ndarray, layout: dict[str, slice], body_names: tuple[str, ...], link_names: tuple[str, ...]
+               ) -> tuple[np.ndarray, dict[str, np.ndarray], Assessment, dict[str, np.ndarray]]:
+    """Decode a copied shared block into (q, body positions, assessment, body orientations)."""
     nb, nl = len(body_names), len(link_names)
     s = dict(zip(_SCALARS, view[layout["scalars"]]))
-    bodies = view[layout["bodies"]].reshape(nb, 3)
+    bodies = view[layout["bodies"]].reshape(nb, 7)
     bi, li = int(s["body"]) if math.isfinite(s["body"]) else -1, int(s["link"]) if math.isfinite(s["link"]) else -1
     level = Level(int(s["level"])) if s["level"] in (0, 1, 2) else Level.STOP
     a = Assessment(
@@ -257,7 +265,8 @@ def read_block(view: np.ndarray, layout: dict[str, slice], body_names: tuple[str
         intensity=math.nan, distances=view[layout["distances"]].reshape(nb, nl),
         d_ha_all=view[layout["d_ha_all"]].reshape(nb, nl), v_approach_all=np.full((nb, nl), np.nan),
         body_names=body_names, link_names=link_names, inputs_ok=s["inputs_ok"] == 1.0)
-    return view[layout["q"]].copy(), {n: bodies[i] for i, n in enumerate(body_names)}, a
+    return (view[layout["q"]].copy(), {n: bodies[i, :3] for i, n in enumerate(body_names)}, a,
+            {n: bodies[i, 3:] for i, n in enumerate(body_names)})
 
 
 def _draw_loop(config, show_tcp_field, zmq_url, block, stats, frame_max, layout, period_s,
@@ -288,9 +297,9 @@ def _draw_loop(config, show_tcp_field, zmq_url, block, stats, frame_max, layout,
                 stats[1] += max(0.0, (seq - last_seq) / 2 - 1)
                 last_seq = seq
                 try:
-                    q, bodies, a = read_block(copy, layout, body_names, link_names)
+                    q, bodies, a, orientations = read_block(copy, layout, body_names, link_names)
                     t_first = a.t if math.isnan(t_first) else t_first
-                    props = scene.frame(q, bodies, a)
+                    props = scene.frame(q, bodies, a, orientations)
                     props[(f"{ROOT}/hud", "hud")] = hud_state(a, t_first, scene.config.mocap.allow_unsigned)
                     send_changes(vis, props, sent)
                 except Exception:

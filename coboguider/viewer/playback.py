@@ -2,8 +2,9 @@
 
 The timeline is ``assessment.csv``'s span, sampled at ``fps`` (30 by default; lowered so that
 a long recording stays within ``max_frames``). At each displayed time the joint positions
-and body centres are linearly interpolated from ``robot.csv`` / ``bodies.csv`` and the
-assessment is the newest row at or before it (what the monitor had decided then).
+and body centres are linearly interpolated from ``robot.csv`` / ``bodies.csv`` (the parts'
+orientations, which turn capsules, spherically: slerp) and the assessment is the newest row at
+or before it (what the monitor had decided then).
 
 The frames become a meshcat ``Animation`` (transforms, scales and visibility only: colours
 are switched between pre-coloured copies, which is what survives in an exported page). The
@@ -25,6 +26,7 @@ import numpy as np
 
 from coboguider.config import TCP_LINK, UR10_LINKS, BodyPart, CellConfig, load_config
 from coboguider.errors import UsageError
+from coboguider.io.traces import slerp
 from coboguider.recording import read_session
 from coboguider.viewer.hud import hud_state
 from coboguider.viewer.page import Timeline, meshcat_index, timeline as page_timeline, with_overlay
@@ -41,7 +43,8 @@ DEFAULT_RADIUS_M = 0.05
 
 def recording_config(recording: Recording, config: CellConfig | None = None) -> CellConfig:
     """The configuration to draw a recording with: ``config`` (or the defaults) with the
-    recording's links and body parts, TCP-only when its only link is ``"tcp"``."""
+    recording's links and body parts (their shapes from ``config``; a capsule without recorded
+    orientations is drawn as a sphere), TCP-only when its only link is ``"tcp"``."""
     config = load_config(None) if config is None else config
     table = recording.assessments
     tcp_only = table.link_names == (TCP_LINK,)
@@ -50,13 +53,20 @@ def recording_config(recording: Recording, config: CellConfig | None = None) -> 
     if "tool" in table.link_names and tool is None:
         log.warning("%s: the recording monitors a tool but the configuration has none: not drawn",
                     recording.path)
-    radii = {b.name: b.radius_m for b in config.bodies}
+    parts = {b.name: b for b in config.bodies}
     bodies = []
     for name in table.body_names:
-        if name not in radii:
+        part = parts.get(name)
+        if part is None:
             log.warning("%s: body part %r not in the configuration, drawn with radius %.3f m",
                         recording.path, name, DEFAULT_RADIUS_M)
-        bodies.append(BodyPart(name, radii.get(name, DEFAULT_RADIUS_M)))
+            part = BodyPart(name, DEFAULT_RADIUS_M)
+        trace = recording.bodies.get(name)
+        if part.shape == "capsule" and (trace is None or not trace.has_orientation):
+            log.warning("%s: capsule part %r has no recorded orientation: drawn as a sphere of its radius",
+                        recording.path, name)
+            part = BodyPart(name, part.radius_m)
+        bodies.append(part)
     robot = replace(config.robot, links=links or config.robot.links, tool=tool, tcp_only=tcp_only)
     return replace(config, robot=robot, bodies=tuple(bodies) or config.bodies)
 
@@ -82,9 +92,16 @@ def recording_frames(recording: Recording, scene: CellScene, times: np.ndarray) 
     q = np.column_stack([np.interp(times, robot.t, robot.q[:, j]) for j in range(robot.q.shape[1])])
     bodies = {name: np.column_stack([np.interp(times, b.t, b.position[:, k]) for k in range(3)])
               for name, b in recording.bodies.items()}
+    orientations = {}
+    for name, b in recording.bodies.items():
+        if b.orientation is not None:
+            q_xyzw, missing = slerp(b.t, b.orientation, times)
+            q_xyzw[missing] = np.nan  # next to a sample without one: not drawn turned
+            orientations[name] = q_xyzw
     table = recording.assessments
     rows = frame_rows(recording, times)
-    return [scene.frame(q[i], {n: p[i] for n, p in bodies.items()}, table.assessment(int(rows[i])))
+    return [scene.frame(q[i], {n: p[i] for n, p in bodies.items()}, table.assessment(int(rows[i])),
+                        {n: o[i] for n, o in orientations.items()})
             for i in range(len(times))]
 
 

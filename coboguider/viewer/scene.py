@@ -14,8 +14,11 @@ The scene (all under ``/meshcat/coboguider``, robot base frame, metres):
   * bad input or a fail-safe STOP (start-up, stale data...): every link's PSD shell in STOP
     red, no HPF (the robot is stopped whatever the distances).
 
-- ``bodies/<name>/<colour>``: each tracked body part as a sphere of its radius.
-- ``witness``: a thin rod from the threatening link's witness point to the body centre.
+- ``bodies/<name>/<colour>``: each tracked body part as what the monitor sees: a sphere of its
+  radius, or a capsule placed and turned by the part's orientation (a capsule whose orientation
+  is unknown is not drawn, as a part without a position is not).
+- ``witness``: a thin rod from the threatening link's witness point to the body part (a sphere's
+  centre; a capsule's segment end nearest the link, or its middle when the link faces its side).
 - ``tcp_field/size/<colour>``: the paper's TCP-only field, a sphere of radius ``d_ha`` around
   the TCP (off unless asked for; always on in a TCP-only run).
 
@@ -42,11 +45,20 @@ from meshcat.animation import Animation
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
 from coboguider.config import CellConfig
+from coboguider.cues import QUATERNION_NORM_TOLERANCE
 from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
 from coboguider.reasons import is_fail_safe
 from coboguider.state import Assessment, Level
 from coboguider.viewer import level_hex
-from coboguider.viewer.shells import LinkField, MeshGeometry, hemisphere, link_fields, open_cylinder
+from coboguider.viewer.shells import (
+    LinkField,
+    MeshGeometry,
+    capsule_points,
+    convex_mesh,
+    hemisphere,
+    link_fields,
+    open_cylinder,
+)
 
 ROOT = "coboguider"
 COLOURS = {Level.CLEAR: "clear", Level.WARN: "warn", Level.STOP: "stop"}
@@ -107,7 +119,7 @@ class CellScene:
         self.visual_data = pin.GeometryData(self.visual)
         self.fields = () if self.tcp_only else link_fields(config)
         self.link_names = config.robot.monitored_links if self.tcp_only else tuple(f.name for f in self.fields)
-        self.body_radii = {b.name: b.radius_m for b in config.bodies}
+        self.bodies = {b.name: b for b in config.bodies}
         self._tcp = add_tcp_frame(self.model, config.robot.tcp_xyz_m)
         self.data = self.model.createData()
 
@@ -124,9 +136,11 @@ class CellScene:
             vis.window.send(dae)
         for f in self.fields:
             self._build_field(root[f"fields/{f.name}"], f)
-        for name, radius in self.body_radii.items():
+        for name, part in self.bodies.items():
+            shape = (MeshGeometry(*convex_mesh(capsule_points(part.radius_m, part.length_m)))
+                     if part.shape == "capsule" else mg.Sphere(part.radius_m))
             for level, colour in COLOURS.items():
-                root[f"bodies/{name}/{colour}"].set_object(mg.Sphere(radius), _material(level, 1.0))
+                root[f"bodies/{name}/{colour}"].set_object(shape, _material(level, 1.0))
         root["witness/length/half"].set_transform(_translation([0, 0.5, 0]))
         root["witness/length/half/rod"].set_object(
             mg.Cylinder(1.0, WITNESS_RADIUS_M), mg.MeshLambertMaterial(color=0x202020))
@@ -153,9 +167,11 @@ class CellScene:
 
     # ----------------------------------------------------------------- one instant
 
-    def frame(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray], a: Assessment) -> Props:
+    def frame(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray], a: Assessment,
+              body_orientations: Mapping[str, np.ndarray] | None = None) -> Props:
         """Scene properties showing robot configuration ``q`` (rad), the body centres (base
-        frame, m) and an assessment. Bad input (``inputs_ok`` False or NaN) shows STOP everywhere."""
+        frame, m), their orientations (unit quaternions x, y, z, w, base frame: what turns a
+        capsule) and an assessment. Bad input (``inputs_ok`` False or NaN) shows STOP everywhere."""
         props: Props = {}
         base = f"{ROOT}/"
         q = np.asarray(q, dtype=float)
@@ -182,17 +198,16 @@ class CellScene:
                 props[(f"{hpf}/cap_a", "scale")] = [radius] * 3
                 props[(f"{hpf}/at_b/cap_b", "scale")] = [radius] * 3
         body_level = self._per_body(a, bad)
-        centres = {}
-        for name in self.body_radii:
-            p = np.asarray(body_positions.get(name, (np.nan,) * 3), dtype=float)
-            ok = p.shape == (3,) and bool(np.all(np.isfinite(p)))
-            props[(f"{base}bodies/{name}", "visible")] = ok
-            if ok:
-                centres[name] = p
-                props[(f"{base}bodies/{name}", "transform")] = _translation(p)
+        poses = {}
+        for name, part in self.bodies.items():
+            pose = body_pose(body_positions.get(name), (body_orientations or {}).get(name), part.shape == "capsule")
+            props[(f"{base}bodies/{name}", "visible")] = pose is not None
+            if pose is not None:
+                poses[name] = pose
+                props[(f"{base}bodies/{name}", "transform")] = pose
             for lv, colour in COLOURS.items():
                 props[(f"{base}bodies/{name}/{colour}", "visible")] = lv == body_level[name]
-        self._witness(props, a, centres, bad)
+        self._witness(props, a, poses, bad)
         if self.show_tcp_field:
             tcp = self.data.oMf[self._tcp].translation
             props[(f"{base}tcp_field", "transform")] = _translation(tcp)
@@ -229,7 +244,7 @@ class CellScene:
         psd = self.config.safety.psd_m
         index = {name: i for i, name in enumerate(a.body_names)}
         out = {}
-        for name in self.body_radii:
+        for name in self.bodies:
             i = index.get(name)
             if bad or i is None:
                 out[name] = Level.STOP
@@ -242,15 +257,21 @@ class CellScene:
                              else Level.WARN if np.nanmin(d - d_ha) < 0 else Level.CLEAR)
         return out
 
-    def _witness(self, props: Props, a: Assessment, centres: dict[str, np.ndarray], bad: bool) -> None:
+    def _witness(self, props: Props, a: Assessment, poses: dict[str, np.ndarray], bad: bool) -> None:
         node = f"{ROOT}/witness"
-        centre = centres.get(a.body)
+        pose = poses.get(a.body)
         direction = np.asarray(a.direction, dtype=float)
-        show = not bad and centre is not None and a.distance > 0 and np.all(np.isfinite(direction))
+        show = not bad and pose is not None and a.distance > 0 and np.all(np.isfinite(direction))
         props[(node, "visible")] = bool(show)
-        if not show or centre is None:
+        if not show or pose is None:
             return
-        length = a.distance + self.body_radii[a.body]
+        part = self.bodies[a.body]
+        centre = pose[:3, 3]
+        if part.shape == "capsule":  # the link sees the segment end it faces, else the segment's side
+            axis = pose[:3, 2]
+            along = float(direction @ axis)
+            centre = centre - np.sign(along) * (abs(along) > 1e-6) * part.length_m / 2 * axis
+        length = a.distance + part.radius_m
         witness = centre - direction * length
         y = direction / np.linalg.norm(direction)
         helper = np.array([0.0, 0.0, 1.0]) if abs(y[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
@@ -261,6 +282,23 @@ class CellScene:
         pose[:3, 3] = witness
         props[(node, "transform")] = pose
         props[(f"{node}/length", "scale")] = [1.0, float(length), 1.0]
+
+
+def body_pose(position: ArrayLike | None, orientation: ArrayLike | None, turned: bool) -> np.ndarray | None:
+    """The 4x4 pose of a body part drawn at ``position`` (m, base frame): turned by its
+    ``orientation`` (unit quaternion x, y, z, w, base frame) when ``turned`` (a capsule), else
+    a translation; None when the position, or a capsule's orientation, is missing or malformed
+    (the monitor's quaternion tolerance, :data:`~coboguider.cues.QUATERNION_NORM_TOLERANCE`)."""
+    p = np.asarray((np.nan,) * 3 if position is None else position, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        return None
+    pose = _translation(p)
+    if turned:
+        q = np.asarray((np.nan,) * 4 if orientation is None else orientation, dtype=float)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > QUATERNION_NORM_TOLERANCE:
+            return None
+        pose[:3, :3] = pin.Quaternion(q).normalized().matrix()
+    return pose
 
 
 # --------------------------------------------------------------------------- output

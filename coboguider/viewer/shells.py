@@ -182,8 +182,14 @@ def tool_points(tool: ToolShape, segments: int = 24) -> np.ndarray:
     ring = np.column_stack([radius * np.cos(theta), radius * np.sin(theta), np.zeros_like(theta)])
     if tool.shape == "cylinder":
         return np.vstack([ring + [0, 0, -length / 2], ring + [0, 0, length / 2]])
+    return capsule_points(radius, length)
+
+
+def capsule_points(radius_m: float, length_m: float) -> np.ndarray:
+    """Surface points of a capsule centred on the origin, its segment of ``length_m`` along z
+    (coal's ``Capsule``): its convex hull is the capsule (to the icosphere's facets)."""
     ball, _ = icosphere(2)
-    return np.vstack([radius * ball + [0, 0, -length / 2], radius * ball + [0, 0, length / 2]])
+    return np.vstack([radius_m * ball + [0, 0, -length_m / 2], radius_m * ball + [0, 0, length_m / 2]])
 
 
 def hemisphere(segments: int = 24, rings: int = 8, up: bool = True) -> tuple[np.ndarray, np.ndarray]:

@@ -60,7 +60,7 @@ from coboguider.io.traces.readers import (
     read_robot_trace,
 )
 from coboguider.io.traces.source import Resampled, Resampler, TraceSource
-from coboguider.io.traces.velocity import derive_velocity, resample
+from coboguider.io.traces.velocity import derive_velocity, resample, slerp
 from coboguider.io.traces.writers import BodyTraceWriter, LineWriter, RobotTraceWriter
 
 __all__ = [
@@ -92,4 +92,5 @@ __all__ = [
     "read_body_traces",
     "read_robot_trace",
     "resample",
+    "slerp",
 ]

@@ -5,8 +5,9 @@ A recording folder holds:
 
 - ``robot.csv``: robot samples in the ur_rtde recorder layout (``timestamp``, ``actual_q_0..5``,
   ``actual_qd_0..5``; s, rad, rad/s; see :mod:`coboguider.io.traces`);
-- ``bodies.csv``: body-part samples (``timestamp, part, x, y, z, vx, vy, vz``; s, m, m/s, the
-  controller's ``base`` frame);
+- ``bodies.csv``: body-part samples (``timestamp, part, x, y, z, vx, vy, vz, qx, qy, qz, qw``; s,
+  m, m/s, the part's orientation as a unit quaternion, NaN when the sample had none; the
+  controller's ``base`` frame; recordings made before orientations were have no ``q`` columns);
 - ``assessment.csv``: one row per monitor step (see :func:`assessment_header`);
 - ``session.json``: what was recorded, with which configuration, the frame of its positions
   and the (body, link) pairs of ``assessment.csv`` (see :mod:`coboguider.recording.session`).

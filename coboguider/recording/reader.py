@@ -3,7 +3,7 @@ reaction time, demo, as-recorded replay).
 
 ``robot.csv`` and ``bodies.csv`` are the trace layouts of :mod:`coboguider.io.traces`
 (ur_rtde recorder: ``timestamp,actual_q_0..5,actual_qd_0..5``; bodies:
-``timestamp,part,x,y,z,vx,vy,vz``). ``assessment.csv`` holds one
+``timestamp,part,x,y,z,vx,vy,vz[,qx,qy,qz,qw]``). ``assessment.csv`` holds one
 :class:`~coboguider.state.Assessment` a row::
 
     t_s, level, reason, body, link, distance_m, d_ps_m, d_ha_m, v_approach_m_s, intensity,

@@ -99,7 +99,7 @@ def on_time_base(robot: TraceSource, bodies: Mapping[str, TraceSource], config: 
     stale = config.safety.stale_limit_s
     t0, period, n = time_base(robot)
     robot_at = Resampler(robot, stale)
-    body_at = {name: Resampler(bodies[name], stale) for name in names}
+    body_at = {name: Resampler(bodies[name], stale, orientation=name in capsules) for name in names}
     transform = Transform.from_row_major(config.mocap.rotation, config.mocap.translation_m)
     model = config.robot.ur_model
     limits = joint_limits(model)

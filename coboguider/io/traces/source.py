@@ -173,7 +173,8 @@ class Resampled(NamedTuple):
         position, velocity: interpolated, (M, k) each (see :func:`resample`).
         stale: True where the trace has no data (see :func:`resample`), (M,).
         orientation: unit quaternions (x, y, z, w), spherically interpolated between the
-            samples around each time (:func:`slerp`), (M, 4); None for a trace without orientations.
+            samples around each time (:func:`slerp`), (M, 4); None for a trace without orientations
+            (or when not asked for).
         orientation_missing: True where a sample around the time has no orientation, (M,).
     """
 
@@ -192,15 +193,17 @@ class Resampler:
         source: the trace.
         stale_limit_s: as in :func:`resample`.
         rows: samples read from the source at a time.
+        orientation: also interpolate the orientations (when the trace has them).
     """
 
-    def __init__(self, source: TraceSource, stale_limit_s: float | None, rows: int = SPOOL_ROWS):
+    def __init__(self, source: TraceSource, stale_limit_s: float | None, rows: int = SPOOL_ROWS, *,
+                 orientation: bool = True):
         self._chunks = source.oriented_chunks(rows)
         self._stale_limit_s = stale_limit_s
-        self._oriented = source.has_orientation
+        self._oriented = source.has_orientation and orientation
         k = source._n_positions
         self._t, self._x, self._v = np.empty(0), np.empty((0, k)), np.empty((0, k))
-        self._o = np.empty((0, 4 if self._oriented else 0))
+        self._o = np.empty((0, 4 if source.has_orientation else 0))
         self._exhausted = False
 
     def at(self, t_new: np.ndarray) -> Resampled:

@@ -103,6 +103,10 @@ def slerp(t: np.ndarray, q_xyzw: np.ndarray, t_new: np.ndarray) -> tuple[np.ndar
     after = np.minimum(k + 1, len(t) - 1)
     missing = absent[k] | ((t_new > t[k]) & absent[after])
     valid = ~absent
+    if len(t_new):  # only the samples around t_new: every step not missing lies between two of them
+        window = np.zeros(len(t), dtype=bool)
+        window[k.min():after.max() + 1] = True
+        valid &= window
     if valid.sum() == 1:
         out[~missing] = q_xyzw[valid][0]
     elif valid.any():

@@ -152,3 +152,28 @@ def test_orientation_columns_are_the_trace_format(tmp_path):
     assert forearm.orientation is not None
     assert forearm.orientation[0].tobytes() == np.asarray(UP, dtype=float).tobytes()
     assert np.isnan(forearm.orientation[1]).all()
+
+
+def test_the_audit_of_a_capsule_recording_equals_its_replay(tmp_path):
+    """The audit keeps the capsule's rotations with the inputs on the time base (its grid files):
+    its metrics are the replay's."""
+    import json
+
+    from coboguider.audit import AuditSettings, audit, local_client
+
+    config = load_config(None)
+    orientations = [LEVEL] * 40 + [None] * 20 + [UP] * 40
+    folder = _write_recording(tmp_path / "rec", orientations, config)
+    summary = replay(folder / "robot.csv", folder / "bodies.csv", config, tmp_path / "replay")
+    client = local_client(1)
+    try:
+        result = audit([folder], tmp_path / "audit", AuditSettings(config, chunk_blocks=1), client=client)
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+    assert not result.failures
+    metrics = json.loads(json.dumps({m: dataclasses.asdict(v) for m, v in result.of("rec").metrics.items()},
+                                    allow_nan=True).replace("Infinity", "null"))
+    assert metrics == summary["metrics"]
+    assert metrics["whole_arm"]["missing_data_s"] > 0  # the samples without an orientation

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import threading
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from coboguider.config import BodyPart, CellConfig, load_config
 from coboguider.demo import EmulatedCell, demo_config
@@ -21,6 +20,7 @@ from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.quaternions import quaternion_multiply
 from coboguider.replay import replay, replay_as_recorded
+from coboguider.sim import forearm_tracker
 
 Q_STILL = np.array([-0.019, -1.351, 1.867, -2.087, -1.571, -1.589])
 UP = Rotation.from_euler("y", -np.pi / 2).as_quat()
@@ -45,29 +45,35 @@ def still_trajectory(path):
 def test_a_live_recording_with_a_capsule_replays_as_recorded(tmp_path):
     """The default parts (hand sphere + forearm capsule on one tracker) recorded by the live path,
     the tracker turned half-way through: every step replays to the recorded level."""
-    tracker = elbow() + np.array([0.0, 0.0, 0.32])  # forearm hanging down towards the elbow when UP
-
-    def motion(t_s):
-        return tracker.copy(), np.zeros(3)
-
     config = demo_config("127.0.0.131")
     assert {b.name: b.shape for b in config.bodies} == {"hand": "sphere", "forearm": "capsule"}
+    bench = forearm_tracker(config)  # the emulated cell streams this tracker, its hand part on the motion
+    tracker = elbow() + np.array([0.0, 0.0, 0.32])  # the forearm hanging down towards the elbow when UP
+    hand = tracker + Rotation.from_quat(bench.orientation_xyzw).apply(config.bodies[0].xyz_m)
+
+    def motion(t_s):
+        return hand.copy(), np.zeros(3)
+
     with EmulatedCell(tmp_path / "rec", config, motion=motion, trajectory=still_trajectory(tmp_path / "still.csv")
                       ) as emulated:
-        emulated.sender.orientation_xyzw = UP
-        turn = threading.Timer(1.5, lambda: setattr(emulated.sender, "orientation_xyzw", LEVEL))
-        turn.start()
-        stats = emulated.cell.run(3.0)
-        turn.cancel()
+        # the tracker turns (in 0.5 s, as an arm does: the part velocities stay those of a hand) from
+        # the bench's orientation to UP, holds, turns to LEVEL and holds
+        turns = Slerp([0.0, 0.3, 0.8, 1.6, 2.1],
+                      Rotation.from_quat([bench.orientation_xyzw, bench.orientation_xyzw, UP, UP, LEVEL]))
+        emulated.sender.orientation = lambda elapsed_s: turns(min(elapsed_s, 2.1)).as_quat()
+        stats = emulated.cell.run(3.5)
         recorded_config = emulated.config
     bodies = read_body_traces(tmp_path / "rec" / "bodies.csv")
     forearm = bodies["forearm"]
     assert forearm.orientation is not None and len(forearm.t) > 100
-    part = Rotation.from_euler("xyz", recorded_config.bodies[1].rpy_rad).as_quat()
-    expected = np.array([quaternion_multiply(tracker_q, part) for tracker_q in (UP, LEVEL)])
-    nearest = np.abs(forearm.orientation[:, None, :] - expected[None]).max(axis=2)  # (samples, 2)
-    assert nearest.min(axis=1).max() < 1e-9  # every sample: the part's orientation on its tracker
-    assert set(nearest.argmin(axis=1).tolist()) == {0, 1}  # both tracker orientations were recorded
+    part = Rotation.from_euler("xyz", recorded_config.bodies[1].rpy_rad)
+    for held in (UP, LEVEL):  # both holds were recorded: the part's orientation on its tracker
+        q = quaternion_multiply(held, part.as_quat())
+        assert np.abs(forearm.orientation - q).max(axis=1).min() < 1e-9
+    # every sample: the centre and the orientation of one placement on the (still) tracker
+    tracker_turn = Rotation.from_quat(forearm.orientation) * part.inv()
+    np.testing.assert_allclose(forearm.position, tracker + tracker_turn.apply(recorded_config.bodies[1].xyz_m),
+                               atol=1e-9)
     with open(tmp_path / "rec" / "assessment.csv") as f:
         deciding = {row["body"] for row in csv.DictReader(f) if row["distance_m"]}
     assert "forearm" in deciding  # the capsule decided some steps: its orientation mattered
@@ -78,9 +84,9 @@ def test_a_live_recording_with_a_capsule_replays_as_recorded(tmp_path):
     summary = replay(tmp_path / "rec" / "robot.csv", tmp_path / "rec" / "bodies.csv", recorded_config,
                      tmp_path / "replay")
     query = WholeArmQuery(recorded_config.robot, recorded_config.bodies[1:])
-    hanging = quaternion_multiply(UP, part)
-    centre = tracker + Rotation.from_quat(UP).apply(recorded_config.bodies[1].xyz_m)
-    closest = query.compute(Q_STILL, np.zeros(6), centre[None], Rotation.from_quat(hanging).as_matrix()[None])
+    n = len(forearm.t)
+    closest = query.compute_batch(np.tile(Q_STILL, (n, 1)), np.zeros((n, 6)), forearm.position[:, None],
+                                  Rotation.from_quat(forearm.orientation).as_matrix()[:, None])
     assert summary["metrics"]["whole_arm"]["min_distance_per_body_m"]["forearm"] == pytest.approx(
         float(closest.distance.min()), abs=2e-3)
 

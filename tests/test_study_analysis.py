@@ -70,7 +70,7 @@ def test_summary_is_reused_only_when_it_matches(tmp_path):
     assert study.summary_mismatch(summary, rec, other, Session("P1", "V", mocap_frame=True)).startswith(
         "it was made with option mocap_frame=False")
     with open(rec / "bodies.csv", "a") as f:
-        f.write(f"3.01,hand,{FAR_M[0]},{FAR_M[1]},{FAR_M[2]},0.0,0.0,0.0\n")
+        f.write(f"3.01,hand,{FAR_M[0]},{FAR_M[1]},{FAR_M[2]},0.0,0.0,0.0,nan,nan,nan,nan\n")
     assert study.summary_mismatch(summary, rec, other, Session("P1", "V")) == "the hand input changed since (or is not bodies.csv)"
     assert study.analyze_recording(rec, other).source == "replayed"
     assert study.analyze_recording(rec, other, force_replay=True).source == "replayed"

@@ -45,8 +45,8 @@ from meshcat.animation import Animation
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
 from coboguider.config import CellConfig
-from coboguider.cues import QUATERNION_NORM_TOLERANCE
 from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
+from coboguider.quaternions import rotation_matrix
 from coboguider.reasons import is_fail_safe
 from coboguider.state import Assessment, Level
 from coboguider.viewer import level_hex
@@ -288,16 +288,16 @@ def body_pose(position: ArrayLike | None, orientation: ArrayLike | None, turned:
     """The 4x4 pose of a body part drawn at ``position`` (m, base frame): turned by its
     ``orientation`` (unit quaternion x, y, z, w, base frame) when ``turned`` (a capsule), else
     a translation; None when the position, or a capsule's orientation, is missing or malformed
-    (the monitor's quaternion tolerance, :data:`~coboguider.cues.QUATERNION_NORM_TOLERANCE`)."""
+    (:func:`~coboguider.quaternions.rotation_matrix`, the monitor's test)."""
     p = np.asarray((np.nan,) * 3 if position is None else position, dtype=float)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         return None
     pose = _translation(p)
     if turned:
-        q = np.asarray((np.nan,) * 4 if orientation is None else orientation, dtype=float)
-        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > QUATERNION_NORM_TOLERANCE:
+        rotation = None if orientation is None else rotation_matrix(orientation)
+        if rotation is None:
             return None
-        pose[:3, :3] = pin.Quaternion(q).normalized().matrix()
+        pose[:3, :3] = rotation
     return pose
 
 

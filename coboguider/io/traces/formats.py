@@ -38,7 +38,7 @@ BODY_VELOCITY_COLUMNS = ("vx", "vy", "vz")
 BODY_ORIENTATION_COLUMNS = ("qx", "qy", "qz", "qw")
 """A part's orientation, unit quaternion (x, y, z, w) in the robot base frame: optional, all four
 or none; a sample without one has all four NaN (or empty). A norm further from 1 than the live
-monitor's :data:`~coboguider.cues.QUATERNION_NORM_TOLERANCE` is a bad row (``non_unit_quaternion``)."""
+monitor's :data:`~coboguider.quaternions.QUATERNION_NORM_TOLERANCE` is a bad row (``non_unit_quaternion``)."""
 ROBOT_TRACE_HEADER = (
     (TIMESTAMP,)
     + tuple(f"actual_q_{i}" for i in range(N_JOINTS))

@@ -7,7 +7,7 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
-from coboguider.cues import QUATERNION_NORM_TOLERANCE
+from coboguider.quaternions import QUATERNION_NORM_TOLERANCE
 from coboguider.io.traces.formats import (
     BODY_ORIENTATION_COLUMNS,
     BODY_POSITION_COLUMNS,
@@ -91,7 +91,7 @@ def open_body_traces(path_or_mapping: str | os.PathLike | Mapping[str, str | os.
     Returns:
         part name -> source; positions in m, velocities in m/s and orientations (when the file
         has ``qx,qy,qz,qw``: unit quaternions, empty or NaN for a sample without one; a norm
-        further than :data:`~coboguider.cues.QUATERNION_NORM_TOLERANCE` from 1 is a
+        further than :data:`~coboguider.quaternions.QUATERNION_NORM_TOLERANCE` from 1 is a
         ``non_unit_quaternion`` bad row), robot base frame.
 
     Raises:

@@ -3,8 +3,8 @@
 12 s of the gearbox cell (seed 0, haptic feedback, robot and hand at 125 Hz): the first
 cycle's shelf reach next to the elbow (warned by the whole-arm monitor, the worker
 withdraws), the robot's delivery and the worker taking the part. Files: ``robot.csv``
-(ur_rtde recorder layout), ``bodies.csv`` (part ``hand``) and ``truth.json`` (events,
-reaction delays, every simulation parameter). Regenerating gives byte-identical files.
+(ur_rtde recorder layout), ``bodies.csv`` (parts ``hand`` and ``forearm``, the default worker)
+and ``truth.json`` (events, reaction delays, every simulation parameter). Regenerating gives byte-identical files.
 
 Run from the repository root::
 

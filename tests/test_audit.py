@@ -134,7 +134,8 @@ def test_changed_input_recomputes_its_geometry(recordings, client, tmp_path):
     shutil.copytree(recordings[0], folder)
     first = audit([folder], tmp_path / "out", SETTINGS, client=client)
     lines = (folder / "bodies.csv").read_text().splitlines(keepends=True)
-    (folder / "bodies.csv").write_text("".join(lines[:-1]))  # one body sample less
+    last_hand = max(i for i, line in enumerate(lines) if ",hand," in line)
+    (folder / "bodies.csv").write_text("".join(lines[:last_hand] + lines[last_hand + 1:]))  # one hand sample less
     second = audit([folder], tmp_path / "out", SETTINGS, client=client)
     assert not first.prepared["rec"].reused and not second.prepared["rec"].reused
     assert first.prepared["rec"].key != second.prepared["rec"].key

@@ -19,14 +19,14 @@ placements and Jacobian buffers are looked up once in ``__init__`` and reused.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import coal
 import numpy as np
 import pinocchio as pin
 
-from coboguider.config import TCP_LINK, TOOL_LINK, BodyPart, RobotConfig, ToolShape
+from coboguider.config import TCP_LINK, TOOL_LINK, RobotConfig, ToolShape
+from coboguider.kinematics.body_shapes import BodyShapes, CapsulePairs, body_geometry, pair_centres
 from coboguider.kinematics.link_speed import lever_arms, link_speed_bound
 from coboguider.kinematics.robot_models import add_tcp_frame, load_robot
 from coboguider.kinematics.ur10 import FLANGE_FRAME
@@ -75,19 +75,6 @@ def tool_geometry(tool: ToolShape) -> tuple[coal.ShapeBase, pin.SE3]:
         shape = coal.Capsule(tool.size_m[0], tool.size_m[1])
     rotation = pin.rpy.rpyToMatrix(np.asarray(tool.rpy_rad, dtype=float))
     return shape, pin.SE3(rotation, np.asarray(tool.xyz_m, dtype=float))
-
-
-BodyShapes = Sequence["float | BodyPart"]
-"""The body parts of a query: a sphere's radius (m), or a configured part (a sphere or a capsule)."""
-
-
-def body_geometry(body: float | BodyPart) -> tuple[coal.ShapeBase, float, float]:
-    """The coal shape of a body part, its radius (m) and its capsule segment length (m, 0 for a sphere)."""
-    if isinstance(body, BodyPart):
-        if body.shape == "capsule":
-            return coal.Capsule(body.radius_m, body.length_m), body.radius_m, body.length_m
-        return coal.Sphere(body.radius_m), body.radius_m, 0.0
-    return coal.Sphere(float(body)), float(body), 0.0
 
 
 def hull_geometry(collision: pin.GeometryModel, link: str) -> tuple[coal.ConvexBase, pin.GeometryObject]:
@@ -143,7 +130,8 @@ class WholeArmQuery:
             for i, (shape, _, _) in enumerate(shapes)
         ]
         body_radii_m = [radius for _, radius, _ in shapes]
-        self._capsules = [(i, length / 2.0) for i, (_, _, length) in enumerate(shapes) if length > 0.0]
+        self._capsules = CapsulePairs.of([length for _, _, length in shapes], n_links)
+        self._capsule_bodies = [i for i, (_, _, length) in enumerate(shapes) if length > 0.0]
         for b in body_ids:
             for link_id in range(n_links):
                 self.geom_model.addCollisionPair(pin.CollisionPair(link_id, b))
@@ -172,7 +160,7 @@ class WholeArmQuery:
     @property
     def needs_rotations(self) -> bool:
         """Whether a body part is a capsule, whose placement needs its orientation."""
-        return bool(self._capsules)
+        return self._capsules is not None
 
     def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray,
                 rotations: np.ndarray | None = None) -> PairGeometry:
@@ -206,7 +194,7 @@ class WholeArmQuery:
             witness[read] = [result.getNearestPoint1() for result, wanted in zip(results, read.tolist()) if wanted]
         overlap = distance.min() <= 0.0
         centroids = self._centroids_world() if overlap else None
-        centres = pair_centres(centres, rotations, self._capsules, witness, self.n_links)
+        centres = pair_centres(centres, rotations, self._capsules, witness)
         geo = self._finish(distance, witness, self.data.J, qd, centres, centroids, overlap)
         geo.read = read
         return geo
@@ -235,7 +223,7 @@ class WholeArmQuery:
         for k in np.flatnonzero(overlap):  # rare: place the links again for their centroids
             query(q[k], centres[k], None if rotations is None else rotations[k])
             centroids[k] = self._centroids_world()
-        centres = pair_centres(centres, rotations, self._capsules, witness, self.n_links)
+        centres = pair_centres(centres, rotations, self._capsules, witness)
         return self._finish(distance, witness, np.array(jacobians), qd, centres, centroids, bool(overlap.any()))
 
     def place_and_query(self, q: np.ndarray, centres: np.ndarray, rotations: np.ndarray | None = None) -> None:
@@ -245,10 +233,10 @@ class WholeArmQuery:
         pin.updateGeometryPlacements(model, data, self.geom_model, self.geom_data)
         for placement, centre in zip(self._body_placements, centres):
             placement.translation = centre
-        if self._capsules:
+        if self._capsules is not None:
             if rotations is None:
                 raise ValueError("a capsule body part needs its orientation (rotations)")
-            for body, _ in self._capsules:
+            for body in self._capsule_bodies:
                 self._body_placements[body].rotation = rotations[body]
         pin.computeDistances(self.geom_model, self.geom_data)
 
@@ -291,34 +279,6 @@ class WholeArmQuery:
         return offset, norm
 
 
-def pair_centres(centres: np.ndarray, rotations: np.ndarray | None, capsules: Sequence[tuple[int, float]],
-                 witness: np.ndarray, n_links: int) -> np.ndarray:
-    """Each pair's body centre: a sphere's centre; the point of a capsule's segment nearest to
-    the pair's link witness (so the direction link -> body is that of the closest points).
-
-    Args:
-        centres: body part centres, m, (..., n_bodies, 3).
-        rotations: body part orientations, (..., n_bodies, 3, 3); a capsule's axis is its z.
-        capsules: ``(body index, half segment length in m)`` of every capsule part.
-        witness: each pair's link witness point, m, (..., n_bodies * n_links, 3).
-        n_links: links per body (pairs are body-major).
-
-    Returns:
-        ``centres`` itself without capsules, else the centres per pair, (..., n_pairs, 3).
-    """
-    if not capsules or rotations is None:
-        return centres
-    bodies = [body for body, _ in capsules]
-    half_length = np.array([half for _, half in capsules])[:, None]
-    n_bodies = centres.shape[-2]
-    per_pair = np.repeat(centres, n_links, axis=-2).reshape(centres.shape[:-2] + (n_bodies, n_links, 3))
-    centre, axis = centres[..., bodies, :][..., None, :], rotations[..., 2][..., bodies, :][..., None, :]
-    link_witness = witness.reshape(per_pair.shape)[..., bodies, :, :]  # (..., m, n_links, 3)
-    along = np.clip(((link_witness - centre) * axis).sum(axis=-1), -half_length, half_length)
-    per_pair[..., bodies, :, :] = centre + along[..., None] * axis
-    return per_pair.reshape(witness.shape)
-
-
 _LEVI_CIVITA = np.zeros((3, 3, 3))
 _LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
 _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
@@ -350,14 +310,14 @@ class TcpQuery:
         self.data = self.model.createData()
         shapes = [body_geometry(b) for b in bodies]
         self._radii = np.asarray([radius for _, radius, _ in shapes], dtype=float)
-        self._capsules = [(i, length / 2.0) for i, (_, _, length) in enumerate(shapes) if length > 0.0]
+        self._capsules = CapsulePairs.of([length for _, _, length in shapes], 1)
         self.n_bodies = len(shapes)
         self.n_links = 1
 
     @property
     def needs_rotations(self) -> bool:
         """Whether a body part is a capsule, whose placement needs its orientation."""
-        return bool(self._capsules)
+        return self._capsules is not None
 
     def compute(self, q: np.ndarray, qd: np.ndarray, centres: np.ndarray,
                 rotations: np.ndarray | None = None) -> PairGeometry:
@@ -381,10 +341,10 @@ class TcpQuery:
         return p, v
 
     def _finish(self, p: np.ndarray, v: np.ndarray, centres: np.ndarray, rotations: np.ndarray | None) -> PairGeometry:
-        if self._capsules and rotations is None:
+        if self._capsules is not None and rotations is None:
             raise ValueError("a capsule body part needs its orientation (rotations)")
         tcp = np.broadcast_to(p, centres.shape)
-        offset = pair_centres(centres, rotations, self._capsules, tcp, 1) - p
+        offset = pair_centres(centres, rotations, self._capsules, tcp) - p
         norm = np.sqrt((offset * offset) @ _ONES_3)
         if norm.min() < _INSIDE_EPS_M:
             offset[norm < _INSIDE_EPS_M] = (0.0, 0.0, 1.0)

@@ -57,7 +57,12 @@ def robot_range_reason(q: np.ndarray, qd: np.ndarray, model: URModel) -> str:
 def body_in_range(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     """Whether each body state is within :data:`MAX_BODY_POSITION_M` and :data:`MAX_BODY_SPEED_M_S`
     and finite; ``position`` (m) and ``velocity`` (m/s) have shape (..., 3), the result (...)."""
-    # (x * x).sum: 4 us for one sample against einsum's 10 us; the live step calls this per body
+    if position.ndim == 1 and velocity.ndim == 1:  # one sample (the live step, per part): Python floats
+        x, y, z = position.tolist()
+        vx, vy, vz = velocity.tolist()  # NaN and inf fail the comparisons: out of range
+        return np.asarray(x * x + y * y + z * z <= MAX_BODY_POSITION_M**2
+                          and vx * vx + vy * vy + vz * vz <= MAX_BODY_SPEED_M_S**2)
+    # (x * x).sum: 4 us for one sample against einsum's 10 us
     return (((position * position).sum(axis=-1) <= MAX_BODY_POSITION_M**2)
             & ((velocity * velocity).sum(axis=-1) <= MAX_BODY_SPEED_M_S**2))
 

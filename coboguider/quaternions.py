@@ -108,7 +108,7 @@ def rotation_matrix(q_xyzw: npt.ArrayLike) -> np.ndarray | None:
     Returns:
         The matrix, (3, 3), or None.
     """
-    values = np.asarray(q_xyzw, dtype=float)
+    values = q_xyzw if isinstance(q_xyzw, np.ndarray) else np.asarray(q_xyzw, dtype=float)
     if values.shape != (4,):
         return None
     x, y, z, w = values.tolist()  # Python floats: a tenth of numpy's cost for 16 products

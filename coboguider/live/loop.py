@@ -293,7 +293,7 @@ class LiveLoop:
         for sink in self.sinks:
             sink.put_assessment(a)
         if self.viewer is not None and self._robot is not None:
-            self.viewer.publish(self._robot.q, {n: b.position for n, b in self._bodies.items()}, a)
+            self.viewer.publish(self._robot.q, dict(self._bodies), a)  # the parts' samples: capsules need orientations
         stats.steps += 1
         stats.levels[a.level.name] += 1
         if a.inputs_ok:

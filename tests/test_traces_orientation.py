@@ -46,11 +46,16 @@ def test_orientations_round_trip_bit_exact_and_absent_ones_are_nan(tmp_path: Pat
 
 
 def test_an_old_trace_without_orientation_columns_reads_as_before(tmp_path: Path) -> None:
-    traces = read_body_traces(EXAMPLE)
+    """The example's hand rows in the older layout (``timestamp,part,x,y,z,vx,vy,vz``)."""
+    lines = EXAMPLE.read_text().splitlines()
+    old = tmp_path / "old.csv"
+    old.write_text("\n".join(",".join(line.split(",")[:8]) for line in lines
+                             if line.startswith("timestamp") or ",hand," in line) + "\n")
+    traces = read_body_traces(old)
     hand = traces["hand"]
     assert hand.orientation is None and not hand.has_orientation
-    assert not open_body_traces(EXAMPLE)["hand"].has_orientation
-    rows = np.loadtxt(EXAMPLE, delimiter=",", skiprows=1, usecols=(0, 2, 3, 4, 5, 6, 7))
+    assert not open_body_traces(old)["hand"].has_orientation
+    rows = np.loadtxt(old, delimiter=",", skiprows=1, usecols=(0, 2, 3, 4, 5, 6, 7))
     assert hand.t.tobytes() == rows[:, 0].tobytes()
     assert hand.position.tobytes() == rows[:, 1:4].copy().tobytes()
     assert hand.velocity.tobytes() == rows[:, 4:7].copy().tobytes()

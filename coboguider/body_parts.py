@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import BodyPart
-from coboguider.quaternions import quaternion_multiply, rotate_vector
+from coboguider.quaternions import quaternion_multiply, rotate_vector_floats
 from coboguider.state import BodyState
 
 logger = logging.getLogger(__name__)
@@ -64,10 +64,16 @@ def place_part(tracker: BodyState, part: PartPlacement) -> BodyState | None:
         return replace(tracker, name=part.name)
     if tracker.orientation is None:
         return None
-    arm = rotate_vector(tracker.orientation, part.offset_m)
+    # Python floats: the loop places every part of every datagram (2 kHz), numpy's per-call cost
+    # would be most of it (tests/test_body_parts.py checks these against scipy).
+    x, y, z, w = tracker.orientation.tolist()
+    rx, ry, rz = part.offset_m.tolist()
+    arm = np.array(rotate_vector_floats(x, y, z, w, rx, ry, rz))
     velocity = tracker.velocity
     if tracker.angular_velocity is not None:
-        velocity = velocity + np.cross(tracker.angular_velocity, arm)
+        ox, oy, oz = tracker.angular_velocity.tolist()
+        ax, ay, az = arm.tolist()
+        velocity = velocity + np.array([oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax])
     return replace(tracker, name=part.name, position=tracker.position + arm, velocity=velocity,
                    orientation=quaternion_multiply(tracker.orientation, part.orientation_xyzw))
 

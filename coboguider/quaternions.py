@@ -121,3 +121,11 @@ def rotation_matrix(q_xyzw: npt.ArrayLike) -> np.ndarray | None:
         [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
         [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
     ])
+
+
+def rotate_vector_floats(x: float, y: float, z: float, w: float,
+                         vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+    """:func:`rotate_vector` on Python floats (one vector per call on a hot path): the unit
+    quaternion (x, y, z, w) applied to (vx, vy, vz), as ``v + 2 u × (u × v + w v)``."""
+    cx, cy, cz = y * vz - z * vy + w * vx, z * vx - x * vz + w * vy, x * vy - y * vx + w * vz
+    return (vx + 2.0 * (y * cz - z * cy), vy + 2.0 * (z * cx - x * cz), vz + 2.0 * (x * cy - y * cx))

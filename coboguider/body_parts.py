@@ -91,11 +91,6 @@ class BodyPartPlacer:
             self._parts.setdefault(part.tracker_name, []).append(part_placement(part))
         self._unplaced: set[str] = set()
 
-    @property
-    def tracker_names(self) -> tuple[str, ...]:
-        """The trackers that carry parts."""
-        return tuple(self._parts)
-
     def place(self, tracker: BodyState) -> list[BodyState]:
         """The samples of the parts ``tracker`` carries (none for a tracker carrying no part);
         a part that cannot be placed is left out, logged once until it is placed again."""

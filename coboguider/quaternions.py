@@ -53,12 +53,7 @@ def rotate_vector(q_xyzw: npt.ArrayLike, v: npt.ArrayLike) -> np.ndarray:
         The rotated vector, shape (3,).
     """
     x, y, z, w = np.asarray(q_xyzw, dtype=float).tolist()
-    rotation = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-    return rotation @ np.asarray(v, dtype=float)
+    return np.array(rotate_vector_floats(x, y, z, w, *np.asarray(v, dtype=float).tolist()))
 
 
 def rotation_vector_between(q_from: npt.ArrayLike, q_to: npt.ArrayLike) -> np.ndarray:

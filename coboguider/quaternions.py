@@ -72,11 +72,18 @@ def rotation_vector_between(q_from: npt.ArrayLike, q_to: npt.ArrayLike) -> np.nd
     """
     bx, by, bz, bw = np.asarray(q_from, dtype=float).tolist()
     x, y, z, w = quaternion_multiply(q_to, (-bx, -by, -bz, bw)).tolist()
-    if w < 0.0:  # the other of the two quaternions of this turn: the short way round
+    if w < 0.0 or (w == 0.0 and _first_nonzero(x, y, z) < 0.0):
+        # the other of the two quaternions of this turn: the short way round. At a half turn
+        # (w = 0, of either sign) +axis and -axis are the same turn: one of them, whatever the signs.
         x, y, z, w = -x, -y, -z, -w
     s = math.sqrt(x * x + y * y + z * z)
     scale = 2.0 * math.atan2(s, w) / s if s > 1e-12 else 2.0 / w  # angle / sin(angle / 2), -> 2 at 0
     return np.array([scale * x, scale * y, scale * z])
+
+
+def _first_nonzero(*values: float) -> float:
+    """The first of ``values`` that is not zero (0.0 if all are)."""
+    return next((value for value in values if value != 0.0), 0.0)
 
 
 def quaternion_from_rotation_vector(rotation_vector: npt.ArrayLike) -> np.ndarray:

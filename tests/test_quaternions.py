@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -45,6 +45,9 @@ def test_identity_and_a_quarter_turn():
 
 @settings(max_examples=300, deadline=None)
 @given(unit_quaternions, unit_quaternions)
+@example(np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0, 0.0]))  # a half turn (found by a CI run)
+@example(np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0, 0.0]))  # x = 0 exactly, then y decides
+@example(np.array([0.6, 0.0, 0.0, 0.8]), np.array([0.8, 0.0, 0.0, -0.6]))  # w = 0 by cancellation
 def test_rotation_vector_between_is_scipys_short_way_and_blind_to_the_sign(a, b):
     expected = (Rotation.from_quat(b) * Rotation.from_quat(a).inv()).as_rotvec()  # angle in [0, pi]
     got = rotation_vector_between(a, b)

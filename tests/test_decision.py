@@ -89,3 +89,13 @@ def test_the_speed_ratio_is_the_allowed_over_the_actual_speed_of_the_tightest_ap
     away = decide(distance, PairApproach(np.zeros(3), -np.abs(robot_toward), body_toward), safety)
     assert float(away.speed_ratio) == np.inf
     assert float(decide(distance, PairApproach(np.zeros(3), robot_toward, body_toward), SAFETY).speed_ratio) == np.inf
+
+
+def test_a_denormal_approach_speed_allows_any_ratio_without_a_warning():
+    import warnings
+
+    safety = dataclasses.replace(SAFETY, psd_mode="iso")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's overflow RuntimeWarning fails the test
+        d = decide(np.array([1.2]), PairApproach(np.zeros(1), np.array([5e-324]), np.zeros(1)), safety)
+    assert float(d.speed_ratio) == np.inf

@@ -13,6 +13,7 @@ import csv
 import dataclasses
 import json
 import math
+import select
 import socket
 import threading
 import time
@@ -285,29 +286,67 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     assert summary["time_base"]["samples"] == pytest.approx(stats.robot_samples, rel=0.01)
 
 
+def blocked_in_select(tid: int) -> bool | None:
+    """Whether thread ``tid`` of this process sleeps in a ``select`` right now (state S in the
+    select or pselect6 system call, ``/proc/<pid>/task/<tid>/syscall``); None if it is gone.
+
+    A thread waiting for the GIL sleeps too, but in ``futex``, and a ``select`` with a zero
+    timeout never sleeps: only a loop that waits for its input is ever seen here."""
+    import os
+    import platform
+
+    select_calls = {"x86_64": {"23", "270"}, "aarch64": {"72"}}[platform.machine()]
+    task = f"/proc/{os.getpid()}/task/{tid}"
+    try:
+        with open(f"{task}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+        with open(f"{task}/syscall") as f:
+            call = f.read().split()[0]
+    except (OSError, IndexError):
+        return None
+    return state == "S" and call in select_calls
+
+
 def test_monitor_on_a_cpu_of_its_own_with_a_polling_loop(tmp_path):
     """``[live] cpus, busy_poll``: while the loop runs every thread of the monitor process is on
-    that CPU (children started before stay where they were), the loop polls without missing a
-    sample, and afterwards the threads are back where they were."""
+    that CPU (children started before stay where they were), the loop polls (it is never seen
+    asleep in a ``select``) without missing a sample, and afterwards the threads are back where
+    they were.
+
+    Sampled, not counted: a count of the loop's voluntary context switches (a sleeping loop
+    switches once per wait) failed on a busy machine, where a loop that sleeps between samples
+    was always behind and hardly ever slept."""
     import os
-    import threading
 
     cpus = sorted(os.sched_getaffinity(0))
     mine = cpus[-1]
     config = dataclasses.replace(cell("127.0.0.68"), live=LiveConfig(cpus=(mine,), busy_poll=True, rt_priority=0))
     hand = Hand(point_at_distance(Q_STILL, 0.4))
-    seen = {}
-
-    def sleeps() -> int:
-        """How often this thread has given up its CPU by itself (blocked, e.g. in select)."""
-        with open(f"/proc/self/task/{threading.get_native_id()}/status") as f:
-            return int(next(line for line in f if line.startswith("voluntary_ctxt_switches")).split()[1])
+    loop_tid = threading.get_native_id()  # cell.run steps the loop in this thread
+    seen: dict = {"looks": 0, "asleep in select": 0}
+    running = threading.Event()
 
     def look() -> None:
-        time.sleep(1.0)
+        time.sleep(0.5)
         seen["threads"] = {int(t): os.sched_getaffinity(int(t)) for t in os.listdir(f"/proc/{os.getpid()}/task")}
         seen["robot link child"] = os.sched_getaffinity(emulated.cell.robot.stats().child_pid)
-        seen["cpu"] = time.thread_time()
+        while running.is_set():
+            asleep = blocked_in_select(loop_tid)
+            if asleep is not None and running.is_set():
+                seen["looks"] += 1
+                seen["asleep in select"] += asleep
+            time.sleep(0.002)
+
+    # the probe itself: a thread waiting in select for input that never comes is seen there
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as idle:
+        idle.bind(("127.0.0.1", 0))
+        ids: list[int] = []
+        waiter = threading.Thread(target=lambda: (ids.append(threading.get_native_id()),
+                                                  select.select([idle], [], [], 2 * DEADLINE_S)))
+        waiter.start()
+        assert wait_for(lambda: bool(ids) and blocked_in_select(ids[0]) is True, DEADLINE_S)
+        idle.sendto(b"wake", idle.getsockname())  # the input comes: it wakes
+        waiter.join()
 
     others = set(cpus) - {mine} or {mine}
     os.sched_setaffinity(0, others)  # the emulators and the robot link child start there
@@ -315,23 +354,19 @@ def test_monitor_on_a_cpu_of_its_own_with_a_polling_loop(tmp_path):
         with EmulatedCell(tmp_path / "rec", config, motion=hand,
                           trajectory=static_trajectory(tmp_path / "still.csv")) as emulated:
             watcher = threading.Thread(target=look)
+            running.set()
             watcher.start()
-            start = sleeps()
             stats = emulated.cell.run(2.0)
-            polling_sleeps = sleeps() - start
+            running.clear()
             watcher.join()
-            emulated.cell.loop.busy_poll = False  # the same loop sleeping between samples
-            start = sleeps()
-            emulated.cell.run(2.0)
-            sleeping_sleeps = sleeps() - start
             recorder = emulated.cell.recorder
             after = os.sched_getaffinity(0)
     finally:
         os.sched_setaffinity(0, set(cpus))
     assert all(mask == {mine} for mask in seen["threads"].values()), seen["threads"]
     assert seen["robot link child"] == others and after == others  # put back after the run
-    print(f"\n  voluntary context switches of the loop thread in 2 s: polling {polling_sleeps}, sleeping {sleeping_sleeps}")
-    assert polling_sleeps < 0.5 * sleeping_sleeps, (polling_sleeps, sleeping_sleeps)  # it polled
+    print(f"\n  the polling loop looked at {seen['looks']} times while it ran: asleep in a select {seen['asleep in select']}")
+    assert seen["looks"] > 0 and seen["asleep in select"] == 0, seen  # it polled
     # the loop stepped and recorded every sample (how many depends on the machine's load: not asserted)
     assert stats.steps > 0 and recorder.dropped == 0 and recorder.counts["body"] == stats.body_samples > 0
 

@@ -315,7 +315,8 @@ def pair_speed_ratios(distance: np.ndarray, robot_toward: np.ndarray, body_towar
     allowed = iso_allowed_robot_speed(distance, body_toward, safety.iso, safety.stale_limit_s,
                                       extra_robot_uncertainty_m)
     approaching = robot_toward > 0.0
-    return np.where(approaching, allowed / np.where(approaching, robot_toward, 1.0), np.inf)
+    with np.errstate(over="ignore"):  # a denormal approach speed allows any multiple of it: inf is right
+        return np.where(approaching, allowed / np.where(approaching, robot_toward, 1.0), np.inf)
 
 
 @overload

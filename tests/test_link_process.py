@@ -373,6 +373,7 @@ def test_wait_all_returns_every_sample_to_a_late_caller(ramp_emulator):
         taken = (after.samples - after.unread) - (before.samples - before.unread)
         assert len(samples) == taken > 1 and after.overflowed == before.overflowed
         assert np.all(np.diff(t) > 0)
-        assert link.wait_all(0.0) == []  # and nothing is returned twice
+        # and nothing is returned twice (the stream goes on: a sample newer than these may be there)
+        assert all(s.t > t[-1] for s in link.wait_all(0.0))
     finally:
         link.close()

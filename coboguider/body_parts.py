@@ -68,11 +68,11 @@ def place_part(tracker: BodyState, part: PartPlacement) -> BodyState | None:
     # would be most of it (tests/test_body_parts.py checks these against scipy).
     x, y, z, w = tracker.orientation.tolist()
     rx, ry, rz = part.offset_m.tolist()
-    arm = np.array(rotate_vector_floats(x, y, z, w, rx, ry, rz))
+    ax, ay, az = rotate_vector_floats(x, y, z, w, rx, ry, rz)
+    arm = np.array((ax, ay, az))
     velocity = tracker.velocity
     if tracker.angular_velocity is not None:
         ox, oy, oz = tracker.angular_velocity.tolist()
-        ax, ay, az = arm.tolist()
         velocity = velocity + np.array([oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax])
     return replace(tracker, name=part.name, position=tracker.position + arm, velocity=velocity,
                    orientation=quaternion_multiply(tracker.orientation, part.orientation_xyzw))

@@ -33,7 +33,7 @@ class HapticSink(Protocol):
 class ViewerSink(Protocol):
     """A view of the cell (:class:`~coboguider.viewer.live_view.LiveViewer`): newest wins, never blocks."""
 
-    def publish(self, q: np.ndarray, body_positions: Mapping[str, BodyState], assessment: Assessment) -> None:
+    def publish(self, q: np.ndarray, parts: Mapping[str, BodyState], assessment: Assessment) -> None:
         """The joint positions (rad), each body part's newest sample (by name) and the assessment."""
         ...
 

@@ -168,12 +168,12 @@ class LiveViewer:
 
     # ----------------------------------------------------------------- the hot path
 
-    def publish(self, q: np.ndarray, body_positions: Mapping[str, np.ndarray | BodyState],
+    def publish(self, q: np.ndarray, parts: Mapping[str, np.ndarray | BodyState],
                 assessment: Assessment) -> None:
         """Hand the newest state to the viewer: joint positions (rad, (6,)), the body parts (by
         name: the sample, or its centre alone, base frame, m) and the assessment. Never blocks,
         never copies; newest wins."""
-        self._latest = (q, body_positions, assessment)
+        self._latest = (q, parts, assessment)
         self._published += 1
 
     # ----------------------------------------------------------------- copier
@@ -199,12 +199,12 @@ class LiveViewer:
             self._copied_at = published
             self._copied += 1
 
-    def _write(self, q, body_positions: Mapping[str, np.ndarray | BodyState], a: Assessment) -> None:
+    def _write(self, q, parts: Mapping[str, np.ndarray | BodyState], a: Assessment) -> None:
         lay, block = self._layout, np.empty(self._layout["size"].start)
         block[lay["q"]] = np.asarray(q, dtype=float).reshape(6)
         bodies = block[lay["bodies"]].reshape(-1, 7)
         for i, name in enumerate(self.body_names):
-            body = body_positions.get(name)
+            body = parts.get(name)
             p, orientation = (body.position, body.orientation) if isinstance(body, BodyState) else (body, None)
             bodies[i, :3] = np.nan if p is None else np.asarray(p, dtype=float).reshape(3)
             bodies[i, 3:] = np.nan if orientation is None else np.asarray(orientation, dtype=float).reshape(4)

@@ -6,12 +6,31 @@ import pytest
 
 from coboguider.config import DEFAULT_CONFIG_PATH, CellConfig, ConfigError, Worker, load_config, parse_config
 from coboguider.config.load import tomllib
+from coboguider.config.shipped import SHIPPED, render
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 
 
-def test_shipped_file_equals_embedded_defaults():
-    assert load_config(DEFAULT_CONFIG_PATH) == CellConfig()
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_shipped_files_are_generated_from_the_code(name):
+    """Each ``models/`` file holds its configuration's values (regenerate: python -m coboguider.config.shipped)."""
+    text = (MODELS / name).read_text()
+    assert render(text, SHIPPED[name]) == text
+    assert load_config(MODELS / name) == SHIPPED[name]
+    assert SHIPPED["ur10_cell.toml"] == CellConfig() == load_config(DEFAULT_CONFIG_PATH)
+
+
+def test_a_drifted_file_is_rendered_back_with_its_comments():
+    text = DEFAULT_CONFIG_PATH.read_text()
+    drifted = text.replace("stale_limit_s = 0.05 ", "stale_limit_s = 0.07 ").replace("cell_id = 1 ", "cell_id = 9 ")
+    drifted = drifted.replace("allow_unchallenged = false", "# gone")
+    assert drifted != text
+    assert render(drifted, CellConfig()).replace("allow_unchallenged = false\n", "") == drifted.replace(
+        "stale_limit_s = 0.07", "stale_limit_s = 0.05"
+    ).replace("cell_id = 9", "cell_id = 1")
+    assert "allow_unchallenged = false" in render(drifted, CellConfig()).split("[haptic]")[0]
+    with pytest.raises(ValueError, match="safety.fixed_d_ha_m: None"):
+        render(text.replace("[safety]\n", "[safety]\nfixed_d_ha_m = 0.4\n"), CellConfig())
 
 
 def test_defaults_are_the_papers_values():

@@ -11,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 from coboguider.config import UR10_LINKS, RobotConfig, ToolShape
+from coboguider.kinematics.compiled import CORE_PATH
 from coboguider.kinematics.distances import TcpQuery, WholeArmQuery
 from coboguider.kinematics.robot_models import BASE_LINK_IN_BASE, load_robot
 from coboguider.kinematics.ur10 import JOINT_NAMES, load_urdf
@@ -91,7 +92,7 @@ def test_body_inside_a_link_has_non_positive_distance(query):
     q = np.array([0.3, -1.0, 1.2, -0.4, 0.9, 0.1])
     query.place_and_query(q, np.zeros((1, 3)))  # the Python path's placements (the core keeps its own)
     forearm = UR10_LINKS.index("forearm_link")
-    centroid = query._link_placements[forearm].act(query._centroids_local[forearm])
+    centroid = query._link_placements[forearm].act(query._centroids_in_shape[forearm])
     geo = query.compute(q, np.zeros(6), centroid[None])
     assert geo.distance[forearm] <= 0.0
     np.testing.assert_allclose(np.linalg.norm(geo.direction, axis=1), 1.0)
@@ -234,3 +235,41 @@ def test_a_block_with_capsule_parts_gives_what_each_instant_gives():
         one = query.compute(q[i], qd[i], centres[i], rotations[i])
         assert np.allclose(one.distance, block.distance[i], atol=1e-9)
         assert np.allclose(one.direction, block.direction[i], atol=1e-4)
+
+
+PLACED_TOOL = ToolShape("cylinder", (0.05, 0.2), (0.02, 0.01, 0.1), rpy_rad=(0.3, 0.2, 0.1))
+"""A tool whose shape is placed off the flange (turned and shifted): its geometry's placement is not the identity."""
+
+
+def _independent_centroid(link: str, q: np.ndarray) -> np.ndarray:
+    """The world centroid of ``link``'s shape at ``q``, m, from the robot model's own frames (not the query's
+    placements): the tool's cylinder centre from ``tool0`` and its configured placement; the base link's hull
+    centroid (mesh frame) turned by the URDF's ``base_link`` placement in ``base``."""
+    model, collision, _ = load_robot(ROBOT.model)
+    if link == "tool":
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, q)
+        rotation = pin.rpy.rpyToMatrix(np.asarray(PLACED_TOOL.rpy_rad))
+        placement = data.oMf[model.getFrameId("tool0")] * pin.SE3(rotation, np.asarray(PLACED_TOOL.xyz_m))
+        return placement.translation.copy()
+    hull = next(g for g in collision.geometryObjects if g.name == f"{link}_0").geometry
+    return BASE_LINK_IN_BASE.act(np.asarray(hull.points()).mean(axis=0))
+
+
+@pytest.mark.parametrize("compiled", [False, None])
+@pytest.mark.parametrize("link", ["tool", "base_link"])
+def test_a_body_deep_inside_a_placed_shape_points_away_from_its_centroid(link: str, compiled: bool | None):
+    """A body whose centre is deep inside a shape placed off its joint (the tool, turned and shifted off the
+    flange; the base link's mesh, turned by pi in ``base``) points away from the shape's own centroid: the
+    centroid is placed once (both paths: the Python reference, and the compiled core where it is built)."""
+    query = WholeArmQuery(RobotConfig(model="ur10", tool=PLACED_TOOL), (0.02,), compiled=compiled)
+    assert query.path == ("python" if compiled is False else CORE_PATH)
+    k = query.link_names.index(link)
+    q = np.array([0.4, -1.1, 1.3, -1.2, 0.8, 0.5])
+    centroid = _independent_centroid(link, q)
+    for offset in ([0.012, 0.0, 0.0], [0.0, -0.008, 0.006], [-0.005, 0.004, -0.01]):
+        centre = centroid + np.asarray(offset)
+        geo = query.compute(q, np.zeros(6), centre[None])
+        assert geo.distance[k] <= -0.02  # deeper than the body's radius: the centroid rule
+        expected = np.asarray(offset) / np.linalg.norm(offset)
+        np.testing.assert_allclose(geo.direction[k], expected, atol=1e-9)

@@ -94,7 +94,7 @@ def test_body_inside_link_is_stop(monitor):
     forearm = UR10_LINKS.index("forearm_link")
     q_ = monitor.query
     q_.place_and_query(Q, np.zeros((1, 3)))  # the Python path's placements (the core keeps its own)
-    centroid = q_._link_placements[forearm].act(q_._centroids_local[forearm])
+    centroid = q_._link_placements[forearm].act(q_._centroids_in_shape[forearm])
     a = run(monitor, centroid)
     assert a.level == Level.STOP and a.distance <= 0.0 and a.intensity == 1.0
 

@@ -104,7 +104,7 @@ class WholeArmQuery:
         self.geom_model = pin.GeometryModel()
         link_joints: list[int] = []
         self.link_names: tuple[str, ...] = robot.arm_links
-        centroids = []
+        centroids = []  # per link: its shape's centroid in the shape's own frame (the frame oMg places)
         spheres: list[tuple[int, np.ndarray, float]] = []  # per link: joint, centre (joint frame), radius
         for link in robot.links:
             hull, obj = hull_geometry(collision, link)
@@ -114,8 +114,9 @@ class WholeArmQuery:
             link_joints.append(obj.parentJoint)
             points = hull.points()
             centre = points.mean(axis=0)
-            centroids.append(obj.placement.act(centre))
-            spheres.append((obj.parentJoint, centroids[-1], float(np.sqrt(((points - centre) ** 2).sum(axis=1).max()))))
+            centroids.append(centre)
+            radius = float(np.sqrt(((points - centre) ** 2).sum(axis=1).max()))
+            spheres.append((obj.parentJoint, obj.placement.act(centre), radius))
         if robot.tool is not None:
             flange = self.model.getFrameId(FLANGE_FRAME)
             frame = self.model.frames[flange]
@@ -125,9 +126,9 @@ class WholeArmQuery:
                 pin.GeometryObject(TOOL_LINK, frame.parentJoint, flange, tool_placement, shape)
             )
             link_joints.append(frame.parentJoint)
-            centroids.append(tool_placement.translation.copy())
             shape.computeLocalAABB()
-            spheres.append((frame.parentJoint, tool_placement.act(np.asarray(shape.aabb_center)), shape.aabb_radius))
+            centroids.append(np.array(shape.aabb_center))  # a coal primitive is centred on its own origin
+            spheres.append((frame.parentJoint, tool_placement.act(centroids[-1]), shape.aabb_radius))
         n_links = len(self.link_names)
         shapes = [body_geometry(b) for b in bodies]
         body_ids = [
@@ -155,7 +156,8 @@ class WholeArmQuery:
         self._chain_of_pair = (np.arange(1, self.model.njoints)[:, None] <= joint_of_pair[None, :]) * 1.0
         self.n_links = n_links
         self._radius_of_pair = np.repeat(np.asarray(body_radii_m, dtype=float), n_links)
-        self._centroids_local = np.asarray(centroids)
+        self._centroids_in_shape = np.asarray(centroids)
+        """Each link's centroid in its shape's frame, m, (n_links, 3): world = ``oMg[link].act(centroid)``."""
         self.lever_arms_m = lever_arms(self.model, spheres)  # per (link, joint), m (link_speed.lever_arms)
         if compiled and CORE is None:
             raise ValueError(f"the compiled core is not available: {CORE_REASON}")
@@ -170,7 +172,7 @@ class WholeArmQuery:
                 np.ascontiguousarray(self._chain_of_pair[:, :n_links]),
                 np.asarray(body_radii_m, dtype=float),
                 np.asarray([length / 2.0 for _, _, length in shapes], dtype=float),
-                self._centroids_local,
+                self._centroids_in_shape,
             )
 
     @property
@@ -286,7 +288,7 @@ class WholeArmQuery:
 
     def _centroids_world(self) -> np.ndarray:
         """World positions of the link centroids at the current placements, (n_links, 3)."""
-        return np.array([p.act(c) for p, c in zip(self._link_placements, self._centroids_local)])
+        return np.array([p.act(c) for p, c in zip(self._link_placements, self._centroids_in_shape)])
 
     def _finish(
         self,

@@ -327,7 +327,7 @@ class Core {
   long n_links_, n_bodies_, nv_, n_pairs_ = 0, n_workers_ = 1;
   bool capsules_ = false;
   std::vector<double> chain_, radii_, half_, witness_, velocity_, d_ps_, ratio_;
-  std::vector<Vec3> centroids_, pair_centre_;
+  std::vector<Vec3> centroids_, pair_centre_;  // centroids_: each link's, in its shape's frame (placed by oMg)
   std::vector<Eigen::Matrix<double, 6, 1>> twists_;
   std::vector<long> worker_of_body_;
   Safety safety_;

@@ -29,6 +29,7 @@ from ur_link_support import (  # noqa: F401
     dashboard,
     fault_emulator,
     idle_emulator,
+    link_to,
     ramp_emulator_on,
     trajectory_q,
     wait_for,
@@ -126,7 +127,7 @@ class Ticker:
 
 
 def test_samples_stream_match_and_share_the_parent_clock(ramp_emulator):
-    with streaming(URLinkConfig(host=ramp_emulator, reaction="observe")) as link:
+    with streaming(link_to(ramp_emulator, reaction="observe")) as link:
         pid = link.stats().child_pid
         rows, end = [], time.monotonic() + 2.0
         cpu0_child, cpu0_parent, t0 = cpu_s(pid), time.process_time(), time.monotonic()
@@ -174,7 +175,7 @@ def test_samples_stream_match_and_share_the_parent_clock(ramp_emulator):
 @pytest.mark.parametrize("fault_emulator", ["127.0.0.52"], indirect=True)
 def test_commands_stop_slow_release(fault_emulator):
     host = fault_emulator
-    with streaming(URLinkConfig(host=host, reaction="pause", speed_slider=True)) as link:
+    with streaming(link_to(host, reaction="pause", speed_slider=True)) as link:
         wait_for(lambda: moving(link))
         t0 = time.monotonic()
         assert link.stop()
@@ -197,7 +198,7 @@ def test_commands_stop_slow_release(fault_emulator):
 def test_parent_threads_run_while_the_child_reconnects(idle_emulator):
     host, ticker = idle_emulator, Ticker()
     try:
-        robot = URRobot(URLinkConfig(host=host, reaction="stop_j", drives_robot=True))
+        robot = URRobot(link_to(host, reaction="stop_j", drives_robot=True))
         assert robot.connect()
         wait_for(lambda: robot.read() is not None)
         cpu0, t0, n = time.process_time(), time.monotonic(), 0
@@ -211,7 +212,7 @@ def test_parent_threads_run_while_the_child_reconnects(idle_emulator):
         inproc_s, inproc_gap_s = time.monotonic() - t0, ticker.gap_s
         robot.close()
 
-        with RobotLinkProcess(URLinkConfig(host=host, reaction="stop_j", drives_robot=True)) as link:
+        with RobotLinkProcess(link_to(host, reaction="stop_j", drives_robot=True)) as link:
             ticker.reset()
             assert link.connect()
             start_gap_s = ticker.gap_s
@@ -240,7 +241,7 @@ def test_parent_threads_run_while_the_child_reconnects(idle_emulator):
 @pytest.mark.parametrize("fault_emulator", ["127.0.0.54"], indirect=True)
 def test_silence_stale_then_reconnect_after_limit(fault_emulator, caplog):
     host = fault_emulator
-    with streaming(URLinkConfig(host=host, **FAULT_CONFIG), reconnect_after_s=0.6) as link:
+    with streaming(link_to(host, **FAULT_CONFIG), reconnect_after_s=0.6) as link:
         # Short silence: the monitor's business (stale -> STOP); the child does not reconnect.
         dashboard(host, "emulator silence")
         t0 = time.monotonic()
@@ -271,7 +272,7 @@ def test_silence_stale_then_reconnect_after_limit(fault_emulator, caplog):
 @pytest.mark.parametrize("fault_emulator", ["127.0.0.55"], indirect=True)
 def test_dropped_link_reconnects_when_controller_returns(fault_emulator, caplog):
     host = fault_emulator
-    with streaming(URLinkConfig(host=host, **FAULT_CONFIG)) as link:
+    with streaming(link_to(host, **FAULT_CONFIG)) as link:
         with caplog.at_level(logging.WARNING):
             dashboard(host, "emulator drop")
             t0 = time.monotonic()
@@ -290,7 +291,7 @@ def test_dropped_link_reconnects_when_controller_returns(fault_emulator, caplog)
 @pytest.mark.parametrize("fault_emulator", ["127.0.0.56"], indirect=True)
 def test_killed_or_frozen_child_is_replaced(fault_emulator, caplog):
     host = fault_emulator
-    with streaming(URLinkConfig(host=host, **FAULT_CONFIG), hang_limit_s=2.5) as link:
+    with streaming(link_to(host, **FAULT_CONFIG), hang_limit_s=2.5) as link:
         first = link.stats().child_pid
         with caplog.at_level(logging.WARNING):
             os.kill(first, signal.SIGKILL)
@@ -320,7 +321,7 @@ def test_killed_or_frozen_child_is_replaced(fault_emulator, caplog):
 
 
 def test_close_leaves_no_process_and_commands_fail_fast(ramp_emulator, caplog):
-    link = RobotLinkProcess(URLinkConfig(host=ramp_emulator, reaction="slider"))
+    link = RobotLinkProcess(link_to(ramp_emulator, reaction="slider"))
     assert link.connect()
     pid = link.stats().child_pid
     with caplog.at_level(logging.INFO, logger="coboguider.io.robot.link_process"):
@@ -340,7 +341,7 @@ def test_close_leaves_no_process_and_commands_fail_fast(ramp_emulator, caplog):
 
 def test_no_controller_connect_fails_within_budget():
     host = "127.0.0.57"  # nothing listens here
-    with RobotLinkProcess(URLinkConfig(host=host, connect_deadline_s=0.3)) as link:
+    with RobotLinkProcess(link_to(host, connect_deadline_s=0.3)) as link:
         t0 = time.monotonic()
         assert not link.connect()
         assert time.monotonic() - t0 < link.connect_budget_s + BLOCK_S
@@ -354,10 +355,11 @@ def test_no_controller_connect_fails_within_budget():
 PARENT_SCRIPT = """
 import sys, time
 sys.path.insert(0, sys.argv[2])
+from coboguider.config import RobotConfig
 from coboguider.io.robot import URLinkConfig
 from coboguider.io.robot.link_process import RobotLinkProcess
 if __name__ == "__main__":
-    link = RobotLinkProcess(URLinkConfig(host=sys.argv[1], reaction="observe"))
+    link = RobotLinkProcess(URLinkConfig(RobotConfig(host=sys.argv[1], reaction="observe", escalation=())))
     print(link.connect(), link.stats().child_pid, flush=True)
     time.sleep(30)
 """
@@ -380,7 +382,7 @@ def test_child_ends_when_its_parent_is_killed(ramp_emulator, tmp_path):
 
 
 def test_wait_all_returns_every_sample_to_a_late_caller(ramp_emulator):
-    link = streaming(URLinkConfig(host=ramp_emulator, reaction="observe"))
+    link = streaming(link_to(ramp_emulator, reaction="observe"))
     try:
         link.wait_all(0.1)  # start from now
         before = link.stats()

@@ -10,10 +10,10 @@ import socket
 import struct
 
 from support import start_emulator, stop_emulator, wait_for
-from ur_link_support import commands_received, dashboard, emulator  # noqa: F401 - a fixture
+from ur_link_support import commands_received, dashboard, emulator, link_to  # noqa: F401 - a fixture
 
 from coboguider.emulators.ur_controller.dashboard import LOCAL_REFUSAL
-from coboguider.io.robot import URLinkConfig, URRobot
+from coboguider.io.robot import URRobot
 from coboguider.io.robot.probes import Expected, preflight, read_package
 from coboguider.io.robot.ur_protocol import RTDE_PORT
 
@@ -33,7 +33,7 @@ def test_cb3_refuses_500_hz_and_the_link_says_so_in_one_line(caplog):
         assert why is not None and "\n" not in why
         assert "robot.frequency_hz = 500" in why and "CB-Series" in why and "125 Hz" in why
         with caplog.at_level(logging.ERROR, logger="coboguider.io.robot.ur_robot"):
-            assert not URRobot(URLinkConfig(host=host, frequency_hz=500.0, reaction="safeguard_output")).connect()
+            assert not URRobot(link_to(host, model="ur10", frequency_hz=500.0, reaction="safeguard_output")).connect()
         assert "125 Hz" in caplog.text
         assert preflight(Expected(host, 125.0, "ur10", 1.0)) is None
         assert commands_received(host) == 0
@@ -56,12 +56,12 @@ def test_an_e_series_in_local_control_is_refused_when_a_reaction_needs_the_dashb
     proc = start_emulator(host, "--control", "local")
     try:
         assert dashboard(host, "pause") == LOCAL_REFUSAL  # as PolyScope 5 answers in local control
-        why = preflight(Expected.of(URLinkConfig(host=host, reaction="safeguard_output", escalation=("pause",))))
+        why = preflight(Expected.of(link_to(host, reaction="safeguard_output", escalation=("pause",))))
         assert why is not None and "\n" not in why
         assert "robot reaction pause needs dashboard commands" in why and "Remote Control" in why
-        assert preflight(Expected.of(URLinkConfig(host=host, reaction="safeguard_output"))) is None  # no dashboard
+        assert preflight(Expected.of(link_to(host, reaction="safeguard_output"))) is None  # no dashboard
         dashboard(host, "emulator remote")  # the pendant switched to remote control
-        assert preflight(Expected.of(URLinkConfig(host=host, reaction="pause"))) is None
+        assert preflight(Expected.of(link_to(host, reaction="pause"))) is None
         assert commands_received(host) == 1  # only the test's own pause
     finally:
         stop_emulator(proc)
@@ -72,7 +72,7 @@ def test_a_cb3_has_no_local_mode():
     proc = start_emulator(host, "--model", "ur10")
     try:
         assert dashboard(host, "is in remote control").startswith("could not understand")
-        assert preflight(Expected.of(URLinkConfig(host=host, frequency_hz=125.0, reaction="pause"))) is None
+        assert preflight(Expected.of(link_to(host, model="ur10", reaction="pause"))) is None
     finally:
         stop_emulator(proc)
 
@@ -86,7 +86,7 @@ def test_an_input_a_fieldbus_holds_is_named_and_the_upper_registers_avoid_it(cap
     host = "127.0.0.151"
     proc = start_emulator(host, "--fieldbus-inputs", "input_int_register_20")
     try:
-        why = preflight(Expected.of(URLinkConfig(host=host, reaction="safeguard_output")))
+        why = preflight(Expected.of(link_to(host, reaction="safeguard_output")))
         assert why is not None and "\n" not in why
         assert "RTDE input input_int_register_20 is in use" in why and "robot.upper_range_registers = true" in why
         try:
@@ -95,9 +95,9 @@ def test_an_input_a_fieldbus_holds_is_named_and_the_upper_registers_avoid_it(cap
         except RuntimeError as exc:
             assert "already in use" in str(exc)  # what ur_rtde itself says, without the field
         with caplog.at_level(logging.ERROR, logger="coboguider.io.robot.ur_robot"):
-            assert not URRobot(URLinkConfig(host=host, reaction="safeguard_output")).connect()
+            assert not URRobot(link_to(host, reaction="safeguard_output")).connect()
         assert "input_int_register_20" in caplog.text
-        link = URLinkConfig(host=host, reaction="safeguard_output", upper_range_registers=True)
+        link = link_to(host, reaction="safeguard_output", upper_range_registers=True)
         assert preflight(Expected.of(link)) is None
         with URRobot(link) as robot:
             assert robot.connect()
@@ -118,8 +118,8 @@ def test_a_link_claims_only_the_inputs_its_reactions_need():
     host = "127.0.0.152"
     proc = start_emulator(host)
     try:
-        assert Expected.of(URLinkConfig(host=host, reaction="pause")).input_fields == ()
-        with URRobot(URLinkConfig(host=host, reaction="pause")) as robot:
+        assert Expected.of(link_to(host, reaction="pause")).input_fields == ()
+        with URRobot(link_to(host, reaction="pause")) as robot:
             assert robot.connect()
             other = rtde_io.RTDEIOInterface(host)  # a PLC's or a ROS driver's: not refused
             try:
@@ -127,6 +127,6 @@ def test_a_link_claims_only_the_inputs_its_reactions_need():
                 assert wait_for(lambda: robot.status().output_high(5), 5.0)
             finally:
                 other.disconnect()
-        assert Expected.of(URLinkConfig(host=host, reaction="pause", speed_slider=True)).input_fields
+        assert Expected.of(link_to(host, reaction="pause", speed_slider=True)).input_fields
     finally:
         stop_emulator(proc)

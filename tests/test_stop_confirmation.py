@@ -21,9 +21,9 @@ from ur_link_support import dashboard, emulator_status
 
 from coboguider.config import CellConfig
 from coboguider.core.state import Level
+from coboguider.io.robot.link_config import URLinkConfig
 from coboguider.io.robot.link_process import RobotLinkProcess
 from coboguider.io.robot.ur_protocol import SCRIPT_PORT
-from coboguider.live.cell import link_config
 from coboguider.live.reactions import COMMANDS_FILE, RobotReactions
 from coboguider.tools.bench.stop_time import sweep_program
 
@@ -44,7 +44,7 @@ class Driven:
         base = CellConfig()
         self.config = dataclasses.replace(base, robot=dataclasses.replace(base.robot, host=host, **robot))
         self.folder = folder
-        self.link = RobotLinkProcess(link_config(self.config))
+        self.link = RobotLinkProcess(URLinkConfig.of(self.config))
         # a loaded machine can start the link child after connect()'s budget: it goes on connecting
         assert self.link.connect() or wait_for(self.link.is_alive, DEADLINE_S, 0.05)
         self.reactions = RobotReactions(self.link, self.config, auto_resume=auto_resume, folder=folder)

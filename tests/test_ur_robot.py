@@ -29,6 +29,7 @@ from ur_link_support import (  # noqa: F401 - the fixtures, found by name
     fault_emulator,
     fresh_state,
     idle_emulator,
+    link_to,
     moving,
     program_counter,
     ramp_emulator,
@@ -38,7 +39,7 @@ from ur_link_support import (  # noqa: F401 - the fixtures, found by name
     wait_for,
 )
 
-from coboguider.io.robot import URLinkConfig, URRobot
+from coboguider.io.robot import URRobot
 
 # --- streaming
 
@@ -339,7 +340,7 @@ def test_deadline_fires_on_mute_peer():
     for s in listeners:
         threading.Thread(target=accept, args=(s,), daemon=True).start()
     try:
-        robot = URRobot(URLinkConfig(host=host, reaction="stop_j", drives_robot=True, connect_deadline_s=0.3))
+        robot = URRobot(link_to(host, reaction="stop_j", drives_robot=True, connect_deadline_s=0.3))
         t0 = time.monotonic()
         assert not robot.connect()
         elapsed_s = time.monotonic() - t0

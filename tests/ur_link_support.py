@@ -6,14 +6,17 @@ A test module uses a fixture by importing it (pytest then finds it in the module
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import socket
 import time
+from typing import Any
 
 import numpy as np
 import pytest
 from support import start_emulator, stop_emulator
 
+from coboguider.config import HeartbeatConfig, RobotConfig
 from coboguider.io.robot import URLinkConfig, URRobot
 from coboguider.io.robot.ur_protocol import DASHBOARD_PORT
 
@@ -108,8 +111,19 @@ def idle_emulator(request):
     stop_emulator(proc)
 
 
+_ROBOT_KEYS = {f.name for f in dataclasses.fields(RobotConfig)}
+
+
+def link_to(host: str, **kw) -> URLinkConfig:
+    """A link to the emulator at ``host``: ``[robot]`` settings (RobotConfig's) and the link's own by
+    name; unless given, no escalation and no heartbeat (a test names what it exercises)."""
+    robot: dict[str, Any] = {"escalation": (), "heartbeat": HeartbeatConfig(enabled=False)}
+    robot.update({k: kw.pop(k) for k in list(kw) if k in _ROBOT_KEYS})
+    return URLinkConfig(RobotConfig(host=host, **robot), **kw)
+
+
 def connected(host: str, **kw) -> URRobot:
-    robot = URRobot(URLinkConfig(host=host, **kw))
+    robot = URRobot(link_to(host, **kw))
     assert robot.connect()
     return robot
 

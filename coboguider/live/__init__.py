@@ -10,7 +10,7 @@
 - :mod:`.cell`: :class:`Cell`, the whole live stack of one cell as a context manager.
 """
 
-from coboguider.live.cell import Cell, RobotRefused, check_robot, link_config
+from coboguider.live.cell import Cell, RobotRefused, check_robot
 from coboguider.live.loop import LevelChange, LiveLoop, LoopStats
 from coboguider.live.reactions import RobotReactions
 from coboguider.live.sinks import HapticSink, ReactionSink, SampleSink, ViewerSink
@@ -30,5 +30,4 @@ __all__ = [
     "SampleSink",
     "ViewerSink",
     "check_robot",
-    "link_config",
 ]

@@ -25,45 +25,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def link_config(config: CellConfig, drives_robot: bool = False):
-    """The ur_rtde link settings of a cell configuration (``drives_robot``: CoboGuider moves the
-    robot itself, as in the reaction-time protocol).
-
-    Raises:
-        ValueError: a script reaction on a cell whose program does not embed the URCap (one line).
-    """
-    from coboguider.io.robot.link_config import URLinkConfig
-
-    r = config.robot
-    beat = r.heartbeat.enabled and r.reaction != "observe"
-    return URLinkConfig(
-        host=r.host,
-        frequency_hz=r.rtde_frequency_hz,
-        reaction=r.reaction,
-        escalation=r.escalation,
-        safeguard_output=r.safeguard_output,
-        external_control_urcap=r.external_control_urcap,
-        drives_robot=drives_robot,
-        model=r.model,
-        stale_limit_s=config.safety.stale_limit_s,
-        call_deadline_s=r.call_deadline_s,
-        heartbeat_register=r.heartbeat.input_register if beat else None,
-        guard_register=r.heartbeat.guard_register if r.heartbeat.enabled else None,
-        heartbeat_output=r.heartbeat.output if beat and r.heartbeat.output >= 0 else None,
-        pause_deadline_s=r.pause_deadline_s,
-        speed_slider=sets_slider(config),
-        upper_range_registers=r.upper_range_registers,
-    )
-
-
-def sets_slider(config: CellConfig) -> bool:
-    """True when the reactions may set the speed slider: the slider reaction, speed or separation
-    scaling, or a bracelet whose loss slows the robot (``[haptic] on_lost = "slow"``)."""
-    r = config.robot
-    bracelet_slows = config.haptic.on_lost == "slow" and any(w.bracelet_port for w in config.workers)
-    return "slider" in (r.reaction, *r.escalation) or r.speed_scaling or r.separation_scaling or bracelet_slows
-
-
 class RobotRefused(DeviceError):
     """The cell's controller or configuration must not be used: one line says why (nothing was sent)."""
 
@@ -75,10 +36,11 @@ def check_robot(config: CellConfig, drives_robot: bool = False):
     Raises:
         RobotRefused: why not, in one line.
     """
+    from coboguider.io.robot.link_config import URLinkConfig
     from coboguider.io.robot.probes import Expected, preflight
 
     try:
-        link = link_config(config, drives_robot)
+        link = URLinkConfig.of(config, drives_robot)
     except ValueError as exc:
         raise RobotRefused(str(exc)) from None
     why = preflight(Expected.of(link))

@@ -165,7 +165,7 @@ class ChildLink:
         self.event(Reply(call_id, True, result))
 
     def _reconnect(self, why: str) -> bool:
-        log.warning("robot link to %s dead (%s): reconnecting", self.config.host, why)
+        log.warning("robot link to %s dead (%s): reconnecting", self.config.robot.host, why)
         self.event(LinkChange(False, why))
         ok = self.robot.reconnect()
         self.event(LinkChange(ok, "reconnected" if ok else "reconnect failed"))
@@ -174,7 +174,7 @@ class ChildLink:
                 "robot link child: an abandoned ur_rtde interface keeps its connection to %s open (and the "
                 "controller keeps its RTDE input fields): ending this child so that its connections close; "
                 "the parent starts a new one",
-                self.config.host,
+                self.config.robot.host,
             )
             self.stop.set()
         return ok

@@ -70,7 +70,7 @@ class LinkChildHandle:
         proc.start()
         cmd_rx.close()  # the child holds these now: its exit closes the pipe
         evt_tx.close()
-        log.info("robot link child started (pid %d, host %s)", proc.pid, config.host)
+        log.info("robot link child started (pid %d, host %s)", proc.pid, config.robot.host)
         return cls(proc, cmd_tx, evt_rx, spawned_t)
 
     @property
@@ -110,7 +110,7 @@ class LinkChildHandle:
         sent nothing for ``hang_limit_s`` (:data:`START_UP_S` before its first message: frozen)."""
         if closing and self.close_deadline_t is None:
             self.close_deadline_t = now + config.disconnect_deadline_s + CLOSE_GRACE_S
-            self.send(Close(), config.call_deadline_s)
+            self.send(Close(), config.robot.call_deadline_s)
         if self.close_deadline_t is not None and now > self.close_deadline_t:
             log.error("robot link child (pid %s) did not exit in time after close: killing it", self.pid)
             self.proc.kill()

@@ -19,10 +19,10 @@ The cell's own program stays in charge in the first three, which send no script:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import get_args
 
-from coboguider.config import Reaction, SafetyConfig
+from coboguider.config import CellConfig, Reaction, RobotConfig, SafetyConfig
 from coboguider.errors import UsageError
 
 SCRIPT_REACTIONS = ("stop_j", "speed_stop", "protective_stop")
@@ -37,75 +37,73 @@ REACTIONS: tuple[str, ...] = get_args(Reaction)
 
 @dataclass(frozen=True)
 class URLinkConfig:
-    """Settings of the robot link (SI units).
+    """Settings of the robot link: the cell's robot configuration, and what only the link adds (SI units).
 
     Attributes:
-        host: controller address.
-        frequency_hz: RTDE output frequency, Hz; -1 lets ur_rtde pick (125 CB3, 500 e-Series).
-        reaction: one of :data:`REACTIONS`.
-        escalation: further reactions a stop may escalate to (see ``coboguider.live.reactions``).
-        safeguard_output: standard digital output (0-7) wired to the safeguard-stop input.
-        external_control_urcap: the cell's program embeds ur_rtde's External Control URCap.
+        robot: the robot and how CoboGuider talks to it (``[robot]``,
+            :class:`~coboguider.config.RobotConfig`): the controller's address, model and RTDE
+            rate, the reactions and their deadlines, the registers, the heartbeat.
         drives_robot: CoboGuider moves the robot itself (the reaction-time protocol): a control
             interface is opened (its script replaces the cell's program).
-        model: the configured robot model (``"ur10"``, ``"ur10e"``), checked at connection;
-            None: not checked.
         stale_limit_s: the link is dead when the controller timestamp has not advanced
             for longer than this, s; a cell's link takes the monitor's (``[safety] stale_limit_s``,
-            :func:`coboguider.live.cell.link_config`), and the default is the monitor's default.
+            :meth:`of`), and the default is the monitor's default.
+        speed_slider: the link sets the speed slider (slider reaction, speed scaling): it
+            needs ``RTDEIOInterface`` even without an IO reaction (:func:`sets_slider`).
         deceleration_rad_s2: deceleration of the leading joint for ``stop_j`` / ``speed_stop``, rad/s^2.
         connect_deadline_s: deadline of each probe and each constructor, s.
-        call_deadline_s: deadline of each command (stop, speed slider), s.
-        pause_deadline_s: deadline of a dashboard ``pause``, s: UR's dashboard answers it when
-            pausing is complete (from software 3.3), so it must fit the robot braking from full
-            speed (UR's stopping-time data for the UR10/UR10e at the cell's payload).
-        speed_slider: the link sets the speed slider (slider reaction, speed scaling): it
-            needs ``RTDEIOInterface`` even without an IO reaction.
-        upper_range_registers: ``RTDEIOInterface`` claims input registers 42-47 instead of
-            18-23 (ur_rtde's ``use_upper_range_registers``), for a cell whose fieldbus or
-            other client holds the lower ones.
         disconnect_deadline_s: deadline of each ``disconnect()`` (ur_rtde sleeps 0.5 s in it), s.
-        heartbeat_register: RTDE input integer register the heartbeat counter is written to
-            (:mod:`coboguider.io.robot.guard`); None: no heartbeat.
-        guard_register: RTDE output integer register the guard reports its state in; None: not read.
-        heartbeat_output: standard digital output toggled at each heartbeat (a square wave for a
-            watchdog relay); None: none.
     """
 
-    host: str = "127.0.0.1"
-    frequency_hz: float = -1.0
-    reaction: str = "safeguard_output"
-    escalation: tuple[str, ...] = ()
-    safeguard_output: int = 0
-    external_control_urcap: bool = False
+    robot: RobotConfig = field(default_factory=RobotConfig)
     drives_robot: bool = False
-    model: str | None = None
     stale_limit_s: float = SafetyConfig.stale_limit_s
+    speed_slider: bool = False
     deceleration_rad_s2: float = 4.0
     connect_deadline_s: float = 2.0
-    call_deadline_s: float = 0.5
-    pause_deadline_s: float = 2.0
     disconnect_deadline_s: float = 1.5
-    heartbeat_register: int | None = None
-    guard_register: int | None = None
-    heartbeat_output: int | None = None
-    speed_slider: bool = False
-    upper_range_registers: bool = False
+
+    @classmethod
+    def of(cls, config: CellConfig, drives_robot: bool = False) -> URLinkConfig:
+        """The link settings of a cell configuration (``drives_robot``: CoboGuider moves the robot
+        itself, as in the reaction-time protocol).
+
+        Raises:
+            UsageError: a script reaction on a cell whose program does not embed the URCap (one line).
+        """
+        return cls(config.robot, drives_robot, config.safety.stale_limit_s, sets_slider(config))
 
     def __post_init__(self) -> None:
         for mode in self.modes:
             if mode not in REACTIONS:
                 raise ValueError(f"reaction {mode!r} is not one of {REACTIONS}")
-        why = script_refusal(self.modes, self.external_control_urcap, self.drives_robot)
+        why = script_refusal(self.modes, self.robot.external_control_urcap, self.drives_robot)
         if why:
             raise UsageError(why)
-        if self.reaction == "observe" and (self.heartbeat_register is not None or self.heartbeat_output is not None):
-            raise UsageError("an observe-only link writes nothing: no heartbeat (robot.heartbeat.enabled = false)")
 
     @property
     def modes(self) -> tuple[str, ...]:
         """The reaction, then its escalation chain."""
-        return (self.reaction, *self.escalation)
+        return (self.robot.reaction, *self.robot.escalation)
+
+    @property
+    def heartbeat_register(self) -> int | None:
+        """RTDE input integer register the heartbeat counter is written to
+        (:mod:`coboguider.io.robot.guard`); None: no heartbeat (disabled, or an observe-only link)."""
+        beat = self.robot.heartbeat
+        return beat.input_register if beat.enabled and self.robot.reaction != "observe" else None
+
+    @property
+    def guard_register(self) -> int | None:
+        """RTDE output integer register the guard reports its state in; None: not read."""
+        return self.robot.heartbeat.guard_register if self.robot.heartbeat.enabled else None
+
+    @property
+    def heartbeat_output(self) -> int | None:
+        """Standard digital output toggled at each heartbeat (a square wave for a watchdog
+        relay); None: none."""
+        output = self.robot.heartbeat.output
+        return output if self.heartbeat_register is not None and output >= 0 else None
 
     @property
     def uses_dashboard(self) -> bool:
@@ -134,3 +132,11 @@ def script_refusal(modes: tuple[str, ...], external_control_urcap: bool, drives_
         f"cell runs: use safeguard_output, pause or slider, or set robot.external_control_urcap = true if the "
         f"program embeds ur_rtde's External Control URCap"
     )
+
+
+def sets_slider(config: CellConfig) -> bool:
+    """True when the reactions may set the speed slider: the slider reaction, speed or separation
+    scaling, or a bracelet whose loss slows the robot (``[haptic] on_lost = "slow"``)."""
+    r = config.robot
+    bracelet_slows = config.haptic.on_lost == "slow" and any(w.bracelet_port for w in config.workers)
+    return "slider" in (r.reaction, *r.escalation) or r.speed_scaling or r.separation_scaling or bracelet_slows

@@ -362,18 +362,22 @@ class RobotLinkProcess:
     # -- commands
     def stop(self, mode: str | None = None) -> bool:
         """Send a stop (in the child; see ``URRobot.stop``); True if the controller accepted it in time."""
-        mode, cfg = mode or self.config.reaction, self.config
-        allowance_s = cfg.pause_deadline_s + cfg.call_deadline_s if mode == "pause" else cfg.call_deadline_s
+        mode, cfg = mode or self.config.robot.reaction, self.config
+        allowance_s = (
+            cfg.robot.pause_deadline_s + cfg.robot.call_deadline_s if mode == "pause" else cfg.robot.call_deadline_s
+        )
         return bool(self._call("stop", mode, allowance_s=allowance_s))
 
     def release(self, mode: str | None = None) -> bool:
         """Undo a stop (in the child; see ``URRobot.release``); True if done in time."""
-        mode = mode or self.config.reaction
-        return bool(self._call("release", mode, allowance_s=RELEASE_CALLS.get(mode, 1) * self.config.call_deadline_s))
+        mode = mode or self.config.robot.reaction
+        return bool(
+            self._call("release", mode, allowance_s=RELEASE_CALLS.get(mode, 1) * self.config.robot.call_deadline_s)
+        )
 
     def set_speed_fraction(self, fraction: float) -> bool:
         """Set the speed slider (clamped to [0.01, 1] by the child's URRobot); True if sent in time."""
-        return bool(self._call("set_speed_fraction", float(fraction), allowance_s=self.config.call_deadline_s))
+        return bool(self._call("set_speed_fraction", float(fraction), allowance_s=self.config.robot.call_deadline_s))
 
     def move_j(self, q_rad: ArrayLike, speed_rad_s: float, accel_rad_s2: float) -> bool:
         """Start an asynchronous joint move in the child (see ``URRobot.move_j``); True if accepted."""
@@ -387,7 +391,7 @@ class RobotLinkProcess:
                 accel_rad_s2,
             )
             return False
-        return bool(self._call("move_j", *args, allowance_s=self.config.call_deadline_s))
+        return bool(self._call("move_j", *args, allowance_s=self.config.robot.call_deadline_s))
 
     def beat(self, run: bool) -> bool:
         """Hand one heartbeat of the monitor's loop to the child (``URRobot.beat``: ``run`` False

@@ -165,8 +165,10 @@ class Expected:
     def of(cls, link: URLinkConfig) -> Expected:
         """What a robot link's settings expect."""
         dashboard = next((m for m in link.modes if m in DASHBOARD_REACTIONS), "")
-        fields = io_interface_fields(link.upper_range_registers) if link.uses_io else ()
-        return cls(link.host, link.frequency_hz, link.model, link.connect_deadline_s, dashboard, fields)
+        fields = io_interface_fields(link.robot.upper_range_registers) if link.uses_io else ()
+        return cls(
+            link.robot.host, link.robot.rtde_frequency_hz, link.robot.model, link.connect_deadline_s, dashboard, fields
+        )
 
 
 def io_interface_fields(upper_range_registers: bool) -> tuple[str, ...]:

@@ -124,12 +124,12 @@ class URRobot:
         cfg = self.config
         reason = preflight(Expected.of(cfg))
         probes = [probe_dashboard] if cfg.uses_dashboard or cfg.uses_script else []
-        if cfg.uses_script and not cfg.external_control_urcap:
+        if cfg.uses_script and not cfg.robot.external_control_urcap:
             probes.append(probe_script_port)
         for probe in probes:
-            reason = reason or probe(cfg.host, cfg.connect_deadline_s)
+            reason = reason or probe(cfg.robot.host, cfg.connect_deadline_s)
         if reason:
-            log.error("robot link to %s not opened: %s", cfg.host, reason)
+            log.error("robot link to %s not opened: %s", cfg.robot.host, reason)
             return False
         import rtde_receive  # imported late: only a connecting link needs ur_rtde
 
@@ -137,23 +137,30 @@ class URRobot:
         receive = list(RECEIVE_FIELDS) + (
             [f"output_int_register_{cfg.guard_register}"] if cfg.guard_register is not None else []
         )
-        parts = [("receive", lambda: rtde_receive.RTDEReceiveInterface(cfg.host, cfg.frequency_hz, receive))]
+        parts = [
+            ("receive", lambda: rtde_receive.RTDEReceiveInterface(cfg.robot.host, cfg.robot.rtde_frequency_hz, receive))
+        ]
         if cfg.uses_io:
             import rtde_io
 
-            upper = cfg.upper_range_registers
-            parts.append(("io", lambda: rtde_io.RTDEIOInterface(cfg.host, False, upper)))
+            upper = cfg.robot.upper_range_registers
+            parts.append(("io", lambda: rtde_io.RTDEIOInterface(cfg.robot.host, False, upper)))
         if cfg.uses_script:
             import rtde_control
 
             flags = int(
                 rtde_control.RTDEControlInterface.FLAG_USE_EXT_UR_CAP
-                if cfg.external_control_urcap
+                if cfg.robot.external_control_urcap
                 else rtde_control.RTDEControlInterface.FLAG_UPLOAD_SCRIPT
             )
-            parts.append(("control", lambda: rtde_control.RTDEControlInterface(cfg.host, cfg.frequency_hz, flags)))
+            parts.append(
+                (
+                    "control",
+                    lambda: rtde_control.RTDEControlInterface(cfg.robot.host, cfg.robot.rtde_frequency_hz, flags),
+                )
+            )
         for name, make in parts:
-            ok, obj, _ = run_with_deadline(make, cfg.connect_deadline_s, f"RTDE {name} interface to {cfg.host}")
+            ok, obj, _ = run_with_deadline(make, cfg.connect_deadline_s, f"RTDE {name} interface to {cfg.robot.host}")
             if not ok or obj is None:
                 self._retire(made)
                 return False
@@ -161,7 +168,7 @@ class URRobot:
         named = {g.name: g for g in made}
         self._receive, self._io, self._control = named["receive"], named.get("io"), named.get("control")
         self._latest_ts, self._read_ts, self._progress_t = None, None, time.monotonic()
-        log.info("robot link to %s open (reaction %s)", cfg.host, " -> ".join(cfg.modes))
+        log.info("robot link to %s open (reaction %s)", cfg.robot.host, " -> ".join(cfg.modes))
         return True
 
     def _refuse(self, reason: str, quiet: bool = False, kind: str | None = None) -> None:
@@ -257,12 +264,12 @@ class URRobot:
     def stop(self, mode: str | None = None) -> bool:
         """Send a stop (``mode``, default the configured reaction); True if the controller
         accepted it within the deadline (that the robot is at rest is confirmed from its samples)."""
-        cfg, mode = self.config, mode or self.config.reaction
+        cfg, mode = self.config, mode or self.config.robot.reaction
         if mode == "observe":
             log.warning("stop requested on an observe-only link: no command sent")
             return False
         if mode == "safeguard_output":
-            return self._io_call("setStandardDigitalOut", cfg.safeguard_output, False)
+            return self._io_call("setStandardDigitalOut", cfg.robot.safeguard_output, False)
         if mode == "slider":
             return self._io_call("setSpeedSlider", MIN_SPEED_FRACTION)
         if mode == "pause":
@@ -275,7 +282,7 @@ class URRobot:
             "speed_stop": ("speedStop", (cfg.deceleration_rad_s2,)),
             "protective_stop": ("triggerProtectiveStop", ()),
         }[mode]
-        ok, result = self._control.call(method, *args, deadline_s=cfg.call_deadline_s)
+        ok, result = self._control.call(method, *args, deadline_s=cfg.robot.call_deadline_s)
         if ok and result is False:
             log.error("%s refused by the controller", method)
             return False
@@ -292,9 +299,9 @@ class URRobot:
         ``unlock protective stop``, then as ``pause``. Others: nothing. False (logged why) leaves
         the robot stopped: the caller retries.
         """
-        cfg, mode = self.config, mode or self.config.reaction
+        cfg, mode = self.config, mode or self.config.robot.reaction
         if mode == "safeguard_output":
-            out = cfg.safeguard_output
+            out = cfg.robot.safeguard_output
             return self._io_call("setStandardDigitalOut", out, True) and self._settle(
                 lambda s: s.output_high(out), f"digital output {out} to read back high"
             )
@@ -312,7 +319,7 @@ class URRobot:
         PAUSED. A pause answered after its deadline (the braking took longer) counts as CoboGuider's
         once the program reads back PAUSED; one refused because the program is paused already holds
         the robot too (but is not CoboGuider's unless an earlier one was)."""
-        sent = self._dashboard("pause", self.config.pause_deadline_s, late_ok=True)
+        sent = self._dashboard("pause", self.config.robot.pause_deadline_s, late_ok=True)
         state = self._program_state()
         paused = state is not None and state.startswith(PROGRAM_STATE_PAUSED)
         if paused and sent:
@@ -323,23 +330,23 @@ class URRobot:
 
     def _settle(self, holds: Callable[[RobotStatus], bool], what: str) -> bool:
         """Poll the controller's state until ``holds`` (True) or the call deadline passes (False, logged)."""
-        end, status = time.monotonic() + self.config.call_deadline_s, None
+        end, status = time.monotonic() + self.config.robot.call_deadline_s, None
         while True:
             status = self.status()
             if status is not None and holds(status):
                 return True
             if time.monotonic() >= end:
                 log.error(
-                    "robot release: waited %.3f s for %s; read back %s", self.config.call_deadline_s, what, status
+                    "robot release: waited %.3f s for %s; read back %s", self.config.robot.call_deadline_s, what, status
                 )
                 return False
             time.sleep(SETTLE_POLL_S)
 
     def _program_state(self) -> str | None:
         try:
-            return dashboard_command(self.config.host, "programState", self.config.call_deadline_s)
+            return dashboard_command(self.config.robot.host, "programState", self.config.robot.call_deadline_s)
         except OSError as exc:
-            log.error("robot: dashboard %s did not answer programState: %s", self.config.host, exc)
+            log.error("robot: dashboard %s did not answer programState: %s", self.config.robot.host, exc)
             return None
 
     def _play_if_paused(self) -> bool:
@@ -367,12 +374,12 @@ class URRobot:
         """One dashboard command with its deadline (default the call deadline); True if answered that
         it was done (``late_ok``: or sent, and not answered within the deadline)."""
         try:
-            answer = dashboard_command(self.config.host, command, deadline_s or self.config.call_deadline_s)
+            answer = dashboard_command(self.config.robot.host, command, deadline_s or self.config.robot.call_deadline_s)
         except TimeoutError as exc:
-            log.error("robot %s: dashboard %s did not answer in time: %s", command, self.config.host, exc)
+            log.error("robot %s: dashboard %s did not answer in time: %s", command, self.config.robot.host, exc)
             return late_ok
         except OSError as exc:
-            log.error("robot %s: dashboard %s did not answer: %s", command, self.config.host, exc)
+            log.error("robot %s: dashboard %s did not answer: %s", command, self.config.robot.host, exc)
             return False
         if answer != DASHBOARD_DONE[command]:
             log.error("robot %s refused by the controller: %s", command, answer)
@@ -380,7 +387,7 @@ class URRobot:
         return True
 
     def _io_call(self, method: str, *args: Any) -> bool:
-        io, deadline_s = self._io, self.config.call_deadline_s
+        io, deadline_s = self._io, self.config.robot.call_deadline_s
         if io is None:
             log.error("cannot send %s: no IO link", method)
             return False
@@ -421,8 +428,12 @@ class URRobot:
         """The monitor is gone: the safeguard output (when a reaction uses it) and the heartbeat
         output low, each with the call deadline (logged when not done)."""
         cfg = self.config
-        if "safeguard_output" in cfg.modes and self._io_call("setStandardDigitalOut", cfg.safeguard_output, False):
-            log.warning("safeguard output %d low: the robot stays stopped until a monitor runs", cfg.safeguard_output)
+        if "safeguard_output" in cfg.modes and self._io_call(
+            "setStandardDigitalOut", cfg.robot.safeguard_output, False
+        ):
+            log.warning(
+                "safeguard output %d low: the robot stays stopped until a monitor runs", cfg.robot.safeguard_output
+            )
         if cfg.heartbeat_output is not None:
             self._io_call("setStandardDigitalOut", cfg.heartbeat_output, False)
 
@@ -435,7 +446,7 @@ class URRobot:
         finite numbers, or a speed or acceleration that is not positive and finite, is refused
         (logged, nothing sent).
         """
-        if self.config.reaction == "observe":
+        if self.config.robot.reaction == "observe":
             log.warning("moveJ requested on an observe-only link: not sent")
             return False
         try:
@@ -453,7 +464,12 @@ class URRobot:
             log.error("cannot send moveJ: no control link")
             return False
         ok, result = self._control.call(
-            "moveJ", q.tolist(), float(speed_rad_s), float(accel_rad_s2), True, deadline_s=self.config.call_deadline_s
+            "moveJ",
+            q.tolist(),
+            float(speed_rad_s),
+            float(accel_rad_s2),
+            True,
+            deadline_s=self.config.robot.call_deadline_s,
         )
         if ok and result is False:
             log.error("moveJ refused by the controller")
@@ -462,7 +478,7 @@ class URRobot:
 
     def set_speed_fraction(self, fraction: float) -> bool:
         """Set the speed slider to ``fraction`` clamped to [0.01, 1] (never 0); True if sent in time."""
-        if self.config.reaction == "observe":
+        if self.config.robot.reaction == "observe":
             log.warning("speed fraction %.3f requested on an observe-only link: not sent", fraction)
             return False
         if not math.isfinite(fraction):

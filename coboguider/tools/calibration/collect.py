@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from coboguider.config import CellConfig
 from coboguider.errors import DeviceError
+from coboguider.io.robot.link_config import URLinkConfig
 from coboguider.tools.calibration.fit import CalibrationError
 
 log = logging.getLogger(__name__)
@@ -110,7 +112,6 @@ def collect(
     """
     from coboguider.io.robot.ur_robot import URRobot
     from coboguider.kinematics.model_check import ModelCheck
-    from coboguider.live import link_config
 
     check = ModelCheck(config.robot)
     disagreements: list[float] = []
@@ -118,10 +119,7 @@ def collect(
     collector = collector or PoseCollector()
     receiver = receiver or raw_receiver(config)
     name = body or config.bodies[0].tracker_name
-    reader = dataclasses.replace(
-        link_config(config), reaction="observe", escalation=(), heartbeat_register=None, heartbeat_output=None
-    )
-    robot = URRobot(reader)  # reads only: no reaction, no heartbeat
+    robot = URRobot(observer_link(config))
     if not robot.connect():
         receiver.stop()
         raise DeviceError(f"no robot link to {config.robot.host} (see the log)")
@@ -198,6 +196,14 @@ def emulated_program(path: Path, hold_s: float = 2.5, move_s: float = 2.0) -> Pa
     return path
 
 
+def observer_link(config: CellConfig) -> URLinkConfig:
+    """The link settings of a reader of the cell's robot: its configuration with the reaction
+    ``observe`` and no escalation (an observing link sends nothing: no reaction, no heartbeat, no
+    speed slider, so it claims none of the controller's RTDE inputs)."""
+    observer = dataclasses.replace(config.robot, reaction="observe", escalation=())
+    return dataclasses.replace(URLinkConfig.of(dataclasses.replace(config, robot=observer)), speed_slider=False)
+
+
 def run_emulated(
     folder: Path, noise_m: float = 0.001, seed: int = 0, host: str = "127.0.0.1", timeout_s: float = 120.0
 ):
@@ -206,7 +212,7 @@ def run_emulated(
     check's disagreement at each pose m)`` (the hidden transform as :func:`hidden_transform` gives
     it: what the calibration should recover)."""
     from coboguider.emulators.mocap_sender import MocapSender, in_mocap_frame
-    from coboguider.io.robot import URLinkConfig, URRobot
+    from coboguider.io.robot import URRobot
     from coboguider.tools.calibration.fit import calibrate
     from coboguider.tools.demo import demo_config, start_robot_emulator, with_mocap_key
 
@@ -219,11 +225,7 @@ def run_emulated(
         folder / "robot-emulator.log",
         extra=["--model", config.robot.model],
     )
-    reader = URRobot(
-        URLinkConfig(
-            host=host, frequency_hz=config.robot.rtde_frequency_hz, reaction="observe", model=config.robot.model
-        )
-    )
+    reader = URRobot(observer_link(config))
     sender = None
     try:
         if not reader.connect():

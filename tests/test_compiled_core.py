@@ -151,7 +151,7 @@ def test_the_compiled_step_decides_as_the_python_step(seed: int, cell: str) -> N
             assert abs(getattr(a, name) - getattr(b, name)) <= TOLERANCE_M, name
         assert a.speed_ratio == b.speed_ratio or abs(a.speed_ratio - b.speed_ratio) <= 1e-9 * abs(b.speed_ratio)
         assert _close(a.direction, b.direction) <= TOLERANCE_M
-        for name in ("distances", "d_ha_all", "v_approach_all"):
+        for name in ("distances", "d_ha_all", "d_ps_all", "v_approach_all"):
             assert _close(getattr(a, name), getattr(b, name)) <= TOLERANCE_M, name
         for wa, wb in zip(a.workers, b.workers, strict=True):
             assert (wa.name, wa.level, wa.body, wa.link) == (wb.name, wb.level, wb.body, wb.link)
@@ -199,6 +199,15 @@ def test_the_path_that_runs_is_said() -> None:
     _core_or_fail()
     assert compiled.CORE_PATH == "compiled" and "compiled path" in line, line
     assert Monitor(CELLS["one sphere"], announce=False).path == "compiled"
+
+
+def test_a_core_built_from_another_interface_is_refused() -> None:
+    """A core built from an older pair_core.cpp (no INTERFACE: 1) returns other values: refused, not misread."""
+    assert compiled.interface_mismatch(compiled.CORE_INTERFACE) is None
+    reason = compiled.interface_mismatch(1)
+    assert reason is not None and f"interface 1, this code calls interface {compiled.CORE_INTERFACE}" in reason
+    if compiled.CORE is not None:
+        assert compiled.CORE.INTERFACE == compiled.CORE_INTERFACE
 
 
 def test_a_core_built_for_other_versions_is_refused() -> None:

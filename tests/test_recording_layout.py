@@ -4,7 +4,16 @@ import numpy as np
 import pytest
 
 from coboguider.errors import UsageError
-from coboguider.recording import SCALAR_COLUMNS, assessment_header, pair_axes, pair_columns, pairs_of, to_base
+from coboguider.recording import (
+    SCALAR_COLUMNS,
+    assessment_header,
+    pair_axes,
+    pair_columns,
+    pairs_of,
+    psd_columns,
+    to_base,
+    worker_columns,
+)
 
 
 def test_pairs_are_body_major_and_their_axes_come_back():
@@ -26,7 +35,7 @@ def test_pairs_that_are_not_a_body_major_grid_are_refused(pairs):
 
 
 def test_assessment_columns_follow_the_pairs():
-    header = assessment_header(("hand", "head"), ("forearm_link", "tcp"))
+    header = assessment_header(("hand", "head"), ("forearm_link", "tcp"), ("ana", "ben"))
     assert tuple(header[: len(SCALAR_COLUMNS)]) == SCALAR_COLUMNS
     assert header[len(SCALAR_COLUMNS) : len(SCALAR_COLUMNS) + 3] == ["t_hand_s", "t_head_s", "d_hand_forearm_link_m"]
     assert pair_columns(("hand", "head"), ("forearm_link", "tcp")) == (
@@ -39,7 +48,18 @@ def test_assessment_columns_follow_the_pairs():
         "d_ha_head_forearm_link_m",
         "d_ha_head_tcp_m",
     )
-    assert header[-8:] == list(pair_columns(("hand", "head"), ("forearm_link", "tcp")))
+    assert header[-14:-6] == list(pair_columns(("hand", "head"), ("forearm_link", "tcp")))
+    assert (
+        header[-6:-2]
+        == list(psd_columns(("hand", "head"), ("forearm_link", "tcp")))
+        == [
+            "d_ps_hand_forearm_link_m",
+            "d_ps_hand_tcp_m",
+            "d_ps_head_forearm_link_m",
+            "d_ps_head_tcp_m",
+        ]
+    )
+    assert header[-2:] == list(worker_columns(("ana", "ben"))) == ["level_ana", "level_ben"]
 
 
 def test_frames():

@@ -1,4 +1,5 @@
-"""Reading a recording: the pairs come from session.json; older recordings without them still read."""
+"""Reading a recording: the pairs come from session.json; older recordings without them still read,
+and so do those without the per-pair PSD and per-worker level columns."""
 
 import csv
 import logging
@@ -26,13 +27,14 @@ BODIES, LINKS = ("hand", "head"), ("forearm_link", "gripper")
 """``gripper`` is no UR10 link: column names alone cannot tell its pairs."""
 
 
-def write_assessments(folder, bodies=BODIES, links=LINKS, rows=3):
+def write_assessments(folder, bodies=BODIES, links=LINKS, rows=3, workers=(("ana", "STOP"), ("ben", "CLEAR"))):
+    """An ``assessment.csv`` of made-up numbers, each worker (name, level) with its level column."""
     folder.mkdir(parents=True, exist_ok=True)
-    header = assessment_header(bodies, links)
+    header = assessment_header(bodies, links, [w for w, _ in workers])
     lines = [",".join(header)]
     for k in range(rows):
-        numbers = [f"{0.1 * (k + 1) + 0.01 * j:.6f}" for j in range(len(header) - 5)]
-        lines.append(",".join([f"{k * 0.01!r}", "WARN", "ok", bodies[0], links[0]] + numbers))
+        numbers = [f"{0.1 * (k + 1) + 0.01 * j:.6f}" for j in range(len(header) - 5 - len(workers))]
+        lines.append(",".join([f"{k * 0.01!r}", "WARN", "ok", bodies[0], links[0]] + numbers + [v for _, v in workers]))
     (folder / "assessment.csv").write_text("\n".join(lines) + "\n")
     return folder / "assessment.csv"
 
@@ -47,6 +49,35 @@ def test_the_pairs_are_those_session_json_lists(tmp_path):
     row = path.read_text().splitlines()[2].split(",")
     assert table.distances[1, 1, 1] == float(row[header.index("d_head_gripper_m")])
     assert table.d_ha_all[1, 0, 1] == float(row[header.index("d_ha_hand_gripper_m")])
+    assert table.d_ps_all is not None and table.d_ps_all[1, 1, 0] == float(
+        row[header.index("d_ps_head_forearm_link_m")]
+    )
+    assert table.worker_names == ("ana", "ben") and table.worker_level.tolist() == [[Level.STOP, Level.CLEAR]] * 3
+    a = table.assessment(1)
+    assert [(w.name, w.level) for w in a.workers] == [("ana", Level.STOP), ("ben", Level.CLEAR)]
+    assert a.d_ps_all is not None and a.d_ps_all[1, 0] == table.d_ps_all[1, 1, 0]
+
+
+def test_a_recording_made_before_the_per_pair_psd_and_the_worker_levels_still_reads(tmp_path):
+    """Without ``d_ps_<body>_<link>_m`` and ``level_<worker>`` columns: no per-pair PSD, no workers."""
+    path = write_assessments(tmp_path / "old", links=("forearm_link", "tcp"), workers=())
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    keep = [i for i, c in enumerate(header) if not c.startswith("d_ps_") or c == "d_ps_m"]
+    path.write_text("\n".join(",".join(line.split(",")[i] for i in keep) for line in lines) + "\n")
+    assert len(keep) == len(header) - 4
+    table = read_assessments(path)
+    assert (table.body_names, table.link_names) == (BODIES, ("forearm_link", "tcp"))
+    assert table.d_ps_all is None and table.worker_names == () and table.worker_level.shape == (3, 0)
+    a = table.assessment(0)
+    assert a.d_ps_all is None and a.workers == () and a.d_ha_all.shape == (2, 2)
+
+
+def test_an_unknown_worker_level_is_shown_as_stop(tmp_path, caplog):
+    path = write_assessments(tmp_path / "rec", workers=(("ana", "AMBER"), ("ben", "WARN")))
+    with caplog.at_level(logging.WARNING, logger="coboguider.recording.reader"):
+        table = read_assessments(path)
+    assert table.worker_level.tolist() == [[Level.STOP, Level.WARN]] * 3 and "unknown level 'AMBER'" in caplog.text
 
 
 def test_pairs_given_by_the_caller_win(tmp_path):
@@ -61,7 +92,10 @@ def test_an_old_recording_without_pairs_has_them_from_its_column_names(tmp_path)
     (tmp_path / "old" / "session.json").write_text('{"kind": "cell", "config": {}}')
     table = read_assessments(path)
     assert (table.body_names, table.link_names) == (BODIES, ("forearm_link", "tcp"))
-    assert legacy_pairs(assessment_header(BODIES, ("forearm_link", "tcp"))) == (BODIES, ("forearm_link", "tcp"))
+    assert legacy_pairs(assessment_header(BODIES, ("forearm_link", "tcp"), ("ana",))) == (
+        BODIES,
+        ("forearm_link", "tcp"),
+    )
     bare = write_assessments(tmp_path / "bare", links=("forearm_link", "tcp"))  # no session.json at all
     assert read_assessments(bare).link_names == ("forearm_link", "tcp")
 

@@ -11,15 +11,19 @@ def test_recorder_without_a_thread_writes_what_its_owner_drains(tmp_path):
     from coboguider.monitor import Monitor
     from coboguider.recording import Recorder, read_assessments
 
-    monitor = Monitor(CellConfig())
-    recorder = Recorder(tmp_path / "rec", monitor.body_names, monitor.link_names, {}, thread=False)
+    monitor = Monitor(CellConfig().with_parts(("hand",)))
+    recorder = Recorder(
+        tmp_path / "rec", monitor.body_names, monitor.link_names, monitor.worker_names, {}, thread=False
+    )
     q = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+    steps = []
     for i in range(100):
         t = 1.0 + 0.002 * i
         robot, hand = RobotState(t, q, np.zeros(6)), BodyState("hand", t, np.array([0.5, 0.2, 0.9]), np.zeros(3))
         recorder.put_robot(robot)
         recorder.put_body(hand)
-        recorder.put_assessment(monitor.step(robot, {"hand": hand}, t))
+        steps.append(monitor.step(robot, {"hand": hand}, t))
+        recorder.put_assessment(steps[-1])
     assert recorder.queued == 300 and recorder.counts == {"robot": 0, "body": 0, "assessment": 0}
     recorder.drain(8)
     assert recorder.queued == 292 and sum(recorder.counts.values()) == 8
@@ -27,7 +31,11 @@ def test_recorder_without_a_thread_writes_what_its_owner_drains(tmp_path):
     assert recorder.queued == 0 and recorder.counts == {"robot": 100, "body": 100, "assessment": 100}
     assert len(read_robot_trace(tmp_path / "rec" / "robot.csv").t) == 100
     assert len(read_body_traces(tmp_path / "rec" / "bodies.csv")["hand"].t) == 100
-    assert len(read_assessments(tmp_path / "rec" / "assessment.csv").t) == 100
+    table = read_assessments(tmp_path / "rec" / "assessment.csv")
+    assert len(table.t) == 100 and table.worker_names == monitor.worker_names == ("worker",)
+    assert table.worker_level[:, 0].tolist() == [int(a.workers[0].level) for a in steps]
+    assert steps[-1].inputs_ok and steps[-1].d_ps_all is not None
+    assert table.d_ps_all is not None and np.array_equal(table.d_ps_all[-1], np.round(steps[-1].d_ps_all, 6))
 
 
 def test_recorder_writes_the_pairs_and_the_frame_into_session_json(tmp_path):
@@ -40,6 +48,7 @@ def test_recorder_writes_the_pairs_and_the_frame_into_session_json(tmp_path):
         tmp_path / "rec",
         ["hand", "head"],
         ["forearm_link", "gripper"],
+        ["worker"],
         {"kind": "cell", "config": {"safety": {"psd_m": 0.25}}, "started_unix_s": 12.5},
     )
     recorder.close()
@@ -60,8 +69,8 @@ def test_recorder_writes_the_pairs_and_the_frame_into_session_json(tmp_path):
         ("head", "gripper"),
     )
     header = (tmp_path / "rec" / "assessment.csv").read_text().splitlines()[0].split(",")
-    assert header[-1] == "d_ha_head_gripper_m"
+    assert header[-3:] == ["d_ps_head_forearm_link_m", "d_ps_head_gripper_m", "level_worker"]
     with open(tmp_path / "rec" / "assessment.csv", "a") as f:  # one row, so that it reads
-        f.write(",".join(["1.0", "CLEAR", "ok", "hand", "gripper"] + ["0.5"] * (len(header) - 5)) + "\n")
+        f.write(",".join(["1.0", "CLEAR", "ok", "hand", "gripper"] + ["0.5"] * (len(header) - 6) + ["WARN"]) + "\n")
     table = read_assessments(tmp_path / "rec" / "assessment.csv")
     assert table.body_names == ("hand", "head") and table.link_names == ("forearm_link", "gripper")

@@ -68,7 +68,7 @@ def make_recording(directory: Path, duration_s: float = 3.5, rate_hz: float = 50
         BodyTraceWriter(directory / "bodies.csv") as bodies,
         (directory / "assessment.csv").open("w", newline="") as f,
     ):
-        f.write(",".join(assessment_header(("hand",), monitor.link_names)) + "\n")
+        f.write(",".join(assessment_header(("hand",), monitor.link_names, monitor.worker_names)) + "\n")
         for i, ti in enumerate(t):
             q = Q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3]) * math.sin(ti)
             qd = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.3]) * math.cos(ti)

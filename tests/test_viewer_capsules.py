@@ -96,7 +96,7 @@ def _capsule_recording(folder: Path, turns: Rotation, rate_hz: float = 50.0) -> 
         BodyTraceWriter(folder / "bodies.csv") as bodies,
         (folder / "assessment.csv").open("w") as f,
     ):
-        f.write(",".join(assessment_header(monitor.body_names, monitor.link_names)) + "\n")
+        f.write(",".join(assessment_header(monitor.body_names, monitor.link_names, monitor.worker_names)) + "\n")
         for i in range(len(turns)):
             t = i / rate_hz
             robot.write(t, Q0, np.zeros(6))

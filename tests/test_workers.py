@@ -213,5 +213,10 @@ def test_a_recording_of_three_workers_replays_as_the_live_monitor_assessed_it(tm
     table = read_assessments(tmp_path / "out" / "assessment.csv")
     assert table.body_names == ("ana_hand", "ben_hand", "carl_head")
     assert [Level(v) for v in table.level] == [a.level for a in live]
+    # each worker's own level, a column per worker: the live monitor's, step by step
+    assert table.worker_names == ("ana", "ben", "carl")
+    assert table.worker_level.tolist() == [[int(w.level) for w in a.workers] for a in live]
+    assert {Level(v) for v in table.worker_level[:, 0]} == {Level.STOP, Level.WARN, Level.CLEAR}
+    assert (table.worker_level[:, 1] != table.level).any()  # ben's is not the robot's
     assert {a.level for a in live} == {Level.STOP, Level.WARN, Level.CLEAR}
     assert live[-1].body == "carl_head" and live[-1].level == Level.STOP

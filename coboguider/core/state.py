@@ -143,6 +143,10 @@ class Assessment:
             ``inf`` without separation scaling, 0 on bad input.
         workers: each worker's own level (:class:`WorkerLevel`), in the configuration's order;
             the robot's level above is the most severe of any part of any worker.
+        d_ps_all: protective separation distance of every pair, m, as the decision used it
+            (``psd_m`` everywhere in ``"constant"`` mode; in ``"iso"`` mode each pair's ``S_p``,
+            which depends on its speeds); None where unknown (a recording made before it was
+            recorded).
     """
 
     t: float
@@ -166,3 +170,4 @@ class Assessment:
     speed_ratio: float = math.inf
     slider_ratio: float = math.inf
     workers: tuple[WorkerLevel, ...] = field(default=())
+    d_ps_all: np.ndarray | None = None

@@ -5,7 +5,8 @@ Python reference (:mod:`coboguider.kinematics.distances`, :mod:`coboguider.monit
 Both give the same values (``tests/test_compiled_core.py``: distances, witness points, velocities
 to 1e-12 m, the same levels and deciding pairs). The core is used where it is built, and
 refused (with a log line; the Python path runs) when it was built for other Pinocchio / coal
-versions than the ones running (their C++ ABI), or when ``COBOGUIDER_CORE=python`` asks for
+versions than the ones running (their C++ ABI), or from another version of ``pair_core.cpp``
+than this code calls (:data:`CORE_INTERFACE`), or when ``COBOGUIDER_CORE=python`` asks for
 the Python path. :data:`CORE_PATH` says which path runs and :data:`CORE_REASON` why;
 ``coboguider bench`` and every run summary print them.
 """
@@ -27,6 +28,11 @@ log = logging.getLogger(__name__)
 CORE_ENV = "COBOGUIDER_CORE"
 """Environment variable: ``python`` runs the Python path even where the core is built."""
 
+CORE_INTERFACE = 2
+"""The calls this code makes of the core, as ``pair_core.cpp``'s ``kInterface`` numbers them
+(2: ``step`` returns every pair's ``d_ps``); a core built from a source with another number
+(or none: 1) is refused rather than misread."""
+
 
 def _load() -> tuple[ModuleType | None, str]:
     """The compiled module (or None) and a sentence saying why."""
@@ -37,7 +43,9 @@ def _load() -> tuple[ModuleType | None, str]:
     except ImportError as error:
         return None, f"the compiled core is not built ({error})"
     built = (pair_core.PINOCCHIO_VERSION, pair_core.COAL_VERSION)
-    refused = version_mismatch(built, (pin.__version__, coal.__version__))
+    refused = version_mismatch(built, (pin.__version__, coal.__version__)) or interface_mismatch(
+        getattr(pair_core, "INTERFACE", 1)
+    )
     if refused is not None:
         log.warning("compiled core refused (%s): the Python path runs; reinstall CoboGuider to rebuild it", refused)
         return None, refused
@@ -50,6 +58,14 @@ def version_mismatch(built: tuple[str, str], running: tuple[str, str]) -> str | 
     if built == running:
         return None
     return "built for pinocchio {} / coal {}, running {} / {}".format(*built, *running)
+
+
+def interface_mismatch(built: int) -> str | None:
+    """Why a core built from a ``pair_core.cpp`` of interface ``built`` must not run with this
+    code (its calls take or return other values than :data:`CORE_INTERFACE`'s), or None."""
+    if built == CORE_INTERFACE:
+        return None
+    return f"built from pair_core.cpp interface {built}, this code calls interface {CORE_INTERFACE}"
 
 
 CORE, CORE_REASON = _load()

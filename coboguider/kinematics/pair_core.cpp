@@ -44,6 +44,9 @@ namespace {
 constexpr double kInsideEps = 1e-6;        // distances.py _INSIDE_EPS_M
 constexpr double kIso13855Near = 0.5;      // field.py ISO_13855_NEAR_M
 constexpr double kInf = std::numeric_limits<double>::infinity();
+// What Python may expect of this module's calls (compiled.CORE_INTERFACE): raised when a call's
+// arguments or results change, so that a core built from an older source is refused, not misread.
+constexpr long kInterface = 2;  // 2: step() returns every pair's d_ps
 
 // A reference to the C++ object behind a Pinocchio Python object (boost.python).
 template <typename T>
@@ -230,13 +233,14 @@ class Core {
   }
 
   // The live step's geometry and decision at one instant (decision.pair_approach, pair_limits, decide,
-  // speed_ratio; the per-worker decisions of Monitor._worker_levels).
+  // speed_ratio; the per-worker decisions of Monitor._worker_levels): distance, direction, V_a, d_ps and
+  // d_ha of every pair, the decision over them, and each worker's (when there are several).
   py::tuple step(Array q, Array qd, Array centres, py::object rotations, Array v_body, double extra_m) {
     check_instant(q, qd, centres);
     if (v_body.ndim() != 2 || v_body.shape(0) != n_bodies_ || v_body.shape(1) != 3)
       throw std::invalid_argument("v_body must be (n_bodies, 3)");
     Array rot = rotations_of(rotations, {n_bodies_, 3, 3});
-    Array distance(n_pairs_), direction({n_pairs_, 3L}), v_approach(n_pairs_), d_ha(n_pairs_);
+    Array distance(n_pairs_), direction({n_pairs_, 3L}), v_approach(n_pairs_), d_ps(n_pairs_), d_ha(n_pairs_);
     witness_.resize(3 * n_pairs_);
     velocity_.resize(3 * n_pairs_);
     d_ps_.resize(n_pairs_);
@@ -265,6 +269,7 @@ class Core {
       ph[k] = s.has_fixed_d_ha ? std::max(s.fixed_d_ha_m, d_ps) + 0.0 * va
                                : std::min(s.d_hmax_m, d_ps + std::max(va, 0.0) * s.reaction_time_s);
     }
+    std::copy(d_ps_.begin(), d_ps_.end(), d_ps.mutable_data());
     const Decided all = decide(pd, pa, ph, -1);
     py::tuple workers;
     if (n_workers_ > 1) {
@@ -274,7 +279,7 @@ class Core {
         workers[w] = py::make_tuple(one.stop_margin, one.warn_margin, one.pair, one.intensity);
       }
     }
-    return py::make_tuple(distance, direction, v_approach, d_ha, all.stop_margin, all.warn_margin, all.pair,
+    return py::make_tuple(distance, direction, v_approach, d_ps, d_ha, all.stop_margin, all.warn_margin, all.pair,
                           all.distance, all.d_ps, all.d_ha, all.v_approach, all.intensity, all.speed_ratio, workers);
   }
 
@@ -339,6 +344,7 @@ PYBIND11_MODULE(pair_core, m) {
   m.doc() = "The compiled core of the whole-arm pair geometry and decision (see coboguider.kinematics.compiled).";
   m.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
   m.attr("COAL_VERSION") = COAL_VERSION;
+  m.attr("INTERFACE") = kInterface;
   m.attr("BOOST_VERSION") = BOOST_LIB_VERSION;
   m.attr("EIGEN_VERSION") = std::to_string(EIGEN_WORLD_VERSION) + "." + std::to_string(EIGEN_MAJOR_VERSION) + "." +
                             std::to_string(EIGEN_MINOR_VERSION);

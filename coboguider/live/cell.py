@@ -128,6 +128,7 @@ class Cell:
                 self.folder,
                 [b.name for b in config.bodies],
                 list(config.robot.monitored_links),
+                [w.name for w in config.workers],
                 session,
                 thread=not polling,
             )

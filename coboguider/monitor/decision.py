@@ -247,6 +247,8 @@ class PairDecision:
         intensity: the deciding pair's depth in its field, in [0, 1] (:func:`haptic_intensity`);
             the bracelet's intensity is 1 at STOP whatever the depth (:func:`cue_intensity`).
         d_ha_all: the activation distance of every pair, m, (n_pairs,) or (T, n_pairs).
+        d_ps_all: the protective separation distance of every pair, m, the shape of ``d_ha_all``
+            (a float in ``"constant"`` mode: ``psd_m``, every pair's).
         speed_ratio: in ``psd_mode = "iso"``, the smallest over the pairs whose link approaches
             its body of ``allowed / actual`` robot speed towards the body, where ``allowed`` is the
             largest for which ``S_p <= d`` (:func:`~coboguider.core.field.iso_allowed_robot_speed`):
@@ -267,6 +269,7 @@ class PairDecision:
     v_approach: np.ndarray
     intensity: np.ndarray
     d_ha_all: np.ndarray
+    d_ps_all: np.ndarray | float
     speed_ratio: np.ndarray
     slider_ratio: np.ndarray
 
@@ -291,8 +294,8 @@ def decide(
     sample by sample; the instant takes scalar steps, which cost the live step less.
 
     With a ``screen`` (:func:`screen_pairs`; ``approach`` then holds its bounds for the pairs
-    it leaves out, :meth:`PairScreen.fill`), those pairs take part in ``d_ha_all`` with their
-    bounds and in nothing else: each is at least ``hysteresis_m`` outside its PSD and HPF, so the
+    it leaves out, :meth:`PairScreen.fill`), those pairs take part in ``d_ha_all`` and ``d_ps_all``
+    with their bounds and in nothing else: each is at least ``hysteresis_m`` outside its PSD and HPF, so the
     level is the one of every pair, and so are the deciding pair and its values wherever its
     margin is below ``hysteresis_m`` (where a pair decides the level), and the speed ratio
     wherever it is below the ``exact_ratio_below`` the screen was made with. Beyond, the deciding pair is one
@@ -339,6 +342,7 @@ def decide(
             one(v_a[pair]),
             one(haptic_intensity(pair_distance, pair_d_ps, pair_d_ha)),
             d_ha,
+            d_ps,
             one(np.inf if ratio is None else ratio),
             one(np.inf if ahead is None else ahead),
         )
@@ -358,6 +362,7 @@ def decide(
         v_a[rows, pair],
         haptic_intensity(pair_distance, pair_d_ps, pair_d_ha),
         d_ha,
+        d_ps,
         np.full(len(rows), np.inf) if ratio is None else ratio,
         np.full(len(rows), np.inf) if ahead is None else ahead,
     )

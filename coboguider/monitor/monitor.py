@@ -93,6 +93,7 @@ class Monitor:
         self.levels = LevelFilter(config.safety, announce)
         self.checks = InputChecks(config)
         self._nan = np.full((len(self.body_names), len(self.link_names)), np.nan)
+        self._psd = np.full_like(self._nan, config.safety.psd_m)  # every pair's d_ps in "constant" mode
         self._centres = np.empty((len(self.body_names), 3))
         self._velocities = np.empty((len(self.body_names), 3))
         self._capsules = [i for i, b in enumerate(config.bodies) if b.shape == "capsule"]
@@ -145,9 +146,14 @@ class Monitor:
         extra_m = alignment_bound_m(dt, self._reach_m) if self._iso else 0.0
         if self._core is not None:  # the compiled core: geometry and decision in one call
             out = self._core.step(q, robot.qd, self._centres, self._rotations, self._velocities, extra_m)
-            distance, direction, v_approach, d_ha_all, *decided, worker_decisions = out
+            distance, direction, v_approach, d_ps_all, d_ha_all, *decided, worker_decisions = out
             return self._assessment(
-                now, robot, bodies, distance, direction, v_approach, d_ha_all, Decided(*decided), worker_decisions
+                now,
+                robot,
+                bodies,
+                (distance, direction, v_approach, d_ps_all, d_ha_all),
+                Decided(*decided),
+                worker_decisions,
             )
         lead = slider_lead(safety.iso.robot_reaction_time_s, robot.qd, self._period_s) if self._slider_ahead else None
         screen: PairScreen | None = None
@@ -184,23 +190,22 @@ class Monitor:
         worker_decisions = ()
         if len(self.worker_names) > 1:
             worker_decisions = self._worker_decisions(geo.distance, approach, extra_m)
-        return self._assessment(
-            now, robot, bodies, geo.distance, geo.direction, approach.v_approach, d.d_ha_all, decided, worker_decisions
-        )
+        pairs = (geo.distance, geo.direction, approach.v_approach, d.d_ps_all, d.d_ha_all)
+        return self._assessment(now, robot, bodies, pairs, decided, worker_decisions)
 
     def _assessment(
         self,
         now: float,
         robot: RobotState,
         bodies: Mapping[str, BodyState],
-        distance: np.ndarray,
-        direction: np.ndarray,
-        v_approach: np.ndarray,
-        d_ha_all: np.ndarray,
+        pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | float, np.ndarray],
         d: Decided,
         worker_decisions: Sequence[tuple[float, float, int, float]],
     ) -> Assessment:
-        """The assessment of one instant from the decision over the pairs (either path)."""
+        """The assessment of one instant from the decision over the pairs (either path); ``pairs``:
+        every pair's distance (m), direction, ``V_a`` (m/s), ``d_ps`` (m; a float in ``"constant"``
+        mode) and ``d_ha`` (m), pairs flattened body-major."""
+        distance, direction, v_approach, d_ps_all, d_ha_all = pairs
         n_links = len(self.link_names)
         body, link = self.body_names[d.pair // n_links], self.link_names[d.pair % n_links]
         level = self.levels.update(now, d.stop_margin, d.warn_margin, body, link)
@@ -231,6 +236,7 @@ class Monitor:
             speed_ratio=d.speed_ratio,
             slider_ratio=d.slider_ratio,
             workers=workers,
+            d_ps_all=d_ps_all.reshape(-1, n_links) if isinstance(d_ps_all, np.ndarray) else self._psd,
         )
 
     def _worker_decisions(
@@ -301,4 +307,5 @@ class Monitor:
             speed_ratio=0.0,
             slider_ratio=0.0,
             workers=tuple(WorkerLevel(w, Level.STOP, 1.0, np.zeros(3), "", "") for w in self.worker_names),
+            d_ps_all=self._nan,
         )

@@ -22,7 +22,9 @@ from coboguider.recording.layout import (
     pair_axes,
     pair_columns,
     pairs_of,
+    psd_columns,
     to_base,
+    worker_columns,
 )
 from coboguider.recording.reader import (
     AssessmentTable,
@@ -59,6 +61,7 @@ __all__ = [
     "pair_axes",
     "pair_columns",
     "pairs_of",
+    "psd_columns",
     "read_assessments",
     "read_bodies",
     "read_recording",
@@ -68,5 +71,6 @@ __all__ = [
     "session_from_json",
     "to_base",
     "traces_folder",
+    "worker_columns",
     "write_session",
 ]

@@ -56,27 +56,51 @@ def pair_axes(pairs: Sequence[Pair]) -> tuple[tuple[str, ...], tuple[str, ...]]:
     return bodies, links
 
 
-def assessment_header(body_names: Sequence[str], link_names: Sequence[str]) -> list[str]:
+def assessment_header(body_names: Sequence[str], link_names: Sequence[str], worker_names: Sequence[str]) -> list[str]:
     """Columns of ``assessment.csv`` (units in the names): the step's time, level and reason,
     the most threatening pair and its numbers, the times of the samples it used
-    (``robot_t_s``, ``t_<body>_s``), then every pair's distance and ``d_ha``."""
-    pairs = [f"{b}_{link}" for b, link in pairs_of(body_names, link_names)]
+    (``robot_t_s``, ``t_<body>_s``), every pair's distance and ``d_ha``
+    (:func:`pair_columns`), every pair's ``d_ps`` (:func:`psd_columns`), then each worker's own
+    level (:func:`worker_columns`)."""
     return (
         ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s"]
         + ["intensity", "dir_x", "dir_y", "dir_z", "robot_t_s"]
         + [f"t_{b}_s" for b in body_names]
-        + [f"d_{p}_m" for p in pairs]
-        + [f"d_ha_{p}_m" for p in pairs]
+        + list(pair_columns(body_names, link_names))
+        + list(psd_columns(body_names, link_names))
+        + list(worker_columns(worker_names))
     )
 
 
-SCALAR_COLUMNS = tuple(assessment_header((), ()))
-"""The fixed leading columns of ``assessment.csv``."""
-
-
 def pair_columns(body_names: Sequence[str], link_names: Sequence[str]) -> tuple[str, ...]:
-    """Per-pair column names, body-major: all ``d_`` columns then all ``d_ha_`` columns."""
-    return tuple(c for c in assessment_header(body_names, link_names)[len(SCALAR_COLUMNS) :] if c.startswith("d_"))
+    """Per-pair distance and activation distance columns, body-major: every ``d_<body>_<link>_m``
+    then every ``d_ha_<body>_<link>_m`` (m); every recording has them."""
+    pairs = [f"{b}_{link}" for b, link in pairs_of(body_names, link_names)]
+    return tuple([f"d_{p}_m" for p in pairs] + [f"d_ha_{p}_m" for p in pairs])
+
+
+PSD_PREFIX = "d_ps_"
+
+
+def psd_columns(body_names: Sequence[str], link_names: Sequence[str]) -> tuple[str, ...]:
+    """Per-pair protective separation distance columns, body-major: ``d_ps_<body>_<link>_m`` (m),
+    the PSD the decision used for that pair (``psd_m`` in ``"constant"`` mode, the pair's ``S_p``
+    in ``"iso"`` mode). Recordings made before they were written have none."""
+    return tuple(f"{PSD_PREFIX}{b}_{link}_m" for b, link in pairs_of(body_names, link_names))
+
+
+WORKER_PREFIX = "level_"
+
+
+def worker_columns(worker_names: Sequence[str]) -> tuple[str, ...]:
+    """Each worker's own level column, ``level_<worker>`` (``CLEAR``, ``WARN`` or ``STOP``: the
+    level of that worker's parts alone, what its bracelet says), in the configuration's order.
+    Recordings made before they were written have none."""
+    return tuple(f"{WORKER_PREFIX}{w}" for w in worker_names)
+
+
+SCALAR_COLUMNS = tuple(assessment_header((), (), ()))
+"""The fixed leading columns of ``assessment.csv``."""
 
 
 def to_base(frame: str) -> np.ndarray:

@@ -7,9 +7,11 @@ reaction time, demo, as-recorded replay).
 :class:`~coboguider.core.state.Assessment` a row::
 
     t_s, level, reason, body, link, distance_m, d_ps_m, d_ha_m, v_approach_m_s, intensity,
-    dir_x, dir_y, dir_z, robot_t_s, t_<body>_s..., then per pair d_<body>_<link>_m and d_ha_<body>_<link>_m
+    dir_x, dir_y, dir_z, robot_t_s, t_<body>_s..., then per pair d_<body>_<link>_m and d_ha_<body>_<link>_m,
+    per pair d_ps_<body>_<link>_m, and per worker level_<worker>
 
-(:mod:`coboguider.recording.layout`). Its (body, link) pairs are those ``session.json`` beside
+(:mod:`coboguider.recording.layout`). Recordings made before the per-pair ``d_ps`` and the
+per-worker levels were written have neither: they read with ``d_ps_all`` None and no workers. Its (body, link) pairs are those ``session.json`` beside
 it lists (:class:`~coboguider.recording.session.Session` ``pairs``); a folder whose
 ``session.json`` lists none (made before the pairs were written, or a replay's output) has
 them recovered from the column names (:func:`legacy_pairs`). All three share the monitor's
@@ -33,18 +35,21 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import TOOL_LINK, UR10_LINKS
-from coboguider.core.state import Assessment, Level
+from coboguider.core.state import Assessment, Level, WorkerLevel
 from coboguider.errors import UsageError
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace
 from coboguider.recording.layout import (
     ASSESSMENT_FILE,
     BODIES_FILE,
+    PSD_PREFIX,
     ROBOT_FILE,
     SCALAR_COLUMNS,
     SESSION_FILE,
+    WORKER_PREFIX,
     Pair,
     pair_axes,
     pair_columns,
+    psd_columns,
 )
 from coboguider.recording.session import read_session
 
@@ -67,6 +72,10 @@ class AssessmentTable:
         direction: unit vector link witness -> body, (N, 3).
         distances, d_ha_all: per pair, m, (N, n_bodies, n_links).
         body_names, link_names: labels of the pair axes.
+        d_ps_all: per pair, m, (N, n_bodies, n_links); None for a recording made before they
+            were written (no ``d_ps_<body>_<link>_m`` columns).
+        worker_names: the workers with a ``level_<worker>`` column (none in older recordings).
+        worker_level: each worker's own level, (N, n_workers) ints (:class:`Level` values).
     """
 
     t: np.ndarray
@@ -84,13 +93,21 @@ class AssessmentTable:
     d_ha_all: np.ndarray
     body_names: tuple[str, ...]
     link_names: tuple[str, ...]
+    d_ps_all: np.ndarray | None
+    worker_names: tuple[str, ...]
+    worker_level: np.ndarray
 
     def __len__(self) -> int:
         return len(self.t)
 
     def assessment(self, i: int) -> Assessment:
-        """Row ``i`` as an :class:`Assessment` (``inputs_ok`` is False when its distance is NaN)."""
+        """Row ``i`` as an :class:`Assessment` (``inputs_ok`` is False when its distance is NaN;
+        a worker's intensity, direction and pair, which are not recorded, are NaN and empty)."""
         shape = self.distances.shape[1:]
+        workers = tuple(
+            WorkerLevel(name, Level(int(level)), math.nan, np.full(3, np.nan), "", "")
+            for name, level in zip(self.worker_names, self.worker_level[i])
+        )
         return Assessment(
             t=float(self.t[i]),
             level=Level(int(self.level[i])),
@@ -109,6 +126,8 @@ class AssessmentTable:
             body_names=self.body_names,
             link_names=self.link_names,
             inputs_ok=math.isfinite(float(self.distance[i])),
+            workers=workers,
+            d_ps_all=None if self.d_ps_all is None else self.d_ps_all[i],
         )
 
 
@@ -131,7 +150,7 @@ def legacy_pairs(header: Sequence[str]) -> tuple[tuple[str, ...], tuple[str, ...
     for name in header:
         if not name.startswith("d_") or name.startswith("d_ha_") or not name.endswith("_m"):
             continue
-        if name in SCALAR_COLUMNS or name == "d_ps_m":
+        if name in SCALAR_COLUMNS or name.startswith(PSD_PREFIX):
             continue
         middle = name[2:-2]
         link = next((lk for lk in KNOWN_LINKS if middle.endswith("_" + lk)), None)
@@ -181,9 +200,10 @@ def assessment_axes(
     when ``pairs`` do not fit, e.g. a replay written over a live recording's assessment)."""
     if pairs is not None:
         body_names, link_names = pair_axes(pairs)
-        if tuple(c for c in header if c.startswith("d_") and c not in SCALAR_COLUMNS) == pair_columns(
-            body_names, link_names
-        ):
+        per_pair = (
+            c for c in header if c.startswith("d_") and c not in SCALAR_COLUMNS and not c.startswith(PSD_PREFIX)
+        )
+        if tuple(per_pair) == pair_columns(body_names, link_names):
             return body_names, link_names
         log.warning(
             "%s: its columns are not those of the pairs in %s; pairs taken from the column names", path, SESSION_FILE
@@ -214,30 +234,42 @@ def read_assessments(path: str | Path, pairs: Sequence[Pair] | None = None) -> A
         raise UsageError(f"{path}: missing per-pair column {absent[0]!r}")
     if not rows:
         raise UsageError(f"{path}: no assessment rows")
+    psd = psd_columns(body_names, link_names)
+    if not all(c in header for c in psd):  # recorded before the per-pair d_ps were
+        psd = ()
+    workers = tuple(c for c in header if c.startswith(WORKER_PREFIX))
     col = {name: i for i, name in enumerate(header)}
     numeric = (
-        "t_s",
-        "distance_m",
-        "d_ps_m",
-        "d_ha_m",
-        "v_approach_m_s",
-        "intensity",
-        "dir_x",
-        "dir_y",
-        "dir_z",
-    ) + wanted
+        (
+            "t_s",
+            "distance_m",
+            "d_ps_m",
+            "d_ha_m",
+            "v_approach_m_s",
+            "intensity",
+            "dir_x",
+            "dir_y",
+            "dir_z",
+        )
+        + wanted
+        + psd
+    )
     values = np.full((len(rows), len(numeric)), np.nan)
     texts: dict[str, list[str]] = {name: [] for name in ("reason", "body", "link")}
     levels = np.empty(len(rows), dtype=int)
+    worker_level = np.empty((len(rows), len(workers)), dtype=int)
     for k, row in enumerate(rows):
         line = k + 2
         if len(row) != len(header):
             log.warning("%s:%d: %d cells, expected %d; shown as STOP", path, line, len(row), len(header))
             row = (row + [""] * len(header))[: len(header)]
             row[col["level"]] = "STOP"
+            for name in workers:
+                row[col[name]] = "STOP"
         for j, name in enumerate(numeric):
             values[k, j] = _number(row[col[name]], path, line, name)
         levels[k] = _level(row[col["level"]], path, line)
+        worker_level[k] = [_level(row[col[name]], path, line) for name in workers]
         for name in texts:
             texts[name].append(row[col[name]])
     shape = (len(rows), len(body_names), len(link_names))
@@ -255,9 +287,12 @@ def read_assessments(path: str | Path, pairs: Sequence[Pair] | None = None) -> A
         intensity=values[:, 5],
         direction=values[:, 6:9],
         distances=values[:, 9 : 9 + n_pairs].reshape(shape),
-        d_ha_all=values[:, 9 + n_pairs :].reshape(shape),
+        d_ha_all=values[:, 9 + n_pairs : 9 + 2 * n_pairs].reshape(shape),
         body_names=body_names,
         link_names=link_names,
+        d_ps_all=values[:, 9 + 2 * n_pairs :].reshape(shape) if psd else None,
+        worker_names=tuple(name[len(WORKER_PREFIX) :] for name in workers),
+        worker_level=worker_level,
     )
 
 

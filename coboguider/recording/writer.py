@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coboguider.core.state import Assessment, BodyState, RobotState
+from coboguider.core.state import Assessment, BodyState, Level, RobotState
 from coboguider.errors import UsageError
 from coboguider.io.csv_text import fixed_point_rows, quoted
 from coboguider.io.traces import BodyTraceWriter, LineWriter, RobotTraceWriter
@@ -56,16 +56,19 @@ def assessment_rows(
     links: Sequence[str],
     numbers: np.ndarray,
     sample_times: np.ndarray,
+    worker_levels: np.ndarray,
 ) -> str:
     """Lines of ``assessment.csv`` for a block of steps, in :func:`assessment_header` order.
 
     Args:
         t_s: step times, s, shape (n,).
         levels, reasons, bodies, links: text cells, n each (quoted if needed).
-        numbers: the pair's 8 values then the per-pair columns, shape (n, 8 + 2 * pairs);
-            :data:`VALUE_DECIMALS` decimals, NaN as an empty cell.
+        numbers: the pair's 8 values then the per-pair columns (distances, ``d_ha``, ``d_ps``),
+            shape (n, 8 + 3 * pairs); :data:`VALUE_DECIMALS` decimals, NaN as an empty cell.
         sample_times: times of the samples each step used (robot, then each body), s,
             shape (n, 1 + bodies); exact (``repr``), NaN as an empty cell.
+        worker_levels: each worker's own level (:class:`~coboguider.core.state.Level` values),
+            shape (n, workers).
     """
     t_s = np.asarray(t_s, dtype=np.float64)
     if len(t_s) == 0:
@@ -75,10 +78,14 @@ def assessment_rows(
     sample_times = np.asarray(sample_times, dtype=np.float64)
     used = [_exact_cells(column, t_s, times) for column in sample_times.T]
     used_rows = [",".join(cells) for cells in zip(*used)] if used else [""] * len(t_s)
+    names = {int(level): level.name for level in Level}
+    workers = ["".join("," + names[v] for v in row) for row in np.asarray(worker_levels, dtype=int).tolist()]
     cell = {text: quoted(text) for text in set(reasons)}  # a few reasons repeat over many rows
     return "".join(
-        f"{t},{level},{cell[reason]},{body},{link},{h},{u},{p}\n"
-        for t, level, reason, body, link, h, u, p in zip(times, levels, reasons, bodies, links, head, used_rows, pairs)
+        f"{t},{level},{cell[reason]},{body},{link},{h},{u},{p}{w}\n"
+        for t, level, reason, body, link, h, u, p, w in zip(
+            times, levels, reasons, bodies, links, head, used_rows, pairs, workers
+        )
     )
 
 
@@ -90,17 +97,21 @@ def _exact_cells(values: np.ndarray, t_s: np.ndarray, t_text: list[str] | None) 
 
 
 def assessment_numbers(a: Assessment) -> list[float]:
-    """The numeric cells of an :class:`Assessment`, in :func:`assessment_header` order."""
+    """The numeric cells of an :class:`Assessment`, in :func:`assessment_header` order (an
+    unknown ``d_ps_all``: empty cells)."""
+    d_ps_all = np.full(a.distances.shape, np.nan) if a.d_ps_all is None else a.d_ps_all
     return (
         [a.distance, a.d_ps, a.d_ha, a.v_approach, a.intensity]
         + [float(x) for x in a.direction]
         + a.distances.ravel().tolist()
         + a.d_ha_all.ravel().tolist()
+        + np.ravel(d_ps_all).tolist()
     )
 
 
 def assessment_block(assessments: Sequence[Assessment]) -> str:
-    """The ``assessment.csv`` lines of a block of :class:`Assessment` objects."""
+    """The ``assessment.csv`` lines of a block of :class:`Assessment` objects (each worker's level
+    from its ``workers``, which a header's ``worker_names`` must name in the same order)."""
     if not assessments:
         return ""
     return assessment_rows(
@@ -111,6 +122,7 @@ def assessment_block(assessments: Sequence[Assessment]) -> str:
         [a.link for a in assessments],
         np.array([assessment_numbers(a) for a in assessments], dtype=np.float64),
         np.array([a.sample_times for a in assessments], dtype=np.float64),
+        np.array([[int(w.level) for w in a.workers] for a in assessments], dtype=int).reshape(len(assessments), -1),
     )
 
 
@@ -131,6 +143,7 @@ class Recorder:
         folder: new recording folder (created; refused when it holds a recording already:
             any of :data:`RECORDING_FILES`).
         body_names, link_names: labels of the assessment's per-pair columns.
+        worker_names: the workers whose own levels it records (the monitor's, in its order).
         session: what ``session.json`` says (a :class:`Session`, or its JSON object: configuration,
             start time...); the recorder adds the frame and the (body, link) pairs.
         thread: write on a thread of its own.
@@ -141,6 +154,7 @@ class Recorder:
         folder: str | Path,
         body_names: Sequence[str],
         link_names: Sequence[str],
+        worker_names: Sequence[str],
         session: Session | Mapping[str, object],
         thread: bool = True,
     ):
@@ -157,7 +171,9 @@ class Recorder:
         write_session(self.folder, dataclasses.replace(session, frame=FRAME, pairs=pairs_of(body_names, link_names)))
         self._robot = RobotTraceWriter(self.folder / ROBOT_FILE)
         self._bodies = BodyTraceWriter(self.folder / BODIES_FILE)
-        self._assessment = LineWriter(self.folder / ASSESSMENT_FILE, assessment_header(body_names, link_names))
+        self._assessment = LineWriter(
+            self.folder / ASSESSMENT_FILE, assessment_header(body_names, link_names, worker_names)
+        )
         self._queue: collections.deque[tuple[str, RobotState | BodyState | Assessment]] = collections.deque()
         self._closing = threading.Event()
         self.counts = {"robot": 0, "body": 0, "assessment": 0}

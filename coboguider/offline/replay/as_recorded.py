@@ -70,7 +70,7 @@ def replay_as_recorded(recording: str | Path, config: CellConfig, out_dir: str |
     monitor = Monitor(config)
     mismatches, worst, missing, block = [], 0.0, 0, []
     with open(out / ASSESSMENT_FILE, "w") as f:
-        f.write(",".join(assessment_header(monitor.body_names, monitor.link_names)) + "\n")
+        f.write(",".join(assessment_header(monitor.body_names, monitor.link_names, monitor.worker_names)) + "\n")
         for row in rows:
             now = float(row["t_s"])
             i = robot_at.get(float(row["robot_t_s"])) if row["robot_t_s"] else None

@@ -122,6 +122,8 @@ class AssessedBlock:
         intensity: the bracelet's intensity, [0, 1] (1 at STOP).
         direction: unit vector deciding link -> body, robot base frame, (T, 3).
         distances: signed distance of every pair, m, (T, n_pairs).
+        worker_level: each worker's own level after each sample (:attr:`MethodRun.worker_names`
+            order), int8 :class:`~coboguider.core.state.Level` values, (T, n_workers).
     """
 
     level: np.ndarray
@@ -133,6 +135,7 @@ class AssessedBlock:
     intensity: np.ndarray
     direction: np.ndarray
     distances: np.ndarray
+    worker_level: np.ndarray
 
 
 class MethodRun:
@@ -144,6 +147,13 @@ class MethodRun:
         self.body_names = body_names
         self.link_names = link_names
         self.levels = LevelFilter(config.safety, announce=False)
+        self.worker_names = tuple(w.name for w in config.workers)
+        n_links = len(link_names)
+        self._worker_pairs = [
+            np.array([i * n_links + k for i, b in enumerate(config.bodies) if b.worker == w for k in range(n_links)])
+            for w in self.worker_names
+        ]
+        self._worker_filters = [LevelFilter(config.safety, announce=False) for _ in self.worker_names]
         self.metrics = MethodMetrics(
             min_distance_per_link_m={link: math.inf for link in self.link_names},
             min_distance_per_body_m={b: math.inf for b in self.body_names},
@@ -151,19 +161,40 @@ class MethodRun:
         self.episodes: list[Episode] = []
         self._open: dict[str, Episode] = {}
 
-    def _decide(self, g: BlockGeometry) -> PairDecision:
-        """The decision over the pairs, screened as the live monitor screens them."""
+    def _decide(self, g: BlockGeometry) -> tuple[PairDecision, PairApproach]:
+        """The decision over the pairs, screened as the live monitor screens them, and the
+        approach it was taken on (a screened pair's: its bounds)."""
         safety = self.config.safety
         if g.top_speeds is None:
-            return decide(g.distance, g.approach, safety)
+            return decide(g.distance, g.approach, safety), g.approach
         screen = screen_pairs(
             g.distance, *g.top_speeds, safety, exact_ratio_below=ratio_exact_below(self.config.robot.separation_scaling)
         )
-        return decide(g.distance, screen.fill(g.approach), safety, screen=screen)
+        approach = screen.fill(g.approach)
+        return decide(g.distance, approach, safety, screen=screen), approach
+
+    def _worker_levels(self, g: BlockGeometry, approach: PairApproach, levels: np.ndarray) -> np.ndarray:
+        """Each worker's own level after each sample, (T, n_workers), as the live monitor gives it
+        (:class:`~coboguider.monitor.Monitor`): one worker's is the robot's; several each take the
+        decision over their own pairs through a level filter of their own."""
+        if len(self.worker_names) == 1:
+            return levels[:, None]
+        n_links = len(self.link_names)
+        out = np.empty((len(g.t), len(self.worker_names)), dtype=np.int8)
+        for w, (pairs, levels_filter) in enumerate(zip(self._worker_pairs, self._worker_filters)):
+            d = decide(g.distance[:, pairs], approach.of_pairs(pairs), self.config.safety)
+            deciding = pairs[d.pair]
+
+            def pair_of(i: int, deciding: np.ndarray = deciding) -> tuple[str, str]:
+                k = int(deciding[i])
+                return self.body_names[k // n_links], self.link_names[k % n_links]
+
+            out[:, w], _ = levels_filter.update_block(g.t, d.stop_margin, d.warn_margin, g.missing, pair_of)
+        return out
 
     def process(self, g: BlockGeometry, dt: float) -> AssessedBlock:
         """Assess a block sample by sample (with the reasons), as the live step does."""
-        d = self._decide(g)
+        d, approach = self._decide(g)
         n_links = len(self.link_names)
         levels_list: list[int] = []
         reasons: list[str] = []
@@ -184,7 +215,16 @@ class MethodRun:
         self._accumulate(g, levels, valid, d.stop_margin, reasons, dt)
         direction = np.zeros((len(g.t), 3)) if g.direction is None else d.of_pair(g.direction)
         return AssessedBlock(
-            levels, reasons, bodies, links, valid, d, cue_intensity(levels, d.intensity), direction, g.distance
+            levels,
+            reasons,
+            bodies,
+            links,
+            valid,
+            d,
+            cue_intensity(levels, d.intensity),
+            direction,
+            g.distance,
+            self._worker_levels(g, approach, levels),
         )
 
     def assess(self, g: BlockGeometry, dt: float) -> None:
@@ -192,7 +232,7 @@ class MethodRun:
         from :meth:`LevelFilter.update_block`, vectorised over samples. The reasons are those of
         the samples where an episode may start (a level changes, a PSD breach begins), which
         depend on that sample alone."""
-        d = self._decide(g)
+        d, _ = self._decide(g)
         n_links = len(self.link_names)
 
         def pair_of(i: int) -> tuple[str, str]:

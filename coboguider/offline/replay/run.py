@@ -5,7 +5,8 @@ paper's TCP-only baseline over the same recording and writes
 
 - ``assessment.csv``: one row per monitor sample (the primary method, whole-arm unless
   ``tcp_only``): time, level, reason, nearest pair, distance, ``d_ps``, ``d_ha``, ``V_a``,
-  intensity, direction, and the distance and ``d_ha`` of every (body, link) pair;
+  intensity, direction, the distance, ``d_ha`` and ``d_ps`` of every (body, link) pair, and each
+  worker's own level;
 - ``events.csv``: episodes of WARN, STOP, PSD breach and missing data, with times;
 - ``summary.json``: every parameter used, the inputs (with SHA-256), and for both methods
   side by side: minimum distance overall / per link / per body, time inside the PDD, time in
@@ -108,7 +109,7 @@ def replay(
     stages = {method: MethodGeometry(config, method == "tcp_only") for method in methods}
     runs = {method: MethodRun(config, g.body_names, g.link_names) for method, g in stages.items()}
     primary = runs[primary_name]
-    header = assessment_header(primary.body_names, primary.link_names)
+    header = assessment_header(primary.body_names, primary.link_names, primary.worker_names)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -173,8 +174,9 @@ def _write_rows(f: IO[str], t: np.ndarray, r: AssessedBlock, n_bodies: int) -> N
     """Rows of ``assessment.csv``; the values of missing-data samples are empty. The samples
     used are the traces interpolated at the step time, so their times are the step's."""
     d = r.decision
+    d_ps_all = np.broadcast_to(d.d_ps_all, d.d_ha_all.shape)
     numbers = np.column_stack(
-        [d.distance, d.d_ps, d.d_ha, d.v_approach, r.intensity, r.direction, r.distances, d.d_ha_all]
+        [d.distance, d.d_ps, d.d_ha, d.v_approach, r.intensity, r.direction, r.distances, d.d_ha_all, d_ps_all]
     )
     valid = r.valid
     numbers[~valid] = np.nan
@@ -184,7 +186,7 @@ def _write_rows(f: IO[str], t: np.ndarray, r: AssessedBlock, n_bodies: int) -> N
     bodies = [b if ok else "" for b, ok in zip(r.body, valid.tolist())]
     links = [link if ok else "" for link, ok in zip(r.link, valid.tolist())]
     sample_times = np.repeat(t[:, None], 1 + n_bodies, axis=1)
-    f.write(assessment_rows(t, levels, r.reason, bodies, links, numbers, sample_times))
+    f.write(assessment_rows(t, levels, r.reason, bodies, links, numbers, sample_times, r.worker_level))
 
 
 EVENT_COLUMNS = ("method", "kind", "t_start_s", "t_end_s", "duration_s", "body", "link", "min_distance_m", "reason")

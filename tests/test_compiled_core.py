@@ -1,7 +1,8 @@
 """The compiled core (coboguider/kinematics/pair_core.cpp) against the Python reference.
 
 Over 10,000 random instants (100 derandomized Hypothesis examples of 100 instants each): spheres
-and capsules, both PSD modes (and both stopping models, a fixed ``d_ha``), two workers, bodies
+and capsules, both PSD modes (and both stopping models, a fixed ``d_ha``), two workers (with
+the cell's reaction time, and each with their own), bodies
 often overlapping a link. The core gives the Python path's distances, witness points, directions
 and velocities to 1e-12 m (m/s) given the same call history (coal warm-starts a pair's support
 search from its previous call, so both see the same instants in the same order), and the live step the same levels, deciding pairs and values,
@@ -59,6 +60,9 @@ CELLS["fixed d_ha"] = dataclasses.replace(
     CELLS["constant"], safety=dataclasses.replace(CELLS["constant"].safety, fixed_d_ha_m=0.4)
 )
 CELLS["one sphere"] = CellConfig(robot=ROBOT, bodies=(BodyPart("hand", 0.05, 0),))
+CELLS["own reaction times"] = dataclasses.replace(
+    CELLS["constant"], workers=(Worker("a", reaction_time_s=0.2), Worker("b", reaction_time_s=0.45))
+)
 
 
 def _no_core_as_said() -> None:
@@ -215,3 +219,33 @@ def test_a_core_built_for_other_versions_is_refused() -> None:
     for running in (("4.1.1", "3.0.3"), ("4.1.0", "3.1.0")):
         reason = compiled.version_mismatch(("4.1.0", "3.0.3"), running)
         assert reason is not None and "built for pinocchio 4.1.0 / coal 3.0.3" in reason, reason
+
+
+@pytest.mark.parametrize("compiled_path", [True, False])
+def test_a_worker_with_a_longer_reaction_time_is_warned_further_out(compiled_path: bool) -> None:
+    """Two workers' hands at one place moving alike: each HPF is ``d_ps + V_a t_r`` with the
+    worker's own ``t_r`` (``[[worker]] reaction_time_s``; unset: the cell's), on either path."""
+    if compiled_path and NO_COMPILER:
+        _no_core_as_said()
+        return
+    if compiled_path:
+        _core_or_fail()
+    hands = (BodyPart("hand_a", 0.05, 0, worker="a"), BodyPart("hand_b", 0.05, 1, worker="b"))
+    for t_r_a, t_r_b in ((0.2, 0.45), (None, 0.45)):
+        config = CellConfig(
+            robot=ROBOT, bodies=hands, workers=(Worker("a", reaction_time_s=t_r_a), Worker("b", reaction_time_s=t_r_b))
+        )
+        monitor = Monitor(config, announce=False, compiled=compiled_path)
+        assert monitor.path == ("compiled" if compiled_path else "python")
+        q, qd = np.array([0.0, -1.2, 1.4, -1.6, -1.57, 0.0]), np.array([0.6, 0.4, -0.3, 0.0, 0.0, 0.0])
+        centre, velocity = np.array([0.75, 0.25, 0.45]), np.array([-0.9, -0.3, 0.0])  # towards the arm
+        bodies = {n: BodyState(n, 0.0, centre, velocity, np.array([0.0, 0.0, 0.0, 1.0])) for n in ("hand_a", "hand_b")}
+        a = monitor.step(RobotState(0.0, q, qd), bodies, 0.0)
+        d_ha, v_a = a.d_ha_all, a.v_approach_all
+        assert np.array_equal(a.distances[0], a.distances[1]) and np.array_equal(v_a[0], v_a[1])
+        t_r = np.array([[config.reaction_time_s("a")], [config.reaction_time_s("b")]])
+        assert t_r[0, 0] == (0.2 if t_r_a else config.safety.reaction_time_s)
+        expected = np.minimum(config.safety.d_hmax_m, config.safety.psd_m + np.maximum(v_a, 0.0) * t_r)
+        assert _close(d_ha, expected) <= TOLERANCE_M
+        approaching = v_a[1] > 0.05
+        assert approaching.any() and (d_ha[1][approaching] > d_ha[0][approaching] + 0.05 * 0.1).all()

@@ -68,6 +68,8 @@ def _table():
         (lambda t: t["body"][0].update(radius_m=0.0), "body[0].radius_m"),
         (lambda t: t.update(body=[]), "body"),
         (lambda t: t["safety"].update(d_hmax_m=0.1), "safety.d_hmax_m"),
+        (lambda t: t["worker"][0].update(reaction_time_s=0.0), "worker[0].reaction_time_s: must be a positive"),
+        (lambda t: t["worker"][0].update(reaction_time_s="slow"), "worker[0].reaction_time_s: expected a number"),
         (lambda t: t["live"].update(busy_poll=True), "live.busy_poll: needs live.cpus"),
         (lambda t: t["live"].update(cpus=[1, 1]), "live.cpus"),
         (lambda t: t["live"].update(cpus=[-1]), "live.cpus"),

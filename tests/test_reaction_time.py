@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import logging
 import math
 import os
@@ -28,10 +29,13 @@ from coboguider.experiments.reaction_time import (
     RETRIED,
     TRIAL_COLUMNS,
     ArmKinematics,
+    ChosenReactionTime,
     DemoHand,
     Protocol,
     Stopwatch,
+    TrialResult,
     add_parser,
+    chosen_reaction_time,
     main,
     read_trials,
     run_demo,
@@ -222,7 +226,10 @@ def test_report_statistics_on_hand_made_trial_files(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert f"{overall.mean_s:.4f}" in printed and "no_reaction 1" in printed
     assert (out / "participants.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert load_config(tmp_path / "measured.toml").safety.reaction_time_s == round(overall.mean_s, 4)
+    measured = load_config(tmp_path / "measured.toml")
+    assert measured.workers[0].reaction_time_s == round(float(np.percentile(everything, 95)), 4)  # pooled trials
+    assert measured.workers[0].reaction_time_source.endswith("participant A, B)")
+    assert measured.safety.reaction_time_s == 0.3243  # the cell's stays the paper's mean
 
 
 def test_bad_trial_files_are_refused_with_the_line(tmp_path):
@@ -234,23 +241,52 @@ def test_bad_trial_files_are_refused_with_the_line(tmp_path):
         read_trials(tmp_path)
 
 
+def _chosen(value_s: float, trials: int = 10) -> ChosenReactionTime:
+    return ChosenReactionTime(value_s, 95.0, trials, "participant P01")
+
+
 @pytest.mark.parametrize("source", ["ur10_reaction_time.toml", "ur10_cell.toml"])
-def test_write_config_replaces_only_the_reaction_time(tmp_path, source):
+def test_write_config_sets_only_the_workers_reaction_time(tmp_path, source):
     src = ROOT / "models" / source
-    out = write_config(src, tmp_path / "out.toml", 0.28714)
+    out = write_config(src, tmp_path / "out.toml", _chosen(0.28714))
     before, after = src.read_text().splitlines(), out.read_text().splitlines()
-    changed = [(x, y) for x, y in zip(before, after) if x != y]
-    assert len(before) == len(after) and len(changed) == 1
-    old, new = changed[0]
-    assert new.startswith("reaction_time_s = 0.2871") and new.split("#")[1] == old.split("#")[1]
+    added = [line for line in after if line not in before]
+    assert added == [
+        "reaction_time_s = 0.2871",
+        'reaction_time_source = "percentile 95 of 10 measured reaction times (coboguider reaction-time, '
+        'participant P01)"',
+    ]
+    assert [line for line in after if line not in added] == before  # every other line kept, in order
     original, loaded = load_config(src), load_config(out)
-    assert loaded == dataclasses.replace(original, safety=dataclasses.replace(original.safety, reaction_time_s=0.2871))
+    worker = dataclasses.replace(original.workers[0], reaction_time_s=0.2871, reaction_time_source=_chosen(0).note)
+    assert loaded == dataclasses.replace(original, workers=(worker,))
+    assert loaded.safety.reaction_time_s == original.safety.reaction_time_s  # the cell's stays
+    again = write_config(out, tmp_path / "again.toml", _chosen(0.41, 12))  # a written file: replaced in place
+    assert len(again.read_text().splitlines()) == len(after)
+    assert load_config(again).workers[0].reaction_time_s == 0.41 and "of 12 measured" in again.read_text()
     with pytest.raises(ValueError, match="exists"):
-        write_config(src, out, 0.3)
+        write_config(src, out, _chosen(0.3))
+    with pytest.raises(ValueError, match="no worker 'bob'"):
+        write_config(src, tmp_path / "bob.toml", _chosen(0.3), worker="bob")
     for bad in (math.nan, -0.1, 0.0):
         with pytest.raises(ValueError):
-            write_config(src, tmp_path / "bad.toml", bad)
-    assert not (tmp_path / "bad.toml").exists()
+            write_config(src, tmp_path / "bad.toml", _chosen(bad))
+    assert not (tmp_path / "bad.toml").exists() and not (tmp_path / "bob.toml").exists()
+
+
+def test_the_chosen_reaction_time_is_numpys_percentile_of_the_measured_trials():
+    times = [0.31, 0.27, 0.45, None, 0.33, 0.52]
+    trials = [TrialResult("P2", i + 1, "reacted" if t else "no_reaction", t) for i, t in enumerate(times)]
+    chosen = chosen_reaction_time(trials)
+    assert chosen.reaction_time_s == pytest.approx(np.percentile([0.31, 0.27, 0.45, 0.33, 0.52], 95))
+    assert (chosen.percentile, chosen.trials, chosen.who) == (95.0, 5, "participant P2")
+    assert chosen_reaction_time(trials, 50).reaction_time_s == pytest.approx(0.33)
+    assert chosen.reaction_time_s > np.mean([0.31, 0.27, 0.45, 0.33, 0.52])  # slower than the mean
+    for bad in (0.0, 101.0, math.nan):
+        with pytest.raises(ValueError, match="percentile"):
+            chosen_reaction_time(trials, bad)
+    with pytest.raises(ValueError, match="no trial has a measured reaction time"):
+        chosen_reaction_time(trials[3:4])
 
 
 def test_cli_wiring():
@@ -408,3 +444,56 @@ def test_trials_survive_a_sigkill_mid_run(tmp_path):
         for c in children:
             if _alive(c):
                 os.kill(c, signal.SIGKILL)
+
+
+def test_the_cli_writes_the_workers_percentile_from_a_simulated_session(tmp_path):
+    """A simulated session through the real command line: ``--write-config`` puts the chosen
+    percentile of the trials it measured into the worker's table, naming the percentile and the
+    number of trials; ``report --write-config`` rewrites a written file in place; the session and
+    the configuration say which reaction time the worker's HPF uses and where it came from."""
+    source = tmp_path / "cell.toml"  # a loaded 2-core test machine: the stale limit as in the demo test
+    source.write_text(DEFAULT_CONFIG.read_text().replace("stale_limit_s = 0.05 ", "stale_limit_s = 0.15 "))
+    run, written, again = tmp_path / "run", tmp_path / "measured.toml", tmp_path / "again.toml"
+    command = [sys.executable, "-m", "coboguider.experiments.reaction_time"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    trial = ["--trials", "4", "--speed", "0.15", "--return-speed", "0.3", "--timeout", "2", "--seed", "3"]
+    where = ["--out", str(run), "--demo-host", "127.0.0.74", "--no-plots", "--config", str(source)]
+    args = [*command, "--demo", "--participant", "W", *trial, *where, "--write-config", str(written)]
+    done = subprocess.run([*args, "--percentile", "90"], env=env, cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    measured = [t.reaction_time_s for t in read_trials(run) if t.reaction_time_s is not None]
+    assert measured
+    config = load_config(written)
+    worker = config.workers[0]
+    assert worker.reaction_time_s == round(float(np.percentile(measured, 90)), 4)
+    assert worker.reaction_time_source.startswith(f"percentile 90 of {len(measured)} measured reaction times")
+    assert "participant W" in worker.reaction_time_source and f"percentile 90 of {len(measured)}" in done.stdout
+    original = load_config(source)
+    assert config == dataclasses.replace(
+        original,
+        workers=(
+            dataclasses.replace(
+                original.workers[0],
+                **{"reaction_time_s": worker.reaction_time_s, "reaction_time_source": worker.reaction_time_source},
+            ),
+        ),
+    )
+    assert config.reaction_times() == {
+        "worker": {
+            "reaction_time_s": worker.reaction_time_s,
+            "source": f"[[worker]] reaction_time_s: {worker.reaction_time_source}",
+        }
+    }
+    session = json.loads((run / "session.json").read_text())
+    assert session["reaction_times"] == original.reaction_times()  # the run's own: the cell's t_r
+    assert session["reaction_times"]["worker"]["source"] == "the cell's [safety] reaction_time_s"
+    report = [*command, "report", str(run), "--out", str(tmp_path / "report"), "--no-plots", "--config", str(written)]
+    done = subprocess.run(
+        [*report, "--write-config", str(again)], env=env, cwd=tmp_path, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    rewritten = load_config(again).workers[0]
+    assert rewritten.reaction_time_s == round(float(np.percentile(measured, 95)), 4)  # the default percentile
+    assert rewritten.reaction_time_source.startswith(f"percentile 95 of {len(measured)} measured")
+    for text in (written.read_text(), again.read_text()):  # [safety]'s and the worker's, once each
+        assert sum(line.startswith("reaction_time_s = ") for line in text.splitlines()) == 2

@@ -86,6 +86,8 @@ def format_summary(summary: ReplaySummary) -> str:
     for method, label in (("whole_arm", "whole arm"), ("tcp_only", "TCP only")):
         if method in summary.get("stops", {}):
             lines.append(f"{label}: {summary['stops'][method]['text']}")
+    for worker, t_r in summary.get("reaction_times", {}).items():
+        lines.append(f"reaction time t_r of {worker}: {t_r['reaction_time_s']:.4f} s ({t_r['source']})")
     if "compute_path" in summary:
         lines.append(summary["compute_path"])
     if m["whole_arm"]["valid_samples"] == 0:

@@ -301,11 +301,19 @@ class Worker:
             settings are ``[haptic]``'s.
         bracelet_tracker: the tracker the bracelet is strapped on (its orientation tells the
             bracelet which side the threat is on); empty: the tracker of the worker's first part.
+        reaction_time_s: the worker's own reaction time ``t_r`` for the HPF of the worker's parts
+            (``r_h = V_a t_r``), s; unset: the cell's (``[safety] reaction_time_s``, the paper's
+            mean). ``coboguider reaction-time --write-config`` writes a percentile of the
+            worker's measured reaction times here.
+        reaction_time_source: where :attr:`reaction_time_s` comes from (e.g. the percentile
+            and the number of trials it was taken over), said in every run's summary.
     """
 
     name: str = "worker"
     bracelet_port: str = "/dev/rfcomm0"
     bracelet_tracker: str = ""
+    reaction_time_s: float | None = None
+    reaction_time_source: str = ""
 
 
 @dataclass(frozen=True)
@@ -421,6 +429,24 @@ class CellConfig:
     def worker_parts(self, worker: str) -> tuple[BodyPart, ...]:
         """The body parts of one worker, in :attr:`bodies` order."""
         return tuple(b for b in self.bodies if b.worker == worker)
+
+    def reaction_time_s(self, worker: str) -> float:
+        """The reaction time ``t_r`` of a worker's HPF, s: the worker's own
+        (:attr:`Worker.reaction_time_s`), else the cell's (``[safety] reaction_time_s``)."""
+        own = next((w.reaction_time_s for w in self.workers if w.name == worker), None)
+        return self.safety.reaction_time_s if own is None else own
+
+    def reaction_times(self) -> dict[str, dict[str, float | str]]:
+        """Each worker's ``t_r`` (s) and where it comes from, for ``session.json`` and the summaries."""
+        return {
+            w.name: {
+                "reaction_time_s": self.reaction_time_s(w.name),
+                "source": "the cell's [safety] reaction_time_s"
+                if w.reaction_time_s is None
+                else f"[[worker]] reaction_time_s: {w.reaction_time_source or 'set by hand'}",
+            }
+            for w in self.workers
+        }
 
     def bracelet_tracker(self, worker: Worker) -> str:
         """The tracker a worker's bracelet is strapped on (its orientation orients the cue)."""

@@ -197,7 +197,9 @@ def _check_bodies(cfg: CellConfig) -> None:
     ports = [w.bracelet_port for w in cfg.workers if w.bracelet_port]
     if len(set(ports)) != len(ports):
         raise ConfigError(f"worker: two workers share one bracelet_port ({ports})")
-    for w in cfg.workers:
+    for i, w in enumerate(cfg.workers):
+        if w.reaction_time_s is not None:
+            _positive(w.reaction_time_s, f"worker[{i}].reaction_time_s")
         parts = cfg.worker_parts(w.name)
         if not parts:
             raise ConfigError(f"worker {w.name!r}: no body part names it")

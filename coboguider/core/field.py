@@ -54,7 +54,7 @@ def approach_speed(
 
 def haptic_radius(
     v_approach: F,
-    reaction_time_s: float,
+    reaction_time_s: float | np.ndarray,
     accel_m_s2: float = 0.0,
     psd_growth_s: float = 0.0,
     moving: np.ndarray | bool = True,
@@ -68,7 +68,8 @@ def haptic_radius(
 
     Args:
         v_approach: approach speed ``V_a``, m/s.
-        reaction_time_s: the worker's reaction time ``t_r``, s.
+        reaction_time_s: the worker's reaction time ``t_r``, s (one, or each pair's, broadcast
+            against ``v_approach``).
         accel_m_s2: bound ``a`` on the body's acceleration towards the robot, m/s^2 (0: the paper's).
         psd_growth_s: ``T_g``, s (0 for a constant PSD).
         moving: where the body moves towards the robot (bool, broadcast against ``v_approach``).

@@ -79,11 +79,12 @@ def core_path_line() -> str:
 
 
 def core_safety(safety: SafetyConfig):
-    """The core's copy of the safety parameters the decision reads (SI units, as in ``safety``)."""
+    """The core's copy of the safety parameters the decision reads (SI units, as in ``safety``;
+    the reaction times are each body's, given with them to ``Core.set_safety``)."""
     assert CORE is not None
     s, iso = CORE.Safety(), safety.iso
     s.k_r, s.k_h, s.psd_m = safety.k_r, safety.k_h, safety.psd_m
-    s.reaction_time_s, s.d_hmax_m, s.stale_limit_s = safety.reaction_time_s, safety.d_hmax_m, safety.stale_limit_s
+    s.d_hmax_m, s.stale_limit_s = safety.d_hmax_m, safety.stale_limit_s
     s.iso = safety.psd_mode == "iso"
     s.has_fixed_d_ha = safety.fixed_d_ha_m is not None
     s.fixed_d_ha_m = 0.0 if safety.fixed_d_ha_m is None else safety.fixed_d_ha_m

@@ -59,7 +59,7 @@ T &unwrap(const py::object &object, const char *what) {
 
 // The safety parameters the decision reads (SafetyConfig and its IsoSeparation).
 struct Safety {
-  double k_r = 1.0, k_h = 1.0, psd_m = 0.25, reaction_time_s = 0.3, d_hmax_m = 1.3, fixed_d_ha_m = 0.0;
+  double k_r = 1.0, k_h = 1.0, psd_m = 0.25, d_hmax_m = 1.3, fixed_d_ha_m = 0.0;
   bool iso = false, has_fixed_d_ha = false, linear_stopping = true;
   double stale_limit_s = 0.05, human_speed = 2.0, human_speed_far = 1.6, robot_reaction_time_s = 0.1;
   double monitor_delay_s = 0.01, stopping_time_s = 0.3, stopping_distance_m = 0.1, intrusion_m = 0.0;
@@ -136,9 +136,13 @@ class Core {
 
   long n_pairs() const { return n_pairs_; }
 
-  void set_safety(const Safety &safety, std::vector<long> worker_of_body) {
+  // The safety parameters, each body's worker and each body's reaction time t_r (its worker's), s.
+  void set_safety(const Safety &safety, std::vector<long> worker_of_body, std::vector<double> reaction_time_s) {
     if (static_cast<long>(worker_of_body.size()) != n_bodies_) throw std::invalid_argument("one worker per body");
+    if (static_cast<long>(reaction_time_s.size()) != n_bodies_)
+      throw std::invalid_argument("one reaction time per body");
     safety_ = safety;
+    reaction_time_s_ = std::move(reaction_time_s);
     worker_of_body_ = std::move(worker_of_body);
     n_workers_ = 1 + *std::max_element(worker_of_body_.begin(), worker_of_body_.end());
   }
@@ -267,7 +271,7 @@ class Core {
       }
       d_ps_[k] = d_ps;
       ph[k] = s.has_fixed_d_ha ? std::max(s.fixed_d_ha_m, d_ps) + 0.0 * va
-                               : std::min(s.d_hmax_m, d_ps + std::max(va, 0.0) * s.reaction_time_s);
+                               : std::min(s.d_hmax_m, d_ps + std::max(va, 0.0) * reaction_time_s_[body]);
     }
     std::copy(d_ps_.begin(), d_ps_.end(), d_ps.mutable_data());
     const Decided all = decide(pd, pa, ph, -1);
@@ -335,6 +339,7 @@ class Core {
   std::vector<Vec3> centroids_, pair_centre_;  // centroids_: each link's, in its shape's frame (placed by oMg)
   std::vector<Eigen::Matrix<double, 6, 1>> twists_;
   std::vector<long> worker_of_body_;
+  std::vector<double> reaction_time_s_;
   Safety safety_;
 };
 
@@ -353,7 +358,6 @@ PYBIND11_MODULE(pair_core, m) {
       .def_readwrite("k_r", &Safety::k_r)
       .def_readwrite("k_h", &Safety::k_h)
       .def_readwrite("psd_m", &Safety::psd_m)
-      .def_readwrite("reaction_time_s", &Safety::reaction_time_s)
       .def_readwrite("d_hmax_m", &Safety::d_hmax_m)
       .def_readwrite("fixed_d_ha_m", &Safety::fixed_d_ha_m)
       .def_readwrite("has_fixed_d_ha", &Safety::has_fixed_d_ha)

@@ -120,6 +120,7 @@ class Cell:
                 "tcp_only": config.robot.tcp_only,
                 "mocap_authentication": self.receiver.authentication,
                 "compute_path": core_path_line(),
+                "reaction_times": config.reaction_times(),
                 "started_unix_s": time.time(),
                 **self.session,
             }

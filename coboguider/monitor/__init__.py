@@ -7,7 +7,15 @@
 - :mod:`.monitor`: :class:`Monitor`, the live step that puts them together.
 """
 
-from coboguider.monitor.decision import PairApproach, PairDecision, cue_intensity, decide, pair_approach, pair_limits
+from coboguider.monitor.decision import (
+    PairApproach,
+    PairDecision,
+    cue_intensity,
+    decide,
+    pair_approach,
+    pair_limits,
+    pair_reaction_times,
+)
 from coboguider.monitor.input_checks import InputChecks
 from coboguider.monitor.level_filter import LevelFilter
 from coboguider.monitor.monitor import Monitor
@@ -22,4 +30,5 @@ __all__ = [
     "decide",
     "pair_approach",
     "pair_limits",
+    "pair_reaction_times",
 ]

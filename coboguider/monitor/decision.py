@@ -23,13 +23,13 @@ monitor). The level itself comes from these margins through the
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import overload
 
 import numpy as np
 
-from coboguider.config import SafetyConfig
+from coboguider.config import CellConfig, SafetyConfig
 from coboguider.core.field import (
     activation_distance,
     approach_speed,
@@ -90,14 +90,29 @@ def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *
     return PairApproach(v_a, robot_toward, body_toward)
 
 
+def pair_reaction_times(config: CellConfig, body_names: Sequence[str], n_links: int) -> np.ndarray | None:
+    """The reaction time ``t_r`` of every (body, link) pair, body-major, s: that of the body
+    part's worker (:meth:`CellConfig.reaction_time_s`); None when every worker has the cell's
+    (``[safety] reaction_time_s``: the decision then takes that one number)."""
+    if all(w.reaction_time_s is None for w in config.workers):
+        return None
+    worker = {b.name: b.worker for b in config.bodies}
+    return np.repeat([config.reaction_time_s(worker[name]) for name in body_names], n_links)
+
+
 def pair_limits(
-    approach: PairApproach, safety: SafetyConfig, extra_robot_uncertainty_m: float = 0.0
+    approach: PairApproach,
+    safety: SafetyConfig,
+    extra_robot_uncertainty_m: float = 0.0,
+    reaction_time_s: np.ndarray | float | None = None,
 ) -> tuple[np.ndarray | float, np.ndarray]:
     """The protective separation and activation distances of every pair (paper eq. 2-3, with
     ``hand_accel_m_s2``'s term in ``r_h``: :func:`~coboguider.core.field.haptic_radius`).
 
     ``extra_robot_uncertainty_m`` (m) is added to ``Z_r`` in ``"iso"`` mode (e.g. the bound of
     pairing the samples in time, :func:`coboguider.monitor.time_alignment.alignment_bound_m`).
+    ``reaction_time_s``: each pair's ``t_r`` (s, the last axis of ``approach``; its worker's,
+    :func:`pair_reaction_times`); None: ``safety.reaction_time_s`` for every pair.
 
     Returns:
         ``(d_ps, d_ha)``: protective separation distances (m; a float in ``"constant"``
@@ -122,7 +137,8 @@ def pair_limits(
             # the body's own movement towards the link where it is known ("iso"), else the pair's approach
             toward = v_a if approach.body_toward is None else approach.body_toward
             moving = np.asarray(toward > s.hand_speed_threshold_m_s)
-        r_h = haptic_radius(v_a, s.reaction_time_s, s.hand_accel_m_s2, growth_s, moving)
+        t_r = s.reaction_time_s if reaction_time_s is None else reaction_time_s
+        r_h = haptic_radius(v_a, t_r, s.hand_accel_m_s2, growth_s, moving)
         d_ha = activation_distance(d_ps, r_h, s.d_hmax_m)
     else:
         d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * v_a
@@ -180,6 +196,7 @@ def screen_pairs(
     extra_robot_uncertainty_m: float = 0.0,
     exact_ratio_below: float = 1.0,
     lead: SliderLead | None = None,
+    reaction_time_s: np.ndarray | None = None,
 ) -> PairScreen:
     """The pairs that could be inside, or within ``hysteresis_m`` of, their PSD or HPF: every pair
     nearer than one distance computed from the largest speeds alone; for one instant or a block.
@@ -208,13 +225,15 @@ def screen_pairs(
         extra_robot_uncertainty_m: as in :func:`decide`, m.
         exact_ratio_below: in ``"iso"`` mode, read every pair whose speed ratio could be below this.
         lead: as in :func:`decide`.
+        reaction_time_s: as in :func:`decide` (the bound takes the largest).
     """
     slack = 1.0 + SCREEN_SPEED_SLACK
     # one instant: numpy scalars, whose arithmetic costs far less than that of 0-d arrays
     number: Callable[[float | np.ndarray], np.ndarray] = np.float64 if distance.ndim == 1 else np.asarray  # type: ignore[assignment]
     robot, body = number(link_speed) * slack, number(body_speed) * slack
     bound = PairApproach(abs(safety.k_r) * robot + abs(safety.k_h) * body, robot, body)
-    d_ps, d_ha = pair_limits(bound, safety, extra_robot_uncertainty_m)
+    longest_t_r = None if reaction_time_s is None else float(reaction_time_s.max())
+    d_ps, d_ha = pair_limits(bound, safety, extra_robot_uncertainty_m, longest_t_r)
     threshold = np.maximum(d_ps, d_ha) + safety.hysteresis_m
     if safety.psd_mode == "iso" and exact_ratio_below > 1.0:  # at 1 the PSD bound covers it
         ratio_m = iso_separation_distance(robot * exact_ratio_below, body, safety.iso, safety.stale_limit_s)
@@ -287,6 +306,7 @@ def decide(
     extra_robot_uncertainty_m: float = 0.0,
     screen: PairScreen | None = None,
     lead: SliderLead | None = None,
+    reaction_time_s: np.ndarray | None = None,
 ) -> PairDecision:
     """The safety decision over the pairs (paper eq. 2-3 and the level's margins).
 
@@ -309,8 +329,10 @@ def decide(
         screen: the pairs to decide on, from the same distances, safety parameters and uncertainty.
         lead: in ``"iso"`` mode, also the slider ratio with the separation predicted as far ahead
             as a slider takes to be in force (floats, or (T,) for a block; :attr:`PairDecision.slider_ratio`).
+        reaction_time_s: each pair's ``t_r``, s, (n_pairs,) (:func:`pair_reaction_times`); None:
+            ``safety.reaction_time_s`` for every pair.
     """
-    d_ps, d_ha = pair_limits(approach, safety, extra_robot_uncertainty_m)
+    d_ps, d_ha = pair_limits(approach, safety, extra_robot_uncertainty_m, reaction_time_s)
     ratio: np.ndarray | None = None
     ahead: np.ndarray | None = None
     if safety.psd_mode == "iso" and approach.robot_toward is not None and approach.body_toward is not None:

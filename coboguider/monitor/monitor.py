@@ -42,6 +42,7 @@ from coboguider.monitor.decision import (
     cue_intensity,
     decide,
     pair_approach,
+    pair_reaction_times,
     ratio_exact_below,
     screen_pairs,
 )
@@ -114,9 +115,12 @@ class Monitor:
         plain = not self._slider_ahead and config.safety.hand_accel_m_s2 == 0.0
         whole_arm = isinstance(self.query, WholeArmQuery) and self._screened is None
         self._core = self.query.core if isinstance(self.query, WholeArmQuery) and whole_arm and plain else None
+        self._pair_t_r = pair_reaction_times(config, self.body_names, n_links)
         if self._core is not None:
             self._core.set_safety(
-                core_safety(config.safety), [self.worker_names.index(b.worker) for b in config.bodies]
+                core_safety(config.safety),
+                [self.worker_names.index(b.worker) for b in config.bodies],
+                [config.reaction_time_s(b.worker) for b in config.bodies],
             )
 
     @property
@@ -163,7 +167,9 @@ class Monitor:
             distance = self._screened.distances(q, self._centres, self._rotations)
             body_speed = math.sqrt(max(x * x + y * y + z * z for x, y, z in self._velocities.tolist()))
             link_speed = float(self._screened.link_speed_bound(robot.qd).max())
-            screen = screen_pairs(distance, link_speed, body_speed, safety, extra_m, self._ratio_exact_below, lead)
+            screen = screen_pairs(
+                distance, link_speed, body_speed, safety, extra_m, self._ratio_exact_below, lead, self._pair_t_r
+            )
             if screen.read.all():
                 screen = None
             geo = self._screened.pair_geometry(
@@ -174,7 +180,7 @@ class Monitor:
         approach = pair_approach(geo, v_body, safety, iso_speeds=self._iso)
         if screen is not None:
             approach = screen.fill(approach)
-        d = decide(geo.distance, approach, safety, extra_m, screen, lead)
+        d = decide(geo.distance, approach, safety, extra_m, screen, lead, self._pair_t_r)
         decided = Decided(
             float(d.stop_margin),
             float(d.warn_margin),
@@ -244,8 +250,10 @@ class Monitor:
     ) -> list[tuple[float, float, int, float]]:
         """Each worker's decision over that worker's pairs alone: margins (m), deciding pair, depth."""
         decisions = []
+        t_r = self._pair_t_r
         for pairs in self._worker_pairs:
-            d = decide(distance[pairs], approach.of_pairs(pairs), self.config.safety, extra_m)
+            own = None if t_r is None else t_r[pairs]
+            d = decide(distance[pairs], approach.of_pairs(pairs), self.config.safety, extra_m, reaction_time_s=own)
             decisions.append((float(d.stop_margin), float(d.warn_margin), int(pairs[int(d.pair)]), float(d.intensity)))
         return decisions
 

@@ -45,7 +45,12 @@ Units: SI (m, s, rad, m/s); times are ``time.monotonic()`` seconds, positions ro
 from __future__ import annotations
 
 from coboguider.experiments.reaction_time.cli import DEFAULT_CONFIG, add_parser, main
-from coboguider.experiments.reaction_time.config_file import write_config
+from coboguider.experiments.reaction_time.config_file import (
+    DEFAULT_PERCENTILE,
+    ChosenReactionTime,
+    chosen_reaction_time,
+    write_config,
+)
 from coboguider.experiments.reaction_time.demo import (
     DEMO_SEED_Q,
     DemoHand,
@@ -101,5 +106,8 @@ __all__ = [
     "threshold_time",
     "trial_figure",
     "write_config",
+    "DEFAULT_PERCENTILE",
+    "ChosenReactionTime",
+    "chosen_reaction_time",
     "write_plots",
 ]

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from coboguider.config import MODELS_DIR, load_config
 from coboguider.errors import CoboGuiderError, UsageError
-from coboguider.experiments.reaction_time.config_file import write_config
+from coboguider.experiments.reaction_time.config_file import DEFAULT_PERCENTILE, chosen_reaction_time, write_config
 from coboguider.experiments.reaction_time.demo import run_demo
 from coboguider.experiments.reaction_time.plots import write_plots
 from coboguider.experiments.reaction_time.protocol import Protocol
@@ -42,7 +42,7 @@ def add_parser(commands) -> argparse.ArgumentParser:
     report.add_argument("dirs", nargs="+", help="run folders (or trials.csv files)")
     report.add_argument("--out", default="reaction-time-report", help="folder for the plots and summary.json")
     report.add_argument("--config", default=str(DEFAULT_CONFIG), help="configuration copied by --write-config")
-    report.add_argument("--write-config", metavar="OUT.toml", help="write --config with the measured t_r")
+    add_write_config_arguments(report)
     report.add_argument("--no-plots", action="store_true", help="no PNG figures")
     report.set_defaults(func=main_report)
     return p
@@ -66,9 +66,31 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--demo", action="store_true", help="against the emulated cell with a simulated hand")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated hand (--demo)")
     p.add_argument("--demo-host", default="127.0.0.1", help="loopback address of the emulators (--demo)")
-    p.add_argument("--write-config", metavar="OUT.toml", help="write --config with the measured t_r")
+    add_write_config_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="no PNG figures")
     p.set_defaults(func=main_run)
+
+
+def add_write_config_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--write-config",
+        metavar="OUT.toml",
+        help="write --config with the worker's measured t_r (its [[worker]] table)",
+    )
+    p.add_argument(
+        "--percentile",
+        type=float,
+        default=DEFAULT_PERCENTILE,
+        help=f"the percentile of the measured reaction times written (default {DEFAULT_PERCENTILE:g})",
+    )
+    p.add_argument("--worker", help="the [[worker]] to write it to (default: the configuration's only worker)")
+
+
+def _write_config(args: argparse.Namespace, trials: list[TrialResult]) -> None:
+    """``--write-config``: the chosen percentile of ``trials`` into the worker's table."""
+    chosen = chosen_reaction_time(trials, args.percentile)
+    out = write_config(args.config, args.write_config, chosen, args.worker)
+    print(f"wrote {out} (reaction_time_s = {chosen.reaction_time_s:.4f}: {chosen.note})")
 
 
 def main_run(args: argparse.Namespace) -> int:
@@ -107,10 +129,7 @@ def main_run(args: argparse.Namespace) -> int:
         result = run_cell(config, protocol, args.participant, folder, plots=not args.no_plots)
     print(format_run(result))
     if args.write_config:
-        print(
-            f"wrote {write_config(args.config, args.write_config, result.summary.mean_s)} "
-            f"(safety.reaction_time_s = {result.summary.mean_s:.4f})"
-        )
+        _write_config(args, result.trials)
     return 0
 
 
@@ -140,10 +159,7 @@ def main_report(args: argparse.Namespace) -> int:
         for path in write_plots(per, trials, folders, out, threshold):
             print(f"wrote {path}")
     if args.write_config:
-        print(
-            f"wrote {write_config(args.config, args.write_config, overall.mean_s)} "
-            f"(safety.reaction_time_s = {overall.mean_s:.4f})"
-        )
+        _write_config(args, trials)
     return 0
 
 

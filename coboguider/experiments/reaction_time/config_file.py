@@ -1,65 +1,116 @@
-"""Write a cell configuration with the measured reaction time (the TOML edited line by line, comments kept)."""
+"""Write a cell configuration with a worker's measured reaction time: a percentile of the worker's
+trials into the worker's ``[[worker]]`` table (the TOML edited line by line, comments kept)."""
 
 from __future__ import annotations
 
 import math
 import os
-import re
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from coboguider.config import ConfigError, load_config
+from coboguider.config.toml_lines import add_key, find, set_value, tables, toml_text
 from coboguider.errors import UsageError
+from coboguider.experiments.reaction_time.trials import TrialResult
+
+DEFAULT_PERCENTILE = 95.0
+"""The percentile of a worker's reaction times the HPF is given by default: the field then
+assumes a reaction slower than 95 % of the measured ones (the mean leaves half of them slower)."""
 
 
-def write_config(source: str | Path, out: str | Path, reaction_time_s: float) -> Path:
-    """Copy the cell configuration ``source`` to ``out`` with ``safety.reaction_time_s`` replaced
-    (every other line, comments included, kept); validated by loading it back.
+@dataclass(frozen=True)
+class ChosenReactionTime:
+    """A worker's reaction time for the HPF, chosen from measured trials.
+
+    Attributes:
+        reaction_time_s: the ``percentile``-th percentile of the measured reaction times, s
+            (numpy's linear interpolation between the closest ranks).
+        percentile: in (0, 100].
+        trials: how many measured reaction times it is taken over.
+        who: whose they are (participants, for the file's note).
+    """
+
+    reaction_time_s: float
+    percentile: float
+    trials: int
+    who: str
+
+    @property
+    def note(self) -> str:
+        """Where the value comes from, as written to ``reaction_time_source``."""
+        return (
+            f"percentile {self.percentile:g} of {self.trials} measured reaction times "
+            f"(coboguider reaction-time, {self.who})"
+        )
+
+
+def chosen_reaction_time(trials: Sequence[TrialResult], percentile: float = DEFAULT_PERCENTILE) -> ChosenReactionTime:
+    """The ``percentile``-th percentile of the trials' measured reaction times.
 
     Raises:
-        ValueError: ``reaction_time_s`` not a positive number, or ``out`` exists.
-        ConfigError: the source is not a valid configuration, or the result does not load back.
+        UsageError: the percentile is not in (0, 100], or no trial has a reaction time.
     """
-    if not (math.isfinite(reaction_time_s) and reaction_time_s > 0):
-        raise UsageError(f"reaction time must be a positive number, got {reaction_time_s!r}")
+    if not (math.isfinite(percentile) and 0 < percentile <= 100):
+        raise UsageError(f"--percentile must be in (0, 100], got {percentile!r}")
+    measured = [t.reaction_time_s for t in trials if t.reaction_time_s is not None]
+    if not measured:
+        raise UsageError("no trial has a measured reaction time: no configuration written")
+    who = ", ".join(dict.fromkeys(t.participant for t in trials))
+    value = float(np.percentile(np.asarray(measured), percentile))
+    return ChosenReactionTime(value, float(percentile), len(measured), f"participant {who}")
+
+
+def write_config(source: str | Path, out: str | Path, chosen: ChosenReactionTime, worker: str | None = None) -> Path:
+    """Copy the cell configuration ``source`` to ``out`` with ``chosen`` as the reaction time of
+    ``worker`` (its ``[[worker]]`` table's ``reaction_time_s`` and ``reaction_time_source``;
+    every other line, comments included, kept); validated by loading it back.
+
+    Args:
+        worker: the worker's name; None: the configuration's only worker.
+
+    Raises:
+        UsageError: the reaction time is not a positive number, ``out`` exists, or ``worker`` is
+            None with several workers, or names none.
+        ConfigError: the source is not a valid configuration, has no ``[[worker]]`` table for
+            the worker, or the result does not load back.
+    """
+    value_s = chosen.reaction_time_s
+    if not (math.isfinite(value_s) and value_s > 0):
+        raise UsageError(f"reaction time must be a positive number, got {value_s!r}")
     source, out = Path(source), Path(out)
-    load_config(source)
+    names = [w.name for w in load_config(source).workers]
+    if worker is None:
+        if len(names) != 1:
+            raise UsageError(f"{source} has several workers ({', '.join(names)}): name one (--worker)")
+        worker = names[0]
+    if worker not in names:
+        raise UsageError(f"{source} has no worker {worker!r} (workers: {', '.join(names)})")
     if out.exists():
         raise UsageError(f"{out} exists: not overwritten")
+    index = names.index(worker)
+    table = f"worker[{index}]"
     lines = source.read_text(encoding="utf-8").splitlines(keepends=True)
-    value = f"{reaction_time_s:.4f}"
-    table, header_at, done = "", None, False
-    key = re.compile(r"^(\s*reaction_time_s\s*=\s*)([^#\r\n]*?)(\s*(#.*)?)(\r?\n)?$")
-    for i, line in enumerate(lines):
-        head = re.match(r"^\s*\[+\s*([^\]]+?)\s*\]+", line)
-        if head:
-            table = head.group(1)
-            if table == "safety":
-                header_at = i
-            continue
-        m = key.match(line)
-        if table == "safety" and m:
-            old_value, tail, comment, newline = m.group(2), m.group(3), m.group(4), m.group(5) or ""
-            if comment:  # keep the comment in its column when the new value fits
-                width = len(old_value) + len(tail) - len(tail.lstrip())
-                comment = " " * max(1, width - len(value)) + comment
-            lines[i] = m.group(1) + value + (comment or "") + newline
-            done = True
-    if not done:
-        if header_at is None:
-            raise ConfigError(f"{source}: no [safety] table")
-        lines.insert(header_at + 1, f"reaction_time_s = {value}\n")
+    if table not in tables(lines):
+        raise ConfigError(f"{source}: no [[worker]] table for worker {worker!r}: add one (name = {worker!r})")
+    value = f"{value_s:.4f}"
+    for key, text in (("reaction_time_s", value), ("reaction_time_source", toml_text(chosen.note))):
+        line = find(lines, table, key)
+        if line is None:
+            add_key(lines, table, key, text)
+        else:
+            set_value(lines, line, text)
     tmp = out.with_name(f".{out.name}.tmp")
     tmp.write_text("".join(lines), encoding="utf-8")
     try:
-        loaded = load_config(tmp)
+        loaded = load_config(tmp).workers[index]
     except ConfigError:
         tmp.unlink()
         raise
-    if loaded.safety.reaction_time_s != float(value):
+    if loaded.reaction_time_s != float(value):
         tmp.unlink()
-        raise ConfigError(f"{out}: reaction_time_s reads back as {loaded.safety.reaction_time_s}, not {value}")
+        raise ConfigError(f"{out}: worker {worker!r}'s reaction_time_s reads back as {loaded.reaction_time_s}")
     os.replace(tmp, out)
     return out
-
-
-# --------------------------------------------------------------------------- plots

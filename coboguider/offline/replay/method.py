@@ -20,7 +20,7 @@ from coboguider.config import CellConfig
 from coboguider.core.state import Level
 from coboguider.kinematics.distances import WholeArmQuery, distance_query
 from coboguider.monitor import LevelFilter, PairApproach, PairDecision, cue_intensity, decide, pair_approach
-from coboguider.monitor.decision import ratio_exact_below, screen_pairs
+from coboguider.monitor.decision import pair_reaction_times, ratio_exact_below, screen_pairs
 from coboguider.offline.replay.inputs import GridChunk
 
 EVENT_KINDS = ("WARN", "STOP", "PSD_BREACH", "MISSING_DATA")
@@ -160,18 +160,18 @@ class MethodRun:
         )
         self.episodes: list[Episode] = []
         self._open: dict[str, Episode] = {}
+        self._t_r = pair_reaction_times(config, body_names, len(link_names))
 
     def _decide(self, g: BlockGeometry) -> tuple[PairDecision, PairApproach]:
         """The decision over the pairs, screened as the live monitor screens them, and the
         approach it was taken on (a screened pair's: its bounds)."""
         safety = self.config.safety
         if g.top_speeds is None:
-            return decide(g.distance, g.approach, safety), g.approach
-        screen = screen_pairs(
-            g.distance, *g.top_speeds, safety, exact_ratio_below=ratio_exact_below(self.config.robot.separation_scaling)
-        )
+            return decide(g.distance, g.approach, safety, reaction_time_s=self._t_r), g.approach
+        below = ratio_exact_below(self.config.robot.separation_scaling)
+        screen = screen_pairs(g.distance, *g.top_speeds, safety, exact_ratio_below=below, reaction_time_s=self._t_r)
         approach = screen.fill(g.approach)
-        return decide(g.distance, approach, safety, screen=screen), approach
+        return decide(g.distance, approach, safety, screen=screen, reaction_time_s=self._t_r), approach
 
     def _worker_levels(self, g: BlockGeometry, approach: PairApproach, levels: np.ndarray) -> np.ndarray:
         """Each worker's own level after each sample, (T, n_workers), as the live monitor gives it
@@ -182,7 +182,8 @@ class MethodRun:
         n_links = len(self.link_names)
         out = np.empty((len(g.t), len(self.worker_names)), dtype=np.int8)
         for w, (pairs, levels_filter) in enumerate(zip(self._worker_pairs, self._worker_filters)):
-            d = decide(g.distance[:, pairs], approach.of_pairs(pairs), self.config.safety)
+            own = None if self._t_r is None else self._t_r[pairs]
+            d = decide(g.distance[:, pairs], approach.of_pairs(pairs), self.config.safety, reaction_time_s=own)
             deciding = pairs[d.pair]
 
             def pair_of(i: int, deciding: np.ndarray = deciding) -> tuple[str, str]:

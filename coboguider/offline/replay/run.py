@@ -244,6 +244,7 @@ def _summary(
         "time_base": {"t_start_s": t0, "t_end_s": t0 + (n - 1) * period, "samples": n, "period_s": period},
         "metrics": {name: dataclasses.asdict(run.metrics) for name, run in runs.items()},
         "stops": {name: _stops_by_reason(run) for name, run in runs.items()},
+        "reaction_times": config.reaction_times(),
     }
 
 

@@ -80,7 +80,7 @@ class _AfterTheRun(TypedDict, total=False):
 
 class ReplaySummary(_AfterTheRun):
     """``summary.json``: the configuration used (``parameters``, ``dataclasses.asdict`` of the
-    ``CellConfig``), the options, the inputs, the time base, per method ``dataclasses.asdict`` of
+    ``CellConfig``; ``reaction_times``: each worker's ``t_r``), the options, the inputs, the time base, per method ``dataclasses.asdict`` of
     its :class:`~coboguider.offline.replay.MethodMetrics` and its STOPs; ``compute_path``,
     ``frame`` and ``model_check`` are added once the run is over (a replay always writes them)."""
 
@@ -90,3 +90,6 @@ class ReplaySummary(_AfterTheRun):
     time_base: TimeBase
     metrics: dict[str, dict[str, Any]]
     stops: dict[str, StopCounts]
+    reaction_times: dict[str, dict[str, float | str]]
+    """Each worker's HPF reaction time ``t_r`` (s) and where it comes from
+    (:meth:`~coboguider.config.CellConfig.reaction_times`)."""

@@ -28,9 +28,10 @@ log = logging.getLogger(__name__)
 CORE_ENV = "COBOGUIDER_CORE"
 """Environment variable: ``python`` runs the Python path even where the core is built."""
 
-CORE_INTERFACE = 2
+CORE_INTERFACE = 3
 """The calls this code makes of the core, as ``pair_core.cpp``'s ``kInterface`` numbers them
-(2: ``step`` returns every pair's ``d_ps``); a core built from a source with another number
+(2: ``step`` returns every pair's ``d_ps``; 3: ``set_safety`` takes each body's reaction time);
+a core built from a source with another number
 (or none: 1) is refused rather than misread."""
 
 

@@ -46,7 +46,7 @@ constexpr double kIso13855Near = 0.5;      // field.py ISO_13855_NEAR_M
 constexpr double kInf = std::numeric_limits<double>::infinity();
 // What Python may expect of this module's calls (compiled.CORE_INTERFACE): raised when a call's
 // arguments or results change, so that a core built from an older source is refused, not misread.
-constexpr long kInterface = 2;  // 2: step() returns every pair's d_ps
+constexpr long kInterface = 3;  // 2: step() returns every pair's d_ps; 3: set_safety() takes each body's t_r
 
 // A reference to the C++ object behind a Pinocchio Python object (boost.python).
 template <typename T>

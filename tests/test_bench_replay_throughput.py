@@ -19,8 +19,8 @@ def test_report_has_a_row_per_run_and_length_and_the_ratios():
     rows = [line.split() for line in lines[2 : lines.index("")]]  # after the path and the header
     runs = 4 if compiled else 3  # the compiled core's blocks are a second floor
     assert [r[0] for r in rows] == ["0.01"] * runs + ["0.02"] * runs
-    assert [int(r[-3]) for r in rows] == [300] * runs + [600] * runs  # samples of 0.6 s and 1.2 s at 500 Hz
+    assert [int(r[-4]) for r in rows] == [300] * runs + [600] * runs  # samples of 0.6 s and 1.2 s at 500 Hz
     ratios = lines[lines.index("") + 1 :]
     assert any(line.startswith("whole-arm replay / pin + coal from Python (0.02 min):") for line in ratios)
     assert compiled == any(line.startswith("whole-arm replay / compiled core floor (0.02 min):") for line in ratios)
-    assert lines[-1].startswith("target:")
+    assert lines[-2].startswith("target:") and lines[-1].startswith("samples/s: per CPU second")

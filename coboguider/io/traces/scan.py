@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import io
 import itertools
 import math
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pa_csv
 
 from coboguider.io.traces.checks import (
     BadRows,
@@ -44,7 +47,8 @@ def _parse_numbers(
     nullable: Sequence[str] = (),
     delimiter: str = ",",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Parse the used columns: np.loadtxt when all cells are numbers, else row by row.
+    """Parse the used columns: np.loadtxt when all cells are numbers, else row by row (the
+    common case, rows of plain numbers, is :func:`_plain_rows`' first).
 
     Returns the values and a mask of rows that parsed; the others are reported
     to ``bad`` as ``non_numeric``. An empty cell of a ``nullable`` column is NaN.
@@ -73,6 +77,57 @@ def _parse_numbers(
                 parsed[i] = False
                 break
     return out, parsed
+
+
+def _plain_rows(
+    rows: list[str], use: list[int], text: int | None, delimiter: str
+) -> tuple[np.ndarray, list[str] | None] | None:
+    """The used columns of rows whose cells there are all plain decimal numbers, (len(rows),
+    len(use)), and the stripped cells of column ``text`` (None: no such column), parsed by
+    Arrow's CSV reader on one thread (correctly rounded: the values ``float`` and np.loadtxt
+    give); None when a used cell is anything else (blank, quoted, ``1_0``...): the slower
+    parsers of :func:`_parse_numbers` then decide. About 3x faster than np.loadtxt."""
+    names = [str(j) for j in range(rows[0].count(delimiter) + 1)]
+    if max(use + [text or 0]) >= len(names):
+        return None
+    types = {names[j]: pa.float64() for j in use}
+    if text is not None:
+        types[names[text]] = pa.dictionary(pa.int32(), pa.string())
+    try:
+        table = pa_csv.read_csv(
+            io.BytesIO("\n".join(rows).encode()),
+            read_options=pa_csv.ReadOptions(column_names=names, use_threads=False, block_size=1 << 30),
+            parse_options=pa_csv.ParseOptions(
+                delimiter=delimiter, quote_char=False, escape_char=False, double_quote=False, ignore_empty_lines=False
+            ),
+            convert_options=pa_csv.ConvertOptions(
+                column_types=types, include_columns=list(types), null_values=[], strings_can_be_null=False
+            ),
+        )
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+    if table.num_rows != len(rows):
+        return None
+    values = np.column_stack([float_column(table.column(names[j])) for j in use])
+    return values, None if text is None else text_column(table.column(names[text]))
+
+
+def float_column(column: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    """An Arrow float64 column without nulls as a NumPy array (read from its buffers: Arrow's
+    own ``to_numpy`` imports pandas, ~0.6 s)."""
+    chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
+    parts = [np.frombuffer(c.buffers()[1], dtype=np.float64, count=len(c), offset=8 * c.offset) for c in chunks]
+    return np.concatenate(parts) if len(parts) != 1 else parts[0]
+
+
+def text_column(column: pa.ChunkedArray) -> list[str]:
+    """A dictionary-encoded Arrow text column without nulls as its cells, stripped."""
+    cells: list[str] = []
+    for chunk in column.chunks:
+        words = np.array([word.strip() for word in chunk.dictionary.to_pylist()] + [""], dtype=object)
+        index = np.frombuffer(chunk.indices.buffers()[1], dtype=np.int32, count=len(chunk), offset=4 * chunk.offset)
+        cells += words[index].tolist()
+    return cells
 
 
 def _classify_lines(
@@ -159,8 +214,14 @@ def scan_trace(
         ordinal += len(rows_at)
         good = lines if len(rows_at) == len(lines) and ok.all() else [lines[i] for i in rows_at[ok].tolist()]
         good_lines = numbers[ok]
-        values, parsed = _parse_numbers(good, use, names, good_lines, bad, nullable, delimiter)
-        cells = None if part_index is None else [r.split(delimiter, part_index + 1)[part_index].strip() for r in good]
+        plain = _plain_rows(good, use, part_index, delimiter) if good else None
+        if plain is not None:
+            (values, cells), parsed = plain, np.ones(len(good), dtype=bool)
+        else:
+            values, parsed = _parse_numbers(good, use, names, good_lines, bad, nullable, delimiter)
+            cells = (
+                None if part_index is None else [r.split(delimiter, part_index + 1)[part_index].strip() for r in good]
+            )
         table = check_numbers(
             Table(path, names, values, good_lines, ordinals, cells, bad).select(parsed), group, checks
         )

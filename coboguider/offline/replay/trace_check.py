@@ -6,14 +6,20 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pa_csv
 
 from coboguider.config import RobotConfig
 from coboguider.io.traces import TCP_POSE_COLUMNS, delimiter_of, split_header
+from coboguider.io.traces.checks import SPOOL_ROWS
+from coboguider.io.traces.scan import float_column
 from coboguider.kinematics.model_check import ModelCheck
 
 
@@ -49,46 +55,109 @@ class TraceCheck:
         }
 
 
+_POSE_VALUES = ("timestamp", *(f"actual_q_{i}" for i in range(6)), *TCP_POSE_COLUMNS)
+"""The columns the model check reads: time (s), joint angles (rad), the controller's TCP pose (m, rad)."""
+
+PoseBlock = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""Rows of a robot trace with finite values: (t s (N,), q rad (N, 6), actual_TCP_pose (N, 6))."""
+
+
 def recorded_tcp_poses(path: str | Path):
     """``(t s, q rad (6,), actual_TCP_pose (6,))`` of every row of a robot trace in the ur_rtde
     recorder layout (or UR's RTDE client's: any delimiter of :func:`~coboguider.io.traces.delimiter_of`)
     with finite values, streamed; None when it has no ``actual_TCP_pose`` columns."""
-    f = open(path, newline="")
-    first = f.readline()
-    header = list(split_header(Path(path), first)) if first.strip() else []
-    rows = csv.reader(f, delimiter=delimiter_of(first))
-    if not set(TCP_POSE_COLUMNS) <= set(header):
-        f.close()
+    blocks = recorded_pose_blocks(path)
+    if blocks is None:
         return None
-    index = [header.index(n) for n in ("timestamp", *(f"actual_q_{i}" for i in range(6)), *TCP_POSE_COLUMNS)]
+    return ((float(t[i]), q[i], tcp[i]) for t, q, tcp in blocks for i in range(len(t)))
 
-    def poses():
-        with f:
-            for row in rows:
-                try:
-                    values = np.array([float(row[i]) for i in index])
-                except (ValueError, IndexError):
-                    continue
-                if np.all(np.isfinite(values)):
-                    yield float(values[0]), values[1:7], values[7:]
 
-    return poses()
+def recorded_pose_blocks(path: str | Path) -> Iterator[PoseBlock] | None:
+    """:func:`recorded_tcp_poses` a block of rows at a time (:data:`PoseBlock`); None without
+    ``actual_TCP_pose`` columns. Arrow's CSV reader parses the blocks (on one thread); a file it
+    refuses (a row not of plain numbers, a short row) is read row by row from where it stopped,
+    with the same rows kept."""
+    with open(path, newline="") as f:
+        first = f.readline()
+    header = list(split_header(Path(path), first)) if first.strip() else []
+    if not set(TCP_POSE_COLUMNS) <= set(header):
+        return None
+    delimiter = delimiter_of(first)
+    index = [header.index(n) for n in _POSE_VALUES]
+
+    def blocks() -> Iterator[PoseBlock]:
+        kept = 0
+        try:
+            for values in _arrow_blocks(path, header, index, delimiter):
+                block = _finite(values)
+                kept += len(block[0])
+                yield block
+            return
+        except (pa.ArrowInvalid, pa.ArrowTypeError):
+            pass
+        rows = _rows_one_by_one(path, index, delimiter)
+        for _ in range(kept):  # the rows already handed out
+            next(rows)
+        chunk = list(itertools.islice(rows, SPOOL_ROWS))
+        while chunk:
+            yield _finite(np.array(chunk))
+            chunk = list(itertools.islice(rows, SPOOL_ROWS))
+
+    return blocks()
+
+
+def _arrow_blocks(path: str | Path, header: list[str], index: list[int], delimiter: str) -> Iterator[np.ndarray]:
+    """The columns ``index`` of every data row, float64 (N, len(index)) a block at a time;
+    raises ``ArrowInvalid`` at a row that is not plain numbers with the header's field count."""
+    names = [str(j) for j in range(len(header))]
+    reader = pa_csv.open_csv(
+        path,
+        read_options=pa_csv.ReadOptions(column_names=names, skip_rows=1, use_threads=False),
+        parse_options=pa_csv.ParseOptions(delimiter=delimiter, quote_char=False, escape_char=False, double_quote=False),
+        convert_options=pa_csv.ConvertOptions(
+            column_types={names[j]: pa.float64() for j in index},
+            include_columns=[names[j] for j in index],
+            null_values=[],
+            strings_can_be_null=False,
+        ),
+    )
+    with reader:
+        for batch in reader:
+            yield np.column_stack([float_column(batch.column(names[j])) for j in index])
+
+
+def _rows_one_by_one(path: str | Path, index: list[int], delimiter: str) -> Iterator[list[float]]:
+    """The columns ``index`` of every data row that parses (others are left out), one at a time."""
+    with open(path, newline="") as f:
+        f.readline()
+        for row in csv.reader(f, delimiter=delimiter):
+            try:
+                yield [float(row[i]) for i in index]
+            except (ValueError, IndexError):
+                continue
+
+
+def _finite(values: np.ndarray) -> PoseBlock:
+    """The rows of ``values`` (N, 13) whose values are all finite, as a :data:`PoseBlock`."""
+    values = values[np.isfinite(values).all(axis=1)]
+    return values[:, 0], values[:, 1:7], values[:, 7:]
 
 
 def check_robot_trace(path: str | Path, robot: RobotConfig) -> TraceCheck | None:
     """Run the model check on every row of a robot trace in the ur_rtde recorder layout that has
     ``actual_TCP_pose`` columns; None when it has none. Streams the file (memory stays flat)."""
-    rows = recorded_tcp_poses(path)
-    if rows is None:
+    blocks = recorded_pose_blocks(path)
+    if blocks is None:
         return None
     check = ModelCheck(robot)
     samples, worst, worst_t, beyond = 0, -1.0, math.nan, []
-    for t, q, tcp in rows:
-        d = check.disagreement_m(q, tcp)
-        samples += 1
-        if d > worst:
-            worst, worst_t = d, t
-        if d > check.limit_m:
-            beyond.append(t)
+    for times, joints, poses in blocks:
+        for t, q, tcp in zip(times.tolist(), joints, poses):
+            d = check.disagreement_m(q, tcp)
+            samples += 1
+            if d > worst:
+                worst, worst_t = d, t
+            if d > check.limit_m:
+                beyond.append(t)
     reason = check.message(worst) if worst > check.limit_m else ""
     return TraceCheck(samples, worst if samples else math.nan, worst_t, check.limit_m, np.array(beyond), reason)

@@ -94,7 +94,7 @@ def episode(tmp_path, host: str, reaction: str, **robot):
             "escalation": (),
             "speed_scaling": True,
             "warn_speed_fraction": 0.3,
-            "stopping_time_s": 0.5,
+            "stopping_time_s": 1.0,  # the emulated UR10 brakes for 0.5 s (UR's stopping data), then rest
             **robot,
         },
         safety={"fixed_d_ha_m": 0.6},
@@ -164,9 +164,10 @@ def check_slider_never_above_warn(rows, cmds, warn=0.3):
         last = level
 
 
-def check_at_rest_in_time(episodes, stopping_time_s=0.5):
+def check_at_rest_in_time(episodes, stopping_time_s=1.0):
     """The STOP of the episode (in force when the hand inside the PSD was seen as STOP) was
-    confirmed: the robot at rest within the stopping time."""
+    confirmed: the robot at rest within the configured confirmation time (the emulated
+    controller's stopping time from UR's data, 0.5 s, plus the link's reaction)."""
     stop = episodes[0]
     assert stop.command_t is not None and stop.at_rest_t is not None
     assert stop.at_rest_t - stop.onset_t <= stopping_time_s

@@ -56,6 +56,14 @@ CELLS["iso, constant stopping"] = dataclasses.replace(
     CELLS["iso"],
     safety=dataclasses.replace(CELLS["iso"].safety, iso=IsoSeparation(stopping_model="constant")),
 )
+CELLS["iso, UR's data at 2.2 m/s"] = dataclasses.replace(  # T_s 0.57 s, interpolated in UR's table
+    CELLS["iso"],
+    safety=dataclasses.replace(CELLS["iso"].safety, iso=IsoSeparation(robot_max_speed_m_s=2.2, payload_kg=5.0)),
+)
+CELLS["iso, a configured stopping time"] = dataclasses.replace(  # an e-Series Stopping Time Limit
+    CELLS["iso"],
+    safety=dataclasses.replace(CELLS["iso"].safety, iso=IsoSeparation(robot_stopping_time_s=0.2)),
+)
 CELLS["fixed d_ha"] = dataclasses.replace(
     CELLS["constant"], safety=dataclasses.replace(CELLS["constant"].safety, fixed_d_ha_m=0.4)
 )
@@ -160,6 +168,17 @@ def test_the_compiled_step_decides_as_the_python_step(seed: int, cell: str) -> N
         for wa, wb in zip(a.workers, b.workers, strict=True):
             assert (wa.name, wa.level, wa.body, wa.link) == (wb.name, wb.level, wb.body, wb.link)
             assert abs(wa.intensity - wb.intensity) <= TOLERANCE_M
+
+
+def test_the_core_takes_urs_stopping_time_as_the_python_path_does() -> None:
+    if NO_COMPILER:
+        _no_core_as_said()
+        return
+    _core_or_fail()
+    ur = CELLS["iso, UR's data at 2.2 m/s"].safety
+    assert compiled.core_safety(ur).stopping_time_s == pytest.approx(0.57) == ur.iso.stopping_time_s
+    assert compiled.core_safety(CELLS["iso"].safety).stopping_time_s == pytest.approx(0.5)  # 1.5 m/s, 10 kg
+    assert compiled.core_safety(CELLS["iso, a configured stopping time"].safety).stopping_time_s == 0.2
 
 
 def test_a_block_gives_what_its_instants_give(queries) -> None:

@@ -10,11 +10,14 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from coboguider.config import CellConfig
+from coboguider.core.field import IsoSeparation
 from coboguider.core.state import Level
 from coboguider.core.stopping import SliderLead
 from coboguider.monitor import PairApproach, cue_intensity, decide, pair_limits
 
-SAFETY = CellConfig().safety  # psd 0.25 m, t_r 0.3243 s
+SAFETY = dataclasses.replace(  # psd 0.25 m, t_r 0.3243 s; T_s 0.3 s (a measured stopping time, not UR's data)
+    CellConfig().safety, iso=IsoSeparation(robot_stopping_time_s=0.3)
+)
 
 
 def test_the_pair_inside_a_psd_decides_even_when_another_is_deeper_in_its_hpf():

@@ -131,20 +131,22 @@ def test_a_configuration_without_a_warning_band_at_full_speed_is_refused():
     """ISO mode: where S_p at the robot's maximum speed reaches d_hmax, d_ha = min(d_hmax, ...)
     leaves no warning band: the worker would get a STOP without a warning."""
     base = CellConfig()
-    ok = base.with_safety(psd_mode="iso")  # 1.212 m at 1.5 m/s < d_hmax 1.3 m
+    quick = dataclasses.replace(base.safety.iso, robot_stopping_time_s=0.3)
+    ok = base.with_safety(psd_mode="iso", iso=quick)  # 1.212 m at 1.5 m/s < d_hmax 1.3 m
     assert iso_separation_distance(1.5, 0.0, ok.safety.iso, ok.safety.stale_limit_s) < ok.safety.d_hmax_m
-    slow_stop = dataclasses.replace(base.safety.iso, robot_stopping_time_s=0.5)
+    # UR's stopping data (500 ms at a TCP speed limit of 1.5 m/s, 10 kg): 1.682 m, no band below the reach
     with pytest.raises(ConfigError, match="no warning band would be left"):
-        base.with_safety(psd_mode="iso", iso=slow_stop)
-    base.with_safety(psd_mode="constant", iso=slow_stop)  # not used in constant mode
+        base.with_safety(psd_mode="iso")
+    base.with_safety(psd_mode="constant")  # not used in constant mode
+    base.with_safety(psd_mode="iso", d_hmax_m=1.7)
     with pytest.raises(ConfigError, match="no warning band"):
-        base.with_safety(psd_mode="iso", d_hmax_m=1.0)
+        base.with_safety(psd_mode="iso", iso=quick, d_hmax_m=1.0)
 
 
 def test_the_allowed_robot_speed_is_the_iso_equation_solved_for_it():
     from coboguider.core.field import iso_allowed_robot_speed
 
-    iso = IsoSeparation()  # T_r = 0.1 + 0.05 + 0.01 = 0.16 s, T_s = 0.3 s, Z_d + Z_r = 0.011 m
+    iso = IsoSeparation(robot_stopping_time_s=0.3)  # T_r = 0.1 + 0.05 + 0.01 = 0.16 s, T_s = 0.3 s, Z_d + Z_r = 0.011 m
     stale = 0.05
     # 0.40 m, hand at rest: K = 2.0 m/s near the hazard: 2.0 * 0.46 + 0.011 = 0.931 m > 0.40: no speed is safe
     assert iso_allowed_robot_speed(0.40, 0.0, iso, stale) == 0.0
@@ -154,7 +156,7 @@ def test_the_allowed_robot_speed_is_the_iso_equation_solved_for_it():
     assert float(iso_separation_distance(v, 0.0, iso, stale)) == pytest.approx(1.20)
     # a body approaching at 2.5 m/s (above K) uses its own speed
     assert float(iso_allowed_robot_speed(1.60, 2.5, iso, stale)) == pytest.approx((1.6 - 2.5 * 0.46 - 0.011) / 0.31)
-    constant = IsoSeparation(stopping_model="constant", robot_stopping_distance_m=0.2)
+    constant = dataclasses.replace(iso, stopping_model="constant", robot_stopping_distance_m=0.2)
     assert float(iso_allowed_robot_speed(1.20, 0.0, constant, stale)) == pytest.approx(
         (1.2 - 1.6 * 0.46 - 0.211) / 0.16
     )
@@ -254,7 +256,9 @@ def test_a_body_moving_away_counts_as_still_whatever_the_hand_arm_speed():
     counts as 0: with a (configured) K below 1 m/s, 0.2 m/s away gives K, not more."""
     from coboguider.core.field import iso_allowed_robot_speed
 
-    slow_k = IsoSeparation(human_speed_m_s=0.5, human_speed_far_m_s=0.4)  # T_r + T_s = 0.41 s (no stale limit)
+    slow_k = IsoSeparation(
+        human_speed_m_s=0.5, human_speed_far_m_s=0.4, robot_stopping_time_s=0.3
+    )  # T_r + T_s = 0.41 s
     rest = 0.011
     assert float(iso_separation_distance(0.0, -0.2, slow_k)) == pytest.approx(0.5 * 0.41 + rest)  # below 0.5 m
     assert float(iso_separation_distance(0.0, 0.2, slow_k)) == pytest.approx(0.5 * 0.41 + rest)

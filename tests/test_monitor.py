@@ -195,14 +195,15 @@ def test_iso_mode_psd_grows_with_speeds():
     """``d_ps`` of the threatening pair follows ISO/TS 15066 eq. 1 with the measured speeds:
     worked by hand for a still scene, a body approaching at 1.0 and 2.5 m/s, and the arm
     swinging toward the body (its witness point's speed read from the distance query)."""
-    cfg = HAND_CELL.with_safety(psd_mode="iso")
+    cfg = HAND_CELL.with_safety(psd_mode="iso", d_hmax_m=2.0)  # UR's stopping data: S_p(1.5 m/s) = 1.68 m
     iso, stale = cfg.safety.iso, cfg.safety.stale_limit_s
-    t_h = iso.robot_reaction_time_s + stale + iso.monitor_delay_s + iso.robot_stopping_time_s  # 0.46 s
+    assert iso.stopping_time_s == 0.5  # UR10/CB3 manual 1.6.2: 500 ms at a TCP speed limit of 1.5 m/s, 10 kg
+    t_h = iso.robot_reaction_time_s + stale + iso.monitor_delay_s + iso.stopping_time_s  # 0.66 s
     rest = iso.intrusion_distance_m + iso.human_position_uncertainty_m + iso.robot_position_uncertainty_m
     m = Monitor(cfg)
     hand = hand_at_distance(m, 0.6)
     a = run(m, hand)
-    assert a.d_ps == pytest.approx(1.6 * t_h + rest)  # 0.747 m > 0.6 m: STOP on the ISO distance
+    assert a.d_ps == pytest.approx(1.6 * t_h + rest)  # 1.067 m > 0.6 m: STOP on the ISO distance
     assert a.level == Level.STOP
     down = np.array([0.0, 0.0, -1.0])  # toward the elbow below the hand
     assert run(Monitor(cfg), hand, v_body=1.0 * down).d_ps == pytest.approx(1.6 * t_h + rest)  # below K
@@ -218,7 +219,7 @@ def test_iso_mode_psd_grows_with_speeds():
     v_r = float(geo.velocity[k] @ geo.direction[k])
     assert v_r > 0.1  # the threatening link does move toward the hand
     t_r = iso.robot_reaction_time_s + stale + iso.monitor_delay_s
-    assert a.d_ps == pytest.approx(1.6 * t_h + v_r * t_r + v_r * iso.robot_stopping_time_s / 2 + rest, abs=1e-9)
+    assert a.d_ps == pytest.approx(1.6 * t_h + v_r * t_r + v_r * iso.stopping_time_s / 2 + rest, abs=1e-9)
     assert a.d_ps > run(Monitor(cfg), hand).d_ps
 
 

@@ -106,7 +106,9 @@ def test_the_screened_decision_is_the_full_one_wherever_it_decides(blocks, name,
     share = skipped / (N_SAMPLES * distance.shape[1])
     logging.getLogger(__name__).info("%s: %.1f %% of the pairs screened out", name, 100 * share)
     assert deciding > N_SAMPLES // 20  # the samples exercise the pairs that decide...
-    assert share > (0.001 if scaling else 0.2)  # ...and the screen leaves pairs out (few with scaling)
+    # ...and the screen leaves pairs out (few with scaling, fewer with UR's stopping time of 0.5 s:
+    # a larger S_p widens where the speed ratio must be exact)
+    assert share > (0.0002 if scaling else 0.2)
 
 
 def test_directions_are_unit_vectors_well_within_the_screen_slack(blocks):

@@ -132,7 +132,7 @@ def test_settings_from_the_configuration():
     from coboguider.config import CellConfig
 
     s = ReactionSettings.of(CellConfig(), auto_resume=True)
-    assert s.chain == ("safeguard_output", "pause") and s.auto_resume and s.stopping_time_s == 0.5
+    assert s.chain == ("safeguard_output", "pause") and s.auto_resume and s.stopping_time_s == 1.0
 
 
 SEPARATION = ReactionSettings(
@@ -234,7 +234,7 @@ def test_the_retry_note_says_what_was_read_back():
 
 
 def test_a_failed_release_is_sent_again_with_the_ones_after_it_then_given_up():
-    settings = ReactionSettings(("safeguard_output", "pause"), stop_retries=0, auto_resume=True)
+    settings = ReactionSettings(("safeguard_output", "pause"), stop_retries=0, stopping_time_s=0.5, auto_resume=True)
     state, _ = run([(0.0, STOP, True, False, False), (0.6, STOP, True, False, False)], settings)
     assert state.stop.sent == ("safeguard_output", "pause")
     state, out = react(state, CLEAR, True, True, False, 1.0, settings)

@@ -10,8 +10,10 @@ from coboguider.sim.simulate import SimConfig
 
 
 def test_speed_scaling_has_no_psd_breach_where_the_tcp_only_monitor_has_some(tmp_path):
+    # seed 2: with UR's stopping time (0.5 s) the TCP's larger PSD and HPF warn the worker away from
+    # seed 0's shelf reach within 20 s; seed 2's reaches still pass the elbow unseen by the TCP
     rows = run_shift(
-        CellConfig(), SimConfig(duration_s=20.0, seed=0), tmp_path, modes=("tcp_only_stop", "whole_arm_speed_scaling")
+        CellConfig(), SimConfig(duration_s=20.0, seed=2), tmp_path, modes=("tcp_only_stop", "whole_arm_speed_scaling")
     )
     tcp, scaled = rows
     assert tcp.psd_breaches > 0 and tcp.breach_s > 0.0  # the judge sees what TCP-only misses (the shelf reach)
@@ -34,7 +36,9 @@ def test_separation_scaling_needs_an_iso_psd():
     with pytest.raises(ConfigError, match='separation_scaling: needs safety.psd_mode = "iso"'):
         CellConfig().with_robot(separation_scaling=True)
     with pytest.raises(ConfigError, match="slider_stop_below"):
-        CellConfig().with_safety(psd_mode="iso").with_robot(separation_scaling=True, slider_stop_below=0.0)
+        CellConfig().with_safety(psd_mode="iso", d_hmax_m=2.0).with_robot(
+            separation_scaling=True, slider_stop_below=0.0
+        )
 
 
 def test_the_shift_hpf_bounds_the_hands_acceleration():
@@ -67,6 +71,8 @@ def test_on_pass_by_speed_scaling_slows_the_robot_instead_of_stopping_it(tmp_pat
     )
     stop, scaled = rows
     assert stop.warn_leads_s and stop.psd_breaches == 0  # the passing links stop the robot
-    assert scaled.psd_breaches == 0 and not scaled.warn_leads_s  # slowed, never inside a PSD: no STOP
+    # slowed, never inside a PSD; fewer STOPs (with UR's stopping time of 0.5 s not none: S_p grows by
+    # T_r + T_s / 2 = 0.41 s per m/s, and one pass of the 12 s still needs a STOP)
+    assert scaled.psd_breaches == 0 and len(scaled.warn_leads_s) < len(stop.warn_leads_s)
     assert scaled.slowed_s > 0.5 and scaled.time_stopped_s < stop.time_stopped_s
     assert "| whole_arm_speed_scaling | 0 |" in format_table(rows)

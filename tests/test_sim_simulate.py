@@ -122,7 +122,7 @@ def test_visual_worker_reacts_later_and_without_feedback_never(tmp_path):
 def test_robot_brakes_over_the_stopping_time_at_a_stop_and_qd_matches_q(tmp_path, program):
     result, truth, (robot, hand, levels) = run(tmp_path, "brake", duration_s=20.0, seed=2, feedback="none")
     iso = CellConfig().safety.iso
-    t_s = iso.robot_stopping_time_s
+    t_s = iso.stopping_time_s  # UR's stopping data: 0.5 s at the 1.5 m/s TCP speed limit, 10 kg
     react_steps = math.ceil(iso.robot_reaction_time_s * RATE_HZ - 1e-9)  # the STOP reaches the robot
     brake_steps = math.ceil(t_s * RATE_HZ - 1e-9)  # it brakes from the next step on, at rest T_s later
     # the program's own largest joint acceleration, rad/s^2: the path bends while the robot brakes
@@ -178,7 +178,9 @@ def test_tcp_only_monitor_misses_the_shelf_reach(tmp_path):
     safety = CellConfig().safety
     start_up_s = safety.release_hold_s + safety.iso.robot_reaction_time_s
     assert shelf_t.withdrawn_at_s is None and tcp.time_stopped_s <= start_up_s + 2 * DT
-    assert whole.time_stopped_s > tcp.time_stopped_s
+    # braking over UR's stopping time (0.5 s), the whole-arm robot lost program time for the reach
+    # (it may not come to rest before the hand is withdrawn and the stop ends)
+    assert whole.program_time_s < tcp.program_time_s - 0.1
 
 
 def test_bad_setups_are_refused(tmp_path):

@@ -24,7 +24,7 @@ from coboguider.live.reaction_policy import ReactionSettings, ReactionState, rea
 from coboguider.monitor.decision import pair_speed_ratios
 from coboguider.sim.playback import DelayedCommands, Playback, next_playback
 
-BASE = CellConfig().with_safety(psd_mode="iso")
+BASE = CellConfig().with_safety(psd_mode="iso", d_hmax_m=2.0)  # UR's stopping data: S_p(1.5 m/s) = 1.68 m
 SAFETY = dataclasses.replace(
     BASE.safety, iso=dataclasses.replace(BASE.safety.iso, human_speed_m_s=0.0, human_speed_far_m_s=0.0)
 )
@@ -52,7 +52,7 @@ def run_line(d0_m, v_prog_m_s, q_prog_rad_s, v_hand_m_s, steps=2500):
         if stopping:
             break
         robot.send(k * DT, reaction.slider, stopping)
-        playback = next_playback(playback, robot.slider, robot.stop, q_prog_rad_s, DT, iso.robot_stopping_time_s)
+        playback = next_playback(playback, robot.slider, robot.stop, q_prog_rad_s, DT, iso.stopping_time_s)
         d -= (playback.scaling * v_prog_m_s + v_hand_m_s) * DT
     return out
 
@@ -93,7 +93,7 @@ def test_without_the_lead_the_same_approach_reaches_the_psd_while_slowing():
         slider = min(1.0, max(0.01, playback.scaling * ratio)) if math.isfinite(ratio) else 1.0
         inside.append(d < float(iso_separation_distance(v, 0.0, iso, stale)))
         robot.send(k * DT, slider, False)
-        playback = next_playback(playback, robot.slider, False, 1.5, DT, iso.robot_stopping_time_s)
+        playback = next_playback(playback, robot.slider, False, 1.5, DT, iso.stopping_time_s)
         d -= playback.scaling * DT
     assert any(inside)  # the robot's reaction and ramp carry it into its PSD
 

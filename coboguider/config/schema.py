@@ -157,7 +157,9 @@ class RobotConfig:
         external_control_urcap: the cell's program embeds ur_rtde's External Control URCap (the
             script reactions then act through it).
         stopping_time_s: a stop is confirmed when the robot is at rest within this time after
-            it was sent, s (from the UR10's stopping-time data for the cell's payload and speed).
+            it was sent, s: longer than the robot's stopping time (UR's stopping data,
+            ``[safety.iso]``'s :attr:`~coboguider.core.field.IsoSeparation.stopping_time_s`: 0.5 s
+            from 1.5 m/s at 10 kg on a UR10) plus its reaction and the link's round trip.
         stop_retries: attempts of a reaction beyond the first before escalating.
         rest_speed_rad_s: the robot is at rest when every joint is slower than this, rad/s.
         slider_release_s: the speed slider goes back up only once CLEAR has held this long, s.
@@ -193,7 +195,7 @@ class RobotConfig:
     escalation: tuple[Reaction, ...] = ("pause",)
     safeguard_output: int = 0
     external_control_urcap: bool = False
-    stopping_time_s: float = 0.5
+    stopping_time_s: float = 1.0
     stop_retries: int = 1
     rest_speed_rad_s: float = 0.01
     slider_release_s: float = 0.5

@@ -25,6 +25,7 @@ from coboguider.config.kinds import (
 )
 from coboguider.core.field import IsoSeparation, iso_separation_distance
 from coboguider.core.processes import RT_PRIORITY_MAX
+from coboguider.core.stopping import UR10_CB3_STOPPING
 from coboguider.core.ur_models import MODELS
 
 if TYPE_CHECKING:  # annotations only: the dataclasses import this module to validate their copies
@@ -39,8 +40,16 @@ def validate(cfg: CellConfig) -> None:
     for name in ("k_r", "k_h", "hand_speed_threshold_m_s", "hysteresis_m", "release_hold_s", "hand_accel_m_s2"):
         _non_negative(getattr(s, name), f"safety.{name}")
     for f in fields(IsoSeparation):
-        if f.name != "stopping_model":
+        if f.name not in ("stopping_model", "robot_stopping_time_s"):
             _non_negative(getattr(s.iso, f.name), f"safety.iso.{f.name}")
+    if s.iso.robot_stopping_time_s is not None:
+        _positive(s.iso.robot_stopping_time_s, "safety.iso.robot_stopping_time_s")
+    elif s.iso.payload_kg > UR10_CB3_STOPPING.payload_kg[-1]:
+        raise ConfigError(
+            f"safety.iso.payload_kg: {s.iso.payload_kg:g} kg is beyond UR's stopping data "
+            f"({UR10_CB3_STOPPING.payload_kg[-1]:g} kg): set safety.iso.robot_stopping_time_s "
+            f"(the robot's Stopping Time Limit, or a measured stopping time)"
+        )
     check_choice(s.iso.stopping_model, get_type_hints(IsoSeparation)["stopping_model"], "safety.iso.stopping_model")
     if s.psd_mode == "iso":
         with np.errstate(over="ignore"):  # absurd inputs (1e308) give inf: refused below

@@ -10,9 +10,12 @@ distance: CoboGuider runs on top of the robot's own certified safety functions.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal, TypeVar, cast, overload
 
 import numpy as np
+
+from coboguider.core import stopping
 
 F = TypeVar("F", float, np.ndarray)
 """A float, or an array of floats: a function of ``F`` gives a float for a float (the live step's
@@ -144,8 +147,13 @@ class IsoSeparation:
             safeguard-stop input, a dashboard command) to the start of braking, s.
         monitor_delay_s: the monitor's own part of ``T_r`` beyond the stale limit: the step and
             the command leaving it, s (``coboguider bench --live``, docs/latency.md).
-        robot_stopping_time_s: ``T_s``, time for the robot to come to rest, s (UR's stopping
-            data for the model, payload and speed: the user manual's stop category 1 tables).
+        robot_stopping_time_s: ``T_s``, time for the robot to come to rest, s, at every speed
+            (an e-Series whose safety configuration sets a Stopping Time Limit: that limit; a
+            measured value); None (the default): from UR's published stopping data at
+            ``robot_max_speed_m_s`` and ``payload_kg`` (:func:`coboguider.core.stopping.stopping_time_s`;
+            :attr:`stopping_time_s` is the value used).
+        payload_kg: the payload at the tool flange, kg (UR's stopping data: the time at the next
+            payload the data have, never a lower one).
         stopping_model: how ``S_s`` follows the robot's speed: ``"linear"`` (a constant
             deceleration to rest within ``T_s``: ``S_s = v_r T_s / 2``) or ``"constant"``
             (``robot_stopping_distance_m`` at every speed, e.g. the largest value of UR's table).
@@ -162,7 +170,8 @@ class IsoSeparation:
     human_speed_far_m_s: float = 1.6
     robot_reaction_time_s: float = 0.1
     monitor_delay_s: float = 0.01
-    robot_stopping_time_s: float = 0.3
+    robot_stopping_time_s: float | None = None
+    payload_kg: float = 10.0
     stopping_model: StoppingModel = "linear"
     robot_stopping_distance_m: float = 0.1
     robot_max_speed_m_s: float = 1.5
@@ -170,10 +179,19 @@ class IsoSeparation:
     human_position_uncertainty_m: float = 0.01
     robot_position_uncertainty_m: float = 0.001
 
+    @cached_property
+    def stopping_time_s(self) -> float:
+        """``T_s``, s: :attr:`robot_stopping_time_s` when set, else UR's published stopping time
+        at the TCP speed limit :attr:`robot_max_speed_m_s` with :attr:`payload_kg` at full
+        extension (the worst; UR's table is at 100 % extension)."""
+        if self.robot_stopping_time_s is not None:
+            return self.robot_stopping_time_s
+        return stopping.stopping_time_s(self.robot_max_speed_m_s, self.payload_kg)
+
 
 def iso_human_time_s(iso: IsoSeparation, stale_limit_s: float = 0.0) -> float:
     """``T_r + T_s``: how much ``S_p`` grows per m/s of the body's speed (``S_h``), s."""
-    return iso.robot_reaction_time_s + stale_limit_s + iso.monitor_delay_s + iso.robot_stopping_time_s
+    return iso.robot_reaction_time_s + stale_limit_s + iso.monitor_delay_s + iso.stopping_time_s
 
 
 def iso_separation_distance(
@@ -192,11 +210,11 @@ def iso_separation_distance(
     v_body = np.maximum(v_body_toward, 0.0)
     v_r = np.maximum(v_robot_toward, 0.0)
     t_r = iso.robot_reaction_time_s + stale_limit_s + iso.monitor_delay_s
-    s_s = v_r * iso.robot_stopping_time_s / 2.0 if iso.stopping_model == "linear" else iso.robot_stopping_distance_m
+    s_s = v_r * iso.stopping_time_s / 2.0 if iso.stopping_model == "linear" else iso.robot_stopping_distance_m
     rest = (
         v_r * t_r + s_s + iso.intrusion_distance_m + iso.human_position_uncertainty_m + iso.robot_position_uncertainty_m
     )
-    t_h = t_r + iso.robot_stopping_time_s
+    t_h = t_r + iso.stopping_time_s
     near = np.maximum(v_body, iso.human_speed_m_s) * t_h + rest
     far = np.maximum(np.maximum(v_body, iso.human_speed_far_m_s) * t_h + rest, ISO_13855_NEAR_M)
     s_p: F = np.where(near > ISO_13855_NEAR_M, far, near)
@@ -289,7 +307,7 @@ def _iso_linear(iso: IsoSeparation, stale_limit_s: float, extra_robot_uncertaint
     (s) and what does not depend on either speed (m)."""
     t_r = iso.robot_reaction_time_s + stale_limit_s + iso.monitor_delay_s
     if iso.stopping_model == "linear":
-        per_speed, s_s = t_r + iso.robot_stopping_time_s / 2.0, 0.0
+        per_speed, s_s = t_r + iso.stopping_time_s / 2.0, 0.0
     else:
         per_speed, s_s = t_r, iso.robot_stopping_distance_m
     rest = (

@@ -92,7 +92,7 @@ def core_safety(safety: SafetyConfig):
     s.linear_stopping = iso.stopping_model == "linear"
     s.human_speed, s.human_speed_far = iso.human_speed_m_s, iso.human_speed_far_m_s
     s.robot_reaction_time_s, s.monitor_delay_s = iso.robot_reaction_time_s, iso.monitor_delay_s
-    s.stopping_time_s, s.stopping_distance_m = iso.robot_stopping_time_s, iso.robot_stopping_distance_m
+    s.stopping_time_s, s.stopping_distance_m = iso.stopping_time_s, iso.robot_stopping_distance_m
     s.intrusion_m = iso.intrusion_distance_m
     s.human_uncertainty_m, s.robot_uncertainty_m = iso.human_position_uncertainty_m, iso.robot_position_uncertainty_m
     return s

@@ -86,7 +86,7 @@ class ReactionSettings:
 
     chain: tuple[str, ...]
     stop_retries: int = 1
-    stopping_time_s: float = 0.5
+    stopping_time_s: float = 1.0
     slider_release_s: float = 0.5
     speed_scaling: bool = False
     warn_speed_fraction: float = 0.3

@@ -13,13 +13,13 @@ times its programmed speed. ``s`` follows what is asked of the robot, never at o
   joint speed (a dwell) nothing accelerates, and ``s`` takes the slider's value at once.
 - *A stop* (the reactions of stop category 1 and 2: protective stop, safeguard stop, pause,
   ``stopJ``): the robot brakes along its path and is at rest within its stopping time ``T_s``
-  (``[safety.iso] robot_stopping_time_s``). UR documents it per model: the UR10/CB3 user manual
-  (1.6.2, "Stopping times of the Safety System") gives the largest stopping time for each TCP
-  speed limit, and an e-Series keeps a user-defined stopping time by adjusting the program's
-  speed (e-Series manuals, "Stopping Time and Stopping Distance"). The simulated robot takes the
-  whole of ``T_s``, whatever its speed: ``s`` falls linearly from its value at the command to 0
-  in ``T_s``, so a point moving at ``v`` travels ``v T_s / 2`` more, the ``"linear"`` stopping
-  model of ISO/TS 15066's ``S_s`` (:class:`coboguider.core.field.IsoSeparation`).
+  (:attr:`coboguider.core.field.IsoSeparation.stopping_time_s`: UR's published stopping data,
+  :mod:`coboguider.core.stopping`; the UR10/CB3 user manual, 1.6.2 "Stopping times of the Safety
+  System", gives 450-650 ms for TCP speed limits of 1.0-3.0 m/s at full extension and 10 kg).
+  The simulated robot takes the whole of ``T_s``, whatever its speed, as the emulated controller
+  does (:func:`coboguider.core.stopping.brake_per_s`): ``s`` falls linearly from its value at the
+  command to 0 in ``T_s``, so a point moving at ``v`` travels ``v T_s / 2`` more, the
+  ``"linear"`` stopping model of ISO/TS 15066's ``S_s`` (:class:`coboguider.core.field.IsoSeparation`).
 - *After a stop* ``s`` ramps back up to the slider at the acceleration limit, as above.
 - *Every command* (stop, release, slider) takes effect the robot's reaction time after it was
   sent (:class:`DelayedCommands`; ``[safety.iso] robot_reaction_time_s``, the robot's part of
@@ -33,7 +33,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from coboguider.core.stopping import PROGRAM_ACCEL_RAD_S2, PROGRAM_STOP_DECEL_RAD_S2
+from coboguider.core.stopping import PROGRAM_ACCEL_RAD_S2, PROGRAM_STOP_DECEL_RAD_S2, brake_per_s
 
 REST_FRACTION_OF_A_STEP = 1e-9
 """Braking, a scaling left below this fraction of one step's fall is rest (rounding of the sum), 1."""
@@ -74,7 +74,7 @@ def next_playback(
         stopping_time_s: ``T_s``, the robot's stopping time, s (> 0).
     """
     if stop:
-        brake = now.brake_per_s if now.brake_per_s > 0.0 else now.scaling / stopping_time_s
+        brake = now.brake_per_s if now.brake_per_s > 0.0 else brake_per_s(now.scaling, stopping_time_s)
         left = now.scaling - brake * dt_s
         return Playback(left if left > REST_FRACTION_OF_A_STEP * brake * dt_s else 0.0, brake)
     lead = max(programmed_rad_s, SLOWEST_PROGRAMMED_RAD_S)

@@ -151,7 +151,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     advances by the actual speed scaling ``s`` robot periods per step and ``qd`` is the
     programmed speed times ``s``. While a stop is in force (the policy's effective level is
     STOP) the robot brakes along its path and is at rest ``T_s`` later
-    (``[safety.iso] robot_stopping_time_s``); ``s`` follows the speed slider (1 unless speed
+    (``[safety.iso]``'s :attr:`~coboguider.core.field.IsoSeparation.stopping_time_s`, UR's stopping data); ``s`` follows the speed slider (1 unless speed
     scaling is configured) and comes back up after a stop within the controller's acceleration
     limits. A command takes effect the robot's reaction time after it was sent
     (``[safety.iso] robot_reaction_time_s``).
@@ -197,7 +197,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     level = monitor.level
     advanced = 0.0  # robot periods the program has advanced: tau = advanced / rate
     playback = Playback(scaling=0.0)  # at rest: the monitor starts in STOP
-    stopping_time_s = config.safety.iso.robot_stopping_time_s
+    stopping_time_s = config.safety.iso.stopping_time_s
     at_robot = DelayedCommands(config.safety.iso.robot_reaction_time_s)
     settings = ReactionSettings.of(config, auto_resume=True)
     reaction = ReactionState()

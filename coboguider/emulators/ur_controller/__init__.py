@@ -6,7 +6,8 @@ Run it as its own process (ur_rtde's constructors hold the GIL while they block)
         [--model ur10e] [--frequency 500] [--trajectory FILE.csv] [--tcp X Y Z] \
         [--safeguard-output 0] [--safeguard-reset manual|automatic] [--program playing|stopped] \
         [--program-writes-output N] [--control remote|local] [--fieldbus-inputs FIELD,...] \
-        [--cell-script guard.script] [--watchdog-output 1 [--watchdog-timeout 0.1]]
+        [--cell-script guard.script] [--watchdog-output 1 [--watchdog-timeout 0.1]] \
+        [--tcp-speed-limit 1.5] [--payload 10]
 
 ``--model ur10`` plays a CB3 (PolyScope 3, 125 Hz), ``ur10e`` an e-Series (PolyScope 5,
 500 Hz). ``actual_TCP_pose`` / ``target_TCP_pose`` come from the model's DH kinematics with an
@@ -46,13 +47,22 @@ then lasts until the output is high and the reset button is pressed (``--safegua
 automatic``: until the output is high). The cell's program may set the same output high
 (``--program-writes-output``). An RTDE input field belongs to one client at a time (another
 client's recipe gets ``IN_USE``), and ``--fieldbus-inputs`` are held by a fieldbus adapter (a
-PLC). A slider step from exactly 0 to a non-zero value triggers a protective stop.
+PLC). A slider step from exactly 0 to a non-zero value triggers a protective stop. A safety stop
+(safeguard or protective) takes the robot's stopping time from UR's published data for the
+safety configuration's TCP speed limit and the payload (``--tcp-speed-limit``, ``--payload``;
+:func:`coboguider.core.stopping.stopping_time_s`, the UR10/CB3 user manual's table: 500 ms at
+1.5 m/s and 10 kg), as the simulated robot does and as the monitor's ``S_p`` assumes.
 
 Known differences from a real controller (none of them changes what CoboGuider is tested for):
 
-* Kinematics are joint space with trapezoidal ramps at fixed decelerations (8 rad/s^2 for a
-  safety stop, 4 rad/s^2 for a pause or stop of the program); no dynamics, payload or joint
-  limits beyond speed clipping, no stopping-time or stopping-distance limits of the safety system.
+* Kinematics are joint space. A safety stop always takes the whole stopping time of UR's table
+  for the configured TCP speed limit and payload (a real arm at a lower speed or in a shorter
+  pose may stop sooner; UR's data give no shorter time), decelerating linearly from the onset
+  (a real one begins braking within 24 ms: UR10/CB3 manual, figure 4.2); the UR10e brakes by
+  the UR10/CB3 table too (its manual's graphs are not encoded). A pause or stop of the program
+  ramps at a fixed 4 rad/s^2 on the leading joint. No dynamics, no joint limits beyond speed
+  clipping, no e-Series Stopping Time or Stopping Distance Limit (the program's speed is not
+  lowered to keep one).
 * The loaded program's URScript (``--cell-script``) is interpreted in the subset the shipped
   heartbeat guard uses (:mod:`.urscript`); its threads are assumed to wait while the program is
   paused. Its motion is the trajectory, not URScript.
@@ -86,8 +96,14 @@ from pathlib import Path
 
 import numpy as np
 
+from coboguider.core.stopping import stopping_time_s
 from coboguider.core.ur_models import MODELS, UR10E, ur_model
-from coboguider.emulators.ur_controller.controller import Controller, Program
+from coboguider.emulators.ur_controller.controller import (
+    DEFAULT_PAYLOAD_KG,
+    DEFAULT_TCP_SPEED_LIMIT_M_S,
+    Controller,
+    Program,
+)
 from coboguider.emulators.ur_controller.kinematics import (
     UR10_SPEED_LIMITS_RAD_S,
     JointTrajectory,
@@ -183,6 +199,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--watchdog-timeout", type=float, default=0.1, help="the relay opens when its input is unchanged this long, s"
     )
+    parser.add_argument(
+        "--tcp-speed-limit",
+        type=float,
+        default=DEFAULT_TCP_SPEED_LIMIT_M_S,
+        help="the safety configuration's TCP speed limit, m/s: with --payload, the stopping time (UR's data)",
+    )
+    parser.add_argument("--payload", type=float, default=DEFAULT_PAYLOAD_KG, help="payload at the flange, kg")
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -200,6 +223,7 @@ def main(argv: list[str] | None = None) -> None:
         program=program,
         dh=calibrated_dh(model),
         tcp_m=np.asarray(args.tcp),
+        stopping_time_s=stopping_time_s(args.tcp_speed_limit, args.payload),
     )
     devices: list = []
     if args.cell_script:

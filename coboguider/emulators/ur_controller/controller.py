@@ -11,7 +11,13 @@ Who moves the arm, as on a real controller:
 Speed scaling (RTDE ``speed_scaling``) time-scales the motion, as UR's trajectory limiter does:
 the program counter advances at ``speed_scaling`` program seconds per second. It follows the
 speed slider (``target_speed_fraction``) and falls to 0, with a decelerating ramp, for a pause,
-a stop and every safety stop (protective stop, safeguard stop).
+a stop and every safety stop (protective stop, safeguard stop). A safety stop brings the robot
+to rest within its stopping time from UR's published data (:func:`coboguider.core.stopping.stopping_time_s`:
+the UR10/CB3 user manual, 1.6.2 "Stopping times of the Safety System": 450-650 ms for TCP speed
+limits of 1.0-3.0 m/s at full extension and 10 kg), whatever its speed, as the simulated robot
+does: the speed scaling falls linearly from its value at the stop to 0 in that time
+(:func:`coboguider.core.stopping.brake_per_s`); a pause or a program stop ramps at the
+controller's program limits (:data:`~coboguider.core.stopping.PROGRAM_STOP_DECEL_RAD_S2`).
 
 Safety: a safeguard-stop safety input wired to a standard digital output (``safeguard_output``)
 is active low, as UR's safety inputs are (an open circuit stops the robot): once that output is
@@ -35,7 +41,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coboguider.core.stopping import PROGRAM_ACCEL_RAD_S2, PROGRAM_STOP_DECEL_RAD_S2, SAFETY_STOP_DECEL_RAD_S2
+from coboguider.core.stopping import (
+    PROGRAM_ACCEL_RAD_S2,
+    PROGRAM_STOP_DECEL_RAD_S2,
+    brake_per_s,
+    joint_brake_rad_s2,
+    stopping_time_s,
+)
 from coboguider.core.ur_models import DH, UR10E
 from coboguider.emulators.ur_controller.kinematics import (
     UR10_SPEED_LIMITS_RAD_S,
@@ -67,6 +79,11 @@ log = logging.getLogger(__name__)
 
 PROGRAM_WRITE_PERIOD_S = 0.2
 """A program that writes the safeguard output sets it high this often (program time), s."""
+DEFAULT_TCP_SPEED_LIMIT_M_S = 1.5
+"""The emulated safety configuration's TCP speed limit, m/s (CoboGuider's ``robot_max_speed_m_s``
+default): with :data:`DEFAULT_PAYLOAD_KG` it gives the stopping time (UR's table: 500 ms)."""
+DEFAULT_PAYLOAD_KG = 10.0
+"""The emulated arm's payload, kg (the UR10's rated payload: UR's table is measured with it)."""
 PROTECTIVE_UNLOCK_DELAY_S = 5.0
 """A protective stop can be unlocked only this long after it occurred (dashboard manual), s."""
 
@@ -112,6 +129,9 @@ class Controller:
         remote_control: an e-Series in remote control (False: local control, state-changing
             dashboard commands are refused).
         dh: the (calibrated) DH parameters of the emulated arm; tcp_m: TCP in the flange frame, m.
+        stopping_time_s: how long a safety stop takes from full speed to rest, s (UR's stopping
+            data at the safety configuration's TCP speed limit and the payload:
+            :data:`DEFAULT_TCP_SPEED_LIMIT_M_S`, :data:`DEFAULT_PAYLOAD_KG` unless given).
     """
 
     trajectory: JointTrajectory
@@ -122,6 +142,9 @@ class Controller:
     remote_control: bool = True
     dh: DH = field(default_factory=lambda: calibrated_dh(UR10E))
     tcp_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    stopping_time_s: float = field(
+        default_factory=lambda: stopping_time_s(DEFAULT_TCP_SPEED_LIMIT_M_S, DEFAULT_PAYLOAD_KG)
+    )
     lock: threading.RLock = field(default_factory=threading.RLock)
     tick: threading.Condition = field(init=False)
     ticks: int = 0
@@ -131,6 +154,9 @@ class Controller:
     program: Program = field(default_factory=Program)
     motion: Motion = field(default_factory=Motion)
     scaling: float = 1.0
+    safety_brake_per_s: float = 0.0
+    """In a safety stop, the fall of the speed scaling per second (from its value at the stop to
+    rest in :attr:`stopping_time_s`), 1/s."""
     slider: float = 1.0
     robot_mode: int = ROBOT_MODE_RUNNING
     safety_mode: int = SAFETY_NORMAL
@@ -249,7 +275,7 @@ class Controller:
             why = f"digital output {self.safeguard_output} is low" if output_low else "the watchdog relay is open"
             log.warning("safeguard stop: %s", why)
             self.safety_mode = SAFETY_SAFEGUARD_STOP
-            self._stop_unscaled_motion(SAFETY_STOP_DECEL_RAD_S2)
+            self._start_safety_braking()
         elif not low and self.safety_mode == SAFETY_SAFEGUARD_STOP and self.safeguard_reset == "automatic":
             log.warning("safeguard stop reset (automatic): the safeguard circuit is closed again")
             self.safety_mode = SAFETY_NORMAL
@@ -273,6 +299,17 @@ class Controller:
             log.warning("the cell's program sets digital output %d high", n)
         self.set_digital_outputs(1 << n, 1 << n)
 
+    def _start_safety_braking(self) -> None:
+        """A safety stop begins: the speed scaling and the motions it does not ramp (speedj,
+        servoj) brake to rest in :attr:`stopping_time_s` from where they are now."""
+        self.safety_brake_per_s = brake_per_s(self.scaling, self.stopping_time_s)
+        self._stop_unscaled_motion(self.safety_stop_decel_rad_s2())
+
+    def safety_stop_decel_rad_s2(self) -> float:
+        """The joints' deceleration in a safety stop of a motion speed scaling does not ramp: the
+        leading joint at rest in :attr:`stopping_time_s`, rad/s^2."""
+        return joint_brake_rad_s2(self.qd, self.stopping_time_s)
+
     def _stop_unscaled_motion(self, decel_rad_s2: float) -> None:
         """Motions that speed scaling does not ramp (speedj, servoj) decelerate at once."""
         if self.motion.kind in ("speedj", "servoj"):
@@ -284,10 +321,10 @@ class Controller:
         self.protective_stop_t = self.timestamp_s
         if self.script_running:
             self.script_paused = True
-            self.motion = Motion("stop", decel_rad_s2=SAFETY_STOP_DECEL_RAD_S2)
+            self.motion = Motion("stop", decel_rad_s2=self.safety_stop_decel_rad_s2())
         elif self.program.state in (RUNTIME_PLAYING, RUNTIME_PAUSING):
             self.program.state = RUNTIME_PAUSED
-        self._stop_unscaled_motion(SAFETY_STOP_DECEL_RAD_S2)
+        self._start_safety_braking()
         log.warning("protective stop")
 
     def unlock_protective_stop(self) -> bool:
@@ -389,13 +426,27 @@ class Controller:
     def _ramp_scaling(self, dt: float, peak_rad_s: float) -> None:
         target = self._target_scaling()
         if target < self.scaling:
-            decel = SAFETY_STOP_DECEL_RAD_S2 if self.safety_mode != SAFETY_NORMAL else PROGRAM_STOP_DECEL_RAD_S2
-            self.scaling = max(target, self.scaling - decel * dt / max(peak_rad_s, 1e-6))
+            if self.safety_mode != SAFETY_NORMAL:
+                fall = self.safety_brake_per_s * dt
+            else:
+                fall = PROGRAM_STOP_DECEL_RAD_S2 * dt / max(peak_rad_s, 1e-6)
+            self.scaling = max(target, self.scaling - fall)
         else:
             self.scaling = min(target, self.scaling + PROGRAM_ACCEL_RAD_S2 * dt / max(peak_rad_s, 1e-6))
 
     def step(self, dt: float) -> None:
-        """Advance the model by ``dt`` seconds."""
+        """Advance the model by ``dt`` seconds; log the moment the robot comes to rest outside
+        normal running (after a safety stop, a pause or a program stop: ``robot at rest``)."""
+        moving = bool(np.any(self.qd))
+        self._advance(dt)
+        if (
+            moving
+            and not np.any(self.qd)
+            and (self.safety_mode != SAFETY_NORMAL or self.runtime_state != RUNTIME_PLAYING)
+        ):
+            log.info("robot at rest (safety mode %d, runtime state %d)", self.safety_mode, self.runtime_state)
+
+    def _advance(self, dt: float) -> None:
         self.timestamp_s += dt
         m = self.motion
         if m.kind == "program":

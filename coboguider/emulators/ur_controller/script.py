@@ -23,7 +23,6 @@ import re
 
 import numpy as np
 
-from coboguider.core.stopping import SAFETY_STOP_DECEL_RAD_S2
 from coboguider.emulators.ur_controller.controller import Controller, Motion
 from coboguider.emulators.ur_controller.kinematics import UR10_SPEED_LIMITS_RAD_S
 
@@ -151,7 +150,7 @@ class RtdeControlScript:
             c.stop_joints(max(self._in_float(0), 0.1))
         elif cmd == CMD_PROTECTIVE_STOP:
             c.protective_stop()
-            c.motion = Motion("stop", decel_rad_s2=SAFETY_STOP_DECEL_RAD_S2)
+            c.motion = Motion("stop", decel_rad_s2=c.safety_stop_decel_rad_s2())
         elif cmd == CMD_STOP_SCRIPT:
             c.end_script("stopped by the client")
             return False

@@ -87,6 +87,10 @@ class LoopStats:
     part_samples: int = 0
     """Body-part samples those placed (a tracker carries one or more parts; recorded in bodies.csv)."""
     skipped_newest_wins: int = 0
+    """Samples taken in a step with others (the step assesses the newest of each stream)."""
+    superseded: int = 0
+    """Of those, samples a newer one of the same stream (the robot, one tracker) replaced in the
+    same step: never assessed on their own (recorded all the same)."""
     levels: dict[str, int] = field(default_factory=lambda: {level.name: 0 for level in Level})
     latencies_s: list[float] = field(default_factory=list)
     sent_latencies_s: list[float] = field(default_factory=list)
@@ -259,6 +263,9 @@ class LiveLoop:
                 arrival, trigger = arrived, kind
         if len(items) > 1:
             stats.skipped_newest_wins += len(items) - 1
+            stats.superseded += len(items) - len(
+                {(kind, state.name if kind == "body" else "") for kind, state, _ in items}
+            )
         self._step(arrival, trigger)
         for sink in self.sinks:  # after the cue: the recorder's thread wakes off the latency path
             for kind, state, _ in items:

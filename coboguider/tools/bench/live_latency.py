@@ -1,6 +1,8 @@
 """``coboguider bench --live``: the live loop's latencies on the emulated cell (mocap datagram
-arrival -> haptic command written), in two CPU layouts, signed and unsigned, against the
-bracelet driver's own send() -> written time measured in the same run."""
+arrival -> haptic command written) with three workers of five parts each, each worker's tracker
+at 2 kHz from a sender process of its own (:mod:`~coboguider.tools.bench.live_fleet`), in two CPU
+layouts, signed and unsigned, against the bracelet driver's own send() -> written time measured
+in the same run."""
 
 from __future__ import annotations
 
@@ -10,22 +12,25 @@ import subprocess
 import sys
 import tempfile
 import threading
+from pathlib import Path
 
 from coboguider.config import LiveConfig
 from coboguider.core.latency import LatencySummary
 from coboguider.core.processes import die_with_parent
+from coboguider.tools.bench.live_fleet import ARM_PARTS, WORKERS, fleet_config, write_motion_csv
 from coboguider.tools.demo import EmulatedCell, demo_config
 
 
 def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: bool = True) -> dict:
-    """One run of the emulated cell with a 2 kHz mocap sender; the loop's and the driver's
+    """One run of the emulated cell with the :func:`~coboguider.tools.bench.live_fleet.fleet_config`
+    workers, one 2 kHz mocap sender process per worker's tracker; the loop's and the driver's
     latency statistics. ``dedicated_cpu``: the monitor's threads on that CPU with a polling loop,
-    everything else (emulators, sender, robot link child) on the other CPUs. ``signed``: the
-    sender signs with a throw-away key (else unsigned datagrams, ``allow_unsigned``)."""
-    config = demo_config(host)
+    everything else (emulators, senders, robot link child) on the other CPUs. ``signed``: the
+    senders sign with a throw-away key (else unsigned datagrams, ``allow_unsigned``)."""
+    config = fleet_config(demo_config(host))
     if not signed:
         config = dataclasses.replace(config, mocap=dataclasses.replace(config.mocap, allow_unsigned=True))
-    affinity = os.sched_getaffinity(0)
+    affinity, load_before = os.sched_getaffinity(0), os.getloadavg()[0]
     if dedicated_cpu is not None:
         config = dataclasses.replace(config, live=LiveConfig(cpus=(dedicated_cpu,), busy_poll=True, rt_priority=0))
         os.sched_setaffinity(0, affinity - {dedicated_cpu})  # the processes started from here on
@@ -33,31 +38,40 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
         with tempfile.TemporaryDirectory() as tmp:
             with EmulatedCell(f"{tmp}/rec", config, bracelet_process=True) as emulated:
                 cell = emulated.cell
-                sender = subprocess.Popen(
-                    [
-                        sys.executable,
-                        "-m",
-                        "coboguider.emulators.mocap_sender",
-                        "--to",
-                        "{}:{}".format(*cell.receiver.address),
-                        "--from",
-                        host,
-                        "--rate",
-                        "2000",
-                        "--duration",
-                        str(duration_s + 1.0),
-                        *(["--key-file", emulated.config.mocap.key_file] if signed else ["--unsigned"]),
-                    ],
-                    stdout=subprocess.PIPE,
-                    stderr=subprocess.DEVNULL,
-                    text=True,
-                    preexec_fn=die_with_parent,
-                )
+                senders = [
+                    subprocess.Popen(
+                        [
+                            sys.executable,
+                            "-m",
+                            "coboguider.emulators.mocap_sender",
+                            "--to",
+                            "{}:{}".format(*cell.receiver.address),
+                            "--from",
+                            host,
+                            "--rate",
+                            "2000",
+                            "--body",
+                            str(k),
+                            "--csv",
+                            str(write_motion_csv(Path(tmp) / f"tracker{k}.csv", k)),
+                            "--loop",
+                            "--duration",
+                            str(duration_s + 1.0),
+                            *(["--key-file", emulated.config.mocap.key_file] if signed else ["--unsigned"]),
+                        ],
+                        stdout=subprocess.PIPE,
+                        stderr=subprocess.DEVNULL,
+                        text=True,
+                        preexec_fn=die_with_parent,
+                    )
+                    for k in range(WORKERS)
+                ]
                 stop = threading.Timer(duration_s, cell.stop)
                 stop.start()
                 stats = cell.run(duration_s + 2.0)
                 stop.cancel()
-                sender.wait(timeout=60)  # a loaded machine starts the sender process late
+                for sender in senders:
+                    sender.wait(timeout=60)  # a loaded machine starts the sender processes late
                 haptic, counters = cell.haptic.stats(), cell.receiver.counters()
     finally:
         os.sched_setaffinity(0, affinity)
@@ -77,16 +91,20 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
         "taken": stats.body_samples,
         "steps": stats.steps,
         "newest_wins": stats.skipped_newest_wins,
+        "superseded": stats.superseded,
         "robot_per_s": stats.robot_samples / duration_s,
         "samples": stats.body_samples + stats.robot_samples,
+        "load": (load_before, os.getloadavg()[0]),
     }
 
 
 def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
     """Latency of the live loop on the emulated cell: mocap datagram arrival (the kernel's
-    receive timestamp) -> haptic command written to the serial port, at 2 kHz mocap (a separate
-    sender process, like the Unity bridge; the bracelet emulator in its own process too) with
-    the robot streaming at 500 Hz. Two layouts of the same machine: every process on any CPU,
+    receive timestamp) -> haptic command written to the serial port, with three workers of five
+    parts each (:mod:`~coboguider.tools.bench.live_fleet`), each worker's tracker at 2 kHz from a
+    sender process of its own (like one Unity bridge per tracker; the bracelet emulator in its own
+    process too), the robot streaming at 500 Hz; the first worker swings through the warning band,
+    so that its bracelet gets a cue at most every ``min_interval_s``. Two layouts of the same machine: every process on any CPU,
     and the monitor on a CPU of its own with a polling loop (``[live] cpus, busy_poll``; the
     emulated hardware on the others), when there are two CPUs or more; the shared layout also
     with unsigned datagrams (what signing costs end to end). Baselines in the same run: the
@@ -99,9 +117,11 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
     runs = {f"{name}, signed": _live_run(duration_s, host, cpu) for name, cpu in layouts.items()}
     runs["shared CPUs, unsigned"] = _live_run(duration_s, host, None, signed=False)
     names = list(runs)
+    parts = WORKERS * len(ARM_PARTS)
     lines = [
-        f"live loop on the emulated cell, {duration_s:.0f} s per layout, mocap 2 kHz from another process, "
-        "robot 500 Hz; median / p99 µs (n)"
+        f"live loop on the emulated cell, {duration_s:.0f} s per layout: {WORKERS} workers x {len(ARM_PARTS)} parts "
+        f"({parts} parts), each worker's tracker at 2 kHz from a sender process of its own "
+        f"({WORKERS * 2000} datagrams/s), robot 500 Hz; median / p99 µs (n)"
     ]
     lines.append(f"{'path':48s}" + "".join(f" {name:>30s}" for name in names))
     paths = [k for k, v in runs[names[0]].items() if isinstance(v, dict)]
@@ -112,13 +132,15 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
     for name, r in runs.items():
         target, driver = r["datagram arrival -> cue written by its step"], r["baseline: driver send() -> written"]
         lines += [
-            f"{name}: datagram arrival -> cue written p99 {target['p99_us']:.0f} µs (target <= 1000), "
-            f"{target['p99_us'] / driver['p99_us']:.2f}x the driver-only p99; all steps p99 "
-            f"{r['newest sample arrival -> step done (all steps)']['p99_us']:.0f} µs",
+            f"{name}: datagram arrival -> cue written p99 {target['p99_us']:.0f} µs (target <= 1000) over "
+            f"{target['n']} written cues (target >= 1000), {target['p99_us'] / driver['p99_us']:.2f}x the driver-only "
+            f"p99; all steps p99 {r['newest sample arrival -> step done (all steps)']['p99_us']:.0f} µs",
             f"  mocap accepted {r['accepted']}, taken and recorded by the loop {r['taken']} "
-            f"({100.0 * r['taken'] / max(r['accepted'], 1):.1f} %); steps {r['steps']}, newest-wins: "
-            f"{r['newest_wins']} samples assessed only through a newer one "
-            f"({100.0 * r['newest_wins'] / max(r['samples'], 1):.1f} %); robot {r['robot_per_s']:.0f} samples/s of 500",
+            f"({100.0 * r['taken'] / max(r['accepted'], 1):.1f} %); steps {r['steps']} for {r['samples']} samples: "
+            f"{r['newest_wins']} taken in a step with others, {r['superseded']} of them folded into a newer sample "
+            f"of the same tracker or robot ({100.0 * r['superseded'] / max(r['samples'], 1):.1f} %: not assessed "
+            f"on their own); robot {r['robot_per_s']:.0f} samples/s of 500; load average {r['load'][0]:.1f} before, "
+            f"{r['load'][1]:.1f} after ({os.cpu_count()} CPUs)",
         ]
     signed, unsigned = runs["shared CPUs, signed"], runs["shared CPUs, unsigned"]
     for path in ("datagram arrival -> cue written by its step", "newest sample arrival -> step done (all steps)"):
@@ -128,7 +150,7 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
             f"p99 {signed[path]['p99_us'] / unsigned[path]['p99_us']:.2f}x"
         )
     lines.append(
-        "finer cue updates are rate-limited to one per 10 ms by design (serial bandwidth): few cues are "
-        "written, so their p99 is near their maximum; run longer (--duration) for a steadier tail"
+        "cue updates are rate-limited to one per min_interval_s (10 ms, serial bandwidth) by design; a cue is "
+        "written when the first worker's level or graded intensity changes"
     )
     return "\n".join(lines)

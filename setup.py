@@ -65,7 +65,8 @@ def _extensions() -> list[Extension]:
                 ("OCTOMAP_MINOR_VERSION", "10"),
                 ("OCTOMAP_PATCH_VERSION", "0"),
             ],
-            extra_compile_args=["-std=c++17", "-O2", "-g0", "-fvisibility=hidden", "-w"],
+            # no fused multiply-adds: the core does the Python reference's arithmetic operation by operation
+            extra_compile_args=["-std=c++17", "-O2", "-g0", "-fvisibility=hidden", "-w", "-ffp-contract=off"],
             # an installed copy finds the wheels' libraries beside it; an editable one gets them
             # from the process (Pinocchio's module loads them first: coboguider.kinematics.compiled)
             runtime_library_dirs=["$ORIGIN/../../cmeel.prefix/lib"],

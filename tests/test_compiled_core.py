@@ -1,12 +1,16 @@
 """The compiled core (coboguider/kinematics/pair_core.cpp) against the Python reference.
 
 Over 10,000 random instants (100 derandomized Hypothesis examples of 100 instants each): spheres
-and capsules, both PSD modes (and both stopping models, a fixed ``d_ha``), two workers (with
-the cell's reaction time, and each with their own), bodies
+and capsules, both PSD modes (and both stopping models, a fixed ``d_ha``, the slider's prediction of
+separation scaling), two workers (with the cell's reaction time, and each with their own), bodies
 often overlapping a link. The core gives the Python path's distances, witness points, directions
 and velocities to 1e-12 m (m/s) given the same call history (coal warm-starts a pair's support
 search from its previous call, so both see the same instants in the same order), and the live step the same levels, deciding pairs and values,
-worker by worker; a block (replay, the audit) gives what its instants give one by one.
+worker by worker; a block (replay, the audit) gives what its instants give one by one. The core's own
+pass over a step's inputs (``Core.live_step``) takes plain samples in one call and hands every faulty or
+unusual one to the Python checks: over 10,000 steps with faults (stale, missing, malformed, out of range,
+IMU-only, conflicting streams, a model check near its limit, the heartbeat guard) both monitors give the
+same levels, reasons and values.
 
 CI installs a C++ compiler, so there the core must be built: a missing core fails these tests
 with the reason. Where no compiler is installed on purpose, ``COBOGUIDER_NO_COMPILER=1`` says
@@ -17,8 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from types import MappingProxyType
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -71,6 +77,18 @@ CELLS["one sphere"] = CellConfig(robot=ROBOT, bodies=(BodyPart("hand", 0.05, 0),
 CELLS["own reaction times"] = dataclasses.replace(
     CELLS["constant"], workers=(Worker("a", reaction_time_s=0.2), Worker("b", reaction_time_s=0.45))
 )
+CELLS["iso, slider ahead"] = dataclasses.replace(
+    CELLS["iso"], robot=dataclasses.replace(ROBOT, separation_scaling=True)
+)
+CELLS["iso, slider ahead, constant stopping"] = dataclasses.replace(
+    CELLS["iso, constant stopping"], robot=dataclasses.replace(ROBOT, separation_scaling=True)
+)
+
+
+def _same_ratio(a: float, b: float) -> bool:
+    """Two speed ratios agree: equal (both inf), or to 1e-9 relative (the core's witness velocities
+    differ from numpy's in the last bits, and a ratio divides by one)."""
+    return a == b or abs(a - b) <= 1e-9 * abs(b)
 
 
 def _no_core_as_said() -> None:
@@ -131,6 +149,15 @@ def test_the_core_gives_the_python_geometry(queries, seed: int) -> None:
     assert 0 < overlaps < INSTANTS  # both the overlap rule and the witness rule were exercised
 
 
+def _both_monitors(cell: str) -> tuple[CellConfig, tuple[str, ...], Monitor, Monitor]:
+    """The configuration of ``cell``, its parts' names, and its compiled and Python monitors."""
+    _core_or_fail()
+    config = CELLS[cell]
+    fast, reference = Monitor(config, announce=False, compiled=True), Monitor(config, announce=False, compiled=False)
+    assert (fast.path, reference.path) == ("compiled", "python")
+    return config, tuple(b.name for b in config.bodies), fast, reference
+
+
 def _steps(monitor: Monitor, rng: np.random.Generator, names: tuple[str, ...], n: int):
     """``n`` live steps 2 ms apart on random scenes (a body part's samples at the robot's time)."""
     out = []
@@ -149,25 +176,24 @@ def test_the_compiled_step_decides_as_the_python_step(seed: int, cell: str) -> N
     if NO_COMPILER:
         _no_core_as_said()
         return
-    _core_or_fail()
-    config = CELLS[cell]
-    names = tuple(b.name for b in config.bodies)
-    fast, reference = Monitor(config, announce=False, compiled=True), Monitor(config, announce=False, compiled=False)
-    assert (fast.path, reference.path) == ("compiled", "python")
+    config, names, fast, reference = _both_monitors(cell)
+    predicted = 0
     for a, b in zip(
         _steps(fast, np.random.default_rng(seed), names, INSTANTS),
         _steps(reference, np.random.default_rng(seed), names, INSTANTS),
     ):
+        predicted += int(np.isfinite(b.slider_ratio))
         assert (a.level, a.reason, a.body, a.link) == (b.level, b.reason, b.body, b.link)
         for name in ("distance", "d_ps", "d_ha", "v_approach", "intensity"):
             assert abs(getattr(a, name) - getattr(b, name)) <= TOLERANCE_M, name
-        assert a.speed_ratio == b.speed_ratio or abs(a.speed_ratio - b.speed_ratio) <= 1e-9 * abs(b.speed_ratio)
+        assert _same_ratio(a.speed_ratio, b.speed_ratio) and _same_ratio(a.slider_ratio, b.slider_ratio)
         assert _close(a.direction, b.direction) <= TOLERANCE_M
         for name in ("distances", "d_ha_all", "d_ps_all", "v_approach_all"):
             assert _close(getattr(a, name), getattr(b, name)) <= TOLERANCE_M, name
         for wa, wb in zip(a.workers, b.workers, strict=True):
             assert (wa.name, wa.level, wa.body, wa.link) == (wb.name, wb.level, wb.body, wb.link)
             assert abs(wa.intensity - wb.intensity) <= TOLERANCE_M
+    assert (predicted > 0) == config.robot.separation_scaling  # the slider's prediction was compared
 
 
 def test_the_core_takes_urs_stopping_time_as_the_python_path_does() -> None:
@@ -268,3 +294,158 @@ def test_a_worker_with_a_longer_reaction_time_is_warned_further_out(compiled_pat
         assert _close(d_ha, expected) <= TOLERANCE_M
         approaching = v_a[1] > 0.05
         assert approaching.any() and (d_ha[1][approaching] > d_ha[0][approaching] + 0.05 * 0.1).all()
+
+
+FAULTS = (
+    "robot missing",
+    "robot stale",
+    "robot from the future",
+    "joint not finite",
+    "joint beyond its range",
+    "joint speed beyond its limit",
+    "joints as integers",
+    "joints of the wrong shape",
+    "heartbeat guard tripped",
+    "model check agrees",
+    "model check at its limit",
+    "model check disagrees",
+    "model check not finite",
+    "part missing",
+    "part stale",
+    "part position not finite",
+    "part beyond the workspace",
+    "part too fast",
+    "part position as a list",
+    "conflicting streams",
+    "IMU only",
+    "orientation missing",
+    "orientation not a unit quaternion",
+    "orientation a little off unit",
+    "orientation as a list",
+    "samples in a read-only mapping",
+)
+"""What the faulty steps of :func:`test_the_core_hands_faulty_inputs_to_the_python_checks` do (some are
+usable inputs of an unusual type or value, which the core leaves to the Python checks too)."""
+
+
+def _faulty_step(monitor: Monitor, fault: str | None, scene, t: float, names: tuple[str, ...], part: int):
+    """One live step at time ``t`` (s) on ``scene`` (:func:`_scene`), with ``fault`` applied to body part ``part``."""
+    q, qd, centres, rotations, velocities = scene
+    quaternions = Rotation.from_matrix(rotations).as_quat()
+    robot_t, tcp_pose, guard = t, None, False
+    if fault == "robot stale":
+        robot_t = t - 0.06
+    elif fault == "robot from the future":
+        robot_t = t + 0.06
+    elif fault == "joint not finite":
+        q = q.copy()
+        q[part % 6] = np.nan
+    elif fault == "joint beyond its range":
+        q = q.copy()
+        q[part % 6] = 7.0
+    elif fault == "joint speed beyond its limit":
+        qd = qd.copy()
+        qd[part % 6] = 9.0
+    elif fault == "joints as integers":
+        q = np.round(q).astype(int)
+    elif fault == "joints of the wrong shape":
+        q = q[:5]
+    elif fault == "heartbeat guard tripped":
+        guard = True
+    elif fault is not None and fault.startswith("model check"):
+        check = monitor.checks.model_check
+        pin.forwardKinematics(check.model, check.data, q)
+        offset = {"agrees": 0.5, "at its limit": 1.0 - 1e-12, "disagrees": 1.5, "not finite": np.nan}
+        gap = check.limit_m * offset[fault.removeprefix("model check ")]
+        tcp_pose = np.concatenate(
+            [check.data.oMi[check.joint].act(check.tcp_in_joint_m) + (gap, 0.0, 0.0), np.zeros(3)]
+        )
+    robot = None if fault == "robot missing" else RobotState(robot_t, q, qd, tcp_pose, guard)
+    bodies = {}
+    for k, name in enumerate(names):
+        position, velocity, orientation = centres[k], velocities[k], quaternions[k]
+        body_t, optical, conflict = t, True, ""
+        if k == part:
+            if fault == "part stale":
+                body_t = t - 0.06
+            elif fault == "part position not finite":
+                position = np.array([np.nan, 0.0, 0.0])
+            elif fault == "part beyond the workspace":
+                position = np.array([5.1, 0.0, 0.0])
+            elif fault == "part too fast":
+                velocity = np.array([0.0, 10.5, 0.0])
+            elif fault == "part position as a list":
+                position = position.tolist()
+            elif fault == "conflicting streams":
+                conflict = "tracker 3 and tracker 5"
+            elif fault == "IMU only":
+                optical = False
+            elif fault == "orientation missing":
+                orientation = None
+            elif fault == "orientation not a unit quaternion":
+                orientation = orientation * 1.5
+            elif fault == "orientation a little off unit":
+                orientation = orientation * 1.05
+            elif fault == "orientation as a list":
+                orientation = orientation.tolist()
+        if not (k == part and fault == "part missing"):
+            bodies[name] = BodyState(name, body_t, position, velocity, orientation, optical, conflict)
+    return monitor.step(robot, MappingProxyType(bodies) if fault == "samples in a read-only mapping" else bodies, t)
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), cell=st.sampled_from(sorted(CELLS)))
+def test_the_core_hands_faulty_inputs_to_the_python_checks(seed: int, cell: str) -> None:
+    if NO_COMPILER:
+        _no_core_as_said()
+        return
+    _, names, fast, reference = _both_monitors(cell)
+    rng = np.random.default_rng(seed)
+    for i in range(INSTANTS):
+        scene, t = _scene(rng, len(names)), 0.002 * i
+        fault = FAULTS[rng.integers(len(FAULTS))] if rng.random() < 0.5 else None
+        part = int(rng.integers(len(names)))
+        a, b = (_faulty_step(m, fault, scene, t, names, part) for m in (fast, reference))
+        assert (a.level, a.reason, a.inputs_ok, a.body, a.link) == (b.level, b.reason, b.inputs_ok, b.body, b.link)
+        assert np.array_equal(a.sample_times, b.sample_times, equal_nan=True)
+        assert _same_ratio(a.speed_ratio, b.speed_ratio) and _same_ratio(a.slider_ratio, b.slider_ratio)
+        for name in ("distances", "d_ha_all", "d_ps_all", "v_approach_all"):
+            assert _close(getattr(a, name), getattr(b, name)) <= TOLERANCE_M or not b.inputs_ok, name
+        assert [(w.level, w.body, w.link) for w in a.workers] == [(w.level, w.body, w.link) for w in b.workers]
+
+
+def test_the_core_takes_plain_samples_in_one_call_and_leaves_the_others() -> None:
+    if NO_COMPILER:
+        _no_core_as_said()
+        return
+    _core_or_fail()
+    config = CELLS["iso, slider ahead"]
+    names = tuple(b.name for b in config.bodies)
+    core = Monitor(config, announce=False, compiled=True)._core
+    q, qd, centres, rotations, velocities = _scene(np.random.default_rng(3), len(names))
+    quaternions = Rotation.from_matrix(rotations).as_quat()
+
+    def bodies(k: int | None = None, **change) -> dict[str, BodyState]:
+        """Every part's plain sample at 0.01 s, with ``change`` applied to part ``k``'s."""
+        plain = {n: BodyState(n, 0.01, centres[i], velocities[i], quaternions[i]) for i, n in enumerate(names)}
+        if k is not None:
+            plain[names[k]] = dataclasses.replace(plain[names[k]], **change)
+        return plain
+
+    robot = RobotState(0.0, q, qd)
+    out = core.live_step(robot, bodies(), 0.012)
+    assert out is not None and out[0] == (0.0, *[0.01] * len(names))
+    assert out[1].shape == (len(names), len(config.robot.links) + 1)  # the links and the tool
+    capsule = next(i for i, b in enumerate(config.bodies) if b.shape == "capsule")
+    for robot_sample, samples in [
+        (None, bodies()),
+        (RobotState(0.0, q.astype(np.float32), qd), bodies()),
+        (RobotState(0.0, q, qd, guard_tripped=True), bodies()),
+        (robot, {n: b for n, b in bodies().items() if n != names[1]}),
+        (robot, bodies(0, optical=False)),
+        (robot, bodies(0, conflict="two streams")),
+        (robot, bodies(capsule, orientation=None)),
+        (robot, bodies(capsule, orientation=quaternions[capsule] * 1.2)),
+    ]:
+        assert core.live_step(robot_sample, samples, 0.012) is None
+    assert core.live_step(robot, bodies(), 0.2) is None  # every sample stale

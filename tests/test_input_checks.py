@@ -71,7 +71,7 @@ def test_a_tcp_pose_the_model_disagrees_with_is_stop_and_one_it_agrees_with_is_n
     model = checks.model_check
     model.disagreement_m(Q, np.zeros(6))
     tcp = np.zeros(6)
-    tcp[:3] = model.data.oMi[model._joint].act(model._tcp_in_joint)
+    tcp[:3] = model.data.oMi[model.joint].act(model.tcp_in_joint_m)
     assert checks.robot_problem(RobotState(1.0, Q, np.zeros(6), tcp), 1.0) is None
     far = tcp.copy()
     far[0] += 0.1

@@ -22,15 +22,18 @@ import coal
 import pinocchio as pin  # imported first: the core links to the libraries their modules load
 
 from coboguider.config import SafetyConfig
+from coboguider.core.stopping import PROGRAM_STOP_DECEL_RAD_S2
 
 log = logging.getLogger(__name__)
 
 CORE_ENV = "COBOGUIDER_CORE"
 """Environment variable: ``python`` runs the Python path even where the core is built."""
 
-CORE_INTERFACE = 3
+CORE_INTERFACE = 4
 """The calls this code makes of the core, as ``pair_core.cpp``'s ``kInterface`` numbers them
-(2: ``step`` returns every pair's ``d_ps``; 3: ``set_safety`` takes each body's reaction time);
+(2: ``step`` returns every pair's ``d_ps``; 3: ``set_safety`` takes each body's reaction time;
+4: ``step`` returns the slider's ratio and per-pair arrays (n_bodies, n_links), ``live_step`` and
+``set_inputs``);
 a core built from a source with another number
 (or none: 1) is refused rather than misread."""
 
@@ -79,9 +82,10 @@ def core_path_line() -> str:
     return f"pair geometry and decision: {CORE_PATH} path ({CORE_REASON})"
 
 
-def core_safety(safety: SafetyConfig):
-    """The core's copy of the safety parameters the decision reads (SI units, as in ``safety``;
-    the reaction times are each body's, given with them to ``Core.set_safety``)."""
+def core_safety(safety: SafetyConfig, slider_fixed_s: float | None = None):
+    """The core's copy of the safety parameters the decision reads (SI units, as in ``safety``; the
+    reaction times are each body's, given with them to ``Core.set_safety``), and with ``slider_fixed_s``
+    (s, :attr:`~coboguider.core.stopping.SliderLead.fixed_s`) the slider's prediction."""
     assert CORE is not None
     s, iso = CORE.Safety(), safety.iso
     s.k_r, s.k_h, s.psd_m = safety.k_r, safety.k_h, safety.psd_m
@@ -95,4 +99,7 @@ def core_safety(safety: SafetyConfig):
     s.stopping_time_s, s.stopping_distance_m = iso.stopping_time_s, iso.robot_stopping_distance_m
     s.intrusion_m = iso.intrusion_distance_m
     s.human_uncertainty_m, s.robot_uncertainty_m = iso.human_position_uncertainty_m, iso.robot_position_uncertainty_m
+    s.slider_ahead = slider_fixed_s is not None
+    s.slider_fixed_s = 0.0 if slider_fixed_s is None else slider_fixed_s
+    s.stop_decel_rad_s2 = PROGRAM_STOP_DECEL_RAD_S2
     return s

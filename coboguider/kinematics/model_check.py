@@ -34,8 +34,10 @@ class ModelCheck:
         self.model, _, _ = load_robot(robot.model)
         self.data = self.model.createData()
         flange = self.model.frames[self.model.getFrameId(FLANGE_FRAME)]
-        self._joint = flange.parentJoint
-        self._tcp_in_joint = flange.placement.act(np.asarray(robot.tcp_xyz_m, dtype=float))
+        self.joint = flange.parentJoint
+        """The joint the TCP is fixed to (Pinocchio's id)."""
+        self.tcp_in_joint_m = flange.placement.act(np.asarray(robot.tcp_xyz_m, dtype=float))
+        """The TCP in that joint's frame, m, (3,)."""
         self.limit_m = robot.model_check_limit_m
         self._what = f"{robot.ur_model.label}, TCP {tuple(robot.tcp_xyz_m)} m in tool0"
 
@@ -43,7 +45,7 @@ class ModelCheck:
         """Distance between the monitor's TCP at ``q`` (rad) and the controller's
         ``actual_TCP_pose`` (its first three values, m, ``base``), m."""
         pin.forwardKinematics(self.model, self.data, q)
-        gap = self.data.oMi[self._joint].act(self._tcp_in_joint) - tcp_pose[:3]
+        gap = self.data.oMi[self.joint].act(self.tcp_in_joint_m) - tcp_pose[:3]
         return math.sqrt(gap @ gap)
 
     def reason(self, q: np.ndarray, tcp_pose: np.ndarray) -> str | None:

@@ -7,7 +7,10 @@
 // taken from its Python objects), the witness points' velocities, the directions link -> body
 // (a capsule's segment point nearest to the witness; the overlap rules), and then per pair V_a, the
 // speeds towards each other, d_ps (constant or ISO/TS 15066 S_p), d_ha, the margins, the deciding
-// pair, its intensity and the ISO speed ratio, and the same per worker.
+// pair, its intensity, the ISO speed ratio and the slider's predicted ratio, and the same per worker.
+// The live step (Core.live_step) also reads the samples' Python objects and runs the input checks
+// itself, accepting only what coboguider/monitor/input_checks.py accepts (else the caller runs those
+// checks, which say why): one call from the samples to the decision.
 //
 // Frames: the robot base frame (Pinocchio's world). Units: m, s, m/s, rad, rad/s.
 // The Python path stays the reference: tests/test_compiled_core.py compares the two.
@@ -46,7 +49,9 @@ constexpr double kIso13855Near = 0.5;      // field.py ISO_13855_NEAR_M
 constexpr double kInf = std::numeric_limits<double>::infinity();
 // What Python may expect of this module's calls (compiled.CORE_INTERFACE): raised when a call's
 // arguments or results change, so that a core built from an older source is refused, not misread.
-constexpr long kInterface = 3;  // 2: step() returns every pair's d_ps; 3: set_safety() takes each body's t_r
+// 2: step() returns every pair's d_ps; 3: set_safety() takes each body's t_r; 4: step() returns the slider's
+// ratio and per-pair arrays (n_bodies, n_links), live_step() and set_inputs()
+constexpr long kInterface = 4;
 
 // A reference to the C++ object behind a Pinocchio Python object (boost.python).
 template <typename T>
@@ -64,6 +69,21 @@ struct Safety {
   double stale_limit_s = 0.05, human_speed = 2.0, human_speed_far = 1.6, robot_reaction_time_s = 0.1;
   double monitor_delay_s = 0.01, stopping_time_s = 0.3, stopping_distance_m = 0.1, intrusion_m = 0.0;
   double human_uncertainty_m = 0.01, robot_uncertainty_m = 0.001;
+  // the slider's prediction (monitor.Monitor with separation scaling; core/stopping.py slider_lead)
+  bool slider_ahead = false;
+  double slider_fixed_s = 0.1, stop_decel_rad_s2 = 4.0;
+};
+
+// The limits of the live step's input checks (monitor/input_checks.py, monitor/limits.py,
+// monitor/time_alignment.py, kinematics/model_check.py), SI units.
+struct Inputs {
+  std::vector<std::string> body_names;
+  std::vector<double> q_limit_rad, qd_limit_rad_s;                 // (6,): limits.joint_limits
+  double body_position_sq_m2 = 25.0, body_speed_sq_m2_s2 = 100.0;  // limits.MAX_BODY_* squared
+  double reach_m = 1.3, align_accel_rad_s2 = 40.0;                 // time_alignment.alignment_bound_m
+  long tcp_joint = 6;                                              // model_check.ModelCheck
+  std::vector<double> tcp_in_joint_m{0.0, 0.0, 0.0};
+  double model_check_limit_m = 0.01;
 };
 
 // field.iso_separation_distance (before the extra uncertainty pair_limits adds), m.
@@ -78,11 +98,13 @@ double iso_separation(const Safety &s, double robot_toward, double body_toward) 
   return near > kIso13855Near ? far : near;
 }
 
-// field.iso_allowed_robot_speed, m/s.
-double iso_allowed(const Safety &s, double distance, double body_toward, double extra_m) {
-  const double v_body = std::max(body_toward, 0.0);
+// field._iso_linear and iso_human_time_s: S_p = per_speed v_r + human_time_s max(v_h, K) + rest.
+struct IsoLinear {
+  double per_speed, human_time_s, rest;
+};
+
+IsoLinear iso_linear(const Safety &s, double extra_m) {
   const double t_r = s.robot_reaction_time_s + s.stale_limit_s + s.monitor_delay_s;
-  const double t_h = t_r + s.stopping_time_s;
   double per_speed, s_s;
   if (s.linear_stopping) {
     per_speed = t_r + s.stopping_time_s / 2.0;
@@ -91,10 +113,61 @@ double iso_allowed(const Safety &s, double distance, double body_toward, double 
     per_speed = t_r;
     s_s = s.stopping_distance_m;
   }
-  const double rest = s_s + s.intrusion_m + s.human_uncertainty_m + s.robot_uncertainty_m + extra_m;
+  return {per_speed, t_r + s.stopping_time_s,
+          s_s + s.intrusion_m + s.human_uncertainty_m + s.robot_uncertainty_m + extra_m};
+}
+
+// field.iso_allowed_robot_speed, m/s.
+double iso_allowed(const Safety &s, double distance, double body_toward, double extra_m) {
+  const double v_body = std::max(body_toward, 0.0);
+  const auto [per_speed, t_h, rest] = iso_linear(s, extra_m);
   const double near = (distance - std::max(v_body, s.human_speed) * t_h - rest) / per_speed;
   const double far = (distance - std::max(v_body, s.human_speed_far) * t_h - rest) / per_speed;
   return std::max(distance >= kIso13855Near ? far : near, 0.0);
+}
+
+// field.iso_allowed_robot_speed_ahead, m/s: S_p solved in its near form within the separation predicted
+// T_lead = fixed_s + ramp_s ahead (the robot at its speed for fixed_s, then ramping down).
+double iso_allowed_ahead(const Safety &s, double distance, double robot_toward, double body_toward, double extra_m,
+                         double fixed_s, double ramp_s) {
+  const double v_body = std::max(body_toward, 0.0), v_r = std::max(robot_toward, 0.0);
+  const double lead_s = fixed_s + ramp_s;
+  const auto [per_speed, t_h, rest] = iso_linear(s, extra_m);
+  double room = distance - std::max(v_body, s.human_speed) * t_h - rest;
+  room = room - v_body * lead_s;
+  const double faster = room / (per_speed + lead_s);
+  const double slack = std::max(room - v_r * (fixed_s + ramp_s / 2.0), 0.0);
+  const double curve = v_r > 0.0 ? 2.0 * ramp_s * slack / v_r : 0.0;
+  const double slower = 2.0 * slack / (per_speed + std::sqrt(per_speed * per_speed + curve));
+  return faster > v_r ? faster : slower;
+}
+
+// A new reference to attribute ``name`` of ``object``, or a null object (the error cleared).
+py::object attribute(PyObject *object, const py::object &name) {
+  PyObject *value = PyObject_GetAttr(object, name.ptr());
+  if (value == nullptr) PyErr_Clear();
+  return py::reinterpret_steal<py::object>(value);
+}
+
+// A Python float's value (floats and their subclasses only, as a sample's time).
+bool read_float(const py::object &value, double &out) {
+  if (!value || !PyFloat_Check(value.ptr())) return false;
+  out = PyFloat_AS_DOUBLE(value.ptr());
+  return true;
+}
+
+// Whether ``value`` is a Python object that is false (an error counts as true).
+bool is_false(const py::object &value) { return value && PyObject_IsTrue(value.ptr()) == 0; }
+
+// The n values of a 1-d float64 array of length ``n`` (at least n with ``at_least``) into ``out``.
+bool read_vector(const py::object &value, long n, double *out, bool at_least = false) {
+  if (!value || !py::array_t<double>::check_(value)) return false;
+  const auto array = py::reinterpret_borrow<py::array>(value);
+  if (array.ndim() != 1 || (at_least ? array.shape(0) < n : array.shape(0) != n)) return false;
+  const char *data = static_cast<const char *>(array.data());
+  const py::ssize_t stride = array.strides(0);
+  for (long i = 0; i < n; ++i) out[i] = *reinterpret_cast<const double *>(data + i * stride);
+  return true;
 }
 
 // The decision over some pairs (decision.decide, one instant): margins, deciding pair, its values.
@@ -102,6 +175,7 @@ struct Decided {
   double stop_margin = kInf, warn_margin = kInf;
   long pair = 0;
   double distance = 0.0, d_ps = 0.0, d_ha = 0.0, v_approach = 0.0, intensity = 0.0, speed_ratio = kInf;
+  double slider_ratio = kInf;
 };
 
 class Core {
@@ -113,6 +187,7 @@ class Core {
         model_(unwrap<pinocchio::Model>(model, "Model")),
         geom_(unwrap<pinocchio::GeometryModel>(geom_model, "GeometryModel")),
         data_(model_),
+        check_data_(model_),
         gdata_(unwrap<pinocchio::GeometryData>(geom_data, "GeometryData")),
         n_links_(n_links),
         n_bodies_(radii.shape(0)),
@@ -132,6 +207,9 @@ class Core {
     for (double h : half_) capsules_ = capsules_ || h > 0.0;
     worker_of_body_.assign(n_bodies_, 0);
     pair_centre_.resize(n_pairs_);
+    centres_.assign(3 * n_bodies_, 0.0);
+    v_body_.assign(3 * n_bodies_, 0.0);
+    rotations_.assign(9 * n_bodies_, 0.0);
   }
 
   long n_pairs() const { return n_pairs_; }
@@ -236,25 +314,148 @@ class Core {
     return py::make_tuple(distance, witness, direction, velocity);
   }
 
-  // The live step's geometry and decision at one instant (decision.pair_approach, pair_limits, decide,
-  // speed_ratio; the per-worker decisions of Monitor._worker_levels): distance, direction, V_a, d_ps and
-  // d_ha of every pair, the decision over them, and each worker's (when there are several).
+  // The live step's geometry and decision at one instant, the samples as arrays that the caller checked
+  // (monitor.Monitor.step after its input checks): see decide_step.
   py::tuple step(Array q, Array qd, Array centres, py::object rotations, Array v_body, double extra_m) {
     check_instant(q, qd, centres);
     if (v_body.ndim() != 2 || v_body.shape(0) != n_bodies_ || v_body.shape(1) != 3)
       throw std::invalid_argument("v_body must be (n_bodies, 3)");
     Array rot = rotations_of(rotations, {n_bodies_, 3, 3});
-    Array distance(n_pairs_), direction({n_pairs_, 3L}), v_approach(n_pairs_), d_ps(n_pairs_), d_ha(n_pairs_);
+    return decide_step(q.data(), qd.data(), centres.data(), rot.size() ? rot.data() : nullptr, v_body.data(), extra_m);
+  }
+
+  // The whole live step from the samples' Python objects (monitor.Monitor.step): the input checks of
+  // monitor/input_checks.py (the robot sample's age, shape, joint ranges, heartbeat guard and model
+  // check; each body part's presence, age, streams, shape, range, optical tracking and a capsule's
+  // orientation), the alignment of the joints to the newest body sample (time_alignment.py), then
+  // decide_step. None wherever those checks could say anything but "usable" (or a value is not of the
+  // plain type they are usually given, or an input is tracked by its IMU: the caller says so): the
+  // caller then runs the Python checks, which give the reason or go on to ``step``. Else
+  // (sample_times, *decide_step's values).
+  py::object live_step(py::handle robot, py::handle bodies, double now) {
+    if (!has_inputs_) throw std::invalid_argument("live_step needs set_inputs");
+    const Inputs &in = inputs_;
+    const double limit = safety_.stale_limit_s;
+    double robot_t, q[kMaxDof], qd[kMaxDof], pose[3];
+    if (robot.is_none()) return py::none();
+    py::object robot_t_object = attribute(robot.ptr(), names_.t);
+    if (!read_float(robot_t_object, robot_t)) return py::none();
+    const double robot_age = now - robot_t;
+    if (!(-limit <= robot_age && robot_age <= limit)) return py::none();
+    if (!read_vector(attribute(robot.ptr(), names_.q), nv_, q) || !read_vector(attribute(robot.ptr(), names_.qd), nv_, qd))
+      return py::none();
+    for (long j = 0; j < nv_; ++j)
+      if (!(std::fabs(q[j]) <= in.q_limit_rad[j] && std::fabs(qd[j]) <= in.qd_limit_rad_s[j])) return py::none();
+    if (!is_false(attribute(robot.ptr(), names_.guard_tripped))) return py::none();
+    const py::object tcp_pose = attribute(robot.ptr(), names_.tcp_pose);
+    if (!tcp_pose) return py::none();
+    if (!tcp_pose.is_none()) {  // ModelCheck.reason; near the limit its own computation decides
+      if (!read_vector(tcp_pose, 3, pose, true)) return py::none();
+      pinocchio::forwardKinematics(model_, check_data_, Eigen::Map<const Eigen::VectorXd>(q, nv_));
+      const Vec3 gap = check_data_.oMi[in.tcp_joint].act(tcp_in_joint_) - Eigen::Map<const Vec3>(pose);
+      if (!(std::sqrt(gap.dot(gap)) <= in.model_check_limit_m * (1.0 - 1e-9))) return py::none();
+    }
+    py::tuple times(n_bodies_ + 1);
+    times[0] = std::move(robot_t_object);
+    const bool dict = PyDict_CheckExact(bodies.ptr());
+    double body_t = -kInf;
+    for (long b = 0; b < n_bodies_; ++b) {
+      py::object body;
+      if (dict) {
+        body = py::reinterpret_borrow<py::object>(PyDict_GetItemWithError(bodies.ptr(), names_.bodies[b].ptr()));
+        if (!body) PyErr_Clear();
+      } else {
+        const py::object get = attribute(bodies.ptr(), names_.get);
+        PyObject *found = get ? PyObject_CallOneArg(get.ptr(), names_.bodies[b].ptr()) : nullptr;
+        if (get && found == nullptr) PyErr_Clear();
+        body = py::reinterpret_steal<py::object>(found);
+      }
+      double t;
+      if (!body || body.is_none()) return py::none();
+      py::object t_object = attribute(body.ptr(), names_.t);
+      if (!read_float(t_object, t)) return py::none();
+      const double age = now - t;
+      if (!(-limit <= age && age <= limit)) return py::none();
+      if (!is_false(attribute(body.ptr(), names_.conflict))) return py::none();
+      double *p = centres_.data() + 3 * b, *v = v_body_.data() + 3 * b;
+      if (!read_vector(attribute(body.ptr(), names_.position), 3, p) ||
+          !read_vector(attribute(body.ptr(), names_.velocity), 3, v))
+        return py::none();
+      if (!(p[0] * p[0] + p[1] * p[1] + p[2] * p[2] <= in.body_position_sq_m2 &&
+            v[0] * v[0] + v[1] * v[1] + v[2] * v[2] <= in.body_speed_sq_m2_s2))
+        return py::none();
+      const py::object optical = attribute(body.ptr(), names_.optical);
+      if (!optical || PyObject_IsTrue(optical.ptr()) != 1) return py::none();
+      if (half_[b] > 0.0) {  // quaternions.rotation_matrix, in its operations' order
+        double x[4];
+        if (!read_vector(attribute(body.ptr(), names_.orientation), 4, x)) return py::none();
+        const double qx = x[0], qy = x[1], qz = x[2], qw = x[3];
+        const double norm_2 = qx * qx + qy * qy + qz * qz + qw * qw;
+        if (!std::isfinite(norm_2) || std::fabs(std::sqrt(norm_2) - 1.0) > in_quaternion_tolerance_) return py::none();
+        const double f = 2.0 / norm_2;
+        double *r = rotations_.data() + 9 * b;
+        r[0] = 1 - f * (qy * qy + qz * qz), r[1] = f * (qx * qy - qz * qw), r[2] = f * (qx * qz + qy * qw);
+        r[3] = f * (qx * qy + qz * qw), r[4] = 1 - f * (qx * qx + qz * qz), r[5] = f * (qy * qz - qx * qw);
+        r[6] = f * (qx * qz - qy * qw), r[7] = f * (qy * qz + qx * qw), r[8] = 1 - f * (qx * qx + qy * qy);
+      }
+      if (b == 0 || t > body_t) body_t = t;  // Python's max: the first of equal values
+      times[b + 1] = std::move(t_object);
+    }
+    // time_alignment.align_robot and alignment_bound_m
+    const double dt = std::min(std::max(body_t - robot_t, -limit), limit);
+    double aligned[kMaxDof];
+    for (long j = 0; j < nv_; ++j) aligned[j] = q[j] + qd[j] * dt;
+    const double extra_m = safety_.iso ? 6 * 0.5 * in.align_accel_rad_s2 * dt * dt * in.reach_m : 0.0;
+    py::tuple decided = decide_step(aligned, qd, centres_.data(), capsules_ ? rotations_.data() : nullptr,
+                                    v_body_.data(), extra_m);
+    py::tuple out(decided.size() + 1);
+    out[0] = std::move(times);
+    for (size_t i = 0; i < decided.size(); ++i) out[i + 1] = decided[i];
+    return std::move(out);
+  }
+
+  void set_inputs(const Inputs &inputs, double quaternion_tolerance) {
+    if (static_cast<long>(inputs.body_names.size()) != n_bodies_ || static_cast<long>(inputs.q_limit_rad.size()) != nv_ ||
+        static_cast<long>(inputs.qd_limit_rad_s.size()) != nv_ || inputs.tcp_in_joint_m.size() != 3 ||
+        inputs.tcp_joint < 0 || inputs.tcp_joint >= model_.njoints || nv_ > kMaxDof)
+      throw std::invalid_argument("inputs: one name per body, (nv,) joint limits, a joint and a point (3,)");
+    inputs_ = inputs;
+    in_quaternion_tolerance_ = quaternion_tolerance;
+    tcp_in_joint_ = Vec3(inputs.tcp_in_joint_m[0], inputs.tcp_in_joint_m[1], inputs.tcp_in_joint_m[2]);
+    names_.bodies.clear();
+    for (const std::string &name : inputs.body_names) names_.bodies.push_back(interned(name.c_str()));
+    has_inputs_ = true;
+  }
+
+ private:
+  static constexpr long kMaxDof = 16;
+
+  static py::object interned(const char *text) { return py::reinterpret_steal<py::object>(PyUnicode_InternFromString(text)); }
+
+  // The geometry and decision at one instant (decision.pair_approach, pair_limits, decide, speed_ratio
+  // and, with the slider's prediction, its lead as core/stopping.slider_lead; the per-worker decisions
+  // of Monitor._worker_decisions): (distance, direction, v_approach, d_ps, d_ha, the 10 values of
+  // monitor.Decided, the workers' (stop margin, warn margin, pair, intensity)); per-pair arrays
+  // (n_bodies, n_links), the directions (n_pairs, 3). ``q`` aligned to the bodies' time, ``qd`` the sample's.
+  py::tuple decide_step(const double *q, const double *qd, const double *centres, const double *rot,
+                        const double *vb, double extra_m) {
+    Array distance({n_bodies_, n_links_}), direction({n_pairs_, 3L}), v_approach({n_bodies_, n_links_}),
+        d_ps({n_bodies_, n_links_}), d_ha({n_bodies_, n_links_});
     witness_.resize(3 * n_pairs_);
     velocity_.resize(3 * n_pairs_);
     d_ps_.resize(n_pairs_);
     ratio_.resize(n_pairs_);
+    ahead_.resize(n_pairs_);
     double *pd = distance.mutable_data(), *pn = direction.mutable_data(), *pa = v_approach.mutable_data(),
            *ph = d_ha.mutable_data();
-    instant(q.data(), qd.data(), centres.data(), rot.size() ? rot.data() : nullptr, pd, witness_.data(), pn,
-            velocity_.data());
+    instant(q, qd, centres, rot, pd, witness_.data(), pn, velocity_.data());
     const Safety &s = safety_;
-    const double *vb = v_body.data();
+    double ramp_s = 0.0;  // stopping.slider_lead: the leading joint's speed over the slider's deceleration
+    if (s.slider_ahead) {
+      double lead_rad_s = 0.0;
+      for (long j = 0; j < nv_; ++j) lead_rad_s = j == 0 ? std::fabs(qd[j]) : std::max(lead_rad_s, std::fabs(qd[j]));
+      ramp_s = lead_rad_s / s.stop_decel_rad_s2;
+    }
     for (long k = 0; k < n_pairs_; ++k) {
       const long body = k / n_links_;
       const double *n = pn + 3 * k, *vr = velocity_.data() + 3 * k, *vh = vb + 3 * body;
@@ -262,12 +463,17 @@ class Core {
                         (s.k_r * vr[2] - s.k_h * vh[2]) * n[2];
       pa[k] = va;
       double d_ps = s.psd_m;
-      ratio_[k] = kInf;
+      ratio_[k] = ahead_[k] = kInf;
       if (s.iso) {
         const double robot_toward = vr[0] * n[0] + vr[1] * n[1] + vr[2] * n[2];
         const double body_toward = -(vh[0] * n[0] + vh[1] * n[1] + vh[2] * n[2]);
         d_ps = iso_separation(s, robot_toward, body_toward) + extra_m;
-        if (robot_toward > 0.0) ratio_[k] = iso_allowed(s, pd[k], body_toward, extra_m) / robot_toward;
+        if (robot_toward > 0.0) {
+          ratio_[k] = iso_allowed(s, pd[k], body_toward, extra_m) / robot_toward;
+          if (s.slider_ahead)
+            ahead_[k] = iso_allowed_ahead(s, pd[k], robot_toward, body_toward, extra_m, s.slider_fixed_s, ramp_s) /
+                        robot_toward;
+        }
       }
       d_ps_[k] = d_ps;
       ph[k] = s.has_fixed_d_ha ? std::max(s.fixed_d_ha_m, d_ps) + 0.0 * va
@@ -284,10 +490,10 @@ class Core {
       }
     }
     return py::make_tuple(distance, direction, v_approach, d_ps, d_ha, all.stop_margin, all.warn_margin, all.pair,
-                          all.distance, all.d_ps, all.d_ha, all.v_approach, all.intensity, all.speed_ratio, workers);
+                          all.distance, all.d_ps, all.d_ha, all.v_approach, all.intensity, all.speed_ratio,
+                          all.slider_ratio, workers);
   }
 
- private:
   // decision.decide over the pairs of worker ``worker`` (every pair when < 0).
   Decided decide(const double *distance, const double *v_approach, const double *d_ha, long worker) const {
     Decided r;
@@ -298,6 +504,7 @@ class Core {
       if (stop_pair < 0 || stop < r.stop_margin) r.stop_margin = stop, stop_pair = k;
       if (warn_pair < 0 || warn < r.warn_margin) r.warn_margin = warn, warn_pair = k;
       r.speed_ratio = std::min(r.speed_ratio, ratio_[k]);
+      if (worker < 0) r.slider_ratio = std::min(r.slider_ratio, ahead_[k]);
     }
     r.pair = r.stop_margin < 0.0 ? stop_pair : warn_pair;
     r.distance = distance[r.pair];
@@ -335,7 +542,20 @@ class Core {
   pinocchio::GeometryData gdata_;  // a copy of the Python query's: the same distance requests
   long n_links_, n_bodies_, nv_, n_pairs_ = 0, n_workers_ = 1;
   bool capsules_ = false;
-  std::vector<double> chain_, radii_, half_, witness_, velocity_, d_ps_, ratio_;
+  std::vector<double> chain_, radii_, half_, witness_, velocity_, d_ps_, ratio_, ahead_;
+  std::vector<double> centres_, v_body_, rotations_;  // live_step's copies of the samples
+  pinocchio::Data check_data_;                        // live_step's model check (its own kinematics)
+  Inputs inputs_;
+  bool has_inputs_ = false;
+  double in_quaternion_tolerance_ = 0.1;
+  Vec3 tcp_in_joint_ = Vec3::Zero();
+  struct Names {  // interned attribute names and the body parts' names
+    py::object t = interned("t"), q = interned("q"), qd = interned("qd"), tcp_pose = interned("tcp_pose"),
+               guard_tripped = interned("guard_tripped"), position = interned("position"),
+               velocity = interned("velocity"), orientation = interned("orientation"), optical = interned("optical"),
+               conflict = interned("conflict"), get = interned("get");
+    std::vector<py::object> bodies;
+  } names_;
   std::vector<Vec3> centroids_, pair_centre_;  // centroids_: each link's, in its shape's frame (placed by oMg)
   std::vector<Eigen::Matrix<double, 6, 1>> twists_;
   std::vector<long> worker_of_body_;
@@ -372,12 +592,29 @@ PYBIND11_MODULE(pair_core, m) {
       .def_readwrite("stopping_distance_m", &Safety::stopping_distance_m)
       .def_readwrite("intrusion_m", &Safety::intrusion_m)
       .def_readwrite("human_uncertainty_m", &Safety::human_uncertainty_m)
-      .def_readwrite("robot_uncertainty_m", &Safety::robot_uncertainty_m);
+      .def_readwrite("robot_uncertainty_m", &Safety::robot_uncertainty_m)
+      .def_readwrite("slider_ahead", &Safety::slider_ahead)
+      .def_readwrite("slider_fixed_s", &Safety::slider_fixed_s)
+      .def_readwrite("stop_decel_rad_s2", &Safety::stop_decel_rad_s2);
+  py::class_<Inputs>(m, "Inputs")
+      .def(py::init<>())
+      .def_readwrite("body_names", &Inputs::body_names)
+      .def_readwrite("q_limit_rad", &Inputs::q_limit_rad)
+      .def_readwrite("qd_limit_rad_s", &Inputs::qd_limit_rad_s)
+      .def_readwrite("body_position_sq_m2", &Inputs::body_position_sq_m2)
+      .def_readwrite("body_speed_sq_m2_s2", &Inputs::body_speed_sq_m2_s2)
+      .def_readwrite("reach_m", &Inputs::reach_m)
+      .def_readwrite("align_accel_rad_s2", &Inputs::align_accel_rad_s2)
+      .def_readwrite("tcp_joint", &Inputs::tcp_joint)
+      .def_readwrite("tcp_in_joint_m", &Inputs::tcp_in_joint_m)
+      .def_readwrite("model_check_limit_m", &Inputs::model_check_limit_m);
   py::class_<Core>(m, "Core")
       .def(py::init<py::object, py::object, py::object, long, Array, Array, Array, Array>())
       .def_property_readonly("n_pairs", &Core::n_pairs)
       .def("set_safety", &Core::set_safety)
       .def("geometry", &Core::geometry)
       .def("geometry_block", &Core::geometry_block)
-      .def("step", &Core::step);
+      .def("step", &Core::step)
+      .def("set_inputs", &Core::set_inputs)
+      .def("live_step", &Core::live_step);
 }

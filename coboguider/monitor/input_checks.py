@@ -8,13 +8,25 @@ the same limits over blocks of samples, :func:`~coboguider.offline.replay.on_tim
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.core.state import BodyState, RobotState
+from coboguider.kinematics.compiled import CORE
 from coboguider.kinematics.model_check import ModelCheck
-from coboguider.monitor.limits import body_in_range, body_range_reason, joint_limits, robot_in_range, robot_range_reason
+from coboguider.monitor.limits import (
+    MAX_BODY_POSITION_M,
+    MAX_BODY_SPEED_M_S,
+    body_in_range,
+    body_range_reason,
+    joint_limits,
+    robot_in_range,
+    robot_range_reason,
+)
+from coboguider.monitor.time_alignment import MAX_JOINT_ACCEL_RAD_S2
 
 
 class InputChecks:
@@ -30,6 +42,24 @@ class InputChecks:
         self.model_check = ModelCheck(config.robot)
         self._joint_limits = joint_limits(config.robot.ur_model)
         self._optical_lost_since: dict[str, float] = {}
+
+    @property
+    def tracking_imu_only(self) -> bool:
+        """Whether some body part is being timed as tracked by its IMU alone."""
+        return bool(self._optical_lost_since)
+
+    def core_inputs(self, body_names: Sequence[str]) -> Any:
+        """These checks' limits for the compiled core's own pass over a step's inputs (``pair_core.Inputs``;
+        ``Core.live_step`` accepts only what :meth:`robot_problem` and :meth:`body_problem` accept)."""
+        assert CORE is not None
+        inputs, check = CORE.Inputs(), self.model_check
+        inputs.body_names = list(body_names)
+        inputs.q_limit_rad, inputs.qd_limit_rad_s = (limit.tolist() for limit in self._joint_limits)
+        inputs.body_position_sq_m2, inputs.body_speed_sq_m2_s2 = MAX_BODY_POSITION_M**2, MAX_BODY_SPEED_M_S**2
+        inputs.reach_m, inputs.align_accel_rad_s2 = self.config.robot.ur_model.reach_m, MAX_JOINT_ACCEL_RAD_S2
+        inputs.tcp_joint, inputs.tcp_in_joint_m = check.joint, check.tcp_in_joint_m.tolist()
+        inputs.model_check_limit_m = check.limit_m
+        return inputs
 
     def robot_problem(self, robot: RobotState | None, now: float) -> str | None:
         """Why the robot sample cannot be used at time ``now`` (s), or None."""

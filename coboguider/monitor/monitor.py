@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.core.quaternions import rotation_matrix
+from coboguider.core.quaternions import QUATERNION_NORM_TOLERANCE, rotation_matrix
 from coboguider.core.state import Assessment, BodyState, Level, RobotState, WorkerLevel
 from coboguider.core.stopping import slider_lead
 from coboguider.kinematics.compiled import core_safety
@@ -63,8 +63,7 @@ class Decided(NamedTuple):
     v_approach: float
     intensity: float
     speed_ratio: float
-    slider_ratio: float = math.inf
-    """(the compiled core computes none: it serves configurations without the slider's prediction)"""
+    slider_ratio: float
 
 
 class Monitor:
@@ -82,6 +81,11 @@ class Monitor:
     only the pairs that could be inside their PSD or HPF are read
     (:func:`~coboguider.monitor.decision.screen_pairs`), on the Python path: the compiled core
     reads every pair in less time than the screen saves.
+
+    On the compiled path a step is one call from the samples' objects to the decision
+    (``Core.live_step``: the input checks, the alignment in time, the geometry and the decision),
+    wherever the core can vouch for the inputs; else the Python checks run and say why (or find
+    them usable, and the core takes the step from there). The level filters stay in Python.
     """
 
     def __init__(self, config: CellConfig, announce: bool = True, compiled: bool | None = None):
@@ -111,17 +115,19 @@ class Monitor:
             for w in self.worker_names
         ]
         self._worker_filters = [LevelFilter(config.safety, announce=False) for _ in self.worker_names]
-        # the compiled core has neither the slider's prediction nor the HPF's bound on the acceleration
-        plain = not self._slider_ahead and config.safety.hand_accel_m_s2 == 0.0
+        self._n_links = n_links
+        plain = config.safety.hand_accel_m_s2 == 0.0  # the compiled core has no bound on the acceleration
         whole_arm = isinstance(self.query, WholeArmQuery) and self._screened is None
         self._core = self.query.core if isinstance(self.query, WholeArmQuery) and whole_arm and plain else None
         self._pair_t_r = pair_reaction_times(config, self.body_names, n_links)
         if self._core is not None:
+            fixed_s = slider_lead(config.safety.iso.robot_reaction_time_s, np.zeros(6), self._period_s).fixed_s
             self._core.set_safety(
-                core_safety(config.safety),
+                core_safety(config.safety, float(fixed_s) if self._slider_ahead else None),
                 [self.worker_names.index(b.worker) for b in config.bodies],
                 [config.reaction_time_s(b.worker) for b in config.bodies],
             )
+            self._core.set_inputs(self.checks.core_inputs(self.body_names), QUATERNION_NORM_TOLERANCE)
 
     @property
     def path(self) -> str:
@@ -141,24 +147,25 @@ class Monitor:
             bodies: newest sample of each body part, by name (robot base frame).
             now: current time on the same clock as the samples' ``t``, s.
         """
+        if self._core is not None and not self.checks.tracking_imu_only:
+            fast = self._core.live_step(robot, bodies, now)
+            if fast is not None:  # the core vouched for the inputs: the samples to the decision in one call
+                times, *pairs, stop, warn, pair, distance, d_ps, d_ha, v_a, depth, ratio, ahead, workers = fast
+                decided = Decided(stop, warn, pair, distance, d_ps, d_ha, v_a, depth, ratio, ahead)
+                return self._assessment(now, times, pairs, decided, workers)
         problem = self.checks.robot_problem(robot, now) or self._take_bodies(bodies, now)
         if problem or robot is None:
             return self._unsafe_input(now, problem or "no robot sample", robot, bodies)
         safety = self.config.safety
-        body_t = max(bodies[n].t for n in self.body_names)
+        times = (robot.t, *[bodies[n].t for n in self.body_names])
+        body_t = max(times[1:])
         q, dt = align_robot(robot.q, robot.qd, robot.t, body_t, safety.stale_limit_s)
         extra_m = alignment_bound_m(dt, self._reach_m) if self._iso else 0.0
         if self._core is not None:  # the compiled core: geometry and decision in one call
             out = self._core.step(q, robot.qd, self._centres, self._rotations, self._velocities, extra_m)
-            distance, direction, v_approach, d_ps_all, d_ha_all, *decided, worker_decisions = out
-            return self._assessment(
-                now,
-                robot,
-                bodies,
-                (distance, direction, v_approach, d_ps_all, d_ha_all),
-                Decided(*decided),
-                worker_decisions,
-            )
+            *pairs, stop, warn, pair, distance, d_ps, d_ha, v_a, depth, ratio, ahead, worker_decisions = out
+            decided = Decided(stop, warn, pair, distance, d_ps, d_ha, v_a, depth, ratio, ahead)
+            return self._assessment(now, times, pairs, decided, worker_decisions)
         lead = slider_lead(safety.iso.robot_reaction_time_s, robot.qd, self._period_s) if self._slider_ahead else None
         screen: PairScreen | None = None
         if self._screened is None:
@@ -196,29 +203,30 @@ class Monitor:
         worker_decisions = ()
         if len(self.worker_names) > 1:
             worker_decisions = self._worker_decisions(geo.distance, approach, extra_m)
-        pairs = (geo.distance, geo.direction, approach.v_approach, d.d_ps_all, d.d_ha_all)
-        return self._assessment(now, robot, bodies, pairs, decided, worker_decisions)
+        d_ps_all = d.d_ps_all.reshape(-1, n_links) if isinstance(d.d_ps_all, np.ndarray) else self._psd
+        pairs = [geo.distance.reshape(-1, n_links), geo.direction, approach.v_approach.reshape(-1, n_links), d_ps_all]
+        return self._assessment(now, times, [*pairs, d.d_ha_all.reshape(-1, n_links)], decided, worker_decisions)
 
     def _assessment(
         self,
         now: float,
-        robot: RobotState,
-        bodies: Mapping[str, BodyState],
-        pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | float, np.ndarray],
+        times: tuple[float, ...],
+        pairs: Sequence[np.ndarray],
         d: Decided,
         worker_decisions: Sequence[tuple[float, float, int, float]],
     ) -> Assessment:
-        """The assessment of one instant from the decision over the pairs (either path); ``pairs``:
-        every pair's distance (m), direction, ``V_a`` (m/s), ``d_ps`` (m; a float in ``"constant"``
-        mode) and ``d_ha`` (m), pairs flattened body-major."""
+        """The assessment of one instant from the decision over the pairs (either path): ``times`` the
+        samples' (robot, then each part's), s; ``pairs``: every pair's distance (m), direction (n_pairs, 3;
+        pairs flattened body-major), ``V_a`` (m/s), ``d_ps`` (m) and ``d_ha`` (m), each (n_bodies, n_links)."""
         distance, direction, v_approach, d_ps_all, d_ha_all = pairs
-        n_links = len(self.link_names)
+        n_links = self._n_links
         body, link = self.body_names[d.pair // n_links], self.link_names[d.pair % n_links]
         level = self.levels.update(now, d.stop_margin, d.warn_margin, body, link)
         intensity = cue_intensity(level, d.intensity)
+        pair_direction = direction[d.pair]
         workers: tuple[WorkerLevel, ...]
         if len(self.worker_names) == 1:
-            workers = (WorkerLevel(self.worker_names[0], level, intensity, direction[d.pair], body, link),)
+            workers = (WorkerLevel(self.worker_names[0], level, intensity, pair_direction, body, link),)
         else:
             workers = self._worker_levels(now, direction, worker_decisions)
         return Assessment(
@@ -231,18 +239,18 @@ class Monitor:
             d_ps=d.d_ps,
             d_ha=d.d_ha,
             v_approach=d.v_approach,
-            direction=direction[d.pair],
+            direction=pair_direction,
             intensity=intensity,
-            distances=distance.reshape(-1, n_links),
-            d_ha_all=d_ha_all.reshape(-1, n_links),
-            v_approach_all=v_approach.reshape(-1, n_links),
+            distances=distance,
+            d_ha_all=d_ha_all,
+            v_approach_all=v_approach,
             body_names=self.body_names,
             link_names=self.link_names,
-            sample_times=(robot.t, *[bodies[n].t for n in self.body_names]),
+            sample_times=times,
             speed_ratio=d.speed_ratio,
             slider_ratio=d.slider_ratio,
             workers=workers,
-            d_ps_all=d_ps_all.reshape(-1, n_links) if isinstance(d_ps_all, np.ndarray) else self._psd,
+            d_ps_all=d_ps_all,
         )
 
     def _worker_decisions(

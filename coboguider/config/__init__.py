@@ -7,7 +7,9 @@ an unknown key, a wrong type, a negative distance, a NaN or an unknown link name
 
 Modules: :mod:`~coboguider.config.schema` (the dataclasses, link names and choices),
 :mod:`~coboguider.config.load` (TOML -> dataclasses), :mod:`~coboguider.config.validate`
-(ranges and cross-field rules).
+(ranges and cross-field rules), :mod:`~coboguider.config.shipped` (the shipped ``models/*.toml``,
+generated from the dataclasses), :mod:`~coboguider.config.toml_lines` (a TOML file edited line by
+line, comments kept).
 """
 
 from coboguider.config.load import DEFAULT_CONFIG_PATH, MODELS_DIR, config_from_dict, load_config, parse_config

@@ -40,7 +40,8 @@ class SafetyConfig:
         iso: ISO/TS 15066 stopping data, used when ``psd_mode == "iso"``.
         pdd_m: potentially dangerous distance, m (paper sec. V: 0.4); a study metric only.
         d_hmax_m: maximum haptic activation distance ``d_hmax``, m (UR10 reach: 1.3).
-        reaction_time_s: the worker's reaction time ``t_r``, s (paper sec. IV: 0.3243 ± 0.0715).
+        reaction_time_s: the cell's reaction time ``t_r``, s (paper sec. IV: 0.3243 ± 0.0715, the
+            mean): the HPF's for every worker without their own (:attr:`Worker.reaction_time_s`).
         hand_accel_m_s2: bound on a body part's acceleration towards the robot, m/s^2: where a
             part moves towards a link faster than ``hand_speed_threshold_m_s`` (``"iso"`` mode: the
             part's own speed; else the pair's approach speed), the HPF grows by what such a speed-up

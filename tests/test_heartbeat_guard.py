@@ -25,11 +25,13 @@ from coboguider.tools.bench.guard_cell import (
     BACK_TO_NORMAL,
     FAULTS,
     Monitor,
+    Trial,
     guard_cell,
     run_trial,
     thaw_thread,
     wait_running,
 )
+from coboguider.tools.bench.guard_faults import MAX_ATTEMPTS_PER_TRIAL, fault_trials
 
 DEADLINE_S = 30.0
 """How long a test waits for what must come (a poll: returns as soon as it holds)."""
@@ -199,14 +201,30 @@ def test_every_fault_of_the_monitor_stops_the_robot(cell, tmp_path, fault):
     """The shipped configuration, the guard in the cell's program, the watchdog relay: after each
     fault the robot leaves normal running (the bench measures how fast)."""
     side, files = cell
-    timed = 0
-    for i in range(3 * TRIALS):  # a trial where the robot had stopped by itself just before the fault proves nothing
-        trial = run_trial(fault, side, files, tmp_path / f"run-{i}", DEADLINE_S)
-        assert trial.left_s is not None, f"{fault}: the robot kept running (trial {i})"
-        timed += trial.how != ALREADY_STOPPED
-        if timed == TRIALS:
-            break
-    assert timed == TRIALS
+    # a trial where the robot had stopped by itself just before the fault proves nothing: repeated
+    got = fault_trials(fault, TRIALS, lambda i: run_trial(fault, side, files, tmp_path / f"run-{i}", DEADLINE_S))
+    assert len(got.timed) == TRIALS, got
+    assert all(t.left_s is not None for t in got.timed), f"{fault}: the robot kept running ({got.timed})"
+    # at rest only after leaving normal running: it brakes for UR's stopping time
+    assert all(t.rest_s is None or t.rest_s > t.left_s for t in got.timed), got.timed
+
+
+def test_a_spoiled_trial_is_repeated_until_the_requested_number_is_timed():
+    """Trials that find the robot stopped before the fault, or never running, are repeated and
+    counted; a fault that never yields a timed trial gives up after the attempts' bound."""
+    outcomes = iter([Trial("sigkill", 0.0, ALREADY_STOPPED), RuntimeError("never ran"), Trial("sigkill", 0.1, "x")])
+
+    def attempt(i):
+        got = next(outcomes, Trial("sigkill", 0.12, "x", 0.6))
+        if isinstance(got, Exception):
+            raise got
+        return got
+
+    got = fault_trials("sigkill", 3, attempt)
+    assert [t.left_s for t in got.timed] == [0.1, 0.12, 0.12] and (got.stopped_before, got.never_running) == (1, 1)
+    assert got.repeated() == " (+2 repeated: 1 stopped before the fault, 1 never running)"
+    hopeless = fault_trials("sigkill", 2, lambda i: Trial("sigkill", 0.0, ALREADY_STOPPED))
+    assert hopeless.timed == [] and hopeless.stopped_before == MAX_ATTEMPTS_PER_TRIAL * 2
 
 
 def test_after_a_trip_the_robot_stays_stopped_until_the_monitor_has_held_valid_input(cell, tmp_path):

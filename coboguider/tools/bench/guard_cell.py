@@ -56,6 +56,9 @@ CONTROLLER_PRIORITY_ABOVE = 10
 _STAMP = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}) ")
 _LEFT_NORMAL = re.compile(r"controller WARNING (safeguard stop: |protective stop$)|urscript .*the program stops")
 """The emulator's log lines where the robot leaves normal running (a safety stop, the program ended)."""
+_AT_REST = re.compile(r"controller INFO robot at rest")
+"""The emulator's log line when the robot has come to rest outside normal running (its braking,
+UR's stopping time, is over)."""
 ALREADY_STOPPED = "not running normally when the fault came (a stop of its own)"
 """A trial's ``how`` when the robot had stopped between the last check and the fault."""
 BACK_TO_NORMAL = re.compile(r"controller WARNING safeguard stop reset")
@@ -386,11 +389,13 @@ def thaw_thread(tid: int) -> None:
 @dataclasses.dataclass(frozen=True)
 class Trial:
     """One fault: how long after it the robot left normal running (s; None: it did not within
-    the trial's watch), and the controller's log line saying how."""
+    the trial's watch), the controller's log line saying how, and how long after the fault it
+    was at rest (s; None: not seen, e.g. it was standing still at the fault)."""
 
     fault: str
     left_s: float | None
     how: str | None
+    rest_s: float | None = None
 
 
 def wait_running(monitor: Monitor, side: ControllerSide, timeout_s: float) -> None:
@@ -424,7 +429,10 @@ def run_trial(fault: str, side: ControllerSide, cell: tuple[Path, Path], folder:
         t0 = time.time()
         monitor.inject(fault, side)
         left = side.left_normal_after(t0, watch_s)
-        return Trial(fault, None if left is None else left[0] - t0, None if left is None else left[1])
+        if left is None:
+            return Trial(fault, None, None)
+        rest = None if left[1] == ALREADY_STOPPED else side.logged_after(_AT_REST, left[0], watch_s)
+        return Trial(fault, left[0] - t0, left[1], None if rest is None else rest[0] - t0)
     finally:
         monitor.end(fault, side)
 

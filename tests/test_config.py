@@ -39,6 +39,12 @@ def test_defaults_are_the_papers_values():
     assert s.hand_speed_threshold_m_s == 0.1
 
 
+def test_a_resting_bodys_bound_may_not_exceed_a_moving_ones():
+    CellConfig().with_safety(hand_accel_m_s2=5.0, hand_start_accel_m_s2=1.0)
+    with pytest.raises(ConfigError, match="hand_start_accel_m_s2: must not exceed"):
+        CellConfig().with_safety(hand_start_accel_m_s2=1.0)
+
+
 def test_every_shipped_model_loads():
     files = sorted(MODELS.glob("*.toml"))
     assert files

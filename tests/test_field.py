@@ -59,6 +59,20 @@ def test_activation_distance_capped_by_reach():
     assert activation_distance(0.25, r_h, 1.3) == 1.3
 
 
+def test_acceleration_bounds_widen_the_field_moving_and_at_rest():
+    """r_h = V_a t_r + a t_r (t_r / 2 + T_g), with a moving body's bound and a resting body's own."""
+    t_r, t_g = 0.3, 0.46
+    speed_up = t_r * (t_r / 2 + t_g)  # 0.183 s^2
+    moving = np.array([True, False])
+    r_h = haptic_radius(np.array([0.5, 0.5]), t_r, 5.0, t_g, moving, 1.0)
+    np.testing.assert_allclose(r_h, [0.15 + 5.0 * speed_up, 0.15 + 1.0 * speed_up])
+    assert haptic_radius(np.array([0.5, 0.5]), t_r, 5.0, t_g, moving)[1] == pytest.approx(0.15)  # no start bound
+    assert haptic_radius(-0.2, t_r, 0.0, t_g, False, 1.0) == pytest.approx(
+        speed_up
+    )  # at rest, receding: still a reach away
+    assert haptic_radius(0.5, t_r, 0.0, t_g, True, 0.0) == pytest.approx(0.15)  # both 0: the paper's
+
+
 def test_vectorised_over_pairs():
     v_r = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
     v_a = approach_speed(v_r, np.zeros(3), np.array([UP, UP]), 1.0, 1.0)

@@ -42,10 +42,12 @@ def test_separation_scaling_needs_an_iso_psd():
 
 
 def test_the_shift_hpf_bounds_the_hands_acceleration():
-    from coboguider.sim.shift import HAND_ACCEL_M_S2
+    from coboguider.sim.shift import HAND_ACCEL_M_S2, HAND_START_ACCEL_M_S2
 
-    assert shift_config(CellConfig(), "whole_arm_stop").safety.hand_accel_m_s2 == HAND_ACCEL_M_S2 > 0.0
-    assert CellConfig().safety.hand_accel_m_s2 == 0.0  # the default HPF is the paper's
+    safety = shift_config(CellConfig(), "whole_arm_stop").safety
+    assert safety.hand_accel_m_s2 == HAND_ACCEL_M_S2 > safety.hand_start_accel_m_s2 == HAND_START_ACCEL_M_S2 > 0.0
+    default = CellConfig().safety
+    assert default.hand_accel_m_s2 == default.hand_start_accel_m_s2 == 0.0  # the default HPF is the paper's
 
 
 def test_the_scenarios_place_a_still_hand_beside_the_path_or_under_the_drop():

@@ -52,9 +52,9 @@ def replay(result, config):
     return robot, hand, np.array(levels)
 
 
-def warn_onsets(robot, levels):
-    """Times where the level rises from CLEAR."""
-    rising = (levels[1:] > Level.CLEAR) & (levels[:-1] == Level.CLEAR)
+def cue_onsets(robot, levels):
+    """Times where the level rises (from CLEAR, and from WARN to STOP: the bracelet's full intensity)."""
+    rising = levels[1:] > levels[:-1]
     return robot.t[1:][rising]
 
 
@@ -82,7 +82,7 @@ def test_same_seed_gives_byte_identical_files(tmp_path):
 
 def test_haptic_worker_withdraws_one_reaction_time_after_the_warning(tmp_path):
     result, truth, (robot, hand, levels) = run(tmp_path, "haptic", duration_s=30.0, seed=2, feedback="haptic")
-    onsets = warn_onsets(robot, levels)
+    onsets = cue_onsets(robot, levels)
     np.testing.assert_array_equal(onsets, [s["t_s"] for s in truth["stimuli"]])
     reacted = [s for s in truth["stimuli"] if s["outcome"] == "withdrew"]
     assert len(reacted) >= 3

@@ -48,6 +48,11 @@ class SafetyConfig:
             adds within ``t_r`` (closing in, and in ``"iso"`` mode the PSD's growth with the body's
             speed), so a WARN leads its STOP by ``t_r`` once a reach has started
             (:func:`~coboguider.core.field.haptic_radius`). 0: the paper's HPF (constant approach speed).
+        hand_start_accel_m_s2: the same bound for a part that does not move towards the link
+            (a reach not begun), m/s^2: the HPF of a part at rest grows by what a reach starting
+            now at this acceleration adds within ``t_r``, so a STOP that follows a reach's start
+            by less than ``t_r`` is warned of before it starts (docs/ssm.md: what it costs).
+            0: none (the paper's HPF).
         k_r, k_h: weights of robot and body velocity in ``v_wRH`` (paper eq. 4: 1 and 1).
         hand_speed_threshold_m_s: hand speed that counts as an intentional movement, m/s
             (paper sec. IV: 0.1).
@@ -72,6 +77,7 @@ class SafetyConfig:
     d_hmax_m: float = 1.3
     reaction_time_s: float = 0.3243
     hand_accel_m_s2: float = 0.0
+    hand_start_accel_m_s2: float = 0.0
     k_r: float = 1.0
     k_h: float = 1.0
     hand_speed_threshold_m_s: float = 0.1

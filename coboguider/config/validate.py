@@ -37,7 +37,15 @@ def validate(cfg: CellConfig) -> None:
     s = cfg.safety
     for name in ("psd_m", "pdd_m", "d_hmax_m", "reaction_time_s", "stale_limit_s", "imu_only_limit_s"):
         _positive(getattr(s, name), f"safety.{name}")
-    for name in ("k_r", "k_h", "hand_speed_threshold_m_s", "hysteresis_m", "release_hold_s", "hand_accel_m_s2"):
+    for name in (
+        "k_r",
+        "k_h",
+        "hand_speed_threshold_m_s",
+        "hysteresis_m",
+        "release_hold_s",
+        "hand_accel_m_s2",
+        "hand_start_accel_m_s2",
+    ):
         _non_negative(getattr(s, name), f"safety.{name}")
     for f in fields(IsoSeparation):
         if f.name not in ("stopping_model", "robot_stopping_time_s"):
@@ -64,6 +72,11 @@ def validate(cfg: CellConfig) -> None:
         _positive(s.fixed_d_ha_m, "safety.fixed_d_ha_m")
         if s.fixed_d_ha_m < s.psd_m:
             raise ConfigError("safety.fixed_d_ha_m: must not be smaller than safety.psd_m")
+    if s.hand_start_accel_m_s2 > s.hand_accel_m_s2:  # (the screen's bound relies on it, too)
+        raise ConfigError(
+            "safety.hand_start_accel_m_s2: must not exceed safety.hand_accel_m_s2 "
+            "(a reach under way speeds up at least as fast as one that starts)"
+        )
     if s.d_hmax_m < s.psd_m:
         raise ConfigError("safety.d_hmax_m: must not be smaller than safety.psd_m")
     check_choice(s.psd_mode, PsdMode, "safety.psd_mode")

@@ -61,26 +61,31 @@ def haptic_radius(
     accel_m_s2: float = 0.0,
     psd_growth_s: float = 0.0,
     moving: np.ndarray | bool = True,
+    start_accel_m_s2: float = 0.0,
 ) -> F:
-    """HPF inflation radius ``r_h``, m: ``V_a t_r`` when approaching, else 0 (paper eq. 2), plus,
-    where the body is ``moving`` towards the robot, what it adds within ``t_r`` speeding up at
-    ``a``: ``a t_r^2 / 2`` more closing in, and ``a t_r T_g`` more PSD where the PSD grows with
-    the body's speed by ``T_g`` per m/s (ISO/TS 15066's ``S_h = v_h (T_r + T_s)``). So a WARN
-    leads the STOP by ``t_r`` for a body speeding up towards the robot at up to ``a`` once it
-    moves.
+    """HPF inflation radius ``r_h``, m: ``V_a t_r`` when approaching, else 0 (paper eq. 2), plus
+    what the body adds within ``t_r`` speeding up towards the robot at ``a``: ``a t_r^2 / 2`` more
+    closing in, and ``a t_r T_g`` more PSD where the PSD grows with the body's speed by ``T_g``
+    per m/s (ISO/TS 15066's ``S_h = v_h (T_r + T_s)``). So the pair is inside the HPF wherever
+    such a speed-up could bring it inside its PSD within ``t_r``: a WARN leads that STOP by ``t_r``.
+
+    ``a`` is ``accel_m_s2`` where the body is ``moving`` towards the robot (a reach under way) and
+    ``start_accel_m_s2`` elsewhere (a reach not begun: a STOP within ``t_r`` of a reach's start is
+    warned of only so).
 
     Args:
         v_approach: approach speed ``V_a``, m/s.
         reaction_time_s: the worker's reaction time ``t_r``, s (one, or each pair's, broadcast
             against ``v_approach``).
-        accel_m_s2: bound ``a`` on the body's acceleration towards the robot, m/s^2 (0: the paper's).
+        accel_m_s2: bound on a moving body's acceleration towards the robot, m/s^2 (0: the paper's).
         psd_growth_s: ``T_g``, s (0 for a constant PSD).
         moving: where the body moves towards the robot (bool, broadcast against ``v_approach``).
+        start_accel_m_s2: the same bound for a body that is not moving towards it, m/s^2 (0: none).
     """
     r_h: F = np.maximum(v_approach, 0.0) * reaction_time_s
-    if accel_m_s2 > 0.0:
-        speed_up_m = np.where(moving, accel_m_s2 * reaction_time_s * (reaction_time_s / 2.0 + psd_growth_s), 0.0)
-        r_h = cast(F, r_h + speed_up_m)
+    if accel_m_s2 > 0.0 or start_accel_m_s2 > 0.0:
+        accel = np.where(moving, accel_m_s2, start_accel_m_s2)
+        r_h = cast(F, r_h + accel * reaction_time_s * (reaction_time_s / 2.0 + psd_growth_s))
     return r_h
 
 

@@ -107,7 +107,7 @@ def pair_limits(
     reaction_time_s: np.ndarray | float | None = None,
 ) -> tuple[np.ndarray | float, np.ndarray]:
     """The protective separation and activation distances of every pair (paper eq. 2-3, with
-    ``hand_accel_m_s2``'s term in ``r_h``: :func:`~coboguider.core.field.haptic_radius`).
+    the bounds on the body's acceleration in ``r_h``: :func:`~coboguider.core.field.haptic_radius`).
 
     ``extra_robot_uncertainty_m`` (m) is added to ``Z_r`` in ``"iso"`` mode (e.g. the bound of
     pairing the samples in time, :func:`coboguider.monitor.time_alignment.alignment_bound_m`).
@@ -132,13 +132,13 @@ def pair_limits(
     if s.fixed_d_ha_m is None:
         growth_s = 0.0
         moving: np.ndarray | bool = True
-        if s.hand_accel_m_s2 > 0.0:  # (else the paper's r_h: nothing to grow)
+        if s.hand_accel_m_s2 > 0.0 or s.hand_start_accel_m_s2 > 0.0:  # (else the paper's r_h: nothing to grow)
             growth_s = iso_human_time_s(s.iso, s.stale_limit_s) if s.psd_mode == "iso" else 0.0
             # the body's own movement towards the link where it is known ("iso"), else the pair's approach
             toward = v_a if approach.body_toward is None else approach.body_toward
             moving = np.asarray(toward > s.hand_speed_threshold_m_s)
         t_r = s.reaction_time_s if reaction_time_s is None else reaction_time_s
-        r_h = haptic_radius(v_a, t_r, s.hand_accel_m_s2, growth_s, moving)
+        r_h = haptic_radius(v_a, t_r, s.hand_accel_m_s2, growth_s, moving, s.hand_start_accel_m_s2)
         d_ha = activation_distance(d_ps, r_h, s.d_hmax_m)
     else:
         d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * v_a

@@ -47,6 +47,10 @@ MODES = ("tcp_only_stop", "whole_arm_stop", "whole_arm_speed_scaling")
 HAND_ACCEL_M_S2 = 5.0
 """The bound on the hand's acceleration the shift's HPF uses (``[safety] hand_accel_m_s2``), m/s^2:
 so that a WARN leads its STOP by the worker's reaction time once a reach has started."""
+HAND_START_ACCEL_M_S2 = 1.0
+"""The same bound for a hand at rest (``[safety] hand_start_accel_m_s2``), m/s^2: a resting hand's HPF
+is 0.2 m wider, so a WARN leads by ``t_r`` the shift's STOPs that follow a reach's start by less
+than ``t_r`` (docs/ssm.md: why not the reaches' own ~7 m/s^2, and what it costs)."""
 
 
 def shift_config(base: CellConfig, mode: str) -> CellConfig:
@@ -55,7 +59,12 @@ def shift_config(base: CellConfig, mode: str) -> CellConfig:
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r} (one of {', '.join(MODES)})")
     iso = dataclasses.replace(base.safety.iso, human_speed_m_s=0.0, human_speed_far_m_s=0.0)
-    cfg = base.with_safety(psd_mode="iso", iso=iso, hand_accel_m_s2=max(base.safety.hand_accel_m_s2, HAND_ACCEL_M_S2))
+    cfg = base.with_safety(
+        psd_mode="iso",
+        iso=iso,
+        hand_accel_m_s2=max(base.safety.hand_accel_m_s2, HAND_ACCEL_M_S2),
+        hand_start_accel_m_s2=max(base.safety.hand_start_accel_m_s2, HAND_START_ACCEL_M_S2),
+    )
     return cfg.with_robot(tcp_only=mode == "tcp_only_stop", separation_scaling=mode == "whole_arm_speed_scaling")
 
 

@@ -143,7 +143,8 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
 
     Each robot step: the program gives ``q`` and ``qd`` at program time ``tau``; the hand is
     sampled at the mocap rate (the monitor sees the newest sample); the monitor assesses both.
-    A rise from CLEAR stimulates the hand.
+    A rise of the level stimulates the hand: WARN's onset, and STOP's (the bracelet's intensity
+    jumps to 1, :func:`~coboguider.monitor.decision.cue_intensity`).
 
     The robot reacts as the live cell's reaction policy says
     (:func:`~coboguider.live.reaction_policy.react`, fed each assessment's level and
@@ -231,7 +232,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
             assessment = monitor.step(robot, parts, t)
             if assessment.inputs_ok:
                 min_distance = min(min_distance, float(assessment.distances.min()))
-            if level == Level.CLEAR and assessment.level > Level.CLEAR:
+            if assessment.level > level:  # a new cue: WARN's onset, or the bracelet's full intensity at STOP
                 stimulus = hand.stimulate(t)
                 log.info(
                     "t=%.3f s: %s onset (%s): stimulus, %s",

@@ -41,7 +41,7 @@ def test_defaults_are_the_papers_values():
 
 def test_a_resting_bodys_bound_may_not_exceed_a_moving_ones():
     CellConfig().with_safety(hand_accel_m_s2=5.0, hand_start_accel_m_s2=1.0)
-    with pytest.raises(ConfigError, match="hand_start_accel_m_s2: must not exceed"):
+    with pytest.raises(ConfigError, match="hand_accel_m_s2: must not be smaller than safety.hand_start_accel_m_s2"):
         CellConfig().with_safety(hand_start_accel_m_s2=1.0)
 
 

@@ -74,7 +74,7 @@ def validate(cfg: CellConfig) -> None:
             raise ConfigError("safety.fixed_d_ha_m: must not be smaller than safety.psd_m")
     if s.hand_start_accel_m_s2 > s.hand_accel_m_s2:  # (the screen's bound relies on it, too)
         raise ConfigError(
-            "safety.hand_start_accel_m_s2: must not exceed safety.hand_accel_m_s2 "
+            "safety.hand_accel_m_s2: must not be smaller than safety.hand_start_accel_m_s2 "
             "(a reach under way speeds up at least as fast as one that starts)"
         )
     if s.d_hmax_m < s.psd_m:

@@ -60,10 +60,12 @@ class Steps:
     def put_assessment(self, a) -> None:
         s = self.sample
         if s is None:
-            self.events.append((a.t, a.level, a.reason, np.inf, np.inf, np.inf, -np.inf))
+            self.events.append((a.t, a.level, a.reason.text, np.inf, np.inf, np.inf, -np.inf))
         else:
             sent_s = s.sample.sender_time_ns * 1e-9
-            self.events.append((a.t, a.level, a.reason, a.t - sent_s, s.arrival_s - sent_s, s.delay_s, s.arrival_s))
+            self.events.append(
+                (a.t, a.level, a.reason.text, a.t - sent_s, s.arrival_s - sent_s, s.delay_s, s.arrival_s)
+            )
 
 
 @contextlib.contextmanager

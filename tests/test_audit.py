@@ -98,7 +98,8 @@ def _events(decided) -> list[dict]:
                 "body": e.body,
                 "link": e.link,
                 "min_distance_m": "" if math.isnan(e.min_distance_m) else repr(e.min_distance_m),
-                "reason": e.reason,
+                "reason": e.reason.text,
+                "reason_kind": e.reason.kind,
             }
             for e in episodes
         ]

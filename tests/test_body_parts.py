@@ -86,7 +86,7 @@ def test_a_monitor_whose_tracker_sends_no_orientation_stops():
     assert monitor.step(RobotState(0.0, q, np.zeros(6)), bodies, 0.0).inputs_ok
     unoriented = {n: BodyState(n, 0.01, s.position, s.velocity) for n, s in bodies.items()}
     a = monitor.step(RobotState(0.01, q, np.zeros(6)), unoriented, 0.01)
-    assert a.level == Level.STOP and not a.inputs_ok and "orientation" in a.reason
+    assert a.level == Level.STOP and not a.inputs_ok and "orientation" in a.reason.text
 
 
 @pytest.fixture(scope="module")

@@ -38,33 +38,6 @@ def test_every_help_shows_defaults_and_no_markup():
     assert "(default: recorded)" in parsers[("replay",)].format_help()  # --retime
 
 
-def test_stops_are_counted_by_reason_proximity_apart_from_fail_safe():
-    from coboguider.core.reasons import format_stop_onsets, stop_onsets
-    from coboguider.core.state import Level
-
-    C, W, S = Level.CLEAR, Level.WARN, Level.STOP
-    levels = [S, S, C, W, S, S, C, S, S, C, S, C]
-    reasons = ["starting: no input assessed yet"] * 2 + [
-        "clear",
-        "hand inside forearm_link HPF",
-        "hand inside forearm_link PSD",
-        "held STOP: hand left forearm_link PSD; ...",
-        "clear",
-        "robot sample stale: age 0.081 s outside ±0.050 s",
-        "robot sample stale: age 0.120 s outside ±0.050 s",
-        "clear",
-        "robot sample stale: age 0.060 s outside ±0.050 s",
-        "clear",
-    ]
-    counts = stop_onsets(levels, reasons)
-    assert sum(counts.values()) == 4
-    text = format_stop_onsets(counts)
-    assert text == (
-        "STOPs: 1 proximity (hand inside forearm_link PSD 1), 3 fail-safe "
-        "(stale 2: robot sample stale; start-up 1: starting)"
-    ), text
-
-
 ROBOT_HEADER = (
     "timestamp," + ",".join(f"actual_q_{j}" for j in range(6)) + "," + ",".join(f"actual_qd_{j}" for j in range(6))
 )

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from coboguider.core.reasons import Reason
 from coboguider.core.state import Assessment, Level
 from coboguider.io.haptic.protocol import commands_for
 from coboguider.monitor.cues import CUE_OFF, CUE_STOP, HapticCue, cue_for
@@ -23,7 +24,7 @@ def assessment(level: Level, intensity: float = 0.6, direction=(0.0, -1.0, 0.0))
     return Assessment(
         t=0.0,
         level=level,
-        reason="test",
+        reason=Reason("proximity", "test"),
         body="hand",
         link="forearm_link",
         distance=0.3,

@@ -114,10 +114,10 @@ class Rig:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             for change in list(self.loop.stats.changes):
-                if change.level == Level.STOP and reason in change.reason and change.t >= after:
+                if change.level == Level.STOP and reason in change.reason.text and change.t >= after:
                     return change
             a = self.loop.last  # a STOP for this reason that began before ``after`` and still holds
-            if a is not None and a.level == Level.STOP and reason in a.reason and a.t >= after:
+            if a is not None and a.level == Level.STOP and reason in a.reason.text and a.t >= after:
                 return LevelChange(a.t, a.level, a.reason)
             time.sleep(0.005)
         pytest.fail(f"no STOP with {reason!r} within {timeout_s} s")
@@ -217,7 +217,7 @@ def test_mocap_stops_is_stop_and_a_new_sender_recovers(clean):
         sender.stop()  # the bridge stops sending for good
         a = rig.first_stop(reason="hand sample stale", after=t_fault)
         last = rig.hand_t()
-        assert "hand sample stale" in a.reason
+        assert "hand sample stale" in a.reason.text and a.reason.kind == "stale"
         record("mocap stops", "-> STOP (monitor)", a.t - last, STALE_BOUND_S)
         t = when(lambda: rig.cell.reactions.stops_sent > stops)
         record("mocap stops", "-> robot stop sent", t - last, STALE_BOUND_S + 0.05)
@@ -381,7 +381,7 @@ def test_sender_clock_jumps(clean):
         record("sender clock jumps back 1 s", "-> resynchronised, CLEAR", t - t0, RELEASE_BOUND_S)
         sender.offset_ns = 0  # back on time: forward of the resynchronised clock
         time.sleep(0.3)
-        assert rig.level == Level.CLEAR or "hand" not in rig.loop.last.reason, rig.loop.last.reason
+        assert rig.level == Level.CLEAR or "hand" not in rig.loop.last.reason.text, rig.loop.last.reason.text
         d = rig.accounted(sender)
     # Exactly: every datagram is accepted, or dropped because its time is not after the newest
     # accepted one (before the resynchronising challenge), or dropped by the kernel; one resync.
@@ -401,13 +401,13 @@ def test_samples_from_the_future_or_the_past_are_stop(clean):
             t0 = time.monotonic()
             with injecting(rig, "body", offset):
                 a = rig.first_stop(reason="hand sample stale: age", after=t0)
-            age = float(a.reason.split("age ", 1)[1].split(" s", 1)[0])
+            age = float(a.reason.text.split("age ", 1)[1].split(" s", 1)[0])
             # the sample's offset, less the time from its stamping to the step (load makes that
             # longer, never shorter): ahead of the clock by more than the limit, or behind it
             if offset > 0:
-                assert -offset - 1e-3 <= age < -SAFETY.stale_limit_s, a.reason
+                assert -offset - 1e-3 <= age < -SAFETY.stale_limit_s, a.reason.text
             else:
-                assert age >= -offset - 1e-3, a.reason
+                assert age >= -offset - 1e-3, a.reason.text
             record(f"hand samples {offset * 1e3:+.0f} ms off", "-> STOP", a.t - t0, TICK_S + MARGIN_S)
         with injecting(rig, "body", 0.0):  # robot samples 0.2 s ahead while the emulator is silent
             assert wait_for(lambda: rig.level == Level.CLEAR, DEADLINE_S)
@@ -415,10 +415,10 @@ def test_samples_from_the_future_or_the_past_are_stop(clean):
             try:
                 assert wait_for(lambda: rig.level == Level.STOP, DEADLINE_S)
                 with injecting(rig, "robot", 0.2):
-                    assert wait_for(lambda: rig.loop.last.reason.startswith("robot sample stale: age -"), DEADLINE_S), (
-                        rig.loop.last.reason
-                    )
-                    reason = rig.loop.last.reason
+                    assert wait_for(
+                        lambda: rig.loop.last.reason.text.startswith("robot sample stale: age -"), DEADLINE_S
+                    ), rig.loop.last.reason.text
+                    reason = rig.loop.last.reason.text
                     assert rig.level == Level.STOP
                     age = float(reason.split("age ")[1].split(" ")[0])
                     assert -0.2 - 1e-3 <= age < -SAFETY.stale_limit_s, reason  # 0.2 s ahead, less the delivery
@@ -480,7 +480,7 @@ def test_replayed_far_datagrams_from_the_real_source_are_dropped(clean):
     rig = clean
     with streaming(rig) as sender:
         rig.hand.position = point_at_distance(Q_STILL, 0.15)
-        assert wait_for(lambda: rig.level == Level.STOP and "PSD" in rig.loop.last.reason, DEADLINE_S)
+        assert wait_for(lambda: rig.level == Level.STOP and "PSD" in rig.loop.last.reason.text, DEADLINE_S)
         seq_now = sender.sequence
         before = rig.receiver.counters()
         real = rig.receiver.latest()["hand"].position.copy()  # the hand stands still
@@ -521,7 +521,9 @@ def test_replayed_far_datagrams_from_the_real_source_are_dropped(clean):
             levels.append(rig.level)
             time.sleep(0.001)
         assert set(levels) == {Level.STOP}
-        assert wait_for(lambda: "PSD" in rig.loop.last.reason, DEADLINE_S), rig.loop.last.reason  # the real hand
+        assert wait_for(lambda: "PSD" in rig.loop.last.reason.text, DEADLINE_S), (
+            rig.loop.last.reason.text
+        )  # the real hand
         assert wait_for(lambda: counter_deltas(rig, before).get("bad_mac", 0) == 1, DEADLINE_S)
         assert np.array_equal(rig.receiver.latest()["hand"].position, real)
 
@@ -533,7 +535,7 @@ def test_unsigned_stream_from_another_port_of_an_allowed_host_is_dropped(clean):
     rig = clean
     with streaming(rig):
         rig.hand.position = point_at_distance(Q_STILL, 0.15)
-        assert wait_for(lambda: rig.level == Level.STOP and "PSD" in rig.loop.last.reason, DEADLINE_S)
+        assert wait_for(lambda: rig.level == Level.STOP and "PSD" in rig.loop.last.reason.text, DEADLINE_S)
         real = rig.receiver.latest()["hand"].position.copy()  # the hand stands still
         before = rig.receiver.counters()
         spoof = MocapSender(
@@ -580,7 +582,7 @@ def test_a_second_bridge_is_stop_until_one_has_been_silent_for_the_stale_limit(c
         try:
             a = rig.first_stop(DEADLINE_S, "conflicting mocap streams for hand", t_start)
             record("second bridge starts", "-> STOP (conflict)", a.t - t_start, TICK_S + MARGIN_S)
-            assert f"{HOST}:{second.address[1]}" in a.reason, a.reason
+            assert f"{HOST}:{second.address[1]}" in a.reason.text and a.reason.kind == "bad_input", a.reason
             levels = []
             end = time.monotonic() + 0.5
             while time.monotonic() < end:

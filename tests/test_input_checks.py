@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from coboguider.config import CellConfig
+from coboguider.core.reasons import Reason
 from coboguider.core.state import BodyState, RobotState
 from coboguider.core.ur_models import MODELS
 from coboguider.kinematics.ur10 import JOINT_NAMES
@@ -42,13 +43,13 @@ def test_a_good_robot_sample_passes_at_both_ends_of_the_stale_window(checks):
 
 
 def test_a_missing_robot_sample_is_named(checks):
-    assert checks.robot_problem(None, 1.0) == "no robot sample"
+    assert checks.robot_problem(None, 1.0) == Reason("stale", "no robot sample")
 
 
 @pytest.mark.parametrize("age", [STALE_S + 0.0078125, -STALE_S - 0.0078125])
 def test_a_robot_sample_past_the_stale_limit_says_its_age(checks, age):
     why = checks.robot_problem(RobotState(1.0, Q, np.zeros(6)), 1.0 + age)
-    assert why == f"robot sample stale: age {age:.3f} s outside ±{STALE_S:.3f} s"
+    assert why == Reason("stale", f"robot sample stale: age {age:.3f} s outside ±{STALE_S:.3f} s")
 
 
 @pytest.mark.parametrize(
@@ -57,14 +58,22 @@ def test_a_robot_sample_past_the_stale_limit_says_its_age(checks, age):
 )
 def test_a_malformed_robot_sample_says_its_shapes(checks, q, qd):
     why = checks.robot_problem(RobotState(1.0, q, qd), 1.0)
-    assert why == f"robot sample malformed: q shape {np.shape(q)}, qd shape {np.shape(qd)}, expected (6,)"
+    assert why == Reason(
+        "bad_input", f"robot sample malformed: q shape {np.shape(q)}, qd shape {np.shape(qd)}, expected (6,)"
+    )
 
 
 def test_a_robot_joint_out_of_range_is_named(checks):
     qd = np.zeros(6)
     qd[2] = 10.0  # the elbow far beyond its 3.14 rad/s
     why = checks.robot_problem(RobotState(1.0, Q, qd), 1.0)
-    assert why is not None and why.startswith("robot joint elbow_joint at 10.000 rad/s: out of range")
+    assert why is not None and why.kind == "bad_input"
+    assert why.text.startswith("robot joint elbow_joint at 10.000 rad/s: out of range")
+
+
+def test_a_tripped_heartbeat_guard_is_a_stop_of_its_own_kind(checks):
+    why = checks.robot_problem(RobotState(1.0, Q, np.zeros(6), guard_tripped=True), 1.0)
+    assert why is not None and why.kind == "guard" and why.text.startswith("heartbeat guard tripped:")
 
 
 def test_a_tcp_pose_the_model_disagrees_with_is_stop_and_one_it_agrees_with_is_not(checks):
@@ -76,6 +85,7 @@ def test_a_tcp_pose_the_model_disagrees_with_is_stop_and_one_it_agrees_with_is_n
     far = tcp.copy()
     far[0] += 0.1
     assert checks.robot_problem(RobotState(1.0, Q, np.zeros(6), far), 1.0) == model.message(0.1)
+    assert model.message(0.1).kind == "model_check"
 
 
 def test_the_joint_limits_are_the_models_with_their_tolerances():
@@ -109,20 +119,20 @@ def test_the_range_reason_names_the_first_joint_out_of_range():
     model = CONFIG.robot.ur_model
     q = np.zeros(6)
     q[3], q[4] = 7.0, np.nan
-    assert robot_range_reason(q, np.zeros(6), model) == (
+    assert robot_range_reason(q, np.zeros(6), model).text == (
         f"robot joint {JOINT_NAMES[3]} at 7.000 rad: out of range (not finite or beyond the "
         f"{model.label}'s ±{model.joint_position_limit_rad[3]:.3f} rad)"
     )
     q[3] = 0.0
-    assert robot_range_reason(q, np.zeros(6), model).startswith(f"robot joint {JOINT_NAMES[4]} at nan rad:")
+    assert robot_range_reason(q, np.zeros(6), model).text.startswith(f"robot joint {JOINT_NAMES[4]} at nan rad:")
     qd = np.zeros(6)
     qd[1], qd[5] = -9.0, 9.0
-    assert robot_range_reason(np.zeros(6), qd, model) == (
+    assert robot_range_reason(np.zeros(6), qd, model).text == (
         f"robot joint {JOINT_NAMES[1]} at -9.000 rad/s: out of range (not finite or beyond the "
         f"{model.label}'s speed limit {model.joint_speed_limit_rad_s[1]:.3f} rad/s)"
     )
     qd[1] = 0.0
-    assert robot_range_reason(np.zeros(6), qd, model).startswith(f"robot joint {JOINT_NAMES[5]} at 9.000 rad/s")
+    assert robot_range_reason(np.zeros(6), qd, model).text.startswith(f"robot joint {JOINT_NAMES[5]} at 9.000 rad/s")
 
 
 def test_a_good_body_sample_passes_at_both_ends_of_the_stale_window():
@@ -132,26 +142,26 @@ def test_a_good_body_sample_passes_at_both_ends_of_the_stale_window():
 
 
 def test_body_problems_are_named(checks):
-    assert checks.body_problem("hand", None, 1.0) == "no sample of body part 'hand'"
+    assert checks.body_problem("hand", None, 1.0) == Reason("stale", "no sample of body part 'hand'")
     for age in (STALE_S + 0.0078125, -STALE_S - 0.0078125):
-        assert checks.body_problem("hand", body(), 1.0 + age) == (
-            f"hand sample stale: age {age:.3f} s outside ±{STALE_S:.3f} s"
+        assert checks.body_problem("hand", body(), 1.0 + age) == Reason(
+            "stale", f"hand sample stale: age {age:.3f} s outside ±{STALE_S:.3f} s"
         )
     conflict = "stream 'hand' from 10.0.0.5:9000 and 10.0.0.6:9000"
-    assert checks.body_problem("hand", body(conflict=conflict), 1.0) == (
-        f"conflicting mocap streams for hand: {conflict}"
+    assert checks.body_problem("hand", body(conflict=conflict), 1.0) == Reason(
+        "bad_input", f"conflicting mocap streams for hand: {conflict}"
     )
     malformed = BodyState("hand", 1.0, np.zeros(2), np.zeros(3))
-    assert checks.body_problem("hand", malformed, 1.0) == (
-        "hand sample malformed: position shape (2,), velocity shape (3,)"
+    assert checks.body_problem("hand", malformed, 1.0) == Reason(
+        "bad_input", "hand sample malformed: position shape (2,), velocity shape (3,)"
     )
     malformed = BodyState("hand", 1.0, [0.0, 0.0, 0.0], np.zeros(3))
-    assert checks.body_problem("hand", malformed, 1.0) == (
-        "hand sample malformed: position shape (3,), velocity shape (3,)"
+    assert checks.body_problem("hand", malformed, 1.0) == Reason(
+        "bad_input", "hand sample malformed: position shape (3,), velocity shape (3,)"
     )
     malformed = BodyState("hand", 1.0, np.zeros(3), [0.0, 0.0, 0.0])
-    assert checks.body_problem("hand", malformed, 1.0) == (
-        "hand sample malformed: position shape (3,), velocity shape (3,)"
+    assert checks.body_problem("hand", malformed, 1.0) == Reason(
+        "bad_input", "hand sample malformed: position shape (3,), velocity shape (3,)"
     )
     far = body(position=(MAX_BODY_POSITION_M + 0.1, 0.0, 0.0))
     assert checks.body_problem("hand", far, 1.0) == body_range_reason("hand", far.position, far.velocity)
@@ -159,7 +169,9 @@ def test_body_problems_are_named(checks):
 
 def test_the_body_range_reason_shows_the_values():
     reason = body_range_reason("hand", np.array([np.nan, 0.0, 1.0]), np.array([0.0, 20.0, 0.0]))
-    assert reason == "hand state not finite or out of range: position [nan  0.  1.] m, velocity [ 0. 20.  0.] m/s"
+    assert reason == Reason(
+        "bad_input", "hand state not finite or out of range: position [nan  0.  1.] m, velocity [ 0. 20.  0.] m/s"
+    )
 
 
 def test_imu_only_tracking_is_allowed_up_to_its_limit_and_resets_on_an_optical_fix():
@@ -168,8 +180,8 @@ def test_imu_only_tracking_is_allowed_up_to_its_limit_and_resets_on_an_optical_f
     assert checks.body_problem("hand", body(t=1.0, optical=False), 1.0) is None
     assert checks.body_problem("hand", body(t=1.0 + limit, optical=False), 1.0 + limit) is None
     late = 1.0 + limit + 0.0078125
-    assert checks.body_problem("hand", body(t=late, optical=False), late) == (
-        f"hand tracked by IMU only for {late - 1.0:.3f} s > {limit:.3f} s"
+    assert checks.body_problem("hand", body(t=late, optical=False), late) == Reason(
+        "stale", f"hand tracked by IMU only for {late - 1.0:.3f} s > {limit:.3f} s"
     )
     # another part's optical fix does not reset the hand's time
     assert checks.body_problem("elbow", body(t=late), late) is None
@@ -192,7 +204,7 @@ def test_a_joint_exactly_at_its_limit_is_not_the_one_named():
     q_limit, qd_limit = joint_limits(model)
     q = np.zeros(6)
     q[0], q[2] = q_limit[0], 7.0
-    assert robot_range_reason(q, np.zeros(6), model).startswith(f"robot joint {JOINT_NAMES[2]} at 7.000 rad:")
+    assert robot_range_reason(q, np.zeros(6), model).text.startswith(f"robot joint {JOINT_NAMES[2]} at 7.000 rad:")
     qd = np.zeros(6)
     qd[0], qd[4] = -qd_limit[0], 9.0
-    assert robot_range_reason(np.zeros(6), qd, model).startswith(f"robot joint {JOINT_NAMES[4]} at 9.000 rad/s")
+    assert robot_range_reason(np.zeros(6), qd, model).text.startswith(f"robot joint {JOINT_NAMES[4]} at 9.000 rad/s")

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from coboguider.config import CellConfig
+from coboguider.core.reasons import Reason
 from coboguider.core.state import Level
 from coboguider.monitor import LevelFilter
 
@@ -21,7 +22,7 @@ def test_update_block_gives_the_levels_of_update_at_every_sample(hysteresis_m, h
         t = np.cumsum(rng.uniform(0.001, 0.01, n))
         stop = np.cumsum(rng.normal(0.0, 0.02, n)) + rng.uniform(-0.1, 0.3)  # wanders across the boundaries
         warn = stop - rng.uniform(0.0, 0.2)
-        missing = ["robot data missing" if rng.random() < 0.02 else None for _ in range(n)]
+        missing = [Reason("stale", "robot data missing") if rng.random() < 0.02 else None for _ in range(n)]
         one, block = LevelFilter(safety, announce=False), LevelFilter(safety, announce=False)
         expected, expected_reasons = [], []
         for i in range(n):
@@ -58,30 +59,32 @@ FAR = 1.0  # m, beyond every boundary and its hysteresis
 def stopped_by_proximity():
     f = LevelFilter(EXACT, announce=False)
     assert f.update(0.0, -0.01, -0.2, "hand", "forearm_link") == Level.STOP
-    assert f.reason == "hand inside forearm_link PSD"
+    assert f.reason == Reason("proximity", "hand inside forearm_link PSD")
     return f
 
 
 def test_it_starts_at_stop_and_says_nothing_was_assessed():
     f = LevelFilter(EXACT)
-    assert f.level == Level.STOP and f.reason == "starting: no input assessed yet"
+    assert f.level == Level.STOP and f.reason == Reason("start_up", "starting: no input assessed yet")
 
 
 def test_a_margin_below_zero_raises_at_once_and_zero_itself_does_not():
     f = LevelFilter(EXACT, announce=False)
     f.level = Level.CLEAR
-    assert f.update(0.0, 0.0, 0.0, "hand", "wrist_1_link") == Level.CLEAR and f.reason == "clear"
+    assert f.update(0.0, 0.0, 0.0, "hand", "wrist_1_link") == Level.CLEAR and f.reason == Reason("clear", "clear")
     assert f.update(0.0, 0.0, -1e-12, "hand", "wrist_1_link") == Level.WARN
-    assert f.reason == "hand inside wrist_1_link HPF"
+    assert f.reason == Reason("proximity", "hand inside wrist_1_link HPF")
     assert f.update(0.0, -1e-12, -1e-12, "elbow", "forearm_link") == Level.STOP
-    assert f.reason == "elbow inside forearm_link PSD"
+    assert f.reason == Reason("proximity", "elbow inside forearm_link PSD")
 
 
 def test_a_stop_is_held_while_the_margin_is_below_the_hysteresis_and_says_so():
     f = stopped_by_proximity()
     for t in (0.0, 1.0, 2.0, 3.0):  # a margin of H - 1e-12 never starts the release
         assert f.update(t, H - 1e-12, FAR, "hand", "forearm_link") == Level.STOP
-    assert f.reason == (f"held STOP: hand left forearm_link PSD; released once {H:g} m beyond it for {HOLD:g} s")
+    assert f.reason == Reason(
+        "hold", f"held STOP: hand left forearm_link PSD; released once {H:g} m beyond it for {HOLD:g} s"
+    )
 
 
 def test_a_margin_of_exactly_the_hysteresis_starts_the_release_which_ends_exactly_at_the_hold():
@@ -89,7 +92,7 @@ def test_a_margin_of_exactly_the_hysteresis_starts_the_release_which_ends_exactl
     assert f.update(1.0, H, FAR, "hand", "forearm_link") == Level.STOP  # the release starts
     assert f.update(1.0 + HOLD - 2**-20, H, FAR, "hand", "forearm_link") == Level.STOP
     assert f.update(1.0 + HOLD, H, FAR, "hand", "forearm_link") == Level.CLEAR
-    assert f.reason == "clear"
+    assert f.reason == Reason("clear", "clear")
 
 
 def test_a_release_is_cancelled_when_the_margin_comes_back_within_the_hysteresis():
@@ -105,23 +108,25 @@ def test_a_stop_released_into_the_hpf_or_its_band_says_which():
     f = stopped_by_proximity()
     f.update(1.0, FAR, -0.01, "hand", "forearm_link")
     assert f.update(1.0 + HOLD, FAR, -0.01, "hand", "forearm_link") == Level.WARN
-    assert f.reason == "hand inside forearm_link HPF"
+    assert f.reason == Reason("proximity", "hand inside forearm_link HPF")
     f = stopped_by_proximity()
     f.update(1.0, FAR, 0.0, "hand", "forearm_link")  # outside the HPF, within its hysteresis band
     assert f.update(1.0 + HOLD, FAR, 0.0, "hand", "forearm_link") == Level.WARN
-    assert f.reason == "hand within the hysteresis band of forearm_link HPF"
+    assert f.reason == Reason("hold", "hand within the hysteresis band of forearm_link HPF")
     f.update(2.0, FAR, H, "hand", "forearm_link")
-    assert f.reason == f"held WARN: hand left forearm_link HPF; released once {H:g} m beyond it for {HOLD:g} s"
+    assert f.reason == Reason(
+        "hold", f"held WARN: hand left forearm_link HPF; released once {H:g} m beyond it for {HOLD:g} s"
+    )
     assert f.update(2.0 + HOLD, FAR, H, "hand", "forearm_link") == Level.CLEAR
 
 
 def test_a_stop_for_bad_input_keeps_its_reason_while_held_and_needs_a_full_hold():
     f = stopped_by_proximity()
     f.update(1.0, FAR, FAR, "hand", "forearm_link")
-    f.force_stop("robot sample stale: age 0.070 s outside ±0.050 s")
+    f.force_stop(Reason("stale", "robot sample stale: age 0.070 s outside ±0.050 s"))
     assert f.level == Level.STOP
     assert f.update(1.25, FAR, FAR, "hand", "forearm_link") == Level.STOP  # a new hold starts here
-    assert f.reason == "robot sample stale: age 0.070 s outside ±0.050 s"
+    assert f.reason == Reason("stale", "robot sample stale: age 0.070 s outside ±0.050 s")
     assert f.update(1.0 + HOLD, FAR, FAR, "hand", "forearm_link") == Level.STOP
     assert f.update(1.25 + HOLD, FAR, FAR, "hand", "forearm_link") == Level.CLEAR
 
@@ -129,9 +134,9 @@ def test_a_stop_for_bad_input_keeps_its_reason_while_held_and_needs_a_full_hold(
 def test_bad_input_is_logged_once_per_kind_of_problem(caplog):
     f = LevelFilter(EXACT)
     with caplog.at_level(logging.INFO, logger="coboguider.monitor.level_filter"):
-        f.force_stop("robot sample stale: age 0.070 s outside ±0.050 s")
-        f.force_stop("robot sample stale: age 0.080 s outside ±0.050 s")  # the same episode
-        f.force_stop("no robot sample")  # another kind
+        f.force_stop(Reason("stale", "robot sample stale: age 0.070 s outside ±0.050 s"))
+        f.force_stop(Reason("stale", "robot sample stale: age 0.080 s outside ±0.050 s"))  # the same episode
+        f.force_stop(Reason("stale", "no robot sample"))  # another problem
     assert [(r.levelno, r.getMessage()) for r in caplog.records] == [
         (logging.WARNING, "STOP: robot sample stale: age 0.070 s outside ±0.050 s"),
         (logging.WARNING, "STOP: no robot sample"),
@@ -141,7 +146,7 @@ def test_bad_input_is_logged_once_per_kind_of_problem(caplog):
         f.update(1.0, FAR, -0.01, "hand", "forearm_link")
         f.update(1.0 + HOLD, FAR, -0.01, "hand", "forearm_link")  # released to WARN
         f.update(2.0, -0.01, -0.01, "hand", "forearm_link")  # raised to STOP
-        f.force_stop("no robot sample")  # the level does not change, the kind does
+        f.force_stop(Reason("stale", "no robot sample"))  # the level does not change, the problem does
     assert [(r.levelno, r.getMessage()) for r in caplog.records] == [
         (logging.INFO, "WARN: hand inside forearm_link HPF"),
         (logging.WARNING, "STOP: hand inside forearm_link PSD"),
@@ -150,7 +155,7 @@ def test_bad_input_is_logged_once_per_kind_of_problem(caplog):
     caplog.clear()
     quiet = LevelFilter(EXACT, announce=False)
     with caplog.at_level(logging.INFO, logger="coboguider.monitor.level_filter"):
-        quiet.force_stop("no robot sample")
+        quiet.force_stop(Reason("stale", "no robot sample"))
         quiet.update(0.0, -0.01, -0.01, "hand", "forearm_link")
     assert caplog.records == []
 
@@ -163,7 +168,7 @@ def test_a_block_holds_the_boundaries_exactly_as_the_samples_one_by_one():
         t, stop, warn, [None] * 6, lambda i: ("hand", "forearm_link"), np.ones(6, dtype=bool)
     )
     assert levels.tolist() == [Level.STOP, Level.STOP, Level.STOP, Level.CLEAR, Level.WARN, Level.WARN]
-    assert reasons[3] == "clear" and reasons[4] == "hand inside forearm_link HPF"
+    assert reasons[3] == Reason("clear", "clear") and reasons[4] == Reason("proximity", "hand inside forearm_link HPF")
 
 
 def test_a_block_without_visits_holds_the_boundaries_exactly_too():
@@ -189,7 +194,7 @@ def test_a_block_without_visits_holds_the_boundaries_exactly_too():
 def test_a_start_up_stop_keeps_its_reason_while_held():
     f = LevelFilter(EXACT, announce=False)
     assert f.update(0.0, FAR, FAR, "hand", "forearm_link") == Level.STOP
-    assert f.reason == "starting: no input assessed yet"
+    assert f.reason == Reason("start_up", "starting: no input assessed yet")
     assert f.update(HOLD, FAR, FAR, "hand", "forearm_link") == Level.CLEAR
 
 
@@ -214,7 +219,9 @@ def test_a_block_gives_int8_levels_and_each_samples_own_pair_in_its_reason():
         t, stop, warn, [None] * 3, lambda i: ("hand", f"link_{i}"), np.ones(3, dtype=bool)
     )
     assert levels.dtype == np.int8
-    assert reasons[0] == "hand inside link_0 PSD" and reasons[2] == "hand inside link_2 PSD"
+    assert reasons[0] == Reason("proximity", "hand inside link_0 PSD") and reasons[2] == Reason(
+        "proximity", "hand inside link_2 PSD"
+    )
 
 
 def test_a_stop_margin_within_the_hysteresis_holds_a_stop_without_a_visit():
@@ -228,6 +235,6 @@ def test_a_stop_margin_within_the_hysteresis_holds_a_stop_without_a_visit():
 def test_the_kind_of_problem_is_the_text_before_the_first_colon(caplog):
     f = LevelFilter(EXACT)
     with caplog.at_level(logging.INFO, logger="coboguider.monitor.level_filter"):
-        f.force_stop("robot sample stale: age 0.070 s: late")
-        f.force_stop("robot sample stale: age 0.080 s: late")
+        f.force_stop(Reason("stale", "robot sample stale: age 0.070 s: late"))
+        f.force_stop(Reason("stale", "robot sample stale: age 0.080 s: late"))
     assert len(caplog.records) == 1

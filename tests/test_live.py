@@ -137,7 +137,7 @@ def test_psd_breach_stops_the_emulated_robot_and_the_bracelet_shows_stop(tmp_pat
 
         stops = emulated.cell.reactions.stops_sent
         hand.follow = near_elbow
-        assert wait_for(lambda: run.level == Level.STOP and "PSD" in loop.last.reason, DEADLINE_S), loop.last
+        assert wait_for(lambda: run.level == Level.STOP and "PSD" in loop.last.reason.text, DEADLINE_S), loop.last
         assert loop.last.link in ("upper_arm_link", "forearm_link")
         assert wait_for(lambda: emulated.cell.reactions.stops_sent > stops, DEADLINE_S)
         assert wait_for(lambda: np.abs(loop.robot.qd).max() < 1e-3, DEADLINE_S)  # the emulated joints stopped
@@ -167,7 +167,7 @@ def test_mocap_silence_and_imu_only_are_stop(tmp_path):
         assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
         emulated.sender.optical = False  # the tracker lost its optical fix: IMU only
         t0 = time.monotonic()
-        assert wait_for(lambda: run.level == Level.STOP and "IMU only" in emulated.loop.last.reason, DEADLINE_S)
+        assert wait_for(lambda: run.level == Level.STOP and "IMU only" in emulated.loop.last.reason.text, DEADLINE_S)
         imu_detected = time.monotonic() - t0
         # documented bound: the limit + a loop tick + scheduling (0.2 s); fails only seconds past it
         assert imu_detected < config.safety.imu_only_limit_s + 0.2 + BLOCK_S, imu_detected
@@ -176,7 +176,7 @@ def test_mocap_silence_and_imu_only_are_stop(tmp_path):
         emulated.sender.stop()  # the mocap goes silent
         t0 = time.monotonic()
         assert wait_for(
-            lambda: run.level == Level.STOP and "hand sample stale" in emulated.loop.last.reason, DEADLINE_S
+            lambda: run.level == Level.STOP and "hand sample stale" in emulated.loop.last.reason.text, DEADLINE_S
         )
         detected = time.monotonic() - t0
         # documented bound: stale limit + one loop tick + scheduling (0.2 s); fails only seconds past it
@@ -194,13 +194,13 @@ def test_robot_link_lost_is_stop_and_comes_back(tmp_path):
         assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
         dashboard_command("127.0.0.64", "emulator silence", EMULATOR_COMMAND_S)  # TCP open, no data
         assert wait_for(
-            lambda: run.level == Level.STOP and "robot sample stale" in emulated.loop.last.reason, DEADLINE_S
+            lambda: run.level == Level.STOP and "robot sample stale" in emulated.loop.last.reason.text, DEADLINE_S
         )
         assert wait_for(lambda: emulated.bracelet.state.mode == "STOP", DEADLINE_S)  # the worker is alarmed
         steps = emulated.loop.stats.steps
         # the monitor keeps stepping on the hand samples alone (not frozen waiting for the robot)
         assert wait_for(lambda: emulated.loop.stats.steps > steps + 20, DEADLINE_S)
-        assert "robot sample stale" in emulated.loop.last.reason  # still silent: every step is STOP
+        assert "robot sample stale" in emulated.loop.last.reason.text  # still silent: every step is STOP
         dashboard_command("127.0.0.64", "emulator resume", EMULATOR_COMMAND_S)
         assert wait_for(lambda: run.level == Level.CLEAR, DEADLINE_S)
 
@@ -223,7 +223,7 @@ def test_bad_and_spoofed_datagrams_never_reach_the_monitor(tmp_path):
     with still_cell(tmp_path, "127.0.0.66", hand) as (emulated, run):
         config = emulated.config
         target = emulated.cell.receiver.address
-        assert wait_for(lambda: run.level == Level.STOP and "PSD" in emulated.loop.last.reason, DEADLINE_S)
+        assert wait_for(lambda: run.level == Level.STOP and "PSD" in emulated.loop.last.reason.text, DEADLINE_S)
         real = emulated.cell.receiver.latest()["hand"].position.copy()  # the hand stands still
         before = emulated.cell.receiver.counters()
         spoof = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

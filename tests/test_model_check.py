@@ -64,10 +64,10 @@ def test_a_wrong_model_tcp_or_base_stops_with_the_reason(config, pose, least_mm)
     assert step(DEFAULT, Q, controller_pose("ur10e", Q)).inputs_ok  # the right model passes
     a = step(config, Q, pose)
     assert a.level == Level.STOP and not a.inputs_ok
-    assert a.reason.startswith("robot model disagrees with the controller by ")
-    assert a.reason.split(" mm:")[0].endswith(tuple(str(n) for n in range(10)))
-    assert int(a.reason.split("by ")[1].split(" mm")[0]) >= least_mm
-    assert "wrong model, TCP or base?" in a.reason
+    assert a.reason.text.startswith("robot model disagrees with the controller by ")
+    assert a.reason.text.split(" mm:")[0].endswith(tuple(str(n) for n in range(10)))
+    assert int(a.reason.text.split("by ")[1].split(" mm")[0]) >= least_mm
+    assert "wrong model, TCP or base?" in a.reason.text
 
 
 def test_a_non_finite_tcp_pose_stops():
@@ -81,13 +81,13 @@ def test_each_joint_is_checked_against_the_models_limits():
     q = Q.copy()
     q[2] = 7.0  # beyond +-2 pi
     a = step(DEFAULT, q, pose)
-    assert a.level == Level.STOP and "elbow_joint at 7.000 rad" in a.reason
+    assert a.level == Level.STOP and "elbow_joint at 7.000 rad" in a.reason.text
     monitor, hand = Monitor(DEFAULT), {"hand": BodyState("hand", 0.0, FAR, np.zeros(3))}
     fast_wrist = np.array([0.0, 0.0, 0.0, 0.0, 3.1, 0.0])  # wrists may turn 180 deg/s
     assert monitor.step(RobotState(0.0, Q, fast_wrist), hand, 0.0).inputs_ok
     fast_base = np.array([2.5, 0.0, 0.0, 0.0, 0.0, 0.0])  # the base may not: 120 deg/s
     a = monitor.step(RobotState(0.0, Q, fast_base), hand, 0.0)
-    assert a.level == Level.STOP and "shoulder_pan_joint at 2.500 rad/s" in a.reason
+    assert a.level == Level.STOP and "shoulder_pan_joint at 2.500 rad/s" in a.reason.text
 
 
 @pytest.mark.parametrize(
@@ -111,7 +111,7 @@ def test_live_model_check_against_the_emulated_controller(emulated, configured, 
     monitor = Monitor(configured)
     a = monitor.step(state, {"hand": BodyState("hand", state.t, FAR, np.zeros(3))}, state.t)
     if passes:
-        assert a.inputs_ok, a.reason
+        assert a.inputs_ok, a.reason.text
         # a point 0.1 m above the controller's own TCP is 0.1 m from the flange in the monitor
         tcp_only = Monitor(dataclasses.replace(configured, robot=dataclasses.replace(configured.robot, tcp_only=True)))
         above = state.tcp_pose[:3] + (0.0, 0.0, 0.1)
@@ -119,7 +119,7 @@ def test_live_model_check_against_the_emulated_controller(emulated, configured, 
         radius = configured.bodies[0].radius_m
         assert b.distance + radius == pytest.approx(0.1, abs=0.003)  # the calibration's few mm
     else:
-        assert a.level == Level.STOP and "robot model disagrees with the controller" in a.reason
+        assert a.level == Level.STOP and "robot model disagrees with the controller" in a.reason.text
 
 
 def write_trace(folder, model, tcp=(0.0, 0.0, 0.0), rate_hz=125.0, duration_s=1.0, axes=(1, 1, 1, 1, 1, 1)):

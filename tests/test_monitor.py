@@ -151,7 +151,7 @@ def test_bad_input_is_stop_with_a_reason(robot, body, why, caplog):
     with caplog.at_level(logging.WARNING, logger="coboguider.monitor"):
         a = m.step(robot, {"hand": body}, 0.0)
     assert a.level == Level.STOP and not a.inputs_ok
-    assert why in a.reason
+    assert why in a.reason.text
     assert any(why in r.getMessage() for r in caplog.records)
 
 
@@ -159,7 +159,7 @@ def test_missing_body_part_is_stop():
     m = Monitor(HAND_CELL)
     run(m, elbow_position() + np.array([0.0, 0.0, 1.0]))
     a = m.step(RobotState(1.0, Q, np.zeros(6)), {}, 1.0)
-    assert a.level == Level.STOP and "no sample of body part 'hand'" in a.reason
+    assert a.level == Level.STOP and "no sample of body part 'hand'" in a.reason.text
 
 
 def test_imu_only_tracking_too_long_is_stop():
@@ -172,7 +172,7 @@ def test_imu_only_tracking_too_long_is_stop():
         body = BodyState("hand", t, far, np.zeros(3), optical=False)
         levels.append(m.step(RobotState(t, Q, np.zeros(6)), {"hand": body}, t))
     assert levels[10].level == Level.CLEAR  # short IMU-only spells are tolerated
-    assert levels[-1].level == Level.STOP and "IMU only" in levels[-1].reason
+    assert levels[-1].level == Level.STOP and "IMU only" in levels[-1].reason.text
 
 
 def test_several_body_parts_each_checked():

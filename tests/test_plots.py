@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ from test_viewer import make_recording
 
 from coboguider.core.state import Level
 from coboguider.experiments.reaction_time import TrialResult, participants_figure, summarize, trial_figure
-from coboguider.offline.report.plots import plot_distance
+from coboguider.offline.report.plots import UNTOLD_STOPS, plot_distance
 from coboguider.offline.report.style import line_style
 from coboguider.recording import read_assessments
 from coboguider.viewer import LEVEL_RGB
@@ -47,8 +49,8 @@ def test_plot_tells_fail_safe_stops_from_proximity_stops_and_starts_at_zero(tmp_
     image = np.asarray(Image.open(out.path).convert("RGB"), dtype=int)
     _, top, _, bottom = out.band_px
     rows = slice(int(top) + 2, int(bottom) - 1)
-    start_up = np.flatnonzero([r.startswith("starting") for r in table.reason])
-    proximity = np.flatnonzero([r.endswith("PSD") and lv == Level.STOP for r, lv in zip(table.reason, table.level)])
+    start_up = np.flatnonzero([r.kind == "start_up" for r in table.reason])
+    proximity = np.flatnonzero([r.kind == "proximity" and lv == Level.STOP for r, lv in zip(table.reason, table.level)])
     assert len(start_up) >= 5 and len(proximity) >= 5
 
     def strip(i0: int, i1: int) -> np.ndarray:
@@ -60,6 +62,20 @@ def test_plot_tells_fail_safe_stops_from_proximity_stops_and_starts_at_zero(tmp_
     assert (np.abs(near - red).max(axis=1) <= 3).mean() > 0.95  # proximity STOP: plain red
     assert (np.abs(fail_safe - red).max(axis=1) <= 3).mean() < 0.8  # fail-safe STOP: striped
     assert (fail_safe.min(axis=1) > 200).mean() > 0.1  # the white stripes
+
+
+def test_a_recording_from_before_the_kinds_draws_its_stops_as_one(tmp_path):
+    """The old file's reasons have no kind: no STOP is striped as fail-safe, and the legend says why."""
+    old = Path(__file__).parent / "data" / "assessment_before_reason_kind.csv"
+    out = plot_distance(None, tmp_path / "old.png", psd_m=0.25, pdd_m=0.4, assessment_csv=old)
+    assert UNTOLD_STOPS in out.legend and "STOP, proximity" not in out.legend
+    table = read_assessments(old)
+    image = np.asarray(Image.open(out.path).convert("RGB"), dtype=int)
+    _, top, _, bottom = out.band_px
+    start_up = np.flatnonzero(table.level == Level.STOP)[:25]  # the start-up STOP, not striped
+    x0, x1 = int(out.x_of(float(table.t[start_up[0]]))) + 2, int(out.x_of(float(table.t[start_up[-1]]))) - 2
+    band = image[int(top) + 2 : int(bottom) - 1, x0:x1].reshape(-1, 3)
+    assert (np.abs(band - np.array(LEVEL_RGB[Level.STOP])).max(axis=1) <= 3).mean() > 0.9  # striped: < 0.8
 
 
 def test_a_still_hand_draws_a_readable_speed_axis(tmp_path):

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from coboguider.config import load_config
+from coboguider.core.reasons import Reason
 from coboguider.core.state import Assessment, BodyState, Level
 from coboguider.experiments.reaction_time import (
     DEFAULT_CONFIG,
@@ -112,7 +113,7 @@ def _assessment(t, level, distance=0.5, ok=True, reason=""):
     return Assessment(
         t,
         level,
-        reason or level.name.lower(),
+        Reason("stale" if not ok else "clear" if level == Level.CLEAR else "proximity", reason or level.name.lower()),
         "hand",
         "wrist_3_link",
         distance,

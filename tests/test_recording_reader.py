@@ -4,16 +4,20 @@ and so do those without the per-pair PSD and per-worker level columns."""
 import csv
 import logging
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 from test_viewer import make_recording
 
+from coboguider.core.reasons import Reason, format_stop_onsets, stop_onsets
 from coboguider.core.state import Level
 from coboguider.errors import UsageError
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.recording import (
     Session,
+    assessment_block,
     assessment_header,
     legacy_pairs,
     read_assessments,
@@ -22,6 +26,7 @@ from coboguider.recording import (
     traces_folder,
     write_session,
 )
+from coboguider.tools.demo import recorded_stops
 
 BODIES, LINKS = ("hand", "head"), ("forearm_link", "gripper")
 """``gripper`` is no UR10 link: column names alone cannot tell its pairs."""
@@ -33,8 +38,12 @@ def write_assessments(folder, bodies=BODIES, links=LINKS, rows=3, workers=(("ana
     header = assessment_header(bodies, links, [w for w, _ in workers])
     lines = [",".join(header)]
     for k in range(rows):
-        numbers = [f"{0.1 * (k + 1) + 0.01 * j:.6f}" for j in range(len(header) - 5 - len(workers))]
-        lines.append(",".join([f"{k * 0.01!r}", "WARN", "ok", bodies[0], links[0]] + numbers + [v for _, v in workers]))
+        numbers = [f"{0.1 * (k + 1) + 0.01 * j:.6f}" for j in range(len(header) - 6 - len(workers))]
+        lines.append(
+            ",".join(
+                [f"{k * 0.01!r}", "WARN", "ok", "proximity", bodies[0], links[0]] + numbers + [v for _, v in workers]
+            )
+        )
     (folder / "assessment.csv").write_text("\n".join(lines) + "\n")
     return folder / "assessment.csv"
 
@@ -149,10 +158,11 @@ def monitor_recording(tmp_path_factory):
 
 def test_recording_layout_and_round_trip(monitor_recording):
     header = next(csv.reader((monitor_recording / "assessment.csv").open()))
-    assert header[:13] == [
+    assert header[:14] == [
         "t_s",
         "level",
         "reason",
+        "reason_kind",
         "body",
         "link",
         "distance_m",
@@ -164,8 +174,8 @@ def test_recording_layout_and_round_trip(monitor_recording):
         "dir_y",
         "dir_z",
     ]
-    assert header[13:15] == ["robot_t_s", "t_hand_s"]
-    assert header[15] == "d_hand_base_link_m" and header[15 + 7] == "d_ha_hand_base_link_m"
+    assert header[14:16] == ["robot_t_s", "t_hand_s"]
+    assert header[16] == "d_hand_base_link_m" and header[16 + 7] == "d_ha_hand_base_link_m"
     table = read_assessments(monitor_recording / "assessment.csv")
     assert table.body_names == ("hand",) and table.link_names[3] == "forearm_link"
     first_clear = int(np.flatnonzero(table.level == Level.CLEAR)[0])
@@ -179,9 +189,46 @@ def test_malformed_assessment_rows_are_shown_as_stop(tmp_path, monitor_recording
     lines = (monitor_recording / "assessment.csv").read_text().splitlines()
     cells = lines[5].split(",")
     cells[1] = "GREEN"
-    cells[5] = "abc"
+    cells[3] = "greenish"
+    cells[6] = "abc"
     bad = tmp_path / "assessment.csv"
     bad.write_text("\n".join([lines[0], ",".join(cells), lines[6][:40]]) + "\n")
     table = read_assessments(bad)
     assert list(table.level) == [Level.STOP, Level.STOP]
     assert math.isnan(table.distance[0]) and not table.assessment(0).inputs_ok
+    assert table.reason[0] == Reason("unrecorded", cells[2])  # an unknown kind is not guessed
+
+
+def test_the_reasons_come_back_with_their_kinds(tmp_path, monitor_recording):
+    table = read_assessments(monitor_recording / "assessment.csv")
+    assert {r.kind for r in table.reason} == {"start_up", "clear", "proximity", "hold"}
+    assert all(r.kind == "start_up" for r, level in zip(table.reason[:5], table.level[:5]))
+    again = tmp_path / "again.csv"
+    rows = assessment_block([table.assessment(i) for i in range(len(table))])
+    header = assessment_header(table.body_names, table.link_names, table.worker_names)
+    again.write_text(",".join(header) + "\n" + rows)
+    assert read_assessments(again).reason == table.reason
+
+
+OLD_ASSESSMENT = Path(__file__).parent / "data" / "assessment_before_reason_kind.csv"
+"""A real ``assessment.csv`` from before the ``reason_kind`` column: the header and rows 1-28 and
+506-561 of what ``replay`` wrote for ``examples/recording`` with the default configuration at
+commit a24cce4 (a start-up STOP, its release, a WARN, a proximity STOP held and released)."""
+
+
+def test_an_assessment_file_from_before_the_kinds_reads_with_kind_unrecorded(tmp_path, caplog):
+    folder = tmp_path / "old"
+    folder.mkdir()
+    shutil.copy(OLD_ASSESSMENT, folder / "assessment.csv")
+    with caplog.at_level(logging.WARNING):
+        table = read_assessments(folder / "assessment.csv")
+    assert not caplog.records  # an old file is not malformed
+    assert len(table) == 84 and table.body_names == ("hand", "forearm")
+    assert {r.kind for r in table.reason} == {"unrecorded"}
+    assert table.reason[0].text == "starting: no input assessed yet" and table.level[0] == Level.STOP
+    stops = stop_onsets((table.level == Level.STOP).tolist(), table.reason)
+    assert format_stop_onsets(stops) == (
+        "STOPs: 0 proximity, 0 fail-safe, 2 of kind unrecorded (a file made before the reason's kind was "
+        "recorded: starting 1; hand inside forearm_link PSD 1)"
+    )
+    assert recorded_stops(folder) == format_stop_onsets(stops)  # the demo's summary of a recording

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from support import HAND_CELL, REAL_TRACE
 
+from coboguider.config import CellConfig
 from coboguider.core.state import BodyState, Level, RobotState
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter, read_robot_trace
 from coboguider.kinematics.compiled import core_path_line
@@ -17,6 +18,8 @@ from coboguider.monitor import Monitor
 from coboguider.offline.replay import replay
 
 Q0 = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "recording"
 
 
 def joint_motion(t):
@@ -102,9 +105,32 @@ def test_implausible_inputs_are_stop_in_replay_as_live_with_the_same_reason(tmp_
     monitor = Monitor(config)
     for i, row in enumerate(rows):
         a = monitor.step(RobotState(t[i], q[i], qd[i]), {"hand": BodyState("hand", t[i], hand[i], np.zeros(3))}, t[i])
-        assert (row["level"], row["reason"]) == (a.level.name, a.reason), (i, row, a)
+        assert (row["level"], row["reason"], row["reason_kind"]) == (a.level.name, a.reason.text, a.reason.kind), (
+            i,
+            row,
+            a,
+        )
     assert rows[550]["level"] == "STOP" and rows[550]["reason"].startswith("robot joint wrist_1_joint at 6.300 rad")
     assert rows[1050]["level"] == "STOP" and rows[1050]["reason"].startswith("hand state not finite or out of range")
+    assert rows[550]["reason_kind"] == rows[1050]["reason_kind"] == "bad_input"
+
+
+def test_a_replay_of_the_example_is_the_one_from_before_the_kinds_plus_new_columns(tmp_path):
+    """Byte for byte, in the columns the old file kept in tests/data has (written by the replay
+    before ``reason_kind``, the per-pair ``d_ps`` and the per-worker levels existed), its rows are
+    this replay's rows; the new columns are only added."""
+    replay(EXAMPLE / "robot.csv", EXAMPLE / "bodies.csv", CellConfig(), tmp_path, plot=False)
+    old = (Path(__file__).parent / "data" / "assessment_before_reason_kind.csv").read_text().splitlines()
+    new = (tmp_path / "assessment.csv").read_text().splitlines()
+    header = new[0].split(",")
+    assert "," not in "".join(line.split(",")[2] for line in new)  # no reason needs quotes here
+    kept = [header.index(name) for name in old[0].split(",")]
+    assert header.index("reason_kind") == 3 and kept == sorted(kept)
+    cut = [",".join(cells[j] for j in kept) for cells in (line.split(",") for line in new)]
+    assert old[0] == cut[0] and [cut[i] for i in (*range(1, 29), *range(506, 562))] == old[1:]
+    kinds = {(cells[2], cells[3]) for cells in (line.split(",") for line in new[1:])}
+    assert {text for text, kind in kinds if kind == "start_up"} == {"starting: no input assessed yet"}
+    assert {kind for text, kind in kinds if text.startswith("held ")} == {"hold"}
 
 
 def test_replay_is_byte_identical(recording, tmp_path):
@@ -139,7 +165,8 @@ def test_summary_has_both_methods_and_every_parameter(recording, tmp_path):
     }
     assert first_stop["tcp_only"]["reason"].startswith("starting")
     assert float(first_stop["whole_arm"]["min_distance_m"]) < 0.25 and "PSD" in first_stop["whole_arm"]["reason"]
-    assert all("PSD" in e["reason"] for e in breaches)
+    assert first_stop["tcp_only"]["reason_kind"] == "start_up" and first_stop["whole_arm"]["reason_kind"] == "proximity"
+    assert all("PSD" in e["reason"] and e["reason_kind"] == "proximity" for e in breaches)
 
 
 def test_mocap_gap_is_missing_data_and_stop(tmp_path):
@@ -147,7 +174,10 @@ def test_mocap_gap_is_missing_data_and_stop(tmp_path):
     summary = replay(rec / "robot.csv", rec / "bodies.csv", HAND_CELL, tmp_path / "out")
     events = list(csv.DictReader(open(tmp_path / "out" / "events.csv")))
     missing = [e for e in events if e["kind"] == "MISSING_DATA" and e["method"] == "whole_arm"]
-    assert len(missing) == 1 and "hand data missing" in missing[0]["reason"]
+    assert len(missing) == 1 and "hand data missing" in missing[0]["reason"] and missing[0]["reason_kind"] == "stale"
+    assert (
+        summary["stops"]["whole_arm"]["by_reason"]["stale: hand data missing (gap > 0.050 s or outside its trace)"] == 1
+    )
     assert float(missing[0]["t_start_s"]) == pytest.approx(2.0, abs=0.01)
     assert float(missing[0]["t_end_s"]) == pytest.approx(2.3, abs=0.01)
     rows = read_assessment(tmp_path / "out" / "assessment.csv")

@@ -20,6 +20,7 @@ import pytest
 from PIL import Image
 from support import HAND_CELL
 
+from coboguider.core.reasons import Reason
 from coboguider.core.state import BodyState, Level, RobotState
 from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
 from coboguider.monitor import Monitor
@@ -191,26 +192,23 @@ def test_frame_draws_the_threatening_fields_and_stop_everywhere_on_bad_input(rec
     assert props[("coboguider/bodies/hand/stop", "visible")] and not props[("coboguider/witness", "visible")]
 
 
-def test_hud_carries_the_assessments_reason_with_its_category():
+def test_hud_carries_the_assessments_reason_with_the_label_of_its_kind():
     config = HAND_CELL
     monitor = Monitor(config)
     _, first = _far_assessment(monitor, 0)
     assert first.level == Level.STOP
     hud = hud_state(first, first.t)
-    assert (hud["level"], hud["kind"], hud["reason"]) == ("STOP", "start-up", first.reason)
+    assert (hud["level"], hud["kind"], hud["reason"]) == ("STOP", "start-up", first.reason.text)
     stale = monitor.step(RobotState(0.0, Q0, np.zeros(6)), {}, 1.0)
     hud = hud_state(stale, 0.0)
     assert (hud["level"], hud["kind"], hud["t"], hud["d"]) == ("STOP", "stale", 1.0, None)
-    # a reason text the viewer has never seen is shown as it is, with category "other"
-    custom = hud_state(dataclasses.replace(first, reason="operator pressed the pause key"), 0.0)
-    assert (custom["reason"], custom["kind"]) == ("operator pressed the pause key", "other")
-    assert (
-        hud_state(dataclasses.replace(first, reason="conflicting mocap streams for hand"), 0.0)["kind"] == "bad input"
-    )
-    assert (
-        hud_state(dataclasses.replace(first, reason="robot model check failed: DH offsets"), 0.0)["kind"]
-        == "model check"
-    )
+    # a reason text the viewer has never seen is shown as it is, labelled by its kind, never by its wording
+    custom = hud_state(dataclasses.replace(first, reason=Reason("guard", "operator pressed the pause key")), 0.0)
+    assert (custom["reason"], custom["kind"]) == ("operator pressed the pause key", "heartbeat guard")
+    worded = Reason("bad_input", "hand inside forearm_link PSD, says a confused producer")
+    assert hud_state(dataclasses.replace(first, reason=worded), 0.0)["kind"] == "bad input"
+    old = Reason("unrecorded", "robot model check failed: DH offsets")  # read from a file made before kinds were
+    assert hud_state(dataclasses.replace(first, reason=old), 0.0)["kind"] == "kind unrecorded"
 
 
 def test_a_held_warn_says_it_is_held():
@@ -222,7 +220,7 @@ def test_a_held_warn_says_it_is_held():
     assert a.level == Level.WARN and hud_state(a, 0.0)["kind"] == "proximity", a
     _, a = _far_assessment(monitor, 211, _x_where(0.004, 0.012), APPROACH_M_S)  # beyond d_ha, in the band
     assert a.level == Level.WARN and a.distance > a.d_ha
-    assert hud_state(a, 0.0)["kind"] == "hysteresis hold" and a.reason.startswith("held WARN"), a.reason
+    assert hud_state(a, 0.0)["kind"] == "hysteresis hold" and a.reason.text.startswith("held WARN"), a.reason
 
 
 # --------------------------------------------------------------------------- browser helpers
@@ -424,7 +422,7 @@ def test_live_view_first_frame_and_warn_frame_read_at_a_glance():
             first_png = ARTIFACTS / "live_first_frame.png"
             page.screenshot(path=str(first_png))
             hud = _hud_text(page)
-            assert (hud["cg-level"], hud["cg-reason"]) == ("STOP", first.reason) and "CLEAR" in hud["legend"]
+            assert (hud["cg-level"], hud["cg-reason"]) == ("STOP", first.reason.text) and "CLEAR" in hud["legend"]
             _check_number_text(hud)
             assert _field_tint(page, "forearm_link", ARTIFACTS / "live_first_frame_field.png") == Level.STOP
             first_span = _robot_span(page, ARTIFACTS / "live_first_frame_robot.png")
@@ -442,7 +440,7 @@ def test_live_view_first_frame_and_warn_frame_read_at_a_glance():
             warn_png = ARTIFACTS / "live_warn.png"
             page.screenshot(path=str(warn_png))
             hud = _hud_text(page)
-            assert (hud["cg-kind"], hud["cg-reason"]) == ("proximity", a.reason)
+            assert (hud["cg-kind"], hud["cg-reason"]) == ("proximity", a.reason.text)
             assert hud["cg-pair"] == f"hand \u2194 {a.link}"
             _check_number_text(hud)
             hand_x = page.evaluate("viewer.scene_tree.find(['meshcat','coboguider','bodies','hand']).object.position.x")

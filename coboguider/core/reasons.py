@@ -1,121 +1,141 @@
-"""What kind of reason an assessment carries: proximity, start-up, stale input, bad input...
+"""Why an assessment has its level: a :class:`Reason`, its kind (proximity, start-up, stale
+input, bad input...) and its human-readable text.
 
-The monitor writes a human-readable reason on every assessment (``Assessment.reason``, the
-``reason`` column of ``assessment.csv``). Viewers, plots and summaries show that text as it is
-and add a short category from :func:`reason_kind`, so that a reason added later (a new input
-check, a model check) shows up without changes there: an unknown text is ``OTHER``, a STOP
-whose reason is not proximity is a fail-safe STOP (:func:`is_fail_safe`).
+Every producer of a reason (the level filter, the input checks and limits, the model check,
+replay's missing-data steps) gives its kind with the text, and the kind travels with it: into
+``Assessment.reason``, the ``reason_kind`` column of ``assessment.csv`` and ``events.csv``,
+the viewer's shared block. Summaries split proximity STOPs from fail-safe STOPs by the kind
+(:func:`is_fail_safe`), never by the wording, so a message can be reworded freely.
+
+An ``assessment.csv`` written before the kind was recorded has no ``reason_kind`` column: its
+rows read back with the kind ``"unrecorded"``, which is neither proximity nor fail-safe, and
+the summaries count such STOPs apart (:func:`format_stop_onsets`).
 """
 
 from __future__ import annotations
 
-from enum import Enum
+from collections.abc import Iterable, Sequence
+from typing import Literal, NamedTuple, get_args
+
+ReasonKind = Literal[
+    "clear", "proximity", "hold", "start_up", "stale", "bad_input", "model_check", "guard", "unrecorded"
+]
+"""The kind of a reason (the ``reason_kind`` cells of ``assessment.csv`` and ``events.csv``):
+
+- ``clear``: nothing to explain (CLEAR);
+- ``proximity``: a body part is inside a link's PSD or HPF;
+- ``hold``: the level is held after the body left the boundary (hysteresis band, release hold);
+- ``start_up``: no input assessed yet, or not yet valid for the release hold;
+- ``stale``: a sample is late or missing, or the link carrying it is lost;
+- ``bad_input``: a sample is malformed, out of range or conflicting;
+- ``model_check``: the robot model does not match the controller;
+- ``guard``: the heartbeat guard in the cell's program stopped the robot;
+- ``unrecorded``: read from an ``assessment.csv`` made before the kind was recorded (no
+  producer gives it).
+"""
+
+REASON_KINDS: tuple[ReasonKind, ...] = get_args(ReasonKind)
+"""Every kind, in a fixed order (the viewer's shared block stores a kind as its index here)."""
+
+UNRECORDED: ReasonKind = "unrecorded"
+"""The kind of a reason read from a file that did not record it."""
+
+PROXIMITY_KINDS: frozenset[ReasonKind] = frozenset(("proximity", "hold"))
+"""Kinds of a STOP raised by a body inside a boundary (or held after it left)."""
+
+FAIL_SAFE_KINDS: frozenset[ReasonKind] = frozenset(("start_up", "stale", "bad_input", "model_check", "guard"))
+"""Kinds of a fail-safe STOP: the input (or its absence at start-up), not proximity."""
+
+LABELS: dict[ReasonKind, str] = {
+    "clear": "",
+    "proximity": "proximity",
+    "hold": "hysteresis hold",
+    "start_up": "start-up",
+    "stale": "stale",
+    "bad_input": "bad input",
+    "model_check": "model check",
+    "guard": "heartbeat guard",
+    "unrecorded": "kind unrecorded",
+}
+"""The short label of each kind shown to a user (viewer, summaries)."""
 
 
-class ReasonKind(Enum):
-    """Category of a reason; ``value`` is the short label shown to a user."""
+class Reason(NamedTuple):
+    """A level's reason: its kind and its text (``str()`` gives the text).
 
-    NONE = ""
-    """Nothing to explain (CLEAR)."""
-    PROXIMITY = "proximity"
-    """A body part is inside a link's PSD or HPF."""
-    HOLD = "hysteresis hold"
-    """The level is held after the body left the boundary (hysteresis band, release hold)."""
-    START_UP = "start-up"
-    """No input assessed yet, or not yet valid for the release hold."""
-    STALE = "stale"
-    """A sample is late, missing or the link carrying it is lost."""
-    BAD_INPUT = "bad input"
-    """A sample is malformed, out of range or from a source that is not trusted."""
-    MODEL_CHECK = "model check"
-    """The robot model does not match the controller."""
-    OTHER = "other"
-    """Any other reason (shown as it is)."""
+    Attributes:
+        kind: what kind of reason (:data:`ReasonKind`).
+        text: short human-readable reason, e.g. ``"hand inside forearm_link PSD"``,
+            ``"robot sample stale: age 0.080 s outside ±0.050 s"``.
+    """
 
+    kind: ReasonKind
+    text: str
 
-_KEYWORDS: tuple[tuple[ReasonKind, tuple[str, ...]], ...] = (
-    (ReasonKind.START_UP, ("starting",)),
-    (ReasonKind.HOLD, ("held ", "hysteresis")),
-    (ReasonKind.MODEL_CHECK, ("model check", "model disagrees with the controller")),
-    (
-        ReasonKind.STALE,
-        (
-            "stale",
-            "no robot sample",
-            "no sample of",
-            "data missing",
-            "imu only",
-            "link lost",
-            "not connected",
-            "never arrived",
-        ),
-    ),
-    (
-        ReasonKind.BAD_INPUT,
-        ("malformed", "not finite", "out of range", "conflicting", "unsigned", "bad input", "invalid"),
-    ),
-    (ReasonKind.PROXIMITY, (" psd", " hpf")),
-)
-"""Lower-case fragments of each category, tried in this order (first match wins)."""
+    def __str__(self) -> str:
+        return self.text
+
+    @property
+    def key(self) -> str:
+        """The text without its numbers: the part before the first ``:`` (``"robot sample stale"``)."""
+        return self.text.split(":", 1)[0].strip()
 
 
-def reason_kind(reason: str) -> ReasonKind:
-    """The category of a reason text (case-insensitive keywords; ``"clear"`` or empty: NONE)."""
-    text = reason.strip().lower()
-    if text in ("", "clear"):
-        return ReasonKind.NONE
-    for kind, words in _KEYWORDS:
-        if any(w in text for w in words):
-            return kind
-    return ReasonKind.OTHER
+STARTING = Reason("start_up", "starting: no input assessed yet")
+"""The reason of a monitor that has assessed nothing yet (STOP)."""
+CLEAR = Reason("clear", "clear")
+"""The reason of a CLEAR level."""
 
 
-def is_fail_safe(reason: str) -> bool:
-    """True when a STOP with this reason is a fail-safe STOP (input or start-up), not proximity."""
-    return reason_kind(reason) not in (ReasonKind.PROXIMITY, ReasonKind.HOLD, ReasonKind.NONE)
+def is_fail_safe(kind: ReasonKind) -> bool:
+    """True when a STOP of this kind is a fail-safe STOP (input or start-up), not proximity."""
+    return kind in FAIL_SAFE_KINDS
 
 
-def reason_key(reason: str) -> str:
-    """A reason without its numbers: the text before the first ``:`` (``"robot sample stale"``)."""
-    return reason.split(":", 1)[0].strip()
+ReasonCounts = dict[tuple[ReasonKind, str], int]
+"""STOPs counted by (kind, :attr:`Reason.key`)."""
 
 
-def stop_onsets(levels, reasons) -> dict[tuple[ReasonKind, str], int]:
-    """How many times the level entered STOP, by (category, :func:`reason_key`) of the reason
-    at entry. ``levels`` are :class:`~coboguider.core.state.Level` values (a sequence), ``reasons``
-    their texts. A recording's first row counts as an entry when it is STOP (start-up)."""
-    from coboguider.core.state import Level
-
-    entries, previous = [], None
-    for level, reason in zip(levels, reasons):
-        if level == Level.STOP and previous != Level.STOP:
+def stop_onsets(stops: Sequence[bool], reasons: Sequence[Reason]) -> ReasonCounts:
+    """How many times the level entered STOP, by (kind, :attr:`Reason.key`) of the reason at
+    entry. ``stops``: whether each row's level is STOP; ``reasons``: each row's reason. A
+    recording's first row counts as an entry when it is STOP (start-up)."""
+    entries: list[Reason] = []
+    previous = False
+    for stop, reason in zip(stops, reasons):
+        if stop and not previous:
             entries.append(reason)
-        previous = level
+        previous = bool(stop)
     return count_reasons(entries)
 
 
-def count_reasons(reasons) -> dict[tuple[ReasonKind, str], int]:
-    """How many of ``reasons`` (texts, e.g. one per STOP) fall under each (category, :func:`reason_key`)."""
-    counts: dict[tuple[ReasonKind, str], int] = {}
+def count_reasons(reasons: Iterable[Reason]) -> ReasonCounts:
+    """How many of ``reasons`` (e.g. one per STOP) fall under each (kind, :attr:`Reason.key`)."""
+    counts: ReasonCounts = {}
     for reason in reasons:
-        key = (reason_kind(reason), reason_key(reason))
+        key = (reason.kind, reason.key)
         counts[key] = counts.get(key, 0) + 1
     return counts
 
 
-def split_stops(counts: dict[tuple[ReasonKind, str], int]) -> tuple[dict, dict]:
-    """``counts`` (:func:`count_reasons`) split into (proximity, fail-safe) STOPs."""
-    proximity = {k: n for k, n in counts.items() if k[0] in (ReasonKind.PROXIMITY, ReasonKind.HOLD)}
-    return proximity, {k: n for k, n in counts.items() if k not in proximity}
+def split_stops(counts: ReasonCounts) -> tuple[ReasonCounts, ReasonCounts, ReasonCounts]:
+    """``counts`` (:func:`count_reasons`) split into (proximity, fail-safe, unrecorded) STOPs."""
+
+    def of(kinds: frozenset[ReasonKind]) -> ReasonCounts:
+        return {k: n for k, n in counts.items() if k[0] in kinds}
+
+    return of(PROXIMITY_KINDS), of(FAIL_SAFE_KINDS), of(frozenset((UNRECORDED,)))
 
 
-def format_stop_onsets(counts: dict[tuple[ReasonKind, str], int]) -> str:
-    """``"STOPs: 2 proximity (hand inside forearm_link PSD 2), 3 fail-safe (start-up 1: starting; ...)"``."""
-    proximity, fail_safe = split_stops(counts)
+def format_stop_onsets(counts: ReasonCounts) -> str:
+    """``"STOPs: 2 proximity (hand inside forearm_link PSD 2), 3 fail-safe (start-up 1: starting; ...)"``,
+    then, when some were read from a file that did not record the kind, ``", 4 of kind unrecorded
+    (...)"``."""
+    proximity, fail_safe, unrecorded = split_stops(counts)
 
-    def detail(part: dict) -> str:
+    def detail(part: ReasonCounts) -> str:
         return "; ".join(
-            f"{kind.value} {n}: {text}" if kind not in (ReasonKind.PROXIMITY, ReasonKind.HOLD) else f"{text} {n}"
+            f"{LABELS[kind]} {n}: {text}" if kind in FAIL_SAFE_KINDS else f"{text} {n}"
             for (kind, text), n in sorted(part.items(), key=lambda kv: -kv[1])
         )
 
@@ -125,4 +145,9 @@ def format_stop_onsets(counts: dict[tuple[ReasonKind, str], int]) -> str:
     out += f", {sum(fail_safe.values())} fail-safe"
     if fail_safe:
         out += f" ({detail(fail_safe)})"
+    if unrecorded:
+        out += (
+            f", {sum(unrecorded.values())} of kind unrecorded (a file made before the reason's kind was "
+            f"recorded: {detail(unrecorded)})"
+        )
     return out

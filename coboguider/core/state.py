@@ -14,6 +14,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from coboguider.core.reasons import Reason
+
 
 class Level(IntEnum):
     """Warning level of an assessment, ordered by severity."""
@@ -113,8 +115,9 @@ class Assessment:
     Attributes:
         t: time of the assessment, s.
         level: CLEAR / WARN / STOP after hysteresis.
-        reason: short human-readable reason for the level (e.g. "hand inside
-            forearm_link PSD", "mocap stale 0.080 s > 0.050 s").
+        reason: why the level: its kind and a short human-readable text (e.g. proximity,
+            "hand inside forearm_link PSD"; stale, "hand sample stale: age 0.080 s outside
+            ±0.050 s"), :class:`~coboguider.core.reasons.Reason`.
         body: name of the threatened body part ("" if none could be computed).
         link: name of the threatening link ("" if none could be computed).
         distance: signed distance body sphere <-> link hull, m (<= 0 inside).
@@ -151,7 +154,7 @@ class Assessment:
 
     t: float
     level: Level
-    reason: str
+    reason: Reason
     body: str
     link: str
     distance: float

@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import RobotConfig
+from coboguider.core.reasons import Reason
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.kinematics.ur10 import FLANGE_FRAME
 
@@ -48,7 +49,7 @@ class ModelCheck:
         gap = self.data.oMi[self.joint].act(self.tcp_in_joint_m) - tcp_pose[:3]
         return math.sqrt(gap @ gap)
 
-    def reason(self, q: np.ndarray, tcp_pose: np.ndarray) -> str | None:
+    def reason(self, q: np.ndarray, tcp_pose: np.ndarray) -> Reason | None:
         """The STOP reason when the model disagrees with the controller beyond the limit, else None
         (a non-finite pose disagrees: "by nan mm")."""
         d = self.disagreement_m(q, tcp_pose)
@@ -56,9 +57,10 @@ class ModelCheck:
             return None
         return self.message(d)
 
-    def message(self, disagreement_m: float) -> str:
+    def message(self, disagreement_m: float) -> Reason:
         """The STOP reason for a disagreement of ``disagreement_m`` (m)."""
-        return (
+        return Reason(
+            "model_check",
             f"robot model disagrees with the controller by {disagreement_m * 1e3:.0f} mm: wrong model, "
-            f"TCP or base? ({self._what}; limit {self.limit_m * 1e3:.0f} mm)"
+            f"TCP or base? ({self._what}; limit {self.limit_m * 1e3:.0f} mm)",
         )

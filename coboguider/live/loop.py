@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.core.reasons import reason_key
+from coboguider.core.reasons import Reason
 from coboguider.core.state import Assessment, BodyState, Level, RobotState
 from coboguider.kinematics.body_parts import BodyPartPlacer
 from coboguider.live.sinks import HapticSink, ReactionSink, SampleSink, ViewerSink
@@ -72,7 +72,7 @@ class LevelChange(NamedTuple):
     t: float
     """Time of the step, s (``time.monotonic``)."""
     level: Level
-    reason: str
+    reason: Reason
 
 
 @dataclass
@@ -318,7 +318,7 @@ class LiveLoop:
             stats.min_distance_m = min(stats.min_distance_m, a.distance)
             np.minimum(self._link_min, a.distances.min(axis=0), out=self._link_min)
         self.last = a
-        change = (a.level, reason_key(a.reason))
+        change = (a.level, a.reason.key)
         if change != self._last_change:
             self._last_change = change
             stats.changes.append(LevelChange(a.t, a.level, a.reason))

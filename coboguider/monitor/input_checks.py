@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from coboguider.config import CellConfig
+from coboguider.core.reasons import Reason
 from coboguider.core.state import BodyState, RobotState
 from coboguider.kinematics.compiled import CORE
 from coboguider.kinematics.model_check import ModelCheck
@@ -61,48 +62,55 @@ class InputChecks:
         inputs.model_check_limit_m = check.limit_m
         return inputs
 
-    def robot_problem(self, robot: RobotState | None, now: float) -> str | None:
+    def robot_problem(self, robot: RobotState | None, now: float) -> Reason | None:
         """Why the robot sample cannot be used at time ``now`` (s), or None."""
         if robot is None:
-            return "no robot sample"
+            return Reason("stale", "no robot sample")
         limit = self.config.safety.stale_limit_s
         age = now - robot.t
         if not -limit <= age <= limit:
-            return f"robot sample stale: age {age:.3f} s outside ±{limit:.3f} s"
+            return Reason("stale", f"robot sample stale: age {age:.3f} s outside ±{limit:.3f} s")
         q, qd = robot.q, robot.qd
         if getattr(q, "shape", None) != (6,) or getattr(qd, "shape", None) != (6,):
-            return f"robot sample malformed: q shape {np.shape(q)}, qd shape {np.shape(qd)}, expected (6,)"
+            return Reason(
+                "bad_input", f"robot sample malformed: q shape {np.shape(q)}, qd shape {np.shape(qd)}, expected (6,)"
+            )
         if not robot_in_range(q, qd, self._joint_limits):
             return robot_range_reason(q, qd, self.config.robot.ur_model)
         if robot.guard_tripped:
-            return (
+            return Reason(
+                "guard",
                 "heartbeat guard tripped: the cell's program stopped the robot (its heartbeat stopped or said "
-                "STOP); STOP until the monitor has seen valid input for the release hold"
+                "STOP); STOP until the monitor has seen valid input for the release hold",
             )
         if robot.tcp_pose is not None:
             return self.model_check.reason(q, robot.tcp_pose)
         return None
 
-    def body_problem(self, name: str, body: BodyState | None, now: float) -> str | None:
+    def body_problem(self, name: str, body: BodyState | None, now: float) -> Reason | None:
         """Why the sample of body part ``name`` cannot be used at time ``now`` (s), or None.
         Call once per step and body part: it tracks how long the part has been IMU-only."""
         s = self.config.safety
         if body is None:
-            return f"no sample of body part {name!r}"
+            return Reason("stale", f"no sample of body part {name!r}")
         age = now - body.t
         if not -s.stale_limit_s <= age <= s.stale_limit_s:
-            return f"{name} sample stale: age {age:.3f} s outside ±{s.stale_limit_s:.3f} s"
+            return Reason("stale", f"{name} sample stale: age {age:.3f} s outside ±{s.stale_limit_s:.3f} s")
         if body.conflict:
-            return f"conflicting mocap streams for {name}: {body.conflict}"
+            return Reason("bad_input", f"conflicting mocap streams for {name}: {body.conflict}")
         p, v = body.position, body.velocity
         if getattr(p, "shape", None) != (3,) or getattr(v, "shape", None) != (3,):
-            return f"{name} sample malformed: position shape {np.shape(p)}, velocity shape {np.shape(v)}"
+            return Reason(
+                "bad_input", f"{name} sample malformed: position shape {np.shape(p)}, velocity shape {np.shape(v)}"
+            )
         if not body_in_range(p, v):
             return body_range_reason(name, p, v)
         if not body.optical:
             since = self._optical_lost_since.setdefault(name, body.t)
             if body.t - since > s.imu_only_limit_s:
-                return f"{name} tracked by IMU only for {body.t - since:.3f} s > {s.imu_only_limit_s:.3f} s"
+                return Reason(
+                    "stale", f"{name} tracked by IMU only for {body.t - since:.3f} s > {s.imu_only_limit_s:.3f} s"
+                )
         elif self._optical_lost_since:
             self._optical_lost_since.pop(name, None)
         return None

@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from coboguider.config import SafetyConfig
+from coboguider.core.reasons import CLEAR, STARTING, Reason
 from coboguider.core.state import Level
 
 log = logging.getLogger(__name__)
@@ -35,7 +36,7 @@ class LevelFilter:
         self._hysteresis_m = safety.hysteresis_m
         self._hold_s = safety.release_hold_s
         self.level = Level.STOP
-        self.reason = "starting: no input assessed yet"
+        self.reason = STARTING
         self._release_since: float | None = None
         self._by_proximity = False
         """The level was raised by a body inside a boundary (not by bad input or start-up): a
@@ -60,10 +61,10 @@ class LevelFilter:
         if raw >= level:
             self._release_since = None
             if raw != Level.CLEAR:
-                self._set(raw, f"{body} inside {link} {'PSD' if raw == Level.STOP else 'HPF'}")
+                self._set(raw, Reason("proximity", f"{body} inside {link} {'PSD' if raw == Level.STOP else 'HPF'}"))
                 self._by_proximity = True
             else:
-                self._set(raw, "clear")
+                self._set(raw, CLEAR)
             return raw
         h = self._hysteresis_m
         held = Level.STOP if stop_margin < h else Level.WARN if warn_margin < h else Level.CLEAR
@@ -74,16 +75,18 @@ class LevelFilter:
         elif now - self._release_since >= self._hold_s:
             self._release_since = None
             if held == Level.CLEAR:
-                self._set(held, "clear")
+                self._set(held, CLEAR)
+            elif warn_margin < 0.0:
+                self._set(held, Reason("proximity", f"{body} inside {link} HPF"))
             else:
-                where = "inside" if warn_margin < 0.0 else "within the hysteresis band of"
-                self._set(held, f"{body} {where} {link} HPF")
+                self._set(held, Reason("hold", f"{body} within the hysteresis band of {link} HPF"))
             return self.level
         if self._by_proximity:
             zone = "PSD" if level == Level.STOP else "HPF"
-            self.reason = (
+            self.reason = Reason(
+                "hold",
                 f"held {level.name}: {body} left {link} {zone}; released once "
-                f"{self._hysteresis_m:g} m beyond it for {self._hold_s:g} s"
+                f"{self._hysteresis_m:g} m beyond it for {self._hold_s:g} s",
             )
         return self.level
 
@@ -92,10 +95,10 @@ class LevelFilter:
         t: np.ndarray,
         stop_margin: np.ndarray,
         warn_margin: np.ndarray,
-        missing: Sequence[str | None],
+        missing: Sequence[Reason | None],
         pair_of: Callable[[int], tuple[str, str]],
         visit: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, list[str | None]]:
+    ) -> tuple[np.ndarray, list[Reason | None]]:
         """The levels of a block of samples, exactly as :meth:`update` (and :meth:`force_stop`
         for a sample whose input is missing) called at every sample would give them.
 
@@ -136,7 +139,7 @@ class LevelFilter:
         release_cancel = {L: next_true(forced | (held >= L)) for L in (Level.WARN, Level.STOP)}
         times = t.tolist()
         out = np.empty(n, dtype=np.int8)
-        reasons: list[str | None] = [None] * n
+        reasons: list[Reason | None] = [None] * n
         i = 0
         while i < n:
             level, since = self.level, self._release_since
@@ -157,19 +160,19 @@ class LevelFilter:
             i = j + 1
         return out, reasons
 
-    def force_stop(self, reason: str) -> None:
+    def force_stop(self, reason: Reason) -> None:
         """STOP because the input is bad; the release then needs a full hold again.
 
-        Logged when the level changes or the kind of problem does (the text before the
-        first ``:``), not at every step of one episode (whose numbers change).
+        Logged when the level changes or the problem does (its :attr:`~Reason.key`, the text
+        before the first ``:``), not at every step of one episode (whose numbers change).
         """
         self._release_since = None
         self._by_proximity = False
-        if self._announce and (self.level != Level.STOP or reason.split(":", 1)[0] != self.reason.split(":", 1)[0]):
-            log.warning("STOP: %s", reason)
+        if self._announce and (self.level != Level.STOP or reason.key != self.reason.key):
+            log.warning("STOP: %s", reason.text)
         self.level, self.reason = Level.STOP, reason
 
-    def _set(self, level: Level, reason: str) -> None:
+    def _set(self, level: Level, reason: Reason) -> None:
         if self._announce and level != self.level:
-            log.log(logging.WARNING if level == Level.STOP else logging.INFO, "%s: %s", level.name, reason)
+            log.log(logging.WARNING if level == Level.STOP else logging.INFO, "%s: %s", level.name, reason.text)
         self.level, self.reason = level, reason

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from coboguider.core.reasons import Reason
 from coboguider.core.ur_models import URModel
 from coboguider.kinematics.ur10 import JOINT_NAMES
 
@@ -44,20 +45,22 @@ def robot_in_range(q: np.ndarray, qd: np.ndarray, limits: tuple[np.ndarray, np.n
     return ok
 
 
-def robot_range_reason(q: np.ndarray, qd: np.ndarray, model: URModel) -> str:
+def robot_range_reason(q: np.ndarray, qd: np.ndarray, model: URModel) -> Reason:
     """Why one robot state (``q`` rad, ``qd`` rad/s, (6,)) is out of range: the first joint beyond
     the model's range or speed, or not finite."""
     q_limit, qd_limit = joint_limits(model)
     for i, name in enumerate(JOINT_NAMES):
         if not abs(q[i]) <= q_limit[i]:
-            return (
+            return Reason(
+                "bad_input",
                 f"robot joint {name} at {q[i]:.3f} rad: out of range (not finite or beyond the "
-                f"{model.label}'s ±{model.joint_position_limit_rad[i]:.3f} rad)"
+                f"{model.label}'s ±{model.joint_position_limit_rad[i]:.3f} rad)",
             )
     i = int(np.argmax(~(np.abs(qd) <= qd_limit)))
-    return (
+    return Reason(
+        "bad_input",
         f"robot joint {JOINT_NAMES[i]} at {qd[i]:.3f} rad/s: out of range (not finite or beyond the "
-        f"{model.label}'s speed limit {model.joint_speed_limit_rad_s[i]:.3f} rad/s)"
+        f"{model.label}'s speed limit {model.joint_speed_limit_rad_s[i]:.3f} rad/s)",
     )
 
 
@@ -77,6 +80,8 @@ def body_in_range(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     return ok
 
 
-def body_range_reason(name: str, position: np.ndarray, velocity: np.ndarray) -> str:
+def body_range_reason(name: str, position: np.ndarray, velocity: np.ndarray) -> Reason:
     """Why one body state is out of range (the monitor's STOP reason)."""
-    return f"{name} state not finite or out of range: position {position} m, velocity {velocity} m/s"
+    return Reason(
+        "bad_input", f"{name} state not finite or out of range: position {position} m, velocity {velocity} m/s"
+    )

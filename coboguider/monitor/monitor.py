@@ -32,6 +32,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.core.quaternions import QUATERNION_NORM_TOLERANCE, rotation_matrix
+from coboguider.core.reasons import Reason
 from coboguider.core.state import Assessment, BodyState, Level, RobotState, WorkerLevel
 from coboguider.core.stopping import slider_lead
 from coboguider.kinematics.compiled import core_safety
@@ -156,7 +157,7 @@ class Monitor:
                 return self._assessment(now, times, pairs, decided, workers)
         problem = self.checks.robot_problem(robot, now) or self._take_bodies(bodies, now)
         if problem or robot is None:
-            return self._unsafe_input(now, problem or "no robot sample", robot, bodies)
+            return self._unsafe_input(now, problem or Reason("stale", "no robot sample"), robot, bodies)
         safety = self.config.safety
         times = (robot.t, *[bodies[n].t for n in self.body_names])
         body_t = max(times[1:])
@@ -277,7 +278,7 @@ class Monitor:
             levels.append(WorkerLevel(name, level, cue_intensity(level, depth), direction[pair], body, link))
         return tuple(levels)
 
-    def _take_bodies(self, bodies: Mapping[str, BodyState], now: float) -> str | None:
+    def _take_bodies(self, bodies: Mapping[str, BodyState], now: float) -> Reason | None:
         """Check every body part's sample and copy the usable ones; the first problem, or None."""
         for i, name in enumerate(self.body_names):
             body = bodies.get(name)
@@ -290,13 +291,16 @@ class Monitor:
             orientation = bodies[self.body_names[i]].orientation
             rotation = None if orientation is None else rotation_matrix(orientation)
             if rotation is None:
-                return f"body part {self.body_names[i]!r} is a capsule and its orientation is missing or malformed"
+                return Reason(
+                    "bad_input",
+                    f"body part {self.body_names[i]!r} is a capsule and its orientation is missing or malformed",
+                )
             assert self._rotations is not None
             self._rotations[i] = rotation
         return None
 
     def _unsafe_input(
-        self, now: float, reason: str, robot: RobotState | None, bodies: Mapping[str, BodyState]
+        self, now: float, reason: Reason, robot: RobotState | None, bodies: Mapping[str, BodyState]
     ) -> Assessment:
         self.levels.force_stop(reason)
         for levels_filter in self._worker_filters:

@@ -34,6 +34,10 @@ LEGACY_FRAME = "base_link"
 VALUE_DECIMALS = 6
 """Numbers in ``assessment.csv``: fixed 6 decimals (µm, µm/s); times keep ``repr`` (exact)."""
 
+REASON_KIND_COLUMN = "reason_kind"
+"""The column of each reason's kind in ``assessment.csv`` and ``events.csv`` (absent from files
+written before it was recorded: their reasons read back as ``"unrecorded"``)."""
+
 Pair = tuple[str, str]
 """A (body name, link name) pair of the monitor's assessment."""
 
@@ -57,13 +61,25 @@ def pair_axes(pairs: Sequence[Pair]) -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 
 def assessment_header(body_names: Sequence[str], link_names: Sequence[str], worker_names: Sequence[str]) -> list[str]:
-    """Columns of ``assessment.csv`` (units in the names): the step's time, level and reason,
-    the most threatening pair and its numbers, the times of the samples it used
+    """Columns of ``assessment.csv`` (units in the names): the step's time, level, reason and
+    the reason's kind (:data:`~coboguider.core.reasons.ReasonKind`; not in files made before
+    it was recorded), the most threatening pair and its numbers, the times of the samples it used
     (``robot_t_s``, ``t_<body>_s``), every pair's distance and ``d_ha``
     (:func:`pair_columns`), every pair's ``d_ps`` (:func:`psd_columns`), then each worker's own
     level (:func:`worker_columns`)."""
     return (
-        ["t_s", "level", "reason", "body", "link", "distance_m", "d_ps_m", "d_ha_m", "v_approach_m_s"]
+        [
+            "t_s",
+            "level",
+            "reason",
+            REASON_KIND_COLUMN,
+            "body",
+            "link",
+            "distance_m",
+            "d_ps_m",
+            "d_ha_m",
+            "v_approach_m_s",
+        ]
         + ["intensity", "dir_x", "dir_y", "dir_z", "robot_t_s"]
         + [f"t_{b}_s" for b in body_names]
         + list(pair_columns(body_names, link_names))

@@ -6,7 +6,7 @@ reaction time, demo, as-recorded replay).
 ``timestamp,part,x,y,z,vx,vy,vz[,qx,qy,qz,qw]``). ``assessment.csv`` holds one
 :class:`~coboguider.core.state.Assessment` a row::
 
-    t_s, level, reason, body, link, distance_m, d_ps_m, d_ha_m, v_approach_m_s, intensity,
+    t_s, level, reason, reason_kind, body, link, distance_m, d_ps_m, d_ha_m, v_approach_m_s, intensity,
     dir_x, dir_y, dir_z, robot_t_s, t_<body>_s..., then per pair d_<body>_<link>_m and d_ha_<body>_<link>_m,
     per pair d_ps_<body>_<link>_m, and per worker level_<worker>
 
@@ -18,9 +18,15 @@ them recovered from the column names (:func:`legacy_pairs`). All three share the
 clock (s). Units SI, robot base frame.
 
 Reading is forgiving where a viewer must be: a row with an unknown level is shown as STOP,
-an unparsable number as NaN (a warning is logged for each, with the line number); a
-missing column or an empty file is a :class:`~coboguider.errors.UsageError` naming the file
-and column.
+an unparsable number as NaN, an unknown reason kind as ``"unrecorded"`` (a warning is logged
+for each, with the line number); a missing column or an empty file is a
+:class:`~coboguider.errors.UsageError` naming the file and column.
+
+A file written before the reason's kind was recorded has no ``reason_kind`` column: every
+reason reads back with the kind ``"unrecorded"`` (never guessed from its wording), and the
+summaries that split proximity from fail-safe STOPs count those STOPs apart
+(:func:`~coboguider.core.reasons.format_stop_onsets`). A replay recomputes the reasons, with
+their kinds, from the traces.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.config import TOOL_LINK, UR10_LINKS
+from coboguider.core.reasons import REASON_KINDS, UNRECORDED, Reason, ReasonKind
 from coboguider.core.state import Assessment, Level, WorkerLevel
 from coboguider.errors import UsageError
 from coboguider.io.traces import BodyTrace, RobotTrace, read_body_traces, read_robot_trace
@@ -42,6 +49,7 @@ from coboguider.recording.layout import (
     ASSESSMENT_FILE,
     BODIES_FILE,
     PSD_PREFIX,
+    REASON_KIND_COLUMN,
     ROBOT_FILE,
     SCALAR_COLUMNS,
     SESSION_FILE,
@@ -66,7 +74,9 @@ class AssessmentTable:
     Attributes:
         t: assessment times, s, (N,).
         level: levels, (N,) ints (:class:`Level` values).
-        reason, body, link: text columns, N strings each.
+        reason: each row's reason, its text and kind (``"unrecorded"`` throughout a file made
+            before the kind was recorded), N.
+        body, link: text columns, N strings each.
         distance, d_ps, d_ha, v_approach, intensity: scalars of the threatening pair, (N,);
             m, m, m, m/s, 1.
         direction: unit vector link witness -> body, (N, 3).
@@ -80,7 +90,7 @@ class AssessmentTable:
 
     t: np.ndarray
     level: np.ndarray
-    reason: tuple[str, ...]
+    reason: tuple[Reason, ...]
     body: tuple[str, ...]
     link: tuple[str, ...]
     distance: np.ndarray
@@ -180,6 +190,17 @@ def _level(text: str, path: Path, line: int) -> int:
         return int(Level.STOP)
 
 
+_KIND_OF: dict[str, ReasonKind] = {kind: kind for kind in REASON_KINDS}
+
+
+def _kind(text: str, path: Path, line: int) -> ReasonKind:
+    kind = _KIND_OF.get(text)
+    if kind is None:
+        log.warning("%s:%d: unknown reason kind %r, read as %r", path, line, text, UNRECORDED)
+        return UNRECORDED
+    return kind
+
+
 def recorded_pairs(folder: str | Path) -> tuple[Pair, ...] | None:
     """The (body, link) pairs the ``session.json`` in ``folder`` lists, or None (no session
     file, one that lists none, or one that cannot be read: logged)."""
@@ -224,7 +245,7 @@ def read_assessments(path: str | Path, pairs: Sequence[Pair] | None = None) -> A
         reader = csv.reader(f)
         header = tuple(next(reader, ()))
         rows = [r for r in reader if r]
-    missing = [c for c in SCALAR_COLUMNS if c not in header]
+    missing = [c for c in SCALAR_COLUMNS if c not in header and c != REASON_KIND_COLUMN]
     if missing:
         raise UsageError(f"{path}: not an assessment file, missing column {missing[0]!r}")
     body_names, link_names = assessment_axes(path, header, recorded_pairs(path.parent) if pairs is None else pairs)
@@ -258,6 +279,8 @@ def read_assessments(path: str | Path, pairs: Sequence[Pair] | None = None) -> A
     texts: dict[str, list[str]] = {name: [] for name in ("reason", "body", "link")}
     levels = np.empty(len(rows), dtype=int)
     worker_level = np.empty((len(rows), len(workers)), dtype=int)
+    kind_column = col.get(REASON_KIND_COLUMN)
+    kinds: list[ReasonKind] = []
     for k, row in enumerate(rows):
         line = k + 2
         if len(row) != len(header):
@@ -272,12 +295,13 @@ def read_assessments(path: str | Path, pairs: Sequence[Pair] | None = None) -> A
         worker_level[k] = [_level(row[col[name]], path, line) for name in workers]
         for name in texts:
             texts[name].append(row[col[name]])
+        kinds.append(UNRECORDED if kind_column is None else _kind(row[kind_column], path, line))
     shape = (len(rows), len(body_names), len(link_names))
     n_pairs = len(body_names) * len(link_names)
     return AssessmentTable(
         t=values[:, 0],
         level=levels,
-        reason=tuple(texts["reason"]),
+        reason=tuple(Reason(kind, text) for kind, text in zip(kinds, texts["reason"])),
         body=tuple(texts["body"]),
         link=tuple(texts["link"]),
         distance=values[:, 1],

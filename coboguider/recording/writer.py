@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coboguider.core.reasons import Reason
 from coboguider.core.state import Assessment, BodyState, Level, RobotState
 from coboguider.errors import UsageError
 from coboguider.io.csv_text import fixed_point_rows, quoted
@@ -51,7 +52,7 @@ QUEUE_ROWS = 200_000
 def assessment_rows(
     t_s: np.ndarray,
     levels: Sequence[str],
-    reasons: Sequence[str],
+    reasons: Sequence[Reason],
     bodies: Sequence[str],
     links: Sequence[str],
     numbers: np.ndarray,
@@ -62,7 +63,8 @@ def assessment_rows(
 
     Args:
         t_s: step times, s, shape (n,).
-        levels, reasons, bodies, links: text cells, n each (quoted if needed).
+        levels, bodies, links: text cells, n each (quoted if needed).
+        reasons: the levels' reasons, n: their text (quoted if needed) and kind.
         numbers: the pair's 8 values then the per-pair columns (distances, ``d_ha``, ``d_ps``),
             shape (n, 8 + 3 * pairs); :data:`VALUE_DECIMALS` decimals, NaN as an empty cell.
         sample_times: times of the samples each step used (robot, then each body), s,
@@ -80,7 +82,7 @@ def assessment_rows(
     used_rows = [",".join(cells) for cells in zip(*used)] if used else [""] * len(t_s)
     names = {int(level): level.name for level in Level}
     workers = ["".join("," + names[v] for v in row) for row in np.asarray(worker_levels, dtype=int).tolist()]
-    cell = {text: quoted(text) for text in set(reasons)}  # a few reasons repeat over many rows
+    cell = {reason: f"{quoted(reason.text)},{reason.kind}" for reason in set(reasons)}  # a few repeat over many rows
     return "".join(
         f"{t},{level},{cell[reason]},{body},{link},{h},{u},{p}{w}\n"
         for t, level, reason, body, link, h, u, p, w in zip(

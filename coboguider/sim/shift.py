@@ -81,7 +81,8 @@ class ShiftRow:
         speed_kept: the share of the unmonitored program's progress (1: never slowed or stopped).
         time_stopped_s: time the robot stood at rest for a stop (braking not included).
         slowed_s: time the robot ran with a speed slider below 1 and no stop in force.
-        warn_leads_s: for each STOP onset, how long WARN had been in force before it (0: none).
+        warn_leads_s: for each proximity STOP onset (by its reason's kind), how long WARN had been in
+            force before it (0: none).
     """
 
     mode: str

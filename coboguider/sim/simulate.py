@@ -241,7 +241,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
                     assessment.reason,
                     stimulus.outcome,
                 )
-            if assessment.level == Level.STOP and level != Level.STOP and assessment.inputs_ok:
+            if assessment.level == Level.STOP and level != Level.STOP and assessment.reason.kind == "proximity":
                 warn_leads.append(0.0 if warn_since is None else t - warn_since)
             if assessment.level == Level.WARN:
                 warn_since = t if warn_since is None else warn_since

@@ -40,6 +40,7 @@ from coboguider.config import CellConfig
 from coboguider.core.latency import LatencySummary
 from coboguider.core.processes import die_with_parent, realtime, terminate
 from coboguider.core.reasons import format_stop_onsets, stop_onsets
+from coboguider.core.state import Level
 from coboguider.emulators.mocap_sender import MocapSender, Motion
 from coboguider.errors import DeviceError
 from coboguider.io.mocap.keys import SigningKey, load_key_file, new_key_ring, write_key_file
@@ -403,14 +404,15 @@ def result_of(cell: Cell, stats: LoopStats, stimuli: int | None = None, withdraw
 
 
 def recorded_stops(recording: Path) -> str:
-    """The recording's STOP onsets split into proximity and fail-safe, with counts per reason."""
+    """The recording's STOP onsets split into proximity and fail-safe by their reasons' kinds, with
+    counts per reason (a recording made before the kinds were recorded: counted apart)."""
     from coboguider.recording import ASSESSMENT_FILE, read_assessments
 
     try:
         table = read_assessments(Path(recording) / ASSESSMENT_FILE)
     except (OSError, ValueError) as exc:
         return f"STOPs by reason: not available ({exc})"
-    return format_stop_onsets(stop_onsets(table.level, table.reason))
+    return format_stop_onsets(stop_onsets((table.level == Level.STOP).tolist(), table.reason))
 
 
 def format_demo(result: DemoResult) -> str:

@@ -1,16 +1,17 @@
 """What the viewer's text panel (HUD) shows at one instant, as plain data for the page's script.
 
-The HUD shows the level word, the assessment's own reason text with its category
-(:func:`coboguider.core.reasons.reason_kind`: proximity, start-up, stale, bad input, hysteresis
-hold, model check, other), the threatening pair, the time and the pair's numbers. The reason
-is never recomputed here: a reason the monitor adds later shows up as it is.
+The HUD shows the level word, the assessment's own reason text with the label of its kind
+(:data:`coboguider.core.reasons.LABELS`: proximity, start-up, stale, bad input, hysteresis
+hold, model check, heartbeat guard; "kind unrecorded" for a recording made before kinds
+were), the threatening pair, the time and the pair's numbers. The reason is never recomputed
+here: a reason the monitor adds later shows up as it is.
 """
 
 from __future__ import annotations
 
 import math
 
-from coboguider.core.reasons import ReasonKind, reason_kind
+from coboguider.core.reasons import LABELS, PROXIMITY_KINDS, ReasonKind
 from coboguider.core.state import Assessment, Level
 
 
@@ -22,21 +23,22 @@ def _number(value: float) -> float | None:
 def hud_state(a: Assessment, t0_s: float, mocap_unsigned: bool = False) -> dict[str, object]:
     """The HUD's content for assessment ``a``; ``t`` is seconds since ``t0_s``.
 
-    Keys: ``t`` (s), ``level`` (word), ``kind`` (reason category), ``reason`` (the
+    Keys: ``t`` (s), ``level`` (word), ``kind`` (the label of the reason's kind), ``reason`` (the
     assessment's text), ``body``, ``link``, ``d``, ``d_ps``, ``d_ha`` (m) and ``v_a`` (m/s),
     None where not finite, ``ok`` (inputs valid), ``mocap_unsigned`` (the monitor accepts
-    unsigned mocap datagrams, ``[mocap] allow_unsigned``). Bad input shows STOP whatever the level.
+    unsigned mocap datagrams, ``[mocap] allow_unsigned``). Bad input (no finite distance) shows
+    STOP whatever the level, and bad input for a kind that says nothing is wrong.
     """
     ok = bool(a.inputs_ok) and math.isfinite(a.distance)
     level = a.level if ok else Level.STOP
-    kind = reason_kind(a.reason)
-    if not ok and kind in (ReasonKind.NONE, ReasonKind.PROXIMITY, ReasonKind.HOLD):
-        kind = ReasonKind.BAD_INPUT
+    kind: ReasonKind = a.reason.kind
+    if not ok and (kind == "clear" or kind in PROXIMITY_KINDS):
+        kind = "bad_input"
     return {
         "t": _number(a.t - t0_s),
         "level": level.name,
-        "kind": kind.value,
-        "reason": a.reason if a.reason else ("bad input" if not ok else ""),
+        "kind": LABELS[kind],
+        "reason": a.reason.text if a.reason.text else ("bad input" if not ok else ""),
         "body": a.body if ok else "",
         "link": a.link if ok else "",
         "d": _number(a.distance) if ok else None,

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coboguider.config import CellConfig
+from coboguider.core.reasons import REASON_KINDS, UNRECORDED, Reason, ReasonKind
 from coboguider.core.state import Assessment, BodyState, Level
 from coboguider.errors import DeviceError
 from coboguider.viewer.page import live_page
@@ -51,7 +52,10 @@ _SCALARS = (
     "dir_x",
     "dir_y",
     "dir_z",
+    "reason_kind",
 )
+"""The scalar slots of the shared block (``reason_kind``: the kind's index in
+:data:`~coboguider.core.reasons.REASON_KINDS`)."""
 
 
 REASON_BYTES = 256
@@ -260,7 +264,7 @@ class LiveViewer:
             for i, r in enumerate(rows):
                 for j, c in enumerate(cols):
                     out[i, j] = src[r, c] if r >= 0 and c >= 0 else np.nan
-        block[lay["reason"]] = _encode_reason(str(a.reason))
+        block[lay["reason"]] = _encode_reason(a.reason.text)
         d = np.asarray(a.direction, dtype=float).reshape(3)
         block[lay["scalars"]] = (
             a.t,
@@ -275,12 +279,15 @@ class LiveViewer:
             d[0],
             d[1],
             d[2],
+            REASON_KINDS.index(a.reason.kind),
         )
         self._commit(block)
 
     def _write_bad(self) -> None:
         block = np.full(self._layout["size"].start, np.nan)
-        block[self._layout["scalars"]] = (math.nan, int(Level.STOP), 0.0, -1, -1) + (math.nan,) * 7
+        block[self._layout["scalars"]] = (
+            (math.nan, int(Level.STOP), 0.0, -1, -1) + (math.nan,) * 7 + (REASON_KINDS.index("bad_input"),)
+        )
         block[self._layout["reason"]] = _encode_reason("bad input: the viewer could not read the state")
         self._commit(block)
 
@@ -303,6 +310,11 @@ def _decode_reason(slots: np.ndarray) -> str:
     return slots.tobytes().rstrip(b"\0").decode("utf-8", "ignore")
 
 
+def _kind(slot: float) -> ReasonKind:
+    """A reason's kind from its slot (an index in :data:`REASON_KINDS`; anything else: unrecorded)."""
+    return REASON_KINDS[int(slot)] if slot in range(len(REASON_KINDS)) else UNRECORDED
+
+
 def read_block(
     view: np.ndarray, layout: dict[str, slice], body_names: tuple[str, ...], link_names: tuple[str, ...]
 ) -> tuple[np.ndarray, dict[str, np.ndarray], Assessment, dict[str, np.ndarray]]:
@@ -315,7 +327,7 @@ def read_block(
     a = Assessment(
         t=s["t"],
         level=level,
-        reason=_decode_reason(view[layout["reason"]]),
+        reason=Reason(_kind(s["reason_kind"]), _decode_reason(view[layout["reason"]])),
         body=body_names[bi] if bi >= 0 else "",
         link=link_names[li] if li >= 0 else "",
         distance=s["distance"],

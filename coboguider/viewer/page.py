@@ -25,7 +25,7 @@ from importlib.resources import files
 
 import numpy as np
 
-from coboguider.core.reasons import is_fail_safe
+from coboguider.core.reasons import Reason, is_fail_safe
 from coboguider.core.state import Level
 from coboguider.offline.report.style import LINES, level_css
 
@@ -118,13 +118,13 @@ def timeline(
     d_ha: np.ndarray,
     d_ps: np.ndarray,
     levels: np.ndarray,
-    reasons: list[str],
+    reasons: list[Reason],
     huds: list[dict],
 ) -> Timeline:
     """The page's timeline from per-frame arrays (times on the recording's clock, s)."""
     frame_s = float(times[1] - times[0]) if len(times) > 1 else 1.0
     level_names = [Level(int(v)).name for v in levels]
-    fail_safe = [name == "STOP" and is_fail_safe(r) for name, r in zip(level_names, reasons)]
+    fail_safe = [name == "STOP" and is_fail_safe(r.kind) for name, r in zip(level_names, reasons)]
     return Timeline(
         [round(float(t - t0_s), 4) for t in times],
         _finite(nearest),

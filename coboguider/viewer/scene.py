@@ -191,7 +191,7 @@ class CellScene:
         for g, placement in zip(self.visual.geometryObjects, self.visual_data.oMg):
             props[(f"{base}robot/{g.name}", "transform")] = placement.homogeneous
         bad = not a.inputs_ok or not math.isfinite(a.distance)
-        shown = self.shown_fields(a, bad or (a.level == Level.STOP and is_fail_safe(a.reason)))
+        shown = self.shown_fields(a, bad or (a.level == Level.STOP and is_fail_safe(a.reason.kind)))
         for f in self.fields:
             node = f"{base}fields/{f.name}"
             props[(node, "transform")] = (self.data.oMi[f.parent_joint] * f.placement).homogeneous

@@ -95,7 +95,7 @@ class Stopwatch:
             if a.level == Level.CLEAR:
                 return
             if not a.inputs_ok or previous != Level.CLEAR:  # a cue that is not the HAD entry
-                tr.fault = a.reason if not a.inputs_ok else f"{a.level.name} before any HAD entry: {a.reason}"
+                tr.fault = a.reason.text if not a.inputs_ok else f"{a.level.name} before any HAD entry: {a.reason.text}"
                 self.done.set()
                 return
             tr.onset_t, tr.onset_level, tr.onset_distance_m, tr.onset_link = a.t, a.level.name, a.distance, a.link
@@ -106,4 +106,4 @@ class Stopwatch:
         elif a.level == Level.STOP and tr.stop_t is None:
             tr.stop_t = a.t
             if not a.inputs_ok:
-                tr.fault = a.reason
+                tr.fault = a.reason.text

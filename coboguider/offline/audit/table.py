@@ -6,7 +6,8 @@
 ``min_distance_<link>_m`` per link, ``time_in_pdd_s``, ``psd_breaches``, ``time_warn_s``,
 ``warn_onsets``, ``time_stop_s``, ``stop_onsets``, ``missing_data_s``. Distances in m, times
 in s; a minimum over no valid sample is empty. ``events.parquet`` / ``events.csv``: the WARN,
-STOP, PSD-breach and missing-data episodes of every row, as in a replay's ``events.csv``.
+STOP, PSD-breach and missing-data episodes of every row, as in a replay's ``events.csv`` (with
+the reason's text and ``reason_kind``).
 ``failures.csv``: the recordings that could not be audited, with the reason.
 """
 
@@ -21,6 +22,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
 from coboguider.offline.audit.run import AuditResult
+from coboguider.recording import REASON_KIND_COLUMN
 
 TABLE, EVENTS, FAILURES = "audit", "events", "failures.csv"
 
@@ -90,7 +92,8 @@ def event_rows(result: AuditResult) -> list[dict]:
                     "body": e.body,
                     "link": e.link,
                     "min_distance_m": None if math.isnan(e.min_distance_m) else e.min_distance_m,
-                    "reason": e.reason,
+                    "reason": e.reason.text,
+                    REASON_KIND_COLUMN: e.reason.kind,
                 }
                 for e in episodes
             ]
@@ -110,6 +113,7 @@ _EVENT_SCHEMA = pa.schema(
         ("link", pa.string()),
         ("min_distance_m", pa.float64()),
         ("reason", pa.string()),
+        (REASON_KIND_COLUMN, pa.string()),
     ]
 )
 

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from coboguider.core.reasons import Reason
 from coboguider.core.state import Level
 
 
@@ -91,14 +92,16 @@ def pair_distances(
 
 
 def level_message(
-    t_s: float, level: int, reason: str, body: str, link: str, distance_m: float, intensity: float
+    t_s: float, level: int, reason: Reason, body: str, link: str, distance_m: float, intensity: float
 ) -> dict:
-    """A ``coboguider.Level``: the step's level (name and value), its reason and deciding pair."""
+    """A ``coboguider.Level``: the step's level (name and value), its reason (text and kind) and
+    deciding pair."""
     return {
         "timestamp": ros_time(t_s),
         "level": Level(level).name,
         "level_value": int(level),
-        "reason": reason,
+        "reason": reason.text,
+        "reason_kind": reason.kind,
         "body": body,
         "link": link,
         "distance_m": _number(distance_m),

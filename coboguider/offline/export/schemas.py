@@ -15,6 +15,8 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from coboguider.core.reasons import REASON_KINDS
+
 _TIME = {
     "type": "object",
     "title": "time",
@@ -142,6 +144,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "level": {"type": "string", "enum": ["CLEAR", "WARN", "STOP"]},
             "level_value": {"type": "integer", "description": "0 CLEAR, 1 WARN, 2 STOP"},
             "reason": {"type": "string"},
+            "reason_kind": {"type": "string", "enum": list(REASON_KINDS)},
             "body": {"type": "string"},
             "link": {"type": "string"},
             "distance_m": {"type": ["number", "null"]},

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from coboguider.config import CellConfig
+from coboguider.core.reasons import Reason
 from coboguider.errors import UsageError
 from coboguider.io.mocap import Transform
 from coboguider.io.traces import (
@@ -65,7 +66,7 @@ class GridChunk:
     qd: np.ndarray
     centres: np.ndarray
     v_body: np.ndarray
-    missing: list[str | None]
+    missing: list[Reason | None]
     rotations: np.ndarray | None = None
 
 
@@ -128,7 +129,7 @@ def on_time_base(
         positions: list[np.ndarray] = []
         velocities: list[np.ndarray] = []
         rotations = np.tile(np.eye(3), (len(t), len(names), 1, 1)) if capsules else None
-        missing: list[str | None] = [None] * len(t)
+        missing: list[Reason | None] = [None] * len(t)
         for k, name in reversed(list(enumerate(names))):
             x, v, gap, orientation, no_orientation = body_at[name].at(t)
             if mocap_frame:
@@ -142,15 +143,15 @@ def on_time_base(
                     Rotation.from_quat(orientation).as_matrix(), transform if mocap_frame else None, axes
                 )
                 for i in np.flatnonzero(no_orientation):
-                    missing[i] = f"{name} orientation data missing (a capsule part needs one)"
+                    missing[i] = Reason("stale", f"{name} orientation data missing (a capsule part needs one)")
             for i in np.flatnonzero(~gap & ~body_in_range(x, v)):
                 missing[i] = body_range_reason(name, x[i], v[i])
             for i in np.flatnonzero(gap):
-                missing[i] = f"{name} data missing (gap > {stale:.3f} s or outside its trace)"
+                missing[i] = Reason("stale", f"{name} data missing (gap > {stale:.3f} s or outside its trace)")
         for i in np.flatnonzero(~robot_missing & ~robot_in_range(q, qd, limits)):
             missing[i] = robot_range_reason(q[i], qd[i], model)
         for i in np.flatnonzero(robot_missing):
-            missing[i] = f"robot data missing (gap > {stale:.3f} s)"
+            missing[i] = Reason("stale", f"robot data missing (gap > {stale:.3f} s)")
         yield GridChunk(t, q, qd, np.stack(positions, axis=1), np.stack(velocities, axis=1), missing, rotations)
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coboguider.config import CellConfig
+from coboguider.core.reasons import CLEAR, Reason
 from coboguider.core.state import Level
 from coboguider.kinematics.distances import WholeArmQuery, distance_query
 from coboguider.monitor import LevelFilter, PairApproach, PairDecision, cue_intensity, decide, pair_approach
@@ -36,7 +37,8 @@ class Episode:
     body: str = ""
     link: str = ""
     min_distance_m: float = math.nan
-    reason: str = ""
+    reason: Reason = CLEAR
+    """Why: the missing data's reason, else the level's reason at the episode's start."""
 
 
 @dataclass
@@ -78,7 +80,7 @@ class BlockGeometry:
     """
 
     t: np.ndarray
-    missing: list[str | None]
+    missing: list[Reason | None]
     distance: np.ndarray
     approach: PairApproach
     direction: np.ndarray | None = None
@@ -127,7 +129,7 @@ class AssessedBlock:
     """
 
     level: np.ndarray
-    reason: list[str]
+    reason: list[Reason]
     body: list[str]
     link: list[str]
     valid: np.ndarray
@@ -198,7 +200,7 @@ class MethodRun:
         d, approach = self._decide(g)
         n_links = len(self.link_names)
         levels_list: list[int] = []
-        reasons: list[str] = []
+        reasons: list[Reason] = []
         update, force_stop, state = self.levels.update, self.levels.force_stop, self.levels
         bodies = [self.body_names[k] for k in (d.pair // n_links).tolist()]
         links = [self.link_names[k] for k in (d.pair % n_links).tolist()]
@@ -253,7 +255,7 @@ class MethodRun:
         levels: np.ndarray,
         valid: np.ndarray,
         stop_margin: np.ndarray,
-        reasons: Sequence[str | None],
+        reasons: Sequence[Reason | None],
         dt: float,
     ) -> None:
         """Add a block to the metrics and episodes (``dt``: the time base's period, s)."""
@@ -292,8 +294,8 @@ class MethodRun:
         active: np.ndarray,
         nearest: np.ndarray,
         near_pair: np.ndarray,
-        missing: Sequence[str | None],
-        reasons: Sequence[str | None],
+        missing: Sequence[Reason | None],
+        reasons: Sequence[Reason | None],
     ) -> None:
         """Open, extend and close the episodes of ``kind`` over a chunk; an episode's reason is
         the missing data's, else the level's reason at its start."""
@@ -304,7 +306,7 @@ class MethodRun:
         for a, b in zip(edges[::2], edges[1::2]):
             episode = self._open.pop(kind, None) if a == 0 else None
             if episode is None:
-                episode = Episode(kind, float(t[a]), float(t[a]), reason=missing[a] or reasons[a] or "")
+                episode = Episode(kind, float(t[a]), float(t[a]), reason=missing[a] or reasons[a] or CLEAR)
                 if kind == "WARN":
                     self.metrics.warn_onsets += 1
                 elif kind == "STOP":

@@ -28,7 +28,7 @@ from typing import IO
 import numpy as np
 
 from coboguider.config import CellConfig
-from coboguider.core.reasons import count_reasons, format_stop_onsets, split_stops
+from coboguider.core.reasons import LABELS, count_reasons, format_stop_onsets, split_stops
 from coboguider.core.state import Level
 from coboguider.io.csv_tables import write_table
 from coboguider.io.json_files import input_sha256, write_json
@@ -38,7 +38,14 @@ from coboguider.offline.replay.inputs import check_orientations, monitor_inputs,
 from coboguider.offline.replay.method import AssessedBlock, MethodGeometry, MethodRun
 from coboguider.offline.replay.summary import InputFile, ReplaySummary, StopCounts
 from coboguider.offline.replay.trace_check import check_robot_trace
-from coboguider.recording import ASSESSMENT_FILE, FRAME, assessment_header, assessment_rows, recording_frame
+from coboguider.recording import (
+    ASSESSMENT_FILE,
+    FRAME,
+    REASON_KIND_COLUMN,
+    assessment_header,
+    assessment_rows,
+    recording_frame,
+)
 
 
 def replay(
@@ -189,8 +196,20 @@ def _write_rows(f: IO[str], t: np.ndarray, r: AssessedBlock, n_bodies: int) -> N
     f.write(assessment_rows(t, levels, r.reason, bodies, links, numbers, sample_times, r.worker_level))
 
 
-EVENT_COLUMNS = ("method", "kind", "t_start_s", "t_end_s", "duration_s", "body", "link", "min_distance_m", "reason")
-"""Columns of ``events.csv`` (times in s, the episode's smallest distance in m: empty when none)."""
+EVENT_COLUMNS = (
+    "method",
+    "kind",
+    "t_start_s",
+    "t_end_s",
+    "duration_s",
+    "body",
+    "link",
+    "min_distance_m",
+    "reason",
+    REASON_KIND_COLUMN,
+)
+"""Columns of ``events.csv`` (times in s, the episode's smallest distance in m: empty when none;
+the reason's text and kind, :data:`~coboguider.core.reasons.ReasonKind`)."""
 
 
 def _write_events(path: Path, runs: dict[str, MethodRun]) -> None:
@@ -207,7 +226,8 @@ def _write_events(path: Path, runs: dict[str, MethodRun]) -> None:
                 "body": e.body,
                 "link": e.link,
                 "min_distance_m": e.min_distance_m,
-                "reason": e.reason,
+                "reason": e.reason.text,
+                REASON_KIND_COLUMN: e.reason.kind,
             }
             for method, run in runs.items()
             for e in run.episodes
@@ -265,13 +285,16 @@ def input_summary(source: TraceSource) -> InputFile:
 
 def _stops_by_reason(run: MethodRun) -> StopCounts:
     """A method's STOP episodes: how many for proximity, how many fail-safe (missing data,
-    start-up, model check...), per reason (``"<category>: <reason>"``), and as one line."""
+    start-up, model check...) by the kind of their reasons, per reason (``"<kind label>: <reason>"``),
+    and as one line."""
     counts = count_reasons(e.reason for e in run.episodes if e.kind == "STOP")
-    proximity, fail_safe = split_stops(counts)
+    proximity, fail_safe, _ = split_stops(counts)  # (a replay's reasons are its own: none unrecorded)
     return {
         "proximity": sum(proximity.values()),
         "fail_safe": sum(fail_safe.values()),
-        "by_reason": {f"{kind.value}: {text}": n for (kind, text), n in sorted(counts.items(), key=lambda kv: -kv[1])},
+        "by_reason": {
+            f"{LABELS[kind]}: {text}": n for (kind, text), n in sorted(counts.items(), key=lambda kv: -kv[1])
+        },
         "text": format_stop_onsets(counts),
     }
 

@@ -17,6 +17,7 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 
 from coboguider.config import RobotConfig
+from coboguider.core.reasons import Reason
 from coboguider.io.traces import TCP_POSE_COLUMNS, delimiter_of, split_header
 from coboguider.io.traces.checks import SPOOL_ROWS
 from coboguider.io.traces.scan import float_column
@@ -33,7 +34,7 @@ class TraceCheck:
         max_at_t_s: the trace time of that row, s.
         limit_m: the limit, m.
         beyond_t_s: trace times of the rows beyond the limit, s.
-        reason: the STOP reason of the largest disagreement ("" within the limit).
+        reason: the STOP reason of the largest disagreement (None within the limit).
     """
 
     samples: int
@@ -41,7 +42,7 @@ class TraceCheck:
     max_at_t_s: float
     limit_m: float
     beyond_t_s: np.ndarray
-    reason: str
+    reason: Reason | None
 
     def summary(self) -> dict:
         """The check as it goes into ``summary.json``."""
@@ -51,7 +52,7 @@ class TraceCheck:
             "max_at_t_s": self.max_at_t_s,
             "limit_m": self.limit_m,
             "samples_beyond_limit": len(self.beyond_t_s),
-            "reason": self.reason,
+            "reason": "" if self.reason is None else self.reason.text,
         }
 
 
@@ -159,5 +160,5 @@ def check_robot_trace(path: str | Path, robot: RobotConfig) -> TraceCheck | None
                 worst, worst_t = d, t
             if d > check.limit_m:
                 beyond.append(t)
-    reason = check.message(worst) if worst > check.limit_m else ""
+    reason = check.message(worst) if worst > check.limit_m else None
     return TraceCheck(samples, worst if samples else math.nan, worst_t, check.limit_m, np.array(beyond), reason)

@@ -11,6 +11,7 @@ replay's :class:`SeriesEnvelope`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
 
-from coboguider.core.reasons import is_fail_safe
+from coboguider.core.reasons import UNRECORDED, Reason, is_fail_safe
 from coboguider.core.state import Level
 from coboguider.io.traces import read_body_traces
 from coboguider.offline.report.figures import new_figure, save_figure
@@ -26,6 +27,8 @@ from coboguider.offline.report.style import FAIL_SAFE_HATCH, level_rgb01, line_s
 from coboguider.recording import read_assessments, read_recording
 
 FIGSIZE_IN = (10.0, 6.0)
+UNTOLD_STOPS = "STOP (reason kinds not recorded: proximity and fail-safe not told apart)"
+"""The STOP legend of a recording made before the reasons' kinds were recorded."""
 MIN_SPEED_AXIS_M_S = 0.1
 """Smallest top of the speed axis, m/s (a still hand does not draw an axis of 1e-13)."""
 
@@ -69,6 +72,8 @@ class DistanceSeries:
         d_ha: the threatening pair's activation distance, m, NaN where none, (T,) or None.
         fail_safe: True where a STOP is fail-safe (input or start-up), (T,) or None.
         tcp_nearest: the paper's TCP-only distance, m, (T,) or None.
+        kinds_recorded: False for an ``assessment.csv`` made before the reasons' kinds were
+            recorded: its STOPs are drawn as one (proximity and fail-safe not told apart).
     """
 
     t: np.ndarray
@@ -78,12 +83,12 @@ class DistanceSeries:
     d_ha: np.ndarray | None = None
     fail_safe: np.ndarray | None = None
     tcp_nearest: np.ndarray | None = None
+    kinds_recorded: bool = True
 
 
-def fail_safe_stops(levels: np.ndarray, reasons) -> np.ndarray:
-    """True where the level is STOP for a fail-safe reason (each distinct reason classified once)."""
-    kinds = {r: is_fail_safe(r) for r in set(reasons)}
-    return (np.asarray(levels) == Level.STOP) & np.array([kinds[r] for r in reasons], dtype=bool)
+def fail_safe_stops(levels: np.ndarray, reasons: Sequence[Reason]) -> np.ndarray:
+    """True where the level is STOP for a fail-safe reason (by the reason's kind)."""
+    return (np.asarray(levels) == Level.STOP) & np.array([is_fail_safe(r.kind) for r in reasons], dtype=bool)
 
 
 class SeriesEnvelope:
@@ -174,7 +179,13 @@ def plot_distance(
     nearest[~np.isfinite(nearest)] = np.nan
     speeds = {name: (body.t, np.linalg.norm(body.velocity, axis=1)) for name, body in bodies.items()}
     series = DistanceSeries(
-        table.t, nearest, table.level, speeds, table.d_ha, fail_safe_stops(table.level, table.reason)
+        table.t,
+        nearest,
+        table.level,
+        speeds,
+        table.d_ha,
+        fail_safe_stops(table.level, table.reason),
+        kinds_recorded=all(r.kind != UNRECORDED for r in table.reason),
     )
     return plot_series(series, out_png, psd_m=psd_m, pdd_m=pdd_m)
 
@@ -243,6 +254,8 @@ def plot_series(series: DistanceSeries, out_png: str | Path, *, psd_m: float, pd
             label="STOP, fail-safe (input / start-up)",
         ),
     ]
+    if not series.kinds_recorded:
+        patches[2:] = [Patch(facecolor=level_rgb01(Level.STOP), label=UNTOLD_STOPS)]
     ax_band.legend(handles=patches, loc="upper left", bbox_to_anchor=(1.01, 1.6), borderaxespad=0.0)
     peak = 0.0
     for name, (t_speed, speed) in series.speeds.items():

@@ -1,9 +1,13 @@
-"""A non-editable install works outside the checkout: the shipped models travel as package data.
+"""A non-editable install works outside the checkout, and on a machine without a C++ compiler.
 
-The wheel is built from this checkout offline (``--no-build-isolation``: the test environment's
-setuptools) and unpacked into a temporary ``--target``; every command then runs from another
-directory with that copy first on ``sys.path``, so a default that is looked up next to the
-checkout (``../models``) is missing, and the command fails.
+The wheel is built offline (``--no-build-isolation``: the test environment's setuptools) from a
+copy of this checkout without what git ignores (a core built in place would travel in the wheel),
+with no C++ compiler to be found (``CC`` and ``CXX`` name none), as the README says the install may
+be: the compiled core's build fails, says so, and the install goes on. The wheel is
+unpacked into a temporary ``--target``; every command then runs from another directory with that
+copy first on ``sys.path``, so a default that is looked up next to the checkout (``../models``) is
+missing, and the command fails; the shipped models travel as package data, and the copy runs the
+Python path and says why.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,19 +31,25 @@ COMMAND_S = 300.0
 def installed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, str]]:
     """(working directory outside the checkout, environment whose ``coboguider`` is the installed copy)."""
     base = tmp_path_factory.mktemp("install")
-    wheels, site, work = base / "wheels", base / "site", base / "work"
+    wheels, site, work, source = base / "wheels", base / "site", base / "work", base / "source"
     work.mkdir()
-    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run(
-        [*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(ROOT)],
-        check=True,
+    ignored = (".git", ".venv", "build", "*.egg-info", "__pycache__", "*.so", ".hypothesis", ".*_cache", "out")
+    shutil.copytree(ROOT, source, symlinks=True, ignore=shutil.ignore_patterns(*ignored, "recordings", "mutants"))
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check"]
+    no_compiler = {**os.environ, "CC": str(base / "no-cc"), "CXX": str(base / "no-c++")}
+    build = subprocess.run(
+        [*pip, "-v", "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(source)],
         cwd=base,
         timeout=COMMAND_S,
-        env={**os.environ, "COBOGUIDER_BUILD_CORE": "0"},  # the package data is tested here, not the C++ build
+        env=no_compiler,
+        text=True,
+        capture_output=True,
     )
+    assert build.returncode == 0, build.stderr[-3000:]
+    assert 'building extension "coboguider.kinematics.pair_core" failed' in build.stdout + build.stderr
     (wheel,) = wheels.glob("coboguider-*.whl")
     subprocess.run(
-        [*pip, "install", "--no-deps", "--no-index", "--target", str(site), str(wheel)],
+        [*pip, "-q", "install", "--no-deps", "--no-index", "--target", str(site), str(wheel)],
         check=True,
         cwd=base,
         timeout=COMMAND_S,
@@ -59,12 +70,15 @@ def test_the_installed_copy_is_the_one_imported_and_has_its_models(installed: tu
     work, env = installed
     probe = (
         "import json, coboguider, coboguider.config as c, coboguider.experiments.reaction_time as r; "
-        "print(json.dumps([coboguider.__file__, str(c.DEFAULT_CONFIG_PATH), str(r.DEFAULT_CONFIG)]))"
+        "from coboguider.kinematics.compiled import core_path_line; "
+        "print(json.dumps([coboguider.__file__, str(c.DEFAULT_CONFIG_PATH), str(r.DEFAULT_CONFIG), core_path_line()]))"
     )
     out = subprocess.run(
         [sys.executable, "-c", probe], cwd=work, env=env, text=True, capture_output=True, check=True, timeout=COMMAND_S
     ).stdout
-    package, cell, reaction = (Path(p) for p in json.loads(out))
+    *paths, path_line = json.loads(out)
+    package, cell, reaction = (Path(p) for p in paths)
+    assert path_line.startswith("pair geometry and decision: python path (the compiled core is not built"), path_line
     site = Path(env["PYTHONPATH"])
     assert package.is_relative_to(site), package
     for shipped in (cell, reaction):

@@ -56,7 +56,7 @@ def main(args: argparse.Namespace) -> int:
     from coboguider.offline.audit.report import write_outputs
     from coboguider.offline.audit.run import audit
     from coboguider.offline.audit.sweep import parameter_sets, parse_sweep
-    from coboguider.offline.audit.table import table_rows
+    from coboguider.offline.audit.table import closest_first, table_rows
     from coboguider.offline.audit.tasks import AuditSettings
 
     if not getattr(args, "verbose", False):  # Dask's own progress lines: only its errors
@@ -85,19 +85,12 @@ def main(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     paths = write_outputs(result, args.out, config.safety.psd_m)
-    ranked = sorted(
-        (
-            r
-            for r in table_rows(result)
-            if r["parameter_set"] == "default" and r["method"] == "whole_arm" and r["min_distance_m"] is not None
-        ),
-        key=lambda r: r["min_distance_m"],
-    )
+    ranked = closest_first(table_rows(result))
     print(f"{len(result.prepared)} recordings, {len(sets)} parameter set(s); closest approach (whole arm):")
     for r in ranked[:10]:
         print(
-            f"  {r['recording']:30s} {r['min_distance_m']:.3f} m on {r['min_distance_link']}, "
-            f"{r['psd_breaches']} PSD breaches, WARN {r['time_warn_s']:.1f} s"
+            f"  {r.recording:30s} {r.min_distance_m:.3f} m on {r.min_distance_link}, "
+            f"{r.psd_breaches} PSD breaches, WARN {r.time_warn_s:.1f} s"
         )
     for failure in result.failures:
         print(f"failed: {failure.recording}: {failure.error}")

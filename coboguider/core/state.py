@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -27,6 +28,12 @@ class Level(IntEnum):
     STOP = 2
     """Some body part is inside a link's protective separation distance
     (``d < d_ps``), or the input is stale, missing or malformed: stop the robot."""
+
+
+LevelName = Literal["CLEAR", "WARN", "STOP"]
+"""A level as files, summaries and the viewer name it (its :class:`Level` member's name)."""
+LEVEL_NAMES: tuple[LevelName, ...] = get_args(LevelName)
+"""The name of each level, by its value: ``LEVEL_NAMES[Level.WARN] == "WARN"``."""
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.core.reasons import Reason
-from coboguider.core.state import Assessment, BodyState, Level, RobotState
+from coboguider.core.state import LEVEL_NAMES, Assessment, BodyState, Level, LevelName, RobotState
 from coboguider.kinematics.body_parts import BodyPartPlacer
 from coboguider.live.sinks import HapticSink, ReactionSink, SampleSink, ViewerSink
 from coboguider.live.sources import MocapSource, RobotSource
@@ -91,7 +91,7 @@ class LoopStats:
     superseded: int = 0
     """Of those, samples a newer one of the same stream (the robot, one tracker) replaced in the
     same step: never assessed on their own (recorded all the same)."""
-    levels: dict[str, int] = field(default_factory=lambda: {level.name: 0 for level in Level})
+    levels: dict[LevelName, int] = field(default_factory=lambda: dict.fromkeys(LEVEL_NAMES, 0))
     latencies_s: list[float] = field(default_factory=list)
     sent_latencies_s: list[float] = field(default_factory=list)
     written_latencies_s: dict[str, list[float]] = field(default_factory=lambda: {"body": [], "robot": []})
@@ -313,7 +313,7 @@ class LiveLoop:
         if self.viewer is not None and self._robot is not None:
             self.viewer.publish(self._robot.q, dict(self._bodies), a)  # the parts' samples: capsules need orientations
         stats.steps += 1
-        stats.levels[a.level.name] += 1
+        stats.levels[LEVEL_NAMES[a.level]] += 1
         if a.inputs_ok:
             stats.min_distance_m = min(stats.min_distance_m, a.distance)
             np.minimum(self._link_min, a.distances.min(axis=0), out=self._link_min)

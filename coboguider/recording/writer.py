@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from coboguider.core.reasons import Reason
-from coboguider.core.state import Assessment, BodyState, Level, RobotState
+from coboguider.core.state import LEVEL_NAMES, Assessment, BodyState, LevelName, RobotState
 from coboguider.errors import UsageError
 from coboguider.io.csv_text import fixed_point_rows, quoted
 from coboguider.io.traces import BodyTraceWriter, LineWriter, RobotTraceWriter
@@ -51,7 +51,7 @@ QUEUE_ROWS = 200_000
 
 def assessment_rows(
     t_s: np.ndarray,
-    levels: Sequence[str],
+    levels: Sequence[LevelName],
     reasons: Sequence[Reason],
     bodies: Sequence[str],
     links: Sequence[str],
@@ -80,8 +80,7 @@ def assessment_rows(
     sample_times = np.asarray(sample_times, dtype=np.float64)
     used = [_exact_cells(column, t_s, times) for column in sample_times.T]
     used_rows = [",".join(cells) for cells in zip(*used)] if used else [""] * len(t_s)
-    names = {int(level): level.name for level in Level}
-    workers = ["".join("," + names[v] for v in row) for row in np.asarray(worker_levels, dtype=int).tolist()]
+    workers = ["".join("," + LEVEL_NAMES[v] for v in row) for row in np.asarray(worker_levels, dtype=int).tolist()]
     cell = {reason: f"{quoted(reason.text)},{reason.kind}" for reason in set(reasons)}  # a few repeat over many rows
     return "".join(
         f"{t},{level},{cell[reason]},{body},{link},{h},{u},{p}{w}\n"
@@ -118,7 +117,7 @@ def assessment_block(assessments: Sequence[Assessment]) -> str:
         return ""
     return assessment_rows(
         np.array([a.t for a in assessments]),
-        [a.level.name for a in assessments],
+        [LEVEL_NAMES[a.level] for a in assessments],
         [a.reason for a in assessments],
         [a.body for a in assessments],
         [a.link for a in assessments],

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from coboguider.core.reasons import LABELS, PROXIMITY_KINDS, ReasonKind
-from coboguider.core.state import Assessment, Level
+from coboguider.core.state import LEVEL_NAMES, Assessment, Level
 
 
 def _number(value: float) -> float | None:
@@ -36,7 +36,7 @@ def hud_state(a: Assessment, t0_s: float, mocap_unsigned: bool = False) -> dict[
         kind = "bad_input"
     return {
         "t": _number(a.t - t0_s),
-        "level": level.name,
+        "level": LEVEL_NAMES[level],
         "kind": LABELS[kind],
         "reason": a.reason.text if a.reason.text else ("bad input" if not ok else ""),
         "body": a.body if ok else "",

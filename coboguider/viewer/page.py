@@ -26,7 +26,7 @@ from importlib.resources import files
 import numpy as np
 
 from coboguider.core.reasons import Reason, is_fail_safe
-from coboguider.core.state import Level
+from coboguider.core.state import LEVEL_NAMES, Level, LevelName
 from coboguider.offline.report.style import LINES, level_css
 
 CAMERA_TARGET_M = (-0.4, -0.15, 0.45)
@@ -85,7 +85,7 @@ class Timeline:
     nearest: list[float | None]
     d_ha: list[float | None]
     d_ps: list[float | None]
-    level: list[str]
+    level: list[LevelName]
     fail_safe: list[bool]
     hud: list[dict]
     frame_s: float
@@ -123,7 +123,7 @@ def timeline(
 ) -> Timeline:
     """The page's timeline from per-frame arrays (times on the recording's clock, s)."""
     frame_s = float(times[1] - times[0]) if len(times) > 1 else 1.0
-    level_names = [Level(int(v)).name for v in levels]
+    level_names = [LEVEL_NAMES[int(v)] for v in levels]
     fail_safe = [name == "STOP" and is_fail_safe(r.kind) for name, r in zip(level_names, reasons)]
     return Timeline(
         [round(float(t - t0_s), 4) for t in times],

@@ -10,6 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from coboguider.errors import UsageError
+from coboguider.offline.replay import METHODS as REPLAY_METHODS
+from coboguider.offline.replay import Method
 from coboguider.recording import SESSION_FILE as SESSION_JSON
 from coboguider.recording import Session, read_session
 from coboguider.recording.session import LABELS
@@ -18,7 +20,7 @@ CONDITIONS = ("V", "VH")
 """Study conditions: V = visual feedback only (the reference), VH = visual + haptic."""
 FEEDBACK = {"V": "visual", "VH": "haptic"}
 """Simulated feedback (:class:`coboguider.sim.SimConfig`) per condition."""
-METHODS = ("whole_arm", "tcp_only")
+METHODS: tuple[Method, ...] = REPLAY_METHODS
 """Monitoring methods reported side by side (``summary.json`` ``metrics`` keys)."""
 TESTED = ("time_in_pdd_s", "min_distance_m")
 """Metrics compared between conditions with the statistical tests."""

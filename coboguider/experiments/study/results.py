@@ -11,6 +11,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.experiments.study.design import StudyError
+from coboguider.offline.replay import Method
 from coboguider.recording import Session
 
 
@@ -32,9 +33,9 @@ class RecordingResult:
     source: str
     replay_dir: Path
     duration_s: float
-    metrics: Mapping[str, Mapping[str, object]]
+    metrics: Mapping[Method, Mapping[str, object]]
 
-    def value(self, method: str, metric: str) -> float:
+    def value(self, method: Method, metric: str) -> float:
         """A metric as a float (a missing minimum distance, no valid sample, is NaN)."""
         v = self.metrics[method][metric]
         if v is None:
@@ -60,7 +61,7 @@ class StudyResult:
     config: CellConfig
 
 
-def cell_means(results: Sequence[RecordingResult], method: str, metric: str) -> dict[str, dict[str, float]]:
+def cell_means(results: Sequence[RecordingResult], method: Method, metric: str) -> dict[str, dict[str, float]]:
     """participant -> condition -> mean of the metric over that participant's recordings."""
     values: dict[str, dict[str, list[float]]] = {}
     for r in results:

@@ -13,11 +13,12 @@ The page refers to its figures by relative path: keep the folder together.
 from __future__ import annotations
 
 import html
+import math
 from pathlib import Path
 
 from coboguider.offline.audit.run import AuditResult
 from coboguider.offline.audit.sweep import DEFAULT
-from coboguider.offline.audit.table import table_rows, write_tables
+from coboguider.offline.audit.table import AuditRow, closest_first, table_rows, write_tables
 from coboguider.offline.report.figures import save_figure, subplots
 
 REPORT = "report.html"
@@ -32,12 +33,8 @@ def write_outputs(result: AuditResult, out_dir, psd_m: float) -> dict[str, Path]
     out = Path(out_dir)
     paths = write_tables(result, out)
     rows = table_rows(result)
-    default = [r for r in rows if r["parameter_set"] == DEFAULT]
-    whole = sorted(
-        (r for r in default if r["method"] == "whole_arm" and r["min_distance_m"] is not None),
-        key=lambda r: r["min_distance_m"],
-    )
-    tcp = {r["recording"]: r for r in default if r["method"] == "tcp_only"}
+    whole = closest_first(rows)
+    tcp = {r.recording: r for r in rows if r.parameter_set == DEFAULT and r.method == "tcp_only"}
     figures = []
     if whole:
         _ranking_figure(whole[:MAX_RANKED], psd_m, out / RANKING_PNG)
@@ -52,10 +49,10 @@ def write_outputs(result: AuditResult, out_dir, psd_m: float) -> dict[str, Path]
     return paths
 
 
-def _ranking_figure(ranked: list[dict], psd_m: float, path: Path) -> None:
+def _ranking_figure(ranked: list[AuditRow], psd_m: float, path: Path) -> None:
     fig, ax = subplots(figsize_in=(9.0, 1.5 + 0.3 * len(ranked)))
-    labels = [f"{r['recording']} ({r['min_distance_link']})" for r in ranked]
-    values = [r["min_distance_m"] for r in ranked]
+    labels = [f"{r.recording} ({r.min_distance_link})" for r in ranked]
+    values = [math.nan if r.min_distance_m is None else r.min_distance_m for r in ranked]
     ax.barh(range(len(ranked)), values, color=["#c0392b" if v < psd_m else "#2e86c1" for v in values])
     ax.axvline(psd_m, color="k", linestyle="--", label=f"PSD {psd_m:.2f} m")
     ax.set_yticks(range(len(ranked)), labels)
@@ -66,24 +63,24 @@ def _ranking_figure(ranked: list[dict], psd_m: float, path: Path) -> None:
     save_figure(fig, path)
 
 
-def _methods_figure(ranked: list[dict], tcp: dict[str, dict], psd_m: float, path: Path) -> None:
+def _methods_figure(ranked: list[AuditRow], tcp: dict[str, AuditRow], psd_m: float, path: Path) -> None:
     fig, (near, breaches) = subplots(1, 2, figsize_in=(11.0, 1.5 + 0.3 * len(ranked)), sharey=True)
     y = range(len(ranked))
-    names = [r["recording"] for r in ranked]
+    names = [r.recording for r in ranked]
     tcp_near = [
-        tcp[n]["min_distance_m"] if n in tcp and tcp[n]["min_distance_m"] is not None else float("nan") for n in names
+        tcp[n].min_distance_m if n in tcp and tcp[n].min_distance_m is not None else float("nan") for n in names
     ]
-    near.barh([i - 0.2 for i in y], [r["min_distance_m"] for r in ranked], height=0.4, label="whole arm")
+    near.barh([i - 0.2 for i in y], [r.min_distance_m for r in ranked], height=0.4, label="whole arm")
     near.barh([i + 0.2 for i in y], tcp_near, height=0.4, label="TCP only (paper)")
     near.axvline(psd_m, color="k", linestyle="--")
     near.set_yticks(list(y), names)
     near.invert_yaxis()
     near.set_xlabel("closest approach, m")
     near.legend(loc="lower right")
-    breaches.barh([i - 0.2 for i in y], [r["psd_breaches"] for r in ranked], height=0.4, label="whole arm")
+    breaches.barh([i - 0.2 for i in y], [r.psd_breaches for r in ranked], height=0.4, label="whole arm")
     breaches.barh(
         [i + 0.2 for i in y],
-        [tcp[n]["psd_breaches"] if n in tcp else 0 for n in names],
+        [tcp[n].psd_breaches if n in tcp else 0 for n in names],
         height=0.4,
         label="TCP only (paper)",
     )
@@ -92,16 +89,16 @@ def _methods_figure(ranked: list[dict], tcp: dict[str, dict], psd_m: float, path
     save_figure(fig, path)
 
 
-def _sweep_totals(rows: list[dict], names: list[str], method: str) -> list[tuple[str, float, int]]:
+def _sweep_totals(rows: list[AuditRow], names: list[str], method: str) -> list[tuple[str, float, int]]:
     """Per parameter set: (name, WARN time summed over recordings s, PSD breaches summed)."""
     out = []
     for name in names:
-        mine = [r for r in rows if r["parameter_set"] == name and r["method"] == method]
-        out.append((name, sum(r["time_warn_s"] for r in mine), sum(r["psd_breaches"] for r in mine)))
+        mine = [r for r in rows if r.parameter_set == name and r.method == method]
+        out.append((name, sum(r.time_warn_s for r in mine), sum(r.psd_breaches for r in mine)))
     return out
 
 
-def _sweep_figure(rows: list[dict], names: list[str], path: Path) -> None:
+def _sweep_figure(rows: list[AuditRow], names: list[str], path: Path) -> None:
     fig, ax = subplots(figsize_in=(9.0, 6.0))
     for method, marker in (("whole_arm", "o"), ("tcp_only", "s")):
         totals = _sweep_totals(rows, names, method)
@@ -121,7 +118,7 @@ def _sweep_figure(rows: list[dict], names: list[str], path: Path) -> None:
     save_figure(fig, path)
 
 
-def _cell(value) -> str:
+def _cell(value: object) -> str:
     if value is None:
         return "-"
     if isinstance(value, float):
@@ -129,13 +126,15 @@ def _cell(value) -> str:
     return html.escape(str(value))
 
 
-def _table(header: list[str], rows: list[list]) -> str:
+def _table(header: list[str], rows: list[list[object]]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in row) + "</tr>" for row in rows)
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def _page(result: AuditResult, whole: list[dict], tcp: dict[str, dict], rows: list[dict], figures: list[str]) -> str:
+def _page(
+    result: AuditResult, whole: list[AuditRow], tcp: dict[str, AuditRow], rows: list[AuditRow], figures: list[str]
+) -> str:
     parts = [
         "<!doctype html><html><head><meta charset='utf-8'><title>CoboGuider audit</title><style>"
         "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}td,th{border:1px solid #ccc;"
@@ -153,14 +152,14 @@ def _page(result: AuditResult, whole: list[dict], tcp: dict[str, dict], rows: li
             ["recording", "closest, m", "link", "body", "PSD breaches", "WARN s", "STOP s", "missing s"],
             [
                 [
-                    r["recording"],
-                    r["min_distance_m"],
-                    r["min_distance_link"],
-                    r["min_distance_body"],
-                    r["psd_breaches"],
-                    r["time_warn_s"],
-                    r["time_stop_s"],
-                    r["missing_data_s"],
+                    r.recording,
+                    r.min_distance_m,
+                    r.min_distance_link,
+                    r.min_distance_body,
+                    r.psd_breaches,
+                    r.time_warn_s,
+                    r.time_stop_s,
+                    r.missing_data_s,
                 ]
                 for r in whole
             ],
@@ -182,13 +181,13 @@ def _page(result: AuditResult, whole: list[dict], tcp: dict[str, dict], rows: li
             ],
             [
                 [
-                    r["recording"],
-                    r["min_distance_m"],
-                    tcp.get(r["recording"], {}).get("min_distance_m"),
-                    r["psd_breaches"],
-                    tcp.get(r["recording"], {}).get("psd_breaches"),
-                    r["time_warn_s"],
-                    tcp.get(r["recording"], {}).get("time_warn_s"),
+                    r.recording,
+                    r.min_distance_m,
+                    None if (t := tcp.get(r.recording)) is None else t.min_distance_m,
+                    r.psd_breaches,
+                    None if t is None else t.psd_breaches,
+                    r.time_warn_s,
+                    None if t is None else t.time_warn_s,
                 ]
                 for r in whole
             ],

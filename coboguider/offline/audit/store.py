@@ -27,11 +27,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from coboguider.monitor import PairApproach
-from coboguider.offline.replay import CHUNK, BlockGeometry, GridChunk
+from coboguider.offline.replay import CHUNK, METHODS, BlockGeometry, GridChunk
 
 KEY = b"coboguider.key"
 """Schema metadata entry holding the geometry key."""
-METHODS = ("whole_arm", "tcp_only")
 GEOMETRY_FIELDS = ("distance", "v_approach", "robot_toward", "body_toward")
 
 

@@ -35,7 +35,10 @@ from coboguider.offline.audit.store import (
 from coboguider.offline.audit.sweep import ParameterSet
 from coboguider.offline.replay import (
     CHUNK,
+    METHODS,
     Episode,
+    InputFile,
+    Method,
     MethodGeometry,
     MethodMetrics,
     MethodRun,
@@ -48,7 +51,6 @@ from coboguider.offline.replay import (
 from coboguider.offline.replay.trace_check import check_robot_trace
 from coboguider.recording import BODIES_FILE, FRAME, ROBOT_FILE, recording_frame
 
-METHODS = ("whole_arm", "tcp_only")
 MANIFEST = "manifest.json"
 
 
@@ -129,8 +131,8 @@ class Prepared:
     period_s: float
     samples: int
     chunks: tuple[int, ...]
-    names: dict[str, tuple[tuple[str, ...], tuple[str, ...]]]
-    inputs: dict[str, dict]
+    names: dict[Method, tuple[tuple[str, ...], tuple[str, ...]]]
+    inputs: dict[str, InputFile]
     reused: bool = False
 
 
@@ -140,8 +142,8 @@ class Decided:
 
     recording: str
     parameter_set: ParameterSet
-    metrics: dict[str, MethodMetrics]
-    episodes: dict[str, list[Episode]]
+    metrics: dict[Method, MethodMetrics]
+    episodes: dict[Method, list[Episode]]
 
 
 def geometry_key(recording: Recording, settings: AuditSettings) -> tuple[str, dict[str, str]]:

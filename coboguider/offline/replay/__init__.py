@@ -22,22 +22,29 @@ from coboguider.offline.replay.method import (
     AssessedBlock,
     BlockGeometry,
     Episode,
+    EventKind,
     MethodGeometry,
     MethodMetrics,
     MethodRun,
 )
 from coboguider.offline.replay.run import frame_note, replay
+from coboguider.offline.replay.summary import METHODS, InputFile, Method, ReplaySummary
 
 __all__ = [
     "CHUNK",
     "EVENT_KINDS",
+    "METHODS",
     "AssessedBlock",
     "BlockGeometry",
     "Episode",
+    "EventKind",
+    "InputFile",
+    "Method",
     "GridChunk",
     "MethodGeometry",
     "MethodMetrics",
     "MethodRun",
+    "ReplaySummary",
     "check_orientations",
     "frame_note",
     "monitor_inputs",

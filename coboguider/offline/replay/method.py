@@ -13,6 +13,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -24,14 +25,18 @@ from coboguider.monitor import LevelFilter, PairApproach, PairDecision, cue_inte
 from coboguider.monitor.decision import pair_reaction_times, ratio_exact_below, screen_pairs
 from coboguider.offline.replay.inputs import GridChunk
 
-EVENT_KINDS = ("WARN", "STOP", "PSD_BREACH", "MISSING_DATA")
+EventKind = Literal["WARN", "STOP", "PSD_BREACH", "MISSING_DATA"]
+"""What an episode is of (the ``kind`` of ``events.csv``): the level WARN, the level STOP, a body
+inside a PSD, missing data."""
+EVENT_KINDS: tuple[EventKind, ...] = get_args(EventKind)
+"""Every episode kind, in the order episodes starting at one time are listed."""
 
 
 @dataclass
 class Episode:
     """A contiguous interval where some condition held (one row of ``events.csv``)."""
 
-    kind: str
+    kind: EventKind
     t_start_s: float
     t_end_s: float
     body: str = ""
@@ -161,7 +166,7 @@ class MethodRun:
             min_distance_per_body_m={b: math.inf for b in self.body_names},
         )
         self.episodes: list[Episode] = []
-        self._open: dict[str, Episode] = {}
+        self._open: dict[EventKind, Episode] = {}
         self._t_r = pair_reaction_times(config, body_names, len(link_names))
 
     def _decide(self, g: BlockGeometry) -> tuple[PairDecision, PairApproach]:
@@ -277,7 +282,7 @@ class MethodRun:
                 link, body = self.link_names[k % n_links], self.body_names[k // n_links]
                 m.min_distance_per_link_m[link] = min(m.min_distance_per_link_m[link], float(value))
                 m.min_distance_per_body_m[body] = min(m.min_distance_per_body_m[body], float(value))
-        conditions = {
+        conditions: dict[EventKind, np.ndarray] = {
             "WARN": levels == Level.WARN,
             "STOP": levels == Level.STOP,
             "PSD_BREACH": valid & (stop_margin < 0.0),
@@ -289,7 +294,7 @@ class MethodRun:
 
     def _track(
         self,
-        kind: str,
+        kind: EventKind,
         t: np.ndarray,
         active: np.ndarray,
         nearest: np.ndarray,

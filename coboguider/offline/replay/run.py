@@ -29,14 +29,14 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.core.reasons import LABELS, count_reasons, format_stop_onsets, split_stops
-from coboguider.core.state import Level
+from coboguider.core.state import LEVEL_NAMES
 from coboguider.io.csv_tables import write_table
 from coboguider.io.json_files import input_sha256, write_json
 from coboguider.io.traces import DEFAULT_ROBOT_TOPIC, TraceSource
 from coboguider.kinematics.compiled import core_path_line
 from coboguider.offline.replay.inputs import check_orientations, monitor_inputs, open_inputs, time_base, traced_parts
 from coboguider.offline.replay.method import AssessedBlock, MethodGeometry, MethodRun
-from coboguider.offline.replay.summary import InputFile, ReplaySummary, StopCounts
+from coboguider.offline.replay.summary import METHODS, InputFile, Method, ReplaySummary, StopCounts
 from coboguider.offline.replay.trace_check import check_robot_trace
 from coboguider.recording import (
     ASSESSMENT_FILE,
@@ -111,8 +111,8 @@ def replay(
     out.mkdir(parents=True, exist_ok=True)
     t0, dt, n = time_base(robot)
     tcp_only = config.robot.tcp_only
-    primary_name = "tcp_only" if tcp_only else "whole_arm"
-    methods = ("whole_arm", "tcp_only") if baseline else (primary_name,)
+    primary_name: Method = "tcp_only" if tcp_only else "whole_arm"
+    methods = METHODS if baseline else (primary_name,)
     stages = {method: MethodGeometry(config, method == "tcp_only") for method in methods}
     runs = {method: MethodRun(config, g.body_names, g.link_names) for method, g in stages.items()}
     primary = runs[primary_name]
@@ -188,8 +188,7 @@ def _write_rows(f: IO[str], t: np.ndarray, r: AssessedBlock, n_bodies: int) -> N
     valid = r.valid
     numbers[~valid] = np.nan
     numbers[~valid, 4] = 1.0
-    names = {int(level): level.name for level in Level}
-    levels = [names[level] for level in r.level.tolist()]
+    levels = [LEVEL_NAMES[level] for level in r.level.tolist()]
     bodies = [b if ok else "" for b, ok in zip(r.body, valid.tolist())]
     links = [link if ok else "" for link, ok in zip(r.link, valid.tolist())]
     sample_times = np.repeat(t[:, None], 1 + n_bodies, axis=1)
@@ -212,7 +211,7 @@ EVENT_COLUMNS = (
 the reason's text and kind, :data:`~coboguider.core.reasons.ReasonKind`)."""
 
 
-def _write_events(path: Path, runs: dict[str, MethodRun]) -> None:
+def _write_events(path: Path, runs: dict[Method, MethodRun]) -> None:
     write_table(
         path,
         EVENT_COLUMNS,
@@ -239,7 +238,7 @@ def _summary(
     config: CellConfig,
     robot: TraceSource,
     bodies: Mapping[str, TraceSource],
-    runs: dict[str, MethodRun],
+    runs: dict[Method, MethodRun],
     tcp_only: bool,
     retime: str,
     rate_hz: float | None,

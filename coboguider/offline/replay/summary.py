@@ -4,10 +4,12 @@ reads a summary (the command line, the study's analysis) is checked against the 
 
 from __future__ import annotations
 
-from typing import Any, Literal, TypedDict
+from typing import Any, Literal, TypedDict, get_args
 
 Method = Literal["whole_arm", "tcp_only"]
 """The two methods a replay runs: CoboGuider's whole arm, and the paper's TCP-only baseline."""
+METHODS: tuple[Method, ...] = get_args(Method)
+"""Both methods, whole arm first (the order of ``summary.json``, the audit's rows, the study's tables)."""
 
 
 class _BagTopic(TypedDict, total=False):
@@ -68,12 +70,32 @@ class StopCounts(TypedDict):
     text: str
 
 
+class _CheckedPoses(TypedDict, total=False):
+    max_disagreement_m: float
+    """The largest disagreement between the model's TCP and the recorded one, m (NaN: no row)."""
+    max_at_t_s: float
+    """The trace time of that row, s."""
+    limit_m: float
+    """The model check's limit, m."""
+    samples_beyond_limit: int
+    """Rows beyond the limit (the replay STOPs around each)."""
+
+
+class ModelCheckSummary(_CheckedPoses):
+    """The model check over the robot trace's recorded TCP poses: rows checked, and the STOP
+    reason of the largest disagreement ("" within the limit), or why there is no check (then
+    ``samples`` is 0 and the other values are absent)."""
+
+    samples: int
+    reason: str
+
+
 class _AfterTheRun(TypedDict, total=False):
     compute_path: str
     """Which implementation computed the geometry (the compiled core or the reference)."""
     frame: str
     """The frame of the body positions (:func:`~coboguider.offline.replay.frame_note`)."""
-    model_check: dict[str, Any]
+    model_check: ModelCheckSummary
     """The recorded TCP poses against the model
     (:meth:`~coboguider.offline.replay.trace_check.TraceCheck.summary`), or why there is none."""
 
@@ -88,8 +110,8 @@ class ReplaySummary(_AfterTheRun):
     options: ReplayOptions
     inputs: ReplayInputs
     time_base: TimeBase
-    metrics: dict[str, dict[str, Any]]
-    stops: dict[str, StopCounts]
+    metrics: dict[Method, dict[str, Any]]
+    stops: dict[Method, StopCounts]
     reaction_times: dict[str, dict[str, float | str]]
     """Each worker's HPF reaction time ``t_r`` (s) and where it comes from
     (:meth:`~coboguider.config.CellConfig.reaction_times`)."""

@@ -22,6 +22,7 @@ from coboguider.io.traces import TCP_POSE_COLUMNS, delimiter_of, split_header
 from coboguider.io.traces.checks import SPOOL_ROWS
 from coboguider.io.traces.scan import float_column
 from coboguider.kinematics.model_check import ModelCheck
+from coboguider.offline.replay.summary import ModelCheckSummary
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,7 @@ class TraceCheck:
     beyond_t_s: np.ndarray
     reason: Reason | None
 
-    def summary(self) -> dict:
+    def summary(self) -> ModelCheckSummary:
         """The check as it goes into ``summary.json``."""
         return {
             "samples": self.samples,

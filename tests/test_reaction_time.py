@@ -52,8 +52,8 @@ ROOT = Path(__file__).resolve().parent.parent
 FAST = Protocol(trials=6, retries=6, speed_m_s=0.15, return_speed_m_s=0.3, reaction_timeout_s=2.0)
 """Faster than the paper's approach so the file stays quick: PSD is reached 1.3 s after HAD entry."""
 SYSTEM_DELAY_BOUND_S = 0.15
-"""Per trial, measured - simulated must lie in [0, this]. The system's own delay is the monitor
-step and haptic write, the pty, the mocap period (0.5 ms) and UDP: a few ms on an idle machine,
+"""Per trial, measured - simulated must lie in [0, this] (less the stopwatch's slack, below). The
+system's own delay is the monitor step and haptic write, the pty, the mocap period (0.5 ms) and UDP: a few ms on an idle machine,
 tens on a busy one (printed, split into its parts, which must add up exactly). The bound is for
 a stopwatch on the wrong event (the level's release hold, 0.2 s; the trial's return motion), which
 is off by more than this."""
@@ -344,7 +344,9 @@ def test_demo_protocol_recovers_the_simulated_reaction_times(tmp_path):
     for key in ("bracelet_delay_s", "sampling_delay_s", "mocap_delay_s"):
         d = result.delays[key]
         print(f"  {key}: mean {d['mean_s'] * 1e3:.2f} ms, max {d['max_s'] * 1e3:.2f} ms")
-    assert np.all(system >= 0) and np.all(system < SYSTEM_DELAY_BOUND_S), system
+    # non-negative but for the stopwatch's slack (the mocap part may be negative, see below)
+    slack = np.minimum([r["mocap_delay_s"] for _, r in pairs], 0.0)
+    assert np.all(system >= slack - 1e-9) and np.all(system < SYSTEM_DELAY_BOUND_S), system
     assert abs(measured.mean() - simulated.mean()) < MEAN_BOUND_S
     for t, r in pairs:
         parts = r["bracelet_delay_s"] + r["sampling_delay_s"] + r["mocap_delay_s"]

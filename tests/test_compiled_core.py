@@ -84,6 +84,15 @@ CELLS["iso, slider ahead, constant stopping"] = dataclasses.replace(
     CELLS["iso, constant stopping"], robot=dataclasses.replace(ROBOT, separation_scaling=True)
 )
 
+CELLS["iso, acceleration bounds, slider ahead"] = dataclasses.replace(  # field.haptic_radius's two bounds
+    CELLS["iso, slider ahead"],
+    safety=dataclasses.replace(CELLS["iso"].safety, hand_accel_m_s2=5.0, hand_start_accel_m_s2=1.0),
+)
+CELLS["constant, acceleration bounds"] = dataclasses.replace(  # moving: the pair's approach speed
+    CELLS["own reaction times"],
+    safety=dataclasses.replace(CELLS["constant"].safety, hand_accel_m_s2=3.0, hand_start_accel_m_s2=0.5),
+)
+
 
 def _same_ratio(a: float, b: float) -> bool:
     """Two speed ratios agree: equal (both inf), or to 1e-9 relative (the core's witness velocities

@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 CORE_ENV = "COBOGUIDER_CORE"
 """Environment variable: ``python`` runs the Python path even where the core is built."""
 
-CORE_INTERFACE = 4
+CORE_INTERFACE = 5
 """The calls this code makes of the core, as ``pair_core.cpp``'s ``kInterface`` numbers them
 (2: ``step`` returns every pair's ``d_ps``; 3: ``set_safety`` takes each body's reaction time;
 4: ``step`` returns the slider's ratio and per-pair arrays (n_bodies, n_links), ``live_step`` and
@@ -99,6 +99,8 @@ def core_safety(safety: SafetyConfig, slider_fixed_s: float | None = None):
     s.stopping_time_s, s.stopping_distance_m = iso.stopping_time_s, iso.robot_stopping_distance_m
     s.intrusion_m = iso.intrusion_distance_m
     s.human_uncertainty_m, s.robot_uncertainty_m = iso.human_position_uncertainty_m, iso.robot_position_uncertainty_m
+    s.hand_accel, s.hand_start_accel = safety.hand_accel_m_s2, safety.hand_start_accel_m_s2
+    s.hand_speed_threshold = safety.hand_speed_threshold_m_s
     s.slider_ahead = slider_fixed_s is not None
     s.slider_fixed_s = 0.0 if slider_fixed_s is None else slider_fixed_s
     s.stop_decel_rad_s2 = PROGRAM_STOP_DECEL_RAD_S2

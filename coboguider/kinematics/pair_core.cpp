@@ -50,8 +50,9 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // What Python may expect of this module's calls (compiled.CORE_INTERFACE): raised when a call's
 // arguments or results change, so that a core built from an older source is refused, not misread.
 // 2: step() returns every pair's d_ps; 3: set_safety() takes each body's t_r; 4: step() returns the slider's
-// ratio and per-pair arrays (n_bodies, n_links), live_step() and set_inputs()
-constexpr long kInterface = 4;
+// ratio and per-pair arrays (n_bodies, n_links), live_step() and set_inputs(); 5: Safety has the HPF's bounds
+// on the body's acceleration
+constexpr long kInterface = 5;
 
 // A reference to the C++ object behind a Pinocchio Python object (boost.python).
 template <typename T>
@@ -69,6 +70,8 @@ struct Safety {
   double stale_limit_s = 0.05, human_speed = 2.0, human_speed_far = 1.6, robot_reaction_time_s = 0.1;
   double monitor_delay_s = 0.01, stopping_time_s = 0.3, stopping_distance_m = 0.1, intrusion_m = 0.0;
   double human_uncertainty_m = 0.01, robot_uncertainty_m = 0.001;
+  // field.haptic_radius: the bounds on a moving and a resting body's acceleration, m/s^2, and what is moving, m/s
+  double hand_accel = 0.0, hand_start_accel = 0.0, hand_speed_threshold = 0.1;
   // the slider's prediction (monitor.Monitor with separation scaling; core/stopping.py slider_lead)
   bool slider_ahead = false;
   double slider_fixed_s = 0.1, stop_decel_rad_s2 = 4.0;
@@ -456,17 +459,21 @@ class Core {
       for (long j = 0; j < nv_; ++j) lead_rad_s = j == 0 ? std::fabs(qd[j]) : std::max(lead_rad_s, std::fabs(qd[j]));
       ramp_s = lead_rad_s / s.stop_decel_rad_s2;
     }
+    // field.iso_human_time_s: the PSD's growth with the body's speed ("iso"), s
+    const double growth_s =
+        s.iso ? s.robot_reaction_time_s + s.stale_limit_s + s.monitor_delay_s + s.stopping_time_s : 0.0;
     for (long k = 0; k < n_pairs_; ++k) {
       const long body = k / n_links_;
       const double *n = pn + 3 * k, *vr = velocity_.data() + 3 * k, *vh = vb + 3 * body;
       const double va = (s.k_r * vr[0] - s.k_h * vh[0]) * n[0] + (s.k_r * vr[1] - s.k_h * vh[1]) * n[1] +
                         (s.k_r * vr[2] - s.k_h * vh[2]) * n[2];
       pa[k] = va;
-      double d_ps = s.psd_m;
+      double d_ps = s.psd_m, toward = va;  // toward: the body's own speed towards the link ("iso"), else V_a
       ratio_[k] = ahead_[k] = kInf;
       if (s.iso) {
         const double robot_toward = vr[0] * n[0] + vr[1] * n[1] + vr[2] * n[2];
         const double body_toward = -(vh[0] * n[0] + vh[1] * n[1] + vh[2] * n[2]);
+        toward = body_toward;
         d_ps = iso_separation(s, robot_toward, body_toward) + extra_m;
         if (robot_toward > 0.0) {
           ratio_[k] = iso_allowed(s, pd[k], body_toward, extra_m) / robot_toward;
@@ -476,8 +483,13 @@ class Core {
         }
       }
       d_ps_[k] = d_ps;
-      ph[k] = s.has_fixed_d_ha ? std::max(s.fixed_d_ha_m, d_ps) + 0.0 * va
-                               : std::min(s.d_hmax_m, d_ps + std::max(va, 0.0) * reaction_time_s_[body]);
+      const double t_r = reaction_time_s_[body];
+      double r_h = std::max(va, 0.0) * t_r;  // field.haptic_radius
+      if (s.hand_accel > 0.0 || s.hand_start_accel > 0.0) {
+        const double accel = toward > s.hand_speed_threshold ? s.hand_accel : s.hand_start_accel;
+        r_h = r_h + accel * t_r * (t_r / 2.0 + growth_s);
+      }
+      ph[k] = s.has_fixed_d_ha ? std::max(s.fixed_d_ha_m, d_ps) + 0.0 * va : std::min(s.d_hmax_m, d_ps + r_h);
     }
     std::copy(d_ps_.begin(), d_ps_.end(), d_ps.mutable_data());
     const Decided all = decide(pd, pa, ph, -1);
@@ -587,6 +599,9 @@ PYBIND11_MODULE(pair_core, m) {
       .def_readwrite("human_speed", &Safety::human_speed)
       .def_readwrite("human_speed_far", &Safety::human_speed_far)
       .def_readwrite("robot_reaction_time_s", &Safety::robot_reaction_time_s)
+      .def_readwrite("hand_accel", &Safety::hand_accel)
+      .def_readwrite("hand_start_accel", &Safety::hand_start_accel)
+      .def_readwrite("hand_speed_threshold", &Safety::hand_speed_threshold)
       .def_readwrite("monitor_delay_s", &Safety::monitor_delay_s)
       .def_readwrite("stopping_time_s", &Safety::stopping_time_s)
       .def_readwrite("stopping_distance_m", &Safety::stopping_distance_m)

@@ -117,10 +117,8 @@ class Monitor:
         ]
         self._worker_filters = [LevelFilter(config.safety, announce=False) for _ in self.worker_names]
         self._n_links = n_links
-        # the compiled core has no bound on the acceleration (a resting body's is at most a moving one's)
-        plain = config.safety.hand_accel_m_s2 == 0.0
         whole_arm = isinstance(self.query, WholeArmQuery) and self._screened is None
-        self._core = self.query.core if isinstance(self.query, WholeArmQuery) and whole_arm and plain else None
+        self._core = self.query.core if isinstance(self.query, WholeArmQuery) and whole_arm else None
         self._pair_t_r = pair_reaction_times(config, self.body_names, n_links)
         if self._core is not None:
             fixed_s = slider_lead(config.safety.iso.robot_reaction_time_s, np.zeros(6), self._period_s).fixed_s

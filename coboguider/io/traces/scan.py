@@ -48,7 +48,7 @@ def _parse_numbers(
     delimiter: str = ",",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Parse the used columns: np.loadtxt when all cells are numbers, else row by row (the
-    common case, rows of plain numbers, is :func:`_plain_rows`' first).
+    common case, rows of plain numbers, is :func:`plain_rows`' first).
 
     Returns the values and a mask of rows that parsed; the others are reported
     to ``bad`` as ``non_numeric``. An empty cell of a ``nullable`` column is NaN.
@@ -79,7 +79,7 @@ def _parse_numbers(
     return out, parsed
 
 
-def _plain_rows(
+def plain_rows(
     rows: list[str], use: list[int], text: int | None, delimiter: str
 ) -> tuple[np.ndarray, list[str] | None] | None:
     """The used columns of rows whose cells there are all plain decimal numbers, (len(rows),
@@ -214,7 +214,7 @@ def scan_trace(
         ordinal += len(rows_at)
         good = lines if len(rows_at) == len(lines) and ok.all() else [lines[i] for i in rows_at[ok].tolist()]
         good_lines = numbers[ok]
-        plain = _plain_rows(good, use, part_index, delimiter) if good else None
+        plain = plain_rows(good, use, part_index, delimiter) if good else None
         if plain is not None:
             (values, cells), parsed = plain, np.ones(len(good), dtype=bool)
         else:

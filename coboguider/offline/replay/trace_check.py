@@ -13,14 +13,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.csv as pa_csv
 
 from coboguider.config import RobotConfig
 from coboguider.core.reasons import Reason
 from coboguider.io.traces import TCP_POSE_COLUMNS, delimiter_of, split_header
 from coboguider.io.traces.checks import SPOOL_ROWS
-from coboguider.io.traces.scan import float_column
+from coboguider.io.traces.scan import plain_rows
+from coboguider.io.traces.text import text_blocks
 from coboguider.kinematics.model_check import ModelCheck
 from coboguider.offline.replay.summary import ModelCheckSummary
 
@@ -76,9 +75,9 @@ def recorded_tcp_poses(path: str | Path):
 
 def recorded_pose_blocks(path: str | Path) -> Iterator[PoseBlock] | None:
     """:func:`recorded_tcp_poses` a block of rows at a time (:data:`PoseBlock`); None without
-    ``actual_TCP_pose`` columns. Arrow's CSV reader parses the blocks (on one thread); a file it
-    refuses (a row not of plain numbers, a short row) is read row by row from where it stopped,
-    with the same rows kept."""
+    ``actual_TCP_pose`` columns. Blocks of plain numbers are parsed at once
+    (:func:`~coboguider.io.traces.scan.plain_rows`); a file with other rows (not numbers, short,
+    blank) is read row by row from where that block starts, with the same rows kept."""
     with open(path, newline="") as f:
         first = f.readline()
     header = list(split_header(Path(path), first)) if first.strip() else []
@@ -90,12 +89,12 @@ def recorded_pose_blocks(path: str | Path) -> Iterator[PoseBlock] | None:
     def blocks() -> Iterator[PoseBlock]:
         kept = 0
         try:
-            for values in _arrow_blocks(path, header, index, delimiter):
+            for values in _plain_blocks(path, index, delimiter):
                 block = _finite(values)
                 kept += len(block[0])
                 yield block
             return
-        except (pa.ArrowInvalid, pa.ArrowTypeError):
+        except _NotPlain:
             pass
         rows = _rows_one_by_one(path, index, delimiter)
         for _ in range(kept):  # the rows already handed out
@@ -108,24 +107,22 @@ def recorded_pose_blocks(path: str | Path) -> Iterator[PoseBlock] | None:
     return blocks()
 
 
-def _arrow_blocks(path: str | Path, header: list[str], index: list[int], delimiter: str) -> Iterator[np.ndarray]:
-    """The columns ``index`` of every data row, float64 (N, len(index)) a block at a time;
-    raises ``ArrowInvalid`` at a row that is not plain numbers with the header's field count."""
-    names = [str(j) for j in range(len(header))]
-    reader = pa_csv.open_csv(
-        path,
-        read_options=pa_csv.ReadOptions(column_names=names, skip_rows=1, use_threads=False),
-        parse_options=pa_csv.ParseOptions(delimiter=delimiter, quote_char=False, escape_char=False, double_quote=False),
-        convert_options=pa_csv.ConvertOptions(
-            column_types={names[j]: pa.float64() for j in index},
-            include_columns=[names[j] for j in index],
-            null_values=[],
-            strings_can_be_null=False,
-        ),
-    )
-    with reader:
-        for batch in reader:
-            yield np.column_stack([float_column(batch.column(names[j])) for j in index])
+class _NotPlain(Exception):
+    """A block of rows that are not all plain numbers (:func:`~coboguider.io.traces.scan.plain_rows`)."""
+
+
+def _plain_blocks(path: str | Path, index: list[int], delimiter: str) -> Iterator[np.ndarray]:
+    """The columns ``index`` of every data row, float64 (N, len(index)), a text block at a time
+    (memory bounded by the block); raises :class:`_NotPlain` at a block with another row."""
+    for line, lines, end in text_blocks(Path(path)):
+        rows = lines[1:] if line == 1 else lines
+        if end and rows and not rows[-1]:  # the text after the final line break
+            rows = rows[:-1]
+        if rows:
+            plain = plain_rows(rows, index, None, delimiter)
+            if plain is None:
+                raise _NotPlain
+            yield plain[0]
 
 
 def _rows_one_by_one(path: str | Path, index: list[int], delimiter: str) -> Iterator[list[float]]:

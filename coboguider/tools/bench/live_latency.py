@@ -16,7 +16,7 @@ from pathlib import Path
 
 from coboguider.config import LiveConfig
 from coboguider.core.latency import LatencySummary
-from coboguider.core.processes import die_with_parent
+from coboguider.core.processes import die_with_parent, terminate
 from coboguider.tools.bench.live_fleet import ARM_PARTS, WORKERS, fleet_config, write_motion_csv
 from coboguider.tools.demo import EmulatedCell, demo_config
 
@@ -70,8 +70,8 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
                 stop.start()
                 stats = cell.run(duration_s + 2.0)
                 stop.cancel()
-                for sender in senders:
-                    sender.wait(timeout=60)  # a loaded machine starts the sender processes late
+                for sender in senders:  # behind their 2 kHz on a loaded machine: the run is over all the same
+                    terminate(sender)
                 haptic, counters = cell.haptic.stats(), cell.receiver.counters()
     finally:
         os.sched_setaffinity(0, affinity)
@@ -135,7 +135,7 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
             f"{name}: datagram arrival -> cue written p99 {target['p99_us']:.0f} µs (target <= 1000) over "
             f"{target['n']} written cues (target >= 1000), {target['p99_us'] / driver['p99_us']:.2f}x the driver-only "
             f"p99; all steps p99 {r['newest sample arrival -> step done (all steps)']['p99_us']:.0f} µs",
-            f"  mocap accepted {r['accepted']}, taken and recorded by the loop {r['taken']} "
+            f"  mocap accepted {r['accepted']} ({r['accepted'] / duration_s:.0f}/s of {WORKERS * 2000}), taken and recorded by the loop {r['taken']} "
             f"({100.0 * r['taken'] / max(r['accepted'], 1):.1f} %); steps {r['steps']} for {r['samples']} samples: "
             f"{r['newest_wins']} taken in a step with others, {r['superseded']} of them folded into a newer sample "
             f"of the same tracker or robot ({100.0 * r['superseded'] / max(r['samples'], 1):.1f} %: not assessed "

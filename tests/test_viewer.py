@@ -272,14 +272,18 @@ _RESTORE = """() => {
 _PANE_HEIGHT = "document.getElementById('meshcat-pane').offsetHeight"
 
 
-def _hand_pixel(page) -> tuple[int, int]:
+def _hand_pixel(page, name: str = "hand") -> tuple[int, int]:
+    """Where the centre of body part ``name`` is on screen, px."""
     return tuple(
-        page.evaluate("""() => {
-      const o = viewer.scene_tree.find(['meshcat','coboguider','bodies','hand']).object;
+        page.evaluate(
+            """(name) => {
+      const o = viewer.scene_tree.find(['meshcat','coboguider','bodies',name]).object;
       viewer.scene.updateMatrixWorld(true);
       const p = o.getWorldPosition(o.position.clone()).project(viewer.camera);
       const c = viewer.renderer.domElement;
-      return [Math.round((p.x + 1) / 2 * c.clientWidth), Math.round((1 - p.y) / 2 * c.clientHeight)]; }""")
+      return [Math.round((p.x + 1) / 2 * c.clientWidth), Math.round((1 - p.y) / 2 * c.clientHeight)]; }""",
+            name,
+        )
     )
 
 

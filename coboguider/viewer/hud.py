@@ -3,8 +3,9 @@
 The HUD shows the level word, the assessment's own reason text with the label of its kind
 (:data:`coboguider.core.reasons.LABELS`: proximity, start-up, stale, bad input, hysteresis
 hold, model check, heartbeat guard; "kind unrecorded" for a recording made before kinds
-were), the threatening pair, the time and the pair's numbers. The reason is never recomputed
-here: a reason the monitor adds later shows up as it is.
+were), the threatening pair, the time, the pair's numbers and each worker's own level. Neither
+the reason nor a level is recomputed here: they are the monitor's (a reason the monitor adds
+later shows up as it is).
 """
 
 from __future__ import annotations
@@ -26,8 +27,11 @@ def hud_state(a: Assessment, t0_s: float, mocap_unsigned: bool = False) -> dict[
     Keys: ``t`` (s), ``level`` (word), ``kind`` (the label of the reason's kind), ``reason`` (the
     assessment's text), ``body``, ``link``, ``d``, ``d_ps``, ``d_ha`` (m) and ``v_a`` (m/s),
     None where not finite, ``ok`` (inputs valid), ``mocap_unsigned`` (the monitor accepts
-    unsigned mocap datagrams, ``[mocap] allow_unsigned``). Bad input (no finite distance) shows
-    STOP whatever the level, and bad input for a kind that says nothing is wrong.
+    unsigned mocap datagrams, ``[mocap] allow_unsigned``), ``workers`` (each worker's
+    ``[name, level word]``, the assessment's :attr:`~coboguider.core.state.Assessment.workers`;
+    empty when it has none, as a recording made before they were recorded). Bad input (no
+    finite distance) shows STOP whatever the level, for the robot and every worker, and bad
+    input for a kind that says nothing is wrong.
     """
     ok = bool(a.inputs_ok) and math.isfinite(a.distance)
     level = a.level if ok else Level.STOP
@@ -47,4 +51,5 @@ def hud_state(a: Assessment, t0_s: float, mocap_unsigned: bool = False) -> dict[
         "v_a": _number(a.v_approach) if ok else None,
         "ok": ok,
         "mocap_unsigned": mocap_unsigned,
+        "workers": [[w.name, (w.level if ok else Level.STOP).name] for w in a.workers],
     }

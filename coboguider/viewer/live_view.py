@@ -30,7 +30,7 @@ import numpy as np
 
 from coboguider.config import CellConfig
 from coboguider.core.reasons import REASON_KINDS, UNRECORDED, Reason, ReasonKind
-from coboguider.core.state import Assessment, BodyState, Level
+from coboguider.core.state import Assessment, BodyState, Level, WorkerLevel
 from coboguider.errors import DeviceError
 from coboguider.viewer.page import live_page
 from coboguider.viewer.server import Server, start_server
@@ -62,9 +62,9 @@ REASON_BYTES = 256
 """Room for the assessment's reason in the shared block (UTF-8, longer texts are cut)."""
 
 
-def _layout(n_bodies: int, n_links: int) -> dict[str, slice]:
+def _layout(n_bodies: int, n_links: int, n_workers: int) -> dict[str, slice]:
     """Slices of the shared block: seq | q | bodies (position, orientation x, y, z, w) | scalars |
-    distances | d_ha_all | reason."""
+    distances | d_ha_all | d_ps_all | each worker's level | reason."""
     sizes = (
         ("seq", 1),
         ("q", 6),
@@ -72,6 +72,8 @@ def _layout(n_bodies: int, n_links: int) -> dict[str, slice]:
         ("scalars", len(_SCALARS)),
         ("distances", n_bodies * n_links),
         ("d_ha_all", n_bodies * n_links),
+        ("d_ps_all", n_bodies * n_links),
+        ("workers", n_workers),
         ("reason", REASON_BYTES // 8),
     )
     out, start = {}, 0
@@ -131,7 +133,8 @@ class LiveViewer:
         self.show_tcp_field = show_tcp_field
         self.body_names = tuple(b.name for b in config.bodies)
         self.link_names = config.robot.monitored_links
-        self._layout = _layout(len(self.body_names), len(self.link_names))
+        self.worker_names = tuple(w.name for w in config.workers)
+        self._layout = _layout(len(self.body_names), len(self.link_names), len(self.worker_names))
         self.url: str | None = None
         self._server: Server | None = None
         self._drawer: mp.process.BaseProcess | None = None
@@ -258,12 +261,15 @@ class LiveViewer:
             bodies[i, 3:] = np.nan if orientation is None else np.asarray(orientation, dtype=float).reshape(4)
         rows = [list(a.body_names).index(b) if b in a.body_names else -1 for b in self.body_names]
         cols = [list(a.link_names).index(lk) if lk in a.link_names else -1 for lk in self.link_names]
-        for name, src in (("distances", a.distances), ("d_ha_all", a.d_ha_all)):
+        d_ps_all = np.full(np.shape(a.distances), np.nan) if a.d_ps_all is None else a.d_ps_all
+        for name, src in (("distances", a.distances), ("d_ha_all", a.d_ha_all), ("d_ps_all", d_ps_all)):
             src = np.asarray(src, dtype=float)
             out = block[lay[name]].reshape(len(rows), len(cols))
             for i, r in enumerate(rows):
                 for j, c in enumerate(cols):
                     out[i, j] = src[r, c] if r >= 0 and c >= 0 else np.nan
+        levels = {w.name: float(w.level) for w in a.workers}
+        block[lay["workers"]] = [levels.get(name, math.nan) for name in self.worker_names]
         block[lay["reason"]] = _encode_reason(a.reason.text)
         d = np.asarray(a.direction, dtype=float).reshape(3)
         block[lay["scalars"]] = (
@@ -288,6 +294,7 @@ class LiveViewer:
         block[self._layout["scalars"]] = (
             (math.nan, int(Level.STOP), 0.0, -1, -1) + (math.nan,) * 7 + (REASON_KINDS.index("bad_input"),)
         )
+        block[self._layout["workers"]] = float(Level.STOP)
         block[self._layout["reason"]] = _encode_reason("bad input: the viewer could not read the state")
         self._commit(block)
 
@@ -316,14 +323,26 @@ def _kind(slot: float) -> ReasonKind:
 
 
 def read_block(
-    view: np.ndarray, layout: dict[str, slice], body_names: tuple[str, ...], link_names: tuple[str, ...]
+    view: np.ndarray,
+    layout: dict[str, slice],
+    body_names: tuple[str, ...],
+    link_names: tuple[str, ...],
+    worker_names: tuple[str, ...],
 ) -> tuple[np.ndarray, dict[str, np.ndarray], Assessment, dict[str, np.ndarray]]:
-    """Decode a copied shared block into (q, body positions, assessment, body orientations)."""
+    """Decode a copied shared block into (q, body positions, assessment, body orientations).
+    Per-pair ``d_ps`` all NaN (the published assessment had none): ``d_ps_all`` None; workers
+    all NaN (it had none): no workers; a worker's level that is no level: STOP."""
     nb, nl = len(body_names), len(link_names)
     s = dict(zip(_SCALARS, view[layout["scalars"]]))
     bodies = view[layout["bodies"]].reshape(nb, 7)
     bi, li = int(s["body"]) if math.isfinite(s["body"]) else -1, int(s["link"]) if math.isfinite(s["link"]) else -1
     level = Level(int(s["level"])) if s["level"] in (0, 1, 2) else Level.STOP
+    d_ps_all = view[layout["d_ps_all"]].reshape(nb, nl)
+    levels = view[layout["workers"]]
+    workers = tuple(
+        WorkerLevel(name, Level(int(v)) if v in (0, 1, 2) else Level.STOP, math.nan, np.full(3, np.nan), "", "")
+        for name, v in zip(worker_names, levels.tolist())
+    )
     a = Assessment(
         t=s["t"],
         level=level,
@@ -342,6 +361,8 @@ def read_block(
         body_names=body_names,
         link_names=link_names,
         inputs_ok=s["inputs_ok"] == 1.0,
+        workers=workers if np.isfinite(levels).any() else (),
+        d_ps_all=d_ps_all if np.isfinite(d_ps_all).any() else None,
     )
     return (
         view[layout["q"]].copy(),
@@ -364,6 +385,7 @@ def _draw_loop(config, show_tcp_field, zmq_url, block, stats, frame_max, layout,
     scene.build(vis)
     body_names = tuple(b.name for b in config.bodies)
     link_names = config.robot.monitored_links
+    worker_names = tuple(w.name for w in config.workers)
     shared = np.frombuffer(block, dtype=np.float64)
     sent: dict = {}
     last_seq = 0.0
@@ -378,7 +400,7 @@ def _draw_loop(config, show_tcp_field, zmq_url, block, stats, frame_max, layout,
                 stats[1] += max(0.0, (seq - last_seq) / 2 - 1)
                 last_seq = seq
                 try:
-                    q, bodies, a, orientations = read_block(copy, layout, body_names, link_names)
+                    q, bodies, a, orientations = read_block(copy, layout, body_names, link_names, worker_names)
                     t_first = a.t if math.isnan(t_first) else t_first
                     props = scene.frame(q, bodies, a, orientations)
                     props[(f"{ROOT}/hud", "hud")] = hud_state(a, t_first, scene.config.mocap.allow_unsigned)

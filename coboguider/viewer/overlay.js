@@ -61,6 +61,21 @@
     $("cg-dha").textContent = fmt(h.d_ha, "m", false);
     $("cg-dps").textContent = fmt(h.d_ps, "m", false);
     $("cg-va").textContent = fmt(h.v_a, "m/s", true);
+    // each worker's own level (what the worker's bracelet says), as the monitor decided it
+    const workers = $("cg-workers");
+    workers.replaceChildren(...(h.workers || []).map(([name, lv]) => {
+      const row = document.createElement("span");
+      row.className = "cg-worker";
+      row.dataset.worker = name;
+      row.dataset.level = lv;
+      const badge = document.createElement("span");
+      badge.className = "cg-worker-level";
+      badge.textContent = lv;
+      badge.style.background = S.colours[lv];
+      badge.style.color = lv === "WARN" ? "#202020" : "#ffffff";
+      row.append(document.createTextNode(name + " "), badge);
+      return row;
+    }));
   }
 
   // ------------------------------------------------------------------ timeline (recordings)

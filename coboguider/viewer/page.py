@@ -53,7 +53,7 @@ def _legend() -> str:
 
 
 _HUD = """<div id="cg-hud"><div><span id="cg-level">–</span><span id="cg-kind">waiting</span></div>
-<div id="cg-reason">waiting for the monitor's first state</div><div id="cg-pair"></div>
+<div id="cg-reason">waiting for the monitor's first state</div><div id="cg-pair"></div><div id="cg-workers"></div>
 <table id="cg-numbers"><tr><td>t</td><td class="v" id="cg-t"></td><td>d</td><td class="v" id="cg-d"></td></tr>
 <tr><td>d_ha</td><td class="v" id="cg-dha"></td><td>PSD</td><td class="v" id="cg-dps"></td></tr>
 <tr><td>V_a</td><td class="v" id="cg-va"></td><td></td><td></td></tr></table></div>"""

@@ -4,7 +4,8 @@ The timeline is ``assessment.csv``'s span, sampled at ``fps`` (30 by default; lo
 a long recording stays within ``max_frames``). At each displayed time the joint positions
 and body centres are linearly interpolated from ``robot.csv`` / ``bodies.csv`` (the parts'
 orientations, which turn capsules, spherically: slerp) and the assessment is the newest row at
-or before it (what the monitor had decided then).
+or before it (what the monitor had decided then): its level, its per-pair ``d_ps`` and ``d_ha``
+(what colours the links and parts other than the threatening pair's) and each worker's level.
 
 The frames become a meshcat ``Animation`` (transforms, scales and visibility only: colours
 are switched between pre-coloured copies, which is what survives in an exported page). The
@@ -105,6 +106,14 @@ def recording_frames(recording: Recording, scene: CellScene, times: np.ndarray) 
             q_xyzw[missing] = np.nan  # next to a sample without one: not drawn turned
             orientations[name] = q_xyzw
     table = recording.assessments
+    if table.d_ps_all is None:
+        log.warning(
+            "%s: recorded before each pair's PSD was (no d_ps_<body>_<link>_m columns): the parts and links "
+            "other than the threatening pair's are judged against the configuration's psd_m (%.3f m), "
+            "the monitor's own only in psd_mode 'constant'",
+            recording.path,
+            scene.config.safety.psd_m,
+        )
     rows = frame_rows(recording, times)
     return [
         scene.frame(

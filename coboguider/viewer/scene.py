@@ -9,7 +9,9 @@ The scene (all under ``/meshcat/coboguider``, robot base frame, metres):
   ``d_ha`` (a capsule scaled each frame). What is shown (docs/viewer.md, "What stands out"):
 
   * the threatening link (the assessment's pair): both shells in the assessment's level;
-  * another link some body is inside the HPF of: its PSD shell only, in its own raw level;
+  * another link some body is inside the HPF of: its PSD shell only, in its own raw level, from
+    the assessment's per-pair ``d_ps`` and ``d_ha`` (never recomputed: in ``psd_mode = "iso"``
+    each pair's PSD is its own ``S_p``);
   * every other link: nothing;
   * bad input or a fail-safe STOP (start-up, stale data...): every link's PSD shell in STOP
     red, no HPF (the robot is stopped whatever the distances).
@@ -228,29 +230,41 @@ class CellScene:
                 props[(f"{base}tcp_field/size/{colour}", "visible")] = lv == level
         return props
 
+    def pair_psd(self, a: Assessment) -> np.ndarray:
+        """Every pair's PSD, m, (n_bodies, n_links): the assessment's own ``d_ps_all``; for one
+        that has none (a recording made before it was recorded) the configuration's ``psd_m``,
+        which is what the monitor used in ``psd_mode = "constant"``."""
+        if a.d_ps_all is not None:
+            return np.asarray(a.d_ps_all, dtype=float)
+        return np.full(np.shape(a.distances), self.config.safety.psd_m)
+
     def shown_fields(self, a: Assessment, stop_everywhere: bool) -> dict[str, tuple[Level, bool, float]]:
         """The links whose fields are drawn: link -> (level colour, HPF shell drawn too, its
         ``d_ha`` m). The threatening link shows the assessment's level (with hysteresis);
         another link is drawn (PSD shell only) while some body is inside its HPF, in its raw
-        level (inside some ``d_ps``: STOP, else WARN). ``stop_everywhere`` (bad input, or a
-        fail-safe STOP such as start-up or stale data): every PSD shell, STOP."""
+        level from the assessment's per-pair values (inside the pair's ``d_ps``: STOP, else
+        WARN). ``stop_everywhere`` (bad input, or a fail-safe STOP such as start-up or stale
+        data): every PSD shell, STOP."""
         if stop_everywhere:
             return {f.name: (Level.STOP, False, math.nan) for f in self.fields}
         out: dict[str, tuple[Level, bool, float]] = {}
         distances = np.asarray(a.distances, dtype=float)
-        d_ha_all = np.asarray(a.d_ha_all, dtype=float)
+        d_ha_all, d_ps_all = np.asarray(a.d_ha_all, dtype=float), self.pair_psd(a)
         for j, link in enumerate(a.link_names):
             if link == a.link:
                 out[link] = (a.level, True, a.d_ha if math.isfinite(a.d_ha) else self.config.safety.psd_m)
                 continue
-            d, d_ha = distances[:, j], d_ha_all[:, j]
-            if np.any(d < d_ha):
-                out[link] = (Level.STOP if np.any(d < self.config.safety.psd_m) else Level.WARN, False, math.nan)
+            d = distances[:, j]
+            if np.any(d < d_ha_all[:, j]):
+                out[link] = (Level.STOP if np.any(d < d_ps_all[:, j]) else Level.WARN, False, math.nan)
         return out
 
     def _per_body(self, a: Assessment, bad: bool) -> dict[str, Level]:
-        psd = self.config.safety.psd_m
+        """Each body part's colour: STOP on bad input, the assessment's level for its part, and
+        for the others their raw level from the assessment's per-pair ``d_ps`` and ``d_ha``."""
         index = {name: i for i, name in enumerate(a.body_names)}
+        distances = np.asarray(a.distances, dtype=float)
+        d_ha_all, d_ps_all = np.asarray(a.d_ha_all, dtype=float), self.pair_psd(a)
         out = {}
         for name in self.bodies:
             i = index.get(name)
@@ -259,9 +273,9 @@ class CellScene:
             elif name == a.body:
                 out[name] = a.level
             else:
-                d = np.asarray(a.distances, dtype=float)[i]
-                d_ha = np.asarray(a.d_ha_all, dtype=float)[i]
-                out[name] = Level.STOP if np.nanmin(d) < psd else Level.WARN if np.nanmin(d - d_ha) < 0 else Level.CLEAR
+                d = distances[i]
+                inside_psd, inside_hpf = np.any(d < d_ps_all[i]), np.any(d < d_ha_all[i])
+                out[name] = Level.STOP if inside_psd else Level.WARN if inside_hpf else Level.CLEAR
         return out
 
     def _witness(self, props: Props, a: Assessment, poses: dict[str, np.ndarray], bad: bool) -> None:

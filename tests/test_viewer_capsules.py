@@ -145,11 +145,14 @@ def test_live_view_draws_the_capsule_turned():
             node = "viewer.scene_tree.find(['meshcat','coboguider','bodies','forearm']).object"
             for turn in (Rotation.from_euler("x", 0.9), Rotation.from_euler("yz", [-0.4, 2.0])):
                 parts, a = _step(monitor, time.monotonic(), turn)
-                viewer.publish(Q0, parts, a)  # the part samples themselves: with their orientations
                 want = turn.as_quat().ravel()
                 deadline = time.monotonic() + 90.0
                 got = None
                 while time.monotonic() < deadline:
+                    # the part samples themselves, with their orientations; published again each poll
+                    # as the live loop does every step (a frame the viewer folds into a newer one is
+                    # not lost for good)
+                    viewer.publish(Q0, parts, a)
                     got = page.evaluate(
                         f"(() => {{ try {{ const o = {node}; return o.visible ? "
                         "[o.quaternion.x, o.quaternion.y, o.quaternion.z, o.quaternion.w] : null; }"

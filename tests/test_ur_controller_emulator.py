@@ -15,7 +15,7 @@ from ur_link_support import collect, connected, controller_steps, dashboard, idl
 def test_cb3_streams_at_125_hz():
     proc = start_emulator("127.0.0.46", "--model", "ur10")
     try:
-        with connected("127.0.0.46", reaction="observe") as robot:
+        with connected("127.0.0.46", reaction="observe", model="ur10") as robot:  # the link checks the model
             states = collect(robot, 0.4)
     finally:
         stop_emulator(proc)

@@ -94,8 +94,11 @@ def test_safeguard_output_stops_the_robot_and_after_the_manual_reset_the_program
             assert dashboard(host, "safetystatus") == "Safetystatus: SAFEGUARD_STOP"  # outputs are low at boot
             assert robot.release()  # the output reads back high
             assert robot.status().output_high(3)
+            # the cell's program was running when the boot's low output stopped it: at rest once the
+            # UR's stopping time has passed, and it stays so, as nobody pressed the reset
+            wait_for(lambda: still(robot))
             time.sleep(0.3)
-            assert still(robot) and robot.status().safety_mode == 5  # nobody pressed the reset
+            assert still(robot) and robot.status().safety_mode == 5
             assert dashboard(host, "play") == "Failed to execute: play"
             dashboard(host, "emulator reset")
             wait_for(lambda: moving(robot))

@@ -430,7 +430,9 @@ class Controller:
                 fall = self.safety_brake_per_s * dt
             else:
                 fall = PROGRAM_STOP_DECEL_RAD_S2 * dt / max(peak_rad_s, 1e-6)
-            self.scaling = max(target, self.scaling - fall)
+            # a ramp that ends within rounding of its target ends on it (1 - n * fall leaves ~1e-16)
+            fallen = self.scaling - fall
+            self.scaling = target if fallen <= target + 1e-12 else fallen
         else:
             self.scaling = min(target, self.scaling + PROGRAM_ACCEL_RAD_S2 * dt / max(peak_rad_s, 1e-6))
 

@@ -15,6 +15,7 @@ import pinocchio as pin
 
 from coboguider.config import Reaction
 from coboguider.core.latency import LatencySummary
+from coboguider.core.stopping import PROGRAM_STOP_DECEL_RAD_S2
 from coboguider.kinematics.robot_models import load_robot
 from coboguider.live import LiveLoop
 from coboguider.tools.demo import EmulatedCell, demo_config
@@ -104,8 +105,8 @@ def run_stop_bench(episodes: int = 10, host: str = "127.0.0.1") -> str:
             f"{b['p99_us'] * ms:.1f} ms: command p99 {c['p99_us'] / b['p99_us']:.1f}x"
         )
     lines.append(
-        "at rest includes the controller's own ramp: safety stop 8 rad/s^2, pause 4 rad/s^2, "
-        "slider 1 % of the program's speed (emulated; a real UR10's stopping time depends on speed, "
-        "extension and payload)"
+        "at rest includes the controller's own braking (emulated): a safety stop takes UR's stopping time "
+        "for the cell's TCP speed limit and payload (UR10 CB3 manual 1.6.2, coboguider/core/stopping.py), "
+        f"a pause {PROGRAM_STOP_DECEL_RAD_S2:g} rad/s^2, the slider to 1 % of the program's speed"
     )
     return "\n".join(lines)

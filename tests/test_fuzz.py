@@ -871,7 +871,7 @@ CONFIG_REASONS = {  # reason code -> pattern of the ConfigError message
     "unknown_link": r"unknown link ",
     "duplicate": r"listed twice|used twice",
     "order": r"must not be smaller than",
-    "out_of_range": r"must be in [\[(]|a standard digital output 0-7",  # an interval, or an output number
+    "out_of_range": r"must be in [\[(]|a standard digital output 0-7|must be at least \d+ periods",  # an interval, an output number, a timeout in periods
     "no_body": r"expected at least one \[\[body\]\]",
     "empty_name": r"must not be empty",
     "no_warning_band": r"no warning band would be left",

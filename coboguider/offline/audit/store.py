@@ -7,8 +7,9 @@ key in its schema metadata: the SHA-256 of the input files and of every setting 
 depends on. A file whose key differs from the current one is stale and is recomputed.
 
 - ``grid-NNNNN.parquet``: the traces interpolated onto the time base (``t`` s, ``q`` rad,
-  ``qd`` rad/s, body ``centres`` m and ``v_body`` m/s in the robot base frame, ``missing``, and
-  the parts' ``rotations`` when a part is a capsule);
+  ``qd`` rad/s, body ``centres`` m and ``v_body`` m/s in the robot base frame, ``missing`` and
+  ``missing_kind`` (why a step's data are missing: the reason's text and kind), and the parts'
+  ``rotations`` when a part is a capsule);
   a step between reading the traces and computing their geometry, removed afterwards.
 - ``geometry-NNNNN.parquet``: per method, per sample and pair, the signed distance (m), the
   approach speed ``V_a`` and the robot's and the body's speeds towards each other (m/s).
@@ -26,6 +27,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from coboguider.core.reasons import Reason
 from coboguider.monitor import PairApproach
 from coboguider.offline.replay import CHUNK, METHODS, BlockGeometry, GridChunk
 
@@ -56,6 +58,20 @@ def _unmatrix(column: pa.ChunkedArray, shape: tuple[int, ...]) -> np.ndarray:
     return flat.reshape(-1, *shape)
 
 
+def _reason_columns(reasons: list[Reason | None]) -> dict[str, pa.Array]:
+    """Per step, why its data are missing (None: they are not) as two columns: text and kind."""
+    return {
+        "missing": pa.array([None if r is None else r.text for r in reasons], pa.string()),
+        "missing_kind": pa.array([None if r is None else r.kind for r in reasons], pa.string()),
+    }
+
+
+def _reasons(table: pa.Table) -> list[Reason | None]:
+    """The inverse of :func:`_reason_columns`."""
+    texts, kinds = table.column("missing").to_pylist(), table.column("missing_kind").to_pylist()
+    return [None if text is None else Reason(kind, text) for text, kind in zip(texts, kinds)]
+
+
 def _write(table: pa.Table, path: Path, key: str) -> None:
     """Write ``table`` with ``key`` atomically: a task re-run after a lost worker, or two runs
     at once, never leaves a half-written file under the final name."""
@@ -68,9 +84,12 @@ def _write(table: pa.Table, path: Path, key: str) -> None:
 def key_of(path: Path) -> str | None:
     """The geometry key a file was written with (None: no file, or not one of ours)."""
     try:
-        metadata = pq.read_schema(path).metadata or {}
+        schema = pq.read_schema(path)
     except (OSError, pa.ArrowInvalid):
         return None
+    if "missing_kind" not in schema.names:  # written before reasons carried their kind: recomputed
+        return None
+    metadata = schema.metadata or {}
     value = metadata.get(KEY)
     return value.decode() if value is not None else None
 
@@ -87,7 +106,7 @@ def write_grid(path: Path, chunks: list[GridChunk], key: str) -> None:
         "qd": _matrix(qd),
         "centres": _matrix(centres.reshape(len(t), n_bodies * 3)),
         "v_body": _matrix(v_body.reshape(len(t), n_bodies * 3)),
-        "missing": pa.array([m for c in chunks for m in c.missing], pa.string()),
+        **_reason_columns([m for c in chunks for m in c.missing]),
     }
     rotations = [c.rotations for c in chunks if c.rotations is not None]
     if len(rotations) == len(chunks):
@@ -101,7 +120,7 @@ def read_grid(path: Path, n_bodies: int) -> list[GridChunk]:
     t = table.column("t").to_numpy()
     q, qd = (_unmatrix(table.column(name), (6,)) for name in ("q", "qd"))
     centres, v_body = (_unmatrix(table.column(name), (n_bodies, 3)) for name in ("centres", "v_body"))
-    missing = table.column("missing").to_pylist()
+    missing = _reasons(table)
     rotations = _unmatrix(table.column("rotations"), (n_bodies, 3, 3)) if "rotations" in table.column_names else None
     return [
         GridChunk(
@@ -122,7 +141,7 @@ def write_geometry(path: Path, blocks: dict[str, list[BlockGeometry]], key: str)
     first = next(iter(blocks.values()))
     columns = {
         "t": pa.array(np.concatenate([g.t for g in first])),
-        "missing": pa.array([m for g in first for m in g.missing], pa.string()),
+        **_reason_columns([m for g in first for m in g.missing]),
     }
     for method, gs in blocks.items():
         for name in GEOMETRY_FIELDS:
@@ -135,7 +154,7 @@ def read_geometry(path: Path) -> dict[str, list[BlockGeometry]]:
     """The blocks of a geometry file per method, :data:`~coboguider.offline.replay.CHUNK` samples each."""
     table = pq.read_table(path)
     t = table.column("t").to_numpy()
-    missing = table.column("missing").to_pylist()
+    missing = _reasons(table)
     out: dict[str, list[BlockGeometry]] = {}
     for method in METHODS:
         if f"{method}.distance" not in table.column_names:

@@ -49,7 +49,7 @@ def run(tmp_path, host: str, duration_s: float, *options: str, **mocap):
 
 
 def test_corruption_every_datagram_from_1s_is_dropped_and_stop_follows(tmp_path):
-    events, counters, limit = run(tmp_path, "127.0.0.81", 2.0, "--corrupt", "1", "--faults-from", "1.0")
+    events, counters, limit = run(tmp_path, "127.0.0.81", 2.5, "--corrupt", "1", "--faults-from", "1.5")
     never_clear_when_stale(events, limit)
     assert counters["bad_mac"] > 1000 and counters["accepted"] > 1000, counters
     took, reasons = stop_after_good(events)
@@ -58,7 +58,7 @@ def test_corruption_every_datagram_from_1s_is_dropped_and_stop_follows(tmp_path)
 
 
 def test_unintended_repetition_a_frozen_bridge_is_stop(tmp_path):
-    events, counters, limit = run(tmp_path, "127.0.0.82", 2.0, "--freeze", "1.0")
+    events, counters, limit = run(tmp_path, "127.0.0.82", 2.5, "--freeze", "1.5")
     never_clear_when_stale(events, limit)
     assert counters["duplicate"] > 1000, counters
     took, reasons = stop_after_good(events)
@@ -67,9 +67,9 @@ def test_unintended_repetition_a_frozen_bridge_is_stop(tmp_path):
 
 
 def test_incorrect_sequence_the_older_of_each_swapped_pair_is_dropped(tmp_path):
-    """Every datagram swapped with the next from 1 s: the late one of each pair is refused, the
+    """Every datagram swapped with the next from 1.5 s: the late one of each pair is refused, the
     newer data carries on (at half the rate): the monitor stays CLEAR on fresh samples."""
-    events, counters, limit = run(tmp_path, "127.0.0.83", 2.0, "--reorder", "1", "--faults-from", "1.0")
+    events, counters, limit = run(tmp_path, "127.0.0.83", 2.5, "--reorder", "1", "--faults-from", "1.5")
     never_clear_when_stale(events, limit)
     assert counters["replayed"] > 500, counters
     during = [e for e in events if e[1] == Level.CLEAR]
@@ -81,7 +81,7 @@ def test_incorrect_sequence_the_older_of_each_swapped_pair_is_dropped(tmp_path):
 
 
 def test_loss_a_stall_is_stop_and_the_stream_comes_back(tmp_path):
-    events, counters, limit = run(tmp_path, "127.0.0.84", 2.5, "--stall", "1.0", "1.0")
+    events, counters, limit = run(tmp_path, "127.0.0.84", 3.0, "--stall", "1.5", "1.0")
     never_clear_when_stale(events, limit)
     levels = [e[1] for e in events]
     first_stop = next(i for i, e in enumerate(events) if e[1] == Level.STOP and Level.CLEAR in levels[:i])
@@ -123,10 +123,10 @@ def test_delay_from_the_first_datagram_through_a_relay_is_stop_throughout(tmp_pa
 
 
 def test_a_delay_growing_to_1_5_s_through_a_relay_is_stop_once_past_the_stale_limit(tmp_path):
-    """0 for 1 s, then growing to 1.5 s over 3 s: CLEAR while fresh, STOP once the samples are
+    """0 for 1.5 s, then growing to 1.5 s over 3 s: CLEAR while fresh, STOP once the samples are
     older than the stale limit, and never CLEAR again."""
-    ramp = lambda t: min(max(t - 1.0, 0.0) / 3.0, 1.0) * 1.5  # noqa: E731
-    events, counters, relay, config = through_relay(tmp_path, "127.0.0.86", ramp, 4.5)
+    ramp = lambda t: min(max(t - 1.5, 0.0) / 3.0, 1.0) * 1.5  # noqa: E731
+    events, counters, relay, config = through_relay(tmp_path, "127.0.0.86", ramp, 5.0)
     limit, period = config.safety.stale_limit_s, config.mocap.challenge_period_s
     never_clear_when_stale(events, limit)
     assert any(e[1] == Level.CLEAR for e in events), "never CLEAR with fresh data"
@@ -145,14 +145,19 @@ def test_a_delay_growing_to_1_5_s_through_a_relay_is_stop_once_past_the_stale_li
 
 
 def test_a_held_then_released_burst_and_a_growing_delay_in_the_sender_are_stop(tmp_path):
-    """The sender's own faults: 0.3 s of samples held and sent at once, then a hold growing to 0.5 s."""
+    """The sender's own faults: 0.3 s of samples held and sent at once, then a hold growing to 0.5 s.
+    Before the burst (by the samples' own send times: the steps before the sender's first datagram
+    are STOP for want of data, however long its start takes) the monitor is CLEAR on fresh samples."""
+    burst_at_s = 1.5
     events, counters, limit = run(
-        tmp_path, "127.0.0.87", 3.0, "--burst", "0.8", "0.3", "--delay-ramp", "1.8", "0.5", "0.5"
+        tmp_path, "127.0.0.87", 3.7, "--burst", str(burst_at_s), "0.3", "--delay-ramp", "2.5", "0.5", "0.5"
     )
     never_clear_when_stale(events, limit)
     assert counters["late"] > 500, counters
-    levels = [e[1] for e in events]
-    assert Level.CLEAR in levels[: len(levels) // 4]
+    sampled = [e for e in events if np.isfinite(e[4])]
+    sent_s = np.array([e[6] - e[4] for e in sampled])  # arrival - on the way
+    before_burst = [e[1] for e, sent in zip(sampled, sent_s - sent_s.min()) if sent < burst_at_s]
+    assert Level.CLEAR in before_burst
     print(f"burst + growing hold in the sender: {counters['late']} late datagrams, none CLEAR")
 
 
@@ -225,9 +230,9 @@ def test_a_bridge_that_does_not_answer_is_refused_from_the_start(tmp_path, caplo
 
 
 def test_a_rebooted_bridge_is_resynchronised(tmp_path):
-    """Its clock starts again (from 1 ms) after 0.3 s of silence: the first datagram echoing a
+    """At 1.5 s its clock starts again (from 1 ms) after 0.3 s of silence: the first datagram echoing a
     challenge issued after the last accepted one resynchronises the stream; CLEAR again."""
-    events, counters, limit = run(tmp_path, "127.0.0.93", 2.5, "--reboot", "1.0", "0.3")
+    events, counters, limit = run(tmp_path, "127.0.0.93", 3.0, "--reboot", "1.5", "0.3")
     before = [e for e in events if 0 <= e[4] < 1.0]  # samples on the old clock (the monitor's own)
     after = [e for e in events if e[4] > 1.0]  # on the new one, started long after ours: ages unknown
     never_clear_when_stale(before, limit)
@@ -274,5 +279,5 @@ def test_after_a_monitor_restart_an_old_capture_is_refused_before_the_first_live
         # those taken before the first run's first challenge echo none; all the others an old nonce
         assert replayed["accepted"] == 0 and replayed["unknown_echo"] > 1000, replayed
         assert {e[1] for e in steps.events} == {Level.STOP}
-        finished(sender(to, host, key_file, 1.0))
+        finished(sender(to, host, key_file, 2.0))
         assert Level.CLEAR in {e[1] for e in steps.events}

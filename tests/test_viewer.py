@@ -288,11 +288,17 @@ def _hand_pixel(page, name: str = "hand") -> tuple[int, int]:
 
 
 def _colour_near(png: Path, xy: tuple[int, int], r: int = 5) -> np.ndarray:
-    """Mean colour around a pixel, leaving out the dark witness rod that may cross it."""
+    """Mean colour around a pixel, leaving out the dark witness rod that may cross it. A pixel off
+    the image, or with nothing drawn around it, fails: its mean would be NaN, which is closest to
+    no colour and so read as the first level."""
     image = np.asarray(Image.open(png).convert("RGB"), dtype=float)
     x, y = xy
+    height, width = image.shape[:2]
+    assert r <= x < width - r and r <= y < height - r, f"{xy} is off the {width}x{height} image {png.name}"
     patch = image[y - r : y + r + 1, x - r : x + r + 1].reshape(-1, 3)
-    return patch[patch.max(axis=1) >= 90].mean(axis=0)
+    drawn = patch[patch.max(axis=1) >= 90]
+    assert len(drawn) >= len(patch) // 2, f"nothing drawn around {xy} in {png.name}"
+    return drawn.mean(axis=0)
 
 
 def _closest_level(rgb: np.ndarray) -> Level:

@@ -162,14 +162,20 @@ _WORKERS = """() => Array.from(document.querySelectorAll('#cg-workers .cg-worker
   .map(e => [e.dataset.worker, e.dataset.level, e.textContent])"""
 
 
-def _body_level(page, name: str, png: Path) -> Level:
+_ZOOM = """(zoom) => { viewer.camera.zoom = zoom; viewer.camera.updateProjectionMatrix(); viewer.set_dirty(); }"""
+"""Zoom the page's camera (1: as the viewer opens; below 1: a wider view)."""
+
+
+def _body_level(page, name: str, png: Path, zoom: float = 1.0) -> Level:
     """The level whose colour body part ``name`` has on screen, the bodies alone on white (no
-    translucent shell over it)."""
+    translucent shell over it), the camera zoomed by ``zoom`` (a far part is off the default view)."""
     _wait_for_body(page, name)
     page.evaluate(_ONLY, ["bodies", name])
+    page.evaluate(_ZOOM, zoom)
     time.sleep(1.0)
     page.screenshot(path=str(png))
     level = _closest_level(_colour_near(png, _hand_pixel(page, name)))
+    page.evaluate(_ZOOM, 1.0)
     page.evaluate(_RESTORE)
     return level
 
@@ -210,7 +216,7 @@ def test_the_exported_page_shows_the_recorded_levels_and_each_workers(recording,
         page.evaluate(f"coboguider.seek({2.1 - t0})")  # Ben gone: his level released
         apart = _workers_shown(page, [["ana", "STOP"], ["ben", "CLEAR"]])
         page.screenshot(path=str(ARTIFACTS / "iso_export_apart.png"))
-        ben_apart = _body_level(page, "ben_hand", ARTIFACTS / "iso_export_apart_ben.png")
+        ben_apart = _body_level(page, "ben_hand", ARTIFACTS / "iso_export_apart_ben.png", zoom=0.4)
         browser.close()
     assert [w[:2] for w in near] == [["ana", "STOP"], ["ben", "STOP"]], near
     assert near[0][2] == "ana STOP" and near[1][2] == "ben STOP"

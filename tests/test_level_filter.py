@@ -238,3 +238,101 @@ def test_the_kind_of_problem_is_the_text_before_the_first_colon(caplog):
         f.force_stop(Reason("stale", "robot sample stale: age 0.070 s: late"))
         f.force_stop(Reason("stale", "robot sample stale: age 0.080 s: late"))
     assert len(caplog.records) == 1
+
+
+REASONS_MISSING = (
+    Reason("stale", "robot data missing (gap > 0.050 s)"),
+    Reason("stale", "hand data missing (gap > 0.050 s or outside its trace)"),
+    Reason("bad_input", "robot joint 2 speed 4.000 rad/s beyond its limit 3.142 rad/s"),
+)
+
+
+def _random_block(rng: np.random.Generator, h: float, hold: float, n: int):
+    """Margins and times that sit on the filter's boundaries often: margins exactly 0, exactly h
+    and one ulp either side, times whose differences are exactly the hold (dyadic steps) or not."""
+    exact = np.array([0.0, h, np.nextafter(h, -1.0), np.nextafter(h, 2.0), -0.0, np.nextafter(0.0, -1.0), FAR, -FAR])
+    if rng.random() < 0.5:  # dyadic steps: sums stay exact, so now - since == hold happens
+        steps = rng.choice([hold, hold / 2, hold / 4, 2.0**-10, 0.0], size=n)
+    else:
+        steps = rng.uniform(0.0, 2.0 * hold + 1e-3, n)
+    t = rng.uniform(0.0, 10.0) // 1.0 + np.cumsum(steps)
+
+    def margins() -> np.ndarray:
+        walk = np.cumsum(rng.normal(0.0, 0.02, n)) + rng.uniform(-0.1, 0.2)
+        return np.where(rng.random(n) < 0.4, rng.choice(exact, size=n), walk)
+
+    stop = margins()
+    warn = np.where(rng.random(n) < 0.5, margins(), stop - rng.uniform(0.0, 0.2, n))
+    missing = [REASONS_MISSING[int(rng.integers(3))] if rng.random() < 0.03 else None for _ in range(n)]
+    pair = rng.integers(0, 6, n)
+    return t, stop, warn, missing, pair
+
+
+def _pair_names(k: int) -> tuple[str, str]:
+    return ("hand", "forearm")[k % 2], ("shoulder_link", "upper_arm_link", "forearm_link")[k // 2]
+
+
+@pytest.mark.parametrize("hysteresis_m, hold_s", [(H, HOLD), (0.0, 0.0), (0.02, 0.2), (0.0, 0.25), (0.125, 0.0)])
+def test_the_compiled_filter_gives_every_samples_level_and_reason_as_the_python_filter(hysteresis_m, hold_s):
+    """Property: over many random blocks (margins and times on the boundaries: a margin exactly h,
+    a release exactly at ``release_hold_s``; missing inputs; the state carried from block to block)
+    the compiled core's ``level_filter_block`` and :meth:`LevelFilter.update` at every sample give
+    the same levels and the same reasons (kind and text), sample by sample."""
+    safety = CellConfig().with_safety(hysteresis_m=hysteresis_m, release_hold_s=hold_s).safety
+    rng = np.random.default_rng(int(hysteresis_m * 1000 + hold_s * 100))
+    seen: set[tuple[str, str]] = set()
+    samples = 0
+    for _ in range(400):
+        reference, compiled = LevelFilter(safety, announce=False), LevelFilter(safety, announce=False)
+        for _ in range(int(rng.integers(1, 4))):  # blocks in a row: the state carries over
+            n = int(rng.integers(0, 120))
+            t, stop, warn, missing, pair = _random_block(rng, hysteresis_m, max(hold_s, 2.0**-6), n)
+            expected = reference.update_each(t, stop, warn, missing, pair, _pair_names, compiled=False)
+            got = compiled.update_each(t, stop, warn, missing, pair, _pair_names, compiled=True)
+            assert got[0].dtype == np.int8 and got[0].tolist() == expected[0].tolist()
+            assert got[1] == expected[1]  # Reason: kind and text
+            assert (compiled.level, compiled.reason) == (reference.level, reference.reason)
+            seen.update(_family(r) for r in expected[1])
+            samples += n
+    assert samples > 40_000
+    # every reason the filter gives was given (a hysteresis band needs h > 0)
+    families = {"start_up", *(r.text for r in REASONS_MISSING), "clear", "PSD", "HPF", "held STOP", "held WARN"}
+    assert families | ({"band"} if hysteresis_m > 0 else set()) <= seen
+
+
+def _family(reason: Reason) -> str:
+    """Which of the filter's reasons ``reason`` is (the pair left out)."""
+    if reason.kind == "proximity":
+        return reason.text[-3:]
+    if reason.kind == "hold":
+        return reason.text[:9] if reason.text.startswith("held") else "band"
+    return reason.kind if reason.kind in ("start_up", "clear") else reason.text
+
+
+def test_the_compiled_filter_holds_the_boundaries_exactly():
+    """A margin of exactly h starts a release, which ends exactly at the hold; exactly 0 is outside."""
+    t = np.array([0.0, 1.0, 1.0 + HOLD - 2**-20, 1.0 + HOLD, 2.0, 2.25, 2.25 + HOLD, 3.0, 3.0, 3.0 + HOLD])
+    stop = np.array([-0.01, H, H, H, FAR, FAR, FAR, 0.0, H, H])
+    warn = np.array([-0.2, FAR, FAR, FAR, -0.01, 0.0, 0.0, FAR, H, H])
+    missing: list[Reason | None] = [None] * 7 + [REASONS_MISSING[0], None, None]
+    pair = np.array([0, 0, 0, 0, 2, 2, 3, 3, 4, 5])
+    for compiled in (False, True):
+        levels, reasons = LevelFilter(EXACT, announce=False).update_each(
+            t, stop, warn, missing, pair, _pair_names, compiled=compiled
+        )
+        S, W, C = Level.STOP, Level.WARN, Level.CLEAR
+        assert levels.tolist() == [S, S, S, C, W, W, W, S, S, C]
+        assert reasons == [
+            Reason("proximity", "hand inside shoulder_link PSD"),
+            Reason("hold", f"held STOP: hand left shoulder_link PSD; released once {H:g} m beyond it for {HOLD:g} s"),
+            Reason("hold", f"held STOP: hand left shoulder_link PSD; released once {H:g} m beyond it for {HOLD:g} s"),
+            Reason("clear", "clear"),
+            Reason("proximity", "hand inside upper_arm_link HPF"),
+            Reason("hold", f"held WARN: hand left upper_arm_link HPF; released once {H:g} m beyond it for {HOLD:g} s"),
+            Reason(
+                "hold", f"held WARN: forearm left upper_arm_link HPF; released once {H:g} m beyond it for {HOLD:g} s"
+            ),
+            REASONS_MISSING[0],
+            REASONS_MISSING[0],  # a STOP for bad input keeps its reason while held
+            Reason("clear", "clear"),
+        ]

@@ -51,8 +51,8 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // arguments or results change, so that a core built from an older source is refused, not misread.
 // 2: step() returns every pair's d_ps; 3: set_safety() takes each body's t_r; 4: step() returns the slider's
 // ratio and per-pair arrays (n_bodies, n_links), live_step() and set_inputs(); 5: Safety has the HPF's bounds
-// on the body's acceleration
-constexpr long kInterface = 5;
+// on the body's acceleration; 6: level_filter_block()
+constexpr long kInterface = 6;
 
 // A reference to the C++ object behind a Pinocchio Python object (boost.python).
 template <typename T>
@@ -575,6 +575,93 @@ class Core {
   Safety safety_;
 };
 
+// The level filter over a block of samples (coboguider/monitor/level_filter.py LevelFilter.update,
+// and force_stop at a sample whose input is missing), sample by sample: the same comparisons in the
+// same double arithmetic, so the same levels and reasons. Levels as core/state.py Level (0 CLEAR,
+// 1 WARN, 2 STOP). The reasons come back as codes (FilterReason) and a reference each: the deciding
+// pair (the value of pair[i]) for the ones naming a pair, the sample's index for a missing input's;
+// Python turns them into its Reason objects. The filter's state (level, release pending and its
+// start time in s, raised by proximity) goes in and comes back out.
+enum FilterReason : int8_t {
+  kReasonCarried = 0,    // the reason the filter had before the block
+  kReasonMissing = 1,    // the missing input's reason of sample ref
+  kReasonClear = 2,      // CLEAR
+  kReasonInsidePsd = 3,  // proximity: body inside link PSD
+  kReasonInsideHpf = 4,  // proximity: body inside link HPF
+  kReasonBand = 5,       // hold: body within the hysteresis band of link HPF
+  kReasonHeld = 6,       // hold: held LEVEL: body left link PSD/HPF (the zone of the sample's level)
+};
+
+using Flags = py::array_t<bool, py::array::c_style | py::array::forcecast>;
+using Indices = py::array_t<int64_t, py::array::c_style | py::array::forcecast>;
+
+py::tuple level_filter_block(Array t, Array stop_margin, Array warn_margin, Flags missing, Indices pair, int level,
+                             bool releasing, double since, bool by_proximity, double hysteresis_m, double hold_s) {
+  const py::ssize_t n = t.size();
+  if (stop_margin.size() != n || warn_margin.size() != n || missing.size() != n || pair.size() != n)
+    throw std::invalid_argument("t, stop_margin, warn_margin, missing and pair must have one entry per sample");
+  if (level < 0 || level > 2) throw std::invalid_argument("level must be 0, 1 or 2");
+  py::array_t<int8_t> levels(n), codes(n);
+  py::array_t<int64_t> refs(n);
+  const double *tp = t.data(), *sp = stop_margin.data(), *wp = warn_margin.data();
+  const bool *mp = missing.data();
+  const int64_t *pp = pair.data();
+  int8_t *lo = levels.mutable_data(), *co = codes.mutable_data();
+  int64_t *ro = refs.mutable_data();
+  int8_t code = kReasonCarried;
+  int64_t ref = 0;
+  for (py::ssize_t i = 0; i < n; ++i) {
+    if (mp[i]) {  // force_stop
+      releasing = false;
+      by_proximity = false;
+      level = 2;
+      code = kReasonMissing;
+      ref = i;
+    } else {
+      const double stop = sp[i], warn = wp[i];
+      const int raw = stop < 0.0 ? 2 : warn < 0.0 ? 1 : 0;
+      if (raw >= level) {
+        releasing = false;
+        level = raw;
+        if (raw != 0) {
+          code = raw == 2 ? kReasonInsidePsd : kReasonInsideHpf;
+          ref = pp[i];
+          by_proximity = true;
+        } else {
+          code = kReasonClear;
+        }
+      } else {
+        const int held = stop < hysteresis_m ? 2 : warn < hysteresis_m ? 1 : 0;
+        bool released = false;
+        if (held >= level) {
+          releasing = false;
+        } else if (!releasing) {
+          releasing = true;
+          since = tp[i];
+        } else if (tp[i] - since >= hold_s) {
+          releasing = false;
+          released = true;
+          level = held;
+          if (held == 0) {
+            code = kReasonClear;
+          } else {
+            code = warn < 0.0 ? kReasonInsideHpf : kReasonBand;
+            ref = pp[i];
+          }
+        }
+        if (!released && by_proximity) {
+          code = kReasonHeld;
+          ref = pp[i];
+        }
+      }
+    }
+    lo[i] = static_cast<int8_t>(level);
+    co[i] = code;
+    ro[i] = ref;
+  }
+  return py::make_tuple(levels, codes, refs, level, releasing, since, by_proximity);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(pair_core, m) {
@@ -632,4 +719,5 @@ PYBIND11_MODULE(pair_core, m) {
       .def("step", &Core::step)
       .def("set_inputs", &Core::set_inputs)
       .def("live_step", &Core::live_step);
+  m.def("level_filter_block", &level_filter_block, "The level filter over a block of samples (see its comment).");
 }

@@ -3,8 +3,9 @@
 Sequential by nature (a release depends on how long the margins have stayed clear), so it
 is the one part of the decision that is not a pure function over leading axes; it takes the
 margins of :func:`~coboguider.monitor.decide` one sample at a time (:meth:`LevelFilter.update`,
-the live step) or a block at a time with the same result (:meth:`LevelFilter.update_block`,
-replay and the audit).
+the live step) or a block at a time with the same result: :meth:`LevelFilter.update_each` (replay's
+per-sample log: every sample's level and reason, in one call of the compiled core where it is built)
+and :meth:`LevelFilter.update_block` (the audit: the levels, vectorised over samples).
 """
 
 from __future__ import annotations
@@ -18,8 +19,22 @@ import numpy as np
 from coboguider.config import SafetyConfig
 from coboguider.core.reasons import CLEAR, STARTING, Reason
 from coboguider.core.state import Level
+from coboguider.kinematics.compiled import CORE
 
 log = logging.getLogger(__name__)
+
+_CARRIED, _MISSING, _CLEAR, _INSIDE_PSD, _INSIDE_HPF, _BAND, _HELD = range(7)
+"""The compiled ``level_filter_block``'s reason codes (``pair_core.cpp``'s ``FilterReason``)."""
+
+
+def inside(body: str, link: str, level: Level) -> Reason:
+    """The reason of a level raised (or released to WARN) by ``body`` inside ``link``'s PSD (STOP) or HPF."""
+    return Reason("proximity", f"{body} inside {link} {'PSD' if level == Level.STOP else 'HPF'}")
+
+
+def in_band(body: str, link: str) -> Reason:
+    """The reason of a STOP released to WARN with ``body`` outside ``link``'s HPF, within its hysteresis band."""
+    return Reason("hold", f"{body} within the hysteresis band of {link} HPF")
 
 
 class LevelFilter:
@@ -61,7 +76,7 @@ class LevelFilter:
         if raw >= level:
             self._release_since = None
             if raw != Level.CLEAR:
-                self._set(raw, Reason("proximity", f"{body} inside {link} {'PSD' if raw == Level.STOP else 'HPF'}"))
+                self._set(raw, inside(body, link, raw))
                 self._by_proximity = True
             else:
                 self._set(raw, CLEAR)
@@ -77,18 +92,124 @@ class LevelFilter:
             if held == Level.CLEAR:
                 self._set(held, CLEAR)
             elif warn_margin < 0.0:
-                self._set(held, Reason("proximity", f"{body} inside {link} HPF"))
+                self._set(held, inside(body, link, Level.WARN))
             else:
-                self._set(held, Reason("hold", f"{body} within the hysteresis band of {link} HPF"))
+                self._set(held, in_band(body, link))
             return self.level
         if self._by_proximity:
-            zone = "PSD" if level == Level.STOP else "HPF"
-            self.reason = Reason(
-                "hold",
-                f"held {level.name}: {body} left {link} {zone}; released once "
-                f"{self._hysteresis_m:g} m beyond it for {self._hold_s:g} s",
-            )
+            self.reason = self._held(level, body, link)
         return self.level
+
+    def _held(self, level: Level, body: str, link: str) -> Reason:
+        """The reason of a level raised by ``body`` near ``link`` and held by the hysteresis."""
+        zone = "PSD" if level == Level.STOP else "HPF"
+        return Reason(
+            "hold",
+            f"held {level.name}: {body} left {link} {zone}; released once "
+            f"{self._hysteresis_m:g} m beyond it for {self._hold_s:g} s",
+        )
+
+    def update_each(
+        self,
+        t: np.ndarray,
+        stop_margin: np.ndarray,
+        warn_margin: np.ndarray,
+        missing: Sequence[Reason | None],
+        pair: np.ndarray,
+        pair_names: Callable[[int], tuple[str, str]],
+        compiled: bool | None = None,
+    ) -> tuple[np.ndarray, list[Reason]]:
+        """The level and its reason after each sample of a block, as :meth:`update` (and
+        :meth:`force_stop` at a sample whose input is missing) called at every sample give them.
+
+        Where the compiled core is built (:mod:`coboguider.kinematics.compiled`) and the filter
+        does not log (``announce`` off), the block is one call of its ``level_filter_block``: the
+        same comparisons in the same arithmetic, the same levels and reasons (the calls here stay
+        the reference, ``tests/test_level_filter.py``). ``compiled``: None that choice, False the
+        calls, True the core (which must be built).
+
+        Args:
+            t: sample times, s, increasing, (T,).
+            stop_margin, warn_margin: as in :meth:`update`, m, (T,).
+            missing: per sample None, or why its input is missing (STOP).
+            pair: the deciding pair of each sample, int (T,); ``pair_names`` gives its (body, link).
+
+        Returns:
+            the level after each sample, int8 :class:`~coboguider.core.state.Level` values, (T,),
+            and its reason after each sample.
+        """
+        if compiled is None:
+            compiled = CORE is not None and not self._announce
+        if not compiled:
+            names: dict[int, tuple[str, str]] = {}
+            levels = np.empty(len(t), dtype=np.int8)
+            reasons: list[Reason] = []
+            for i, (now, stop, warn, k, why) in enumerate(
+                zip(np.asarray(t).tolist(), stop_margin.tolist(), warn_margin.tolist(), pair.tolist(), missing)
+            ):
+                if why is None:
+                    body, link = names[k] if k in names else names.setdefault(k, pair_names(k))
+                    levels[i] = self.update(now, stop, warn, body, link)
+                else:
+                    self.force_stop(why)
+                    levels[i] = Level.STOP
+                reasons.append(self.reason)
+            return levels, reasons
+        assert CORE is not None, "the compiled core is not built"
+        n, since = len(t), self._release_since
+        levels, codes, refs, level, releasing, since_s, by_proximity = CORE.level_filter_block(
+            t,
+            stop_margin,
+            warn_margin,
+            np.fromiter((m is not None for m in missing), dtype=bool, count=n),
+            np.asarray(pair, dtype=np.int64),
+            int(self.level),
+            since is not None,
+            0.0 if since is None else since,
+            self._by_proximity,
+            self._hysteresis_m,
+            self._hold_s,
+        )
+        reasons = []
+        if n:  # a Reason per run of samples that share one
+            runs = np.flatnonzero((np.diff(codes) != 0) | (np.diff(refs) != 0) | (np.diff(levels) != 0)) + 1
+            starts, ends = [0, *runs.tolist()], [*runs.tolist(), n]
+            firsts = zip(codes[starts].tolist(), refs[starts].tolist(), levels[starts].tolist())
+            for a, b, (code, ref, at) in zip(starts, ends, firsts):
+                reasons += [self._reason_of(code, ref, Level(at), missing, pair_names)] * (b - a)
+            self.reason = reasons[-1]
+        self.level = Level(level)
+        self._release_since = since_s if releasing else None
+        self._by_proximity = by_proximity
+        return levels, reasons
+
+    def _reason_of(
+        self,
+        code: int,
+        ref: int,
+        level: Level,
+        missing: Sequence[Reason | None],
+        pair_names: Callable[[int], tuple[str, str]],
+    ) -> Reason:
+        """The :class:`Reason` of a compiled ``level_filter_block`` reason code (its ``FilterReason``)
+        and reference (a missing input's sample, else a pair) at a sample of ``level``."""
+        if code == _CARRIED:
+            return self.reason
+        if code == _MISSING:
+            why = missing[ref]
+            assert why is not None
+            return why
+        if code == _CLEAR:
+            return CLEAR
+        body, link = pair_names(ref)
+        if code == _INSIDE_PSD:
+            return inside(body, link, Level.STOP)
+        if code == _INSIDE_HPF:
+            return inside(body, link, Level.WARN)
+        if code == _BAND:
+            return in_band(body, link)
+        assert code == _HELD, f"unknown reason code {code}"
+        return self._held(level, body, link)
 
     def update_block(
         self,

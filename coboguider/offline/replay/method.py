@@ -201,24 +201,17 @@ class MethodRun:
         return out
 
     def process(self, g: BlockGeometry, dt: float) -> AssessedBlock:
-        """Assess a block sample by sample (with the reasons), as the live step does."""
+        """Assess a block sample by sample (with the reasons), as the live step does
+        (:meth:`~coboguider.monitor.LevelFilter.update_each`)."""
         d, approach = self._decide(g)
         n_links = len(self.link_names)
-        levels_list: list[int] = []
-        reasons: list[Reason] = []
-        update, force_stop, state = self.levels.update, self.levels.force_stop, self.levels
         bodies = [self.body_names[k] for k in (d.pair // n_links).tolist()]
         links = [self.link_names[k] for k in (d.pair % n_links).tolist()]
-        for now, stop, warn, b, link, why in zip(
-            g.t.tolist(), d.stop_margin.tolist(), d.warn_margin.tolist(), bodies, links, g.missing
-        ):
-            if why is None:
-                levels_list.append(update(now, stop, warn, b, link))
-            else:
-                force_stop(why)
-                levels_list.append(Level.STOP)
-            reasons.append(state.reason)
-        levels = np.array(levels_list, dtype=np.int8)
+
+        def pair_names(k: int) -> tuple[str, str]:
+            return self.body_names[k // n_links], self.link_names[k % n_links]
+
+        levels, reasons = self.levels.update_each(g.t, d.stop_margin, d.warn_margin, g.missing, d.pair, pair_names)
         valid = np.array([m is None for m in g.missing], dtype=bool)
         self._accumulate(g, levels, valid, d.stop_margin, reasons, dt)
         direction = np.zeros((len(g.t), 3)) if g.direction is None else d.of_pair(g.direction)

@@ -74,3 +74,61 @@ def test_recorder_writes_the_pairs_and_the_frame_into_session_json(tmp_path):
         f.write(",".join(["1.0", "CLEAR", "ok", "hand", "gripper"] + ["0.5"] * (len(header) - 6) + ["WARN"]) + "\n")
     table = read_assessments(tmp_path / "rec" / "assessment.csv")
     assert table.body_names == ("hand", "head") and table.link_names == ("forearm_link", "gripper")
+
+
+def _reference_rows(t, levels, reasons, bodies, links, numbers, sample_times, worker_levels) -> str:
+    """``assessment.csv`` lines as one f-string a row (the format the block writer must give)."""
+    from coboguider.core.state import LEVEL_NAMES
+    from coboguider.io.csv_text import fixed_point_text, quoted, text_lines
+
+    def cells(values: np.ndarray) -> list[str]:  # fixed-point cells (tests/test_csv_text.py: "%.6f")
+        return text_lines([fixed_point_text(values)]).split("\n")[:-1]
+
+    head, pairs = cells(numbers[:, :8]), cells(numbers[:, 8:])
+    lines = []
+    for i in range(len(t)):
+        used = ",".join("" if v != v else repr(v) for v in sample_times[i].tolist())
+        workers = "".join("," + LEVEL_NAMES[v] for v in worker_levels[i].tolist())
+        reason = f"{quoted(reasons[i].text)},{reasons[i].kind}"
+        lines.append(
+            f"{float(t[i])!r},{levels[i]},{reason},{bodies[i]},{links[i]},{head[i]},{used},{pairs[i]}{workers}\n"
+        )
+    return "".join(lines)
+
+
+def test_the_block_writer_writes_the_rows_one_f_string_a_row_writes():
+    """assessment_rows (whole columns at once) against the row format written out row by row:
+    NaN cells, large values, times of other samples or none, free text that needs quoting or is
+    not ASCII, several workers."""
+    from coboguider.core.reasons import Reason
+    from coboguider.core.state import LEVEL_NAMES
+    from coboguider.recording import assessment_rows
+
+    rng = np.random.default_rng(7)
+    reasons = [
+        Reason("clear", "clear"),
+        Reason("proximity", "hand inside forearm_link PSD"),
+        Reason("stale", "robot sample stale: age 0.070 s outside ±0.050 s"),
+        Reason("bad_input", 'a "quoted", comma\nand a line break'),
+    ]
+    for _ in range(60):
+        n, n_pairs, n_used, n_workers = (int(rng.integers(a, b)) for a, b in ((1, 300), (0, 12), (0, 4), (0, 4)))
+        t = 1000.0 + np.cumsum(rng.uniform(0.0, 0.01, n))
+        numbers = rng.normal(size=(n, 8 + 3 * n_pairs)) * rng.choice([1e-7, 1.0, 40.0, 3e9], size=(n, 8 + 3 * n_pairs))
+        numbers[rng.random(numbers.shape) < 0.1] = np.nan
+        sample_times = np.empty((n, n_used))
+        for k in range(n_used):  # the step's own time, or an earlier sample's
+            sample_times[:, k] = t if rng.random() < 0.5 else t - rng.uniform(0, 0.01, n)
+        sample_times[rng.random(sample_times.shape) < 0.05] = np.nan
+        block = (
+            t,
+            [LEVEL_NAMES[k] for k in rng.integers(0, 3, n)],
+            [reasons[k] for k in rng.integers(0, len(reasons), n)],
+            [("", "hand", "äxe")[k] for k in rng.integers(0, 3, n)],
+            [("", "forearm_link")[k] for k in rng.integers(0, 2, n)],
+            numbers,
+            sample_times,
+            rng.integers(0, 3, (n, n_workers)),
+        )
+        assert assessment_rows(*block) == _reference_rows(*block)
+    assert assessment_rows(np.empty(0), [], [], [], [], np.empty((0, 8)), np.empty((0, 1)), np.empty((0, 1))) == ""

@@ -13,15 +13,16 @@ import collections
 import dataclasses
 import logging
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
 from coboguider.core.reasons import Reason
 from coboguider.core.state import LEVEL_NAMES, Assessment, BodyState, LevelName, RobotState
 from coboguider.errors import UsageError
-from coboguider.io.csv_text import fixed_point_rows, quoted
+from coboguider.io.csv_text import fixed_point_text, quoted, text_lines, text_matrix
 from coboguider.io.traces import BodyTraceWriter, LineWriter, RobotTraceWriter
 from coboguider.recording.layout import (
     ASSESSMENT_FILE,
@@ -36,6 +37,8 @@ from coboguider.recording.layout import (
 from coboguider.recording.session import Session, session_from_json, write_session
 
 log = logging.getLogger(__name__)
+
+_Cell = TypeVar("_Cell", bound=Hashable)
 
 RECORDING_FILES = (SESSION_FILE, ROBOT_FILE, BODIES_FILE, ASSESSMENT_FILE)
 """The files of a recording: a folder holding any of them is not a new recording folder."""
@@ -75,25 +78,47 @@ def assessment_rows(
     t_s = np.asarray(t_s, dtype=np.float64)
     if len(t_s) == 0:
         return ""
-    head, pairs = fixed_point_rows(numbers[:, :8], VALUE_DECIMALS), fixed_point_rows(numbers[:, 8:], VALUE_DECIMALS)
-    times = _exact_cells(t_s, t_s, None)
+    times = text_matrix(_exact_cells(t_s))
     sample_times = np.asarray(sample_times, dtype=np.float64)
-    used = [_exact_cells(column, t_s, times) for column in sample_times.T]
-    used_rows = [",".join(cells) for cells in zip(*used)] if used else [""] * len(t_s)
-    workers = ["".join("," + LEVEL_NAMES[v] for v in row) for row in np.asarray(worker_levels, dtype=int).tolist()]
-    cell = {reason: f"{quoted(reason.text)},{reason.kind}" for reason in set(reasons)}  # a few repeat over many rows
-    return "".join(
-        f"{t},{level},{cell[reason]},{body},{link},{h},{u},{p}{w}\n"
-        for t, level, reason, body, link, h, u, p, w in zip(
-            times, levels, reasons, bodies, links, head, used_rows, pairs, workers
-        )
+    # a sample used at the step's own time: the step time's text
+    used = [times if np.array_equal(column, t_s) else text_matrix(_exact_cells(column)) for column in sample_times.T]
+    worker_levels = np.asarray(worker_levels, dtype=np.int64).reshape(len(t_s), -1)
+    worker_key = worker_levels @ (len(LEVEL_NAMES) ** np.arange(worker_levels.shape[1]))
+    _, first, worker_code = np.unique(worker_key, return_index=True, return_inverse=True)
+    worker_text = ["".join("," + LEVEL_NAMES[v] for v in worker_levels[i].tolist()) for i in first.tolist()]
+    return text_lines(
+        [
+            times,
+            ",",
+            _coded(levels, str),
+            ",",
+            _coded(reasons, lambda reason: f"{quoted(reason.text)},{reason.kind}"),
+            ",",
+            _coded(bodies, str),
+            ",",
+            _coded(links, str),
+            ",",
+            fixed_point_text(numbers[:, :8], VALUE_DECIMALS),
+            ",",
+            *[part for k, cells in enumerate(used) for part in ((",", cells) if k else (cells,))],
+            ",",
+            fixed_point_text(numbers[:, 8:], VALUE_DECIMALS),
+            text_matrix(worker_text)[worker_code.reshape(-1)],
+        ]
     )
 
 
-def _exact_cells(values: np.ndarray, t_s: np.ndarray, t_text: list[str] | None) -> list[str]:
-    """Shortest round-trip text of each value, NaN as empty; reuses the step times' text where equal."""
-    if t_text is not None and np.array_equal(values, t_s):
-        return t_text
+def _coded(cells: Sequence[_Cell], text: Callable[[_Cell], str]) -> np.ndarray:
+    """A column of cells that repeat (levels, reasons, names) as a text matrix: each distinct
+    cell's ``text`` once, taken by every row that holds it."""
+    distinct = dict.fromkeys(cells)
+    index = {cell: i for i, cell in enumerate(distinct)}
+    codes = np.fromiter(map(index.__getitem__, cells), dtype=np.intp, count=len(cells))
+    return text_matrix([text(cell) for cell in distinct])[codes]
+
+
+def _exact_cells(values: np.ndarray) -> list[str]:
+    """Shortest round-trip text of each value (``repr``), NaN as empty."""
     return ["" if v != v else repr(v) for v in values.tolist()]
 
 

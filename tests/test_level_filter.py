@@ -2,14 +2,19 @@
 what the samples one by one give (live steps one by one, replay and the audit by blocks)."""
 
 import logging
+import os
 
 import numpy as np
 import pytest
 
 from coboguider.config import CellConfig
-from coboguider.core.reasons import Reason
+from coboguider.core.reasons import STARTING, Reason
 from coboguider.core.state import Level
+from coboguider.kinematics.compiled import CORE
 from coboguider.monitor import LevelFilter
+
+NO_COMPILER = os.environ.get("COBOGUIDER_NO_COMPILER") == "1"
+"""Set where the install had no C++ compiler on purpose (tests/test_compiled_core.py): the Python path runs."""
 
 
 @pytest.mark.parametrize("hysteresis_m, hold_s", [(0.0, 0.0), (0.02, 0.01), (0.1, 0.05)])
@@ -279,6 +284,8 @@ def test_the_compiled_filter_gives_every_samples_level_and_reason_as_the_python_
     the compiled core's ``level_filter_block`` and :meth:`LevelFilter.update` at every sample give
     the same levels and the same reasons (kind and text), sample by sample."""
     safety = CellConfig().with_safety(hysteresis_m=hysteresis_m, release_hold_s=hold_s).safety
+    if _without_the_core(safety):
+        return
     rng = np.random.default_rng(int(hysteresis_m * 1000 + hold_s * 100))
     seen: set[tuple[str, str]] = set()
     samples = 0
@@ -300,6 +307,19 @@ def test_the_compiled_filter_gives_every_samples_level_and_reason_as_the_python_
     assert families | ({"band"} if hysteresis_m > 0 else set()) <= seen
 
 
+def _without_the_core(safety) -> bool:
+    """With ``COBOGUIDER_NO_COMPILER=1``: no core, the calls run, and asking for the core says why
+    (True: nothing to compare). Elsewhere the core must be built (False)."""
+    if not NO_COMPILER:
+        assert CORE is not None, "the compiled core is not built (where that is on purpose: COBOGUIDER_NO_COMPILER=1)"
+        return False
+    block = (np.array([0.0]), np.array([1.0]), np.array([1.0]), [None], np.array([0]), _pair_names)
+    with pytest.raises(ValueError, match="compiled core is not available"):
+        LevelFilter(safety, announce=False).update_each(*block, compiled=True)
+    assert LevelFilter(safety, announce=False).update_each(*block)[1] == [STARTING]
+    return True
+
+
 def _family(reason: Reason) -> str:
     """Which of the filter's reasons ``reason`` is (the pair left out)."""
     if reason.kind == "proximity":
@@ -316,7 +336,7 @@ def test_the_compiled_filter_holds_the_boundaries_exactly():
     warn = np.array([-0.2, FAR, FAR, FAR, -0.01, 0.0, 0.0, FAR, H, H])
     missing: list[Reason | None] = [None] * 7 + [REASONS_MISSING[0], None, None]
     pair = np.array([0, 0, 0, 0, 2, 2, 3, 3, 4, 5])
-    for compiled in (False, True):
+    for compiled in (False,) if _without_the_core(EXACT) else (False, True):
         levels, reasons = LevelFilter(EXACT, announce=False).update_each(
             t, stop, warn, missing, pair, _pair_names, compiled=compiled
         )

@@ -19,7 +19,7 @@ import numpy as np
 from coboguider.config import SafetyConfig
 from coboguider.core.reasons import CLEAR, STARTING, Reason
 from coboguider.core.state import Level
-from coboguider.kinematics.compiled import CORE
+from coboguider.kinematics.compiled import CORE, CORE_REASON
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +126,7 @@ class LevelFilter:
         does not log (``announce`` off), the block is one call of its ``level_filter_block``: the
         same comparisons in the same arithmetic, the same levels and reasons (the calls here stay
         the reference, ``tests/test_level_filter.py``). ``compiled``: None that choice, False the
-        calls, True the core (which must be built).
+        calls, True the core.
 
         Args:
             t: sample times, s, increasing, (T,).
@@ -137,9 +137,14 @@ class LevelFilter:
         Returns:
             the level after each sample, int8 :class:`~coboguider.core.state.Level` values, (T,),
             and its reason after each sample.
+
+        Raises:
+            ValueError: ``compiled`` is True and the core is not available (says why).
         """
         if compiled is None:
             compiled = CORE is not None and not self._announce
+        if compiled and CORE is None:
+            raise ValueError(f"the compiled core is not available ({CORE_REASON})")
         if not compiled:
             names: dict[int, tuple[str, str]] = {}
             levels = np.empty(len(t), dtype=np.int8)
@@ -155,7 +160,6 @@ class LevelFilter:
                     levels[i] = Level.STOP
                 reasons.append(self.reason)
             return levels, reasons
-        assert CORE is not None, "the compiled core is not built"
         n, since = len(t), self._release_since
         levels, codes, refs, level, releasing, since_s, by_proximity = CORE.level_filter_block(
             t,

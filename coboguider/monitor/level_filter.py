@@ -141,11 +141,10 @@ class LevelFilter:
         Raises:
             ValueError: ``compiled`` is True and the core is not available (says why).
         """
-        if compiled is None:
-            compiled = CORE is not None and not self._announce
-        if compiled and CORE is None:
+        core = CORE if compiled or (compiled is None and not self._announce) else None
+        if compiled and core is None:
             raise ValueError(f"the compiled core is not available ({CORE_REASON})")
-        if not compiled:
+        if core is None:
             names: dict[int, tuple[str, str]] = {}
             levels = np.empty(len(t), dtype=np.int8)
             reasons: list[Reason] = []
@@ -161,7 +160,7 @@ class LevelFilter:
                 reasons.append(self.reason)
             return levels, reasons
         n, since = len(t), self._release_since
-        levels, codes, refs, level, releasing, since_s, by_proximity = CORE.level_filter_block(
+        levels, codes, refs, level, releasing, since_s, by_proximity = core.level_filter_block(
             t,
             stop_margin,
             warn_margin,

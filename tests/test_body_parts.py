@@ -1,6 +1,7 @@
 """Body parts placed by their tracker's pose: the placement maths, the hand covered ahead of the
 forearm tracker in every orientation, and the fail-safe without an orientation."""
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -65,6 +66,23 @@ def test_unknown_angular_velocity_counts_as_zero_and_a_centred_sphere_needs_no_o
     np.testing.assert_allclose(placed.velocity, (0.3, 0.0, 0.0))
     centred = place_part(tracker((1.0, 0.0, 0.5)), part_placement(BodyPart("wrist", 0.05, tracker="forearm")))
     assert centred is not None and np.array_equal(centred.position, (1.0, 0.0, 0.5))
+
+
+def test_a_placed_part_keeps_every_other_field_of_its_tracker_sample():
+    """Time, optical flag, conflict and angular velocity pass through unchanged, for a part on the
+    tracker and one away from it (a field added to BodyState must be handed on here too)."""
+    sample = dataclasses.replace(
+        tracker((1.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0), (0.1, 0.0, 0.0), (0.0, 0.0, 2.0), t=3.5),
+        optical=False,
+        conflict="two streams",
+    )
+    kept = {f.name for f in dataclasses.fields(BodyState)} - {"name", "position", "velocity", "orientation"}
+    for offset in ((0.0, 0.0, 0.0), (0.12, 0.0, 0.0)):
+        placed = place_part(sample, part_placement(BodyPart("hand", 0.05, tracker="forearm", xyz_m=offset)))
+        assert placed is not None and placed.name == "hand"
+        for name in kept:
+            assert np.array_equal(getattr(placed, name), getattr(sample, name)), name
+    assert not np.array_equal(placed.position, sample.position)  # the part away from it did move
 
 
 def test_parts_away_from_a_tracker_without_orientation_are_not_placed_and_logged_once(caplog):

@@ -1,5 +1,7 @@
 """The live recorder: rows written by its thread, or by its owner (a polling loop)."""
 
+import time
+
 import numpy as np
 
 
@@ -10,6 +12,7 @@ def test_recorder_without_a_thread_writes_what_its_owner_drains(tmp_path):
     from coboguider.io.traces import read_body_traces, read_robot_trace
     from coboguider.monitor import Monitor
     from coboguider.recording import Recorder, read_assessments
+    from coboguider.recording.writer import ASSESSMENT_BLOCK_ROWS, DRAIN_INTERVAL_S
 
     monitor = Monitor(CellConfig().with_parts(("hand",)))
     recorder = Recorder(
@@ -25,8 +28,15 @@ def test_recorder_without_a_thread_writes_what_its_owner_drains(tmp_path):
         steps.append(monitor.step(robot, {"hand": hand}, t))
         recorder.put_assessment(steps[-1])
     assert recorder.queued == 300 and recorder.counts == {"robot": 0, "body": 0, "assessment": 0}
-    recorder.drain(8)
-    assert recorder.queued == 292 and sum(recorder.counts.values()) == 8
+    recorder.drain(8)  # robot, body, assessment x 3 minus one: the 2 assessments are held for their block
+    assert recorder.queued == 294 and recorder.counts == {"robot": 3, "body": 3, "assessment": 0}
+    time.sleep(DRAIN_INTERVAL_S)
+    recorder.drain(0)  # held long enough: written though no row was taken
+    assert recorder.queued == 292 and recorder.counts == {"robot": 3, "body": 3, "assessment": 2}
+    block = ASSESSMENT_BLOCK_ROWS
+    recorder.drain(3 * block)  # as many of each: the assessments' block is full, written at once
+    assert recorder.counts == {"robot": 3 + block, "body": 3 + block, "assessment": 2 + block}
+    assert recorder.queued == 292 - 3 * block
     recorder.close()
     assert recorder.queued == 0 and recorder.counts == {"robot": 100, "body": 100, "assessment": 100}
     assert len(read_robot_trace(tmp_path / "rec" / "robot.csv").t) == 100
@@ -132,3 +142,27 @@ def test_the_block_writer_writes_the_rows_one_f_string_a_row_writes():
         )
         assert assessment_rows(*block) == _reference_rows(*block)
     assert assessment_rows(np.empty(0), [], [], [], [], np.empty((0, 8)), np.empty((0, 1)), np.empty((0, 1))) == ""
+
+
+def test_a_bad_body_row_is_left_out_of_its_block_and_counted_the_others_written(tmp_path, caplog):
+    """The recorder writes body rows in blocks: a sample it cannot write (a part name with a comma,
+    a position of 2 values) is dropped alone, counted in ``dropped`` and logged once; the rows
+    before and after it in the same block reach the file."""
+    from coboguider.core.state import BodyState
+    from coboguider.io.traces import read_body_traces
+    from coboguider.recording import Recorder
+
+    recorder = Recorder(tmp_path / "rec", ["hand"], ["forearm_link"], ["worker"], {}, thread=False)
+    good = [BodyState("hand", 1.0 + 0.001 * i, np.array([0.5, 0.1 * i, 0.9]), np.zeros(3)) for i in range(6)]
+    bad = [BodyState("ha,nd", 1.0021, np.zeros(3), np.zeros(3)), BodyState("hand", 1.0031, np.zeros(2), np.zeros(3))]
+    for state in good[:3] + bad[:1] + good[3:4] + bad[1:] + good[4:]:
+        recorder.put_body(state)
+    with caplog.at_level("ERROR", logger="coboguider.recording.writer"):
+        recorder.drain()
+        recorder.close()
+    assert recorder.counts["body"] == 6 and recorder.dropped == 2 and recorder.queued == 0
+    assert sum("recording to" in r.getMessage() for r in caplog.records) == 1
+    assert "ha,nd" in recorder.error or "position" in recorder.error
+    hand = read_body_traces(tmp_path / "rec" / "bodies.csv")["hand"]
+    assert hand.t.tolist() == [s.t for s in good]
+    assert np.array_equal(hand.position, np.array([s.position for s in good]))

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -62,25 +62,38 @@ def place_part(tracker: BodyState, part: PartPlacement) -> BodyState | None:
     """The sample of one part from its tracker's sample; None when the part needs the tracker's
     orientation and the sample has none."""
     if part.on_tracker:
-        return replace(tracker, name=part.name)
+        return BodyState(
+            part.name,
+            tracker.t,
+            tracker.position,
+            tracker.velocity,
+            tracker.orientation,
+            tracker.optical,
+            tracker.conflict,
+            tracker.angular_velocity,
+        )
     if tracker.orientation is None:
         return None
-    # Python floats: the loop places every part of every datagram (2 kHz), numpy's per-call cost
-    # would be most of it (tests/test_body_parts.py checks these against scipy).
+    # Python floats and a direct constructor: the loop places every part of every datagram
+    # (2 kHz per tracker), where numpy's per-call cost and dataclasses.replace would be most of it
+    # (tests/test_body_parts.py checks these against scipy).
     x, y, z, w = tracker.orientation.tolist()
-    rx, ry, rz = part.offset_m.tolist()
-    ax, ay, az = rotate_vector_floats(x, y, z, w, rx, ry, rz)
-    arm = np.array((ax, ay, az))
+    ax, ay, az = rotate_vector_floats(x, y, z, w, *part.offset_m.tolist())
+    px, py, pz = tracker.position.tolist()
     velocity = tracker.velocity
     if tracker.angular_velocity is not None:
         ox, oy, oz = tracker.angular_velocity.tolist()
-        velocity = velocity + np.array([oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax])
-    return replace(
-        tracker,
-        name=part.name,
-        position=tracker.position + arm,
-        velocity=velocity,
-        orientation=quaternion_multiply(tracker.orientation, part.orientation_xyzw),
+        vx, vy, vz = velocity.tolist()
+        velocity = np.array((vx + (oy * az - oz * ay), vy + (oz * ax - ox * az), vz + (ox * ay - oy * ax)))
+    return BodyState(
+        part.name,
+        tracker.t,
+        np.array((px + ax, py + ay, pz + az)),
+        velocity,
+        quaternion_multiply(tracker.orientation, part.orientation_xyzw),
+        tracker.optical,
+        tracker.conflict,
+        tracker.angular_velocity,
     )
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import functools
 import logging
 import sys
 import time
@@ -14,7 +13,7 @@ from coboguider.config import CellConfig
 from coboguider.core.processes import realtime
 from coboguider.errors import DeviceError
 from coboguider.kinematics.compiled import core_path_line
-from coboguider.live.loop import IDLE_ROWS, SWITCH_INTERVAL_S, LiveLoop, LoopStats
+from coboguider.live.loop import SWITCH_INTERVAL_S, LiveLoop, LoopStats
 from coboguider.live.reactions import RobotReactions
 from coboguider.live.scheduling import logging_off_the_loop, on_cpus
 from coboguider.live.sinks import ViewerSink
@@ -152,7 +151,7 @@ class Cell:
                 mocap=self.receiver,
                 robot=self.robot,
                 busy_poll=polling,
-                on_idle=functools.partial(self.recorder.drain, IDLE_ROWS) if polling else None,
+                drain=self.recorder.drain if polling else None,
             )
             self._cleanup.insert(0, self.loop.close)
         except BaseException:

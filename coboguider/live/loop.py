@@ -57,6 +57,11 @@ log = logging.getLogger(__name__)
 IDLE_ROWS = 8
 """Recording rows a polling loop writes per idle poll (a sample arriving meanwhile waits ~0.1 ms)."""
 
+STEP_ROWS_SHARE = 2
+"""Rows a loop with ``drain`` writes after each step, per row that step queued: the recording
+keeps pace with the samples even when they never leave the loop an idle poll (6000 datagrams/s),
+and a backlog shrinks."""
+
 
 SWITCH_INTERVAL_S = 0.0002
 """GIL switch interval of the live process, s (Python's default is 0.005)."""
@@ -123,8 +128,11 @@ class LiveLoop:
         tick_s: longest wait for a sample before stepping anyway, s.
         busy_poll: poll the inputs without sleeping in between (``config.live.busy_poll``;
             for a loop with a core of its own).
-        on_idle: called in the idle polls of a polling loop: work that would otherwise need a
-            thread competing with the loop for the interpreter (the cell writes its recording).
+        drain: writes up to the given number of queued recording rows (the cell's recorder
+            without a thread of its own): called with :data:`IDLE_ROWS` in the idle polls of a
+            polling loop, and after each step with the rows that step queued (times
+            :data:`STEP_ROWS_SHARE`), so that no thread competes with the loop for the
+            interpreter and the recording keeps pace with the samples.
         mocap: a :class:`~coboguider.io.mocap.MocapReceiver` (not started) whose socket this
             loop services on its own thread: a datagram is handled and assessed without a
             thread hand-over (the GIL hand-overs of a receiver thread at 2 kHz cost the loop
@@ -144,7 +152,7 @@ class LiveLoop:
         viewer: ViewerSink | None = None,
         tick_s: float = 0.005,
         busy_poll: bool = False,
-        on_idle: Callable[[], None] | None = None,
+        drain: Callable[[int], object] | None = None,
         keep_latencies: int = 200_000,
         mocap: MocapSource | None = None,
         robot: RobotSource | None = None,
@@ -157,7 +165,7 @@ class LiveLoop:
         self.sinks: list[SampleSink] = list(sinks)
         self.tick_s = tick_s
         self.busy_poll = busy_poll
-        self.on_idle = on_idle
+        self.drain = drain
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.mocap, self.robot_link = mocap, robot
         self._wake_r, self._wake_w = os.pipe()
@@ -275,6 +283,9 @@ class LiveLoop:
                 sink.put_body(part)
         if sent is not None and len(stats.sent_latencies_s) < self._keep_latencies:
             stats.sent_latencies_s.append(time.monotonic() - sent)
+        if self.drain is not None:  # the rows this step queued: samples, placed parts, the assessment
+            robots = sum(kind == "robot" for kind, _, _ in items)
+            self.drain(STEP_ROWS_SHARE * (robots + len(parts) + 1))
 
     def _wait(self, watched: list[int]) -> list[int]:
         """The inputs ready within ``tick_s``: one sleeping ``select``, or polling ones."""
@@ -285,8 +296,8 @@ class LiveLoop:
             ready = select.select(watched, [], [], 0.0)[0]
             if ready or time.monotonic() >= end:
                 return ready
-            if self.on_idle is not None:
-                self.on_idle()
+            if self.drain is not None:
+                self.drain(IDLE_ROWS)
 
     def _step(self, arrival: float | None, trigger: str | None) -> None:
         """Assess, cue, react, record; ``arrival`` (s) and ``trigger`` (``"body"``/``"robot"``)

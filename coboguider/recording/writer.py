@@ -4,7 +4,8 @@ Trace values and all times are written with ``repr`` (the shortest text that par
 the same bits), so a recording's inputs replay exactly; assessment values have
 :data:`~coboguider.recording.layout.VALUE_DECIMALS` decimals. :class:`Recorder` writes on its
 own thread so the monitor never waits for the disk, in blocks (a crash loses at most the last
-unflushed block, see :mod:`coboguider.io.traces`). The layout is :mod:`coboguider.recording.layout`.
+unflushed block, see :mod:`coboguider.io.traces`, and the assessments held for their block, at most
+:data:`DRAIN_INTERVAL_S`). The layout is :mod:`coboguider.recording.layout`.
 """
 
 from __future__ import annotations
@@ -13,9 +14,10 @@ import collections
 import dataclasses
 import logging
 import threading
+import time
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from pathlib import Path
-from typing import TypeVar
+from typing import TypeVar, cast
 
 import numpy as np
 
@@ -42,11 +44,15 @@ _Cell = TypeVar("_Cell", bound=Hashable)
 
 RECORDING_FILES = (SESSION_FILE, ROBOT_FILE, BODIES_FILE, ASSESSMENT_FILE)
 """The files of a recording: a folder holding any of them is not a new recording folder."""
-_BLOCK_ROWS = 512
-"""Most queued rows the recorder's thread takes at once."""
+ASSESSMENT_BLOCK_ROWS = 16
+"""Assessments formatted in one block at most. At 15 parts x 7 links (347 columns; this VM, busy)
+one row alone costs ~240 µs, a block of 16 ~40 µs a row (0.6 ms at once), one of 64 ~30 µs a row
+but ~2 ms at once (a pause of a polling loop): the drains of a polling loop, a few rows each,
+hold the assessments until a block is full or :data:`DRAIN_INTERVAL_S` old."""
 
 DRAIN_INTERVAL_S = 0.02
-"""How often the recorder's thread writes what is queued, s (rows wait at most this long)."""
+"""How often the recorder's thread writes what is queued, s (rows wait at most this long), and
+the longest an assessment is held for its block."""
 
 QUEUE_ROWS = 200_000
 """Rows the recorder holds at most (~80 s at 2.5 kHz) before it drops new ones (disk stalled)."""
@@ -205,6 +211,8 @@ class Recorder:
         self.counts = {"robot": 0, "body": 0, "assessment": 0}
         """Rows handed to the writers, per file (those of lost blocks included)."""
         self._dropped = 0
+        self._held: list[Assessment] = []  # assessments taken off the queue, waiting for their block
+        self._held_since = 0.0  # when the first of them was taken, s (time.monotonic)
         self.error = ""
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True) if thread else None
         if self._thread is not None:
@@ -213,7 +221,8 @@ class Recorder:
     @property
     def dropped(self) -> int:
         """Rows not recorded: queue full, bad values, and rows of blocks the disk refused."""
-        return self._dropped + sum(w.lost_rows for w in (self._robot, self._bodies, self._assessment))
+        lost = sum(w.lost_rows for w in (self._robot, self._bodies, self._assessment))
+        return self._dropped + self._bodies.refused_rows + lost
 
     def put_robot(self, state: RobotState) -> None:
         self._put(("robot", state))
@@ -234,24 +243,36 @@ class Recorder:
 
     @property
     def queued(self) -> int:
-        """Rows waiting to be written."""
-        return len(self._queue)
+        """Rows waiting to be written (assessments held for their block included)."""
+        return len(self._queue) + len(self._held)
 
     def drain(self, max_rows: int | None = None) -> None:
-        """Write up to ``max_rows`` queued rows now (None: all), assessments in blocks
-        (formatting a block costs a fraction per row)."""
+        """Write up to ``max_rows`` queued rows now (None: all, held assessments included): body
+        rows in one block per call, assessments in blocks of :data:`ASSESSMENT_BLOCK_ROWS` (held
+        across calls until full or :data:`DRAIN_INTERVAL_S` old: formatting a block costs a
+        fraction per row)."""
         left = len(self._queue) if max_rows is None else min(max_rows, len(self._queue))
-        while left > 0:
-            assessments: list[Assessment] = []
-            for _ in range(min(left, _BLOCK_ROWS)):
-                kind, value = self._queue.popleft()
-                if isinstance(value, Assessment):
-                    assessments.append(value)
-                else:
-                    self._write(kind, value)
-            left -= _BLOCK_ROWS
-            if assessments:
-                self._write("assessment", assessments)
+        bodies: list[BodyState] = []
+        for _ in range(left):
+            kind, value = self._queue.popleft()
+            if isinstance(value, BodyState):
+                bodies.append(value)
+            elif isinstance(value, Assessment):
+                if not self._held:
+                    self._held_since = time.monotonic()
+                self._held.append(value)
+                if len(self._held) >= ASSESSMENT_BLOCK_ROWS:
+                    self._write_held()
+            else:
+                self._write(kind, value)
+        if bodies:
+            self._write("body", bodies)
+        if self._held and (max_rows is None or time.monotonic() - self._held_since >= DRAIN_INTERVAL_S):
+            self._write_held()
+
+    def _write_held(self) -> None:
+        held, self._held = self._held, []
+        self._write("assessment", held)
 
     def _run(self) -> None:
         """Every :data:`DRAIN_INTERVAL_S`, write what is queued; on close, the rest."""
@@ -261,25 +282,32 @@ class Recorder:
             if closing:
                 return
 
-    def _write(self, kind: str, value: RobotState | BodyState | list[Assessment]) -> None:
-        """Write one robot or body sample, or a list of assessments; never raises."""
+    def _write(self, kind: str, value: RobotState | list[BodyState] | list[Assessment]) -> None:
+        """Write one robot sample, or a list of body samples or of assessments; never raises."""
         rows = len(value) if isinstance(value, list) else 1
+        refused = self._bodies.refused_rows
         try:
-            if isinstance(value, list):
-                self._assessment.write_lines(assessment_block(value), rows)
-            elif isinstance(value, RobotState):
+            if isinstance(value, RobotState):
                 self._robot.write_state(value)
+            elif kind == "assessment":
+                self._assessment.write_lines(assessment_block(cast(list[Assessment], value)), rows)
             else:
-                self._bodies.write_state(value)
-            self.counts[kind] += rows
+                self._bodies.write_states(cast(list[BodyState], value))
+            self.counts[kind] += rows - (self._bodies.refused_rows - refused)
         except Exception as exc:  # the recorder never dies: count, log once, go on
             if isinstance(exc, OSError):  # the rows went into a block the disk refused (counted there)
-                self.counts[kind] += rows
+                self.counts[kind] += rows - (self._bodies.refused_rows - refused)
             else:  # a bad value (or a bug) never reached a block
                 self._dropped += rows
-            if not self.error:
-                log.error("recording to %s failed: %s; the monitor goes on", self.folder, exc)
-            self.error = str(exc)
+            self._failed(str(exc))
+        if self._bodies.refused_rows != refused:  # bad body rows left out of their block (counted there)
+            self._failed(self._bodies.refusal)
+
+    def _failed(self, why: str) -> None:
+        """Log the recording's first failure (the monitor goes on); keep the newest."""
+        if not self.error:
+            log.error("recording to %s failed: %s; the monitor goes on", self.folder, why)
+        self.error = why
 
     def close(self) -> None:
         """Write what is queued, flush and close the files."""

@@ -102,10 +102,12 @@ class _BlockWriter:
 
 def _floats(values: Sequence[float] | np.ndarray, n: int, what: str) -> list[str]:
     """repr() text of exactly n floats (shortest text that parses back bit-exact)."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (n,):
+        return list(map(repr, values.tolist()))  # the samples' own arrays: no conversion
     flat = np.asarray(values, dtype=np.float64).ravel()
     if flat.size != n:
         raise ValueError(f"{what} must have {n} values, got {flat.size}")
-    return [repr(v) for v in flat.tolist()]
+    return list(map(repr, flat.tolist()))
 
 
 class LineWriter(_BlockWriter):
@@ -157,6 +159,7 @@ class RobotTraceWriter(_BlockWriter):
 
 
 _NO_ORIENTATION = (math.nan,) * 4
+_Vec = Sequence[float] | np.ndarray
 
 
 class BodyTraceWriter(_BlockWriter):
@@ -170,6 +173,11 @@ class BodyTraceWriter(_BlockWriter):
 
     def __init__(self, path: str | os.PathLike, *, block_rows: int = 256, flush_interval_s: float = 0.5):
         super().__init__(path, BODY_TRACE_HEADER, block_rows=block_rows, flush_interval_s=flush_interval_s)
+        self._names: set[str] = set()  # part names already found fit for the part column
+        self.refused_rows = 0
+        """Rows :meth:`write_states` left out for a bad value (a name or a shape :meth:`write` refuses)."""
+        self.refusal = ""
+        """Why the first of them was left out."""
 
     def write(
         self,
@@ -181,15 +189,38 @@ class BodyTraceWriter(_BlockWriter):
     ) -> None:
         """Append one sample of body part ``part``: time (s), centre (m), velocity (m/s) and
         orientation (unit quaternion x, y, z, w; NaN when None)."""
-        if not part or part != part.strip() or any(c in part for c in ",\r\n"):
-            raise ValueError(f"part name {part!r} must be non-empty, without commas, line breaks or surrounding spaces")
-        self._append(
-            [repr(float(t_s)), part]
-            + _floats(position_m, 3, "position")
-            + _floats(velocity_m_s, 3, "velocity")
-            + _floats(_NO_ORIENTATION if orientation_xyzw is None else orientation_xyzw, 4, "orientation")
-        )
+        self._append_lines(self._line(part, t_s, position_m, velocity_m_s, orientation_xyzw), 1)
 
     def write_state(self, state: BodyState) -> None:
         """Append one :class:`BodyState`."""
         self.write(state.name, state.t, state.position, state.velocity, state.orientation)
+
+    def write_states(self, states: Sequence[BodyState]) -> int:
+        """Append a block of :class:`BodyState` rows at once (the live recorder's ~30 000 rows/s:
+        one call per block, not per row); a row with a bad value is left out and counted in
+        :attr:`refused_rows`, the others are written. Returns the rows appended."""
+        lines = []
+        for state in states:
+            try:
+                lines.append(self._line(state.name, state.t, state.position, state.velocity, state.orientation))
+            except (ValueError, TypeError) as exc:
+                self.refused_rows += 1
+                self.refusal = self.refusal or f"body part {state.name!r}: {exc}"
+        if lines:
+            self._append_lines("".join(lines), len(lines))
+        return len(lines)
+
+    def _line(self, part: str, t_s: float, position_m: _Vec, velocity_m_s: _Vec, orientation_xyzw: _Vec | None) -> str:
+        """One row's text, line end included (units as for :meth:`write`); raises ValueError on
+        a bad name or shape."""
+        if part not in self._names:
+            if not part or part != part.strip() or any(c in part for c in ",\r\n"):
+                raise ValueError(
+                    f"part name {part!r} must be non-empty, without commas, line breaks or surrounding spaces"
+                )
+            self._names.add(part)
+        cells = [repr(float(t_s)), part]
+        cells += _floats(position_m, 3, "position")
+        cells += _floats(velocity_m_s, 3, "velocity")
+        cells += _floats(_NO_ORIENTATION if orientation_xyzw is None else orientation_xyzw, 4, "orientation")
+        return ",".join(cells) + "\n"

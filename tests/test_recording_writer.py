@@ -127,8 +127,10 @@ def test_the_block_writer_writes_the_rows_one_f_string_a_row_writes():
         numbers = rng.normal(size=(n, 8 + 3 * n_pairs)) * rng.choice([1e-7, 1.0, 40.0, 3e9], size=(n, 8 + 3 * n_pairs))
         numbers[rng.random(numbers.shape) < 0.1] = np.nan
         sample_times = np.empty((n, n_used))
-        for k in range(n_used):  # the step's own time, or an earlier sample's
-            sample_times[:, k] = t if rng.random() < 0.5 else t - rng.uniform(0, 0.01, n)
+        for k in range(n_used):  # the step's own time, an earlier sample's, or another column's (one tracker's parts)
+            pick = rng.random()
+            earlier = t - rng.uniform(0, 0.01, n)
+            sample_times[:, k] = t if pick < 0.4 else sample_times[:, k - 1] if pick < 0.7 and k else earlier
         sample_times[rng.random(sample_times.shape) < 0.05] = np.nan
         block = (
             t,

@@ -86,8 +86,15 @@ def assessment_rows(
         return ""
     times = text_matrix(_exact_cells(t_s))
     sample_times = np.asarray(sample_times, dtype=np.float64)
-    # a sample used at the step's own time: the step time's text
-    used = [times if np.array_equal(column, t_s) else text_matrix(_exact_cells(column)) for column in sample_times.T]
+    # Columns of the same values share one text: the parts one tracker carries (the same sample
+    # time), and a sample used at the step's own time (the step time's text).
+    texts = {t_s.tobytes(): times}
+    used = []
+    for column in sample_times.T:
+        key = column.tobytes()
+        if key not in texts:
+            texts[key] = text_matrix(_exact_cells(column))
+        used.append(texts[key])
     worker_levels = np.asarray(worker_levels, dtype=np.int64).reshape(len(t_s), -1)
     worker_key = worker_levels @ (len(LEVEL_NAMES) ** np.arange(worker_levels.shape[1]))
     _, first, worker_code = np.unique(worker_key, return_index=True, return_inverse=True)

@@ -21,18 +21,23 @@ from coboguider.tools.bench.live_fleet import ARM_PARTS, WORKERS, fleet_config, 
 from coboguider.tools.demo import EmulatedCell, demo_config
 
 
-def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: bool = True) -> dict:
+def _live_run(
+    duration_s: float, host: str, dedicated_cpu: int | None, signed: bool = True, polling: bool = True
+) -> dict:
     """One run of the emulated cell with the :func:`~coboguider.tools.bench.live_fleet.fleet_config`
     workers, one 2 kHz mocap sender process per worker's tracker; the loop's and the driver's
-    latency statistics. ``dedicated_cpu``: the monitor's threads on that CPU with a polling loop,
-    everything else (emulators, senders, robot link child) on the other CPUs. ``signed``: the
-    senders sign with a throw-away key (else unsigned datagrams, ``allow_unsigned``)."""
+    latency statistics and the recording's row counts. ``dedicated_cpu``: the monitor's threads on
+    that CPU, everything else (emulators, senders, robot link child) on the other CPUs, with a
+    polling loop (``polling``) or a sleeping one at the default real-time priority. ``signed``:
+    the senders sign with a throw-away key (else unsigned datagrams, ``allow_unsigned``)."""
     config = fleet_config(demo_config(host))
     if not signed:
         config = dataclasses.replace(config, mocap=dataclasses.replace(config.mocap, allow_unsigned=True))
     affinity, load_before = os.sched_getaffinity(0), os.getloadavg()[0]
     if dedicated_cpu is not None:
-        config = dataclasses.replace(config, live=LiveConfig(cpus=(dedicated_cpu,), busy_poll=True, rt_priority=0))
+        rt_priority = 0 if polling else LiveConfig().rt_priority  # a polling loop must not run real-time
+        live = LiveConfig(cpus=(dedicated_cpu,), busy_poll=polling, rt_priority=rt_priority)
+        config = dataclasses.replace(config, live=live)
         os.sched_setaffinity(0, affinity - {dedicated_cpu})  # the processes started from here on
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -75,6 +80,7 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
                 haptic, counters = cell.haptic.stats(), cell.receiver.counters()
     finally:
         os.sched_setaffinity(0, affinity)
+    recorder = cell.recorder  # closed with the cell: its counts are final
     return {
         "datagram arrival -> cue written by its step": LatencySummary.of(stats.written_latencies_s["body"]).as_us(),
         "robot sample -> cue written by its step": LatencySummary.of(stats.written_latencies_s["robot"]).as_us(),
@@ -95,6 +101,9 @@ def _live_run(duration_s: float, host: str, dedicated_cpu: int | None, signed: b
         "robot_per_s": stats.robot_samples / duration_s,
         "samples": stats.body_samples + stats.robot_samples,
         "load": (load_before, os.getloadavg()[0]),
+        "parts": stats.part_samples,
+        "recorded": recorder.counts,
+        "not_recorded": recorder.dropped,
     }
 
 
@@ -104,17 +113,22 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
     parts each (:mod:`~coboguider.tools.bench.live_fleet`), each worker's tracker at 2 kHz from a
     sender process of its own (like one Unity bridge per tracker; the bracelet emulator in its own
     process too), the robot streaming at 500 Hz; the first worker swings through the warning band,
-    so that its bracelet gets a cue at most every ``min_interval_s``. Two layouts of the same machine: every process on any CPU,
+    so that its bracelet gets a cue at most every ``min_interval_s``. Layouts of the same machine: every process on any CPU,
     and the monitor on a CPU of its own with a polling loop (``[live] cpus, busy_poll``; the
-    emulated hardware on the others), when there are two CPUs or more; the shared layout also
+    emulated hardware on the others), when there are two CPUs or more, and the monitor on that
+    CPU at real-time priority sleeping in ``select`` (on a machine shared with other programs, the
+    nearest to a core of its own: the kernel runs it ahead of them); the shared layout also
     with unsigned datagrams (what signing costs end to end). Baselines in the same run: the
     bracelet driver's own send() -> written time (the serial path without the monitor), and the
     unsigned run."""
     cpus = sorted(os.sched_getaffinity(0))
-    layouts: dict[str, int | None] = {"shared CPUs": None}
+    layouts: dict[str, tuple[int | None, bool]] = {"shared CPUs": (None, True)}
     if len(cpus) >= 2:
-        layouts[f"monitor on CPU {cpus[-1]}, polling"] = cpus[-1]
-    runs = {f"{name}, signed": _live_run(duration_s, host, cpu) for name, cpu in layouts.items()}
+        layouts[f"monitor on CPU {cpus[-1]}, polling"] = (cpus[-1], True)
+        layouts[f"monitor on CPU {cpus[-1]}, real-time"] = (cpus[-1], False)
+    runs = {
+        f"{name}, signed": _live_run(duration_s, host, cpu, polling=polling) for name, (cpu, polling) in layouts.items()
+    }
     runs["shared CPUs, unsigned"] = _live_run(duration_s, host, None, signed=False)
     names = list(runs)
     parts = WORKERS * len(ARM_PARTS)
@@ -141,6 +155,9 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
             f"of the same tracker or robot ({100.0 * r['superseded'] / max(r['samples'], 1):.1f} %: not assessed "
             f"on their own); robot {r['robot_per_s']:.0f} samples/s of 500; load average {r['load'][0]:.1f} before, "
             f"{r['load'][1]:.1f} after ({os.cpu_count()} CPUs)",
+            f"  recorded: {r['recorded']['body']} body-part rows of {r['parts']} placed, {r['recorded']['robot']} "
+            f"robot rows, {r['recorded']['assessment']} assessments of {r['steps']} steps; {r['not_recorded']} rows "
+            "not recorded",
         ]
     signed, unsigned = runs["shared CPUs, signed"], runs["shared CPUs, unsigned"]
     for path in ("datagram arrival -> cue written by its step", "newest sample arrival -> step done (all steps)"):

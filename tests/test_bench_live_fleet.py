@@ -29,3 +29,51 @@ def test_motions_loop_without_a_jump_and_the_first_worker_swings(tmp_path):
             assert spread > 0.2 and np.allclose(positions.mean(axis=0), SWING_CENTRE_M, atol=0.01)
         else:  # a bystander, far from the first worker
             assert spread < 0.15 and np.linalg.norm(positions.mean(axis=0) - SWING_CENTRE_M) > 0.7
+
+
+def _run(cue_p99_us: float, cues: int, not_recorded: int) -> dict:
+    """What one layout's run returns, made up: every latency row, the counters, the recording's rows."""
+    from coboguider.core.latency import LatencySummary
+
+    latency = LatencySummary.of(np.linspace(100e-6, cue_p99_us * 1e-6, max(cues, 1))).as_us()
+    paths = (
+        "datagram arrival -> cue written by its step",
+        "robot sample -> cue written by its step",
+        "newest sample arrival -> step done (all steps)",
+        "datagram sent (sender clock) -> step done",
+        "newest sample -> written, every written cue",
+        "baseline: driver send() -> written",
+    )
+    return {
+        **{path: dict(latency) for path in paths},
+        "accepted": 119_000,
+        "taken": 119_000,
+        "steps": 30_000,
+        "newest_wins": 95_000,
+        "superseded": 90_000,
+        "robot_per_s": 480.0,
+        "samples": 128_600,
+        "load": (1.5, 2.0),
+        "parts": 595_000,
+        "recorded": {"body": 595_000 - not_recorded, "robot": 9_600, "assessment": 30_000},
+        "not_recorded": not_recorded,
+    }
+
+
+def test_the_live_report_names_every_layout_the_folded_share_and_the_recorded_rows():
+    from coboguider.tools.bench.live_latency import format_live_report
+
+    runs = {
+        "shared CPUs, signed": _run(4000.0, 300, 0),
+        "monitor on CPU 1, polling, signed": _run(900.0, 1100, 0),
+        "monitor on CPU 1, real-time, signed": _run(1200.0, 1050, 7),
+        "shared CPUs, unsigned": _run(2000.0, 400, 0),
+    }
+    report = format_live_report(runs, 20.0)
+    for name in runs:
+        assert f"{name}: datagram arrival -> cue written p99" in report
+    assert "folded into a newer sample of the same tracker or robot (70.0 %" in report
+    assert report.count("recorded: 595000 body-part rows of 595000 placed") == 3
+    assert "recorded: 594993 body-part rows of 595000 placed, 9600 robot rows, 30000 assessments" in report
+    assert "7 rows not recorded" in report
+    assert "(target <= 1000) over 1100 written cues (target >= 1000)" in report

@@ -130,6 +130,12 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
         f"{name}, signed": _live_run(duration_s, host, cpu, polling=polling) for name, (cpu, polling) in layouts.items()
     }
     runs["shared CPUs, unsigned"] = _live_run(duration_s, host, None, signed=False)
+    return format_live_report(runs, duration_s)
+
+
+def format_live_report(runs: dict[str, dict], duration_s: float) -> str:
+    """The report of :func:`run_live_bench` from its runs (layout name -> what :func:`_live_run`
+    returned; the names ``"shared CPUs, signed"`` and ``"shared CPUs, unsigned"`` among them)."""
     names = list(runs)
     parts = WORKERS * len(ARM_PARTS)
     lines = [
@@ -138,7 +144,7 @@ def run_live_bench(duration_s: float = 20.0, host: str = "127.0.0.1") -> str:
         f"({WORKERS * 2000} datagrams/s), robot 500 Hz; median / p99 µs (n)"
     ]
     lines.append(f"{'path':48s}" + "".join(f" {name:>30s}" for name in names))
-    paths = [k for k, v in runs[names[0]].items() if isinstance(v, dict)]
+    paths = [k for k, v in runs[names[0]].items() if isinstance(v, dict) and "median_us" in v]
     for path in paths:
         cells = [f"{r[path]['median_us']:.0f} / {r[path]['p99_us']:.0f} ({r[path]['n']})" for r in runs.values()]
         lines.append(f"{path:48s}" + "".join(f" {c:>30s}" for c in cells))

@@ -83,6 +83,7 @@ class ShiftRow:
         slowed_s: time the robot ran with a speed slider below 1 and no stop in force.
         warn_leads_s: for each proximity STOP onset (by its reason's kind), how long WARN had been in
             force before it (0: none).
+        warn_share: the share of the shift the level was WARN (the warning's cost), 1.
     """
 
     mode: str
@@ -94,6 +95,7 @@ class ShiftRow:
     time_stopped_s: float
     slowed_s: float = 0.0
     warn_leads_s: tuple[float, ...] = ()
+    warn_share: float = 0.0
 
     @property
     def warn_lead_median_s(self) -> float:
@@ -118,6 +120,7 @@ class ShiftRow:
             result.time_stopped_s,
             result.slowed_s,
             result.warn_leads_s,
+            result.warn_s / duration_s,
         )
 
 
@@ -136,12 +139,13 @@ def format_table(rows: Sequence[ShiftRow]) -> str:
     """The rows as a Markdown table (WARN lead: median / minimum over the STOP onsets, and their count)."""
     lines = [
         "| mode | PSD breaches | inside a PSD, no stop | min distance | cycle time | speed kept | time stopped "
-        "| slowed, no stop | WARN lead before STOP |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| slowed, no stop | WARN lead before STOP | time in WARN |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {r.mode} | {r.psd_breaches} | {r.breach_s:.2f} s | {r.min_distance_m:.3f} m | {r.cycle_time_s:.2f} s "
-        f"| {100 * r.speed_kept:.0f} % | {r.time_stopped_s:.1f} s | {r.slowed_s:.1f} s | {_leads(r)} |"
+        f"| {100 * r.speed_kept:.0f} % | {r.time_stopped_s:.1f} s | {r.slowed_s:.1f} s | {_leads(r)} "
+        f"| {100 * r.warn_share:.0f} % |"
         for r in rows
     ]
     return "\n".join(lines)

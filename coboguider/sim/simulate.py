@@ -117,6 +117,7 @@ class SimResult:
         slowed_s: time the robot ran with a speed slider below 1 in force and no stop, s.
         warn_leads_s: for each STOP onset from a body inside a PSD, how long the level had been
             WARN before it (0 for a STOP straight from CLEAR), s.
+        warn_s: time the monitor's level was WARN, s (the warning's cost: the worker's bracelet on).
     """
 
     robot_csv: Path
@@ -136,6 +137,7 @@ class SimResult:
     judge_min_distance_m: float = math.nan
     slowed_s: float = 0.0
     warn_leads_s: tuple[float, ...] = ()
+    warn_s: float = 0.0
 
 
 def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: CellConfig | None = None) -> SimResult:
@@ -204,7 +206,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
     reaction = ReactionState()
     judge_monitor = None if judge is None else Monitor(judge, announce=False)
     breaches, breach_steps, breaching, judge_min = 0, 0, False, math.inf
-    stopped_steps, slowed_steps, n_body, j = 0, 0, 0, 0
+    stopped_steps, slowed_steps, warn_steps, n_body, j = 0, 0, 0, 0, 0
     warn_since: float | None = None  # since when the level has been WARN (None: it is not)
     warn_leads: list[float] = []
     min_distance = math.inf
@@ -245,6 +247,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
                 warn_leads.append(0.0 if warn_since is None else t - warn_since)
             if assessment.level == Level.WARN:
                 warn_since = t if warn_since is None else warn_since
+                warn_steps += 1
             else:
                 warn_since = None
             level = assessment.level
@@ -314,6 +317,7 @@ def simulate(config: CellConfig, sim: SimConfig, out_dir: str | Path, judge: Cel
         judge_min if judge is not None else math.nan,
         slowed_steps * robot_dt,
         tuple(warn_leads),
+        warn_steps * robot_dt,
     )
 
 

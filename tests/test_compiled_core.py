@@ -1,6 +1,7 @@
 """The compiled core (coboguider/kinematics/pair_core.cpp) against the Python reference.
 
-Over 10,000 random instants (100 derandomized Hypothesis examples of 100 instants each): spheres
+Over 10,000 random instants (100 derandomized Hypothesis examples of 100 instants each; as many again
+for the HPF's robot side, a robot whose joints speed up and slow down): spheres
 and capsules, both PSD modes (and both stopping models, a fixed ``d_ha``, the slider's prediction of
 separation scaling), two workers (with the cell's reaction time, and each with their own), bodies
 often overlapping a link. The core gives the Python path's distances, witness points, directions
@@ -32,7 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from coboguider.config import BodyPart, CellConfig, RobotConfig, Worker
 from coboguider.core.field import IsoSeparation
-from coboguider.core.state import BodyState, RobotState
+from coboguider.core.state import Assessment, BodyState, RobotState
 from coboguider.kinematics import compiled
 from coboguider.kinematics.distances import WholeArmQuery
 from coboguider.monitor import Monitor
@@ -92,6 +93,23 @@ CELLS["constant, acceleration bounds"] = dataclasses.replace(  # moving: the pai
     CELLS["own reaction times"],
     safety=dataclasses.replace(CELLS["constant"].safety, hand_accel_m_s2=3.0, hand_start_accel_m_s2=0.5),
 )
+
+CELLS["iso, the robot's acceleration, slider ahead"] = dataclasses.replace(  # field.haptic_radius's robot side
+    CELLS["iso, acceleration bounds, slider ahead"],
+    safety=dataclasses.replace(  # the shift tool's: measured speeds (no K), so that S_p leaves an HPF below d_hmax
+        CELLS["iso, acceleration bounds, slider ahead"].safety,
+        iso=IsoSeparation(human_speed_m_s=0.0, human_speed_far_m_s=0.0),
+        robot_accel_m_s2=5.0,
+    ),
+)
+CELLS["constant, the robot's acceleration"] = dataclasses.replace(  # and in "constant" mode (no PSD growth)
+    CELLS["constant, acceleration bounds"],
+    safety=dataclasses.replace(CELLS["constant, acceleration bounds"].safety, robot_accel_m_s2=50.0),
+)
+JOINT_ACCEL_RAD_S2 = 4.0
+"""With the HPF's robot side the scenes' joint speeds follow a random walk at up to this joint
+acceleration, rad/s^2 (elsewhere they are drawn anew at every step): so the measured accelerations
+(monitor/joint_accel.py) are a robot's, mostly below the cells' bounds."""
 
 
 def _same_ratio(a: float, b: float) -> bool:
@@ -167,12 +185,18 @@ def _both_monitors(cell: str) -> tuple[CellConfig, tuple[str, ...], Monitor, Mon
     return config, tuple(b.name for b in config.bodies), fast, reference
 
 
-def _steps(monitor: Monitor, rng: np.random.Generator, names: tuple[str, ...], n: int):
-    """``n`` live steps 2 ms apart on random scenes (a body part's samples at the robot's time)."""
+def _steps(monitor: Monitor, rng: np.random.Generator, names: tuple[str, ...], n: int, smooth: bool | None = None):
+    """``n`` live steps 2 ms apart on random scenes (a body part's samples at the robot's time); ``smooth``
+    (None: where the HPF has its robot side) the joint speeds change by at most :data:`JOINT_ACCEL_RAD_S2`
+    per second."""
     out = []
+    smooth = monitor.config.safety.robot_accel_m_s2 > 0.0 if smooth is None else smooth
+    walk = rng.uniform(-1.5, 1.5, 6)
     for i in range(n):
         t = 0.002 * i
         q, qd, centres, rotations, velocities = _scene(rng, len(names))
+        if smooth:
+            qd = walk = walk + rng.uniform(-JOINT_ACCEL_RAD_S2, JOINT_ACCEL_RAD_S2, 6) * 0.002
         quaternions = Rotation.from_matrix(rotations).as_quat()
         bodies = {name: BodyState(name, t, centres[k], velocities[k], quaternions[k]) for k, name in enumerate(names)}
         out.append(monitor.step(RobotState(t, q, qd), bodies, t))
@@ -192,17 +216,51 @@ def test_the_compiled_step_decides_as_the_python_step(seed: int, cell: str) -> N
         _steps(reference, np.random.default_rng(seed), names, INSTANTS),
     ):
         predicted += int(np.isfinite(b.slider_ratio))
-        assert (a.level, a.reason, a.body, a.link) == (b.level, b.reason, b.body, b.link)
-        for name in ("distance", "d_ps", "d_ha", "v_approach", "intensity"):
-            assert abs(getattr(a, name) - getattr(b, name)) <= TOLERANCE_M, name
-        assert _same_ratio(a.speed_ratio, b.speed_ratio) and _same_ratio(a.slider_ratio, b.slider_ratio)
-        assert _close(a.direction, b.direction) <= TOLERANCE_M
-        for name in ("distances", "d_ha_all", "d_ps_all", "v_approach_all"):
-            assert _close(getattr(a, name), getattr(b, name)) <= TOLERANCE_M, name
-        for wa, wb in zip(a.workers, b.workers, strict=True):
-            assert (wa.name, wa.level, wa.body, wa.link) == (wb.name, wb.level, wb.body, wb.link)
-            assert abs(wa.intensity - wb.intensity) <= TOLERANCE_M
+        _same_step(a, b)
     assert (predicted > 0) == config.robot.separation_scaling  # the slider's prediction was compared
+
+
+def _same_step(a: Assessment, b: Assessment) -> None:
+    """The compiled step's assessment ``a`` is the Python step's ``b``: levels, pairs, values to 1e-12 m."""
+    assert (a.level, a.reason, a.body, a.link) == (b.level, b.reason, b.body, b.link)
+    for name in ("distance", "d_ps", "d_ha", "v_approach", "intensity"):
+        assert abs(getattr(a, name) - getattr(b, name)) <= TOLERANCE_M, name
+    assert _same_ratio(a.speed_ratio, b.speed_ratio) and _same_ratio(a.slider_ratio, b.slider_ratio)
+    assert _close(a.direction, b.direction) <= TOLERANCE_M
+    for name in ("distances", "d_ha_all", "d_ps_all", "v_approach_all"):
+        assert _close(getattr(a, name), getattr(b, name)) <= TOLERANCE_M, name
+    for wa, wb in zip(a.workers, b.workers, strict=True):
+        assert (wa.name, wa.level, wa.body, wa.link) == (wb.name, wb.level, wb.body, wb.link)
+        assert abs(wa.intensity - wb.intensity) <= TOLERANCE_M
+
+
+ROBOT_SIDE = sorted(name for name, cell in CELLS.items() if cell.safety.robot_accel_m_s2 > 0.0)
+"""The cells whose HPF has its robot side (``robot_accel_m_s2``)."""
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), cell=st.sampled_from(ROBOT_SIDE))
+def test_the_core_widens_the_field_for_the_robots_acceleration_as_the_python_step_does(seed: int, cell: str) -> None:
+    """10,000 steps of a robot whose joints speed up and slow down: the compiled step's d_ha (with
+    the witness points' measured accelerations towards the bodies, field.haptic_radius's robot side)
+    is the Python step's to 1e-12 m, and wider than the paper's HPF wherever a link speeds up
+    towards a part (and nowhere narrower)."""
+    if NO_COMPILER:
+        _no_core_as_said()
+        return
+    config, names, fast, reference = _both_monitors(cell)
+    paper_config = dataclasses.replace(config, safety=dataclasses.replace(config.safety, robot_accel_m_s2=0.0))
+    paper = Monitor(paper_config, announce=False, compiled=False)
+    widened = 0
+    for a, b, c in zip(
+        _steps(fast, np.random.default_rng(seed), names, INSTANTS),
+        _steps(reference, np.random.default_rng(seed), names, INSTANTS),
+        _steps(paper, np.random.default_rng(seed), names, INSTANTS, smooth=True),
+    ):
+        _same_step(a, b)
+        assert (b.d_ha_all >= c.d_ha_all - TOLERANCE_M).all()
+        widened += int((b.d_ha_all > c.d_ha_all + 1e-6).any())
+    assert widened > INSTANTS // 2  # the term was at work (the first step has no acceleration yet)
 
 
 def test_the_core_takes_urs_stopping_time_as_the_python_path_does() -> None:
@@ -441,8 +499,8 @@ def test_the_core_takes_plain_samples_in_one_call_and_leaves_the_others() -> Non
             plain[names[k]] = dataclasses.replace(plain[names[k]], **change)
         return plain
 
-    robot = RobotState(0.0, q, qd)
-    out = core.live_step(robot, bodies(), 0.012)
+    robot, qdd = RobotState(0.0, q, qd), np.zeros(6)  # the joints' accelerations (monitor/joint_accel.py)
+    out = core.live_step(robot, bodies(), 0.012, qdd)
     assert out is not None and out[0] == (0.0, *[0.01] * len(names))
     assert out[1].shape == (len(names), len(config.robot.links) + 1)  # the links and the tool
     capsule = next(i for i, b in enumerate(config.bodies) if b.shape == "capsule")
@@ -456,5 +514,7 @@ def test_the_core_takes_plain_samples_in_one_call_and_leaves_the_others() -> Non
         (robot, bodies(capsule, orientation=None)),
         (robot, bodies(capsule, orientation=quaternions[capsule] * 1.2)),
     ]:
-        assert core.live_step(robot_sample, samples, 0.012) is None
-    assert core.live_step(robot, bodies(), 0.2) is None  # every sample stale
+        assert core.live_step(robot_sample, samples, 0.012, qdd) is None
+    assert core.live_step(robot, bodies(), 0.2, qdd) is None  # every sample stale
+    with pytest.raises(ValueError, match="qdd"):
+        core.live_step(robot, bodies(), 0.012, np.zeros(5))

@@ -387,3 +387,30 @@ def test_a_pair_exactly_on_its_psd_does_not_decide_over_one_deeper_in_its_hpf():
     block = decide(np.stack([distance] * 2), PairApproach(np.stack([approach.v_approach] * 2)), SAFETY)
     assert block.pair.tolist() == [1, 1]
     assert block.speed_ratio.tolist() == [np.inf, np.inf]  # constant mode: no speed limit
+
+
+def test_a_link_speeding_up_towards_the_body_widens_its_hpf_by_the_robots_term():
+    """pair_approach takes the witness points' accelerations towards the bodies (up to the bound):
+    the HPF of a link speeding up towards its body grows by A t_r (t_r / 2 + T_gr), T_gr = T_r + T_s / 2
+    ("iso"; 0 for a constant PSD); one speeding up away, or sideways, keeps the paper's."""
+    from coboguider.core.field import iso_robot_time_s
+    from coboguider.kinematics.distances import PairGeometry
+    from coboguider.monitor import pair_approach
+
+    up = np.array([0.0, 0.0, 1.0])
+    accel = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, -2.0], [2.0, 0.0, 0.0], [0.0, 0.0, 9.0]])
+    geo = PairGeometry(np.full(4, 0.6), np.zeros((4, 3)), np.tile(up, (4, 1)), np.zeros((4, 3)), 4, None, accel)
+    t_r = SAFETY.reaction_time_s
+    measured = IsoSeparation(robot_stopping_time_s=0.3, human_speed_m_s=0.0, human_speed_far_m_s=0.0)  # no K
+    iso = dataclasses.replace(SAFETY, psd_mode="iso", iso=measured, robot_accel_m_s2=5.0)
+    for safety, t_gr in (
+        (dataclasses.replace(SAFETY, robot_accel_m_s2=5.0), 0.0),
+        (iso, iso_robot_time_s(measured, SAFETY.stale_limit_s)),
+    ):
+        approach = pair_approach(geo, np.zeros(3), safety, iso_speeds=True)
+        np.testing.assert_array_equal(approach.robot_accel, [2.0, 0.0, 0.0, 5.0])
+        d_ps, d_ha = pair_limits(approach, safety)
+        term = t_r * (t_r / 2 + t_gr)
+        np.testing.assert_allclose(d_ha - d_ps, [2.0 * term, 0.0, 0.0, 5.0 * term])
+        paper = dataclasses.replace(safety, robot_accel_m_s2=0.0)  # the default: the paper's HPF
+        assert pair_approach(geo, np.zeros(3), paper, iso_speeds=True).robot_accel is None

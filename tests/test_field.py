@@ -12,7 +12,9 @@ from coboguider.core.field import (
     approach_speed,
     haptic_intensity,
     haptic_radius,
+    iso_robot_time_s,
     iso_separation_distance,
+    robot_approach_accel,
     weighted_relative_velocity,
 )
 
@@ -71,6 +73,28 @@ def test_acceleration_bounds_widen_the_field_moving_and_at_rest():
         speed_up
     )  # at rest, receding: still a reach away
     assert haptic_radius(0.5, t_r, 0.0, t_g, True, 0.0) == pytest.approx(0.15)  # both 0: the paper's
+
+
+def test_the_robot_speeding_up_towards_the_body_widens_the_field():
+    """r_h gets A t_r (t_r / 2 + T_gr): a link speeding up at A closes in A t_r^2 / 2 more within t_r,
+    and its PSD grows by T_gr per m/s of its speed towards the body (ISO: T_r + T_s / 2)."""
+    t_r = 0.3
+    iso = IsoSeparation(robot_reaction_time_s=0.1, monitor_delay_s=0.01, robot_stopping_time_s=0.5)
+    t_gr = iso_robot_time_s(iso, stale_limit_s=0.05)
+    assert t_gr == pytest.approx(0.1 + 0.05 + 0.01 + 0.5 / 2)
+    assert iso_robot_time_s(IsoSeparation(stopping_model="constant", monitor_delay_s=0.01)) == pytest.approx(0.11)
+    # the S_p it stands for: v_r = A t_r more speed gives S_p(v_r + A t_r) - S_p(v_r) = A t_r T_gr
+    a = 2.0
+    grown = iso_separation_distance(0.4 + a * t_r, 0.0, iso, 0.05) - iso_separation_distance(0.4, 0.0, iso, 0.05)
+    assert grown == pytest.approx(a * t_r * t_gr)
+    r_h = haptic_radius(np.array([0.5, 0.5, -0.2]), t_r, robot_accel_m_s2=np.array([a, 0.0, a]), robot_growth_s=t_gr)
+    np.testing.assert_allclose(r_h, [0.15 + a * t_r * (t_r / 2 + t_gr), 0.15, a * t_r * (t_r / 2 + t_gr)])
+    assert haptic_radius(0.5, t_r, robot_accel_m_s2=0.0, robot_growth_s=t_gr) == pytest.approx(0.15)  # the paper's
+
+
+def test_only_the_robots_speeding_up_towards_the_body_counts_up_to_the_bound():
+    accel = np.array([[0.0, 0.0, 1.5], [0.0, 0.0, -1.5], [3.0, 0.0, 9.0], [np.nan, np.nan, np.nan]])
+    np.testing.assert_array_equal(robot_approach_accel(accel, np.array([UP] * 4), 5.0), [1.5, 0.0, 5.0, 5.0])
 
 
 def test_vectorised_over_pairs():

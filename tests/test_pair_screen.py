@@ -135,10 +135,17 @@ def test_the_screen_threshold_is_the_psd_and_hpf_at_the_top_speeds_plus_the_hyst
     assert float(fast.threshold_m) == pytest.approx(max(float(d_ps), float(d_ha)) + 0.02)
 
 
-def test_the_live_monitor_screened_and_in_full_agree_wherever_a_pair_decides(caplog):
+@pytest.mark.parametrize("robot_accel_m_s2", [0.0, 5.0])
+def test_the_live_monitor_screened_and_in_full_agree_wherever_a_pair_decides(caplog, robot_accel_m_s2):
+    # with the HPF's robot side (the joints' speeds drawn anew every 2 ms: their differenced accelerations
+    # are far above the bound, so each pair takes the bound or 0), the screen bounds it by robot_accel_m_s2
     caplog.set_level(logging.ERROR)
     names = ("hand", "forearm", "upper_arm", "head", "torso")
-    config = CellConfig(robot=ROBOT, bodies=tuple(BodyPart(n, r, k) for k, (n, r) in enumerate(zip(names, RADII))))
+    config = CellConfig(
+        robot=ROBOT,
+        bodies=tuple(BodyPart(n, r, k) for k, (n, r) in enumerate(zip(names, RADII))),
+        safety=dataclasses.replace(CellConfig().safety, robot_accel_m_s2=robot_accel_m_s2),
+    )
     screening = dataclasses.replace(config, safety=dataclasses.replace(config.safety, screen_pairs=True))
     # the screen is a Python-path optimisation: compared with the Python path reading every pair
     screened, full = Monitor(screening, announce=False), Monitor(config, announce=False, compiled=False)

@@ -20,7 +20,7 @@ def test_speed_scaling_has_no_psd_breach_where_the_tcp_only_monitor_has_some(tmp
     assert scaled.psd_breaches == 0 and scaled.breach_s == 0.0
     assert scaled.min_distance_m > 0.0
     assert 0.0 < scaled.speed_kept < 1.0  # it did slow down (or stop) for the worker
-    assert "| whole_arm_speed_scaling | 0 |" in format_table(rows)
+    assert "| whole_arm_speed_scaling | 0 |" in format_table(rows) and "| time in WARN |" in format_table(rows)
 
 
 def test_the_shift_modes_use_iso_separation_from_measured_speeds():
@@ -41,13 +41,15 @@ def test_separation_scaling_needs_an_iso_psd():
         )
 
 
-def test_the_shift_hpf_bounds_the_hands_acceleration():
-    from coboguider.sim.shift import HAND_ACCEL_M_S2, HAND_START_ACCEL_M_S2
+def test_the_shift_hpf_bounds_the_hands_acceleration_and_takes_the_robots():
+    from coboguider.sim.shift import HAND_ACCEL_M_S2, HAND_START_ACCEL_M_S2, ROBOT_ACCEL_M_S2
 
     safety = shift_config(CellConfig(), "whole_arm_stop").safety
     assert safety.hand_accel_m_s2 == HAND_ACCEL_M_S2 > safety.hand_start_accel_m_s2 == HAND_START_ACCEL_M_S2 > 0.0
+    assert safety.robot_accel_m_s2 == ROBOT_ACCEL_M_S2 > 0.0
     default = CellConfig().safety
-    assert default.hand_accel_m_s2 == default.hand_start_accel_m_s2 == 0.0  # the default HPF is the paper's
+    # the default HPF is the paper's
+    assert default.hand_accel_m_s2 == default.hand_start_accel_m_s2 == default.robot_accel_m_s2 == 0.0
 
 
 def test_the_scenarios_place_a_still_hand_beside_the_path_or_under_the_drop():
@@ -73,6 +75,10 @@ def test_on_pass_by_speed_scaling_slows_the_robot_instead_of_stopping_it(tmp_pat
     )
     stop, scaled = rows
     assert stop.warn_leads_s and stop.psd_breaches == 0  # the passing links stop the robot
+    # the HPF's robot side warns of a link speeding up towards the hand: every STOP is led by t_r
+    # (without it 236 ms at the least over 45 s), at the cost of WARN for much of the passes
+    assert stop.warn_lead_min_s >= CellConfig().safety.reaction_time_s
+    assert 0.0 < stop.warn_share < 1.0
     # slowed, never inside a PSD; fewer STOPs (with UR's stopping time of 0.5 s not none: S_p grows by
     # T_r + T_s / 2 = 0.41 s per m/s, and one pass of the 12 s still needs a STOP)
     assert scaled.psd_breaches == 0 and len(scaled.warn_leads_s) < len(stop.warn_leads_s)

@@ -53,6 +53,12 @@ class SafetyConfig:
             now at this acceleration adds within ``t_r``, so a STOP that follows a reach's start
             by less than ``t_r`` is warned of before it starts (docs/ssm.md: what it costs).
             0: none (the paper's HPF).
+        robot_accel_m_s2: the robot's side of the same: the largest acceleration of a link's
+            witness point towards the body part the HPF takes, m/s^2. The monitor measures each
+            link's acceleration from the joint speeds of successive robot samples (``J(q) q̈``), and
+            where the link speeds up towards the part the HPF grows by what that adds within ``t_r``
+            (closing in, and in ``"iso"`` mode the PSD's growth with the robot's speed), taken up to
+            this bound (docs/ssm.md, "The robot's side"). 0: none (the paper's HPF).
         k_r, k_h: weights of robot and body velocity in ``v_wRH`` (paper eq. 4: 1 and 1).
         hand_speed_threshold_m_s: hand speed that counts as an intentional movement, m/s
             (paper sec. IV: 0.1).
@@ -78,6 +84,7 @@ class SafetyConfig:
     reaction_time_s: float = 0.3243
     hand_accel_m_s2: float = 0.0
     hand_start_accel_m_s2: float = 0.0
+    robot_accel_m_s2: float = 0.0
     k_r: float = 1.0
     k_h: float = 1.0
     hand_speed_threshold_m_s: float = 0.1

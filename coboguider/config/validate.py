@@ -45,6 +45,7 @@ def validate(cfg: CellConfig) -> None:
         "release_hold_s",
         "hand_accel_m_s2",
         "hand_start_accel_m_s2",
+        "robot_accel_m_s2",
     ):
         _non_negative(getattr(s, name), f"safety.{name}")
     for f in fields(IsoSeparation):

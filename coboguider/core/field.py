@@ -62,6 +62,8 @@ def haptic_radius(
     psd_growth_s: float = 0.0,
     moving: np.ndarray | bool = True,
     start_accel_m_s2: float = 0.0,
+    robot_accel_m_s2: float | np.ndarray = 0.0,
+    robot_growth_s: float = 0.0,
 ) -> F:
     """HPF inflation radius ``r_h``, m: ``V_a t_r`` when approaching, else 0 (paper eq. 2), plus
     what the body adds within ``t_r`` speeding up towards the robot at ``a``: ``a t_r^2 / 2`` more
@@ -73,6 +75,12 @@ def haptic_radius(
     ``start_accel_m_s2`` elsewhere (a reach not begun: a STOP within ``t_r`` of a reach's start is
     warned of only so).
 
+    The robot's side, likewise: its point speeding up towards the body at ``A``
+    (``robot_accel_m_s2``, the measured approach acceleration, :func:`robot_approach_accel`) closes in
+    ``A t_r^2 / 2`` more within ``t_r`` and adds ``A t_r T_gr`` to the PSD, which grows with the
+    robot's speed towards the body by ``T_gr`` per m/s (ISO/TS 15066's ``S_r + S_s = v_r (T_r + T_s / 2)``,
+    :func:`iso_robot_time_s`): ``r_h`` gets ``A t_r (t_r / 2 + T_gr)`` (docs/ssm.md, "The robot's side").
+
     Args:
         v_approach: approach speed ``V_a``, m/s.
         reaction_time_s: the worker's reaction time ``t_r``, s (one, or each pair's, broadcast
@@ -81,12 +89,33 @@ def haptic_radius(
         psd_growth_s: ``T_g``, s (0 for a constant PSD).
         moving: where the body moves towards the robot (bool, broadcast against ``v_approach``).
         start_accel_m_s2: the same bound for a body that is not moving towards it, m/s^2 (0: none).
+        robot_accel_m_s2: ``A``, the robot point's acceleration towards the body, m/s^2 (>= 0,
+            broadcast against ``v_approach``; 0: the paper's HPF).
+        robot_growth_s: ``T_gr``, s (0 for a constant PSD).
     """
     r_h: F = np.maximum(v_approach, 0.0) * reaction_time_s
     if accel_m_s2 > 0.0 or start_accel_m_s2 > 0.0:
         accel = np.where(moving, accel_m_s2, start_accel_m_s2)
         r_h = cast(F, r_h + accel * reaction_time_s * (reaction_time_s / 2.0 + psd_growth_s))
+    if np.any(robot_accel_m_s2):
+        r_h = cast(F, r_h + robot_accel_m_s2 * reaction_time_s * (reaction_time_s / 2.0 + robot_growth_s))
     return r_h
+
+
+def robot_approach_accel(acceleration: np.ndarray, direction: np.ndarray, bound_m_s2: float) -> np.ndarray:
+    """The robot point's acceleration towards the body that the HPF takes, m/s^2: its component
+    along the robot->body direction, where positive (speeding up towards the body, or slowing its
+    retreat), and at most ``bound_m_s2``; elsewhere 0. NaN (a pair not read) counts as the bound.
+
+    Args:
+        acceleration: the link witness point's acceleration, base frame, m/s^2, (..., 3).
+        direction: unit vector from the witness point to the body, (..., 3).
+        bound_m_s2: the largest acceleration taken, m/s^2 (``[safety] robot_accel_m_s2``): it
+            bounds what a measured (differenced) acceleration can add to the HPF.
+    """
+    toward = (acceleration * direction) @ _ONES_3
+    taken: np.ndarray = np.where(np.isnan(toward), bound_m_s2, np.clip(toward, 0.0, bound_m_s2))
+    return taken
 
 
 def activation_distance(d_ps: float | np.ndarray, r_h: F, d_hmax: float) -> F:
@@ -197,6 +226,12 @@ class IsoSeparation:
 def iso_human_time_s(iso: IsoSeparation, stale_limit_s: float = 0.0) -> float:
     """``T_r + T_s``: how much ``S_p`` grows per m/s of the body's speed (``S_h``), s."""
     return iso.robot_reaction_time_s + stale_limit_s + iso.monitor_delay_s + iso.stopping_time_s
+
+
+def iso_robot_time_s(iso: IsoSeparation, stale_limit_s: float = 0.0) -> float:
+    """How much ``S_p`` grows per m/s of the robot's speed towards the body (``S_r + S_s``), s:
+    ``T_r + T_s / 2`` with the ``"linear"`` stopping model, ``T_r`` with ``"constant"``."""
+    return _iso_linear(iso, stale_limit_s, 0.0)[0]
 
 
 def iso_separation_distance(

@@ -29,12 +29,13 @@ log = logging.getLogger(__name__)
 CORE_ENV = "COBOGUIDER_CORE"
 """Environment variable: ``python`` runs the Python path even where the core is built."""
 
-CORE_INTERFACE = 6
+CORE_INTERFACE = 7
 """The calls this code makes of the core, as ``pair_core.cpp``'s ``kInterface`` numbers them
 (2: ``step`` returns every pair's ``d_ps``; 3: ``set_safety`` takes each body's reaction time;
 4: ``step`` returns the slider's ratio and per-pair arrays (n_bodies, n_links), ``live_step`` and
 ``set_inputs``; 5: ``Safety`` has the HPF's bounds on the body's acceleration; 6: the level filter
-over a block, ``level_filter_block``);
+over a block, ``level_filter_block``; 7: ``step`` and ``live_step`` take the joints' accelerations and
+``Safety`` the HPF's bound on the robot's);
 a core built from a source with another number
 (or none: 1) is refused rather than misread."""
 
@@ -102,6 +103,7 @@ def core_safety(safety: SafetyConfig, slider_fixed_s: float | None = None):
     s.human_uncertainty_m, s.robot_uncertainty_m = iso.human_position_uncertainty_m, iso.robot_position_uncertainty_m
     s.hand_accel, s.hand_start_accel = safety.hand_accel_m_s2, safety.hand_start_accel_m_s2
     s.hand_speed_threshold = safety.hand_speed_threshold_m_s
+    s.robot_accel = safety.robot_accel_m_s2
     s.slider_ahead = slider_fixed_s is not None
     s.slider_fixed_s = 0.0 if slider_fixed_s is None else slider_fixed_s
     s.stop_decel_rad_s2 = PROGRAM_STOP_DECEL_RAD_S2

@@ -57,6 +57,8 @@ class PairGeometry:
         n_links: number of links, to unflatten: ``distance.reshape(-1, n_links)``.
         read: the pairs whose witness point, direction and velocity were read (bool, the shape of
             ``distance``); the others hold NaN there. None: every pair.
+        acceleration: the witness point's acceleration from the joint accelerations, ``J(q) q̈``,
+            base frame, m/s^2, (n, 3) (:meth:`WholeArmQuery.witness_acceleration`); None: not computed.
     """
 
     distance: np.ndarray
@@ -65,6 +67,7 @@ class PairGeometry:
     velocity: np.ndarray
     n_links: int
     read: np.ndarray | None = None
+    acceleration: np.ndarray | None = None
 
 
 def tool_geometry(tool: ToolShape) -> tuple[coal.ShapeBase, pin.SE3]:
@@ -300,10 +303,7 @@ class WholeArmQuery:
         centroids: np.ndarray | None,
     ) -> PairGeometry:
         """Velocities and directions from coal's results; works with or without a leading time axis."""
-        # Spatial velocity (world frame) of each pair's link: on a serial chain it is the sum
-        # of the world Jacobian's columns of the joints up to the link's, weighted by qd.
-        twist = jacobian @ (qd[..., :, None] * self._chain_of_pair)
-        velocity = twist[..., :3, :].swapaxes(-1, -2) + _cross(twist[..., 3:, :].swapaxes(-1, -2), witness)
+        velocity = self._point_velocity(jacobian, qd, witness)
         if centres.shape[-2] != witness.shape[-2]:  # one centre per body: the same for its links
             centres = np.repeat(centres, self.n_links, axis=-2)
         offset = centres - witness
@@ -314,6 +314,33 @@ class WholeArmQuery:
         if centroids is not None:  # some pair overlaps: the link centroids were placed
             offset, norm = self._overlap_directions(offset, witness, distance, centroids)
         return PairGeometry(distance, witness, offset / norm[..., None], velocity, self.n_links)
+
+    def _point_velocity(self, jacobian: np.ndarray, qd: np.ndarray, witness: np.ndarray) -> np.ndarray:
+        """Velocity of each pair's witness point (fixed to its link) at joint speeds ``qd``, m/s."""
+        # Spatial velocity (world frame) of each pair's link: on a serial chain it is the sum
+        # of the world Jacobian's columns of the joints up to the link's, weighted by qd.
+        twist = jacobian @ (qd[..., :, None] * self._chain_of_pair)
+        velocity: np.ndarray = twist[..., :3, :].swapaxes(-1, -2) + _cross(twist[..., 3:, :].swapaxes(-1, -2), witness)
+        return velocity
+
+    def witness_acceleration(self, q: np.ndarray, qdd: np.ndarray, geo: PairGeometry) -> np.ndarray:
+        """The acceleration of each pair's witness point from the joint accelerations, ``J(q) q̈``,
+        base frame, m/s^2, (n_pairs, 3); NaN for the pairs ``geo`` did not read. ``q`` must be the
+        configuration of the last :meth:`distances` (or Python :meth:`compute`), which gave ``geo``:
+        its Jacobians are reused.
+
+        ``J(q) q̈`` is the point's acceleration when the joints speed up from rest; the
+        velocity-product term ``J̇ q̇`` (the centripetal and Coriolis accelerations of a link
+        turning at constant joint speeds) is left out: the monitor already takes a link's
+        velocity as it is (``V_a``), and what this adds is its change of speed along its path.
+
+        Args:
+            q: joint positions, rad, (6,).
+            qdd: joint accelerations, rad/s^2, (6,).
+            geo: the pair geometry of that instant (its witness points).
+        """
+        del q  # the Jacobians of the last query are those at q
+        return self._point_velocity(self.data.J, qdd, geo.witness)
 
     def _overlap_directions(
         self, offset: np.ndarray, witness: np.ndarray, distance: np.ndarray, centroids: np.ndarray
@@ -391,6 +418,12 @@ class TcpQuery:
         for i in range(len(q)):
             p[i], v[i] = self._tcp_state(q[i], qd[i])
         return self._finish(p[:, None, :], v[:, None, :], centres, rotations)
+
+    def witness_acceleration(self, q: np.ndarray, qdd: np.ndarray, geo: PairGeometry) -> np.ndarray:
+        """The TCP's acceleration from the joint accelerations, ``J(q) q̈``, at ``q`` (rad), base
+        frame, m/s^2, one row per pair (see :meth:`WholeArmQuery.witness_acceleration`)."""
+        _, a = self._tcp_state(q, qdd)  # the TCP's velocity is linear in the joint speeds
+        return np.broadcast_to(a, geo.witness.shape).copy()
 
     def _tcp_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP position (m) and linear velocity (m/s), base frame."""

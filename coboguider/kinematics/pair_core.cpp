@@ -51,8 +51,9 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // arguments or results change, so that a core built from an older source is refused, not misread.
 // 2: step() returns every pair's d_ps; 3: set_safety() takes each body's t_r; 4: step() returns the slider's
 // ratio and per-pair arrays (n_bodies, n_links), live_step() and set_inputs(); 5: Safety has the HPF's bounds
-// on the body's acceleration; 6: level_filter_block()
-constexpr long kInterface = 6;
+// on the body's acceleration; 6: level_filter_block(); 7: step() and live_step() take the joints' accelerations,
+// Safety the bound on the robot's (the HPF's robot side)
+constexpr long kInterface = 7;
 
 // A reference to the C++ object behind a Pinocchio Python object (boost.python).
 template <typename T>
@@ -72,6 +73,8 @@ struct Safety {
   double human_uncertainty_m = 0.01, robot_uncertainty_m = 0.001;
   // field.haptic_radius: the bounds on a moving and a resting body's acceleration, m/s^2, and what is moving, m/s
   double hand_accel = 0.0, hand_start_accel = 0.0, hand_speed_threshold = 0.1;
+  // field.haptic_radius's robot side: the bound on a witness point's acceleration towards the body, m/s^2 (0: none)
+  double robot_accel = 0.0;
   // the slider's prediction (monitor.Monitor with separation scaling; core/stopping.py slider_lead)
   bool slider_ahead = false;
   double slider_fixed_s = 0.1, stop_decel_rad_s2 = 4.0;
@@ -319,12 +322,15 @@ class Core {
 
   // The live step's geometry and decision at one instant, the samples as arrays that the caller checked
   // (monitor.Monitor.step after its input checks): see decide_step.
-  py::tuple step(Array q, Array qd, Array centres, py::object rotations, Array v_body, double extra_m) {
+  // ``qdd``: the joints' accelerations, rad/s^2 (monitor/joint_accel.py; read only with Safety.robot_accel > 0).
+  py::tuple step(Array q, Array qd, Array centres, py::object rotations, Array v_body, double extra_m, Array qdd) {
     check_instant(q, qd, centres);
     if (v_body.ndim() != 2 || v_body.shape(0) != n_bodies_ || v_body.shape(1) != 3)
       throw std::invalid_argument("v_body must be (n_bodies, 3)");
+    check_qdd(qdd);
     Array rot = rotations_of(rotations, {n_bodies_, 3, 3});
-    return decide_step(q.data(), qd.data(), centres.data(), rot.size() ? rot.data() : nullptr, v_body.data(), extra_m);
+    return decide_step(q.data(), qd.data(), centres.data(), rot.size() ? rot.data() : nullptr, v_body.data(), extra_m,
+                       qdd.data());
   }
 
   // The whole live step from the samples' Python objects (monitor.Monitor.step): the input checks of
@@ -335,8 +341,9 @@ class Core {
   // plain type they are usually given, or an input is tracked by its IMU: the caller says so): the
   // caller then runs the Python checks, which give the reason or go on to ``step``. Else
   // (sample_times, *decide_step's values).
-  py::object live_step(py::handle robot, py::handle bodies, double now) {
+  py::object live_step(py::handle robot, py::handle bodies, double now, Array qdd) {
     if (!has_inputs_) throw std::invalid_argument("live_step needs set_inputs");
+    check_qdd(qdd);
     const Inputs &in = inputs_;
     const double limit = safety_.stale_limit_s;
     double robot_t, q[kMaxDof], qd[kMaxDof], pose[3];
@@ -410,7 +417,7 @@ class Core {
     for (long j = 0; j < nv_; ++j) aligned[j] = q[j] + qd[j] * dt;
     const double extra_m = safety_.iso ? 6 * 0.5 * in.align_accel_rad_s2 * dt * dt * in.reach_m : 0.0;
     py::tuple decided = decide_step(aligned, qd, centres_.data(), capsules_ ? rotations_.data() : nullptr,
-                                    v_body_.data(), extra_m);
+                                    v_body_.data(), extra_m, qdd.data());
     py::tuple out(decided.size() + 1);
     out[0] = std::move(times);
     for (size_t i = 0; i < decided.size(); ++i) out[i + 1] = decided[i];
@@ -441,7 +448,7 @@ class Core {
   // monitor.Decided, the workers' (stop margin, warn margin, pair, intensity)); per-pair arrays
   // (n_bodies, n_links), the directions (n_pairs, 3). ``q`` aligned to the bodies' time, ``qd`` the sample's.
   py::tuple decide_step(const double *q, const double *qd, const double *centres, const double *rot,
-                        const double *vb, double extra_m) {
+                        const double *vb, double extra_m, const double *qdd) {
     Array distance({n_bodies_, n_links_}), direction({n_pairs_, 3L}), v_approach({n_bodies_, n_links_}),
         d_ps({n_bodies_, n_links_}), d_ha({n_bodies_, n_links_});
     witness_.resize(3 * n_pairs_);
@@ -462,6 +469,16 @@ class Core {
     // field.iso_human_time_s: the PSD's growth with the body's speed ("iso"), s
     const double growth_s =
         s.iso ? s.robot_reaction_time_s + s.stale_limit_s + s.monitor_delay_s + s.stopping_time_s : 0.0;
+    // field.iso_robot_time_s: ... with the robot's ("iso"), s
+    const double robot_growth_s = s.iso ? iso_linear(s, 0.0).per_speed : 0.0;
+    if (s.robot_accel > 0.0) {  // distances.WholeArmQuery.witness_acceleration: J(q) qdd, the links' twists by qdd
+      accel_twists_.resize(n_links_);
+      for (long l = 0; l < n_links_; ++l) {
+        Eigen::Matrix<double, 6, 1> twist = Eigen::Matrix<double, 6, 1>::Zero();
+        for (long j = 0; j < nv_; ++j) twist += data_.J.col(j) * (qdd[j] * chain_[j * n_links_ + l]);
+        accel_twists_[l] = twist;
+      }
+    }
     for (long k = 0; k < n_pairs_; ++k) {
       const long body = k / n_links_;
       const double *n = pn + 3 * k, *vr = velocity_.data() + 3 * k, *vh = vb + 3 * body;
@@ -488,6 +505,16 @@ class Core {
       if (s.hand_accel > 0.0 || s.hand_start_accel > 0.0) {
         const double accel = toward > s.hand_speed_threshold ? s.hand_accel : s.hand_start_accel;
         r_h = r_h + accel * t_r * (t_r / 2.0 + growth_s);
+      }
+      if (s.robot_accel > 0.0) {  // field.robot_approach_accel and haptic_radius's robot side
+        const long link = k % n_links_;
+        const Vec3 w(witness_[3 * k], witness_[3 * k + 1], witness_[3 * k + 2]);
+        const Vec3 a = accel_twists_[link].head<3>(), alpha = accel_twists_[link].tail<3>();
+        const Vec3 acc = a + Vec3(alpha[1] * w[2] - alpha[2] * w[1], alpha[2] * w[0] - alpha[0] * w[2],
+                                  alpha[0] * w[1] - alpha[1] * w[0]);
+        const double ahead = acc[0] * n[0] + acc[1] * n[1] + acc[2] * n[2];
+        const double taken = std::isnan(ahead) ? s.robot_accel : std::min(std::max(ahead, 0.0), s.robot_accel);
+        if (taken != 0.0) r_h = r_h + taken * t_r * (t_r / 2.0 + robot_growth_s);
       }
       ph[k] = s.has_fixed_d_ha ? std::max(s.fixed_d_ha_m, d_ps) + 0.0 * va : std::min(s.d_hmax_m, d_ps + r_h);
     }
@@ -526,6 +553,10 @@ class Core {
     const double span = r.d_ha - r.d_ps, depth = r.d_ha - r.distance;  // field.haptic_intensity
     r.intensity = std::min(std::max(depth / std::max(span, 1e-9), 0.0), 1.0);
     return r;
+  }
+
+  void check_qdd(const Array &qdd) const {
+    if (qdd.ndim() != 1 || qdd.shape(0) != nv_) throw std::invalid_argument("qdd must be (nv,)");
   }
 
   void check_instant(const Array &q, const Array &qd, const Array &centres) const {
@@ -569,7 +600,7 @@ class Core {
     std::vector<py::object> bodies;
   } names_;
   std::vector<Vec3> centroids_, pair_centre_;  // centroids_: each link's, in its shape's frame (placed by oMg)
-  std::vector<Eigen::Matrix<double, 6, 1>> twists_;
+  std::vector<Eigen::Matrix<double, 6, 1>> twists_, accel_twists_;
   std::vector<long> worker_of_body_;
   std::vector<double> reaction_time_s_;
   Safety safety_;
@@ -689,6 +720,7 @@ PYBIND11_MODULE(pair_core, m) {
       .def_readwrite("hand_accel", &Safety::hand_accel)
       .def_readwrite("hand_start_accel", &Safety::hand_start_accel)
       .def_readwrite("hand_speed_threshold", &Safety::hand_speed_threshold)
+      .def_readwrite("robot_accel", &Safety::robot_accel)
       .def_readwrite("monitor_delay_s", &Safety::monitor_delay_s)
       .def_readwrite("stopping_time_s", &Safety::stopping_time_s)
       .def_readwrite("stopping_distance_m", &Safety::stopping_distance_m)

@@ -4,6 +4,7 @@
   the pairs (pure functions, any leading axes);
 - :mod:`.level_filter`: the level's hysteresis;
 - :mod:`.input_checks`: the live step's input checks (fail-safe: STOP);
+- :mod:`.joint_accel`: the joints' accelerations from successive robot samples (the HPF's robot side);
 - :mod:`.monitor`: :class:`Monitor`, the live step that puts them together.
 """
 

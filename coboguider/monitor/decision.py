@@ -9,7 +9,9 @@ link -> body, the velocity of the link's witness point ``v_r`` and the body's ve
     d_ha = min(d_hmax, d_ps + r_h)
 
 ``d_ps`` is the configured PSD, or in ``psd_mode = "iso"`` the ISO/TS 15066 separation
-distance of the pair's speeds towards each other. The decision is the smallest margin to a
+distance of the pair's speeds towards each other; ``r_h`` grows, where configured, by the bounds
+on the body's acceleration and by the link's measured acceleration towards the body
+(:func:`~coboguider.core.field.haptic_radius`). The decision is the smallest margin to a
 PSD (``d - d_ps``) and to an HPF (``d - d_ha``) over the pairs (m, < 0 inside), the pair that
 decides (the one inside a PSD, else the deepest in its HPF) and its haptic intensity.
 
@@ -38,7 +40,9 @@ from coboguider.core.field import (
     iso_allowed_robot_speed,
     iso_allowed_robot_speed_ahead,
     iso_human_time_s,
+    iso_robot_time_s,
     iso_separation_distance,
+    robot_approach_accel,
 )
 from coboguider.core.state import Level
 from coboguider.core.stopping import SliderLead
@@ -57,11 +61,15 @@ class PairApproach:
             ``S_r`` input); None when not computed.
         body_toward: speed of the body towards the link's witness point, m/s (the ISO
             ``S_h`` input); None when not computed.
+        robot_accel: the acceleration of the link's witness point towards the body that the HPF
+            takes, m/s^2 (:func:`~coboguider.core.field.robot_approach_accel`: >= 0, at most
+            ``robot_accel_m_s2``); None when not computed (the paper's HPF).
     """
 
     v_approach: np.ndarray
     robot_toward: np.ndarray | None = None
     body_toward: np.ndarray | None = None
+    robot_accel: np.ndarray | None = None
 
     def of_pairs(self, pairs: np.ndarray) -> PairApproach:
         """The approach of some pairs only (indices into the last axis), e.g. one worker's."""
@@ -69,25 +77,32 @@ class PairApproach:
         def take(values: np.ndarray | None) -> np.ndarray | None:
             return None if values is None else values[..., pairs]
 
-        return PairApproach(self.v_approach[..., pairs], take(self.robot_toward), take(self.body_toward))
+        return PairApproach(
+            self.v_approach[..., pairs], take(self.robot_toward), take(self.body_toward), take(self.robot_accel)
+        )
 
 
 def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *, iso_speeds: bool) -> PairApproach:
     """Approach speeds of every (body, link) pair; any leading axes.
 
     Args:
-        geo: pair geometry (distances, directions, witness-point velocities), robot base frame.
+        geo: pair geometry (distances, directions, witness-point velocities and, where
+            computed, accelerations), robot base frame.
         v_body: body velocity of each pair, m/s, broadcastable to ``geo.velocity``.
-        safety: the safety parameters (only ``k_r`` and ``k_h`` are used).
+        safety: the safety parameters (``k_r``, ``k_h``, and ``robot_accel_m_s2`` bounds the
+            witness points' accelerations towards the bodies where ``geo`` has them).
         iso_speeds: also the robot's and the body's speeds towards each other (needed
             for ``psd_mode = "iso"``).
     """
     v_a = approach_speed(geo.velocity, v_body, geo.direction, safety.k_r, safety.k_h)
+    robot_accel = None
+    if geo.acceleration is not None and safety.robot_accel_m_s2 > 0.0:
+        robot_accel = robot_approach_accel(geo.acceleration, geo.direction, safety.robot_accel_m_s2)
     if not iso_speeds:
-        return PairApproach(v_a)
+        return PairApproach(v_a, robot_accel=robot_accel)
     robot_toward = (geo.velocity * geo.direction).sum(axis=-1)
     body_toward = -(v_body * geo.direction).sum(axis=-1)
-    return PairApproach(v_a, robot_toward, body_toward)
+    return PairApproach(v_a, robot_toward, body_toward, robot_accel)
 
 
 def pair_reaction_times(config: CellConfig, body_names: Sequence[str], n_links: int) -> np.ndarray | None:
@@ -107,7 +122,8 @@ def pair_limits(
     reaction_time_s: np.ndarray | float | None = None,
 ) -> tuple[np.ndarray | float, np.ndarray]:
     """The protective separation and activation distances of every pair (paper eq. 2-3, with
-    the bounds on the body's acceleration in ``r_h``: :func:`~coboguider.core.field.haptic_radius`).
+    the bounds on the body's acceleration and the robot's measured one in ``r_h``:
+    :func:`~coboguider.core.field.haptic_radius`).
 
     ``extra_robot_uncertainty_m`` (m) is added to ``Z_r`` in ``"iso"`` mode (e.g. the bound of
     pairing the samples in time, :func:`coboguider.monitor.time_alignment.alignment_bound_m`).
@@ -137,8 +153,15 @@ def pair_limits(
             # the body's own movement towards the link where it is known ("iso"), else the pair's approach
             toward = v_a if approach.body_toward is None else approach.body_toward
             moving = np.asarray(toward > s.hand_speed_threshold_m_s)
+        robot_accel: np.ndarray | float = 0.0
+        robot_growth_s = 0.0
+        if approach.robot_accel is not None:  # the robot's side (robot_accel_m_s2 > 0)
+            robot_accel = approach.robot_accel
+            robot_growth_s = iso_robot_time_s(s.iso, s.stale_limit_s) if s.psd_mode == "iso" else 0.0
         t_r = s.reaction_time_s if reaction_time_s is None else reaction_time_s
-        r_h = haptic_radius(v_a, t_r, s.hand_accel_m_s2, growth_s, moving, s.hand_start_accel_m_s2)
+        r_h = haptic_radius(
+            v_a, t_r, s.hand_accel_m_s2, growth_s, moving, s.hand_start_accel_m_s2, robot_accel, robot_growth_s
+        )
         d_ha = activation_distance(d_ps, r_h, s.d_hmax_m)
     else:
         d_ha = np.maximum(s.fixed_d_ha_m, d_ps) + 0.0 * v_a
@@ -185,6 +208,7 @@ class PairScreen:
             np.where(read, approach.v_approach, bound.v_approach),
             pick(approach.robot_toward, bound.robot_toward),
             pick(approach.body_toward, bound.body_toward),
+            pick(approach.robot_accel, bound.robot_accel),
         )
 
 
@@ -203,7 +227,8 @@ def screen_pairs(
 
     A pair's approach speed ``V_a = (k_r v_r - k_h v_h) . n`` (``n`` a unit vector) is at most
     ``|k_r| s_r + |k_h| s_h``, with ``s_r`` and ``s_h`` the largest speeds of any point of any
-    link and of any body part, and its speeds towards each other at most ``s_r`` and ``s_h``.
+    link and of any body part, and its speeds towards each other at most ``s_r`` and ``s_h``
+    (and the robot's acceleration towards the body the HPF takes at most ``robot_accel_m_s2``).
     ``d_ps`` and ``d_ha`` (:func:`pair_limits`, both modes) only grow with these speeds, so at the
     bounds they bound every pair's. A pair at least ``hysteresis_m`` beyond both bounds is that
     far outside its PSD and HPF: it leaves the level, raised or held (:class:`LevelFilter`), as
@@ -231,7 +256,8 @@ def screen_pairs(
     # one instant: numpy scalars, whose arithmetic costs far less than that of 0-d arrays
     number: Callable[[float | np.ndarray], np.ndarray] = np.float64 if distance.ndim == 1 else np.asarray  # type: ignore[assignment]
     robot, body = number(link_speed) * slack, number(body_speed) * slack
-    bound = PairApproach(abs(safety.k_r) * robot + abs(safety.k_h) * body, robot, body)
+    accel = number(safety.robot_accel_m_s2) if safety.robot_accel_m_s2 > 0.0 else None  # the largest taken
+    bound = PairApproach(abs(safety.k_r) * robot + abs(safety.k_h) * body, robot, body, accel)
     longest_t_r = None if reaction_time_s is None else float(reaction_time_s.max())
     d_ps, d_ha = pair_limits(bound, safety, extra_robot_uncertainty_m, longest_t_r)
     threshold = np.maximum(d_ps, d_ha) + safety.hysteresis_m
@@ -249,7 +275,10 @@ def screen_pairs(
         return PairScreen(read, bound, threshold)
     read = distance < threshold[:, None]
     read[np.arange(len(distance)), distance.argmin(axis=1)] = True
-    return PairScreen(read, PairApproach(bound.v_approach[:, None], robot[:, None], body[:, None]), threshold)
+    accel_bound = None if accel is None else np.full((len(distance), 1), safety.robot_accel_m_s2)
+    return PairScreen(
+        read, PairApproach(bound.v_approach[:, None], robot[:, None], body[:, None], accel_bound), threshold
+    )
 
 
 @dataclass(frozen=True, slots=True)

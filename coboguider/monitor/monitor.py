@@ -48,6 +48,7 @@ from coboguider.monitor.decision import (
     screen_pairs,
 )
 from coboguider.monitor.input_checks import InputChecks, sample_time
+from coboguider.monitor.joint_accel import JointAccel
 from coboguider.monitor.level_filter import LevelFilter
 from coboguider.monitor.time_alignment import align_robot, alignment_bound_m
 
@@ -120,6 +121,9 @@ class Monitor:
         whole_arm = isinstance(self.query, WholeArmQuery) and self._screened is None
         self._core = self.query.core if isinstance(self.query, WholeArmQuery) and whole_arm else None
         self._pair_t_r = pair_reaction_times(config, self.body_names, n_links)
+        # the HPF's robot side measures the joints' accelerations from successive samples (else none)
+        self._joint_accel = JointAccel(config.safety.stale_limit_s) if config.safety.robot_accel_m_s2 > 0.0 else None
+        self._no_accel = np.zeros(6)
         if self._core is not None:
             fixed_s = slider_lead(config.safety.iso.robot_reaction_time_s, np.zeros(6), self._period_s).fixed_s
             self._core.set_safety(
@@ -147,8 +151,9 @@ class Monitor:
             bodies: newest sample of each body part, by name (robot base frame).
             now: current time on the same clock as the samples' ``t``, s.
         """
+        qdd = self._no_accel if self._joint_accel is None else self._joint_accel.update(robot)
         if self._core is not None and not self.checks.tracking_imu_only:
-            fast = self._core.live_step(robot, bodies, now)
+            fast = self._core.live_step(robot, bodies, now, qdd)
             if fast is not None:  # the core vouched for the inputs: the samples to the decision in one call
                 times, *pairs, stop, warn, pair, distance, d_ps, d_ha, v_a, depth, ratio, ahead, workers = fast
                 decided = Decided(stop, warn, pair, distance, d_ps, d_ha, v_a, depth, ratio, ahead)
@@ -162,7 +167,7 @@ class Monitor:
         q, dt = align_robot(robot.q, robot.qd, robot.t, body_t, safety.stale_limit_s)
         extra_m = alignment_bound_m(dt, self._reach_m) if self._iso else 0.0
         if self._core is not None:  # the compiled core: geometry and decision in one call
-            out = self._core.step(q, robot.qd, self._centres, self._rotations, self._velocities, extra_m)
+            out = self._core.step(q, robot.qd, self._centres, self._rotations, self._velocities, extra_m, qdd)
             *pairs, stop, warn, pair, distance, d_ps, d_ha, v_a, depth, ratio, ahead, worker_decisions = out
             decided = Decided(stop, warn, pair, distance, d_ps, d_ha, v_a, depth, ratio, ahead)
             return self._assessment(now, times, pairs, decided, worker_decisions)
@@ -182,6 +187,8 @@ class Monitor:
             geo = self._screened.pair_geometry(
                 distance, robot.qd, self._centres, None if screen is None else screen.read, self._rotations
             )
+        if self._joint_accel is not None:
+            geo.acceleration = self.query.witness_acceleration(q, qdd, geo)
         n_links = geo.n_links
         v_body = self._velocities if len(self.body_names) == 1 else np.repeat(self._velocities, n_links, axis=0)
         approach = pair_approach(geo, v_body, safety, iso_speeds=self._iso)

@@ -51,6 +51,10 @@ HAND_START_ACCEL_M_S2 = 1.0
 """The same bound for a hand at rest (``[safety] hand_start_accel_m_s2``), m/s^2: a resting hand's HPF
 is 0.2 m wider, so a WARN leads by ``t_r`` the shift's STOPs that follow a reach's start by less
 than ``t_r`` (docs/ssm.md: why not the reaches' own ~7 m/s^2, and what it costs)."""
+ROBOT_ACCEL_M_S2 = 5.0
+"""The bound on a link's measured acceleration towards the hand the shift's HPF takes (``[safety]
+robot_accel_m_s2``), m/s^2: so that a WARN leads by ``t_r`` the STOPs of a link speeding up towards
+the hand (the robot resuming after a stop, a move starting), which ``V_a t_r`` alone warns of late."""
 
 
 def shift_config(base: CellConfig, mode: str) -> CellConfig:
@@ -64,6 +68,7 @@ def shift_config(base: CellConfig, mode: str) -> CellConfig:
         iso=iso,
         hand_accel_m_s2=max(base.safety.hand_accel_m_s2, HAND_ACCEL_M_S2),
         hand_start_accel_m_s2=max(base.safety.hand_start_accel_m_s2, HAND_START_ACCEL_M_S2),
+        robot_accel_m_s2=max(base.safety.robot_accel_m_s2, ROBOT_ACCEL_M_S2),
     )
     return cfg.with_robot(tcp_only=mode == "tcp_only_stop", separation_scaling=mode == "whole_arm_speed_scaling")
 

@@ -10,6 +10,7 @@ keeps the first stage and runs the second for many parameter sets.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -24,6 +25,8 @@ from coboguider.kinematics.distances import WholeArmQuery, distance_query
 from coboguider.monitor import LevelFilter, PairApproach, PairDecision, cue_intensity, decide, pair_approach
 from coboguider.monitor.decision import pair_reaction_times, ratio_exact_below, screen_pairs
 from coboguider.offline.replay.inputs import GridChunk
+
+log = logging.getLogger(__name__)
 
 EventKind = Literal["WARN", "STOP", "PSD_BREACH", "MISSING_DATA"]
 """What an episode is of (the ``kind`` of ``events.csv``): the level WARN, the level STOP, a body
@@ -168,6 +171,12 @@ class MethodRun:
         self.episodes: list[Episode] = []
         self._open: dict[EventKind, Episode] = {}
         self._t_r = pair_reaction_times(config, body_names, len(link_names))
+        if config.safety.robot_accel_m_s2 > 0.0:
+            log.warning(
+                "safety.robot_accel_m_s2 = %g m/s^2: replay takes the paper's HPF on the robot's side (it does "
+                "not measure the joints' accelerations on its time base): its WARNs may come later than live",
+                config.safety.robot_accel_m_s2,
+            )
 
     def _decide(self, g: BlockGeometry) -> tuple[PairDecision, PairApproach]:
         """The decision over the pairs, screened as the live monitor screens them, and the

@@ -86,10 +86,9 @@ def text_lines(columns: Sequence[np.ndarray | str]) -> str:
     bytes in which 0 is no character (the cells of a column padded to one width), or a string
     written on every line (a separator); each line ends with a line feed."""
     n = next(c.shape[0] for c in columns if isinstance(c, np.ndarray))
-    parts = [
-        np.broadcast_to(np.frombuffer(c.encode(), dtype=np.uint8), (n, len(c.encode()))) if isinstance(c, str) else c
-        for c in columns
-    ]
+    text_cells = dict.fromkeys(c for c in columns if isinstance(c, str))  # each once
+    separators = {c: np.repeat(np.frombuffer(c.encode(), dtype=np.uint8)[None], n, axis=0) for c in text_cells}
+    parts = [separators[c] if isinstance(c, str) else c for c in columns]
     text = np.concatenate([*parts, np.full((n, 1), _NEWLINE, dtype=np.uint8)], axis=1)
     return text[text != 0].tobytes().decode()
 

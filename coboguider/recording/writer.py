@@ -96,9 +96,12 @@ def assessment_rows(
             texts[key] = text_matrix(_exact_cells(column))
         used.append(texts[key])
     worker_levels = np.asarray(worker_levels, dtype=np.int64).reshape(len(t_s), -1)
-    worker_key = worker_levels @ (len(LEVEL_NAMES) ** np.arange(worker_levels.shape[1]))
-    _, first, worker_code = np.unique(worker_key, return_index=True, return_inverse=True)
-    worker_text = ["".join("," + LEVEL_NAMES[v] for v in worker_levels[i].tolist()) for i in first.tolist()]
+    n_workers, base = worker_levels.shape[1], len(LEVEL_NAMES)
+    worker_key = worker_levels @ (base ** np.arange(n_workers))  # the row's levels as one number
+
+    def worker_cells(key: int) -> str:
+        return "".join("," + LEVEL_NAMES[key // base**w % base] for w in range(n_workers))
+
     return text_lines(
         [
             times,
@@ -116,7 +119,7 @@ def assessment_rows(
             *[part for k, cells in enumerate(used) for part in ((",", cells) if k else (cells,))],
             ",",
             fixed_point_text(numbers[:, 8:], VALUE_DECIMALS),
-            text_matrix(worker_text)[worker_code.reshape(-1)],
+            _coded(worker_key.tolist(), worker_cells),
         ]
     )
 

@@ -25,8 +25,10 @@ def _bench(args: argparse.Namespace) -> int:
         return 0
     if args.live:
         from coboguider.tools.bench.live_latency import run_live_bench
+        from coboguider.tools.bench.loop_cost import format_loop_cost, run_loop_cost
         from coboguider.tools.bench.stop_time import run_stop_bench
 
+        print(format_loop_cost(run_loop_cost()))
         print(run_live_bench(args.duration))
         print(run_stop_bench())
         return 0

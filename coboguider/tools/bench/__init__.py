@@ -2,7 +2,7 @@
 in the same run (median and p99, and their ratios).
 
 One module per measurement: :mod:`.step_cost` (the monitor's step), :mod:`.replay_throughput`,
-:mod:`.live_latency` and :mod:`.stop_time` (the emulated cell), :mod:`.mocap_signing` and
+:mod:`.loop_cost` (the live loop's CPU by piece), :mod:`.live_latency` and :mod:`.stop_time` (the emulated cell), :mod:`.mocap_signing` and
 :mod:`.haptic_round_trip`, :mod:`.viewer_cost` (the live viewer); :mod:`.timing` times a call.
 ``coboguider bench --audit`` lives beside what it measures (:mod:`coboguider.tools.bench.audit`).
 """

@@ -32,6 +32,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from coboguider.config import BodyPart, CellConfig, RobotConfig, Worker
+from coboguider.core import field
 from coboguider.core.field import IsoSeparation
 from coboguider.core.state import Assessment, BodyState, RobotState
 from coboguider.kinematics import compiled
@@ -315,6 +316,43 @@ def test_the_path_that_runs_is_said() -> None:
     _core_or_fail()
     assert compiled.CORE_PATH == "compiled" and "compiled path" in line, line
     assert Monitor(CELLS["one sphere"], announce=False).path == "compiled"
+
+
+def test_the_core_predicts_a_passing_link_as_the_python_path_does() -> None:
+    """The slider's prediction, pair by pair, over 10,000 random pairs (most of them passing their
+    body; a fifth straight approaches), in both stopping models: the core's ``passing_share`` and ``iso_allowed_ahead`` give field.passing_share and
+    field.iso_allowed_robot_speed_ahead to 1e-12."""
+    if NO_COMPILER:
+        _no_core_as_said()
+        return
+    _core_or_fail()
+    rng = np.random.default_rng(27)
+    n = 10_000
+    d, radius = rng.uniform(-0.05, 1.5, n), rng.uniform(0.02, 0.15, n)
+    toward, across = rng.uniform(-0.3, 1.5, n), rng.uniform(0.0, 1.5, n)
+    across[::5] = 0.0  # straight approaches
+    body = rng.uniform(-0.3, 1.0, n)
+    fixed, ramp = rng.uniform(0.0, 0.2, n), rng.uniform(0.0, 0.5, n)
+    window = fixed + ramp / 2.0
+    share = field.passing_share(d, d + radius, toward, across, window)
+    core_share = np.array([compiled.CORE.passing_share(*x) for x in zip(d, d + radius, toward, across, window)])
+    assert np.abs(share - core_share).max() <= TOLERANCE_M
+    assert (share < 0.5).mean() > 0.1 and (share == 1.0).mean() > 0.2  # passing links and straight ones
+    for cell, extra in (("iso", 0.0), ("iso, constant stopping", 0.013)):
+        safety = CELLS[cell].safety
+        iso, core_s = safety.iso, compiled.core_safety(safety)
+        args = (d, toward, body, iso, fixed, ramp, safety.stale_limit_s, extra)
+        allowed = field.iso_allowed_robot_speed_ahead(*args, share)
+        core = np.array(
+            [
+                compiled.CORE.iso_allowed_ahead(core_s, a, v, h, extra, f, r, k)
+                for a, v, h, f, r, k in zip(d, toward, body, fixed, ramp, share)
+            ]
+        )
+        assert np.abs(allowed - core).max() <= TOLERANCE_M * max(1.0, float(np.abs(allowed).max())), cell
+        # a passing link is allowed at least what a straight approach is
+        straight = field.iso_allowed_robot_speed_ahead(*args)
+        assert (allowed >= straight - 1e-12).all() and (allowed > straight + 1e-3).any(), cell
 
 
 def test_a_core_built_from_another_interface_is_refused() -> None:

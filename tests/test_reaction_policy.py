@@ -167,8 +167,8 @@ def test_separation_scaling_raises_the_slider_at_its_rate_and_never_while_stop()
             (2.0, CLEAR, float("inf")),
         ]
     )
-    # 0.2, then +1.0/s: 0.3 at 0.1 s and 0.4 at 0.2 s; held at STOP; 0.5 at 0.4 s (0.1 s later); 1.0 at last
-    assert sliders == [0.2, 0.3, 0.4, 0.4, 0.5, 1.0]
+    # 0.2, then +1.0/s: 0.3 at 0.1 s and 0.4 at 0.2 s; held at STOP; released to what is allowed (1.0)
+    assert sliders == [0.2, 0.3, 0.4, 0.4, 1.0, 1.0]
 
 
 def test_separation_scaling_rounds_down_and_stays_at_or_above_one_percent():
@@ -180,10 +180,8 @@ def test_separation_scaling_below_its_floor_is_a_stop_through_the_configured_rea
     sliders, commands = follow([(0.0, CLEAR, 0.5), (0.01, CLEAR, 0.04), (0.02, CLEAR, float("inf"))])
     # 0.5 x 0.04 = 0.02 < 0.05: STOP (safeguard output), released once the separation allows more
     assert commands == [(0.01, "stop", "safeguard_output"), (0.02, "release", "safeguard_output")]
-    assert sliders[1:] == [
-        0.02,
-        0.51,
-    ]  # lowered at the STOP; back to its onset value with the release, raised at 1.0 / s
+    # lowered at the STOP; with the release, what the separation allows (no link approaching: 1)
+    assert sliders[1:] == [0.02, 1.0]
 
 
 def test_separation_scaling_releases_the_slider_a_stop_lowered_and_follows_the_separation_from_there():
@@ -199,8 +197,9 @@ def test_separation_scaling_releases_the_slider_a_stop_lowered_and_follows_the_s
         ]
     )
     assert commands == [(0.1, "stop", "safeguard_output"), (0.3, "release", "safeguard_output")]
-    # 0.8 before the STOP, 0.01 during it; released: from 0.8 at 1.0 / s (0.9), then 0.9 x 0.5 = 0.45, then 0.55
-    assert sliders == [0.8, 0.01, 0.01, 0.9, 0.45, 0.55]
+    # 0.8 before the STOP, 0.01 during it; released to what the separation allows (1: nothing approaches),
+    # then 1.0 x 0.5 = 0.5, then 0.6 (at 1.0 / s)
+    assert sliders == [0.8, 0.01, 0.01, 1.0, 0.5, 0.6]
 
 
 def test_without_separation_scaling_the_ratio_changes_nothing():
@@ -252,3 +251,13 @@ def test_a_failed_release_is_sent_again_with_the_ones_after_it_then_given_up():
     assert kinds == ["release", "release", "release", "unreleased"]  # 5 attempts in all, then given up
     state, out = react(state, CLEAR, True, True, False, t + 100.0, settings)
     assert out == []
+
+
+def test_separation_scaling_raises_at_its_rate_also_in_steps_shorter_than_a_percent():
+    # 4 /s in 2 ms steps (0.008 a step): the rounding to whole percents does not slow the ramp
+    settings = dataclasses.replace(SEPARATION, slider_raise_per_s=4.0)
+    steps = [(0.0, CLEAR, 0.2)] + [(k * 0.002, CLEAR, 10.0) for k in range(1, 200)]
+    sliders, _ = follow(steps, settings)
+    full_s = next(k for k, x in enumerate(sliders) if x == 1.0) * 0.002
+    assert 0.198 <= full_s <= 0.204  # 0.8 at 4 /s: 0.2 s (it took 0.32 s when each step's remainder was lost)
+    assert all(0.0 <= b - a <= 0.01 + 1e-12 for a, b in zip(sliders, sliders[1:]))

@@ -32,29 +32,44 @@ SETTINGS = ReactionSettings(("safeguard_output",), separation_scaling=True)
 DT = 0.002
 
 
-def run_line(d0_m, v_prog_m_s, q_prog_rad_s, v_hand_m_s, steps=2500):
-    """Close in on the hand from ``d0_m`` with the programmed speed ``v_prog_m_s`` (the leading joint at
-    ``q_prog_rad_s``) and the hand at ``v_hand_m_s``; per step (d, v, slider in force, stopping)."""
+def follow_slider(pair_at, v_prog_m_s, q_prog_rad_s, steps):
+    """A robot point moving at the programmed speed ``v_prog_m_s`` (the leading joint at
+    ``q_prog_rad_s``) whose slider follows the separation predicted ahead, as the simulated UR
+    follows it. ``pair_at(x_m, t_s)`` gives the pair once the point has travelled ``x_m`` along its
+    path at time ``t_s``: (d, its speed towards the hand and across the direction per m/s of the
+    point's speed (across None: the straight-line prediction), the distance to the hand's centre,
+    the hand's speed towards it). Per step (d, speed towards the hand, slider in force, stopping)."""
     iso, stale = SAFETY.iso, SAFETY.stale_limit_s
-    d, playback, reaction = d0_m, Playback(1.0), ReactionState()
+    x, playback, reaction = 0.0, Playback(1.0), ReactionState()
     robot = DelayedCommands(iso.robot_reaction_time_s, stop=False)
     out = []
     for k in range(steps):
-        v = playback.scaling * v_prog_m_s
+        d, along, across, centre, v_hand = pair_at(x, k * DT)
+        speed = playback.scaling * v_prog_m_s
+        toward = along * speed
         lead = slider_lead(iso.robot_reaction_time_s, np.array([playback.scaling * q_prog_rad_s]), DT)
-        args = (np.array([d]), np.array([v]), np.array([v_hand_m_s]), SAFETY)
+        args = (np.array([d]), np.array([toward]), np.array([v_hand]), SAFETY)
         now_ratio = float(pair_speed_ratios(*args)[0])
-        ahead = float(pair_speed_ratios(*args, lead=lead)[0])
-        level = Level.STOP if d < float(iso_separation_distance(v, v_hand_m_s, iso, stale)) else Level.CLEAR
+        passing = None if across is None else (np.array([across * speed]), np.array([centre]))
+        ahead = float(pair_speed_ratios(*args, lead=lead, passing=passing)[0])
+        level = Level.STOP if d < float(iso_separation_distance(toward, v_hand, iso, stale)) else Level.CLEAR
         reaction, _ = react(reaction, level, True, False, False, k * DT, SETTINGS, now_ratio, ahead, playback.scaling)
         stopping = reaction.stop is not None
-        out.append((d, v, robot.slider, stopping))
+        out.append((d, toward, robot.slider, stopping))
         if stopping:
             break
         robot.send(k * DT, reaction.slider, stopping)
         playback = next_playback(playback, robot.slider, robot.stop, q_prog_rad_s, DT, iso.stopping_time_s)
-        d -= (playback.scaling * v_prog_m_s + v_hand_m_s) * DT
+        x += playback.scaling * v_prog_m_s * DT
     return out
+
+
+def run_line(d0_m, v_prog_m_s, q_prog_rad_s, v_hand_m_s, steps=2500):
+    """Close in on the hand from ``d0_m`` with the programmed speed ``v_prog_m_s`` (the leading joint at
+    ``q_prog_rad_s``) and the hand at ``v_hand_m_s``; per step (d, v, slider in force, stopping)."""
+    return follow_slider(
+        lambda x, t: (d0_m - x - v_hand_m_s * t, 1.0, None, 0.0, v_hand_m_s), v_prog_m_s, q_prog_rad_s, steps
+    )
 
 
 @settings(max_examples=200, deadline=None)
@@ -138,3 +153,47 @@ def test_the_prediction_never_raises_a_stop():
     # the separation now allows less than slider_stop_below of the programmed speed: STOP
     state, commands = react(ReactionState(), Level.CLEAR, True, False, False, 0.0, SETTINGS, 0.04, 0.0, 1.0)
     assert state.stop is not None and [c.mode for c in commands if c.kind == "stop"] == ["safeguard_output"]
+
+
+HAND_RADIUS_M = 0.05
+
+
+def run_pass(x0_m, offset_m, v_prog_m_s, q_prog_rad_s, steps=2500, passing=True):
+    """A robot point moving along x at the programmed ``v_prog_m_s`` past a still hand sphere at
+    ``offset_m`` across its path, starting ``x0_m`` before it; the slider follows the separation
+    predicted for a passing link (or, ``passing=False``, a straight approach). Per step (d, speed
+    towards the hand, slider in force, stopping)."""
+
+    def pair_at(x_m, _t_s):
+        offset = np.array([x0_m - x_m, offset_m])  # point -> hand centre
+        centre = float(np.hypot(*offset))
+        along, across = offset / centre  # per m/s of the point's speed (along x): towards, and across
+        return centre - HAND_RADIUS_M, float(along), abs(float(across)) if passing else None, centre, 0.0
+
+    return follow_slider(pair_at, v_prog_m_s, q_prog_rad_s, steps)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.floats(0.3, 2.0),  # how far before the hand the point starts, m
+    st.floats(0.1, 0.6),  # the hand's offset across the path (its centre), m
+    st.floats(0.2, 1.5),  # programmed speed, m/s
+    st.floats(0.3, 3.0),  # the leading joint's programmed speed, rad/s
+)
+def test_a_link_slowed_for_a_passing_pass_stays_outside_its_psd_at_every_step(x0, offset, v_prog, q_prog):
+    iso, stale = SAFETY.iso, SAFETY.stale_limit_s
+    centre = math.hypot(x0, offset)
+    if centre - HAND_RADIUS_M < float(iso_separation_distance(v_prog * x0 / centre, 0.0, iso, stale)):
+        return  # inside the PSD from the start: a STOP, nothing to slow
+    for d, toward, _, stopping in run_pass(x0, offset, v_prog, q_prog):
+        assert stopping or float(iso_separation_distance(toward, 0.0, iso, stale)) <= d + 1e-12, (d, toward)
+
+
+def test_a_passing_link_is_slowed_less_than_a_straight_approach_would_be():
+    # 1.2 m/s past a hand 0.25 m off its path: the straight-line prediction slows it, the passing one less
+    passing, straight = run_pass(1.0, 0.25, 1.2, 1.5), run_pass(1.0, 0.25, 1.2, 1.5, passing=False)
+    assert not any(s for *_, s in passing) and not any(s for *_, s in straight)
+    assert len(passing) == len(straight) == 2500
+    assert min(slider for _, _, slider, _ in passing) > min(slider for _, _, slider, _ in straight)
+    lost = [sum(1.0 - slider for _, _, slider, _ in steps) * DT for steps in (passing, straight)]
+    assert lost[0] < 0.95 * lost[1]  # time lost to the slider, s: 0.39 against 0.44

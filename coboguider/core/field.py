@@ -300,6 +300,7 @@ def iso_allowed_robot_speed_ahead(
     ramp_s: float | np.ndarray,
     stale_limit_s: float = 0.0,
     extra_robot_uncertainty_m: float = 0.0,
+    covered_share: float | np.ndarray = 1.0,
 ) -> F:
     """The largest robot speed towards the body ``v`` for which ``S_p(v)`` stays within the
     separation *predicted* ``T_lead = fixed_s + ramp_s`` ahead, m/s; arrays broadcast.
@@ -314,6 +315,10 @@ def iso_allowed_robot_speed_ahead(
     ``T_lead`` is not foreseen: the STOP (``d < S_p(v_actual)``) covers it, and the prediction never
     raises one.
 
+    A link passing the body covers less than its straight-line approach: ``covered_share`` ``k``
+    (in [0, 1], :func:`passing_share`) scales what the robot covers towards the body, ``k v_r`` in
+    place of ``v_r`` above (1: the straight line).
+
     ``S_p`` is solved in ISO 13855's near form (hand/arm speed ``K = human_speed_m_s``) at every
     distance: ``S_p(v)`` never exceeds it (the far form's ``K`` is smaller and its 0.5 m floor applies
     only where the near form is above 0.5 m), so the speed found is never above the one the exact
@@ -325,6 +330,7 @@ def iso_allowed_robot_speed_ahead(
         v_body_toward: measured speed of the body towards the robot, m/s.
         iso, stale_limit_s, extra_robot_uncertainty_m: as in :func:`iso_allowed_robot_speed`.
         fixed_s, ramp_s: the parts of ``T_lead``, s (>= 0; :class:`~coboguider.core.stopping.SliderLead`).
+        covered_share: ``k``, the share of the straight-line approach the robot covers (1: all of it).
     """
     v_body = np.maximum(v_body_toward, 0.0)
     v_r = np.maximum(v_robot_toward, 0.0)
@@ -332,14 +338,62 @@ def iso_allowed_robot_speed_ahead(
     per_speed, rest = _iso_linear(iso, stale_limit_s, extra_robot_uncertainty_m)
     room = distance - np.maximum(v_body, iso.human_speed_m_s) * iso_human_time_s(iso, stale_limit_s) - rest
     room = room - v_body * lead_s
-    faster = room / (per_speed + lead_s)  # sped up to v > v_r: at up to v for T_lead
-    # slowed: per v + (ramp v^2 / v_r) / 2 <= room - v_r fixed - v_r ramp / 2 =: D, the root in a stable form
-    slack = np.maximum(room - v_r * (fixed_s + ramp_s / 2.0), 0.0)
+    faster = room / (per_speed + lead_s * covered_share)  # sped up to v > v_r: covering up to k v for T_lead
+    # slowed: per v + k (ramp v^2 / v_r) / 2 <= room - k v_r (fixed + ramp / 2) =: D, the root in a stable form
+    slack = np.maximum(room - covered_share * v_r * (fixed_s + ramp_s / 2.0), 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        curve = np.where(v_r > 0.0, 2.0 * ramp_s * slack / np.where(v_r > 0.0, v_r, 1.0), 0.0)
+        curve = np.where(v_r > 0.0, 2.0 * ramp_s * slack * covered_share / np.where(v_r > 0.0, v_r, 1.0), 0.0)
     slower = 2.0 * slack / (per_speed + np.sqrt(per_speed * per_speed + curve))
     allowed = np.where(faster > v_r, faster, slower)
     return cast(F, allowed)
+
+
+def passing_share(
+    distance: F,
+    centre_distance: float | np.ndarray,
+    v_robot_toward: float | np.ndarray,
+    v_across: float | np.ndarray,
+    window_s: float | np.ndarray,
+) -> F:
+    """The share ``k`` in [0, 1] of its straight-line approach ``v_r * window_s`` that a link's
+    witness point covers towards the body's centre within ``window_s`` while it also moves across
+    the direction link -> body at ``v_across``: a link passing the body; m, m/s, s; arrays broadcast.
+
+    The witness point (a point fixed to the link) and the body's centre keep their relative
+    velocity: the centre distance after ``s`` is ``|rho n - (v_r n + v_across t) s|`` (``t`` a
+    unit vector across ``n``), so the point closes in by ``D(s) = rho - sqrt((rho - v_r s)^2 +
+    (v_across s)^2)``, at most up to its closest approach at ``s* = v_r rho / (v_r^2 + v_across^2)``:
+    ``k = D(min(window_s, s*)) / (v_r window_s)``. ``D`` is concave with ``D(0) = 0``, so over any
+    ``s >= window_s`` the point covers at most ``k v_r s``: ``window_s`` is the shortest window the
+    slider's prediction looks over (``fixed_s + ramp_s / 2``, :func:`iso_allowed_robot_speed_ahead`).
+
+    ``k = 1`` (the straight line) where the point does not move across (``v_across = 0``), where its
+    closest approach comes within the body's radius ``rho - d`` (a course into the body, which the
+    point would be taken to pass through), and where ``d <= 0``, ``v_r <= 0`` or ``window_s <= 0``.
+    This predicts the motion; it does not bound it: a link turning towards the body, or a face of
+    the link wider than its witness point, can cover more. The STOP (``d < S_p(v_actual)``) does not
+    depend on it.
+
+    Args:
+        distance: the pair's separation ``d``, m.
+        centre_distance: the witness point's distance to the body's centre ``rho`` (``d`` plus the
+            body's radius), m.
+        v_robot_toward: the witness point's speed towards the body ``v_r``, m/s.
+        v_across: the witness point's speed across the direction, relative to the body (>= 0), m/s.
+        window_s: how far ahead, s.
+    """
+    usable = (distance > 0.0) & (v_robot_toward > 0.0) & (v_across > 0.0) & (window_s > 0.0)
+    rho = np.where(usable, centre_distance, 1.0)
+    a = np.where(usable, v_robot_toward, 1.0)
+    b = np.where(usable, v_across, 0.0)
+    span = np.where(usable, window_s, 1.0)
+    speed_2 = a * a + b * b
+    s = np.minimum(span, a * rho / speed_2)
+    left = np.sqrt((rho - a * s) * (rho - a * s) + (b * s) * (b * s))
+    covered = (2.0 * rho * a * s - speed_2 * s * s) / (rho + left)  # D(s) = (rho^2 - left^2) / (rho + left)
+    inside = (rho * b) * (rho * b) <= (rho - distance) * (rho - distance) * speed_2  # the closest approach
+    share = np.where(usable & ~inside, np.minimum(np.maximum(covered / (a * span), 0.0), 1.0), 1.0)
+    return cast(F, share)
 
 
 def _iso_linear(iso: IsoSeparation, stale_limit_s: float, extra_robot_uncertainty_m: float) -> tuple[float, float]:

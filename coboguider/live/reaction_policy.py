@@ -45,7 +45,9 @@ Rules:
   (the configured stop reaction); the prediction alone never is. What the slider was lowered to
   while a STOP was in force belongs to that STOP (the robot is held by the stop; the lower slider
   is a second layer should the stop fail) and is released with it: the slider goes back to its
-  value at the STOP onset and follows the separation from there.
+  value at the STOP onset, or straight to what the separation allows where that is more and known
+  (the robot still moving; the controller ramps it up within its limits, which the prediction's
+  rise allows for), and follows the separation from there.
 """
 
 from __future__ import annotations
@@ -147,7 +149,8 @@ class ReactionState:
         stop: the STOP in force, or None.
         slider: speed slider last commanded, in [0.01, 1].
         clear_since_t: since when the effective level has been CLEAR (s), or None.
-        slider_t: when the slider last changed (or, while STOP, the last call), s; None before.
+        slider_t: when the slider last changed (or, while STOP, the last call; raised at the rate
+            limit, when that ramp reached its value), s; None before.
         releasing: releases sent but not yet done, in :data:`RELEASE_ORDER`.
         release_attempt: attempts of those so far; release_t: when they were last sent, s.
     """
@@ -241,7 +244,7 @@ def react(
     running = state.slider if state.stop is None else max(state.slider, state.stop.slider_before)
     scaling = running if speed_scaling is None else speed_scaling
     ahead = speed_ratio if slider_ratio is None else slider_ratio
-    target, now_allows = 1.0, 1.0
+    target, now_allows, standing = 1.0, 1.0, False
     if s.separation_scaling:
         now_allows = separation_slider(scaling, speed_ratio)
         standing = speed_scaling is not None and speed_scaling <= 0.0 and not ahead < math.inf
@@ -262,7 +265,8 @@ def react(
         )
         commands += [Command("release", mode, note="level left STOP") for mode in releasing]
         attempt, release_t = 1, now
-        follow_from = dataclasses.replace(state, slider=running)
+        # released to what the separation allows (the controller ramps the robot up to it); held where unknown
+        follow_from = dataclasses.replace(state, slider=running if standing else max(running, target))
         stop = None
     elif releasing and now - release_t >= RELEASE_RETRY_S * 2 ** (attempt - 1):
         if attempt < RELEASE_ATTEMPTS:
@@ -275,8 +279,9 @@ def react(
             releasing = ()
     clear_since = (state.clear_since_t if state.clear_since_t is not None else now) if level == Level.CLEAR else None
     cap = _cap(level, bracelet_ok, stop, s)
+    ramp_t: float | None = None
     if s.separation_scaling:
-        slider = _follow_separation(follow_from, min(cap, target), level, now, s)
+        slider, ramp_t = _follow_separation(follow_from, min(cap, target), level, now, s)
     elif clear_since is not None and now - clear_since >= s.slider_release_s:
         slider = cap
     else:
@@ -291,7 +296,7 @@ def react(
             )
         )
     changed = slider != state.slider or state.slider_t is None or level == Level.STOP
-    slider_t = now if changed else state.slider_t
+    slider_t = (now if ramp_t is None else ramp_t) if changed else state.slider_t
     return ReactionState(stop, slider, clear_since, slider_t, releasing, attempt, release_t), commands
 
 
@@ -344,13 +349,20 @@ def _send_again(stop: StopEpisode, now: float, s: ReactionSettings, commands: li
     return dataclasses.replace(stop, unconfirmed=True)
 
 
-def _follow_separation(state: ReactionState, upper: float, level: Level, now: float, s: ReactionSettings) -> float:
+def _follow_separation(
+    state: ReactionState, upper: float, level: Level, now: float, s: ReactionSettings
+) -> tuple[float, float | None]:
     """The slider with separation scaling: lowered at once to ``upper``, raised towards it by at
-    most ``slider_raise_per_s`` per second since it last changed (in whole percents), never while STOP."""
+    most ``slider_raise_per_s`` per second since it last changed (in whole percents), never while
+    STOP; and, for a rise short of ``upper``, the time the ramp reached the new value (s; None:
+    now), so that the rounding to whole percents does not slow the ramp."""
     if upper <= state.slider or level == Level.STOP:
-        return min(state.slider, upper)
+        return min(state.slider, upper), None
     elapsed = 0.0 if state.slider_t is None else max(now - state.slider_t, 0.0)
-    return min(upper, math.floor((state.slider + s.slider_raise_per_s * elapsed) * 100.0 + 1e-9) / 100.0)
+    raised = math.floor((state.slider + s.slider_raise_per_s * elapsed) * 100.0 + 1e-9) / 100.0
+    if raised >= upper or state.slider_t is None:
+        return upper if raised >= upper else raised, None
+    return raised, state.slider_t + (raised - state.slider) / s.slider_raise_per_s
 
 
 def _cap(level: Level, bracelet_ok: bool, stop: StopEpisode | None, s: ReactionSettings) -> float:

@@ -42,6 +42,7 @@ from coboguider.core.field import (
     iso_human_time_s,
     iso_robot_time_s,
     iso_separation_distance,
+    passing_share,
     robot_approach_accel,
 )
 from coboguider.core.state import Level
@@ -64,12 +65,20 @@ class PairApproach:
         robot_accel: the acceleration of the link's witness point towards the body that the HPF
             takes, m/s^2 (:func:`~coboguider.core.field.robot_approach_accel`: >= 0, at most
             ``robot_accel_m_s2``); None when not computed (the paper's HPF).
+        robot_across: speed of the link's witness point relative to the body across the direction
+            link -> body, m/s (>= 0; the slider's prediction of a link passing the body,
+            :func:`~coboguider.core.field.passing_share`); None when not computed (a straight
+            approach is assumed).
+        centre_distance: distance of the link's witness point to the body's centre (the
+            separation plus the body's radius), m; None with ``robot_across``.
     """
 
     v_approach: np.ndarray
     robot_toward: np.ndarray | None = None
     body_toward: np.ndarray | None = None
     robot_accel: np.ndarray | None = None
+    robot_across: np.ndarray | None = None
+    centre_distance: np.ndarray | None = None
 
     def of_pairs(self, pairs: np.ndarray) -> PairApproach:
         """The approach of some pairs only (indices into the last axis), e.g. one worker's."""
@@ -78,11 +87,23 @@ class PairApproach:
             return None if values is None else values[..., pairs]
 
         return PairApproach(
-            self.v_approach[..., pairs], take(self.robot_toward), take(self.body_toward), take(self.robot_accel)
+            self.v_approach[..., pairs],
+            take(self.robot_toward),
+            take(self.body_toward),
+            take(self.robot_accel),
+            take(self.robot_across),
+            take(self.centre_distance),
         )
 
 
-def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *, iso_speeds: bool) -> PairApproach:
+def pair_approach(
+    geo: PairGeometry,
+    v_body: np.ndarray,
+    safety: SafetyConfig,
+    *,
+    iso_speeds: bool,
+    body_radius_m: np.ndarray | None = None,
+) -> PairApproach:
     """Approach speeds of every (body, link) pair; any leading axes.
 
     Args:
@@ -93,6 +114,9 @@ def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *
             witness points' accelerations towards the bodies where ``geo`` has them).
         iso_speeds: also the robot's and the body's speeds towards each other (needed
             for ``psd_mode = "iso"``).
+        body_radius_m: with ``iso_speeds``, each pair's body radius (m, broadcastable to
+            ``geo.distance``): also the witness point's speed across the direction and its
+            distance to the body's centre (the slider's prediction of a link passing the body).
     """
     v_a = approach_speed(geo.velocity, v_body, geo.direction, safety.k_r, safety.k_h)
     robot_accel = None
@@ -102,7 +126,12 @@ def pair_approach(geo: PairGeometry, v_body: np.ndarray, safety: SafetyConfig, *
         return PairApproach(v_a, robot_accel=robot_accel)
     robot_toward = (geo.velocity * geo.direction).sum(axis=-1)
     body_toward = -(v_body * geo.direction).sum(axis=-1)
-    return PairApproach(v_a, robot_toward, body_toward, robot_accel)
+    if body_radius_m is None:
+        return PairApproach(v_a, robot_toward, body_toward, robot_accel)
+    relative = geo.velocity - v_body
+    across = relative - (relative * geo.direction).sum(axis=-1)[..., None] * geo.direction
+    robot_across = np.sqrt((across * across).sum(axis=-1))
+    return PairApproach(v_a, robot_toward, body_toward, robot_accel, robot_across, geo.distance + body_radius_m)
 
 
 def pair_reaction_times(config: CellConfig, body_names: Sequence[str], n_links: int) -> np.ndarray | None:
@@ -204,11 +233,14 @@ class PairScreen:
         def pick(exact: np.ndarray | None, upper: np.ndarray | None) -> np.ndarray | None:
             return None if exact is None or upper is None else np.where(read, exact, upper)
 
+        straight = None if approach.robot_across is None else np.zeros(())  # a bound: no passing assumed
         return PairApproach(
             np.where(read, approach.v_approach, bound.v_approach),
             pick(approach.robot_toward, bound.robot_toward),
             pick(approach.body_toward, bound.body_toward),
             pick(approach.robot_accel, bound.robot_accel),
+            pick(approach.robot_across, straight),
+            approach.centre_distance,
         )
 
 
@@ -370,7 +402,12 @@ def decide(
         ratio = speed_ratio(distance, toward_r, toward_b, safety, extra_robot_uncertainty_m, read)
         if lead is not None:
             per_pair = lead if distance.ndim == 1 else lead.per_sample()
-            ahead = speed_ratio(distance, toward_r, toward_b, safety, extra_robot_uncertainty_m, read, per_pair)
+            passing = None
+            if approach.robot_across is not None and approach.centre_distance is not None:
+                passing = (approach.robot_across, approach.centre_distance)
+            ahead = speed_ratio(
+                distance, toward_r, toward_b, safety, extra_robot_uncertainty_m, read, per_pair, passing
+            )
     stop_margins, warn_margins = distance - d_ps, distance - d_ha
     if screen is not None:
         stop_margins = np.where(screen.read, stop_margins, np.inf)
@@ -427,14 +464,15 @@ def speed_ratio(
     extra_robot_uncertainty_m: float = 0.0,
     read: np.ndarray | None = None,
     lead: SliderLead | None = None,
+    passing: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """ISO speed and separation monitoring: how much of its speed the robot may keep, (...).
 
     The smallest over the pairs (those of ``read``, bool, when given) of :func:`pair_speed_ratios`
     (``inf`` when no link approaches its body). Arrays (..., n_pairs), distances in m; ``lead``
-    (broadcastable) as in :func:`pair_speed_ratios`.
+    (broadcastable) and ``passing`` as in :func:`pair_speed_ratios`.
     """
-    ratios = pair_speed_ratios(distance, robot_toward, body_toward, safety, extra_robot_uncertainty_m, lead)
+    ratios = pair_speed_ratios(distance, robot_toward, body_toward, safety, extra_robot_uncertainty_m, lead, passing)
     if read is not None:
         ratios = np.where(read, ratios, np.inf)
     smallest: np.ndarray = ratios.min(axis=-1)
@@ -448,6 +486,7 @@ def pair_speed_ratios(
     safety: SafetyConfig,
     extra_robot_uncertainty_m: float = 0.0,
     lead: SliderLead | None = None,
+    passing: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """For every pair whose link approaches its body (``robot_toward > 0``, m/s), the largest
     robot speed towards the body for which ``S_p <= d`` over the actual one; ``inf`` for the
@@ -460,6 +499,20 @@ def pair_speed_ratios(
     later. Either way the ratio falls as ``robot_toward`` or ``body_toward`` grow (the allowed speed
     falls with the body's speed; ahead, it grows with the robot's by less than the robot's), so
     speeds that bound the actual ones give a ratio that bounds it from below.
+
+    ``passing``: each pair's witness-point speed across the direction relative to the body (m/s)
+    and its distance to the body's centre (m) (:attr:`PairApproach.robot_across`,
+    :attr:`PairApproach.centre_distance`): ahead, a link passing its body covers only the share of
+    its straight-line approach :func:`~coboguider.core.field.passing_share` predicts over the
+    shortest window (``fixed_s + ramp_s / 2``); None: a straight approach. The ratio grows with the
+    speed across, so a speed across of 0 bounds it from below.
+
+    Ahead, a pair for which no slider keeps ``S_p <= d`` once it is in force (the allowed speed is
+    0: the body alone, or the robot's travel before any slider acts, closes the gap) has the ratio
+    1: the robot keeps its speed. A STOP is then coming whatever the slider does (``d < S_p(v_actual)``,
+    braking from the actual speed as ``S_p`` allows for); lowering the slider first would only make
+    that stop cost more than stopping alone (a slider ramps down within the controller's limits,
+    abruptly where the programmed speed is low, and holds the robot at its floor after the release).
     """
     iso, stale = safety.iso, safety.stale_limit_s
     approaching = robot_toward > 0.0
@@ -467,11 +520,26 @@ def pair_speed_ratios(
     if lead is None:
         allowed = iso_allowed_robot_speed(distance, body_toward, iso, stale, extra_robot_uncertainty_m)
     else:
+        share: float | np.ndarray = 1.0
+        if passing is not None:
+            window_s = lead.fixed_s + lead.ramp_s / 2.0
+            share = passing_share(distance, passing[1], robot_toward, passing[0], window_s)
         allowed = iso_allowed_robot_speed_ahead(
-            distance, robot_toward, body_toward, iso, lead.fixed_s, lead.ramp_s, stale, extra_robot_uncertainty_m
+            distance,
+            robot_toward,
+            body_toward,
+            iso,
+            lead.fixed_s,
+            lead.ramp_s,
+            stale,
+            extra_robot_uncertainty_m,
+            share,
         )
     with np.errstate(over="ignore"):  # a denormal approach speed allows any multiple of it: inf is right
-        return np.where(approaching, allowed / speed, np.inf)
+        ratio = allowed / speed
+    if lead is not None:  # no slider keeps S_p <= d once in force: a STOP is coming, which slowing cannot avoid
+        ratio = np.where(allowed > 0.0, ratio, 1.0)
+    return np.where(approaching, ratio, np.inf)
 
 
 @overload

@@ -118,6 +118,8 @@ class Monitor:
         ]
         self._worker_filters = [LevelFilter(config.safety, announce=False) for _ in self.worker_names]
         self._n_links = n_links
+        # each pair's body radius, m: the slider's prediction of a link passing the body (decision.pair_approach)
+        self._pair_radius = np.repeat([b.radius_m for b in config.bodies], n_links) if self._slider_ahead else None
         whole_arm = isinstance(self.query, WholeArmQuery) and self._screened is None
         self._core = self.query.core if isinstance(self.query, WholeArmQuery) and whole_arm else None
         self._pair_t_r = pair_reaction_times(config, self.body_names, n_links)
@@ -191,7 +193,7 @@ class Monitor:
             geo.acceleration = self.query.witness_acceleration(q, qdd, geo)
         n_links = geo.n_links
         v_body = self._velocities if len(self.body_names) == 1 else np.repeat(self._velocities, n_links, axis=0)
-        approach = pair_approach(geo, v_body, safety, iso_speeds=self._iso)
+        approach = pair_approach(geo, v_body, safety, iso_speeds=self._iso, body_radius_m=self._pair_radius)
         if screen is not None:
             approach = screen.fill(approach)
         d = decide(geo.distance, approach, safety, extra_m, screen, lead, self._pair_t_r)

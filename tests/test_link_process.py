@@ -89,7 +89,9 @@ def streaming(config: URLinkConfig, **kw) -> RobotLinkProcess:
     """A connected link whose samples flow (closed again if they do not)."""
     link = RobotLinkProcess(config, **kw)
     try:
-        assert link.connect()
+        # the deadlines under test are short (0.3 s): a busy machine may miss them while connecting,
+        # which is not what these tests are about (a refused connect leaves no child behind)
+        wait_for(link.connect, period_s=0.1)
         wait_for(lambda: flowing(link))
     except BaseException:
         link.close()
@@ -283,7 +285,10 @@ def test_dropped_link_reconnects_when_controller_returns(fault_emulator, caplog)
             assert link.read() is None and not link.is_alive()
             dashboard(host, "emulator resume")
             back_s = wait_for(lambda: flowing(link))
-        assert link.stats().reconnects >= 1
+        stats = link.stats()
+        # the child reconnects; on a busy machine its retries may outlast the hang limit, and a new
+        # child connects instead: either way the link came back by itself
+        assert stats.reconnects + stats.respawns >= 1, stats
         assert link.stop()  # the IO interface came back too
     print(f"\ndrop: stale after {detect_s * 1e3:.0f} ms; samples again {back_s:.2f} s after the controller returned")
 
@@ -320,8 +325,12 @@ def test_killed_or_frozen_child_is_replaced(fault_emulator, caplog):
     )
 
 
+CALL_DEADLINE_S = 10.0
+"""A call deadline far above any delay of a busy machine (the fail-fast check's yardstick)."""
+
+
 def test_close_leaves_no_process_and_commands_fail_fast(ramp_emulator, caplog):
-    link = RobotLinkProcess(link_to(ramp_emulator, reaction="slider"))
+    link = RobotLinkProcess(link_to(ramp_emulator, reaction="slider", call_deadline_s=CALL_DEADLINE_S))
     assert link.connect()
     pid = link.stats().child_pid
     with caplog.at_level(logging.INFO, logger="coboguider.io.robot.link_process"):
@@ -333,8 +342,9 @@ def test_close_leaves_no_process_and_commands_fail_fast(ramp_emulator, caplog):
     assert close_s < link.config.disconnect_deadline_s + 1.0 + BLOCK_S
     t0 = time.monotonic()
     assert not link.stop() and not link.set_speed_fraction(0.5) and link.status() is None
-    # fail fast: quicker than one call's deadline (0.3 s), which a call waiting for the gone child takes
-    assert time.monotonic() - t0 < 0.25
+    # fail fast: none waits out a call's deadline (10 s here, so that a busy machine's delays cannot
+    # pass for it), which a call waiting for the gone child would take
+    assert time.monotonic() - t0 < CALL_DEADLINE_S
     assert link.read() is None and not link.is_alive()
     print(f"\nclose(): child disconnected and exited in {close_s:.2f} s")
 

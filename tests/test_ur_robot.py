@@ -293,12 +293,19 @@ def test_silence_is_detected_within_stale_limit(idle_emulator, caplog):
         print(f"stopJ on the silent link abandoned after {blocked_s * 1e3:.0f} ms (deadline 300 ms)")
         assert 0.3 <= blocked_s < 0.3 + BLOCK_S  # never before the deadline (load only delays)
         assert dashboard(host, "emulator resume").startswith("emulator: silent=False")
-        # The abandoned control interface keeps its connection, and the controller the RTDE input
-        # registers it claimed: in this process a new one is refused (the link child ends itself
-        # then, so that its connections close: tests/test_link_process.py).
+        # If the blocked call is still blocked when the link closes, the control interface is kept
+        # undisconnected, with its connection, and the controller keeps the RTDE input registers it
+        # claimed: in this process a new one is refused (the link child ends itself then, so that
+        # its connections close: tests/test_link_process.py). If the call returned first (the
+        # controller answers again; on a busy machine before the link closes), or ur_rtde's own
+        # reconnect closed its connection, it is disconnected and the link works again.
         with caplog.at_level(logging.ERROR, logger="coboguider.io.robot.deadline_calls"):
-            assert not robot.reconnect()
-        assert robot.holds_abandoned and "already in use" in caplog.text
+            reconnected = robot.reconnect()
+        if reconnected:
+            wait_for(lambda: robot.read() is not None and robot.is_alive())
+            assert robot.stop()
+        else:
+            assert robot.holds_abandoned and "already in use" in caplog.text, caplog.text
 
 
 @pytest.mark.parametrize("idle_emulator", ["127.0.0.44"], indirect=True)

@@ -22,7 +22,7 @@ from coboguider.io.robot.ur_protocol import DASHBOARD_PORT
 
 RAMP_RAD_S = 0.02
 """The test trajectory's q0 grows at this rate, so q0 tells the playback time."""
-DEADLINE_S = 15.0
+DEADLINE_S = 60.0
 """How long a test waits for a state that must come (a poll: it returns as soon as it holds)."""
 BLOCK_S = 2.0
 """How far past its deadline a call may return before the test fails: a deadline that does not

@@ -32,15 +32,19 @@ def quaternion_multiply(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
     Returns:
         The product, shape (4,) (unit when both are).
     """
-    ax, ay, az, aw = np.asarray(a, dtype=float).tolist()  # Python floats: faster than numpy scalars
-    bx, by, bz, bw = np.asarray(b, dtype=float).tolist()
-    return np.array(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ]
+    # Python floats: faster than numpy scalars
+    return np.array(multiply_floats(*np.asarray(a, dtype=float).tolist(), *np.asarray(b, dtype=float).tolist()))
+
+
+def multiply_floats(
+    ax: float, ay: float, az: float, aw: float, bx: float, by: float, bz: float, bw: float
+) -> tuple[float, float, float, float]:
+    """:func:`quaternion_multiply` on Python floats (x, y, z, w each; a hot path's own unpacking)."""
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
     )
 
 

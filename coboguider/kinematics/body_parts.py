@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from coboguider.config import BodyPart
-from coboguider.core.quaternions import quaternion_multiply, rotate_vector_floats
+from coboguider.core.quaternions import multiply_floats, rotate_vector_floats
 from coboguider.core.state import BodyState
 
 logger = logging.getLogger(__name__)
@@ -61,40 +61,43 @@ def part_placement(part: BodyPart) -> PartPlacement:
 def place_part(tracker: BodyState, part: PartPlacement) -> BodyState | None:
     """The sample of one part from its tracker's sample; None when the part needs the tracker's
     orientation and the sample has none."""
-    if part.on_tracker:
-        return BodyState(
-            part.name,
-            tracker.t,
-            tracker.position,
-            tracker.velocity,
-            tracker.orientation,
-            tracker.optical,
-            tracker.conflict,
-            tracker.angular_velocity,
+    return place_parts(tracker, (part,))[0]
+
+
+def place_parts(tracker: BodyState, parts: Sequence[PartPlacement]) -> list[BodyState | None]:
+    """The samples of ``parts`` from their tracker's sample, in order (None for a part that needs
+    the tracker's orientation when the sample has none).
+
+    Python floats, the tracker's unpacked once, and a direct constructor: the loop places every
+    part of every datagram (2 kHz per tracker), where numpy's per-call cost and
+    ``dataclasses.replace`` would be most of it (tests/test_body_parts.py checks these against scipy).
+    """
+    q, omega = tracker.orientation, tracker.angular_velocity
+    if q is not None:
+        x, y, z, w = q.tolist()
+        px, py, pz = tracker.position.tolist()
+        vx, vy, vz = tracker.velocity.tolist()
+        ox, oy, oz = (0.0, 0.0, 0.0) if omega is None else omega.tolist()
+    placed: list[BodyState | None] = []
+    for part in parts:
+        if part.on_tracker:
+            position, velocity, orientation = tracker.position, tracker.velocity, q
+        elif q is None:
+            placed.append(None)
+            continue
+        else:
+            ax, ay, az = rotate_vector_floats(x, y, z, w, *part.offset_m.tolist())
+            position = np.array((px + ax, py + ay, pz + az))
+            velocity = (
+                tracker.velocity
+                if omega is None
+                else np.array((vx + (oy * az - oz * ay), vy + (oz * ax - ox * az), vz + (ox * ay - oy * ax)))
+            )
+            orientation = np.array(multiply_floats(x, y, z, w, *part.orientation_xyzw.tolist()))
+        placed.append(
+            BodyState(part.name, tracker.t, position, velocity, orientation, tracker.optical, tracker.conflict, omega)
         )
-    if tracker.orientation is None:
-        return None
-    # Python floats and a direct constructor: the loop places every part of every datagram
-    # (2 kHz per tracker), where numpy's per-call cost and dataclasses.replace would be most of it
-    # (tests/test_body_parts.py checks these against scipy).
-    x, y, z, w = tracker.orientation.tolist()
-    ax, ay, az = rotate_vector_floats(x, y, z, w, *part.offset_m.tolist())
-    px, py, pz = tracker.position.tolist()
-    velocity = tracker.velocity
-    if tracker.angular_velocity is not None:
-        ox, oy, oz = tracker.angular_velocity.tolist()
-        vx, vy, vz = velocity.tolist()
-        velocity = np.array((vx + (oy * az - oz * ay), vy + (oz * ax - ox * az), vz + (ox * ay - oy * ax)))
-    return BodyState(
-        part.name,
-        tracker.t,
-        np.array((px + ax, py + ay, pz + az)),
-        velocity,
-        quaternion_multiply(tracker.orientation, part.orientation_xyzw),
-        tracker.optical,
-        tracker.conflict,
-        tracker.angular_velocity,
-    )
+    return placed
 
 
 class BodyPartPlacer:
@@ -113,12 +116,9 @@ class BodyPartPlacer:
     def place(self, tracker: BodyState) -> list[BodyState]:
         """The samples of the parts ``tracker`` carries (none for a tracker carrying no part);
         a part that cannot be placed is left out, logged once until it is placed again."""
-        placed = []
-        for part in self._parts.get(tracker.name, ()):
-            state = place_part(tracker, part)
-            if state is not None:
-                placed.append(state)
-        missing = len(placed) < len(self._parts.get(tracker.name, ()))
+        parts = self._parts.get(tracker.name, ())
+        placed = [state for state in place_parts(tracker, parts) if state is not None]
+        missing = len(placed) < len(parts)
         if missing and tracker.name not in self._unplaced:
             self._unplaced.add(tracker.name)
             logger.warning(

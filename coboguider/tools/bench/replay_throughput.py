@@ -84,19 +84,21 @@ def write_long_trace(folder: str | Path, duration_s: float, rate_hz: float = 500
 def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0), repeats: int = 3) -> str:
     """Replay throughput (samples per CPU second of the run's process: per core; the wall-clock
     rate beside it) and peak memory on simulated traces of several lengths (whole-arm, 1 body
-    part), each run in a fresh process ``repeats`` times (best kept), with baselines from the
-    same run: the TCP-only method replayed beside it (what ``coboguider replay`` does by
-    default) and the floors, the Pinocchio + coal calls of the whole-arm query alone from Python
+    part), each run in a fresh process ``repeats`` times (the best and the median printed, the
+    ratios of the best), with baselines from the same run: the TCP-only method replayed beside it
+    (what ``coboguider replay`` does by default) and the floors, the Pinocchio + coal calls of the whole-arm query alone from Python
     and the compiled core's blocks, on the same joint trace (nothing read, assessed or written)."""
     from coboguider.kinematics.compiled import CORE, core_path_line
 
     modes = {label: mode for label, mode in _REPLAY_MODES.items() if mode != "core_floor" or CORE is not None}
     lines = [
         core_path_line(),
-        f"{'trace':>8s}  {'run':38s} {'samples':>8s} {'samples/s':>10s} {'peak RSS MB':>12s} {'wall samples/s':>15s}",
+        f"{'trace':>8s}  {'run':38s} {'samples':>8s} {'samples/s':>10s} {'median':>8s} {'peak RSS MB':>12s}"
+        f" {'wall samples/s':>15s}",
     ]
     load_before = os.getloadavg()[0]
     best: dict[tuple[float, str], dict[str, float]] = {}
+    rates: dict[tuple[float, str], list[float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for m in minutes:
             folder = f"{tmp}/{m:g}min"
@@ -109,12 +111,13 @@ def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0), repeats: int = 3)
                     r = json.loads(out.stdout.strip().splitlines()[-1])
                     r["rate"] = r["samples"] / r["cpu_seconds"]
                     r["wall_rate"] = r["samples"] / r["seconds"]
+                    rates.setdefault((m, mode), []).append(r["rate"])
                     if (m, mode) not in best or r["rate"] > best[m, mode]["rate"]:
                         best[m, mode] = r
                 r = best[m, mode]
                 lines.append(
-                    f"{m:>4g} min  {label:38s} {r['samples']:>8d} {r['rate']:>10.0f} {r['max_rss_mb']:>12.0f}"
-                    f" {r['wall_rate']:>15.0f}"
+                    f"{m:>4g} min  {label:38s} {r['samples']:>8d} {r['rate']:>10.0f}"
+                    f" {float(np.median(rates[m, mode])):>8.0f} {r['max_rss_mb']:>12.0f} {r['wall_rate']:>15.0f}"
                 )
     longest, shortest = max(minutes), min(minutes)
     whole, floor, both = (best[longest, mode] for mode in ("whole_arm", "floor", "baseline"))
@@ -128,7 +131,7 @@ def run_replay_bench(minutes: tuple[float, ...] = (1.0, 10.0), repeats: int = 3)
         f"peak RSS {longest:g} min / {shortest:g} min (whole-arm):          "
         f"{whole['max_rss_mb'] / best[shortest, 'whole_arm']['max_rss_mb']:.2f}x",
         "target: whole-arm, 1 body part >= 200,000 samples/s per core; memory flat with trace length",
-        f"samples/s: per CPU second of the run's process (best of {repeats}); load average "
+        f"samples/s: per CPU second of the run's process (best of {repeats}; median: of the {repeats}); load average "
         f"{load_before:.1f} before, {os.getloadavg()[0]:.1f} after, {os.cpu_count()} CPUs",
     ]
     return "\n".join(lines)

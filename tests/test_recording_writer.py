@@ -168,3 +168,37 @@ def test_a_bad_body_row_is_left_out_of_its_block_and_counted_the_others_written(
     hand = read_body_traces(tmp_path / "rec" / "bodies.csv")["hand"]
     assert hand.t.tolist() == [s.t for s in good]
     assert np.array_equal(hand.position, np.array([s.position for s in good]))
+
+
+def test_the_numbers_of_a_block_are_each_assessments_cells_in_header_order():
+    """assessment_numbers_block fills the block from the assessments' arrays: exactly the cells
+    listed one by one (the pair's values, direction, then distances, d_ha and d_ps per pair; an
+    unknown d_ps_all as NaN), for steps with good and with bad inputs."""
+    import dataclasses
+
+    from coboguider.config import CellConfig
+    from coboguider.core.state import BodyState, RobotState
+    from coboguider.monitor import Monitor
+    from coboguider.recording.writer import assessment_numbers, assessment_numbers_block
+
+    monitor = Monitor(CellConfig().with_parts(("hand",)))
+    q = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
+    steps = []
+    for i in range(12):
+        t = 1.0 + 0.002 * i
+        bodies = {"hand": BodyState("hand", t, np.array([0.5, 0.2 + 0.01 * i, 0.9]), np.array([0.0, -0.3, 0.0]))}
+        robot = RobotState(t - (1.0 if i % 4 == 3 else 0.0), q, np.zeros(6))  # every 4th: a stale robot sample
+        steps.append(monitor.step(robot, bodies, t))
+    steps = [dataclasses.replace(a, d_ps_all=None) if i % 3 == 1 else a for i, a in enumerate(steps)]  # unknown d_ps
+    assert any(not a.inputs_ok for a in steps) and any(a.inputs_ok for a in steps)
+
+    def cells(a) -> list[float]:
+        d_ps = [np.nan] * a.distances.size if a.d_ps_all is None else list(np.ravel(a.d_ps_all))
+        head = [a.distance, a.d_ps, a.d_ha, a.v_approach, a.intensity, *a.direction]
+        return head + list(a.distances.ravel()) + list(a.d_ha_all.ravel()) + d_ps
+
+    block = assessment_numbers_block(steps)
+    expected = np.array([cells(a) for a in steps], dtype=np.float64)
+    assert block.shape == expected.shape == (12, 8 + 3 * len(monitor.body_names) * len(monitor.link_names))
+    assert np.array_equal(block, expected, equal_nan=True)
+    assert np.array_equal(assessment_numbers(steps[0]), expected[0], equal_nan=True)

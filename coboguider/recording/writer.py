@@ -141,14 +141,21 @@ def _exact_cells(values: np.ndarray) -> list[str]:
 def assessment_numbers(a: Assessment) -> list[float]:
     """The numeric cells of an :class:`Assessment`, in :func:`assessment_header` order (an
     unknown ``d_ps_all``: empty cells)."""
-    d_ps_all = np.full(a.distances.shape, np.nan) if a.d_ps_all is None else a.d_ps_all
-    return (
-        [a.distance, a.d_ps, a.d_ha, a.v_approach, a.intensity]
-        + [float(x) for x in a.direction]
-        + a.distances.ravel().tolist()
-        + a.d_ha_all.ravel().tolist()
-        + np.ravel(d_ps_all).tolist()
-    )
+    return assessment_numbers_block([a])[0].tolist()
+
+
+def assessment_numbers_block(assessments: Sequence[Assessment]) -> np.ndarray:
+    """:func:`assessment_numbers` of a block of assessments of the same pairs, shape (n, 8 + 3 *
+    pairs): filled row by row from their arrays (no Python float per cell)."""
+    pairs = assessments[0].distances.size if assessments else 0
+    out = np.empty((len(assessments), 8 + 3 * pairs))
+    for row, a in zip(out, assessments):
+        row[:5] = (a.distance, a.d_ps, a.d_ha, a.v_approach, a.intensity)
+        row[5:8] = a.direction
+        row[8 : 8 + pairs] = a.distances.ravel()
+        row[8 + pairs : 8 + 2 * pairs] = a.d_ha_all.ravel()
+        row[8 + 2 * pairs :] = np.nan if a.d_ps_all is None else np.ravel(a.d_ps_all)
+    return out
 
 
 def assessment_block(assessments: Sequence[Assessment]) -> str:
@@ -162,7 +169,7 @@ def assessment_block(assessments: Sequence[Assessment]) -> str:
         [a.reason for a in assessments],
         [a.body for a in assessments],
         [a.link for a in assessments],
-        np.array([assessment_numbers(a) for a in assessments], dtype=np.float64),
+        assessment_numbers_block(assessments),
         np.array([a.sample_times for a in assessments], dtype=np.float64),
         np.array([[int(w.level) for w in a.workers] for a in assessments], dtype=int).reshape(len(assessments), -1),
     )

@@ -62,6 +62,8 @@ TCP or reply timeout, a reconnect backoff that does not stop growing, a blocking
 loop's path; a reaction that never comes fails on ``DEADLINE_S``."""
 DEADLINE_S = 15.0
 """How long a test waits for a condition that must come (a poll; it returns as soon as it holds)."""
+STREAM_DATAGRAMS = int(1.5 * RATE_HZ)
+"""How many datagrams the fault-share tests send (1.5 s at ``RATE_HZ`` on an idle machine)."""
 
 CONFIG = dataclasses.replace(demo_config(HOST), bodies=ONE_HAND)
 """The fault tests' cell: one tracker, the ``hand`` sphere centred on it (datagrams place it directly)."""
@@ -266,7 +268,9 @@ def test_mocap_duplicates_and_reorders_are_dropped_without_a_false_stop(clean):
     rig = clean
     with streaming(rig, Faults(duplicate_prob=0.2, reorder_prob=0.2, seed=3)) as sender:
         stops = rig.loop.stats.levels["STOP"]
-        time.sleep(1.5)
+        # 1.5 s of the stream, counted in datagrams, not in wall-clock time: a starved sender sends
+        # fewer in 1.5 s, and the counts below are shares of what it sent
+        assert wait_for(lambda: sender.sent >= STREAM_DATAGRAMS, DEADLINE_S, 0.01), sender.sent
         sender.stop()
         stop_steps = rig.loop.stats.levels["STOP"] - stops
         d = rig.accounted(sender)  # every datagram: accepted + dropped with a reason + kernel-dropped
@@ -302,7 +306,9 @@ def test_mocap_corruption_is_dropped_and_all_corrupt_is_stop(clean):
     )
     with streaming(rig, Faults(corrupt_prob=0.3, seed=5)) as sender:
         stops = rig.loop.stats.levels["STOP"]
-        time.sleep(1.0)
+        # a share of what was sent (binomial: 30 % of 1500 is 450 +- 18), not of what a starved
+        # sender managed in a fixed time
+        assert wait_for(lambda: sender.sent >= STREAM_DATAGRAMS, DEADLINE_S, 0.01), sender.sent
         stop_steps = rig.loop.stats.levels["STOP"] - stops
         d = rig.accounted(sender)  # every datagram: accepted + dropped with a reason + kernel-dropped
     rejected = sum(d.get(k, 0) for k in rejections)
@@ -380,8 +386,11 @@ def test_sender_clock_jumps(clean):
         t = when(lambda: rig.level == Level.CLEAR and rig.receiver.counters()["resyncs"] == resyncs + 1)
         record("sender clock jumps back 1 s", "-> resynchronised, CLEAR", t - t0, RELEASE_BOUND_S)
         sender.offset_ns = 0  # back on time: forward of the resynchronised clock
-        time.sleep(0.3)
-        assert rig.level == Level.CLEAR or "hand" not in rig.loop.last.reason.text, rig.loop.last.reason.text
+        before = rig.receiver.counters()
+        assert wait_for(lambda: counter_deltas(rig, before).get("accepted", 0) >= 300, DEADLINE_S, 0.01)
+        # nothing rejected: every sample taken (the level at one instant is no proof: a busy
+        # machine can starve the sender past the stale limit, a STOP for "hand sample stale")
+        assert set(counter_deltas(rig, before)) <= {"accepted", "kernel_dropped"}, counter_deltas(rig, before)
         d = rig.accounted(sender)
     # Exactly: every datagram is accepted, or dropped because its time is not after the newest
     # accepted one (before the resynchronising challenge), or dropped by the kernel; one resync.

@@ -90,11 +90,13 @@ def test_device_watchdog_turns_off_without_valid_commands(bracelet, raw_port):
     start = time.monotonic()
     raw_port.timeout = 0.05
     replies = []
-    # Garbage keeps arriving but must not feed the watchdog.
-    while bracelet.state.mode == "CUE" and time.monotonic() - start < 3 * WATCHDOG_S:
+    # Garbage keeps arriving but must not feed the watchdog. Sent for DEADLINE_S at most: a
+    # watchdog fed by the garbage never fires; one that fires does so a period after the last
+    # valid command (checked below on the device's clock), which a starved device may see late.
+    while bracelet.state.mode == "CUE" and time.monotonic() - start < DEADLINE_S:
         raw_port.write(encode_frame("H 2").replace(b"H", b"Q"))
         replies.append(raw_port.readline())
-    assert bracelet.state == STATE_LOST  # within 3 periods: a watchdog fed by the garbage never fires
+    assert bracelet.state == STATE_LOST
     # On the device's own clock: not before one period after the last valid command.
     last_valid = max(r.t for r in bracelet.received if r.reply.startswith("OK"))
     fired = next(t for t, text in bracelet.events if text.startswith("watchdog"))
@@ -162,24 +164,33 @@ def test_firmware_renders_cues_on_its_motors_and_servo(bracelet, raw_port):
         {"left_duty": MOTOR_MIN_DUTY, "right_duty": 0, "servo_us": SERVO_CENTRE_US},
     ]
     assert exchange(raw_port, encode_frame("S 5")).startswith("OK 5 STOP")
+
+    def stop_phases() -> set[bool]:
+        """The pulse phases (on / off) the heartbeats sampled so far, each sample checked."""
+        (t_stop, on), *beats = [(t, out) for t, out in bracelet.outputs[4:]]
+        assert on == {"left_duty": MOTOR_MAX_DUTY, "right_duty": MOTOR_MAX_DUTY, "servo_us": SERVO_CENTRE_US}
+        phases = set()
+        for t, out in beats:
+            elapsed_ms = (t - t_stop) * 1000.0
+            if not 3.0 < elapsed_ms % STOP_HALF_PERIOD_MS < STOP_HALF_PERIOD_MS - 3.0:
+                continue  # too near a flank for the firmware's millisecond clock
+            pulse_on = int(elapsed_ms // STOP_HALF_PERIOD_MS) % 2 == 0
+            phases.add(pulse_on)
+            expected = MOTOR_MAX_DUTY if pulse_on else 0
+            assert (out["left_duty"], out["right_duty"]) == (expected, expected), (elapsed_ms, out)
+        return phases
+
     start = time.monotonic()
     seq = 6
-    while time.monotonic() - start < 4.5 * STOP_HALF_PERIOD_MS / 1000:  # heartbeats sample the pattern
+    # heartbeats sample the pattern for 4.5 half periods, and on until both phases were sampled
+    # (a starved test or device samples less often; the pattern goes on while STOP is held)
+    while time.monotonic() - start < 4.5 * STOP_HALF_PERIOD_MS / 1000 or (
+        time.monotonic() - start < DEADLINE_S and stop_phases() != {True, False}
+    ):
         assert exchange(raw_port, encode_frame(f"H {seq}")).startswith(f"OK {seq} STOP")
         seq += 1
         time.sleep(0.013)
-    (t_stop, on), *beats = [(t, out) for t, out in bracelet.outputs[4:]]
-    assert on == {"left_duty": MOTOR_MAX_DUTY, "right_duty": MOTOR_MAX_DUTY, "servo_us": SERVO_CENTRE_US}
-    phases = set()
-    for t, out in beats:
-        elapsed_ms = (t - t_stop) * 1000.0
-        if not 3.0 < elapsed_ms % STOP_HALF_PERIOD_MS < STOP_HALF_PERIOD_MS - 3.0:
-            continue  # too near a flank for the firmware's millisecond clock
-        pulse_on = int(elapsed_ms // STOP_HALF_PERIOD_MS) % 2 == 0
-        phases.add(pulse_on)
-        expected = MOTOR_MAX_DUTY if pulse_on else 0
-        assert (out["left_duty"], out["right_duty"]) == (expected, expected), (elapsed_ms, out)
-    assert phases == {True, False}
+    assert stop_phases() == {True, False}
 
 
 @FIRMWARE_ONLY
@@ -192,18 +203,27 @@ def test_firmware_plays_the_monitor_lost_pattern_when_its_host_goes_silent(brace
         time.sleep(0.01)
     lost_t = next(t for t, text in bracelet.events if text.startswith("watchdog"))
     assert decode_frame(raw_port.readline()[:-1]) == "EVT WATCHDOG"
+
+    def lost_phases() -> set[int]:
+        """The pattern's 100 ms phases the heartbeats sampled so far, each sample checked."""
+        phases = set()
+        for t, out in bracelet.outputs[1:]:
+            elapsed_ms = (t - lost_t) * 1000.0
+            if not 3.0 < elapsed_ms % LOST_PULSE_MS < LOST_PULSE_MS - 3.0:
+                continue  # too near a flank for the firmware's millisecond clock
+            phase = int(elapsed_ms % LOST_PERIOD_MS // LOST_PULSE_MS)
+            expected = MOTOR_MAX_DUTY if phase in (0, 2) else 0
+            phases.add(phase)
+            assert (out["left_duty"], out["right_duty"]) == (expected, expected), (elapsed_ms, out)
+        return phases
+
     seq = 2
-    while time.monotonic() - lost_t < 2.2 * LOST_PERIOD_MS / 1000:
+    # 2.2 periods of heartbeats, and on until the phases below were sampled (a starved test or
+    # device samples less often; the pattern repeats every second while heartbeats keep it)
+    while time.monotonic() - lost_t < 2.2 * LOST_PERIOD_MS / 1000 or (
+        time.monotonic() - lost_t < DEADLINE_S and not {0, 1, 2, 5} <= lost_phases()
+    ):
         assert exchange(raw_port, encode_frame(f"H {seq}")).startswith(f"OK {seq} LOST")
         seq += 1
         time.sleep(0.013)
-    phases = set()
-    for t, out in bracelet.outputs[1:]:
-        elapsed_ms = (t - lost_t) * 1000.0
-        if not 3.0 < elapsed_ms % LOST_PULSE_MS < LOST_PULSE_MS - 3.0:
-            continue  # too near a flank for the firmware's millisecond clock
-        phase = int(elapsed_ms % LOST_PERIOD_MS // LOST_PULSE_MS)
-        expected = MOTOR_MAX_DUTY if phase in (0, 2) else 0
-        phases.add(phase)
-        assert (out["left_duty"], out["right_duty"]) == (expected, expected), (elapsed_ms, out)
-    assert {0, 1, 2, 5} <= phases  # both pulses, the gap between them and the pause were sampled
+    assert {0, 1, 2, 5} <= lost_phases()  # both pulses, the gap between them and the pause were sampled

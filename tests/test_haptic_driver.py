@@ -219,20 +219,21 @@ def test_round_trip_numbers(bracelet, driver):
 
 def test_mode_changes_go_at_once_finer_updates_are_rate_limited(bracelet):
     # "At once" is told from "after min_interval_s" by a margin a busy machine cannot eat: the
-    # interval is 5 s, a mode change must show within 2 s.
-    glide = RecyGlide(str(bracelet.link), min_interval_s=5.0)
+    # interval is 30 s, a mode change must show within DEADLINE_S (10 s; the test does not wait
+    # for the interval, so it costs no time).
+    glide = RecyGlide(str(bracelet.link), min_interval_s=30.0)
     try:
         assert wait_for(lambda: glide.healthy, DEADLINE_S), glide.last_error
         first, finer = HapticCue(0.3, 0.3, 0.0, 0.3), HapticCue(0.6, 0.6, 0.0, 0.6)
         origin = time.perf_counter()
         glide.send(first, origin_s=origin)  # OFF -> CUE: a warning starts
-        assert wait_for(lambda: renders(bracelet, first), 2.0)
+        assert wait_for(lambda: renders(bracelet, first), DEADLINE_S)
         glide.send(finer)  # same mode, finer intensity: waits for min_interval_s
         assert not wait_for(lambda: renders(bracelet, finer), 0.3)
         glide.send(CUE_STOP)  # CUE -> STOP: at once
-        assert wait_for(lambda: bracelet.state.mode == "STOP", 2.0)
+        assert wait_for(lambda: bracelet.state.mode == "STOP", DEADLINE_S)
         stats = glide.stats()
-        assert stats.onset_latency.n == 2 and stats.onset_latency.max_s < 2.0
+        assert stats.onset_latency.n == 2 and stats.onset_latency.max_s < DEADLINE_S
         assert stats.origin_latency.n == 2 and stats.origin_latency.median_s >= 0.0
     finally:
         glide.close()

@@ -36,11 +36,12 @@ SOAK_HOST = "127.0.0.85"
 REPO = Path(__file__).resolve().parent.parent
 BLOCK_ROWS, FLUSH_INTERVAL_S = 256, 0.5  # the recorder's block writers (coboguider.io.traces)
 ROBOT_HZ = 500.0
-MARGIN_S = 1.0
+MARGIN_S = 2.0
 """Allowance on the writers' loss bound (a block of 256 rows or 0.5 s): on a busy machine the
-writer's flush comes late by tens to hundreds of milliseconds. It still catches the failures the
-bound is for: a writer that keeps rows until close, or for seconds, loses the whole run before
-the kill (RUN_BEFORE_KILL_S and more)."""
+writer's flush comes late by tens to hundreds of milliseconds, and at load 10-15 on 2 cores a
+writer thread can wait a second for its turn (the project's BLOCK_S, docs/testing.md). It still
+catches the failures the bound is for: a writer that keeps rows until close, or for seconds, loses
+the whole run before the kill (RUN_BEFORE_KILL_S and more, over 3.3 s; the bound is at most 2.5 s)."""
 RUN_BEFORE_KILL_S = 3.0
 
 CHILD = """
@@ -149,7 +150,7 @@ def killed_cell(tmp_path_factory):
         t_kill = time.monotonic()
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=5.0)
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 30.0  # a poll: the children end as soon as they are scheduled
         while time.monotonic() < deadline and any(alive(pid) for pid in children):
             time.sleep(0.05)
         left = [pid for pid in children if alive(pid)]

@@ -44,6 +44,8 @@ BLOCK_S = 2.0
 """How far past its documented bound a measured detection time may be: only a real block (a
 detection that waits for a timeout or a backoff) goes seconds past it; a busy machine adds
 tens of milliseconds. The measured times are printed."""
+LOOKS = 20
+"""How many times the polling-loop test looks at the loop's thread, at least."""
 
 
 class Hand:
@@ -348,15 +350,24 @@ def test_monitor_on_a_cpu_of_its_own_with_a_polling_loop(tmp_path):
     running = threading.Event()
 
     def look() -> None:
-        time.sleep(0.5)
-        seen["threads"] = {int(t): os.sched_getaffinity(int(t)) for t in os.listdir(f"/proc/{os.getpid()}/task")}
-        seen["robot link child"] = os.sched_getaffinity(emulated.cell.robot.stats().child_pid)
-        while running.is_set():
-            asleep = blocked_in_select(loop_tid)
-            if asleep is not None and running.is_set():
-                seen["looks"] += 1
-                seen["asleep in select"] += asleep
-            time.sleep(0.002)
+        """Looks at the loop for 1.5 s and at least LOOKS times, then ends its run. (Was: 0.5 s
+        after the run was called, then until its 2 s were up: a starved machine had not started
+        stepping, so the threads were not on their CPU yet, or left no time for one look.)"""
+        try:
+            assert wait_for(lambda: emulated.cell.loop.stats.steps > 10, DEADLINE_S, 0.01)  # on its CPU now
+            seen["threads"] = {int(t): os.sched_getaffinity(int(t)) for t in os.listdir(f"/proc/{os.getpid()}/task")}
+            seen["robot link child"] = os.sched_getaffinity(emulated.cell.robot.stats().child_pid)
+            start = time.monotonic()
+            while running.is_set() and (
+                time.monotonic() - start < 1.5 or (seen["looks"] < LOOKS and time.monotonic() - start < DEADLINE_S)
+            ):
+                asleep = blocked_in_select(loop_tid)
+                if asleep is not None and running.is_set():
+                    seen["looks"] += 1
+                    seen["asleep in select"] += asleep
+                time.sleep(0.002)
+        finally:
+            emulated.cell.stop()
 
     # the probe itself: a thread waiting in select for input that never comes is seen there
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as idle:
@@ -379,7 +390,7 @@ def test_monitor_on_a_cpu_of_its_own_with_a_polling_loop(tmp_path):
             watcher = threading.Thread(target=look)
             running.set()
             watcher.start()
-            stats = emulated.cell.run(2.0)
+            stats = emulated.cell.run(3 * DEADLINE_S)  # until the watcher has looked (it stops the run)
             running.clear()
             watcher.join()
             recorder = emulated.cell.recorder
@@ -391,7 +402,7 @@ def test_monitor_on_a_cpu_of_its_own_with_a_polling_loop(tmp_path):
     print(
         f"\n  the polling loop looked at {seen['looks']} times while it ran: asleep in a select {seen['asleep in select']}"
     )
-    assert seen["looks"] > 0 and seen["asleep in select"] == 0, seen  # it polled
+    assert seen["looks"] >= LOOKS and seen["asleep in select"] == 0, seen  # it polled
     # the loop stepped and recorded every sample (how many depends on the machine's load: not asserted)
     assert stats.steps > 0 and recorder.dropped == 0 and recorder.counts["body"] == stats.body_samples > 0
 

@@ -320,7 +320,7 @@ def test_the_path_that_runs_is_said() -> None:
 
 def test_the_core_predicts_a_passing_link_as_the_python_path_does() -> None:
     """The slider's prediction, pair by pair, over 10,000 random pairs (most of them passing their
-    body; a fifth straight approaches), in both stopping models: the core's ``passing_share`` and ``iso_allowed_ahead`` give field.passing_share and
+    body; a fifth straight approaches), in both stopping models: the core's ``passing_shares`` and ``iso_allowed_ahead`` give field.passing_shares and
     field.iso_allowed_robot_speed_ahead to 1e-12."""
     if NO_COMPILER:
         _no_core_as_said()
@@ -334,19 +334,22 @@ def test_the_core_predicts_a_passing_link_as_the_python_path_does() -> None:
     body = rng.uniform(-0.3, 1.0, n)
     fixed, ramp = rng.uniform(0.0, 0.2, n), rng.uniform(0.0, 0.5, n)
     window = fixed + ramp / 2.0
-    share = field.passing_share(d, d + radius, toward, across, window)
-    core_share = np.array([compiled.CORE.passing_share(*x) for x in zip(d, d + radius, toward, across, window)])
-    assert np.abs(share - core_share).max() <= TOLERANCE_M
+    share, kept = field.passing_shares(d, d + radius, toward, across, window)
+    core_share, core_kept = np.array(
+        [compiled.CORE.passing_shares(*x) for x in zip(d, d + radius, toward, across, window)]
+    ).T
+    assert np.abs(share - core_share).max() <= TOLERANCE_M and np.abs(kept - core_kept).max() <= TOLERANCE_M
+    assert (kept == 0.0).any() and ((kept > 0.0) & (kept < 1.0)).any()  # passed within the window, and not yet
     assert (share < 0.5).mean() > 0.1 and (share == 1.0).mean() > 0.2  # passing links and straight ones
     for cell, extra in (("iso", 0.0), ("iso, constant stopping", 0.013)):
         safety = CELLS[cell].safety
         iso, core_s = safety.iso, compiled.core_safety(safety)
         args = (d, toward, body, iso, fixed, ramp, safety.stale_limit_s, extra)
-        allowed = field.iso_allowed_robot_speed_ahead(*args, share)
+        allowed = field.iso_allowed_robot_speed_ahead(*args, share, kept)
         core = np.array(
             [
-                compiled.CORE.iso_allowed_ahead(core_s, a, v, h, extra, f, r, k)
-                for a, v, h, f, r, k in zip(d, toward, body, fixed, ramp, share)
+                compiled.CORE.iso_allowed_ahead(core_s, a, v, h, extra, f, r, k, g)
+                for a, v, h, f, r, k, g in zip(d, toward, body, fixed, ramp, share, kept)
             ]
         )
         assert np.abs(allowed - core).max() <= TOLERANCE_M * max(1.0, float(np.abs(allowed).max())), cell

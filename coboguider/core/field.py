@@ -301,6 +301,7 @@ def iso_allowed_robot_speed_ahead(
     stale_limit_s: float = 0.0,
     extra_robot_uncertainty_m: float = 0.0,
     covered_share: float | np.ndarray = 1.0,
+    toward_share: float | np.ndarray = 1.0,
 ) -> F:
     """The largest robot speed towards the body ``v`` for which ``S_p(v)`` stays within the
     separation *predicted* ``T_lead = fixed_s + ramp_s`` ahead, m/s; arrays broadcast.
@@ -315,9 +316,11 @@ def iso_allowed_robot_speed_ahead(
     ``T_lead`` is not foreseen: the STOP (``d < S_p(v_actual)``) covers it, and the prediction never
     raises one.
 
-    A link passing the body covers less than its straight-line approach: ``covered_share`` ``k``
-    (in [0, 1], :func:`passing_share`) scales what the robot covers towards the body, ``k v_r`` in
-    place of ``v_r`` above (1: the straight line).
+    A link passing the body covers less than its straight-line approach, and is slower towards it
+    once the slider is in force (:func:`passing_shares`): ``covered_share`` ``k`` (in [0, 1]) scales
+    what the robot covers towards the body (``k v_r`` in place of ``v_r`` above), ``toward_share``
+    ``g`` (in [0, 1]) its speed towards the body at the window's end, where ``S_p`` is taken
+    (``S_p(g v)``); 1 and 1: the straight line.
 
     ``S_p`` is solved in ISO 13855's near form (hand/arm speed ``K = human_speed_m_s``) at every
     distance: ``S_p(v)`` never exceeds it (the far form's ``K`` is smaller and its 0.5 m floor applies
@@ -331,6 +334,7 @@ def iso_allowed_robot_speed_ahead(
         iso, stale_limit_s, extra_robot_uncertainty_m: as in :func:`iso_allowed_robot_speed`.
         fixed_s, ramp_s: the parts of ``T_lead``, s (>= 0; :class:`~coboguider.core.stopping.SliderLead`).
         covered_share: ``k``, the share of the straight-line approach the robot covers (1: all of it).
+        toward_share: ``g``, the share of its speed towards the body the robot keeps by the window's end.
     """
     v_body = np.maximum(v_body_toward, 0.0)
     v_r = np.maximum(v_robot_toward, 0.0)
@@ -338,26 +342,29 @@ def iso_allowed_robot_speed_ahead(
     per_speed, rest = _iso_linear(iso, stale_limit_s, extra_robot_uncertainty_m)
     room = distance - np.maximum(v_body, iso.human_speed_m_s) * iso_human_time_s(iso, stale_limit_s) - rest
     room = room - v_body * lead_s
-    faster = room / (per_speed + lead_s * covered_share)  # sped up to v > v_r: covering up to k v for T_lead
-    # slowed: per v + k (ramp v^2 / v_r) / 2 <= room - k v_r (fixed + ramp / 2) =: D, the root in a stable form
+    grown = per_speed * toward_share  # S_p's growth with the speed v now, by the window's end
     slack = np.maximum(room - covered_share * v_r * (fixed_s + ramp_s / 2.0), 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
+        faster = room / (grown + lead_s * covered_share)  # sped up to v > v_r: covering up to k v for T_lead
+        # slowed: g per v + k (ramp v^2 / v_r) / 2 <= room - k v_r (fixed + ramp / 2) =: D, in a stable form
         curve = np.where(v_r > 0.0, 2.0 * ramp_s * slack * covered_share / np.where(v_r > 0.0, v_r, 1.0), 0.0)
-    slower = 2.0 * slack / (per_speed + np.sqrt(per_speed * per_speed + curve))
+        slower = np.where(slack > 0.0, 2.0 * slack / (grown + np.sqrt(grown * grown + curve)), 0.0)
     allowed = np.where(faster > v_r, faster, slower)
     return cast(F, allowed)
 
 
-def passing_share(
+def passing_shares(
     distance: F,
     centre_distance: float | np.ndarray,
     v_robot_toward: float | np.ndarray,
     v_across: float | np.ndarray,
     window_s: float | np.ndarray,
-) -> F:
-    """The share ``k`` in [0, 1] of its straight-line approach ``v_r * window_s`` that a link's
-    witness point covers towards the body's centre within ``window_s`` while it also moves across
-    the direction link -> body at ``v_across``: a link passing the body; m, m/s, s; arrays broadcast.
+) -> tuple[F, F]:
+    """How a link's witness point passing the body closes in within ``window_s``, while it moves
+    across the direction link -> body at ``v_across`` as well as towards it at ``v_r``: the share
+    ``k`` in [0, 1] of its straight-line approach ``v_r * window_s`` it covers towards the body's
+    centre, and the share ``g`` in [0, 1] of ``v_r`` left of its speed towards it at the window's
+    end; m, m/s, s; arrays broadcast.
 
     The witness point (a point fixed to the link) and the body's centre keep their relative
     velocity: the centre distance after ``s`` is ``|rho n - (v_r n + v_across t) s|`` (``t`` a
@@ -366,10 +373,12 @@ def passing_share(
     ``k = D(min(window_s, s*)) / (v_r window_s)``. ``D`` is concave with ``D(0) = 0``, so over any
     ``s >= window_s`` the point covers at most ``k v_r s``: ``window_s`` is the shortest window the
     slider's prediction looks over (``fixed_s + ramp_s / 2``, :func:`iso_allowed_robot_speed_ahead`).
+    Its speed towards the centre, ``(v_r rho - (v_r^2 + v_across^2) s) / |...|``, falls with ``s``
+    (to 0 at ``s*``): at any ``s >= window_s`` it is at most ``g v_r``, ``g`` its value at ``window_s``.
 
-    ``k = 1`` (the straight line) where the point does not move across (``v_across = 0``), where its
-    closest approach comes within the body's radius ``rho - d`` (a course into the body, which the
-    point would be taken to pass through), and where ``d <= 0``, ``v_r <= 0`` or ``window_s <= 0``.
+    ``k = g = 1`` (the straight line) where the point does not move across (``v_across = 0``), where
+    its closest approach comes within the body's radius ``rho - d`` (a course into the body, which
+    the point would be taken to pass through), and where ``d <= 0``, ``v_r <= 0`` or ``window_s <= 0``.
     This predicts the motion; it does not bound it: a link turning towards the body, or a face of
     the link wider than its witness point, can cover more. The STOP (``d < S_p(v_actual)``) does not
     depend on it.
@@ -386,14 +395,17 @@ def passing_share(
     rho = np.where(usable, centre_distance, 1.0)
     a = np.where(usable, v_robot_toward, 1.0)
     b = np.where(usable, v_across, 0.0)
-    span = np.where(usable, window_s, 1.0)
+    span = np.where(usable, window_s, 0.5)  # (not used: one short of the closest approach, where left > 0)
     speed_2 = a * a + b * b
-    s = np.minimum(span, a * rho / speed_2)
+    closest_s = a * rho / speed_2
+    s = np.minimum(span, closest_s)
     left = np.sqrt((rho - a * s) * (rho - a * s) + (b * s) * (b * s))
     covered = (2.0 * rho * a * s - speed_2 * s * s) / (rho + left)  # D(s) = (rho^2 - left^2) / (rho + left)
-    inside = (rho * b) * (rho * b) <= (rho - distance) * (rho - distance) * speed_2  # the closest approach
-    share = np.where(usable & ~inside, np.minimum(np.maximum(covered / (a * span), 0.0), 1.0), 1.0)
-    return cast(F, share)
+    toward = np.where(closest_s > span, (a * rho - speed_2 * span) / (a * left), 0.0)  # left: at the window's end
+    passing = usable & ~((rho * b) * (rho * b) <= (rho - distance) * (rho - distance) * speed_2)
+    share = np.where(passing, np.minimum(np.maximum(covered / (a * span), 0.0), 1.0), 1.0)
+    kept = np.where(passing, np.minimum(np.maximum(toward, 0.0), 1.0), 1.0)
+    return cast(F, share), cast(F, kept)
 
 
 def _iso_linear(iso: IsoSeparation, stale_limit_s: float, extra_robot_uncertainty_m: float) -> tuple[float, float]:

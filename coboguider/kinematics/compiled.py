@@ -29,14 +29,15 @@ log = logging.getLogger(__name__)
 CORE_ENV = "COBOGUIDER_CORE"
 """Environment variable: ``python`` runs the Python path even where the core is built."""
 
-CORE_INTERFACE = 8
+CORE_INTERFACE = 9
 """The calls this code makes of the core, as ``pair_core.cpp``'s ``kInterface`` numbers them
 (2: ``step`` returns every pair's ``d_ps``; 3: ``set_safety`` takes each body's reaction time;
 4: ``step`` returns the slider's ratio and per-pair arrays (n_bodies, n_links), ``live_step`` and
 ``set_inputs``; 5: ``Safety`` has the HPF's bounds on the body's acceleration; 6: the level filter
 over a block, ``level_filter_block``; 7: ``step`` and ``live_step`` take the joints' accelerations and
 ``Safety`` the HPF's bound on the robot's; 8: the slider's prediction of a link passing the body, and
-the module's ``passing_share`` and ``iso_allowed_ahead``);
+the module's ``passing_share`` and ``iso_allowed_ahead``; 9: ``passing_shares`` (also the speed
+kept towards the body) for ``passing_share``);
 a core built from a source with another number
 (or none: 1) is refused rather than misread."""
 

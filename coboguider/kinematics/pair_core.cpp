@@ -28,6 +28,7 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "pinocchio/multibody.hpp"
@@ -54,8 +55,8 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // on the body's acceleration; 6: level_filter_block(); 7: step() and live_step() take the joints' accelerations,
 // Safety the bound on the robot's (the HPF's robot side); 8: the slider's prediction of a link passing the body
 // (passing_share) and of a STOP no slider avoids (ratio 1), and the module's passing_share() and
-// iso_allowed_ahead()
-constexpr long kInterface = 8;
+// iso_allowed_ahead(); 9: passing_shares() (also the speed kept towards the body) for passing_share()
+constexpr long kInterface = 9;
 
 // A reference to the C++ object behind a Pinocchio Python object (boost.python).
 template <typename T>
@@ -134,33 +135,38 @@ double iso_allowed(const Safety &s, double distance, double body_toward, double 
   return std::max(distance >= kIso13855Near ? far : near, 0.0);
 }
 
-// field.passing_share: the share of its straight-line approach a witness point moving across the direction at
-// ``across`` (m/s) covers towards the body's centre (at ``centre_distance``, m) within ``window_s`` (s).
-double passing_share(double distance, double centre_distance, double robot_toward, double across, double window_s) {
-  if (!(distance > 0.0 && robot_toward > 0.0 && across > 0.0 && window_s > 0.0)) return 1.0;
+// field.passing_shares: of a witness point moving across the direction at ``across`` (m/s) as well as towards the
+// body's centre (at ``centre_distance``, m), the share of its straight-line approach it covers within ``window_s``
+// (s) and the share of its speed towards the body left at the window's end.
+std::pair<double, double> passing_shares(double distance, double centre_distance, double robot_toward, double across,
+                                         double window_s) {
+  if (!(distance > 0.0 && robot_toward > 0.0 && across > 0.0 && window_s > 0.0)) return {1.0, 1.0};
   const double rho = centre_distance, a = robot_toward, b = across;
   const double speed_2 = a * a + b * b;
-  const double s = std::min(window_s, a * rho / speed_2);
+  const double closest_s = a * rho / speed_2;
+  const double s = std::min(window_s, closest_s);
   const double left = std::sqrt((rho - a * s) * (rho - a * s) + (b * s) * (b * s));
+  if ((rho * b) * (rho * b) <= (rho - distance) * (rho - distance) * speed_2) return {1.0, 1.0};  // into the body
   const double covered = (2.0 * rho * a * s - speed_2 * s * s) / (rho + left);
-  if ((rho * b) * (rho * b) <= (rho - distance) * (rho - distance) * speed_2) return 1.0;  // its course enters the body
-  return std::min(std::max(covered / (a * window_s), 0.0), 1.0);
+  const double toward = closest_s > window_s ? (a * rho - speed_2 * window_s) / (a * left) : 0.0;
+  return {std::min(std::max(covered / (a * window_s), 0.0), 1.0), std::min(std::max(toward, 0.0), 1.0)};
 }
 
 // field.iso_allowed_robot_speed_ahead, m/s: S_p solved in its near form within the separation predicted
 // T_lead = fixed_s + ramp_s ahead (the robot at its speed for fixed_s, then ramping down), the robot covering
-// ``share`` of its straight-line approach.
+// ``share`` of its straight-line approach and keeping ``kept`` of its speed towards the body.
 double iso_allowed_ahead(const Safety &s, double distance, double robot_toward, double body_toward, double extra_m,
-                         double fixed_s, double ramp_s, double share) {
+                         double fixed_s, double ramp_s, double share, double kept) {
   const double v_body = std::max(body_toward, 0.0), v_r = std::max(robot_toward, 0.0);
   const double lead_s = fixed_s + ramp_s;
   const auto [per_speed, t_h, rest] = iso_linear(s, extra_m);
   double room = distance - std::max(v_body, s.human_speed) * t_h - rest;
   room = room - v_body * lead_s;
-  const double faster = room / (per_speed + lead_s * share);
+  const double grown = per_speed * kept;
   const double slack = std::max(room - share * v_r * (fixed_s + ramp_s / 2.0), 0.0);
+  const double faster = room / (grown + lead_s * share);
   const double curve = v_r > 0.0 ? 2.0 * ramp_s * slack * share / v_r : 0.0;
-  const double slower = 2.0 * slack / (per_speed + std::sqrt(per_speed * per_speed + curve));
+  const double slower = slack > 0.0 ? 2.0 * slack / (grown + std::sqrt(grown * grown + curve)) : 0.0;
   return faster > v_r ? faster : slower;
 }
 
@@ -515,10 +521,10 @@ class Core {
             const double along = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2];
             const double perp[3] = {rel[0] - along * n[0], rel[1] - along * n[1], rel[2] - along * n[2]};
             const double across = std::sqrt(perp[0] * perp[0] + perp[1] * perp[1] + perp[2] * perp[2]);
-            const double share = passing_share(pd[k], pd[k] + radii_[body], robot_toward, across,
-                                               s.slider_fixed_s + ramp_s / 2.0);
-            const double allowed =
-                iso_allowed_ahead(s, pd[k], robot_toward, body_toward, extra_m, s.slider_fixed_s, ramp_s, share);
+            const auto [share, kept] = passing_shares(pd[k], pd[k] + radii_[body], robot_toward, across,
+                                                      s.slider_fixed_s + ramp_s / 2.0);
+            const double allowed = iso_allowed_ahead(s, pd[k], robot_toward, body_toward, extra_m, s.slider_fixed_s,
+                                                     ramp_s, share, kept);
             ahead_[k] = allowed > 0.0 ? allowed / robot_toward : 1.0;  // 0: a STOP is coming, the speed is kept
           }
         }
@@ -754,10 +760,10 @@ PYBIND11_MODULE(pair_core, m) {
       .def_readwrite("slider_ahead", &Safety::slider_ahead)
       .def_readwrite("slider_fixed_s", &Safety::slider_fixed_s)
       .def_readwrite("stop_decel_rad_s2", &Safety::stop_decel_rad_s2);
-  m.def("passing_share", &passing_share, "field.passing_share for one pair (m, m/s, s)");
+  m.def("passing_shares", &passing_shares, "field.passing_shares for one pair (m, m/s, s)");
   m.def("iso_allowed_ahead", &iso_allowed_ahead,
         "field.iso_allowed_robot_speed_ahead for one pair (Safety, distance, robot and body speeds towards each other, "
-        "extra uncertainty, fixed_s, ramp_s, covered share; m, m/s, s)");
+        "extra uncertainty, fixed_s, ramp_s, covered share, share of the speed kept; m, m/s, s)");
   py::class_<Inputs>(m, "Inputs")
       .def(py::init<>())
       .def_readwrite("body_names", &Inputs::body_names)

@@ -42,7 +42,7 @@ from coboguider.core.field import (
     iso_human_time_s,
     iso_robot_time_s,
     iso_separation_distance,
-    passing_share,
+    passing_shares,
     robot_approach_accel,
 )
 from coboguider.core.state import Level
@@ -67,7 +67,7 @@ class PairApproach:
             ``robot_accel_m_s2``); None when not computed (the paper's HPF).
         robot_across: speed of the link's witness point relative to the body across the direction
             link -> body, m/s (>= 0; the slider's prediction of a link passing the body,
-            :func:`~coboguider.core.field.passing_share`); None when not computed (a straight
+            :func:`~coboguider.core.field.passing_shares`); None when not computed (a straight
             approach is assumed).
         centre_distance: distance of the link's witness point to the body's centre (the
             separation plus the body's radius), m; None with ``robot_across``.
@@ -503,9 +503,10 @@ def pair_speed_ratios(
     ``passing``: each pair's witness-point speed across the direction relative to the body (m/s)
     and its distance to the body's centre (m) (:attr:`PairApproach.robot_across`,
     :attr:`PairApproach.centre_distance`): ahead, a link passing its body covers only the share of
-    its straight-line approach :func:`~coboguider.core.field.passing_share` predicts over the
-    shortest window (``fixed_s + ramp_s / 2``); None: a straight approach. The ratio grows with the
-    speed across, so a speed across of 0 bounds it from below.
+    its straight-line approach, and keeps only the share of its speed towards it, that
+    :func:`~coboguider.core.field.passing_shares` predicts over the shortest window (``fixed_s +
+    ramp_s / 2``); None: a straight approach. The ratio grows with the speed across, so a speed
+    across of 0 bounds it from below.
 
     Ahead, a pair for which no slider keeps ``S_p <= d`` once it is in force (the allowed speed is
     0: the body alone, or the robot's travel before any slider acts, closes the gap) has the ratio
@@ -521,9 +522,10 @@ def pair_speed_ratios(
         allowed = iso_allowed_robot_speed(distance, body_toward, iso, stale, extra_robot_uncertainty_m)
     else:
         share: float | np.ndarray = 1.0
+        kept: float | np.ndarray = 1.0
         if passing is not None:
             window_s = lead.fixed_s + lead.ramp_s / 2.0
-            share = passing_share(distance, passing[1], robot_toward, passing[0], window_s)
+            share, kept = passing_shares(distance, passing[1], robot_toward, passing[0], window_s)
         allowed = iso_allowed_robot_speed_ahead(
             distance,
             robot_toward,
@@ -534,6 +536,7 @@ def pair_speed_ratios(
             stale,
             extra_robot_uncertainty_m,
             share,
+            kept,
         )
     with np.errstate(over="ignore"):  # a denormal approach speed allows any multiple of it: inf is right
         ratio = allowed / speed

@@ -226,6 +226,13 @@ def test_a_held_warn_says_it_is_held():
 # --------------------------------------------------------------------------- browser helpers
 
 
+def _rendered(page) -> None:
+    """Wait until the page has drawn two frames since now (the scene's render loop runs on animation
+    frames): the fixed sleeps before each screenshot hold on an idle machine, a starved browser
+    may not have drawn the change within them."""
+    page.evaluate("() => new Promise(done => requestAnimationFrame(() => requestAnimationFrame(done)))")
+
+
 def _browser(playwright):
     return playwright.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
 
@@ -317,6 +324,7 @@ def _robot_span(page, png: Path) -> float:
     """Share of the 3D view's height that the robot's pixels span (robot alone on white)."""
     page.evaluate(_ONLY, ["robot"])
     time.sleep(1.0)
+    _rendered(page)
     page.screenshot(path=str(png))
     height = page.evaluate(_PANE_HEIGHT)
     _, mask = _drawn(png, height)
@@ -329,6 +337,7 @@ def _field_tint(page, link: str, png: Path) -> Level:
     drawn with opacity a over white is 255 - a (255 - C), so 255 - pixel points along 255 - C."""
     page.evaluate(_ONLY, ["fields", link])
     time.sleep(1.0)
+    _rendered(page)
     page.screenshot(path=str(png))
     image, mask = _drawn(png, page.evaluate(_PANE_HEIGHT))
     assert mask.sum() > 2000, "the field covers too few pixels"
@@ -429,6 +438,7 @@ def test_live_view_first_frame_and_warn_frame_read_at_a_glance():
             assert _wait_for(page, f"({_FIELD_TRIANGLES})() === {expected}", 120.0), "fields not loaded"
             assert _wait_for(page, "document.getElementById('cg-kind').textContent === 'start-up'", 60.0)
             time.sleep(0.5)
+            _rendered(page)
             first_png = ARTIFACTS / "live_first_frame.png"
             page.screenshot(path=str(first_png))
             hud = _hud_text(page)
@@ -445,6 +455,7 @@ def test_live_view_first_frame_and_warn_frame_read_at_a_glance():
             assert a.level == Level.WARN
             assert _wait_for(page, "document.getElementById('cg-level').textContent === 'WARN'", 60.0)
             time.sleep(0.5)
+            _rendered(page)
             stats = viewer.stats()
             assert stats.published == 300 and stats.dropped > 200 and stats.drawer_alive
             warn_png = ARTIFACTS / "live_warn.png"
@@ -519,6 +530,7 @@ def test_exported_page_has_a_timeline_that_seeks_and_a_hud_that_follows(recordin
         page.screenshot(path=str(ARTIFACTS / "export_first_frame.png"))
         page.evaluate(f"coboguider.seek({t_clear})")
         time.sleep(0.6)
+        _rendered(page)
         clear_png = ARTIFACTS / "export_clear.png"
         page.screenshot(path=str(clear_png))
         clear = (_colour_near(clear_png, _hand_pixel(page)), _hud_text(page))
@@ -529,6 +541,7 @@ def test_exported_page_has_a_timeline_that_seeks_and_a_hud_that_follows(recordin
         x = left + 70 + t_stop / duration * (width - 70 - 16)
         page.mouse.click(x, top + height / 2)
         time.sleep(0.8)
+        _rendered(page)
         stop_png = ARTIFACTS / "export_stop.png"
         page.screenshot(path=str(stop_png))
         now, shown_time = page.evaluate("[coboguider.now(), viewer.animator.time]")

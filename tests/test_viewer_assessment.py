@@ -28,6 +28,7 @@ from test_viewer import (
     _colour_near,
     _field_tint,
     _hand_pixel,
+    _rendered,
     _wait_for,
     _wait_for_scene,
 )
@@ -173,6 +174,7 @@ def _body_level(page, name: str, png: Path, zoom: float = 1.0) -> Level:
     page.evaluate(_ONLY, ["bodies", name])
     page.evaluate(_ZOOM, zoom)
     time.sleep(1.0)
+    _rendered(page)
     page.screenshot(path=str(png))
     level = _closest_level(_colour_near(png, _hand_pixel(page, name)))
     page.evaluate(_ZOOM, 1.0)

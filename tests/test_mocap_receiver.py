@@ -61,12 +61,19 @@ def windows(got: list[ReceivedSample], window_s: float = 0.02) -> list[np.ndarra
     return [np.diff(t[(t >= t[i] - window_s) & (t <= t[i])]) for i in range(len(t))]
 
 
+def ended(sender: MocapSender) -> MocapSender:
+    """``sender`` once it has ended on its own. A poll: a starved sender takes longer than its
+    duration (a join of 5 s counted one still sending against what it had sent so far)."""
+    sender.join(60.0)
+    assert not sender.is_alive(), "the sender did not end"
+    return sender
+
+
 def run_stream(motion, receiver: dict | None = None, **sender):
     """Stream ``motion`` from a MocapSender thread (signed with KEY) to a fresh receiver (KEYS)
     until the sender ends; return the sender, every accepted sample in order, and the counters."""
     with MocapReceiver(bind=("127.0.0.1", 0), **{"keys": KEYS, **(receiver or {})}) as r:
-        s = MocapSender(r.address, motion, **{"key": KEY, **sender}).start()
-        s.join(5)
+        s = ended(MocapSender(r.address, motion, **{"key": KEY, **sender}).start())
         settle(r, s.sent)
         return s, drain(r), r.counters()
 
@@ -102,7 +109,7 @@ def test_2khz_stream_from_sender_process(tmp_path):
             text=True,
         )
         try:
-            out, err = proc.communicate(timeout=20)
+            out, err = proc.communicate(timeout=120)  # a new interpreter and 2 s of stream: slow when busy
         finally:
             if proc.poll() is None:
                 proc.kill()
@@ -144,8 +151,8 @@ def test_spoofed_source_is_dropped():
         spoof = MocapSender(
             r.address, far, rate_hz=1000, duration_s=0.5, source=("127.0.0.2", 0), seq_start=10**6, key=KEY
         ).start()
-        legit.join(5)
-        spoof.join(5)
+        ended(legit)
+        ended(spoof)
         settle(r, legit.sent + spoof.sent)
         got = drain(r)
         c = r.counters()
@@ -382,6 +389,9 @@ def test_arrival_is_the_kernels_receive_time_not_the_read_time():
         after_send = time.monotonic()
         time.sleep(0.05)  # the reader is late
         read = time.monotonic()
+        # loopback delivers in a softirq, which a busy machine defers to ksoftirqd (the kernel
+        # stamps the datagram before that wait): read once it is in the socket
+        assert wait_for(lambda: r.queued_bytes > 0, 10.0, 0.005)
         (got,) = r.receive_pending()
         # The kernel's wall-clock stamp is moved onto the monotonic clock with an offset read in
         # two calls; a preemption between them shifts it by its length, so 20 ms either side
@@ -400,7 +410,7 @@ def test_an_injected_clock_is_used_as_given():
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         tx.sendto(encode_datagram(sample(seq=1, echo=r.challenger.issue(41.999)), key=KEY), r.address)
-        time.sleep(0.01)
+        assert wait_for(lambda: r.queued_bytes > 0, 10.0, 0.005)  # was 10 ms of sleep: a busy machine's softirq
         (got,) = r.receive_pending()
         assert got.arrival_s == 42.0 and got.state.t == 42.0 - got.delay_s
     finally:

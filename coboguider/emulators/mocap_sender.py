@@ -285,6 +285,10 @@ class MocapSender:
         if self._thread is not None:
             self._thread.join(timeout_s)
 
+    def is_alive(self) -> bool:
+        """True while a started sender is still sending."""
+        return self._thread is not None and self._thread.is_alive()
+
     def run(self) -> int:
         """Send until the duration, the motion or a stop fault ends the stream; return datagrams sent."""
         f = self.faults

@@ -78,7 +78,7 @@ class Watch:
 
     def stop(self) -> list:
         self._stop.set()
-        self._thread.join(5.0)
+        self._thread.join(2 * EMULATOR_COMMAND_S)  # its question in flight is answered first
         return self.rows
 
 

@@ -48,14 +48,20 @@ def test_device_rejects_malformed_commands(body, reason):
 
 @pytest.fixture
 def raw_port(bracelet):
-    port = serial.Serial(str(bracelet.link), 115200, timeout=0.5)
+    port = serial.Serial(str(bracelet.link), 115200, timeout=DEADLINE_S)  # a read returns at its newline
     yield port
     port.close()
 
 
 def exchange(port: serial.Serial, line: bytes) -> str:
+    """Write ``line``, read the device's reply (within DEADLINE_S, whatever shorter timeout a test
+    set to collect replies: the device answers when it is scheduled, late on a busy machine)."""
     port.write(line)
-    reply = port.readline()
+    timeout, port.timeout = port.timeout, DEADLINE_S
+    try:
+        reply = port.readline()
+    finally:
+        port.timeout = timeout
     assert reply.endswith(b"\n"), f"no reply to {line!r}"
     return decode_frame(reply[:-1])
 
@@ -133,7 +139,7 @@ def test_device_program_runs_standalone(program, request, tmp_path):
     try:
         path = proc.stdout.readline().strip()
         assert path.startswith("/dev/pts/") and str(link.resolve()) == path
-        with serial.Serial(str(link), 115200, timeout=1.0) as port:
+        with serial.Serial(str(link), 115200, timeout=DEADLINE_S) as port:
             assert exchange(port, encode_frame("S 9")) == "OK 9 STOP 0.000 1.000 1.000 1.000"
     finally:
         proc.terminate()

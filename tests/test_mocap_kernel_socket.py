@@ -7,7 +7,14 @@ import time
 
 from support import wait_for
 
-from coboguider.io.mocap.kernel_socket import STAMP_SPACE, enable_kernel_timestamps, kernel_arrival_s, socket_meminfo
+from coboguider.io.mocap import kernel_socket
+from coboguider.io.mocap.kernel_socket import (
+    STAMP_SPACE,
+    enable_kernel_timestamps,
+    kernel_arrival_s,
+    monotonic_minus_wall_ns,
+    socket_meminfo,
+)
 
 
 def test_arrival_stamp_and_queued_bytes_of_a_real_datagram():
@@ -30,3 +37,19 @@ def test_arrival_stamp_and_queued_bytes_of_a_real_datagram():
         rx.close()
         tx.close()
     assert socket_meminfo(rx) is None  # closed
+
+
+def test_the_clock_offset_errs_towards_later_arrivals_when_the_reads_are_apart(monkeypatch):
+    """Clocks that both advance 1 ms between any two reads (the process paused between them):
+    the offset is the true one or larger, so arrivals moved off the wall clock are never early.
+    Read in the other order it would be 1 ms too small (a datagram 0.3 s on its way would read
+    as 0.299 s)."""
+    true_offset_ns, now_ns = 5_000_000_000_000, [1_700_000_000_000_000_000]
+
+    def tick() -> int:
+        now_ns[0] += 1_000_000
+        return now_ns[0]
+
+    monkeypatch.setattr(kernel_socket.time, "time_ns", tick)
+    monkeypatch.setattr(kernel_socket.time, "monotonic_ns", lambda: tick() + true_offset_ns)
+    assert monotonic_minus_wall_ns() >= true_offset_ns

@@ -7,6 +7,7 @@ from __future__ import annotations
 import logging
 import socket
 import struct
+import time
 
 logger = logging.getLogger(__name__)
 
@@ -48,6 +49,16 @@ def enable_kernel_timestamps(sock: socket.socket) -> bool:
     except OSError as exc:
         logger.warning("mocap receiver: no kernel receive timestamps (%s): arrival = time read", exc)
         return False
+
+
+def monotonic_minus_wall_ns() -> int:
+    """The monotonic clock minus the wall clock now, ns: the ``offset_ns`` of
+    :func:`kernel_arrival_s`. The wall clock is read first: a pause between the two reads (the
+    process preempted) makes the difference larger than the true one, never smaller, so an arrival
+    moved off the wall clock with it is never earlier than it was, and a sample never looks
+    younger or less delayed than it is."""
+    wall_ns = time.time_ns()
+    return time.monotonic_ns() - wall_ns
 
 
 def kernel_arrival_s(ancillary: list[tuple[int, int, bytes]], offset_ns: int, read_s: float) -> float:

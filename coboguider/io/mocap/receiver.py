@@ -21,7 +21,13 @@ from typing import TYPE_CHECKING, Any
 
 from coboguider.config import ConfigError
 from coboguider.io.mocap.intake import CHALLENGE_PERIOD_S, MocapIntake, ReceivedSample
-from coboguider.io.mocap.kernel_socket import STAMP_SPACE, enable_kernel_timestamps, kernel_arrival_s, socket_meminfo
+from coboguider.io.mocap.kernel_socket import (
+    STAMP_SPACE,
+    enable_kernel_timestamps,
+    kernel_arrival_s,
+    monotonic_minus_wall_ns,
+    socket_meminfo,
+)
 from coboguider.io.mocap.keys import KeyRing, load_key_file
 from coboguider.io.mocap.transform import Transform
 from coboguider.io.mocap.wire import DEFAULT_BODY_NAMES, DEFAULT_CELL_ID, DEFAULT_LIMITS, MocapFormat, ParseLimits
@@ -177,7 +183,7 @@ class MocapReceiver(MocapIntake):
         if self._sock.gettimeout() != 0.0:
             self._sock.setblocking(False)
         accepted: list[ReceivedSample] = []
-        offset_ns = time.monotonic_ns() - time.time_ns() if self._kernel_stamps else 0
+        offset_ns = monotonic_minus_wall_ns() if self._kernel_stamps else 0
         for _ in range(max_datagrams):
             try:
                 data, ancillary, _, source = self._sock.recvmsg(65535, STAMP_SPACE)

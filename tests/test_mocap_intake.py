@@ -129,6 +129,40 @@ def test_second_stream_of_a_body_part_is_a_conflict_until_one_is_silent(srx):
     assert srx.counters()["conflicting"] == 4
 
 
+@pytest.mark.parametrize("behind_ns", [1_000_000, 3600 * 10**9])
+def test_a_second_bridge_with_a_clock_behind_is_a_conflict_though_never_accepted(srx, behind_ns):
+    """Two bridges with the cell's key on two PCs: unrelated clocks. The one behind (1 ms, or an
+    hour) has every datagram refused as not newer; it answers the current challenge, so it is
+    live, and the samples accepted from the one ahead carry the conflict, whichever of the two is
+    the cell's. Once it is silent for the conflict silence, no conflict."""
+    ahead, behind = ("127.0.0.1", 40000), ("127.0.0.1", 40001)
+    t0 = 10 * 3600 * 10**9
+    assert sfeed(srx, 0, 0.000, t_ns=t0, source=ahead).state.conflict == ""
+    conflicts = []
+    for i in range(1, 20):  # interleaved, 1 ms apart, both at the same positions
+        now_s = i * 1e-3
+        assert sfeed(srx, i, now_s, t_ns=t0 + i * 10**6 - behind_ns, source=behind).reason is Reason.REPLAYED
+        got = sfeed(srx, i, now_s + 5e-4, t_ns=t0 + i * 10**6 + 500_000, source=ahead)
+        conflicts.append(got.state.conflict)
+    assert all("127.0.0.1:40001" in c and "127.0.0.1:40000" in c for c in conflicts), conflicts
+    assert srx.counters()["conflicting"] == 19 and srx.counters()["replayed"] == 19
+    assert sfeed(srx, 30, 0.071, t_ns=t0 + 30 * 10**6, source=ahead).state.conflict == ""  # 51.5 ms silent
+
+
+def test_a_capture_from_another_port_echoing_an_older_challenge_is_no_conflict(srx):
+    """Refused for its echo (older than the one the stream echoes), not for its time: it does not
+    show a bridge that is sending now, and the stream's samples carry no conflict."""
+    first = challenge_of(srx)
+    newer = srx.challenger.issue(0.0005)
+    for i in range(3):
+        data = encode_datagram(sample(seq=i, t_ns=10**9 + i * 10**6, echo=newer), key=KEY)
+        assert srx.handle(data, SRC, 0.001 + i * 1e-3).state.conflict == ""
+    capture = encode_datagram(sample(seq=0, t_ns=10**9, echo=first), key=KEY)
+    assert srx.handle(capture, ("127.0.0.1", 40001), 0.0035).reason is Reason.REPLAYED
+    data = encode_datagram(sample(seq=3, t_ns=10**9 + 3 * 10**6, echo=newer), key=KEY)
+    assert srx.handle(data, SRC, 0.004).state.conflict == ""
+
+
 def test_unsigned_streams_conflict_too(rx):
     assert feed(rx, 0, 0.0).state.conflict == ""
     assert feed(rx, 100, 0.001, source=("127.0.0.1", 40001)).state.conflict

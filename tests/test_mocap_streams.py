@@ -24,6 +24,20 @@ def test_a_second_feed_is_a_conflict_until_one_is_silent():
     assert feeds.record(0, a, 0.062, silence_s=0.05) == ""  # b silent for 51 ms: forgotten
 
 
+def test_a_feed_heard_live_without_an_accepted_sample_is_a_conflict_too():
+    feeds = FeedConflicts()
+    a, b = (1, "127.0.0.1", 40000), (1, "127.0.0.1", 40001)
+    assert feeds.record(0, a, 0.000, silence_s=0.05) == ""
+    feeds.heard(0, a, 0.001)  # the accepted feed itself (a network duplicate): nothing new
+    assert feeds.record(0, a, 0.002, silence_s=0.05) == ""
+    feeds.heard(0, b, 0.010)
+    assert (
+        feeds.record(0, a, 0.020, silence_s=0.05)
+        == "key 1 from 127.0.0.1:40000 and key 1 from 127.0.0.1:40001 10 ms ago"
+    )
+    assert feeds.record(0, a, 0.061, silence_s=0.05) == ""  # b not heard for 51 ms
+
+
 def test_a_new_stream_has_accepted_nothing_and_no_velocity_yet():
     stream = StreamState(0.02)
     assert (stream.sequence, stream.sender_time_ns, stream.last_accept_s) == (0, 0, -math.inf)

@@ -115,11 +115,15 @@ class MocapIntake:
     ``restart_silence_s`` without an accepted sample, the sender's clock is taken as reset.
 
     Conflicting streams: every accepted sample comes from a feed, (key id or unsigned, source
-    address, source port). When another feed of the same body part had a sample accepted
-    less than ``conflict_silence_s`` before, the sample's :attr:`BodyState.conflict` names both
-    (the monitor then says STOP) and ``conflicting`` is counted: a second bridge, or an old
-    stream still arriving after a bridge restarted from a new port. It clears once one of them
-    has been silent (nothing accepted) for ``conflict_silence_s``.
+    address, source port). When another feed of the same body part was heard live less than
+    ``conflict_silence_s`` before, the sample's :attr:`BodyState.conflict` names both (the
+    monitor then says STOP) and ``conflicting`` is counted: a second bridge, or an old stream
+    still arriving after a bridge restarted from a new port. A feed is live when a sample of it
+    is accepted, and also when an authentic datagram of it echoes a challenge no older than the
+    stream's and is refused only as not newer (``replayed`` / ``duplicate``): a second bridge
+    whose clock is behind the first's (another PC: any offset) never has a datagram accepted,
+    and is a conflict all the same. It clears once one of them has been silent (not heard live)
+    for ``conflict_silence_s``.
 
     Args:
         allowed_sources: accepted senders: a host string (any port) or a (host, port) pair.
@@ -416,6 +420,8 @@ class MocapIntake:
                 stream.reset_estimators()
                 self.count("resyncs")
                 return None
+            if issued_s is not None:  # answers the current challenges: a live feed, if not the accepted one
+                self._feeds.heard(s.body_id, (s.key_id, source[0], source[1]), now_s)
             reason = Reason.DUPLICATE if duplicate else Reason.REPLAYED
             return Rejection(
                 reason,

@@ -102,15 +102,24 @@ def feed_name(feed: Feed) -> str:
 
 
 class FeedConflicts:
-    """The feeds of each body part and when each last had a sample accepted."""
+    """The feeds of each body part and when each was last heard live: a sample accepted
+    (:meth:`record`), or an authentic datagram that answers the current challenges but lost the
+    stream's order to another feed's (:meth:`heard`)."""
 
     def __init__(self) -> None:
-        self._feeds: dict[int, dict[Feed, float]] = {}  # body id -> feed -> last accept, s
+        self._feeds: dict[int, dict[Feed, float]] = {}  # body id -> feed -> last heard live, s
+
+    def heard(self, body_id: int, feed: Feed, now_s: float) -> None:
+        """Note that ``feed`` is live for ``body_id`` at ``now_s`` (s) although its datagram was
+        not accepted: a second bridge whose clock is behind the accepted one's has every datagram
+        refused as not newer, and is a conflict all the same (the next sample accepted from
+        another feed names it)."""
+        self._feeds.setdefault(body_id, {})[feed] = now_s
 
     def record(self, body_id: int, feed: Feed, now_s: float, silence_s: float) -> str:
         """Record an accepted sample of ``body_id`` from ``feed`` at ``now_s``; "" or a text
-        naming it and the other feeds of that body part that had a sample accepted less than
-        ``silence_s`` ago (s)."""
+        naming it and the other feeds of that body part heard live less than ``silence_s`` ago
+        (s)."""
         feeds = self._feeds.setdefault(body_id, {})
         for other, last_s in list(feeds.items()):
             if now_s - last_s >= silence_s:

@@ -344,7 +344,8 @@ def iso_allowed_robot_speed_ahead(
     room = room - v_body * lead_s
     grown = per_speed * toward_share  # S_p's growth with the speed v now, by the window's end
     slack = np.maximum(room - covered_share * v_r * (fixed_s + ramp_s / 2.0), 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # a subnormal v_r makes ``curve`` overflow to inf: ``slower`` is then 0, as in the compiled core
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         faster = room / (grown + lead_s * covered_share)  # sped up to v > v_r: covering up to k v for T_lead
         # slowed: g per v + k (ramp v^2 / v_r) / 2 <= room - k v_r (fixed + ramp / 2) =: D, in a stable form
         curve = np.where(v_r > 0.0, 2.0 * ramp_s * slack * covered_share / np.where(v_r > 0.0, v_r, 1.0), 0.0)

@@ -15,7 +15,7 @@ from coboguider.errors import DeviceError
 from coboguider.kinematics.compiled import core_path_line
 from coboguider.live.loop import SWITCH_INTERVAL_S, LiveLoop, LoopStats
 from coboguider.live.reactions import RobotReactions
-from coboguider.live.scheduling import logging_off_the_loop, on_cpus
+from coboguider.live.scheduling import logging_off_the_loop, on_cpus, startup_heap_frozen
 from coboguider.live.sinks import ViewerSink
 
 if TYPE_CHECKING:
@@ -162,8 +162,9 @@ class Cell:
     def run(self, duration_s: float | None = None) -> LoopStats:
         """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`; the
         process's threads on ``config.live.cpus`` meanwhile (child processes started before,
-        like the robot link's, stay where they were), log lines written by a thread of their own."""
-        with on_cpus(self.config.live.cpus), logging_off_the_loop():
+        like the robot link's, stay where they were), log lines written by a thread of their own,
+        the objects held at the start left out of the garbage collector's passes."""
+        with on_cpus(self.config.live.cpus), logging_off_the_loop(), startup_heap_frozen():
             return self.loop.run(duration_s)
 
     def stop(self) -> None:

@@ -1,12 +1,15 @@
-"""Where and how the monitor loop runs: its own CPUs, and log lines written off its thread."""
+"""Where and how the monitor loop runs: its own CPUs, log lines written off its thread, and the
+garbage collector's full passes kept short."""
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import logging.handlers
 import os
 import queue
+import time
 from collections.abc import Iterator
 
 log = logging.getLogger(__name__)
@@ -63,3 +66,26 @@ def on_cpus(cpus: tuple[int, ...]) -> Iterator[None]:
                 os.sched_setaffinity(tid, mask)
             except OSError:  # that thread has ended
                 pass
+
+
+@contextlib.contextmanager
+def startup_heap_frozen() -> Iterator[None]:
+    """Inside the block, what the process holds when it starts (the models, the libraries, the
+    configuration: ~10^5 objects) is left out of the garbage collector's passes (``gc.freeze``,
+    after one full collection), so a full pass scans only what the loop made since. A full pass
+    over the whole heap stops every thread for 0.1-0.3 s on a loaded 2-core VM (measured in
+    ``coboguider demo``'s process), longer than the stale limit: the samples it holds back would
+    be stale, a STOP the worker did not cause. Objects are still freed by their reference counts;
+    only cycles among the frozen ones wait for the exit, which unfreezes them."""
+    started = time.perf_counter()
+    gc.collect()
+    gc.freeze()
+    log.info(
+        "%d objects left out of the garbage collector's passes (%.0f ms)",
+        gc.get_freeze_count(),
+        (time.perf_counter() - started) * 1e3,
+    )
+    try:
+        yield
+    finally:
+        gc.unfreeze()

@@ -309,6 +309,35 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     assert summary["time_base"]["samples"] == pytest.approx(stats.robot_samples, rel=0.01)
 
 
+def test_the_cells_other_threads_run_above_its_loop_while_it_runs(tmp_path):
+    """At the cell's real-time priority (the default ``[live] rt_priority``), while the loop runs,
+    every other thread of the monitor process (the robot link's receiver, the bracelet's port
+    thread, the reactions, the log writer; no recorder thread: the loop writes the recording)
+    runs one priority above the loop, so none waits for the loop to block; before and after the
+    run all share the cell's priority. Without the capability to run real-time, nothing changes."""
+    import os
+
+    def policies() -> dict[int, tuple[int, int]]:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+        return {t: (os.sched_getscheduler(t), os.sched_getparam(t).sched_priority) for t in tids}
+
+    hand = Hand(point_at_distance(Q_STILL, 0.4))
+    with still_cell(tmp_path, "127.0.0.69", hand) as (emulated, run):
+        assert wait_for(lambda: emulated.cell.loop.stats.steps > 10, DEADLINE_S, 0.01)
+        during, loop = policies(), run.thread.native_id
+        names = {t.name for t in threading.enumerate()}
+    after = policies()
+    cell_scheduling = during[loop]
+    assert "recorder" not in names and len(during) >= 4, names
+    if cell_scheduling[0] == os.SCHED_FIFO:
+        assert cell_scheduling[1] == emulated.config.live.rt_priority > 0
+        assert {during[t] for t in during if t != loop} == {(os.SCHED_FIFO, cell_scheduling[1] + 1)}, during
+        assert set(after.values()) == {(os.SCHED_OTHER, 0)}  # the cell has ended: normal scheduling again
+    else:  # no CAP_SYS_NICE: the cell warned and runs at normal priority, its threads too
+        assert set(during.values()) == set(after.values()) == {(os.SCHED_OTHER, 0)}, during
+    assert emulated.cell.recorder.dropped == 0 and emulated.cell.recorder.counts["body"] > 0
+
+
 def blocked_in_select(tid: int) -> bool | None:
     """Whether thread ``tid`` of this process sleeps in a ``select`` right now (state S in the
     select or pselect6 system call, ``/proc/<pid>/task/<tid>/syscall``); None if it is gone.

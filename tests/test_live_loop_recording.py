@@ -41,7 +41,6 @@ def test_a_polling_loop_writes_what_its_step_queued_without_an_idle_poll(tmp_pat
         list(config.robot.monitored_links),
         [w.name for w in config.workers],
         {},
-        thread=False,
     )
     loop = LiveLoop(config, sinks=[recorder], busy_poll=True, drain=recorder.drain)
     stopper = StopAtFirstStep(loop)

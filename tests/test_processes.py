@@ -1,4 +1,5 @@
-"""Real-time scheduling of the monitor's process (``coboguider.core.processes.realtime``), on the real kernel."""
+"""Real-time scheduling of the monitor's process (``coboguider.core.processes.realtime``, and its
+loop's helper threads ahead of it: ``coboguider.live.scheduling.helpers_first``), on the real kernel."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ import threading
 import pytest
 
 from coboguider.config import CellConfig, ConfigError, LiveConfig, validate
-from coboguider.core.processes import realtime
+from coboguider.core.processes import RT_PRIORITY_MAX, realtime
+from coboguider.live.scheduling import helpers_first
 
 
 def _may_run_realtime() -> bool:
@@ -58,6 +60,49 @@ def test_every_thread_and_every_child_runs_real_time_inside_the_block_and_normal
         early.join()
         if late.ident is not None:
             late.join()
+
+
+@needs_cap_sys_nice
+@pytest.mark.parametrize("priority", [20, RT_PRIORITY_MAX])
+def test_the_loops_helper_threads_run_one_priority_above_it_inside_the_block(priority):
+    """A helper that wakes up preempts the loop (SCHED_FIFO threads of one priority never preempt
+    each other); at the highest priority the loop steps one down instead. Afterwards every thread
+    has its own scheduling back, a helper that was at normal priority too."""
+    release = threading.Event()
+    helpers = [threading.Thread(target=release.wait) for _ in range(2)]
+    try:
+        with realtime(priority):
+            for helper in helpers:
+                helper.start()
+            normal = helpers[1].native_id
+            os.sched_setscheduler(normal, os.SCHED_OTHER, os.sched_param(0))
+            loop = threading.get_native_id()
+            others = [t for t in _threads() if t != loop]
+            assert normal in others and len(others) >= 2
+            with helpers_first():
+                above = (priority + 1, priority) if priority < RT_PRIORITY_MAX else (priority, priority - 1)
+                assert _policies(others) == {(os.SCHED_FIFO, above[0])}
+                assert _policies([loop]) == {(os.SCHED_FIFO, above[1])}
+            assert _policies([loop, helpers[0].native_id]) == {(os.SCHED_FIFO, priority)}
+            assert _policies([normal]) == {(os.SCHED_OTHER, 0)}
+    finally:
+        release.set()
+        for helper in helpers:
+            if helper.ident is not None:
+                helper.join()
+
+
+def test_helpers_first_under_normal_scheduling_changes_nothing():
+    release = threading.Event()
+    helper = threading.Thread(target=release.wait)
+    helper.start()
+    try:
+        before = _policies(_threads())
+        with helpers_first():
+            assert _policies(_threads()) == before == {(os.SCHED_OTHER, 0)}
+    finally:
+        release.set()
+        helper.join()
 
 
 def test_zero_leaves_the_scheduling_alone():

@@ -1,4 +1,4 @@
-"""The live recorder: rows written by its thread, or by its owner (a polling loop)."""
+"""The live recorder: rows written when its owner (the live loop) drains it."""
 
 import time
 
@@ -6,7 +6,7 @@ import numpy as np
 
 
 def test_recorder_without_a_thread_writes_what_its_owner_drains(tmp_path):
-    """Recorder(thread=False) (a polling loop's): rows wait until drain(); close() writes the rest."""
+    """Rows wait until drain(); close() writes the rest."""
     from coboguider.config import CellConfig
     from coboguider.core.state import BodyState, RobotState
     from coboguider.io.traces import read_body_traces, read_robot_trace
@@ -15,9 +15,7 @@ def test_recorder_without_a_thread_writes_what_its_owner_drains(tmp_path):
     from coboguider.recording.writer import ASSESSMENT_BLOCK_ROWS, DRAIN_INTERVAL_S
 
     monitor = Monitor(CellConfig().with_parts(("hand",)))
-    recorder = Recorder(
-        tmp_path / "rec", monitor.body_names, monitor.link_names, monitor.worker_names, {}, thread=False
-    )
+    recorder = Recorder(tmp_path / "rec", monitor.body_names, monitor.link_names, monitor.worker_names, {})
     q = np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])
     steps = []
     for i in range(100):
@@ -154,7 +152,7 @@ def test_a_bad_body_row_is_left_out_of_its_block_and_counted_the_others_written(
     from coboguider.io.traces import read_body_traces
     from coboguider.recording import Recorder
 
-    recorder = Recorder(tmp_path / "rec", ["hand"], ["forearm_link"], ["worker"], {}, thread=False)
+    recorder = Recorder(tmp_path / "rec", ["hand"], ["forearm_link"], ["worker"], {})
     good = [BodyState("hand", 1.0 + 0.001 * i, np.array([0.5, 0.1 * i, 0.9]), np.zeros(3)) for i in range(6)]
     bad = [BodyState("ha,nd", 1.0021, np.zeros(3), np.zeros(3)), BodyState("hand", 1.0031, np.zeros(2), np.zeros(3))]
     for state in good[:3] + bad[:1] + good[3:4] + bad[1:] + good[4:]:

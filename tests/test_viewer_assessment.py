@@ -84,7 +84,7 @@ def recording(tmp_path_factory) -> Path:
     """The real Monitor's steps, written by the live recorder (session.json with the pairs)."""
     folder = tmp_path_factory.mktemp("iso") / "session"
     monitor = Monitor(ISO_CELL)
-    recorder = Recorder(folder, monitor.body_names, monitor.link_names, monitor.worker_names, {}, thread=False)
+    recorder = Recorder(folder, monitor.body_names, monitor.link_names, monitor.worker_names, {})
     for i in range(STEPS):
         parts, a = _step(monitor, i)
         recorder.put_robot(RobotState(a.t, Q0, np.zeros(6)))

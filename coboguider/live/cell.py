@@ -15,7 +15,7 @@ from coboguider.errors import DeviceError
 from coboguider.kinematics.compiled import core_path_line
 from coboguider.live.loop import SWITCH_INTERVAL_S, LiveLoop, LoopStats
 from coboguider.live.reactions import RobotReactions
-from coboguider.live.scheduling import logging_off_the_loop, on_cpus, startup_heap_frozen
+from coboguider.live.scheduling import helpers_first, logging_off_the_loop, on_cpus, startup_heap_frozen
 from coboguider.live.sinks import ViewerSink
 
 if TYPE_CHECKING:
@@ -123,14 +123,12 @@ class Cell:
                 "started_unix_s": time.time(),
                 **self.session,
             }
-            polling = config.live.busy_poll  # a polling loop writes the recording in its idle polls
-            self.recorder = Recorder(
+            self.recorder = Recorder(  # written by the loop after each step (and in a polling loop's idle polls)
                 self.folder,
                 [b.name for b in config.bodies],
                 list(config.robot.monitored_links),
                 [w.name for w in config.workers],
                 session,
-                thread=not polling,
             )
             self._cleanup.insert(0, self.recorder.close)
             if link is not None:
@@ -150,8 +148,8 @@ class Cell:
                 viewer=self.viewer,
                 mocap=self.receiver,
                 robot=self.robot,
-                busy_poll=polling,
-                drain=self.recorder.drain if polling else None,
+                busy_poll=config.live.busy_poll,
+                drain=self.recorder.drain,
             )
             self._cleanup.insert(0, self.loop.close)
         except BaseException:
@@ -163,8 +161,10 @@ class Cell:
         """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`; the
         process's threads on ``config.live.cpus`` meanwhile (child processes started before,
         like the robot link's, stay where they were), log lines written by a thread of their own,
-        the objects held at the start left out of the garbage collector's passes."""
-        with on_cpus(self.config.live.cpus), logging_off_the_loop(), startup_heap_frozen():
+        the objects held at the start left out of the garbage collector's passes, and at real-time
+        priority the other threads of the process one priority above the loop
+        (:func:`~coboguider.live.scheduling.helpers_first`)."""
+        with on_cpus(self.config.live.cpus), logging_off_the_loop(), startup_heap_frozen(), helpers_first():
             return self.loop.run(duration_s)
 
     def stop(self) -> None:

@@ -22,7 +22,8 @@ the assessment to the sinks:
 
 When several samples wait, all are recorded but only the newest state is assessed (newest
 wins); those skipped are counted. Samples and the assessment go to the recorder after the
-cue is written, so its writer thread wakes outside the latency path. Without any sample for
+cue is written, and the loop writes them itself then (``drain``), outside the latency path of
+the samples it just assessed and with no thread to compete with it. Without any sample for
 ``tick_s`` the loop still steps, so silent sources turn into STOP within the stale limit.
 """
 
@@ -128,8 +129,8 @@ class LiveLoop:
         tick_s: longest wait for a sample before stepping anyway, s.
         busy_poll: poll the inputs without sleeping in between (``config.live.busy_poll``;
             for a loop with a core of its own).
-        drain: writes up to the given number of queued recording rows (the cell's recorder
-            without a thread of its own): called with :data:`IDLE_ROWS` in the idle polls of a
+        drain: writes up to the given number of queued recording rows (the cell's recorder,
+            which has no thread of its own): called with :data:`IDLE_ROWS` in the idle polls of a
             polling loop, and after each step with the rows that step queued (times
             :data:`STEP_ROWS_SHARE`), so that no thread competes with the loop for the
             interpreter and the recording keeps pace with the samples.
@@ -275,7 +276,7 @@ class LiveLoop:
                 {(kind, state.name if kind == "body" else "") for kind, state, _ in items}
             )
         self._step(arrival, trigger)
-        for sink in self.sinks:  # after the cue: the recorder's thread wakes off the latency path
+        for sink in self.sinks:  # after the cue: off the latency path
             for kind, state, _ in items:
                 if kind == "robot":
                     sink.put_robot(state)

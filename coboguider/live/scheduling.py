@@ -1,5 +1,5 @@
-"""Where and how the monitor loop runs: its own CPUs, log lines written off its thread, and the
-garbage collector's full passes kept short."""
+"""Where and how the monitor loop runs: its own CPUs, its helper threads ahead of it, log lines
+written off its thread, and the garbage collector's full passes kept short."""
 
 from __future__ import annotations
 
@@ -9,8 +9,11 @@ import logging
 import logging.handlers
 import os
 import queue
+import threading
 import time
 from collections.abc import Iterator
+
+from coboguider.core.processes import RT_PRIORITY_MAX
 
 log = logging.getLogger(__name__)
 
@@ -89,3 +92,44 @@ def startup_heap_frozen() -> Iterator[None]:
         yield
     finally:
         gc.unfreeze()
+
+
+@contextlib.contextmanager
+def helpers_first() -> Iterator[None]:
+    """Inside the block, when the calling thread (the monitor loop) runs at real-time priority
+    ``p`` (SCHED_FIFO), every other thread of this process runs at ``p + 1`` (the loop at
+    ``p - 1`` instead when ``p`` is the highest); after it, each thread gets its own back.
+
+    The other threads (the robot link's receiver, each bracelet's port thread, the robot
+    reactions, the log writer) wake up for a little work and sleep again, while the loop at 6000
+    datagrams/s hardly ever blocks. At one priority, SCHED_FIFO threads never preempt each
+    other (``man 7 sched``: a SCHED_FIFO thread runs until it blocks, yields or a thread of
+    higher priority is ready), so on the loop's own CPU they waited for it to block: measured
+    (``bench --live``, monitor on CPU 1 at real-time priority) 100-170 ms at p99 between a wake-up
+    and running, robot samples aged past the stale limit (STOP) and the bracelet's heartbeats came
+    late enough for its watchdog to fire. One priority above the loop each runs when it wakes;
+    the interpreter's lock comes to it within ``sys.getswitchinterval()`` and goes back when it
+    sleeps. Under normal scheduling nothing changes. Threads started inside the block inherit
+    their creator's priority."""
+    if os.sched_getscheduler(0) != os.SCHED_FIFO:
+        yield
+        return
+    loop_tid, priority = threading.get_native_id(), os.sched_getparam(0).sched_priority
+    before: dict[int, tuple[int, os.sched_param]] = {}
+    for tid in map(int, os.listdir("/proc/self/task")):
+        try:
+            before[tid] = os.sched_getscheduler(tid), os.sched_getparam(tid)
+            if tid != loop_tid:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(min(priority + 1, RT_PRIORITY_MAX)))
+        except ProcessLookupError:  # that thread has ended
+            before.pop(tid, None)
+    if priority == RT_PRIORITY_MAX:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority - 1))
+    try:
+        yield
+    finally:
+        for tid, (policy, param) in before.items():
+            try:
+                os.sched_setscheduler(tid, policy, param)
+            except ProcessLookupError:
+                pass

@@ -2,10 +2,10 @@
 
 Trace values and all times are written with ``repr`` (the shortest text that parses back to
 the same bits), so a recording's inputs replay exactly; assessment values have
-:data:`~coboguider.recording.layout.VALUE_DECIMALS` decimals. :class:`Recorder` writes on its
-own thread so the monitor never waits for the disk, in blocks (a crash loses at most the last
-unflushed block, see :mod:`coboguider.io.traces`, and the assessments held for their block, at most
-:data:`DRAIN_INTERVAL_S`). The layout is :mod:`coboguider.recording.layout`.
+:data:`~coboguider.recording.layout.VALUE_DECIMALS` decimals. :class:`Recorder` queues the rows and writes them
+when its owner drains it (the monitor loop, after each step), in blocks (a crash loses at most the
+last unflushed block, see :mod:`coboguider.io.traces`, and the assessments held for their block, at
+most :data:`DRAIN_INTERVAL_S`). The layout is :mod:`coboguider.recording.layout`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from __future__ import annotations
 import collections
 import dataclasses
 import logging
-import threading
 import time
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from pathlib import Path
@@ -51,8 +50,7 @@ but ~2 ms at once (a pause of a polling loop): the drains of a polling loop, a f
 hold the assessments until a block is full or :data:`DRAIN_INTERVAL_S` old."""
 
 DRAIN_INTERVAL_S = 0.02
-"""How often the recorder's thread writes what is queued, s (rows wait at most this long), and
-the longest an assessment is held for its block."""
+"""The longest an assessment is held for its block, s (measured from when a drain took it)."""
 
 QUEUE_ROWS = 200_000
 """Rows the recorder holds at most (~80 s at 2.5 kHz) before it drops new ones (disk stalled)."""
@@ -179,14 +177,13 @@ class Recorder:
     """Live sink writing robot, body and assessment rows to a recording folder.
 
     ``put_*`` never block and never wake anything: rows are appended to a queue that the
-    writer thread drains every :data:`DRAIN_INTERVAL_S` (a thread woken for every row takes
-    the interpreter away from the monitor loop at the worst moment, right after each sample).
-    A full queue (the disk stalled) drops the row and counts it in :attr:`dropped`, with a
+    owner writes with :meth:`drain` (the live loop, after each step: twice the rows the step
+    queued, so the recording keeps pace with the samples, and in a polling loop's idle polls).
+    There is no writer thread: at the monitor's real-time priority one would either hold the
+    loop up for a whole drain (at its priority: neither preempts the other) or, below it, be
+    starved by a loop that steps as often as it can (measured: 206 783 rows dropped in 20 s);
+    see docs/latency.md. A full queue drops the row and counts it in :attr:`dropped`, with a
     log line; so are rows that could not be written (disk full: the writers' lost blocks).
-
-    With ``thread=False`` there is no writer thread: the owner calls :meth:`drain` (the live
-    loop does, in the idle polls of a polling loop, so that no other thread competes with it
-    for the interpreter).
 
     Args:
         folder: new recording folder (created; refused when it holds a recording already:
@@ -195,7 +192,6 @@ class Recorder:
         worker_names: the workers whose own levels it records (the monitor's, in its order).
         session: what ``session.json`` says (a :class:`Session`, or its JSON object: configuration,
             start time...); the recorder adds the frame and the (body, link) pairs.
-        thread: write on a thread of its own.
     """
 
     def __init__(
@@ -205,7 +201,6 @@ class Recorder:
         link_names: Sequence[str],
         worker_names: Sequence[str],
         session: Session | Mapping[str, object],
-        thread: bool = True,
     ):
         self.folder = Path(folder)
         held = [name for name in RECORDING_FILES if (self.folder / name).exists()]
@@ -224,16 +219,12 @@ class Recorder:
             self.folder / ASSESSMENT_FILE, assessment_header(body_names, link_names, worker_names)
         )
         self._queue: collections.deque[tuple[str, RobotState | BodyState | Assessment]] = collections.deque()
-        self._closing = threading.Event()
         self.counts = {"robot": 0, "body": 0, "assessment": 0}
         """Rows handed to the writers, per file (those of lost blocks included)."""
         self._dropped = 0
         self._held: list[Assessment] = []  # assessments taken off the queue, waiting for their block
         self._held_since = 0.0  # when the first of them was taken, s (time.monotonic)
         self.error = ""
-        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True) if thread else None
-        if self._thread is not None:
-            self._thread.start()
 
     @property
     def dropped(self) -> int:
@@ -291,14 +282,6 @@ class Recorder:
         held, self._held = self._held, []
         self._write("assessment", held)
 
-    def _run(self) -> None:
-        """Every :data:`DRAIN_INTERVAL_S`, write what is queued; on close, the rest."""
-        while True:
-            closing = self._closing.wait(DRAIN_INTERVAL_S)
-            self.drain()
-            if closing:
-                return
-
     def _write(self, kind: str, value: RobotState | list[BodyState] | list[Assessment]) -> None:
         """Write one robot sample, or a list of body samples or of assessments; never raises."""
         rows = len(value) if isinstance(value, list) else 1
@@ -328,11 +311,7 @@ class Recorder:
 
     def close(self) -> None:
         """Write what is queued, flush and close the files."""
-        self._closing.set()
-        if self._thread is not None:
-            self._thread.join(timeout=30.0)
-        else:
-            self.drain()
+        self.drain()
         for writer in (self._robot, self._bodies, self._assessment):
             try:
                 writer.close()

@@ -84,9 +84,7 @@ def run_loop_cost(iterations: int = 2000, base: CellConfig | None = None) -> Loo
     bodies: dict[str, BodyState] = {}  # the newest sample of each part, as the loop keeps them
     try:
         with tempfile.TemporaryDirectory() as folder:
-            recorder = Recorder(
-                f"{folder}/rec", monitor.body_names, monitor.link_names, monitor.worker_names, {}, thread=False
-            )
+            recorder = Recorder(f"{folder}/rec", monitor.body_names, monitor.link_names, monitor.worker_names, {})
             for i in range(WARM_UP + iterations):
                 while True:  # the newest challenge, as a bridge echoes it
                     try:

@@ -152,6 +152,12 @@ class Cell:
                 drain=self.recorder.drain,
             )
             self._cleanup.insert(0, self.loop.close)
+            # Last, once everything is loaded and before the sources' samples are taken (the
+            # emulated cell starts its bridge after this): what the cell holds now is left out of
+            # the garbage collector's passes until it closes.
+            heap = contextlib.ExitStack()
+            heap.enter_context(startup_heap_frozen())
+            self._cleanup.append(heap.close)
         except BaseException:
             self.__exit__()
             raise
@@ -161,10 +167,9 @@ class Cell:
         """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`; the
         process's threads on ``config.live.cpus`` meanwhile (child processes started before,
         like the robot link's, stay where they were), log lines written by a thread of their own,
-        the objects held at the start left out of the garbage collector's passes, and at real-time
-        priority the other threads of the process one priority above the loop
+        and at real-time priority the other threads of the process one priority above the loop
         (:func:`~coboguider.live.scheduling.helpers_first`)."""
-        with on_cpus(self.config.live.cpus), logging_off_the_loop(), startup_heap_frozen(), helpers_first():
+        with on_cpus(self.config.live.cpus), logging_off_the_loop(), helpers_first():
             return self.loop.run(duration_s)
 
     def stop(self) -> None:

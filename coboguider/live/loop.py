@@ -56,7 +56,8 @@ log = logging.getLogger(__name__)
 
 
 IDLE_ROWS = 8
-"""Recording rows a polling loop writes per idle poll (a sample arriving meanwhile waits ~0.1 ms)."""
+"""Recording rows a polling loop writes per idle poll, and a sleeping one per look at its inputs
+while a backlog is left (a sample arriving meanwhile waits ~0.1 ms)."""
 
 STEP_ROWS = 256
 """Recording rows a loop with ``drain`` writes after each step, at most (~1 ms): more than a step
@@ -65,9 +66,10 @@ assessment), so the recording keeps pace even when the samples never leave the l
 poll (6000 datagrams/s), and a backlog shrinks at every step; after a stall, the step that takes
 hundreds of waiting samples does not also write all their rows. (Twice the rows of each step,
 as before, made that step's writing grow with its backlog: on a loaded machine the loop then
-stepped 26-203 times in 20 s, each step taking the ~4000 datagrams that came meanwhile.) Should
-the loop never keep up, the recorder's queue fills, and what does not fit is dropped, counted and
-logged."""
+stepped 26-203 times in 20 s, each step taking the ~4000 datagrams that came meanwhile.) The
+rest of a backlog is written while the loop would otherwise wait (:data:`IDLE_ROWS` at a time).
+Should the loop never keep up, the recorder's queue fills, and what does not fit is dropped,
+counted and logged."""
 
 
 SWITCH_INTERVAL_S = 0.0002
@@ -135,9 +137,10 @@ class LiveLoop:
         tick_s: longest wait for a sample before stepping anyway, s.
         busy_poll: poll the inputs without sleeping in between (``config.live.busy_poll``;
             for a loop with a core of its own).
-        drain: writes up to the given number of queued recording rows (the cell's recorder,
-            which has no thread of its own): called with :data:`IDLE_ROWS` in the idle polls of a
-            polling loop, and with :data:`STEP_ROWS` after each step, so that no thread competes
+        drain: writes up to the given number of queued recording rows and returns how many are
+            left (the cell's recorder, which has no thread of its own): called with
+            :data:`IDLE_ROWS` in the idle polls of a polling loop and before a sleeping loop
+            sleeps (while rows are left), and with :data:`STEP_ROWS` after each step, so that no thread competes
             with the loop for the interpreter and the recording keeps pace with the samples.
         mocap: a :class:`~coboguider.io.mocap.MocapReceiver` (not started) whose socket this
             loop services on its own thread: a datagram is handled and assessed without a
@@ -158,7 +161,7 @@ class LiveLoop:
         viewer: ViewerSink | None = None,
         tick_s: float = 0.005,
         busy_poll: bool = False,
-        drain: Callable[[int], object] | None = None,
+        drain: Callable[[int], int] | None = None,
         keep_latencies: int = 200_000,
         mocap: MocapSource | None = None,
         robot: RobotSource | None = None,
@@ -293,10 +296,18 @@ class LiveLoop:
             self.drain(STEP_ROWS)
 
     def _wait(self, watched: list[int]) -> list[int]:
-        """The inputs ready within ``tick_s``: one sleeping ``select``, or polling ones."""
-        if not self.busy_poll:
-            return select.select(watched, [], [], self.tick_s)[0]
+        """The inputs ready within ``tick_s``: one sleeping ``select``, or polling ones. A
+        sleeping loop first writes a recording backlog (:data:`IDLE_ROWS` at a time, looking at
+        its inputs in between) and sleeps once none is left."""
         end = time.monotonic() + self.tick_s
+        if not self.busy_poll:
+            while self.drain is not None and time.monotonic() < end:
+                ready = select.select(watched, [], [], 0.0)[0]
+                if ready:
+                    return ready
+                if not self.drain(IDLE_ROWS):
+                    break
+            return select.select(watched, [], [], max(0.0, end - time.monotonic()))[0]
         while True:
             ready = select.select(watched, [], [], 0.0)[0]
             if ready or time.monotonic() >= end:

@@ -56,20 +56,12 @@ log = logging.getLogger(__name__)
 
 
 IDLE_ROWS = 8
-"""Recording rows a polling loop writes per idle poll, and a sleeping one per look at its inputs
-while a backlog is left (a sample arriving meanwhile waits ~0.1 ms)."""
+"""Recording rows a polling loop writes per idle poll (a sample arriving meanwhile waits ~0.1 ms)."""
 
-STEP_ROWS = 256
-"""Recording rows a loop with ``drain`` writes after each step, at most (~1 ms): more than a step
-queues when the loop keeps up (a robot sample, a few tracker samples of five parts, the
-assessment), so the recording keeps pace even when the samples never leave the loop an idle
-poll (6000 datagrams/s), and a backlog shrinks at every step; after a stall, the step that takes
-hundreds of waiting samples does not also write all their rows. (Twice the rows of each step,
-as before, made that step's writing grow with its backlog: on a loaded machine the loop then
-stepped 26-203 times in 20 s, each step taking the ~4000 datagrams that came meanwhile.) The
-rest of a backlog is written while the loop would otherwise wait (:data:`IDLE_ROWS` at a time).
-Should the loop never keep up, the recorder's queue fills, and what does not fit is dropped,
-counted and logged."""
+STEP_ROWS_SHARE = 2
+"""Rows a loop with ``drain`` writes after each step, per row that step queued: the recording
+keeps pace with the samples even when they never leave the loop an idle poll (6000 datagrams/s),
+and a backlog shrinks."""
 
 
 SWITCH_INTERVAL_S = 0.0002
@@ -137,11 +129,11 @@ class LiveLoop:
         tick_s: longest wait for a sample before stepping anyway, s.
         busy_poll: poll the inputs without sleeping in between (``config.live.busy_poll``;
             for a loop with a core of its own).
-        drain: writes up to the given number of queued recording rows and returns how many are
-            left (the cell's recorder, which has no thread of its own): called with
-            :data:`IDLE_ROWS` in the idle polls of a polling loop and before a sleeping loop
-            sleeps (while rows are left), and with :data:`STEP_ROWS` after each step, so that no thread competes
-            with the loop for the interpreter and the recording keeps pace with the samples.
+        drain: writes up to the given number of queued recording rows (the cell's recorder,
+            which has no thread of its own): called with :data:`IDLE_ROWS` in the idle polls of a
+            polling loop, and after each step with the rows that step queued (times
+            :data:`STEP_ROWS_SHARE`), so that no thread competes with the loop for the
+            interpreter and the recording keeps pace with the samples.
         mocap: a :class:`~coboguider.io.mocap.MocapReceiver` (not started) whose socket this
             loop services on its own thread: a datagram is handled and assessed without a
             thread hand-over (the GIL hand-overs of a receiver thread at 2 kHz cost the loop
@@ -161,7 +153,7 @@ class LiveLoop:
         viewer: ViewerSink | None = None,
         tick_s: float = 0.005,
         busy_poll: bool = False,
-        drain: Callable[[int], int] | None = None,
+        drain: Callable[[int], object] | None = None,
         keep_latencies: int = 200_000,
         mocap: MocapSource | None = None,
         robot: RobotSource | None = None,
@@ -292,22 +284,15 @@ class LiveLoop:
                 sink.put_body(part)
         if sent is not None and len(stats.sent_latencies_s) < self._keep_latencies:
             stats.sent_latencies_s.append(time.monotonic() - sent)
-        if self.drain is not None:  # the rows this step queued (samples, placed parts, the assessment), a backlog
-            self.drain(STEP_ROWS)
+        if self.drain is not None:  # the rows this step queued: samples, placed parts, the assessment
+            robots = sum(kind == "robot" for kind, _, _ in items)
+            self.drain(STEP_ROWS_SHARE * (robots + len(parts) + 1))
 
     def _wait(self, watched: list[int]) -> list[int]:
-        """The inputs ready within ``tick_s``: one sleeping ``select``, or polling ones. A
-        sleeping loop first writes a recording backlog (:data:`IDLE_ROWS` at a time, looking at
-        its inputs in between) and sleeps once none is left."""
-        end = time.monotonic() + self.tick_s
+        """The inputs ready within ``tick_s``: one sleeping ``select``, or polling ones."""
         if not self.busy_poll:
-            while self.drain is not None and time.monotonic() < end:
-                ready = select.select(watched, [], [], 0.0)[0]
-                if ready:
-                    return ready
-                if not self.drain(IDLE_ROWS):
-                    break
-            return select.select(watched, [], [], max(0.0, end - time.monotonic()))[0]
+            return select.select(watched, [], [], self.tick_s)[0]
+        end = time.monotonic() + self.tick_s
         while True:
             ready = select.select(watched, [], [], 0.0)[0]
             if ready or time.monotonic() >= end:

@@ -254,11 +254,11 @@ class Recorder:
         """Rows waiting to be written (assessments held for their block included)."""
         return len(self._queue) + len(self._held)
 
-    def drain(self, max_rows: int | None = None) -> int:
+    def drain(self, max_rows: int | None = None) -> None:
         """Write up to ``max_rows`` queued rows now (None: all, held assessments included): body
         rows in one block per call, assessments in blocks of :data:`ASSESSMENT_BLOCK_ROWS` (held
         across calls until full or :data:`DRAIN_INTERVAL_S` old: formatting a block costs a
-        fraction per row). Returns the rows still queued (the held assessments not counted)."""
+        fraction per row)."""
         left = len(self._queue) if max_rows is None else min(max_rows, len(self._queue))
         bodies: list[BodyState] = []
         for _ in range(left):
@@ -277,7 +277,6 @@ class Recorder:
             self._write("body", bodies)
         if self._held and (max_rows is None or time.monotonic() - self._held_since >= DRAIN_INTERVAL_S):
             self._write_held()
-        return len(self._queue)
 
     def _write_held(self) -> None:
         held, self._held = self._held, []

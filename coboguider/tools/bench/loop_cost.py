@@ -9,7 +9,7 @@ three signed version 3 datagrams (echoing the newest challenge, as a bridge does
 (:meth:`~coboguider.io.mocap.MocapReceiver.receive_pending`), the parts placed on their trackers
 (:class:`~coboguider.kinematics.body_parts.BodyPartPlacer`), the step (:meth:`~coboguider.monitor.Monitor.step`)
 and the recording as a polling loop writes it (a :class:`~coboguider.recording.Recorder` without
-a thread: the rows put, then at most ``live.STEP_ROWS`` drained).
+a thread: the rows put, then twice as many drained, ``live.STEP_ROWS_SHARE``).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from coboguider.io.mocap import MocapReceiver, MocapSample, encode_datagram
 from coboguider.io.mocap.challenge import parse_challenge
 from coboguider.io.mocap.keys import new_key_ring
 from coboguider.kinematics.body_parts import BodyPartPlacer
-from coboguider.live.loop import STEP_ROWS
+from coboguider.live.loop import STEP_ROWS_SHARE
 from coboguider.monitor import Monitor
 from coboguider.recording import Recorder
 from coboguider.tools.bench.live_fleet import BYSTANDERS_M, SWING_CENTRE_M, WORKERS, fleet_config
@@ -109,7 +109,7 @@ def run_loop_cost(iterations: int = 2000, base: CellConfig | None = None) -> Loo
                     recorder.put_robot(robot)
                     for part in parts:
                         recorder.put_body(part)
-                    recorder.drain(STEP_ROWS)
+                    recorder.drain(STEP_ROWS_SHARE * (len(parts) + 2))
 
                 _cpu(record, times["recording"])
             recorder.close()

@@ -17,10 +17,11 @@ from coboguider.config import CellConfig, RobotConfig
 from coboguider.core.state import BodyState, Level, RobotState
 from coboguider.core.ur_models import MODELS
 from coboguider.emulators.ur_controller.kinematics import calibrated_dh, tcp_pose
-from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter
+from coboguider.io.traces import BodyTraceWriter, RobotTraceWriter, open_robot_trace
 from coboguider.kinematics.model_check import ModelCheck
 from coboguider.monitor import Monitor
 from coboguider.offline.replay import replay
+from coboguider.offline.replay.trace_check import check_robot_trace
 
 Q = np.array([0.3, -1.2, 1.4, -1.0, -1.5, 0.2])
 FAR = np.array([0.0, 0.0, 2.5])  # a hand far above the robot: only bad input can STOP (inputs_ok False)
@@ -160,3 +161,50 @@ def test_replay_checks_the_recorded_tcp_pose(tmp_path, config, trace_model, tcp,
         assert check["max_disagreement_m"] > 0.02 and check["samples_beyond_limit"] == 125
         assert check["reason"].startswith("robot model disagrees with the controller by ")
         assert summary["metrics"]["whole_arm"]["time_stop_s"] > 0.9
+
+
+def test_replay_checks_the_rows_its_reader_parsed_as_the_file_itself_gives_them(tmp_path):
+    """The model check takes the rows the trace reader kept as parsed (the file is read once),
+    and they are the file's rows: several text blocks, a row recorded twice (which the reader
+    drops and the check counts, as it always did), poses beyond the limit and missing ones."""
+    rec = write_trace(tmp_path / "rec", "ur10e", duration_s=48.0)
+    lines = (rec / "robot.csv").read_text().splitlines()
+    assert sum(map(len, lines)) > 1 << 20  # more than one block of text
+    lines.insert(100, lines[100])  # the same sample twice
+    for k in (7, 2000, 3500):
+        cells = lines[k].split(",")
+        lines[k] = ",".join(cells[:13] + [repr(float(cells[13]) + 0.05)] + cells[14:])  # 50 mm off
+    lines[9] = ",".join(lines[9].split(",")[:13] + ["nan"] * 6)
+    (rec / "robot.csv").write_text("\n".join(lines) + "\n")
+    source = open_robot_trace(rec / "robot.csv")
+    assert source.as_read is not None and source.as_read.rows == len(lines) - 1
+    assert source.skipped == {"repeated_sample": 1}
+    kept, read_again = check_robot_trace(source, DEFAULT.robot), check_robot_trace(rec / "robot.csv", DEFAULT.robot)
+    assert kept is not None and read_again is not None
+    assert kept.summary() == read_again.summary() and kept.samples == len(lines) - 2
+    assert kept.beyond_t_s.tolist() == read_again.beyond_t_s.tolist() and len(kept.beyond_t_s) == 3
+
+
+def test_a_row_that_is_not_plain_numbers_leaves_the_model_check_to_read_the_file(tmp_path):
+    rec = write_trace(tmp_path / "rec", "ur10e")
+    lines = (rec / "robot.csv").read_text().splitlines()
+    lines[5] = ",".join(lines[5].split(",")[:13] + ["", *lines[5].split(",")[14:]])  # an empty pose cell
+    (rec / "robot.csv").write_text("\n".join(lines) + "\n")
+    source = open_robot_trace(rec / "robot.csv")
+    assert source.as_read is None and source.samples == len(lines) - 1  # the reader needs no pose
+    check = check_robot_trace(source, DEFAULT.robot)
+    assert check is not None and check.samples == len(lines) - 2  # the row without a pose is not checked
+
+
+@pytest.mark.parametrize("plain", [True, False], ids=["rows-as-read", "file-read-again"])
+def test_a_trace_that_starts_with_a_byte_order_mark_is_checked_like_one_without(tmp_path, plain):
+    rec = write_trace(tmp_path / "rec", "ur10e", tcp=(0.0, 0.0, 0.12))  # a TCP we lack: every row beyond
+    lines = (rec / "robot.csv").read_text().splitlines()
+    if not plain:
+        lines[5] = ",".join(lines[5].split(",")[:13] + ["", *lines[5].split(",")[14:]])  # an empty pose cell
+    (rec / "robot.csv").write_bytes(b"\xef\xbb\xbf" + ("\n".join(lines) + "\n").encode())
+    source = open_robot_trace(rec / "robot.csv")
+    assert (source.as_read is not None) == plain
+    check = check_robot_trace(source, DEFAULT.robot)
+    assert check is not None and check.samples == len(lines) - (1 if plain else 2)
+    assert len(check.beyond_t_s) == check.samples and check.reason is not None

@@ -784,3 +784,36 @@ def test_header_without_line_end_is_an_empty_trace(tmp_path: Path) -> None:
     with pytest.raises(TraceError) as info:
         read_robot_trace(path)
     assert (info.value.reason, info.value.line) == ("empty", 2)
+
+
+def test_blocks_of_plain_numbers_read_from_their_bytes_as_line_by_line(tmp_path: Path) -> None:
+    """A block of whole lines of plain numbers is parsed straight from its bytes; any other block
+    (here every one: CR LF line ends) line by line, with its checks. Both give the same samples,
+    bit for bit, the same skipped rows and the same first error, wherever the bad rows are."""
+    n = 30_000
+    bad = {5: "0.01,x,0,0,0,0,0,0,0,0,0,0,0", 20_000: "", 25_000: "50.0,0,0", 27_000: "54.0,9,0,0,0,0,0,0,0,0,0,0,0"}
+    lf = _long_plain_trace(tmp_path / "lf.csv", n, bad=bad)
+    crlf = tmp_path / "crlf.csv"
+    crlf.write_bytes(lf.read_bytes().replace(b"\n", b"\r\n"))
+    errors = []
+    for path in (lf, crlf):
+        with pytest.raises(TraceError) as info:
+            read_robot_trace(path)
+        assert (info.value.line, info.value.column, info.value.reason) == (7, "q0", "non_numeric")
+        errors.append(str(info.value).replace(str(path), "FILE"))
+    assert errors[0] == errors[1]
+    a, b = (read_robot_trace(p, skip_bad_rows=True) for p in (lf, crlf))
+    assert a.skipped == b.skipped == {"non_numeric": 1, "wrong_field_count": 1, "out_of_range": 1}
+    assert len(a.t) == n - 4 and all(np.array_equal(x, y) for x, y in ((a.t, b.t), (a.q, b.q), (a.qd, b.qd)))
+    clean = read_robot_trace(_long_plain_trace(tmp_path / "clean.csv", n))
+    assert np.array_equal(np.delete(clean.q, [5, 20_000, 25_000, 27_000], axis=0), a.q)
+    t = (np.arange(n) * 0.004).tolist()
+    rows = [
+        f"{ti!r},{('hand', 'forearm')[i % 2]},{0.5 + 0.1 * math.sin(ti)!r},0.2,{ti * 1e-3!r}" for i, ti in enumerate(t)
+    ]
+    body_lf = _write_csv(tmp_path / "b.csv", "timestamp,part,x,y,z", rows)
+    body_crlf = tmp_path / "b_crlf.csv"
+    body_crlf.write_bytes(body_lf.read_bytes().replace(b"\n", b"\r\n"))
+    x, y = read_body_traces(body_lf), read_body_traces(body_crlf)
+    assert sorted(x) == sorted(y) == ["forearm", "hand"]
+    assert all(np.array_equal(x[k].position, y[k].position) and np.array_equal(x[k].t, y[k].t) for k in x)

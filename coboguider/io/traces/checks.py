@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import BinaryIO
@@ -296,3 +297,52 @@ def finish_scan(
 def new_part() -> PartScan:
     """An empty part, spooled to an anonymous temporary file."""
     return PartScan(tempfile.TemporaryFile())
+
+
+def spooled_rows(spool: BinaryIO, width: int, samples: int, rows: int, what: Path) -> Iterator[np.ndarray]:
+    """Float64 rows of ``width`` values written to ``spool`` (``samples`` of them), ``rows`` at a
+    time (each block (rows, width), the last one shorter); ``what``: the file they were read from."""
+    fd, row_bytes = spool.fileno(), width * 8
+    for start in range(0, samples, rows):
+        size = min(rows, samples - start) * row_bytes
+        data = os.pread(fd, size, start * row_bytes)
+        while len(data) < size:  # a short read: go on where it stopped
+            more = os.pread(fd, size - len(data), start * row_bytes + len(data))
+            if not more:
+                raise OSError(f"the temporary copy of {what} ended early")
+            data += more
+        yield np.frombuffer(data, dtype=np.float64).reshape(-1, width)
+
+
+@dataclass
+class RowsAsRead:
+    """Columns of every data row of a file as parsed, before any check or reordering (the
+    model check's ``actual_TCP_pose`` beside the joints it was measured at), spooled to a
+    temporary file as float64 rows; only kept when every row of the file parsed as plain numbers.
+
+    Attributes:
+        names: the columns, in the order of a row's values.
+        complete: every data row is there (False: some row was not plain numbers, and the
+            spool was abandoned: read the file itself).
+    """
+
+    names: tuple[str, ...]
+    spool: BinaryIO = field(default_factory=tempfile.TemporaryFile)
+    rows: int = 0
+    complete: bool = True
+
+    def keep(self, values: np.ndarray) -> None:
+        """Add a block of rows, (N, len(names))."""
+        if self.complete and len(values):
+            self.spool.write(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+            self.rows += len(values)
+
+    def abandon(self) -> None:
+        """Some row was not plain numbers: nothing is kept."""
+        self.complete, self.rows = False, 0
+        self.spool.close()
+
+    def blocks(self, path: Path, rows: int = SPOOL_ROWS) -> Iterator[np.ndarray]:
+        """The rows, ``rows`` at a time, (N, len(names)) each."""
+        self.spool.flush()
+        return spooled_rows(self.spool, len(self.names), self.rows, rows, path)

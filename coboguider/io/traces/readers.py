@@ -20,6 +20,7 @@ from coboguider.io.traces.formats import (
     N_JOINTS,
     PART,
     ROBOT_FORMATS,
+    TCP_POSE_COLUMNS,
     TIMESTAMP,
     BodyTrace,
     RobotTrace,
@@ -46,6 +47,10 @@ def open_robot_trace(
         rate_hz: sample rate for ``"uniform"``, Hz; None estimates it as
             (rows - 1) / duration.
         skip_bad_rows: drop and count bad rows instead of raising.
+
+    The ur_rtde layout's ``actual_TCP_pose`` columns, when there, are kept beside the time and the
+    joints of every data row as parsed (:attr:`TraceSource.as_read`: the model check's input, so
+    that it need not read the file again), when every row is plain numbers.
 
     Raises:
         TraceError: naming file, line and column, for any malformed content.
@@ -74,8 +79,13 @@ def open_robot_trace(
         RangeCheck(pos_cols, JOINT_POSITION_LIMIT_RAD, "rad", "degrees"),
         RangeCheck(tuple(vel), JOINT_SPEED_LIMIT_RAD_S, "rad/s", "deg/s"),
     )
-    spooled, parts, skipped = scan_trace(path, (TIMESTAMP,) + pos_cols, vel, checks, skip_bad_rows, "robot", False)
-    return make_source("robot", "robot", path, parts["robot"], spooled, N_JOINTS, vel_cols, skipped, retime, rate_hz)
+    pose = TCP_POSE_COLUMNS if fmt == "ur_rtde" and set(TCP_POSE_COLUMNS) <= set(header) else ()
+    spooled, parts, skipped, as_read = scan_trace(
+        path, (TIMESTAMP,) + pos_cols, vel, checks, skip_bad_rows, "robot", False, as_read=pose
+    )
+    return make_source(
+        "robot", "robot", path, parts["robot"], spooled, N_JOINTS, vel_cols, skipped, retime, rate_hz, as_read=as_read
+    )
 
 
 def read_robot_trace(
@@ -163,7 +173,7 @@ def _open_body_file(
         RangeCheck(tuple(vel), BODY_SPEED_LIMIT_M_S, "m/s", "mm/s"),
         QuaternionCheck(BODY_ORIENTATION_COLUMNS, QUATERNION_NORM_TOLERANCE),
     )
-    spooled, parts, skipped = scan_trace(
+    spooled, parts, skipped, _ = scan_trace(
         path,
         (TIMESTAMP,) + BODY_POSITION_COLUMNS,
         vel + orientation,

@@ -6,6 +6,7 @@ import io
 import itertools
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from coboguider.io.traces.checks import (
     PartScan,
     QuaternionCheck,
     RangeCheck,
+    RowsAsRead,
     Table,
     check_numbers,
     finish_scan,
@@ -24,7 +26,7 @@ from coboguider.io.traces.checks import (
     trace_error,
 )
 from coboguider.io.traces.formats import PART
-from coboguider.io.traces.text import delimiter_of, split_header, text_blocks
+from coboguider.io.traces.text import block_lines, byte_blocks, delimiter_of, split_header
 
 
 def column_group(path: Path, header_has: Sequence[str], columns: Sequence[str], what: str) -> list[str]:
@@ -87,7 +89,15 @@ def plain_rows(
     Arrow's CSV reader on one thread (correctly rounded: the values ``float`` and np.loadtxt
     give); None when a used cell is anything else (blank, quoted, ``1_0``...): the slower
     parsers of :func:`_parse_numbers` then decide. About 3x faster than np.loadtxt."""
-    names = [str(j) for j in range(rows[0].count(delimiter) + 1)]
+    return _plain_text("\n".join(rows).encode(), len(rows), rows[0].count(delimiter) + 1, use, text, delimiter)
+
+
+def _plain_text(
+    data: bytes, n_rows: int, n_fields: int, use: list[int], text: int | None, delimiter: str
+) -> tuple[np.ndarray, list[str] | None] | None:
+    """:func:`plain_rows` of the UTF-8 text of ``n_rows`` rows of ``n_fields`` fields each (a row
+    with another number of fields, an empty one included, makes it None)."""
+    names = [str(j) for j in range(n_fields)]
     if max(use + [text or 0]) >= len(names):
         return None
     types = {names[j]: pa.float64() for j in use}
@@ -95,7 +105,7 @@ def plain_rows(
         types[names[text]] = pa.dictionary(pa.int32(), pa.string())
     try:
         table = pa_csv.read_csv(
-            io.BytesIO("\n".join(rows).encode()),
+            io.BytesIO(data),
             read_options=pa_csv.ReadOptions(column_names=names, use_threads=False, block_size=1 << 30),
             parse_options=pa_csv.ParseOptions(
                 delimiter=delimiter, quote_char=False, escape_char=False, double_quote=False, ignore_empty_lines=False
@@ -106,10 +116,21 @@ def plain_rows(
         )
     except (pa.ArrowInvalid, pa.ArrowTypeError):
         return None
-    if table.num_rows != len(rows):
+    if table.num_rows != n_rows:
         return None
     values = np.column_stack([float_column(table.column(names[j])) for j in use])
     return values, None if text is None else text_column(table.column(names[text]))
+
+
+def _plain_block(
+    block: bytes, breaks: int, n_fields: int, use: list[int], text: int | None, delimiter: str
+) -> tuple[np.ndarray, list[str] | None] | None:
+    """:func:`plain_rows` of ``breaks`` whole lines (each with its line feed) of ASCII text (no CR),
+    straight from their bytes, when every line has the header's ``n_fields`` fields; None for any
+    other block (the line-by-line checks then decide)."""
+    if not block or not block.isascii() or b"\r" in block:
+        return None
+    return _plain_text(block, breaks, n_fields, use, text, delimiter)
 
 
 def float_column(column: pa.ChunkedArray | pa.Array) -> np.ndarray:
@@ -163,6 +184,66 @@ def _classify_lines(
     return rows_at, ok
 
 
+@dataclass(frozen=True)
+class _Columns:
+    """Where a file's columns are: its header, the columns read (``names`` at ``use``), the rows'
+    as-read columns (``also``), the part column, the nullable ones, the delimiter."""
+
+    header: tuple[str, ...]
+    names: tuple[str, ...]
+    use: list[int]
+    also: list[int]
+    part_index: int | None
+    nullable: Sequence[str]
+    delimiter: str
+
+
+def _parse_lines(
+    lines: list[str],
+    line: int,
+    end: bool,
+    c: _Columns,
+    bad: BadRows,
+    rows_as_read: RowsAsRead | None,
+    ordinal: int,
+    n_wanted: int,
+) -> tuple[np.ndarray, list[str] | None, np.ndarray, np.ndarray, np.ndarray, int]:
+    """A block's lines checked one by one (field counts, blank lines, a torn last line) and parsed
+    (:func:`plain_rows`, else :func:`_parse_numbers`); the rows as read kept when the block is
+    whole and plain, else abandoned.
+
+    Returns:
+        (values, part cells, file lines and ordinals of the rows parsed, mask of the rows whose
+        numbers parsed, data rows in the block).
+    """
+    rows_at, ok = _classify_lines(lines, line, end, len(c.header), bad, c.delimiter)
+    numbers = line + rows_at
+    ordinals = ordinal + np.flatnonzero(ok)
+    good = lines if len(rows_at) == len(lines) and ok.all() else [lines[i] for i in rows_at[ok].tolist()]
+    good_lines = numbers[ok]
+    plain = None
+    if rows_as_read is not None and rows_as_read.complete:
+        whole = len(good) == len(lines) - (1 if end and lines and not lines[-1] else 0)  # but the final ""
+        plain = plain_rows(good, c.use + c.also, c.part_index, c.delimiter) if whole and good else None
+        if plain is not None:
+            rows_as_read.keep(np.column_stack([plain[0][:, :n_wanted], plain[0][:, len(c.use) :]]))
+            plain = plain[0][:, : len(c.use)], plain[1]
+        elif good or not whole:
+            rows_as_read.abandon()
+    if plain is None and good:
+        plain = plain_rows(good, c.use, c.part_index, c.delimiter)
+    if plain is not None:
+        (values, cells), parsed = plain, np.ones(len(good), dtype=bool)
+    else:
+        values, parsed = _parse_numbers(good, c.use, c.names, good_lines, bad, c.nullable, c.delimiter)
+        cells = (
+            None
+            if c.part_index is None
+            else [r.split(c.delimiter, c.part_index + 1)[c.part_index].strip() for r in good]
+        )
+    return values, cells, good_lines, ordinals, parsed, len(rows_at)
+
+
 def scan_trace(
     path: Path,
     wanted: Sequence[str],
@@ -172,7 +253,8 @@ def scan_trace(
     default_name: str,
     by_part: bool,
     nullable: Sequence[str] = (),
-) -> tuple[tuple[str, ...], dict[str, PartScan], dict[str, int]]:
+    as_read: Sequence[str] = (),
+) -> tuple[tuple[str, ...], dict[str, PartScan], dict[str, int], RowsAsRead | None]:
     """Pass over a CSV a block at a time: validate every row, spool the kept ones per part. Fields
     are split at the header row's delimiter (:func:`~coboguider.io.traces.text.delimiter_of`).
 
@@ -183,12 +265,24 @@ def scan_trace(
             orientation); one of them NaN without the others is a ``non_finite`` bad row.
         default_name: the part name of the rows of a file without a ``part`` column.
         by_part: rows belong to the part named in their ``part`` column, if there is one.
+        as_read: columns of the header also kept for every data row as parsed, before any
+            check, after the ``wanted`` ones (:class:`~coboguider.io.traces.checks.RowsAsRead`:
+            complete when every data row is plain numbers there, else abandoned).
 
     Returns:
-        (column names spooled after timestamp and ordinal, part name -> scan, skipped counts).
+        (column names spooled after timestamp and ordinal, part name -> scan, skipped counts,
+        the rows as read: None without ``as_read``).
     """
-    blocks = text_blocks(path)
-    line, lines, end = next(blocks)
+    blocks = byte_blocks(path)
+    line, block, end, breaks = next(blocks)
+    cut = block.find(b"\n") + 1 if not end and block.isascii() else 0  # the block's text is read as it is
+    first: tuple[int, bytes | None, list[str] | None, bool, int]
+    if cut:  # (there is a line end in a block before the last)
+        lines = [block[: cut - 1].decode().removesuffix("\r")]
+        first = (line + 1, block[cut:], None, end, breaks - 1)
+    else:
+        lines = block_lines(path, line, block, end)
+        first = (line + 1, None, lines[1:], end, 0)
     if not lines[0].strip():
         raise trace_error(path, 1, None, "empty", "empty file: no header row")
     header, delimiter = split_header(path, lines[0]), delimiter_of(lines[0])
@@ -201,27 +295,37 @@ def scan_trace(
     use = [header.index(n) for n in names]
     group = [j for j, n in enumerate(names) if n in nullable]
     part_index = header.index(PART) if by_part and PART in header else None
+    also = [header.index(n) for n in as_read]
+    rows_as_read = RowsAsRead(tuple(wanted) + tuple(as_read)) if as_read else None
     bad = BadRows(path, skip_bad_rows)
     parts: dict[str, PartScan] = {}
     if part_index is None:
         parts[default_name] = new_part()
+    columns = _Columns(header, names, use, also, part_index, nullable, delimiter)
     ordinal = 0
-    first = [(line + 1, lines[1:], end)]
-    for line, lines, end in itertools.chain(first, blocks):
-        rows_at, ok = _classify_lines(lines, line, end, len(header), bad, delimiter)
-        numbers = line + rows_at
-        ordinals = ordinal + np.flatnonzero(ok)
-        ordinal += len(rows_at)
-        good = lines if len(rows_at) == len(lines) and ok.all() else [lines[i] for i in rows_at[ok].tolist()]
-        good_lines = numbers[ok]
-        plain = plain_rows(good, use, part_index, delimiter) if good else None
+    rest = ((b.line, b.data, None, b.end, b.breaks) for b in blocks)
+    for line, raw, text, end, breaks in itertools.chain([first], rest):
+        plain = None
+        if raw is not None and not end:  # whole lines: straight from the bytes when they are plain
+            if rows_as_read is not None and rows_as_read.complete:
+                plain = _plain_block(raw, breaks, len(header), use + also, part_index, delimiter)
+                if plain is not None:
+                    rows_as_read.keep(np.column_stack([plain[0][:, : len(wanted)], plain[0][:, len(use) :]]))
+                    plain = plain[0][:, : len(use)], plain[1]
+            if plain is None:
+                plain = _plain_block(raw, breaks, len(header), use, part_index, delimiter)
+                if plain is not None and rows_as_read is not None and rows_as_read.complete:
+                    rows_as_read.abandon()
         if plain is not None:
-            (values, cells), parsed = plain, np.ones(len(good), dtype=bool)
+            (values, cells), n = plain, len(plain[0])
+            good_lines, ordinals, parsed = line + np.arange(n), ordinal + np.arange(n), np.ones(n, dtype=bool)
+            ordinal += n
         else:
-            values, parsed = _parse_numbers(good, use, names, good_lines, bad, nullable, delimiter)
-            cells = (
-                None if part_index is None else [r.split(delimiter, part_index + 1)[part_index].strip() for r in good]
+            lines = text if text is not None else block_lines(path, line, b"" if raw is None else raw, end)
+            values, cells, good_lines, ordinals, parsed, n = _parse_lines(
+                lines, line, end, columns, bad, rows_as_read, ordinal, len(wanted)
             )
+            ordinal += n
         table = check_numbers(
             Table(path, names, values, good_lines, ordinals, cells, bad).select(parsed), group, checks
         )
@@ -241,4 +345,4 @@ def scan_trace(
     skipped = finish_scan(path, checks, bad, parts)
     if not parts:
         raise trace_error(path, None, PART, "empty", f"no rows with a part name (skipped {skipped})")
-    return names[1:], parts, skipped
+    return names[1:], parts, skipped, rows_as_read

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from coboguider.errors import UsageError
-from coboguider.io.traces.checks import SPOOL_ROWS, PartScan, trace_error
+from coboguider.io.traces.checks import SPOOL_ROWS, PartScan, RowsAsRead, spooled_rows, trace_error
 from coboguider.io.traces.formats import BODY_ORIENTATION_COLUMNS, TIMESTAMP, BodyTrace, RobotTrace
 from coboguider.io.traces.velocity import derive_velocity, interpolate, slerp
 
@@ -46,6 +45,9 @@ class TraceSource:
         skipped: bad rows dropped, per reason (only with ``skip_bad_rows``).
         has_orientation: the body trace has orientation columns (``qx,qy,qz,qw``).
         topic: the bag topic the samples are the messages of (None: ``source`` is a text file).
+        as_read: columns of every data row as parsed, before any check (a robot trace's
+            ``actual_TCP_pose`` for the model check), when the reader was asked for them and
+            every row was plain numbers; else None.
     """
 
     kind: str
@@ -65,6 +67,7 @@ class TraceSource:
     """Uniform time base ``t_first_s + (ordinal - first ordinal) * period``: (first ordinal,
     period s); None: the recorded timestamps."""
     topic: str | None = None
+    as_read: RowsAsRead | None = None
 
     def chunks(self, rows: int = SPOOL_ROWS) -> Iterator[Block]:
         """Consecutive blocks of ``rows`` samples: (t s (N,), positions (N, k), velocities (N, k))."""
@@ -107,17 +110,9 @@ class TraceSource:
     def _spooled(self, rows: int) -> Iterator[OrientedBlock]:
         """The spooled samples, ``rows`` at a time: (time base, positions, velocities (an empty
         (N, 0) array when derived), orientations)."""
-        fd, row_bytes, k = self._scan.spool.fileno(), self._width * 8, self._n_positions
+        k = self._n_positions
         n_velocities = 0 if self.derived_velocity else k
-        for start in range(0, self.samples, rows):
-            size = min(rows, self.samples - start) * row_bytes
-            data = os.pread(fd, size, start * row_bytes)
-            while len(data) < size:  # a short read: go on where it stopped
-                more = os.pread(fd, size - len(data), start * row_bytes + len(data))
-                if not more:
-                    raise OSError(f"the temporary copy of {self.source} ended early")
-                data += more
-            block = np.frombuffer(data, dtype=np.float64).reshape(-1, self._width)
+        for block in spooled_rows(self._scan.spool, self._width, self.samples, rows, self.source):
             yield (
                 self._times(block[:, 0], block[:, 1]),
                 block[:, 2 : 2 + k],
@@ -162,8 +157,10 @@ def make_source(
     retime: str,
     rate_hz: float | None,
     topic: str | None = None,
+    as_read: RowsAsRead | None = None,
 ) -> TraceSource:
-    """The :class:`TraceSource` of a scanned part, with its time base and velocity checks."""
+    """The :class:`TraceSource` of a scanned part, with its time base and velocity checks
+    (``as_read``: the file's rows as parsed, kept when complete)."""
     has_velocity = velocity_columns[0] in spooled
     if not has_velocity and scan.rows < 2:
         raise trace_error(
@@ -203,6 +200,7 @@ def make_source(
         _velocity_name=velocity_columns[0],
         _uniform=uniform,
         topic=topic,
+        as_read=as_read if as_read is not None and as_read.complete else None,
     )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import NamedTuple
 
 from coboguider.io.traces.formats import TraceError
 
@@ -20,12 +21,36 @@ def text_blocks(path: Path) -> Iterator[tuple[int, list[str], bool]]:
     """The file's lines, a block at a time: (1-based number of the block's first line, lines
     without line ends, last block?). The last line of the last block is the text after the
     final line break ("" when the file ends with one)."""
+    for block in byte_blocks(path):
+        yield block.line, block_lines(path, block.line, block.data, block.end), block.end
+
+
+class ByteBlock(NamedTuple):
+    """A block of a file's bytes (:func:`byte_blocks`).
+
+    Attributes:
+        line: 1-based number of its first line.
+        data: the bytes, whole lines with their line ends (the last block: the text after the
+            final line break, empty when the file ends with one).
+        end: the last block.
+        breaks: line feeds in ``data``.
+    """
+
+    line: int
+    data: bytes
+    end: bool
+    breaks: int
+
+
+def byte_blocks(path: Path) -> Iterator[ByteBlock]:
+    """The file's bytes, a block of whole lines at a time (:class:`ByteBlock`); :func:`block_lines`
+    makes a block's lines."""
     try:
         f = path.open("rb")
     except OSError as exc:
         raise TraceError(path, None, None, "unreadable", f"cannot read file: {exc}") from exc
     with f:
-        line, rest, encoding = 1, b"", "utf-8-sig"
+        line, rest = 1, b""
         while True:
             try:
                 data = f.read(READ_BYTES)
@@ -38,19 +63,29 @@ def text_blocks(path: Path) -> Iterator[tuple[int, list[str], bool]]:
                 rest = data
                 continue
             block, rest = data[:cut], data[cut:]
-            try:
-                text = block.decode(encoding)
-            except UnicodeDecodeError as exc:
-                bad = next(i for i, raw in enumerate(block.split(b"\n")) if not _decodes(raw))
-                raise TraceError(path, None, None, "unreadable", f"not UTF-8 text (line {line + bad}): {exc}") from exc
-            encoding = "utf-8"
-            lines = (text.replace("\r\n", "\n") if "\r" in text else text).split("\n")
-            if not end:
-                lines.pop()  # the block ends with a line break
-            yield line, lines, end
-            line += len(lines)
+            breaks = block.count(b"\n")
+            yield ByteBlock(line, block, end, breaks)
             if end:
                 return
+            line += breaks
+
+
+def block_lines(path: Path, line: int, block: bytes, end: bool) -> list[str]:
+    """The lines of a block of :func:`byte_blocks` (UTF-8, a byte order mark dropped at the file's
+    start; CR LF line ends read as LF), without line ends.
+
+    Raises:
+        TraceError: the block is not UTF-8 text (naming the line).
+    """
+    try:
+        text = block.decode("utf-8-sig" if line == 1 else "utf-8")
+    except UnicodeDecodeError as exc:
+        bad = next(i for i, raw in enumerate(block.split(b"\n")) if not _decodes(raw))
+        raise TraceError(path, None, None, "unreadable", f"not UTF-8 text (line {line + bad}): {exc}") from exc
+    lines = (text.replace("\r\n", "\n") if "\r" in text else text).split("\n")
+    if not end:
+        lines.pop()  # the block ends with a line break
+    return lines
 
 
 def _decodes(raw: bytes) -> bool:

@@ -236,7 +236,7 @@ def prepare(recording: Recording, settings: AuditSettings) -> Prepared | Failure
         robot,
         bodies,
         config,
-        None if recording.bag else check_robot_trace(robot.source, config.robot),
+        None if recording.bag else check_robot_trace(robot, config.robot),
         FRAME if recording.bag else recording_frame(recording.folder),
         mocap_frame=settings.mocap_frame or recording.bag,
     )

@@ -129,7 +129,7 @@ def replay(
         envelope = SeriesEnvelope(t0, dt, n, names)
     t_end = t0
     body_frame = FRAME if bag else recording_frame(next(iter(bodies.values())).source.parent)
-    trace_check = None if bag else check_robot_trace(robot.source, config.robot)
+    trace_check = None if bag else check_robot_trace(robot, config.robot)
     with open(out / ASSESSMENT_FILE, "w", newline="") as f:
         f.write(",".join(header) + "\n")
         for c in monitor_inputs(robot, bodies, config, trace_check, body_frame, mocap_frame=mocap_frame):

@@ -16,7 +16,7 @@ import numpy as np
 
 from coboguider.config import RobotConfig
 from coboguider.core.reasons import Reason
-from coboguider.io.traces import TCP_POSE_COLUMNS, delimiter_of, split_header
+from coboguider.io.traces import TCP_POSE_COLUMNS, TraceSource, delimiter_of, split_header
 from coboguider.io.traces.checks import SPOOL_ROWS
 from coboguider.io.traces.scan import plain_rows
 from coboguider.io.traces.text import text_blocks
@@ -78,7 +78,7 @@ def recorded_pose_blocks(path: str | Path) -> Iterator[PoseBlock] | None:
     ``actual_TCP_pose`` columns. Blocks of plain numbers are parsed at once
     (:func:`~coboguider.io.traces.scan.plain_rows`); a file with other rows (not numbers, short,
     blank) is read row by row from where that block starts, with the same rows kept."""
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:  # a byte order mark is not the header's
         first = f.readline()
     header = list(split_header(Path(path), first)) if first.strip() else []
     if not set(TCP_POSE_COLUMNS) <= set(header):
@@ -105,6 +105,16 @@ def recorded_pose_blocks(path: str | Path) -> Iterator[PoseBlock] | None:
             chunk = list(itertools.islice(rows, SPOOL_ROWS))
 
     return blocks()
+
+
+def _pose_blocks(trace: TraceSource | str | Path) -> Iterator[PoseBlock] | None:
+    """:func:`recorded_pose_blocks` of a trace: from the rows its reader kept as parsed when it
+    did (the same rows and values: every one was plain numbers), else from its file."""
+    if not isinstance(trace, TraceSource):
+        return recorded_pose_blocks(trace)
+    if trace.as_read is None or trace.as_read.names != _POSE_VALUES:
+        return recorded_pose_blocks(trace.source)
+    return (_finite(values) for values in trace.as_read.blocks(trace.source))
 
 
 class _NotPlain(Exception):
@@ -142,10 +152,11 @@ def _finite(values: np.ndarray) -> PoseBlock:
     return values[:, 0], values[:, 1:7], values[:, 7:]
 
 
-def check_robot_trace(path: str | Path, robot: RobotConfig) -> TraceCheck | None:
+def check_robot_trace(trace: TraceSource | str | Path, robot: RobotConfig) -> TraceCheck | None:
     """Run the model check on every row of a robot trace in the ur_rtde recorder layout that has
-    ``actual_TCP_pose`` columns; None when it has none. Streams the file (memory stays flat)."""
-    blocks = recorded_pose_blocks(path)
+    ``actual_TCP_pose`` columns; None when it has none. Streams (memory stays flat) the rows as
+    its reader parsed them (:attr:`~coboguider.io.traces.TraceSource.as_read`), else the file."""
+    blocks = _pose_blocks(trace)
     if blocks is None:
         return None
     check = ModelCheck(robot)

@@ -53,7 +53,11 @@ def fixed_point_text(values: np.ndarray, decimals: int = 6) -> np.ndarray:
         return out
     scaled = np.rint(np.where(finite, values, 0.0) * 10.0**decimals)
     units = np.abs(scaled).astype(np.int64)
-    whole, fraction = (part.astype(np.int32) for part in np.divmod(units, 10**decimals))  # int32 divides faster
+    # Quotients by a constant, and remainders from them: NumPy divides an array by a scalar
+    # several times faster than np.divmod does (which also gives the remainder); int32 faster still.
+    whole = units // 10**decimals
+    fraction = (units - whole * 10**decimals).astype(np.int32)
+    whole = whole.astype(np.int32)
     int_digits = max(1, len(str(int(whole.max()))))
     width = 1 + int_digits + 1 + decimals + 1  # sign, integer part, point, decimals, separator
     # One plane per character position (contiguous writes); 0 = no character.
@@ -61,12 +65,14 @@ def fixed_point_text(values: np.ndarray, decimals: int = 6) -> np.ndarray:
     np.copyto(text[0], _MINUS, where=np.signbit(scaled))  # "%.6f" % -1e-9 == "-0.000000"
     for k in range(int_digits):  # integer part from the units digit up; leading zeros dropped
         significant = k == 0 or whole > 0
-        whole, digit = np.divmod(whole, 10)
-        np.copyto(text[int_digits - k], digit + _ZERO, where=significant, casting="unsafe")
+        rest = whole // 10
+        np.copyto(text[int_digits - k], whole - rest * 10 + _ZERO, where=significant, casting="unsafe")
+        whole = rest
     text[int_digits + 1] = _POINT
     for k in range(decimals):  # decimals from the last one up
-        fraction, digit = np.divmod(fraction, 10)
-        text[int_digits + 1 + decimals - k] = digit + _ZERO
+        rest = fraction // 10
+        text[int_digits + 1 + decimals - k] = fraction - rest * 10 + _ZERO
+        fraction = rest
     text[:, ~finite] = 0
     text[-1, :, :-1] = _COMMA
     return text.transpose(1, 2, 0).reshape(n_rows, n_cols * width)

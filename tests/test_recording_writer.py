@@ -110,7 +110,7 @@ def test_the_block_writer_writes_the_rows_one_f_string_a_row_writes():
     not ASCII, several workers."""
     from coboguider.core.reasons import Reason
     from coboguider.core.state import LEVEL_NAMES
-    from coboguider.recording import assessment_rows
+    from coboguider.recording import CodedCells, assessment_rows
 
     rng = np.random.default_rng(7)
     reasons = [
@@ -130,17 +130,22 @@ def test_the_block_writer_writes_the_rows_one_f_string_a_row_writes():
             earlier = t - rng.uniform(0, 0.01, n)
             sample_times[:, k] = t if pick < 0.4 else sample_times[:, k - 1] if pick < 0.7 and k else earlier
         sample_times[rng.random(sample_times.shape) < 0.05] = np.nan
+        level, body, link = rng.integers(0, 3, n).astype(np.int8), rng.integers(0, 3, n), rng.integers(0, 2, n)
+        bodies, links = ("", "hand", "äxe"), ("", "forearm_link")
         block = (
             t,
-            [LEVEL_NAMES[k] for k in rng.integers(0, 3, n)],
+            [LEVEL_NAMES[k] for k in level],
             [reasons[k] for k in rng.integers(0, len(reasons), n)],
-            [("", "hand", "äxe")[k] for k in rng.integers(0, 3, n)],
-            [("", "forearm_link")[k] for k in rng.integers(0, 2, n)],
+            [bodies[k] for k in body],
+            [links[k] for k in link],
             numbers,
             sample_times,
             rng.integers(0, 3, (n, n_workers)),
         )
-        assert assessment_rows(*block) == _reference_rows(*block)
+        expected = _reference_rows(*block)
+        assert assessment_rows(*block) == expected
+        coded = (CodedCells(level, LEVEL_NAMES), CodedCells(body, bodies), CodedCells(link, links))
+        assert assessment_rows(t, coded[0], block[2], coded[1], coded[2], *block[5:]) == expected  # the same by codes
     assert assessment_rows(np.empty(0), [], [], [], [], np.empty((0, 8)), np.empty((0, 1)), np.empty((0, 1))) == ""
 
 

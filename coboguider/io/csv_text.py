@@ -96,7 +96,7 @@ def text_lines(columns: Sequence[np.ndarray | str]) -> str:
     separators = {c: np.repeat(np.frombuffer(c.encode(), dtype=np.uint8)[None], n, axis=0) for c in text_cells}
     parts = [separators[c] if isinstance(c, str) else c for c in columns]
     text = np.concatenate([*parts, np.full((n, 1), _NEWLINE, dtype=np.uint8)], axis=1)
-    return text[text != 0].tobytes().decode()
+    return text.tobytes().translate(None, b"\0").decode()  # the padding dropped (faster than a mask)
 
 
 def quoted(text: str) -> str:

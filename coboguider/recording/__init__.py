@@ -38,7 +38,7 @@ from coboguider.recording.reader import (
     traces_folder,
 )
 from coboguider.recording.session import Session, read_session, recording_frame, session_from_json, write_session
-from coboguider.recording.writer import Recorder, assessment_block, assessment_numbers, assessment_rows
+from coboguider.recording.writer import CodedCells, Recorder, assessment_block, assessment_numbers, assessment_rows
 
 __all__ = [
     "ASSESSMENT_FILE",
@@ -59,6 +59,7 @@ __all__ = [
     "assessment_header",
     "assessment_numbers",
     "assessment_rows",
+    "CodedCells",
     "legacy_pairs",
     "pair_axes",
     "pair_columns",

@@ -56,12 +56,22 @@ QUEUE_ROWS = 200_000
 """Rows the recorder holds at most (~80 s at 2.5 kHz) before it drops new ones (disk stalled)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class CodedCells:
+    """A column of text cells given as codes: cell ``i`` is ``cells[codes[i]]`` (a block's levels
+    as their int values into :data:`~coboguider.core.state.LEVEL_NAMES`, its deciding pairs'
+    bodies as indices into the names), so that no Python object is made per row."""
+
+    codes: np.ndarray
+    cells: Sequence[Hashable]
+
+
 def assessment_rows(
     t_s: np.ndarray,
-    levels: Sequence[LevelName],
+    levels: Sequence[LevelName] | CodedCells,
     reasons: Sequence[Reason],
-    bodies: Sequence[str],
-    links: Sequence[str],
+    bodies: Sequence[str] | CodedCells,
+    links: Sequence[str] | CodedCells,
     numbers: np.ndarray,
     sample_times: np.ndarray,
     worker_levels: np.ndarray,
@@ -70,7 +80,7 @@ def assessment_rows(
 
     Args:
         t_s: step times, s, shape (n,).
-        levels, bodies, links: text cells, n each (quoted if needed).
+        levels, bodies, links: text cells, n each (quoted if needed), or their codes.
         reasons: the levels' reasons, n: their text (quoted if needed) and kind.
         numbers: the pair's 8 values then the per-pair columns (distances, ``d_ha``, ``d_ps``),
             shape (n, 8 + 3 * pairs); :data:`VALUE_DECIMALS` decimals, NaN as an empty cell.
@@ -95,7 +105,8 @@ def assessment_rows(
         used.append(texts[key])
     worker_levels = np.asarray(worker_levels, dtype=np.int64).reshape(len(t_s), -1)
     n_workers, base = worker_levels.shape[1], len(LEVEL_NAMES)
-    worker_key = worker_levels @ (base ** np.arange(n_workers))  # the row's levels as one number
+    # each row's levels as one number, and its code among the block's distinct numbers
+    keys, worker_key = np.unique(worker_levels @ (base ** np.arange(n_workers)), return_inverse=True)
 
     def worker_cells(key: int) -> str:
         return "".join("," + LEVEL_NAMES[key // base**w % base] for w in range(n_workers))
@@ -117,14 +128,16 @@ def assessment_rows(
             *[part for k, cells in enumerate(used) for part in ((",", cells) if k else (cells,))],
             ",",
             fixed_point_text(numbers[:, 8:], VALUE_DECIMALS),
-            _coded(worker_key.tolist(), worker_cells),
+            _coded(CodedCells(worker_key, keys.tolist()), worker_cells),
         ]
     )
 
 
-def _coded(cells: Sequence[_Cell], text: Callable[[_Cell], str]) -> np.ndarray:
+def _coded(cells: Sequence[_Cell] | CodedCells, text: Callable[[_Cell], str]) -> np.ndarray:
     """A column of cells that repeat (levels, reasons, names) as a text matrix: each distinct
     cell's ``text`` once, taken by every row that holds it."""
+    if isinstance(cells, CodedCells):
+        return text_matrix([text(cast(_Cell, cell)) for cell in cells.cells])[cells.codes]
     distinct = dict.fromkeys(cells)
     index = {cell: i for i, cell in enumerate(distinct)}
     codes = np.fromiter(map(index.__getitem__, cells), dtype=np.intp, count=len(cells))

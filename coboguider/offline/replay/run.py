@@ -42,6 +42,7 @@ from coboguider.recording import (
     ASSESSMENT_FILE,
     FRAME,
     REASON_KIND_COLUMN,
+    CodedCells,
     assessment_header,
     assessment_rows,
     recording_frame,
@@ -134,7 +135,7 @@ def replay(
         f.write(",".join(header) + "\n")
         for c in monitor_inputs(robot, bodies, config, trace_check, body_frame, mocap_frame=mocap_frame):
             results = {k: r.process(stages[k].compute(c), dt) for k, r in runs.items()}
-            _write_rows(f, c.t, results[primary_name], len(names))
+            _write_rows(f, c.t, results[primary_name], primary)
             if envelope is not None:
                 r = results[primary_name]
                 other = results.get("tcp_only") if primary_name == "whole_arm" else None
@@ -177,9 +178,10 @@ def replay(
     return summary
 
 
-def _write_rows(f: IO[str], t: np.ndarray, r: AssessedBlock, n_bodies: int) -> None:
-    """Rows of ``assessment.csv``; the values of missing-data samples are empty. The samples
-    used are the traces interpolated at the step time, so their times are the step's."""
+def _write_rows(f: IO[str], t: np.ndarray, r: AssessedBlock, run: MethodRun) -> None:
+    """Rows of ``assessment.csv`` (``run``: the method they are of); the values of missing-data
+    samples are empty. The samples used are the traces interpolated at the step time, so their
+    times are the step's."""
     d = r.decision
     d_ps_all = np.broadcast_to(d.d_ps_all, d.d_ha_all.shape)
     numbers = np.column_stack(
@@ -188,9 +190,10 @@ def _write_rows(f: IO[str], t: np.ndarray, r: AssessedBlock, n_bodies: int) -> N
     valid = r.valid
     numbers[~valid] = np.nan
     numbers[~valid, 4] = 1.0
-    levels = [LEVEL_NAMES[level] for level in r.level.tolist()]
-    bodies = [b if ok else "" for b, ok in zip(r.body, valid.tolist())]
-    links = [link if ok else "" for link, ok in zip(r.link, valid.tolist())]
+    n_bodies, n_links = len(run.body_names), len(run.link_names)
+    levels = CodedCells(r.level, LEVEL_NAMES)
+    bodies = CodedCells(np.where(valid, d.pair // n_links, n_bodies), (*run.body_names, ""))
+    links = CodedCells(np.where(valid, d.pair % n_links, n_links), (*run.link_names, ""))
     sample_times = np.repeat(t[:, None], 1 + n_bodies, axis=1)
     f.write(assessment_rows(t, levels, r.reason, bodies, links, numbers, sample_times, r.worker_level))
 

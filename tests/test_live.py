@@ -225,13 +225,19 @@ def test_bad_and_spoofed_datagrams_never_reach_the_monitor(tmp_path):
     with still_cell(tmp_path, "127.0.0.66", hand) as (emulated, run):
         config = emulated.config
         target = emulated.cell.receiver.address
+        # the challenge the captured datagrams echo; the stream echoes newer ones by the time they
+        # are played back (200 datagrams later: 0.4 s at the emulated 500 Hz, 40 challenge periods), as a capture
+        # played back later than one period would (a quicker playback from another port is a
+        # conflict: a second source of the stream's datagrams, tests/test_mocap_intake.py)
+        echo = emulated.cell.receiver.challenger.issue(time.monotonic())
+        accepted = emulated.cell.receiver.counters()["accepted"]
+        assert wait_for(lambda: emulated.cell.receiver.counters()["accepted"] >= accepted + 200, DEADLINE_S)
         assert wait_for(lambda: run.level == Level.STOP and "PSD" in emulated.loop.last.reason.text, DEADLINE_S)
         real = emulated.cell.receiver.latest()["hand"].position.copy()  # the hand stands still
         before = emulated.cell.receiver.counters()
         spoof = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         spoof.bind(("127.0.0.2", 0))  # not on the allow-list
         garbage = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        echo = emulated.cell.receiver.challenger.issue(time.monotonic() - 1.0)  # as captured a while ago
         far = MocapSample(
             0, "", 10**9, time.monotonic_ns(), FAR, np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), True, echo=echo
         )

@@ -864,21 +864,25 @@ CONFIG_REASONS = {  # reason code -> pattern of the ConfigError message
     "not_bool": r"expected true or false",
     "not_a_string": r"expected a string",
     "not_positive": r"must be a positive number",
-    "negative": r"must be a non-negative number",
+    "negative": r"must be a non-negative number|must be >= 0",
     "bad_choice": r"must be one of ",
     "bad_length": r"expected \d+ numbers",
     "no_link": r"no link to monitor",
     "unknown_link": r"unknown link ",
-    "duplicate": r"listed twice|used twice",
+    "duplicate": r"listed twice|used twice|each listed once",
     "order": r"must not be smaller than",
-    "out_of_range": r"must be in [\[(]|a standard digital output 0-7|must be at least \d+ periods",  # an interval, an output number, a timeout in periods
-    "no_body": r"expected at least one \[\[body\]\]",
+    "out_of_range": (  # an interval, an output number, a timeout in periods, a register, a rate, a payload
+        r"must be in [\[(]|a standard digital output 0-7|must be at least \d+ periods|one of ur_rtde's registers"
+        r"|streams RTDE at up to|beyond UR's stopping data"
+    ),
+    "no_body": r"expected at least one \[\[(body|worker)\]\]",
     "empty_name": r"must not be empty",
     "no_warning_band": r"no warning band would be left",
     "tracker_mismatch": r"mocap id \d+ is tracker|one tracker name has two mocap ids",
     "unknown_worker": r"no \[\[worker\]\] named|no body part names it|needs a name of its own|carries none of its parts",
     "shared_bracelet": r"share one bracelet_port|each worker names its bracelet_port",
     "sphere_length": r"only a capsule has a length",
+    "needs_another": r"needs (safety\.psd_mode|live\.cpus)|not with live\.rt_priority",  # settings that go together
 }
 SECTIONS: dict[str, type] = {
     "safety": SafetyConfig,

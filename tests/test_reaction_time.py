@@ -324,7 +324,11 @@ def test_move_j_refuses_bad_targets_without_sending(caplog):
 
 def test_demo_protocol_recovers_the_simulated_reaction_times(tmp_path):
     config = load_config(DEFAULT_CONFIG)
-    config = config.with_safety(stale_limit_s=0.15)  # a loaded 2-core test machine; 0.05 s on the cell
+    # 0.05 s on the cell. Here the monitor's process is the test's: a step of the protocol's own
+    # thread (its IK at the trial's start) or the interpreter can hold the loop up for 0.16 s (once,
+    # in CI), the reactions' watchdog then stops the robot before the PSD, and the missed cue's
+    # trial ends as stopped by the protocol: the limit is twice that, and the watchdog's with it.
+    config = config.with_safety(stale_limit_s=0.3)
     feedback = Feedback("haptic", miss_rate=0.2)  # seed 9: the third cue is missed
     result = run_demo(config, FAST, "SIM", tmp_path / "run", seed=9, host="127.0.0.71", feedback=feedback)
     trials, rows = result.trials, result.simulated

@@ -62,6 +62,10 @@ TCP or reply timeout, a reconnect backoff that does not stop growing, a blocking
 loop's path; a reaction that never comes fails on ``DEADLINE_S``."""
 DEADLINE_S = 15.0
 """How long a test waits for a condition that must come (a poll; it returns as soon as it holds)."""
+FAULT_AT_S = 3.0
+"""When a stream's timed fault starts, s from the sender's start: after ``streaming`` has seen the
+cell CLEAR on it, which took over 1 s in one CI run (a fault at 1.0 s then came before it: the
+test counted the restart in its baseline and timed the STOP from a sample after the gap)."""
 STREAM_DATAGRAMS = int(1.5 * RATE_HZ)
 """How many datagrams the fault-share tests send (1.5 s at ``RATE_HZ`` on an idle machine)."""
 
@@ -254,15 +258,14 @@ def gap_stop_and_recovery(rig: Rig, sender, at_s: float, fault: str, recovery: s
 
 def test_mocap_stall_is_stop_and_recovers_when_it_ends(clean):
     rig = clean
-    stall_at = 1.0
-    with streaming(rig, Faults(stall_at_s=stall_at, stall_for_s=0.4)) as sender:
-        gap_stop_and_recovery(rig, sender, stall_at, "mocap stall 0.4 s", "end -> CLEAR")
+    with streaming(rig, Faults(stall_at_s=FAULT_AT_S, stall_for_s=0.4)) as sender:
+        gap_stop_and_recovery(rig, sender, FAULT_AT_S, "mocap stall 0.4 s", "end -> CLEAR")
 
 
 def test_mocap_burst_is_stop_then_every_held_sample_is_accepted(clean):
     rig = clean
-    with streaming(rig, Faults(burst_at_s=1.0, burst_hold_s=0.3)) as sender:
-        gap_stop_and_recovery(rig, sender, 1.0, "mocap burst (0.3 s held)", "release -> CLEAR")
+    with streaming(rig, Faults(burst_at_s=FAULT_AT_S, burst_hold_s=0.3)) as sender:
+        gap_stop_and_recovery(rig, sender, FAULT_AT_S, "mocap burst (0.3 s held)", "release -> CLEAR")
         d = rig.accounted(sender)
     # the held datagrams (the sender's slots in 0.3 s) arrive back to back: every datagram
     # accepted (none lost, none out of order, none dropped by the kernel)
@@ -337,9 +340,9 @@ def test_mocap_corruption_is_dropped_and_all_corrupt_is_stop(clean):
 def test_mocap_restart_is_stop_then_the_new_sequence_is_accepted(clean):
     rig = clean
     silence = 0.6  # longer than the receiver's restart_silence_s (0.5)
-    with streaming(rig, Faults(restart_at_s=1.0, restart_silence_s=silence)) as sender:
+    with streaming(rig, Faults(restart_at_s=FAULT_AT_S, restart_silence_s=silence)) as sender:
         restarts = rig.receiver.counters()["restarts"]
-        gap_stop_and_recovery(rig, sender, 1.0, "mocap bridge restart (0.6 s)", "seq 0 -> CLEAR")
+        gap_stop_and_recovery(rig, sender, FAULT_AT_S, "mocap bridge restart (0.6 s)", "seq 0 -> CLEAR")
         assert rig.receiver.counters()["restarts"] == restarts + 1
 
 
@@ -347,9 +350,9 @@ def test_mocap_quick_restart_is_accepted_at_once(clean):
     """A signed bridge restarting after 0.1 s: new sequence numbers, its clock going on: its first
     new datagram is accepted (no restart silence to wait for); STOP only while it was silent."""
     rig = clean
-    with streaming(rig, Faults(restart_at_s=1.0, restart_silence_s=0.1)) as sender:
+    with streaming(rig, Faults(restart_at_s=FAULT_AT_S, restart_silence_s=0.1)) as sender:
         restarts = rig.receiver.counters()["restarts"]
-        a = rig.first_stop(DEADLINE_S, "hand sample stale", sender.t_start + 1.0)
+        a = rig.first_stop(DEADLINE_S, "hand sample stale", sender.t_start + FAULT_AT_S)
         last = rig.hand_t()
         record("mocap quick restart (0.1 s)", "-> STOP", a.t - last, STALE_BOUND_S)
         t_back = when(lambda: rig.hand_t() > last)

@@ -328,9 +328,10 @@ def test_mocap_corruption_is_dropped_and_all_corrupt_is_stop(clean):
     # the tag catches every flipped bit: no corrupt datagram is accepted or dropped for another reason
     assert d["accepted"] + rejected + d.get("kernel_dropped", 0) == sender.sent and d["bad_mac"] > 0.1 * sender.sent
     with streaming(rig) as good:
+        t_fault = time.monotonic()
         good.faults = Faults(corrupt_prob=1.0)  # from now on every datagram has a flipped bit
         good._rng.seed(1)
-        a = rig.first_stop(reason="hand sample stale")
+        a = rig.first_stop(reason="hand sample stale", after=t_fault)  # not an earlier test's STOP
         record("mocap all datagrams corrupt", "-> STOP", a.t - rig.hand_t(), STALE_BOUND_S)
         good.faults = Faults()
         t = when(lambda: rig.level == Level.CLEAR)
@@ -715,10 +716,12 @@ def test_bracelet_deaf_or_refusing_slows_the_robot(clean, fault):
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 200 kB tmpfs: the recording fills it within a second."""
+    """An 800 kB tmpfs: the recording fills it 1.5-2.5 s into the test's 4 s run, late enough that
+    each file has had a few of its 0.5 s blocks written whatever the order in which its sources
+    start (at 200 kB the disk was full before a late-starting hand had its first block: 56 rows)."""
     mount = tmp_path / "disk"
     mount.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(mount)], check=True)
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=800k", "tmpfs", str(mount)], check=True)
     try:
         yield mount
     finally:

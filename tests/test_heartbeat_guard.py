@@ -11,6 +11,7 @@ that the robot leaves normal running after each fault, never how fast (``cobogui
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -229,8 +230,13 @@ def test_a_spoiled_trial_is_repeated_until_the_requested_number_is_timed():
 
 def test_after_a_trip_the_robot_stays_stopped_until_the_monitor_has_held_valid_input(cell, tmp_path):
     """The loop frozen until the guard trips, then thawed: its inputs are fresh at once (the
-    receiver threads went on), yet the monitor STOPs on the trip (the reason names the guard) and
-    the robot runs again no sooner than a release hold after the thaw."""
+    receiver threads went on), yet the monitor STOPs and the robot runs again no sooner than a
+    release hold after the thaw.
+
+    The STOP's reason is the trip, or a sample the thawed loop took late (its first step can come
+    more than the stale limit after its read on a busy machine: once in CI, "age 0.054 s"). The
+    guard leaves its tripped state when it sees a live monitor's STOP, whatever its reason, so a
+    stale STOP first means the trip is never read; either way the release needs a full hold."""
     side, (config_path, key) = cell
     hold_s = load_config(config_path).safety.release_hold_s
     monitor = Monitor(config_path, key, tmp_path / "run")
@@ -240,12 +246,14 @@ def test_after_a_trip_the_robot_stays_stopped_until_the_monitor_has_held_valid_i
         monitor.inject("loop_frozen", side)
         assert side.left_normal_after(t0, DEADLINE_S) is not None
         time.sleep(0.3)
+        logged_before = len(monitor.log_path.read_text())
         thawed = time.time()
         thaw_thread(monitor.proc.pid)
         back = side.logged_after(BACK_TO_NORMAL, thawed, 120.0)
         assert back is not None, "the robot never ran again"
         assert back[0] - thawed >= hold_s
-        assert "STOP: heartbeat guard tripped" in monitor.log_path.read_text()
+        after_thaw = monitor.log_path.read_text()[logged_before:]
+        assert re.search(r"STOP: (heartbeat guard tripped|\w+ sample stale|no \w+ sample)", after_thaw), after_thaw
     finally:
         monitor.end("loop_frozen", side)
 

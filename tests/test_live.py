@@ -315,12 +315,14 @@ def test_live_recording_keeps_every_sample_and_replays(tmp_path):
     assert summary["time_base"]["samples"] == pytest.approx(stats.robot_samples, rel=0.01)
 
 
-def test_the_cells_other_threads_run_above_its_loop_while_it_runs(tmp_path):
+def test_the_cells_own_threads_run_above_its_loop_while_it_runs(tmp_path):
     """At the cell's real-time priority (the default ``[live] rt_priority``), while the loop runs,
-    every other thread of the monitor process (the robot link's receiver, the bracelet's port
-    thread, the reactions, the log writer; no recorder thread: the loop writes the recording)
-    runs one priority above the loop, so none waits for the loop to block; before and after the
-    run all share the cell's priority. Without the capability to run real-time, nothing changes."""
+    the threads the cell started (the robot link's receiver, the bracelet's port thread, the
+    reactions; and the log writer; no recorder thread: the loop writes the recording) run one
+    priority above the loop, so none waits for the loop to block; the other threads of the
+    process (here the test's emulators: the mocap bridge, the bracelet's device) stay at the
+    loop's priority. Before and after the run all share the cell's priority. Without the
+    capability to run real-time, nothing changes."""
     import os
 
     def policies() -> dict[int, tuple[int, int]]:
@@ -331,13 +333,23 @@ def test_the_cells_other_threads_run_above_its_loop_while_it_runs(tmp_path):
     with still_cell(tmp_path, "127.0.0.69", hand) as (emulated, run):
         assert wait_for(lambda: emulated.cell.loop.stats.steps > 10, DEADLINE_S, 0.01)
         during, loop = policies(), run.thread.native_id
-        names = {t.name for t in threading.enumerate()}
+        threads = {t.native_id: t.name for t in threading.enumerate()}
+        own = {t.native_id: t.name for t in emulated.cell.threads}
     after = policies()
     cell_scheduling = during[loop]
-    assert "recorder" not in names and len(during) >= 4, names
+    assert "recorder" not in threads.values() and len(during) >= 4, threads
+    assert {"robot-reactions", "robot-link-rx"} <= set(own.values()), own
+    assert any(name.startswith("RecyGlide(") for name in own.values()), own
+    senders = [t for t, name in threads.items() if name == "mocap-sender"]
+    assert len(senders) == 1 and senders[0] in during and senders[0] not in own, threads
+    log_writer = {t for t, name in threads.items() if name.endswith("(_monitor)")}  # logging's QueueListener
+    assert len(log_writer) == 1, threads
     if cell_scheduling[0] == os.SCHED_FIFO:
-        assert cell_scheduling[1] == emulated.config.live.rt_priority > 0
-        assert {during[t] for t in during if t != loop} == {(os.SCHED_FIFO, cell_scheduling[1] + 1)}, during
+        p = emulated.config.live.rt_priority
+        assert cell_scheduling[1] == p > 0
+        helpers = set(own) | log_writer
+        assert {during[t] for t in helpers} == {(os.SCHED_FIFO, p + 1)}, during
+        assert {during[t] for t in during if t not in helpers} == {(os.SCHED_FIFO, p)}, (during, threads)
         assert set(after.values()) == {(os.SCHED_OTHER, 0)}  # the cell has ended: normal scheduling again
     else:  # no CAP_SYS_NICE: the cell warned and runs at normal priority, its threads too
         assert set(during.values()) == set(after.values()) == {(os.SCHED_OTHER, 0)}, during

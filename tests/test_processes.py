@@ -66,30 +66,28 @@ def test_every_thread_and_every_child_runs_real_time_inside_the_block_and_normal
 @pytest.mark.parametrize("priority", [20, RT_PRIORITY_MAX])
 def test_the_loops_helper_threads_run_one_priority_above_it_inside_the_block(priority):
     """A helper that wakes up preempts the loop (SCHED_FIFO threads of one priority never preempt
-    each other); at the highest priority the loop steps one down instead. Afterwards every thread
+    each other); at the highest priority the loop steps one down instead. A thread that is not
+    named (a viewer's, the caller's own work) never gets above the loop. Afterwards every thread
     has its own scheduling back, a helper that was at normal priority too."""
     release = threading.Event()
-    helpers = [threading.Thread(target=release.wait) for _ in range(2)]
+    helper, normal, bystander = (threading.Thread(target=release.wait) for _ in range(3))
     try:
         with realtime(priority):
-            for helper in helpers:
-                helper.start()
-            normal = helpers[1].native_id
-            os.sched_setscheduler(normal, os.SCHED_OTHER, os.sched_param(0))
+            for thread in (helper, normal, bystander):
+                thread.start()
+            os.sched_setscheduler(normal.native_id, os.SCHED_OTHER, os.sched_param(0))
             loop = threading.get_native_id()
-            others = [t for t in _threads() if t != loop]
-            assert normal in others and len(others) >= 2
-            with helpers_first():
+            with helpers_first([helper, normal]):
                 above = (priority + 1, priority) if priority < RT_PRIORITY_MAX else (priority, priority - 1)
-                assert _policies(others) == {(os.SCHED_FIFO, above[0])}
-                assert _policies([loop]) == {(os.SCHED_FIFO, above[1])}
-            assert _policies([loop, helpers[0].native_id]) == {(os.SCHED_FIFO, priority)}
-            assert _policies([normal]) == {(os.SCHED_OTHER, 0)}
+                assert _policies([helper.native_id, normal.native_id]) == {(os.SCHED_FIFO, above[0])}
+                assert _policies([loop, bystander.native_id]) == {(os.SCHED_FIFO, above[1])}
+            assert _policies([loop, helper.native_id, bystander.native_id]) == {(os.SCHED_FIFO, priority)}
+            assert _policies([normal.native_id]) == {(os.SCHED_OTHER, 0)}
     finally:
         release.set()
-        for helper in helpers:
-            if helper.ident is not None:
-                helper.join()
+        for thread in (helper, normal, bystander):
+            if thread.ident is not None:
+                thread.join()
 
 
 def test_helpers_first_under_normal_scheduling_changes_nothing():
@@ -98,7 +96,7 @@ def test_helpers_first_under_normal_scheduling_changes_nothing():
     helper.start()
     try:
         before = _policies(_threads())
-        with helpers_first():
+        with helpers_first([helper]):
             assert _policies(_threads()) == before == {(os.SCHED_OTHER, 0)}
     finally:
         release.set()

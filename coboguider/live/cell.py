@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -15,7 +16,13 @@ from coboguider.errors import DeviceError
 from coboguider.kinematics.compiled import core_path_line
 from coboguider.live.loop import SWITCH_INTERVAL_S, LiveLoop, LoopStats
 from coboguider.live.reactions import RobotReactions
-from coboguider.live.scheduling import helpers_first, logging_off_the_loop, on_cpus, startup_heap_frozen
+from coboguider.live.scheduling import (
+    helpers_first,
+    logging_off_the_loop,
+    on_cpus,
+    startup_heap_frozen,
+    threads_since,
+)
 from coboguider.live.sinks import ViewerSink
 
 if TYPE_CHECKING:
@@ -79,6 +86,10 @@ class Cell:
         self.auto_resume, self.viewer = auto_resume, viewer
         self.session = dict(session or {})
         self.bracelets: dict[str, RecyGlide] = {}  # by worker name, the workers with a bracelet_port
+        self.threads: list[threading.Thread] = []
+        """The threads the cell started while it opened (the robot link's receiver, the bracelets'
+        port threads, the robot reactions): the loop's helpers, run ahead of it at real-time
+        priority (:func:`~coboguider.live.scheduling.helpers_first`)."""
         self._cleanup: list[Callable[[], None]] = []
 
     @property
@@ -104,6 +115,7 @@ class Cell:
         scheduling = contextlib.ExitStack()
         scheduling.enter_context(realtime(config.live.rt_priority))
         self._cleanup.append(scheduling.close)
+        before = threading.enumerate()
         try:
             # Every check that needs no robot first (configuration, key file, ports, the recording
             # folder): a failure here has sent the robot nothing.
@@ -152,6 +164,7 @@ class Cell:
                 drain=self.recorder.drain,
             )
             self._cleanup.insert(0, self.loop.close)
+            self.threads = threads_since(before)
             # Last, once everything is loaded and before the sources' samples are taken (the
             # emulated cell starts its bridge after this): what the cell holds now is left out of
             # the garbage collector's passes until it closes.
@@ -167,10 +180,12 @@ class Cell:
         """Run the monitor loop in this thread until ``duration_s`` or :meth:`stop`; the
         process's threads on ``config.live.cpus`` meanwhile (child processes started before,
         like the robot link's, stay where they were), log lines written by a thread of their own,
-        and at real-time priority the other threads of the process one priority above the loop
-        (:func:`~coboguider.live.scheduling.helpers_first`)."""
-        with on_cpus(self.config.live.cpus), logging_off_the_loop(), helpers_first():
-            return self.loop.run(duration_s)
+        and at real-time priority the cell's own threads (:attr:`threads` and the log writer) one
+        priority above the loop (:func:`~coboguider.live.scheduling.helpers_first`)."""
+        with on_cpus(self.config.live.cpus):
+            before = threading.enumerate()
+            with logging_off_the_loop(), helpers_first([*self.threads, *threads_since(before)]):
+                return self.loop.run(duration_s)
 
     def stop(self) -> None:
         self.loop.stop()

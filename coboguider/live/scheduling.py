@@ -11,7 +11,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 
 from coboguider.core.processes import RT_PRIORITY_MAX
 
@@ -94,14 +94,22 @@ def startup_heap_frozen() -> Iterator[None]:
         gc.unfreeze()
 
 
-@contextlib.contextmanager
-def helpers_first() -> Iterator[None]:
-    """Inside the block, when the calling thread (the monitor loop) runs at real-time priority
-    ``p`` (SCHED_FIFO), every other thread of this process runs at ``p + 1`` (the loop at
-    ``p - 1`` instead when ``p`` is the highest); after it, each thread gets its own back.
+def threads_since(before: Iterable[threading.Thread]) -> list[threading.Thread]:
+    """The threads of this process alive now that are not in ``before`` (a
+    ``threading.enumerate()`` taken earlier): those started since."""
+    earlier = set(before)
+    return [t for t in threading.enumerate() if t not in earlier]
 
-    The other threads (the robot link's receiver, each bracelet's port thread, the robot
-    reactions, the log writer) wake up for a little work and sleep again, while the loop at 6000
+
+@contextlib.contextmanager
+def helpers_first(helpers: Iterable[threading.Thread]) -> Iterator[None]:
+    """Inside the block, when the calling thread (the monitor loop) runs at real-time priority
+    ``p`` (SCHED_FIFO), the ``helpers`` (the cell's own threads) run at ``p + 1``; at the highest
+    ``p`` they stay there and the loop, with every other thread of the process at ``p``, steps
+    one down instead. After it, each thread gets its own back.
+
+    The helpers (the robot link's receiver, each bracelet's port thread, the robot reactions,
+    the log writer) wake up for a little work and sleep again, while the loop at 6000
     datagrams/s hardly ever blocks. At one priority, SCHED_FIFO threads never preempt each
     other (``man 7 sched``: a SCHED_FIFO thread runs until it blocks, yields or a thread of
     higher priority is ready), so on the loop's own CPU they waited for it to block: measured
@@ -109,22 +117,33 @@ def helpers_first() -> Iterator[None]:
     and running, robot samples aged past the stale limit (STOP) and the bracelet's heartbeats came
     late enough for its watchdog to fire. One priority above the loop each runs when it wakes;
     the interpreter's lock comes to it within ``sys.getswitchinterval()`` and goes back when it
-    sleeps. Under normal scheduling nothing changes. Threads started inside the block inherit
-    their creator's priority."""
+    sleeps.
+
+    Only the named threads: any other thread of the process (a viewer's copier, work of the
+    program that opened the cell) keeps the loop's priority or below, because a thread above
+    the loop that computes holds the loop's CPU for as long as it computes. Threads started
+    inside the block inherit their creator's priority (the loop's, for one the loop starts).
+    Under normal scheduling nothing changes."""
     if os.sched_getscheduler(0) != os.SCHED_FIFO:
         yield
         return
     loop_tid, priority = threading.get_native_id(), os.sched_getparam(0).sched_priority
+    named = {t.native_id for t in helpers if t.is_alive() and t.native_id is not None} - {loop_tid}
+    loop_level = priority if priority < RT_PRIORITY_MAX else priority - 1
     before: dict[int, tuple[int, os.sched_param]] = {}
     for tid in map(int, os.listdir("/proc/self/task")):
         try:
-            before[tid] = os.sched_getscheduler(tid), os.sched_getparam(tid)
-            if tid != loop_tid:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(min(priority + 1, RT_PRIORITY_MAX)))
+            policy, param = os.sched_getscheduler(tid), os.sched_getparam(tid)
+            if tid in named:
+                level = min(priority + 1, RT_PRIORITY_MAX)
+            elif policy == os.SCHED_FIFO and param.sched_priority == priority and loop_level != priority:
+                level = loop_level  # the loop, and the others that share its priority
+            else:
+                continue
+            before[tid] = policy, param
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(level))
         except ProcessLookupError:  # that thread has ended
             before.pop(tid, None)
-    if priority == RT_PRIORITY_MAX:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority - 1))
     try:
         yield
     finally:

@@ -53,6 +53,7 @@ def _run(cue_p99_us: float, cues: int, not_recorded: int) -> dict:
         "superseded": 90_000,
         "robot_per_s": 480.0,
         "samples": 128_600,
+        "run_s": 41.5,
         "load": (1.5, 2.0),
         "parts": 595_000,
         "recorded": {"body": 595_000 - not_recorded, "robot": 9_600, "assessment": 30_000},
@@ -77,3 +78,4 @@ def test_the_live_report_names_every_layout_the_folded_share_and_the_recorded_ro
     assert "recorded: 594993 body-part rows of 595000 placed, 9600 robot rows, 30000 assessments" in report
     assert "7 rows not recorded" in report
     assert "(target <= 1000) over 1100 written cues (target >= 1000)" in report
+    assert "until it wrote 1000 cues" in report and report.count("run 41.5 s; mocap accepted") == 4

@@ -338,7 +338,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--soak", action="store_true", help="soak run of the emulated cell for the longest --minutes (default 10)"
     )
-    bench.add_argument("--duration", type=float, default=20.0, help="seconds of the --live run")
+    bench.add_argument(
+        "--duration",
+        type=float,
+        default=20.0,
+        help="least seconds per --live layout (each runs until 1000 cues, <= 180 s)",
+    )
     bench.add_argument(
         "--minutes",
         type=float,

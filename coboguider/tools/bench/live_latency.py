@@ -2,7 +2,8 @@
 arrival -> haptic command written) with three workers of five parts each, each worker's tracker
 at 2 kHz from a sender process of its own (:mod:`~coboguider.tools.bench.live_fleet`), in two CPU
 layouts, signed and unsigned, against the bracelet driver's own send() -> written time measured
-in the same run."""
+in the same run. Each layout runs until it has written :data:`MIN_CUES` cues (and at least the
+asked duration; at most :data:`MAX_RUN_S`), so that a p99 is over enough cues to mean one."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from coboguider.config import LiveConfig
 from coboguider.core.latency import LatencySummary
@@ -20,13 +23,34 @@ from coboguider.core.processes import die_with_parent, terminate
 from coboguider.tools.bench.live_fleet import ARM_PARTS, WORKERS, fleet_config, write_motion_csv
 from coboguider.tools.demo import EmulatedCell, demo_config
 
+if TYPE_CHECKING:
+    from coboguider.live import Cell
+
+MIN_CUES = 1000
+"""Cues a layout's run writes at least (issue target: a p99 over 1 000 written cues): the cue rate
+depends on the layout and the machine's load (255-520 per 20 s measured in the real-time layout)."""
+MAX_RUN_S = 180.0
+"""The longest a layout runs, s, whatever it has written by then (the report gives the count)."""
+
+
+def _stop_when_measured(cell: Cell, duration_s: float, done: threading.Event) -> None:
+    """Stop ``cell`` (an open :class:`~coboguider.live.Cell`) once it has run ``duration_s`` (s) and
+    written :data:`MIN_CUES` cues, or has run :data:`MAX_RUN_S`; return early when ``done`` is set."""
+    start, written = time.monotonic(), cell.loop.stats.written_latencies_s["body"]
+    while not done.wait(0.1):
+        ran_s = time.monotonic() - start
+        if ran_s >= MAX_RUN_S or (ran_s >= duration_s and len(written) >= MIN_CUES):
+            cell.stop()
+            return
+
 
 def _live_run(
     duration_s: float, host: str, dedicated_cpu: int | None, signed: bool = True, polling: bool = True
 ) -> dict:
     """One run of the emulated cell with the :func:`~coboguider.tools.bench.live_fleet.fleet_config`
     workers, one 2 kHz mocap sender process per worker's tracker; the loop's and the driver's
-    latency statistics and the recording's row counts. ``dedicated_cpu``: the monitor's threads on
+    latency statistics and the recording's row counts, over at least ``duration_s`` (s) and
+    :data:`MIN_CUES` written cues (at most :data:`MAX_RUN_S`). ``dedicated_cpu``: the monitor's threads on
     that CPU, everything else (emulators, senders, robot link child) on the other CPUs, with a
     polling loop (``polling``) or a sleeping one at the default real-time priority. ``signed``:
     the senders sign with a throw-away key (else unsigned datagrams, ``allow_unsigned``)."""
@@ -61,7 +85,7 @@ def _live_run(
                             str(write_motion_csv(Path(tmp) / f"tracker{k}.csv", k)),
                             "--loop",
                             "--duration",
-                            str(duration_s + 1.0),
+                            str(MAX_RUN_S + 1.0),
                             *(["--key-file", emulated.config.mocap.key_file] if signed else ["--unsigned"]),
                         ],
                         stdout=subprocess.PIPE,
@@ -71,10 +95,14 @@ def _live_run(
                     )
                     for k in range(WORKERS)
                 ]
-                stop = threading.Timer(duration_s, cell.stop)
-                stop.start()
-                stats = cell.run(duration_s + 2.0)
-                stop.cancel()
+                done = threading.Event()
+                watch = threading.Thread(target=_stop_when_measured, args=(cell, duration_s, done), daemon=True)
+                started = time.monotonic()
+                watch.start()
+                stats = cell.run(MAX_RUN_S + 2.0)
+                run_s = time.monotonic() - started
+                done.set()
+                watch.join()
                 for sender in senders:  # behind their 2 kHz on a loaded machine: the run is over all the same
                     terminate(sender)
                 haptic, counters = cell.haptic.stats(), cell.receiver.counters()
@@ -98,7 +126,8 @@ def _live_run(
         "steps": stats.steps,
         "newest_wins": stats.skipped_newest_wins,
         "superseded": stats.superseded,
-        "robot_per_s": stats.robot_samples / duration_s,
+        "run_s": run_s,
+        "robot_per_s": stats.robot_samples / run_s,
         "samples": stats.body_samples + stats.robot_samples,
         "load": (load_before, os.getloadavg()[0]),
         "parts": stats.part_samples,
@@ -139,7 +168,8 @@ def format_live_report(runs: dict[str, dict], duration_s: float) -> str:
     names = list(runs)
     parts = WORKERS * len(ARM_PARTS)
     lines = [
-        f"live loop on the emulated cell, {duration_s:.0f} s per layout: {WORKERS} workers x {len(ARM_PARTS)} parts "
+        f"live loop on the emulated cell, each layout for at least {duration_s:.0f} s and until it wrote {MIN_CUES} "
+        f"cues (at most {MAX_RUN_S:.0f} s): {WORKERS} workers x {len(ARM_PARTS)} parts "
         f"({parts} parts), each worker's tracker at 2 kHz from a sender process of its own "
         f"({WORKERS * 2000} datagrams/s), robot 500 Hz; median / p99 µs (n)"
     ]
@@ -155,7 +185,8 @@ def format_live_report(runs: dict[str, dict], duration_s: float) -> str:
             f"{name}: datagram arrival -> cue written p99 {target['p99_us']:.0f} µs (target <= 1000) over "
             f"{target['n']} written cues (target >= 1000), {target['p99_us'] / driver['p99_us']:.2f}x the driver-only "
             f"p99; all steps p99 {r['newest sample arrival -> step done (all steps)']['p99_us']:.0f} µs",
-            f"  mocap accepted {r['accepted']} ({r['accepted'] / duration_s:.0f}/s of {WORKERS * 2000}), taken and recorded by the loop {r['taken']} "
+            f"  run {r['run_s']:.1f} s; mocap accepted {r['accepted']} ({r['accepted'] / r['run_s']:.0f}/s of "
+            f"{WORKERS * 2000}), taken and recorded by the loop {r['taken']} "
             f"({100.0 * r['taken'] / max(r['accepted'], 1):.1f} %); steps {r['steps']} for {r['samples']} samples: "
             f"{r['newest_wins']} taken in a step with others, {r['superseded']} of them folded into a newer sample "
             f"of the same tracker or robot ({100.0 * r['superseded'] / max(r['samples'], 1):.1f} %: not assessed "

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import pytest
 
+from coboguider.experiments.reaction_time.protocol import RETRIED, Protocol
+
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND_S = 300.0
 """Deadline per command (s): a hang, not a slow machine, breaks it."""
@@ -95,7 +97,13 @@ def test_demo_reaction_time_and_replay_run_from_the_installed_copy(installed: tu
     )
     assert trials.returncode == 0, trials.stderr[-3000:]
     with (work / "rt" / "trials.csv").open(newline="") as f:
-        assert {row["trial"] for row in csv.DictReader(f)} == {"1", "2"}  # retried attempts repeat a number
+        rows = list(csv.DictReader(f))
+    # Two trials completed. A trial the cell spoilt (a stale input on a busy machine: input_fault)
+    # is done again under the next number, up to the protocol's retries (once in CI: 4 rows).
+    outcomes = [row["outcome"] for row in rows]
+    assert [row["trial"] for row in rows] == [str(i) for i in range(1, len(rows) + 1)], outcomes
+    assert sum(outcome not in RETRIED for outcome in outcomes) == 2, outcomes
+    assert len(rows) <= 2 + Protocol().retries, outcomes
     replay = run(
         installed,
         "replay",
